@@ -1,0 +1,22 @@
+#!/usr/bin/env bash
+# Install everything torchrl-r2 needs on a fresh machine (idempotent, quick when done).
+# torch first and pinned: an open range would pull a multi-GB CUDA build.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PYTHON="${PYTHON:-python3}"
+EXTRAS="${EXTRAS:-dmc,dev}"
+
+"$PYTHON" -m pip install -q --disable-pip-version-check "torch==2.13.0"
+"$PYTHON" -m pip install -q --disable-pip-version-check -e ".[${EXTRAS}]"
+
+# Headless MuJoCo rendering (MUJOCO_GL=egl on Mesa): install the EGL packages when missing.
+if ! dpkg -s libegl1 libopengl0 libgl1-mesa-dri >/dev/null 2>&1; then
+  if [ "$(id -u)" = "0" ]; then
+    apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends \
+      libegl1 libopengl0 libgl1-mesa-dri >/dev/null
+  else
+    echo "warning: libegl1 libopengl0 libgl1-mesa-dri are missing and we are not root;" \
+      "pixel-DMC tests will be skipped" >&2
+  fi
+fi

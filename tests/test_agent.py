@@ -1,0 +1,186 @@
+from __future__ import annotations
+
+import pytest
+import torch
+from torchrl.objectives import DreamerV3Loss, DreamerV3ModelLoss
+
+from torchrl_r2 import MODEL_SIZES, REP_LOSSES, DreamerNets, R2DreamerConfig, make_agent, make_sample
+from torchrl_r2.objectives import BarlowTwinsWorldModelLoss
+
+A = 2
+
+
+def _tiny(rep_loss: str = "r2dreamer", **kwargs) -> R2DreamerConfig:
+    return R2DreamerConfig(
+        size="tiny", rep_loss=rep_loss, imagination_horizon=3, warmup_updates=0, **kwargs
+    )
+
+
+def _trainable(agent):
+    return {name: p for name, p in agent.nets.named_parameters() if p.requires_grad}
+
+
+class TestMakeAgent:
+    @pytest.mark.parametrize("rep_loss", REP_LOSSES)
+    def test_updates_change_every_parameter(self, rep_loss):
+        torch.manual_seed(0)
+        agent = make_agent(_tiny(rep_loss, lr=1e-3), action_dim=A)
+        before = {name: p.detach().clone() for name, p in _trainable(agent).items()}
+        batch = make_sample(agent.config, action_dim=A, batch=2, length=4)
+        # Zero-initialised output layers (reward, critic) pass no gradient to their
+        # trunks on the first update, so take three.
+        for _ in range(3):
+            metrics = agent.update(batch)
+        unchanged = [n for n, p in _trainable(agent).items() if torch.equal(p.detach(), before[n])]
+        assert not unchanged, unchanged
+        assert all(torch.isfinite(v).all() for v in metrics.values())
+        assert {"loss_actor", "loss_value", "loss_replay_value", "loss_model_reward"} <= set(metrics.keys())
+        representation = {"r2dreamer": "loss_model_barlow", "dreamer": "loss_model_reco", "none": "loss_model_barlow"}
+        assert representation[rep_loss] in metrics.keys()
+        assert not batch["replay_context", "state"].requires_grad
+
+    def test_model_loss_classes(self):
+        assert isinstance(make_agent(_tiny("r2dreamer"), A).loss_module.model_loss, BarlowTwinsWorldModelLoss)
+        assert isinstance(make_agent(_tiny("dreamer"), A).loss_module.model_loss, DreamerV3ModelLoss)
+        none = make_agent(_tiny("none"), A)
+        assert none.loss_module.model_loss.lambda_barlow == 0 and none.nets.projector is None
+
+    def test_is_a_dreamer_v3_loss_with_paper_settings(self):
+        agent = make_agent(_tiny(), A)
+        loss = agent.loss_module
+        assert isinstance(loss, DreamerV3Loss)
+        assert loss.replay_value_loss_weight == pytest.approx(0.3)
+        assert loss.actor_loss.use_reinforce and loss.actor_loss.entropy_bonus == pytest.approx(3e-4)
+        assert loss.actor_loss.value_estimator.gamma.item() == pytest.approx(1 - 1 / 333)
+        assert loss.value_loss.value_loss == "two_hot"
+        assert loss.value_loss.slow_critic_regularization == pytest.approx(1.0)
+        assert agent.target_updater.eps == pytest.approx(0.98)
+        group = agent.optimizer.param_groups[0]
+        assert (group["lr"], group["eps"], group["agc"]) == (4e-5, 1e-20, 0.3)
+        assert agent.nets.prior.recurrent_model == "block_gru" and agent.nets.prior.unimix == 0.01
+        assert loss.model_loss.free_bits == 1.0 and loss.model_loss.lambda_representation == 0.1
+
+    def test_slow_critic_gets_no_gradient_and_follows_ema(self):
+        agent = make_agent(_tiny(lr=1e-3), A)
+        value_loss = agent.loss_module.value_loss
+        slow_before = value_loss.target_value_model_params.clone()
+        batch = make_sample(agent.config, action_dim=A, batch=2, length=4)
+        for _ in range(3):
+            agent.update(batch)
+        for name, slow in value_loss.target_value_model_params.items(True, True):
+            assert not slow.requires_grad and slow.grad is None, name
+        online = value_loss.value_model_params
+        moved = [
+            k for k, v in value_loss.target_value_model_params.items(True, True)
+            if not torch.equal(v, slow_before[k])
+        ]
+        assert moved
+        for key in moved:
+            assert not torch.equal(value_loss.target_value_model_params[key], online[key].data)
+
+    def test_imagination_shares_online_critic_and_dynamics(self):
+        agent = make_agent(_tiny(), A)
+        loss = agent.loss_module
+        optimised = {id(p) for g in agent.optimizer.param_groups for p in g["params"]}
+        shared = [*loss.actor_loss.value_model.parameters(), *agent.imagination_env.parameters()]
+        assert all(id(p) in optimised for p in shared)
+        assert {id(p) for p in agent.nets.parameters()} == optimised
+
+    def test_policy_acts(self):
+        from tensordict import TensorDict
+        from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+        agent = make_agent(_tiny(), A)
+        nets = agent.nets
+        td = TensorDict(
+            {
+                "pixels": torch.randint(0, 255, (4, 3, 64, 64), dtype=torch.uint8),
+                "state": torch.zeros(4, nets.state_dim),
+                "belief": torch.zeros(4, nets.belief_dim),
+                "previous_action": torch.zeros(4, A),
+                "is_init": torch.ones(4, 1, dtype=torch.bool),
+            },
+            [4],
+        )
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            out = agent.policy(td.clone())
+        assert out["action"].shape == (4, A) and out["action"].abs().max() < 1
+        assert out["next", "previous_action"].shape == (4, A)
+        assert out["next", "belief"].shape == (4, nets.belief_dim)
+
+    def test_state_dict_round_trip(self):
+        agent = make_agent(_tiny(lr=1e-3), A)
+        agent.update(make_sample(agent.config, action_dim=A, batch=2, length=4))
+        other = make_agent(_tiny(lr=1e-3), A)
+        other.load_state_dict(agent.state_dict())
+        for a, b in zip(agent.loss_module.state_dict().values(), other.loss_module.state_dict().values()):
+            torch.testing.assert_close(a, b)
+        assert other.optimizer.param_groups[0]["step"] == 1
+
+    def test_world_model_fits_a_fixed_batch(self):
+        torch.manual_seed(0)
+        agent = make_agent(_tiny(lr=1e-3), A)
+        batch = make_sample(agent.config, action_dim=A, batch=4, length=8)
+
+        def world_model_loss(metrics):
+            return sum(v for k, v in metrics.items() if k.startswith("loss_model_")).item()
+
+        losses = [world_model_loss(agent.update(batch)) for _ in range(25)]
+        assert losses[-1] < 0.7 * losses[0], losses
+
+    def test_proprio_observations(self):
+        agent = make_agent(_tiny(), A, observation_shape=(7,))
+        assert agent.nets.observation_key == "observation"
+        metrics = agent.update(make_sample(agent.config, A, batch=2, length=4, observation_shape=(7,)))
+        assert torch.isfinite(metrics["loss_model_barlow"])
+
+    def test_torchrl_encoder_option(self):
+        agent = make_agent(_tiny(encoder="torchrl"), A)
+        assert type(agent.nets.encoder).__name__ == "DreamerV3ImageEncoder"
+        agent.update(make_sample(agent.config, A, batch=2, length=3))
+
+
+class TestParameterCounts:
+    """Counts at the paper's 12M size with walker's A = 6 (r2dreamer-reference.md section 1.1)."""
+
+    @pytest.mark.parametrize(
+        ("rep_loss", "total"), [("r2dreamer", 11_843_595), ("dreamer", 10_494_158)]
+    )
+    def test_12m_matches_reference(self, rep_loss, total):
+        with torch.device("meta"):
+            nets = DreamerNets(R2DreamerConfig(size="12M", rep_loss=rep_loss), action_dim=6)
+        counts = nets.parameter_counts()
+        assert sum(counts.values()) == total, counts
+        assert counts["encoder"] == 220_416
+        assert counts["prior"] + counts["posterior"] == 5_979_648
+        assert (counts["reward"], counts["cont"], counts["actor"], counts["value"]) == (
+            721_407, 656_129, 791_052, 853_503,
+        )
+
+    def test_all_sizes_build(self):
+        for size in MODEL_SIZES:
+            with torch.device("meta"):
+                nets = DreamerNets(R2DreamerConfig(size=size), action_dim=6)
+            assert nets.belief_dim == MODEL_SIZES[size].deter
+
+
+class TestConfig:
+    @pytest.mark.parametrize(
+        ("field", "value", "message"),
+        [
+            ("size", "13M", "size='13M' is unknown"),
+            ("rep_loss", "vae", "rep_loss='vae' is unknown"),
+            ("encoder", "resnet", "encoder='resnet'"),
+            ("lambda_barlow", -1.0, "lambda_barlow must be >= 0"),
+            ("lmbda", 1.5, "lmbda must be in"),
+            ("imagination_horizon", 0, "imagination_horizon must be >= 1"),
+            ("actor_min_std", 2.0, "actor_min_std < actor_max_std"),
+        ],
+    )
+    def test_bad_values(self, field, value, message):
+        with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
+            R2DreamerConfig(**{field: value})
+
+    def test_replace_validates(self):
+        with pytest.raises(ValueError, match="lr must be > 0"):
+            R2DreamerConfig().replace(lr=0.0)

@@ -1,0 +1,252 @@
+"""Assemble the whole learner from TorchRL's DreamerV3 classes and ours.
+
+:func:`make_agent` returns an :class:`R2DreamerAgent`: the networks, the world
+model, a :class:`torchrl.objectives.DreamerV3Loss` whose model loss is picked
+by ``config.rep_loss``, the LaProp + AGC optimiser, the slow-critic updater, the
+update stepper, the acting policy and the imagination env. Every setting is
+passed explicitly with the paper's value: TorchRL's DreamerV3 defaults differ.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictSequential
+from torchrl.envs.model_based import DreamerEnv
+from torchrl.objectives import (
+    DreamerV3ActorLoss,
+    DreamerV3Loss,
+    DreamerV3ModelLoss,
+    DreamerV3ValueLoss,
+    LossModule,
+    SoftUpdate,
+)
+from torchrl.objectives.utils import ValueEstimators
+from torchrl.trainers.algorithms import DreamerV3OptimizationStepper, DreamerV3Optimizer
+
+from torchrl_r2.config import R2DreamerConfig
+from torchrl_r2.modules.world_model import DreamerNets
+from torchrl_r2.objectives.world_model import BarlowTwinsWorldModelLoss
+
+__all__ = ["R2DreamerAgent", "make_agent", "make_model_loss", "MODEL_LOSSES"]
+
+
+def _barlow_twins(config: R2DreamerConfig, world_model, nets: DreamerNets) -> LossModule:
+    loss = BarlowTwinsWorldModelLoss(
+        world_model,
+        lambda_barlow=config.lambda_barlow,
+        redundancy_weight=config.redundancy_weight,
+        eps=config.barlow_eps,
+        **_prediction_and_kl(config),
+    )
+    loss.set_keys(pixels=nets.observation_key)
+    return loss
+
+
+def _no_representation(config: R2DreamerConfig, world_model, nets: DreamerNets) -> LossModule:
+    loss = BarlowTwinsWorldModelLoss(world_model, lambda_barlow=0.0, **_prediction_and_kl(config))
+    loss.set_keys(pixels=nets.observation_key)
+    return loss
+
+
+def _reconstruction(config: R2DreamerConfig, world_model, nets: DreamerNets) -> LossModule:
+    # TorchRL's loss with the reference's settings: images compared in [0, 1]
+    # (not symlog), vectors in symlog space; separate KL terms; continue on.
+    loss = DreamerV3ModelLoss(
+        world_model,
+        lambda_reco=config.lambda_reconstruction,
+        lambda_reward=config.lambda_reward,
+        lambda_continue=config.lambda_continue,
+        kl_mode="separate",
+        lambda_dynamic=config.lambda_dynamic,
+        lambda_representation=config.lambda_representation,
+        unimix=config.unimix,
+        free_bits=config.free_bits,
+        reco_loss="l2",
+        reco_symlog=not nets.from_pixels,
+        reward_two_hot=True,
+        global_average=False,
+        detach_output=False,
+    )
+    loss.set_keys(pixels=nets.observation_key)
+    return loss
+
+
+def _prediction_and_kl(config: R2DreamerConfig) -> dict:
+    return {
+        "lambda_reward": config.lambda_reward,
+        "lambda_continue": config.lambda_continue,
+        "lambda_dynamic": config.lambda_dynamic,
+        "lambda_representation": config.lambda_representation,
+        "free_bits": config.free_bits,
+        "unimix": config.unimix,
+    }
+
+
+#: ``rep_loss`` name -> builder of the world-model loss (one place to add a baseline).
+MODEL_LOSSES: dict[str, Callable[[R2DreamerConfig, TensorDictSequential, DreamerNets], LossModule]] = {
+    "r2dreamer": _barlow_twins,
+    "dreamer": _reconstruction,
+    "none": _no_representation,
+}
+
+
+def make_model_loss(config: R2DreamerConfig, nets: DreamerNets) -> LossModule:
+    """Return the world-model loss that ``config.rep_loss`` names, over ``nets``.
+
+    Args:
+        config (R2DreamerConfig): Weights and ``rep_loss``.
+        nets (DreamerNets): Networks built for the same config.
+
+    Returns:
+        A loss with the ``DreamerV3ModelLoss`` interface (``forward(sample) ->
+        (losses, posterior)``).
+
+    Examples:
+        >>> from torchrl_r2 import R2DreamerConfig, make_model_loss
+        >>> from torchrl_r2.modules import DreamerNets
+        >>> cfg = R2DreamerConfig(size="tiny", rep_loss="dreamer")
+        >>> type(make_model_loss(cfg, DreamerNets(cfg, action_dim=2))).__name__
+        'DreamerV3ModelLoss'
+    """
+    return MODEL_LOSSES[config.rep_loss](config, nets.world_model(), nets)
+
+
+@dataclass
+class R2DreamerAgent:
+    """Everything needed to train and act; built by :func:`make_agent`.
+
+    Attributes:
+        config (R2DreamerConfig): The configuration it was built from.
+        nets (DreamerNets): All trainable networks (one owner of the parameters).
+        loss_module (DreamerV3Loss): World-model + actor + critic + replay-critic loss.
+        optimizer (DreamerV3Optimizer): LaProp with AGC and warm-up over all parameters.
+        target_updater (SoftUpdate): Slow-critic EMA (``tau = slow_critic_tau``).
+        stepper (DreamerV3OptimizationStepper): One forward/backward/step per update.
+        policy (TensorDictSequential): Recurrent acting policy for collectors.
+        imagination_env (DreamerEnv): The latent imagination environment.
+    """
+
+    config: R2DreamerConfig
+    nets: DreamerNets
+    loss_module: DreamerV3Loss
+    optimizer: DreamerV3Optimizer
+    target_updater: SoftUpdate
+    stepper: DreamerV3OptimizationStepper
+    policy: TensorDictSequential
+    imagination_env: DreamerEnv
+
+    def update(self, batch: TensorDictBase) -> TensorDictBase:
+        """Run one learner update on a ``[B, T]`` replay batch.
+
+        Returns the detached scalar metrics (every ``loss_*`` term and the
+        diagnostics); writes the detached posterior under ``"replay_context"`` of
+        ``batch``.
+        """
+        return self.stepper.step(None, batch)
+
+    def state_dict(self) -> dict:
+        """Networks, slow critic, return-normaliser and optimiser state."""
+        return {"loss_module": self.loss_module.state_dict(), "stepper": self.stepper.state_dict()}
+
+    def load_state_dict(self, state_dict: dict) -> None:
+        """Restore :meth:`state_dict` output."""
+        self.loss_module.load_state_dict(state_dict["loss_module"])
+        self.stepper.load_state_dict(state_dict["stepper"])
+
+
+def make_agent(
+    config: R2DreamerConfig,
+    action_dim: int,
+    observation_shape: tuple[int, ...] = (3, 64, 64),
+    *,
+    device: torch.device | str = "cpu",
+    compile_update: bool = False,
+) -> R2DreamerAgent:
+    """Build the learner for an environment with these action and observation shapes.
+
+    Args:
+        config (R2DreamerConfig): Hyperparameters (paper defaults).
+        action_dim (int): Continuous action size ``A`` (actions in ``[-1, 1]``).
+        observation_shape (tuple[int, ...], optional): ``(C, H, W)`` uint8 pixels
+            or ``(O,)`` vectors. Defaults to ``(3, 64, 64)``.
+        device (torch.device or str, optional): Where the parameters live.
+            Defaults to ``"cpu"``.
+        compile_update (bool, optional): Compile the forward/backward of the
+            update with ``torch.compile`` (call ``agent.stepper.warmup(batch)``
+            first). Defaults to ``False``.
+
+    Returns:
+        An :class:`R2DreamerAgent`.
+
+    Examples:
+        >>> from torchrl_r2 import R2DreamerConfig, make_agent, make_sample
+        >>> cfg = R2DreamerConfig(size="tiny", imagination_horizon=3)
+        >>> agent = make_agent(cfg, action_dim=2)
+        >>> metrics = agent.update(make_sample(cfg, action_dim=2, batch=2, length=4))
+        >>> sorted(k for k in metrics.keys() if k.startswith("loss_"))[:3]
+        ['loss_actor', 'loss_model_barlow', 'loss_model_continue']
+    """
+    nets = DreamerNets(config, action_dim, observation_shape).to(device)
+    model_loss = make_model_loss(config, nets)
+    imagination_env = nets.imagination_env()
+    value_model = nets.value_model()
+    actor_loss = DreamerV3ActorLoss(
+        nets.actor,
+        value_model,
+        imagination_env,
+        continuation_model=nets.continuation_model(),
+        imagination_horizon=config.imagination_horizon,
+        discount_loss=True,
+        entropy_bonus=config.actor_entropy,
+        use_reinforce=True,
+        return_normalization=True,
+        return_normalization_rate=config.return_norm_rate,
+        return_normalization_quantiles=(0.05, 0.95),
+        return_normalization_min_scale=1.0,
+    )
+    actor_loss.make_value_estimator(ValueEstimators.TDLambda, gamma=config.gamma, lmbda=config.lmbda)
+    value_loss = DreamerV3ValueLoss(
+        value_model,
+        value_loss="two_hot",
+        discount_loss=True,
+        actor_loss=actor_loss,
+        slow_critic_regularization=config.slow_critic_regularization,
+    )
+    loss_module = DreamerV3Loss(
+        model_loss,
+        actor_loss,
+        value_loss,
+        replay_value_loss_weight=config.replay_value_weight,
+        continuation_horizon=config.discount_horizon,
+        lmbda=config.lmbda,
+    ).to(device)
+    target_updater = SoftUpdate(value_loss, tau=config.slow_critic_tau)
+    optimizer = DreamerV3Optimizer(
+        loss_module.parameters(),
+        lr=config.lr,
+        agc=config.agc,
+        beta1=config.beta1,
+        beta2=config.beta2,
+        eps=config.adam_eps,
+        warmup_steps=config.warmup_updates,
+    )
+    stepper = DreamerV3OptimizationStepper(
+        loss_module,
+        optimizer,
+        target_updater,
+        compile_train_step=compile_update,
+        cudagraph=False,
+    )
+    return R2DreamerAgent(
+        config=config,
+        nets=nets,
+        loss_module=loss_module,
+        optimizer=optimizer,
+        target_updater=target_updater,
+        stepper=stepper,
+        policy=nets.acting_policy(),
+        imagination_env=imagination_env,
+    )

@@ -1,0 +1,194 @@
+"""Configuration of the R2-Dreamer learner: paper defaults and model sizes.
+
+Every hyperparameter lives in exactly one field here; the Hydra YAML of
+``examples/`` uses the same names. Sizes are overlays that set widths only.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+__all__ = ["ModelSize", "MODEL_SIZES", "R2DreamerConfig", "REP_LOSSES", "ENCODERS"]
+
+#: Representation objectives selectable with ``R2DreamerConfig.rep_loss``.
+REP_LOSSES = ("r2dreamer", "dreamer", "none")
+#: Image encoders selectable with ``R2DreamerConfig.encoder``.
+ENCODERS = ("reference", "torchrl")
+
+
+@dataclass(frozen=True)
+class ModelSize:
+    """Widths of one model size (the reference's ``configs/model/sizeXX.yaml``).
+
+    Args:
+        deter (int): Deterministic state size ``D``.
+        hidden (int): Hidden width of the RSSM layers.
+        classes (int): Classes ``K`` per categorical.
+        stoch (int): Number of categoricals ``S``.
+        cnn_depth (int): Base channel count of the CNN encoder/decoder.
+        units (int): Width of the MLP heads (reward, continue, actor, critic).
+        blocks (int): Blocks of the block GRU.
+    """
+
+    deter: int
+    hidden: int
+    classes: int
+    stoch: int = 32
+    cnn_depth: int = 16
+    units: int = 256
+    blocks: int = 8
+
+
+#: The reference's sizes (r2dreamer-reference.md section 1.1) plus a CPU "tiny".
+MODEL_SIZES: dict[str, ModelSize] = {
+    "tiny": ModelSize(deter=256, hidden=64, classes=8, stoch=16, cnn_depth=8, units=64),
+    "12M": ModelSize(deter=2048, hidden=256, classes=16, cnn_depth=16, units=256),
+    "25M": ModelSize(deter=3072, hidden=384, classes=24, cnn_depth=24, units=384),
+    "50M": ModelSize(deter=4096, hidden=512, classes=32, cnn_depth=32, units=512),
+    "100M": ModelSize(deter=6144, hidden=768, classes=48, cnn_depth=48, units=768),
+    "200M": ModelSize(deter=8192, hidden=1024, classes=64, cnn_depth=64, units=1024),
+    "400M": ModelSize(deter=12288, hidden=1536, classes=96, cnn_depth=96, units=1536),
+}
+
+
+@dataclass
+class R2DreamerConfig:
+    """All learner hyperparameters, with the paper's values as defaults.
+
+    Args:
+        size (str): A key of :data:`MODEL_SIZES`. Defaults to ``"12M"``.
+        rep_loss (str): Representation objective, one of :data:`REP_LOSSES`:
+            ``"r2dreamer"`` (Barlow Twins), ``"dreamer"`` (TorchRL's
+            ``DreamerV3ModelLoss`` with a decoder) or ``"none"`` (no
+            representation loss). Defaults to ``"r2dreamer"``.
+        encoder (str): ``"reference"`` (stride-1 convs + max-pooling, as the
+            authors) or ``"torchrl"`` (``DreamerV3ImageEncoder``, stride-2 convs).
+            Pixel observations only. Defaults to ``"reference"``.
+        cnn_mults (tuple[int, ...]): Channel multipliers. Defaults to ``(2, 3, 4, 4)``.
+        cnn_kernel (int): Convolution kernel size. Defaults to ``5``.
+        mlp_layers (int): Hidden layers of the proprio encoder/decoder, actor and
+            critic. Defaults to ``3``.
+        head_layers (int): Hidden layers of the reward and continue heads.
+            Defaults to ``1``.
+        unimix (float): Uniform mixture of the latent categoricals (sampling and
+            KL). Defaults to ``0.01``.
+        lambda_barlow (float): Barlow Twins weight ``beta_BT``. Defaults to ``0.05``.
+        redundancy_weight (float): Barlow Twins ``alpha``. Defaults to ``5e-4``.
+        barlow_eps (float): Barlow Twins standardisation epsilon. Defaults to ``1e-5``.
+        lambda_reconstruction (float): Decoder weight (``"dreamer"``). Defaults to ``1.0``.
+        lambda_reward (float): Defaults to ``1.0``.
+        lambda_continue (float): Defaults to ``1.0``.
+        lambda_dynamic (float): ``beta_dyn``. Defaults to ``1.0``.
+        lambda_representation (float): ``beta_rep``. Defaults to ``0.1``.
+        free_bits (float): Defaults to ``1.0``.
+        imagination_horizon (int): Imagined steps. Defaults to ``15``.
+        discount_horizon (float): ``gamma = 1 - 1 / discount_horizon``.
+            Defaults to ``333``.
+        lmbda (float): lambda-return coefficient. Defaults to ``0.95``.
+        actor_entropy (float): Entropy bonus ``eta``. Defaults to ``3e-4``.
+        actor_min_std (float): Defaults to ``0.1``.
+        actor_max_std (float): Defaults to ``1.0``.
+        return_norm_rate (float): EMA rate of the 5-95% return range (decay
+            ``1 - rate`` = 0.99). Defaults to ``0.01``.
+        slow_critic_regularization (float): Weight of the slow-critic target.
+            Defaults to ``1.0``.
+        slow_critic_tau (float): EMA fraction of the slow critic. Defaults to ``0.02``.
+        replay_value_weight (float): Replay critic loss weight. Defaults to ``0.3``.
+        lr (float): LaProp learning rate (all modules). Defaults to ``4e-5``.
+        adam_eps (float): Defaults to ``1e-20``.
+        beta1 (float): Defaults to ``0.9``.
+        beta2 (float): Defaults to ``0.999``.
+        agc (float): Adaptive gradient clipping ratio. Defaults to ``0.3``.
+        warmup_updates (int): Linear learning-rate warm-up. Defaults to ``1000``.
+
+    Examples:
+        >>> from torchrl_r2 import R2DreamerConfig
+        >>> cfg = R2DreamerConfig(size="tiny", rep_loss="dreamer")
+        >>> cfg.model.deter, cfg.gamma
+        (256, 0.996996996996997)
+    """
+
+    size: str = "12M"
+    rep_loss: str = "r2dreamer"
+    encoder: str = "reference"
+    cnn_mults: tuple[int, ...] = (2, 3, 4, 4)
+    cnn_kernel: int = 5
+    mlp_layers: int = 3
+    head_layers: int = 1
+    unimix: float = 0.01
+    lambda_barlow: float = 0.05
+    redundancy_weight: float = 5e-4
+    barlow_eps: float = 1e-5
+    lambda_reconstruction: float = 1.0
+    lambda_reward: float = 1.0
+    lambda_continue: float = 1.0
+    lambda_dynamic: float = 1.0
+    lambda_representation: float = 0.1
+    free_bits: float = 1.0
+    imagination_horizon: int = 15
+    discount_horizon: float = 333.0
+    lmbda: float = 0.95
+    actor_entropy: float = 3e-4
+    actor_min_std: float = 0.1
+    actor_max_std: float = 1.0
+    return_norm_rate: float = 0.01
+    slow_critic_regularization: float = 1.0
+    slow_critic_tau: float = 0.02
+    replay_value_weight: float = 0.3
+    lr: float = 4e-5
+    adam_eps: float = 1e-20
+    beta1: float = 0.9
+    beta2: float = 0.999
+    agc: float = 0.3
+    warmup_updates: int = 1000
+
+    def __post_init__(self) -> None:
+        self.cnn_mults = tuple(self.cnn_mults)
+        self.validate()
+
+    def validate(self) -> None:
+        """Check every field; raise one ``ValueError`` naming the field and the allowed values."""
+        if self.size not in MODEL_SIZES:
+            raise ValueError(f"size={self.size!r} is unknown; choose one of {sorted(MODEL_SIZES)}.")
+        if self.rep_loss not in REP_LOSSES:
+            raise ValueError(f"rep_loss={self.rep_loss!r} is unknown; choose one of {REP_LOSSES}.")
+        if self.encoder not in ENCODERS:
+            raise ValueError(f"encoder={self.encoder!r} is unknown; choose one of {ENCODERS}.")
+        for name in (
+            "lambda_barlow", "redundancy_weight", "lambda_reconstruction", "lambda_reward",
+            "lambda_continue", "lambda_dynamic", "lambda_representation", "free_bits",
+            "actor_entropy", "slow_critic_regularization", "replay_value_weight", "agc",
+            "warmup_updates",
+        ):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}.")
+        for name in ("barlow_eps", "lr", "adam_eps", "return_norm_rate"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}.")
+        for name in ("imagination_horizon", "mlp_layers", "cnn_kernel"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}.")
+        if self.discount_horizon <= 1:
+            raise ValueError(f"discount_horizon must be > 1, got {self.discount_horizon}.")
+        for name in ("lmbda", "beta1", "beta2", "unimix", "slow_critic_tau"):
+            if not 0 <= getattr(self, name) < 1:
+                raise ValueError(f"{name} must be in [0, 1), got {getattr(self, name)}.")
+        if not 0 < self.actor_min_std < self.actor_max_std:
+            raise ValueError(
+                "need 0 < actor_min_std < actor_max_std, got "
+                f"{self.actor_min_std} and {self.actor_max_std}."
+            )
+
+    @property
+    def model(self) -> ModelSize:
+        """The :class:`ModelSize` named by :attr:`size`."""
+        return MODEL_SIZES[self.size]
+
+    @property
+    def gamma(self) -> float:
+        """Discount ``1 - 1 / discount_horizon``."""
+        return 1 - 1 / self.discount_horizon
+
+    def replace(self, **changes) -> R2DreamerConfig:
+        """Return a validated copy with ``changes`` applied."""
+        return dataclasses.replace(self, **changes)

@@ -1,0 +1,328 @@
+"""DeepMind Control Suite environments with the action repeat below the renderer.
+
+R2-Dreamer (and DreamerV3) act on DMC with ``action_repeat=2`` and one 64x64 frame
+per agent step (reference ``envs/dmc.py``; r2dreamer-reference.md §5.1).
+
+Why not TorchRL's ``DMControlWrapper(frame_skip=2, from_pixels=True)``: its frame
+skip calls dm_control's pixel wrapper once per sub-step, so it renders (and throws
+away) a frame on every physics step. Rendering is the whole cost on CPU (walker: about
+20 frames/s, physics about 2,000 steps/s), which gives 0.48x the raw dm_control loop
+(env-matrix.md §4). :class:`DMCEnv` steps the ``control.Environment`` ``action_repeat``
+times, sums the rewards, and renders once. It also emits the project's format
+directly (uint8 ``(3, H, W)`` pixels, float32 reward/observation, actions in
+``[-1, 1]``) without a chain of dtype/permute transforms. The throughput against the
+raw loop is measured by ``benchmarks/bench_env.py``.
+
+dm_control is imported lazily: import torchrl/tensordict before dm_control in every
+process (the other order segfaults under ``MUJOCO_GL=egl``, env-matrix.md, failure 4).
+
+Compatibility: dm_control 1.0.28's quadruped calls ``np.in1d``, which NumPy 2.4 removed
+(``AttributeError`` at the first observation). When it is missing, loading a quadruped
+task aliases it to ``np.isin`` (identical on the 1-D sensor-type array it is used on).
+"""
+from __future__ import annotations
+
+import importlib.util
+import os
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase, InitTracker, TransformedEnv
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+__all__ = ["DMC_TASKS", "DMCEnv", "default_camera", "make_dmc_env", "split_dmc_task"]
+
+DMC_TASKS: tuple[str, ...] = (
+    "acrobot_swingup",
+    "ball_in_cup_catch",
+    "cartpole_balance",
+    "cartpole_balance_sparse",
+    "cartpole_swingup",
+    "cartpole_swingup_sparse",
+    "cheetah_run",
+    "finger_spin",
+    "finger_turn_easy",
+    "finger_turn_hard",
+    "hopper_hop",
+    "hopper_stand",
+    "pendulum_swingup",
+    "quadruped_run",
+    "quadruped_walk",
+    "reacher_easy",
+    "reacher_hard",
+    "walker_run",
+    "walker_stand",
+    "walker_walk",
+)
+"""The 20 DMC tasks of the paper (reference ``runs/dmc.sh``)."""
+
+_CAMERAS = {"quadruped": 2, "fish": 3}
+
+
+def _require_dm_control() -> None:
+    if importlib.util.find_spec("dm_control") is None:
+        raise ImportError(
+            "make_dmc_env needs dm_control and mujoco; install the 'dmc' extra: "
+            "pip install 'torchrl-r2[dmc]'"
+        )
+
+
+def _alias_numpy_in1d() -> None:
+    """Restores ``np.in1d`` (removed in NumPy 2.4) as ``np.isin`` for dm_control's quadruped."""
+    if not hasattr(np, "in1d"):
+        np.in1d = np.isin
+
+
+def split_dmc_task(task: str) -> tuple[str, str]:
+    """Splits ``"<domain>_<task>"`` into the dm_control suite's ``(domain, task)`` pair.
+
+    Matches the name against ``suite.ALL_TASKS``, which agrees with the reference's
+    rule (§5.1) on every paper task and also covers names such as
+    ``"humanoid_run_pure_state"``.
+
+    Args:
+        task (str): e.g. ``"ball_in_cup_catch"``.
+
+    Returns:
+        tuple[str, str]: ``(domain, task)``.
+
+    Raises:
+        ValueError: not a suite pair; the message lists :data:`DMC_TASKS`.
+
+    Examples:
+        >>> split_dmc_task("ball_in_cup_catch"), split_dmc_task("cartpole_balance_sparse")
+        (('ball_in_cup', 'catch'), ('cartpole', 'balance_sparse'))
+    """
+    _require_dm_control()
+    from dm_control import suite
+
+    pairs = {f"{domain}_{name}": (domain, name) for domain, name in suite.ALL_TASKS}
+    if task not in pairs:
+        raise ValueError(
+            f"task must be a DMC '<domain>_<task>' name; got {task!r}. "
+            f"The paper's tasks are: {', '.join(DMC_TASKS)} "
+            "(any other dm_control suite pair such as 'point_mass_easy' works too)."
+        )
+    return pairs[task]
+
+
+def default_camera(domain: str) -> int:
+    """Camera id the reference renders for a DMC domain: 2 for quadruped, 3 for fish, else 0.
+
+    Args:
+        domain (str): dm_control suite domain name, e.g. ``"walker"``.
+
+    Returns:
+        int: the camera id.
+
+    Examples:
+        >>> default_camera("quadruped"), default_camera("walker")
+        (2, 0)
+    """
+    return _CAMERAS.get(domain, 0)
+
+
+class DMCEnv(EnvBase):
+    """TorchRL env around a dm_control ``control.Environment``, one render per agent step.
+
+    Each :meth:`step` applies the action ``action_repeat`` times (rewards summed,
+    stopping early at the end of a dm_control episode), then renders one frame. The
+    episode is truncated after ``time_limit // action_repeat`` agent steps (reference
+    ``TimeLimit``); it is terminated only when dm_control ends it with discount 0.
+    Actions in ``[-1, 1]`` are mapped affinely onto the dm_control action bounds
+    without clipping (reference ``NormalizeActions``; unbounded dimensions pass through).
+
+    Args:
+        env (dm_control.rl.control.Environment): the environment to wrap.
+        from_pixels (bool, optional): emit ``"pixels"`` (rendered) instead of
+            ``"observation"`` (proprio, never rendered). Defaults to ``True``.
+        image_size (int, optional): square frame size. Defaults to ``64``.
+        action_repeat (int, optional): physics control steps per agent step. Defaults to ``2``.
+        camera_id (int, optional): camera rendered in pixel mode. Defaults to ``0``.
+        time_limit (int, optional): episode length in frames (control steps). Defaults to ``1000``.
+        device (torch.device or str, optional): output device. Defaults to ``"cpu"``.
+
+    Keys written (reset and step): ``"pixels"`` uint8 ``(3, image_size, image_size)``
+    or ``"observation"`` float32 ``(O,)`` (the dm_control observations flattened and
+    concatenated in their dict order), ``"done"``, ``"terminated"``, ``"truncated"``
+    bool ``(1,)``; step also writes ``"reward"`` float32 ``(1,)``. Step reads
+    ``"action"`` float32 ``(A,)``.
+
+    Examples:
+        >>> from dm_control import suite
+        >>> env = DMCEnv(suite.load("cartpole", "balance"), image_size=32)
+        >>> td = env.rand_step(env.reset())
+        >>> print(td["pixels"].shape, td["next", "reward"].dtype)
+        torch.Size([3, 32, 32]) torch.float32
+    """
+
+    def __init__(
+        self,
+        env,
+        *,
+        from_pixels: bool = True,
+        image_size: int = 64,
+        action_repeat: int = 2,
+        camera_id: int = 0,
+        time_limit: int = 1000,
+        device: torch.device | str = "cpu",
+    ):
+        for name, value in (("image_size", image_size), ("action_repeat", action_repeat)):
+            if not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be a positive int; got {value!r}.")
+        if not isinstance(time_limit, int) or time_limit < action_repeat:
+            raise ValueError(
+                f"time_limit must be an int >= action_repeat ({action_repeat}) frames; "
+                f"got {time_limit!r}."
+            )
+        super().__init__(device=device, batch_size=())
+        self._env = env
+        self.from_pixels = from_pixels
+        self.image_size = image_size
+        self.action_repeat = action_repeat
+        self.camera_id = camera_id
+        self.max_agent_steps = time_limit // action_repeat
+        self._agent_steps = 0
+
+        bounds = env.action_spec()
+        low = np.broadcast_to(getattr(bounds, "minimum", -np.inf), bounds.shape)
+        high = np.broadcast_to(getattr(bounds, "maximum", np.inf), bounds.shape)
+        finite = np.isfinite(low) & np.isfinite(high)
+        # (A,) affine map a -> low + (a + 1) * (high - low) / 2 on bounded dimensions
+        self._action_low = np.where(finite, low, -1.0)
+        self._action_half_range = np.where(finite, (high - low) / 2, 1.0)
+        self._make_specs(env, bounds.shape)
+
+    def _make_specs(self, env, action_shape: tuple[int, ...]) -> None:
+        size = self.image_size
+        if self.from_pixels:
+            observation = Bounded(0, 255, shape=(3, size, size), dtype=torch.uint8)
+            self._observation_key = "pixels"
+        else:
+            dim = sum(int(np.prod(spec.shape)) for spec in env.observation_spec().values())
+            observation = Unbounded(shape=(dim,), dtype=torch.float32)
+            self._observation_key = "observation"
+        self.observation_spec = Composite({self._observation_key: observation}, shape=())
+        self.action_spec = Bounded(-1.0, 1.0, shape=action_shape, dtype=torch.float32)
+        self.reward_spec = Unbounded(shape=(1,), dtype=torch.float32)
+        flag = Categorical(2, shape=(1,), dtype=torch.bool)
+        self.done_spec = Composite(done=flag, terminated=flag.clone(), truncated=flag.clone())
+
+    @property
+    def physics(self):
+        """dm_control ``Physics`` of the wrapped environment (e.g. for videos)."""
+        return self._env.physics
+
+    def _observe(self, timestep) -> torch.Tensor:
+        if self.from_pixels:
+            size = self.image_size
+            frame = self._env.physics.render(size, size, camera_id=self.camera_id)
+            # (H, W, 3) -> (3, H, W), contiguous copy (dm_control returns a flipped view)
+            return torch.from_numpy(np.ascontiguousarray(frame.transpose(2, 0, 1)))
+        # (O,) concatenation of the flattened proprio entries
+        parts = [np.asarray(value, dtype=np.float32).ravel() for value in timestep.observation.values()]
+        return torch.from_numpy(np.concatenate(parts))
+
+    def _output(self, observation, reward, terminated: bool, truncated: bool) -> TensorDictBase:
+        out = {
+            self._observation_key: observation,
+            "done": torch.tensor([terminated or truncated]),
+            "terminated": torch.tensor([terminated]),
+            "truncated": torch.tensor([truncated]),
+        }
+        if reward is not None:
+            out["reward"] = torch.tensor([reward], dtype=torch.float32)
+        return TensorDict(out, batch_size=(), device=self.device)
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        self._agent_steps = 0
+        timestep = self._env.reset()
+        return self._output(self._observe(timestep), None, False, False)
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get("action").detach().cpu().numpy()
+        # (A,) [-1, 1] -> dm_control bounds
+        action = self._action_low + (action.astype(np.float64) + 1.0) * self._action_half_range
+        reward = 0.0
+        for _ in range(self.action_repeat):
+            timestep = self._env.step(action)
+            reward += timestep.reward
+            if timestep.last():
+                break
+        self._agent_steps += 1
+        terminated = bool(timestep.last() and timestep.discount == 0)
+        truncated = not terminated and (timestep.last() or self._agent_steps >= self.max_agent_steps)
+        return self._output(self._observe(timestep), reward, terminated, truncated)
+
+    def _set_seed(self, seed: int | None) -> None:
+        if seed is not None:
+            self._env.task._random = np.random.RandomState(seed)
+
+
+def make_dmc_env(
+    task: str,
+    *,
+    from_pixels: bool = True,
+    image_size: int = 64,
+    action_repeat: int = 2,
+    seed: int = 0,
+    device: torch.device | str = "cpu",
+    camera_id: int | None = None,
+    time_limit: int = 1000,
+) -> TransformedEnv:
+    """Builds a DMC task as the R2-Dreamer reference does (r2dreamer-reference.md §5.1).
+
+    ``suite.load(domain, task, task_kwargs={"random": seed})`` wrapped in
+    :class:`DMCEnv` (action repeat below a single render) and an
+    :class:`~torchrl.envs.InitTracker`. dm_control's own time limit is lifted so that
+    ``time_limit`` alone decides truncation: 1000 frames are 500 agent steps at
+    ``action_repeat=2``. ``env.set_seed(s)`` reseeds the task like ``seed=s`` does.
+
+    Args:
+        task (str): ``"<domain>_<task>"``, e.g. ``"walker_walk"``,
+            ``"cartpole_balance_sparse"``, ``"ball_in_cup_catch"``; one of
+            :data:`DMC_TASKS` or any other dm_control suite pair.
+        from_pixels (bool, optional): pixel observations (``True``) or the proprio
+            vector with no rendering (``False``). Defaults to ``True``.
+        image_size (int, optional): square frame size. Defaults to ``64``.
+        action_repeat (int, optional): control steps per agent step. Defaults to ``2``.
+        seed (int, optional): task random seed. Defaults to ``0``.
+        device (torch.device or str, optional): output device. Defaults to ``"cpu"``.
+        camera_id (int, optional): camera to render; ``None`` picks
+            :func:`default_camera` (0; quadruped 2; fish 3). Defaults to ``None``.
+        time_limit (int, optional): episode length in frames. Defaults to ``1000``.
+
+    Keys written: those of :class:`DMCEnv` plus ``"is_init"`` bool ``(1,)``.
+
+    Returns:
+        TransformedEnv: the env, batch size ``()``.
+
+    Raises:
+        ValueError: ``task`` is not a dm_control suite pair.
+        ImportError: dm_control is not installed (the ``dmc`` extra).
+
+    Examples:
+        >>> env = make_dmc_env("walker_walk", from_pixels=False, time_limit=20)
+        >>> rollout = env.rollout(100)
+        >>> print(rollout.shape, rollout["observation"].shape, rollout["next", "truncated"][-1])
+        torch.Size([10]) torch.Size([10, 24]) tensor([True])
+    """
+    domain, name = split_dmc_task(task)
+    from dm_control import suite
+
+    if domain == "quadruped":
+        _alias_numpy_in1d()
+    dm_env = suite.load(domain, name, task_kwargs={"random": seed, "time_limit": float("inf")})
+    env = DMCEnv(
+        dm_env,
+        from_pixels=from_pixels,
+        image_size=image_size,
+        action_repeat=action_repeat,
+        camera_id=default_camera(domain) if camera_id is None else camera_id,
+        time_limit=time_limit,
+        device=device,
+    )
+    return TransformedEnv(env, InitTracker())

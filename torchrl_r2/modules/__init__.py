@@ -1,0 +1,19 @@
+"""Networks for R2-Dreamer and its baselines (TensorDict-compatible ``nn.Module`` s)."""
+from __future__ import annotations
+
+from torchrl_r2.modules.actor import DreamerV3ContinuousActor
+from torchrl_r2.modules.decoder import ReferenceImageDecoder
+from torchrl_r2.modules.encoder import ReferenceImageEncoder
+from torchrl_r2.modules.projector import Projector
+from torchrl_r2.modules.proprio_encoder import ProprioEncoder
+from torchrl_r2.modules.world_model import DreamerNets, make_world_model
+
+__all__: list[str] = [
+    "DreamerNets",
+    "DreamerV3ContinuousActor",
+    "Projector",
+    "ProprioEncoder",
+    "ReferenceImageDecoder",
+    "ReferenceImageEncoder",
+    "make_world_model",
+]

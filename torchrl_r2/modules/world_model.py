@@ -1,0 +1,317 @@
+"""Build every network of the learner and wire them into TensorDict modules.
+
+:class:`DreamerNets` owns the parameters (encoder, RSSM prior and posterior,
+projector or decoder, reward and continue heads, actor, critic). Its methods
+return the TensorDict views that TorchRL's DreamerV3 classes consume; every view
+shares the same parameters, so one optimiser over :class:`DreamerNets` (or over
+the loss module) trains all of them.
+
+Key wiring (TorchRL's, so ``RSSMRolloutV3`` takes its tensor fast path):
+a ``[B, T]`` sample has ``state``, ``belief``, ``action``, ``is_init`` at the
+root and the observation under ``"next"``; the world model writes
+``("next", k)`` for ``k`` in ``encoded_latents``, ``prior_logits``,
+``posterior_logits``, ``state``, ``belief``, ``projection`` (or ``reco_pixels``),
+``reward_logits`` and ``continue_pred``.
+"""
+from __future__ import annotations
+
+import torch
+from tensordict.nn import TensorDictModule, TensorDictSequential
+from torch import nn
+from torchrl.data import Bounded, Composite, Unbounded
+from torchrl.envs.model_based import DreamerEnv
+from torchrl.modules import (
+    DreamerV3ImageEncoder,
+    DreamerV3MLP,
+    RSSMPosteriorV3,
+    RSSMPriorV3,
+    RSSMRolloutV3,
+    RSSMStateEstimatorV3,
+    SymExpTwoHot,
+    WorldModelWrapper,
+)
+
+from torchrl_r2.config import R2DreamerConfig
+from torchrl_r2.modules.actor import DreamerV3ContinuousActor
+from torchrl_r2.modules.decoder import ReferenceImageDecoder
+from torchrl_r2.modules.encoder import ReferenceImageEncoder
+from torchrl_r2.modules.projector import Projector
+from torchrl_r2.modules.proprio_encoder import ProprioEncoder
+
+__all__ = ["DreamerNets", "make_world_model"]
+
+_NEXT_FEATURES = [("next", "state"), ("next", "belief")]
+_FEATURES = ["state", "belief"]
+
+
+class _Carry(nn.Module):
+    """Identity on several tensors: copies acting state to ``"next"`` for the collector."""
+
+    def forward(self, *values: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        return values
+
+
+class DreamerNets(nn.Module):
+    """All trainable networks of R2-Dreamer (or a baseline) for one environment.
+
+    Args:
+        config (R2DreamerConfig): Sizes and options (``rep_loss`` picks the
+            projector, the decoder or neither; ``encoder`` the CNN).
+        action_dim (int): Size ``A`` of the continuous action, in ``[-1, 1]``.
+        observation_shape (tuple[int, ...], optional): ``(C, H, W)`` uint8 pixels
+            (read from ``"pixels"``) or ``(O,)`` float vectors (read from
+            ``"observation"``). Defaults to ``(3, 64, 64)``.
+
+    Attributes:
+        encoder, prior, posterior, reward, cont, actor, value: the networks;
+        projector and decoder are ``None`` when ``rep_loss`` has no use for them.
+        observation_key (str): ``"pixels"`` or ``"observation"``.
+        state_dim, belief_dim, embed_dim (int): ``S*K``, ``D``, ``E``.
+
+    Examples:
+        >>> from torchrl_r2 import R2DreamerConfig
+        >>> from torchrl_r2.modules import DreamerNets
+        >>> nets = DreamerNets(R2DreamerConfig(size="tiny"), action_dim=2)
+        >>> nets.state_dim, nets.belief_dim, nets.embed_dim
+        (128, 256, 512)
+        >>> sorted(nets.parameter_counts())[:3]
+        ['actor', 'cont', 'encoder']
+    """
+
+    def __init__(
+        self,
+        config: R2DreamerConfig,
+        action_dim: int,
+        observation_shape: tuple[int, ...] = (3, 64, 64),
+    ):
+        super().__init__()
+        if action_dim < 1:
+            raise ValueError(f"action_dim must be a positive integer, got {action_dim}.")
+        observation_shape = tuple(observation_shape)
+        if len(observation_shape) not in (1, 3):
+            raise ValueError(
+                "observation_shape must be (C, H, W) for pixels or (O,) for vectors; got "
+                f"{observation_shape}."
+            )
+        self.config = config
+        self.action_dim = action_dim
+        self.observation_shape = observation_shape
+        self.from_pixels = len(observation_shape) == 3
+        self.observation_key = "pixels" if self.from_pixels else "observation"
+        size = config.model
+        self.state_dim = size.stoch * size.classes
+        self.belief_dim = size.deter
+        feature_dim = self.state_dim + self.belief_dim
+
+        self.encoder = self._make_encoder()
+        self.embed_dim = (
+            self.encoder.output_features(observation_shape)
+            if self.from_pixels
+            else self.encoder.output_features()
+        )
+        self.prior = RSSMPriorV3(
+            action_shape=(action_dim,),
+            action_dim=action_dim,
+            hidden_dim=size.hidden,
+            rnn_hidden_dim=size.deter,
+            num_categoricals=size.stoch,
+            num_classes=size.classes,
+            recurrent_model="block_gru",
+            num_blocks=size.blocks,
+            num_layers=1,
+            prior_num_layers=2,
+            unimix=config.unimix,
+        )
+        self.posterior = RSSMPosteriorV3(
+            hidden_dim=size.hidden,
+            num_categoricals=size.stoch,
+            num_classes=size.classes,
+            rnn_hidden_dim=size.deter,
+            obs_embed_dim=self.embed_dim,
+            use_rms_norm=True,
+            num_layers=1,
+            unimix=config.unimix,
+        )
+        self.projector = (
+            Projector(self.state_dim, self.belief_dim, self.embed_dim)
+            if config.rep_loss == "r2dreamer"
+            else None
+        )
+        self.decoder = self._make_decoder() if config.rep_loss == "dreamer" else None
+        self.reward = DreamerV3MLP(
+            feature_dim, 255, depth=config.head_layers, num_cells=size.units, outscale=0.0
+        )
+        self.cont = DreamerV3MLP(
+            feature_dim, 1, depth=config.head_layers, num_cells=size.units, outscale=1.0
+        )
+        self.actor = DreamerV3ContinuousActor(
+            feature_dim,
+            action_dim,
+            depth=config.mlp_layers,
+            num_cells=size.units,
+            min_std=config.actor_min_std,
+            max_std=config.actor_max_std,
+        )
+        self.value = DreamerV3MLP(
+            feature_dim, 255, depth=config.mlp_layers, num_cells=size.units, outscale=0.0
+        )
+        self.two_hot = SymExpTwoHot(255)
+
+    def _make_encoder(self) -> nn.Module:
+        config, size = self.config, self.config.model
+        if not self.from_pixels:
+            return ProprioEncoder(self.observation_shape[0], units=size.units, depth=config.mlp_layers)
+        encoder_class = {"reference": ReferenceImageEncoder, "torchrl": DreamerV3ImageEncoder}[
+            config.encoder
+        ]
+        return encoder_class(
+            in_channels=self.observation_shape[0],
+            depth=size.cnn_depth,
+            mults=config.cnn_mults,
+            kernel_size=config.cnn_kernel,
+        )
+
+    def _make_decoder(self) -> nn.Module:
+        config, size = self.config, self.config.model
+        if not self.from_pixels:
+            return DreamerV3MLP(
+                self.state_dim + self.belief_dim,
+                self.observation_shape[0],
+                depth=config.mlp_layers,
+                num_cells=size.units,
+            )
+        return ReferenceImageDecoder(
+            self.state_dim,
+            self.belief_dim,
+            image_shape=self.observation_shape,
+            depth=size.cnn_depth,
+            mults=config.cnn_mults,
+            kernel_size=config.cnn_kernel,
+            units=size.units,
+            num_blocks=size.blocks,
+        )
+
+    def parameter_counts(self) -> dict[str, int]:
+        """Trainable parameters per network (``None`` networks are left out)."""
+        return {
+            name: sum(p.numel() for p in module.parameters())
+            for name, module in self.named_children()
+            if module is not None and any(True for _ in module.parameters())
+        }
+
+    def _heads(self, features: list) -> list[TensorDictModule]:
+        return [
+            TensorDictModule(self.reward, in_keys=features, out_keys=[("next", "reward_logits")]),
+            TensorDictModule(self.cont, in_keys=features, out_keys=[("next", "continue_pred")]),
+        ]
+
+    def world_model(self) -> TensorDictSequential:
+        """``[B, T]`` sample -> encoder, RSSM posterior rollout, projector/decoder, heads."""
+        obs = ("next", self.observation_key)
+        modules = [
+            TensorDictModule(self.encoder, in_keys=[obs], out_keys=[("next", "encoded_latents")]),
+            RSSMRolloutV3(
+                TensorDictModule(
+                    self.prior,
+                    in_keys=["state", "belief", "action"],
+                    out_keys=[("next", "prior_logits"), ("next", "state"), ("next", "belief")],
+                ),
+                TensorDictModule(
+                    self.posterior,
+                    in_keys=[("next", "belief"), ("next", "encoded_latents")],
+                    out_keys=[("next", "posterior_logits"), ("next", "state")],
+                ),
+                reset_key="is_init",
+            ),
+        ]
+        if self.projector is not None:
+            modules.append(
+                TensorDictModule(self.projector, in_keys=_NEXT_FEATURES, out_keys=[("next", "projection")])
+            )
+        if self.decoder is not None:
+            modules.append(
+                TensorDictModule(self.decoder, in_keys=_NEXT_FEATURES, out_keys=[("next", "reco_pixels")])
+            )
+        return TensorDictSequential(*modules, *self._heads(_NEXT_FEATURES))
+
+    def value_model(self) -> TensorDictSequential:
+        """``[state, belief]`` -> ``state_value_logits`` (255 bins) and decoded ``state_value``."""
+        return TensorDictSequential(
+            TensorDictModule(self.value, in_keys=_FEATURES, out_keys=["state_value_logits"]),
+            TensorDictModule(self.two_hot, in_keys=["state_value_logits"], out_keys=["state_value"]),
+        )
+
+    def continuation_model(self) -> TensorDictSequential:
+        """``[state, belief]`` -> ``continuation`` probability (imagination)."""
+        return TensorDictSequential(
+            TensorDictModule(self.cont, in_keys=_FEATURES, out_keys=["continue_logits"]),
+            TensorDictModule(torch.sigmoid, in_keys=["continue_logits"], out_keys=["continuation"]),
+        )
+
+    def imagination_env(self) -> DreamerEnv:
+        """A :class:`~torchrl.envs.model_based.DreamerEnv` stepping the RSSM prior."""
+        transition = TensorDictModule(
+            self.prior, in_keys=["state", "belief", "action"], out_keys=["prior_logits", "state", "belief"]
+        )
+        reward = TensorDictSequential(
+            TensorDictModule(self.reward, in_keys=_FEATURES, out_keys=["reward_logits"]),
+            TensorDictModule(self.two_hot, in_keys=["reward_logits"], out_keys=["reward"]),
+        )
+        env = DreamerEnv(
+            WorldModelWrapper(transition, reward),
+            prior_shape=torch.Size([self.state_dim]),
+            belief_shape=torch.Size([self.belief_dim]),
+        )
+        env.observation_spec = Composite(
+            state=Unbounded(self.state_dim), belief=Unbounded(self.belief_dim)
+        )
+        env.state_spec = env.observation_spec.clone()
+        env.action_spec = Bounded(-1, 1, (self.action_dim,))
+        env.reward_spec = Unbounded((1,))
+        return env
+
+    def acting_policy(self) -> TensorDictSequential:
+        """Recurrent acting policy for a TorchRL ``Collector``.
+
+        Reads ``pixels`` (or ``observation``), ``state``, ``belief``,
+        ``previous_action`` and ``is_init``; writes the posterior ``state`` and
+        ``belief``, ``action`` (sampled under ``ExplorationType.RANDOM``, the mode
+        ``tanh(mu)`` under ``DETERMINISTIC``) and ``("next", state / belief /
+        previous_action)`` for the next step. The env needs a primer for the three
+        recurrent entries and an ``InitTracker``.
+        """
+        return TensorDictSequential(
+            TensorDictModule(self.encoder, in_keys=[self.observation_key], out_keys=["encoded_latents"]),
+            RSSMStateEstimatorV3(self.prior, self.posterior),
+            self.actor,
+            TensorDictModule(
+                _Carry(),
+                in_keys=["state", "belief", "action"],
+                out_keys=[("next", "state"), ("next", "belief"), ("next", "previous_action")],
+            ),
+        )
+
+
+def make_world_model(
+    config: R2DreamerConfig,
+    action_dim: int,
+    observation_shape: tuple[int, ...] = (3, 64, 64),
+) -> TensorDictSequential:
+    """Build fresh networks and return their world-model view.
+
+    Args:
+        config (R2DreamerConfig): Sizes and options.
+        action_dim (int): Action size ``A``.
+        observation_shape (tuple[int, ...], optional): ``(C, H, W)`` or ``(O,)``.
+            Defaults to ``(3, 64, 64)``.
+
+    Returns:
+        The ``TensorDictSequential`` of :meth:`DreamerNets.world_model`.
+
+    Examples:
+        >>> from torchrl_r2 import R2DreamerConfig, make_world_model
+        >>> world_model = make_world_model(R2DreamerConfig(size="tiny"), action_dim=2)
+        >>> sorted(map(str, world_model.in_keys))
+        ["('next', 'pixels')", 'action', 'belief', 'is_init', 'state']
+    """
+    return DreamerNets(config, action_dim, observation_shape).world_model()

@@ -1,0 +1,13 @@
+"""Losses: Barlow Twins and the decoder-free DreamerV3 world-model losses."""
+from __future__ import annotations
+
+from torchrl_r2.objectives.barlow_twins import BarlowTwinsLoss
+from torchrl_r2.objectives.functional import barlow_twins_loss
+from torchrl_r2.objectives.world_model import BarlowTwinsWorldModelLoss, DecoderFreeWorldModelLoss
+
+__all__ = [
+    "BarlowTwinsLoss",
+    "BarlowTwinsWorldModelLoss",
+    "DecoderFreeWorldModelLoss",
+    "barlow_twins_loss",
+]
