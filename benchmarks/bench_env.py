@@ -3,11 +3,12 @@
 One agent step of the raw loop is ``action_repeat`` ``env.step`` calls plus one
 ``physics.render(size, size, camera_id=0)``, the least work any wrapper can do. The two
 are timed in the same process, interleaved A B A B, with one torch thread; the ratio
-(torchrl_r2 / raw) is the figure of merit (target >= 0.9). ``--parallel K`` also times
+(torchrl_r2 / raw, of the per-method medians; per-round ratios are reported too) is the
+figure of merit (target >= 0.9). ``--parallel K`` also times
 TorchRL's ``ParallelEnv`` over K ``make_dmc_env`` workers (total agent steps/s).
 
 Usage:
-    python benchmarks/bench_env.py --steps 200 --rounds 2 --parallel 2 --out bench_env.json
+    python benchmarks/bench_env.py --steps 200 --rounds 3 --parallel 2 --out bench_env.json
 """
 from __future__ import annotations
 
@@ -70,7 +71,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="walker_walk")
     parser.add_argument("--steps", type=int, default=200, help="agent steps per measurement")
-    parser.add_argument("--rounds", type=int, default=2, help="A B rounds (interleaved)")
+    parser.add_argument("--rounds", type=int, default=3, help="A B rounds (interleaved)")
     parser.add_argument("--image-size", type=int, default=64)
     parser.add_argument("--action-repeat", type=int, default=2)
     parser.add_argument("--parallel", type=int, default=0, help="ParallelEnv workers (0: skip)")
@@ -84,9 +85,8 @@ def main() -> None:
     raw.run(_WARMUP_STEPS)
     rounds = []
     for _ in range(args.rounds):
-        rounds.append(
-            {"torchrl_r2": _time_torchrl_r2(env, args.steps), "raw": raw.run(args.steps)}
-        )
+        speeds = {"torchrl_r2": _time_torchrl_r2(env, args.steps), "raw": raw.run(args.steps)}
+        rounds.append({**speeds, "ratio": speeds["torchrl_r2"] / speeds["raw"]})
     result = {
         "benchmark": "dmc_pixel_env_throughput",
         "unit": "agent_steps_per_s",
@@ -99,6 +99,7 @@ def main() -> None:
         "raw": statistics.median(r["raw"] for r in rounds),
     }
     result["ratio"] = result["torchrl_r2"] / result["raw"]
+    result["ratio_median_of_rounds"] = statistics.median(r["ratio"] for r in rounds)
     if args.parallel > 0:
         parallel = ParallelEnv(
             args.parallel,

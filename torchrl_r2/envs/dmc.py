@@ -65,7 +65,7 @@ _CAMERAS = {"quadruped": 2, "fish": 3}
 def _require_dm_control() -> None:
     if importlib.util.find_spec("dm_control") is None:
         raise ImportError(
-            "make_dmc_env needs dm_control and mujoco; install the 'dmc' extra: "
+            "torchrl_r2.envs.dmc needs dm_control and mujoco; install the 'dmc' extra: "
             "pip install 'torchrl-r2[dmc]'"
         )
 
@@ -223,7 +223,7 @@ class DMCEnv(EnvBase):
             # (H, W, 3) -> (3, H, W), contiguous copy (dm_control returns a flipped view)
             return torch.from_numpy(np.ascontiguousarray(frame.transpose(2, 0, 1)))
         # (O,) concatenation of the flattened proprio entries
-        parts = [np.asarray(value, dtype=np.float32).ravel() for value in timestep.observation.values()]
+        parts = [np.asarray(v, dtype=np.float32).ravel() for v in timestep.observation.values()]
         return torch.from_numpy(np.concatenate(parts))
 
     def _output(self, observation, reward, terminated: bool, truncated: bool) -> TensorDictBase:
@@ -253,8 +253,9 @@ class DMCEnv(EnvBase):
             if timestep.last():
                 break
         self._agent_steps += 1
-        terminated = bool(timestep.last() and timestep.discount == 0)
-        truncated = not terminated and (timestep.last() or self._agent_steps >= self.max_agent_steps)
+        last = timestep.last()
+        terminated = bool(last and timestep.discount == 0)
+        truncated = not terminated and (last or self._agent_steps >= self.max_agent_steps)
         return self._output(self._observe(timestep), reward, terminated, truncated)
 
     def _set_seed(self, seed: int | None) -> None:

@@ -311,7 +311,7 @@ def make_world_model(
     Examples:
         >>> from torchrl_r2 import R2DreamerConfig, make_world_model
         >>> world_model = make_world_model(R2DreamerConfig(size="tiny"), action_dim=2)
-        >>> sorted(map(str, world_model.in_keys))
-        ["('next', 'pixels')", 'action', 'belief', 'is_init', 'state']
+        >>> sorted(map(str, world_model.in_keys))  # plus the rollout's reset key "is_init"
+        ["('next', 'pixels')", 'action', 'belief', 'state']
     """
     return DreamerNets(config, action_dim, observation_shape).world_model()

@@ -20,7 +20,7 @@ import torch.nn.functional as F
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey, unravel_key
-from torchrl.modules import SymExpTwoHot
+from torchrl.modules import RSSMRolloutV3, SymExpTwoHot
 from torchrl.objectives import LossModule, categorical_kl_terms, two_hot_cross_entropy
 
 from torchrl_r2.objectives.functional import barlow_twins_terms
@@ -146,12 +146,18 @@ class DecoderFreeWorldModelLoss(LossModule):
 
     @property
     def in_keys(self) -> list[NestedKey]:
-        """World-model inputs plus the true targets read under ``"next"``."""
+        """World-model inputs, RSSM reset keys and the true targets read under ``"next"``."""
         keys = self.tensor_keys
+        # RSSMRolloutV3 reads its reset key without declaring it in ``in_keys``.
+        resets = [
+            m.reset_key for m in self.world_model.modules()
+            if isinstance(m, RSSMRolloutV3) and m.reset_key is not None
+        ]
         return list(
             dict.fromkeys(
                 [
                     *map(unravel_key, self.world_model.in_keys),
+                    *resets,
                     unravel_key(("next", keys.pixels)),
                     unravel_key(("next", keys.reward)),
                     unravel_key(("next", keys.terminated)),

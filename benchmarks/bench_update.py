@@ -1,0 +1,349 @@
+"""Learner update time: one ``agent.update(batch)`` per method, interleaved A B A B.
+
+One agent is built per method (``rep_loss``) with the same size, batch and device;
+after ``--warmup`` untimed updates each, the timed rounds run one update of every
+method in turn, so slow drifts of a shared machine hit all methods alike. Each
+update reports wall time (``perf_counter``, CUDA synchronised) and process CPU
+time; per method the median, min and max, and the ratio of medians to the first
+method (``dreamer/r2dreamer`` = how many times slower Dreamer is). With
+``--reference-matmul`` a fixed fp32 matmul workload is timed in the same rounds,
+which gives a machine-speed unit (``r2dreamer/matmul``).
+
+``--amp bf16`` uses the stepper's own bfloat16 autocast, which TorchRL enables on
+CUDA only. On CPU it raises: ``DreamerV3OptimizationStepper._forward_backward``
+opens ``torch.autocast(device_type, enabled=mixed_precision and cuda)``, i.e. a
+*disabled* CPU autocast, inside which an outer ``torch.autocast("cpu")`` has no
+effect, so wrapping the update would silently time fp32 again.
+
+Usage:
+    python benchmarks/bench_update.py --methods r2dreamer,dreamer --size 12M \
+        --batch 16 --length 64 --horizon 15 --threads 1 --rounds 3 --warmup 1 \
+        --out bench_update.json
+"""
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import platform  # noqa: E402
+import statistics  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from collections.abc import Callable, Sequence  # noqa: E402
+
+import torch  # noqa: E402
+import torchrl  # noqa: E402
+
+from torchrl_r2 import MODEL_SIZES, REP_LOSSES, R2DreamerConfig, make_agent, make_sample  # noqa: E402
+from torchrl_r2.config import ENCODERS  # noqa: E402
+
+__all__ = ["measure", "machine_info", "main"]
+
+#: Name of the optional machine-speed workload in the results.
+MATMUL = "matmul"
+#: Precisions accepted by ``--amp``.
+AMP_MODES = ("none", "bf16")
+_MATMUL_SIZE = 512
+_MATMUL_REPEATS = 16
+
+
+def _cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def machine_info(device: torch.device) -> dict:
+    """Versions, threads and hardware of this process (recorded with every result)."""
+    info = {
+        "torch": torch.__version__,
+        "torchrl": torchrl.__version__,
+        "python": platform.python_version(),
+        "torch_threads": torch.get_num_threads(),
+        "omp_num_threads": os.environ.get("OMP_NUM_THREADS"),
+        "cpus": os.cpu_count(),
+        "cpu_model": _cpu_model(),
+        "machine": platform.machine(),
+        "device": str(device),
+    }
+    if device.type == "cuda":
+        info["gpu"] = torch.cuda.get_device_name(device)
+    return info
+
+
+def _summary(values: Sequence[float]) -> dict:
+    return {"median": statistics.median(values), "min": min(values), "max": max(values)}
+
+
+def _timed(run: Callable[[], object], device: torch.device) -> tuple[float, float]:
+    """``(wall_s, cpu_s)`` of one call, synchronising CUDA before and after."""
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+    wall, cpu = time.perf_counter(), time.process_time()
+    run()
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+    return time.perf_counter() - wall, time.process_time() - cpu
+
+
+def _matmul_workload(device: torch.device) -> Callable[[], torch.Tensor]:
+    """A fixed fp32 matmul chain (``_MATMUL_REPEATS`` products of 512x512 matrices)."""
+    generator = torch.Generator().manual_seed(0)
+    # (N, N) with spectral radius ~1 so the chain stays finite.
+    weight = (torch.randn(_MATMUL_SIZE, _MATMUL_SIZE, generator=generator) / _MATMUL_SIZE**0.5).to(device)
+    start = torch.randn(_MATMUL_SIZE, _MATMUL_SIZE, generator=generator).to(device)
+
+    def run() -> torch.Tensor:
+        x = start
+        for _ in range(_MATMUL_REPEATS):
+            # (N, N)
+            x = x @ weight
+        return x
+
+    return run
+
+
+def _update_workload(
+    method: str,
+    *,
+    size: str,
+    batch: int,
+    length: int,
+    horizon: int,
+    encoder: str,
+    action_dim: int,
+    device: torch.device,
+    compile_update: bool,
+    amp: str,
+    seed: int,
+) -> tuple[Callable[[], object], dict]:
+    """Build one agent and its batch; return the update closure and its parameter counts."""
+    config = R2DreamerConfig(
+        size=size, rep_loss=method, encoder=encoder, imagination_horizon=horizon, warmup_updates=0
+    )
+    torch.manual_seed(seed)
+    agent = make_agent(config, action_dim, device=device, compile_update=compile_update)
+    agent.stepper.mixed_precision = amp == "bf16"
+    # Drawn on the CPU with a seeded generator, then moved: the same batch on every device.
+    sample = make_sample(
+        config, action_dim, batch=batch, length=length, generator=torch.Generator().manual_seed(seed)
+    ).to(device)
+    if compile_update:
+        agent.stepper.warmup(sample)
+    counts = agent.nets.parameter_counts()
+    counts["total"] = sum(counts.values())
+    return (lambda: agent.update(sample)), counts
+
+
+def _check_arguments(methods, size, encoder, amp, device, rounds, warmup) -> None:
+    if not methods:
+        raise ValueError("methods must name at least one rep_loss, got an empty list.")
+    unknown = [m for m in methods if m not in REP_LOSSES]
+    if unknown or len(set(methods)) != len(methods):
+        raise ValueError(f"methods must be distinct names from {REP_LOSSES}, got {list(methods)}.")
+    if size not in MODEL_SIZES:
+        raise ValueError(f"size={size!r} is unknown; choose one of {sorted(MODEL_SIZES)}.")
+    if encoder not in ENCODERS:
+        raise ValueError(f"encoder={encoder!r} is unknown; choose one of {ENCODERS}.")
+    if amp not in AMP_MODES:
+        raise ValueError(f"amp={amp!r} is unknown; choose one of {AMP_MODES}.")
+    if amp == "bf16" and device.type != "cuda":
+        raise ValueError(
+            f"amp='bf16' needs a CUDA device, got device={str(device)!r}: TorchRL's "
+            "DreamerV3OptimizationStepper runs the loss inside torch.autocast(device_type, "
+            "enabled=mixed_precision and device.type == 'cuda'), a disabled autocast on CPU that "
+            "switches off any outer torch.autocast('cpu'), so the update would stay fp32."
+        )
+    if rounds < 1 or warmup < 0:
+        raise ValueError(f"need rounds >= 1 and warmup >= 0, got rounds={rounds}, warmup={warmup}.")
+
+
+def measure(
+    methods: Sequence[str] = ("r2dreamer", "dreamer"),
+    *,
+    size: str = "12M",
+    batch: int = 16,
+    length: int = 64,
+    horizon: int = 15,
+    device: str = "cpu",
+    threads: int = 1,
+    rounds: int = 3,
+    warmup: int = 1,
+    compile_update: bool = False,
+    amp: str = "none",
+    encoder: str = "reference",
+    action_dim: int = 6,
+    reference_matmul: bool = False,
+    seed: int = 0,
+) -> dict:
+    """Time full learner updates of several methods, interleaved, in this process.
+
+    Args:
+        methods (sequence of str): ``rep_loss`` names; the first is the ratio
+            denominator. Defaults to ``("r2dreamer", "dreamer")``.
+        size (str, optional): A key of ``MODEL_SIZES``. Defaults to ``"12M"``.
+        batch (int, optional): Replay batch ``B``. Defaults to ``16``.
+        length (int, optional): Sequence length ``T``. Defaults to ``64``.
+        horizon (int, optional): Imagination horizon. Defaults to ``15``.
+        device (str, optional): Torch device. Defaults to ``"cpu"``.
+        threads (int, optional): ``torch.set_num_threads``. Defaults to ``1``.
+        rounds (int, optional): Timed rounds (one update per method each).
+            Defaults to ``3``.
+        warmup (int, optional): Untimed updates per method first. Defaults to ``1``.
+        compile_update (bool, optional): ``make_agent(compile_update=True)`` and
+            ``agent.stepper.warmup(batch)`` before timing. Defaults to ``False``.
+        amp (str, optional): ``"none"`` (fp32) or ``"bf16"`` (stepper autocast,
+            CUDA only). Defaults to ``"none"``.
+        encoder (str, optional): ``"reference"`` or ``"torchrl"``. Defaults to
+            ``"reference"``.
+        action_dim (int, optional): Action size. Defaults to ``6`` (walker).
+        reference_matmul (bool, optional): Also time the fixed matmul workload in
+            every round (key ``"matmul"``). Defaults to ``False``.
+        seed (int, optional): Seed of the parameters and the batch. Defaults to ``0``.
+
+    Returns:
+        A JSON-ready dict: ``settings``; ``methods[name]`` with ``wall_s`` and
+        ``cpu_s`` (per round), their ``wall`` / ``cpu`` summaries (median, min,
+        max) and ``parameters``; ``ratios["<method>/<first>"]`` (and
+        ``"<first>/matmul"``) with ``wall`` and ``cpu`` ratios of medians;
+        ``machine`` with ``load_average_before`` / ``after``.
+
+    Raises:
+        ValueError: Unknown method, size, encoder or amp, or bf16 off CUDA.
+    """
+    device = torch.device(device)
+    _check_arguments(methods, size, encoder, amp, device, rounds, warmup)
+    torch.set_num_threads(threads)
+    load_before = os.getloadavg()
+    workloads: dict[str, Callable[[], object]] = {}
+    parameters: dict[str, dict] = {}
+    for method in methods:
+        workloads[method], parameters[method] = _update_workload(
+            method,
+            size=size,
+            batch=batch,
+            length=length,
+            horizon=horizon,
+            encoder=encoder,
+            action_dim=action_dim,
+            device=device,
+            compile_update=compile_update,
+            amp=amp,
+            seed=seed,
+        )
+    if reference_matmul:
+        workloads[MATMUL] = _matmul_workload(device)
+    for run in workloads.values():
+        for _ in range(warmup):
+            run()
+    samples = {name: {"wall_s": [], "cpu_s": []} for name in workloads}
+    for _ in range(rounds):
+        for name, run in workloads.items():
+            wall, cpu = _timed(run, device)
+            samples[name]["wall_s"].append(wall)
+            samples[name]["cpu_s"].append(cpu)
+    for name, sample in samples.items():
+        sample["wall"] = _summary(sample["wall_s"])
+        sample["cpu"] = _summary(sample["cpu_s"])
+        if name in parameters:
+            sample["parameters"] = parameters[name]
+    first = methods[0]
+
+    def ratio(numerator: str, denominator: str) -> dict:
+        return {
+            clock: samples[numerator][clock]["median"] / samples[denominator][clock]["median"]
+            for clock in ("wall", "cpu")
+        }
+
+    ratios = {f"{method}/{first}": ratio(method, first) for method in methods[1:]}
+    if reference_matmul:
+        ratios[f"{first}/{MATMUL}"] = ratio(first, MATMUL)
+    machine = machine_info(device)
+    machine["load_average_before"] = list(load_before)
+    machine["load_average_after"] = list(os.getloadavg())
+    return {
+        "benchmark": "learner_update",
+        "unit": "s_per_update",
+        "settings": {
+            "methods": list(methods),
+            "size": size,
+            "batch": batch,
+            "length": length,
+            "horizon": horizon,
+            "device": str(device),
+            "threads": threads,
+            "rounds": rounds,
+            "warmup": warmup,
+            "compile": compile_update,
+            "amp": amp,
+            "encoder": encoder,
+            "action_dim": action_dim,
+            "seed": seed,
+        },
+        "methods": {name: samples[name] for name in methods},
+        **({MATMUL: samples[MATMUL]} if reference_matmul else {}),
+        "ratios": ratios,
+        "machine": machine,
+    }
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--methods", default="r2dreamer,dreamer", help="comma-separated rep_loss names")
+    parser.add_argument("--size", default="12M", choices=sorted(MODEL_SIZES))
+    parser.add_argument("--batch", type=int, default=16)
+    parser.add_argument("--length", type=int, default=64)
+    parser.add_argument("--horizon", type=int, default=15, help="imagination horizon")
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--rounds", type=int, default=3, help="timed interleaved rounds")
+    parser.add_argument("--warmup", type=int, default=1, help="untimed updates per method")
+    parser.add_argument("--compile", action="store_true", help="compile the update (torch.compile)")
+    parser.add_argument("--amp", default="none", choices=AMP_MODES)
+    parser.add_argument("--encoder", default="reference", choices=ENCODERS)
+    parser.add_argument("--action-dim", type=int, default=6)
+    parser.add_argument("--reference-matmul", action="store_true", help="also time a fixed matmul")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", default=None, help="also write the JSON here")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> dict:
+    """Parse ``argv``, measure, print the JSON (and write ``--out``); return the result."""
+    args = _parser().parse_args(argv)
+    result = measure(
+        [m.strip() for m in args.methods.split(",") if m.strip()],
+        size=args.size,
+        batch=args.batch,
+        length=args.length,
+        horizon=args.horizon,
+        device=args.device,
+        threads=args.threads,
+        rounds=args.rounds,
+        warmup=args.warmup,
+        compile_update=args.compile,
+        amp=args.amp,
+        encoder=args.encoder,
+        action_dim=args.action_dim,
+        reference_matmul=args.reference_matmul,
+        seed=args.seed,
+    )
+    result["command"] = " ".join(["python", "benchmarks/bench_update.py", *(argv or sys.argv[1:])])
+    text = json.dumps(result, indent=2)
+    print(text)
+    if args.out:
+        with open(args.out, "w") as f:
+            f.write(text + "\n")
+    return result
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,36 @@
+"""Train R2-Dreamer (or a baseline) on pixel DMC with TorchRL collectors and replay buffers.
+
+Usage::
+
+    python examples/r2dreamer_dmc.py preset=cpu_demo             # ~15 minutes on a 2-core CPU
+    python examples/r2dreamer_dmc.py preset=paper                 # the paper's setting (GPU)
+    python examples/r2dreamer_dmc.py env.task=cheetah_run model.rep_loss=dreamer seed=1
+    python examples/r2dreamer_dmc.py resume=runs/walker_walk/r2dreamer/seed0_...
+
+The run directory holds config.json, eval.jsonl, curve.png, videos/, logs/ (the
+TorchRL logger) and checkpoints/ (resumable).
+"""
+from __future__ import annotations
+
+import logging
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+
+from torchrl_r2.training import Trainer
+from torchrl_r2.training.config import configs_from_dict
+
+
+@hydra.main(version_base="1.3", config_path="configs", config_name="config")
+def main(cfg: DictConfig) -> None:
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")
+    model, train = configs_from_dict(
+        OmegaConf.to_container(cfg, resolve=True), run_dir=HydraConfig.get().runtime.output_dir
+    )
+    summary = Trainer(model, train).run()
+    logging.info("done: %s", summary)
+
+
+if __name__ == "__main__":
+    main()

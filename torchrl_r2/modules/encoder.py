@@ -1,0 +1,180 @@
+"""The reference R2-Dreamer image encoder (stride-1 convolutions with max pooling).
+
+TorchRL's :class:`~torchrl.modules.DreamerV3ImageEncoder` downsamples with stride-2 convolutions. The official
+R2-Dreamer code (``NM512/r2dreamer``, ``networks.ConvEncoder``) instead runs each convolution at stride 1 and
+halves the resolution with a 2x2 max pool; we provide that architecture as the default for fidelity.
+
+Speed (1 thread, 1024 frames 3x64x64, depth 16, forward + backward, process CPU seconds): the feature maps are
+kept in ``channels_last`` memory (the tensors stay logically ``(N, C, H, W)``), which makes the oneDNN
+convolutions and the max pool faster: 7.0-7.5 s against 10.9 s for contiguous NCHW. The channel RMSNorm reduces
+over dim ``-3`` without permutes; the permute + ``F.rms_norm`` variant measured the same or slower (7.2-7.7 s).
+"""
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+__all__ = ["ReferenceImageEncoder"]
+
+# std of a unit normal truncated at +-2 std is 1 / 1.1368: this factor restores unit variance (DreamerV3 init).
+_TRUNC_NORMAL_GAIN = 1.1368
+
+
+def dreamer_init_(module: nn.Module) -> None:
+    """Reference init (``tools.weight_init_``) for one module; use it with :meth:`nn.Module.apply`.
+
+    Every weight of rank >= 2 (Linear, Conv2d, block-linear) is drawn from a normal with mean 0 and
+    std ``1.1368 * sqrt(1 / fan_in)`` truncated at +-2 std, and its bias is zeroed. ``fan_in`` is torch's: the
+    numel of one output slice (``in`` for Linear, ``in * k * k`` for Conv2d, ``I`` for a block-linear weight
+    stored as ``(O/G, I/G, G)``). Norm scales (rank 1) are left alone.
+    """
+    weight = getattr(module, "weight", None)
+    if not isinstance(weight, torch.Tensor) or weight.dim() < 2:
+        return
+    std = _TRUNC_NORMAL_GAIN * math.sqrt(1.0 / weight[0].numel())
+    nn.init.trunc_normal_(weight, mean=0.0, std=std, a=-2.0 * std, b=2.0 * std)
+    bias = getattr(module, "bias", None)
+    if isinstance(bias, torch.Tensor):
+        nn.init.zeros_(bias)
+
+
+class ChannelRMSNorm(nn.Module):
+    """RMS normalisation over the channels of ``(N, C, H, W)`` maps, learned scale, no shift.
+
+    Statistics are computed in float32 and the result is cast back to the input dtype.
+    """
+
+    def __init__(self, channels: int, eps: float, device=None):
+        super().__init__()
+        self.eps = eps
+        self.weight = nn.Parameter(torch.ones(channels, device=device, dtype=torch.float32))
+
+    def forward(self, value: torch.Tensor) -> torch.Tensor:
+        value32 = value.float()
+        # (N, 1, H, W)
+        inv_rms = torch.rsqrt(value32.square().mean(-3, keepdim=True) + self.eps)
+        # (N, C, H, W)
+        return (value32 * inv_rms * self.weight[:, None, None]).to(value.dtype)
+
+
+def _check_positive_int(name: str, value: object) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ValueError(f"{name} must be a positive int, got {value!r}.")
+
+
+def _check_conv_args(depth: int, mults: tuple[int, ...], kernel_size: int, norm_eps: float) -> None:
+    """Validate the arguments that the encoder and the decoder share."""
+    _check_positive_int("depth", depth)
+    if isinstance(kernel_size, bool) or not isinstance(kernel_size, int) or kernel_size < 1 or kernel_size % 2 == 0:
+        raise ValueError(f"kernel_size must be a positive odd int, got {kernel_size!r}.")
+    if len(mults) == 0:
+        raise ValueError("mults must hold at least one stage multiplier, got an empty sequence.")
+    for mult in mults:
+        _check_positive_int("every entry of mults", mult)
+    if not norm_eps > 0:
+        raise ValueError(f"norm_eps must be > 0, got {norm_eps!r}.")
+
+
+def _check_image_size(name: str, height: int, width: int, num_stages: int) -> None:
+    factor = 2**num_stages
+    if height % factor or width % factor:
+        raise ValueError(
+            f"{name}: height and width must be divisible by 2 ** len(mults) = {factor}, "
+            f"got {height}x{width}."
+        )
+
+
+class ReferenceImageEncoder(nn.Module):
+    """Image encoder of the official R2-Dreamer code (``ConvEncoder``), after DreamerV3.
+
+    Reference: Morihira et al., R2-Dreamer (ICLR 2026); Hafner et al., DreamerV3 (https://arxiv.org/abs/2301.04104).
+    Each stage is Conv2d(k, stride 1, SAME padding, bias) -> MaxPool2d(2, 2) -> channel RMSNorm -> SiLU, with
+    ``depth * mult`` output channels, so 64x64 becomes 4x4 after four stages. The final map is flattened in
+    ``(C, H, W)`` order; there is no linear layer. Weights follow the reference init (truncated normal, std
+    ``1.1368 / sqrt(fan_in)``, zero bias, unit norm scales). At depth 16 it has 220,416 parameters.
+
+    Args:
+        in_channels (int, optional): image channels ``C``. Defaults to 3.
+        depth (int, optional): base width; stage ``i`` has ``depth * mults[i]`` channels. Defaults to 16 (12M).
+        mults (tuple[int, ...], optional): channel multiplier of each stage. Defaults to ``(2, 3, 4, 4)``.
+        kernel_size (int, optional): positive odd convolution kernel size. Defaults to 5.
+        norm_eps (float, optional): RMSNorm epsilon. Defaults to ``1e-4``.
+        device (torch.device, optional): device of the parameters. Defaults to ``None``.
+
+    The input ``image`` has shape ``(*batch, C, H, W)`` with any leading dims, ``uint8`` in ``[0, 255]``
+    (divided by 255) or floating point in ``[0, 1]``; it is shifted by ``-0.5``. ``H`` and ``W`` must be
+    divisible by ``2 ** len(mults)``.
+
+    Returns:
+        torch.Tensor: the embedding e_t of shape ``(*batch, E)``, ``E = output_features((C, H, W))``.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_r2.modules import ReferenceImageEncoder
+        >>> encoder = ReferenceImageEncoder(depth=4, mults=(1, 2))
+        >>> image = torch.randint(0, 256, (2, 5, 3, 16, 16), dtype=torch.uint8)
+        >>> encoder(image).shape
+        torch.Size([2, 5, 128])
+        >>> encoder.output_features((3, 16, 16))
+        128
+    """
+
+    def __init__(
+        self,
+        in_channels: int = 3,
+        depth: int = 16,
+        mults: tuple[int, ...] = (2, 3, 4, 4),
+        kernel_size: int = 5,
+        norm_eps: float = 1e-4,
+        device=None,
+    ):
+        super().__init__()
+        _check_positive_int("in_channels", in_channels)
+        mults = tuple(mults)
+        _check_conv_args(depth, mults, kernel_size, norm_eps)
+        self.in_channels = in_channels
+        self.num_stages = len(mults)
+        layers = []
+        channels = in_channels
+        for mult in mults:
+            out_channels = depth * mult
+            layers += [
+                nn.Conv2d(channels, out_channels, kernel_size, padding=kernel_size // 2, device=device),
+                nn.MaxPool2d(2, 2),
+                ChannelRMSNorm(out_channels, norm_eps, device=device),
+                nn.SiLU(),
+            ]
+            channels = out_channels
+        self.out_channels = channels
+        self.layers = nn.Sequential(*layers)
+        self.apply(dreamer_init_)
+
+    def output_features(self, image_shape: tuple[int, int, int]) -> int:
+        """Embedding size ``E`` for images of shape ``(C, H, W)`` (1024 for ``(3, 64, 64)`` at depth 16)."""
+        if len(image_shape) != 3:
+            raise ValueError(f"image_shape must be (C, H, W), got {tuple(image_shape)}.")
+        channels, height, width = image_shape
+        if channels != self.in_channels:
+            raise ValueError(f"image_shape must have C = in_channels = {self.in_channels}, got {tuple(image_shape)}.")
+        _check_image_size("image_shape", height, width, self.num_stages)
+        return self.out_channels * (height >> self.num_stages) * (width >> self.num_stages)
+
+    def forward(self, image: torch.Tensor) -> torch.Tensor:
+        if image.dim() < 3 or image.shape[-3] != self.in_channels:
+            raise ValueError(
+                f"image must have shape (*batch, {self.in_channels}, H, W), got {tuple(image.shape)}."
+            )
+        _check_image_size(f"image of shape {tuple(image.shape)}", image.shape[-2], image.shape[-1], self.num_stages)
+        batch_shape = image.shape[:-3]
+        # (N, C, H, W), N = prod(*batch)
+        image = image.reshape(-1, *image.shape[-3:])
+        if image.is_floating_point():
+            image = image - 0.5
+        else:
+            image = image.float().div_(255.0).sub_(0.5)
+        # (N, C, H, W) in channels_last memory; no copy when the frames are already stored HWC
+        hidden = self.layers(image.contiguous(memory_format=torch.channels_last))
+        # (*batch, E), flattened in (C, H, W) order
+        return hidden.reshape(*batch_shape, -1)

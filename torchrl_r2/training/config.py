@@ -1,0 +1,177 @@
+"""Configuration of a training run (env, replay, schedule, logging, checkpoints)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+__all__ = ["TrainConfig", "LOGGER_BACKENDS", "configs_from_dict"]
+
+#: ``TrainConfig.logger`` values (TorchRL loggers); ``"none"`` logs to the console only.
+LOGGER_BACKENDS = ("csv", "tensorboard", "wandb", "none")
+
+
+@dataclass
+class TrainConfig:
+    """Everything about a run except the learner's hyperparameters (see ``R2DreamerConfig``).
+
+    Frames are **environment frames** (agent steps times ``action_repeat``), as in
+    the paper.
+
+    Args:
+        task (str): DMC task, e.g. ``"walker_walk"``. Defaults to ``"walker_walk"``.
+        from_pixels (bool): 64x64 pixels (``True``) or proprio vectors. Defaults to ``True``.
+        image_size (int): Defaults to ``64``.
+        action_repeat (int): Defaults to ``2``.
+        frames (int): Environment frames to train for. Defaults to ``1_010_000``.
+        num_envs (int): Training envs stepped together. Defaults to ``16``.
+        steps_per_collect (int): Agent steps per env between two update phases.
+            Defaults to ``4``.
+        batch_size (int): Sequences per batch ``B``. Defaults to ``16``.
+        batch_length (int): Steps per sequence ``T``. Defaults to ``64``.
+        train_ratio (float): Replayed steps per policy step (``B*T`` per update).
+            Defaults to ``512``.
+        replay_capacity (int): Agent steps kept in replay (over all envs).
+            Defaults to ``500_000`` (the authors' code; the paper says 5e6).
+        replay_memmap (bool): Memory-mapped replay storage in the run directory
+            (large capacities). Defaults to ``False``.
+        latent_write_back (bool): After each update, write the training posterior
+            back into the replay rows of the batch, so later slices start from a
+            fresh latent (the authors' current code). ``False`` keeps the acting-time
+            latent (their paper-era behaviour). Defaults to ``True``.
+        eval_every (int): Frames between evaluations (also one at frame 0).
+            Defaults to ``10_000``.
+        eval_episodes (int): Evaluation episodes (separate envs, mode action).
+            Defaults to ``10``.
+        video_every (int): Write an eval video every this many evaluations
+            (``0``: never). Defaults to ``5``.
+        log_every (int): Frames between training-metric logs. Defaults to ``5_000``.
+        checkpoint_every (int): Frames between checkpoints (and one at the end).
+            Defaults to ``50_000``.
+        keep_checkpoints (int): Checkpoints kept on disk. Defaults to ``2``.
+        logger (str): One of :data:`LOGGER_BACKENDS`. Defaults to ``"csv"``.
+        wandb_mode (str): ``"offline"`` (no network) or ``"online"``. Defaults to
+            ``"offline"``.
+        run_dir (str): Output directory. Defaults to ``"runs/r2dreamer"``.
+        resume (str): Run directory or checkpoint directory to resume from
+            (``""``: start fresh). Defaults to ``""``.
+        seed (int): Defaults to ``0``.
+        device (str): Learner device. Defaults to ``"cpu"``.
+        threads (int): torch intra-op threads (``0``: leave torch's default).
+            Defaults to ``0``.
+        compile (bool): Compile the update with ``torch.compile``. Defaults to ``False``.
+        progress (bool): Show a tqdm progress bar. Defaults to ``True``.
+    """
+
+    task: str = "walker_walk"
+    from_pixels: bool = True
+    image_size: int = 64
+    action_repeat: int = 2
+    frames: int = 1_010_000
+    num_envs: int = 16
+    steps_per_collect: int = 4
+    batch_size: int = 16
+    batch_length: int = 64
+    train_ratio: float = 512.0
+    replay_capacity: int = 500_000
+    replay_memmap: bool = False
+    latent_write_back: bool = True
+    eval_every: int = 10_000
+    eval_episodes: int = 10
+    video_every: int = 5
+    log_every: int = 5_000
+    checkpoint_every: int = 50_000
+    keep_checkpoints: int = 2
+    logger: str = "csv"
+    wandb_mode: str = "offline"
+    run_dir: str = "runs/r2dreamer"
+    resume: str = ""
+    seed: int = 0
+    device: str = "cpu"
+    threads: int = 0
+    compile: bool = False
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> None:
+        """Raise one ``ValueError`` naming the first bad field, before any heavy work."""
+        positive = (
+            "image_size", "action_repeat", "frames", "num_envs", "steps_per_collect",
+            "batch_size", "eval_every", "eval_episodes", "log_every", "checkpoint_every",
+            "keep_checkpoints",
+        )
+        for name in positive:
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}.")
+        if self.batch_length < 2:
+            raise ValueError(f"batch_length must be >= 2, got {self.batch_length}.")
+        if self.train_ratio <= 0:
+            raise ValueError(f"train_ratio must be > 0, got {self.train_ratio}.")
+        if self.video_every < 0 or self.threads < 0:
+            raise ValueError("video_every and threads must be >= 0.")
+        if self.replay_capacity < self.num_envs * (self.batch_length + 1):
+            raise ValueError(
+                f"replay_capacity={self.replay_capacity} cannot hold one batch_length + 1 = "
+                f"{self.batch_length + 1} step slice per env (num_envs={self.num_envs})."
+            )
+        if self.logger not in LOGGER_BACKENDS:
+            raise ValueError(f"logger={self.logger!r} is unknown; choose one of {LOGGER_BACKENDS}.")
+        if self.wandb_mode not in ("offline", "online", "disabled"):
+            raise ValueError(f"wandb_mode={self.wandb_mode!r}: choose offline, online or disabled.")
+
+    @property
+    def updates_per_step(self) -> float:
+        """Learner updates per agent step: ``train_ratio / (B * T)``."""
+        return self.train_ratio / (self.batch_size * self.batch_length)
+
+
+def configs_from_dict(cfg: dict, *, run_dir: str | None = None):
+    """Map the grouped Hydra config of ``examples/configs/config.yaml`` onto the dataclasses.
+
+    Args:
+        cfg (dict): With groups ``env``, ``model``, ``train``, ``eval``, ``logger``,
+            ``checkpoint`` and the top-level ``resume``, ``run_dir``, ``device``,
+            ``seed``, ``threads``, ``progress``. Unknown fields raise ``TypeError``
+            naming them.
+        run_dir (str, optional): Used when ``cfg["run_dir"]`` is empty.
+
+    Returns:
+        ``(R2DreamerConfig, TrainConfig)``, both validated.
+
+    Examples:
+        >>> from torchrl_r2.training.config import configs_from_dict
+        >>> model, train = configs_from_dict({"model": {"size": "tiny"}, "train": {"steps": 1000}})
+        >>> model.size, train.frames
+        ('tiny', 1000)
+    """
+    from torchrl_r2.config import R2DreamerConfig
+
+    groups = {"env", "model", "train", "eval", "logger", "checkpoint"}
+    top = {"resume", "run_dir", "device", "seed", "threads", "progress"}
+    unknown = set(cfg) - groups - top - {"preset", "hydra"}
+    if unknown:
+        raise TypeError(f"unknown config entries {sorted(unknown)}; expected {sorted(groups | top)}.")
+    renames = {
+        "train": {"steps": "frames"},
+        "eval": {"every": "eval_every", "episodes": "eval_episodes", "video_every": "video_every"},
+        "logger": {"backend": "logger", "wandb_mode": "wandb_mode", "log_every": "log_every"},
+        "checkpoint": {"every": "checkpoint_every", "keep": "keep_checkpoints"},
+    }
+    fields: dict = {}
+    for group in ("env", "train", "eval", "logger", "checkpoint"):
+        for name, value in dict(cfg.get(group) or {}).items():
+            target = renames.get(group, {}).get(name, name)
+            if group in ("eval", "logger", "checkpoint") and name not in renames[group]:
+                raise TypeError(f"unknown config entry {group}.{name}; expected {sorted(renames[group])}.")
+            fields[target] = value
+    for name in top:
+        if cfg.get(name) is not None:
+            fields[name] = cfg[name]
+    if not fields.get("run_dir") and fields.get("resume"):
+        # Resuming continues in the run's own directory.
+        resume = Path(fields["resume"])
+        fields["run_dir"] = str(resume.parent.parent if (resume / "state.pt").is_file() else resume)
+    if not fields.get("run_dir"):
+        fields["run_dir"] = run_dir or TrainConfig.run_dir
+    return R2DreamerConfig(**dict(cfg.get("model") or {})), TrainConfig(**fields)

@@ -1,0 +1,322 @@
+"""The training loop: collect, replay, update, evaluate, log, checkpoint, resume.
+
+TorchRL does the heavy lifting: a ``Collector`` steps the training envs with the
+agent's recurrent policy (sampled actions), a ``TensorDictReplayBuffer`` with a
+``SliceSampler`` serves ``[B, T]`` sequences, ``DreamerV3UpdateRatio`` keeps the
+train ratio, the learner is :class:`torchrl_r2.R2DreamerAgent` and the metrics go
+through ``torchrl.record.loggers``.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import random
+import time
+from dataclasses import asdict
+from functools import partial
+from pathlib import Path
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from torchrl.collectors import Collector
+from torchrl.envs import EnvBase, SerialEnv
+from torchrl.envs.utils import ExplorationType
+from torchrl.trainers.algorithms import DreamerV3UpdateRatio
+
+from torchrl_r2.agent import make_agent
+from torchrl_r2.config import R2DreamerConfig
+from torchrl_r2.envs import add_state_primer, make_dmc_env
+from torchrl_r2.training.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
+from torchrl_r2.training.config import TrainConfig
+from torchrl_r2.training.evaluation import evaluate, save_curve, save_video
+from torchrl_r2.training.replay import (
+    TRAJ_KEY,
+    make_replay_buffer,
+    sample_sequences,
+    stored_keys,
+    write_back,
+)
+
+__all__ = ["Trainer"]
+
+log = logging.getLogger(__name__)
+
+
+class Trainer:
+    """Train an R2-Dreamer (or baseline) agent on a DMC task.
+
+    Args:
+        model (R2DreamerConfig): Learner hyperparameters.
+        train (TrainConfig): Run settings. Both are validated before any env or
+            network is built.
+
+    Attributes:
+        agent, buffer, run_dir, frames, updates, history: the learner, the replay
+        buffer, the output directory, the env-frame and update counters and the
+        evaluation history (``[{"frames", "returns", "return_mean"}]``).
+
+    Examples:
+        Construction builds envs (needs dm_control), so this is a sketch::
+
+            trainer = Trainer(R2DreamerConfig(size="tiny"), TrainConfig(task="cartpole_balance"))
+            trainer.run()
+    """
+
+    def __init__(self, model: R2DreamerConfig, train: TrainConfig):
+        model.validate()
+        train.validate()
+        self.model_config, self.config = model, train
+        if train.threads:
+            torch.set_num_threads(train.threads)
+        self.run_dir = Path(train.run_dir)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        _seed_everything(train.seed)
+
+        probe = self._make_env(train.seed)
+        self.action_dim = probe.action_spec.shape[-1]
+        observation_key = "pixels" if train.from_pixels else "observation"
+        self.observation_shape = tuple(probe.observation_spec[observation_key].shape)
+        probe.close()
+        self.agent = make_agent(
+            model, self.action_dim, self.observation_shape, device=train.device, compile_update=train.compile
+        )
+        self.keys = stored_keys(observation_key)
+        self.buffer = make_replay_buffer(
+            train.replay_capacity,
+            train.num_envs,
+            train.batch_size,
+            train.batch_length,
+            memmap_dir=self.run_dir / "replay_memmap" if train.replay_memmap else None,
+        )
+        self.update_ratio = DreamerV3UpdateRatio(train.updates_per_step)
+        self.frames = self.agent_steps = self.updates = self.episodes = 0
+        self.history: list[dict] = []
+        self.traj_offset = 0
+        self._next = {"eval": 0, "log": train.log_every, "checkpoint": train.checkpoint_every}
+        self._learning = False
+        self._eval_env: EnvBase | None = None
+        self.logger = self._make_logger()
+        if train.resume:
+            self._resume(train.resume)
+        (self.run_dir / "config.json").write_text(
+            json.dumps({"model": asdict(model), "train": asdict(train)}, indent=2, default=str)
+        )
+
+    # ------------------------------------------------------------------ setup
+    def _make_env(self, seed: int) -> EnvBase:
+        size = self.model_config.model
+        env = make_dmc_env(
+            self.config.task,
+            from_pixels=self.config.from_pixels,
+            image_size=self.config.image_size,
+            action_repeat=self.config.action_repeat,
+            seed=seed,
+        )
+        return add_state_primer(
+            env, size.stoch * size.classes, size.deter, env.action_spec.shape[-1]
+        )
+
+    def _make_batched_env(self, count: int, seed: int) -> EnvBase:
+        if count == 1:
+            return self._make_env(seed)
+        return SerialEnv(count, [partial(self._make_env, seed + i) for i in range(count)])
+
+    def _make_logger(self):
+        if self.config.logger == "none":
+            return None
+        from torchrl.record.loggers import get_logger
+
+        kwargs = {}
+        if self.config.logger == "wandb":
+            kwargs["wandb_kwargs"] = {"mode": self.config.wandb_mode, "project": "torchrl-r2"}
+        return get_logger(self.config.logger, str(self.run_dir), "logs", **kwargs)
+
+    def _collector(self) -> Collector:
+        config = self.config
+        # After a resume the seeds move on, so new episodes differ from the first run's.
+        seed = config.seed + self.frames
+        return Collector(
+            partial(self._make_batched_env, config.num_envs, seed),
+            self.agent.policy,
+            frames_per_batch=config.num_envs * config.steps_per_collect,
+            total_frames=-1,
+            exploration_type=ExplorationType.RANDOM,
+            storing_device="cpu",
+            env_device="cpu",
+            policy_device=config.device,
+        )
+
+    # --------------------------------------------------------------- the loop
+    def run(self) -> dict:
+        """Train until ``config.frames``; return a summary (final eval, time, counters)."""
+        from tqdm import tqdm
+
+        config = self.config
+        start, last = time.perf_counter(), {"time": time.perf_counter(), "frames": self.frames, "updates": self.updates}
+        episode_return = torch.zeros(config.num_envs)
+        metrics: TensorDictBase | None = None
+        train_returns: list[float] = []
+        progress = tqdm(
+            total=config.frames, initial=self.frames, unit="frame", disable=not config.progress,
+            dynamic_ncols=True, desc=config.task,
+        )
+        collector = self._collector()
+        try:
+            if self.frames >= self._next["eval"]:
+                self._evaluate()
+            for data in collector:
+                # (N, t): N training envs, t agent steps each
+                data = data.select(*self.keys)
+                data.set(TRAJ_KEY, data.get(TRAJ_KEY) + self.traj_offset)
+                self.buffer.extend(data)
+                self.agent_steps += data.numel()
+                self.frames = self.agent_steps * config.action_repeat
+                train_returns += self._finished_episodes(data, episode_return)
+                latest = self._train()
+                metrics = latest if latest is not None else metrics
+                progress.update(self.frames - progress.n)
+                if self.frames >= self._next["eval"]:
+                    self._evaluate()
+                if self.frames >= self._next["log"]:
+                    self._log(metrics, train_returns, last)
+                    train_returns = []
+                if self.frames >= self._next["checkpoint"]:
+                    self._checkpoint()
+                progress.set_postfix(
+                    eval=f"{self.history[-1]['return_mean']:.1f}" if self.history else "-",
+                    updates=self.updates,
+                    fps=f"{(self.frames - last['frames']) / max(time.perf_counter() - last['time'], 1e-9):.0f}",
+                )
+                if self.frames >= config.frames:
+                    break
+        finally:
+            collector.shutdown()
+            progress.close()
+        if self.history[-1]["frames"] != self.frames:
+            self._evaluate()
+        self._checkpoint()
+        summary = {
+            "frames": self.frames,
+            "updates": self.updates,
+            "episodes": self.episodes,
+            "final_eval_return": self.history[-1]["return_mean"],
+            "wall_seconds": time.perf_counter() - start,
+        }
+        (self.run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+        return summary
+
+    def _finished_episodes(self, data: TensorDictBase, running: torch.Tensor) -> list[float]:
+        finished = []
+        reward = data.get(("next", "reward")).reshape(*data.batch_size)
+        done = data.get(("next", "done")).reshape(*data.batch_size)
+        for t in range(data.shape[1]):
+            running += reward[:, t]
+            for env in done[:, t].nonzero().flatten().tolist():
+                finished.append(float(running[env]))
+                running[env] = 0
+        self.episodes += len(finished)
+        return finished
+
+    def _train(self) -> TensorDictBase | None:
+        config = self.config
+        if not self._learning:
+            # Every env column must hold a full slice (the reference's start rule).
+            if self.agent_steps // config.num_envs < config.batch_length + 1:
+                return None
+            self._learning = True
+        metrics = None
+        for _ in range(self.update_ratio(self.agent_steps)):
+            batch, index = sample_sequences(self.buffer, config.batch_size, config.batch_length, config.device)
+            metrics = self.agent.update(batch)
+            if config.latent_write_back:
+                write_back(self.buffer, batch, index)
+            self.updates += 1
+        return metrics
+
+    def _evaluate(self) -> None:
+        config = self.config
+        if self._eval_env is None:
+            self._eval_env = self._make_batched_env(config.eval_episodes, config.seed + 1_000_000)
+        episode_steps = math.ceil(1000 / config.action_repeat)
+        keep_frames = config.from_pixels and config.video_every and len(self.history) % config.video_every == 0
+        result = evaluate(self.agent.policy, self._eval_env, episode_steps, keep_frames=bool(keep_frames))
+        entry = {"frames": self.frames, "returns": result["returns"], "return_mean": result["return_mean"]}
+        self.history.append(entry)
+        self._next["eval"] = self.frames + config.eval_every
+        with open(self.run_dir / "eval.jsonl", "a") as handle:
+            handle.write(json.dumps(entry) + "\n")
+        save_curve(self.history, self.run_dir / "curve.png", title=f"{config.task} ({self.model_config.rep_loss})")
+        if result["frames"] is not None:
+            (self.run_dir / "videos").mkdir(exist_ok=True)
+            save_video(result["frames"], self.run_dir / "videos" / f"eval_{self.frames:010d}.gif")
+        if self.logger is not None:
+            self.logger.log_scalar("eval/return", result["return_mean"], step=self.frames)
+
+    def _log(self, metrics: TensorDictBase | None, train_returns: list[float], last: dict) -> None:
+        now = time.perf_counter()
+        elapsed = max(now - last["time"], 1e-9)
+        scalars = {
+            "fps": (self.frames - last["frames"]) / elapsed,
+            "updates_per_second": (self.updates - last["updates"]) / elapsed,
+            "updates": float(self.updates),
+        }
+        if train_returns:
+            scalars["train/episode_return"] = float(np.mean(train_returns))
+        if metrics is not None:
+            # One host sync per log interval, not per update.
+            scalars.update({f"train/{k}": float(v) for k, v in metrics.items() if v.numel() == 1})
+        last.update(time=now, frames=self.frames, updates=self.updates)
+        self._next["log"] = self.frames + self.config.log_every
+        if self.logger is not None:
+            for name, value in scalars.items():
+                self.logger.log_scalar(name, value, step=self.frames)
+        log.info("frames=%d %s", self.frames, json.dumps({k: round(v, 4) for k, v in scalars.items()}))
+
+    # ------------------------------------------------------------ checkpoints
+    def _checkpoint(self) -> None:
+        stored = self.buffer.storage
+        traj_max = int(stored._storage.get(TRAJ_KEY).max()) if len(self.buffer) else -1
+        state = {
+            "agent": self.agent.state_dict(),
+            "update_ratio": self.update_ratio.state_dict(),
+            "counters": {
+                "frames": self.frames,
+                "agent_steps": self.agent_steps,
+                "updates": self.updates,
+                "episodes": self.episodes,
+                "learning": self._learning,
+                "next": dict(self._next),
+                "traj_offset": max(self.traj_offset, traj_max + 1),
+            },
+            "history": self.history,
+            "rng": rng_state(),
+            "logger": self.logger.state_dict() if self.logger is not None else None,
+            "config": {"model": asdict(self.model_config), "train": asdict(self.config)},
+        }
+        save_checkpoint(self.run_dir, self.frames, state, self.buffer, keep=self.config.keep_checkpoints)
+        self._next["checkpoint"] = self.frames + self.config.checkpoint_every
+
+    def _resume(self, path: str) -> None:
+        state = load_checkpoint(path, self.buffer)
+        self.agent.load_state_dict(state["agent"])
+        self.update_ratio.load_state_dict(state["update_ratio"])
+        counters = state["counters"]
+        self.frames, self.agent_steps = counters["frames"], counters["agent_steps"]
+        self.updates, self.episodes = counters["updates"], counters["episodes"]
+        self._learning, self._next = counters["learning"], counters["next"]
+        self.traj_offset = counters["traj_offset"]
+        self.history = state["history"]
+        set_rng_state(state["rng"])
+        if self.logger is not None and state["logger"] is not None:
+            self.logger.load_state_dict(state["logger"])
+        log.info("resumed from %s at frame %d (%d updates)", path, self.frames, self.updates)
+
+
+def _seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+    os.environ.setdefault("PYTHONHASHSEED", str(seed))
