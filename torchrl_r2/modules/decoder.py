@@ -52,6 +52,40 @@ class _BlockLinear(nn.Module):
         return value.flatten(-2) + self.bias
 
 
+class _UpsampleConv2d(nn.Conv2d):
+    """Nearest 2x upsampling then a stride-1 SAME convolution, computed without the upsampled map.
+
+    Same parameters (an ``nn.Conv2d`` weight ``(O, I, k, k)`` and bias) and same function as
+    ``Conv2d(k, padding=k // 2)(Upsample(scale_factor=2, mode="nearest")(x))``. Output row ``2i + a`` reads
+    upsampled row ``2i + a + j - r`` with tap ``j`` (``r = k // 2``), i.e. input row ``i + (a + j - r) // 2``;
+    summing the taps that land on the same input row folds the kernel to ``k' = 2 * ceil(r / 2) + 1`` taps
+    per phase ``a`` (3 for k = 5). One low-resolution convolution then gives the four phases ``(a, b)`` as
+    ``4 * O`` channels, and ``pixel_shuffle`` interleaves them: ``(k' / k) ** 2`` of the multiply-adds
+    (9/25 for k = 5; 2.9 s instead of 7.6 s forward + backward for the 12M decoder's four stages on 1024
+    frames, 1 thread).
+    """
+
+    def __init__(self, in_channels: int, out_channels: int, kernel_size: int, device=None):
+        super().__init__(in_channels, out_channels, kernel_size, padding=kernel_size // 2, device=device)
+        radius = kernel_size // 2
+        self.folded_padding = (radius + 1) // 2
+        # (2, k', k): fold[a, t, j] = 1 when tap j of output phase a reads folded input tap t
+        fold = torch.zeros(2, 2 * self.folded_padding + 1, kernel_size)
+        for phase in range(2):
+            for tap in range(kernel_size):
+                fold[phase, (phase + tap - radius) // 2 + self.folded_padding, tap] = 1.0
+        self.register_buffer("fold", fold.to(device), persistent=False)
+
+    def forward(self, value: torch.Tensor) -> torch.Tensor:
+        fold = self.fold.to(self.weight.dtype)
+        # (O, 2, 2, I, k', k'): the kernel of output phase (a, b)
+        weight = torch.einsum("atj,oiju,bsu->oabits", fold, self.weight, fold)
+        # (N, 4*O, h, w), channel o*4 + a*2 + b
+        value = F.conv2d(value, weight.flatten(0, 2), self.bias.repeat_interleave(4), padding=self.folded_padding)
+        # (N, O, 2h, 2w)
+        return F.pixel_shuffle(value, 2)
+
+
 class ReferenceImageDecoder(nn.Module):
     """Image decoder of the official R2-Dreamer code (``ConvDecoder``), used by the Dreamer baseline.
 
@@ -148,17 +182,12 @@ class ReferenceImageDecoder(nn.Module):
         in_channels = widths[-1]
         for out_channels in reversed(widths[:-1]):
             layers += [
-                nn.Upsample(scale_factor=2, mode="nearest"),
-                nn.Conv2d(in_channels, out_channels, kernel_size, padding=kernel_size // 2, device=device),
+                _UpsampleConv2d(in_channels, out_channels, kernel_size, device=device),
                 ChannelRMSNorm(out_channels, norm_eps, device=device),
                 nn.SiLU(),
             ]
             in_channels = out_channels
-        layers += [
-            nn.Upsample(scale_factor=2, mode="nearest"),
-            nn.Conv2d(in_channels, channels, kernel_size, padding=kernel_size // 2, device=device),
-            nn.Sigmoid(),
-        ]
+        layers += [_UpsampleConv2d(in_channels, channels, kernel_size, device=device), nn.Sigmoid()]
         self.layers = nn.Sequential(*layers)
         self.apply(dreamer_init_)
 

@@ -22,6 +22,8 @@ class TrainConfig:
         from_pixels (bool): 64x64 pixels (``True``) or proprio vectors. Defaults to ``True``.
         image_size (int): Defaults to ``64``.
         action_repeat (int): Defaults to ``2``.
+        time_limit (int): Episode length in frames (500 agent steps at repeat 2).
+            Defaults to ``1000``.
         frames (int): Environment frames to train for. Defaults to ``1_010_000``.
         num_envs (int): Training envs stepped together. Defaults to ``16``.
         steps_per_collect (int): Agent steps per env between two update phases.
@@ -66,6 +68,7 @@ class TrainConfig:
     from_pixels: bool = True
     image_size: int = 64
     action_repeat: int = 2
+    time_limit: int = 1000
     frames: int = 1_010_000
     num_envs: int = 16
     steps_per_collect: int = 4
@@ -97,7 +100,7 @@ class TrainConfig:
     def validate(self) -> None:
         """Raise one ``ValueError`` naming the first bad field, before any heavy work."""
         positive = (
-            "image_size", "action_repeat", "frames", "num_envs", "steps_per_collect",
+            "image_size", "action_repeat", "time_limit", "frames", "num_envs", "steps_per_collect",
             "batch_size", "eval_every", "eval_episodes", "log_every", "checkpoint_every",
             "keep_checkpoints",
         )

@@ -34,11 +34,13 @@ def evaluate(
     """
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         rollout = env.rollout(max_steps, policy, break_when_any_done=False, auto_reset=True)
+    if rollout.ndim == 1:  # a single, unbatched env
+        rollout = rollout.unsqueeze(0)
     # (N, steps)
     reward = rollout.get(("next", "reward")).reshape(*rollout.batch_size)
     done = rollout.get(("next", "done")).reshape(*rollout.batch_size)
     # Count a step until (and including) the env's first done.
-    alive = torch.cat([torch.ones_like(done[:, :1]), ~done[:, :-1]], 1).cumprod(1).bool()
+    alive = torch.cat([torch.ones_like(done[:, :1]), ~done[:, :-1]], 1).long().cumprod(1).bool()
     returns = (reward * alive).sum(1)
     frames = None
     if keep_frames and "pixels" in rollout.keys():

@@ -43,7 +43,6 @@ def stored_keys(observation_key: str) -> list:
 def make_replay_buffer(
     capacity: int,
     num_envs: int,
-    batch_size: int,
     batch_length: int,
     *,
     memmap_dir: str | Path | None = None,
@@ -53,17 +52,16 @@ def make_replay_buffer(
     Args:
         capacity (int): Agent steps kept over all envs.
         num_envs (int): Columns of the storage (one per env).
-        batch_size (int): Sequences per sample ``B``.
         batch_length (int): Steps per sequence ``T``.
         memmap_dir (str or Path, optional): Use a ``LazyMemmapStorage`` there.
 
     Returns:
-        A buffer whose ``sample()`` gives a flat ``[B*T]`` TensorDict (see
-        :func:`sample_sequences`) and ``info["index"]``.
+        A buffer of ``[T]``-step slices; :func:`sample_sequences` draws ``[B, T]``
+        batches from it.
 
     Examples:
         >>> from torchrl_r2.training.replay import make_replay_buffer
-        >>> rb = make_replay_buffer(1000, num_envs=2, batch_size=4, batch_length=8)
+        >>> rb = make_replay_buffer(1000, num_envs=2, batch_length=8)
         >>> rb.sampler.slice_len
         8
     """
@@ -80,14 +78,14 @@ def make_replay_buffer(
         init_key=None,  # keep the stored is_init: real episode starts only
         truncated_key=None,  # do not mark slice ends as done/truncated
     )
-    return TensorDictReplayBuffer(storage=storage, sampler=sampler, batch_size=batch_size * batch_length)
+    return TensorDictReplayBuffer(storage=storage, sampler=sampler)
 
 
 def sample_sequences(
     buffer: TensorDictReplayBuffer, batch_size: int, batch_length: int, device: torch.device | str
 ) -> tuple[TensorDictBase, tuple[torch.Tensor, ...]]:
     """Sample ``B`` slices of ``T`` steps as a ``[B, T]`` TensorDict and their storage indices."""
-    flat, info = buffer.sample(return_info=True)
+    flat, info = buffer.sample(batch_size * batch_length, return_info=True)
     # (B*T,) -> (B, T)
     batch = flat.reshape(batch_size, batch_length).to(device, non_blocking=True)
     index = tuple(i.reshape(batch_size, batch_length) for i in info["index"])

@@ -87,7 +87,6 @@ class Trainer:
         self.buffer = make_replay_buffer(
             train.replay_capacity,
             train.num_envs,
-            train.batch_size,
             train.batch_length,
             memmap_dir=self.run_dir / "replay_memmap" if train.replay_memmap else None,
         )
@@ -114,6 +113,7 @@ class Trainer:
             image_size=self.config.image_size,
             action_repeat=self.config.action_repeat,
             seed=seed,
+            time_limit=self.config.time_limit,
         )
         return add_state_primer(
             env, size.stoch * size.classes, size.deter, env.action_spec.shape[-1]
@@ -168,8 +168,10 @@ class Trainer:
             if self.frames >= self._next["eval"]:
                 self._evaluate()
             for data in collector:
-                # (N, t): N training envs, t agent steps each
+                # (N, t): N training envs, t agent steps each (a single env gives (t,))
                 data = data.select(*self.keys)
+                if data.ndim == 1:
+                    data = data.unsqueeze(0)
                 data.set(TRAJ_KEY, data.get(TRAJ_KEY) + self.traj_offset)
                 self.buffer.extend(data)
                 self.agent_steps += data.numel()
@@ -240,7 +242,7 @@ class Trainer:
         config = self.config
         if self._eval_env is None:
             self._eval_env = self._make_batched_env(config.eval_episodes, config.seed + 1_000_000)
-        episode_steps = math.ceil(1000 / config.action_repeat)
+        episode_steps = math.ceil(config.time_limit / config.action_repeat)
         keep_frames = config.from_pixels and config.video_every and len(self.history) % config.video_every == 0
         result = evaluate(self.agent.policy, self._eval_env, episode_steps, keep_frames=bool(keep_frames))
         entry = {"frames": self.frames, "returns": result["returns"], "return_mean": result["return_mean"]}

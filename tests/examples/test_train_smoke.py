@@ -1,0 +1,143 @@
+from __future__ import annotations
+
+import json
+import os
+
+import pytest
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+import torch  # noqa: E402
+import torchrl  # noqa: E402,F401  (torchrl before dm_control)
+
+pytest.importorskip("dm_control")
+
+from torchrl_r2 import R2DreamerConfig  # noqa: E402
+from torchrl_r2.training import TrainConfig, Trainer  # noqa: E402
+from torchrl_r2.training.config import configs_from_dict  # noqa: E402
+from torchrl_r2.training.replay import TRAJ_KEY, sample_sequences, write_back  # noqa: E402
+
+
+def _configs(run_dir, **train):
+    model = R2DreamerConfig(size="tiny", imagination_horizon=3, warmup_updates=0, lr=1e-3)
+    fields = dict(
+        task="cartpole_balance",
+        image_size=32,
+        time_limit=60,  # 30 agent steps per episode: episodes end during the run
+        frames=240,
+        num_envs=2,
+        steps_per_collect=10,
+        batch_size=2,
+        batch_length=8,
+        train_ratio=8,
+        replay_capacity=1000,
+        eval_every=200,
+        eval_episodes=1,
+        video_every=1,
+        log_every=100,
+        checkpoint_every=200,
+        run_dir=str(run_dir),
+        threads=1,
+        progress=False,
+    )
+    fields.update(train)
+    return model, TrainConfig(**fields)
+
+
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("run")
+    trainer = Trainer(*_configs(run_dir))
+    summary = trainer.run()
+    trainer.saved_parameters = [p.detach().clone() for p in trainer.agent.nets.parameters()]
+    return run_dir, trainer, summary
+
+
+class TestTrainer:
+    def test_run_directory(self, finished_run):
+        run_dir, trainer, summary = finished_run
+        assert summary["frames"] >= 240 and summary["updates"] > 0 and summary["episodes"] >= 2
+        for name in ("config.json", "eval.jsonl", "curve.png", "summary.json"):
+            assert (run_dir / name).is_file(), name
+        assert list((run_dir / "videos").glob("*.gif"))
+        assert (run_dir / "checkpoints" / "latest").is_file()
+        scalars = run_dir / "logs" / "scalars"
+        logged = {p.relative_to(scalars).as_posix() for p in scalars.rglob("*.csv")}
+        assert {"eval/return.csv", "fps.csv", "train/loss_model_barlow.csv", "train/episode_return.csv"} <= logged
+        evals = [json.loads(line) for line in (run_dir / "eval.jsonl").read_text().splitlines()]
+        assert evals[0]["frames"] == 0 and evals[-1]["frames"] == summary["frames"]
+
+    def test_replay_slices_stay_in_one_episode(self, finished_run):
+        _, trainer, _ = finished_run
+        batch, index = sample_sequences(trainer.buffer, 4, 8, "cpu")
+        traj = batch.get(TRAJ_KEY)
+        assert (traj == traj[:, :1]).all()
+        time_index, env_index = index
+        assert (env_index == env_index[:, :1]).all()
+        assert ((time_index[:, 1:] - time_index[:, :-1]) % trainer.buffer.storage.shape[0] == 1).all()
+        # is_init only where an episode really starts.
+        assert not batch["is_init"][:, 1:].any()
+
+    def test_write_back_sets_following_rows(self, finished_run):
+        _, trainer, _ = finished_run
+        batch, index = sample_sequences(trainer.buffer, 2, 8, "cpu")
+        trainer.agent.update(batch)
+        write_back(trainer.buffer, batch, index)
+        stored = trainer.buffer.storage._storage
+        rows = tuple(i[:, 1:] for i in index)
+        torch.testing.assert_close(stored.get("belief")[rows], batch["replay_context", "belief"][:, :-1])
+
+    def test_resume_restores_counters_and_replay(self, finished_run, tmp_path):
+        run_dir, trainer, summary = finished_run
+        model, train = _configs(run_dir, frames=320, resume=str(run_dir))
+        resumed = Trainer(model, train)
+        assert (resumed.frames, resumed.updates, resumed.episodes) == (
+            trainer.frames, trainer.updates, trainer.episodes
+        )
+        assert len(resumed.buffer) == len(trainer.buffer)
+        torch.testing.assert_close(
+            resumed.buffer.storage._storage.get(("next", "reward")),
+            trainer.buffer.storage._storage.get(("next", "reward")),
+        )
+        assert resumed.history == trainer.history
+        for a, b in zip(resumed.agent.nets.parameters(), trainer.saved_parameters):
+            torch.testing.assert_close(a.detach(), b)
+        result = resumed.run()
+        assert result["frames"] >= 320 and result["updates"] > summary["updates"]
+        new_traj = resumed.buffer.storage._storage.get(TRAJ_KEY)
+        assert int(new_traj.max()) > int(trainer.buffer.storage._storage.get(TRAJ_KEY).max())
+
+    def test_bad_resume_path(self, tmp_path):
+        with pytest.raises(FileNotFoundError, match="no checkpoint there"):
+            Trainer(*_configs(tmp_path / "new", resume=str(tmp_path / "missing")))
+
+
+class TestConfigs:
+    def test_hydra_groups(self):
+        model, train = configs_from_dict(
+            {
+                "env": {"task": "reacher_easy", "num_envs": 2},
+                "model": {"size": "tiny", "rep_loss": "dreamer"},
+                "train": {"steps": 5000, "batch_size": 4},
+                "eval": {"every": 1000, "episodes": 2},
+                "logger": {"backend": "none"},
+                "checkpoint": {"every": 2000, "keep": 1},
+                "seed": 3,
+            },
+            run_dir="/tmp/x",
+        )
+        assert (model.rep_loss, train.task, train.frames, train.eval_every) == ("dreamer", "reacher_easy", 5000, 1000)
+        assert (train.logger, train.keep_checkpoints, train.seed, train.run_dir) == ("none", 1, 3, "/tmp/x")
+
+    @pytest.mark.parametrize(
+        ("cfg", "error", "message"),
+        [
+            ({"eval": {"often": 1}}, TypeError, "eval.often"),
+            ({"oops": 1}, TypeError, "oops"),
+            ({"train": {"batch_length": 1}}, ValueError, "batch_length must be >= 2"),
+            ({"logger": {"backend": "mlflow"}}, ValueError, "logger='mlflow'"),
+            ({"model": {"lambda_barlow": -1.0}}, ValueError, "lambda_barlow"),
+        ],
+    )
+    def test_invalid(self, cfg, error, message):
+        with pytest.raises(error, match=message):
+            configs_from_dict(cfg)
