@@ -20,6 +20,7 @@ Usage:
         --batch 16 --length 64 --horizon 15 --threads 1 --rounds 3 --warmup 1 \
         --out bench_update.json
 """
+
 from __future__ import annotations
 
 import os
@@ -37,7 +38,8 @@ from collections.abc import Callable, Sequence  # noqa: E402
 import torch  # noqa: E402
 import torchrl  # noqa: E402
 
-from torchrl_r2 import MODEL_SIZES, REP_LOSSES, R2DreamerConfig, make_agent, make_sample  # noqa: E402
+from torchrl_r2 import MODEL_SIZES, REP_LOSSES, R2DreamerConfig, make_agent  # noqa: E402
+from torchrl_r2 import make_sample  # noqa: E402
 from torchrl_r2.config import ENCODERS  # noqa: E402
 
 __all__ = ["measure", "machine_info", "main"]
@@ -98,7 +100,9 @@ def _matmul_workload(device: torch.device) -> Callable[[], torch.Tensor]:
     """A fixed fp32 matmul chain (``_MATMUL_REPEATS`` products of 512x512 matrices)."""
     generator = torch.Generator().manual_seed(0)
     # (N, N) with spectral radius ~1 so the chain stays finite.
-    weight = (torch.randn(_MATMUL_SIZE, _MATMUL_SIZE, generator=generator) / _MATMUL_SIZE**0.5).to(device)
+    weight = (
+        torch.randn(_MATMUL_SIZE, _MATMUL_SIZE, generator=generator) / _MATMUL_SIZE**0.5
+    ).to(device)
     start = torch.randn(_MATMUL_SIZE, _MATMUL_SIZE, generator=generator).to(device)
 
     def run() -> torch.Tensor:
@@ -134,7 +138,11 @@ def _update_workload(
     agent.stepper.mixed_precision = amp == "bf16"
     # Drawn on the CPU with a seeded generator, then moved: the same batch on every device.
     sample = make_sample(
-        config, action_dim, batch=batch, length=length, generator=torch.Generator().manual_seed(seed)
+        config,
+        action_dim,
+        batch=batch,
+        length=length,
+        generator=torch.Generator().manual_seed(seed),
     ).to(device)
     if compile_update:
         agent.stepper.warmup(sample)
@@ -297,7 +305,9 @@ def measure(
 
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--methods", default="r2dreamer,dreamer", help="comma-separated rep_loss names")
+    parser.add_argument(
+        "--methods", default="r2dreamer,dreamer", help="comma-separated rep_loss names"
+    )
     parser.add_argument("--size", default="12M", choices=sorted(MODEL_SIZES))
     parser.add_argument("--batch", type=int, default=16)
     parser.add_argument("--length", type=int, default=64)

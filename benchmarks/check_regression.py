@@ -12,17 +12,20 @@ process-CPU times, never absolute times (the machine is shared and noisy):
   ``baseline * (1 + tolerance)`` means the update got slower.
 
 Exit status 1 with one line per regressed ratio (name, baseline, measured,
-allowed bound); 0 otherwise. ``--update-baseline`` measures and rewrites the file.
+allowed bound); 0 otherwise. ``--update-baseline`` measures ``--repeats`` times
+and stores the median of each ratio.
 
 Usage:
     python benchmarks/check_regression.py
     python benchmarks/check_regression.py --update-baseline
 """
+
 from __future__ import annotations
 
 import argparse
 import datetime
 import json
+import statistics
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -61,7 +64,7 @@ def measured_ratios(result: Mapping) -> dict[str, float]:
 
 
 def find_regressions(measured: Mapping[str, float], baseline: Mapping) -> list[str]:
-    """One message per ratio of ``baseline["ratios"]`` that regressed past ``baseline["tolerance"]``.
+    """One message per ratio of ``baseline["ratios"]`` that regressed past its tolerance.
 
     Args:
         measured (mapping of str to float): Ratio name -> measured value.
@@ -78,9 +81,13 @@ def find_regressions(measured: Mapping[str, float], baseline: Mapping) -> list[s
     messages = []
     for name, expected in baseline["ratios"].items():
         if name not in REGRESSES_WHEN:
-            raise ValueError(f"baseline ratio {name!r} is unknown; expected names from {sorted(REGRESSES_WHEN)}.")
+            raise ValueError(
+                f"baseline ratio {name!r} is unknown; expected names from {sorted(REGRESSES_WHEN)}."
+            )
         if name not in measured:
-            raise ValueError(f"baseline ratio {name!r} was not measured; measured {sorted(measured)}.")
+            raise ValueError(
+                f"baseline ratio {name!r} was not measured; measured {sorted(measured)}."
+            )
         value = measured[name]
         if REGRESSES_WHEN[name] == "lower":
             bound = expected * (1 - tolerance)
@@ -98,45 +105,77 @@ def find_regressions(measured: Mapping[str, float], baseline: Mapping) -> list[s
 
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--baseline", type=Path, default=_DEFAULT_BASELINE, help="baseline JSON file")
-    parser.add_argument("--update-baseline", action="store_true", help="measure and rewrite the baseline")
-    parser.add_argument("--tolerance", type=float, default=None, help="with --update-baseline (default 0.25)")
+    parser.add_argument(
+        "--baseline", type=Path, default=_DEFAULT_BASELINE, help="baseline JSON file"
+    )
+    parser.add_argument(
+        "--update-baseline", action="store_true", help="measure and rewrite the baseline"
+    )
+    parser.add_argument(
+        "--repeats",
+        type=int,
+        default=3,
+        help="with --update-baseline: measurements whose median is stored",
+    )
+    parser.add_argument(
+        "--tolerance", type=float, default=None, help="with --update-baseline (default 0.25)"
+    )
     parser.add_argument("--rounds", type=int, default=SETTINGS["rounds"])
     return parser
 
 
-def main(argv: Sequence[str] | None = None, measure: Callable[..., dict] = bench_update.measure) -> int:
-    """Measure with ``measure(**SETTINGS)``, then check or rewrite the baseline; return the exit status."""
-    args = _parser().parse_args(argv)
-    if not args.update_baseline and not args.baseline.exists():
-        print(f"baseline {args.baseline} does not exist; create it with --update-baseline.", file=sys.stderr)
-        return 1
+def _measure(measure: Callable[..., dict], rounds: int) -> tuple[dict, dict[str, float]]:
     start = time.perf_counter()
-    result = measure(**{**SETTINGS, "rounds": args.rounds})
+    result = measure(**{**SETTINGS, "rounds": rounds})
     measured = measured_ratios(result)
-    elapsed = time.perf_counter() - start
     summary = ", ".join(f"{name} = {value:.3f}" for name, value in measured.items())
-    print(f"learner-update ratios ({CLOCK} time, {elapsed:.0f} s): {summary}")
+    print(f"learner-update ratios ({CLOCK} time, {time.perf_counter() - start:.0f} s): {summary}")
+    return result, measured
+
+
+def _write_baseline(args: argparse.Namespace, measure: Callable[..., dict]) -> None:
+    """Store the median of ``args.repeats`` measurements (one run may sit at the edge)."""
+    runs = [_measure(measure, args.rounds) for _ in range(args.repeats)]
+    previous = json.loads(args.baseline.read_text()) if args.baseline.exists() else {}
+    tolerance = (
+        args.tolerance
+        if args.tolerance is not None
+        else previous.get("tolerance", _DEFAULT_TOLERANCE)
+    )
+    result = runs[-1][0]
+    baseline = {
+        "ratios": {
+            name: statistics.median(run[1][name] for run in runs) for name in REGRESSES_WHEN
+        },
+        "tolerance": tolerance,
+        "clock": CLOCK,
+        "settings": result["settings"],
+        "measured_on": {
+            **result["machine"],
+            "date": datetime.date.today().isoformat(),
+            "runs": [run[1] for run in runs],
+        },
+    }
+    args.baseline.write_text(json.dumps(baseline, indent=2) + "\n")
+    print(f"wrote {args.baseline}")
+
+
+def main(
+    argv: Sequence[str] | None = None, measure: Callable[..., dict] = bench_update.measure
+) -> int:
+    """Measure with ``measure(**SETTINGS)``; check or rewrite the baseline; return the status."""
+    args = _parser().parse_args(argv)
     if args.update_baseline:
-        previous = json.loads(args.baseline.read_text()) if args.baseline.exists() else {}
-        tolerance = args.tolerance if args.tolerance is not None else previous.get("tolerance", _DEFAULT_TOLERANCE)
-        timed = {**result["methods"], bench_update.MATMUL: result[bench_update.MATMUL]}
-        baseline = {
-            "ratios": measured,
-            "tolerance": tolerance,
-            "clock": CLOCK,
-            "settings": result["settings"],
-            "measured_on": {
-                **result["machine"],
-                "date": datetime.date.today().isoformat(),
-                "medians_s": {name: timing[CLOCK]["median"] for name, timing in timed.items()},
-            },
-        }
-        args.baseline.write_text(json.dumps(baseline, indent=2) + "\n")
-        print(f"wrote {args.baseline}")
+        _write_baseline(args, measure)
         return 0
+    if not args.baseline.exists():
+        print(
+            f"baseline {args.baseline} does not exist; create it with --update-baseline.",
+            file=sys.stderr,
+        )
+        return 1
     baseline = json.loads(args.baseline.read_text())
-    messages = find_regressions(measured, baseline)
+    messages = find_regressions(_measure(measure, args.rounds)[1], baseline)
     for message in messages:
         print(message, file=sys.stderr)
     if messages:

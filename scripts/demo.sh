@@ -1,7 +1,10 @@
 #!/usr/bin/env bash
-# The main job: set up, then run the CPU demo (see README.md). Arguments go to the script.
+# The main job: set up, then a short real training run on CPU (preset cpu_demo: pixel
+# cartpole_balance, tiny model, about 15 minutes on 2 cores). Extra arguments are Hydra
+# overrides, e.g. `bash scripts/demo.sh env.task=reacher_easy`.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 export MUJOCO_GL="${MUJOCO_GL:-egl}"
-exec "${PYTHON:-python3}" examples/learner_demo.py "$@"
+export OMP_WAIT_POLICY="${OMP_WAIT_POLICY:-PASSIVE}"
+exec "${PYTHON:-python3}" examples/r2dreamer_dmc.py preset=cpu_demo "$@"

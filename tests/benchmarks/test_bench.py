@@ -13,7 +13,8 @@ import check_regression  # noqa: E402
 
 
 def _timing(median: float) -> dict:
-    return {"wall_s": [median], "cpu_s": [median], **{c: dict.fromkeys(("median", "min", "max"), median) for c in ("wall", "cpu")}}
+    summary = dict.fromkeys(("median", "min", "max"), median)
+    return {"wall_s": [median], "cpu_s": [median], "wall": summary, "cpu": summary}
 
 
 def _fake_measure(r2dreamer: float, dreamer: float, matmul: float):
@@ -79,15 +80,23 @@ class TestMeasure:
 class TestCheckRegression:
     def test_flags_impossible_ratio(self, tmp_path, capsys):
         baseline = _write_baseline(tmp_path / "baseline.json", {"dreamer/r2dreamer": 100.0})
-        status = check_regression.main(["--baseline", str(baseline)], measure=_fake_measure(1.0, 1.5, 0.5))
+        status = check_regression.main(
+            ["--baseline", str(baseline)], measure=_fake_measure(1.0, 1.5, 0.5)
+        )
         assert status == 1
         error = capsys.readouterr().err
-        assert "dreamer/r2dreamer" in error and "baseline 100.000" in error and "measured 1.500" in error
+        assert (
+            "dreamer/r2dreamer" in error
+            and "baseline 100.000" in error
+            and "measured 1.500" in error
+        )
 
     def test_slower_update_regresses_against_matmul(self, tmp_path, capsys):
         baseline = _write_baseline(tmp_path / "baseline.json", {"r2dreamer/matmul": 2.0})
         # 2.6 > 2.0 * 1.25
-        status = check_regression.main(["--baseline", str(baseline)], measure=_fake_measure(1.3, 2.0, 0.5))
+        status = check_regression.main(
+            ["--baseline", str(baseline)], measure=_fake_measure(1.3, 2.0, 0.5)
+        )
         assert status == 1
         assert "r2dreamer/matmul: measured 2.600, baseline 2.000" in capsys.readouterr().err
 
@@ -95,16 +104,34 @@ class TestCheckRegression:
         ratios = {"dreamer/r2dreamer": 1.6, "r2dreamer/matmul": 2.0}
         baseline = _write_baseline(tmp_path / "baseline.json", ratios)
         # 1.25 > 1.6 * 0.75 and 2.4 < 2.0 * 1.25
-        assert check_regression.main(["--baseline", str(baseline)], measure=_fake_measure(1.2, 1.5, 0.5)) == 0
+        assert (
+            check_regression.main(
+                ["--baseline", str(baseline)], measure=_fake_measure(1.2, 1.5, 0.5)
+            )
+            == 0
+        )
 
     def test_update_baseline_round_trip(self, tmp_path):
         path = tmp_path / "baseline.json"
-        assert check_regression.main(["--baseline", str(path), "--update-baseline"], measure=_fake_measure(1.0, 1.6, 0.5)) == 0
+        assert (
+            check_regression.main(
+                ["--baseline", str(path), "--update-baseline"], measure=_fake_measure(1.0, 1.6, 0.5)
+            )
+            == 0
+        )
         written = json.loads(path.read_text())
-        assert written["ratios"] == pytest.approx({"dreamer/r2dreamer": 1.6, "r2dreamer/matmul": 2.0})
+        assert written["ratios"] == pytest.approx(
+            {"dreamer/r2dreamer": 1.6, "r2dreamer/matmul": 2.0}
+        )
         assert written["tolerance"] == 0.25 and written["measured_on"]["cpu_model"] == "fake"
-        assert check_regression.main(["--baseline", str(path)], measure=_fake_measure(1.0, 1.6, 0.5)) == 0
+        assert len(written["measured_on"]["runs"]) == 3
+        assert (
+            check_regression.main(["--baseline", str(path)], measure=_fake_measure(1.0, 1.6, 0.5))
+            == 0
+        )
 
     def test_unknown_baseline_ratio_raises(self):
         with pytest.raises(ValueError, match="baseline ratio 'planet/r2dreamer' is unknown"):
-            check_regression.find_regressions({}, {"ratios": {"planet/r2dreamer": 1.0}, "tolerance": 0.25})
+            check_regression.find_regressions(
+                {}, {"ratios": {"planet/r2dreamer": 1.0}, "tolerance": 0.25}
+            )

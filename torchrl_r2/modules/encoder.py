@@ -1,34 +1,39 @@
 """The reference R2-Dreamer image encoder (stride-1 convolutions with max pooling).
 
-TorchRL's :class:`~torchrl.modules.DreamerV3ImageEncoder` downsamples with stride-2 convolutions. The official
-R2-Dreamer code (``NM512/r2dreamer``, ``networks.ConvEncoder``) instead runs each convolution at stride 1 and
-halves the resolution with a 2x2 max pool; we provide that architecture as the default for fidelity.
+TorchRL's :class:`~torchrl.modules.DreamerV3ImageEncoder` downsamples with stride-2 convolutions.
+The official R2-Dreamer code (``NM512/r2dreamer``, ``networks.ConvEncoder``) runs each convolution
+at stride 1 and halves the resolution with a 2x2 max pool; we provide that architecture as the
+default for fidelity.
 
-Speed (1 thread, 1024 frames 3x64x64, depth 16, forward + backward, process CPU seconds): the feature maps are
-kept in ``channels_last`` memory (the tensors stay logically ``(N, C, H, W)``), which makes the oneDNN
-convolutions and the max pool faster: 7.0-7.5 s against 10.9 s for contiguous NCHW. The channel RMSNorm reduces
-over dim ``-3`` without permutes; the permute + ``F.rms_norm`` variant measured the same or slower (7.2-7.7 s).
+Speed, measured on 1 CPU thread (1024 frames 3x64x64, depth 16, forward + backward, process CPU
+seconds, shared machine): the feature maps stay logically ``(N, C, H, W)`` but live in
+``channels_last`` memory, which speeds up the oneDNN convolutions and the max pool: about 7.0-7.5 s
+against 10.9 s in contiguous NCHW. On such maps the channel RMSNorm as ``F.rms_norm`` over the
+``movedim(-3, -1)`` view (no copy) measured 7.3-7.6 s, against 8.3-8.8 s for the permute-free
+``x * rsqrt(mean(x^2, dim=-3) + eps)``; in contiguous NCHW the two were equal (10.9 s).
 """
+
 from __future__ import annotations
 
 import math
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 __all__ = ["ReferenceImageEncoder"]
 
-# std of a unit normal truncated at +-2 std is 1 / 1.1368: this factor restores unit variance (DreamerV3 init).
+# A unit normal truncated at +-2 std has std 0.8796 = 1 / 1.1368: the gain restores unit variance.
 _TRUNC_NORMAL_GAIN = 1.1368
 
 
 def dreamer_init_(module: nn.Module) -> None:
     """Reference init (``tools.weight_init_``) for one module; use it with :meth:`nn.Module.apply`.
 
-    Every weight of rank >= 2 (Linear, Conv2d, block-linear) is drawn from a normal with mean 0 and
-    std ``1.1368 * sqrt(1 / fan_in)`` truncated at +-2 std, and its bias is zeroed. ``fan_in`` is torch's: the
-    numel of one output slice (``in`` for Linear, ``in * k * k`` for Conv2d, ``I`` for a block-linear weight
-    stored as ``(O/G, I/G, G)``). Norm scales (rank 1) are left alone.
+    Every weight of rank >= 2 (Linear, Conv2d, block-linear) is drawn from a normal with mean 0
+    and std ``1.1368 * sqrt(1 / fan_in)`` truncated at +-2 std, and its bias is zeroed. ``fan_in``
+    is torch's: the numel of one output slice (``in`` for Linear, ``in * k * k`` for Conv2d, ``I``
+    for a block-linear weight stored as ``(O/G, I/G, G)``). Norm scales (rank 1) are left alone.
     """
     weight = getattr(module, "weight", None)
     if not isinstance(weight, torch.Tensor) or weight.dim() < 2:
@@ -43,7 +48,10 @@ def dreamer_init_(module: nn.Module) -> None:
 class ChannelRMSNorm(nn.Module):
     """RMS normalisation over the channels of ``(N, C, H, W)`` maps, learned scale, no shift.
 
-    Statistics are computed in float32 and the result is cast back to the input dtype.
+    Statistics are computed in float32 and the result is cast back to the input dtype. On
+    ``channels_last`` maps (as the encoder and decoder keep them) ``movedim(-3, -1)`` is a
+    contiguous ``(N, H, W, C)`` view, so ``F.rms_norm`` runs without copies, and its output moved
+    back is ``channels_last`` again.
     """
 
     def __init__(self, channels: int, eps: float, device=None):
@@ -52,11 +60,11 @@ class ChannelRMSNorm(nn.Module):
         self.weight = nn.Parameter(torch.ones(channels, device=device, dtype=torch.float32))
 
     def forward(self, value: torch.Tensor) -> torch.Tensor:
-        value32 = value.float()
-        # (N, 1, H, W)
-        inv_rms = torch.rsqrt(value32.square().mean(-3, keepdim=True) + self.eps)
+        # (N, H, W, C) view
+        value_last = value.float().movedim(-3, -1)
+        normalised = F.rms_norm(value_last, (value_last.shape[-1],), self.weight, self.eps)
         # (N, C, H, W)
-        return (value32 * inv_rms * self.weight[:, None, None]).to(value.dtype)
+        return normalised.movedim(-1, -3).to(value.dtype)
 
 
 def _check_positive_int(name: str, value: object) -> None:
@@ -67,7 +75,8 @@ def _check_positive_int(name: str, value: object) -> None:
 def _check_conv_args(depth: int, mults: tuple[int, ...], kernel_size: int, norm_eps: float) -> None:
     """Validate the arguments that the encoder and the decoder share."""
     _check_positive_int("depth", depth)
-    if isinstance(kernel_size, bool) or not isinstance(kernel_size, int) or kernel_size < 1 or kernel_size % 2 == 0:
+    odd = isinstance(kernel_size, int) and not isinstance(kernel_size, bool) and kernel_size % 2
+    if not odd or kernel_size < 1:
         raise ValueError(f"kernel_size must be a positive odd int, got {kernel_size!r}.")
     if len(mults) == 0:
         raise ValueError("mults must hold at least one stage multiplier, got an empty sequence.")
@@ -89,26 +98,29 @@ def _check_image_size(name: str, height: int, width: int, num_stages: int) -> No
 class ReferenceImageEncoder(nn.Module):
     """Image encoder of the official R2-Dreamer code (``ConvEncoder``), after DreamerV3.
 
-    Reference: Morihira et al., R2-Dreamer (ICLR 2026); Hafner et al., DreamerV3 (https://arxiv.org/abs/2301.04104).
-    Each stage is Conv2d(k, stride 1, SAME padding, bias) -> MaxPool2d(2, 2) -> channel RMSNorm -> SiLU, with
-    ``depth * mult`` output channels, so 64x64 becomes 4x4 after four stages. The final map is flattened in
-    ``(C, H, W)`` order; there is no linear layer. Weights follow the reference init (truncated normal, std
+    Reference: Morihira et al., R2-Dreamer (ICLR 2026); Hafner et al., DreamerV3
+    (https://arxiv.org/abs/2301.04104). Each stage is Conv2d(k, stride 1, SAME padding, bias) ->
+    MaxPool2d(2, 2) -> channel RMSNorm -> SiLU with ``depth * mult`` output channels, so 64x64
+    becomes 4x4 after four stages. The final map is flattened in ``(C, H, W)`` order; there is no
+    linear layer. Weights follow the reference init (truncated normal, std
     ``1.1368 / sqrt(fan_in)``, zero bias, unit norm scales). At depth 16 it has 220,416 parameters.
 
     Args:
         in_channels (int, optional): image channels ``C``. Defaults to 3.
-        depth (int, optional): base width; stage ``i`` has ``depth * mults[i]`` channels. Defaults to 16 (12M).
-        mults (tuple[int, ...], optional): channel multiplier of each stage. Defaults to ``(2, 3, 4, 4)``.
+        depth (int, optional): base width; stage ``i`` has ``depth * mults[i]`` channels.
+            Defaults to 16 (12M).
+        mults (tuple[int, ...], optional): channel multiplier of each stage.
+            Defaults to ``(2, 3, 4, 4)``.
         kernel_size (int, optional): positive odd convolution kernel size. Defaults to 5.
         norm_eps (float, optional): RMSNorm epsilon. Defaults to ``1e-4``.
         device (torch.device, optional): device of the parameters. Defaults to ``None``.
 
-    The input ``image`` has shape ``(*batch, C, H, W)`` with any leading dims, ``uint8`` in ``[0, 255]``
-    (divided by 255) or floating point in ``[0, 1]``; it is shifted by ``-0.5``. ``H`` and ``W`` must be
-    divisible by ``2 ** len(mults)``.
+    The input ``image`` has shape ``(*batch, C, H, W)`` with any leading dims, ``uint8`` in
+    ``[0, 255]`` (divided by 255) or floating point in ``[0, 1]``; it is shifted by ``-0.5``. ``H``
+    and ``W`` must be divisible by ``2 ** len(mults)``.
 
     Returns:
-        torch.Tensor: the embedding e_t of shape ``(*batch, E)``, ``E = output_features((C, H, W))``.
+        torch.Tensor: the embedding e_t, ``(*batch, E)`` with ``E = output_features((C, H, W))``.
 
     Examples:
         >>> import torch
@@ -141,7 +153,9 @@ class ReferenceImageEncoder(nn.Module):
         for mult in mults:
             out_channels = depth * mult
             layers += [
-                nn.Conv2d(channels, out_channels, kernel_size, padding=kernel_size // 2, device=device),
+                nn.Conv2d(
+                    channels, out_channels, kernel_size, padding=kernel_size // 2, device=device
+                ),
                 nn.MaxPool2d(2, 2),
                 ChannelRMSNorm(out_channels, norm_eps, device=device),
                 nn.SiLU(),
@@ -152,29 +166,34 @@ class ReferenceImageEncoder(nn.Module):
         self.apply(dreamer_init_)
 
     def output_features(self, image_shape: tuple[int, int, int]) -> int:
-        """Embedding size ``E`` for images of shape ``(C, H, W)`` (1024 for ``(3, 64, 64)`` at depth 16)."""
+        """Embedding size ``E`` for ``(C, H, W)`` images (1024 for ``(3, 64, 64)`` at depth 16)."""
         if len(image_shape) != 3:
             raise ValueError(f"image_shape must be (C, H, W), got {tuple(image_shape)}.")
         channels, height, width = image_shape
         if channels != self.in_channels:
-            raise ValueError(f"image_shape must have C = in_channels = {self.in_channels}, got {tuple(image_shape)}.")
+            raise ValueError(
+                f"image_shape must have C = in_channels = {self.in_channels}, "
+                f"got {tuple(image_shape)}."
+            )
         _check_image_size("image_shape", height, width, self.num_stages)
         return self.out_channels * (height >> self.num_stages) * (width >> self.num_stages)
 
     def forward(self, image: torch.Tensor) -> torch.Tensor:
         if image.dim() < 3 or image.shape[-3] != self.in_channels:
             raise ValueError(
-                f"image must have shape (*batch, {self.in_channels}, H, W), got {tuple(image.shape)}."
+                f"image must have shape (*batch, {self.in_channels}, H, W), "
+                f"got {tuple(image.shape)}."
             )
-        _check_image_size(f"image of shape {tuple(image.shape)}", image.shape[-2], image.shape[-1], self.num_stages)
+        height, width = image.shape[-2:]
+        _check_image_size(f"image of shape {tuple(image.shape)}", height, width, self.num_stages)
         batch_shape = image.shape[:-3]
-        # (N, C, H, W), N = prod(*batch)
-        image = image.reshape(-1, *image.shape[-3:])
+        # (N, C, H, W), N = prod(batch), channels_last memory (no copy if the frames are stored HWC)
+        image = image.reshape(-1, *image.shape[-3:]).contiguous(memory_format=torch.channels_last)
         if image.is_floating_point():
             image = image - 0.5
         else:
             image = image.float().div_(255.0).sub_(0.5)
-        # (N, C, H, W) in channels_last memory; no copy when the frames are already stored HWC
-        hidden = self.layers(image.contiguous(memory_format=torch.channels_last))
+        # (N, C_last, H/2**n, W/2**n)
+        hidden = self.layers(image)
         # (*batch, E), flattened in (C, H, W) order
         return hidden.reshape(*batch_shape, -1)
