@@ -126,6 +126,7 @@ def _update_workload(
     action_dim: int,
     device: torch.device,
     compile_update: bool,
+    cudagraph: bool,
     amp: str,
     seed: int,
 ) -> tuple[Callable[[], object], dict]:
@@ -134,8 +135,14 @@ def _update_workload(
         size=size, rep_loss=method, encoder=encoder, imagination_horizon=horizon, warmup_updates=0
     )
     torch.manual_seed(seed)
-    agent = make_agent(config, action_dim, device=device, compile_update=compile_update)
-    agent.stepper.mixed_precision = amp == "bf16"
+    agent = make_agent(
+        config,
+        action_dim,
+        device=device,
+        compile_update=compile_update,
+        cudagraph=cudagraph,
+        mixed_precision=amp == "bf16",
+    )
     # Drawn on the CPU with a seeded generator, then moved: the same batch on every device.
     sample = make_sample(
         config,
@@ -144,7 +151,7 @@ def _update_workload(
         length=length,
         generator=torch.Generator().manual_seed(seed),
     ).to(device)
-    if compile_update:
+    if compile_update or cudagraph:
         agent.stepper.warmup(sample)
     counts = agent.nets.parameter_counts()
     counts["total"] = sum(counts.values())
@@ -186,6 +193,7 @@ def measure(
     rounds: int = 3,
     warmup: int = 1,
     compile_update: bool = False,
+    cudagraph: bool = False,
     amp: str = "none",
     encoder: str = "reference",
     action_dim: int = 6,
@@ -208,6 +216,8 @@ def measure(
         warmup (int, optional): Untimed updates per method first. Defaults to ``1``.
         compile_update (bool, optional): ``make_agent(compile_update=True)`` and
             ``agent.stepper.warmup(batch)`` before timing. Defaults to ``False``.
+        cudagraph (bool, optional): ``make_agent(cudagraph=True)`` (CUDA only; the
+            stepper raises on CPU). Defaults to ``False``.
         amp (str, optional): ``"none"`` (fp32) or ``"bf16"`` (stepper autocast,
             CUDA only). Defaults to ``"none"``.
         encoder (str, optional): ``"reference"`` or ``"torchrl"``. Defaults to
@@ -244,6 +254,7 @@ def measure(
             action_dim=action_dim,
             device=device,
             compile_update=compile_update,
+            cudagraph=cudagraph,
             amp=amp,
             seed=seed,
         )
@@ -291,6 +302,7 @@ def measure(
             "rounds": rounds,
             "warmup": warmup,
             "compile": compile_update,
+            "cudagraph": cudagraph,
             "amp": amp,
             "encoder": encoder,
             "action_dim": action_dim,
@@ -317,6 +329,7 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--rounds", type=int, default=3, help="timed interleaved rounds")
     parser.add_argument("--warmup", type=int, default=1, help="untimed updates per method")
     parser.add_argument("--compile", action="store_true", help="compile the update (torch.compile)")
+    parser.add_argument("--cudagraph", action="store_true", help="CUDA-graph the update (CUDA only)")
     parser.add_argument("--amp", default="none", choices=AMP_MODES)
     parser.add_argument("--encoder", default="reference", choices=ENCODERS)
     parser.add_argument("--action-dim", type=int, default=6)
@@ -340,6 +353,7 @@ def main(argv: Sequence[str] | None = None) -> dict:
         rounds=args.rounds,
         warmup=args.warmup,
         compile_update=args.compile,
+        cudagraph=args.cudagraph,
         amp=args.amp,
         encoder=args.encoder,
         action_dim=args.action_dim,

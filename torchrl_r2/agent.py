@@ -16,7 +16,6 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictSequential
 from torchrl.envs.model_based import DreamerEnv
 from torchrl.objectives import (
-    DreamerV3ActorLoss,
     DreamerV3Loss,
     DreamerV3ModelLoss,
     DreamerV3ValueLoss,
@@ -28,6 +27,7 @@ from torchrl.trainers.algorithms import DreamerV3OptimizationStepper, DreamerV3O
 
 from torchrl_r2.config import R2DreamerConfig
 from torchrl_r2.modules.world_model import DreamerNets
+from torchrl_r2.objectives.imagination import ImaginationActorLoss
 from torchrl_r2.objectives.world_model import BarlowTwinsWorldModelLoss
 
 __all__ = ["R2DreamerAgent", "make_agent", "make_model_loss", "MODEL_LOSSES"]
@@ -121,7 +121,8 @@ class R2DreamerAgent:
     Attributes:
         config (R2DreamerConfig): The configuration it was built from.
         nets (DreamerNets): All trainable networks (one owner of the parameters).
-        loss_module (DreamerV3Loss): World-model + actor + critic + replay-critic loss.
+        loss_module (DreamerV3Loss): World-model + actor (:class:`ImaginationActorLoss`)
+            + critic + replay-critic loss.
         optimizer (DreamerV3Optimizer): LaProp with AGC and warm-up over all parameters.
         target_updater (SoftUpdate): Slow-critic EMA (``tau = slow_critic_tau``).
         stepper (DreamerV3OptimizationStepper): One forward/backward/step per update.
@@ -164,6 +165,8 @@ def make_agent(
     *,
     device: torch.device | str = "cpu",
     compile_update: bool = False,
+    cudagraph: bool = False,
+    mixed_precision: bool = False,
 ) -> R2DreamerAgent:
     """Build the learner for an environment with these action and observation shapes.
 
@@ -177,6 +180,10 @@ def make_agent(
         compile_update (bool, optional): Compile the forward/backward of the
             update with ``torch.compile`` (call ``agent.stepper.warmup(batch)``
             first). Defaults to ``False``.
+        cudagraph (bool, optional): Capture the forward/backward in a CUDA graph
+            (CUDA only; call ``agent.stepper.warmup(batch)`` first). Defaults to ``False``.
+        mixed_precision (bool, optional): bfloat16 autocast of the forward/backward.
+            TorchRL's stepper applies it on CUDA only. Defaults to ``False``.
 
     Returns:
         An :class:`R2DreamerAgent`.
@@ -193,7 +200,8 @@ def make_agent(
     model_loss = make_model_loss(config, nets)
     imagination_env = nets.imagination_env()
     value_model = nets.value_model()
-    actor_loss = DreamerV3ActorLoss(
+    # TorchRL's DreamerV3ActorLoss maths with a tensor imagination loop (see its docstring).
+    actor_loss = ImaginationActorLoss(
         nets.actor,
         value_model,
         imagination_env,
@@ -238,7 +246,8 @@ def make_agent(
         optimizer,
         target_updater,
         compile_train_step=compile_update,
-        cudagraph=False,
+        cudagraph=cudagraph,
+        mixed_precision=mixed_precision,
     )
     return R2DreamerAgent(
         config=config,

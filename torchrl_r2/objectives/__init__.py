@@ -3,11 +3,13 @@ from __future__ import annotations
 
 from torchrl_r2.objectives.barlow_twins import BarlowTwinsLoss
 from torchrl_r2.objectives.functional import barlow_twins_loss
+from torchrl_r2.objectives.imagination import ImaginationActorLoss
 from torchrl_r2.objectives.world_model import BarlowTwinsWorldModelLoss, DecoderFreeWorldModelLoss
 
 __all__ = [
     "BarlowTwinsLoss",
     "BarlowTwinsWorldModelLoss",
     "DecoderFreeWorldModelLoss",
+    "ImaginationActorLoss",
     "barlow_twins_loss",
 ]

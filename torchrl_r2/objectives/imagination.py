@@ -1,0 +1,188 @@
+"""REINFORCE actor loss with a tensor imagination loop under ``no_grad``.
+
+Why it replaces :class:`torchrl.objectives.DreamerV3ActorLoss` in our learner:
+TorchRL imagines through ``DreamerEnv.rollout``, i.e. an env step per imagined
+step (``step_mdp``, spec checks, TensorDict copies) with an autograd graph
+recorded through the actor and the prior that REINFORCE never uses. At the
+"tiny" size that plumbing is about 95% of the actor loss (0.36 s of TensorDict
+work for 512 starts x 15 steps, against well under 0.05 s of maths). This class
+keeps the keys, the outputs and the maths of TorchRL's loss (an equivalence
+test checks the losses match for the same random stream) and only changes how
+the rollout runs: plain tensors, no graph, the reward, value and continuation
+heads evaluated once on all ``H + 1`` imagined states.
+"""
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModule
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.modules.distributions.utils import has_analytic_entropy, rsample_and_log_prob
+from torchrl.objectives import DreamerV3ActorLoss
+
+__all__ = ["ImaginationActorLoss"]
+
+
+def _align(source: torch.Tensor, reference: torch.Tensor) -> torch.Tensor:
+    """Give a per-step log-prob or entropy ``(N, H)`` / ``(N, H, A)`` the shape ``(N, H, 1)``."""
+    if source.ndim == reference.ndim - 1:
+        return source.unsqueeze(-1)
+    if source.ndim == reference.ndim + 1:
+        return source.sum(-1, keepdim=True)
+    return source
+
+
+class ImaginationActorLoss(DreamerV3ActorLoss):
+    """DreamerV3 REINFORCE actor loss (paper's ``L_actor``) with a fast imagination loop.
+
+    A drop-in for ``DreamerV3ActorLoss(..., use_reinforce=True,
+    continuation_model=...)``: same constructor, keys (:attr:`tensor_keys`), value
+    estimator (``make_value_estimator``), return normaliser (``retnorm``) and
+    outputs, so ``DreamerV3ValueLoss`` and ``DreamerV3Loss`` consume it unchanged.
+    From ``N`` start states it samples ``H`` actions with the actor
+    (``ExplorationType.RANDOM``) and steps the prior of the imagination env's
+    transition module, all under ``torch.no_grad``; then
+
+    ``loss_actor = -mean(w_k * (log pi(a_k | s_k) * sg(A_k) / max(1, S) + eta * H[pi(. | s_k)]))``
+
+    with ``A_k = R^lambda_k - v(s_k)``, ``w`` the cumulative ``gamma * c`` weights
+    and ``S`` the EMA 5-95% return range. Only the actor receives gradients.
+
+    Args:
+        actor_model, value_model, model_based_env: as in ``DreamerV3ActorLoss``.
+            ``model_based_env.world_model`` must be a ``WorldModelWrapper`` whose
+            transition module maps ``(state, belief, action)`` to ``(logits, state,
+            belief)`` (TorchRL's ``RSSMPriorV3`` wiring) and whose reward module
+            writes the decoded ``reward``.
+
+    Keyword Args:
+        continuation_model (TensorDictModuleBase): Writes the ``continuation``
+            probability of a state (required).
+        use_reinforce (bool, optional): Must be ``True`` (the imagination runs
+            without a graph, so there is no reparameterised gradient). Defaults to
+            ``True``.
+        **kwargs: The other keyword arguments of ``DreamerV3ActorLoss``
+            (``imagination_horizon``, ``entropy_bonus``, ``return_normalization*``,
+            ``discount_loss``).
+
+    Reads ``state`` ``[N, S*K]`` and ``belief`` ``[N, D]``; returns ``(losses,
+    imagined)`` where ``imagined`` is ``[N, H]`` with ``state``, ``belief``,
+    ``action``, ``continuation``, ``lambda_target``, ``discount_weight`` and, under
+    ``"next"``, ``state``, ``belief``, ``reward``, ``continuation``.
+
+    Examples:
+        >>> from torchrl_r2 import R2DreamerConfig, make_agent
+        >>> agent = make_agent(R2DreamerConfig(size="tiny", imagination_horizon=3), action_dim=2)
+        >>> type(agent.loss_module.actor_loss).__name__
+        'ImaginationActorLoss'
+    """
+
+    def __init__(self, actor_model, value_model, model_based_env, *, use_reinforce: bool = True, **kwargs):
+        if not use_reinforce:
+            raise ValueError(
+                "ImaginationActorLoss supports use_reinforce=True only (imagination runs "
+                "under no_grad); use torchrl.objectives.DreamerV3ActorLoss for the "
+                "reparameterised estimator."
+            )
+        if kwargs.get("continuation_model") is None:
+            raise ValueError("ImaginationActorLoss needs a continuation_model.")
+        super().__init__(actor_model, value_model, model_based_env, use_reinforce=True, **kwargs)
+        world_model = model_based_env.world_model
+        transition = world_model.get_transition_model_operator()
+        keys = self.tensor_keys
+        expected = [keys.state, keys.belief, keys.action]
+        if not isinstance(transition, TensorDictModule) or list(transition.in_keys) != expected:
+            raise ValueError(
+                "ImaginationActorLoss needs the imagination env's transition module to be a "
+                f"TensorDictModule reading {expected} and returning (logits, state, belief); got "
+                f"{type(transition).__name__} with in_keys {list(getattr(transition, 'in_keys', []))}."
+            )
+        self.__dict__["_transition"] = transition.module
+        self.__dict__["_reward_model"] = world_model.get_reward_operator()
+
+    @torch.no_grad()
+    def _imagine(self, state: torch.Tensor, belief: torch.Tensor) -> tuple[TensorDictBase, torch.Tensor]:
+        keys, horizon = self.tensor_keys, self.imagination_horizon
+        states, beliefs, actions = [state], [belief], []
+        with set_exploration_type(ExplorationType.RANDOM):
+            for _ in range(horizon):
+                step = TensorDict({keys.state: state, keys.belief: belief}, batch_size=state.shape[:-1])
+                action = self.actor_model(step).get(keys.action)
+                _, state, belief = self._transition(state, belief, action)
+                states.append(state)
+                beliefs.append(belief)
+                actions.append(action)
+        # (N, H+1, S*K), (N, H+1, D): start state plus H imagined states
+        imagined = TensorDict(
+            {keys.state: torch.stack(states, -2), keys.belief: torch.stack(beliefs, -2)},
+            batch_size=(*state.shape[:-1], horizon + 1),
+        )
+        self._reward_model(imagined)
+        self.__dict__["value_model"](imagined)
+        self.__dict__["continuation_model"](imagined)
+        # (N, H, A)
+        return imagined, torch.stack(actions, -2)
+
+    def forward(self, tensordict: TensorDictBase) -> tuple[TensorDictBase, TensorDictBase]:
+        keys = self.tensor_keys
+        imagined, actions = self._imagine(
+            tensordict.get(keys.state).detach(), tensordict.get(keys.belief).detach()
+        )
+        # (N, H+1, 1) heads of every imagined state
+        reward = imagined.get(keys.reward)
+        value = imagined.get(keys.value)
+        continuation = imagined.get(keys.continuation)
+        # (N, H, 1): returns from the rewards, values and continuations of s_1..s_H
+        lambda_target = self.lambda_target(reward[..., 1:, :], value[..., 1:, :], continuation[..., 1:, :])
+        if self.discount_loss:
+            gamma = self.value_estimator.gamma.to(lambda_target)
+            root = continuation[..., :-1, :]
+            discount = torch.cat([root[..., :1, :], gamma * root[..., 1:, :]], -2).cumprod(-2)
+        else:
+            discount = torch.ones_like(lambda_target)
+
+        horizon = self.imagination_horizon
+        fake_data = TensorDict(
+            {
+                keys.state: imagined.get(keys.state)[..., :-1, :],
+                keys.belief: imagined.get(keys.belief)[..., :-1, :],
+                keys.action: actions,
+                keys.continuation: continuation[..., :-1, :],
+                "lambda_target": lambda_target,
+                keys.discount_weight: discount,
+                "next": {
+                    keys.state: imagined.get(keys.state)[..., 1:, :],
+                    keys.belief: imagined.get(keys.belief)[..., 1:, :],
+                    keys.reward: reward[..., 1:, :],
+                    keys.continuation: continuation[..., 1:, :],
+                },
+            },
+            batch_size=(*imagined.batch_size[:-1], horizon),
+        )
+
+        # The only graph: log-probability and entropy of the stopped actions and states.
+        policy = self.actor_model.get_dist(fake_data.select(*self.actor_model.in_keys, strict=False))
+        log_prob = _align(policy.log_prob(fake_data.get(keys.action)), lambda_target)
+        return_scale = self._return_scale(lambda_target)
+        advantage = (lambda_target - value[..., :-1, :]) / return_scale
+        actor_loss = -(discount * log_prob * advantage).mean()
+        if self.entropy_bonus > 0:
+            if has_analytic_entropy(policy):
+                entropy = policy.entropy()
+            else:
+                entropy = -rsample_and_log_prob(policy)[1]
+            entropy = (discount * _align(entropy, discount)).mean()
+            actor_loss = actor_loss - self.entropy_bonus * entropy
+        else:
+            entropy = actor_loss.new_zeros(())
+        losses = TensorDict(
+            {
+                "loss_actor": actor_loss,
+                "actor_entropy": entropy.detach(),
+                "return_low": self.return_low.detach().clone(),
+                "return_high": self.return_high.detach().clone(),
+                "return_scale": return_scale.detach().clone(),
+                "continuation_mean": continuation[..., 1:, :].mean(),
+            }
+        )
+        return losses, fake_data
