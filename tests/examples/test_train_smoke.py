@@ -94,17 +94,20 @@ class TestTrainer:
             trainer.frames, trainer.updates, trainer.episodes
         )
         assert len(resumed.buffer) == len(trainer.buffer)
-        torch.testing.assert_close(
-            resumed.buffer.storage._storage.get(("next", "reward")),
-            trainer.buffer.storage._storage.get(("next", "reward")),
-        )
+        rows = len(trainer.buffer) // 2  # written rows of the [capacity / 2, 2] storage
+        for key in [("next", "reward"), TRAJ_KEY, "action"]:
+            torch.testing.assert_close(
+                resumed.buffer.storage._storage.get(key)[:rows],
+                trainer.buffer.storage._storage.get(key)[:rows],
+            )
         assert resumed.history == trainer.history
         for a, b in zip(resumed.agent.nets.parameters(), trainer.saved_parameters):
             torch.testing.assert_close(a.detach(), b)
         result = resumed.run()
         assert result["frames"] >= 320 and result["updates"] > summary["updates"]
-        new_traj = resumed.buffer.storage._storage.get(TRAJ_KEY)
-        assert int(new_traj.max()) > int(trainer.buffer.storage._storage.get(TRAJ_KEY).max())
+        new_rows = len(resumed.buffer) // 2
+        new_traj = resumed.buffer.storage._storage.get(TRAJ_KEY)[rows:new_rows]
+        assert int(new_traj.min()) > int(trainer.buffer.storage._storage.get(TRAJ_KEY)[:rows].max())
 
     def test_bad_resume_path(self, tmp_path):
         with pytest.raises(FileNotFoundError, match="no checkpoint there"):

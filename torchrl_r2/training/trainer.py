@@ -279,8 +279,11 @@ class Trainer:
 
     # ------------------------------------------------------------ checkpoints
     def _checkpoint(self) -> None:
-        stored = self.buffer.storage
-        traj_max = int(stored._storage.get(TRAJ_KEY).max()) if len(self.buffer) else -1
+        # Rows past the write cursor of a lazily allocated storage hold uninitialised memory.
+        rows = len(self.buffer) // self.config.num_envs
+        if rows:
+            rows = min(rows, self.buffer.storage.shape[0])
+        traj_max = int(self.buffer.storage._storage.get(TRAJ_KEY)[:rows].max()) if rows else -1
         state = {
             "agent": self.agent.state_dict(),
             "update_ratio": self.update_ratio.state_dict(),
