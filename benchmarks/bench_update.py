@@ -9,11 +9,9 @@ method (``dreamer/r2dreamer`` = how many times slower Dreamer is). With
 ``--reference-matmul`` a fixed fp32 matmul workload is timed in the same rounds,
 which gives a machine-speed unit (``r2dreamer/matmul``).
 
-``--amp bf16`` uses the stepper's own bfloat16 autocast, which TorchRL enables on
-CUDA only. On CPU it raises: ``DreamerV3OptimizationStepper._forward_backward``
-opens ``torch.autocast(device_type, enabled=mixed_precision and cuda)``, i.e. a
-*disabled* CPU autocast, inside which an outer ``torch.autocast("cpu")`` has no
-effect, so wrapping the update would silently time fp32 again.
+``--amp bf16`` sets ``mixed_precision`` on the learner's stepper
+(:class:`torchrl_r2.stepper.R2DreamerStepper`), a bfloat16 autocast of the
+forward pass on CPU and CUDA (TorchRL's own stepper applies it on CUDA only).
 
 Usage:
     python benchmarks/bench_update.py --methods r2dreamer,dreamer --size 12M \
@@ -170,13 +168,6 @@ def _check_arguments(methods, size, encoder, amp, device, rounds, warmup) -> Non
         raise ValueError(f"encoder={encoder!r} is unknown; choose one of {ENCODERS}.")
     if amp not in AMP_MODES:
         raise ValueError(f"amp={amp!r} is unknown; choose one of {AMP_MODES}.")
-    if amp == "bf16" and device.type != "cuda":
-        raise ValueError(
-            f"amp='bf16' needs a CUDA device, got device={str(device)!r}: TorchRL's "
-            "DreamerV3OptimizationStepper runs the loss inside torch.autocast(device_type, "
-            "enabled=mixed_precision and device.type == 'cuda'), a disabled autocast on CPU that "
-            "switches off any outer torch.autocast('cpu'), so the update would stay fp32."
-        )
     if rounds < 1 or warmup < 0:
         raise ValueError(f"need rounds >= 1 and warmup >= 0, got rounds={rounds}, warmup={warmup}.")
 
@@ -218,8 +209,8 @@ def measure(
             ``agent.stepper.warmup(batch)`` before timing. Defaults to ``False``.
         cudagraph (bool, optional): ``make_agent(cudagraph=True)`` (CUDA only; the
             stepper raises on CPU). Defaults to ``False``.
-        amp (str, optional): ``"none"`` (fp32) or ``"bf16"`` (stepper autocast,
-            CUDA only). Defaults to ``"none"``.
+        amp (str, optional): ``"none"`` (fp32) or ``"bf16"`` (stepper autocast).
+            Defaults to ``"none"``.
         encoder (str, optional): ``"reference"`` or ``"torchrl"``. Defaults to
             ``"reference"``.
         action_dim (int, optional): Action size. Defaults to ``6`` (walker).
@@ -235,7 +226,7 @@ def measure(
         ``machine`` with ``load_average_before`` / ``after``.
 
     Raises:
-        ValueError: Unknown method, size, encoder or amp, or bf16 off CUDA.
+        ValueError: Unknown method, size, encoder or amp.
     """
     device = torch.device(device)
     _check_arguments(methods, size, encoder, amp, device, rounds, warmup)

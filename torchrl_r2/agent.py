@@ -23,12 +23,13 @@ from torchrl.objectives import (
     SoftUpdate,
 )
 from torchrl.objectives.utils import ValueEstimators
-from torchrl.trainers.algorithms import DreamerV3OptimizationStepper, DreamerV3Optimizer
+from torchrl.trainers.algorithms import DreamerV3Optimizer
 
 from torchrl_r2.config import R2DreamerConfig
 from torchrl_r2.modules.world_model import DreamerNets
 from torchrl_r2.objectives.imagination import ImaginationActorLoss
 from torchrl_r2.objectives.world_model import BarlowTwinsWorldModelLoss
+from torchrl_r2.stepper import R2DreamerStepper
 
 __all__ = ["R2DreamerAgent", "make_agent", "make_model_loss", "MODEL_LOSSES"]
 
@@ -125,7 +126,8 @@ class R2DreamerAgent:
             + critic + replay-critic loss.
         optimizer (DreamerV3Optimizer): LaProp with AGC and warm-up over all parameters.
         target_updater (SoftUpdate): Slow-critic EMA (``tau = slow_critic_tau``).
-        stepper (DreamerV3OptimizationStepper): One forward/backward/step per update.
+        stepper (R2DreamerStepper): TorchRL's ``DreamerV3OptimizationStepper`` (one
+            forward/backward/step per update) with bf16 autocast available on CPU too.
         policy (TensorDictSequential): Recurrent acting policy for collectors.
         imagination_env (DreamerEnv): The latent imagination environment.
     """
@@ -135,7 +137,7 @@ class R2DreamerAgent:
     loss_module: DreamerV3Loss
     optimizer: DreamerV3Optimizer
     target_updater: SoftUpdate
-    stepper: DreamerV3OptimizationStepper
+    stepper: R2DreamerStepper
     policy: TensorDictSequential
     imagination_env: DreamerEnv
 
@@ -182,8 +184,9 @@ def make_agent(
             first). Defaults to ``False``.
         cudagraph (bool, optional): Capture the forward/backward in a CUDA graph
             (CUDA only; call ``agent.stepper.warmup(batch)`` first). Defaults to ``False``.
-        mixed_precision (bool, optional): bfloat16 autocast of the forward/backward.
-            TorchRL's stepper applies it on CUDA only. Defaults to ``False``.
+        mixed_precision (bool, optional): bfloat16 autocast of the forward pass, on
+            CPU and CUDA (:class:`~torchrl_r2.stepper.R2DreamerStepper`; TorchRL's
+            stepper applies it on CUDA only). Defaults to ``False``.
 
     Returns:
         An :class:`R2DreamerAgent`.
@@ -241,7 +244,7 @@ def make_agent(
         eps=config.adam_eps,
         warmup_steps=config.warmup_updates,
     )
-    stepper = DreamerV3OptimizationStepper(
+    stepper = R2DreamerStepper(
         loss_module,
         optimizer,
         target_updater,

@@ -68,9 +68,11 @@ class TestMeasure:
         assert result["machine"]["torch_threads"] == 1
         assert len(result["machine"]["load_average_after"]) == 3
 
-    def test_bf16_on_cpu_raises(self):
-        with pytest.raises(ValueError, match="amp='bf16' needs a CUDA device"):
-            bench_update.measure(("r2dreamer",), size="tiny", amp="bf16")
+    def test_bf16_on_cpu_runs(self):
+        result = bench_update.measure(
+            ("r2dreamer",), size="tiny", batch=2, length=4, horizon=2, rounds=1, warmup=0, amp="bf16"
+        )
+        assert result["methods"]["r2dreamer"]["cpu"]["median"] > 0
 
     def test_unknown_method_raises(self):
         with pytest.raises(ValueError, match="methods must be distinct names"):

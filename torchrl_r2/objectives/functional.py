@@ -85,12 +85,13 @@ def barlow_twins_terms(
     dim = projection.shape[-1]
     # At least float32, also under autocast: the correlation is a sum of N products.
     dtype = torch.promote_types(torch.promote_types(projection.dtype, target.dtype), torch.float32)
-    # (N, E)
-    k_hat = _standardise(projection.reshape(-1, dim).to(dtype), eps)
-    e_hat = _standardise(target.reshape(-1, dim).to(dtype), eps)
-    n = k_hat.shape[0]
-    # (E, E)
-    correlation = k_hat.T @ e_hat / n
+    with torch.autocast(device_type=projection.device.type, enabled=False):
+        # (N, E)
+        k_hat = _standardise(projection.reshape(-1, dim).to(dtype), eps)
+        e_hat = _standardise(target.reshape(-1, dim).to(dtype), eps)
+        n = k_hat.shape[0]
+        # (E, E)
+        correlation = k_hat.T @ e_hat / n
     diagonal = torch.diagonal(correlation)
     invariance = (1 - diagonal).pow(2).sum()
     redundancy = correlation.pow(2).sum() - diagonal.pow(2).sum()

@@ -254,10 +254,10 @@ class DecoderFreeWorldModelLoss(LossModule):
         terms.update(reward=reward, terminated=terminated)
         self._check_shapes(tensordict, terms)
 
-        # (), () : KL summed over S, clipped at free bits per step, mean over B*T
+        # (), () : KL summed over S, clipped at free bits per step, mean over B*T (in fp32)
         dynamic, representation = categorical_kl_terms(
-            terms["posterior_logits"],
-            terms["prior_logits"],
+            terms["posterior_logits"].float(),
+            terms["prior_logits"].float(),
             free_nats=self.free_bits,
             unimix=self.unimix,
         )

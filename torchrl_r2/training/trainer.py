@@ -187,10 +187,10 @@ class Trainer:
                     train_returns = []
                 if self.frames >= self._next["checkpoint"]:
                     self._checkpoint()
+                # tqdm itself shows frames, frames/s and the ETA.
                 progress.set_postfix(
                     eval=f"{self.history[-1]['return_mean']:.1f}" if self.history else "-",
                     updates=self.updates,
-                    fps=f"{(self.frames - last['frames']) / max(time.perf_counter() - last['time'], 1e-9):.0f}",
                 )
                 if self.frames >= config.frames:
                     break
