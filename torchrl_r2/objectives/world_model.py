@@ -69,6 +69,13 @@ class DecoderFreeWorldModelLoss(LossModule):
             ``False`` (the default, unlike TorchRL's) so that the replay value loss
             of :class:`torchrl.objectives.DreamerV3Loss` trains the representation,
             as in the paper.
+
+    Examples:
+        >>> from torchrl_r2.objectives import BarlowTwinsWorldModelLoss, DecoderFreeWorldModelLoss
+        >>> issubclass(BarlowTwinsWorldModelLoss, DecoderFreeWorldModelLoss)
+        True
+        >>> BarlowTwinsWorldModelLoss.representation_keys
+        ('loss_model_barlow',)
     """
 
     @dataclass

@@ -62,6 +62,12 @@ class TrainConfig:
             Defaults to ``0``.
         compile (bool): Compile the update with ``torch.compile``. Defaults to ``False``.
         progress (bool): Show a tqdm progress bar. Defaults to ``True``.
+
+    Examples:
+        >>> from torchrl_r2.training import TrainConfig
+        >>> config = TrainConfig(task="cartpole_swingup", num_envs=1)
+        >>> config.updates_per_step  # 512 replayed steps per policy step, 16 x 64 per update
+        0.5
     """
 
     task: str = "walker_walk"
