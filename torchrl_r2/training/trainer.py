@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import logging
 import math
-import os
 import random
 import time
 from dataclasses import asdict
@@ -199,6 +198,8 @@ class Trainer:
             progress.close()
         if self.history[-1]["frames"] != self.frames:
             self._evaluate()
+        self._eval_env.close()
+        self._eval_env = None
         self._checkpoint()
         summary = {
             "frames": self.frames,
@@ -324,4 +325,3 @@ def _seed_everything(seed: int) -> None:
     random.seed(seed)
     np.random.seed(seed)
     torch.manual_seed(seed)
-    os.environ.setdefault("PYTHONHASHSEED", str(seed))
