@@ -4,6 +4,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from torchrl_r2.modules.encoder import dreamer_init_
+
 __all__ = ["Projector"]
 
 
@@ -50,10 +52,7 @@ class Projector(nn.Module):
         self.state_dim = state_dim
         self.belief_dim = belief_dim
         self.linear = nn.Linear(state_dim + belief_dim, embed_dim, bias=bias, device=device)
-        std = 1.1368 / (state_dim + belief_dim) ** 0.5
-        nn.init.trunc_normal_(self.linear.weight, std=std, a=-2 * std, b=2 * std)
-        if bias:
-            nn.init.zeros_(self.linear.bias)
+        dreamer_init_(self.linear)
 
     def forward(self, state: torch.Tensor, belief: torch.Tensor) -> torch.Tensor:
         if state.shape[-1] != self.state_dim or belief.shape[-1] != self.belief_dim:

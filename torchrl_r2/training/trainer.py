@@ -212,14 +212,17 @@ class Trainer:
         return summary
 
     def _finished_episodes(self, data: TensorDictBase, running: torch.Tensor) -> list[float]:
-        finished = []
-        reward = data.get(("next", "reward")).reshape(*data.batch_size)
+        # (N, t) cumulative rewards; only the (few) episode ends are visited in Python.
+        cumulative = data.get(("next", "reward")).reshape(*data.batch_size).cumsum(1)
         done = data.get(("next", "done")).reshape(*data.batch_size)
-        for t in range(data.shape[1]):
-            running += reward[:, t]
-            for env in done[:, t].nonzero().flatten().tolist():
-                finished.append(float(running[env]))
-                running[env] = 0
+        # (N,) cumulative reward at each env's last episode end in this batch
+        consumed = torch.zeros_like(running)
+        finished = []
+        for env, step in done.nonzero().tolist():
+            finished.append(float(running[env] + cumulative[env, step] - consumed[env]))
+            running[env] = 0
+            consumed[env] = cumulative[env, step]
+        running += cumulative[:, -1] - consumed
         self.episodes += len(finished)
         return finished
 
