@@ -32,6 +32,7 @@ train:
   replay_memmap: false
   latent_write_back: true
   compile: false
+  mixed_precision: false   # bfloat16 autocast of the learner's forward pass (CPU too)
 
 eval:
   every: 10000             # frames

@@ -61,6 +61,10 @@ class TrainConfig:
         threads (int): torch intra-op threads (``0``: leave torch's default).
             Defaults to ``0``.
         compile (bool): Compile the update with ``torch.compile``. Defaults to ``False``.
+        mixed_precision (bool): Run the learner's forward pass under a bfloat16
+            autocast, also on CPU (:class:`torchrl_r2.stepper.R2DreamerStepper`);
+            distributions, KL and the Barlow Twins correlation stay fp32.
+            Defaults to ``False``.
         progress (bool): Show a tqdm progress bar. Defaults to ``True``.
 
     Examples:
@@ -98,6 +102,7 @@ class TrainConfig:
     device: str = "cpu"
     threads: int = 0
     compile: bool = False
+    mixed_precision: bool = False
     progress: bool = True
 
     def __post_init__(self) -> None:

@@ -80,7 +80,12 @@ class Trainer:
         self.observation_shape = tuple(probe.observation_spec[observation_key].shape)
         probe.close()
         self.agent = make_agent(
-            model, self.action_dim, self.observation_shape, device=train.device, compile_update=train.compile
+            model,
+            self.action_dim,
+            self.observation_shape,
+            device=train.device,
+            compile_update=train.compile,
+            mixed_precision=train.mixed_precision,
         )
         self.keys = stored_keys(observation_key)
         self.buffer = make_replay_buffer(
