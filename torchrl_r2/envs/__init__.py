@@ -2,6 +2,13 @@
 from __future__ import annotations
 
 from torchrl_r2.envs.dmc import DMC_TASKS, make_dmc_env
+from torchrl_r2.envs.dmc_subtle import DMC_SUBTLE_TASKS, load_subtle_env
 from torchrl_r2.envs.primers import add_state_primer
 
-__all__ = ["DMC_TASKS", "add_state_primer", "make_dmc_env"]
+__all__ = [
+    "DMC_SUBTLE_TASKS",
+    "DMC_TASKS",
+    "add_state_primer",
+    "load_subtle_env",
+    "make_dmc_env",
+]

@@ -31,6 +31,8 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase, InitTracker, TransformedEnv
 
+from torchrl_r2.envs.dmc_subtle import DMC_SUBTLE_TASKS, load_subtle_env
+
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 __all__ = ["DMC_TASKS", "DMCEnv", "default_camera", "make_dmc_env", "split_dmc_task"]
@@ -90,7 +92,8 @@ def split_dmc_task(task: str) -> tuple[str, str]:
         tuple[str, str]: ``(domain, task)``.
 
     Raises:
-        ValueError: not a suite pair; the message lists :data:`DMC_TASKS`.
+        ValueError: not a suite pair; the message lists :data:`DMC_TASKS` and
+            :data:`~torchrl_r2.envs.DMC_SUBTLE_TASKS`.
 
     Examples:
         >>> split_dmc_task("ball_in_cup_catch"), split_dmc_task("cartpole_balance_sparse")
@@ -100,11 +103,17 @@ def split_dmc_task(task: str) -> tuple[str, str]:
     from dm_control import suite
 
     pairs = {f"{domain}_{name}": (domain, name) for domain, name in suite.ALL_TASKS}
+    if task in DMC_SUBTLE_TASKS:
+        raise ValueError(
+            f"{task!r} is a DMC-Subtle task, not a dm_control suite pair; build it with "
+            "make_dmc_env or torchrl_r2.envs.load_subtle_env."
+        )
     if task not in pairs:
         raise ValueError(
-            f"task must be a DMC '<domain>_<task>' name; got {task!r}. "
+            f"task must be a DMC '<domain>_<task>' name or a DMC-Subtle task; got {task!r}. "
             f"The paper's tasks are: {', '.join(DMC_TASKS)} "
-            "(any other dm_control suite pair such as 'point_mass_easy' works too)."
+            "(any other dm_control suite pair such as 'point_mass_easy' works too); "
+            f"the DMC-Subtle tasks are: {', '.join(DMC_SUBTLE_TASKS)}."
         )
     return pairs[task]
 
@@ -276,7 +285,8 @@ def make_dmc_env(
 ) -> TransformedEnv:
     """Builds a DMC task as the R2-Dreamer reference does (r2dreamer-reference.md §5.1).
 
-    ``suite.load(domain, task, task_kwargs={"random": seed})`` wrapped in
+    ``suite.load(domain, task, task_kwargs={"random": seed})`` (or, for a DMC-Subtle
+    name, :func:`~torchrl_r2.envs.load_subtle_env`, camera 0) wrapped in
     :class:`DMCEnv` (action repeat below a single render) and an
     :class:`~torchrl.envs.InitTracker`. dm_control's own time limit is lifted so that
     ``time_limit`` alone decides truncation: 1000 frames are 500 agent steps at
@@ -285,7 +295,8 @@ def make_dmc_env(
     Args:
         task (str): ``"<domain>_<task>"``, e.g. ``"walker_walk"``,
             ``"cartpole_balance_sparse"``, ``"ball_in_cup_catch"``; one of
-            :data:`DMC_TASKS` or any other dm_control suite pair.
+            :data:`DMC_TASKS`, any other dm_control suite pair, or one of
+            :data:`~torchrl_r2.envs.DMC_SUBTLE_TASKS` (e.g. ``"reacher_subtle"``).
         from_pixels (bool, optional): pixel observations (``True``) or the proprio
             vector with no rendering (``False``). Defaults to ``True``.
         image_size (int, optional): square frame size. Defaults to ``64``.
@@ -302,7 +313,7 @@ def make_dmc_env(
         TransformedEnv: the env, batch size ``()``.
 
     Raises:
-        ValueError: ``task`` is not a dm_control suite pair.
+        ValueError: ``task`` is neither a dm_control suite pair nor a DMC-Subtle task.
         ImportError: dm_control is not installed (the ``dmc`` extra).
 
     Examples:
@@ -311,18 +322,25 @@ def make_dmc_env(
         >>> print(rollout.shape, rollout["observation"].shape, rollout["next", "truncated"][-1])
         torch.Size([10]) torch.Size([10, 24]) tensor([True])
     """
-    domain, name = split_dmc_task(task)
-    from dm_control import suite
+    if task in DMC_SUBTLE_TASKS:
+        dm_env = load_subtle_env(task, random=seed, time_limit=float("inf"))
+        camera = 0  # none of the five domains is quadruped or fish
+    else:
+        domain, name = split_dmc_task(task)
+        from dm_control import suite
 
-    if domain == "quadruped":
-        _alias_numpy_in1d()
-    dm_env = suite.load(domain, name, task_kwargs={"random": seed, "time_limit": float("inf")})
+        if domain == "quadruped":
+            _alias_numpy_in1d()
+        dm_env = suite.load(
+            domain, name, task_kwargs={"random": seed, "time_limit": float("inf")}
+        )
+        camera = default_camera(domain)
     env = DMCEnv(
         dm_env,
         from_pixels=from_pixels,
         image_size=image_size,
         action_repeat=action_repeat,
-        camera_id=default_camera(domain) if camera_id is None else camera_id,
+        camera_id=camera if camera_id is None else camera_id,
         time_limit=time_limit,
         device=device,
     )
