@@ -1,0 +1,28 @@
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+
+import pytest
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+pytest.importorskip("dm_control")
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
+
+import bench_env  # noqa: E402
+
+
+class TestMeasure:
+    @pytest.mark.parametrize("task", ["reacher_subtle", "cartpole_balance"])
+    def test_json_structure(self, task):
+        result = bench_env.measure(task, steps=2, rounds=2, image_size=16)
+        json.dumps(result)
+        assert result["task"] == task and result["camera_id"] == 0
+        assert len(result["rounds"]) == 2
+        for speeds in result["rounds"]:
+            assert speeds["torchrl_r2"] > 0 and speeds["raw"] > 0
+            assert speeds["ratio"] == pytest.approx(speeds["torchrl_r2"] / speeds["raw"])
+        assert result["ratio"] == pytest.approx(result["torchrl_r2"] / result["raw"])
+        assert "parallel" not in result
