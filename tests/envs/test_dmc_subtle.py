@@ -64,6 +64,7 @@ KEPT_FIELDS = (
     "actuator_gear",
     "actuator_ctrlrange",
     "tendon_range",
+    "wrap_prm",
 )
 
 
@@ -116,6 +117,26 @@ class TestSubtleModels:
             # the ball's mass comes from its density: (1/12)^3 of the original
             masses[base.model.name2id("ball", "body")] /= 12**3
         np.testing.assert_allclose(subtle.model.body_mass, masses, rtol=1e-12, atol=0)
+
+    @pytest.mark.parametrize("task", DMC_SUBTLE_TASKS)
+    def test_initial_observation_is_the_base_tasks(self, task):
+        # same seed, same initial state: checks the base task (swingup, turn_hard, easy)
+        domain, name = BASE_TASKS[task]
+        for seed in (0, 1):
+            subtle = load_subtle_env(task, random=seed).reset().observation
+            base = suite.load(domain, name, task_kwargs={"random": seed}).reset().observation
+            assert list(subtle) == list(base)
+            if task == "ball_in_cup_catch_subtle":
+                # the ball's start is resampled while it penetrates the cup, which
+                # happens less for the small ball: the seeds' states differ
+                continue
+            if task == "finger_turn_subtle":
+                # distance to the target's surface: the radius shrinks from 0.03 to 0.015
+                np.testing.assert_allclose(
+                    subtle.pop("dist_to_target"), base.pop("dist_to_target") + 0.015, atol=1e-12
+                )
+            for key, value in subtle.items():
+                np.testing.assert_array_equal(value, base[key], err_msg=key)
 
     def test_explicit_masses_stay(self):
         cartpole, _ = _pair("cartpole_swingup_subtle")

@@ -21,7 +21,10 @@ Task, base suite task, change:
   ``target`` becomes 0.005.
 
 Everything else is the suite's: integrator, control timestep (0.02 s for ball_in_cup
-and finger), rewards, observations and time limit (1000 control steps). Side effects
+and finger), rewards, observations and time limit (1000 control steps); the target
+sizes, time limits and control timesteps are read from the suite modules' constants
+(``reacher._SMALL_TARGET``, ``finger._HARD_TARGET_SIZE``, ...), as the reference
+does (env-matrix.md §3 checks they exist in dm_control 1.0.28 and 1.0.49). Side effects
 of the reference's construction, kept on purpose so that results compare with the
 paper's curves:
 
@@ -89,9 +92,12 @@ def _shrunk_physics(domain, edits: tuple[tuple[str, str], ...], divisor: int):
     return domain.Physics.from_xml_string(etree.tostring(root), assets)
 
 
-def _environment(physics, task, time_limit: float, **kwargs):
+def _environment(domain, physics, task, time_limit: float | None, **kwargs):
+    """``control.Environment`` with the domain's default time limit when ``None``."""
     from dm_control.rl import control
 
+    if time_limit is None:
+        time_limit = domain._DEFAULT_TIME_LIMIT
     return control.Environment(physics, task, time_limit=time_limit, **kwargs)
 
 
@@ -101,9 +107,10 @@ def _ball_in_cup_catch(random, time_limit: float | None):
     edits = ((".//geom[@name='ball']", "size"), (".//tendon/spatial[@name='string']", "width"))
     physics = _shrunk_physics(ball_in_cup, edits, divisor=12)
     return _environment(
+        ball_in_cup,
         physics,
         ball_in_cup.BallInCup(random=random),
-        ball_in_cup._DEFAULT_TIME_LIMIT if time_limit is None else time_limit,
+        time_limit,
         control_timestep=ball_in_cup._CONTROL_TIMESTEP,
     )
 
@@ -115,9 +122,10 @@ def _cartpole_swingup(random, time_limit: float | None):
     edits = ((".//default/default[@class='pole']/geom", "size"),)
     physics = _shrunk_physics(cartpole, edits, divisor=20)
     return _environment(
+        cartpole,
         physics,
         cartpole.Balance(swing_up=True, sparse=False, random=random),
-        cartpole._DEFAULT_TIME_LIMIT if time_limit is None else time_limit,
+        time_limit,
     )
 
 
@@ -127,9 +135,10 @@ def _finger_turn(random, time_limit: float | None):
     physics = finger.Physics.from_xml_string(*finger.get_model_and_assets())
     # the task writes the target site's size at every episode start
     return _environment(
+        finger,
         physics,
         finger.Turn(target_radius=finger._HARD_TARGET_SIZE / 2, random=random),
-        finger._DEFAULT_TIME_LIMIT if time_limit is None else time_limit,
+        time_limit,
         control_timestep=finger._CONTROL_TIMESTEP,
     )
 
@@ -140,9 +149,10 @@ def _point_mass(random, time_limit: float | None):
     edits = ((".//geom[@name='target']", "size"), (".//geom[@name='pointmass']", "size"))
     physics = _shrunk_physics(point_mass, edits, divisor=6)
     return _environment(
+        point_mass,
         physics,
         point_mass.PointMass(randomize_gains=False, random=random),
-        point_mass._DEFAULT_TIME_LIMIT if time_limit is None else time_limit,
+        time_limit,
     )
 
 
@@ -152,9 +162,10 @@ def _reacher(random, time_limit: float | None):
     physics = reacher.Physics.from_xml_string(*reacher.get_model_and_assets())
     # the task writes the target geom's size at every episode start
     return _environment(
+        reacher,
         physics,
         reacher.Reacher(target_size=reacher._SMALL_TARGET / 3, random=random),
-        reacher._DEFAULT_TIME_LIMIT if time_limit is None else time_limit,
+        time_limit,
     )
 
 
