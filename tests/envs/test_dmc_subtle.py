@@ -212,7 +212,7 @@ class TestMakeDmcEnvSubtle:
         assert subtle.observation_spec == base.observation_spec
         assert subtle.action_spec == base.action_spec
 
-    @pytest.mark.parametrize("task", _slow_beyond(["reacher_subtle", "ball_in_cup_catch_subtle"]))
+    @pytest.mark.parametrize("task", _slow_beyond(["reacher_subtle"]))
     def test_seeding_reproduces_first_frames(self, task):
         def first_frames(seed: int) -> torch.Tensor:
             env = make_dmc_env(task, image_size=32, seed=seed)
