@@ -1,0 +1,387 @@
+"""The paper's learning-curve figures from Trainer run directories.
+
+The paper reports per-task curves (mean over seeds, shaded standard deviation)
+and, per method, the mean and the median over tasks "with standard deviation
+across seeds" (section ``sec:setup`` and the figures of ``sec:results``). Here:
+
+1. Each run directory gives one curve: ``eval.jsonl``'s ``metric`` (the mean eval
+   return by default) against env frames, labelled by its method (``model.rep_loss``
+   of ``config.json`` by default), ``train.task`` and ``train.seed``.
+2. Curves evaluated at different frames are aligned by **linear interpolation**
+   (``numpy.interp``) onto a common grid of ``points`` evenly spaced frames, from
+   the latest first evaluation to the **earliest last evaluation** of the curves
+   being combined, so no curve is extrapolated (a shorter run shortens the plot).
+3. Per task and method: mean and standard deviation over seeds at each grid frame.
+4. Aggregate per method: for each seed, the mean (and the median) over tasks of
+   that seed's runs; then the mean and the standard deviation of these per-seed
+   aggregates across seeds. Seeds are matched by value; a seed that some task of
+   the method lacks is left out of the aggregate (logged).
+
+Standard deviations are population ones (``numpy.std``, ``ddof=0``).
+
+Run ``python -m torchrl_r2.analysis.figures RUNS_ROOT --out DIR`` to write
+``DIR/tasks.png``, ``DIR/aggregate.png`` and the numbers in ``DIR/curves.json``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+from collections import defaultdict
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from torchrl_r2.analysis.runs import find_run_dirs, read_config, read_eval_history
+
+__all__ = ["Band", "RunCurve", "aggregate_curves", "common_grid", "read_run_curve", "task_curves", "main"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class RunCurve:
+    """One run's evaluation curve.
+
+    Attributes:
+        method (str): Label of the method (from the run's config).
+        task (str): ``train.task``.
+        seed (int): ``train.seed``.
+        frames (ndarray): ``(P,)`` increasing env frames of the evaluations.
+        values (ndarray): ``(P,)`` the metric at those frames.
+        path (str): The run directory.
+    """
+
+    method: str
+    task: str
+    seed: int
+    frames: np.ndarray
+    values: np.ndarray
+    path: str = ""
+
+
+@dataclass
+class Band:
+    """A mean curve with its standard deviation on a frame grid.
+
+    Attributes:
+        frames (ndarray): ``(G,)`` grid frames.
+        mean (ndarray): ``(G,)``.
+        std (ndarray): ``(G,)`` population standard deviation.
+        seeds (list[int]): The seeds averaged.
+    """
+
+    frames: np.ndarray
+    mean: np.ndarray
+    std: np.ndarray
+    seeds: list[int]
+
+    def to_dict(self) -> dict:
+        """JSON-ready lists."""
+        return {
+            "frames": self.frames.tolist(), "mean": self.mean.tolist(), "std": self.std.tolist(),
+            "seeds": list(self.seeds),
+        }
+
+
+def _lookup(config: dict, dotted: str, run_dir: Path):
+    value = config
+    for part in dotted.split("."):
+        if not isinstance(value, dict) or part not in value:
+            raise KeyError(f"{run_dir}/config.json has no {dotted!r} (missing {part!r}).")
+        value = value[part]
+    return value
+
+
+def read_run_curve(
+    run_dir: str | Path,
+    *,
+    metric: str = "return_mean",
+    method_keys: tuple[str, ...] = ("model.rep_loss",),
+    labels: dict[str, str] | None = None,
+) -> RunCurve:
+    """Read one run directory into a :class:`RunCurve`.
+
+    Args:
+        run_dir (str or Path): With ``config.json`` and ``eval.jsonl``.
+        metric (str, optional): Entry of each eval line. Defaults to ``"return_mean"``.
+        method_keys (tuple of str, optional): Dotted ``config.json`` entries whose
+            values, joined by ``"/"``, name the method. Defaults to ``("model.rep_loss",)``.
+        labels (dict, optional): Renames methods (``{"r2dreamer": "R2-Dreamer"}``).
+
+    Returns:
+        The run's curve.
+
+    Examples:
+        >>> import json, tempfile
+        >>> from pathlib import Path
+        >>> run = Path(tempfile.mkdtemp())
+        >>> config = {"model": {"rep_loss": "r2dreamer"}, "train": {"task": "walker_walk", "seed": 3}}
+        >>> _ = (run / "config.json").write_text(json.dumps(config))
+        >>> _ = (run / "eval.jsonl").write_text('{"frames": 0, "return_mean": 1.5}\\n')
+        >>> curve = read_run_curve(run, labels={"r2dreamer": "R2-Dreamer"})
+        >>> curve.method, curve.task, curve.seed, curve.values.tolist()
+        ('R2-Dreamer', 'walker_walk', 3, [1.5])
+    """
+    run_dir = Path(run_dir)
+    config = read_config(run_dir)
+    history = read_eval_history(run_dir)
+    missing = [entry["frames"] for entry in history if metric not in entry]
+    if missing:
+        raise KeyError(
+            f"{run_dir}/eval.jsonl has no {metric!r} at frames {missing[:5]}; "
+            f"its entries have {sorted(history[0])}."
+        )
+    method = "/".join(str(_lookup(config, key, run_dir)) for key in method_keys)
+    return RunCurve(
+        method=(labels or {}).get(method, method),
+        task=str(_lookup(config, "train.task", run_dir)),
+        seed=int(_lookup(config, "train.seed", run_dir)),
+        frames=np.array([entry["frames"] for entry in history], dtype=np.float64),
+        values=np.array([entry[metric] for entry in history], dtype=np.float64),
+        path=str(run_dir),
+    )
+
+
+def common_grid(curves: list[RunCurve], points: int = 51) -> np.ndarray:
+    """``points`` evenly spaced frames that every curve covers (no extrapolation).
+
+    Args:
+        curves (list of RunCurve): The curves to combine.
+        points (int, optional): Grid size; a single point when all curves end where
+            they start. Defaults to ``51``.
+
+    Returns:
+        ``(G,)`` frames from the latest first evaluation to the earliest last one.
+
+    Examples:
+        >>> a = RunCurve("m", "t", 0, np.array([0.0, 100.0]), np.zeros(2))
+        >>> b = RunCurve("m", "t", 1, np.array([0.0, 60.0, 80.0]), np.zeros(3))
+        >>> common_grid([a, b], points=5).tolist()
+        [0.0, 20.0, 40.0, 60.0, 80.0]
+    """
+    if points < 1:
+        raise ValueError(f"points must be >= 1, got {points}.")
+    start = max(float(curve.frames[0]) for curve in curves)
+    end = min(float(curve.frames[-1]) for curve in curves)
+    if end < start:
+        raise ValueError(
+            "the curves share no frame range: one ends at "
+            f"{end:g} frames before another starts at {start:g}."
+        )
+    return np.linspace(start, end, points if end > start else 1)
+
+
+def _on_grid(curves: list[RunCurve], grid: np.ndarray) -> np.ndarray:
+    """``(R, G)`` values of each curve linearly interpolated at the grid frames."""
+    return np.stack([np.interp(grid, curve.frames, curve.values) for curve in curves])
+
+
+def _group(curves: list[RunCurve]) -> dict[str, dict[str, dict[int, RunCurve]]]:
+    """``{method: {task: {seed: curve}}}``; two runs for one (method, task, seed) is an error."""
+    groups: dict = defaultdict(lambda: defaultdict(dict))
+    for curve in curves:
+        same = groups[curve.method][curve.task].get(curve.seed)
+        if same is not None:
+            raise ValueError(
+                f"two runs for method {curve.method!r}, task {curve.task!r}, seed {curve.seed}: "
+                f"{same.path} and {curve.path}; keep one or tell them apart with --method-key/--label."
+            )
+        groups[curve.method][curve.task][curve.seed] = curve
+    return groups
+
+
+def task_curves(curves: list[RunCurve], points: int = 51) -> dict[tuple[str, str], Band]:
+    """Per ``(method, task)``: mean and standard deviation over seeds on a common grid.
+
+    Args:
+        curves (list of RunCurve): Runs of any methods and tasks.
+        points (int, optional): Grid size per ``(method, task)``. Defaults to ``51``.
+
+    Returns:
+        ``{(method, task): Band}``.
+
+    Examples:
+        >>> runs = [RunCurve("m", "t", s, np.array([0.0, 10.0]), np.array([0.0, v])) for s, v in [(0, 2), (1, 4)]]
+        >>> band = task_curves(runs, points=3)[("m", "t")]
+        >>> band.frames.tolist(), band.mean.tolist(), band.std.tolist()
+        ([0.0, 5.0, 10.0], [0.0, 1.5, 3.0], [0.0, 0.5, 1.0])
+    """
+    bands = {}
+    for method, tasks in _group(curves).items():
+        for task, by_seed in tasks.items():
+            seeds = sorted(by_seed)
+            runs = [by_seed[seed] for seed in seeds]
+            grid = common_grid(runs, points)
+            # (seeds, G)
+            values = _on_grid(runs, grid)
+            bands[(method, task)] = Band(grid, values.mean(0), values.std(0), seeds)
+    return bands
+
+
+def aggregate_curves(curves: list[RunCurve], points: int = 51) -> dict[str, dict]:
+    """Per method: mean and median over tasks for each seed, then mean and std across seeds.
+
+    Args:
+        curves (list of RunCurve): Runs of any methods and tasks.
+        points (int, optional): Grid size per method. Defaults to ``51``.
+
+    Returns:
+        ``{method: {"mean": Band, "median": Band, "tasks": list[str]}}``.
+
+    Raises:
+        ValueError: a method has no seed that all of its tasks ran.
+
+    Examples:
+        >>> def run(task, seed, value):
+        ...     return RunCurve("m", task, seed, np.array([0.0, 10.0]), np.array([value, value]))
+        >>> runs = [run("a", 0, 1.0), run("b", 0, 3.0), run("c", 0, 8.0), run("a", 1, 3.0),
+        ...         run("b", 1, 5.0), run("c", 1, 4.0)]
+        >>> result = aggregate_curves(runs, points=2)["m"]
+        >>> result["mean"].mean.tolist(), result["mean"].std.tolist(), result["median"].mean.tolist()
+        ([4.0, 4.0], [0.0, 0.0], [3.5, 3.5])
+    """
+    result = {}
+    for method, tasks in _group(curves).items():
+        seed_sets = [set(by_seed) for by_seed in tasks.values()]
+        seeds = sorted(set.intersection(*seed_sets))
+        left_out = sorted(set.union(*seed_sets) - set(seeds))
+        if not seeds:
+            raise ValueError(
+                f"method {method!r}: no seed ran on every task ({ {t: sorted(s) for t, s in tasks.items()} })."
+            )
+        if left_out:
+            log.warning("method %r: seeds %s are not on every task; left out of the aggregate", method, left_out)
+        names = sorted(tasks)
+        runs = [tasks[task][seed] for seed in seeds for task in names]
+        grid = common_grid(runs, points)
+        # (seeds, tasks, G)
+        values = _on_grid(runs, grid).reshape(len(seeds), len(names), -1)
+        entry = {"tasks": names}
+        for name, reduce in (("mean", np.mean), ("median", np.median)):
+            # (seeds, G): the aggregate over tasks of each seed
+            per_seed = reduce(values, axis=1)
+            entry[name] = Band(grid, per_seed.mean(0), per_seed.std(0), seeds)
+        result[method] = entry
+    return result
+
+
+def _colours(methods: list[str]) -> dict[str, tuple]:
+    from matplotlib import colormaps
+
+    palette = colormaps["tab10"]
+    return {method: palette(index % 10) for index, method in enumerate(methods)}
+
+
+def _draw(ax, band: Band, colour, label: str) -> None:
+    ax.plot(band.frames, band.mean, color=colour, label=f"{label} ({len(band.seeds)} seeds)")
+    ax.fill_between(band.frames, band.mean - band.std, band.mean + band.std, color=colour, alpha=0.2)
+    ax.grid(alpha=0.3)
+    ax.set_xlabel("environment frames")
+
+
+def _save(fig, path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def _plot_tasks(bands: dict[tuple[str, str], Band], path: Path, metric: str) -> None:
+    """One panel per task, one curve (mean +- std over seeds) per method."""
+    import matplotlib.pyplot as plt
+
+    tasks = sorted({task for _, task in bands})
+    colours = _colours(sorted({method for method, _ in bands}))
+    columns = min(4, len(tasks))
+    rows = -(-len(tasks) // columns)
+    fig, axes = plt.subplots(rows, columns, figsize=(4 * columns, 3 * rows), squeeze=False)
+    for ax, task in zip(axes.flat, tasks):
+        for method, colour in colours.items():
+            if (method, task) in bands:
+                _draw(ax, bands[(method, task)], colour, method)
+        ax.set_title(task)
+        ax.set_ylabel(metric)
+        ax.legend(fontsize=7, loc="best")
+    for ax in list(axes.flat)[len(tasks):]:
+        ax.axis("off")
+    _save(fig, path)
+
+
+def _plot_aggregate(aggregate: dict[str, dict], path: Path, metric: str) -> None:
+    """Two panels, mean and median over tasks, one curve (mean +- std across seeds) per method."""
+    import matplotlib.pyplot as plt
+
+    colours = _colours(sorted(aggregate))
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    for ax, name in zip(axes, ("mean", "median")):
+        for method, colour in colours.items():
+            _draw(ax, aggregate[method][name], colour, method)
+        counts = sorted({len(entry["tasks"]) for entry in aggregate.values()})
+        ax.set_title(f"{name.capitalize()} over {'/'.join(map(str, counts))} tasks (std across seeds)")
+        ax.set_ylabel(metric)
+        ax.legend(fontsize=8, loc="best")
+    _save(fig, path)
+
+
+def _parse_args(argv: list[str] | None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(
+        prog="python -m torchrl_r2.analysis.figures",
+        description="Per-task and aggregate (mean / median over tasks) learning curves from run directories.",
+    )
+    parser.add_argument("runs", nargs="+", help="run directories, or folders holding them at any depth")
+    parser.add_argument("--out", required=True, help="output directory")
+    parser.add_argument("--metric", default="return_mean", help="eval.jsonl entry to plot")
+    parser.add_argument(
+        "--method-key", action="append", default=None,
+        help="dotted config.json entry naming the method (repeatable; default model.rep_loss)",
+    )
+    parser.add_argument("--label", action="append", default=[], metavar="METHOD=LABEL", help="rename a method")
+    parser.add_argument("--points", type=int, default=51, help="grid points of the interpolated curves")
+    return parser.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    """Command line: write ``tasks.png``, ``aggregate.png`` and ``curves.json``; return the JSON dict."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    args = _parse_args(argv)
+    labels = {}
+    for item in args.label:
+        if "=" not in item:
+            raise SystemExit(f"--label expects METHOD=LABEL, got {item!r}.")
+        method, label = item.split("=", 1)
+        labels[method] = label
+    curves = [
+        read_run_curve(run, metric=args.metric, method_keys=tuple(args.method_key or ["model.rep_loss"]), labels=labels)
+        for run in find_run_dirs(args.runs)
+    ]
+    log.info("%d runs: %s", len(curves), sorted({(c.method, c.task) for c in curves}))
+    bands = task_curves(curves, args.points)
+    aggregate = aggregate_curves(curves, args.points)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    _plot_tasks(bands, out / "tasks.png", args.metric)
+    _plot_aggregate(aggregate, out / "aggregate.png", args.metric)
+    summary = {
+        "metric": args.metric,
+        "tasks": {
+            task: {method: band.to_dict() for (method, name), band in sorted(bands.items()) if name == task}
+            for task in sorted({task for _, task in bands})
+        },
+        "aggregate": {
+            method: {"tasks": entry["tasks"], "mean": entry["mean"].to_dict(), "median": entry["median"].to_dict()}
+            for method, entry in sorted(aggregate.items())
+        },
+        "runs": [curve.path for curve in curves],
+    }
+    (out / "curves.json").write_text(json.dumps(summary, indent=1))
+    return summary
+
+
+if __name__ == "__main__":
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")
+    main()
