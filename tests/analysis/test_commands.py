@@ -1,0 +1,71 @@
+"""Both analysis commands end to end on run directories that a short Trainer run wrote."""
+from __future__ import annotations
+
+import os
+
+import pytest
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+import torch  # noqa: E402
+import torchrl  # noqa: E402,F401  (torchrl before dm_control)
+
+pytest.importorskip("dm_control")
+
+from matplotlib.image import imread  # noqa: E402
+
+from torchrl_r2 import R2DreamerConfig  # noqa: E402
+from torchrl_r2.analysis import figures, saliency  # noqa: E402
+from torchrl_r2.analysis.runs import load_agent, read_eval_history  # noqa: E402
+from torchrl_r2.training import TrainConfig, Trainer  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("runs") / "reacher_easy_seed3"
+    train = TrainConfig(
+        task="reacher_easy", image_size=32, time_limit=20, frames=40, num_envs=1, steps_per_collect=10,
+        batch_size=2, batch_length=4, train_ratio=8, replay_capacity=100, eval_every=20, eval_episodes=1,
+        video_every=0, log_every=40, checkpoint_every=40, logger="none", threads=1, progress=False,
+        seed=3, run_dir=str(run_dir),
+    )
+    trainer = Trainer(R2DreamerConfig(size="tiny", imagination_horizon=2, warmup_updates=0), train)
+    trainer.run()
+    return run_dir, trainer
+
+
+def test_load_agent_restores_the_trained_networks(finished_run):
+    run, trainer = finished_run
+    assert trainer.updates > 0
+    agent, model, train = load_agent(run)
+    assert (model.size, train.task, train.seed) == ("tiny", "reacher_easy", 3)
+    for loaded, trained in zip(agent.nets.parameters(), trainer.agent.nets.parameters()):
+        torch.testing.assert_close(loaded, trained.detach())
+
+
+def test_saliency_command(finished_run, tmp_path):
+    run, _ = finished_run
+    checkpoint = next((run / "checkpoints").glob("step_*"))
+    out = tmp_path / "saliency.png"
+    # The same weights through a checkpoint directory and through the run directory.
+    maps = saliency.main([str(checkpoint), str(run), "--seeds", "0", "3", "--out", str(out), "--scale", "2"])
+    assert sorted(maps) == sorted((str(path), seed) for path in (checkpoint, run) for seed in (0, 3))
+    for seed in (0, 3):
+        torch.testing.assert_close(maps[(str(checkpoint), seed)], maps[(str(run), seed)])
+    assert not torch.equal(maps[(str(run), 0)], maps[(str(run), 3)])  # two env seeds, two first frames
+    for grid in maps.values():
+        # 32x32 frame, stride 5: a 7x7 grid of finite, non-negative, not all zero scores
+        assert grid.shape == (7, 7) and torch.isfinite(grid).all() and (grid >= 0).all() and grid.max() > 0
+    image = imread(out)
+    assert image.ndim == 3 and image.shape[0] > 200 and image.shape[1] > 400
+
+
+def test_figures_command(finished_run, tmp_path):
+    run, _ = finished_run
+    summary = figures.main([str(run.parent), "--out", str(tmp_path), "--points", "3"])
+    aggregate = summary["aggregate"]["r2dreamer"]
+    assert aggregate["tasks"] == ["reacher_easy"] and aggregate["mean"]["seeds"] == [3]
+    assert aggregate["mean"]["frames"] == [0.0, 20.0, 40.0]
+    # One task and one seed: the aggregate is the run's own eval return, with zero spread.
+    returns = [entry["return_mean"] for entry in read_eval_history(run)]
+    assert aggregate["mean"]["mean"] == pytest.approx(returns) and aggregate["median"]["std"] == [0.0] * 3
+    assert (tmp_path / "tasks.png").is_file() and (tmp_path / "aggregate.png").is_file()
