@@ -1,4 +1,5 @@
 """Both analysis commands end to end on run directories that a short Trainer run wrote."""
+
 from __future__ import annotations
 
 import os
@@ -23,10 +24,26 @@ from torchrl_r2.training import TrainConfig, Trainer  # noqa: E402
 def finished_run(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("runs") / "reacher_easy_seed3"
     train = TrainConfig(
-        task="reacher_easy", image_size=32, time_limit=20, frames=40, num_envs=1, steps_per_collect=10,
-        batch_size=2, batch_length=4, train_ratio=8, replay_capacity=100, eval_every=20, eval_episodes=1,
-        video_every=0, log_every=40, checkpoint_every=40, logger="none", threads=1, progress=False,
-        seed=3, run_dir=str(run_dir),
+        task="reacher_easy",
+        image_size=32,
+        time_limit=20,
+        frames=40,
+        num_envs=1,
+        steps_per_collect=10,
+        batch_size=2,
+        batch_length=4,
+        train_ratio=8,
+        replay_capacity=100,
+        eval_every=20,
+        eval_episodes=1,
+        video_every=0,
+        log_every=40,
+        checkpoint_every=40,
+        logger="none",
+        threads=1,
+        progress=False,
+        seed=3,
+        run_dir=str(run_dir),
     )
     trainer = Trainer(R2DreamerConfig(size="tiny", imagination_horizon=2, warmup_updates=0), train)
     trainer.run()
@@ -47,14 +64,25 @@ def test_saliency_command(finished_run, tmp_path):
     checkpoint = next((run / "checkpoints").glob("step_*"))
     out = tmp_path / "saliency.png"
     # The same weights through a checkpoint directory and through the run directory.
-    maps = saliency.main([str(checkpoint), str(run), "--seeds", "0", "3", "--out", str(out), "--scale", "2"])
-    assert sorted(maps) == sorted((str(path), seed) for path in (checkpoint, run) for seed in (0, 3))
+    maps = saliency.main(
+        [str(checkpoint), str(run), "--seeds", "0", "3", "--out", str(out), "--scale", "2"]
+    )
+    assert sorted(maps) == sorted(
+        (str(path), seed) for path in (checkpoint, run) for seed in (0, 3)
+    )
     for seed in (0, 3):
         torch.testing.assert_close(maps[(str(checkpoint), seed)], maps[(str(run), seed)])
-    assert not torch.equal(maps[(str(run), 0)], maps[(str(run), 3)])  # two env seeds, two first frames
+    assert not torch.equal(
+        maps[(str(run), 0)], maps[(str(run), 3)]
+    )  # two env seeds, two first frames
     for grid in maps.values():
         # 32x32 frame, stride 5: a 7x7 grid of finite, non-negative, not all zero scores
-        assert grid.shape == (7, 7) and torch.isfinite(grid).all() and (grid >= 0).all() and grid.max() > 0
+        assert (
+            grid.shape == (7, 7)
+            and torch.isfinite(grid).all()
+            and (grid >= 0).all()
+            and grid.max() > 0
+        )
     image = imread(out)
     assert image.ndim == 3 and image.shape[0] > 200 and image.shape[1] > 400
 
@@ -67,5 +95,8 @@ def test_figures_command(finished_run, tmp_path):
     assert aggregate["mean"]["frames"] == [0.0, 20.0, 40.0]
     # One task and one seed: the aggregate is the run's own eval return, with zero spread.
     returns = [entry["return_mean"] for entry in read_eval_history(run)]
-    assert aggregate["mean"]["mean"] == pytest.approx(returns) and aggregate["median"]["std"] == [0.0] * 3
+    assert (
+        aggregate["mean"]["mean"] == pytest.approx(returns)
+        and aggregate["median"]["std"] == [0.0] * 3
+    )
     assert (tmp_path / "tasks.png").is_file() and (tmp_path / "aggregate.png").is_file()

@@ -7,7 +7,14 @@ import numpy as np
 import pytest
 from matplotlib.image import imread
 
-from torchrl_r2.analysis.figures import RunCurve, aggregate_curves, common_grid, main, read_run_curve, task_curves
+from torchrl_r2.analysis.figures import (
+    RunCurve,
+    aggregate_curves,
+    common_grid,
+    main,
+    read_run_curve,
+    task_curves,
+)
 from torchrl_r2.analysis.runs import find_run_dirs, read_eval_history
 
 # method -> task -> seed -> (eval frames, eval returns); frames differ between runs on purpose.
@@ -33,9 +40,14 @@ AGGREGATE_MEDIAN_STD = [2.5, 4.0, 10.0]
 def _write_run(root, method, task, seed, frames, returns, **model):
     run = root / method / task / f"seed{seed}"
     run.mkdir(parents=True)
-    config = {"model": {"rep_loss": method, "size": "tiny", **model}, "train": {"task": task, "seed": seed}}
+    config = {
+        "model": {"rep_loss": method, "size": "tiny", **model},
+        "train": {"task": task, "seed": seed},
+    }
     (run / "config.json").write_text(json.dumps(config))
-    lines = [{"frames": f, "returns": [r], "return_mean": float(r)} for f, r in zip(frames, returns)]
+    lines = [
+        {"frames": f, "returns": [r], "return_mean": float(r)} for f, r in zip(frames, returns)
+    ]
     (run / "eval.jsonl").write_text("".join(json.dumps(line) + "\n" for line in lines))
     return run
 
@@ -85,13 +97,18 @@ class TestAggregation:
         assert task_curves(_curves(runs_root), points=3)[("r2dreamer", "task_a")].seeds == [0, 1, 2]
 
     def test_no_common_seed(self):
-        curves = [RunCurve("m", task, seed, np.array([0.0, 1.0]), np.zeros(2)) for task, seed in [("a", 0), ("b", 1)]]
+        curves = [
+            RunCurve("m", task, seed, np.array([0.0, 1.0]), np.zeros(2))
+            for task, seed in [("a", 0), ("b", 1)]
+        ]
         with pytest.raises(ValueError, match="method 'm': no seed ran on every task"):
             aggregate_curves(curves)
 
     def test_duplicate_run_is_an_error(self, runs_root, tmp_path):
         _write_run(tmp_path / "copy", "r2dreamer", "task_a", 0, [0, 10], [0, 1])
-        with pytest.raises(ValueError, match="two runs for method 'r2dreamer', task 'task_a', seed 0"):
+        with pytest.raises(
+            ValueError, match="two runs for method 'r2dreamer', task 'task_a', seed 0"
+        ):
             task_curves(_curves(runs_root) + _curves(tmp_path / "copy"))
 
     def test_grid_never_extrapolates(self):
@@ -106,7 +123,11 @@ class TestAggregation:
 class TestReading:
     def test_resumed_run_keeps_the_last_line_per_frame(self, tmp_path):
         run = _write_run(tmp_path, "r2dreamer", "t", 0, [0, 100, 100, 200], [1, 2, 3, 4])
-        assert [(e["frames"], e["return_mean"]) for e in read_eval_history(run)] == [(0, 1), (100, 3), (200, 4)]
+        assert [(e["frames"], e["return_mean"]) for e in read_eval_history(run)] == [
+            (0, 1),
+            (100, 3),
+            (200, 4),
+        ]
 
     def test_method_keys_labels_and_metric(self, tmp_path):
         run = _write_run(tmp_path, "r2dreamer", "t", 4, [0, 10], [1, 2], lambda_barlow=0.1)
@@ -126,13 +147,20 @@ class TestReading:
 class TestCommand:
     def test_writes_figures_and_numbers(self, runs_root, tmp_path):
         out = tmp_path / "figures"
-        summary = main([str(runs_root), "--out", str(out), "--points", "3", "--label", "dreamer=DreamerV3"])
+        summary = main(
+            [str(runs_root), "--out", str(out), "--points", "3", "--label", "dreamer=DreamerV3"]
+        )
         for name in ("tasks.png", "aggregate.png"):
             image = imread(out / name)
             assert image.ndim == 3 and image.shape[0] > 100 and image.std() > 0
         saved = json.loads((out / "curves.json").read_text())
         assert saved == summary
         assert sorted(saved["aggregate"]) == ["DreamerV3", "r2dreamer"]
-        np.testing.assert_allclose(saved["aggregate"]["r2dreamer"]["median"]["mean"], AGGREGATE_MEDIAN)
+        np.testing.assert_allclose(
+            saved["aggregate"]["r2dreamer"]["median"]["mean"], AGGREGATE_MEDIAN
+        )
         np.testing.assert_allclose(saved["tasks"]["task_a"]["r2dreamer"]["std"], [0, 5, 10])
-        assert sorted(saved["tasks"]["task_a"]) == ["DreamerV3", "r2dreamer"] and len(saved["runs"]) == 8
+        assert (
+            sorted(saved["tasks"]["task_a"]) == ["DreamerV3", "r2dreamer"]
+            and len(saved["runs"]) == 8
+        )

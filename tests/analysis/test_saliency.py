@@ -10,8 +10,8 @@ from torch import nn
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_r2 import R2DreamerConfig
+from torchrl_r2.analysis.policy import FirstStepPolicy
 from torchrl_r2.analysis.saliency import (
-    FirstStepPolicy,
     gaussian_blur,
     gaussian_masks,
     occlusion_centres,
@@ -50,7 +50,11 @@ def _numpy_blur(image: np.ndarray, sigma: float) -> np.ndarray:
 def _toy_policy(height: int, width: int) -> nn.Module:
     torch.manual_seed(0)
     return nn.Sequential(
-        nn.Conv2d(3, 4, 3, padding=1), nn.Tanh(), nn.Flatten(), nn.Linear(4 * height * width, 2), nn.Tanh()
+        nn.Conv2d(3, 4, 3, padding=1),
+        nn.Tanh(),
+        nn.Flatten(),
+        nn.Linear(4 * height * width, 2),
+        nn.Tanh(),
     ).double()
 
 
@@ -73,7 +77,9 @@ class TestMasksAndBlur:
         sigma = 5.0
         mask = gaussian_masks(torch.tensor([[40.0, 40.0]], dtype=torch.float64), 81, 81, sigma)[0]
         assert mask[40, 40] == 1.0 and mask.max() == 1.0 and (mask > 0).all()
-        torch.testing.assert_close(mask.sum(), torch.tensor(2 * math.pi * sigma**2, dtype=torch.float64))
+        torch.testing.assert_close(
+            mask.sum(), torch.tensor(2 * math.pi * sigma**2, dtype=torch.float64)
+        )
         torch.testing.assert_close(mask, mask.flip(0))
         torch.testing.assert_close(mask, mask.T)
 
@@ -86,7 +92,9 @@ class TestMasksAndBlur:
     @pytest.mark.parametrize("sigma", [0.7, 3.0])
     def test_blur_matches_dense_kernel(self, sigma):
         image = torch.rand(2, 13, 10, dtype=torch.float64)
-        np.testing.assert_allclose(gaussian_blur(image, sigma).numpy(), _numpy_blur(image.numpy(), sigma), atol=1e-12)
+        np.testing.assert_allclose(
+            gaussian_blur(image, sigma).numpy(), _numpy_blur(image.numpy(), sigma), atol=1e-12
+        )
 
     def test_blur_rejects_integers(self):
         with pytest.raises(TypeError, match="float tensor, got torch.uint8"):
@@ -98,7 +106,9 @@ class TestOcclusionSaliency:
         height, width, stride, sigma, blur_sigma = 14, 11, 3, 2.0, 1.5
         policy = _toy_policy(height, width)
         frame = torch.rand(3, height, width, dtype=torch.float64)
-        saliency = occlusion_saliency(policy, frame, stride=stride, sigma=sigma, blur_sigma=blur_sigma)
+        saliency = occlusion_saliency(
+            policy, frame, stride=stride, sigma=sigma, blur_sigma=blur_sigma
+        )
         # The formula, one occlusion position at a time.
         image = frame.numpy()
         blurred = _numpy_blur(image, blur_sigma)
@@ -148,9 +158,13 @@ class TestOcclusionSaliency:
         )
 
     def test_bad_input(self):
-        with pytest.raises(ValueError, match=r"frame must have shape \(C, H, W\), got \(1, 3, 8, 8\)"):
+        with pytest.raises(
+            ValueError, match=r"frame must have shape \(C, H, W\), got \(1, 3, 8, 8\)"
+        ):
             occlusion_saliency(lambda x: x, torch.rand(1, 3, 8, 8))
-        with pytest.raises(ValueError, match=r"policy must map \(N, C, H, W\) frames to \(N, ...\)"):
+        with pytest.raises(
+            ValueError, match=r"policy must map \(N, C, H, W\) frames to \(N, ...\)"
+        ):
             occlusion_saliency(lambda x: x[:1].flatten(1), torch.rand(3, 8, 8))
 
 
@@ -165,12 +179,16 @@ class TestUpsample:
 
     def test_overlay_keeps_the_frame_where_the_map_is_zero(self):
         frame = np.random.default_rng(0).integers(0, 256, (4, 4, 3), dtype=np.uint8)
-        np.testing.assert_array_equal(overlay(frame, np.zeros((4, 4)), scale=3), frame.repeat(3, 0).repeat(3, 1))
+        np.testing.assert_array_equal(
+            overlay(frame, np.zeros((4, 4)), scale=3), frame.repeat(3, 0).repeat(3, 1)
+        )
 
 
 def _pixel_nets(**config) -> DreamerNets:
     torch.manual_seed(0)
-    return DreamerNets(R2DreamerConfig(size="tiny", **config), action_dim=2, observation_shape=(3, 16, 16))
+    return DreamerNets(
+        R2DreamerConfig(size="tiny", **config), action_dim=2, observation_shape=(3, 16, 16)
+    )
 
 
 class TestFirstStepPolicy:
@@ -201,7 +219,9 @@ class TestFirstStepPolicy:
             assert acting["belief"].abs().min() > 0
             acting = acting["action"]
             for latent in ("mode", "probs"):
-                torch.testing.assert_close(FirstStepPolicy(nets, latent)(frames.float() / 255), acting)
+                torch.testing.assert_close(
+                    FirstStepPolicy(nets, latent)(frames.float() / 255), acting
+                )
 
     def test_deterministic_and_image_dependent(self):
         policy = FirstStepPolicy(_pixel_nets())

@@ -22,6 +22,7 @@ Standard deviations are population ones (``numpy.std``, ``ddof=0``).
 Run ``python -m torchrl_r2.analysis.figures RUNS_ROOT --out DIR`` to write
 ``DIR/tasks.png``, ``DIR/aggregate.png`` and the numbers in ``DIR/curves.json``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -33,32 +34,11 @@ from pathlib import Path
 
 import numpy as np
 
-from torchrl_r2.analysis.runs import find_run_dirs, read_config, read_eval_history
+from torchrl_r2.analysis.runs import RunCurve, find_run_dirs, read_run_curve
 
-__all__ = ["Band", "RunCurve", "aggregate_curves", "common_grid", "read_run_curve", "task_curves", "main"]
+__all__ = ["Band", "aggregate_curves", "common_grid", "task_curves", "main"]
 
 log = logging.getLogger(__name__)
-
-
-@dataclass
-class RunCurve:
-    """One run's evaluation curve.
-
-    Attributes:
-        method (str): Label of the method (from the run's config).
-        task (str): ``train.task``.
-        seed (int): ``train.seed``.
-        frames (ndarray): ``(P,)`` increasing env frames of the evaluations.
-        values (ndarray): ``(P,)`` the metric at those frames.
-        path (str): The run directory.
-    """
-
-    method: str
-    task: str
-    seed: int
-    frames: np.ndarray
-    values: np.ndarray
-    path: str = ""
 
 
 @dataclass
@@ -80,68 +60,11 @@ class Band:
     def to_dict(self) -> dict:
         """JSON-ready lists."""
         return {
-            "frames": self.frames.tolist(), "mean": self.mean.tolist(), "std": self.std.tolist(),
+            "frames": self.frames.tolist(),
+            "mean": self.mean.tolist(),
+            "std": self.std.tolist(),
             "seeds": list(self.seeds),
         }
-
-
-def _lookup(config: dict, dotted: str, run_dir: Path):
-    value = config
-    for part in dotted.split("."):
-        if not isinstance(value, dict) or part not in value:
-            raise KeyError(f"{run_dir}/config.json has no {dotted!r} (missing {part!r}).")
-        value = value[part]
-    return value
-
-
-def read_run_curve(
-    run_dir: str | Path,
-    *,
-    metric: str = "return_mean",
-    method_keys: tuple[str, ...] = ("model.rep_loss",),
-    labels: dict[str, str] | None = None,
-) -> RunCurve:
-    """Read one run directory into a :class:`RunCurve`.
-
-    Args:
-        run_dir (str or Path): With ``config.json`` and ``eval.jsonl``.
-        metric (str, optional): Entry of each eval line. Defaults to ``"return_mean"``.
-        method_keys (tuple of str, optional): Dotted ``config.json`` entries whose
-            values, joined by ``"/"``, name the method. Defaults to ``("model.rep_loss",)``.
-        labels (dict, optional): Renames methods (``{"r2dreamer": "R2-Dreamer"}``).
-
-    Returns:
-        The run's curve.
-
-    Examples:
-        >>> import json, tempfile
-        >>> from pathlib import Path
-        >>> run = Path(tempfile.mkdtemp())
-        >>> config = {"model": {"rep_loss": "r2dreamer"}, "train": {"task": "walker_walk", "seed": 3}}
-        >>> _ = (run / "config.json").write_text(json.dumps(config))
-        >>> _ = (run / "eval.jsonl").write_text('{"frames": 0, "return_mean": 1.5}\\n')
-        >>> curve = read_run_curve(run, labels={"r2dreamer": "R2-Dreamer"})
-        >>> curve.method, curve.task, curve.seed, curve.values.tolist()
-        ('R2-Dreamer', 'walker_walk', 3, [1.5])
-    """
-    run_dir = Path(run_dir)
-    config = read_config(run_dir)
-    history = read_eval_history(run_dir)
-    missing = [entry["frames"] for entry in history if metric not in entry]
-    if missing:
-        raise KeyError(
-            f"{run_dir}/eval.jsonl has no {metric!r} at frames {missing[:5]}; "
-            f"its entries have {sorted(history[0])}."
-        )
-    method = "/".join(str(_lookup(config, key, run_dir)) for key in method_keys)
-    return RunCurve(
-        method=(labels or {}).get(method, method),
-        task=str(_lookup(config, "train.task", run_dir)),
-        seed=int(_lookup(config, "train.seed", run_dir)),
-        frames=np.array([entry["frames"] for entry in history], dtype=np.float64),
-        values=np.array([entry[metric] for entry in history], dtype=np.float64),
-        path=str(run_dir),
-    )
 
 
 def common_grid(curves: list[RunCurve], points: int = 51) -> np.ndarray:
@@ -186,7 +109,8 @@ def _group(curves: list[RunCurve]) -> dict[str, dict[str, dict[int, RunCurve]]]:
         if same is not None:
             raise ValueError(
                 f"two runs for method {curve.method!r}, task {curve.task!r}, seed {curve.seed}: "
-                f"{same.path} and {curve.path}; keep one or tell them apart with --method-key/--label."
+                f"{same.path} and {curve.path}; keep one, or tell them apart with --method-key "
+                "or --label."
             )
         groups[curve.method][curve.task][curve.seed] = curve
     return groups
@@ -203,7 +127,8 @@ def task_curves(curves: list[RunCurve], points: int = 51) -> dict[tuple[str, str
         ``{(method, task): Band}``.
 
     Examples:
-        >>> runs = [RunCurve("m", "t", s, np.array([0.0, 10.0]), np.array([0.0, v])) for s, v in [(0, 2), (1, 4)]]
+        >>> frames = np.array([0.0, 10.0])
+        >>> runs = [RunCurve("m", "t", s, frames, np.array([0.0, v])) for s, v in [(0, 2), (1, 4)]]
         >>> band = task_curves(runs, points=3)[("m", "t")]
         >>> band.frames.tolist(), band.mean.tolist(), band.std.tolist()
         ([0.0, 5.0, 10.0], [0.0, 1.5, 3.0], [0.0, 0.5, 1.0])
@@ -239,8 +164,10 @@ def aggregate_curves(curves: list[RunCurve], points: int = 51) -> dict[str, dict
         >>> runs = [run("a", 0, 1.0), run("b", 0, 3.0), run("c", 0, 8.0), run("a", 1, 3.0),
         ...         run("b", 1, 5.0), run("c", 1, 4.0)]
         >>> result = aggregate_curves(runs, points=2)["m"]
-        >>> result["mean"].mean.tolist(), result["mean"].std.tolist(), result["median"].mean.tolist()
-        ([4.0, 4.0], [0.0, 0.0], [3.5, 3.5])
+        >>> result["mean"].mean.tolist(), result["mean"].std.tolist()
+        ([4.0, 4.0], [0.0, 0.0])
+        >>> result["median"].mean.tolist()  # seed 0: median(1, 3, 8) = 3; seed 1: 4
+        [3.5, 3.5]
     """
     result = {}
     for method, tasks in _group(curves).items():
@@ -249,10 +176,15 @@ def aggregate_curves(curves: list[RunCurve], points: int = 51) -> dict[str, dict
         left_out = sorted(set.union(*seed_sets) - set(seeds))
         if not seeds:
             raise ValueError(
-                f"method {method!r}: no seed ran on every task ({ {t: sorted(s) for t, s in tasks.items()} })."
+                f"method {method!r}: no seed ran on every task; seeds per task: "
+                f"{ {task: sorted(by_seed) for task, by_seed in tasks.items()} }."
             )
         if left_out:
-            log.warning("method %r: seeds %s are not on every task; left out of the aggregate", method, left_out)
+            log.warning(
+                "method %r: seeds %s are not on every task; left out of the aggregate",
+                method,
+                left_out,
+            )
         names = sorted(tasks)
         runs = [tasks[task][seed] for seed in seeds for task in names]
         grid = common_grid(runs, points)
@@ -276,7 +208,9 @@ def _colours(methods: list[str]) -> dict[str, tuple]:
 
 def _draw(ax, band: Band, colour, label: str) -> None:
     ax.plot(band.frames, band.mean, color=colour, label=f"{label} ({len(band.seeds)} seeds)")
-    ax.fill_between(band.frames, band.mean - band.std, band.mean + band.std, color=colour, alpha=0.2)
+    ax.fill_between(
+        band.frames, band.mean - band.std, band.mean + band.std, color=colour, alpha=0.2
+    )
     ax.grid(alpha=0.3)
     ax.set_xlabel("environment frames")
 
@@ -305,7 +239,7 @@ def _plot_tasks(bands: dict[tuple[str, str], Band], path: Path, metric: str) -> 
         ax.set_title(task)
         ax.set_ylabel(metric)
         ax.legend(fontsize=7, loc="best")
-    for ax in list(axes.flat)[len(tasks):]:
+    for ax in list(axes.flat)[len(tasks) :]:
         ax.axis("off")
     _save(fig, path)
 
@@ -320,7 +254,9 @@ def _plot_aggregate(aggregate: dict[str, dict], path: Path, metric: str) -> None
         for method, colour in colours.items():
             _draw(ax, aggregate[method][name], colour, method)
         counts = sorted({len(entry["tasks"]) for entry in aggregate.values()})
-        ax.set_title(f"{name.capitalize()} over {'/'.join(map(str, counts))} tasks (std across seeds)")
+        ax.set_title(
+            f"{name.capitalize()} over {'/'.join(map(str, counts))} tasks (std across seeds)"
+        )
         ax.set_ylabel(metric)
         ax.legend(fontsize=8, loc="best")
     _save(fig, path)
@@ -329,22 +265,41 @@ def _plot_aggregate(aggregate: dict[str, dict], path: Path, metric: str) -> None
 def _parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         prog="python -m torchrl_r2.analysis.figures",
-        description="Per-task and aggregate (mean / median over tasks) learning curves from run directories.",
+        description="Per-task and aggregate (mean / median over tasks) learning curves "
+        "from Trainer run directories.",
     )
-    parser.add_argument("runs", nargs="+", help="run directories, or folders holding them at any depth")
+    parser.add_argument(
+        "runs", nargs="+", help="run directories, or folders holding them at any depth"
+    )
     parser.add_argument("--out", required=True, help="output directory")
     parser.add_argument("--metric", default="return_mean", help="eval.jsonl entry to plot")
     parser.add_argument(
-        "--method-key", action="append", default=None,
+        "--method-key",
+        action="append",
+        default=None,
         help="dotted config.json entry naming the method (repeatable; default model.rep_loss)",
     )
-    parser.add_argument("--label", action="append", default=[], metavar="METHOD=LABEL", help="rename a method")
-    parser.add_argument("--points", type=int, default=51, help="grid points of the interpolated curves")
+    parser.add_argument(
+        "--label", action="append", default=[], metavar="METHOD=LABEL", help="rename a method"
+    )
+    parser.add_argument(
+        "--points", type=int, default=51, help="grid points of the interpolated curves"
+    )
     return parser.parse_args(argv)
 
 
 def main(argv: list[str] | None = None) -> dict:
-    """Command line: write ``tasks.png``, ``aggregate.png`` and ``curves.json``; return the JSON dict."""
+    """Command line: write ``tasks.png``, ``aggregate.png`` and ``curves.json``.
+
+    Args:
+        argv (list of str, optional): Arguments (``--help`` lists them); ``None``
+            reads ``sys.argv``.
+
+    Returns:
+        The dict written to ``curves.json``: ``{"metric", "tasks": {task: {method:
+        band}}, "aggregate": {method: {"tasks", "mean": band, "median": band}},
+        "runs"}`` with ``band = {"frames", "mean", "std", "seeds"}``.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -356,7 +311,12 @@ def main(argv: list[str] | None = None) -> dict:
         method, label = item.split("=", 1)
         labels[method] = label
     curves = [
-        read_run_curve(run, metric=args.metric, method_keys=tuple(args.method_key or ["model.rep_loss"]), labels=labels)
+        read_run_curve(
+            run,
+            metric=args.metric,
+            method_keys=tuple(args.method_key or ["model.rep_loss"]),
+            labels=labels,
+        )
         for run in find_run_dirs(args.runs)
     ]
     log.info("%d runs: %s", len(curves), sorted({(c.method, c.task) for c in curves}))
@@ -369,11 +329,19 @@ def main(argv: list[str] | None = None) -> dict:
     summary = {
         "metric": args.metric,
         "tasks": {
-            task: {method: band.to_dict() for (method, name), band in sorted(bands.items()) if name == task}
+            task: {
+                method: band.to_dict()
+                for (method, name), band in sorted(bands.items())
+                if name == task
+            }
             for task in sorted({task for _, task in bands})
         },
         "aggregate": {
-            method: {"tasks": entry["tasks"], "mean": entry["mean"].to_dict(), "median": entry["median"].to_dict()}
+            method: {
+                "tasks": entry["tasks"],
+                "mean": entry["mean"].to_dict(),
+                "median": entry["median"].to_dict(),
+            }
             for method, entry in sorted(aggregate.items())
         },
         "runs": [curve.path for curve in curves],

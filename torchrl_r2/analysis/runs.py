@@ -5,13 +5,17 @@ dataclasses as dicts), ``eval.jsonl`` (one ``{"frames", "returns",
 "return_mean"}`` line per evaluation) and ``checkpoints/`` (see
 :mod:`torchrl_r2.training.checkpoint`). :func:`load_agent` rebuilds the learner
 from a checkpoint, :func:`read_eval_history` parses the evaluations and
-:func:`find_run_dirs` collects run directories below some roots.
+:func:`find_run_dirs` collects run directories below some roots and
+:func:`read_run_curve` turns one into a labelled :class:`RunCurve`.
 """
+
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from torchrl_r2.agent import R2DreamerAgent, make_agent
@@ -20,7 +24,15 @@ from torchrl_r2.envs import make_dmc_env
 from torchrl_r2.training.checkpoint import resolve_checkpoint
 from torchrl_r2.training.config import TrainConfig
 
-__all__ = ["configs_from_saved", "find_run_dirs", "load_agent", "read_config", "read_eval_history"]
+__all__ = [
+    "RunCurve",
+    "configs_from_saved",
+    "find_run_dirs",
+    "load_agent",
+    "read_config",
+    "read_eval_history",
+    "read_run_curve",
+]
 
 _CONFIG = "config.json"
 _EVAL = "eval.jsonl"
@@ -149,3 +161,83 @@ def load_agent(
     agent = make_agent(model, action_dim, observation_shape, device=device)
     agent.load_state_dict(state["agent"])
     return agent, model, train
+
+
+@dataclass
+class RunCurve:
+    """One run's evaluation curve.
+
+    Attributes:
+        method (str): Label of the method (from the run's config).
+        task (str): ``train.task``.
+        seed (int): ``train.seed``.
+        frames (ndarray): ``(P,)`` increasing env frames of the evaluations.
+        values (ndarray): ``(P,)`` the metric at those frames.
+        path (str): The run directory.
+    """
+
+    method: str
+    task: str
+    seed: int
+    frames: np.ndarray
+    values: np.ndarray
+    path: str = ""
+
+
+def _lookup(config: dict, dotted: str, run_dir: Path):
+    value = config
+    for part in dotted.split("."):
+        if not isinstance(value, dict) or part not in value:
+            raise KeyError(f"{run_dir}/config.json has no {dotted!r} (missing {part!r}).")
+        value = value[part]
+    return value
+
+
+def read_run_curve(
+    run_dir: str | Path,
+    *,
+    metric: str = "return_mean",
+    method_keys: tuple[str, ...] = ("model.rep_loss",),
+    labels: dict[str, str] | None = None,
+) -> RunCurve:
+    """Read one run directory into a :class:`RunCurve`.
+
+    Args:
+        run_dir (str or Path): With ``config.json`` and ``eval.jsonl``.
+        metric (str, optional): Entry of each eval line. Defaults to ``"return_mean"``.
+        method_keys (tuple of str, optional): Dotted ``config.json`` entries whose
+            values, joined by ``"/"``, name the method. Defaults to ``("model.rep_loss",)``.
+        labels (dict, optional): Renames methods (``{"r2dreamer": "R2-Dreamer"}``).
+
+    Returns:
+        The run's curve.
+
+    Examples:
+        >>> import json, tempfile
+        >>> from pathlib import Path
+        >>> run = Path(tempfile.mkdtemp())
+        >>> config = {"model": {"rep_loss": "r2dreamer"}, "train": {"task": "hopper", "seed": 3}}
+        >>> _ = (run / "config.json").write_text(json.dumps(config))
+        >>> _ = (run / "eval.jsonl").write_text('{"frames": 0, "return_mean": 1.5}\\n')
+        >>> curve = read_run_curve(run, labels={"r2dreamer": "R2-Dreamer"})
+        >>> curve.method, curve.task, curve.seed, curve.values.tolist()
+        ('R2-Dreamer', 'hopper', 3, [1.5])
+    """
+    run_dir = Path(run_dir)
+    config = read_config(run_dir)
+    history = read_eval_history(run_dir)
+    missing = [entry["frames"] for entry in history if metric not in entry]
+    if missing:
+        raise KeyError(
+            f"{run_dir}/eval.jsonl has no {metric!r} at frames {missing[:5]}; "
+            f"its entries have {sorted(history[0])}."
+        )
+    method = "/".join(str(_lookup(config, key, run_dir)) for key in method_keys)
+    return RunCurve(
+        method=(labels or {}).get(method, method),
+        task=str(_lookup(config, "train.task", run_dir)),
+        seed=int(_lookup(config, "train.seed", run_dir)),
+        frames=np.array([entry["frames"] for entry in history], dtype=np.float64),
+        values=np.array([entry[metric] for entry in history], dtype=np.float64),
+        path=str(run_dir),
+    )

@@ -1,4 +1,4 @@
-"""Occlusion saliency of the policy (Greydanus et al., 2018), as in the paper's Figure "qualitative_analysis".
+"""Occlusion saliency of the policy (Greydanus et al., 2018), the paper's qualitative analysis.
 
 Greydanus et al., "Visualizing and Understanding Atari Agents" (ICML 2018,
 https://arxiv.org/abs/1711.00138) perturb the frame ``I`` around a pixel
@@ -15,14 +15,16 @@ blur sigma 3), and upsample ``S`` to the frame. The paper computes the map on th
 first frame of an episode of DMC-Subtle Reacher (section ``sec:analysis_latent``).
 
 Here ``pi`` is the continuous actor's mode ``tanh(mu)``. The acting policy is
-recurrent, so :class:`FirstStepPolicy` feeds the perturbed first frame through
-the encoder and one posterior step from the reset state, exactly as the
-collector's policy does at ``is_init``, except that the sampled categorical latent
-is replaced by a deterministic one (a sample would make ``S`` noise).
+recurrent, so :class:`~torchrl_r2.analysis.policy.FirstStepPolicy` feeds the
+perturbed first frame through the encoder and one posterior step from the reset
+state, exactly as the collector's policy does at ``is_init``, except that the
+sampled categorical latent is replaced by a deterministic one (a sample would
+make ``S`` noise).
 
 Run ``python -m torchrl_r2.analysis.saliency RUN_DIR [RUN_DIR ...] --out saliency.png``
 for a grid of maps: one column per run (or checkpoint), one row per env seed.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -34,15 +36,10 @@ from pathlib import Path
 import numpy as np
 import torch
 import torch.nn.functional as F
-from tensordict import TensorDict
-from torch import nn
-from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from torchrl_r2.modules.world_model import DreamerNets
+from torchrl_r2.analysis.policy import LATENTS, FirstStepPolicy
 
 __all__ = [
-    "LATENTS",
-    "FirstStepPolicy",
     "gaussian_blur",
     "gaussian_masks",
     "occlusion_centres",
@@ -53,9 +50,6 @@ __all__ = [
 ]
 
 log = logging.getLogger(__name__)
-
-#: Deterministic stand-ins for the sampled posterior latent (see :class:`FirstStepPolicy`).
-LATENTS = ("probs", "mode")
 
 
 def occlusion_centres(height: int, width: int, stride: int = 5) -> torch.Tensor:
@@ -83,7 +77,9 @@ def occlusion_centres(height: int, width: int, stride: int = 5) -> torch.Tensor:
     return torch.stack(torch.meshgrid(rows, columns, indexing="ij"), -1).reshape(-1, 2)
 
 
-def gaussian_masks(centres: torch.Tensor, height: int, width: int, sigma: float = 5.0) -> torch.Tensor:
+def gaussian_masks(
+    centres: torch.Tensor, height: int, width: int, sigma: float = 5.0
+) -> torch.Tensor:
     """Return one Gaussian occlusion mask per centre, normalised to a peak of 1.
 
     ``M(y, x) = exp(-((y - i)^2 + (x - j)^2) / (2 sigma^2))``: the value is 1 at
@@ -219,7 +215,9 @@ def occlusion_saliency(
     return scores.reshape(math.ceil(height / stride), math.ceil(width / stride))
 
 
-def upsample_saliency(saliency: torch.Tensor, height: int, width: int, stride: int = 5) -> torch.Tensor:
+def upsample_saliency(
+    saliency: torch.Tensor, height: int, width: int, stride: int = 5
+) -> torch.Tensor:
     """Bilinearly interpolate a ``(Gh, Gw)`` grid map onto the ``(H, W)`` frame.
 
     Grid entry ``[a, b]`` sits on pixel ``(a * stride, b * stride)``; pixels past
@@ -241,15 +239,21 @@ def upsample_saliency(saliency: torch.Tensor, height: int, width: int, stride: i
     if saliency.dim() != 2:
         raise ValueError(f"saliency must have shape (Gh, Gw), got {tuple(saliency.shape)}.")
     # (H, Gh) @ (Gh, Gw) @ (Gw, W)
-    return _interpolation_matrix(height, saliency.shape[0], stride, saliency) @ saliency.float() @ (
-        _interpolation_matrix(width, saliency.shape[1], stride, saliency).T
+    return (
+        _interpolation_matrix(height, saliency.shape[0], stride, saliency)
+        @ saliency.float()
+        @ (_interpolation_matrix(width, saliency.shape[1], stride, saliency).T)
     )
 
 
-def _interpolation_matrix(pixels: int, points: int, stride: int, like: torch.Tensor) -> torch.Tensor:
+def _interpolation_matrix(
+    pixels: int, points: int, stride: int, like: torch.Tensor
+) -> torch.Tensor:
     """``(pixels, points)`` linear-interpolation weights from grid points ``0, stride, ...``."""
     # (pixels,) position of each pixel in grid units, held at the last point
-    position = (torch.arange(pixels, dtype=torch.float32, device=like.device) / stride).clamp(max=points - 1)
+    position = (torch.arange(pixels, dtype=torch.float32, device=like.device) / stride).clamp(
+        max=points - 1
+    )
     low = position.floor().long()
     high = (low + 1).clamp(max=points - 1)
     weight = position - low
@@ -260,71 +264,9 @@ def _interpolation_matrix(pixels: int, points: int, stride: int, like: torch.Ten
     return matrix
 
 
-class FirstStepPolicy(nn.Module):
-    """``pi(I)``: the recurrent acting policy's mode action at the first step of an episode.
-
-    The frames go through the encoder, then one RSSM step from the reset state
-    (``state``, ``belief`` and ``previous_action`` zero, so ``belief =
-    Deter(0, 0, 0)`` as in ``RSSMStateEstimatorV3`` at ``is_init``), the posterior
-    and the actor, which returns ``tanh(mu)``. The acting policy samples the
-    posterior latent; here it is replaced by a deterministic stand-in:
-
-    - ``"probs"``: the posterior class probabilities with the 1% unimix, i.e. the
-      expected one-hot latent. Smooth in the image, so small occlusions give
-      graded scores.
-    - ``"mode"``: the one-hot of the most likely class of each categorical (the
-      reference's mode). Piecewise constant: a score is non-zero only where an
-      occlusion flips a class.
-
-    Args:
-        nets (DreamerNets): Trained networks of a pixel agent.
-        latent (str, optional): One of :data:`LATENTS`. Defaults to ``"probs"``.
-
-    Shapes: input ``(N, C, H, W)`` float in ``[0, 1]`` (or uint8); output ``(N, A)``.
-
-    Examples:
-        >>> from torchrl_r2 import R2DreamerConfig
-        >>> nets = DreamerNets(R2DreamerConfig(size="tiny"), action_dim=2, observation_shape=(3, 16, 16))
-        >>> FirstStepPolicy(nets)(torch.rand(5, 3, 16, 16)).shape
-        torch.Size([5, 2])
-    """
-
-    def __init__(self, nets: DreamerNets, latent: str = "probs"):
-        super().__init__()
-        if not nets.from_pixels:
-            raise ValueError(
-                "saliency needs a pixel agent; these networks read "
-                f"{nets.observation_key!r} of shape {nets.observation_shape}."
-            )
-        if latent not in LATENTS:
-            raise ValueError(f"latent={latent!r} is unknown; choose one of {LATENTS}.")
-        self.nets = nets
-        self.latent = latent
-
-    def forward(self, frames: torch.Tensor) -> torch.Tensor:
-        nets = self.nets
-        count = frames.shape[0]
-        # (N, E)
-        embedding = nets.encoder(frames)
-        # (1, S*K), (1, D), (1, A): the reset state
-        zeros = [torch.zeros(1, size, device=embedding.device) for size in (nets.state_dim, nets.belief_dim)]
-        action = torch.zeros(1, nets.action_dim, device=embedding.device)
-        # (1, D) -> (N, D): the first belief does not depend on the image
-        belief = nets.prior(*zeros, action)[2].expand(count, -1)
-        # (N, S, K)
-        logits, _ = nets.posterior(belief, embedding)
-        if self.latent == "probs":
-            classes = logits.shape[-1]
-            latent = (1 - nets.posterior.unimix) * logits.softmax(-1) + nets.posterior.unimix / classes
-        else:
-            latent = F.one_hot(logits.argmax(-1), logits.shape[-1]).to(logits.dtype)
-        features = TensorDict({"state": latent.flatten(-2), "belief": belief}, batch_size=[count])
-        with set_exploration_type(ExplorationType.DETERMINISTIC):
-            # (N, A) = tanh(mu)
-            return nets.actor(features).get("action")
-
-
-def overlay(frame: np.ndarray, saliency: np.ndarray, *, scale: int = 4, alpha: float = 0.7) -> np.ndarray:
+def overlay(
+    frame: np.ndarray, saliency: np.ndarray, *, scale: int = 4, alpha: float = 0.7
+) -> np.ndarray:
     """Blend a ``(H, W)`` map (normalised by its maximum) over a ``(H, W, 3)`` uint8 frame.
 
     Both are enlarged ``scale`` times (frame: nearest pixels, map: bilinear), and
@@ -350,7 +292,9 @@ def overlay(frame: np.ndarray, saliency: np.ndarray, *, scale: int = 4, alpha: f
     from matplotlib import colormaps
 
     height, width = saliency.shape
-    large = upsample_saliency(torch.as_tensor(saliency), height * scale, width * scale, scale).numpy()
+    large = upsample_saliency(
+        torch.as_tensor(saliency), height * scale, width * scale, scale
+    ).numpy()
     peak = large.max()
     weight = (alpha * large / peak if peak > 0 else np.zeros_like(large))[..., None]
     image = np.repeat(np.repeat(frame.astype(np.float32) / 255.0, scale, 0), scale, 1)
@@ -363,20 +307,30 @@ def _parse_args(argv: list[str] | None) -> argparse.Namespace:
         prog="python -m torchrl_r2.analysis.saliency",
         description="Occlusion saliency of trained policies on the first frame of an episode.",
     )
-    parser.add_argument("runs", nargs="+", help="run directories or checkpoint directories (one column each)")
-    parser.add_argument("--task", default=None, help="DMC task to reset (default: each run's own task)")
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0], help="env seeds (one row each)")
+    parser.add_argument(
+        "runs", nargs="+", help="run directories or checkpoint directories (one column each)"
+    )
+    parser.add_argument(
+        "--task", default=None, help="DMC task to reset (default: each run's own task)"
+    )
+    parser.add_argument(
+        "--seeds", type=int, nargs="+", default=[0], help="env seeds (one row each)"
+    )
     parser.add_argument("--out", default="saliency.png", help="output PNG")
     parser.add_argument("--stride", type=int, default=5)
     parser.add_argument("--sigma", type=float, default=5.0, help="mask standard deviation (pixels)")
     parser.add_argument("--blur-sigma", type=float, default=3.0, help="blur of the occluding copy")
     parser.add_argument("--latent", choices=LATENTS, default="probs")
-    parser.add_argument("--scale", type=int, default=4, help="display enlargement of the 64x64 frame")
+    parser.add_argument(
+        "--scale", type=int, default=4, help="display enlargement of the 64x64 frame"
+    )
     parser.add_argument("--device", default="cpu")
     return parser.parse_args(argv)
 
 
-def _first_frame(task: str, seed: int, image_size: int, action_repeat: int, time_limit: int) -> torch.Tensor:
+def _first_frame(
+    task: str, seed: int, image_size: int, action_repeat: int, time_limit: int
+) -> torch.Tensor:
     """The ``(3, H, W)`` uint8 frame that ``make_dmc_env(task, seed=seed)`` shows at reset."""
     from torchrl_r2.envs import make_dmc_env
 
@@ -404,15 +358,23 @@ def main(argv: list[str] | None = None) -> dict:
         policy = FirstStepPolicy(agent.nets, latent=args.latent).eval()
         task = args.task or train.task
         for seed in args.seeds:
-            frame = _first_frame(task, seed, train.image_size, train.action_repeat, train.time_limit)
+            frame = _first_frame(
+                task, seed, train.image_size, train.action_repeat, train.time_limit
+            )
             saliency = occlusion_saliency(
-                policy, frame.to(args.device), stride=args.stride, sigma=args.sigma, blur_sigma=args.blur_sigma
+                policy,
+                frame.to(args.device),
+                stride=args.stride,
+                sigma=args.sigma,
+                blur_sigma=args.blur_sigma,
             ).cpu()
             height, width = frame.shape[-2:]
             full = upsample_saliency(saliency, height, width, args.stride).numpy()
             maps[(run, seed)] = saliency
             images[(run, seed)] = overlay(frame.permute(1, 2, 0).numpy(), full, scale=args.scale)
-            titles[(run, seed)] = f"{model.rep_loss} - {task} seed {seed}\nmax S = {saliency.max():.3g}"
+            titles[(run, seed)] = (
+                f"{model.rep_loss} - {task} seed {seed}\nmax S = {saliency.max():.3g}"
+            )
             log.info("%s seed %d: max saliency %.4g", run, seed, float(saliency.max()))
     rows, columns = len(args.seeds), len(args.runs)
     fig, axes = plt.subplots(rows, columns, figsize=(3.2 * columns, 3.5 * rows), squeeze=False)
