@@ -121,7 +121,7 @@ class TestOcclusionSaliency:
                     perturbed = image * (1 - mask) + blurred * mask
                     output = policy(torch.from_numpy(perturbed)[None])[0].numpy()
                     expected[a, b] = 0.5 * ((reference - output) ** 2).sum()
-        assert saliency.shape == expected.shape == (5, 4)
+        assert saliency.shape == expected.shape == (5, 4) and not saliency.requires_grad
         assert (expected > 0).all()
         np.testing.assert_allclose(saliency.numpy(), expected, rtol=1e-5, atol=1e-12)
 

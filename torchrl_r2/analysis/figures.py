@@ -46,9 +46,9 @@ class Band:
     """A mean curve with its standard deviation on a frame grid.
 
     Attributes:
-        frames (ndarray): ``(G,)`` grid frames.
-        mean (ndarray): ``(G,)``.
-        std (ndarray): ``(G,)`` population standard deviation.
+        frames (ndarray): ``(points,)`` grid frames.
+        mean (ndarray): ``(points,)``.
+        std (ndarray): ``(points,)`` population standard deviation.
         seeds (list[int]): The seeds averaged.
     """
 
@@ -76,7 +76,7 @@ def common_grid(curves: list[RunCurve], points: int = 51) -> np.ndarray:
             they start. Defaults to ``51``.
 
     Returns:
-        ``(G,)`` frames from the latest first evaluation to the earliest last one.
+        ``(points,)`` frames from the latest first evaluation to the earliest last one.
 
     Examples:
         >>> a = RunCurve("m", "t", 0, np.array([0.0, 100.0]), np.zeros(2))
@@ -97,7 +97,7 @@ def common_grid(curves: list[RunCurve], points: int = 51) -> np.ndarray:
 
 
 def _on_grid(curves: list[RunCurve], grid: np.ndarray) -> np.ndarray:
-    """``(R, G)`` values of each curve linearly interpolated at the grid frames."""
+    """``(runs, points)`` values of each curve linearly interpolated at the grid frames."""
     return np.stack([np.interp(grid, curve.frames, curve.values) for curve in curves])
 
 
@@ -139,7 +139,7 @@ def task_curves(curves: list[RunCurve], points: int = 51) -> dict[tuple[str, str
             seeds = sorted(by_seed)
             runs = [by_seed[seed] for seed in seeds]
             grid = common_grid(runs, points)
-            # (seeds, G)
+            # (seeds, points)
             values = _on_grid(runs, grid)
             bands[(method, task)] = Band(grid, values.mean(0), values.std(0), seeds)
     return bands
@@ -188,11 +188,11 @@ def aggregate_curves(curves: list[RunCurve], points: int = 51) -> dict[str, dict
         names = sorted(tasks)
         runs = [tasks[task][seed] for seed in seeds for task in names]
         grid = common_grid(runs, points)
-        # (seeds, tasks, G)
+        # (seeds, tasks, points)
         values = _on_grid(runs, grid).reshape(len(seeds), len(names), -1)
         entry = {"tasks": names}
         for name, reduce in (("mean", np.mean), ("median", np.median)):
-            # (seeds, G): the aggregate over tasks of each seed
+            # (seeds, points): the aggregate over tasks of each seed
             per_seed = reduce(values, axis=1)
             entry[name] = Band(grid, per_seed.mean(0), per_seed.std(0), seeds)
         result[method] = entry

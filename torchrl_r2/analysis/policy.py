@@ -70,20 +70,17 @@ class FirstStepPolicy(nn.Module):
         # (N, E)
         embedding = nets.encoder(frames)
         # (1, S*K), (1, D), (1, A): the reset state
-        zeros = [
-            torch.zeros(1, size, device=embedding.device)
-            for size in (nets.state_dim, nets.belief_dim)
+        reset = [
+            embedding.new_zeros(1, size)
+            for size in (nets.state_dim, nets.belief_dim, nets.action_dim)
         ]
-        action = torch.zeros(1, nets.action_dim, device=embedding.device)
         # (1, D) -> (N, D): the first belief does not depend on the image
-        belief = nets.prior(*zeros, action)[2].expand(count, -1)
+        belief = nets.prior(*reset)[2].expand(count, -1)
         # (N, S, K)
         logits, _ = nets.posterior(belief, embedding)
         if self.latent == "probs":
-            classes = logits.shape[-1]
-            latent = (1 - nets.posterior.unimix) * logits.softmax(
-                -1
-            ) + nets.posterior.unimix / classes
+            unimix = nets.posterior.unimix
+            latent = (1 - unimix) * logits.softmax(-1) + unimix / logits.shape[-1]
         else:
             latent = F.one_hot(logits.argmax(-1), logits.shape[-1]).to(logits.dtype)
         features = TensorDict({"state": latent.flatten(-2), "belief": belief}, batch_size=[count])

@@ -171,8 +171,8 @@ class RunCurve:
         method (str): Label of the method (from the run's config).
         task (str): ``train.task``.
         seed (int): ``train.seed``.
-        frames (ndarray): ``(P,)`` increasing env frames of the evaluations.
-        values (ndarray): ``(P,)`` the metric at those frames.
+        frames (ndarray): ``(evaluations,)`` increasing env frames of the evaluations.
+        values (ndarray): ``(evaluations,)`` the metric at those frames.
         path (str): The run directory.
     """
 
