@@ -215,6 +215,10 @@ def _draw(ax, band: Band, colour, label: str) -> None:
     ax.set_xlabel("environment frames")
 
 
+def _axis_label(metric: str) -> str:
+    return "eval return (mean of episodes)" if metric == "return_mean" else metric
+
+
 def _save(fig, path: Path) -> None:
     import matplotlib.pyplot as plt
 
@@ -237,7 +241,7 @@ def _plot_tasks(bands: dict[tuple[str, str], Band], path: Path, metric: str) -> 
             if (method, task) in bands:
                 _draw(ax, bands[(method, task)], colour, method)
         ax.set_title(task)
-        ax.set_ylabel(metric)
+        ax.set_ylabel(_axis_label(metric))
         ax.legend(fontsize=7, loc="best")
     for ax in list(axes.flat)[len(tasks) :]:
         ax.axis("off")
@@ -257,7 +261,7 @@ def _plot_aggregate(aggregate: dict[str, dict], path: Path, metric: str) -> None
         ax.set_title(
             f"{name.capitalize()} over {'/'.join(map(str, counts))} tasks (std across seeds)"
         )
-        ax.set_ylabel(metric)
+        ax.set_ylabel(_axis_label(metric))
         ax.legend(fontsize=8, loc="best")
     _save(fig, path)
 
