@@ -8,7 +8,7 @@ environments in :mod:`torchrl_r2.envs`.
 """
 from __future__ import annotations
 
-from torchrl_r2.agent import MODEL_LOSSES, R2DreamerAgent, make_agent, make_model_loss
+from torchrl_r2.agent import MODEL_LOSSES, MODEL_UPDATERS, R2DreamerAgent, make_agent, make_model_loss
 from torchrl_r2.config import MODEL_SIZES, REP_LOSSES, ModelSize, R2DreamerConfig
 from torchrl_r2.modules.world_model import DreamerNets, make_world_model
 from torchrl_r2.sample import make_sample
@@ -18,6 +18,7 @@ __version__ = "0.1.0.dev0"
 __all__ = [
     "MODEL_LOSSES",
     "MODEL_SIZES",
+    "MODEL_UPDATERS",
     "REP_LOSSES",
     "DreamerNets",
     "ModelSize",

@@ -2,8 +2,9 @@
 
 :func:`make_agent` returns an :class:`R2DreamerAgent`: the networks, the world
 model, a :class:`torchrl.objectives.DreamerV3Loss` whose model loss is picked
-by ``config.rep_loss``, the LaProp + AGC optimiser, the slow-critic updater, the
-update stepper, the acting policy and the imagination env. Every setting is
+by ``config.rep_loss``, the LaProp + AGC optimiser, the slow-critic updater (plus
+the model loss's own per-update step, DreamerPro's EMA target), the update
+stepper, the acting policy and the imagination env. Every setting is
 passed explicitly with the paper's value: TorchRL's DreamerV3 defaults differ.
 """
 from __future__ import annotations
@@ -22,16 +23,18 @@ from torchrl.objectives import (
     LossModule,
     SoftUpdate,
 )
-from torchrl.objectives.utils import ValueEstimators
+from torchrl.objectives.utils import TargetNetUpdater, ValueEstimators
 from torchrl.trainers.algorithms import DreamerV3Optimizer
 
 from torchrl_r2.config import R2DreamerConfig
 from torchrl_r2.modules.world_model import DreamerNets
+from torchrl_r2.objectives.dreamer_pro import DreamerProUpdater, DreamerProWorldModelLoss
 from torchrl_r2.objectives.imagination import ImaginationActorLoss
+from torchrl_r2.objectives.infonce import InfoNCEWorldModelLoss
 from torchrl_r2.objectives.world_model import BarlowTwinsWorldModelLoss
-from torchrl_r2.stepper import R2DreamerStepper
+from torchrl_r2.stepper import R2DreamerStepper, TargetUpdaters
 
-__all__ = ["R2DreamerAgent", "make_agent", "make_model_loss", "MODEL_LOSSES"]
+__all__ = ["R2DreamerAgent", "make_agent", "make_model_loss", "MODEL_LOSSES", "MODEL_UPDATERS"]
 
 
 def _barlow_twins(config: R2DreamerConfig, world_model, nets: DreamerNets) -> LossModule:
@@ -50,6 +53,41 @@ def _no_representation(config: R2DreamerConfig, world_model, nets: DreamerNets) 
     loss = BarlowTwinsWorldModelLoss(world_model, lambda_barlow=0.0, **_prediction_and_kl(config))
     loss.set_keys(pixels=nets.observation_key)
     return loss
+
+
+def _info_nce(config: R2DreamerConfig, world_model, nets: DreamerNets) -> LossModule:
+    loss = InfoNCEWorldModelLoss(world_model, lambda_infonce=config.lambda_infonce, **_prediction_and_kl(config))
+    loss.set_keys(pixels=nets.observation_key)
+    return loss
+
+
+def _prototypes(config: R2DreamerConfig, world_model, nets: DreamerNets) -> LossModule:
+    if not nets.from_pixels:
+        raise ValueError(
+            "rep_loss='dreamerpro' augments images and needs pixel observations (C, H, W); got "
+            f"observation_shape {nets.observation_shape}."
+        )
+    loss = DreamerProWorldModelLoss(
+        world_model,
+        nets.encoder,
+        nets.prototype_heads,
+        lambda_swav=config.lambda_swav,
+        lambda_temporal=config.lambda_temporal,
+        lambda_norm=config.lambda_norm,
+        temperature=config.prototype_temperature,
+        sinkhorn_eps=config.sinkhorn_eps,
+        sinkhorn_iterations=config.sinkhorn_iterations,
+        freeze_prototypes_updates=config.freeze_prototypes_updates,
+        shift=config.dreamer_pro_shift,
+        warm_up=config.prototype_warm_up,
+        **_prediction_and_kl(config),
+    )
+    loss.set_keys(pixels=nets.observation_key)
+    return loss
+
+
+def _prototype_updater(config: R2DreamerConfig, loss: LossModule) -> TargetNetUpdater:
+    return DreamerProUpdater(loss, tau=config.target_encoder_tau)
 
 
 def _reconstruction(config: R2DreamerConfig, world_model, nets: DreamerNets) -> LossModule:
@@ -90,7 +128,15 @@ def _prediction_and_kl(config: R2DreamerConfig) -> dict:
 MODEL_LOSSES: dict[str, Callable[[R2DreamerConfig, TensorDictSequential, DreamerNets], LossModule]] = {
     "r2dreamer": _barlow_twins,
     "dreamer": _reconstruction,
+    "infonce": _info_nce,
+    "dreamerpro": _prototypes,
     "none": _no_representation,
+}
+
+#: ``rep_loss`` name -> builder of the model loss's own per-update step, run after the
+#: optimiser step next to the slow critic's (losses without one are not listed).
+MODEL_UPDATERS: dict[str, Callable[[R2DreamerConfig, LossModule], TargetNetUpdater]] = {
+    "dreamerpro": _prototype_updater,
 }
 
 
@@ -128,8 +174,14 @@ class R2DreamerAgent:
         target_updater (SoftUpdate): Slow-critic EMA (``tau = slow_critic_tau``).
         stepper (R2DreamerStepper): TorchRL's ``DreamerV3OptimizationStepper`` (one
             forward/backward/step per update) with bf16 autocast available on CPU too.
+            After the optimiser step it runs ``target_updater``, chained with
+            ``model_updater`` in a :class:`~torchrl_r2.stepper.TargetUpdaters` when
+            there is one.
         policy (TensorDictSequential): Recurrent acting policy for collectors.
         imagination_env (DreamerEnv): The latent imagination environment.
+        model_updater (TargetNetUpdater or None): The model loss's own per-update
+            step (:data:`MODEL_UPDATERS`; DreamerPro's EMA target, prototype
+            norm and update count), ``None`` for the other losses.
     """
 
     config: R2DreamerConfig
@@ -140,6 +192,7 @@ class R2DreamerAgent:
     stepper: R2DreamerStepper
     policy: TensorDictSequential
     imagination_env: DreamerEnv
+    model_updater: TargetNetUpdater | None = None
 
     def update(self, batch: TensorDictBase) -> TensorDictBase:
         """Run one learner update on a ``[B, T]`` replay batch.
@@ -235,6 +288,9 @@ def make_agent(
         lmbda=config.lmbda,
     ).to(device)
     target_updater = SoftUpdate(value_loss, tau=config.slow_critic_tau)
+    # Built after ``.to(device)``, like the slow critic's: updaters keep references to the tensors.
+    make_model_updater = MODEL_UPDATERS.get(config.rep_loss)
+    model_updater = make_model_updater(config, model_loss) if make_model_updater else None
     optimizer = DreamerV3Optimizer(
         loss_module.parameters(),
         lr=config.lr,
@@ -247,7 +303,7 @@ def make_agent(
     stepper = R2DreamerStepper(
         loss_module,
         optimizer,
-        target_updater,
+        target_updater if model_updater is None else TargetUpdaters(target_updater, model_updater),
         compile_train_step=compile_update,
         cudagraph=cudagraph,
         mixed_precision=mixed_precision,
@@ -261,4 +317,5 @@ def make_agent(
         stepper=stepper,
         policy=nets.acting_policy(),
         imagination_env=imagination_env,
+        model_updater=model_updater,
     )

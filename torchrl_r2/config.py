@@ -11,7 +11,7 @@ from dataclasses import dataclass
 __all__ = ["ModelSize", "MODEL_SIZES", "R2DreamerConfig", "REP_LOSSES", "ENCODERS"]
 
 #: Representation objectives selectable with ``R2DreamerConfig.rep_loss``.
-REP_LOSSES = ("r2dreamer", "dreamer", "none")
+REP_LOSSES = ("r2dreamer", "dreamer", "infonce", "dreamerpro", "none")
 #: Image encoders selectable with ``R2DreamerConfig.encoder``.
 ENCODERS = ("reference", "torchrl")
 
@@ -59,8 +59,10 @@ class R2DreamerConfig:
         size (str): A key of :data:`MODEL_SIZES`. Defaults to ``"12M"``.
         rep_loss (str): Representation objective, one of :data:`REP_LOSSES`:
             ``"r2dreamer"`` (Barlow Twins), ``"dreamer"`` (TorchRL's
-            ``DreamerV3ModelLoss`` with a decoder) or ``"none"`` (no
-            representation loss). Defaults to ``"r2dreamer"``.
+            ``DreamerV3ModelLoss`` with a decoder), ``"infonce"`` (contrastive,
+            Dreamer-InfoNCE), ``"dreamerpro"`` (SwAV prototypes with augmentation,
+            pixels only) or ``"none"`` (no representation loss: the paper's "Dreamer
+            without decoder"). Defaults to ``"r2dreamer"``.
         encoder (str): ``"reference"`` (stride-1 convs + max-pooling, as the
             authors) or ``"torchrl"`` (``DreamerV3ImageEncoder``, stride-2 convs).
             Pixel observations only. Defaults to ``"reference"``.
@@ -76,6 +78,28 @@ class R2DreamerConfig:
         redundancy_weight (float): Barlow Twins ``alpha``. Defaults to ``5e-4``.
         barlow_eps (float): Barlow Twins standardisation epsilon. Defaults to ``1e-5``.
         lambda_reconstruction (float): Decoder weight (``"dreamer"``). Defaults to ``1.0``.
+        lambda_infonce (float): InfoNCE weight (``"infonce"``). Defaults to ``1.0``.
+        lambda_swav (float): DreamerPro's SwAV term between two augmented views.
+            Defaults to ``1.0``.
+        lambda_temporal (float): DreamerPro's temporal term (latent state predicts
+            the prototype assignment of its frame). Defaults to ``1.0``.
+        lambda_norm (float): DreamerPro's penalty on projection norms away from 1.
+            Defaults to ``1.0``.
+        num_prototypes (int): DreamerPro prototypes ``P``. Defaults to ``2500``.
+        prototype_dim (int): Size of the prototype space. Defaults to ``32``.
+        prototype_temperature (float): Softmax temperature of the prototype
+            scores. Defaults to ``0.1``.
+        sinkhorn_eps (float): Entropic regularisation of Sinkhorn-Knopp.
+            Defaults to ``0.05``.
+        sinkhorn_iterations (int): Sinkhorn-Knopp rounds. Defaults to ``3``.
+        freeze_prototypes_updates (int): Updates during which the prototypes get
+            no gradient. Defaults to ``10_000``.
+        target_encoder_tau (float): EMA fraction of DreamerPro's target encoder and
+            projection per update. Defaults to ``0.05``.
+        dreamer_pro_shift (int): Maximum random shift (pixels) of DreamerPro's
+            augmented views, one shift per sequence. Defaults to ``3``.
+        prototype_warm_up (int): First steps of each sequence left out of the
+            SwAV and temporal terms. Defaults to ``1``.
         lambda_reward (float): Defaults to ``1.0``.
         lambda_continue (float): Defaults to ``1.0``.
         lambda_dynamic (float): ``beta_dyn``. Defaults to ``1.0``.
@@ -120,6 +144,19 @@ class R2DreamerConfig:
     redundancy_weight: float = 5e-4
     barlow_eps: float = 1e-5
     lambda_reconstruction: float = 1.0
+    lambda_infonce: float = 1.0
+    lambda_swav: float = 1.0
+    lambda_temporal: float = 1.0
+    lambda_norm: float = 1.0
+    num_prototypes: int = 2500
+    prototype_dim: int = 32
+    prototype_temperature: float = 0.1
+    sinkhorn_eps: float = 0.05
+    sinkhorn_iterations: int = 3
+    freeze_prototypes_updates: int = 10_000
+    target_encoder_tau: float = 0.05
+    dreamer_pro_shift: int = 3
+    prototype_warm_up: int = 1
     lambda_reward: float = 1.0
     lambda_continue: float = 1.0
     lambda_dynamic: float = 1.0
@@ -158,14 +195,20 @@ class R2DreamerConfig:
             "lambda_barlow", "redundancy_weight", "lambda_reconstruction", "lambda_reward",
             "lambda_continue", "lambda_dynamic", "lambda_representation", "free_bits",
             "actor_entropy", "slow_critic_regularization", "replay_value_weight", "agc",
-            "warmup_updates",
+            "warmup_updates", "lambda_infonce", "lambda_swav", "lambda_temporal", "lambda_norm",
+            "freeze_prototypes_updates", "dreamer_pro_shift", "prototype_warm_up",
         ):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}.")
-        for name in ("barlow_eps", "lr", "adam_eps", "return_norm_rate"):
+        for name in (
+            "barlow_eps", "lr", "adam_eps", "return_norm_rate", "prototype_temperature", "sinkhorn_eps",
+        ):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}.")
-        for name in ("imagination_horizon", "mlp_layers", "cnn_kernel"):
+        for name in (
+            "imagination_horizon", "mlp_layers", "cnn_kernel", "num_prototypes", "prototype_dim",
+            "sinkhorn_iterations",
+        ):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}.")
         if self.discount_horizon <= 1:
@@ -173,6 +216,8 @@ class R2DreamerConfig:
         for name in ("lmbda", "beta1", "beta2", "unimix", "slow_critic_tau"):
             if not 0 <= getattr(self, name) < 1:
                 raise ValueError(f"{name} must be in [0, 1), got {getattr(self, name)}.")
+        if not 0 < self.target_encoder_tau <= 1:
+            raise ValueError(f"target_encoder_tau must be in (0, 1], got {self.target_encoder_tau}.")
         if not 0 < self.actor_min_std < self.actor_max_std:
             raise ValueError(
                 "need 0 < actor_min_std < actor_max_std, got "

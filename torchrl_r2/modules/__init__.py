@@ -5,6 +5,7 @@ from torchrl_r2.modules.actor import DreamerV3ContinuousActor
 from torchrl_r2.modules.decoder import ReferenceImageDecoder
 from torchrl_r2.modules.encoder import ReferenceImageEncoder
 from torchrl_r2.modules.projector import Projector
+from torchrl_r2.modules.prototypes import PrototypeHeads
 from torchrl_r2.modules.proprio_encoder import ProprioEncoder
 from torchrl_r2.modules.world_model import DreamerNets, make_world_model
 
@@ -12,6 +13,7 @@ __all__: list[str] = [
     "DreamerNets",
     "DreamerV3ContinuousActor",
     "Projector",
+    "PrototypeHeads",
     "ProprioEncoder",
     "ReferenceImageDecoder",
     "ReferenceImageEncoder",

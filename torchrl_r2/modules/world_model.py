@@ -36,6 +36,7 @@ from torchrl_r2.modules.actor import DreamerV3ContinuousActor
 from torchrl_r2.modules.decoder import ReferenceImageDecoder
 from torchrl_r2.modules.encoder import ReferenceImageEncoder
 from torchrl_r2.modules.projector import Projector
+from torchrl_r2.modules.prototypes import PrototypeHeads
 from torchrl_r2.modules.proprio_encoder import ProprioEncoder
 
 __all__ = ["DreamerNets", "make_world_model"]
@@ -56,7 +57,7 @@ class DreamerNets(nn.Module):
 
     Args:
         config (R2DreamerConfig): Sizes and options (``rep_loss`` picks the
-            projector, the decoder or neither; ``encoder`` the CNN).
+            projector, the decoder, the prototype heads or none; ``encoder`` the CNN).
         action_dim (int): Size ``A`` of the continuous action, in ``[-1, 1]``.
         observation_shape (tuple[int, ...], optional): ``(C, H, W)`` uint8 pixels
             (read from ``"pixels"``) or ``(O,)`` float vectors (read from
@@ -64,7 +65,9 @@ class DreamerNets(nn.Module):
 
     Attributes:
         encoder, prior, posterior, reward, cont, actor, value: the networks;
-        projector and decoder are ``None`` when ``rep_loss`` has no use for them.
+        projector (``"r2dreamer"``, ``"infonce"``), decoder (``"dreamer"``) and
+        prototype_heads (``"dreamerpro"``) are ``None`` when ``rep_loss`` has no
+        use for them.
         observation_key (str): ``"pixels"`` or ``"observation"``.
         state_dim, belief_dim, embed_dim (int): ``S*K``, ``D``, ``E``.
 
@@ -134,7 +137,17 @@ class DreamerNets(nn.Module):
         )
         self.projector = (
             Projector(self.state_dim, self.belief_dim, self.embed_dim)
-            if config.rep_loss == "r2dreamer"
+            if config.rep_loss in ("r2dreamer", "infonce")
+            else None
+        )
+        self.prototype_heads = (
+            PrototypeHeads(
+                self.embed_dim,
+                feature_dim,
+                num_prototypes=config.num_prototypes,
+                prototype_dim=config.prototype_dim,
+            )
+            if config.rep_loss == "dreamerpro"
             else None
         )
         self.decoder = self._make_decoder() if config.rep_loss == "dreamer" else None

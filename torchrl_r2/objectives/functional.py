@@ -1,13 +1,22 @@
 """Pure loss functions of R2-Dreamer (no modules, no state).
 
 Shape letters follow ``docs/tensor_shapes.md``: ``N`` samples (``B*T`` in the world
-model), ``E`` embedding features.
+model), ``E`` embedding features, ``P`` prototypes.
 """
 from __future__ import annotations
 
+import math
+
 import torch
 
-__all__ = ["barlow_twins_loss", "barlow_twins_terms"]
+__all__ = [
+    "barlow_twins_loss",
+    "barlow_twins_terms",
+    "info_nce_loss",
+    "info_nce_terms",
+    "prototype_cross_entropy",
+    "sinkhorn_knopp",
+]
 
 
 def _standardise(x: torch.Tensor, eps: float) -> torch.Tensor:
@@ -15,32 +24,32 @@ def _standardise(x: torch.Tensor, eps: float) -> torch.Tensor:
     return (x - x.mean(0)) / (x.std(0) + eps)
 
 
-def _check_pair(projection: torch.Tensor, target: torch.Tensor) -> None:
+def _check_pair(projection: torch.Tensor, target: torch.Tensor, name: str = "barlow_twins_loss") -> None:
     if projection.ndim < 1 or target.ndim < 1:
         raise ValueError(
-            "barlow_twins_loss expects inputs of shape [..., D]; got projection "
+            f"{name} expects inputs of shape [..., D]; got projection "
             f"{tuple(projection.shape)} and target {tuple(target.shape)}."
         )
     if projection.shape[-1] != target.shape[-1]:
         raise ValueError(
-            "barlow_twins_loss needs the same feature size D for projection and target; "
+            f"{name} needs the same feature size D for projection and target; "
             f"got projection {tuple(projection.shape)} (D={projection.shape[-1]}) and "
             f"target {tuple(target.shape)} (D={target.shape[-1]})."
         )
     if projection.numel() != target.numel():
         raise ValueError(
-            "barlow_twins_loss needs the same number of samples in projection and target; "
+            f"{name} needs the same number of samples in projection and target; "
             f"got projection {tuple(projection.shape)} and target {tuple(target.shape)}."
         )
     n = projection.numel() // max(projection.shape[-1], 1)
     if n < 2:
         raise ValueError(
-            "barlow_twins_loss standardises over the samples and needs N >= 2 of them; "
+            f"{name} needs N >= 2 samples (all leading dimensions flattened); "
             f"got projection {tuple(projection.shape)} (N={n})."
         )
     if not (projection.is_floating_point() and target.is_floating_point()):
         raise TypeError(
-            "barlow_twins_loss expects floating-point inputs; got projection "
+            f"{name} expects floating-point inputs; got projection "
             f"{projection.dtype} and target {target.dtype}."
         )
 
@@ -153,3 +162,155 @@ def barlow_twins_loss(
         projection, target, eps=eps, detach_target=detach_target
     )
     return invariance + redundancy_weight * redundancy
+
+
+def info_nce_terms(
+    projection: torch.Tensor, target: torch.Tensor, *, detach_target: bool = True
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """InfoNCE loss of Dreamer-InfoNCE and the accuracy of its positive pairs.
+
+    All leading dimensions are flattened to ``N`` samples. The logits are the raw
+    dot products ``L = k e^T`` (``[N, N]``: no L2 normalisation, no temperature, as
+    the authors' code), and the loss is the cross-entropy of each row ``i`` with
+    label ``i``: the positive of ``k_i`` is the embedding of the same step, every
+    other step of the batch (also the neighbouring steps of the same sequence) is a
+    negative. Computed in at least float32, also under autocast.
+
+    Args:
+        projection (torch.Tensor): ``k_t``, shape ``[..., E]``.
+        target (torch.Tensor): ``e_t``, shape ``[..., E]`` with as many samples.
+        detach_target (bool, optional): Stop the gradient into ``target``.
+            Defaults to ``True``.
+
+    Returns:
+        A pair of scalars ``(loss, accuracy)``; ``accuracy`` (detached) is the
+        fraction of rows whose largest logit is the positive.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_r2.objectives.functional import info_nce_terms
+        >>> x = 10 * torch.eye(8)
+        >>> loss, accuracy = info_nce_terms(x, x)
+        >>> bool(loss < 1e-3), accuracy.item()
+        (True, 1.0)
+    """
+    _check_pair(projection, target, "info_nce_loss")
+    if detach_target:
+        # As for Barlow Twins, the embedding is a fixed target of the projection.
+        target = target.detach()
+    dim = projection.shape[-1]
+    dtype = torch.promote_types(torch.promote_types(projection.dtype, target.dtype), torch.float32)
+    with torch.autocast(device_type=projection.device.type, enabled=False):
+        # (N, N): logit of projection i against embedding j
+        logits = projection.reshape(-1, dim).to(dtype) @ target.reshape(-1, dim).to(dtype).T
+    labels = torch.arange(logits.shape[0], device=logits.device)
+    loss = torch.nn.functional.cross_entropy(logits, labels)
+    accuracy = (logits.detach().argmax(-1) == labels).to(dtype).mean()
+    return loss, accuracy
+
+
+def info_nce_loss(
+    projection: torch.Tensor, target: torch.Tensor, *, detach_target: bool = True
+) -> torch.Tensor:
+    """InfoNCE loss between the projection and the embedding of the same steps.
+
+    See :func:`info_nce_terms`: ``mean_i [-L_ii + log sum_j exp(L_ij)]`` with
+    ``L = k e^T`` over the ``N`` flattened samples.
+
+    Args:
+        projection (torch.Tensor): ``k_t``, shape ``[..., E]``.
+        target (torch.Tensor): ``e_t``, shape ``[..., E]``.
+        detach_target (bool, optional): Defaults to ``True``.
+
+    Returns:
+        The scalar loss.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_r2.objectives.functional import info_nce_loss
+        >>> info_nce_loss(torch.zeros(4, 3), torch.zeros(4, 3)).item() == torch.log(torch.tensor(4.0)).item()
+        True
+    """
+    return info_nce_terms(projection, target, detach_target=detach_target)[0]
+
+
+def sinkhorn_knopp(scores: torch.Tensor, *, eps: float = 0.05, iterations: int = 3) -> torch.Tensor:
+    """Balanced soft assignments of samples to prototypes (SwAV's Sinkhorn-Knopp).
+
+    ``Q = exp(scores / eps)`` is normalised over all ``N * P`` entries, then
+    ``iterations`` times each prototype column is rescaled to total mass ``1/P``
+    and each sample row to ``1/N``; the result is multiplied by ``N`` so that every
+    row is a distribution over the prototypes and the prototypes share the samples
+    (nearly) equally. Runs in log space, in at least float32, and carries no
+    gradient (the assignments are targets). DreamerPro uses ``eps=0.05`` and 3
+    iterations.
+
+    Args:
+        scores (torch.Tensor): ``[N, P]`` similarities of ``N`` samples to ``P``
+            prototypes (cosines in DreamerPro).
+        eps (float, optional): Entropic regularisation. Defaults to ``0.05``.
+        iterations (int, optional): Normalisation rounds. Defaults to ``3``.
+
+    Returns:
+        ``[N, P]`` assignments (detached); each row sums to 1.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_r2.objectives.functional import sinkhorn_knopp
+        >>> q = sinkhorn_knopp(torch.randn(6, 4))
+        >>> q.shape, torch.allclose(q.sum(-1), torch.ones(6))
+        (torch.Size([6, 4]), True)
+    """
+    if scores.ndim != 2:
+        raise ValueError(f"sinkhorn_knopp expects scores [N, P]; got shape {tuple(scores.shape)}.")
+    if eps <= 0 or iterations < 1:
+        raise ValueError(f"sinkhorn_knopp needs eps > 0 and iterations >= 1; got {eps}, {iterations}.")
+    samples, prototypes = scores.shape
+    dtype = torch.promote_types(scores.dtype, torch.float32)
+    with torch.no_grad(), torch.autocast(device_type=scores.device.type, enabled=False):
+        # (N, P): one softmax over every entry
+        log_q = (scores.detach().to(dtype) / eps).reshape(-1).log_softmax(0).reshape(samples, prototypes)
+        for _ in range(iterations):
+            # each prototype (column) to total mass 1 / P
+            log_q = log_q - log_q.logsumexp(0, keepdim=True) - math.log(prototypes)
+            # each sample (row) to total mass 1 / N
+            log_q = log_q - log_q.logsumexp(1, keepdim=True) - math.log(samples)
+        return (log_q + math.log(samples)).exp()
+
+
+def prototype_cross_entropy(
+    scores: torch.Tensor, targets: torch.Tensor, *, temperature: float = 0.1
+) -> torch.Tensor:
+    """Cross-entropy of prototype assignments: ``-mean_n sum_p Q_np log softmax(s_n / tau)_p``.
+
+    The SwAV and temporal terms of DreamerPro: ``scores`` are the cosines of one
+    view (or of the latent state) with the prototypes, ``targets`` the Sinkhorn
+    assignments of the other view (detached). Computed in at least float32.
+
+    Args:
+        scores (torch.Tensor): ``[..., P]`` prototype similarities.
+        targets (torch.Tensor): ``[..., P]`` assignments (rows summing to 1).
+        temperature (float, optional): Softmax temperature ``tau``. Defaults to ``0.1``.
+
+    Returns:
+        The scalar loss, averaged over the leading dimensions.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_r2.objectives.functional import prototype_cross_entropy
+        >>> uniform = torch.full((3, 4), 0.25)
+        >>> round(prototype_cross_entropy(torch.zeros(3, 4), uniform).item(), 4)  # log 4
+        1.3863
+    """
+    if scores.shape != targets.shape:
+        raise ValueError(
+            "prototype_cross_entropy needs scores and targets of the same shape [..., P]; got "
+            f"{tuple(scores.shape)} and {tuple(targets.shape)}."
+        )
+    if temperature <= 0:
+        raise ValueError(f"temperature must be > 0, got {temperature}.")
+    dtype = torch.promote_types(scores.dtype, torch.float32)
+    with torch.autocast(device_type=scores.device.type, enabled=False):
+        # (..., P)
+        log_probs = (scores.to(dtype) / temperature).log_softmax(-1)
+        return -(targets.detach().to(dtype) * log_probs).sum(-1).mean()

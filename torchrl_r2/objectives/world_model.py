@@ -234,6 +234,19 @@ class DecoderFreeWorldModelLoss(LossModule):
         """Return the representation loss entries (weighted) and diagnostics."""
         raise NotImplementedError
 
+    def _projection_and_embedding(self, output: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
+        """The projector output ``k_t`` and the embedding ``e_t``, both ``[B, T, E]``."""
+        # (B, T, E), (B, T, E)
+        projection = self._get(output, "projection")
+        embedding = self._get(output, "encoded_latents")
+        if projection.shape != embedding.shape:
+            raise ValueError(
+                "projection and encoded_latents must have the same shape [B, T, E]; got "
+                f"{tuple(projection.shape)} and {tuple(embedding.shape)}: the projector's "
+                "output size must equal the encoder's embedding size."
+            )
+        return projection, embedding
+
     def forward(self, tensordict: TensorDictBase) -> tuple[TensorDictBase, TensorDictBase]:
         """Run the world model and compute every term of ``eq:world_loss``.
 
@@ -381,15 +394,7 @@ class BarlowTwinsWorldModelLoss(DecoderFreeWorldModelLoss):
         if not self.lambda_barlow:
             zero = self._get(output, "posterior_logits").new_zeros((), dtype=torch.float32)
             return {"loss_model_barlow": zero, "barlow_invariance": zero, "barlow_redundancy": zero}
-        # (B, T, E), (B, T, E)
-        projection = self._get(output, "projection")
-        embedding = self._get(output, "encoded_latents")
-        if projection.shape != embedding.shape:
-            raise ValueError(
-                "projection and encoded_latents must have the same shape [B, T, E]; got "
-                f"{tuple(projection.shape)} and {tuple(embedding.shape)}: the projector's "
-                "output size must equal the encoder's embedding size."
-            )
+        projection, embedding = self._projection_and_embedding(output)
         invariance, redundancy = barlow_twins_terms(
             projection, embedding, eps=self.eps, detach_target=True
         )

@@ -1,0 +1,96 @@
+"""Dreamer-InfoNCE: the contrastive baseline of the R2-Dreamer paper.
+
+The paper's "Dreamer-InfoNCE" keeps R2-Dreamer's decoder-free world model and its
+projector ``k_t = W [z_t; h_t]`` and replaces the Barlow Twins term by InfoNCE
+(van den Oord et al., 2018) between ``k_t`` and the detached image embedding
+``e_t``, without augmentation (``r2dreamer-reference.md`` section 2.4).
+"""
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+
+from torchrl_r2.objectives.functional import info_nce_terms
+from torchrl_r2.objectives.world_model import DecoderFreeWorldModelLoss
+
+__all__ = ["InfoNCEWorldModelLoss"]
+
+
+class InfoNCEWorldModelLoss(DecoderFreeWorldModelLoss):
+    """Decoder-free DreamerV3 world-model loss with InfoNCE as the representation term.
+
+    ``lambda_infonce * L_NCE`` + reward and continue NLL + ``beta_dyn * L_dyn`` +
+    ``beta_rep * L_rep``: ``eq:world_loss`` with the Barlow Twins term swapped for
+    InfoNCE, as the paper's Dreamer-InfoNCE baseline. Over the ``N = B*T`` steps of
+    a batch the logits are the raw dot products ``k_i . e_j`` (no normalisation,
+    no temperature, as the authors' code); the positive of step ``i`` is its own
+    embedding, all other steps of the batch are negatives. ``e_t`` is detached, so
+    the term trains the projector, the RSSM and, through the posterior, the
+    encoder. It uses the same world model as :class:`BarlowTwinsWorldModelLoss`
+    (with a projector).
+
+    Args:
+        world_model (TensorDictModuleBase): Writes, under ``"next"``,
+            ``encoded_latents`` ``[B, T, E]``, ``projection`` ``[B, T, E]``,
+            ``prior_logits`` / ``posterior_logits`` ``[B, T, S, K]``,
+            ``reward_logits`` ``[B, T, 255]`` and ``continue_pred`` ``[B, T, 1]``
+            (:func:`torchrl_r2.make_world_model` with ``rep_loss="infonce"``).
+        lambda_infonce (float, optional): Weight of InfoNCE. Defaults to ``1.0``.
+        lambda_reward, lambda_continue, lambda_dynamic, lambda_representation,
+        free_bits, unimix, num_reward_bins, detach_output: see
+            :class:`DecoderFreeWorldModelLoss` (paper defaults ``1.0, 1.0, 1.0,
+            0.1, 1.0, 0.01, 255, False``).
+
+    Returns (from ``forward``): ``(losses, posterior)``. ``losses`` holds the
+    scalars ``loss_model_infonce``, ``loss_model_reward``, ``loss_model_continue``,
+    ``loss_model_dynamic``, ``loss_model_representation`` and the diagnostics
+    ``infonce_accuracy`` (fraction of steps whose largest logit is the positive),
+    ``kl_dynamic`` and ``kl_representation``; ``posterior`` is the world-model output.
+
+    Examples:
+        >>> from torchrl_r2 import R2DreamerConfig, make_world_model, make_sample
+        >>> from torchrl_r2.objectives import InfoNCEWorldModelLoss
+        >>> cfg = R2DreamerConfig(size="tiny", rep_loss="infonce")
+        >>> loss = InfoNCEWorldModelLoss(make_world_model(cfg, action_dim=2))
+        >>> losses, posterior = loss(make_sample(cfg, action_dim=2, batch=2, length=4))
+        >>> losses["loss_model_infonce"].shape, losses["infonce_accuracy"].requires_grad
+        (torch.Size([]), False)
+    """
+
+    representation_keys = ("loss_model_infonce",)
+
+    def __init__(
+        self,
+        world_model: TensorDictModuleBase,
+        *,
+        lambda_infonce: float = 1.0,
+        lambda_reward: float = 1.0,
+        lambda_continue: float = 1.0,
+        lambda_dynamic: float = 1.0,
+        lambda_representation: float = 0.1,
+        free_bits: float = 1.0,
+        unimix: float = 0.01,
+        num_reward_bins: int = 255,
+        detach_output: bool = False,
+    ):
+        super().__init__(
+            world_model,
+            lambda_reward=lambda_reward,
+            lambda_continue=lambda_continue,
+            lambda_dynamic=lambda_dynamic,
+            lambda_representation=lambda_representation,
+            free_bits=free_bits,
+            unimix=unimix,
+            num_reward_bins=num_reward_bins,
+            detach_output=detach_output,
+        )
+        if lambda_infonce < 0:
+            raise ValueError(f"lambda_infonce must be >= 0, got {lambda_infonce}.")
+        self.lambda_infonce = lambda_infonce
+
+    def _representation(self, output: TensorDictBase) -> dict[str, torch.Tensor]:
+        projection, embedding = self._projection_and_embedding(output)
+        # (), (): over the B*T steps; the embedding is the detached target
+        info_nce, accuracy = info_nce_terms(projection, embedding, detach_target=True)
+        return {"loss_model_infonce": self.lambda_infonce * info_nce, "infonce_accuracy": accuracy}
