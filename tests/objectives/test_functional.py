@@ -4,7 +4,14 @@ import numpy as np
 import pytest
 import torch
 
-from torchrl_r2.objectives.functional import barlow_twins_loss, barlow_twins_terms
+from torchrl_r2.objectives.functional import (
+    barlow_twins_loss,
+    barlow_twins_terms,
+    info_nce_loss,
+    info_nce_terms,
+    prototype_cross_entropy,
+    sinkhorn_knopp,
+)
 
 
 def _reference(projection: np.ndarray, target: np.ndarray, alpha: float, eps: float) -> float:
@@ -104,3 +111,124 @@ class TestBarlowTwinsLoss:
     def test_integer_input(self):
         with pytest.raises(TypeError, match="floating-point"):
             barlow_twins_loss(torch.ones(4, 3, dtype=torch.long), torch.ones(4, 3, dtype=torch.long))
+
+
+def _info_nce_reference(projection: np.ndarray, target: np.ndarray) -> tuple[float, float]:
+    """InfoNCE as the authors' code writes it (row max subtracted), float64, row by row."""
+    k = projection.reshape(-1, projection.shape[-1]).astype(np.float64)
+    e = target.reshape(-1, target.shape[-1]).astype(np.float64)
+    total, hits = 0.0, 0
+    for i in range(k.shape[0]):
+        row = np.array([np.dot(k[i], e[j]) for j in range(e.shape[0])])
+        row = row - row.max()
+        total += -row[i] + np.log(np.exp(row).sum())
+        hits += int(row.argmax() == i)
+    return total / k.shape[0], hits / k.shape[0]
+
+
+class TestInfoNCE:
+    @pytest.mark.parametrize("shape", [(12, 5), (3, 4, 6)])
+    def test_matches_formula(self, shape):
+        gen = torch.Generator().manual_seed(0)
+        projection = torch.randn(*shape, generator=gen)
+        target = 0.8 * projection + 0.5 * torch.randn(*shape, generator=gen)
+        loss, accuracy = info_nce_terms(projection, target)
+        expected_loss, expected_accuracy = _info_nce_reference(projection.numpy(), target.numpy())
+        assert loss.item() == pytest.approx(expected_loss, rel=1e-5)
+        assert accuracy.item() == pytest.approx(expected_accuracy)
+        assert info_nce_loss(projection, target).item() == pytest.approx(expected_loss, rel=1e-5)
+
+    def test_no_temperature_or_normalisation(self):
+        # Scaling the projection scales the logits: the loss changes (raw dot products).
+        x, y = torch.randn(16, 4), torch.randn(16, 4)
+        assert info_nce_loss(3 * x, y).item() != pytest.approx(info_nce_loss(x, y).item(), rel=1e-3)
+
+    def test_target_detached(self):
+        projection = torch.randn(8, 3, requires_grad=True)
+        target = torch.randn(8, 3, requires_grad=True)
+        info_nce_loss(projection, target).backward()
+        assert target.grad is None and projection.grad.abs().sum() > 0
+        info_nce_loss(projection, target, detach_target=False).backward()
+        assert target.grad.abs().sum() > 0
+
+    def test_gradient_matches_plain_cross_entropy(self):
+        projection = torch.randn(10, 4, requires_grad=True)
+        target = torch.randn(10, 4)
+        info_nce_loss(projection, target).backward()
+        reference = projection.detach().clone().requires_grad_()
+        torch.nn.functional.cross_entropy(reference @ target.T, torch.arange(10)).backward()
+        torch.testing.assert_close(projection.grad, reference.grad)
+
+    def test_bfloat16_computed_in_float32(self):
+        x = torch.randn(32, 8)
+        assert info_nce_loss(x.bfloat16(), x.bfloat16()).dtype == torch.float32
+
+    def test_mismatch_names_function(self):
+        with pytest.raises(ValueError, match=r"info_nce_loss needs the same feature size.*\(4, 5\)"):
+            info_nce_loss(torch.randn(4, 3), torch.randn(4, 5))
+
+
+def _sinkhorn_reference(scores: np.ndarray, eps: float, iterations: int) -> np.ndarray:
+    """Sinkhorn-Knopp in exp space with explicit loops, float64, samples in rows."""
+    n, p = scores.shape
+    q = np.exp(scores.astype(np.float64) / eps)
+    q = q / q.sum()
+    for _ in range(iterations):
+        for j in range(p):
+            q[:, j] = q[:, j] / q[:, j].sum() / p
+        for i in range(n):
+            q[i, :] = q[i, :] / q[i, :].sum() / n
+    return q * n
+
+
+class TestSinkhornKnopp:
+    @pytest.mark.parametrize(("n", "p", "iterations"), [(12, 5, 3), (7, 9, 1), (20, 4, 10)])
+    def test_matches_loop(self, n, p, iterations):
+        scores = torch.nn.functional.normalize(torch.randn(n, p), dim=-1)
+        got = sinkhorn_knopp(scores, eps=0.05, iterations=iterations)
+        expected = _sinkhorn_reference(scores.numpy(), 0.05, iterations)
+        np.testing.assert_allclose(got.numpy(), expected, rtol=1e-4, atol=1e-6)
+        torch.testing.assert_close(got.sum(-1), torch.ones(n))
+
+    def test_balances_prototypes(self):
+        # Scores that all prefer prototype 0: the assignments still spread over the prototypes.
+        scores = torch.zeros(64, 4)
+        scores[:, 0] = 1.0
+        scores += 0.01 * torch.randn(64, 4)
+        q = sinkhorn_knopp(scores, iterations=50)
+        torch.testing.assert_close(q.sum(0), torch.full((4,), 16.0), rtol=1e-3, atol=1e-3)
+
+    def test_no_gradient(self):
+        scores = torch.randn(6, 3, requires_grad=True)
+        assert not sinkhorn_knopp(scores).requires_grad
+
+    @pytest.mark.parametrize(("kwargs", "message"), [({"eps": 0.0}, "eps > 0"), ({"iterations": 0}, "iterations >= 1")])
+    def test_bad_arguments(self, kwargs, message):
+        with pytest.raises(ValueError, match=message):
+            sinkhorn_knopp(torch.randn(3, 2), **kwargs)
+
+    def test_needs_matrix(self):
+        with pytest.raises(ValueError, match=r"\[N, P\].*\(2, 3, 4\)"):
+            sinkhorn_knopp(torch.randn(2, 3, 4))
+
+
+class TestPrototypeCrossEntropy:
+    def test_matches_formula(self):
+        gen = torch.Generator().manual_seed(0)
+        scores = torch.randn(2, 3, 5, generator=gen)
+        targets = torch.rand(2, 3, 5, generator=gen)
+        targets = targets / targets.sum(-1, keepdim=True)
+        got = prototype_cross_entropy(scores, targets, temperature=0.1)
+        s, q = scores.reshape(-1, 5).double().numpy() / 0.1, targets.reshape(-1, 5).double().numpy()
+        log_p = s - s.max(-1, keepdims=True) - np.log(np.exp(s - s.max(-1, keepdims=True)).sum(-1, keepdims=True))
+        assert got.item() == pytest.approx(float(-(q * log_p).sum(-1).mean()), rel=1e-5)
+
+    def test_targets_detached(self):
+        scores = torch.randn(4, 3, requires_grad=True)
+        targets = torch.rand(4, 3, requires_grad=True)
+        prototype_cross_entropy(scores, targets).backward()
+        assert targets.grad is None and scores.grad.abs().sum() > 0
+
+    def test_shape_mismatch(self):
+        with pytest.raises(ValueError, match=r"same shape.*\(4, 3\).*\(4, 2\)"):
+            prototype_cross_entropy(torch.randn(4, 3), torch.rand(4, 2))

@@ -257,7 +257,11 @@ class DreamerProWorldModelLoss(DecoderFreeWorldModelLoss):
         inputs = output.select(*self.in_keys)
         # (2B, T): the batch twice, each sequence with its own shift (same for all T frames)
         views = self.augmentation(torch.cat([inputs, inputs], 0))
-        with torch.no_grad(), self.target_observation_encoder_params.to_module(self.observation_encoder):
+        # preserve_module_state=False: the EMA tensors go in as they are (buffers); otherwise
+        # tensordict wraps them in Parameters that stay in the target params after the call.
+        with torch.no_grad(), self.target_observation_encoder_params.to_module(
+            self.observation_encoder, preserve_module_state=False
+        ):
             # (2B, T, L)
             target = self.observation_encoder(views.get(("next", keys.pixels)))
         views = self._view_model(views)

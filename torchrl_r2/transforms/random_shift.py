@@ -34,7 +34,9 @@ class RandomShift(Transform):
         out_keys (sequence of NestedKey, optional): Defaults to ``in_keys`` (in place).
         same_across_time (bool, optional): One offset per sequence instead of per
             frame. Defaults to ``False``.
-        generator (torch.Generator, optional): Source of the offsets.
+        generator (torch.Generator, optional): Source of the offsets (drawn on its
+            device). Defaults to ``None``: torch's default generator on the
+            images' device.
 
     Examples:
         >>> import torch
@@ -73,7 +75,9 @@ class RandomShift(Transform):
                     f"dimension; got leading dimensions {leading}."
                 )
             shape = (*leading[:-1], 1)
-        offsets = torch.randint(0, 2 * self.pad + 1, (*shape, 2), generator=self.generator)
+        # Drawn where the generator lives, else on the images' device (no host copy; CUDA-graph safe).
+        source = self.generator.device if self.generator is not None else device
+        offsets = torch.randint(0, 2 * self.pad + 1, (*shape, 2), generator=self.generator, device=source)
         return offsets.to(device).expand(*leading, 2)
 
     def _apply_transform(self, image: torch.Tensor) -> torch.Tensor:
