@@ -5,7 +5,13 @@ import torch
 from torchrl.objectives import DreamerV3Loss, DreamerV3ModelLoss
 
 from torchrl_r2 import MODEL_SIZES, REP_LOSSES, DreamerNets, R2DreamerConfig, make_agent, make_sample
-from torchrl_r2.objectives import BarlowTwinsWorldModelLoss
+from torchrl_r2.objectives import (
+    BarlowTwinsWorldModelLoss,
+    DreamerProUpdater,
+    DreamerProWorldModelLoss,
+    InfoNCEWorldModelLoss,
+)
+from torchrl_r2.stepper import TargetUpdaters
 
 A = 2
 
@@ -24,7 +30,8 @@ class TestMakeAgent:
     @pytest.mark.parametrize("rep_loss", REP_LOSSES)
     def test_updates_change_every_parameter(self, rep_loss):
         torch.manual_seed(0)
-        agent = make_agent(_tiny(rep_loss, lr=1e-3), action_dim=A)
+        # DreamerPro's prototypes train once the freeze is over: after the first update here.
+        agent = make_agent(_tiny(rep_loss, lr=1e-3, freeze_prototypes_updates=1), action_dim=A)
         before = {name: p.detach().clone() for name, p in _trainable(agent).items()}
         batch = make_sample(agent.config, action_dim=A, batch=2, length=4)
         # Zero-initialised output layers (reward, critic) pass no gradient to their
@@ -35,7 +42,13 @@ class TestMakeAgent:
         assert not unchanged, unchanged
         assert all(torch.isfinite(v).all() for v in metrics.values())
         assert {"loss_actor", "loss_value", "loss_replay_value", "loss_model_reward"} <= set(metrics.keys())
-        representation = {"r2dreamer": "loss_model_barlow", "dreamer": "loss_model_reco", "none": "loss_model_barlow"}
+        representation = {
+            "r2dreamer": "loss_model_barlow",
+            "dreamer": "loss_model_reco",
+            "infonce": "loss_model_infonce",
+            "dreamerpro": "loss_model_swav",
+            "none": "loss_model_barlow",
+        }
         assert representation[rep_loss] in metrics.keys()
         assert not batch["replay_context", "state"].requires_grad
 
@@ -44,6 +57,47 @@ class TestMakeAgent:
         assert isinstance(make_agent(_tiny("dreamer"), A).loss_module.model_loss, DreamerV3ModelLoss)
         none = make_agent(_tiny("none"), A)
         assert none.loss_module.model_loss.lambda_barlow == 0 and none.nets.projector is None
+        infonce = make_agent(_tiny("infonce"), A)
+        assert isinstance(infonce.loss_module.model_loss, InfoNCEWorldModelLoss)
+        assert infonce.nets.projector is not None and infonce.model_updater is None
+        pro = make_agent(_tiny("dreamerpro"), A)
+        assert isinstance(pro.loss_module.model_loss, DreamerProWorldModelLoss)
+        assert pro.nets.projector is None and pro.nets.prototype_heads is not None
+
+    def test_dreamer_pro_paper_settings(self):
+        agent = make_agent(_tiny("dreamerpro"), A)
+        loss = agent.loss_module.model_loss
+        assert (loss.temperature, loss.sinkhorn_eps, loss.sinkhorn_iterations) == (0.1, 0.05, 3)
+        assert (loss.freeze_prototypes_updates, loss.shift, loss.warm_up) == (10_000, 3, 1)
+        assert agent.nets.prototype_heads.prototypes.shape == (2500, 32)
+        assert isinstance(agent.model_updater, DreamerProUpdater)
+        assert agent.model_updater.eps == pytest.approx(0.95)
+        assert isinstance(agent.stepper.target_updater, TargetUpdaters)
+        assert agent.stepper.target_updater.updaters == (agent.target_updater, agent.model_updater)
+        optimised = {id(p) for g in agent.optimizer.param_groups for p in g["params"]}
+        assert {id(p) for p in agent.nets.parameters()} == optimised
+
+    def test_dreamer_pro_prototypes_frozen_then_trained(self):
+        agent = make_agent(_tiny("dreamerpro", lr=1e-3, freeze_prototypes_updates=2), A)
+        prototypes = agent.nets.prototype_heads.prototypes
+        initial = prototypes.detach().clone()
+        target = agent.loss_module.model_loss.target_observation_encoder_params.clone()
+        batch = make_sample(agent.config, action_dim=A, batch=2, length=4)
+        frozen = [agent.update(batch)["prototypes_frozen"].item() for _ in range(2)]
+        # Only the in-place re-normalisation touches them while frozen (rounding).
+        torch.testing.assert_close(prototypes.detach(), initial, rtol=0, atol=1e-6)
+        frozen.append(agent.update(batch)["prototypes_frozen"].item())
+        assert frozen == [1.0, 1.0, 0.0]
+        assert (prototypes.detach() - initial).abs().max() > 1e-4
+        torch.testing.assert_close(prototypes.detach().norm(dim=-1), torch.ones(2500))
+        model_loss = agent.loss_module.model_loss
+        assert model_loss.update_count.item() == 3
+        moved = model_loss.target_observation_encoder_params
+        assert any(not torch.equal(v, target[k]) for k, v in moved.items(True, True))
+
+    def test_dreamer_pro_needs_pixels(self):
+        with pytest.raises(ValueError, match="dreamerpro.*pixel observations"):
+            make_agent(_tiny("dreamerpro"), A, observation_shape=(7,))
 
     def test_is_a_dreamer_v3_loss_with_paper_settings(self):
         agent = make_agent(_tiny(), A)
@@ -108,14 +162,19 @@ class TestMakeAgent:
         assert out["next", "previous_action"].shape == (4, A)
         assert out["next", "belief"].shape == (4, nets.belief_dim)
 
-    def test_state_dict_round_trip(self):
-        agent = make_agent(_tiny(lr=1e-3), A)
+    @pytest.mark.parametrize("rep_loss", ["r2dreamer", "infonce", "dreamerpro"])
+    def test_state_dict_round_trip(self, rep_loss):
+        agent = make_agent(_tiny(rep_loss, lr=1e-3), A)
         agent.update(make_sample(agent.config, action_dim=A, batch=2, length=4))
-        other = make_agent(_tiny(lr=1e-3), A)
+        other = make_agent(_tiny(rep_loss, lr=1e-3), A)
         other.load_state_dict(agent.state_dict())
-        for a, b in zip(agent.loss_module.state_dict().values(), other.loss_module.state_dict().values()):
-            torch.testing.assert_close(a, b)
+        state, restored = agent.loss_module.state_dict(), other.loss_module.state_dict()
+        assert state.keys() == restored.keys()
+        for key in state:
+            torch.testing.assert_close(state[key], restored[key], msg=key)
         assert other.optimizer.param_groups[0]["step"] == 1
+        if rep_loss == "dreamerpro":
+            assert other.loss_module.model_loss.update_count.item() == 1
 
     def test_world_model_fits_a_fixed_batch(self):
         torch.manual_seed(0)
@@ -144,7 +203,17 @@ class TestParameterCounts:
     """Counts at the paper's 12M size with walker's A = 6 (r2dreamer-reference.md section 1.1)."""
 
     @pytest.mark.parametrize(
-        ("rep_loss", "total"), [("r2dreamer", 11_843_595), ("dreamer", 10_494_158)]
+        ("rep_loss", "total"),
+        [
+            ("r2dreamer", 11_843_595),
+            ("dreamer", 10_494_158),
+            # Same projector as R2-Dreamer (reference section 1.6).
+            ("infonce", 11_843_595),
+            # No projector; 2500 x 32 prototypes, Linear(1024, 32) and Linear(2560, 32) with
+            # biases (section 2.6): 11,843,595 - 2,621,440 + 194,752. The reference's printed
+            # total also counts its frozen EMA encoder and projection (+253,216).
+            ("dreamerpro", 9_416_907),
+        ],
     )
     def test_12m_matches_reference(self, rep_loss, total):
         with torch.device("meta"):
@@ -175,6 +244,11 @@ class TestConfig:
             ("lmbda", 1.5, "lmbda must be in"),
             ("imagination_horizon", 0, "imagination_horizon must be >= 1"),
             ("actor_min_std", 2.0, "actor_min_std < actor_max_std"),
+            ("lambda_infonce", -1.0, "lambda_infonce must be >= 0"),
+            ("sinkhorn_eps", 0.0, "sinkhorn_eps must be > 0"),
+            ("num_prototypes", 0, "num_prototypes must be >= 1"),
+            ("target_encoder_tau", 0.0, "target_encoder_tau must be in (0, 1]"),
+            ("dreamer_pro_shift", -1, "dreamer_pro_shift must be >= 0"),
         ],
     )
     def test_bad_values(self, field, value, message):
