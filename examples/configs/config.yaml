@@ -1,6 +1,7 @@
 # R2-Dreamer on pixel DMC. Every field maps onto torchrl_r2.R2DreamerConfig (model.*)
 # or torchrl_r2.training.TrainConfig (the rest); their docstrings document each one.
-# Defaults are the paper's; presets (preset=paper|cpu_demo) list only what differs.
+# Defaults are the paper's; presets (preset=paper|cpu_demo|no_decoder|r2dreamer_da|half_batch)
+# list only what differs.
 defaults:
   - _self_
   - preset: null
@@ -14,7 +15,7 @@ env:
 
 model:
   size: 12M
-  rep_loss: r2dreamer      # r2dreamer | dreamer | none
+  rep_loss: r2dreamer      # r2dreamer | dreamer | infonce | dreamerpro | none
   encoder: reference       # reference (authors') | torchrl (stride-2)
   lambda_barlow: 0.05
   redundancy_weight: 5.0e-4
@@ -30,6 +31,7 @@ train:
   steps_per_collect: 4     # agent steps per env between update phases
   replay_capacity: 500000
   replay_memmap: false
+  random_shift: 0          # pixels; >0 shifts replay batches (R2-Dreamer + DA)
   latent_write_back: true
   compile: false
 

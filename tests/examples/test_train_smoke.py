@@ -109,6 +109,30 @@ class TestTrainer:
         new_traj = resumed.buffer.storage._storage.get(TRAJ_KEY)[rows:new_rows]
         assert int(new_traj.min()) > int(trainer.buffer.storage._storage.get(TRAJ_KEY)[:rows].max())
 
+    def test_random_shift_augments_replay_batches(self, finished_run, tmp_path, monkeypatch):
+        _, finished, _ = finished_run
+        trainer = Trainer(*_configs(tmp_path / "da", random_shift=2, latent_write_back=False))
+        assert (trainer.augment.pad, trainer.augment.same_across_time) == (2, True)
+        torch.manual_seed(0)
+        batch, index = sample_sequences(finished.buffer, 2, 8, "cpu")
+        original = batch["next", "pixels"].clone()
+        seen = []
+        monkeypatch.setattr("torchrl_r2.training.trainer.sample_sequences", lambda *args: (batch.clone(), index))
+        monkeypatch.setattr(trainer.agent, "update", lambda sample: seen.append(sample["next", "pixels"]))
+        trainer._learning, trainer.agent_steps = True, 4
+        trainer._train()
+        assert seen and not torch.equal(seen[0], original)
+        padded = torch.nn.functional.pad(original.flatten(0, 1).float(), (2,) * 4, mode="replicate")
+        padded = padded.unflatten(0, original.shape[:2])
+        for b in range(original.shape[0]):
+            # One offset reproduces every frame of the sequence.
+            crops = [padded[b, ..., dy : dy + 32, dx : dx + 32] for dy in range(5) for dx in range(5)]
+            assert any(torch.equal(crop.to(torch.uint8), seen[0][b]) for crop in crops)
+
+    def test_random_shift_needs_pixels(self, tmp_path):
+        with pytest.raises(ValueError, match="random_shift=3"):
+            TrainConfig(from_pixels=False, random_shift=3)
+
     def test_bad_resume_path(self, tmp_path):
         with pytest.raises(FileNotFoundError, match="no checkpoint there"):
             Trainer(*_configs(tmp_path / "new", resume=str(tmp_path / "missing")))

@@ -36,6 +36,11 @@ class TrainConfig:
             Defaults to ``500_000`` (the authors' code; the paper says 5e6).
         replay_memmap (bool): Memory-mapped replay storage in the run directory
             (large capacities). Defaults to ``False``.
+        random_shift (int): Maximum shift in pixels of a random-shift augmentation
+            (:class:`~torchrl_r2.transforms.RandomShift`, one shift per sequence)
+            applied to every replay batch before the update; ``0`` turns it off.
+            The paper's "R2-Dreamer + DA" ablation sets it (preset ``r2dreamer_da``:
+            3, as DreamerPro). Pixels only. Defaults to ``0``.
         latent_write_back (bool): After each update, write the training posterior
             back into the replay rows of the batch, so later slices start from a
             fresh latent (the authors' current code). ``False`` keeps the acting-time
@@ -83,6 +88,7 @@ class TrainConfig:
     train_ratio: float = 512.0
     replay_capacity: int = 500_000
     replay_memmap: bool = False
+    random_shift: int = 0
     latent_write_back: bool = True
     eval_every: int = 10_000
     eval_episodes: int = 10
@@ -119,6 +125,11 @@ class TrainConfig:
             raise ValueError(f"train_ratio must be > 0, got {self.train_ratio}.")
         if self.video_every < 0 or self.threads < 0:
             raise ValueError("video_every and threads must be >= 0.")
+        if self.random_shift < 0 or (self.random_shift and not self.from_pixels):
+            raise ValueError(
+                f"random_shift={self.random_shift} needs to be >= 0, and 0 without pixels "
+                f"(from_pixels={self.from_pixels})."
+            )
         if self.replay_capacity < self.num_envs * (self.batch_length + 1):
             raise ValueError(
                 f"replay_capacity={self.replay_capacity} cannot hold one batch_length + 1 = "

@@ -38,6 +38,7 @@ from torchrl_r2.training.replay import (
     stored_keys,
     write_back,
 )
+from torchrl_r2.transforms import RandomShift
 
 __all__ = ["Trainer"]
 
@@ -83,6 +84,12 @@ class Trainer:
             model, self.action_dim, self.observation_shape, device=train.device, compile_update=train.compile
         )
         self.keys = stored_keys(observation_key)
+        # "R2-Dreamer + DA": the same random shift for all steps of a replayed sequence.
+        self.augment = (
+            RandomShift(train.random_shift, in_keys=[("next", observation_key)], same_across_time=True)
+            if train.random_shift
+            else None
+        )
         self.buffer = make_replay_buffer(
             train.replay_capacity,
             train.num_envs,
@@ -236,6 +243,8 @@ class Trainer:
         metrics = None
         for _ in range(self.update_ratio(self.agent_steps)):
             batch, index = sample_sequences(self.buffer, config.batch_size, config.batch_length, config.device)
+            if self.augment is not None:
+                batch = self.augment(batch)
             metrics = self.agent.update(batch)
             if config.latent_write_back:
                 write_back(self.buffer, batch, index)

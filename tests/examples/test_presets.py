@@ -1,0 +1,41 @@
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+hydra = pytest.importorskip("hydra")
+from omegaconf import OmegaConf  # noqa: E402
+
+from torchrl_r2.training.config import configs_from_dict  # noqa: E402
+
+CONFIGS = Path(__file__).resolve().parents[2] / "examples" / "configs"
+PRESETS = sorted(p.stem for p in (CONFIGS / "preset").glob("*.yaml"))
+
+
+def _compose(*overrides):
+    with hydra.initialize_config_dir(config_dir=str(CONFIGS), version_base="1.3"):
+        cfg = hydra.compose(config_name="config", overrides=list(overrides))
+    return configs_from_dict(OmegaConf.to_container(cfg, resolve=False), run_dir="/tmp/x")
+
+
+class TestPresets:
+    @pytest.mark.parametrize("preset", PRESETS)
+    def test_every_preset_builds_valid_configs(self, preset):
+        _compose(f"preset={preset}")
+
+    def test_ablation_presets(self):
+        assert {"no_decoder", "r2dreamer_da", "half_batch"} <= set(PRESETS)
+        model, _ = _compose("preset=no_decoder")
+        assert model.rep_loss == "none"
+        model, train = _compose("preset=r2dreamer_da")
+        assert (model.rep_loss, train.random_shift) == ("r2dreamer", 3)
+        model, train = _compose("preset=half_batch")
+        assert (train.batch_size, train.batch_length, train.train_ratio) == (8, 64, 512)
+        _, default = _compose()
+        assert (default.random_shift, default.batch_size) == (0, 16)
+
+    @pytest.mark.parametrize("rep_loss", ["infonce", "dreamerpro"])
+    def test_baselines_selectable(self, rep_loss):
+        model, _ = _compose(f"model.rep_loss={rep_loss}")
+        assert model.rep_loss == rep_loss
