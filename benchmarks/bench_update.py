@@ -13,7 +13,11 @@ which gives a machine-speed unit (``r2dreamer/matmul``).
 (:class:`torchrl_r2.stepper.R2DreamerStepper`), a bfloat16 autocast of the
 forward pass on CPU and CUDA (TorchRL's own stepper applies it on CUDA only).
 
+``--methods`` takes any ``rep_loss`` names (``torchrl_r2.REP_LOSSES``):
+``r2dreamer``, ``dreamer``, ``infonce``, ``dreamerpro``, ``none``.
+
 Usage:
+    python benchmarks/bench_update.py --methods r2dreamer,infonce,dreamerpro --size tiny
     python benchmarks/bench_update.py --methods r2dreamer,dreamer --size 12M \
         --batch 16 --length 64 --horizon 15 --threads 1 --rounds 3 --warmup 1 \
         --out bench_update.json
@@ -309,7 +313,9 @@ def measure(
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
-        "--methods", default="r2dreamer,dreamer", help="comma-separated rep_loss names"
+        "--methods",
+        default="r2dreamer,dreamer",
+        help=f"comma-separated rep_loss names from {', '.join(REP_LOSSES)}",
     )
     parser.add_argument("--size", default="12M", choices=sorted(MODEL_SIZES))
     parser.add_argument("--batch", type=int, default=16)

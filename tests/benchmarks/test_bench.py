@@ -74,6 +74,14 @@ class TestMeasure:
         )
         assert result["methods"]["r2dreamer"]["cpu"]["median"] > 0
 
+    def test_baselines(self):
+        result = bench_update.measure(
+            ("r2dreamer", "infonce", "dreamerpro"), size="tiny", batch=2, length=4, horizon=2, rounds=1, warmup=0
+        )
+        assert set(result["ratios"]) == {"infonce/r2dreamer", "dreamerpro/r2dreamer"}
+        assert result["methods"]["infonce"]["parameters"]["projector"] > 0
+        assert result["methods"]["dreamerpro"]["parameters"]["prototype_heads"] > 0
+
     def test_unknown_method_raises(self):
         with pytest.raises(ValueError, match="methods must be distinct names"):
             bench_update.measure(("r2dreamer", "planet"), size="tiny")
