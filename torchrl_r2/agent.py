@@ -56,7 +56,9 @@ def _no_representation(config: R2DreamerConfig, world_model, nets: DreamerNets) 
 
 
 def _info_nce(config: R2DreamerConfig, world_model, nets: DreamerNets) -> LossModule:
-    loss = InfoNCEWorldModelLoss(world_model, lambda_infonce=config.lambda_infonce, **_prediction_and_kl(config))
+    loss = InfoNCEWorldModelLoss(
+        world_model, lambda_infonce=config.lambda_infonce, **_prediction_and_kl(config)
+    )
     loss.set_keys(pixels=nets.observation_key)
     return loss
 

@@ -201,7 +201,8 @@ class R2DreamerConfig:
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}.")
         for name in (
-            "barlow_eps", "lr", "adam_eps", "return_norm_rate", "prototype_temperature", "sinkhorn_eps",
+            "barlow_eps", "lr", "adam_eps", "return_norm_rate", "prototype_temperature",
+            "sinkhorn_eps",
         ):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}.")

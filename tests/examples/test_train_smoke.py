@@ -117,7 +117,9 @@ class TestTrainer:
         batch, index = sample_sequences(finished.buffer, 2, 8, "cpu")
         original = batch["next", "pixels"].clone()
         seen = []
-        monkeypatch.setattr("torchrl_r2.training.trainer.sample_sequences", lambda *args: (batch.clone(), index))
+        monkeypatch.setattr(
+            "torchrl_r2.training.trainer.sample_sequences", lambda *args: (batch.clone(), index)
+        )
         monkeypatch.setattr(trainer.agent, "update", lambda sample: seen.append(sample["next", "pixels"]))
         trainer._learning, trainer.agent_steps = True, 4
         trainer._train()

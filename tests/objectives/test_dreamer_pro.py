@@ -65,7 +65,9 @@ def _parts(seed=0, pixels=("next", "pixels")):
             [("next", "encoded_latents")],
             [("next", k) for k in ("state", "belief", "prior_logits", "posterior_logits")],
         ),
-        TensorDictModule(heads, [("next", "state"), ("next", "belief")], [("next", "reward_logits"), ("next", "continue_pred")]),
+        TensorDictModule(
+            heads, [("next", "state"), ("next", "belief")], [("next", "reward_logits"), ("next", "continue_pred")]
+        ),
     )
     prototypes = PrototypeHeads(E, S * K + D, num_prototypes=P, prototype_dim=L)
     return world_model, encoder, latent, prototypes
@@ -98,7 +100,8 @@ def _loss(world_model, encoder, prototypes, **kwargs):
 
 def _shifted(pixels):
     """Replicate-pad and crop each sequence at one offset, drawn as RandomShift draws them."""
-    offsets = torch.randint(0, 2 * SHIFT + 1, (pixels.shape[0], 1, 2), generator=torch.Generator().manual_seed(5))
+    generator = torch.Generator().manual_seed(5)
+    offsets = torch.randint(0, 2 * SHIFT + 1, (pixels.shape[0], 1, 2), generator=generator)
     out = torch.empty_like(pixels)
     for b in range(pixels.shape[0]):
         dy, dx = offsets[b, 0].tolist()
@@ -153,7 +156,8 @@ class TestDreamerProWorldModelLoss:
     def test_matches_formulas_and_gradients(self, frozen):
         world_model, encoder, latent, prototypes = _parts()
         loss, _ = _loss(world_model, encoder, prototypes, freeze_prototypes_updates=1 if frozen else 0)
-        target_encoder, target_projection = copy.deepcopy(encoder), copy.deepcopy(prototypes.observation_projection)
+        target_encoder = copy.deepcopy(encoder)
+        target_projection = copy.deepcopy(prototypes.observation_projection)
         with torch.no_grad():  # the online weights move away from the EMA target
             encoder.linear.weight.add_(0.3 * torch.randn_like(encoder.linear.weight))
             prototypes.observation_projection.weight.mul_(1.5)
@@ -167,7 +171,8 @@ class TestDreamerProWorldModelLoss:
         torch.testing.assert_close(losses["loss_model_norm"], norm, rtol=1e-5, atol=1e-6)
         assert losses["prototypes_frozen"].item() == float(frozen)
 
-        params = dict(world_model.named_parameters()) | {f"heads.{k}": v for k, v in prototypes.named_parameters()}
+        params = dict(world_model.named_parameters())
+        params |= {f"heads.{k}": v for k, v in prototypes.named_parameters()}
         terms = ("loss_model_swav", "loss_model_temporal", "loss_model_norm")
         got = torch.autograd.grad(sum(losses[k] for k in terms), list(params.values()), allow_unused=True)
         want = torch.autograd.grad(swav + temporal + norm, list(params.values()), allow_unused=True)
@@ -256,7 +261,11 @@ class TestDreamerProWorldModelLoss:
 
     @pytest.mark.parametrize(
         ("kwargs", "message"),
-        [({"lambda_swav": -1.0}, "lambda_swav"), ({"shift": -1}, "shift"), ({"temperature": 0.0}, "temperature > 0")],
+        [
+            ({"lambda_swav": -1.0}, "lambda_swav"),
+            ({"shift": -1}, "shift"),
+            ({"temperature": 0.0}, "temperature > 0"),
+        ],
     )
     def test_bad_arguments(self, kwargs, message):
         world_model, encoder, _, prototypes = _parts()
@@ -266,7 +275,9 @@ class TestDreamerProWorldModelLoss:
     def test_tiny_world_model(self):
         cfg = R2DreamerConfig(size="tiny", rep_loss="dreamerpro")
         nets = DreamerNets(cfg, action_dim=2)
-        loss = DreamerProWorldModelLoss(nets.world_model(), nets.encoder, nets.prototype_heads, freeze_prototypes_updates=0)
+        loss = DreamerProWorldModelLoss(
+            nets.world_model(), nets.encoder, nets.prototype_heads, freeze_prototypes_updates=0
+        )
         DreamerProUpdater(loss)
         losses, _ = loss(make_sample(cfg, action_dim=2, batch=2, length=4))
         sum(losses[k] for k in loss.representation_keys).backward()

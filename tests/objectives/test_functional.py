@@ -202,7 +202,9 @@ class TestSinkhornKnopp:
         scores = torch.randn(6, 3, requires_grad=True)
         assert not sinkhorn_knopp(scores).requires_grad
 
-    @pytest.mark.parametrize(("kwargs", "message"), [({"eps": 0.0}, "eps > 0"), ({"iterations": 0}, "iterations >= 1")])
+    @pytest.mark.parametrize(
+        ("kwargs", "message"), [({"eps": 0.0}, "eps > 0"), ({"iterations": 0}, "iterations >= 1")]
+    )
     def test_bad_arguments(self, kwargs, message):
         with pytest.raises(ValueError, match=message):
             sinkhorn_knopp(torch.randn(3, 2), **kwargs)
@@ -220,7 +222,8 @@ class TestPrototypeCrossEntropy:
         targets = targets / targets.sum(-1, keepdim=True)
         got = prototype_cross_entropy(scores, targets, temperature=0.1)
         s, q = scores.reshape(-1, 5).double().numpy() / 0.1, targets.reshape(-1, 5).double().numpy()
-        log_p = s - s.max(-1, keepdims=True) - np.log(np.exp(s - s.max(-1, keepdims=True)).sum(-1, keepdims=True))
+        shifted = s - s.max(-1, keepdims=True)
+        log_p = shifted - np.log(np.exp(shifted).sum(-1, keepdims=True))
         assert got.item() == pytest.approx(float(-(q * log_p).sum(-1).mean()), rel=1e-5)
 
     def test_targets_detached(self):

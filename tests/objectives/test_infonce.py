@@ -65,7 +65,8 @@ class TestInfoNCEWorldModelLoss:
         assert losses["loss_model_infonce"].item() == pytest.approx(0.7 * expected, rel=1e-5)
         # The prediction and KL terms are the shared ones of the decoder-free base.
         barlow, _ = BarlowTwinsWorldModelLoss(world_model)(_sample())
-        for key in ("loss_model_reward", "loss_model_continue", "loss_model_dynamic", "loss_model_representation"):
+        shared = ("loss_model_reward", "loss_model_continue", "loss_model_dynamic", "loss_model_representation")
+        for key in shared:
             torch.testing.assert_close(losses[key], barlow[key])
         assert 0 <= losses["infonce_accuracy"].item() <= 1 and not losses["infonce_accuracy"].requires_grad
         assert posterior["next", "projection"].requires_grad
@@ -83,7 +84,8 @@ class TestInfoNCEWorldModelLoss:
         world_model = make_world_model(cfg, action_dim=2)
         losses, _ = InfoNCEWorldModelLoss(world_model)(make_sample(cfg, action_dim=2, batch=2, length=4))
         losses["loss_model_infonce"].backward()
-        for name, module in (("encoder", world_model[0]), ("rssm", world_model[1]), ("projector", world_model[2])):
+        parts = (("encoder", world_model[0]), ("rssm", world_model[1]), ("projector", world_model[2]))
+        for name, module in parts:
             grads = [p.grad for p in module.parameters() if p.grad is not None]
             assert grads and sum(g.abs().sum() for g in grads) > 0, name
 
@@ -94,7 +96,8 @@ class TestInfoNCEWorldModelLoss:
 
     def test_set_keys(self):
         world_model = _stub()
-        world_model.out_keys = [("next", "k") if key[-1] == "projection" else key for key in world_model.out_keys]
+        keys = world_model.out_keys
+        world_model.out_keys = [("next", "k") if key[-1] == "projection" else key for key in keys]
         loss = InfoNCEWorldModelLoss(world_model)
         loss.set_keys(projection="k")
         reference, _ = InfoNCEWorldModelLoss(_stub())(_sample())

@@ -51,7 +51,7 @@ class _ObservationBranch(nn.Module):
 
 
 def _scores(x: torch.Tensor, prototypes: torch.Tensor) -> torch.Tensor:
-    """Cosine similarities ``[..., P]`` of ``x`` ``[..., L]`` with unit prototypes ``[P, L]``, in float32."""
+    """Cosines ``[..., P]`` of ``x`` ``[..., L]`` with unit prototypes ``[P, L]``, in float32."""
     with torch.autocast(device_type=x.device.type, enabled=False):
         return F.normalize(x.float(), dim=-1) @ prototypes.float().T
 
@@ -238,7 +238,9 @@ class DreamerProWorldModelLoss(DecoderFreeWorldModelLoss):
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         # Rebuilt whenever set_keys changes the keys they read and write.
         keys = self.tensor_keys
-        self.augmentation = RandomShift(self.shift, in_keys=[("next", keys.pixels)], same_across_time=True)
+        self.augmentation = RandomShift(
+            self.shift, in_keys=[("next", keys.pixels)], same_across_time=True
+        )
         model = self.world_model
         if isinstance(model, TensorDictSequential):
             model = model.select_subsequence(
@@ -276,8 +278,9 @@ class DreamerProWorldModelLoss(DecoderFreeWorldModelLoss):
         ).pow(2).mean()
 
         frozen = self.update_count < self.freeze_prototypes_updates
-        # (P, L): torch.where keeps the freeze free of host syncs; its gradient is zero while frozen
-        prototypes = F.normalize(torch.where(frozen, heads.prototypes.detach(), heads.prototypes), dim=-1)
+        # (P, L): torch.where keeps the freeze free of host syncs; no gradient while frozen
+        prototypes = torch.where(frozen, heads.prototypes.detach(), heads.prototypes)
+        prototypes = F.normalize(prototypes, dim=-1)
         start = self.warm_up
         # (2B, T - warm_up, P) cosine scores
         observation_scores = _scores(observation[:, start:], prototypes)
@@ -286,7 +289,7 @@ class DreamerProWorldModelLoss(DecoderFreeWorldModelLoss):
         # (B, T - warm_up, P) assignments of each view, balanced over that view's steps
         targets = [
             sinkhorn_knopp(
-                scores.reshape(-1, scores.shape[-1]), eps=self.sinkhorn_eps, iterations=self.sinkhorn_iterations
+                scores.flatten(0, 1), eps=self.sinkhorn_eps, iterations=self.sinkhorn_iterations
             ).reshape(scores.shape)
             for scores in target_scores.chunk(2, 0)
         ]
@@ -295,7 +298,9 @@ class DreamerProWorldModelLoss(DecoderFreeWorldModelLoss):
             prototype_cross_entropy(first, targets[1], temperature=self.temperature)
             + prototype_cross_entropy(second, targets[0], temperature=self.temperature)
         )
-        temporal = prototype_cross_entropy(latent_scores, torch.cat(targets, 0), temperature=self.temperature)
+        temporal = prototype_cross_entropy(
+            latent_scores, torch.cat(targets, 0), temperature=self.temperature
+        )
         return {
             "loss_model_swav": self.lambda_swav * swav,
             "loss_model_temporal": self.lambda_temporal * temporal,
@@ -323,7 +328,8 @@ class DreamerProUpdater(SoftUpdate):
         >>> from torchrl_r2 import DreamerNets, R2DreamerConfig
         >>> from torchrl_r2.objectives import DreamerProUpdater, DreamerProWorldModelLoss
         >>> nets = DreamerNets(R2DreamerConfig(size="tiny", rep_loss="dreamerpro"), action_dim=1)
-        >>> updater = DreamerProUpdater(DreamerProWorldModelLoss(nets.world_model(), nets.encoder, nets.prototype_heads))
+        >>> loss = DreamerProWorldModelLoss(nets.world_model(), nets.encoder, nets.prototype_heads)
+        >>> updater = DreamerProUpdater(loss)
         >>> updater.step()
         >>> updater.loss_module.update_count.item()
         1
@@ -332,7 +338,8 @@ class DreamerProUpdater(SoftUpdate):
     def __init__(self, loss_module: DreamerProWorldModelLoss, *, tau: float = 0.05):
         if not isinstance(loss_module, DreamerProWorldModelLoss):
             raise TypeError(
-                f"DreamerProUpdater needs a DreamerProWorldModelLoss, got {type(loss_module).__name__}."
+                "DreamerProUpdater needs a DreamerProWorldModelLoss, got "
+                f"{type(loss_module).__name__}."
             )
         if not 0 < tau <= 1:
             raise ValueError(f"tau must be in (0, 1], got {tau}.")

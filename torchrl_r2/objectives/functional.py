@@ -24,7 +24,9 @@ def _standardise(x: torch.Tensor, eps: float) -> torch.Tensor:
     return (x - x.mean(0)) / (x.std(0) + eps)
 
 
-def _check_pair(projection: torch.Tensor, target: torch.Tensor, name: str = "barlow_twins_loss") -> None:
+def _check_pair(
+    projection: torch.Tensor, target: torch.Tensor, name: str = "barlow_twins_loss"
+) -> None:
     if projection.ndim < 1 or target.ndim < 1:
         raise ValueError(
             f"{name} expects inputs of shape [..., D]; got projection "
@@ -228,8 +230,8 @@ def info_nce_loss(
     Examples:
         >>> import torch
         >>> from torchrl_r2.objectives.functional import info_nce_loss
-        >>> info_nce_loss(torch.zeros(4, 3), torch.zeros(4, 3)).item() == torch.log(torch.tensor(4.0)).item()
-        True
+        >>> round(info_nce_loss(torch.zeros(4, 3), torch.zeros(4, 3)).item(), 4)  # log 4: all logits equal
+        1.3863
     """
     return info_nce_terms(projection, target, detach_target=detach_target)[0]
 
@@ -264,12 +266,15 @@ def sinkhorn_knopp(scores: torch.Tensor, *, eps: float = 0.05, iterations: int =
     if scores.ndim != 2:
         raise ValueError(f"sinkhorn_knopp expects scores [N, P]; got shape {tuple(scores.shape)}.")
     if eps <= 0 or iterations < 1:
-        raise ValueError(f"sinkhorn_knopp needs eps > 0 and iterations >= 1; got {eps}, {iterations}.")
+        raise ValueError(
+            f"sinkhorn_knopp needs eps > 0 and iterations >= 1; got {eps}, {iterations}."
+        )
     samples, prototypes = scores.shape
     dtype = torch.promote_types(scores.dtype, torch.float32)
     with torch.no_grad(), torch.autocast(device_type=scores.device.type, enabled=False):
         # (N, P): one softmax over every entry
-        log_q = (scores.detach().to(dtype) / eps).reshape(-1).log_softmax(0).reshape(samples, prototypes)
+        log_q = (scores.detach().to(dtype) / eps).reshape(-1).log_softmax(0)
+        log_q = log_q.reshape(samples, prototypes)
         for _ in range(iterations):
             # each prototype (column) to total mass 1 / P
             log_q = log_q - log_q.logsumexp(0, keepdim=True) - math.log(prototypes)

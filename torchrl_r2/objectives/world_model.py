@@ -49,8 +49,10 @@ class DecoderFreeWorldModelLoss(LossModule):
     (dynamics and representation, free bits applied after summing over the
     categoricals, via :func:`torchrl.objectives.categorical_kl_terms`).
     Subclasses add the representation objective in :meth:`_representation`,
-    which replaces DreamerV3's reconstruction. Use a subclass, such as
-    :class:`BarlowTwinsWorldModelLoss`.
+    which replaces DreamerV3's reconstruction. Use a subclass:
+    :class:`BarlowTwinsWorldModelLoss` (R2-Dreamer), or the baselines
+    :class:`~torchrl_r2.objectives.InfoNCEWorldModelLoss` and
+    :class:`~torchrl_r2.objectives.DreamerProWorldModelLoss`.
 
     Args:
         world_model (TensorDictModuleBase): Maps a ``[B, T]`` sample to the
