@@ -18,12 +18,15 @@ class TrainConfig:
     the paper.
 
     Args:
-        task (str): DMC task, e.g. ``"walker_walk"``. Defaults to ``"walker_walk"``.
+        task (str): DMC task (``"walker_walk"``) or Meta-World MT1 task
+            (``"assembly-v3"``), see :func:`torchrl_r2.envs.make_env`. Defaults to
+            ``"walker_walk"``.
         from_pixels (bool): 64x64 pixels (``True``) or proprio vectors. Defaults to ``True``.
         image_size (int): Defaults to ``64``.
         action_repeat (int): Defaults to ``2``.
         time_limit (int): Episode length in frames (500 agent steps at repeat 2).
-            Defaults to ``1000``.
+            Defaults to ``1000`` (DMC; Meta-World uses 500, as in
+            ``examples/configs/metaworld.yaml``).
         frames (int): Environment frames to train for. Defaults to ``1_010_000``.
         num_envs (int): Training envs stepped together. Defaults to ``16``.
         steps_per_collect (int): Agent steps per env between two update phases.

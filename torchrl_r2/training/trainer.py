@@ -27,7 +27,7 @@ from torchrl.trainers.algorithms import DreamerV3UpdateRatio
 
 from torchrl_r2.agent import make_agent
 from torchrl_r2.config import R2DreamerConfig
-from torchrl_r2.envs import add_state_primer, make_dmc_env
+from torchrl_r2.envs import add_state_primer, make_env
 from torchrl_r2.training.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from torchrl_r2.training.config import TrainConfig
 from torchrl_r2.training.evaluation import evaluate, save_curve, save_video
@@ -45,7 +45,7 @@ log = logging.getLogger(__name__)
 
 
 class Trainer:
-    """Train an R2-Dreamer (or baseline) agent on a DMC task.
+    """Train an R2-Dreamer (or baseline) agent on a DMC or Meta-World task.
 
     Args:
         model (R2DreamerConfig): Learner hyperparameters.
@@ -55,7 +55,8 @@ class Trainer:
     Attributes:
         agent, buffer, run_dir, frames, updates, history: the learner, the replay
         buffer, the output directory, the env-frame and update counters and the
-        evaluation history (``[{"frames", "returns", "return_mean"}]``).
+        evaluation history (``[{"frames", "returns", "return_mean"}]``, plus
+        ``"successes"`` and ``"success_rate"`` on Meta-World).
 
     Examples:
         Construction builds envs (needs dm_control), so this is a sketch::
@@ -106,7 +107,7 @@ class Trainer:
     # ------------------------------------------------------------------ setup
     def _make_env(self, seed: int) -> EnvBase:
         size = self.model_config.model
-        env = make_dmc_env(
+        env = make_env(
             self.config.task,
             from_pixels=self.config.from_pixels,
             image_size=self.config.image_size,
@@ -208,6 +209,8 @@ class Trainer:
             "final_eval_return": self.history[-1]["return_mean"],
             "wall_seconds": time.perf_counter() - start,
         }
+        if "success_rate" in self.history[-1]:  # Meta-World
+            summary["final_eval_success_rate"] = self.history[-1]["success_rate"]
         (self.run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
         return summary
 
@@ -250,6 +253,8 @@ class Trainer:
         keep_frames = config.from_pixels and config.video_every and len(self.history) % config.video_every == 0
         result = evaluate(self.agent.policy, self._eval_env, episode_steps, keep_frames=bool(keep_frames))
         entry = {"frames": self.frames, "returns": result["returns"], "return_mean": result["return_mean"]}
+        if result["success_rate"] is not None:  # Meta-World
+            entry.update(successes=result["successes"], success_rate=result["success_rate"])
         self.history.append(entry)
         self._next["eval"] = self.frames + config.eval_every
         with open(self.run_dir / "eval.jsonl", "a") as handle:
@@ -260,6 +265,8 @@ class Trainer:
             save_video(result["frames"], self.run_dir / "videos" / f"eval_{self.frames:010d}.gif")
         if self.logger is not None:
             self.logger.log_scalar("eval/return", result["return_mean"], step=self.frames)
+            if "success_rate" in entry:
+                self.logger.log_scalar("eval/success_rate", entry["success_rate"], step=self.frames)
 
     def _log(self, metrics: TensorDictBase | None, train_returns: list[float], last: dict) -> None:
         now = time.perf_counter()

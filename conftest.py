@@ -1,0 +1,8 @@
+"""Collection rules for the whole repository (tests/ and the doctests of torchrl_r2/)."""
+from __future__ import annotations
+
+import importlib.util
+
+# Meta-World is an optional extra: without it, its module's doctests cannot run
+# (tests/envs/test_metaworld.py skips itself with pytest.importorskip).
+collect_ignore = [] if importlib.util.find_spec("metaworld") else ["torchrl_r2/envs/metaworld.py"]

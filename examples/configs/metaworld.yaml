@@ -1,0 +1,63 @@
+# R2-Dreamer on Meta-World MT1 (pixels, corner2 camera). Same fields as config.yaml, with the
+# reference's Meta-World settings (r2dreamer-reference.md 5.3): 500-frame episodes, action
+# repeat 2, 16 envs, 1.01M frames, 10 eval episodes scored by success rate, train ratio 512.
+# Presets: preset=metaworld_cpu_demo (the DMC presets set a DMC task; don't combine them).
+defaults:
+  - _self_
+  - preset: null
+
+env:
+  task: assembly-v3        # any of torchrl_r2.envs.METAWORLD_TASKS ("assembly" works too)
+  from_pixels: true
+  image_size: 64
+  action_repeat: 2
+  time_limit: 500          # frames: 250 agent steps, Meta-World's own episode length
+  num_envs: 16
+
+model:
+  size: 12M
+  rep_loss: r2dreamer      # r2dreamer | dreamer | none
+  encoder: reference       # reference (authors') | torchrl (stride-2)
+  lambda_barlow: 0.05
+  redundancy_weight: 5.0e-4
+  imagination_horizon: 15
+  lr: 4.0e-5
+  warmup_updates: 1000
+
+train:
+  steps: 1010000           # environment frames (agent steps x action_repeat)
+  batch_size: 16
+  batch_length: 64
+  train_ratio: 512         # replayed steps per policy step
+  steps_per_collect: 4     # agent steps per env between update phases
+  replay_capacity: 500000
+  replay_memmap: false
+  latent_write_back: true
+  compile: false
+
+eval:
+  every: 10000             # frames
+  episodes: 10             # success rate = fraction of episodes with a success at any step
+  video_every: 5           # evaluations
+
+logger:
+  backend: csv             # csv | tensorboard | wandb | none
+  wandb_mode: offline
+  log_every: 5000          # frames
+
+checkpoint:
+  every: 50000             # frames
+  keep: 2
+
+resume: ""                 # a run directory or checkpoint directory
+run_dir: null              # null: Hydra's output directory
+device: cpu
+seed: 0
+threads: 0                 # torch threads (0: torch's default)
+progress: true
+
+hydra:
+  run:
+    dir: runs/metaworld/${env.task}/${model.rep_loss}/seed${seed}_${now:%Y%m%d-%H%M%S}
+  job:
+    chdir: false

@@ -1,0 +1,28 @@
+# @package _global_
+# A short Meta-World run on a 2-core CPU, for examples/r2dreamer_metaworld.py: reach-v3 from
+# pixels, the "tiny" model with TorchRL's stride-2 encoder, one env, a train ratio of 128 and a
+# faster learning rate than the paper's. Rendering (about 8 frames/s here) dominates the time.
+env:
+  task: reach-v3
+  num_envs: 1
+model:
+  size: tiny
+  encoder: torchrl
+  lr: 3.0e-4
+  warmup_updates: 50
+train:
+  steps: 5000
+  batch_size: 16
+  batch_length: 32
+  train_ratio: 128
+  steps_per_collect: 16
+  replay_capacity: 100000
+eval:
+  every: 2500
+  episodes: 2
+  video_every: 1
+logger:
+  log_every: 1000
+checkpoint:
+  every: 5000
+threads: 1

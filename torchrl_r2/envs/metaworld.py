@@ -1,0 +1,435 @@
+"""Meta-World MT1 environments with the action repeat below one render per agent step.
+
+R2-Dreamer evaluates on the 50 Meta-World MT1 tasks with ``action_repeat=2``, 64x64
+frames from the ``corner2`` camera, 500-frame episodes and the success rate as the
+metric (reference ``envs/metaworld.py``; r2dreamer-reference.md §5.3). TorchRL has no
+Meta-World wrapper; :class:`MetaWorldEnv` emits the same keys and specs as
+:class:`~torchrl_r2.envs.dmc.DMCEnv` plus ``"success"``.
+
+Rendering. Meta-World's scene has about 68k mesh faces, a 4096x4096 shadow map and
+4x MSAA, so on a CPU (Mesa llvmpipe) the frame is the whole cost of a step (physics
+runs at about 2,700 frames/s). The reference renders through gymnasium's
+``MujocoRenderer``, which also reads back a depth buffer it throws away. We render
+with our own ``mujoco.Renderer`` on the same model, camera and visual settings
+(RGB read-back only) and with MuJoCo's planar-reflection pass switched off: the only
+reflective plane in these scenes is the floor under the table, which ``corner2``
+never sees. The frames are pixel-identical to the reference's: checked on all 50
+tasks (3 states each, max abs difference 0) and in ``tests/envs/test_metaworld.py``.
+Measured speeds are in ``benchmarks/RESULTS.md`` (``benchmarks/bench_env.py
+--suite metaworld``). Settings that do change the image were measured and are not
+used: a 2048 shadow map is about 1.5x faster but moves shadow edges (about 1% of the
+pixels, by up to 32/255), and no shadows or no MSAA change most of the frame.
+
+Seeding (deviation). The reference re-draws object and goal positions at every reset
+from NumPy's global RNG. Here each env draws them from its own generator, seeded by
+``seed`` (and by ``env.set_seed``), so envs in one process are independent and
+reproducible. The positions follow the same distribution.
+
+metaworld is imported lazily: import torchrl/tensordict before it in every process
+(env-matrix.md, failure 4).
+"""
+from __future__ import annotations
+
+import importlib.util
+import os
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase, InitTracker, TransformedEnv
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+__all__ = ["METAWORLD_TASKS", "MetaWorldEnv", "make_metaworld_env", "metaworld_task_name"]
+
+METAWORLD_TASKS: tuple[str, ...] = (
+    "assembly-v3",
+    "basketball-v3",
+    "bin-picking-v3",
+    "box-close-v3",
+    "button-press-topdown-v3",
+    "button-press-topdown-wall-v3",
+    "button-press-v3",
+    "button-press-wall-v3",
+    "coffee-button-v3",
+    "coffee-pull-v3",
+    "coffee-push-v3",
+    "dial-turn-v3",
+    "disassemble-v3",
+    "door-close-v3",
+    "door-lock-v3",
+    "door-open-v3",
+    "door-unlock-v3",
+    "hand-insert-v3",
+    "drawer-close-v3",
+    "drawer-open-v3",
+    "faucet-open-v3",
+    "faucet-close-v3",
+    "hammer-v3",
+    "handle-press-side-v3",
+    "handle-press-v3",
+    "handle-pull-side-v3",
+    "handle-pull-v3",
+    "lever-pull-v3",
+    "pick-place-wall-v3",
+    "pick-out-of-hole-v3",
+    "pick-place-v3",
+    "plate-slide-v3",
+    "plate-slide-side-v3",
+    "plate-slide-back-v3",
+    "plate-slide-back-side-v3",
+    "peg-insert-side-v3",
+    "peg-unplug-side-v3",
+    "soccer-v3",
+    "stick-push-v3",
+    "stick-pull-v3",
+    "push-v3",
+    "push-wall-v3",
+    "push-back-v3",
+    "reach-v3",
+    "reach-wall-v3",
+    "shelf-place-v3",
+    "sweep-into-v3",
+    "sweep-v3",
+    "window-open-v3",
+    "window-close-v3",
+)
+"""The 50 Meta-World MT1 tasks of the paper, in the order of the reference's ``runs/metaworld.sh``."""
+
+# The reference moves the ``corner2`` camera here (its frames are then flipped vertically).
+_CORNER2_POSITION = (0.75, 0.075, 0.7)
+
+
+def _require_metaworld() -> None:
+    if importlib.util.find_spec("metaworld") is None:
+        raise ImportError(
+            "torchrl_r2.envs.metaworld needs metaworld 3.1.1 (mujoco 3.3.0); install the "
+            "'metaworld' extra: pip install 'torchrl-r2[metaworld]'"
+        )
+
+
+def metaworld_task_name(task: str) -> str:
+    """Returns the MT1 name (``"assembly-v3"``) for ``"assembly-v3"`` or ``"assembly"``.
+
+    Args:
+        task (str): a Meta-World task, with or without the ``-v3`` suffix.
+
+    Returns:
+        str: the name in :data:`METAWORLD_TASKS`.
+
+    Raises:
+        ValueError: not one of the 50 MT1 tasks; the message lists them.
+
+    Examples:
+        >>> metaworld_task_name("assembly"), metaworld_task_name("door-open-v3")
+        ('assembly-v3', 'door-open-v3')
+    """
+    name = task if task.endswith("-v3") else f"{task}-v3"
+    if name not in METAWORLD_TASKS:
+        raise ValueError(
+            f"task must be a Meta-World MT1 task such as 'assembly-v3' (or 'assembly'); "
+            f"got {task!r}. The tasks are: {', '.join(METAWORLD_TASKS)}."
+        )
+    return name
+
+
+def _gl_context(size: int):
+    """An OpenGL context from the backend that ``MUJOCO_GL`` names, read now.
+
+    ``mujoco.Renderer`` fixes its backend when mujoco is first imported, which
+    torchrl already does (``torchrl.envs`` probes ``mujoco.mjx``), so a
+    ``MUJOCO_GL`` set later would be ignored. gymnasium, like us, reads it when the
+    context is made.
+    """
+    backend = os.environ.get("MUJOCO_GL", "egl").lower()
+    if backend == "egl":
+        from mujoco.egl import GLContext
+    elif backend == "osmesa":
+        from mujoco.osmesa import GLContext
+    elif backend == "glfw":
+        from mujoco.glfw import GLContext
+    else:
+        raise ValueError(f"MUJOCO_GL must be 'egl', 'osmesa' or 'glfw' to render Meta-World; got {backend!r}.")
+    return GLContext(size, size)
+
+
+class _FrameRenderer:
+    """Offscreen RGB frames of one camera, with the model's own visual settings.
+
+    The same scene, camera and context settings as gymnasium's ``OffScreenViewer``
+    (what the reference renders with), minus its depth read-back and with MuJoCo's
+    planar-reflection pass off (see the module docstring).
+    """
+
+    def __init__(self, model, size: int, camera_id: int):
+        import mujoco
+
+        self._mujoco, self._model = mujoco, model
+        self._gl = _gl_context(size)
+        self._gl.make_current()
+        self._context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._context)
+        self._scene = mujoco.MjvScene(model, maxgeom=1000)
+        self._scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+        self._option = mujoco.MjvOption()
+        self._camera = mujoco.MjvCamera()
+        self._camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
+        self._camera.fixedcamid = camera_id
+        self._rect = mujoco.MjrRect(0, 0, size, size)
+        self._rgb = np.empty((size, size, 3), dtype=np.uint8)
+
+    def render(self, data) -> np.ndarray:
+        """Returns the frame as OpenGL reads it, bottom row first, ``(size, size, 3)`` uint8."""
+        mujoco = self._mujoco
+        # Several envs (each with a context) may share this thread.
+        self._gl.make_current()
+        mujoco.mjv_updateScene(
+            self._model, data, self._option, None, self._camera, mujoco.mjtCatBit.mjCAT_ALL, self._scene
+        )
+        mujoco.mjr_render(self._rect, self._scene, self._context)
+        mujoco.mjr_readPixels(self._rgb, None, self._rect, self._context)
+        return self._rgb
+
+    def close(self) -> None:
+        self._context.free()
+        self._gl.free()
+
+
+class MetaWorldEnv(EnvBase):
+    """TorchRL env around a Meta-World (``SawyerXYZEnv``) task, one render per agent step.
+
+    Each :meth:`step` applies the action ``action_repeat`` times, sums the rewards and
+    ORs the per-frame ``info["success"]`` flags (stopping early if Meta-World ends the
+    episode), then renders one frame. The episode is truncated after
+    ``time_limit // action_repeat`` agent steps; Meta-World's own limit
+    (``max_path_length``, 500 frames) is raised to ``time_limit`` so that
+    ``time_limit`` alone decides, as in :class:`~torchrl_r2.envs.dmc.DMCEnv`.
+    Meta-World never terminates an episode, and a success does not end it either
+    (the reference keeps it running "to allow bootstrapping"): ``"success"`` is the
+    per-step flag, and an episode counts as a success if it is set at any step.
+
+    Args:
+        env (metaworld.SawyerXYZEnv): the task env, with its task set (see
+            :func:`make_metaworld_env`). It is stepped with the gymnasium API.
+        from_pixels (bool, optional): emit ``"pixels"`` (rendered) instead of
+            ``"observation"`` (Meta-World's 39-d state, never rendered). Defaults to ``True``.
+        image_size (int, optional): square frame size. Defaults to ``64``.
+        action_repeat (int, optional): Meta-World steps per agent step. Defaults to ``2``.
+        camera (str, optional): camera rendered in pixel mode. ``"corner2"`` is moved
+            to ``(0.75, 0.075, 0.7)`` and its frames are flipped vertically, as the
+            reference does. Defaults to ``"corner2"``.
+        time_limit (int, optional): episode length in frames. Defaults to ``500``.
+        device (torch.device or str, optional): output device. Defaults to ``"cpu"``.
+
+    Keys written (reset and step): ``"pixels"`` uint8 ``(3, image_size, image_size)``
+    or ``"observation"`` float32 ``(39,)``, ``"success"`` bool ``(1,)`` (``False`` at
+    reset), ``"done"``, ``"terminated"``, ``"truncated"`` bool ``(1,)``; step also
+    writes ``"reward"`` float32 ``(1,)``. Step reads ``"action"`` float32 ``(4,)``
+    in ``[-1, 1]``.
+
+    Examples:
+        >>> import metaworld
+        >>> mt1 = metaworld.MT1("reach-v3", seed=0)
+        >>> task_env = mt1.train_classes["reach-v3"]()
+        >>> task_env.set_task(mt1.train_tasks[0])
+        >>> env = MetaWorldEnv(task_env, from_pixels=False)
+        >>> td = env.rand_step(env.reset())
+        >>> print(td["observation"].shape, td["next", "success"].dtype)
+        torch.Size([39]) torch.bool
+        >>> env.close()
+    """
+
+    def __init__(
+        self,
+        env,
+        *,
+        from_pixels: bool = True,
+        image_size: int = 64,
+        action_repeat: int = 2,
+        camera: str = "corner2",
+        time_limit: int = 500,
+        device: torch.device | str = "cpu",
+    ):
+        for name, value in (("image_size", image_size), ("action_repeat", action_repeat)):
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be a positive int; got {value!r}.")
+        if isinstance(time_limit, bool) or not isinstance(time_limit, int) or time_limit < action_repeat:
+            raise ValueError(
+                f"time_limit must be an int >= action_repeat ({action_repeat}) frames; "
+                f"got {time_limit!r}."
+            )
+        super().__init__(device=device, batch_size=())
+        self._env = env
+        self.from_pixels = from_pixels
+        self.image_size = image_size
+        self.action_repeat = action_repeat
+        self.camera = camera
+        self.max_agent_steps = time_limit // action_repeat
+        self._agent_steps = 0
+        env.max_path_length = time_limit
+        # Object and goal positions are re-drawn at every reset from the env's own RNG.
+        env._freeze_rand_vec = False
+        env.seeded_rand_vec = True
+        self._renderer = self._make_renderer() if from_pixels else None
+        self._make_specs(env.action_space.shape)
+
+    def _make_renderer(self) -> _FrameRenderer:
+        import mujoco
+
+        model = self._env.model
+        camera_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, self.camera)
+        if camera_id < 0:
+            cameras = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(model.ncam)]
+            raise ValueError(f"camera must be one of the model's cameras {cameras}; got {self.camera!r}.")
+        if self.camera == "corner2":
+            model.cam_pos[camera_id] = _CORNER2_POSITION
+        return _FrameRenderer(model, self.image_size, camera_id)
+
+    def _make_specs(self, action_shape: tuple[int, ...]) -> None:
+        size = self.image_size
+        if self.from_pixels:
+            observation = Bounded(0, 255, shape=(3, size, size), dtype=torch.uint8)
+            self._observation_key = "pixels"
+        else:
+            dim = int(np.prod(self._env.observation_space.shape))
+            observation = Unbounded(shape=(dim,), dtype=torch.float32)
+            self._observation_key = "observation"
+        flag = Categorical(2, shape=(1,), dtype=torch.bool)
+        self.observation_spec = Composite(
+            {self._observation_key: observation, "success": flag.clone()}, shape=()
+        )
+        self.action_spec = Bounded(-1.0, 1.0, shape=action_shape, dtype=torch.float32)
+        self.reward_spec = Unbounded(shape=(1,), dtype=torch.float32)
+        self.done_spec = Composite(done=flag, terminated=flag.clone(), truncated=flag.clone())
+
+    @property
+    def task_env(self):
+        """The wrapped Meta-World env (``model``/``data`` for videos, task attributes)."""
+        return self._env
+
+    def render(self) -> np.ndarray:
+        """Renders the current state as the agent sees it.
+
+        Returns:
+            np.ndarray: uint8 ``(image_size, image_size, 3)``, a view of a buffer
+            that the next render overwrites.
+        """
+        frame = self._renderer.render(self._env.data)
+        # OpenGL reads the bottom row first. gymnasium flips that to top-down and the
+        # reference flips corner2's frames once more, so corner2 keeps OpenGL's order.
+        return frame if self.camera == "corner2" else frame[::-1]
+
+    def _observe(self, state: np.ndarray) -> torch.Tensor:
+        if self.from_pixels:
+            # (H, W, 3) -> (3, H, W), contiguous copy
+            return torch.from_numpy(np.ascontiguousarray(self.render().transpose(2, 0, 1)))
+        return torch.from_numpy(np.asarray(state, dtype=np.float32).ravel())
+
+    def _output(self, observation, reward, success: bool, terminated: bool, truncated: bool) -> TensorDictBase:
+        out = {
+            self._observation_key: observation,
+            "success": torch.tensor([success]),
+            "done": torch.tensor([terminated or truncated]),
+            "terminated": torch.tensor([terminated]),
+            "truncated": torch.tensor([truncated]),
+        }
+        if reward is not None:
+            out["reward"] = torch.tensor([reward], dtype=torch.float32)
+        return TensorDict(out, batch_size=(), device=self.device)
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        self._agent_steps = 0
+        state, _ = self._env.reset()
+        return self._output(self._observe(state), None, False, False, False)
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get("action").detach().cpu().numpy()
+        reward, success = 0.0, False
+        for _ in range(self.action_repeat):
+            state, frame_reward, terminated, truncated, info = self._env.step(action)
+            reward += float(frame_reward)
+            success = success or bool(info["success"])
+            if terminated or truncated:
+                break
+        self._agent_steps += 1
+        terminated = bool(terminated)
+        truncated = not terminated and (bool(truncated) or self._agent_steps >= self.max_agent_steps)
+        return self._output(self._observe(state), reward, success, terminated, truncated)
+
+    def _set_seed(self, seed: int | None) -> None:
+        if seed is not None:
+            self._env.seed(seed)
+
+    def close(self, *, raise_if_closed: bool = True) -> None:
+        """Frees the renderer's GL context and closes the Meta-World env."""
+        if getattr(self, "_renderer", None) is not None:
+            self._renderer.close()
+            self._renderer = None
+        self._env.close()
+        super().close(raise_if_closed=raise_if_closed)
+
+
+def make_metaworld_env(
+    task: str,
+    *,
+    from_pixels: bool = True,
+    image_size: int = 64,
+    action_repeat: int = 2,
+    seed: int = 0,
+    device: torch.device | str = "cpu",
+    time_limit: int = 500,
+) -> TransformedEnv:
+    """Builds a Meta-World MT1 task as the R2-Dreamer reference does (r2dreamer-reference.md §5.3).
+
+    ``metaworld.MT1(name, seed)``, its task class with ``set_task(train_tasks[0])``,
+    then object and goal positions re-drawn at every reset (the reference's
+    ``_freeze_rand_vec = False``), wrapped in :class:`MetaWorldEnv` (``corner2``
+    camera, action repeat below a single render) and an
+    :class:`~torchrl.envs.InitTracker`. 500 frames are 250 agent steps at
+    ``action_repeat=2``. ``env.set_seed(s)`` reseeds the positions like ``seed=s``.
+
+    Args:
+        task (str): one of :data:`METAWORLD_TASKS`, with or without ``-v3``
+            (``"assembly-v3"`` or ``"assembly"``).
+        from_pixels (bool, optional): 64x64 pixels (``True``) or the 39-d state
+            with no rendering (``False``). Defaults to ``True``.
+        image_size (int, optional): square frame size. Defaults to ``64``.
+        action_repeat (int, optional): Meta-World steps per agent step. Defaults to ``2``.
+        seed (int, optional): seed of the task's positions. Defaults to ``0``.
+        device (torch.device or str, optional): output device. Defaults to ``"cpu"``.
+        time_limit (int, optional): episode length in frames. Defaults to ``500``.
+
+    Keys written: those of :class:`MetaWorldEnv` plus ``"is_init"`` bool ``(1,)``.
+
+    Returns:
+        TransformedEnv: the env, batch size ``()``.
+
+    Raises:
+        ValueError: ``task`` is not an MT1 task.
+        ImportError: metaworld is not installed (the ``metaworld`` extra).
+
+    Examples:
+        >>> env = make_metaworld_env("reach", from_pixels=False, time_limit=20)
+        >>> rollout = env.rollout(100)
+        >>> print(rollout.shape, rollout["next", "success"].shape, rollout["next", "truncated"][-1])
+        torch.Size([10]) torch.Size([10, 1]) tensor([True])
+        >>> env.close()
+    """
+    name = metaworld_task_name(task)
+    _require_metaworld()
+    import metaworld
+
+    benchmark = metaworld.MT1(name, seed=seed)
+    task_env = benchmark.train_classes[name]()
+    task_env.set_task(benchmark.train_tasks[0])
+    task_env.seed(seed)
+    env = MetaWorldEnv(
+        task_env,
+        from_pixels=from_pixels,
+        image_size=image_size,
+        action_repeat=action_repeat,
+        time_limit=time_limit,
+        device=device,
+    )
+    return TransformedEnv(env, InitTracker())
