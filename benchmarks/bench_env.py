@@ -1,14 +1,25 @@
-"""DMC pixel env throughput: ``make_dmc_env`` against the raw dm_control loop.
+"""Pixel env throughput: ``make_env`` (DMC or Meta-World) against the raw simulator loop.
 
-One agent step of the raw loop is ``action_repeat`` ``env.step`` calls plus one
-``physics.render(size, size, camera_id=0)``, the least work any wrapper can do. The two
-are timed in the same process, interleaved A B A B, with one torch thread; the ratio
-(torchrl_r2 / raw, of the per-method medians; per-round ratios are reported too) is the
-figure of merit (target >= 0.9). ``--parallel K`` also times
-TorchRL's ``ParallelEnv`` over K ``make_dmc_env`` workers (total agent steps/s).
+DMC: one agent step of the raw loop is ``action_repeat`` ``env.step`` calls plus one
+``physics.render(size, size, camera_id=0)``, the least work any wrapper can do.
+Meta-World (``--task assembly-v3``): the raw loop is the reference's recipe, the task env
+built with ``render_mode="rgb_array", camera_name="corner2"``, the camera moved, and per
+agent step ``action_repeat`` ``env.step`` calls plus one ``np.flip(env.render(), 0)``
+(gymnasium's default renderer): the same frames as ours, which the run checks pixel for
+pixel (``frame_max_abs_diff``; ``--frame-check all`` checks all 50 tasks).
+``--render-variants`` also times renderer settings that change the image (shadow map
+size, MSAA, shadows off) with their pixel differences from the reference frame.
+
+The two are timed in the same process, interleaved A B A B, with one torch thread; the
+ratio (torchrl_r2 / raw, of the per-method medians; per-round ratios are reported too) is
+the figure of merit (DMC target >= 0.9). ``cpu_ratio`` is the same comparison in CPU time
+per agent step (all threads of the process), which waiting for a core on a shared
+machine does not inflate. ``--parallel K`` also times TorchRL's
+``ParallelEnv`` over K ``make_env`` workers (total agent steps/s).
 
 Usage:
     python benchmarks/bench_env.py --steps 200 --rounds 3 --parallel 2 --out bench_env.json
+    python benchmarks/bench_env.py --task assembly-v3 --steps 50 --rounds 3 --render-variants
 """
 from __future__ import annotations
 
@@ -29,10 +40,23 @@ import torch  # noqa: E402
 import torchrl  # noqa: E402  (torchrl before dm_control: the other order segfaults)
 from torchrl.envs import ParallelEnv  # noqa: E402
 
-from torchrl_r2.envs import make_dmc_env  # noqa: E402
+from torchrl_r2.envs import METAWORLD_TASKS, make_env  # noqa: E402
 from torchrl_r2.envs.dmc import split_dmc_task  # noqa: E402
+from torchrl_r2.envs.factory import is_metaworld_task  # noqa: E402
+from torchrl_r2.envs.metaworld import metaworld_task_name  # noqa: E402
 
 _WARMUP_STEPS = 5
+
+
+def _timed(run, steps: int) -> tuple[float, float]:
+    """``run(steps)``'s agent steps/s (wall) and this process's CPU ms per agent step.
+
+    CPU time counts every thread of the process (llvmpipe renders on worker threads),
+    and not the time spent waiting for a core: the fairer figure on a busy machine.
+    """
+    cpu = time.process_time()
+    rate = run(steps)
+    return rate, 1000 * (time.process_time() - cpu) / steps
 
 
 def _time_torchrl_r2(env, steps: int) -> float:
@@ -43,12 +67,13 @@ def _time_torchrl_r2(env, steps: int) -> float:
     return steps * env.batch_size.numel() / (time.perf_counter() - start)
 
 
-class _RawLoop:
+class _RawDMCLoop:
     """The raw dm_control agent step: ``action_repeat`` physics steps and one render."""
 
-    def __init__(self, domain: str, task: str, size: int, action_repeat: int, seed: int):
+    def __init__(self, task: str, size: int, action_repeat: int, seed: int):
         from dm_control import suite
 
+        domain, task = split_dmc_task(task)
         self.env = suite.load(domain, task, task_kwargs={"random": seed})
         self.size = size
         self.action_repeat = action_repeat
@@ -67,28 +92,165 @@ class _RawLoop:
         return steps / (time.perf_counter() - start)
 
 
+_CORNER2_POSITION = (0.75, 0.075, 0.7)
+
+
+def _reference_metaworld_env(task: str, size: int, seed: int):
+    """The reference's Meta-World env: MT1 task, corner2 camera moved, ``size`` x ``size`` frames."""
+    import metaworld
+
+    benchmark = metaworld.MT1(task, seed=seed)
+    env = benchmark.train_classes[task](render_mode="rgb_array", camera_name="corner2")
+    env.set_task(benchmark.train_tasks[0])
+    env.model.cam_pos[env.model.camera("corner2").id] = _CORNER2_POSITION
+    env.mujoco_renderer.width = env.mujoco_renderer.height = size
+    env._freeze_rand_vec = False
+    return env
+
+
+def _reference_frame(task_env, size: int) -> np.ndarray:
+    """The reference's frame of ``task_env``'s current state: gymnasium's renderer, flipped."""
+    renderer = task_env.mujoco_renderer
+    renderer.width = renderer.height = size
+    renderer.camera_id = task_env.model.camera("corner2").id
+    # gymnasium makes its context current only when it has several viewers.
+    renderer._get_viewer("rgb_array").make_context_current()
+    return np.flip(renderer.render("rgb_array"), 0)
+
+
+class _RawMetaWorldLoop:
+    """The reference's Meta-World agent step: ``action_repeat`` env steps and one flipped render."""
+
+    def __init__(self, task: str, size: int, action_repeat: int, seed: int):
+        self.env = _reference_metaworld_env(task, size, seed)
+        self.action_repeat = action_repeat
+        self.rng = np.random.default_rng(seed)
+
+    def run(self, steps: int) -> float:
+        self.env.reset()
+        self.env.render()  # builds the viewer on the first call
+        self.env.mujoco_renderer.viewer.make_context_current()
+        start = time.perf_counter()
+        for _ in range(steps):
+            action = self.rng.uniform(-1.0, 1.0, 4).astype(np.float32)
+            for _ in range(self.action_repeat):
+                *_, truncated, _ = self.env.step(action)
+            np.flip(self.env.render(), 0)
+            if truncated:
+                self.env.reset()
+        return steps / (time.perf_counter() - start)
+
+
+def _frame_max_abs_diff(task: str, size: int, steps: int = 3) -> int:
+    """Largest pixel difference between our frames and the reference's, over ``steps`` random steps."""
+    env = make_env(task, image_size=size)
+    env.reset()
+    diffs = []
+    for step in range(steps + 1):
+        if step:
+            env.rand_step()
+        ours = env.base_env.render().astype(int)
+        diffs.append(int(np.abs(ours - _reference_frame(env.base_env.task_env, size)).max()))
+    env.close()
+    return max(diffs)
+
+
+def _render_variants(task: str, size: int, renders: int) -> dict:
+    """Renders/s and pixel differences from the reference frame of settings that change the image."""
+    import mujoco
+
+    variants = {
+        "reference (shadow 4096, MSAA 4)": {},
+        "shadow 2048": {"shadowsize": 2048},
+        "shadow 1024": {"shadowsize": 1024},
+        "no MSAA": {"offsamples": 0},
+        "no shadows": {"shadows": False},
+        "no shadows, no MSAA": {"offsamples": 0, "shadows": False},
+    }
+    task_env = _reference_metaworld_env(task, size, seed=0)
+    vis = task_env.model.vis
+    defaults = {"shadowsize": vis.quality.shadowsize, "offsamples": vis.quality.offsamples}
+    renderers = {}
+    for name, settings in variants.items():
+        vis.quality.shadowsize = settings.get("shadowsize", defaults["shadowsize"])
+        vis.quality.offsamples = settings.get("offsamples", defaults["offsamples"])
+        renderers[name] = mujoco.Renderer(task_env.model, size, size)
+        renderers[name].scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+        renderers[name].scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = settings.get("shadows", True)
+    vis.quality.shadowsize, vis.quality.offsamples = defaults["shadowsize"], defaults["offsamples"]
+    camera = task_env.model.camera("corner2").id
+    task_env.reset()
+    rng = np.random.default_rng(0)
+    seconds, cpu_seconds = dict.fromkeys(variants, 0.0), dict.fromkeys(variants, 0.0)
+    diffs = {name: [] for name in variants}
+    for _ in range(renders):
+        for _ in range(2):
+            task_env.step(rng.uniform(-1.0, 1.0, 4).astype(np.float32))
+        reference = _reference_frame(task_env, size).astype(int)
+        for name, renderer in renderers.items():
+            start, cpu = time.perf_counter(), time.process_time()
+            renderer.update_scene(task_env.data, camera=camera)
+            frame = np.flip(renderer.render(), 0).astype(int)
+            seconds[name] += time.perf_counter() - start
+            cpu_seconds[name] += time.process_time() - cpu
+            diffs[name].append(np.abs(frame - reference))
+    result = {}
+    for name, renderer in renderers.items():
+        diff = np.stack(diffs[name])
+        result[name] = {
+            "renders_per_s": renders / seconds[name],
+            "cpu_ms_per_render": 1000 * cpu_seconds[name] / renders,
+            "mean_abs_diff": float(diff.mean()),
+            "max_abs_diff": int(diff.max()),
+            "fraction_of_pixels_changed": float((diff.max(-1) > 0).mean()),
+        }
+        renderer.close()
+    task_env.close()
+    return result
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--task", default="walker_walk")
+    parser.add_argument("--task", default="walker_walk", help="a DMC or Meta-World (assembly-v3) task")
     parser.add_argument("--steps", type=int, default=200, help="agent steps per measurement")
     parser.add_argument("--rounds", type=int, default=3, help="A B rounds (interleaved)")
     parser.add_argument("--image-size", type=int, default=64)
     parser.add_argument("--action-repeat", type=int, default=2)
     parser.add_argument("--parallel", type=int, default=0, help="ParallelEnv workers (0: skip)")
+    parser.add_argument(
+        "--frame-check", default="task", choices=("task", "all", "none"),
+        help="Meta-World: compare our frames with the reference's for this task, all 50, or none",
+    )
+    parser.add_argument(
+        "--render-variants", type=int, default=0, metavar="N",
+        help="Meta-World: also time N renders of image-changing renderer settings (0: skip)",
+    )
     parser.add_argument("--out", default=None, help="also write the JSON here")
     args = parser.parse_args()
     torch.set_num_threads(1)
 
-    env = make_dmc_env(args.task, image_size=args.image_size, action_repeat=args.action_repeat)
-    raw = _RawLoop(*split_dmc_task(args.task), args.image_size, args.action_repeat, seed=0)
+    metaworld = is_metaworld_task(args.task)
+    if metaworld:
+        args.task = metaworld_task_name(args.task)
+    env = make_env(args.task, image_size=args.image_size, action_repeat=args.action_repeat)
+    raw = (_RawMetaWorldLoop if metaworld else _RawDMCLoop)(
+        args.task, args.image_size, args.action_repeat, seed=0
+    )
     _time_torchrl_r2(env, _WARMUP_STEPS)
     raw.run(_WARMUP_STEPS)
     rounds = []
     for _ in range(args.rounds):
-        speeds = {"torchrl_r2": _time_torchrl_r2(env, args.steps), "raw": raw.run(args.steps)}
-        rounds.append({**speeds, "ratio": speeds["torchrl_r2"] / speeds["raw"]})
+        ours, ours_cpu = _timed(functools.partial(_time_torchrl_r2, env), args.steps)
+        theirs, theirs_cpu = _timed(raw.run, args.steps)
+        rounds.append({
+            "torchrl_r2": ours,
+            "raw": theirs,
+            "ratio": ours / theirs,
+            "cpu_ms_per_step": {"torchrl_r2": ours_cpu, "raw": theirs_cpu},
+            "cpu_ratio": theirs_cpu / ours_cpu,
+        })
     result = {
-        "benchmark": "dmc_pixel_env_throughput",
+        "benchmark": f"{'metaworld' if metaworld else 'dmc'}_pixel_env_throughput",
         "unit": "agent_steps_per_s",
         "task": args.task,
         "image_size": args.image_size,
@@ -100,12 +262,17 @@ def main() -> None:
     }
     result["ratio"] = result["torchrl_r2"] / result["raw"]
     result["ratio_median_of_rounds"] = statistics.median(r["ratio"] for r in rounds)
+    result["cpu_ms_per_step"] = {
+        name: statistics.median(r["cpu_ms_per_step"][name] for r in rounds) for name in ("torchrl_r2", "raw")
+    }
+    # Speed ratio in CPU time (raw CPU per step / ours): > 1 means ours does less work.
+    result["cpu_ratio"] = result["cpu_ms_per_step"]["raw"] / result["cpu_ms_per_step"]["torchrl_r2"]
     if args.parallel > 0:
         parallel = ParallelEnv(
             args.parallel,
             [
                 functools.partial(
-                    make_dmc_env,
+                    make_env,
                     args.task,
                     image_size=args.image_size,
                     action_repeat=args.action_repeat,
@@ -123,6 +290,14 @@ def main() -> None:
             result["parallel"]["total_agent_steps_per_s"] / result["raw"]
         )
         parallel.close()
+    env.close()
+    if metaworld:
+        raw.env.close()
+    if metaworld and args.frame_check != "none":
+        tasks = METAWORLD_TASKS if args.frame_check == "all" else (args.task,)
+        result["frame_max_abs_diff"] = {task: _frame_max_abs_diff(task, args.image_size) for task in tasks}
+    if metaworld and args.render_variants:
+        result["render_variants"] = _render_variants(args.task, args.image_size, args.render_variants)
     result["env"] = {
         "torch": torch.__version__,
         "torchrl": torchrl.__version__,

@@ -242,11 +242,22 @@ class TestValidation:
             ({"image_size": 0}, "image_size must be a positive int; got 0"),
             ({"action_repeat": 2, "time_limit": 1}, r"time_limit must be an int >= action_repeat \(2\)"),
             ({"camera": "corner9"}, r"camera must be one of the model's cameras \[.*'corner2'.*\]; got 'corner9'"),
+            ({"shadow_size": 0}, "shadow_size must be a positive int; got 0"),
         ],
     )
     def test_bad_arguments(self, reach_task_env, kwargs, message):
         with pytest.raises(ValueError, match=message):
             MetaWorldEnv(reach_task_env, **kwargs)
+
+    def test_smaller_shadow_map_changes_few_pixels(self, reach_task_env):
+        exact = MetaWorldEnv(reach_task_env)
+        coarse = MetaWorldEnv(reach_task_env, shadow_size=1024)
+        assert reach_task_env.model.vis.quality.shadowsize == 4096  # the model is left as it was
+        exact.reset()
+        changed = (exact.render().astype(int) != coarse.render().astype(int)).any(-1).mean()
+        assert 0 < changed < 0.1
+        coarse.close()
+        exact.close()
 
     def test_close_frees_the_renderer(self, reach_task_env):
         env = MetaWorldEnv(reach_task_env, image_size=16)

@@ -10,15 +10,18 @@ Rendering. Meta-World's scene has about 68k mesh faces, a 4096x4096 shadow map a
 4x MSAA, so on a CPU (Mesa llvmpipe) the frame is the whole cost of a step (physics
 runs at about 2,700 frames/s). The reference renders through gymnasium's
 ``MujocoRenderer``, which also reads back a depth buffer it throws away. We render
-with our own ``mujoco.Renderer`` on the same model, camera and visual settings
-(RGB read-back only) and with MuJoCo's planar-reflection pass switched off: the only
-reflective plane in these scenes is the floor under the table, which ``corner2``
-never sees. The frames are pixel-identical to the reference's: checked on all 50
-tasks (3 states each, max abs difference 0) and in ``tests/envs/test_metaworld.py``.
-Measured speeds are in ``benchmarks/RESULTS.md`` (``benchmarks/bench_env.py
---suite metaworld``). Settings that do change the image were measured and are not
-used: a 2048 shadow map is about 1.5x faster but moves shadow edges (about 1% of the
-pixels, by up to 32/255), and no shadows or no MSAA change most of the frame.
+with our own offscreen context on the same model, camera and visual settings (RGB
+read-back only) and with MuJoCo's planar-reflection pass switched off: the only
+reflective plane is the floor, and its reflection never shows in ``corner2``. The
+frames are pixel-identical to the reference's (all 50 tasks checked by
+``benchmarks/bench_env.py --frame-check all``; also ``tests/envs/test_metaworld.py``).
+That saves only about 10% of the render's CPU time: the 4096x4096 shadow pass is
+most of it, and we found no setting that keeps the image identical and shrinks it
+(leaving the floor out would save about a quarter, but it shows at the frame's edges).
+``shadow_size`` trades exactness for speed (2048: about 1.7x fewer CPU seconds per
+frame, shadow edges move on about 1% of the pixels by up to 34/255); no MSAA or no
+shadows change a quarter to two thirds of the pixels. Measurements:
+``benchmarks/RESULTS.md`` (``bench_env.py --task assembly-v3 --render-variants 10``).
 
 Seeding (deviation). The reference re-draws object and goal positions at every reset
 from NumPy's global RNG. Here each env draws them from its own generator, seeded by
@@ -159,16 +162,24 @@ class _FrameRenderer:
 
     The same scene, camera and context settings as gymnasium's ``OffScreenViewer``
     (what the reference renders with), minus its depth read-back and with MuJoCo's
-    planar-reflection pass off (see the module docstring).
+    planar-reflection pass off (see the module docstring). ``shadow_size`` overrides
+    the model's shadow-map size for this context only.
     """
 
-    def __init__(self, model, size: int, camera_id: int):
+    def __init__(self, model, size: int, camera_id: int, shadow_size: int | None = None):
         import mujoco
 
         self._mujoco, self._model = mujoco, model
         self._gl = _gl_context(size)
         self._gl.make_current()
-        self._context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
+        # The context reads the shadow-map size from the model once, here.
+        model_shadow_size = model.vis.quality.shadowsize
+        if shadow_size is not None:
+            model.vis.quality.shadowsize = shadow_size
+        try:
+            self._context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
+        finally:
+            model.vis.quality.shadowsize = model_shadow_size
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._context)
         self._scene = mujoco.MjvScene(model, maxgeom=1000)
         self._scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
@@ -221,6 +232,10 @@ class MetaWorldEnv(EnvBase):
             reference does. Defaults to ``"corner2"``.
         time_limit (int, optional): episode length in frames. Defaults to ``500``.
         device (torch.device or str, optional): output device. Defaults to ``"cpu"``.
+        shadow_size (int, optional): shadow-map size in texels; ``None`` keeps the
+            model's 4096, whose frames are identical to the reference's. Smaller is
+            faster on a CPU and moves shadow edges (2048: about 1.7x fewer CPU
+            seconds per frame, about 1% of the pixels change). Defaults to ``None``.
 
     Keys written (reset and step): ``"pixels"`` uint8 ``(3, image_size, image_size)``
     or ``"observation"`` float32 ``(39,)``, ``"success"`` bool ``(1,)`` (``False`` at
@@ -250,8 +265,12 @@ class MetaWorldEnv(EnvBase):
         camera: str = "corner2",
         time_limit: int = 500,
         device: torch.device | str = "cpu",
+        shadow_size: int | None = None,
     ):
-        for name, value in (("image_size", image_size), ("action_repeat", action_repeat)):
+        sizes = {"image_size": image_size, "action_repeat": action_repeat}
+        if shadow_size is not None:
+            sizes["shadow_size"] = shadow_size
+        for name, value in sizes.items():
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be a positive int; got {value!r}.")
         if isinstance(time_limit, bool) or not isinstance(time_limit, int) or time_limit < action_repeat:
@@ -271,10 +290,10 @@ class MetaWorldEnv(EnvBase):
         # Object and goal positions are re-drawn at every reset from the env's own RNG.
         env._freeze_rand_vec = False
         env.seeded_rand_vec = True
-        self._renderer = self._make_renderer() if from_pixels else None
+        self._renderer = self._make_renderer(shadow_size) if from_pixels else None
         self._make_specs(env.action_space.shape)
 
-    def _make_renderer(self) -> _FrameRenderer:
+    def _make_renderer(self, shadow_size: int | None) -> _FrameRenderer:
         import mujoco
 
         model = self._env.model
@@ -284,7 +303,7 @@ class MetaWorldEnv(EnvBase):
             raise ValueError(f"camera must be one of the model's cameras {cameras}; got {self.camera!r}.")
         if self.camera == "corner2":
             model.cam_pos[camera_id] = _CORNER2_POSITION
-        return _FrameRenderer(model, self.image_size, camera_id)
+        return _FrameRenderer(model, self.image_size, camera_id, shadow_size)
 
     def _make_specs(self, action_shape: tuple[int, ...]) -> None:
         size = self.image_size
@@ -379,6 +398,7 @@ def make_metaworld_env(
     seed: int = 0,
     device: torch.device | str = "cpu",
     time_limit: int = 500,
+    shadow_size: int | None = None,
 ) -> TransformedEnv:
     """Builds a Meta-World MT1 task as the R2-Dreamer reference does (r2dreamer-reference.md §5.3).
 
@@ -399,6 +419,8 @@ def make_metaworld_env(
         seed (int, optional): seed of the task's positions. Defaults to ``0``.
         device (torch.device or str, optional): output device. Defaults to ``"cpu"``.
         time_limit (int, optional): episode length in frames. Defaults to ``500``.
+        shadow_size (int, optional): see :class:`MetaWorldEnv`; ``None`` renders the
+            reference's frames. Defaults to ``None``.
 
     Keys written: those of :class:`MetaWorldEnv` plus ``"is_init"`` bool ``(1,)``.
 
@@ -431,5 +453,6 @@ def make_metaworld_env(
         action_repeat=action_repeat,
         time_limit=time_limit,
         device=device,
+        shadow_size=shadow_size,
     )
     return TransformedEnv(env, InitTracker())
