@@ -118,6 +118,22 @@ def _reference_frame(task_env, size: int) -> np.ndarray:
     return np.flip(renderer.render("rgb_array"), 0)
 
 
+def _close_reference_renderer(task_env) -> None:
+    """Frees gymnasium's viewer with its own context current.
+
+    gymnasium's ``close`` destroys the GL context but leaves the ``MjrContext`` to the
+    garbage collector, which then frees its GL object ids in whatever context is current
+    at that time, possibly one of our envs' (its frames then come out wrong).
+    """
+    renderer = task_env.mujoco_renderer
+    viewer = renderer._viewers.pop("rgb_array", None)
+    if viewer is not None:
+        viewer.make_context_current()
+        viewer.con.free()
+        viewer.close()
+    renderer.viewer = None
+
+
 class _RawMetaWorldLoop:
     """The reference's Meta-World agent step: ``action_repeat`` env steps and one flipped render."""
 
@@ -151,6 +167,7 @@ def _frame_max_abs_diff(task: str, size: int, steps: int = 3) -> int:
             env.rand_step()
         ours = env.base_env.render().astype(int)
         diffs.append(int(np.abs(ours - _reference_frame(env.base_env.task_env, size)).max()))
+    _close_reference_renderer(env.base_env.task_env)
     env.close()
     return max(diffs)
 
@@ -205,6 +222,7 @@ def _render_variants(task: str, size: int, renders: int) -> dict:
             "fraction_of_pixels_changed": float((diff.max(-1) > 0).mean()),
         }
         renderer.close()
+    _close_reference_renderer(task_env)
     task_env.close()
     return result
 
@@ -292,6 +310,7 @@ def main() -> None:
         parallel.close()
     env.close()
     if metaworld:
+        _close_reference_renderer(raw.env)
         raw.env.close()
     if metaworld and args.frame_check != "none":
         tasks = METAWORLD_TASKS if args.frame_check == "all" else (args.task,)

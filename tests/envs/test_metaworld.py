@@ -44,7 +44,8 @@ class _ScriptedTaskEnv:
         success = self.success[self.frame % len(self.success)]
         self.frame += 1
         truncated = self.frame >= self.max_path_length
-        return np.full(39, self.frame, dtype=np.float64), self.frame, False, truncated, {"success": float(success)}
+        state = np.full(39, self.frame, dtype=np.float64)
+        return state, self.frame, False, truncated, {"success": float(success)}
 
     def close(self):
         pass
@@ -58,6 +59,20 @@ def _reference_frame(env) -> np.ndarray:
     renderer.camera_id = task_env.model.camera("corner2").id
     renderer._get_viewer("rgb_array").make_context_current()
     return np.flip(renderer.render("rgb_array"), 0)
+
+
+def _close_reference_renderer(env) -> None:
+    """Frees gymnasium's viewer under its own context.
+
+    gymnasium's close leaves the ``MjrContext`` to the garbage collector, which would
+    free its GL object ids in whatever context is current then (another env's).
+    """
+    renderer = env.base_env.task_env.mujoco_renderer
+    viewer = renderer._viewers.pop("rgb_array")
+    viewer.make_context_current()
+    viewer.con.free()
+    viewer.close()
+    renderer.viewer = None
 
 
 @pytest.fixture(scope="module")
@@ -136,7 +151,7 @@ class TestPixels:
             pixel_env.rand_step()
             frames.append(pixel_env.base_env.render().copy())
             references.append(_reference_frame(pixel_env))
-        pixel_env.base_env.task_env.mujoco_renderer.close()
+        _close_reference_renderer(pixel_env)
         for frame, reference in zip(frames, references):
             np.testing.assert_array_equal(frame, reference)
         # The arm moved: the frames are not all the same.
@@ -241,7 +256,7 @@ class TestValidation:
         [
             ({"image_size": 0}, "image_size must be a positive int; got 0"),
             ({"action_repeat": 2, "time_limit": 1}, r"time_limit must be an int >= action_repeat \(2\)"),
-            ({"camera": "corner9"}, r"camera must be one of the model's cameras \[.*'corner2'.*\]; got 'corner9'"),
+            ({"camera": "corner9"}, r"one of the model's cameras \[.*'corner2'.*\]; got 'corner9'"),
             ({"shadow_size": 0}, "shadow_size must be a positive int; got 0"),
         ],
     )

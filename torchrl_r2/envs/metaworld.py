@@ -153,7 +153,9 @@ def _gl_context(size: int):
     elif backend == "glfw":
         from mujoco.glfw import GLContext
     else:
-        raise ValueError(f"MUJOCO_GL must be 'egl', 'osmesa' or 'glfw' to render Meta-World; got {backend!r}.")
+        raise ValueError(
+            f"MUJOCO_GL must be 'egl', 'osmesa' or 'glfw' to render Meta-World; got {backend!r}."
+        )
     return GLContext(size, size)
 
 
@@ -164,6 +166,11 @@ class _FrameRenderer:
     (what the reference renders with), minus its depth read-back and with MuJoCo's
     planar-reflection pass off (see the module docstring). ``shadow_size`` overrides
     the model's shadow-map size for this context only.
+
+    Each render makes this context current and leaves it so. An ``MjrContext`` freed
+    meanwhile under the wrong context deletes this one's GL objects (wrong frames):
+    gymnasium's viewer leaves its ``MjrContext`` to the garbage collector, so code
+    that also renders a task with gymnasium must free that under gymnasium's context.
     """
 
     def __init__(self, model, size: int, camera_id: int, shadow_size: int | None = None):
@@ -203,6 +210,8 @@ class _FrameRenderer:
         return self._rgb
 
     def close(self) -> None:
+        # The GL objects belong to this context: free them with it current.
+        self._gl.make_current()
         self._context.free()
         self._gl.free()
 
@@ -345,7 +354,9 @@ class MetaWorldEnv(EnvBase):
             return torch.from_numpy(np.ascontiguousarray(self.render().transpose(2, 0, 1)))
         return torch.from_numpy(np.asarray(state, dtype=np.float32).ravel())
 
-    def _output(self, observation, reward, success: bool, terminated: bool, truncated: bool) -> TensorDictBase:
+    def _output(
+        self, observation, reward, success: bool, terminated: bool, truncated: bool
+    ) -> TensorDictBase:
         out = {
             self._observation_key: observation,
             "success": torch.tensor([success]),
