@@ -18,8 +18,8 @@ frames are pixel-identical to the reference's (all 50 tasks checked by
 That saves only about 10% of the render's CPU time: the 4096x4096 shadow pass is
 most of it, and we found no setting that keeps the image identical and shrinks it
 (leaving the floor out would save about a quarter, but it shows at the frame's edges).
-``shadow_size`` trades exactness for speed (2048: about 1.7x fewer CPU seconds per
-frame, shadow edges move on about 1% of the pixels by up to 34/255); no MSAA or no
+``shadow_size`` trades exactness for speed (2048: about 1.5x fewer CPU seconds per
+agent step, shadow edges move on about 1% of the pixels by up to 34/255); no MSAA or no
 shadows change a quarter to two thirds of the pixels. Measurements:
 ``benchmarks/RESULTS.md`` (``bench_env.py --task assembly-v3 --render-variants 10``).
 
@@ -243,8 +243,8 @@ class MetaWorldEnv(EnvBase):
         device (torch.device or str, optional): output device. Defaults to ``"cpu"``.
         shadow_size (int, optional): shadow-map size in texels; ``None`` keeps the
             model's 4096, whose frames are identical to the reference's. Smaller is
-            faster on a CPU and moves shadow edges (2048: about 1.7x fewer CPU
-            seconds per frame, about 1% of the pixels change). Defaults to ``None``.
+            faster on a CPU and moves shadow edges (2048: about 1.5x fewer CPU
+            seconds per step, about 1% of the pixels change). Defaults to ``None``.
 
     Keys written (reset and step): ``"pixels"`` uint8 ``(3, image_size, image_size)``
     or ``"observation"`` float32 ``(39,)``, ``"success"`` bool ``(1,)`` (``False`` at
