@@ -10,8 +10,8 @@ Rendering. Meta-World's scene has about 68k mesh faces, a 4096x4096 shadow map a
 4x MSAA, so on a CPU (Mesa llvmpipe) the frame is the whole cost of a step (physics
 runs at about 2,700 frames/s). The reference renders through gymnasium's
 ``MujocoRenderer``, which also reads back a depth buffer it throws away. We render
-with our own offscreen context on the same model, camera and visual settings (RGB
-read-back only) and with MuJoCo's planar-reflection pass switched off: the only
+with :class:`~torchrl_r2.envs.renderer.FrameRenderer` on the same model, camera and
+visual settings (RGB read-back only) and with MuJoCo's planar-reflection pass off: the only
 reflective plane is the floor, and its reflection never shows in ``corner2``. The
 frames are pixel-identical to the reference's (all 50 tasks checked by
 ``benchmarks/bench_env.py --frame-check all``; also ``tests/envs/test_metaworld.py``).
@@ -41,6 +41,8 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase, InitTracker, TransformedEnv
+
+from torchrl_r2.envs.renderer import FrameRenderer
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -137,85 +139,6 @@ def metaworld_task_name(task: str) -> str:
     return name
 
 
-def _gl_context(size: int):
-    """An OpenGL context from the backend that ``MUJOCO_GL`` names, read now.
-
-    ``mujoco.Renderer`` fixes its backend when mujoco is first imported, which
-    torchrl already does (``torchrl.envs`` probes ``mujoco.mjx``), so a
-    ``MUJOCO_GL`` set later would be ignored. gymnasium, like us, reads it when the
-    context is made.
-    """
-    backend = os.environ.get("MUJOCO_GL", "egl").lower()
-    if backend == "egl":
-        from mujoco.egl import GLContext
-    elif backend == "osmesa":
-        from mujoco.osmesa import GLContext
-    elif backend == "glfw":
-        from mujoco.glfw import GLContext
-    else:
-        raise ValueError(
-            f"MUJOCO_GL must be 'egl', 'osmesa' or 'glfw' to render Meta-World; got {backend!r}."
-        )
-    return GLContext(size, size)
-
-
-class _FrameRenderer:
-    """Offscreen RGB frames of one camera, with the model's own visual settings.
-
-    The same scene, camera and context settings as gymnasium's ``OffScreenViewer``
-    (what the reference renders with), minus its depth read-back and with MuJoCo's
-    planar-reflection pass off (see the module docstring). ``shadow_size`` overrides
-    the model's shadow-map size for this context only.
-
-    Each render makes this context current and leaves it so. An ``MjrContext`` freed
-    meanwhile under the wrong context deletes this one's GL objects (wrong frames):
-    gymnasium's viewer leaves its ``MjrContext`` to the garbage collector, so code
-    that also renders a task with gymnasium must free that under gymnasium's context.
-    """
-
-    def __init__(self, model, size: int, camera_id: int, shadow_size: int | None = None):
-        import mujoco
-
-        self._mujoco, self._model = mujoco, model
-        self._gl = _gl_context(size)
-        self._gl.make_current()
-        # The context reads the shadow-map size from the model once, here.
-        model_shadow_size = model.vis.quality.shadowsize
-        if shadow_size is not None:
-            model.vis.quality.shadowsize = shadow_size
-        try:
-            self._context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
-        finally:
-            model.vis.quality.shadowsize = model_shadow_size
-        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._context)
-        self._scene = mujoco.MjvScene(model, maxgeom=1000)
-        self._scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
-        self._option = mujoco.MjvOption()
-        self._camera = mujoco.MjvCamera()
-        self._camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
-        self._camera.fixedcamid = camera_id
-        self._rect = mujoco.MjrRect(0, 0, size, size)
-        self._rgb = np.empty((size, size, 3), dtype=np.uint8)
-
-    def render(self, data) -> np.ndarray:
-        """Returns the frame as OpenGL reads it, bottom row first, ``(size, size, 3)`` uint8."""
-        mujoco = self._mujoco
-        # Several envs (each with a context) may share this thread.
-        self._gl.make_current()
-        mujoco.mjv_updateScene(
-            self._model, data, self._option, None, self._camera, mujoco.mjtCatBit.mjCAT_ALL, self._scene
-        )
-        mujoco.mjr_render(self._rect, self._scene, self._context)
-        mujoco.mjr_readPixels(self._rgb, None, self._rect, self._context)
-        return self._rgb
-
-    def close(self) -> None:
-        # The GL objects belong to this context: free them with it current.
-        self._gl.make_current()
-        self._context.free()
-        self._gl.free()
-
-
 class MetaWorldEnv(EnvBase):
     """TorchRL env around a Meta-World (``SawyerXYZEnv``) task, one render per agent step.
 
@@ -302,7 +225,7 @@ class MetaWorldEnv(EnvBase):
         self._renderer = self._make_renderer(shadow_size) if from_pixels else None
         self._make_specs(env.action_space.shape)
 
-    def _make_renderer(self, shadow_size: int | None) -> _FrameRenderer:
+    def _make_renderer(self, shadow_size: int | None) -> FrameRenderer:
         import mujoco
 
         model = self._env.model
@@ -312,7 +235,10 @@ class MetaWorldEnv(EnvBase):
             raise ValueError(f"camera must be one of the model's cameras {cameras}; got {self.camera!r}.")
         if self.camera == "corner2":
             model.cam_pos[camera_id] = _CORNER2_POSITION
-        return _FrameRenderer(model, self.image_size, camera_id, shadow_size)
+        # Planar reflections off: only the floor reflects, and that never shows (module docstring).
+        return FrameRenderer(
+            model, self.image_size, camera_id, shadow_size=shadow_size, reflections=False
+        )
 
     def _make_specs(self, action_shape: tuple[int, ...]) -> None:
         size = self.image_size
