@@ -1,17 +1,28 @@
-"""DMC pixel env throughput: ``make_dmc_env`` against the raw dm_control loop.
+"""Pixel env throughput: ``make_env`` (DMC or Meta-World) against the raw simulator loop.
 
-One agent step of the raw loop is ``action_repeat`` ``env.step`` calls plus one
-``physics.render(size, size, camera_id)`` (the camera ``make_dmc_env`` renders), the
-least work any wrapper can do. Any ``make_dmc_env`` name works, the DMC-Subtle tasks
-included (their raw loop steps :func:`~torchrl_r2.envs.load_subtle_env`). The two
-are timed in the same process, interleaved A B A B, with one torch thread; the ratio
-(torchrl_r2 / raw, of the per-method medians; per-round ratios are reported too) is the
-figure of merit (target >= 0.9). ``--parallel K`` also times
-TorchRL's ``ParallelEnv`` over K ``make_dmc_env`` workers (total agent steps/s).
+DMC: one agent step of the raw loop is ``action_repeat`` ``env.step`` calls plus one
+``physics.render(size, size, camera_id)`` (the camera ``make_dmc_env`` renders), the least
+work any wrapper can do. Any ``make_dmc_env`` name works, the DMC-Subtle tasks included
+(their raw loop steps :func:`~torchrl_r2.envs.load_subtle_env`).
+Meta-World (``--task assembly-v3``): the raw loop is the reference's recipe, the task env
+built with ``render_mode="rgb_array", camera_name="corner2"``, the camera moved, and per
+agent step ``action_repeat`` ``env.step`` calls plus one ``np.flip(env.render(), 0)``
+(gymnasium's default renderer): the same frames as ours, which the run checks pixel for
+pixel (``frame_max_abs_diff``; ``--frame-check all`` checks all 50 tasks).
+``--render-variants`` also times renderer settings that change the image (shadow map
+size, MSAA, shadows off) with their pixel differences from the reference frame.
+
+The two are timed in the same process, interleaved A B A B, with one torch thread; the
+ratio (torchrl_r2 / raw, of the per-method medians; per-round ratios are reported too) is
+the figure of merit (DMC target >= 0.9). ``cpu_ratio`` is the same comparison in CPU time
+per agent step (all threads of the process), which waiting for a core on a shared
+machine does not inflate. ``--parallel K`` also times TorchRL's
+``ParallelEnv`` over K ``make_env`` workers (total agent steps/s).
 
 Usage:
     python benchmarks/bench_env.py --steps 200 --rounds 3 --parallel 2 --out bench_env.json
     python benchmarks/bench_env.py --task reacher_subtle --steps 100 --rounds 2
+    python benchmarks/bench_env.py --task assembly-v3 --steps 50 --rounds 3 --render-variants 10
 """
 from __future__ import annotations
 
@@ -32,10 +43,23 @@ import torch  # noqa: E402
 import torchrl  # noqa: E402  (torchrl before dm_control: the other order segfaults)
 from torchrl.envs import ParallelEnv  # noqa: E402
 
-from torchrl_r2.envs import DMC_SUBTLE_TASKS, load_subtle_env, make_dmc_env  # noqa: E402
+from torchrl_r2.envs import DMC_SUBTLE_TASKS, METAWORLD_TASKS, load_subtle_env, make_env  # noqa: E402
 from torchrl_r2.envs.dmc import split_dmc_task  # noqa: E402
+from torchrl_r2.envs.factory import is_metaworld_task  # noqa: E402
+from torchrl_r2.envs.metaworld import metaworld_task_name  # noqa: E402
 
 _WARMUP_STEPS = 5
+
+
+def _timed(run, steps: int) -> tuple[float, float]:
+    """``run(steps)``'s agent steps/s (wall) and this process's CPU ms per agent step.
+
+    CPU time counts every thread of the process (llvmpipe renders on worker threads),
+    and not the time spent waiting for a core: the fairer figure on a busy machine.
+    """
+    cpu = time.process_time()
+    rate = run(steps)
+    return rate, 1000 * (time.process_time() - cpu) / steps
 
 
 def _time_torchrl_r2(env, steps: int) -> float:
@@ -46,10 +70,10 @@ def _time_torchrl_r2(env, steps: int) -> float:
     return steps * env.batch_size.numel() / (time.perf_counter() - start)
 
 
-class _RawLoop:
+class _RawDMCLoop:
     """The raw dm_control agent step: ``action_repeat`` physics steps and one render."""
 
-    def __init__(self, task: str, size: int, action_repeat: int, seed: int, camera_id: int):
+    def __init__(self, task: str, size: int, action_repeat: int, seed: int, camera_id: int = 0):
         from dm_control import suite
 
         if task in DMC_SUBTLE_TASKS:
@@ -75,6 +99,141 @@ class _RawLoop:
         return steps / (time.perf_counter() - start)
 
 
+_CORNER2_POSITION = (0.75, 0.075, 0.7)
+
+
+def _reference_metaworld_env(task: str, size: int, seed: int):
+    """The reference's Meta-World env: MT1 task, corner2 camera moved, ``size`` x ``size`` frames."""
+    import metaworld
+
+    benchmark = metaworld.MT1(task, seed=seed)
+    env = benchmark.train_classes[task](render_mode="rgb_array", camera_name="corner2")
+    env.set_task(benchmark.train_tasks[0])
+    env.model.cam_pos[env.model.camera("corner2").id] = _CORNER2_POSITION
+    env.mujoco_renderer.width = env.mujoco_renderer.height = size
+    env._freeze_rand_vec = False
+    return env
+
+
+def _reference_frame(task_env, size: int) -> np.ndarray:
+    """The reference's frame of ``task_env``'s current state: gymnasium's renderer, flipped."""
+    renderer = task_env.mujoco_renderer
+    renderer.width = renderer.height = size
+    renderer.camera_id = task_env.model.camera("corner2").id
+    # gymnasium makes its context current only when it has several viewers.
+    renderer._get_viewer("rgb_array").make_context_current()
+    return np.flip(renderer.render("rgb_array"), 0)
+
+
+def _close_reference_renderer(task_env) -> None:
+    """Frees gymnasium's viewer with its own context current.
+
+    gymnasium's ``close`` destroys the GL context but leaves the ``MjrContext`` to the
+    garbage collector, which then frees its GL object ids in whatever context is current
+    at that time, possibly one of our envs' (its frames then come out wrong).
+    """
+    renderer = task_env.mujoco_renderer
+    viewer = renderer._viewers.pop("rgb_array", None)
+    if viewer is not None:
+        viewer.make_context_current()
+        viewer.con.free()
+        viewer.close()
+    renderer.viewer = None
+
+
+class _RawMetaWorldLoop:
+    """The reference's Meta-World agent step: ``action_repeat`` env steps and one flipped render."""
+
+    def __init__(self, task: str, size: int, action_repeat: int, seed: int):
+        self.env = _reference_metaworld_env(task, size, seed)
+        self.action_repeat = action_repeat
+        self.rng = np.random.default_rng(seed)
+
+    def run(self, steps: int) -> float:
+        self.env.reset()
+        self.env.render()  # builds the viewer on the first call
+        self.env.mujoco_renderer.viewer.make_context_current()
+        start = time.perf_counter()
+        for _ in range(steps):
+            action = self.rng.uniform(-1.0, 1.0, 4).astype(np.float32)
+            for _ in range(self.action_repeat):
+                *_, truncated, _ = self.env.step(action)
+            np.flip(self.env.render(), 0)
+            if truncated:
+                self.env.reset()
+        return steps / (time.perf_counter() - start)
+
+
+def _frame_max_abs_diff(task: str, size: int, steps: int = 3) -> int:
+    """Largest pixel difference between our frames and the reference's, over ``steps`` random steps."""
+    env = make_env(task, image_size=size)
+    env.reset()
+    diffs = []
+    for step in range(steps + 1):
+        if step:
+            env.rand_step()
+        ours = env.base_env.render().astype(int)
+        diffs.append(int(np.abs(ours - _reference_frame(env.base_env.task_env, size)).max()))
+    _close_reference_renderer(env.base_env.task_env)
+    env.close()
+    return max(diffs)
+
+
+def _render_variants(task: str, size: int, renders: int) -> dict:
+    """Renders/s and pixel differences from the reference frame of settings that change the image."""
+    import mujoco
+
+    variants = {
+        "reference (shadow 4096, MSAA 4)": {},
+        "shadow 2048": {"shadowsize": 2048},
+        "shadow 1024": {"shadowsize": 1024},
+        "no MSAA": {"offsamples": 0},
+        "no shadows": {"shadows": False},
+        "no shadows, no MSAA": {"offsamples": 0, "shadows": False},
+    }
+    task_env = _reference_metaworld_env(task, size, seed=0)
+    vis = task_env.model.vis
+    defaults = {"shadowsize": vis.quality.shadowsize, "offsamples": vis.quality.offsamples}
+    renderers = {}
+    for name, settings in variants.items():
+        vis.quality.shadowsize = settings.get("shadowsize", defaults["shadowsize"])
+        vis.quality.offsamples = settings.get("offsamples", defaults["offsamples"])
+        renderers[name] = mujoco.Renderer(task_env.model, size, size)
+        renderers[name].scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+        renderers[name].scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = settings.get("shadows", True)
+    vis.quality.shadowsize, vis.quality.offsamples = defaults["shadowsize"], defaults["offsamples"]
+    camera = task_env.model.camera("corner2").id
+    task_env.reset()
+    rng = np.random.default_rng(0)
+    seconds, cpu_seconds = dict.fromkeys(variants, 0.0), dict.fromkeys(variants, 0.0)
+    diffs = {name: [] for name in variants}
+    for _ in range(renders):
+        for _ in range(2):
+            task_env.step(rng.uniform(-1.0, 1.0, 4).astype(np.float32))
+        reference = _reference_frame(task_env, size).astype(int)
+        for name, renderer in renderers.items():
+            start, cpu = time.perf_counter(), time.process_time()
+            renderer.update_scene(task_env.data, camera=camera)
+            frame = np.flip(renderer.render(), 0).astype(int)
+            seconds[name] += time.perf_counter() - start
+            cpu_seconds[name] += time.process_time() - cpu
+            diffs[name].append(np.abs(frame - reference))
+    result = {}
+    for name, renderer in renderers.items():
+        diff = np.stack(diffs[name])
+        result[name] = {
+            "renders_per_s": renders / seconds[name],
+            "cpu_ms_per_render": 1000 * cpu_seconds[name] / renders,
+            "mean_abs_diff": float(diff.mean()),
+            "max_abs_diff": int(diff.max()),
+            "fraction_of_pixels_changed": float((diff.max(-1) > 0).mean()),
+        }
+        renderer.close()
+    _close_reference_renderer(task_env)
+    task_env.close()
+    return result
+
+
 def measure(
     task: str = "walker_walk",
     *,
@@ -83,23 +242,44 @@ def measure(
     image_size: int = 64,
     action_repeat: int = 2,
     parallel: int = 0,
+    frame_check: str = "task",
+    render_variants: int = 0,
 ) -> dict:
-    """Times ``make_dmc_env(task)`` and the raw loop, interleaved; returns the JSON dict."""
-    env = make_dmc_env(task, image_size=image_size, action_repeat=action_repeat)
-    raw = _RawLoop(task, image_size, action_repeat, seed=0, camera_id=env.base_env.camera_id)
+    """Times ``make_env(task)`` and the raw loop, interleaved; returns the JSON dict.
+
+    ``frame_check`` (``"task"``, ``"all"``, ``"none"``) and ``render_variants`` apply to
+    Meta-World tasks only (see the module docstring).
+    """
+    metaworld = is_metaworld_task(task)
+    if metaworld:
+        task = metaworld_task_name(task)
+    env = make_env(task, image_size=image_size, action_repeat=action_repeat)
+    if metaworld:
+        camera_id = None
+        raw = _RawMetaWorldLoop(task, image_size, action_repeat, seed=0)
+    else:
+        camera_id = env.base_env.camera_id
+        raw = _RawDMCLoop(task, image_size, action_repeat, seed=0, camera_id=camera_id)
     _time_torchrl_r2(env, _WARMUP_STEPS)
     raw.run(_WARMUP_STEPS)
     measured = []
     for _ in range(rounds):
-        speeds = {"torchrl_r2": _time_torchrl_r2(env, steps), "raw": raw.run(steps)}
-        measured.append({**speeds, "ratio": speeds["torchrl_r2"] / speeds["raw"]})
+        ours, ours_cpu = _timed(functools.partial(_time_torchrl_r2, env), steps)
+        theirs, theirs_cpu = _timed(raw.run, steps)
+        measured.append({
+            "torchrl_r2": ours,
+            "raw": theirs,
+            "ratio": ours / theirs,
+            "cpu_ms_per_step": {"torchrl_r2": ours_cpu, "raw": theirs_cpu},
+            "cpu_ratio": theirs_cpu / ours_cpu,
+        })
     result = {
-        "benchmark": "dmc_pixel_env_throughput",
+        "benchmark": f"{'metaworld' if metaworld else 'dmc'}_pixel_env_throughput",
         "unit": "agent_steps_per_s",
         "task": task,
         "image_size": image_size,
         "action_repeat": action_repeat,
-        "camera_id": env.base_env.camera_id,
+        "camera_id": camera_id,
         "steps_per_measurement": steps,
         "rounds": measured,
         "torchrl_r2": statistics.median(r["torchrl_r2"] for r in measured),
@@ -107,29 +287,32 @@ def measure(
     }
     result["ratio"] = result["torchrl_r2"] / result["raw"]
     result["ratio_median_of_rounds"] = statistics.median(r["ratio"] for r in measured)
+    result["cpu_ms_per_step"] = {
+        name: statistics.median(r["cpu_ms_per_step"][name] for r in measured) for name in ("torchrl_r2", "raw")
+    }
+    # Speed ratio in CPU time (raw CPU per step / ours): > 1 means ours does less work.
+    result["cpu_ratio"] = result["cpu_ms_per_step"]["raw"] / result["cpu_ms_per_step"]["torchrl_r2"]
     if parallel > 0:
         workers = ParallelEnv(
             parallel,
             [
-                functools.partial(
-                    make_dmc_env,
-                    task,
-                    image_size=image_size,
-                    action_repeat=action_repeat,
-                    seed=seed,
-                )
+                functools.partial(make_env, task, image_size=image_size, action_repeat=action_repeat, seed=seed)
                 for seed in range(parallel)
             ],
         )
         _time_torchrl_r2(workers, _WARMUP_STEPS)
-        result["parallel"] = {
-            "workers": parallel,
-            "total_agent_steps_per_s": _time_torchrl_r2(workers, steps),
-        }
-        result["parallel"]["ratio_to_raw_single"] = (
-            result["parallel"]["total_agent_steps_per_s"] / result["raw"]
-        )
+        result["parallel"] = {"workers": parallel, "total_agent_steps_per_s": _time_torchrl_r2(workers, steps)}
+        result["parallel"]["ratio_to_raw_single"] = result["parallel"]["total_agent_steps_per_s"] / result["raw"]
         workers.close()
+    env.close()
+    if metaworld:
+        _close_reference_renderer(raw.env)
+        raw.env.close()
+    if metaworld and frame_check != "none":
+        tasks = METAWORLD_TASKS if frame_check == "all" else (task,)
+        result["frame_max_abs_diff"] = {name: _frame_max_abs_diff(name, image_size) for name in tasks}
+    if metaworld and render_variants:
+        result["render_variants"] = _render_variants(task, image_size, render_variants)
     result["env"] = {
         "torch": torch.__version__,
         "torchrl": torchrl.__version__,
@@ -144,12 +327,20 @@ def measure(
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--task", default="walker_walk", help="a make_dmc_env name")
+    parser.add_argument("--task", default="walker_walk", help="a DMC (DMC-Subtle) or Meta-World (assembly-v3) task")
     parser.add_argument("--steps", type=int, default=200, help="agent steps per measurement")
     parser.add_argument("--rounds", type=int, default=3, help="A B rounds (interleaved)")
     parser.add_argument("--image-size", type=int, default=64)
     parser.add_argument("--action-repeat", type=int, default=2)
     parser.add_argument("--parallel", type=int, default=0, help="ParallelEnv workers (0: skip)")
+    parser.add_argument(
+        "--frame-check", default="task", choices=("task", "all", "none"),
+        help="Meta-World: compare our frames with the reference's for this task, all 50, or none",
+    )
+    parser.add_argument(
+        "--render-variants", type=int, default=0, metavar="N",
+        help="Meta-World: also time N renders of image-changing renderer settings (0: skip)",
+    )
     parser.add_argument("--out", default=None, help="also write the JSON here")
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -160,6 +351,8 @@ def main() -> None:
         image_size=args.image_size,
         action_repeat=args.action_repeat,
         parallel=args.parallel,
+        frame_check=args.frame_check,
+        render_variants=args.render_variants,
     )
     text = json.dumps(result, indent=2)
     print(text)

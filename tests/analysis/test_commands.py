@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 
 import pytest
@@ -100,3 +101,40 @@ def test_figures_command(finished_run, tmp_path):
         and aggregate["median"]["std"] == [0.0] * 3
     )
     assert (tmp_path / "tasks.png").is_file() and (tmp_path / "aggregate.png").is_file()
+
+
+def test_evaluate_command_reevaluates_the_checkpoint(finished_run, tmp_path):
+    from torchrl_r2.analysis import evaluate
+
+    run, _ = finished_run
+    out = tmp_path / "eval.json"
+    result = evaluate.main([str(run), "--episodes", "2", "--seed", "7", "--out", str(out)])
+    assert result["policy"] == "checkpoint" and result["task"] == "reacher_easy"
+    assert result["episodes"] == 2 and len(result["returns"]) == 2
+    assert result["frames"] == 40
+    # reacher_easy pays at most 1 per frame over a 20-frame episode.
+    assert all(0.0 <= value <= 20.0 for value in result["returns"])
+    assert json.loads(out.read_text())["returns"] == result["returns"]
+    # Same seeds, same mode actions: the same returns.
+    again = evaluate.evaluate_run(run, episodes=2, seed=7)
+    assert again["returns"] == result["returns"]
+
+
+def test_evaluate_random_copies_the_run_settings_and_is_seeded(finished_run):
+    from torchrl_r2.analysis import evaluate
+
+    run, _ = finished_run
+    first = evaluate.main(["--random", str(run), "--episodes", "3", "--seed", "5"])
+    assert first["policy"] == "random" and first["task"] == "reacher_easy" and first["episodes"] == 3
+    assert first["return_std"] == pytest.approx(torch.tensor(first["returns"], dtype=torch.float64).std().item())
+    second = evaluate.evaluate_random("reacher_easy", episodes=3, seed=5, action_repeat=2, time_limit=20)
+    assert second["returns"] == first["returns"]
+
+
+def test_evaluate_command_needs_a_run_or_a_task():
+    from torchrl_r2.analysis import evaluate
+
+    with pytest.raises(SystemExit):
+        evaluate.main([])
+    with pytest.raises(ValueError, match="episodes=0"):
+        evaluate.evaluate_random("reacher_easy", episodes=0)

@@ -36,7 +36,7 @@ import torchrl  # noqa: E402,F401  (torchrl before dm_control)
 from torchrl.envs import SerialEnv  # noqa: E402
 from torchrl.envs.utils import RandomPolicy  # noqa: E402
 
-from torchrl_r2.envs import add_state_primer, make_dmc_env  # noqa: E402
+from torchrl_r2.envs import add_state_primer, make_env  # noqa: E402
 from torchrl_r2.training.evaluation import evaluate  # noqa: E402
 
 __all__ = ["evaluate_run", "evaluate_random", "main"]
@@ -44,11 +44,15 @@ __all__ = ["evaluate_run", "evaluate_random", "main"]
 log = logging.getLogger(__name__)
 
 
-def _summary(returns: list[float], **info) -> dict:
+def _summary(result: dict, **info) -> dict:
+    returns = result["returns"]
     values = torch.tensor(returns, dtype=torch.float64)
     std = float(values.std()) if len(returns) > 1 else 0.0
-    return {**info, "episodes": len(returns), "return_mean": float(values.mean()), "return_std": std,
-            "returns": returns}
+    summary = {**info, "episodes": len(returns), "return_mean": float(values.mean()), "return_std": std,
+               "returns": returns}
+    if result.get("success_rate") is not None:  # Meta-World
+        summary["success_rate"] = result["success_rate"]
+    return summary
 
 
 def evaluate_run(path: str | Path, *, episodes: int = 10, seed: int = 100, device: str = "cpu") -> dict:
@@ -78,7 +82,7 @@ def evaluate_run(path: str | Path, *, episodes: int = 10, seed: int = 100, devic
     size = model.model
 
     def make(env_seed: int):
-        env = make_dmc_env(
+        env = make_env(
             train.task,
             from_pixels=train.from_pixels,
             image_size=train.image_size,
@@ -96,7 +100,7 @@ def evaluate_run(path: str | Path, *, episodes: int = 10, seed: int = 100, devic
         env.close()
     checkpoint = resolve_checkpoint(path)
     frames = int(checkpoint.name.rsplit("_", 1)[-1]) if checkpoint.name.startswith("step_") else None
-    return _summary(result["returns"], task=train.task, policy="checkpoint", path=str(checkpoint),
+    return _summary(result, task=train.task, policy="checkpoint", path=str(checkpoint),
                     frames=frames)
 
 
@@ -106,19 +110,21 @@ def evaluate_random(
     episodes: int = 10,
     seed: int = 100,
     action_repeat: int = 2,
-    time_limit: int = 1000,
+    time_limit: int | None = None,
     from_pixels: bool = False,
     image_size: int = 64,
 ) -> dict:
     """Return of the uniform random policy on ``task`` with these env settings.
 
     Args:
-        task (str): Any name :func:`torchrl_r2.envs.make_dmc_env` accepts.
+        task (str): Any name :func:`torchrl_r2.envs.make_env` accepts (DMC,
+            DMC-Subtle, Meta-World).
         episodes (int, optional): Episodes. Defaults to 10.
         seed (int, optional): Env ``i`` is seeded ``seed + i``; torch is seeded
             ``seed`` for the actions. Defaults to 100.
         action_repeat (int, optional): Defaults to 2.
-        time_limit (int, optional): Episode length in frames. Defaults to 1000.
+        time_limit (int, optional): Episode length in frames. Defaults to the
+            suite's (DMC 1000, Meta-World 500).
         from_pixels (bool, optional): Render observations (slower; the policy
             ignores them). Defaults to ``False``.
         image_size (int, optional): Frame size when rendering. Defaults to 64.
@@ -135,16 +141,17 @@ def evaluate_random(
         raise ValueError(f"episodes={episodes}: need at least 1.")
 
     def make(env_seed: int):
-        return make_dmc_env(task, from_pixels=from_pixels, image_size=image_size,
-                            action_repeat=action_repeat, seed=env_seed, time_limit=time_limit)
+        return make_env(task, from_pixels=from_pixels, image_size=image_size,
+                        action_repeat=action_repeat, seed=env_seed, time_limit=time_limit)
 
     env = SerialEnv(episodes, [partial(make, seed + i) for i in range(episodes)])
     try:
         torch.manual_seed(seed)
-        result = evaluate(RandomPolicy(env.action_spec), env, math.ceil(time_limit / action_repeat))
+        # Episodes end at the env's own limit; the rollout only needs to be long enough.
+        result = evaluate(RandomPolicy(env.action_spec), env, math.ceil((time_limit or 1000) / action_repeat))
     finally:
         env.close()
-    return _summary(result["returns"], task=task, policy="random", action_repeat=action_repeat)
+    return _summary(result, task=task, policy="random", action_repeat=action_repeat)
 
 
 def _parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -156,7 +163,7 @@ def _parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--random", action="store_true", help="evaluate the uniform random policy")
     parser.add_argument("--task", help="task for --random (default: the run's task)")
     parser.add_argument("--action-repeat", type=int, help="for --random (default: the run's, else 2)")
-    parser.add_argument("--time-limit", type=int, help="for --random, frames (default: the run's, else 1000)")
+    parser.add_argument("--time-limit", type=int, help="for --random, frames (default: the run's, else the suite's)")
     parser.add_argument("--pixels", action="store_true", help="render observations for --random")
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--seed", type=int, default=100, help="env i is seeded seed + i")
@@ -174,7 +181,7 @@ def main(argv: list[str] | None = None) -> dict:
     """Command line; prints and returns the result dict."""
     args = _parse_args(argv)
     if args.random:
-        settings = {"task": args.task, "action_repeat": 2, "time_limit": 1000}
+        settings = {"task": args.task, "action_repeat": 2, "time_limit": None}
         if args.run:
             from torchrl_r2.analysis.runs import read_config
 

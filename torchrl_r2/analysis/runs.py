@@ -20,7 +20,7 @@ import torch
 
 from torchrl_r2.agent import R2DreamerAgent, make_agent
 from torchrl_r2.config import R2DreamerConfig
-from torchrl_r2.envs import make_dmc_env
+from torchrl_r2.envs import make_env
 from torchrl_r2.training.checkpoint import resolve_checkpoint
 from torchrl_r2.training.config import TrainConfig
 
@@ -147,7 +147,7 @@ def load_agent(
     state = torch.load(directory / "state.pt", weights_only=False, map_location=device)
     model, train = configs_from_saved(state["config"])
     # The shapes come from the run's own task, as in the Trainer.
-    probe = make_dmc_env(
+    probe = make_env(
         train.task,
         from_pixels=train.from_pixels,
         image_size=train.image_size,

@@ -331,10 +331,10 @@ def _parse_args(argv: list[str] | None) -> argparse.Namespace:
 def _first_frame(
     task: str, seed: int, image_size: int, action_repeat: int, time_limit: int
 ) -> torch.Tensor:
-    """The ``(3, H, W)`` uint8 frame that ``make_dmc_env(task, seed=seed)`` shows at reset."""
-    from torchrl_r2.envs import make_dmc_env
+    """The ``(3, H, W)`` uint8 frame that ``make_env(task, seed=seed)`` shows at reset."""
+    from torchrl_r2.envs import make_env
 
-    env = make_dmc_env(
+    env = make_env(
         task, image_size=image_size, action_repeat=action_repeat, seed=seed, time_limit=time_limit
     )
     frame = env.reset().get("pixels")
