@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import torch
 from tensordict import TensorDictBase
@@ -30,6 +31,9 @@ from torchrl_r2.modules.world_model import DreamerNets
 from torchrl_r2.objectives.imagination import ImaginationActorLoss
 from torchrl_r2.objectives.world_model import BarlowTwinsWorldModelLoss
 from torchrl_r2.stepper import R2DreamerStepper
+
+if TYPE_CHECKING:  # torchrl_r2.training imports this module
+    from torchrl_r2.training.guard import NonFiniteGuard
 
 __all__ = ["R2DreamerAgent", "make_agent", "make_model_loss", "MODEL_LOSSES"]
 
@@ -169,6 +173,7 @@ def make_agent(
     compile_update: bool = False,
     cudagraph: bool = False,
     mixed_precision: bool = False,
+    guard: NonFiniteGuard | None = None,
 ) -> R2DreamerAgent:
     """Build the learner for an environment with these action and observation shapes.
 
@@ -187,6 +192,10 @@ def make_agent(
         mixed_precision (bool, optional): bfloat16 autocast of the forward pass, on
             CPU and CUDA (:class:`~torchrl_r2.stepper.R2DreamerStepper`; TorchRL's
             stepper applies it on CUDA only). Defaults to ``False``.
+        guard (NonFiniteGuard, optional): Skip updates whose batch, losses or
+            gradient norm are not finite, before the optimiser step
+            (:class:`~torchrl_r2.training.guard.NonFiniteGuard`; the Trainer always
+            passes one). Defaults to ``None``.
 
     Returns:
         An :class:`R2DreamerAgent`.
@@ -251,6 +260,8 @@ def make_agent(
         compile_train_step=compile_update,
         cudagraph=cudagraph,
         mixed_precision=mixed_precision,
+        guard=guard,
+        parameter_names=nets,
     )
     return R2DreamerAgent(
         config=config,

@@ -1,4 +1,4 @@
-"""The learner's update stepper: TorchRL's, with bfloat16 autocast on CPU too.
+"""The learner's update stepper: TorchRL's, with bfloat16 autocast on CPU too and a non-finite guard.
 
 Why it replaces :class:`torchrl.trainers.algorithms.DreamerV3OptimizationStepper`:
 TorchRL opens ``torch.autocast(..., enabled=mixed_precision and device == "cuda")``
@@ -6,23 +6,38 @@ around the loss, a *disabled* autocast region on CPU that also switches off any
 outer ``torch.autocast("cpu")``. On CPUs with bf16 matrix units the 12M update
 runs about 40% faster in bf16 (8.0-9.8 against 14.4-14.6 CPU-s measured here,
 ``benchmarks/RESULTS.md``), so this subclass honours ``mixed_precision`` on every
-device. Everything else (compile, CUDA graphs, warm-up, checkpoints) is TorchRL's.
+device. With a ``guard`` (:class:`torchrl_r2.training.guard.NonFiniteGuard`) an
+update whose batch, losses or gradient norm is not finite is skipped before the
+optimiser step. Everything else (compile, CUDA graphs, warm-up, checkpoints) is TorchRL's.
 """
 from __future__ import annotations
 
 import torch
 from tensordict import TensorDictBase
+from torch import nn
 from torchrl.trainers.algorithms import DreamerV3OptimizationStepper
 
 __all__ = ["R2DreamerStepper"]
 
 
 class R2DreamerStepper(DreamerV3OptimizationStepper):
-    """``DreamerV3OptimizationStepper`` whose ``mixed_precision`` (bfloat16) also applies on CPU.
+    """``DreamerV3OptimizationStepper`` with bfloat16 autocast on CPU and an optional non-finite guard.
 
     Args and keyword args are those of
-    :class:`~torchrl.trainers.algorithms.DreamerV3OptimizationStepper`. Under
-    ``mixed_precision=True`` the forward pass runs in ``torch.autocast(device,
+    :class:`~torchrl.trainers.algorithms.DreamerV3OptimizationStepper`, plus:
+
+    Keyword Args:
+        guard (NonFiniteGuard, optional): Checks each update before the optimiser
+            step (one host sync per update). A failed check skips the update: the
+            parameters, the optimiser, the slow critic and the loss module's buffers
+            keep their values, no ``replay_context`` is written, and the metrics
+            carry the non-finite values. The metrics also gain ``grad_norm`` (the
+            global L2 norm before clipping). Defaults to ``None`` (TorchRL's step).
+        parameter_names (nn.Module, optional): Module whose parameter names the
+            guard's reports use (``make_agent`` passes the :class:`DreamerNets`).
+            Defaults to the loss module.
+
+    Under ``mixed_precision=True`` the forward pass runs in ``torch.autocast(device,
     torch.bfloat16)``: matrix products and convolutions in bf16, parameters,
     gradients and optimiser state in fp32. The losses cast their logits to fp32
     before two-hot, Bernoulli and Barlow Twins terms where this package computes
@@ -37,6 +52,12 @@ class R2DreamerStepper(DreamerV3OptimizationStepper):
         torch.float32
     """
 
+    def __init__(self, *args, guard=None, parameter_names: nn.Module | None = None, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.guard = guard
+        self.parameter_names = parameter_names
+        self._saved_buffers: list[torch.Tensor] | None = None
+
     def _forward_backward(self, sample: TensorDictBase) -> TensorDictBase:
         reference = sample.get(self.loss_module.in_keys[0])
         with torch.autocast(
@@ -49,3 +70,49 @@ class R2DreamerStepper(DreamerV3OptimizationStepper):
         self.optimizer.zero_grad(set_to_none=False)
         total.backward()
         return losses.detach()
+
+    def step(self, trainer, sub_batch: TensorDictBase) -> TensorDictBase:
+        """One update; with a guard, skipped when anything it checks is not finite."""
+        if self.guard is None:
+            return super().step(trainer, sub_batch)
+        if trainer is not None:
+            raise ValueError("A guarded R2DreamerStepper is driven by agent.update (trainer=None).")
+        sample = self._prepare_sample(sub_batch)
+        if not self._ready:
+            if any(self.resolve(sample.get(self.loss_module.in_keys[0]).device)):
+                raise RuntimeError(
+                    "Call warmup(sample) before compiled or captured learner updates "
+                    "(or build the agent with compile_update=False and cudagraph=False)."
+                )
+            self._train_step, self._ready = self._forward_backward, True
+        buffers = [b for b in self.loss_module.buffers() if b.is_floating_point()]
+        self._save_buffers(buffers)
+        result = self._train_step(sample)
+        grads = [p.grad for group in self.optimizer.param_groups for p in group["params"] if p.grad is not None]
+        if not grads:
+            raise RuntimeError("The learner update produced no parameter gradients.")
+        # () global L2 norm of the gradients, before AGC
+        grad_norm = torch.nn.utils.get_total_norm(grads)
+        finite = bool(self.guard.finite(sample, result, grad_norm))  # the one host sync
+        names = self.parameter_names if self.parameter_names is not None else self.loss_module
+        if self.guard.record(finite, sample, result, grad_norm, names.named_parameters()):
+            self.optimizer.step()
+            if self.target_updater is not None:
+                self.target_updater.step()
+            key = self.loss_module.tensor_keys.replay_context
+            sub_batch.set(key, result.get(key))
+        else:
+            # The forward pass moved running statistics (the return normaliser) with bad values.
+            torch._foreach_copy_(buffers, self._saved_buffers)
+        metrics = result.select(*(k for k, v in result.items() if isinstance(v, torch.Tensor)))
+        metrics.set("grad_norm", grad_norm.detach())
+        return metrics
+
+    def _save_buffers(self, buffers: list[torch.Tensor]) -> None:
+        saved = self._saved_buffers
+        if saved is None or len(saved) != len(buffers) or any(
+            s.shape != b.shape or s.device != b.device for s, b in zip(saved, buffers)
+        ):
+            self._saved_buffers = [b.detach().clone() for b in buffers]
+        else:
+            torch._foreach_copy_(saved, buffers)
