@@ -32,6 +32,7 @@ train:
   replay_memmap: false
   latent_write_back: true
   compile: false
+  max_nonfinite_skips: 10  # non-finite updates in a row that stop the run (last good checkpoint kept)
 
 eval:
   every: 10000             # frames

@@ -3,14 +3,29 @@
 Layout under ``<run_dir>/checkpoints/``: one directory per checkpoint,
 ``step_<frames>/`` holding ``state.pt`` and ``replay/`` (``ReplayBuffer.dumps``),
 plus a ``latest`` file naming the newest complete one. A checkpoint is written
-into a hidden temporary directory and renamed into place, and ``latest`` is
-replaced atomically afterwards, so a kill at any moment leaves the previous
-checkpoint intact and loadable.
+into a hidden temporary directory, flushed to disk (``fsync`` of every file and
+directory), and renamed into place. ``latest`` is then replaced atomically. Only
+after that are old checkpoints pruned. So a kill (or a power loss) at any moment
+leaves the checkpoint that ``latest`` names intact and loadable. The test
+``tests/training/test_kill.py`` kills training runs during updates and inside each
+step of this function to check it.
+
+Two rules keep ``latest`` valid:
+
+- A directory that already exists is never replaced. Writing again at the same
+  frame count (the end-of-run checkpoint, or a run resumed from an older
+  checkpoint) uses the next free name, ``step_<frames>.<n>``.
+- Pruning keeps the newest ``keep`` checkpoints up to the one just written. It also
+  deletes checkpoints with *more* frames. Those were left by a run that was killed
+  after it wrote them but before it updated ``latest``. A resumed run continues
+  from an earlier state and makes them stale.
 """
 from __future__ import annotations
 
+import logging
 import os
 import random
+import re
 import shutil
 from pathlib import Path
 
@@ -18,11 +33,22 @@ import numpy as np
 import torch
 from torchrl.data import TensorDictReplayBuffer
 
-__all__ = ["save_checkpoint", "load_checkpoint", "resolve_checkpoint", "rng_state", "set_rng_state"]
+__all__ = [
+    "save_checkpoint",
+    "load_checkpoint",
+    "resolve_checkpoint",
+    "rng_state",
+    "set_rng_state",
+    "write_text_atomic",
+]
 
 _STATE = "state.pt"
 _REPLAY = "replay"
 _LATEST = "latest"
+# step_<frames> or step_<frames>.<revision>
+_NAME = re.compile(r"step_(\d+)(?:\.(\d+))?")
+
+log = logging.getLogger(__name__)
 
 
 def rng_state() -> dict:
@@ -42,13 +68,61 @@ def set_rng_state(state: dict) -> None:
         torch.cuda.set_rng_state_all(state["cuda"])
 
 
-def _write_text_atomic(path: Path, text: str) -> None:
+def _fsync_dir(path: Path) -> None:
+    descriptor = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(descriptor)
+    finally:
+        os.close(descriptor)
+
+
+def _fsync_tree(root: Path) -> None:
+    """Flush every file, then every directory (deepest first), under ``root`` to disk."""
+    for directory, _, files in os.walk(root, topdown=False):
+        for name in files:
+            with open(os.path.join(directory, name), "rb") as handle:
+                os.fsync(handle.fileno())
+        _fsync_dir(Path(directory))
+
+
+def write_text_atomic(path: str | Path, text: str) -> None:
+    """Replace ``path`` by ``text`` atomically and durably (temporary file, ``fsync``, rename)."""
+    path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp")
     with open(tmp, "w") as handle:
         handle.write(text)
         handle.flush()
         os.fsync(handle.fileno())
     os.replace(tmp, path)
+    _fsync_dir(path.parent)
+
+
+def _order(path: Path) -> tuple[int, int] | None:
+    """``(frames, revision)`` of a checkpoint directory name, ``None`` for anything else."""
+    match = _NAME.fullmatch(path.name)
+    return (int(match.group(1)), int(match.group(2) or 0)) if match and path.is_dir() else None
+
+
+def _checkpoints(root: Path) -> list[Path]:
+    """Complete checkpoint directories (renamed into place), oldest first."""
+    return sorted((p for p in root.glob("step_*") if _order(p) is not None), key=_order)
+
+
+def _free_name(root: Path, frames: int) -> str:
+    name, revision = f"step_{frames:010d}", 0
+    while (root / (name if not revision else f"{name}.{revision}")).exists():
+        revision += 1
+    return name if not revision else f"{name}.{revision}"
+
+
+def _prune(root: Path, newest: Path, keep: int) -> None:
+    frames = _order(newest)[0]
+    stale = [p for p in _checkpoints(root) if p != newest and _order(p)[0] > frames]
+    older = [p for p in _checkpoints(root) if p != newest and _order(p)[0] <= frames]
+    for old in stale + older[: max(len(older) - (keep - 1), 0)]:
+        shutil.rmtree(old, ignore_errors=True)
+    for tmp in root.glob(".tmp_*"):
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def save_checkpoint(
@@ -66,30 +140,47 @@ def save_checkpoint(
         frames (int): Frame counter, names the checkpoint.
         state (dict): Everything but the replay buffer (``torch.save``-able).
         buffer (TensorDictReplayBuffer): Saved with ``buffer.dumps``.
-        keep (int, optional): Newest checkpoints to keep. Defaults to ``2``.
+        keep (int, optional): Newest checkpoints to keep (>= 1). Defaults to ``2``.
+
+    Returns:
+        The checkpoint directory, ``<run_dir>/checkpoints/step_<frames>[.<n>]``.
+
+    Examples:
+        >>> import tempfile, torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl_r2.training.replay import make_replay_buffer
+        >>> rb = make_replay_buffer(40, num_envs=2, batch_length=4)
+        >>> _ = rb.extend(TensorDict({"x": torch.arange(6.0).reshape(2, 3)}, [2, 3]))  # 2 envs x 3 steps
+        >>> with tempfile.TemporaryDirectory() as run:
+        ...     first = save_checkpoint(run, 10, {"frames": 10}, rb)
+        ...     again = save_checkpoint(run, 10, {"frames": 10}, rb)
+        ...     print(first.name, again.name, resolve_checkpoint(run).name)
+        step_0000000010 step_0000000010.1 step_0000000010.1
     """
+    if keep < 1:
+        raise ValueError(f"keep must be >= 1, got {keep}.")
     root = Path(run_dir) / "checkpoints"
     root.mkdir(parents=True, exist_ok=True)
-    name = f"step_{frames:010d}"
+    name = _free_name(root, frames)
     final, tmp = root / name, root / f".tmp_{name}"
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir()
     torch.save(state, tmp / _STATE)
     buffer.dumps(tmp / _REPLAY)
-    if final.exists():
-        shutil.rmtree(final)
+    _fsync_tree(tmp)
     os.replace(tmp, final)
-    _write_text_atomic(root / _LATEST, name)
-    complete = sorted(p for p in root.glob("step_*") if p.is_dir())
-    for old in complete[:-keep]:
-        shutil.rmtree(old, ignore_errors=True)
-    for stale in root.glob(".tmp_*"):
-        shutil.rmtree(stale, ignore_errors=True)
+    _fsync_dir(root)
+    write_text_atomic(root / _LATEST, name)
+    _prune(root, final, keep)
     return final
 
 
 def resolve_checkpoint(path: str | Path) -> Path:
     """Return the checkpoint directory for a run directory or a checkpoint directory.
+
+    For a run directory this is the checkpoint ``latest`` names; should that file be
+    missing or name a deleted directory (a damaged disk, a manual clean-up), the
+    newest complete checkpoint, with a warning.
 
     Raises:
         FileNotFoundError: naming the path when no complete checkpoint is found.
@@ -103,6 +194,10 @@ def resolve_checkpoint(path: str | Path) -> Path:
         candidate = root / latest.read_text().strip()
         if (candidate / _STATE).is_file():
             return candidate
+    complete = [p for p in _checkpoints(root) if (p / _STATE).is_file()] if root.is_dir() else []
+    if complete:
+        log.warning("%s does not name a complete checkpoint; using the newest one, %s", latest, complete[-1])
+        return complete[-1]
     raise FileNotFoundError(
         f"resume={str(path)!r}: no checkpoint there (expected a run directory with "
         f"checkpoints/{_LATEST}, or a checkpoint directory with {_STATE})."

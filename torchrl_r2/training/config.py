@@ -50,6 +50,10 @@ class TrainConfig:
         checkpoint_every (int): Frames between checkpoints (and one at the end).
             Defaults to ``50_000``.
         keep_checkpoints (int): Checkpoints kept on disk. Defaults to ``2``.
+        max_nonfinite_skips (int): Learner updates in a row skipped for a NaN/inf
+            (in the batch, a loss or the gradient norm) after which the run stops
+            with ``NonFiniteUpdateError``, keeping its last good checkpoint.
+            Defaults to ``10``.
         logger (str): One of :data:`LOGGER_BACKENDS`. Defaults to ``"csv"``.
         wandb_mode (str): ``"offline"`` (no network) or ``"online"``. Defaults to
             ``"offline"``.
@@ -90,6 +94,7 @@ class TrainConfig:
     log_every: int = 5_000
     checkpoint_every: int = 50_000
     keep_checkpoints: int = 2
+    max_nonfinite_skips: int = 10
     logger: str = "csv"
     wandb_mode: str = "offline"
     run_dir: str = "runs/r2dreamer"
@@ -108,7 +113,7 @@ class TrainConfig:
         positive = (
             "image_size", "action_repeat", "time_limit", "frames", "num_envs", "steps_per_collect",
             "batch_size", "eval_every", "eval_episodes", "log_every", "checkpoint_every",
-            "keep_checkpoints",
+            "keep_checkpoints", "max_nonfinite_skips",
         )
         for name in positive:
             if getattr(self, name) < 1:

@@ -27,10 +27,18 @@ from torchrl.trainers.algorithms import DreamerV3UpdateRatio
 
 from torchrl_r2.agent import make_agent
 from torchrl_r2.config import R2DreamerConfig
-from torchrl_r2.envs import add_state_primer, make_dmc_env
-from torchrl_r2.training.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
+from torchrl_r2.envs import FAULT_KEY, FaultTolerantEnv, add_state_primer, make_dmc_env
+from torchrl_r2.training.checkpoint import (
+    load_checkpoint,
+    resolve_checkpoint,
+    rng_state,
+    save_checkpoint,
+    set_rng_state,
+    write_text_atomic,
+)
 from torchrl_r2.training.config import TrainConfig
 from torchrl_r2.training.evaluation import evaluate, save_curve, save_video
+from torchrl_r2.training.guard import NonFiniteGuard, NonFiniteUpdateError
 from torchrl_r2.training.replay import (
     TRAJ_KEY,
     make_replay_buffer,
@@ -56,6 +64,10 @@ class Trainer:
         agent, buffer, run_dir, frames, updates, history: the learner, the replay
         buffer, the output directory, the env-frame and update counters and the
         evaluation history (``[{"frames", "returns", "return_mean"}]``).
+        guard (NonFiniteGuard): Skips non-finite updates (``guard.skipped``
+            counts them) and stops the run after ``max_nonfinite_skips`` in a row.
+        env_faults (int): Training-env failures survived (each env runs in a
+            :class:`~torchrl_r2.envs.FaultTolerantEnv`).
 
     Examples:
         Construction builds envs (needs dm_control), so this is a sketch::
@@ -67,6 +79,8 @@ class Trainer:
     def __init__(self, model: R2DreamerConfig, train: TrainConfig):
         model.validate()
         train.validate()
+        if train.resume:
+            resolve_checkpoint(train.resume)  # a bad path fails before any heavy work
         self.model_config, self.config = model, train
         if train.threads:
             torch.set_num_threads(train.threads)
@@ -79,8 +93,10 @@ class Trainer:
         observation_key = "pixels" if train.from_pixels else "observation"
         self.observation_shape = tuple(probe.observation_spec[observation_key].shape)
         probe.close()
+        self.guard = NonFiniteGuard(train.max_nonfinite_skips)
         self.agent = make_agent(
-            model, self.action_dim, self.observation_shape, device=train.device, compile_update=train.compile
+            model, self.action_dim, self.observation_shape, device=train.device, compile_update=train.compile,
+            guard=self.guard,
         )
         self.keys = stored_keys(observation_key)
         self.buffer = make_replay_buffer(
@@ -90,7 +106,7 @@ class Trainer:
             memmap_dir=self.run_dir / "replay_memmap" if train.replay_memmap else None,
         )
         self.update_ratio = DreamerV3UpdateRatio(train.updates_per_step)
-        self.frames = self.agent_steps = self.updates = self.episodes = 0
+        self.frames = self.agent_steps = self.updates = self.episodes = self.env_faults = 0
         self.history: list[dict] = []
         self.traj_offset = 0
         self._next = {"eval": 0, "log": train.log_every, "checkpoint": train.checkpoint_every}
@@ -119,9 +135,10 @@ class Trainer:
         )
 
     def _make_batched_env(self, count: int, seed: int) -> EnvBase:
+        # A failing env ends its episode as truncated and is rebuilt (torchrl_r2.envs.faults).
         if count == 1:
-            return self._make_env(seed)
-        return SerialEnv(count, [partial(self._make_env, seed + i) for i in range(count)])
+            return FaultTolerantEnv(partial(self._make_env, seed))
+        return SerialEnv(count, [partial(FaultTolerantEnv, partial(self._make_env, seed + i)) for i in range(count)])
 
     def _make_logger(self):
         if self.config.logger == "none":
@@ -168,6 +185,7 @@ class Trainer:
                 self._evaluate()
             for data in collector:
                 # (N, t): N training envs, t agent steps each (a single env gives (t,))
+                self.env_faults += int(data.get(("next", FAULT_KEY)).sum())
                 data = data.select(*self.keys)
                 if data.ndim == 1:
                     data = data.unsqueeze(0)
@@ -236,7 +254,16 @@ class Trainer:
         metrics = None
         for _ in range(self.update_ratio(self.agent_steps)):
             batch, index = sample_sequences(self.buffer, config.batch_size, config.batch_length, config.device)
-            metrics = self.agent.update(batch)
+            try:
+                update_metrics = self.agent.update(batch)
+            except NonFiniteUpdateError as error:
+                raise NonFiniteUpdateError(
+                    f"{error} The run stopped at frame {self.frames}; its checkpoints are untouched "
+                    f"(resume with resume={str(self.run_dir)!r})."
+                ) from error
+            if self.guard.last_skipped:  # logged by the guard; nothing to write back
+                continue
+            metrics = update_metrics
             if config.latent_write_back:
                 write_back(self.buffer, batch, index)
             self.updates += 1
@@ -268,6 +295,8 @@ class Trainer:
             "fps": (self.frames - last["frames"]) / elapsed,
             "updates_per_second": (self.updates - last["updates"]) / elapsed,
             "updates": float(self.updates),
+            "skipped_updates": float(self.guard.skipped),
+            "env_faults": float(self.env_faults),
         }
         if train_returns:
             scalars["train/episode_return"] = float(np.mean(train_returns))
@@ -283,6 +312,9 @@ class Trainer:
 
     # ------------------------------------------------------------ checkpoints
     def _checkpoint(self) -> None:
+        # A non-finite state never replaces the last good checkpoint.
+        NonFiniteGuard.check_module(self.agent.nets, "network")
+        NonFiniteGuard.check_module(self.agent.loss_module, "learner")
         # Rows past the write cursor of a lazily allocated storage hold uninitialised memory.
         rows = len(self.buffer) // self.config.num_envs
         if rows:
@@ -299,6 +331,8 @@ class Trainer:
                 "learning": self._learning,
                 "next": dict(self._next),
                 "traj_offset": max(self.traj_offset, traj_max + 1),
+                "env_faults": self.env_faults,
+                "guard": self.guard.state_dict(),
             },
             "history": self.history,
             "rng": rng_state(),
@@ -317,7 +351,11 @@ class Trainer:
         self.updates, self.episodes = counters["updates"], counters["episodes"]
         self._learning, self._next = counters["learning"], counters["next"]
         self.traj_offset = counters["traj_offset"]
+        self.env_faults = counters["env_faults"]
+        self.guard.load_state_dict(counters["guard"])
         self.history = state["history"]
+        # Evaluations the killed process logged after this checkpoint are not part of the run.
+        write_text_atomic(self.run_dir / "eval.jsonl", "".join(json.dumps(e) + "\n" for e in self.history))
         set_rng_state(state["rng"])
         if self.logger is not None and state["logger"] is not None:
             self.logger.load_state_dict(state["logger"])
