@@ -1,0 +1,305 @@
+"""SIGKILL a tiny training run at random moments, resume it, and audit every checkpoint.
+
+Each segment is a child process running ``Trainer.run`` (resumed from the run
+directory after the first). The child writes a journal of every batch it hands
+to the replay buffer (storage row, actions, rewards, trajectory ids) before
+``buffer.extend``. The parent kills the child with SIGKILL, either at a random
+moment (mostly updates and collection) or inside ``save_checkpoint``. For the
+second kind, the child slows each step of the write so that the kill lands
+between steps. After each kill the parent loads the latest checkpoint and checks:
+
+- it loads (else: a corrupted checkpoint);
+- its counters (frames, agent steps, updates, episodes) did not move backwards;
+- its replay holds exactly the transitions collected up to it: the first
+  ``agent_steps`` rows are, transition by transition, the ones the journals
+  recorded along the line of segments that led to it (rows from the checkpoint the
+  segment resumed from, then the segment's own). Any difference counts as lost or
+  duplicated transitions.
+
+The short version (2 kills) runs in the default suite; the long one is ``slow``.
+"""
+from __future__ import annotations
+
+import collections
+import json
+import multiprocessing
+import os
+import random
+import signal
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+import torchrl  # noqa: E402,F401  (torchrl before dm_control)
+
+pytest.importorskip("dm_control")
+
+from torchrl_r2 import R2DreamerConfig  # noqa: E402
+from torchrl_r2.training import TrainConfig  # noqa: E402
+from torchrl_r2.training.checkpoint import load_checkpoint, resolve_checkpoint  # noqa: E402
+from torchrl_r2.training.replay import TRAJ_KEY, make_replay_buffer  # noqa: E402
+
+N = 2  # training envs
+CAPACITY = 20_000  # agent steps: never wraps in these runs
+COUNTERS = ("frames", "agent_steps", "updates", "episodes")
+WRITE_DELAY = 0.12  # seconds added after each step of a slowed checkpoint write
+
+
+def _configs(run_dir: Path, resume: bool, frames: int):
+    model = R2DreamerConfig(size="tiny", imagination_horizon=2, warmup_updates=0, lr=1e-3)
+    train = TrainConfig(
+        task="cartpole_balance",
+        from_pixels=False,
+        time_limit=60,
+        frames=frames,
+        num_envs=N,
+        steps_per_collect=5,
+        batch_size=2,
+        batch_length=8,
+        train_ratio=4,
+        replay_capacity=CAPACITY,
+        eval_every=10**9,
+        eval_episodes=1,
+        video_every=0,
+        log_every=40,
+        checkpoint_every=20,  # every collection
+        keep_checkpoints=2,
+        run_dir=str(run_dir),
+        resume=str(run_dir) if resume else "",
+        threads=1,
+        progress=False,
+    )
+    return model, train
+
+
+def _slow_checkpoint_writes(trainer_module, checkpoint_module, marker: Path) -> None:
+    """Widen the write window: sleep after each step of save_checkpoint, naming the step in ``marker``."""
+    state = {"saving": False}
+
+    def slowed(owner, name, phase):
+        original = getattr(owner, name)
+
+        def wrapper(*args, **kwargs):
+            result = original(*args, **kwargs)
+            if state["saving"]:
+                marker.write_text(phase)
+                time.sleep(WRITE_DELAY)
+            return result
+
+        setattr(owner, name, wrapper)
+
+    slowed(torch, "save", "state written")
+    slowed(checkpoint_module, "_fsync_tree", "files flushed")
+    slowed(checkpoint_module.os, "replace", "renamed")
+    slowed(checkpoint_module, "write_text_atomic", "latest replaced")
+    slowed(checkpoint_module, "_prune", "pruned")
+    save = trainer_module.save_checkpoint
+
+    def saving(run_dir, frames, state_dict, buffer, **kwargs):
+        dumps = buffer.dumps
+
+        def slowed_dumps(path):
+            dumps(path)
+            marker.write_text("replay written")
+            time.sleep(WRITE_DELAY)
+
+        buffer.dumps = slowed_dumps
+        state["saving"] = True
+        marker.write_text("started")
+        try:
+            return save(run_dir, frames, state_dict, buffer, **kwargs)
+        finally:
+            state["saving"] = False
+            buffer.dumps = dumps
+            marker.write_text("idle")
+
+    trainer_module.save_checkpoint = saving
+
+
+def _child(run_dir: str, journal: str, segment: int, resume: bool, frames: int, slow_writes: bool) -> None:
+    """One training segment; journals every batch before it enters the replay buffer."""
+    torch.set_num_threads(1)
+    from torchrl_r2.training import checkpoint as checkpoint_module
+    from torchrl_r2.training import trainer as trainer_module
+
+    run_dir, journal = Path(run_dir), Path(journal)
+    trainer = trainer_module.Trainer(*_configs(run_dir, resume, frames))
+    extend = trainer.buffer.extend
+
+    def journaled_extend(data):
+        row = trainer.agent_steps // N
+        record = {
+            "row": row,
+            "action": data.get("action").clone(),
+            "reward": data.get(("next", "reward")).clone(),
+            "traj": data.get(TRAJ_KEY).clone(),
+        }
+        tmp = journal / f".{segment:03d}_{row:08d}.tmp"
+        torch.save(record, tmp)
+        os.replace(tmp, journal / f"{segment:03d}_{row:08d}.pt")
+        return extend(data)
+
+    trainer.buffer.extend = journaled_extend
+    if slow_writes:
+        _slow_checkpoint_writes(trainer_module, checkpoint_module, journal / f"saving_{segment:03d}")
+    (journal / f"ready_{segment:03d}").touch()
+    trainer.run()
+    (journal / f"done_{segment:03d}").touch()
+
+
+def _journal_rows(journal: Path, segment: int) -> dict[int, dict]:
+    records = {}
+    for path in sorted(journal.glob(f"{segment:03d}_*.pt")):
+        record = torch.load(path, weights_only=False)
+        records[record["row"]] = record
+    return records
+
+
+def _transitions(action, reward, traj) -> list[tuple]:
+    """One hashable fingerprint per transition of ``[rows, N]`` columns."""
+    # (rows, N, A + 2)
+    table = torch.cat([action, reward, traj.unsqueeze(-1).to(action.dtype)], -1)
+    return [tuple(row) for row in table.reshape(-1, table.shape[-1]).tolist()]
+
+
+class _Audit:
+    """The parent's view: expected replay rows of the latest checkpoint and the tallies."""
+
+    def __init__(self, run_dir: Path, journal: Path):
+        self.run_dir, self.journal = run_dir, journal
+        self.expected = None  # (action, reward, traj) as [rows, N] columns
+        self.counters = dict.fromkeys(COUNTERS, 0)
+        self.tally = collections.Counter()
+
+    def check(self, segment: int) -> dict:
+        """Load the latest checkpoint after ``segment`` ended and compare it with the journals."""
+        buffer = make_replay_buffer(CAPACITY, N, 8)
+        try:
+            resolve_checkpoint(self.run_dir)
+            state = load_checkpoint(self.run_dir, buffer)
+        except Exception:
+            self.tally["checkpoints_corrupted"] += 1
+            raise
+        self.tally["checkpoints_loaded"] += 1
+        counters = state["counters"]
+        backwards = [k for k in COUNTERS if counters[k] < self.counters[k]]
+        self.tally["counters_backwards"] += len(backwards)
+        rows = counters["agent_steps"] // N
+        start = self.counters["agent_steps"] // N  # where this segment resumed
+        expected = self._expected(segment, start, rows)
+        stored = buffer.storage._storage
+        actual = [stored.get(k)[:rows] for k in ("action", ("next", "reward"), TRAJ_KEY)]
+        want, have = collections.Counter(_transitions(*expected)), collections.Counter(_transitions(*actual))
+        self.tally["transitions_checked"] += sum(want.values())
+        self.tally["transitions_lost"] += sum((want - have).values())
+        self.tally["transitions_duplicated"] += sum((have - want).values())
+        self.tally["rows_out_of_place"] += int(
+            sum(not torch.equal(a, e) for a, e in zip(actual, expected))
+        )
+        self.tally["length_mismatch"] += int(len(buffer) != rows * N)
+        self.expected, self.counters = expected, {k: counters[k] for k in COUNTERS}
+        return counters
+
+    def _expected(self, segment: int, start: int, rows: int) -> list[torch.Tensor]:
+        keep = [c[:start] for c in self.expected] if self.expected is not None else None
+        records = _journal_rows(self.journal, segment)
+        pieces, row = [], start
+        while row < rows:
+            if row not in records:  # the journal has a hole: count the rows as lost
+                self.tally["journal_gaps"] += 1
+                break
+            record = records[row]
+            # (N, t) -> (t, N): storage rows are time steps, columns are envs
+            pieces.append([record[k].transpose(0, 1) for k in ("action", "reward", "traj")])
+            row += record["action"].shape[1]
+        columns = list(zip(*pieces)) if pieces else [[], [], []]
+        new = [torch.cat(list(c))[: rows - start] if c else None for c in columns]
+        if keep is None:
+            return new
+        return [torch.cat([k, n]) if n is not None else k for k, n in zip(keep, new)]
+
+
+def _wait_for(path: Path, process, timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if path.exists():
+            return True
+        if not process.is_alive():
+            return False
+        time.sleep(0.01)
+    return False
+
+
+def _kill_and_resume(tmp_path: Path, kills: int, seed: int, method: str) -> dict:
+    rng = random.Random(seed)
+    run_dir, journal = tmp_path / "run", tmp_path / "journal"
+    journal.mkdir()
+    context = multiprocessing.get_context(method)
+    audit = _Audit(run_dir, journal)
+    phases = collections.Counter()
+    for segment in range(kills + 1):
+        final = segment == kills
+        during_write = not final and (segment % 2 == 1)
+        # The last segment finishes a few collections after the latest checkpoint.
+        frames = audit.counters["frames"] + 60 if final else 10**7
+        process = context.Process(
+            target=_child, args=(str(run_dir), str(journal), segment, segment > 0, frames, during_write)
+        )
+        process.start()
+        assert _wait_for(journal / f"ready_{segment:03d}", process, 120), f"segment {segment} did not start"
+        if final:
+            process.join(180)
+            assert process.exitcode == 0 and (journal / f"done_{segment:03d}").exists()
+        else:
+            if segment == 0 or not during_write:
+                # Random moment: mostly collection and updates, sometimes a checkpoint.
+                if segment == 0:
+                    _wait_for(run_dir / "checkpoints" / "latest", process, 120)
+                time.sleep(rng.uniform(0.5, 4.0))
+                phases["random moment"] += 1
+            else:
+                marker = journal / f"saving_{segment:03d}"
+                started = False
+                while process.is_alive() and not started:
+                    started = marker.exists() and marker.read_text() == "started"
+                    time.sleep(0.002)
+                time.sleep(rng.uniform(0.0, 6 * WRITE_DELAY))
+                phases[f"checkpoint write: {marker.read_text()}"] += 1
+            assert process.is_alive(), f"segment {segment} ended before it was killed"
+            os.kill(process.pid, signal.SIGKILL)
+            process.join(30)
+            assert process.exitcode == -signal.SIGKILL
+            audit.tally["kills_survived"] += 1
+        counters = audit.check(segment)
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["frames"] == counters["frames"] >= frames
+    return {**audit.tally, "final_frames": counters["frames"], "final_updates": counters["updates"],
+            "kill_moments": dict(phases)}
+
+
+def _assert_clean(report: dict, kills: int) -> None:
+    assert report["kills_survived"] == kills
+    for key in ("checkpoints_corrupted", "counters_backwards", "transitions_lost", "transitions_duplicated",
+                "rows_out_of_place", "length_mismatch", "journal_gaps"):
+        assert report.get(key, 0) == 0, (key, report)
+    assert report["checkpoints_loaded"] == kills + 1 and report["transitions_checked"] > 0
+
+
+def test_kill_twice_and_resume(tmp_path):
+    report = _kill_and_resume(tmp_path, kills=2, seed=0, method="fork")
+    _assert_clean(report, kills=2)
+
+
+@pytest.mark.slow
+def test_kill_many_times_and_resume(tmp_path):
+    kills = int(os.environ.get("TORCHRL_R2_KILLS", "12"))
+    report = _kill_and_resume(tmp_path, kills=kills, seed=int(os.environ.get("TORCHRL_R2_KILL_SEED", "1")),
+                              method="spawn")
+    print("kill test:", json.dumps(report))
+    out = os.environ.get("TORCHRL_R2_KILL_REPORT")
+    if out:
+        Path(out).write_text(json.dumps(report, indent=2))
+    _assert_clean(report, kills=kills)
