@@ -31,11 +31,12 @@ from torchrl_r2.modules.world_model import DreamerNets
 from torchrl_r2.objectives.imagination import ImaginationActorLoss
 from torchrl_r2.objectives.world_model import BarlowTwinsWorldModelLoss
 from torchrl_r2.stepper import R2DreamerStepper
+from torchrl_r2.validation import check_entries
 
 if TYPE_CHECKING:  # torchrl_r2.training imports this module
     from torchrl_r2.training.guard import NonFiniteGuard
 
-__all__ = ["R2DreamerAgent", "make_agent", "make_model_loss", "MODEL_LOSSES"]
+__all__ = ["R2DreamerAgent", "check_replay_batch", "make_agent", "make_model_loss", "MODEL_LOSSES"]
 
 
 def _barlow_twins(config: R2DreamerConfig, world_model, nets: DreamerNets) -> LossModule:
@@ -148,10 +149,19 @@ class R2DreamerAgent:
     def update(self, batch: TensorDictBase) -> TensorDictBase:
         """Run one learner update on a ``[B, T]`` replay batch.
 
+        The batch is checked first (metadata only): ``state`` ``[B, T, S*K]``,
+        ``belief`` ``[B, T, D]``, ``action`` ``[B, T, A]`` in the parameters' dtype,
+        ``is_init`` bool ``[B, T, 1]``, and under ``"next"`` the observation (uint8
+        ``[B, T, C, H, W]`` pixels or float ``[B, T, O]``), float ``reward`` and bool
+        ``done`` / ``terminated`` ``[B, T, 1]``, all on the parameters' device, with
+        ``T >= 2``. A wrong entry raises one error naming it, the expected and the
+        actual shape, dtype or device.
+
         Returns the detached scalar metrics (every ``loss_*`` term and the
         diagnostics); writes the detached posterior under ``"replay_context"`` of
         ``batch``.
         """
+        check_replay_batch(batch, self.nets)
         return self.stepper.step(None, batch)
 
     def state_dict(self) -> dict:
@@ -162,6 +172,44 @@ class R2DreamerAgent:
         """Restore :meth:`state_dict` output."""
         self.loss_module.load_state_dict(state_dict["loss_module"])
         self.stepper.load_state_dict(state_dict["stepper"])
+
+
+def check_replay_batch(batch: TensorDictBase, nets: DreamerNets) -> None:
+    """Check a learner batch against the networks' sizes; see :meth:`R2DreamerAgent.update`.
+
+    Examples:
+        >>> from torchrl_r2 import R2DreamerConfig, make_sample
+        >>> from torchrl_r2.modules import DreamerNets
+        >>> cfg = R2DreamerConfig(size="tiny")
+        >>> check_replay_batch(make_sample(cfg, action_dim=3, batch=2, length=1), DreamerNets(cfg, 3))
+        Traceback (most recent call last):
+        ...
+        ValueError: R2DreamerAgent.update needs a [B, T] batch with T >= 2 (lambda returns span time); got batch_size [2, 1].
+    """
+    owner = "R2DreamerAgent.update"
+    if not isinstance(batch, TensorDictBase):
+        raise TypeError(f"{owner} takes a TensorDict [B, T]; got {type(batch).__name__}.")
+    if batch.batch_dims != 2 or batch.batch_size[0] < 1 or batch.batch_size[1] < 2:
+        raise ValueError(
+            f"{owner} needs a [B, T] batch with T >= 2 (lambda returns span time); "
+            f"got batch_size {list(batch.batch_size)}."
+        )
+    parameter = next(nets.parameters())
+    flag = ([(1,), ()], torch.bool)
+    observation = (
+        ([nets.observation_shape], torch.uint8) if nets.from_pixels else ([nets.observation_shape], "float")
+    )
+    expected = {
+        "state": ([(nets.state_dim,)], parameter.dtype),
+        "belief": ([(nets.belief_dim,)], parameter.dtype),
+        "action": ([(nets.action_dim,)], parameter.dtype),
+        "is_init": flag,
+        ("next", nets.observation_key): observation,
+        ("next", "reward"): ([(1,), ()], "float"),
+        ("next", "done"): flag,
+        ("next", "terminated"): flag,
+    }
+    check_entries(batch, expected, owner=owner, device=parameter.device)
 
 
 def make_agent(

@@ -8,6 +8,8 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
+from torchrl_r2.validation import check_fields, check_number
+
 __all__ = ["ModelSize", "MODEL_SIZES", "R2DreamerConfig", "REP_LOSSES", "ENCODERS"]
 
 #: Representation objectives selectable with ``R2DreamerConfig.rep_loss``.
@@ -147,7 +149,12 @@ class R2DreamerConfig:
         self.validate()
 
     def validate(self) -> None:
-        """Check every field; raise one ``ValueError`` naming the field and the allowed values."""
+        """Check every field; raise one error naming the field, the allowed values and the value.
+
+        Types first (``TypeError``: an ``int`` field given ``2.5``, a number given
+        ``"1e-4"``), then ranges (``ValueError``; NaN and inf are refused everywhere).
+        """
+        check_fields(self)
         if self.size not in MODEL_SIZES:
             raise ValueError(f"size={self.size!r} is unknown; choose one of {sorted(MODEL_SIZES)}.")
         if self.rep_loss not in REP_LOSSES:
@@ -158,18 +165,14 @@ class R2DreamerConfig:
             "lambda_barlow", "redundancy_weight", "lambda_reconstruction", "lambda_reward",
             "lambda_continue", "lambda_dynamic", "lambda_representation", "free_bits",
             "actor_entropy", "slow_critic_regularization", "replay_value_weight", "agc",
-            "warmup_updates",
+            "warmup_updates", "head_layers",
         ):
-            if getattr(self, name) < 0:
-                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}.")
+            check_number(name, getattr(self, name), low=0)
         for name in ("barlow_eps", "lr", "adam_eps", "return_norm_rate"):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}.")
+            check_number(name, getattr(self, name), low=0, strict=True)
         for name in ("imagination_horizon", "mlp_layers", "cnn_kernel"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}.")
-        if self.discount_horizon <= 1:
-            raise ValueError(f"discount_horizon must be > 1, got {self.discount_horizon}.")
+            check_number(name, getattr(self, name), low=1)
+        check_number("discount_horizon", self.discount_horizon, low=1, strict=True)
         for name in ("lmbda", "beta1", "beta2", "unimix", "slow_critic_tau"):
             if not 0 <= getattr(self, name) < 1:
                 raise ValueError(f"{name} must be in [0, 1), got {getattr(self, name)}.")

@@ -9,6 +9,7 @@ from tensordict.utils import NestedKey
 from torchrl.objectives import LossModule
 
 from torchrl_r2.objectives.functional import barlow_twins_terms
+from torchrl_r2.validation import check_number
 
 __all__ = ["BarlowTwinsLoss"]
 
@@ -74,10 +75,8 @@ class BarlowTwinsLoss(LossModule):
         detach_target: bool = True,
     ):
         super().__init__()
-        if redundancy_weight < 0:
-            raise ValueError(f"redundancy_weight must be >= 0, got {redundancy_weight}.")
-        if eps <= 0:
-            raise ValueError(f"eps must be > 0, got {eps}.")
+        check_number("redundancy_weight", redundancy_weight, low=0)
+        check_number("eps", eps, low=0, strict=True)
         self.register_buffer("redundancy_weight", torch.tensor(float(redundancy_weight)))
         self.eps = eps
         self.detach_target = detach_target
@@ -103,6 +102,11 @@ class BarlowTwinsLoss(LossModule):
                 raise KeyError(
                     f"BarlowTwinsLoss: the {name} key {key!r} is missing from the input "
                     f"TensorDict (it has {sorted(map(str, tensordict.keys(True, True)))})."
+                )
+            if not isinstance(value, torch.Tensor):
+                raise TypeError(
+                    f"BarlowTwinsLoss: the {name} key {key!r} must hold a tensor [..., D]; "
+                    f"got {type(value).__name__}."
                 )
             views.append(value)
         invariance, redundancy = barlow_twins_terms(

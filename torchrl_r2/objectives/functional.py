@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import torch
 
+from torchrl_r2.validation import check_number
+
 __all__ = ["barlow_twins_loss", "barlow_twins_terms"]
 
 
@@ -15,7 +17,11 @@ def _standardise(x: torch.Tensor, eps: float) -> torch.Tensor:
     return (x - x.mean(0)) / (x.std(0) + eps)
 
 
-def _check_pair(projection: torch.Tensor, target: torch.Tensor) -> None:
+def _check_pair(projection: torch.Tensor, target: torch.Tensor, eps: float) -> None:
+    for name, value in (("projection", projection), ("target", target)):
+        if not isinstance(value, torch.Tensor):
+            raise TypeError(f"barlow_twins_loss: {name} must be a torch.Tensor [..., D]; got {type(value).__name__}.")
+    check_number("eps", eps, low=0, strict=True)
     if projection.ndim < 1 or target.ndim < 1:
         raise ValueError(
             "barlow_twins_loss expects inputs of shape [..., D]; got projection "
@@ -32,7 +38,11 @@ def _check_pair(projection: torch.Tensor, target: torch.Tensor) -> None:
             "barlow_twins_loss needs the same number of samples in projection and target; "
             f"got projection {tuple(projection.shape)} and target {tuple(target.shape)}."
         )
-    n = projection.numel() // max(projection.shape[-1], 1)
+    if projection.shape[-1] < 1:
+        raise ValueError(
+            f"barlow_twins_loss needs at least one feature (D >= 1); got projection {tuple(projection.shape)}."
+        )
+    n = projection.numel() // projection.shape[-1]
     if n < 2:
         raise ValueError(
             "barlow_twins_loss standardises over the samples and needs N >= 2 of them; "
@@ -76,7 +86,7 @@ def barlow_twins_terms(
         >>> bool(invariance < 1e-3)
         True
     """
-    _check_pair(projection, target)
+    _check_pair(projection, target, eps)
     if detach_target:
         # The target embedding is a fixed view for the projector: stopping its
         # gradient keeps the encoder from chasing the projection (stability, as
@@ -133,9 +143,9 @@ def barlow_twins_loss(
         The scalar loss (float32, or float64 for float64 inputs).
 
     Raises:
-        ValueError: if the feature sizes differ, the sample counts differ or
-            ``N < 2``.
-        TypeError: if an input is not floating point.
+        ValueError: if the feature sizes differ, ``D < 1``, the sample counts
+            differ, ``N < 2``, ``eps`` is not > 0 or ``redundancy_weight`` not >= 0.
+        TypeError: if an input is not a floating-point tensor.
 
     Examples:
         >>> import torch
@@ -149,6 +159,7 @@ def barlow_twins_loss(
         >>> embedding.grad is None
         True
     """
+    check_number("redundancy_weight", redundancy_weight, low=0)
     invariance, redundancy = barlow_twins_terms(
         projection, target, eps=eps, detach_target=detach_target
     )

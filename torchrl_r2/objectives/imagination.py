@@ -17,8 +17,11 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule
 from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.modules import RSSMPriorV3
 from torchrl.modules.distributions.utils import has_analytic_entropy, rsample_and_log_prob
 from torchrl.objectives import DreamerV3ActorLoss
+
+from torchrl_r2.validation import check_entries
 
 __all__ = ["ImaginationActorLoss"]
 
@@ -125,6 +128,12 @@ class ImaginationActorLoss(DreamerV3ActorLoss):
 
     def forward(self, tensordict: TensorDictBase) -> tuple[TensorDictBase, TensorDictBase]:
         keys = self.tensor_keys
+        expected = {keys.state: (None, "float"), keys.belief: (None, "float")}
+        transition = self.__dict__["_transition"]
+        if isinstance(transition, RSSMPriorV3):
+            size = transition.num_categoricals * transition.num_classes
+            expected = {keys.state: ([(size,)], "float"), keys.belief: ([(transition.rnn_hidden_dim,)], "float")}
+        check_entries(tensordict, expected, owner=type(self).__name__)
         imagined, actions = self._imagine(
             tensordict.get(keys.state).detach(), tensordict.get(keys.belief).detach()
         )

@@ -20,12 +20,13 @@ import torch.nn.functional as F
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey, unravel_key
-from torchrl.modules import RSSMRolloutV3, SymExpTwoHot
+from torchrl.modules import RSSMPriorV3, RSSMRolloutV3, SymExpTwoHot
 from torchrl.objectives import LossModule, categorical_kl_terms, two_hot_cross_entropy
 
 from torchrl_r2.objectives.functional import barlow_twins_terms
+from torchrl_r2.validation import check_entries, check_number
 
-__all__ = ["DecoderFreeWorldModelLoss", "BarlowTwinsWorldModelLoss"]
+__all__ = ["DecoderFreeWorldModelLoss", "BarlowTwinsWorldModelLoss", "rssm_input_entries"]
 
 # Who is expected to write each ``("next", key)`` entry: used in error messages.
 _WRITERS = {
@@ -39,6 +40,23 @@ _WRITERS = {
     "reward_logits": "the world model's reward head",
     "continue_pred": "the world model's continue head",
 }
+
+
+def rssm_input_entries(prior: TensorDictModuleBase) -> dict:
+    """Expected ``state`` / ``belief`` / ``action`` entries of an ``RSSMPriorV3`` module, for checks.
+
+    Returns ``{}`` for any other prior (nothing is known about its inputs).
+    """
+    module = getattr(prior, "module", None)
+    if not isinstance(module, RSSMPriorV3) or len(prior.in_keys) != 3:
+        return {}
+    dtype = next(module.parameters()).dtype
+    state, belief, action = map(unravel_key, prior.in_keys)
+    return {
+        state: ([(module.num_categoricals * module.num_classes,)], dtype),
+        belief: ([(module.rnn_hidden_dim,)], dtype),
+        action: ([tuple(module.action_shape)], dtype),
+    }
 
 
 class DecoderFreeWorldModelLoss(LossModule):
@@ -137,10 +155,11 @@ class DecoderFreeWorldModelLoss(LossModule):
             ("lambda_representation", lambda_representation),
             ("free_bits", free_bits),
         ):
-            if value < 0:
-                raise ValueError(f"{name} must be >= 0, got {value}.")
+            check_number(name, value, low=0)
+        check_number("unimix", unimix)
         if not 0 <= unimix < 1:
             raise ValueError(f"unimix must be in [0, 1), got {unimix}.")
+        check_number("num_reward_bins", num_reward_bins, integer=True, low=2)
         self.world_model = world_model
         self.lambda_reward = lambda_reward
         self.lambda_continue = lambda_continue
@@ -155,16 +174,11 @@ class DecoderFreeWorldModelLoss(LossModule):
     def in_keys(self) -> list[NestedKey]:
         """World-model inputs, RSSM reset keys and the true targets read under ``"next"``."""
         keys = self.tensor_keys
-        # RSSMRolloutV3 reads its reset key without declaring it in ``in_keys``.
-        resets = [
-            m.reset_key for m in self.world_model.modules()
-            if isinstance(m, RSSMRolloutV3) and m.reset_key is not None
-        ]
         return list(
             dict.fromkeys(
                 [
                     *map(unravel_key, self.world_model.in_keys),
-                    *resets,
+                    *self._resets(),
                     unravel_key(("next", keys.pixels)),
                     unravel_key(("next", keys.reward)),
                     unravel_key(("next", keys.terminated)),
@@ -196,12 +210,38 @@ class DecoderFreeWorldModelLoss(LossModule):
             )
         return value
 
-    def _check_shapes(self, sample: TensorDictBase, terms: dict[str, torch.Tensor]) -> None:
+    def _resets(self) -> list[NestedKey]:
+        # RSSMRolloutV3 reads its reset key without declaring it in ``in_keys``.
+        return [
+            m.reset_key for m in self.world_model.modules()
+            if isinstance(m, RSSMRolloutV3) and m.reset_key is not None
+        ]
+
+    def _check_inputs(self, sample: TensorDictBase, reward: torch.Tensor, terminated: torch.Tensor) -> None:
+        """Keys, shapes and dtypes of the sample, before the world model runs."""
+        owner = type(self).__name__
         batch = tuple(sample.batch_size)
         if len(batch) != 2:
-            raise ValueError(
-                f"{type(self).__name__} expects a [B, T] sample; got batch_size {batch}."
+            raise ValueError(f"{owner} expects a [B, T] sample; got batch_size {batch}.")
+        check_entries(sample, {unravel_key(k): (None, None) for k in self.world_model.in_keys}, owner=owner)
+        check_entries(sample, {key: ([(1,), ()], torch.bool) for key in self._resets()}, owner=owner)
+        for rollout in self.world_model.modules():
+            if isinstance(rollout, RSSMRolloutV3):
+                check_entries(sample, rssm_input_entries(rollout.rssm_prior), owner=owner)
+        for name, value in (("reward", reward), ("terminated", terminated)):
+            if value.shape not in ((*batch, 1), batch):
+                raise ValueError(f"{name} must be [B, T, 1] = {(*batch, 1)}; got {tuple(value.shape)}.")
+        if terminated.dtype != torch.bool:
+            raise TypeError(
+                f"('next', {self.tensor_keys.terminated!r}) must be a bool tensor; got {terminated.dtype}."
             )
+        if not reward.is_floating_point():
+            raise TypeError(
+                f"('next', {self.tensor_keys.reward!r}) must be floating point; got {reward.dtype}."
+            )
+
+    def _check_outputs(self, sample: TensorDictBase, terms: dict[str, torch.Tensor]) -> None:
+        batch = tuple(sample.batch_size)
         prior, posterior = terms["prior_logits"], terms["posterior_logits"]
         if prior.shape != posterior.shape or prior.ndim != 4 or prior.shape[:2] != batch:
             raise ValueError(
@@ -214,20 +254,9 @@ class DecoderFreeWorldModelLoss(LossModule):
                 f"reward_logits must be [B, T, {bins}] = {(*batch, bins)}; got "
                 f"{tuple(terms['reward_logits'].shape)}."
             )
-        for name in ("reward", "terminated", "continue_pred"):
-            if terms[name].shape not in ((*batch, 1), batch):
-                raise ValueError(
-                    f"{name} must be [B, T, 1] = {(*batch, 1)}; got {tuple(terms[name].shape)}."
-                )
-        if terms["terminated"].dtype != torch.bool:
-            raise TypeError(
-                f"('next', {self.tensor_keys.terminated!r}) must be a bool tensor; got "
-                f"{terms['terminated'].dtype}."
-            )
-        if not terms["reward"].is_floating_point():
-            raise TypeError(
-                f"('next', {self.tensor_keys.reward!r}) must be floating point; got "
-                f"{terms['reward'].dtype}."
+        if terms["continue_pred"].shape not in ((*batch, 1), batch):
+            raise ValueError(
+                f"continue_pred must be [B, T, 1] = {(*batch, 1)}; got {tuple(terms['continue_pred'].shape)}."
             )
 
     def _representation(self, output: TensorDictBase) -> dict[str, torch.Tensor]:
@@ -252,14 +281,14 @@ class DecoderFreeWorldModelLoss(LossModule):
         reward = self._get(tensordict, "reward")
         terminated = self._get(tensordict, "terminated")
         self._get(tensordict, "pixels")
+        self._check_inputs(tensordict, reward, terminated)
         # A shallow copy: the world model writes into it, not into the sample.
         output = self.world_model(tensordict.select(*tensordict.keys(True, True)))
         terms = {
             name: self._get(output, name)
             for name in ("prior_logits", "posterior_logits", "reward_logits", "continue_pred")
         }
-        terms.update(reward=reward, terminated=terminated)
-        self._check_shapes(tensordict, terms)
+        self._check_outputs(tensordict, terms)
 
         # (), () : KL summed over S, clipped at free bits per step, mean over B*T (in fp32)
         dynamic, representation = categorical_kl_terms(
@@ -367,12 +396,9 @@ class BarlowTwinsWorldModelLoss(DecoderFreeWorldModelLoss):
             num_reward_bins=num_reward_bins,
             detach_output=detach_output,
         )
-        if lambda_barlow < 0:
-            raise ValueError(f"lambda_barlow must be >= 0, got {lambda_barlow}.")
-        if redundancy_weight < 0:
-            raise ValueError(f"redundancy_weight must be >= 0, got {redundancy_weight}.")
-        if eps <= 0:
-            raise ValueError(f"eps must be > 0, got {eps}.")
+        check_number("lambda_barlow", lambda_barlow, low=0)
+        check_number("redundancy_weight", redundancy_weight, low=0)
+        check_number("eps", eps, low=0, strict=True)
         self.lambda_barlow = lambda_barlow
         self.redundancy_weight = redundancy_weight
         self.eps = eps

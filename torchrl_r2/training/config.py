@@ -4,7 +4,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-__all__ = ["TrainConfig", "LOGGER_BACKENDS", "configs_from_dict"]
+import torch
+
+from torchrl_r2.validation import check_fields, check_number
+
+__all__ = ["TrainConfig", "LOGGER_BACKENDS", "check_device", "configs_from_dict"]
 
 #: ``TrainConfig.logger`` values (TorchRL loggers); ``"none"`` logs to the console only.
 LOGGER_BACKENDS = ("csv", "tensorboard", "wandb", "none")
@@ -109,7 +113,14 @@ class TrainConfig:
         self.validate()
 
     def validate(self) -> None:
-        """Raise one ``ValueError`` naming the first bad field, before any heavy work."""
+        """Raise one error naming the first bad field, before any heavy work.
+
+        ``TypeError`` for a wrong type (an ``int`` field given ``2.5`` or ``"100"``),
+        ``ValueError`` for a bad value (NaN and inf included). The task name is
+        checked by the env factory, before any env is built, and the device's
+        availability by the Trainer.
+        """
+        check_fields(self)
         positive = (
             "image_size", "action_repeat", "time_limit", "frames", "num_envs", "steps_per_collect",
             "batch_size", "eval_every", "eval_episodes", "log_every", "checkpoint_every",
@@ -120,8 +131,19 @@ class TrainConfig:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}.")
         if self.batch_length < 2:
             raise ValueError(f"batch_length must be >= 2, got {self.batch_length}.")
-        if self.train_ratio <= 0:
-            raise ValueError(f"train_ratio must be > 0, got {self.train_ratio}.")
+        check_number("train_ratio", self.train_ratio, low=0, strict=True)
+        if self.time_limit < self.action_repeat:
+            raise ValueError(
+                f"time_limit must be >= action_repeat ({self.action_repeat}) frames, got {self.time_limit}."
+            )
+        if not self.task:
+            raise ValueError("task must name an environment, e.g. 'walker_walk'; got ''.")
+        try:
+            torch.device(self.device)
+        except RuntimeError:
+            raise ValueError(
+                f"device={self.device!r} is not a torch device; use e.g. 'cpu', 'cuda' or 'cuda:0'."
+            ) from None
         if self.video_every < 0 or self.threads < 0:
             raise ValueError("video_every and threads must be >= 0.")
         if self.replay_capacity < self.num_envs * (self.batch_length + 1):
@@ -138,6 +160,19 @@ class TrainConfig:
     def updates_per_step(self) -> float:
         """Learner updates per agent step: ``train_ratio / (B * T)``."""
         return self.train_ratio / (self.batch_size * self.batch_length)
+
+
+def check_device(device: str) -> None:
+    """Raise ``ValueError`` if ``device`` is not usable on this machine (before any heavy work).
+
+    Examples:
+        >>> check_device("cpu")
+    """
+    target = torch.device(device)
+    if target.type == "cuda":
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if count == 0 or (target.index or 0) >= count:
+            raise ValueError(f"device={device!r}, but this machine has {count} CUDA device(s).")
 
 
 def configs_from_dict(cfg: dict, *, run_dir: str | None = None):

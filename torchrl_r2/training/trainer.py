@@ -36,7 +36,7 @@ from torchrl_r2.training.checkpoint import (
     set_rng_state,
     write_text_atomic,
 )
-from torchrl_r2.training.config import TrainConfig
+from torchrl_r2.training.config import TrainConfig, check_device
 from torchrl_r2.training.evaluation import evaluate, save_curve, save_video
 from torchrl_r2.training.guard import NonFiniteGuard, NonFiniteUpdateError
 from torchrl_r2.training.replay import (
@@ -79,6 +79,7 @@ class Trainer:
     def __init__(self, model: R2DreamerConfig, train: TrainConfig):
         model.validate()
         train.validate()
+        check_device(train.device)
         if train.resume:
             resolve_checkpoint(train.resume)  # a bad path fails before any heavy work
         self.model_config, self.config = model, train

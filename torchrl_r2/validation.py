@@ -1,0 +1,164 @@
+"""Input checks that turn a wrong key, shape, dtype or setting into one clear error.
+
+Every message names the entry (or option), what was expected and what came.
+The checks read metadata only (keys, shapes, dtypes, devices), so they cost
+microseconds and no host sync. The public losses and :meth:`R2DreamerAgent.update`
+run them on every call, before any network runs.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping, Sequence
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
+
+__all__ = ["check_entries", "check_fields", "check_number", "entry_name"]
+
+
+
+def entry_name(key: NestedKey) -> str:
+    """``"state"`` or ``"('next', 'reward')"``, as keys are written in messages."""
+    return repr(key) if isinstance(key, str) else repr(tuple(key))
+
+
+def _dtype_text(dtype) -> str:
+    return "a floating-point dtype" if dtype == "float" else f"dtype {dtype}"
+
+
+def _dtype_ok(actual: torch.dtype, expected) -> bool:
+    return actual.is_floating_point if expected == "float" else actual == expected
+
+
+def _shape_text(batch: tuple[int, ...], trailing: tuple[int, ...]) -> str:
+    return "[" + ", ".join(map(str, (*batch, *trailing))) + "]"
+
+
+def check_entries(
+    tensordict: TensorDictBase,
+    expected: Mapping[NestedKey, tuple[Sequence[tuple[int, ...]], object]],
+    *,
+    owner: str,
+    device: torch.device | None = None,
+) -> None:
+    """Check that each entry exists with an allowed trailing shape and dtype.
+
+    Args:
+        tensordict (TensorDictBase): The input; shapes are checked after its batch dims.
+        expected (mapping): ``key -> (shapes, dtype)``: the trailing shapes allowed
+            (e.g. ``[(1,), ()]``; ``None``: any) and a ``torch.dtype``, ``"float"``
+            or ``None`` (any).
+        owner (str): Who checks (starts each message).
+        device (torch.device, optional): Where every entry must live.
+
+    Raises:
+        KeyError: an entry is missing (the message lists the present keys).
+        TypeError: an entry is not a tensor or has the wrong dtype.
+        ValueError: an entry has the wrong shape or device.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> td = TensorDict({"reward": torch.zeros(2, 3, 1, dtype=torch.int64)}, [2, 3])
+        >>> check_entries(td, {"reward": ([(1,)], "float")}, owner="MyLoss")
+        Traceback (most recent call last):
+        ...
+        TypeError: MyLoss: entry 'reward' must have a floating-point dtype; got torch.int64.
+    """
+    batch = tuple(tensordict.batch_size)
+    for key, (shapes, dtype) in expected.items():
+        value = tensordict.get(key, None)
+        name = entry_name(key)
+        if value is None:
+            present = ", ".join(sorted(map(entry_name, tensordict.keys(True, True))))
+            raise KeyError(f"{owner}: entry {name} is missing; the input has {present}.")
+        if not isinstance(value, torch.Tensor):
+            raise TypeError(f"{owner}: entry {name} must be a tensor; got {type(value).__name__}.")
+        trailing = tuple(value.shape[len(batch):])
+        if shapes is not None and trailing not in [tuple(s) for s in shapes]:
+            allowed = " or ".join(_shape_text(batch, tuple(s)) for s in shapes)
+            raise ValueError(f"{owner}: entry {name} must be {allowed}; got {list(value.shape)}.")
+        if dtype is not None and not _dtype_ok(value.dtype, dtype):
+            raise TypeError(f"{owner}: entry {name} must have {_dtype_text(dtype)}; got {value.dtype}.")
+        if device is not None and value.device != device:
+            raise ValueError(
+                f"{owner}: entry {name} is on {value.device}, the networks on {device}; "
+                f"move the input with .to({str(device)!r})."
+            )
+
+
+def check_number(
+    name: str,
+    value: object,
+    *,
+    low: float | None = None,
+    strict: bool = False,
+    high: float | None = None,
+    high_strict: bool = True,
+    integer: bool = False,
+) -> None:
+    """Check one numeric setting: its type, finiteness and range.
+
+    Args:
+        name (str): The option, as the user writes it.
+        value: Its value.
+        low (float, optional): Lower bound. ``strict`` excludes it.
+        high (float, optional): Upper bound. ``high_strict`` (default) excludes it.
+        integer (bool, optional): Require an ``int`` (``bool`` is refused).
+
+    Raises:
+        TypeError: not a (finite) number of the right kind.
+        ValueError: out of range (NaN is out of every range).
+
+    Examples:
+        >>> check_number("lr", float("nan"), low=0, strict=True)
+        Traceback (most recent call last):
+        ...
+        ValueError: lr must be > 0, got nan.
+    """
+    kind = "an int" if integer else "a number"
+    if isinstance(value, bool) or not isinstance(value, int if integer else (int, float)):
+        raise TypeError(f"{name} must be {kind}, got {value!r} ({type(value).__name__}).")
+    bounds = []
+    if low is not None:
+        bounds.append((f"> {low}" if strict else f">= {low}", value > low if strict else value >= low))
+    if high is not None:
+        bounds.append((f"< {high}" if high_strict else f"<= {high}", value < high if high_strict else value <= high))
+    for text, ok in bounds:
+        if not ok:
+            raise ValueError(f"{name} must be {text}, got {value}.")
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be finite, got {value}.")
+
+
+def check_fields(config) -> None:
+    """Check every field of a dataclass against its annotation (``int``, ``float``, ``bool``, ``str``).
+
+    ``int`` refuses ``bool`` and floats, ``float`` accepts ints and refuses NaN and
+    inf, and ``tuple[int, ...]`` needs positive ints. Other annotations are left alone.
+
+    Examples:
+        >>> from torchrl_r2.training import TrainConfig
+        >>> TrainConfig(frames="1000")
+        Traceback (most recent call last):
+        ...
+        TypeError: TrainConfig.frames must be an int, got '1000' (str).
+    """
+    owner = type(config).__name__
+    for field in dataclasses.fields(config):
+        value, annotation = getattr(config, field.name), str(field.type)
+        name = f"{owner}.{field.name}"
+        if annotation == "int":
+            check_number(name, value, integer=True)
+        elif annotation == "float":
+            check_number(name, value)
+        elif annotation in ("bool", "str"):
+            if type(value).__name__ != annotation:
+                raise TypeError(f"{name} must be a {annotation}, got {value!r} ({type(value).__name__}).")
+        elif annotation == "tuple[int, ...]":
+            if not isinstance(value, tuple) or not value:
+                raise TypeError(f"{name} must be a non-empty tuple of ints, got {value!r}.")
+            for item in value:
+                check_number(f"{name} entry", item, integer=True, low=1)
