@@ -184,13 +184,18 @@ class ReferenceImageEncoder(nn.Module):
                 f"image must have shape (*batch, {self.in_channels}, H, W), "
                 f"got {tuple(image.shape)}."
             )
+        if image.dtype != torch.uint8 and not image.is_floating_point():
+            raise TypeError(
+                f"image must be uint8 in [0, 255] or floating point in [0, 1]; got {image.dtype}."
+            )
         height, width = image.shape[-2:]
         _check_image_size(f"image of shape {tuple(image.shape)}", height, width, self.num_stages)
         batch_shape = image.shape[:-3]
         # (N, C, H, W), N = prod(batch), channels_last memory (no copy if the frames are stored HWC)
         image = image.reshape(-1, *image.shape[-3:]).contiguous(memory_format=torch.channels_last)
         if image.is_floating_point():
-            image = image - 0.5
+            # Any float precision in, the parameters' float32 in (autocast still applies).
+            image = image.float() - 0.5
         else:
             image = image.float().div_(255.0).sub_(0.5)
         # (N, C_last, H/2**n, W/2**n)
