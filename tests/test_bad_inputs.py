@@ -72,6 +72,18 @@ def _raises(call, *args, **kwargs):
     return lambda: call(*args, **kwargs)
 
 
+def _wm(sample=None, **changes):
+    return lambda: _world_model_loss()(sample() if sample else _sample(**changes))
+
+
+def _update(sample=None, **changes):
+    return lambda: _agent().update(sample() if sample else _sample(**changes))
+
+
+def _imagine(**entries):
+    return lambda: _agent().loss_module.actor_loss(TensorDict(entries, [4]))
+
+
 def _model(**kw):
     return _raises(R2DreamerConfig, **kw)
 
@@ -125,7 +137,8 @@ CASES = {
     "bt feature sizes": (_raises(barlow_twins_loss, torch.randn(4, 3), torch.randn(4, 5)), ValueError,
                          r"same feature size D.*\(4, 3\) \(D=3\).*\(4, 5\) \(D=5\)"),
     "bt one sample": (_raises(barlow_twins_loss, torch.randn(1, 3), torch.randn(1, 3)), ValueError, r"N >= 2.*N=1"),
-    "bt no feature": (_raises(barlow_twins_loss, torch.randn(4, 0), torch.randn(4, 0)), ValueError, r"D >= 1.*\(4, 0\)"),
+    "bt no feature": (_raises(barlow_twins_loss, torch.randn(4, 0), torch.randn(4, 0)), ValueError,
+                      r"D >= 1.*\(4, 0\)"),
     "bt sample counts": (_raises(barlow_twins_loss, torch.randn(4, 3), torch.randn(5, 3)), ValueError,
                          r"same number of samples.*\(4, 3\).*\(5, 3\)"),
     "bt scalar": (_raises(barlow_twins_loss, torch.tensor(1.0), torch.tensor(1.0)), ValueError, r"\[\.\.\., D\]; got"),
@@ -138,79 +151,89 @@ CASES = {
     "bt alpha": (_raises(barlow_twins_loss, torch.randn(4, 3), torch.randn(4, 3), redundancy_weight=-1), ValueError,
                  r"redundancy_weight must be >= 0, got -1"),
     # BarlowTwinsLoss
-    "BT loss key": (_raises(lambda: BarlowTwinsLoss()(TensorDict({"projection": torch.randn(4, 3)}, [4]))), KeyError,
+    "BT loss key": (lambda: BarlowTwinsLoss()(TensorDict({"projection": torch.randn(4, 3)}, [4])), KeyError,
                     r"the target key 'target' is missing.*projection"),
     "BT loss nested value": (
-        _raises(lambda: BarlowTwinsLoss()(TensorDict({"projection": torch.randn(4, 3), "target": {"a": torch.ones(4)}}, [4]))),
+        lambda: BarlowTwinsLoss()(TensorDict({"projection": torch.randn(4, 3), "target": {"a": torch.ones(4)}}, [4])),
         TypeError, r"the target key 'target' must hold a tensor \[\.\.\., D\]; got TensorDict"),
     "BT loss eps": (_raises(BarlowTwinsLoss, eps=0), ValueError, r"eps must be > 0, got 0"),
     # BarlowTwinsWorldModelLoss
-    "wm action missing": (lambda: _world_model_loss()(_sample(action=None)), KeyError, r"entry 'action' is missing; the input has"),
-    "wm is_init missing": (lambda: _world_model_loss()(_sample(is_init=None)), KeyError, r"entry 'is_init' is missing"),
-    "wm is_init float": (lambda: _world_model_loss()(_sample(is_init=lambda x: x.float())), TypeError,
+    "wm action missing": (_wm(action=None), KeyError, r"entry 'action' is missing; the input has"),
+    "wm is_init missing": (_wm(is_init=None), KeyError, r"entry 'is_init' is missing"),
+    "wm is_init float": (_wm(is_init=lambda x: x.float()), TypeError,
                          r"entry 'is_init' must have dtype torch.bool; got torch.float32"),
-    "wm batch dims": (lambda: _world_model_loss()(_sample()[:, 0]), ValueError, r"expects a \[B, T\] sample; got batch_size \(2,\)"),
-    "wm state size": (lambda: _world_model_loss()(_sample(state=lambda x: x[..., :5])), ValueError,
+    "wm batch dims": (_wm(lambda: _sample()[:, 0]), ValueError, r"expects a \[B, T\] sample; got batch_size \(2,\)"),
+    "wm state size": (_wm(state=lambda x: x[..., :5]), ValueError,
                       r"entry 'state' must be \[2, 3, 128\]; got \[2, 3, 5\]"),
-    "wm action size": (lambda: _world_model_loss()(_sample(action=lambda x: x[..., :1])), ValueError,
+    "wm action size": (_wm(action=lambda x: x[..., :1]), ValueError,
                        r"entry 'action' must be \[2, 3, 2\]; got \[2, 3, 1\]"),
-    "wm belief dtype": (lambda: _world_model_loss()(_sample(belief=lambda x: x.double())), TypeError,
+    "wm belief dtype": (_wm(belief=lambda x: x.double()), TypeError,
                         r"entry 'belief' must have dtype torch.float32; got torch.float64"),
-    "wm reward dtype": (lambda: _world_model_loss()(_sample(**{"next.reward": lambda x: x.long()})), TypeError,
+    "wm reward dtype": (_wm(**{"next.reward": lambda x: x.long()}), TypeError,
                         r"\('next', 'reward'\) must be floating point; got torch.int64"),
-    "wm terminated dtype": (lambda: _world_model_loss()(_sample(**{"next.terminated": lambda x: x.float()})), TypeError,
+    "wm terminated dtype": (_wm(**{"next.terminated": lambda x: x.float()}), TypeError,
                             r"\('next', 'terminated'\) must be a bool tensor; got torch.float32"),
-    "wm reward shape": (lambda: _world_model_loss()(_sample(**{"next.reward": lambda x: x.expand(2, 3, 3).clone()})),
+    "wm reward shape": (_wm(**{"next.reward": lambda x: x.expand(2, 3, 3).clone()}),
                         ValueError, r"reward must be \[B, T, 1\] = \(2, 3, 1\); got \(2, 3, 3\)"),
-    "wm terminated missing": (lambda: _world_model_loss()(_sample(**{"next.terminated": None})), KeyError,
+    "wm terminated missing": (_wm(**{"next.terminated": None}), KeyError,
                               r"\('next', 'terminated'\) is missing; it should be written by the replay sample"),
-    "wm channels": (lambda: _world_model_loss()(_sample(**{"next.pixels": lambda x: x[:, :, :1]})), ValueError,
+    "wm channels": (_wm(**{"next.pixels": lambda x: x[:, :, :1]}), ValueError,
                     r"image must have shape \(\*batch, 3, H, W\), got \(2, 3, 1, 64, 64\)"),
-    "wm weight nan": (_raises(lambda: BarlowTwinsWorldModelLoss(_world_model_loss().world_model, lambda_barlow=float("nan"))),
+    "wm weight nan": (lambda: BarlowTwinsWorldModelLoss(_world_model_loss().world_model, lambda_barlow=float("nan")),
                       ValueError, r"lambda_barlow must be >= 0, got nan"),
-    "wm unimix": (_raises(lambda: BarlowTwinsWorldModelLoss(_world_model_loss().world_model, unimix=1.0)), ValueError,
+    "wm unimix": (lambda: BarlowTwinsWorldModelLoss(_world_model_loss().world_model, unimix=1.0), ValueError,
                   r"unimix must be in \[0, 1\), got 1.0"),
     # ImaginationActorLoss
-    "actor belief missing": (lambda: _agent().loss_module.actor_loss(TensorDict({"state": torch.randn(4, 128)}, [4])),
+    "actor belief missing": (_imagine(state=torch.randn(4, 128)),
                              KeyError, r"ImaginationActorLoss: entry 'belief' is missing; the input has 'state'"),
     "actor state size": (
-        lambda: _agent().loss_module.actor_loss(TensorDict({"state": torch.randn(4, 5), "belief": torch.randn(4, 256)}, [4])),
+        _imagine(state=torch.randn(4, 5), belief=torch.randn(4, 256)),
         ValueError, r"ImaginationActorLoss: entry 'state' must be \[4, 128\]; got \[4, 5\]"),
     # R2DreamerAgent.update
-    "update not a tensordict": (lambda: _agent().update({"state": torch.zeros(2)}), TypeError, r"takes a TensorDict \[B, T\]; got dict"),
-    "update one step": (lambda: _agent().update(make_sample(_config(), A, batch=2, length=1)), ValueError,
+    "update not a tensordict": (lambda: _agent().update({"state": torch.zeros(2)}), TypeError,
+                                r"takes a TensorDict \[B, T\]; got dict"),
+    "update one step": (_update(lambda: make_sample(_config(), A, batch=2, length=1)), ValueError,
                         r"T >= 2.*got batch_size \[2, 1\]"),
-    "update batch dims": (lambda: _agent().update(_sample()[:, 0]), ValueError, r"\[B, T\] batch.*got batch_size \[2\]"),
-    "update is_init missing": (lambda: _agent().update(_sample(is_init=None)), KeyError, r"R2DreamerAgent.update: entry 'is_init' is missing"),
-    "update float pixels": (lambda: _agent().update(_sample(**{"next.pixels": lambda x: x.float()})), TypeError,
+    "update batch dims": (_update(lambda: _sample()[:, 0]), ValueError, r"\[B, T\] batch.*got batch_size \[2\]"),
+    "update is_init missing": (_update(is_init=None), KeyError, r"R2DreamerAgent.update: entry 'is_init' is missing"),
+    "update float pixels": (_update(**{"next.pixels": lambda x: x.float()}), TypeError,
                             r"entry \('next', 'pixels'\) must have dtype torch.uint8; got torch.float32"),
-    "update image size": (lambda: _agent().update(_sample(**{"next.pixels": lambda x: x[..., :32, :32].contiguous()})),
-                          ValueError, r"entry \('next', 'pixels'\) must be \[2, 3, 3, 64, 64\]; got \[2, 3, 3, 32, 32\]"),
-    "update action size": (lambda: _agent().update(_sample(action=lambda x: x[..., :1])), ValueError,
+    "update image size": (
+        _update(**{"next.pixels": lambda x: x[..., :32, :32].contiguous()}), ValueError,
+        r"entry \('next', 'pixels'\) must be \[2, 3, 3, 64, 64\]; got \[2, 3, 3, 32, 32\]",
+    ),
+    "update action size": (_update(action=lambda x: x[..., :1]), ValueError,
                            r"entry 'action' must be \[2, 3, 2\]; got \[2, 3, 1\]"),
-    "update done dtype": (lambda: _agent().update(_sample(**{"next.done": lambda x: x.long()})), TypeError,
+    "update done dtype": (_update(**{"next.done": lambda x: x.long()}), TypeError,
                           r"entry \('next', 'done'\) must have dtype torch.bool; got torch.int64"),
-    "update device": (lambda: _agent().update(_sample().to("meta")), ValueError,
+    "update device": (_update(lambda: _sample().to("meta")), ValueError,
                       r"entry 'state' is on meta, the networks on cpu; move the input with .to\('cpu'\)"),
     # modules
-    "projector sizes": (_raises(lambda: Projector(4, 8, 2)(torch.zeros(3, 4), torch.zeros(3, 7))), ValueError,
+    "projector sizes": (lambda: Projector(4, 8, 2)(torch.zeros(3, 4), torch.zeros(3, 7)), ValueError,
                         r"belief \[\.\.\., 8\]; got \(3, 4\) and \(3, 7\)"),
-    "actor features": (_raises(lambda: DreamerV3ContinuousActor(6, 2)(TensorDict(
-        {"state": torch.zeros(3, 4), "belief": torch.zeros(3, 3)}, [3]))), ValueError, r"concatenate to 7 features, but in_features=6"),
-    "encoder channels": (_raises(lambda: ReferenceImageEncoder(depth=2, mults=(1,))(torch.zeros(2, 1, 8, 8))), ValueError,
+    "actor features": (
+        lambda: DreamerV3ContinuousActor(6, 2)(
+            TensorDict({"state": torch.zeros(3, 4), "belief": torch.zeros(3, 3)}, [3])
+        ),
+        ValueError, r"concatenate to 7 features, but in_features=6",
+    ),
+    "encoder channels": (lambda: ReferenceImageEncoder(depth=2, mults=(1,))(torch.zeros(2, 1, 8, 8)), ValueError,
                          r"image must have shape \(\*batch, 3, H, W\), got \(2, 1, 8, 8\)"),
-    "encoder size": (_raises(lambda: ReferenceImageEncoder(depth=2, mults=(1, 1))(torch.zeros(2, 3, 6, 6))), ValueError,
+    "encoder size": (lambda: ReferenceImageEncoder(depth=2, mults=(1, 1))(torch.zeros(2, 3, 6, 6)), ValueError,
                      r"divisible by 2 \*\* len\(mults\) = 4, got 6x6"),
-    "proprio size": (_raises(lambda: ProprioEncoder(5, units=4)(torch.zeros(2, 4))), ValueError,
+    "proprio size": (lambda: ProprioEncoder(5, units=4)(torch.zeros(2, 4)), ValueError,
                      r"observations \[\.\.\., 5\]; got \(2, 4\)"),
-    "nets action_dim": (_raises(lambda: DreamerNets(_config(), 0)), ValueError, r"action_dim must be a positive integer, got 0"),
-    "nets observation": (_raises(lambda: DreamerNets(_config(), 2, (3, 64))), ValueError,
+    "nets action_dim": (lambda: DreamerNets(_config(), 0), ValueError,
+                        r"action_dim must be a positive integer, got 0"),
+    "nets observation": (lambda: DreamerNets(_config(), 2, (3, 64)), ValueError,
                          r"observation_shape must be \(C, H, W\) for pixels or \(O,\) for vectors; got \(3, 64\)"),
     # training helpers
     "guard limit": (_raises(NonFiniteGuard, 0), ValueError, r"max_consecutive_skips must be >= 1, got 0"),
 }
 if not torch.cuda.is_available():
-    CASES["cuda missing"] = (_raises(check_device, "cuda:1"), ValueError, r"device='cuda:1', but this machine has 0 CUDA")
+    CASES["cuda missing"] = (
+        _raises(check_device, "cuda:1"), ValueError, r"device='cuda:1', but this machine has 0 CUDA"
+    )
 
 
 @pytest.mark.parametrize("name", sorted(CASES))
@@ -228,7 +251,9 @@ class TestEnvInputs:
         from torchrl_r2.training import Trainer
 
         with pytest.raises(ValueError, match=r"got 'walker_wlak'\. The paper's tasks are: .*walker_walk"):
-            Trainer(R2DreamerConfig(size="tiny"), TrainConfig(task="walker_wlak", run_dir=str(tmp_path), progress=False))
+            Trainer(
+                R2DreamerConfig(size="tiny"), TrainConfig(task="walker_wlak", run_dir=str(tmp_path), progress=False)
+            )
 
     def test_fault_wrapper_and_primer_arguments(self):
         pytest.importorskip("dm_control")

@@ -184,15 +184,14 @@ def check_replay_batch(batch: TensorDictBase, nets: DreamerNets) -> None:
         >>> check_replay_batch(make_sample(cfg, action_dim=3, batch=2, length=1), DreamerNets(cfg, 3))
         Traceback (most recent call last):
         ...
-        ValueError: R2DreamerAgent.update needs a [B, T] batch with T >= 2 (lambda returns span time); got batch_size [2, 1].
+        ValueError: R2DreamerAgent.update needs a [B, T] batch with T >= 2; got batch_size [2, 1].
     """
     owner = "R2DreamerAgent.update"
     if not isinstance(batch, TensorDictBase):
         raise TypeError(f"{owner} takes a TensorDict [B, T]; got {type(batch).__name__}.")
     if batch.batch_dims != 2 or batch.batch_size[0] < 1 or batch.batch_size[1] < 2:
         raise ValueError(
-            f"{owner} needs a [B, T] batch with T >= 2 (lambda returns span time); "
-            f"got batch_size {list(batch.batch_size)}."
+            f"{owner} needs a [B, T] batch with T >= 2; got batch_size {list(batch.batch_size)}."
         )
     parameter = next(nets.parameters())
     flag = ([(1,), ()], torch.bool)

@@ -18,7 +18,6 @@ from tensordict.utils import NestedKey
 __all__ = ["check_entries", "check_fields", "check_number", "entry_name"]
 
 
-
 def entry_name(key: NestedKey) -> str:
     """``"state"`` or ``"('next', 'reward')"``, as keys are written in messages."""
     return repr(key) if isinstance(key, str) else repr(tuple(key))

@@ -48,7 +48,7 @@ COUNTERS = ("frames", "agent_steps", "updates", "episodes")
 WRITE_DELAY = 0.12  # seconds added after each step of a slowed checkpoint write
 
 
-def _configs(run_dir: Path, resume: bool, frames: int):
+def _configs(run_dir: Path, resume: bool, frames: int, memmap: bool):
     model = R2DreamerConfig(size="tiny", imagination_horizon=2, warmup_updates=0, lr=1e-3)
     train = TrainConfig(
         task="cartpole_balance",
@@ -61,6 +61,7 @@ def _configs(run_dir: Path, resume: bool, frames: int):
         batch_length=8,
         train_ratio=4,
         replay_capacity=CAPACITY,
+        replay_memmap=memmap,
         eval_every=10**9,
         eval_episodes=1,
         video_every=0,
@@ -119,14 +120,16 @@ def _slow_checkpoint_writes(trainer_module, checkpoint_module, marker: Path) -> 
     trainer_module.save_checkpoint = saving
 
 
-def _child(run_dir: str, journal: str, segment: int, resume: bool, frames: int, slow_writes: bool) -> None:
+def _child(
+    run_dir: str, journal: str, segment: int, resume: bool, frames: int, slow_writes: bool, memmap: bool
+) -> None:
     """One training segment; journals every batch before it enters the replay buffer."""
     torch.set_num_threads(1)
     from torchrl_r2.training import checkpoint as checkpoint_module
     from torchrl_r2.training import trainer as trainer_module
 
     run_dir, journal = Path(run_dir), Path(journal)
-    trainer = trainer_module.Trainer(*_configs(run_dir, resume, frames))
+    trainer = trainer_module.Trainer(*_configs(run_dir, resume, frames, memmap))
     extend = trainer.buffer.extend
 
     def journaled_extend(data):
@@ -233,7 +236,7 @@ def _wait_for(path: Path, process, timeout: float) -> bool:
     return False
 
 
-def _kill_and_resume(tmp_path: Path, kills: int, seed: int, method: str) -> dict:
+def _kill_and_resume(tmp_path: Path, kills: int, seed: int, method: str, memmap: bool = False) -> dict:
     rng = random.Random(seed)
     run_dir, journal = tmp_path / "run", tmp_path / "journal"
     journal.mkdir()
@@ -246,7 +249,7 @@ def _kill_and_resume(tmp_path: Path, kills: int, seed: int, method: str) -> dict
         # The last segment finishes a few collections after the latest checkpoint.
         frames = audit.counters["frames"] + 60 if final else 10**7
         process = context.Process(
-            target=_child, args=(str(run_dir), str(journal), segment, segment > 0, frames, during_write)
+            target=_child, args=(str(run_dir), str(journal), segment, segment > 0, frames, during_write, memmap)
         )
         process.start()
         assert _wait_for(journal / f"ready_{segment:03d}", process, 120), f"segment {segment} did not start"
@@ -294,12 +297,15 @@ def test_kill_twice_and_resume(tmp_path):
 
 
 @pytest.mark.slow
-def test_kill_many_times_and_resume(tmp_path):
+@pytest.mark.parametrize("memmap", [False, True], ids=["memory replay", "memmap replay"])
+def test_kill_many_times_and_resume(tmp_path, memmap):
     kills = int(os.environ.get("TORCHRL_R2_KILLS", "12"))
-    report = _kill_and_resume(tmp_path, kills=kills, seed=int(os.environ.get("TORCHRL_R2_KILL_SEED", "1")),
-                              method="spawn")
+    seed = int(os.environ.get("TORCHRL_R2_KILL_SEED", "1"))
+    report = _kill_and_resume(tmp_path, kills=kills, seed=seed, method="spawn", memmap=memmap)
+    report["replay_memmap"] = memmap
     print("kill test:", json.dumps(report))
     out = os.environ.get("TORCHRL_R2_KILL_REPORT")
     if out:
-        Path(out).write_text(json.dumps(report, indent=2))
+        with open(out, "a") as handle:
+            handle.write(json.dumps(report) + "\n")
     _assert_clean(report, kills=kills)
