@@ -5,7 +5,7 @@ directory after the first). The child writes a journal of every batch it hands
 to the replay buffer (storage row, actions, rewards, trajectory ids) before
 ``buffer.extend``. The parent kills the child with SIGKILL, either at a random
 moment (mostly updates and collection) or inside ``save_checkpoint``. For the
-second kind, the child slows each step of the write so that the kill lands
+second kind, the child slows each step of the write, and the kill lands right after one step
 between steps. After each kill the parent loads the latest checkpoint and checks:
 
 - it loads (else: a corrupted checkpoint);
@@ -46,6 +46,8 @@ N = 2  # training envs
 CAPACITY = 20_000  # agent steps: never wraps in these runs
 COUNTERS = ("frames", "agent_steps", "updates", "episodes")
 WRITE_DELAY = 0.12  # seconds added after each step of a slowed checkpoint write
+# The steps of save_checkpoint, as the slowed child names them; kills inside writes cycle through them.
+PHASES = ("started", "state written", "replay written", "files flushed", "renamed", "latest replaced", "pruned")
 
 
 def _configs(run_dir: Path, resume: bool, frames: int, memmap: bool):
@@ -196,7 +198,8 @@ class _Audit:
         stored = buffer.storage._storage
         actual = [stored.get(k)[:rows] for k in ("action", ("next", "reward"), TRAJ_KEY)]
         want, have = collections.Counter(_transitions(*expected)), collections.Counter(_transitions(*actual))
-        self.tally["transitions_checked"] += sum(want.values())
+        self.tally["transitions_compared"] += sum(want.values())
+        self.tally["final_replay_transitions"] = rows * N
         self.tally["transitions_lost"] += sum((want - have).values())
         self.tally["transitions_duplicated"] += sum((have - want).values())
         self.tally["rows_out_of_place"] += int(
@@ -264,13 +267,13 @@ def _kill_and_resume(tmp_path: Path, kills: int, seed: int, method: str, memmap:
                 time.sleep(rng.uniform(0.5, 4.0))
                 phases["random moment"] += 1
             else:
+                # Kill right after one step of save_checkpoint, in the pause the child takes there.
+                phase = PHASES[(segment // 2 + 4) % len(PHASES)]
                 marker = journal / f"saving_{segment:03d}"
-                started = False
-                while process.is_alive() and not started:
-                    started = marker.exists() and marker.read_text() == "started"
+                while process.is_alive() and not (marker.exists() and marker.read_text() == phase):
                     time.sleep(0.002)
-                time.sleep(rng.uniform(0.0, 6 * WRITE_DELAY))
-                phases[f"checkpoint write: {marker.read_text()}"] += 1
+                time.sleep(rng.uniform(0.0, 0.5 * WRITE_DELAY))
+                phases[f"checkpoint write, after: {marker.read_text()}"] += 1
             assert process.is_alive(), f"segment {segment} ended before it was killed"
             os.kill(process.pid, signal.SIGKILL)
             process.join(30)
@@ -288,7 +291,7 @@ def _assert_clean(report: dict, kills: int) -> None:
     for key in ("checkpoints_corrupted", "counters_backwards", "transitions_lost", "transitions_duplicated",
                 "rows_out_of_place", "length_mismatch", "journal_gaps"):
         assert report.get(key, 0) == 0, (key, report)
-    assert report["checkpoints_loaded"] == kills + 1 and report["transitions_checked"] > 0
+    assert report["checkpoints_loaded"] == kills + 1 and report["final_replay_transitions"] > 0
 
 
 def test_kill_twice_and_resume(tmp_path):
@@ -299,7 +302,7 @@ def test_kill_twice_and_resume(tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("memmap", [False, True], ids=["memory replay", "memmap replay"])
 def test_kill_many_times_and_resume(tmp_path, memmap):
-    kills = int(os.environ.get("TORCHRL_R2_KILLS", "12"))
+    kills = int(os.environ.get("TORCHRL_R2_KILLS", "14"))
     seed = int(os.environ.get("TORCHRL_R2_KILL_SEED", "1"))
     report = _kill_and_resume(tmp_path, kills=kills, seed=seed, method="spawn", memmap=memmap)
     report["replay_memmap"] = memmap
