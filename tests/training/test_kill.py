@@ -5,8 +5,9 @@ directory after the first). The child writes a journal of every batch it hands
 to the replay buffer (storage row, actions, rewards, trajectory ids) before
 ``buffer.extend``. The parent kills the child with SIGKILL, either at a random
 moment (mostly updates and collection) or inside ``save_checkpoint``. For the
-second kind, the child slows each step of the write, and the kill lands right after one step
-between steps. After each kill the parent loads the latest checkpoint and checks:
+second kind, the child pauses after each step of the write and the kill lands in
+one of those pauses (cycling through all the steps). After each kill the parent
+loads the latest checkpoint and checks:
 
 - it loads (else: a corrupted checkpoint);
 - its counters (frames, agent steps, updates, episodes) did not move backwards;
@@ -112,6 +113,7 @@ def _slow_checkpoint_writes(trainer_module, checkpoint_module, marker: Path) -> 
         buffer.dumps = slowed_dumps
         state["saving"] = True
         marker.write_text("started")
+        time.sleep(WRITE_DELAY)
         try:
             return save(run_dir, frames, state_dict, buffer, **kwargs)
         finally:
