@@ -15,7 +15,7 @@ import os
 
 import pytest
 import torch
-from hypothesis import HealthCheck, Phase, given, settings
+from hypothesis import HealthCheck, Phase, event, given, settings
 from hypothesis import strategies as st
 from tensordict import TensorDict
 
@@ -286,7 +286,9 @@ def test_fuzz_barlow_twins_loss(projection_shape, target_shape, projection_dtype
         loss = barlow_twins_loss(projection, target)
     except CLEAR_ERRORS as error:
         assert str(error).startswith("barlow_twins_loss") and "got" in str(error), str(error)
+        event(f"refused: {type(error).__name__}")
         return
+    event("accepted")
     assert loss.shape == () and loss.is_floating_point() and torch.isfinite(loss)
     assert projection.ndim >= 1 and projection.shape[-1] == target.shape[-1] and projection.numel() == target.numel()
 
@@ -310,7 +312,9 @@ def test_fuzz_barlow_twins_module(batch, feature, target_feature, dtype, target_
         message = str(error)
         assert "BarlowTwinsLoss" in message or "barlow_twins_loss" in message, message
         assert "got" in message or "it has" in message, message
+        event(f"refused: {type(error).__name__}")
         return
+    event("accepted")
     assert out["loss_barlow_twins"].shape == () and torch.isfinite(out["loss_barlow_twins"])
 
 
@@ -368,5 +372,7 @@ def test_fuzz_learner_batches(key, kind, dtype, size, target):
         assert not accepted, f"{entry_name(key)} {kind} {value.dtype if value is not None else ''}: {message}"
         assert name in message or (name == "pixels" and "image" in message), message
         assert "got" in message or "missing" in message, message
+        event(f"refused: {type(error).__name__}")
         return
+    event("accepted")
     assert accepted, f"{entry_name(key)} {kind} {dtype} was accepted by the {target}"
