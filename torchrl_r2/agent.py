@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import torch
 from tensordict import TensorDictBase
@@ -33,8 +34,19 @@ from torchrl_r2.objectives.imagination import ImaginationActorLoss
 from torchrl_r2.objectives.infonce import InfoNCEWorldModelLoss
 from torchrl_r2.objectives.world_model import BarlowTwinsWorldModelLoss
 from torchrl_r2.stepper import R2DreamerStepper, TargetUpdaters
+from torchrl_r2.validation import check_entries
 
-__all__ = ["R2DreamerAgent", "make_agent", "make_model_loss", "MODEL_LOSSES", "MODEL_UPDATERS"]
+if TYPE_CHECKING:  # torchrl_r2.training imports this module
+    from torchrl_r2.training.guard import NonFiniteGuard
+
+__all__ = [
+    "R2DreamerAgent",
+    "check_replay_batch",
+    "make_agent",
+    "make_model_loss",
+    "MODEL_LOSSES",
+    "MODEL_UPDATERS",
+]
 
 
 def _barlow_twins(config: R2DreamerConfig, world_model, nets: DreamerNets) -> LossModule:
@@ -199,10 +211,19 @@ class R2DreamerAgent:
     def update(self, batch: TensorDictBase) -> TensorDictBase:
         """Run one learner update on a ``[B, T]`` replay batch.
 
+        The batch is checked first (metadata only): ``state`` ``[B, T, S*K]``,
+        ``belief`` ``[B, T, D]``, ``action`` ``[B, T, A]`` in the parameters' dtype,
+        ``is_init`` bool ``[B, T, 1]``, and under ``"next"`` the observation (uint8
+        ``[B, T, C, H, W]`` pixels or float ``[B, T, O]``), float ``reward`` and bool
+        ``done`` / ``terminated`` ``[B, T, 1]``, all on the parameters' device, with
+        ``T >= 2``. A wrong entry raises one error naming it, the expected and the
+        actual shape, dtype or device.
+
         Returns the detached scalar metrics (every ``loss_*`` term and the
         diagnostics); writes the detached posterior under ``"replay_context"`` of
         ``batch``.
         """
+        check_replay_batch(batch, self.nets)
         return self.stepper.step(None, batch)
 
     def state_dict(self) -> dict:
@@ -215,6 +236,43 @@ class R2DreamerAgent:
         self.stepper.load_state_dict(state_dict["stepper"])
 
 
+def check_replay_batch(batch: TensorDictBase, nets: DreamerNets) -> None:
+    """Check a learner batch against the networks' sizes; see :meth:`R2DreamerAgent.update`.
+
+    Examples:
+        >>> from torchrl_r2 import R2DreamerConfig, make_sample
+        >>> from torchrl_r2.modules import DreamerNets
+        >>> cfg = R2DreamerConfig(size="tiny")
+        >>> check_replay_batch(make_sample(cfg, action_dim=3, batch=2, length=1), DreamerNets(cfg, 3))
+        Traceback (most recent call last):
+        ...
+        ValueError: R2DreamerAgent.update needs a [B, T] batch with T >= 2; got batch_size [2, 1].
+    """
+    owner = "R2DreamerAgent.update"
+    if not isinstance(batch, TensorDictBase):
+        raise TypeError(f"{owner} takes a TensorDict [B, T]; got {type(batch).__name__}.")
+    if batch.batch_dims != 2 or batch.batch_size[0] < 1 or batch.batch_size[1] < 2:
+        raise ValueError(
+            f"{owner} needs a [B, T] batch with T >= 2; got batch_size {list(batch.batch_size)}."
+        )
+    parameter = next(nets.parameters())
+    flag = ([(1,), ()], torch.bool)
+    observation = (
+        ([nets.observation_shape], torch.uint8) if nets.from_pixels else ([nets.observation_shape], "float")
+    )
+    expected = {
+        "state": ([(nets.state_dim,)], parameter.dtype),
+        "belief": ([(nets.belief_dim,)], parameter.dtype),
+        "action": ([(nets.action_dim,)], parameter.dtype),
+        "is_init": flag,
+        ("next", nets.observation_key): observation,
+        ("next", "reward"): ([(1,), ()], "float"),
+        ("next", "done"): flag,
+        ("next", "terminated"): flag,
+    }
+    check_entries(batch, expected, owner=owner, device=parameter.device)
+
+
 def make_agent(
     config: R2DreamerConfig,
     action_dim: int,
@@ -224,6 +282,7 @@ def make_agent(
     compile_update: bool = False,
     cudagraph: bool = False,
     mixed_precision: bool = False,
+    guard: NonFiniteGuard | None = None,
 ) -> R2DreamerAgent:
     """Build the learner for an environment with these action and observation shapes.
 
@@ -242,6 +301,10 @@ def make_agent(
         mixed_precision (bool, optional): bfloat16 autocast of the forward pass, on
             CPU and CUDA (:class:`~torchrl_r2.stepper.R2DreamerStepper`; TorchRL's
             stepper applies it on CUDA only). Defaults to ``False``.
+        guard (NonFiniteGuard, optional): Skip updates whose batch, losses or
+            gradient norm are not finite, before the optimiser step
+            (:class:`~torchrl_r2.training.guard.NonFiniteGuard`; the Trainer always
+            passes one). Defaults to ``None``.
 
     Returns:
         An :class:`R2DreamerAgent`.
@@ -309,6 +372,8 @@ def make_agent(
         compile_train_step=compile_update,
         cudagraph=cudagraph,
         mixed_precision=mixed_precision,
+        guard=guard,
+        parameter_names=nets,
     )
     return R2DreamerAgent(
         config=config,

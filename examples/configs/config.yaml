@@ -35,6 +35,7 @@ train:
   latent_write_back: true
   compile: false
   mixed_precision: false   # bfloat16 autocast of the learner's forward pass (CPU too)
+  max_nonfinite_skips: 10  # non-finite updates in a row that stop the run (last good checkpoint kept)
 
 eval:
   every: 10000             # frames

@@ -99,7 +99,9 @@ def evaluate_run(path: str | Path, *, episodes: int = 10, seed: int = 100, devic
     finally:
         env.close()
     checkpoint = resolve_checkpoint(path)
-    frames = int(checkpoint.name.rsplit("_", 1)[-1]) if checkpoint.name.startswith("step_") else None
+    # step_<frames> or, for a repeated frame count, step_<frames>.<n>
+    stem = checkpoint.name.removeprefix("step_").split(".")[0]
+    frames = int(stem) if stem.isdigit() else None
     return _summary(result, task=train.task, policy="checkpoint", path=str(checkpoint),
                     frames=frames)
 
