@@ -2,6 +2,7 @@
 # reference's Meta-World settings (r2dreamer-reference.md 5.3): 500-frame episodes, action
 # repeat 2, 16 envs, 1.01M frames, 10 eval episodes scored by success rate, train ratio 512.
 # Presets: preset=metaworld_cpu_demo (the DMC presets set a DMC task; don't combine them).
+# tests/examples/test_presets.py checks that it has every field of config.yaml.
 defaults:
   - _self_
   - preset: null
@@ -16,7 +17,7 @@ env:
 
 model:
   size: 12M
-  rep_loss: r2dreamer      # r2dreamer | dreamer | none
+  rep_loss: r2dreamer      # r2dreamer | dreamer | infonce | dreamerpro | none
   encoder: reference       # reference (authors') | torchrl (stride-2)
   lambda_barlow: 0.05
   redundancy_weight: 5.0e-4
@@ -32,8 +33,11 @@ train:
   steps_per_collect: 4     # agent steps per env between update phases
   replay_capacity: 500000
   replay_memmap: false
+  random_shift: 0          # pixels; >0 shifts replay batches (R2-Dreamer + DA)
   latent_write_back: true
   compile: false
+  mixed_precision: false   # bfloat16 autocast of the learner's forward pass (CPU too)
+  max_nonfinite_skips: 10  # non-finite updates in a row that stop the run (last good checkpoint kept)
 
 eval:
   every: 10000             # frames

@@ -39,3 +39,25 @@ class TestPresets:
     def test_baselines_selectable(self, rep_loss):
         model, _ = _compose(f"model.rep_loss={rep_loss}")
         assert model.rep_loss == rep_loss
+
+
+def _leaves(tree: dict, prefix: str = "") -> set[str]:
+    keys = set()
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            keys |= _leaves(value, f"{prefix}{key}.")
+        else:
+            keys.add(f"{prefix}{key}")
+    return keys
+
+
+def test_the_metaworld_config_has_every_field_of_the_dmc_config():
+    import yaml
+
+    configs = Path(__file__).resolve().parents[2] / "examples" / "configs"
+    dmc = yaml.safe_load((configs / "config.yaml").read_text())
+    metaworld = yaml.safe_load((configs / "metaworld.yaml").read_text())
+    for tree in (dmc, metaworld):
+        tree.pop("hydra")
+    # Meta-World states its 500-frame episodes; DMC leaves time_limit to the task's suite.
+    assert _leaves(metaworld) - {"env.time_limit"} == _leaves(dmc)

@@ -135,6 +135,31 @@ class TestTrainer:
         with pytest.raises(ValueError, match="random_shift=3"):
             TrainConfig(from_pixels=False, random_shift=3)
 
+    def test_random_shift_is_refused_with_dreamerpro(self, tmp_path):
+        model, train = _configs(tmp_path, random_shift=3)
+        model = R2DreamerConfig(size="tiny", rep_loss="dreamerpro")
+        with pytest.raises(ValueError, match="DreamerPro already shifts its views"):
+            Trainer(model, train)
+
+    def test_one_checkpoint_per_frame_count_and_compile_warms_up_once(self, tmp_path, monkeypatch):
+        from torchrl_r2.stepper import R2DreamerStepper
+
+        warmups = []
+
+        def fake_warmup(stepper, sample):  # compiling on CPU takes minutes: record and run eagerly
+            warmups.append(sample.batch_size)
+            stepper._train_step, stepper._ready = stepper._forward_backward, True
+
+        monkeypatch.setattr(R2DreamerStepper, "warmup", fake_warmup)
+        # The periodic checkpoint at 80 frames already holds the evaluation at 80: the end of
+        # the run must not write the same state again (which would prune the previous one).
+        trainer = Trainer(*_configs(tmp_path, frames=80, checkpoint_every=40, eval_every=40, compile=True,
+                                    keep_checkpoints=2, video_every=0))
+        summary = trainer.run()
+        assert summary["updates"] > 0 and warmups == [torch.Size([2, 8])]
+        names = sorted(p.name for p in (tmp_path / "checkpoints").glob("step_*"))
+        assert names == ["step_0000000040", "step_0000000080"]
+
     def test_bad_resume_path(self, tmp_path):
         with pytest.raises(FileNotFoundError, match="no checkpoint there"):
             Trainer(*_configs(tmp_path / "new", resume=str(tmp_path / "missing")))

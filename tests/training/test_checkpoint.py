@@ -90,11 +90,19 @@ class TestSaveCheckpoint:
             save_checkpoint(tmp_path, frames, {"frames": frames}, _filled(2), keep=2)
         assert _names(tmp_path) == ["latest", "step_0000000030", "step_0000000040"]
         (tmp_path / "checkpoints" / ".tmp_step_0000000050").mkdir()  # left by a killed writer
-        # A run resumed from frame 30 writes frame 35: 40 belongs to the abandoned future.
+        # A run resumed from frame 30 writes frame 35: 40 belongs to the abandoned future. It is
+        # moved aside (someone's data), out of resume's reach, not deleted.
         save_checkpoint(tmp_path, 35, {"frames": 35}, _filled(2), keep=2)
-        assert _names(tmp_path) == ["latest", "step_0000000030", "step_0000000035"]
+        assert _names(tmp_path) == ["abandoned", "latest", "step_0000000030", "step_0000000035"]
+        abandoned = tmp_path / "checkpoints" / "abandoned" / "step_0000000040"
+        assert _content(abandoned)[0] == {"frames": 40}
+        assert resolve_checkpoint(tmp_path).name == "step_0000000035"
         save_checkpoint(tmp_path, 36, {"frames": 36}, _filled(2), keep=1)
-        assert _names(tmp_path) == ["latest", "step_0000000036"]
+        assert _names(tmp_path) == ["abandoned", "latest", "step_0000000036"]
+        # A second abandoned 40 does not overwrite the first.
+        save_checkpoint(tmp_path, 40, {"frames": 40}, _filled(2), keep=1)
+        save_checkpoint(tmp_path, 37, {"frames": 37}, _filled(2), keep=1)
+        assert sorted(p.name for p in abandoned.parent.iterdir()) == ["step_0000000040", "step_0000000040-1"]
         with pytest.raises(ValueError, match="keep must be >= 1, got 0"):
             save_checkpoint(tmp_path, 37, {}, _filled(2), keep=0)
 

@@ -74,11 +74,14 @@ def evaluate_run(path: str | Path, *, episodes: int = 10, seed: int = 100, devic
         ['path', 'episodes', 'seed', 'device']
     """
     from torchrl_r2.analysis.runs import load_agent
+    from torchrl_r2.training.checkpoint import _order as checkpoint_order
     from torchrl_r2.training.checkpoint import resolve_checkpoint
 
     if episodes < 1:
         raise ValueError(f"episodes={episodes}: need at least 1.")
-    agent, model, train = load_agent(path, device=device)
+    # Resolved once: a run still training may move ``latest`` while this evaluates.
+    checkpoint = resolve_checkpoint(path)
+    agent, model, train = load_agent(checkpoint, device=device)
     size = model.model
 
     def make(env_seed: int):
@@ -98,10 +101,8 @@ def evaluate_run(path: str | Path, *, episodes: int = 10, seed: int = 100, devic
         result = evaluate(agent.policy, env, steps)
     finally:
         env.close()
-    checkpoint = resolve_checkpoint(path)
-    # step_<frames> or, for a repeated frame count, step_<frames>.<n>
-    stem = checkpoint.name.removeprefix("step_").split(".")[0]
-    frames = int(stem) if stem.isdigit() else None
+    order = checkpoint_order(checkpoint)  # (frames, revision) of step_<frames>[.<n>]
+    frames = order[0] if order is not None else None
     return _summary(result, task=train.task, policy="checkpoint", path=str(checkpoint),
                     frames=frames)
 

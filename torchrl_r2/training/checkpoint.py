@@ -46,6 +46,7 @@ _STATE = "state.pt"
 _REPLAY = "replay"
 _LATEST = "latest"
 # step_<frames> or step_<frames>.<revision>
+_ABANDONED = "abandoned"
 _NAME = re.compile(r"step_(\d+)(?:\.(\d+))?")
 
 log = logging.getLogger(__name__)
@@ -103,6 +104,15 @@ def _order(path: Path) -> tuple[int, int] | None:
     return (int(match.group(1)), int(match.group(2) or 0)) if match and path.is_dir() else None
 
 
+def _free_path(directory: Path, name: str) -> Path:
+    """``directory / name``, with ``-<n>`` appended when that exists already."""
+    path, count = directory / name, 0
+    while path.exists():
+        count += 1
+        path = directory / f"{name}-{count}"
+    return path
+
+
 def _checkpoints(root: Path) -> list[Path]:
     """Complete checkpoint directories (renamed into place), oldest first."""
     return sorted((p for p in root.glob("step_*") if _order(p) is not None), key=_order)
@@ -117,9 +127,17 @@ def _free_name(root: Path, frames: int) -> str:
 
 def _prune(root: Path, newest: Path, keep: int) -> None:
     frames = _order(newest)[0]
+    # Newer than the one just written: left by a process killed before publishing them, or a
+    # run resumed from an older checkpoint. They are not this timeline's, but may be someone's
+    # data: moved aside into ``abandoned/`` (which resume never reads), not deleted.
     stale = [p for p in _checkpoints(root) if p != newest and _order(p)[0] > frames]
+    if stale:
+        (root / _ABANDONED).mkdir(exist_ok=True)
+    for path in stale:
+        log.warning("moving %s (newer than the checkpoint just written) into %s/", path.name, _ABANDONED)
+        os.replace(path, _free_path(root / _ABANDONED, path.name))
     older = [p for p in _checkpoints(root) if p != newest and _order(p)[0] <= frames]
-    for old in stale + older[: max(len(older) - (keep - 1), 0)]:
+    for old in older[: max(len(older) - (keep - 1), 0)]:
         shutil.rmtree(old, ignore_errors=True)
     for tmp in root.glob(".tmp_*"):
         shutil.rmtree(tmp, ignore_errors=True)

@@ -28,9 +28,9 @@ class TrainConfig:
         from_pixels (bool): 64x64 pixels (``True``) or proprio vectors. Defaults to ``True``.
         image_size (int): Defaults to ``64``.
         action_repeat (int): Defaults to ``2``.
-        time_limit (int): Episode length in frames (500 agent steps at repeat 2).
-            Defaults to ``1000`` (DMC; Meta-World uses 500, as in
-            ``examples/configs/metaworld.yaml``).
+        time_limit (int, optional): Episode length in frames. ``None`` (the default)
+            takes the suite's own: 1000 for DMC (500 agent steps at repeat 2), 500 for
+            Meta-World.
         frames (int): Environment frames to train for. Defaults to ``1_010_000``.
         num_envs (int): Training envs stepped together. Defaults to ``16``.
         steps_per_collect (int): Agent steps per env between two update phases.
@@ -94,7 +94,7 @@ class TrainConfig:
     from_pixels: bool = True
     image_size: int = 64
     action_repeat: int = 2
-    time_limit: int = 1000
+    time_limit: int | None = None
     frames: int = 1_010_000
     num_envs: int = 16
     steps_per_collect: int = 4
@@ -124,6 +124,10 @@ class TrainConfig:
     progress: bool = True
 
     def __post_init__(self) -> None:
+        if self.time_limit is None and isinstance(self.task, str):
+            from torchrl_r2.envs.factory import is_metaworld_task
+
+            self.time_limit = METAWORLD_TIME_LIMIT if is_metaworld_task(self.task) else DMC_TIME_LIMIT
         self.validate()
 
     def validate(self) -> None:
@@ -192,6 +196,11 @@ def check_device(device: str) -> None:
         count = torch.cuda.device_count() if torch.cuda.is_available() else 0
         if count == 0 or (target.index or 0) >= count:
             raise ValueError(f"device={device!r}, but this machine has {count} CUDA device(s).")
+
+
+#: The suites' own episode lengths in frames (``TrainConfig.time_limit=None``).
+DMC_TIME_LIMIT = 1000
+METAWORLD_TIME_LIMIT = 500
 
 
 def configs_from_dict(cfg: dict, *, run_dir: str | None = None):

@@ -82,6 +82,11 @@ class Trainer:
         model.validate()
         train.validate()
         check_device(train.device)
+        if train.random_shift and model.rep_loss == "dreamerpro":
+            raise ValueError(
+                f"train.random_shift={train.random_shift} with model.rep_loss='dreamerpro': DreamerPro already "
+                f"shifts its views (model.dreamer_pro_shift={model.dreamer_pro_shift}); set train.random_shift=0."
+            )
         if train.resume:
             resolve_checkpoint(train.resume)  # a bad path fails before any heavy work
         self.model_config, self.config = model, train
@@ -122,6 +127,9 @@ class Trainer:
         self.update_ratio = DreamerV3UpdateRatio(train.updates_per_step)
         self.frames = self.agent_steps = self.updates = self.episodes = self.env_faults = 0
         self.history: list[dict] = []
+        # (frames, evaluations) that the newest checkpoint holds: the end of a run saves only what is new.
+        self._saved: tuple[int, int] | None = None
+        self._warmed_up = False
         self.traj_offset = 0
         self._next = {"eval": 0, "log": train.log_every, "checkpoint": train.checkpoint_every}
         self._learning = False
@@ -232,7 +240,8 @@ class Trainer:
             self._evaluate()
         self._eval_env.close()
         self._eval_env = None
-        self._checkpoint()
+        if self._saved != (self.frames, len(self.history)):
+            self._checkpoint()
         summary = {
             "frames": self.frames,
             "updates": self.updates,
@@ -272,6 +281,10 @@ class Trainer:
             batch, index = sample_sequences(self.buffer, config.batch_size, config.batch_length, config.device)
             if self.augment is not None:
                 batch = self.augment(batch)
+            if self.config.compile and not self._warmed_up:
+                # Compiles (and on CUDA captures) the update on a real batch, without training on it.
+                self.agent.stepper.warmup(batch)
+                self._warmed_up = True
             try:
                 update_metrics = self.agent.update(batch)
             except NonFiniteUpdateError as error:
@@ -362,6 +375,7 @@ class Trainer:
             "config": {"model": asdict(self.model_config), "train": asdict(self.config)},
         }
         save_checkpoint(self.run_dir, self.frames, state, self.buffer, keep=self.config.keep_checkpoints)
+        self._saved = (self.frames, len(self.history))
         self._next["checkpoint"] = self.frames + self.config.checkpoint_every
 
     def _resume(self, path: str) -> None:
@@ -379,6 +393,7 @@ class Trainer:
         # Evaluations the killed process logged after this checkpoint are not part of the run.
         write_text_atomic(self.run_dir / "eval.jsonl", "".join(json.dumps(e) + "\n" for e in self.history))
         set_rng_state(state["rng"])
+        self._saved = (self.frames, len(self.history))
         if self.logger is not None and state["logger"] is not None:
             self.logger.load_state_dict(state["logger"])
         log.info("resumed from %s at frame %d (%d updates)", path, self.frames, self.updates)
