@@ -46,8 +46,19 @@ def configs_from_saved(saved: dict) -> tuple[R2DreamerConfig, TrainConfig]:
 def read_config(run_dir: str | Path) -> dict:
     """Return the ``{"model": {...}, "train": {...}}`` dict of a run's ``config.json``.
 
+    Args:
+        run_dir (str or Path): A run directory written by the Trainer.
+
     Raises:
         FileNotFoundError: naming the run directory when ``config.json`` is missing.
+
+    Examples:
+        >>> import json, tempfile
+        >>> from pathlib import Path
+        >>> with tempfile.TemporaryDirectory() as run:
+        ...     _ = (Path(run) / "config.json").write_text(json.dumps({"model": {}, "train": {"task": "reacher_easy"}}))
+        ...     read_config(run)["train"]["task"]
+        'reacher_easy'
     """
     path = Path(run_dir) / _CONFIG
     if not path.is_file():
@@ -110,6 +121,18 @@ def find_run_dirs(paths: list[str | Path]) -> list[Path]:
 
     Raises:
         FileNotFoundError: naming the paths when none of them holds a run.
+
+    Examples:
+        >>> import tempfile
+        >>> from pathlib import Path
+        >>> with tempfile.TemporaryDirectory() as root:
+        ...     for name in ("walker_walk/seed0", "walker_walk/seed1", "notes"):
+        ...         (Path(root) / name).mkdir(parents=True)
+        ...     for name in ("walker_walk/seed0", "walker_walk/seed1"):
+        ...         for file in ("config.json", "eval.jsonl"):
+        ...             _ = (Path(root) / name / file).write_text("{}")
+        ...     [run.name for run in find_run_dirs([root])]
+        ['seed0', 'seed1']
     """
     found = set()
     for path in map(Path, paths):

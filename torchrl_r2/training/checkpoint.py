@@ -87,7 +87,23 @@ def _fsync_tree(root: Path) -> None:
 
 
 def write_text_atomic(path: str | Path, text: str) -> None:
-    """Replace ``path`` by ``text`` atomically and durably (temporary file, ``fsync``, rename)."""
+    """Replace ``path`` by ``text`` atomically and durably (temporary file, ``fsync``, rename).
+
+    A reader sees the old text or the new one, never a mix, also after a crash.
+
+    Args:
+        path (str or Path): The file to (re)write.
+        text (str): Its new content.
+
+    Examples:
+        >>> import tempfile
+        >>> from pathlib import Path
+        >>> with tempfile.TemporaryDirectory() as folder:
+        ...     write_text_atomic(Path(folder) / "latest", "step_0000000010")
+        ...     write_text_atomic(Path(folder) / "latest", "step_0000000020")
+        ...     (Path(folder) / "latest").read_text(), sorted(p.name for p in Path(folder).iterdir())
+        ('step_0000000020', ['latest'])
+    """
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp")
     with open(tmp, "w") as handle:
