@@ -2,7 +2,7 @@
 
 Usage::
 
-    python examples/r2dreamer_dmc.py preset=cpu_demo             # ~15 minutes on a 2-core CPU
+    python examples/r2dreamer_dmc.py preset=cpu_demo             # ~14 minutes on a 2-core CPU
     python examples/r2dreamer_dmc.py preset=paper                 # the paper's setting (GPU)
     python examples/r2dreamer_dmc.py preset=subtle                # reacher_subtle, paper setting
     python examples/r2dreamer_dmc.py env.task=cheetah_run model.rep_loss=dreamer seed=1

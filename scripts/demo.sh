@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The main job: set up, then a short real training run on CPU (preset cpu_demo: pixel
-# cartpole_swingup, tiny model, about 15 minutes on 2 cores). Extra arguments are Hydra
+# cartpole_swingup, tiny model, about 14 minutes on 2 idle cores). Extra arguments are Hydra
 # overrides, e.g. `bash scripts/demo.sh env.task=reacher_easy`.
 set -euo pipefail
 cd "$(dirname "$0")/.."
