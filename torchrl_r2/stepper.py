@@ -90,7 +90,11 @@ class R2DreamerStepper(DreamerV3OptimizationStepper):
                     "(or build the agent with compile_update=False and cudagraph=False)."
                 )
             self._train_step, self._ready = self._forward_backward, True
-        buffers = [b for b in self.loss_module.buffers() if b.is_floating_point()]
+        # What the forward pass may move (the return normaliser): target copies (slow critic,
+        # DreamerPro's EMA encoder) change only in target updaters, which a skipped update never runs.
+        buffers = [
+            b for name, b in self.loss_module.named_buffers() if b.is_floating_point() and "target_" not in name
+        ]
         self._save_buffers(buffers)
         result = self._train_step(sample)
         grads = [p.grad for group in self.optimizer.param_groups for p in group["params"] if p.grad is not None]
