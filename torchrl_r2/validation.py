@@ -15,7 +15,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 
-__all__ = ["check_entries", "check_fields", "check_number", "entry_name"]
+__all__ = ["check_entries", "check_env_settings", "check_fields", "check_number", "entry_name"]
 
 
 def entry_name(key: NestedKey) -> str:
@@ -161,3 +161,31 @@ def check_fields(config) -> None:
                 raise TypeError(f"{name} must be a non-empty tuple of ints, got {value!r}.")
             for item in value:
                 check_number(f"{name} entry", item, integer=True, low=1)
+
+
+def check_env_settings(image_size: object, action_repeat: object, time_limit: object, **positive: object) -> None:
+    """Check the sizes every env of this package takes (DMC and Meta-World alike).
+
+    Args:
+        image_size: Must be a positive ``int``.
+        action_repeat: Must be a positive ``int``.
+        time_limit: Episode length in frames: an ``int`` of at least ``action_repeat``.
+        **positive: Further settings that must be positive ``int`` s (e.g. ``shadow_size``).
+
+    Raises:
+        ValueError: naming the first bad setting and its value.
+
+    Examples:
+        >>> check_env_settings(64, 2, 1000)
+        >>> check_env_settings(64, 2, 1)
+        Traceback (most recent call last):
+        ...
+        ValueError: time_limit must be an int >= action_repeat (2) frames; got 1.
+    """
+    for name, value in {"image_size": image_size, "action_repeat": action_repeat, **positive}.items():
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(f"{name} must be a positive int; got {value!r}.")
+    if isinstance(time_limit, bool) or not isinstance(time_limit, int) or time_limit < action_repeat:
+        raise ValueError(
+            f"time_limit must be an int >= action_repeat ({action_repeat}) frames; got {time_limit!r}."
+        )

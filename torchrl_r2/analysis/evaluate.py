@@ -36,7 +36,8 @@ import torchrl  # noqa: E402,F401  (torchrl before dm_control)
 from torchrl.envs import SerialEnv  # noqa: E402
 from torchrl.envs.utils import RandomPolicy  # noqa: E402
 
-from torchrl_r2.envs import add_state_primer, make_env  # noqa: E402
+from torchrl_r2.envs import make_env  # noqa: E402
+from torchrl_r2.training.envs import make_run_env  # noqa: E402
 from torchrl_r2.training.evaluation import evaluate  # noqa: E402
 
 __all__ = ["evaluate_run", "evaluate_random", "main"]
@@ -82,20 +83,7 @@ def evaluate_run(path: str | Path, *, episodes: int = 10, seed: int = 100, devic
     # Resolved once: a run still training may move ``latest`` while this evaluates.
     checkpoint = resolve_checkpoint(path)
     agent, model, train = load_agent(checkpoint, device=device)
-    size = model.model
-
-    def make(env_seed: int):
-        env = make_env(
-            train.task,
-            from_pixels=train.from_pixels,
-            image_size=train.image_size,
-            action_repeat=train.action_repeat,
-            seed=env_seed,
-            time_limit=train.time_limit,
-        )
-        return add_state_primer(env, size.stoch * size.classes, size.deter, env.action_spec.shape[-1])
-
-    env = SerialEnv(episodes, [partial(make, seed + i) for i in range(episodes)])
+    env = SerialEnv(episodes, [partial(make_run_env, model, train, seed + i) for i in range(episodes)])
     try:
         steps = math.ceil(train.time_limit / train.action_repeat)
         result = evaluate(agent.policy, env, steps)

@@ -20,9 +20,9 @@ import torch
 
 from torchrl_r2.agent import R2DreamerAgent, make_agent
 from torchrl_r2.config import R2DreamerConfig
-from torchrl_r2.envs import make_env
 from torchrl_r2.training.checkpoint import resolve_checkpoint
 from torchrl_r2.training.config import TrainConfig
+from torchrl_r2.training.envs import agent_shapes, make_run_env
 
 __all__ = [
     "RunCurve",
@@ -170,16 +170,8 @@ def load_agent(
     state = torch.load(directory / "state.pt", weights_only=False, map_location=device)
     model, train = configs_from_saved(state["config"])
     # The shapes come from the run's own task, as in the Trainer.
-    probe = make_env(
-        train.task,
-        from_pixels=train.from_pixels,
-        image_size=train.image_size,
-        action_repeat=train.action_repeat,
-        time_limit=train.time_limit,
-    )
-    observation_key = "pixels" if train.from_pixels else "observation"
-    action_dim = probe.action_spec.shape[-1]
-    observation_shape = tuple(probe.observation_spec[observation_key].shape)
+    probe = make_run_env(model, train, seed=train.seed)
+    action_dim, observation_shape = agent_shapes(probe, train.from_pixels)
     probe.close()
     agent = make_agent(model, action_dim, observation_shape, device=device)
     agent.load_state_dict(state["agent"])

@@ -32,6 +32,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase, InitTracker, TransformedEnv
 
 from torchrl_r2.envs.dmc_subtle import DMC_SUBTLE_TASKS, load_subtle_env
+from torchrl_r2.validation import check_env_settings
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -179,14 +180,7 @@ class DMCEnv(EnvBase):
         time_limit: int = 1000,
         device: torch.device | str = "cpu",
     ):
-        for name, value in (("image_size", image_size), ("action_repeat", action_repeat)):
-            if not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} must be a positive int; got {value!r}.")
-        if not isinstance(time_limit, int) or time_limit < action_repeat:
-            raise ValueError(
-                f"time_limit must be an int >= action_repeat ({action_repeat}) frames; "
-                f"got {time_limit!r}."
-            )
+        check_env_settings(image_size, action_repeat, time_limit)
         super().__init__(device=device, batch_size=())
         self._env = env
         self.from_pixels = from_pixels

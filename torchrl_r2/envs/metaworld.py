@@ -43,6 +43,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase, InitTracker, TransformedEnv
 
 from torchrl_r2.envs.renderer import FrameRenderer
+from torchrl_r2.validation import check_env_settings
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -199,17 +200,8 @@ class MetaWorldEnv(EnvBase):
         device: torch.device | str = "cpu",
         shadow_size: int | None = None,
     ):
-        sizes = {"image_size": image_size, "action_repeat": action_repeat}
-        if shadow_size is not None:
-            sizes["shadow_size"] = shadow_size
-        for name, value in sizes.items():
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} must be a positive int; got {value!r}.")
-        if isinstance(time_limit, bool) or not isinstance(time_limit, int) or time_limit < action_repeat:
-            raise ValueError(
-                f"time_limit must be an int >= action_repeat ({action_repeat}) frames; "
-                f"got {time_limit!r}."
-            )
+        extra = {} if shadow_size is None else {"shadow_size": shadow_size}
+        check_env_settings(image_size, action_repeat, time_limit, **extra)
         super().__init__(device=device, batch_size=())
         self._env = env
         self.from_pixels = from_pixels

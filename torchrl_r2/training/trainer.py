@@ -27,7 +27,7 @@ from torchrl.trainers.algorithms import DreamerV3UpdateRatio
 
 from torchrl_r2.agent import make_agent
 from torchrl_r2.config import R2DreamerConfig
-from torchrl_r2.envs import FAULT_KEY, FaultTolerantEnv, add_state_primer, make_env
+from torchrl_r2.envs import FAULT_KEY, FaultTolerantEnv
 from torchrl_r2.training.checkpoint import (
     load_checkpoint,
     resolve_checkpoint,
@@ -37,6 +37,7 @@ from torchrl_r2.training.checkpoint import (
     write_text_atomic,
 )
 from torchrl_r2.training.config import TrainConfig, check_device
+from torchrl_r2.training.envs import agent_shapes, make_run_env
 from torchrl_r2.training.evaluation import evaluate, save_curve, save_video
 from torchrl_r2.training.guard import NonFiniteGuard, NonFiniteUpdateError
 from torchrl_r2.training.replay import (
@@ -97,9 +98,8 @@ class Trainer:
         _seed_everything(train.seed)
 
         probe = self._make_env(train.seed)
-        self.action_dim = probe.action_spec.shape[-1]
+        self.action_dim, self.observation_shape = agent_shapes(probe, train.from_pixels)
         observation_key = "pixels" if train.from_pixels else "observation"
-        self.observation_shape = tuple(probe.observation_spec[observation_key].shape)
         probe.close()
         self.guard = NonFiniteGuard(train.max_nonfinite_skips)
         self.agent = make_agent(
@@ -143,18 +143,7 @@ class Trainer:
 
     # ------------------------------------------------------------------ setup
     def _make_env(self, seed: int) -> EnvBase:
-        size = self.model_config.model
-        env = make_env(
-            self.config.task,
-            from_pixels=self.config.from_pixels,
-            image_size=self.config.image_size,
-            action_repeat=self.config.action_repeat,
-            seed=seed,
-            time_limit=self.config.time_limit,
-        )
-        return add_state_primer(
-            env, size.stoch * size.classes, size.deter, env.action_spec.shape[-1]
-        )
+        return make_run_env(self.model_config, self.config, seed)
 
     def _make_batched_env(self, count: int, seed: int) -> EnvBase:
         # A failing env ends its episode as truncated and is rebuilt (torchrl_r2.envs.faults).

@@ -1,0 +1,56 @@
+"""The env a run acts in, built from its configs: one definition for the Trainer and the analysis commands."""
+from __future__ import annotations
+
+from torchrl.envs import EnvBase
+
+from torchrl_r2.config import R2DreamerConfig
+from torchrl_r2.envs import add_state_primer, make_env
+from torchrl_r2.training.config import TrainConfig
+
+__all__ = ["agent_shapes", "make_run_env"]
+
+
+def make_run_env(model: R2DreamerConfig, train: TrainConfig, seed: int) -> EnvBase:
+    """``train.task`` built by :func:`~torchrl_r2.envs.make_env` with the run's settings, plus the state primer.
+
+    The primer adds the recurrent entries (``state`` ``(stoch * classes,)``,
+    ``belief`` ``(deter,)``, ``action``) that the acting policy reads and writes.
+
+    Args:
+        model (R2DreamerConfig): Gives the latent sizes.
+        train (TrainConfig): Task, observations, image size, action repeat, episode length.
+        seed (int): Env seed.
+
+    Examples:
+        >>> from torchrl_r2 import R2DreamerConfig
+        >>> from torchrl_r2.training import TrainConfig
+        >>> env = make_run_env(R2DreamerConfig(size="tiny"), TrainConfig(task="cartpole_balance", from_pixels=False), 0)
+        >>> env.reset()["belief"].shape
+        torch.Size([256])
+    """
+    size = model.model
+    env = make_env(
+        train.task,
+        from_pixels=train.from_pixels,
+        image_size=train.image_size,
+        action_repeat=train.action_repeat,
+        seed=seed,
+        time_limit=train.time_limit,
+    )
+    return add_state_primer(env, size.stoch * size.classes, size.deter, env.action_spec.shape[-1])
+
+
+def agent_shapes(env: EnvBase, from_pixels: bool) -> tuple[int, tuple[int, ...]]:
+    """``(action_dim, observation_shape)`` that :func:`torchrl_r2.make_agent` needs for ``env``.
+
+    Args:
+        env (EnvBase): An env from :func:`make_run_env` (or :func:`~torchrl_r2.envs.make_env`).
+        from_pixels (bool): Observation key ``"pixels"`` (``True``) or ``"observation"``.
+
+    Examples:
+        >>> from torchrl_r2.envs import make_env
+        >>> agent_shapes(make_env("cartpole_balance", from_pixels=False), from_pixels=False)
+        (1, (5,))
+    """
+    key = "pixels" if from_pixels else "observation"
+    return env.action_spec.shape[-1], tuple(env.observation_spec[key].shape)
