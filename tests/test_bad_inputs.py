@@ -131,6 +131,13 @@ CASES = {
     "train capacity": (_train(replay_capacity=10), ValueError, r"replay_capacity=10 cannot hold"),
     "train keep": (_train(keep_checkpoints=0), ValueError, r"keep_checkpoints must be >= 1, got 0"),
     "train skips": (_train(max_nonfinite_skips=0), ValueError, r"max_nonfinite_skips must be >= 1, got 0"),
+    "train slices": (_train(slices="frames"), ValueError, r"slices='frames' is unknown; choose one of"),
+    "train episode starts": (_train(episode_starts="zero"), ValueError, r"episode_starts='zero' is unknown"),
+    "train torchrl starts": (_train(episode_starts="torchrl"), ValueError,
+                             r"episode_starts='torchrl' .* use it with slices='episode' \(got slices='stream'\)"),
+    "train short episodes": (_train(slices="episode", time_limit=40), ValueError,
+                             r"slices='episode' needs episodes of at least batch_length \+ 1 = 65 frames; "
+                             r"time_limit=40 at action_repeat=2 gives 21"),
     "hydra group": (_raises(configs_from_dict, {"oops": 1}), TypeError, r"unknown config entries \['oops'\]"),
     "hydra entry": (_raises(configs_from_dict, {"eval": {"often": 1}}), TypeError, r"eval.often"),
     # barlow_twins_loss

@@ -35,6 +35,8 @@ train:
   replay_memmap: false
   random_shift: 0          # pixels; >0 shifts replay batches (R2-Dreamer + DA)
   latent_write_back: true
+  slices: stream           # stream (across episode ends, the authors') | episode
+  episode_starts: encode   # encode (first frame encoded, the authors') | torchrl (needs slices=episode)
   compile: false
   mixed_precision: false   # bfloat16 autocast of the learner's forward pass (CPU too)
   max_nonfinite_skips: 10  # non-finite updates in a row that stop the run (last good checkpoint kept)

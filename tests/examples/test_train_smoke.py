@@ -14,7 +14,8 @@ pytest.importorskip("dm_control")
 from torchrl_r2 import R2DreamerConfig  # noqa: E402
 from torchrl_r2.training import TrainConfig, Trainer  # noqa: E402
 from torchrl_r2.training.config import configs_from_dict  # noqa: E402
-from torchrl_r2.training.replay import TRAJ_KEY, sample_sequences, write_back  # noqa: E402
+from torchrl_r2.training.frames import learner_batch  # noqa: E402
+from torchrl_r2.training.replay import sample_rows, stored_rows, write_back  # noqa: E402
 
 
 def _configs(run_dir, **train):
@@ -23,7 +24,7 @@ def _configs(run_dir, **train):
         task="cartpole_balance",
         image_size=32,
         time_limit=60,  # 30 agent steps per episode: episodes end during the run
-        frames=240,
+        frames=280,  # 70 agent steps per env: the run stops inside each env's third episode
         num_envs=2,
         steps_per_collect=10,
         batch_size=2,
@@ -55,7 +56,7 @@ def finished_run(tmp_path_factory):
 class TestTrainer:
     def test_run_directory(self, finished_run):
         run_dir, trainer, summary = finished_run
-        assert summary["frames"] >= 240 and summary["updates"] > 0 and summary["episodes"] >= 2
+        assert summary["frames"] >= 280 and summary["updates"] > 0 and summary["episodes"] >= 4
         for name in ("config.json", "eval.jsonl", "curve.png", "summary.json"):
             assert (run_dir / name).is_file(), name
         assert list((run_dir / "videos").glob("*.gif"))
@@ -66,60 +67,71 @@ class TestTrainer:
         evals = [json.loads(line) for line in (run_dir / "eval.jsonl").read_text().splitlines()]
         assert evals[0]["frames"] == 0 and evals[-1]["frames"] == summary["frames"]
 
-    def test_replay_slices_stay_in_one_episode(self, finished_run):
+    def test_replay_slices_follow_one_env_stream_across_episodes(self, finished_run):
         _, trainer, _ = finished_run
-        batch, index = sample_sequences(trainer.buffer, 4, 8, "cpu")
-        traj = batch.get(TRAJ_KEY)
-        assert (traj == traj[:, :1]).all()
-        time_index, env_index = index
-        assert (env_index == env_index[:, :1]).all()
-        assert ((time_index[:, 1:] - time_index[:, :-1]) % trainer.buffer.storage.shape[0] == 1).all()
-        # is_init only where an episode really starts.
-        assert not batch["is_init"][:, 1:].any()
+        torch.manual_seed(0)
+        rows, _ = sample_rows(trainer.buffer, 64, 9)
+        stream, step, episode = rows["stream"], rows["step"], rows["episode"]
+        assert (stream == stream[:, :1]).all() and (step[:, 1:] - step[:, :-1] == 1).all()
+        # 30-step episodes: some slices run into the next episode, always from a last frame to a first.
+        change = episode[:, 1:] != episode[:, :-1]
+        assert change.any()
+        assert rows["is_first"][:, 1:][change].all() and rows["done"][:, :-1][change].all()
+        # The learner restarts the RSSM exactly on the steps into a first frame.
+        batch = learner_batch(rows, "pixels")
+        assert torch.equal(batch["is_init"].squeeze(-1), rows["is_first"][:, 1:].squeeze(-1))
 
-    def test_write_back_sets_following_rows(self, finished_run):
+    def test_write_back_sets_the_rows_of_the_encoded_frames(self, finished_run):
         _, trainer, _ = finished_run
-        batch, index = sample_sequences(trainer.buffer, 2, 8, "cpu")
+        rows, index = sample_rows(trainer.buffer, 2, 9)
+        batch = learner_batch(rows, "pixels")
         trainer.agent.update(batch)
+        before = stored_rows(trainer.buffer).get("belief")[index[:, 0]].clone()
         write_back(trainer.buffer, batch, index)
-        stored = trainer.buffer.storage._storage
-        rows = tuple(i[:, 1:] for i in index)
-        torch.testing.assert_close(stored.get("belief")[rows], batch["replay_context", "belief"][:, :-1])
+        stored = stored_rows(trainer.buffer).get("belief")
+        torch.testing.assert_close(stored[index[:, 1:]], batch["replay_context", "belief"])
+        if not (index[:, :1] == index[:, 1:].reshape(1, -1)).any():  # context rows no other slice wrote
+            torch.testing.assert_close(stored[index[:, 0]], before)
 
     def test_resume_restores_counters_and_replay(self, finished_run, tmp_path):
         run_dir, trainer, summary = finished_run
-        model, train = _configs(run_dir, frames=320, resume=str(run_dir))
+        model, train = _configs(run_dir, frames=360, resume=str(run_dir))
         resumed = Trainer(model, train)
         assert (resumed.frames, resumed.updates, resumed.episodes) == (
             trainer.frames, trainer.updates, trainer.episodes
         )
         assert len(resumed.buffer) == len(trainer.buffer)
-        rows = len(trainer.buffer) // 2  # written rows of the [capacity / 2, 2] storage
-        for key in [("next", "reward"), TRAJ_KEY, "action"]:
-            torch.testing.assert_close(
-                resumed.buffer.storage._storage.get(key)[:rows],
-                trainer.buffer.storage._storage.get(key)[:rows],
-            )
+        rows = len(trainer.buffer)
+        for key in ["reward", "episode", "action", "stream", "step"]:
+            torch.testing.assert_close(stored_rows(resumed.buffer).get(key), stored_rows(trainer.buffer).get(key))
         assert resumed.history == trainer.history
         for a, b in zip(resumed.agent.nets.parameters(), trainer.saved_parameters):
             torch.testing.assert_close(a.detach(), b)
         result = resumed.run()
-        assert result["frames"] >= 320 and result["updates"] > summary["updates"]
-        new_rows = len(resumed.buffer) // 2
-        new_traj = resumed.buffer.storage._storage.get(TRAJ_KEY)[rows:new_rows]
-        assert int(new_traj.min()) > int(trainer.buffer.storage._storage.get(TRAJ_KEY)[:rows].max())
+        assert result["frames"] >= 360 and result["updates"] > summary["updates"]
+        stored = stored_rows(resumed.buffer)
+        old, new = stored[:rows], stored[rows:]
+        assert trainer.stream.pending["open"].all()  # both envs stopped inside an episode
+        for env in range(trainer.config.num_envs):
+            mine = new[new["stream"] == env]
+            # The interrupted episode is closed by its newest frame, truncated; a new episode follows.
+            closed, first = mine[0], mine[1]
+            assert closed["done"] and closed["truncated"] and not closed["terminated"]
+            assert closed["episode"] == old["episode"][old["stream"] == env][-1]
+            assert torch.equal(closed["pixels"], trainer.stream.pending["pixels"][env])
+            assert first["is_first"] and first["episode"] > old["episode"].max()
+            steps = stored["step"][stored["stream"] == env]
+            assert torch.equal(steps, torch.arange(len(steps)))  # one unbroken stream per env
 
     def test_random_shift_augments_replay_batches(self, finished_run, tmp_path, monkeypatch):
         _, finished, _ = finished_run
         trainer = Trainer(*_configs(tmp_path / "da", random_shift=2, latent_write_back=False))
         assert (trainer.augment.pad, trainer.augment.same_across_time) == (2, True)
         torch.manual_seed(0)
-        batch, index = sample_sequences(finished.buffer, 2, 8, "cpu")
-        original = batch["next", "pixels"].clone()
+        rows, index = sample_rows(finished.buffer, 2, 9)
+        original = rows["pixels"][:, 1:].clone()
         seen = []
-        monkeypatch.setattr(
-            "torchrl_r2.training.trainer.sample_sequences", lambda *args: (batch.clone(), index)
-        )
+        monkeypatch.setattr("torchrl_r2.training.trainer.sample_rows", lambda *args: (rows.clone(), index))
         monkeypatch.setattr(trainer.agent, "update", lambda sample: seen.append(sample["next", "pixels"]))
         trainer._learning, trainer.agent_steps = True, 4
         trainer._train()

@@ -8,28 +8,27 @@ from tensordict import TensorDict
 
 from torchrl_r2.training import checkpoint
 from torchrl_r2.training.checkpoint import load_checkpoint, resolve_checkpoint, save_checkpoint
-from torchrl_r2.training.replay import make_replay_buffer
+from torchrl_r2.training.replay import make_replay_buffer, stored_rows
 
 N = 2
 
 
 def _buffer():
-    return make_replay_buffer(40, num_envs=N, batch_length=4)
+    return make_replay_buffer(40, slice_length=4)
 
 
 def _filled(rows: int, offset: float = 0.0):
     buffer = _buffer()
-    # (N, rows): env n, step t holds offset + 100 n + t
+    # (N * rows,): env n, step t holds offset + 100 n + t, written env by env
     values = offset + 100 * torch.arange(N).unsqueeze(1) + torch.arange(rows)
-    buffer.extend(TensorDict({"x": values.float()}, [N, rows]))
+    buffer.extend(TensorDict({"x": values.float().reshape(-1)}, [N * rows]))
     return buffer
 
 
 def _content(path) -> tuple[dict, torch.Tensor]:
     buffer = _buffer()
     state = load_checkpoint(path, buffer)
-    rows = len(buffer) // N
-    return state, buffer.storage._storage.get("x")[:rows].clone()
+    return state, stored_rows(buffer).get("x").clone()
 
 
 def _names(run) -> list[str]:
@@ -75,7 +74,7 @@ class TestSaveCheckpoint:
         path = save_checkpoint(tmp_path, 6, {"frames": 6}, _filled(3))
         state, content = _content(tmp_path)
         assert path.name == "step_0000000006" and state == {"frames": 6}
-        torch.testing.assert_close(content, _filled(3).storage._storage.get("x")[:3])
+        torch.testing.assert_close(content, stored_rows(_filled(3)).get("x"))
         assert _names(tmp_path) == ["latest", "step_0000000006"]
 
     def test_same_frames_never_replace_the_latest(self, tmp_path):
@@ -118,7 +117,7 @@ class TestSaveCheckpoint:
         state, content = _content(tmp_path)
         expected = buffer if published else _filled(2)
         assert state == {"frames": 20 if published else 10}
-        torch.testing.assert_close(content, expected.storage._storage.get("x")[: len(expected) // N])
+        torch.testing.assert_close(content, stored_rows(expected).get("x"))
         # The next checkpoint cleans up whatever the crash left.
         save_checkpoint(tmp_path, 30, {"frames": 30}, _filled(2), keep=1)
         assert _names(tmp_path) == ["latest", "step_0000000030"]

@@ -1,9 +1,9 @@
 """SIGKILL a tiny training run at random moments, resume it, and audit every checkpoint.
 
 Each segment is a child process running ``Trainer.run`` (resumed from the run
-directory after the first). The child writes a journal of every batch it hands
-to the replay buffer (storage row, actions, rewards, trajectory ids) before
-``buffer.extend``. The parent kills the child with SIGKILL, either at a random
+directory after the first). The child writes a journal of every collector batch
+before its frame rows enter the replay buffer: the transitions (env, action,
+reward, episode) and the rows made of them, with their storage position. The parent kills the child with SIGKILL, either at a random
 moment (mostly updates and collection) or inside ``save_checkpoint``. For the
 second kind, the child pauses after each step of the write and the kill lands in
 one of those pauses (cycling through all the steps). After each kill the parent
@@ -11,11 +11,13 @@ loads the latest checkpoint and checks:
 
 - it loads (else: a corrupted checkpoint);
 - its counters (frames, agent steps, updates, episodes) did not move backwards;
-- its replay holds exactly the transitions collected up to it: the first
-  ``agent_steps`` rows are, transition by transition, the ones the journals
-  recorded along the line of segments that led to it (rows from the checkpoint the
-  segment resumed from, then the segment's own). Any difference counts as lost or
-  duplicated transitions.
+- its replay rows are, row by row and in storage order, the ones the journals
+  recorded along the line of segments that led to it (the rows of the checkpoint
+  the segment resumed from, then the segment's own);
+- it holds exactly the transitions collected up to it: every pair of consecutive
+  frames of a stream within an episode, plus each env's newest transition, whose
+  next frame the checkpoint keeps aside until the resumed run closes the episode
+  with it. Any difference counts as lost or duplicated transitions.
 
 The short version (2 kills) runs in the default suite; the long one is ``slow``.
 """
@@ -41,7 +43,8 @@ pytest.importorskip("dm_control")
 from torchrl_r2 import R2DreamerConfig  # noqa: E402
 from torchrl_r2.training import TrainConfig  # noqa: E402
 from torchrl_r2.training.checkpoint import load_checkpoint, resolve_checkpoint  # noqa: E402
-from torchrl_r2.training.replay import TRAJ_KEY, make_replay_buffer  # noqa: E402
+from torchrl_r2.training.frames import TRAJ_KEY  # noqa: E402
+from torchrl_r2.training.replay import make_replay_buffer, stored_rows  # noqa: E402
 
 N = 2  # training envs
 CAPACITY = 20_000  # agent steps: never wraps in these runs
@@ -134,22 +137,33 @@ def _child(
 
     run_dir, journal = Path(run_dir), Path(journal)
     trainer = trainer_module.Trainer(*_configs(run_dir, resume, frames, memmap))
-    extend = trainer.buffer.extend
+    stream = trainer.stream
 
-    def journaled_extend(data):
-        row = trainer.agent_steps // N
-        record = {
-            "row": row,
-            "action": data.get("action").clone(),
-            "reward": data.get(("next", "reward")).clone(),
-            "traj": data.get(TRAJ_KEY).clone(),
-        }
-        tmp = journal / f".{segment:03d}_{row:08d}.tmp"
-        torch.save(record, tmp)
-        os.replace(tmp, journal / f"{segment:03d}_{row:08d}.pt")
-        return extend(data)
+    class JournaledStream:
+        """The Trainer's FrameStream, writing each batch's transitions and rows to the journal first."""
 
-    trainer.buffer.extend = journaled_extend
+        def __getattr__(self, name):
+            return getattr(stream, name)
+
+        def __call__(self, data):
+            rows = stream(data)
+            position = len(trainer.buffer)
+            record = {
+                "position": position,
+                "agent_steps": trainer.agent_steps,
+                "rows": _row_prints(rows),
+                # (N, t): what the collector gave, env by env
+                "transitions": _transition_prints(
+                    torch.arange(N).unsqueeze(1).expand(N, data.shape[1]), data.get("action"),
+                    data.get(("next", "reward")), data.get(TRAJ_KEY),
+                ),
+            }
+            tmp = journal / f".{segment:03d}_{position:08d}.tmp"
+            torch.save(record, tmp)
+            os.replace(tmp, journal / f"{segment:03d}_{position:08d}.pt")
+            return rows
+
+    trainer.stream = JournaledStream()
     if slow_writes:
         _slow_checkpoint_writes(trainer_module, checkpoint_module, journal / f"saving_{segment:03d}")
     (journal / f"ready_{segment:03d}").touch()
@@ -157,33 +171,60 @@ def _child(
     (journal / f"done_{segment:03d}").touch()
 
 
-def _journal_rows(journal: Path, segment: int) -> dict[int, dict]:
-    records = {}
-    for path in sorted(journal.glob(f"{segment:03d}_*.pt")):
-        record = torch.load(path, weights_only=False)
-        records[record["row"]] = record
-    return records
+def _journal_records(journal: Path, segment: int) -> list[dict]:
+    """The segment's records, in the order their rows entered replay."""
+    records = [torch.load(path, weights_only=False) for path in journal.glob(f"{segment:03d}_*.pt")]
+    return sorted(records, key=lambda record: record["position"])
 
 
-def _transitions(action, reward, traj) -> list[tuple]:
-    """One hashable fingerprint per transition of ``[rows, N]`` columns."""
-    # (rows, N, A + 2)
-    table = torch.cat([action, reward, traj.unsqueeze(-1).to(action.dtype)], -1)
-    return [tuple(row) for row in table.reshape(-1, table.shape[-1]).tolist()]
+def _row_prints(rows) -> list[tuple]:
+    """One hashable fingerprint per frame row, in order."""
+    table = torch.cat(
+        [rows.get(k).reshape(rows.shape[0], -1).to(torch.float64)
+         for k in ("stream", "step", "episode", "is_first", "done", "reward", "action")], -1
+    )
+    return [tuple(row) for row in table.tolist()]
+
+
+def _transition_prints(stream, action, reward, episode) -> list[tuple]:
+    """One hashable fingerprint per transition: env, action, reward, episode."""
+    table = torch.cat(
+        [stream.reshape(-1, 1), action.reshape(stream.numel(), -1), reward.reshape(-1, 1), episode.reshape(-1, 1)], -1
+    )
+    return [tuple(row) for row in table.to(torch.float64).tolist()]
+
+
+def _replayed_transitions(rows, pending) -> list[tuple]:
+    """The transitions a checkpoint holds: consecutive frames of a stream within an episode, plus the
+    newest transition of each env whose next frame is still pending (open)."""
+    prints = []
+    for env in range(N):
+        mine = rows[rows.get("stream") == env]
+        inside = ~mine.get("is_first")[1:].reshape(-1)  # frame i -> i + 1 is a transition
+        prints += _transition_prints(
+            torch.full((int(inside.sum()),), env), mine.get("action")[:-1][inside],
+            mine.get("reward")[1:][inside], mine.get("episode")[:-1][inside],
+        )
+        if pending is not None and pending["open"][env]:
+            prints += _transition_prints(
+                torch.tensor([env]), mine.get("action")[-1:], pending["reward"][env], mine.get("episode")[-1:]
+            )
+    return prints
 
 
 class _Audit:
-    """The parent's view: expected replay rows of the latest checkpoint and the tallies."""
+    """The parent's view: expected replay rows and transitions of the latest checkpoint, and the tallies."""
 
     def __init__(self, run_dir: Path, journal: Path):
         self.run_dir, self.journal = run_dir, journal
-        self.expected = None  # (action, reward, traj) as [rows, N] columns
+        self.rows: list[tuple] = []  # rows of the latest checkpoint, in storage order
+        self.transitions: list[tuple] = []  # transitions collected up to it
         self.counters = dict.fromkeys(COUNTERS, 0)
         self.tally = collections.Counter()
 
     def check(self, segment: int) -> dict:
         """Load the latest checkpoint after ``segment`` ended and compare it with the journals."""
-        buffer = make_replay_buffer(CAPACITY, N, 8)
+        buffer = make_replay_buffer(CAPACITY, 9)
         try:
             resolve_checkpoint(self.run_dir)
             state = load_checkpoint(self.run_dir, buffer)
@@ -194,40 +235,36 @@ class _Audit:
         counters = state["counters"]
         backwards = [k for k in COUNTERS if counters[k] < self.counters[k]]
         self.tally["counters_backwards"] += len(backwards)
-        rows = counters["agent_steps"] // N
-        start = self.counters["agent_steps"] // N  # where this segment resumed
-        expected = self._expected(segment, start, rows)
-        stored = buffer.storage._storage
-        actual = [stored.get(k)[:rows] for k in ("action", ("next", "reward"), TRAJ_KEY)]
-        want, have = collections.Counter(_transitions(*expected)), collections.Counter(_transitions(*actual))
+        stored = stored_rows(buffer)
+        rows, transitions = self._expected(segment, len(stored), counters["agent_steps"])
+        have = _row_prints(stored)
+        self.tally["rows_compared"] += len(rows)
+        self.tally["rows_out_of_place"] += int(have != rows)
+        self.tally["length_mismatch"] += int(len(have) != len(rows))
+        pending = state["counters"]["stream"]["pending"]
+        want = collections.Counter(transitions)
+        held = collections.Counter(_replayed_transitions(stored, pending))
         self.tally["transitions_compared"] += sum(want.values())
-        self.tally["final_replay_transitions"] = rows * N
-        self.tally["transitions_lost"] += sum((want - have).values())
-        self.tally["transitions_duplicated"] += sum((have - want).values())
-        self.tally["rows_out_of_place"] += int(
-            sum(not torch.equal(a, e) for a, e in zip(actual, expected))
-        )
-        self.tally["length_mismatch"] += int(len(buffer) != rows * N)
-        self.expected, self.counters = expected, {k: counters[k] for k in COUNTERS}
+        self.tally["final_replay_rows"] = len(have)
+        self.tally["transitions_lost"] += sum((want - held).values())
+        self.tally["transitions_duplicated"] += sum((held - want).values())
+        self.rows, self.transitions = rows, transitions
+        self.counters = {k: counters[k] for k in COUNTERS}
         return counters
 
-    def _expected(self, segment: int, start: int, rows: int) -> list[torch.Tensor]:
-        keep = [c[:start] for c in self.expected] if self.expected is not None else None
-        records = _journal_rows(self.journal, segment)
-        pieces, row = [], start
-        while row < rows:
-            if row not in records:  # the journal has a hole: count the rows as lost
+    def _expected(self, segment: int, length: int, agent_steps: int) -> tuple[list, list]:
+        rows, transitions = list(self.rows), list(self.transitions)
+        for record in _journal_records(self.journal, segment):
+            if record["position"] >= length:
+                break  # written after the checkpoint
+            if record["position"] != len(rows):  # the journal has a hole: count the rows as lost
                 self.tally["journal_gaps"] += 1
                 break
-            record = records[row]
-            # (N, t) -> (t, N): storage rows are time steps, columns are envs
-            pieces.append([record[k].transpose(0, 1) for k in ("action", "reward", "traj")])
-            row += record["action"].shape[1]
-        columns = list(zip(*pieces)) if pieces else [[], [], []]
-        new = [torch.cat(list(c))[: rows - start] if c else None for c in columns]
-        if keep is None:
-            return new
-        return [torch.cat([k, n]) if n is not None else k for k, n in zip(keep, new)]
+            rows += record["rows"]
+            transitions += record["transitions"]
+        if agent_steps != self.counters["agent_steps"] + (len(transitions) - len(self.transitions)):
+            self.tally["journal_gaps"] += 1
+        return rows, transitions
 
 
 def _wait_for(path: Path, process, timeout: float) -> bool:
@@ -293,7 +330,8 @@ def _assert_clean(report: dict, kills: int) -> None:
     for key in ("checkpoints_corrupted", "counters_backwards", "transitions_lost", "transitions_duplicated",
                 "rows_out_of_place", "length_mismatch", "journal_gaps"):
         assert report.get(key, 0) == 0, (key, report)
-    assert report["checkpoints_loaded"] == kills + 1 and report["final_replay_transitions"] > 0
+    assert report["checkpoints_loaded"] == kills + 1 and report["final_replay_rows"] > 0
+    assert report["transitions_compared"] > 0
 
 
 def test_kill_twice_and_resume(tmp_path):

@@ -19,7 +19,7 @@ from torchrl_r2.training import TrainConfig, Trainer  # noqa: E402
 from torchrl_r2.training import trainer as trainer_module  # noqa: E402
 from torchrl_r2.training.checkpoint import load_checkpoint, resolve_checkpoint  # noqa: E402
 from torchrl_r2.training.guard import NonFiniteUpdateError  # noqa: E402
-from torchrl_r2.training.replay import make_replay_buffer  # noqa: E402
+from torchrl_r2.training.replay import make_replay_buffer, stored_rows  # noqa: E402
 
 FAULT_STEP = 7  # agent step of every episode at which the physics "explodes"
 
@@ -38,16 +38,16 @@ def _configs(run_dir, **train):
 def _nan_batches(monkeypatch, bad) -> list[int]:
     """Sample as usual, but give batch number ``i`` a NaN reward when ``bad(i)``; return the call log."""
     calls = []
-    sample = trainer_module.sample_sequences
+    sample = trainer_module.sample_rows
 
     def sampling(*args, **kwargs):
-        batch, index = sample(*args, **kwargs)
+        rows, index = sample(*args, **kwargs)
         calls.append(len(calls))
         if bad(calls[-1]):
-            batch["next", "reward"][0, 1] = float("nan")
-        return batch, index
+            rows["reward"][0, 2] = float("nan")  # the reward of the learner batch's step 1
+        return rows, index
 
-    monkeypatch.setattr(trainer_module, "sample_sequences", sampling)
+    monkeypatch.setattr(trainer_module, "sample_rows", sampling)
     return calls
 
 
@@ -76,13 +76,18 @@ class TestTrainerRobustness:
     def test_env_failures_end_episodes_and_training_goes_on(self, faulty_run):
         run_dir, trainer, summary, _ = faulty_run
         assert summary["frames"] >= 120 and summary["updates"] > 0
-        # Every episode ended at the failure: FAULT_STEP transitions, the last one truncated with reward 0.
-        rows = len(trainer.buffer) // 2
-        stored = trainer.buffer.storage._storage
-        truncated = stored.get(("next", "truncated"))[:rows].squeeze(-1)
-        reward = stored.get(("next", "reward"))[:rows].squeeze(-1)
-        assert trainer.env_faults == int(truncated.sum()) == trainer.episodes == rows * 2 // FAULT_STEP
-        assert (reward[truncated] == 0).all() and not stored.get(("next", "terminated"))[:rows].any()
+        # Every episode ended at the failure: FAULT_STEP transitions, so FAULT_STEP + 1 frames in replay
+        # (the first, then one per step), the last one truncated with reward 0.
+        stored = stored_rows(trainer.buffer)
+        truncated = stored.get("truncated").squeeze(-1)
+        reward = stored.get("reward").squeeze(-1)
+        assert trainer.env_faults == int(truncated.sum()) == trainer.episodes
+        assert (reward[truncated] == 0).all() and not stored.get("terminated").any()
+        assert torch.equal(truncated, stored.get("done").squeeze(-1))
+        episode = stored.get("episode")
+        ended = episode[truncated]
+        lengths = torch.stack([(episode == e).sum() for e in ended])
+        assert (lengths == FAULT_STEP + 1).all()
 
     def test_non_finite_batches_are_skipped(self, faulty_run):
         _, trainer, summary, calls = faulty_run
@@ -96,7 +101,7 @@ class TestTrainerRobustness:
                 ("env_faults", "skipped_updates")}
         assert float(last["skipped_updates"].split(",")[-1]) == 2
         assert float(last["env_faults"].split(",")[-1]) > 0
-        state = load_checkpoint(run_dir, make_replay_buffer(1000, 2, 4))
+        state = load_checkpoint(run_dir, make_replay_buffer(1000, 5))
         assert state["counters"]["env_faults"] == trainer.env_faults
         assert state["counters"]["guard"] == {"skipped": 2, "consecutive": 0}
 
@@ -108,7 +113,7 @@ class TestTrainerRobustness:
         with pytest.raises(NonFiniteUpdateError, match=r"3 consecutive learner updates .*\(resume with resume="):
             trainer.run()
         assert trainer.guard.consecutive == 3
-        state = load_checkpoint(run_dir, make_replay_buffer(1000, 2, 4))
+        state = load_checkpoint(run_dir, make_replay_buffer(1000, 5))
         assert state["counters"]["frames"] <= trainer.frames < 400
         assert not (run_dir / "summary.json").exists()
         # Nor is a non-finite state ever written over it.

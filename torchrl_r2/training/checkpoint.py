@@ -183,8 +183,8 @@ def save_checkpoint(
         >>> import tempfile, torch
         >>> from tensordict import TensorDict
         >>> from torchrl_r2.training.replay import make_replay_buffer
-        >>> rb = make_replay_buffer(40, num_envs=2, batch_length=4)
-        >>> _ = rb.extend(TensorDict({"x": torch.arange(6.0).reshape(2, 3)}, [2, 3]))  # 2 envs x 3 steps
+        >>> rb = make_replay_buffer(40, slice_length=4)
+        >>> _ = rb.extend(TensorDict({"x": torch.arange(6.0)}, [6]))
         >>> with tempfile.TemporaryDirectory() as run:
         ...     first = save_checkpoint(run, 10, {"frames": 10}, rb)
         ...     again = save_checkpoint(run, 10, {"frames": 10}, rb)

@@ -1,11 +1,14 @@
 """Configuration of a training run (env, replay, schedule, logging, checkpoints)."""
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import torch
 
+from torchrl_r2.training.frames import EPISODE_STARTS
+from torchrl_r2.training.replay import SLICES
 from torchrl_r2.validation import check_fields, check_number
 
 __all__ = ["TrainConfig", "LOGGER_BACKENDS", "check_device", "configs_from_dict"]
@@ -39,8 +42,9 @@ class TrainConfig:
         batch_length (int): Steps per sequence ``T``. Defaults to ``64``.
         train_ratio (float): Replayed steps per policy step (``B*T`` per update).
             Defaults to ``512``.
-        replay_capacity (int): Agent steps kept in replay (over all envs).
-            Defaults to ``500_000`` (the authors' code; the paper says 5e6).
+        replay_capacity (int): Frames kept in replay (over all envs; an episode of
+            ``n`` agent steps is ``n + 1`` frames). Defaults to ``500_000`` (the
+            authors' code; the paper says 5e6).
         replay_memmap (bool): Memory-mapped replay storage in the run directory
             (large capacities). Defaults to ``False``.
         random_shift (int): Maximum shift in pixels of a random-shift augmentation
@@ -52,6 +56,19 @@ class TrainConfig:
             back into the replay rows of the batch, so later slices start from a
             fresh latent (the authors' current code). ``False`` keeps the acting-time
             latent (their paper-era behaviour). Defaults to ``True``.
+        slices (str): What a replay slice of ``batch_length + 1`` frames may span
+            (:func:`~torchrl_r2.training.replay.make_replay_buffer`): ``"stream"``, an
+            env's whole stream, across episode ends, with the RSSM restarting at each
+            first frame (the authors'), or ``"episode"``, one episode (TorchRL's usual
+            choice; episodes must then be at least ``batch_length + 1`` frames).
+            Defaults to ``"stream"``.
+        episode_starts (str): Where the learner's RSSM rollout restarts from zeros
+            (:func:`~torchrl_r2.training.frames.learner_batch`): ``"encode"``, on the
+            step into an episode's first frame, which is encoded, and its first action
+            used, as the acting policy does (the authors'), or ``"torchrl"``, on the step
+            out of it (TorchRL's transition convention: the first frame is not encoded
+            and the first action is dropped; needs ``slices="episode"``).
+            Defaults to ``"encode"``.
         eval_every (int): Frames between evaluations (also one at frame 0).
             Defaults to ``10_000``.
         eval_episodes (int): Evaluation episodes (separate envs, mode action).
@@ -105,6 +122,8 @@ class TrainConfig:
     replay_memmap: bool = False
     random_shift: int = 0
     latent_write_back: bool = True
+    slices: str = "stream"
+    episode_starts: str = "encode"
     eval_every: int = 10_000
     eval_episodes: int = 10
     video_every: int = 5
@@ -174,10 +193,33 @@ class TrainConfig:
                 f"replay_capacity={self.replay_capacity} cannot hold one batch_length + 1 = "
                 f"{self.batch_length + 1} step slice per env (num_envs={self.num_envs})."
             )
+        self._validate_replay_slices()
         if self.logger not in LOGGER_BACKENDS:
             raise ValueError(f"logger={self.logger!r} is unknown; choose one of {LOGGER_BACKENDS}.")
         if self.wandb_mode not in ("offline", "online", "disabled"):
             raise ValueError(f"wandb_mode={self.wandb_mode!r}: choose offline, online or disabled.")
+
+    def _validate_replay_slices(self) -> None:
+        if self.slices not in SLICES:
+            raise ValueError(f"slices={self.slices!r} is unknown; choose one of {tuple(SLICES)}.")
+        if self.episode_starts not in EPISODE_STARTS:
+            raise ValueError(
+                f"episode_starts={self.episode_starts!r} is unknown; choose one of {EPISODE_STARTS}."
+            )
+        if self.episode_starts == "torchrl" and self.slices != "episode":
+            raise ValueError(
+                "episode_starts='torchrl' restarts the RSSM after an episode's first frame and cannot "
+                "handle a slice that runs into the next episode; use it with slices='episode' "
+                f"(got slices={self.slices!r})."
+            )
+        # An episode of n agent steps is n + 1 frames (its first frame, then one per step).
+        frames_per_episode = math.ceil(self.time_limit / self.action_repeat) + 1
+        if self.slices == "episode" and frames_per_episode < self.batch_length + 1:
+            raise ValueError(
+                f"slices='episode' needs episodes of at least batch_length + 1 = {self.batch_length + 1} "
+                f"frames; time_limit={self.time_limit} at action_repeat={self.action_repeat} gives "
+                f"{frames_per_episode}. Use slices='stream' or a longer time_limit."
+            )
 
     @property
     def updates_per_step(self) -> float:

@@ -1,14 +1,22 @@
-"""Sequence replay on TorchRL's ``TensorDictReplayBuffer`` + ``SliceSampler``.
+"""Sequence replay on TorchRL's ``TensorDictReplayBuffer`` + ``SliceSampler``, as the authors sample it.
 
-Storage is two-dimensional, ``[capacity / num_envs, num_envs]``: one column per
-training env, one row per agent step, so each column is one stream and slices
-never mix envs. Slices stay within one episode (``("collector", "traj_ids")``).
-Only the entries the learner reads are stored (uint8 pixels once, under
-``"next"``); see :func:`stored_keys`.
+The storage is one-dimensional and holds frame rows
+(:mod:`torchrl_r2.training.frames`) in the order they were written; rows of
+different envs interleave. The sampler reconstructs each env's stream from the
+``"stream"`` and ``"step"`` entries (``SliceSampler(fragmented=True)``), so a
+stream can grow by any number of rows per write. A slice is ``T + 1``
+consecutive rows of one trajectory:
 
-A slice starts from the latent stored in its first row: the acting-time
-posterior, or the training-time posterior written back by :func:`write_back`
-(``latent_write_back=True``). ``is_init`` marks real episode starts only.
+- ``slices="stream"`` (the authors'): the trajectory is the env's whole stream,
+  so slices run across episode ends and the RSSM restarts inside them at each
+  episode's first frame (at paper settings about 13 % of DMC slices hold one).
+  The env is drawn uniformly, then the start within it.
+- ``slices="episode"``: the trajectory is one episode (TorchRL's usual choice).
+
+:func:`sample_rows` draws ``[B, T + 1]`` rows, :func:`~torchrl_r2.training.frames.learner_batch`
+turns them into the learner's ``[B, T]`` batch, and :func:`write_back` stores the
+training posterior of each step with the frame it follows (``latent_write_back``,
+as the authors' current code), so later slices that start there begin from it.
 """
 from __future__ import annotations
 
@@ -18,97 +26,117 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.data import LazyMemmapStorage, LazyTensorStorage, SliceSampler, TensorDictReplayBuffer
 
-__all__ = ["make_replay_buffer", "sample_sequences", "stored_keys", "write_back"]
+__all__ = ["SLICES", "make_replay_buffer", "sample_rows", "stored_rows", "write_back"]
 
-TRAJ_KEY = ("collector", "traj_ids")
-
-
-def stored_keys(observation_key: str) -> list:
-    """The entries a transition keeps in replay."""
-    return [
-        "state",
-        "belief",
-        "action",
-        "is_init",
-        TRAJ_KEY,
-        ("next", observation_key),
-        ("next", "reward"),
-        ("next", "done"),
-        ("next", "terminated"),
-        ("next", "truncated"),
-    ]
-
+#: ``make_replay_buffer(slices=...)`` values and the row entry naming their trajectories.
+SLICES = {"stream": "stream", "episode": "episode"}
 
 
 def make_replay_buffer(
     capacity: int,
-    num_envs: int,
-    batch_length: int,
+    slice_length: int,
     *,
+    slices: str = "stream",
     memmap_dir: str | Path | None = None,
 ) -> TensorDictReplayBuffer:
-    """Build the sequence replay buffer.
+    """Build the frame-row replay buffer.
 
     Args:
-        capacity (int): Agent steps kept over all envs.
-        num_envs (int): Columns of the storage (one per env).
-        batch_length (int): Steps per sequence ``T``.
+        capacity (int): Rows (frames, over all envs) kept; the oldest are
+            overwritten first.
+        slice_length (int): Rows per slice, ``T + 1`` for a ``[B, T]`` learner batch.
+        slices (str, optional): ``"stream"`` (across episodes, the authors') or
+            ``"episode"``; see the module docstring. Defaults to ``"stream"``.
         memmap_dir (str or Path, optional): Use a ``LazyMemmapStorage`` there.
 
     Returns:
-        A buffer of ``[T]``-step slices; :func:`sample_sequences` draws ``[B, T]``
-        batches from it.
+        A buffer whose :func:`sample_rows` draws ``[B, slice_length]`` slices.
 
     Examples:
-        >>> from torchrl_r2.training.replay import make_replay_buffer
-        >>> rb = make_replay_buffer(1000, num_envs=2, batch_length=8)
-        >>> rb.sampler.slice_len
-        8
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> rb = make_replay_buffer(100, slice_length=3)
+        >>> rows = TensorDict({"stream": torch.tensor([0, 1, 0, 1, 0, 1]), "step": torch.tensor([0, 0, 1, 1, 2, 2]),
+        ...                    "episode": torch.tensor([0, 1, 0, 1, 0, 1]), "x": torch.arange(6)}, [6])
+        >>> _ = rb.extend(rows)  # two envs, written interleaved
+        >>> _ = torch.manual_seed(0)
+        >>> sample, _ = sample_rows(rb, 32, 3)
+        >>> sorted(set(map(tuple, sample["x"].tolist())))  # each slice follows one env's stream
+        [(0, 2, 4), (1, 3, 5)]
     """
-    rows = capacity // num_envs * num_envs
+    if slices not in SLICES:
+        raise ValueError(f"slices={slices!r} is unknown; choose one of {tuple(SLICES)}.")
+    if slice_length < 2:
+        raise ValueError(f"slice_length must be >= 2 (a context row and a step), got {slice_length}.")
     storage = (
-        LazyMemmapStorage(rows, scratch_dir=str(memmap_dir), ndim=2, existsok=True)
+        LazyMemmapStorage(capacity, scratch_dir=str(memmap_dir), existsok=True)
         if memmap_dir is not None
-        else LazyTensorStorage(rows, ndim=2)
+        else LazyTensorStorage(capacity)
     )
     sampler = SliceSampler(
-        slice_len=batch_length,
-        traj_key=TRAJ_KEY,
+        slice_len=slice_length,
+        traj_key=SLICES[slices],
+        step_key="step",
+        fragmented=True,  # rows of one stream are not adjacent in storage
         strict_length=True,
-        init_key=None,  # keep the stored is_init: real episode starts only
-        truncated_key=None,  # do not mark slice ends as done/truncated
+        init_key=None,  # keep the stored flags: the learner batch places the resets
+        truncated_key=None,  # slice ends are not episode ends
     )
     return TensorDictReplayBuffer(storage=storage, sampler=sampler)
 
 
-def sample_sequences(
-    buffer: TensorDictReplayBuffer, batch_size: int, batch_length: int, device: torch.device | str
-) -> tuple[TensorDictBase, tuple[torch.Tensor, ...]]:
-    """Sample ``B`` slices of ``T`` steps as a ``[B, T]`` TensorDict and their storage indices."""
-    flat, info = buffer.sample(batch_size * batch_length, return_info=True)
-    # (B*T,) -> (B, T)
-    batch = flat.reshape(batch_size, batch_length).to(device, non_blocking=True)
-    index = tuple(i.reshape(batch_size, batch_length) for i in info["index"])
-    return batch, index
+def sample_rows(
+    buffer: TensorDictReplayBuffer, batch_size: int, slice_length: int
+) -> tuple[TensorDictBase, torch.Tensor]:
+    """Sample ``B`` slices of ``slice_length`` rows and their storage indices.
+
+    Returns:
+        ``(rows, index)``: a ``[B, slice_length]`` TensorDict (on the storage's
+        device) and the ``(B, slice_length)`` int64 storage index of each row.
+    """
+    flat, info = buffer.sample(batch_size * slice_length, return_info=True)
+    (index,) = info["index"]  # one-dimensional storage
+    return flat.reshape(batch_size, slice_length), index.reshape(batch_size, slice_length)
+
+
+def stored_rows(buffer: TensorDictReplayBuffer) -> TensorDictBase:
+    """The written rows of ``buffer`` as a view of its storage, in storage order (no copy).
+
+    Writing into a tensor of the result writes the buffer: :func:`write_back` uses
+    it, and it does not count as a write for the sampler (which only reads the
+    ``"stream"``, ``"step"`` and ``"episode"`` entries, never rewritten).
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> rb = make_replay_buffer(10, slice_length=2)
+        >>> _ = rb.extend(TensorDict({"x": torch.arange(3)}, [3]))
+        >>> stored_rows(rb)["x"].tolist()
+        [0, 1, 2]
+    """
+    return buffer.storage[:]
 
 
 @torch.no_grad()
-def write_back(buffer: TensorDictReplayBuffer, batch: TensorDictBase, index: tuple[torch.Tensor, ...]) -> None:
-    """Store the training posterior as the start latent of the following rows.
+def write_back(buffer: TensorDictReplayBuffer, batch: TensorDictBase, index: torch.Tensor) -> None:
+    """Store each step's training posterior with the frame it encoded.
 
-    ``batch["replay_context"]`` row ``t`` holds the posterior after observation
-    ``t + 1``, which is the latent stored at the root of row ``t + 1``; rows
-    ``1 .. T-1`` of each slice receive it (no write leaves the slice, so nothing
-    is written across the storage cursor). Overlapping slices: the last write wins.
+    ``batch["replay_context"]`` row ``t`` (``[B, T]``) is the posterior after frame
+    ``t + 1`` of the slice, which is what row ``t + 1`` stores as its latent; every
+    data row of the slice receives it, the context row keeps its own. Overlapping
+    slices: the last write wins.
+
+    Args:
+        buffer (TensorDictReplayBuffer): The buffer the slices came from.
+        batch (TensorDictBase): The ``[B, T]`` learner batch after the update.
+        index (torch.Tensor): ``(B, T + 1)`` storage indices from :func:`sample_rows`.
     """
     context = batch.get("replay_context")
-    # (B*(T-1),) storage indices of rows 1..T-1, one tensor per storage dim
-    target = tuple(i[:, 1:].reshape(-1) for i in index)
-    # TorchRL has no public partial-entry write; the backing TensorDict takes
-    # in-place indexed assignment (memory and memmap storages alike).
-    stored = buffer.storage._storage
+    # (B*T,) storage indices of rows 1..T
+    target = index[:, 1:].reshape(-1)
+    stored = stored_rows(buffer)
     for key in ("state", "belief"):
-        # (B, T, F) -> (B*(T-1), F)
-        value = context.get(key)[:, :-1]
+        # (B, T, F) -> (B*T, F)
+        value = context.get(key)
         column = stored.get(key)
-        column[target] = value.reshape(-1, value.shape[-1]).to(column.device, column.dtype)
+        column[target.to(column.device)] = value.reshape(-1, value.shape[-1]).to(column.device, column.dtype)

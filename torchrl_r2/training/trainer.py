@@ -2,9 +2,12 @@
 
 TorchRL does the heavy lifting: a ``Collector`` steps the training envs with the
 agent's recurrent policy (sampled actions), a ``TensorDictReplayBuffer`` with a
-``SliceSampler`` serves ``[B, T]`` sequences, ``DreamerV3UpdateRatio`` keeps the
-train ratio, the learner is :class:`torchrl_r2.R2DreamerAgent` and the metrics go
-through ``torchrl.record.loggers``.
+``SliceSampler`` serves sequences, ``DreamerV3UpdateRatio`` keeps the train ratio,
+the learner is :class:`torchrl_r2.R2DreamerAgent` and the metrics go through
+``torchrl.record.loggers``. Replay holds the authors' per-frame rows
+(:class:`~torchrl_r2.training.frames.FrameStream`): every frame once, an episode's
+first frame included, and slices that run across episode ends by default
+(``train.slices``).
 """
 from __future__ import annotations
 
@@ -40,13 +43,8 @@ from torchrl_r2.training.config import TrainConfig, check_device
 from torchrl_r2.training.envs import agent_shapes, make_run_env
 from torchrl_r2.training.evaluation import evaluate, save_curve, save_video
 from torchrl_r2.training.guard import NonFiniteGuard, NonFiniteUpdateError
-from torchrl_r2.training.replay import (
-    TRAJ_KEY,
-    make_replay_buffer,
-    sample_sequences,
-    stored_keys,
-    write_back,
-)
+from torchrl_r2.training.frames import TRAJ_KEY, FrameStream, learner_batch
+from torchrl_r2.training.replay import make_replay_buffer, sample_rows, write_back
 from torchrl_r2.transforms import RandomShift
 
 __all__ = ["Trainer"]
@@ -111,7 +109,9 @@ class Trainer:
             mixed_precision=train.mixed_precision,
             guard=self.guard,
         )
-        self.keys = stored_keys(observation_key)
+        self.observation_key = observation_key
+        # Collector transitions -> the authors' frame rows (one stream per training env).
+        self.stream = FrameStream(train.num_envs, observation_key)
         # "R2-Dreamer + DA": the same random shift for all steps of a replayed sequence.
         self.augment = (
             RandomShift(train.random_shift, in_keys=[("next", observation_key)], same_across_time=True)
@@ -120,8 +120,8 @@ class Trainer:
         )
         self.buffer = make_replay_buffer(
             train.replay_capacity,
-            train.num_envs,
-            train.batch_length,
+            train.batch_length + 1,  # a context row, then T steps
+            slices=train.slices,
             memmap_dir=self.run_dir / "replay_memmap" if train.replay_memmap else None,
         )
         self.update_ratio = DreamerV3UpdateRatio(train.updates_per_step)
@@ -130,7 +130,9 @@ class Trainer:
         # (frames, evaluations) that the newest checkpoint holds: the end of a run saves only what is new.
         self._saved: tuple[int, int] | None = None
         self._warmed_up = False
-        self.traj_offset = 0
+        # Added to the collector's episode ids (which restart at 0 with every collector) to keep them
+        # unique over the run; ``_episode_end`` is one past the largest id handed to replay.
+        self.traj_offset = self._episode_end = 0
         self._next = {"eval": 0, "log": train.log_every, "checkpoint": train.checkpoint_every}
         self._learning = False
         self._eval_env: EnvBase | None = None
@@ -197,11 +199,12 @@ class Trainer:
             for data in collector:
                 # (N, t): N training envs, t agent steps each (a single env gives (t,))
                 self.env_faults += int(data.get(("next", FAULT_KEY)).sum())
-                data = data.select(*self.keys)
+                data = data.select(*self.stream.input_keys())
                 if data.ndim == 1:
                     data = data.unsqueeze(0)
                 data.set(TRAJ_KEY, data.get(TRAJ_KEY) + self.traj_offset)
-                self.buffer.extend(data)
+                self._episode_end = max(self._episode_end, int(data.get(TRAJ_KEY).max()) + 1)
+                self.buffer.extend(self.stream(data))
                 self.agent_steps += data.numel()
                 self.frames = self.agent_steps * config.action_repeat
                 train_returns += self._finished_episodes(data, episode_return)
@@ -261,13 +264,15 @@ class Trainer:
     def _train(self) -> TensorDictBase | None:
         config = self.config
         if not self._learning:
-            # Every env column must hold a full slice (the reference's start rule).
+            # Every env's stream must hold a full slice of T + 1 rows (the reference's start rule).
             if self.agent_steps // config.num_envs < config.batch_length + 1:
                 return None
             self._learning = True
         metrics = None
         for _ in range(self.update_ratio(self.agent_steps)):
-            batch, index = sample_sequences(self.buffer, config.batch_size, config.batch_length, config.device)
+            rows, index = sample_rows(self.buffer, config.batch_size, config.batch_length + 1)
+            batch = learner_batch(rows, self.observation_key, config.episode_starts)
+            batch = batch.to(config.device, non_blocking=True)
             if self.augment is not None:
                 batch = self.augment(batch)
             if self.config.compile and not self._warmed_up:
@@ -339,11 +344,6 @@ class Trainer:
         # A non-finite state never replaces the last good checkpoint.
         NonFiniteGuard.check_module(self.agent.nets, "network")
         NonFiniteGuard.check_module(self.agent.loss_module, "learner")
-        # Rows past the write cursor of a lazily allocated storage hold uninitialised memory.
-        rows = len(self.buffer) // self.config.num_envs
-        if rows:
-            rows = min(rows, self.buffer.storage.shape[0])
-        traj_max = int(self.buffer.storage._storage.get(TRAJ_KEY)[:rows].max()) if rows else -1
         state = {
             "agent": self.agent.state_dict(),
             "update_ratio": self.update_ratio.state_dict(),
@@ -354,7 +354,8 @@ class Trainer:
                 "episodes": self.episodes,
                 "learning": self._learning,
                 "next": dict(self._next),
-                "traj_offset": max(self.traj_offset, traj_max + 1),
+                "traj_offset": max(self.traj_offset, self._episode_end),
+                "stream": self.stream.state_dict(),
                 "env_faults": self.env_faults,
                 "guard": self.guard.state_dict(),
             },
@@ -375,7 +376,14 @@ class Trainer:
         self.frames, self.agent_steps = counters["frames"], counters["agent_steps"]
         self.updates, self.episodes = counters["updates"], counters["episodes"]
         self._learning, self._next = counters["learning"], counters["next"]
-        self.traj_offset = counters["traj_offset"]
+        if "stream" not in counters:
+            raise ValueError(
+                f"resume={path!r}: this checkpoint holds transition replay from an older torchrl-r2 "
+                "(before frame rows); start a new run."
+            )
+        self.traj_offset = self._episode_end = counters["traj_offset"]
+        # The collector restarts every env: the stream closes their open episodes as truncated.
+        self.stream.load_state_dict(counters["stream"])
         self.env_faults = counters["env_faults"]
         self.guard.load_state_dict(counters["guard"])
         self.history = state["history"]
