@@ -127,6 +127,7 @@ def test_evaluate_random_copies_the_run_settings_and_is_seeded(finished_run):
     first = evaluate.main(["--random", str(run), "--episodes", "3", "--seed", "5"])
     assert first["policy"] == "random" and first["task"] == "reacher_easy" and first["episodes"] == 3
     assert first["return_std"] == pytest.approx(torch.tensor(first["returns"], dtype=torch.float64).std().item())
+    assert first["return_stderr"] == pytest.approx(first["return_std"] / 3**0.5)
     second = evaluate.evaluate_random("reacher_easy", episodes=3, seed=5, action_repeat=2, time_limit=20)
     assert second["returns"] == first["returns"]
 

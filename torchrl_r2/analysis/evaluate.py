@@ -13,9 +13,13 @@ Usage::
 Each episode ``i`` runs in its own env seeded ``seed + i`` (default seed 100), for
 the run's episode length (``time_limit / action_repeat`` agent steps), with the
 policy's mode action (:func:`torchrl_r2.training.evaluation.evaluate`). The
-random policy draws uniform actions from the action spec (torch seeded with
-``seed``); it ignores observations, so it runs on the state vector (no
-rendering) unless ``--pixels`` is given, with the same dynamics and rewards.
+random policy draws uniform actions from the action spec with its own generator
+seeded ``seed`` (:class:`~torchrl_r2.training.evaluation.UniformRandomPolicy`);
+it ignores observations, so it runs on the state vector (no rendering) unless
+``--pixels`` is given: for the same env seed and actions the two give the same
+rewards and done flags (``tests/envs/test_pixels_state_equivalence.py``). Results
+carry the mean, the sample std (``ddof=1``) and the standard error
+(:func:`~torchrl_r2.training.evaluation.return_statistics`).
 """
 
 from __future__ import annotations
@@ -31,14 +35,12 @@ import math  # noqa: E402
 from functools import partial  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-import torch  # noqa: E402
 import torchrl  # noqa: E402,F401  (torchrl before dm_control)
 from torchrl.envs import SerialEnv  # noqa: E402
-from torchrl.envs.utils import RandomPolicy  # noqa: E402
 
 from torchrl_r2.envs import make_env  # noqa: E402
 from torchrl_r2.training.envs import make_run_env  # noqa: E402
-from torchrl_r2.training.evaluation import evaluate  # noqa: E402
+from torchrl_r2.training.evaluation import UniformRandomPolicy, evaluate, return_statistics  # noqa: E402
 
 __all__ = ["evaluate_run", "evaluate_random", "main"]
 
@@ -46,11 +48,7 @@ log = logging.getLogger(__name__)
 
 
 def _summary(result: dict, **info) -> dict:
-    returns = result["returns"]
-    values = torch.tensor(returns, dtype=torch.float64)
-    std = float(values.std()) if len(returns) > 1 else 0.0
-    summary = {**info, "episodes": len(returns), "return_mean": float(values.mean()), "return_std": std,
-               "returns": returns}
+    summary = {**info, **return_statistics(result["returns"])}
     if result.get("success_rate") is not None:  # Meta-World
         summary["success_rate"] = result["success_rate"]
     return summary
@@ -67,7 +65,8 @@ def evaluate_run(path: str | Path, *, episodes: int = 10, seed: int = 100, devic
 
     Returns:
         ``{"task", "policy": "checkpoint", "path", "frames", "episodes", "return_mean",
-        "return_std", "returns"}``; ``frames`` is the checkpoint's frame counter.
+        "return_std", "return_stderr", "returns"}`` (``"success_rate"`` too on
+        Meta-World); ``frames`` is the checkpoint's frame counter.
 
     Examples:
         >>> import inspect
@@ -111,8 +110,8 @@ def evaluate_random(
         task (str): Any name :func:`torchrl_r2.envs.make_env` accepts (DMC,
             DMC-Subtle, Meta-World).
         episodes (int, optional): Episodes. Defaults to 10.
-        seed (int, optional): Env ``i`` is seeded ``seed + i``; torch is seeded
-            ``seed`` for the actions. Defaults to 100.
+        seed (int, optional): Env ``i`` is seeded ``seed + i``; the actions come
+            from a generator seeded ``seed``. Defaults to 100.
         action_repeat (int, optional): Defaults to 2.
         time_limit (int, optional): Episode length in frames. Defaults to the
             suite's (DMC 1000, Meta-World 500).
@@ -121,7 +120,8 @@ def evaluate_random(
         image_size (int, optional): Frame size when rendering. Defaults to 64.
 
     Returns:
-        ``{"task", "policy": "random", "episodes", "return_mean", "return_std", "returns"}``.
+        ``{"task", "policy": "random", "action_repeat", "episodes", "return_mean",
+        "return_std", "return_stderr", "returns"}`` (``"success_rate"`` too on Meta-World).
 
     Examples:
         >>> result = evaluate_random("cartpole_swingup", episodes=2, time_limit=20)
@@ -137,9 +137,9 @@ def evaluate_random(
 
     env = SerialEnv(episodes, [partial(make, seed + i) for i in range(episodes)])
     try:
-        torch.manual_seed(seed)
         # Episodes end at the env's own limit; the rollout only needs to be long enough.
-        result = evaluate(RandomPolicy(env.action_spec), env, math.ceil((time_limit or 1000) / action_repeat))
+        steps = math.ceil((time_limit or 1000) / action_repeat)
+        result = evaluate(UniformRandomPolicy(env.action_spec, seed), env, steps)
     finally:
         env.close()
     return _summary(result, task=task, policy="random", action_repeat=action_repeat)

@@ -1,15 +1,28 @@
-"""Evaluation episodes with the mode action, learning-curve plots and videos."""
+"""Evaluation episodes (the mode action or uniform random actions), their statistics, curve plots and videos."""
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 import torch
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
+from torchrl.data import Bounded
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-__all__ = ["episode_success", "evaluate", "first_episode_mask", "save_curve", "save_video"]
+__all__ = [
+    "UniformRandomPolicy",
+    "episode_success",
+    "evaluate",
+    "final_return_line",
+    "first_episode_mask",
+    "return_statistics",
+    "save_curve",
+    "save_video",
+]
 
 
 def first_episode_mask(done: torch.Tensor) -> torch.Tensor:
@@ -64,9 +77,10 @@ def evaluate(
     after an env's first ``done`` are ignored, so each env counts one episode.
 
     Args:
-        policy (TensorDictModuleBase): The recurrent acting policy.
-        env (EnvBase): A batched env (``SerialEnv`` / ``ParallelEnv``) with the
-            state primer.
+        policy (TensorDictModuleBase): The recurrent acting policy, or any callable
+            that writes ``"action"`` (e.g. :class:`UniformRandomPolicy`).
+        env (EnvBase): A batched env (``SerialEnv`` / ``ParallelEnv``), with the
+            state primer for the recurrent policy.
         max_steps (int): Agent steps of one episode.
         keep_frames (bool, optional): Return env 0's ``pixels`` frames
             ``[steps, H, W, C]`` uint8 for a video. Defaults to ``False``.
@@ -101,7 +115,112 @@ def evaluate(
     }
 
 
-def save_curve(history: list[dict], path: str | Path, title: str = "") -> None:
+def return_statistics(returns: Sequence[float]) -> dict:
+    """Mean, sample standard deviation and standard error of episode returns.
+
+    The standard deviation is the sample one (``ddof=1``, Bessel's correction) and
+    the standard error of the mean is ``std / sqrt(n)``. Neither is defined for a
+    single episode: both are ``0.0`` then. Computed in float64.
+
+    Args:
+        returns (sequence of float): One return per episode, at least one.
+
+    Returns:
+        ``{"episodes": int, "return_mean": float, "return_std": float,
+        "return_stderr": float, "returns": list[float]}``.
+
+    Raises:
+        ValueError: no returns.
+
+    Examples:
+        >>> stats = return_statistics([1.0, 2.0, 3.0, 6.0])
+        >>> stats["episodes"], stats["return_mean"], round(stats["return_std"], 4), round(stats["return_stderr"], 4)
+        (4, 3.0, 2.1602, 1.0801)
+    """
+    values = np.asarray(returns, dtype=np.float64)
+    if values.size == 0:
+        raise ValueError("return_statistics needs at least one episode return; got none.")
+    std = float(values.std(ddof=1)) if values.size > 1 else 0.0
+    return {
+        "episodes": int(values.size),
+        "return_mean": float(values.mean()),
+        "return_std": std,
+        "return_stderr": std / math.sqrt(values.size),
+        "returns": [float(value) for value in values],
+    }
+
+
+def final_return_line(final: dict, random: dict | None = None) -> str:
+    """The run's result in one line: ``final return A +- s (n) vs random B +- s (n)``.
+
+    ``A`` and ``B`` are mean returns, ``s`` the sample standard deviations
+    (``ddof=1``) and ``n`` the episodes, as :func:`return_statistics` gives them;
+    the ``vs random`` part is left out without a random baseline.
+
+    Args:
+        final (dict): Statistics of the final evaluation (``"return_mean"``,
+            ``"return_std"``, ``"episodes"``).
+        random (dict, optional): The same for the uniform random policy.
+            Defaults to ``None``.
+
+    Examples:
+        >>> final_return_line(return_statistics([200.0, 260.0]), return_statistics([100.0, 120.0, 80.0]))
+        'final return 230.0 +- 42.4 (2) vs random 100.0 +- 20.0 (3)'
+    """
+    def part(stats: dict) -> str:
+        return f"{stats['return_mean']:.1f} +- {stats['return_std']:.1f} ({stats['episodes']})"
+
+    line = f"final return {part(final)}"
+    return line if random is None else f"{line} vs random {part(random)}"
+
+
+class UniformRandomPolicy:
+    """Uniform random actions in a bounded action box, drawn from the policy's own seeded generator.
+
+    The actions ignore the observations and leave torch's global random state alone,
+    so one ``seed`` gives the same actions whatever else the process does. Each call
+    draws one action for every env of the batch: ``low + (high - low) * u`` with
+    ``u ~ U[0, 1)`` per entry, the numbers TorchRL's ``RandomPolicy(action_spec)``
+    draws after ``torch.manual_seed(seed)``.
+
+    Args:
+        action_spec (Bounded): A continuous ``Bounded`` spec, e.g. the ``action_spec``
+            of a batched env, shape ``(N, A)``.
+        seed (int): Seed of the generator.
+
+    Keys written: ``"action"``, with the spec's shape and dtype.
+
+    Raises:
+        TypeError: ``action_spec`` is not a floating-point ``Bounded`` spec.
+
+    Examples:
+        >>> from tensordict import TensorDict
+        >>> policy = UniformRandomPolicy(Bounded(-1.0, 1.0, shape=(2, 3)), seed=0)
+        >>> action = policy(TensorDict())["action"]
+        >>> action.shape, bool(action.abs().max() <= 1)
+        (torch.Size([2, 3]), True)
+    """
+
+    def __init__(self, action_spec: Bounded, seed: int):
+        if not isinstance(action_spec, Bounded) or not action_spec.dtype.is_floating_point:
+            raise TypeError(
+                "UniformRandomPolicy needs a continuous Bounded action spec; got "
+                f"{type(action_spec).__name__} with dtype {action_spec.dtype}."
+            )
+        self.action_spec = action_spec
+        self.generator = torch.Generator().manual_seed(seed)
+
+    def __call__(self, tensordict: TensorDictBase) -> TensorDictBase:
+        spec = self.action_spec
+        # (N, A) in [0, 1), then mapped onto [low, high)
+        unit = torch.empty(spec.shape, dtype=spec.dtype).uniform_(generator=self.generator)
+        action = spec.space.low + unit * (spec.space.high - spec.space.low)
+        return tensordict.set("action", action.to(spec.device))
+
+
+def save_curve(
+    history: list[dict], path: str | Path, title: str = "", *, random_baseline: float | None = None
+) -> None:
     """Write the eval-return curve (mean and per-episode spread) as a PNG.
 
     When every entry has a ``"success_rate"`` (Meta-World), it is drawn too, on a
@@ -112,6 +231,17 @@ def save_curve(history: list[dict], path: str | Path, title: str = "") -> None:
             optionally ``"success_rate": float``.
         path (str or Path): Output ``.png``.
         title (str, optional): Plot title.
+        random_baseline (float, optional): The uniform random policy's mean return,
+            drawn as a labelled horizontal line. Defaults to ``None`` (no line).
+
+    Examples:
+        >>> import tempfile
+        >>> from pathlib import Path
+        >>> path = Path(tempfile.mkdtemp()) / "curve.png"
+        >>> history = [{"frames": 0, "returns": [0.0, 1.0]}, {"frames": 100, "returns": [5.0, 9.0]}]
+        >>> save_curve(history, path, "cartpole_swingup", random_baseline=3.5)
+        >>> path.is_file()
+        True
     """
     import matplotlib
 
@@ -126,6 +256,9 @@ def save_curve(history: list[dict], path: str | Path, title: str = "") -> None:
     fig, ax = plt.subplots(figsize=(6, 4))
     ax.plot(frames, mean, marker="o", label="eval return (mean)")
     ax.fill_between(frames, low, high, alpha=0.25, label="min-max over episodes")
+    if random_baseline is not None:
+        ax.axhline(random_baseline, color="tab:red", linestyle="--",
+                   label=f"random policy (mean {random_baseline:.1f})")
     ax.set_xlabel("environment frames")
     ax.set_ylabel("episode return")
     ax.set_title(title)

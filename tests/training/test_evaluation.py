@@ -1,0 +1,97 @@
+"""Return statistics, the seeded uniform random policy, the result line and the curve's baseline."""
+from __future__ import annotations
+
+import math
+import re
+import statistics
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.data import Bounded, OneHot
+from torchrl.envs.utils import RandomPolicy
+
+from torchrl_r2.training.evaluation import (
+    UniformRandomPolicy,
+    final_return_line,
+    return_statistics,
+    save_curve,
+)
+
+LINE = re.compile(r"final return -?\d+\.\d \+- \d+\.\d \(\d+\) vs random -?\d+\.\d \+- \d+\.\d \(\d+\)")
+
+
+class TestReturnStatistics:
+    def test_against_the_statistics_module(self):
+        returns = [12.5, 230.25, 0.0, 145.0, 99.75]
+        stats = return_statistics(returns)
+        assert stats["episodes"] == 5 and stats["returns"] == returns
+        assert stats["return_mean"] == pytest.approx(statistics.fmean(returns), rel=1e-12)
+        assert stats["return_std"] == pytest.approx(statistics.stdev(returns), rel=1e-12)  # ddof=1
+        assert stats["return_stderr"] == pytest.approx(statistics.stdev(returns) / math.sqrt(5), rel=1e-12)
+
+    def test_one_episode_has_no_spread(self):
+        assert return_statistics([3.0]) == {
+            "episodes": 1, "return_mean": 3.0, "return_std": 0.0, "return_stderr": 0.0, "returns": [3.0]
+        }
+
+    def test_no_episode(self):
+        with pytest.raises(ValueError, match="at least one episode"):
+            return_statistics([])
+
+
+class TestUniformRandomPolicy:
+    def test_seeded_in_the_box_and_leaves_the_global_rng_alone(self):
+        spec = Bounded(torch.tensor([-1.0, 0.0]).expand(3, 2), torch.tensor([1.0, 5.0]).expand(3, 2), shape=(3, 2))
+        torch.manual_seed(0)
+        state = torch.get_rng_state()
+        first = [UniformRandomPolicy(spec, seed=4)(TensorDict())["action"] for _ in range(2)]
+        policy = UniformRandomPolicy(spec, seed=4)
+        actions = torch.stack([policy(TensorDict())["action"] for _ in range(50)])
+        assert torch.equal(torch.get_rng_state(), state)
+        assert torch.equal(actions[0], first[0]) and torch.equal(first[0], first[1])
+        assert not torch.equal(actions[0], actions[1])
+        assert actions.shape == (50, 3, 2) and actions.dtype == torch.float32
+        assert (actions[..., 0] >= -1).all() and (actions[..., 0] < 1).all()
+        assert (actions[..., 1] >= 0).all() and (actions[..., 1] < 5).all()
+
+    def test_draws_what_torchrl_draws_after_manual_seed(self):
+        spec = Bounded(-1.0, 1.0, shape=(4, 6))
+        ours = UniformRandomPolicy(spec, seed=11)
+        torch.manual_seed(11)
+        theirs = RandomPolicy(spec)
+        for _ in range(5):
+            torch.testing.assert_close(ours(TensorDict())["action"], theirs(TensorDict())["action"], rtol=0, atol=0)
+
+    def test_needs_a_continuous_box(self):
+        with pytest.raises(TypeError, match="continuous Bounded action spec; got OneHot"):
+            UniformRandomPolicy(OneHot(4), seed=0)
+
+
+class TestFinalReturnLine:
+    def test_format(self):
+        line = final_return_line(return_statistics([230.0, 180.0, 200.0]), return_statistics([108.0, -12.5]))
+        assert LINE.fullmatch(line)
+        assert line == "final return 203.3 +- 25.2 (3) vs random 47.8 +- 85.2 (2)"
+
+    def test_without_a_baseline(self):
+        assert final_return_line(return_statistics([1.0, 2.0])) == "final return 1.5 +- 0.7 (2)"
+
+
+def test_curve_draws_the_random_baseline(tmp_path, monkeypatch):
+    import matplotlib.axes
+
+    lines = []
+    axhline = matplotlib.axes.Axes.axhline
+
+    def recording(self, y=0, *args, **kwargs):
+        lines.append((y, kwargs.get("label")))
+        return axhline(self, y, *args, **kwargs)
+
+    monkeypatch.setattr(matplotlib.axes.Axes, "axhline", recording)
+    history = [{"frames": 0, "returns": [0.0, 1.0]}, {"frames": 100, "returns": [5.0, 9.0, 7.0]}]
+    save_curve(history, tmp_path / "plain.png")
+    assert lines == []
+    save_curve(history, tmp_path / "curve.png", random_baseline=3.25)
+    assert lines == [(3.25, "random policy (mean 3.2)")]
+    assert (tmp_path / "curve.png").stat().st_size > 0
