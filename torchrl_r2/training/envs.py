@@ -7,7 +7,33 @@ from torchrl_r2.config import R2DreamerConfig
 from torchrl_r2.envs import add_state_primer, make_env
 from torchrl_r2.training.config import TrainConfig
 
-__all__ = ["agent_shapes", "make_run_env"]
+__all__ = ["agent_shapes", "make_run_env", "make_task_env"]
+
+
+def make_task_env(train: TrainConfig, seed: int, *, from_pixels: bool | None = None) -> EnvBase:
+    """``train.task`` built by :func:`~torchrl_r2.envs.make_env` with the run's settings, without the state primer.
+
+    Args:
+        train (TrainConfig): Task, observations, image size, action repeat, episode length.
+        seed (int): Env seed.
+        from_pixels (bool, optional): Replaces ``train.from_pixels``; the Trainer's
+            random baseline asks for ``False`` (the same rewards and done flags, no
+            rendering). Defaults to ``None`` (the run's).
+
+    Examples:
+        >>> from torchrl_r2.training import TrainConfig
+        >>> env = make_task_env(TrainConfig(task="cartpole_balance"), 0, from_pixels=False)
+        >>> sorted(env.observation_spec.keys())
+        ['is_init', 'observation']
+    """
+    return make_env(
+        train.task,
+        from_pixels=train.from_pixels if from_pixels is None else from_pixels,
+        image_size=train.image_size,
+        action_repeat=train.action_repeat,
+        seed=seed,
+        time_limit=train.time_limit,
+    )
 
 
 def make_run_env(model: R2DreamerConfig, train: TrainConfig, seed: int) -> EnvBase:
@@ -29,14 +55,7 @@ def make_run_env(model: R2DreamerConfig, train: TrainConfig, seed: int) -> EnvBa
         torch.Size([256])
     """
     size = model.model
-    env = make_env(
-        train.task,
-        from_pixels=train.from_pixels,
-        image_size=train.image_size,
-        action_repeat=train.action_repeat,
-        seed=seed,
-        time_limit=train.time_limit,
-    )
+    env = make_task_env(train, seed)
     return add_state_primer(env, size.stoch * size.classes, size.deter, env.action_spec.shape[-1])
 
 
