@@ -40,6 +40,8 @@ train:
 eval:
   every: 10000             # frames
   episodes: 10
+  final_episodes: 10       # at the end, on fresh envs: mean, std and stderr in summary.json
+  random_baseline: false   # also the uniform random policy on the same env seeds and settings
   video_every: 5           # evaluations
 
 logger:

@@ -32,6 +32,7 @@ def _configs(run_dir, **train):
         replay_capacity=1000,
         eval_every=200,
         eval_episodes=1,
+        final_episodes=2,
         video_every=1,
         log_every=100,
         checkpoint_every=200,
@@ -172,7 +173,7 @@ class TestConfigs:
                 "env": {"task": "reacher_easy", "num_envs": 2},
                 "model": {"size": "tiny", "rep_loss": "dreamer"},
                 "train": {"steps": 5000, "batch_size": 4},
-                "eval": {"every": 1000, "episodes": 2},
+                "eval": {"every": 1000, "episodes": 2, "final_episodes": 4, "random_baseline": True},
                 "logger": {"backend": "none"},
                 "checkpoint": {"every": 2000, "keep": 1},
                 "seed": 3,
@@ -181,6 +182,11 @@ class TestConfigs:
         )
         assert (model.rep_loss, train.task, train.frames, train.eval_every) == ("dreamer", "reacher_easy", 5000, 1000)
         assert (train.logger, train.keep_checkpoints, train.seed, train.run_dir) == ("none", 1, 3, "/tmp/x")
+        assert (train.final_episodes, train.random_baseline) == (4, True)
+
+    def test_final_evaluation_defaults(self):
+        _, train = configs_from_dict({})
+        assert (train.final_episodes, train.random_baseline) == (10, False)
 
     @pytest.mark.parametrize(
         ("cfg", "error", "message"),
@@ -190,6 +196,9 @@ class TestConfigs:
             ({"train": {"batch_length": 1}}, ValueError, "batch_length must be >= 2"),
             ({"logger": {"backend": "mlflow"}}, ValueError, "logger='mlflow'"),
             ({"model": {"lambda_barlow": -1.0}}, ValueError, "lambda_barlow"),
+            ({"eval": {"final_episodes": 0}}, ValueError, "final_episodes must be >= 1, got 0"),
+            ({"eval": {"final_episodes": 2.5}}, TypeError, "final_episodes must be an int"),
+            ({"eval": {"random_baseline": "yes"}}, TypeError, "random_baseline must be a bool"),
         ],
     )
     def test_invalid(self, cfg, error, message):

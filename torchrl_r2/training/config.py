@@ -56,6 +56,17 @@ class TrainConfig:
             Defaults to ``10_000``.
         eval_episodes (int): Evaluation episodes (separate envs, mode action).
             Defaults to ``10``.
+        final_episodes (int): Episodes of the evaluation at the end of the run, on
+            fresh envs seeded ``seed + 1_000_000 + i`` (the evaluation envs' seeds).
+            It is the run's last point of ``eval.jsonl`` and ``curve.png``, and
+            ``summary.json`` gives its mean, sample std (``ddof=1``) and standard
+            error. Defaults to ``10``.
+        random_baseline (bool): Also evaluate the uniform random policy (a seeded
+            generator) on the final evaluation's env seeds, task, action repeat and
+            episode length, on the state vector (no rendering: the same rewards and
+            done flags). It goes to ``summary.json``, ``curve.png`` (a horizontal
+            line) and the line ``final return A +- s (n) vs random B +- s (n)``.
+            Defaults to ``False``.
         video_every (int): Write an eval video every this many evaluations
             (``0``: never). Defaults to ``5``.
         log_every (int): Frames between training-metric logs. Defaults to ``5_000``.
@@ -107,6 +118,8 @@ class TrainConfig:
     latent_write_back: bool = True
     eval_every: int = 10_000
     eval_episodes: int = 10
+    final_episodes: int = 10
+    random_baseline: bool = False
     video_every: int = 5
     log_every: int = 5_000
     checkpoint_every: int = 50_000
@@ -141,7 +154,7 @@ class TrainConfig:
         check_fields(self)
         positive = (
             "image_size", "action_repeat", "time_limit", "frames", "num_envs", "steps_per_collect",
-            "batch_size", "eval_every", "eval_episodes", "log_every", "checkpoint_every",
+            "batch_size", "eval_every", "eval_episodes", "final_episodes", "log_every", "checkpoint_every",
             "keep_checkpoints", "max_nonfinite_skips",
         )
         for name in positive:
@@ -231,7 +244,13 @@ def configs_from_dict(cfg: dict, *, run_dir: str | None = None):
         raise TypeError(f"unknown config entries {sorted(unknown)}; expected {sorted(groups | top)}.")
     renames = {
         "train": {"steps": "frames"},
-        "eval": {"every": "eval_every", "episodes": "eval_episodes", "video_every": "video_every"},
+        "eval": {
+            "every": "eval_every",
+            "episodes": "eval_episodes",
+            "final_episodes": "final_episodes",
+            "random_baseline": "random_baseline",
+            "video_every": "video_every",
+        },
         "logger": {"backend": "logger", "wandb_mode": "wandb_mode", "log_every": "log_every"},
         "checkpoint": {"every": "checkpoint_every", "keep": "keep_checkpoints"},
     }
