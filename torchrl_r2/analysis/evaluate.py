@@ -40,7 +40,7 @@ from torchrl.envs import SerialEnv  # noqa: E402
 
 from torchrl_r2.envs import make_env  # noqa: E402
 from torchrl_r2.training.envs import make_run_env  # noqa: E402
-from torchrl_r2.training.evaluation import UniformRandomPolicy, evaluate, return_statistics  # noqa: E402
+from torchrl_r2.training.evaluation import evaluate, evaluate_random_policy, return_statistics  # noqa: E402
 
 __all__ = ["evaluate_run", "evaluate_random", "main"]
 
@@ -135,13 +135,8 @@ def evaluate_random(
         return make_env(task, from_pixels=from_pixels, image_size=image_size,
                         action_repeat=action_repeat, seed=env_seed, time_limit=time_limit)
 
-    env = SerialEnv(episodes, [partial(make, seed + i) for i in range(episodes)])
-    try:
-        # Episodes end at the env's own limit; the rollout only needs to be long enough.
-        steps = math.ceil((time_limit or 1000) / action_repeat)
-        result = evaluate(UniformRandomPolicy(env.action_spec, seed), env, steps)
-    finally:
-        env.close()
+    # Episodes end at the env's own limit; the rollout only needs to be long enough.
+    result = evaluate_random_policy(make, episodes, seed, math.ceil((time_limit or 1000) / action_repeat))
     return _summary(result, task=task, policy="random", action_repeat=action_repeat)
 
 

@@ -2,7 +2,8 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -10,13 +11,14 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.data import Bounded
-from torchrl.envs import EnvBase
+from torchrl.envs import EnvBase, SerialEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 __all__ = [
     "UniformRandomPolicy",
     "episode_success",
     "evaluate",
+    "evaluate_random_policy",
     "final_return_line",
     "first_episode_mask",
     "return_statistics",
@@ -216,6 +218,36 @@ class UniformRandomPolicy:
         unit = torch.empty(spec.shape, dtype=spec.dtype).uniform_(generator=self.generator)
         action = spec.space.low + unit * (spec.space.high - spec.space.low)
         return tensordict.set("action", action.to(spec.device))
+
+
+def evaluate_random_policy(make_env: Callable[[int], EnvBase], episodes: int, seed: int, max_steps: int) -> dict:
+    """One episode of the uniform random policy in each of ``episodes`` envs, env ``i`` seeded ``seed + i``.
+
+    The actions come from a :class:`UniformRandomPolicy` seeded ``seed``, so the
+    result depends only on the env factory and the two seeds.
+
+    Args:
+        make_env (Callable[[int], EnvBase]): Builds one env (batch size ``()``)
+            from its seed.
+        episodes (int): Envs, one episode each.
+        seed (int): First env seed and the actions' seed.
+        max_steps (int): Agent steps of one episode.
+
+    Returns:
+        The dict of :func:`evaluate` (``"frames"`` is ``None``).
+
+    Examples:
+        >>> from torchrl_r2.envs import make_env
+        >>> make = lambda env_seed: make_env("cartpole_swingup", from_pixels=False, seed=env_seed, time_limit=20)
+        >>> first, again = (evaluate_random_policy(make, 2, seed=5, max_steps=10) for _ in range(2))
+        >>> len(first["returns"]), first["returns"] == again["returns"]
+        (2, True)
+    """
+    env = SerialEnv(episodes, [partial(make_env, seed + i) for i in range(episodes)])
+    try:
+        return evaluate(UniformRandomPolicy(env.action_spec, seed), env, max_steps)
+    finally:
+        env.close()
 
 
 def save_curve(
