@@ -46,6 +46,8 @@ def test_trainer_logs_eval_success_rate(tmp_path):
         replay_capacity=1000,
         eval_every=100,
         eval_episodes=2,
+        final_episodes=2,
+        random_baseline=True,
         video_every=0,
         log_every=100,
         checkpoint_every=1000,
@@ -57,7 +59,8 @@ def test_trainer_logs_eval_success_rate(tmp_path):
     evals = _evaluations(tmp_path)
     assert [e["frames"] for e in evals] == [0, 100, 120]
     _check_success_entries(evals, episodes=2)
-    assert summary["final_eval_success_rate"] == evals[-1]["success_rate"]
+    assert summary["final_eval_success_rate"] == summary["final_eval"]["success_rate"] == evals[-1]["success_rate"]
+    assert summary["random_baseline"]["success_rate"] in (0.0, 0.5, 1.0)
     assert summary["updates"] > 0
     assert (tmp_path / "logs" / "scalars" / "eval" / "success_rate.csv").is_file()
 
@@ -69,7 +72,7 @@ def test_metaworld_example_runs_from_pixels(tmp_path):
         "model.size=tiny", "model.encoder=torchrl", "model.imagination_horizon=3", "model.warmup_updates=0",
         "train.steps=200", "train.batch_size=2", "train.batch_length=8", "train.train_ratio=8",
         "train.steps_per_collect=10", "train.replay_capacity=1000",
-        "eval.every=200", "eval.episodes=1", "eval.video_every=1",
+        "eval.every=200", "eval.episodes=1", "eval.final_episodes=1", "eval.video_every=1",
         "logger.log_every=100", "checkpoint.every=1000", f"run_dir={tmp_path}", "threads=1", "progress=false",
     ]
     subprocess.run([sys.executable, str(SCRIPT), *overrides], check=True, timeout=600, capture_output=True)

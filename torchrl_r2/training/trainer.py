@@ -37,8 +37,15 @@ from torchrl_r2.training.checkpoint import (
     write_text_atomic,
 )
 from torchrl_r2.training.config import TrainConfig, check_device
-from torchrl_r2.training.envs import agent_shapes, make_run_env
-from torchrl_r2.training.evaluation import evaluate, save_curve, save_video
+from torchrl_r2.training.envs import agent_shapes, make_run_env, make_task_env
+from torchrl_r2.training.evaluation import (
+    evaluate,
+    evaluate_random_policy,
+    final_return_line,
+    return_statistics,
+    save_curve,
+    save_video,
+)
 from torchrl_r2.training.guard import NonFiniteGuard, NonFiniteUpdateError
 from torchrl_r2.training.replay import (
     TRAJ_KEY,
@@ -53,6 +60,9 @@ __all__ = ["Trainer"]
 
 log = logging.getLogger(__name__)
 
+#: Evaluation env ``i`` is seeded ``seed + EVAL_SEED_OFFSET + i``, far from the training envs' seeds.
+EVAL_SEED_OFFSET = 1_000_000
+
 
 class Trainer:
     """Train an R2-Dreamer (or baseline) agent on a DMC or Meta-World task.
@@ -65,8 +75,9 @@ class Trainer:
     Attributes:
         agent, buffer, run_dir, frames, updates, history: the learner, the replay
         buffer, the output directory, the env-frame and update counters and the
-        evaluation history (``[{"frames", "returns", "return_mean"}]``, plus
-        ``"successes"`` and ``"success_rate"`` on Meta-World).
+        evaluation history (``[{"frames", "episodes", "return_mean", "return_std",
+        "return_stderr", "returns"}]``, plus ``"successes"`` and ``"success_rate"``
+        on Meta-World; the final evaluation's entry has ``"final": True``).
         guard (NonFiniteGuard): Skips non-finite updates (``guard.skipped``
             counts them) and stops the run after ``max_nonfinite_skips`` in a row.
         env_faults (int): Training-env failures survived (each env runs in a
@@ -178,11 +189,28 @@ class Trainer:
 
     # --------------------------------------------------------------- the loop
     def run(self) -> dict:
-        """Train until ``config.frames``; return a summary (final eval, time, counters)."""
+        """Train until ``config.frames``, evaluate, and return the summary that ``summary.json`` holds.
+
+        The last collection is followed by the final evaluation (``final_episodes``
+        fresh envs, in place of a periodic one) and, with ``random_baseline``, by
+        the uniform random policy on the same env seeds; see :meth:`_finish`. A run
+        resumed at or past ``config.frames`` trains no further.
+
+        Returns:
+            ``{"frames", "updates", "episodes", "final_eval_return", "wall_seconds",
+            "final_eval"}``, plus ``"final_eval_success_rate"`` on Meta-World and
+            ``"random_baseline"`` when it is on. ``"final_eval"`` and
+            ``"random_baseline"`` are ``{"seed", "episodes", "return_mean",
+            "return_std", "return_stderr", "returns"}`` (env ``i`` seeded
+            ``seed + i``; sample std, ``ddof=1``; ``stderr = std / sqrt(episodes)``),
+            plus ``"success_rate"`` on Meta-World.
+        """
         from tqdm import tqdm
 
         config = self.config
         start, last = time.perf_counter(), {"time": time.perf_counter(), "frames": self.frames, "updates": self.updates}
+        if self.frames >= config.frames:  # resumed at the end: only the final evaluation can be missing
+            return self._finish(start)
         episode_return = torch.zeros(config.num_envs)
         metrics: TensorDictBase | None = None
         train_returns: list[float] = []
@@ -208,7 +236,9 @@ class Trainer:
                 latest = self._train()
                 metrics = latest if latest is not None else metrics
                 progress.update(self.frames - progress.n)
-                if self.frames >= self._next["eval"]:
+                if self.frames >= config.frames:  # in place of a periodic one, before the last checkpoint
+                    self._final_evaluation()
+                elif self.frames >= self._next["eval"]:
                     self._evaluate()
                 if self.frames >= self._next["log"]:
                     self._log(metrics, train_returns, last)
@@ -225,23 +255,10 @@ class Trainer:
         finally:
             collector.shutdown()
             progress.close()
-        if self.history[-1]["frames"] != self.frames:
-            self._evaluate()
-        self._eval_env.close()
-        self._eval_env = None
-        if self._saved != (self.frames, len(self.history)):
-            self._checkpoint()
-        summary = {
-            "frames": self.frames,
-            "updates": self.updates,
-            "episodes": self.episodes,
-            "final_eval_return": self.history[-1]["return_mean"],
-            "wall_seconds": time.perf_counter() - start,
-        }
-        if "success_rate" in self.history[-1]:  # Meta-World
-            summary["final_eval_success_rate"] = self.history[-1]["success_rate"]
-        (self.run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
-        return summary
+            if self._eval_env is not None:
+                self._eval_env.close()
+                self._eval_env = None
+        return self._finish(start)
 
     def _finished_episodes(self, data: TensorDictBase, running: torch.Tensor) -> list[float]:
         # (N, t) cumulative rewards; only the (few) episode ends are visited in Python.
@@ -289,16 +306,26 @@ class Trainer:
             self.updates += 1
         return metrics
 
-    def _evaluate(self) -> None:
+    def _evaluate(self, *, final: bool = False) -> None:
         config = self.config
-        if self._eval_env is None:
-            self._eval_env = self._make_batched_env(config.eval_episodes, config.seed + 1_000_000)
-        episode_steps = math.ceil(config.time_limit / config.action_repeat)
+        if final:
+            # Fresh envs: episode i starts from env seed eval_seed + i, as the random baseline's does.
+            env = self._make_batched_env(config.final_episodes, self._eval_seed)
+        else:
+            if self._eval_env is None:
+                self._eval_env = self._make_batched_env(config.eval_episodes, self._eval_seed)
+            env = self._eval_env
         keep_frames = config.from_pixels and config.video_every and len(self.history) % config.video_every == 0
-        result = evaluate(self.agent.policy, self._eval_env, episode_steps, keep_frames=bool(keep_frames))
-        entry = {"frames": self.frames, "returns": result["returns"], "return_mean": result["return_mean"]}
+        try:
+            result = evaluate(self.agent.policy, env, self._episode_steps, keep_frames=bool(keep_frames))
+        finally:
+            if final:
+                env.close()
+        entry = {"frames": self.frames, **return_statistics(result["returns"])}
         if result["success_rate"] is not None:  # Meta-World
             entry.update(successes=result["successes"], success_rate=result["success_rate"])
+        if final:
+            entry["final"] = True
         self.history.append(entry)
         self._next["eval"] = self.frames + config.eval_every
         with open(self.run_dir / "eval.jsonl", "a") as handle:
@@ -311,6 +338,83 @@ class Trainer:
             self.logger.log_scalar("eval/return", result["return_mean"], step=self.frames)
             if "success_rate" in entry:
                 self.logger.log_scalar("eval/success_rate", entry["success_rate"], step=self.frames)
+
+    # ------------------------------------------------------- final evaluation
+    @property
+    def _eval_seed(self) -> int:
+        return self.config.seed + EVAL_SEED_OFFSET
+
+    @property
+    def _episode_steps(self) -> int:
+        return math.ceil(self.config.time_limit / self.config.action_repeat)
+
+    def _final_evaluation(self) -> dict:
+        """Evaluate on ``final_episodes`` fresh envs, unless the history already ends with it; return its entry."""
+        last = self.history[-1] if self.history else None
+        if last is not None and last["frames"] == self.frames:
+            if last.get("final") and len(last["returns"]) == self.config.final_episodes:
+                return last  # a finished run, resumed
+            # An evaluation at this frame count from before a resume: the final one takes its place.
+            self.history.pop()
+            write_text_atomic(self.run_dir / "eval.jsonl", "".join(json.dumps(e) + "\n" for e in self.history))
+        self._evaluate(final=True)
+        return self.history[-1]
+
+    def _random_baseline(self) -> dict:
+        """The uniform random policy on the final evaluation's env seeds, task, action repeat and episode length.
+
+        It ignores observations, so it steps the state-vector env (no rendering),
+        which gives the same rewards and done flags as the pixel env for the same
+        seed and actions (``tests/envs/test_pixels_state_equivalence.py``). The
+        actions come from a generator seeded with the first env's seed.
+        """
+        make = partial(make_task_env, self.config, from_pixels=False)
+        result = evaluate_random_policy(make, self.config.final_episodes, self._eval_seed, self._episode_steps)
+        return self._statistics(result)
+
+    def _statistics(self, result: dict) -> dict:
+        # summary.json's "final_eval" / "random_baseline": env i was seeded seed + i.
+        stats = {"seed": self._eval_seed, **return_statistics(result["returns"])}
+        if result.get("success_rate") is not None:  # Meta-World
+            stats["success_rate"] = result["success_rate"]
+        return stats
+
+    def _finish(self, start: float) -> dict:
+        """Final evaluation, last checkpoint, random baseline, ``summary.json``, and the one-line report."""
+        config = self.config
+        final = self._statistics(self._final_evaluation())
+        # A checkpoint at this frame count already holds the learner. The loop's last one holds the final
+        # evaluation too; one added after a resume that trained nothing is not saved (replay was only loaded,
+        # not written): a later resume re-runs it from the same weights, RNG state and env seeds, identically.
+        if self._saved is None or self._saved[0] != self.frames:
+            self._checkpoint()
+        # Needs only the run's settings; its own generator leaves the global RNG alone.
+        baseline = self._random_baseline() if config.random_baseline else None
+        if baseline is not None:
+            save_curve(self.history, self.run_dir / "curve.png", title=f"{config.task} ({self.model_config.rep_loss})",
+                       random_baseline=baseline["return_mean"])
+        summary = {
+            "frames": self.frames,
+            "updates": self.updates,
+            "episodes": self.episodes,
+            "final_eval_return": final["return_mean"],
+            "wall_seconds": time.perf_counter() - start,
+            "final_eval": final,
+        }
+        if "success_rate" in final:  # Meta-World
+            summary["final_eval_success_rate"] = final["success_rate"]
+        if baseline is not None:
+            summary["random_baseline"] = baseline
+        write_text_atomic(self.run_dir / "summary.json", json.dumps(summary, indent=2))
+        line = final_return_line(final, baseline)
+        print(line)
+        log.info(line)
+        if self.logger is not None:
+            for group, stats in (("final_eval", final), ("random_baseline", baseline)):
+                for name in ("return_mean", "return_std", "return_stderr", "success_rate"):
+                    if stats is not None and name in stats:
+                        self.logger.log_scalar(f"{group}/{name}", stats[name], step=self.frames)
+        return summary
 
     def _log(self, metrics: TensorDictBase | None, train_returns: list[float], last: dict) -> None:
         now = time.perf_counter()
