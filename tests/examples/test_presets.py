@@ -35,6 +35,15 @@ class TestPresets:
         _, default = _compose()
         assert (default.random_shift, default.batch_size) == (0, 16)
 
+    def test_the_cpu_demo_ends_with_ten_episodes_and_the_random_baseline(self):
+        model, train = _compose("preset=cpu_demo")
+        assert (train.final_episodes, train.random_baseline) == (10, True)
+        # Only the evaluation schedule changed for the final evaluation: the learner's settings stay.
+        assert (train.eval_every, train.eval_episodes, train.video_every) == (5000, 1, 1)
+        assert (train.frames, train.action_repeat, train.train_ratio, model.lr) == (10000, 4, 128, 3.0e-4)
+        _, default = _compose()
+        assert (default.final_episodes, default.random_baseline) == (10, False)
+
     @pytest.mark.parametrize("rep_loss", ["infonce", "dreamerpro"])
     def test_baselines_selectable(self, rep_loss):
         model, _ = _compose(f"model.rep_loss={rep_loss}")

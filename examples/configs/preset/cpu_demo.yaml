@@ -1,9 +1,13 @@
 # @package _global_
-# A short real run on a 2-core CPU (14.3 minutes measured on an idle machine): pixel
+# A short real run on a 2-core CPU (under 15 minutes on an idle machine): pixel
 # cartpole_swingup with the "tiny" model and TorchRL's stride-2 encoder (cheaper than the
 # reference one), one env, action repeat 4 (PlaNet's choice for cartpole; the paper uses 2),
 # a train ratio of 128 instead of 512, a faster learning rate than the paper's and a bf16
 # autocast of the learner's forward pass. Measured: benchmarks/RESULTS.md, "Learning checks".
+# It ends with 10 evaluation episodes and the random policy on the same seeds, printed as
+# "final return A +- s (n) vs random B +- s (n)". A rendered evaluation episode costs 5-6 s
+# of CPU (a GIF 2.5 s), so the evaluations during training are 1 episode at 0 and 5k frames:
+# the earlier 2 episodes every 2,500 frames plus the final 10 would pass 15 minutes.
 env:
   task: cartpole_swingup
   num_envs: 1
@@ -22,9 +26,10 @@ train:
   replay_capacity: 100000
   mixed_precision: true
 eval:
-  every: 2500
-  episodes: 2
-  video_every: 2
+  every: 5000
+  episodes: 1
+  random_baseline: true
+  video_every: 1           # frames 0, 5k and the final evaluation
 logger:
   log_every: 1000
 checkpoint:

@@ -20,6 +20,7 @@ train:
 eval:
   every: 2500
   episodes: 2
+  final_episodes: 2        # 250 rendered steps, about 25 s an episode here: 10 would add over 3 minutes
   video_every: 1
 logger:
   log_every: 1000
