@@ -49,8 +49,8 @@ from torchrl_r2.training.evaluation import (
     save_curve,
     save_video,
 )
-from torchrl_r2.training.guard import NonFiniteGuard, NonFiniteUpdateError
 from torchrl_r2.training.frames import TRAJ_KEY, FrameStream, learner_batch
+from torchrl_r2.training.guard import NonFiniteGuard, NonFiniteUpdateError
 from torchrl_r2.training.replay import make_replay_buffer, sample_rows, write_back
 from torchrl_r2.transforms import RandomShift
 
