@@ -95,3 +95,29 @@ def test_curve_draws_the_random_baseline(tmp_path, monkeypatch):
     save_curve(history, tmp_path / "curve.png", random_baseline=3.25)
     assert lines == [(3.25, "random policy (mean 3.2)")]
     assert (tmp_path / "curve.png").stat().st_size > 0
+
+
+def test_evaluation_leaves_the_callers_random_stream_alone():
+    import os
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    import torchrl  # noqa: F401  (torchrl before dm_control)
+
+    pytest.importorskip("dm_control")
+    from torchrl_r2 import R2DreamerConfig
+    from torchrl_r2.modules import DreamerNets
+    from torchrl_r2.training import TrainConfig
+    from torchrl_r2.training.envs import make_run_env
+    from torchrl_r2.training.evaluation import evaluate
+
+    model = R2DreamerConfig(size="tiny")
+    train = TrainConfig(task="cartpole_balance", from_pixels=False, time_limit=20)
+    policy = DreamerNets(model, 1, (5,)).acting_policy()
+    env = make_run_env(model, train, 0)
+    torch.manual_seed(0)
+    expected = torch.rand(3)
+    torch.manual_seed(0)
+    first = evaluate(policy, env, 10)  # samples posterior latents: from a fork of the global state
+    assert torch.equal(torch.rand(3), expected)
+    torch.manual_seed(0)  # the same global state and a fresh env with the same seed: the same episode
+    assert evaluate(policy, make_run_env(model, train, 0), 10)["returns"] == first["returns"]

@@ -70,6 +70,10 @@ def episode_success(success: torch.Tensor, done: torch.Tensor) -> torch.Tensor:
 
 
 @torch.no_grad()
+def _parameters(policy) -> list[torch.Tensor]:
+    return list(policy.parameters()) if isinstance(policy, torch.nn.Module) else []
+
+
 def evaluate(
     policy: TensorDictModuleBase, env: EnvBase, max_steps: int, *, keep_frames: bool = False
 ) -> dict:
@@ -77,6 +81,9 @@ def evaluate(
 
     The policy acts with its mode (``ExplorationType.DETERMINISTIC``). Rewards
     after an env's first ``done`` are ignored, so each env counts one episode.
+    The rollout draws from a fork of torch's random state (the posterior latents
+    are still sampled), so an evaluation leaves the caller's random stream as it
+    was: a run's training does not depend on when, or how often, it evaluates.
 
     Args:
         policy (TensorDictModuleBase): The recurrent acting policy, or any callable
@@ -93,7 +100,8 @@ def evaluate(
         entries are ``None`` unless the env writes ``"success"`` (Meta-World), see
         :func:`episode_success`.
     """
-    with set_exploration_type(ExplorationType.DETERMINISTIC):
+    devices = sorted({p.device.index or 0 for p in _parameters(policy) if p.device.type == "cuda"})
+    with torch.random.fork_rng(devices=devices), set_exploration_type(ExplorationType.DETERMINISTIC):
         rollout = env.rollout(max_steps, policy, break_when_any_done=False, auto_reset=True)
     if rollout.ndim == 1:  # a single, unbatched env
         rollout = rollout.unsqueeze(0)
