@@ -10,12 +10,22 @@ from dataclasses import dataclass
 
 from torchrl_r2.validation import check_fields, check_number
 
-__all__ = ["ModelSize", "MODEL_SIZES", "R2DreamerConfig", "REP_LOSSES", "ENCODERS"]
+__all__ = [
+    "ModelSize",
+    "MODEL_SIZES",
+    "R2DreamerConfig",
+    "REP_LOSSES",
+    "ENCODERS",
+    "STRAIGHT_THROUGH_ESTIMATORS",
+]
 
 #: Representation objectives selectable with ``R2DreamerConfig.rep_loss``.
 REP_LOSSES = ("r2dreamer", "dreamer", "infonce", "dreamerpro", "none")
 #: Image encoders selectable with ``R2DreamerConfig.encoder``.
 ENCODERS = ("reference", "torchrl")
+#: Straight-through estimators of the latents, ``R2DreamerConfig.straight_through``
+#: (``torchrl_r2.modules.distributions.STRAIGHT_THROUGH`` implements them).
+STRAIGHT_THROUGH_ESTIMATORS = ("gumbel", "probs")
 
 
 @dataclass(frozen=True)
@@ -76,6 +86,11 @@ class R2DreamerConfig:
             Defaults to ``1``.
         unimix (float): Uniform mixture of the latent categoricals (sampling and
             KL). Defaults to ``0.01``.
+        straight_through (str): Gradient estimator of the sampled latents, one of
+            :data:`STRAIGHT_THROUGH_ESTIMATORS`: ``"gumbel"`` (the authors' code:
+            Gumbel-softmax hard sample, tau 1, of the unimix distribution; gradient
+            of ``softmax(log p + g)``) or ``"probs"`` (DreamerV3 and TorchRL: a
+            sample of ``p`` with the gradient of ``p``). Defaults to ``"gumbel"``.
         lambda_barlow (float): Barlow Twins weight ``beta_BT``. Defaults to ``0.05``.
         redundancy_weight (float): Barlow Twins ``alpha``. Defaults to ``5e-4``.
         barlow_eps (float): Barlow Twins standardisation epsilon. Defaults to ``1e-5``.
@@ -142,6 +157,7 @@ class R2DreamerConfig:
     mlp_layers: int = 3
     head_layers: int = 1
     unimix: float = 0.01
+    straight_through: str = "gumbel"
     lambda_barlow: float = 0.05
     redundancy_weight: float = 5e-4
     barlow_eps: float = 1e-5
@@ -196,8 +212,12 @@ class R2DreamerConfig:
             raise ValueError(f"size={self.size!r} is unknown; choose one of {sorted(MODEL_SIZES)}.")
         if self.rep_loss not in REP_LOSSES:
             raise ValueError(f"rep_loss={self.rep_loss!r} is unknown; choose one of {REP_LOSSES}.")
-        if self.encoder not in ENCODERS:
-            raise ValueError(f"encoder={self.encoder!r} is unknown; choose one of {ENCODERS}.")
+        for name, allowed in (
+            ("encoder", ENCODERS),
+            ("straight_through", STRAIGHT_THROUGH_ESTIMATORS),
+        ):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"{name}={getattr(self, name)!r} is unknown; choose one of {allowed}.")
         for name in (
             "lambda_barlow", "redundancy_weight", "lambda_reconstruction", "lambda_reward",
             "lambda_continue", "lambda_dynamic", "lambda_representation", "free_bits",

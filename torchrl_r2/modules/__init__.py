@@ -7,6 +7,7 @@ from torchrl_r2.modules.encoder import ReferenceImageEncoder
 from torchrl_r2.modules.projector import Projector
 from torchrl_r2.modules.prototypes import PrototypeHeads
 from torchrl_r2.modules.proprio_encoder import ProprioEncoder
+from torchrl_r2.modules.rssm import R2RSSMPosterior, R2RSSMPrior, R2RSSMRollout
 from torchrl_r2.modules.world_model import DreamerNets, make_world_model
 
 __all__: list[str] = [
@@ -15,6 +16,9 @@ __all__: list[str] = [
     "Projector",
     "PrototypeHeads",
     "ProprioEncoder",
+    "R2RSSMPosterior",
+    "R2RSSMPrior",
+    "R2RSSMRollout",
     "ReferenceImageDecoder",
     "ReferenceImageEncoder",
     "make_world_model",

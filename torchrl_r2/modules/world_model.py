@@ -6,7 +6,11 @@ return the TensorDict views that TorchRL's DreamerV3 classes consume; every view
 shares the same parameters, so one optimiser over :class:`DreamerNets` (or over
 the loss module) trains all of them.
 
-Key wiring (TorchRL's, so ``RSSMRolloutV3`` takes its tensor fast path):
+The RSSM is TorchRL's with our straight-through estimator
+(:mod:`torchrl_r2.modules.rssm`, ``config.straight_through``): the training
+rollout, imagination and acting all sample through the same two modules.
+
+Key wiring (TorchRL's, so the rollout takes its tensor fast path):
 a ``[B, T]`` sample has ``state``, ``belief``, ``action``, ``is_init`` at the
 root and the observation under ``"next"``; the world model writes
 ``("next", k)`` for ``k`` in ``encoded_latents``, ``prior_logits``,
@@ -23,9 +27,6 @@ from torchrl.envs.model_based import DreamerEnv
 from torchrl.modules import (
     DreamerV3ImageEncoder,
     DreamerV3MLP,
-    RSSMPosteriorV3,
-    RSSMPriorV3,
-    RSSMRolloutV3,
     RSSMStateEstimatorV3,
     SymExpTwoHot,
     WorldModelWrapper,
@@ -36,6 +37,7 @@ from torchrl_r2.modules.actor import DreamerV3ContinuousActor
 from torchrl_r2.modules.decoder import ReferenceImageDecoder
 from torchrl_r2.modules.encoder import ReferenceImageEncoder
 from torchrl_r2.modules.projector import Projector
+from torchrl_r2.modules.rssm import R2RSSMPosterior, R2RSSMPrior, R2RSSMRollout
 from torchrl_r2.modules.prototypes import PrototypeHeads
 from torchrl_r2.modules.proprio_encoder import ProprioEncoder
 
@@ -64,7 +66,10 @@ class DreamerNets(nn.Module):
             ``"observation"``). Defaults to ``(3, 64, 64)``.
 
     Attributes:
-        encoder, prior, posterior, reward, cont, actor, value: the networks;
+        encoder, prior, posterior, reward, cont, actor, value: the networks
+        (``prior`` / ``posterior``: :class:`~torchrl_r2.modules.rssm.R2RSSMPrior` /
+        :class:`~torchrl_r2.modules.rssm.R2RSSMPosterior`, TorchRL's V3 modules
+        sampling with ``config.straight_through``);
         projector (``"r2dreamer"``, ``"infonce"``), decoder (``"dreamer"``) and
         prototype_heads (``"dreamerpro"``) are ``None`` when ``rep_loss`` has no
         use for them.
@@ -112,7 +117,7 @@ class DreamerNets(nn.Module):
             if self.from_pixels
             else self.encoder.output_features()
         )
-        self.prior = RSSMPriorV3(
+        self.prior = R2RSSMPrior(
             action_shape=(action_dim,),
             action_dim=action_dim,
             hidden_dim=size.hidden,
@@ -124,8 +129,9 @@ class DreamerNets(nn.Module):
             num_layers=1,
             prior_num_layers=2,
             unimix=config.unimix,
+            straight_through=config.straight_through,
         )
-        self.posterior = RSSMPosteriorV3(
+        self.posterior = R2RSSMPosterior(
             hidden_dim=size.hidden,
             num_categoricals=size.stoch,
             num_classes=size.classes,
@@ -134,6 +140,7 @@ class DreamerNets(nn.Module):
             use_rms_norm=True,
             num_layers=1,
             unimix=config.unimix,
+            straight_through=config.straight_through,
         )
         self.projector = (
             Projector(self.state_dim, self.belief_dim, self.embed_dim)
@@ -223,7 +230,7 @@ class DreamerNets(nn.Module):
         obs = ("next", self.observation_key)
         modules = [
             TensorDictModule(self.encoder, in_keys=[obs], out_keys=[("next", "encoded_latents")]),
-            RSSMRolloutV3(
+            R2RSSMRollout(
                 TensorDictModule(
                     self.prior,
                     in_keys=["state", "belief", "action"],

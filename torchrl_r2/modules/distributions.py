@@ -1,0 +1,181 @@
+"""Straight-through samples of the RSSM's categorical latents.
+
+Each of the ``S`` categoricals of a latent state has ``K`` classes and is sampled
+from its *unimix* distribution ``p = (1 - u) * softmax(l) + u / K`` (``u`` the
+uniform mixture, 1% in DreamerV3). The sample's value is a one-hot vector; the
+two estimators differ in the gradient they give the logits ``l``:
+
+- ``"gumbel"`` (the authors' code, ``F.gumbel_softmax(hard=True, tau=1)`` of ``log p``):
+  value ``one_hot(argmax(log p + g))`` with ``g`` i.i.d. Gumbel(0, 1), gradient the
+  Jacobian of ``softmax(log p + g)``;
+- ``"probs"`` (DreamerV3 and TorchRL's ``RSSMPriorV3`` / ``RSSMPosteriorV3``): value
+  a sample of ``p`` by inverse CDF, gradient the Jacobian of ``p`` (``one_hot + p - sg(p)``).
+
+Both values are distributed as ``p``. :data:`STRAIGHT_THROUGH` names them; each
+pairs the sampler with the noise it consumes, so that a rollout can draw the noise
+of all its steps at once. Shape letters: ``S`` categoricals, ``K`` classes.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import NamedTuple
+
+import torch
+
+__all__ = [
+    "STRAIGHT_THROUGH",
+    "StraightThrough",
+    "gumbel_noise",
+    "straight_through_gumbel",
+    "straight_through_probs",
+    "uniform_noise",
+    "unimix_log_probs",
+]
+
+
+def unimix_log_probs(logits: torch.Tensor, unimix: float = 0.0) -> torch.Tensor:
+    """Log-probabilities of ``p = (1 - unimix) * softmax(logits) + unimix / K`` over the last dim.
+
+    ``unimix=0`` gives ``log_softmax(logits)`` (finite wherever the logits are, unlike
+    ``log(softmax(logits))``, which underflows to ``-inf``). With ``unimix > 0`` every
+    probability is at least ``unimix / K``, so the logarithm of the mixture is finite.
+
+    Args:
+        logits (torch.Tensor): ``[..., K]``.
+        unimix (float, optional): Uniform mixture in ``[0, 1)``. Defaults to ``0.0``.
+
+    Returns:
+        ``[..., K]`` log-probabilities, in the logits' dtype.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_r2.modules.distributions import unimix_log_probs
+        >>> unimix_log_probs(torch.tensor([0.0, -200.0]), 0.01).exp()
+        tensor([0.9950, 0.0050])
+    """
+    if unimix == 0:
+        return logits.log_softmax(-1)
+    return ((1 - unimix) * logits.softmax(-1) + unimix / logits.shape[-1]).log()
+
+
+def gumbel_noise(shape: Sequence[int], *, device: torch.device | str | None = None) -> torch.Tensor:
+    """I.i.d. Gumbel(0, 1) samples ``-log(-log(U))`` of ``shape`` (float32), one per class.
+
+    ``U`` is uniform and kept above the smallest normal float, so the samples are
+    finite (between about ``-4.5`` and ``16.6``).
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_r2.modules.distributions import gumbel_noise
+        >>> gumbel_noise((2, 3, 4)).shape
+        torch.Size([2, 3, 4])
+    """
+    uniform = torch.rand(tuple(shape), device=device).clamp_min_(torch.finfo(torch.float32).tiny)
+    return -(-uniform.log()).log()
+
+
+def uniform_noise(shape: Sequence[int], *, device: torch.device | str | None = None) -> torch.Tensor:
+    """One uniform sample per categorical for logits of ``shape`` ``[..., S, K]``: ``[..., S]``.
+
+    Examples:
+        >>> from torchrl_r2.modules.distributions import uniform_noise
+        >>> uniform_noise((2, 3, 4)).shape
+        torch.Size([2, 3])
+    """
+    return torch.rand(tuple(shape)[:-1], device=device)
+
+
+def _one_hot(index: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
+    # (..., K): 1 at ``index`` (shape [...]), 0 elsewhere
+    return torch.zeros_like(like).scatter_(-1, index.unsqueeze(-1), 1.0)
+
+
+def straight_through_gumbel(
+    logits: torch.Tensor, unimix: float = 0.0, noise: torch.Tensor | None = None
+) -> torch.Tensor:
+    """Gumbel-softmax straight-through sample (tau 1) of the unimix categorical (the authors' estimator).
+
+    With ``p`` the unimix distribution (:func:`unimix_log_probs`) and ``g`` Gumbel
+    noise, the value is exactly ``one_hot(argmax(log p + g))`` and the gradient with
+    respect to ``logits`` is that of ``softmax(log p + g)``. The mixture enters
+    before the noise. Computed in at least float32; returned in the logits' dtype.
+
+    Args:
+        logits (torch.Tensor): ``[..., S, K]`` raw logits.
+        unimix (float, optional): Uniform mixture. Defaults to ``0.0``.
+        noise (torch.Tensor, optional): ``[..., S, K]`` Gumbel(0, 1) samples;
+            drawn with :func:`gumbel_noise` when ``None``.
+
+    Returns:
+        ``[..., S, K]`` one-hot samples carrying the straight-through gradient.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_r2.modules.distributions import straight_through_gumbel
+        >>> logits = torch.zeros(2, 3, requires_grad=True)
+        >>> straight_through_gumbel(logits, 0.01, noise=torch.tensor([[0.0, 1.0, 0.0], [2.0, 0.0, 0.0]]))
+        tensor([[0., 1., 0.],
+                [1., 0., 0.]], grad_fn=<AddBackward0>)
+    """
+    dtype = torch.promote_types(logits.dtype, torch.float32)
+    # (..., S, K)
+    scores = unimix_log_probs(logits.to(dtype), unimix)
+    scores = scores + (gumbel_noise(scores.shape, device=scores.device) if noise is None else noise.to(dtype))
+    soft = scores.softmax(-1)
+    # ``soft - sg(soft)`` is exactly zero: the value is the one-hot itself.
+    return (_one_hot(scores.argmax(-1), soft) + (soft - soft.detach())).to(logits.dtype)
+
+
+def straight_through_probs(
+    logits: torch.Tensor, unimix: float = 0.0, noise: torch.Tensor | None = None
+) -> torch.Tensor:
+    """DreamerV3's straight-through sample: a one-hot of ``p`` with the gradient of ``p`` itself.
+
+    The class is drawn by inverse CDF, the first class whose cumulative
+    probability exceeds the uniform ``noise``; the value is exactly that one-hot
+    and the gradient with respect to ``logits`` is the Jacobian of ``p`` (the
+    estimator of TorchRL's ``RSSMPriorV3`` / ``RSSMPosteriorV3``). Computed in at
+    least float32; returned in the logits' dtype.
+
+    Args:
+        logits (torch.Tensor): ``[..., S, K]`` raw logits.
+        unimix (float, optional): Uniform mixture. Defaults to ``0.0``.
+        noise (torch.Tensor, optional): ``[..., S]`` uniform samples in ``[0, 1)``;
+            drawn with :func:`uniform_noise` when ``None``.
+
+    Returns:
+        ``[..., S, K]`` one-hot samples carrying the straight-through gradient.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_r2.modules.distributions import straight_through_probs
+        >>> straight_through_probs(torch.zeros(1, 4), noise=torch.tensor([0.6]))
+        tensor([[0., 0., 1., 0.]])
+    """
+    dtype = torch.promote_types(logits.dtype, torch.float32)
+    # (..., S, K)
+    probs = unimix_log_probs(logits.to(dtype), unimix).exp()
+    if noise is None:
+        noise = uniform_noise(probs.shape, device=probs.device)
+    # (..., S): number of classes whose cumulative probability the uniform passes
+    index = (noise.to(dtype).unsqueeze(-1) > probs.cumsum(-1)).sum(-1).clamp_max(probs.shape[-1] - 1)
+    return (_one_hot(index, probs) + (probs - probs.detach())).to(logits.dtype)
+
+
+class StraightThrough(NamedTuple):
+    """A straight-through estimator: its sampler and the noise the sampler consumes.
+
+    Attributes:
+        sample (callable): ``(logits [..., S, K], unimix, noise) -> one-hot [..., S, K]``.
+        noise (callable): ``(logits shape, *, device) -> noise`` for ``sample``.
+    """
+
+    sample: Callable[[torch.Tensor, float, torch.Tensor | None], torch.Tensor]
+    noise: Callable[..., torch.Tensor]
+
+
+#: ``R2DreamerConfig.straight_through`` name -> estimator.
+STRAIGHT_THROUGH: dict[str, StraightThrough] = {
+    "gumbel": StraightThrough(straight_through_gumbel, gumbel_noise),
+    "probs": StraightThrough(straight_through_probs, uniform_noise),
+}

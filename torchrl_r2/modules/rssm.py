@@ -1,0 +1,238 @@
+"""TorchRL's DreamerV3 RSSM with a choice of straight-through estimator for its latents.
+
+Why these subclasses: TorchRL's :class:`~torchrl.modules.RSSMPriorV3`,
+:class:`~torchrl.modules.RSSMPosteriorV3` and :class:`~torchrl.modules.RSSMRolloutV3`
+sample every latent with DreamerV3's ``one_hot + p - sg(p)``; the authors' code uses
+a Gumbel-softmax straight-through sample (:mod:`torchrl_r2.modules.distributions`).
+:class:`R2RSSMPrior` and :class:`R2RSSMPosterior` keep TorchRL's parameters,
+state-dict keys and call signatures and sample with the estimator they are built
+with (``straight_through``), wherever they run: the training rollout, imagination
+(the prior's ``forward``) and acting (``RSSMStateEstimatorV3`` calls the posterior's
+``forward``). :class:`R2RSSMRollout` is TorchRL's rollout whose tensor fast path
+accepts them (TorchRL's takes it only for its exact classes) and samples the
+posterior with their estimator. The training prior's logits feed the KL, its sample
+is never used, so the rollout draws noise for the posterior only.
+"""
+from __future__ import annotations
+
+import torch
+from tensordict.utils import unravel_key
+from torchrl.modules import RSSMPosteriorV3, RSSMPriorV3, RSSMRolloutV3
+
+from torchrl_r2.modules.distributions import STRAIGHT_THROUGH
+
+__all__ = ["R2RSSMPosterior", "R2RSSMPrior", "R2RSSMRollout"]
+
+# Positions of the prior and posterior logits ([..., S, K]) among the rollout's seven
+# outputs; the other five are [..., features].
+_LOGITS = (3, 4)
+
+
+def _time_dim(index: int) -> int:
+    return -3 if index in _LOGITS else -2
+
+
+class _StraightThroughSampler:
+    """The estimator a prior or posterior samples its categorical state with."""
+
+    num_categoricals: int
+    num_classes: int
+    unimix: float
+
+    def _set_straight_through(self, straight_through: str) -> None:
+        if straight_through not in STRAIGHT_THROUGH:
+            raise ValueError(
+                f"straight_through={straight_through!r} is unknown; choose one of "
+                f"{tuple(STRAIGHT_THROUGH)}."
+            )
+        self.straight_through = straight_through
+
+    def sample_state(self, logits: torch.Tensor, noise: torch.Tensor | None = None) -> torch.Tensor:
+        """Straight-through one-hot sample of ``logits`` ``[..., S, K]``, flattened to ``[..., S*K]``.
+
+        ``noise`` is the estimator's (:meth:`draw_noise`); drawn here when ``None``.
+        """
+        state = STRAIGHT_THROUGH[self.straight_through].sample(logits, self.unimix, noise)
+        return state.flatten(-2)
+
+    def draw_noise(self, shape: tuple[int, ...], device: torch.device) -> torch.Tensor:
+        """The estimator's noise for logits of ``shape`` ``[..., S, K]``."""
+        return STRAIGHT_THROUGH[self.straight_through].noise(shape, device=device)
+
+
+class R2RSSMPrior(_StraightThroughSampler, RSSMPriorV3):
+    """:class:`~torchrl.modules.RSSMPriorV3` sampling its state with a chosen straight-through estimator.
+
+    Args and keyword args are those of ``RSSMPriorV3`` (same parameters and
+    state-dict keys), plus:
+
+    Keyword Args:
+        straight_through (str, optional): A key of
+            :data:`~torchrl_r2.modules.distributions.STRAIGHT_THROUGH`: ``"gumbel"``
+            (the authors' Gumbel-softmax sample of the unimix distribution) or
+            ``"probs"`` (DreamerV3's, TorchRL's). Defaults to ``"gumbel"``.
+
+    ``forward(state, belief, action)`` returns ``(prior_logits [..., S, K], state
+    [..., S*K], belief [..., D])`` as TorchRL's does.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_r2.modules.rssm import R2RSSMPrior
+        >>> prior = R2RSSMPrior(action_shape=(2,), action_dim=2, hidden_dim=8, rnn_hidden_dim=8,
+        ...                     num_categoricals=3, num_classes=4, unimix=0.01)
+        >>> logits, state, belief = prior(torch.zeros(5, 12), torch.zeros(5, 8), torch.zeros(5, 2))
+        >>> logits.shape, state.shape, state.reshape(5, 3, 4).sum(-1).unique()
+        (torch.Size([5, 3, 4]), torch.Size([5, 12]), tensor([1.], grad_fn=<Unique2Backward0>))
+    """
+
+    def __init__(self, *args, straight_through: str = "gumbel", **kwargs):
+        super().__init__(*args, **kwargs)
+        self._set_straight_through(straight_through)
+
+    def forward(
+        self, state: torch.Tensor, belief: torch.Tensor, action: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        # (..., S, K), (..., D)
+        prior_logits, belief = self._belief_and_logits(state, belief, action)
+        return prior_logits, self.sample_state(prior_logits), belief
+
+
+class R2RSSMPosterior(_StraightThroughSampler, RSSMPosteriorV3):
+    """:class:`~torchrl.modules.RSSMPosteriorV3` sampling its state with a chosen straight-through estimator.
+
+    Args and keyword args are those of ``RSSMPosteriorV3`` (same parameters and
+    state-dict keys), plus ``straight_through`` as in :class:`R2RSSMPrior`
+    (default ``"gumbel"``).
+
+    ``forward(belief, obs_embedding)`` returns ``(posterior_logits [..., S, K],
+    state [..., S*K])`` as TorchRL's does.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_r2.modules.rssm import R2RSSMPosterior
+        >>> posterior = R2RSSMPosterior(hidden_dim=8, num_categoricals=3, num_classes=4,
+        ...                             rnn_hidden_dim=8, obs_embed_dim=6, straight_through="probs")
+        >>> logits, state = posterior(torch.zeros(5, 8), torch.zeros(5, 6))
+        >>> logits.shape, state.shape, posterior.straight_through
+        (torch.Size([5, 3, 4]), torch.Size([5, 12]), 'probs')
+    """
+
+    def __init__(self, *args, straight_through: str = "gumbel", **kwargs):
+        super().__init__(*args, **kwargs)
+        self._set_straight_through(straight_through)
+
+    def forward(self, belief: torch.Tensor, obs_embedding: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        # (..., S, K)
+        posterior_logits = self._logits(belief, obs_embedding)
+        return posterior_logits, self.sample_state(posterior_logits)
+
+
+class R2RSSMRollout(RSSMRolloutV3):
+    """:class:`~torchrl.modules.RSSMRolloutV3` over :class:`R2RSSMPrior` / :class:`R2RSSMPosterior`.
+
+    Same arguments, keys and outputs as TorchRL's rollout. With TorchRL's standard
+    key wiring and our two modules it runs the tensor fast path (explicit loop, or
+    the higher-order scan that ``compile_rollout("scan")`` selects): the noise of
+    all ``T`` posterior samples is drawn before the loop, and each posterior state
+    is the posterior module's estimator applied to its logits. The prior is not
+    sampled (only its logits are used). Any other wiring takes TorchRL's
+    TensorDict path, which calls the modules' ``forward``.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from tensordict.nn import TensorDictModule
+        >>> from torchrl_r2.modules.rssm import R2RSSMPosterior, R2RSSMPrior, R2RSSMRollout
+        >>> prior = TensorDictModule(
+        ...     R2RSSMPrior(action_shape=(2,), action_dim=2, hidden_dim=8, rnn_hidden_dim=8,
+        ...                 num_categoricals=3, num_classes=4),
+        ...     in_keys=["state", "belief", "action"],
+        ...     out_keys=[("next", "prior_logits"), ("next", "state"), ("next", "belief")])
+        >>> posterior = TensorDictModule(
+        ...     R2RSSMPosterior(hidden_dim=8, num_categoricals=3, num_classes=4,
+        ...                     rnn_hidden_dim=8, obs_embed_dim=6),
+        ...     in_keys=[("next", "belief"), ("next", "encoded_latents")],
+        ...     out_keys=[("next", "posterior_logits"), ("next", "state")])
+        >>> rollout = R2RSSMRollout(prior, posterior)
+        >>> td = TensorDict({"state": torch.zeros(2, 5, 12), "belief": torch.zeros(2, 5, 8),
+        ...                  "action": torch.zeros(2, 5, 2),
+        ...                  "next": {"encoded_latents": torch.randn(2, 5, 6)}}, [2, 5])
+        >>> rollout._fast_path, rollout(td)["next", "state"].shape
+        (True, torch.Size([2, 5, 12]))
+    """
+
+    def _check_fast_path(self) -> bool:
+        """``True`` for our two modules with TorchRL's standard DreamerV3 key wiring."""
+        prior = getattr(self.rssm_prior, "module", None)
+        posterior = getattr(self.rssm_posterior, "module", None)
+        if not (isinstance(prior, R2RSSMPrior) and isinstance(posterior, R2RSSMPosterior)):
+            return False
+        # The tensor path calls the modules by position: only the action key is free.
+        wiring = [list(map(unravel_key, keys)) for keys in (
+            self.rssm_prior.in_keys, self.rssm_prior.out_keys,
+            self.rssm_posterior.in_keys, self.rssm_posterior.out_keys,
+        )]
+        return wiring == [
+            ["state", "belief", self.action_key],
+            [("next", "prior_logits"), ("next", "state"), ("next", "belief")],
+            [("next", "belief"), ("next", "encoded_latents")],
+            [("next", "posterior_logits"), ("next", "state")],
+        ]
+
+    def _noise(self, action: torch.Tensor) -> torch.Tensor:
+        """``(T, *batch, ...)`` noise of every posterior sample of the sequence."""
+        posterior = self.rssm_posterior.module
+        shape = (action.shape[-2], *action.shape[:-2], posterior.num_categoricals, posterior.num_classes)
+        return posterior.draw_noise(shape, action.device)
+
+    def _sampled_step(self, step, state, belief, action_t, embedding_t, reset_t, noise_t):
+        """One step and its posterior sample: the next ``(state, belief)`` and the seven outputs."""
+        masked_state, masked_belief, action_t, prior_logits, belief, posterior_logits = step(
+            state, belief, action_t, embedding_t, reset_t
+        )
+        state = self.rssm_posterior.module.sample_state(posterior_logits, noise_t)
+        outputs = (masked_state, masked_belief, action_t, prior_logits, posterior_logits, state, belief)
+        return state, belief, outputs
+
+    def _loop(self, state, belief, action, embedding, reset):
+        """The recurrence as an explicit loop (TorchRL's outputs, in its order)."""
+        step = self._step_fn or self._step
+        noise = self._noise(action)
+        outputs = []
+        for t in range(action.shape[-2]):
+            state, belief, output = self._sampled_step(
+                step, state, belief, action[..., t, :], embedding[..., t, :], reset[..., t, :], noise[t]
+            )
+            outputs.append(output)
+        return tuple(torch.stack(values, _time_dim(i)) for i, values in enumerate(zip(*outputs)))
+
+    def _scan(self, state, belief, action, embedding, reset, *, unroll: int = 1):
+        """The recurrence as one higher-order scan, ``unroll`` steps per scan iteration."""
+        from hoptorch import scan  # TorchRL's scan backend (a TorchRL dependency)
+
+        if not isinstance(unroll, int) or isinstance(unroll, bool) or unroll < 1:
+            raise ValueError(f"unroll must be a positive integer, got {unroll!r}.")
+        if not action.is_floating_point():
+            action = action.to(belief.dtype)
+        carry_dtypes = (state.dtype, belief.dtype)
+        # (T, *batch, ...) each, padded to a multiple of ``unroll`` then (T / unroll, unroll, *batch, ...)
+        inputs = (action.movedim(-2, 0), embedding.movedim(-2, 0), reset.movedim(-2, 0), self._noise(action))
+        length = inputs[0].shape[0]
+        padding = (-length) % unroll
+        if padding:
+            inputs = tuple(torch.cat((x, x.new_zeros((padding, *x.shape[1:])))) for x in inputs)
+        inputs = tuple(x.reshape(-1, unroll, *x.shape[1:]) for x in inputs)
+
+        def combine(carry, chunk):
+            state, belief = carry
+            outputs = []
+            for index in range(unroll):
+                step_inputs = (x[index] for x in chunk)
+                state, belief, output = self._sampled_step(self._step, state, belief, *step_inputs)
+                # The scan operator refuses outputs that alias its inputs or carry.
+                outputs.append(tuple(value.clone() for value in output))
+            carry = (state.to(carry_dtypes[0]).clone(), belief.to(carry_dtypes[1]).clone())
+            return carry, tuple(torch.stack(values) for values in zip(*outputs))
+
+        _, output = scan(combine, (state, belief), inputs, dim=0)
+        return tuple(value.flatten(0, 1)[:length].movedim(0, _time_dim(i)) for i, value in enumerate(output))
