@@ -115,7 +115,8 @@ def _reconstruction(config: R2DreamerConfig, world_model, nets: DreamerNets) -> 
         kl_mode="separate",
         lambda_dynamic=config.lambda_dynamic,
         lambda_representation=config.lambda_representation,
-        unimix=config.unimix,
+        # The loss's ``unimix`` is its KL's mixture only (the latents are sampled by the RSSM).
+        unimix=config.kl_unimix,
         free_bits=config.free_bits,
         reco_loss="l2",
         reco_symlog=not nets.from_pixels,
@@ -134,7 +135,7 @@ def _prediction_and_kl(config: R2DreamerConfig) -> dict:
         "lambda_dynamic": config.lambda_dynamic,
         "lambda_representation": config.lambda_representation,
         "free_bits": config.free_bits,
-        "unimix": config.unimix,
+        "unimix": config.kl_unimix,
     }
 
 

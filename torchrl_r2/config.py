@@ -84,13 +84,17 @@ class R2DreamerConfig:
             critic. Defaults to ``3``.
         head_layers (int): Hidden layers of the reward and continue heads.
             Defaults to ``1``.
-        unimix (float): Uniform mixture of the latent categoricals (sampling and
-            KL). Defaults to ``0.01``.
+        unimix (float): Uniform mixture of the latent categoricals when they are
+            sampled (posterior rollout, imagination, acting). Defaults to ``0.01``.
         straight_through (str): Gradient estimator of the sampled latents, one of
             :data:`STRAIGHT_THROUGH_ESTIMATORS`: ``"gumbel"`` (the authors' code:
             Gumbel-softmax hard sample, tau 1, of the unimix distribution; gradient
             of ``softmax(log p + g)``) or ``"probs"`` (DreamerV3 and TorchRL: a
             sample of ``p`` with the gradient of ``p``). Defaults to ``"gumbel"``.
+        kl_unimix (float): Uniform mixture of the categoricals inside the dynamics
+            and representation KL. Defaults to ``0.0`` (the authors' code: KL of the
+            raw logits); ``0.01`` is DreamerV3's and TorchRL's KL of the unimix
+            distributions.
         lambda_barlow (float): Barlow Twins weight ``beta_BT``. Defaults to ``0.05``.
         redundancy_weight (float): Barlow Twins ``alpha``. Defaults to ``5e-4``.
         barlow_eps (float): Barlow Twins standardisation epsilon. Defaults to ``1e-5``.
@@ -158,6 +162,7 @@ class R2DreamerConfig:
     head_layers: int = 1
     unimix: float = 0.01
     straight_through: str = "gumbel"
+    kl_unimix: float = 0.0
     lambda_barlow: float = 0.05
     redundancy_weight: float = 5e-4
     barlow_eps: float = 1e-5
@@ -236,7 +241,7 @@ class R2DreamerConfig:
         ):
             check_number(name, getattr(self, name), low=1)
         check_number("discount_horizon", self.discount_horizon, low=1, strict=True)
-        for name in ("lmbda", "beta1", "beta2", "unimix", "slow_critic_tau"):
+        for name in ("lmbda", "beta1", "beta2", "unimix", "kl_unimix", "slow_critic_tau"):
             if not 0 <= getattr(self, name) < 1:
                 raise ValueError(f"{name} must be in [0, 1), got {getattr(self, name)}.")
         if not 0 < self.target_encoder_tau <= 1:

@@ -3,12 +3,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from torchrl.objectives import categorical_kl_terms
 
 from torchrl_r2.objectives.functional import (
     barlow_twins_loss,
     barlow_twins_terms,
+    categorical_kl,
     info_nce_loss,
     info_nce_terms,
+    kl_terms,
     prototype_cross_entropy,
     sinkhorn_knopp,
 )
@@ -235,3 +238,104 @@ class TestPrototypeCrossEntropy:
     def test_shape_mismatch(self):
         with pytest.raises(ValueError, match=r"same shape.*\(4, 3\).*\(4, 2\)"):
             prototype_cross_entropy(torch.randn(4, 3), torch.rand(4, 2))
+
+
+def _categorical(logits: np.ndarray, unimix: float) -> np.ndarray:
+    """(1 - u) softmax(l) + u / K over the last axis, float64."""
+    exp = np.exp(logits - logits.max(-1, keepdims=True))
+    return (1 - unimix) * exp / exp.sum(-1, keepdims=True) + unimix / logits.shape[-1]
+
+
+def _kl_reference(p_logits: np.ndarray, q_logits: np.ndarray, unimix: float) -> np.ndarray:
+    """sum over the S categoricals of sum_k p_k (log p_k - log q_k), float64: [..., S, K] -> [...]."""
+    p = _categorical(p_logits.astype(np.float64), unimix)
+    q = _categorical(q_logits.astype(np.float64), unimix)
+    return (p * (np.log(p) - np.log(q))).sum((-1, -2))
+
+
+def _kl_logits(seed: int = 0, shape=(4, 5, 6, 7), dtype=torch.float32):
+    gen = torch.Generator().manual_seed(seed)
+    return tuple(2 * torch.randn(*shape, generator=gen, dtype=dtype) for _ in range(2))
+
+
+class TestKL:
+    @pytest.mark.parametrize("unimix", [0.0, 0.01])
+    def test_matches_closed_form(self, unimix):
+        posterior, prior = _kl_logits()
+        kl = _kl_reference(posterior.numpy(), prior.numpy(), unimix)  # (B, T)
+        free_bits = float(np.median(kl))  # half of the steps clipped
+        dynamics, representation = kl_terms(posterior, prior, free_bits=free_bits, unimix=unimix)
+        expected = np.maximum(kl, free_bits).mean()
+        assert dynamics.item() == pytest.approx(expected, rel=1e-5)
+        assert representation.item() == pytest.approx(expected, rel=1e-5)
+        np.testing.assert_allclose(categorical_kl(posterior, prior, unimix=unimix).numpy(), kl, rtol=1e-5)
+        # The mixture changes the KL: the two settings are not interchangeable.
+        other = _kl_reference(posterior.numpy(), prior.numpy(), 0.01 - unimix)
+        assert not np.allclose(kl, other, rtol=1e-3)
+
+    def test_unimix_matches_torchrl_kl(self):
+        posterior, prior = _kl_logits(1)
+        ours = kl_terms(posterior, prior, free_bits=1.0, unimix=0.01)
+        theirs = categorical_kl_terms(posterior, prior, free_nats=1.0, unimix=0.01)
+        for a, b in zip(ours, theirs):
+            torch.testing.assert_close(a, b, rtol=1e-5, atol=0)
+
+    def test_free_bits_clip_the_sum_over_categoricals(self):
+        # Eight categoricals of KL 0.25 each: each is below free_bits = 1, their sum (2.0) is not.
+        posterior = torch.zeros(2, 3, 8, 4)
+        prior = torch.tensor([1.5, 0.0, 0.0, 0.0]).expand(2, 3, 8, 4).clone()
+        prior[1] = posterior[1]  # the steps of sequence 1 have KL 0: clipped
+        prior.requires_grad_(True)
+        kl = _kl_reference(posterior.numpy(), prior.detach().numpy(), 0.0)
+        assert np.all(kl[0] / 8 < 1) and np.all(kl[0] > 1) and np.all(kl[1] == 0)
+        dynamics, _ = kl_terms(posterior, prior, free_bits=1.0)
+        assert dynamics.item() == pytest.approx(np.maximum(kl, 1.0).mean(), rel=1e-6)
+        dynamics.backward()
+        assert prior.grad[1].abs().max() == 0 and prior.grad[0].abs().min() > 0  # no gradient where clipped
+
+    def test_gradients_from_the_formula(self):
+        # float64, per categorical: dL_dyn/dq = (softmax(q) - p) / N and
+        # dL_rep/dl = p * (log p - log q - KL_s) / N, with KL_s that categorical's KL.
+        posterior, prior = (x.requires_grad_(True) for x in _kl_logits(2, dtype=torch.float64))
+        dynamics, representation = kl_terms(posterior, prior, free_bits=0.0)
+        n = posterior.shape[0] * posterior.shape[1]
+        p = torch.from_numpy(_categorical(posterior.detach().numpy(), 0.0))
+        q = torch.from_numpy(_categorical(prior.detach().numpy(), 0.0))
+        (grad_prior,) = torch.autograd.grad(dynamics, prior)
+        torch.testing.assert_close(grad_prior, (q - p) / n)
+        (grad_posterior,) = torch.autograd.grad(representation, posterior)
+        kl_s = (p * (p.log() - q.log())).sum(-1, keepdim=True)
+        torch.testing.assert_close(grad_posterior, p * (p.log() - q.log() - kl_s) / n)
+
+    @pytest.mark.parametrize("unimix", [0.0, 0.01])
+    def test_gradients_route_and_check(self, unimix):
+        logits = _kl_logits(3, shape=(2, 2, 3, 4), dtype=torch.float64)
+        posterior, prior = (x.requires_grad_(True) for x in logits)
+        dynamics, representation = kl_terms(posterior, prior, free_bits=0.5, unimix=unimix)
+        dynamics.backward(retain_graph=True)
+        assert posterior.grad is None and prior.grad.abs().sum() > 0  # dynamics trains the prior only
+        prior.grad = None
+        representation.backward()
+        assert prior.grad is None and posterior.grad.abs().sum() > 0  # representation: the posterior only
+        # Each term's gradient with respect to the logits it trains, by finite differences.
+        fixed_posterior, fixed_prior = posterior.detach(), prior.detach()
+        options = {"free_bits": 0.0, "unimix": unimix}
+        assert torch.autograd.gradcheck(lambda b: kl_terms(fixed_posterior, b, **options)[0], (prior,))
+        assert torch.autograd.gradcheck(lambda a: kl_terms(a, fixed_prior, **options)[1], (posterior,))
+
+    def test_raw_logits_stay_finite_where_softmax_underflows(self):
+        posterior = torch.tensor([[[0.0, -200.0, 1.0]]], requires_grad=True)
+        prior = torch.tensor([[[0.0, 3.0, -150.0]]], requires_grad=True)
+        dynamics, representation = kl_terms(posterior, prior, free_bits=0.0)
+        expected = _kl_reference(posterior.detach().numpy(), prior.detach().numpy(), 0.0).item()
+        assert dynamics.item() == pytest.approx(expected, rel=1e-6)
+        (dynamics + representation).backward()
+        assert torch.isfinite(posterior.grad).all() and torch.isfinite(prior.grad).all()
+        # TorchRL's log(softmax) turns the underflowed probability into 0 * -inf.
+        assert torch.isnan(categorical_kl_terms(posterior, prior, free_nats=0.0, unimix=0.0)[0])
+
+    def test_bad_inputs(self):
+        with pytest.raises(ValueError, match=r"same shape \[\.\.\., S, K\]; got \(2, 3, 4\) and \(2, 3, 5\)"):
+            kl_terms(torch.zeros(2, 3, 4), torch.zeros(2, 3, 5))
+        with pytest.raises(ValueError, match="free_bits must be >= 0"):
+            kl_terms(torch.zeros(2, 3, 4), torch.zeros(2, 3, 4), free_bits=-1.0)

@@ -56,8 +56,9 @@ def _stub_sample():
 
 
 def _kl(p_logits, q_logits, unimix):
-    p = (1 - unimix) * p_logits.softmax(-1) + unimix / p_logits.shape[-1]
-    q = (1 - unimix) * q_logits.softmax(-1) + unimix / q_logits.shape[-1]
+    """KL of the (unimix) categoricals summed over S, float64: [B, T, S, K] -> [B, T]."""
+    p = (1 - unimix) * p_logits.double().softmax(-1) + unimix / p_logits.shape[-1]
+    q = (1 - unimix) * q_logits.double().softmax(-1) + unimix / q_logits.shape[-1]
     return (p * (p.log() - q.log())).sum((-1, -2))
 
 
@@ -77,21 +78,24 @@ def _two_hot_nll(logits, target):
 
 
 class TestBarlowTwinsWorldModelLoss:
-    def test_terms_match_independent_computation(self):
+    @pytest.mark.parametrize("unimix", [None, 0.01])  # None: the default, the raw logits' KL
+    def test_terms_match_independent_computation(self, unimix):
         world_model = _stub_world_model()
-        loss = BarlowTwinsWorldModelLoss(world_model, free_bits=0.5)
+        kwargs = {} if unimix is None else {"unimix": unimix}
+        loss = BarlowTwinsWorldModelLoss(world_model, free_bits=0.5, **kwargs)
         sample = _stub_sample()
         losses, posterior = loss(sample)
         net = world_model.module
         with torch.no_grad():
-            dyn = _kl(net.posterior, net.prior, 0.01).clamp_min(0.5).mean()
+            dyn = _kl(net.posterior, net.prior, unimix or 0.0).clamp_min(0.5).mean().float()
             bt = barlow_twins_loss(net.projection, net.embedding, redundancy_weight=5e-4)
             reward = _two_hot_nll(net.reward, sample["next", "reward"].squeeze(-1)).mean()
-            target = 1.0 - sample["next", "terminated"].float()
-            p = torch.sigmoid(net.cont)
-            cont = -(target * p.log() + (1 - target) * (1 - p).log()).mean()
+            target = 1.0 - sample["next", "terminated"].double()
+            p = torch.sigmoid(net.cont.double())
+            cont = -(target * p.log() + (1 - target) * (1 - p).log()).mean().float()
         torch.testing.assert_close(losses["loss_model_dynamic"], dyn)
         torch.testing.assert_close(losses["loss_model_representation"], 0.1 * dyn)
+        assert loss.unimix == (unimix or 0.0)
         torch.testing.assert_close(losses["loss_model_barlow"], 0.05 * bt)
         torch.testing.assert_close(losses["loss_model_reward"], reward, rtol=1e-4, atol=1e-4)
         torch.testing.assert_close(losses["loss_model_continue"], cont)

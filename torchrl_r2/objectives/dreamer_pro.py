@@ -176,7 +176,7 @@ class DreamerProWorldModelLoss(DecoderFreeWorldModelLoss):
         lambda_dynamic: float = 1.0,
         lambda_representation: float = 0.1,
         free_bits: float = 1.0,
-        unimix: float = 0.01,
+        unimix: float = 0.0,
         num_reward_bins: int = 255,
         detach_output: bool = False,
     ):

@@ -1,7 +1,8 @@
 """Pure loss functions of R2-Dreamer (no modules, no state).
 
 Shape letters follow ``docs/tensor_shapes.md``: ``N`` samples (``B*T`` in the world
-model), ``E`` embedding features, ``P`` prototypes.
+model), ``E`` embedding features, ``P`` prototypes, ``S`` categoricals of ``K``
+classes.
 """
 from __future__ import annotations
 
@@ -9,11 +10,14 @@ import math
 
 import torch
 
+from torchrl_r2.modules.distributions import unimix_log_probs
 from torchrl_r2.validation import check_number
 
 __all__ = [
     "barlow_twins_loss",
     "barlow_twins_terms",
+    "categorical_kl",
+    "kl_terms",
     "info_nce_loss",
     "info_nce_terms",
     "prototype_cross_entropy",
@@ -331,3 +335,85 @@ def prototype_cross_entropy(
         # (..., P)
         log_probs = (scores.to(dtype) / temperature).log_softmax(-1)
         return -(targets.detach().to(dtype) * log_probs).sum(-1).mean()
+
+
+def categorical_kl(p_logits: torch.Tensor, q_logits: torch.Tensor, *, unimix: float = 0.0) -> torch.Tensor:
+    """``KL(p || q)`` of ``S`` categoricals, summed over them.
+
+    Per categorical ``sum_k p_k (log p_k - log q_k)``, with ``log p`` the
+    :func:`~torchrl_r2.modules.distributions.unimix_log_probs` of the logits:
+    ``log_softmax`` for ``unimix=0`` (the raw categoricals, as the authors' code),
+    so a class whose probability underflows adds ``0``, not ``0 * -inf = NaN`` as
+    ``log(softmax)`` would.
+
+    Args:
+        p_logits (torch.Tensor): ``[..., S, K]``.
+        q_logits (torch.Tensor): ``[..., S, K]``.
+        unimix (float, optional): Uniform mixture of both distributions.
+            Defaults to ``0.0``.
+
+    Returns:
+        ``[...]``: the KL summed over the ``S`` categoricals.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_r2.objectives.functional import categorical_kl
+        >>> p = torch.tensor([[0.0, 0.0]])  # one categorical, uniform over 2 classes
+        >>> q = torch.tensor([[0.0, -1000.0]])  # log q = (0, -1000): KL = log 0.5 + 500
+        >>> round(categorical_kl(p, p).item(), 6), round(categorical_kl(p, q).item(), 3)
+        (0.0, 499.307)
+    """
+    if p_logits.shape != q_logits.shape or p_logits.ndim < 2:
+        raise ValueError(
+            "categorical_kl needs logits of the same shape [..., S, K]; got "
+            f"{tuple(p_logits.shape)} and {tuple(q_logits.shape)}."
+        )
+    log_p, log_q = unimix_log_probs(p_logits, unimix), unimix_log_probs(q_logits, unimix)
+    # (..., S, K) -> (...)
+    return (log_p.exp() * (log_p - log_q)).sum((-1, -2))
+
+
+def kl_terms(
+    posterior_logits: torch.Tensor,
+    prior_logits: torch.Tensor,
+    *,
+    free_bits: float = 1.0,
+    unimix: float = 0.0,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Dynamics and representation terms ``L_dyn``, ``L_rep`` of ``eq:loss_components`` (Eq. 3).
+
+    ``L_dyn = mean max(free_bits, KL(sg(post) || prior))`` trains only the prior
+    logits; ``L_rep = mean max(free_bits, KL(post || sg(prior)))`` only the posterior
+    logits. Each KL is :func:`categorical_kl`, summed over the ``S`` categoricals
+    *before* the clip (``torch.clip`` semantics: no gradient where clipped, per
+    ``(b, t)``), then averaged over the leading dims. ``unimix=0`` (the default)
+    is the authors' KL of the raw logits; ``0.01`` is DreamerV3's and TorchRL's
+    (``torchrl.objectives.categorical_kl_terms``, which takes ``log(softmax)`` and
+    gives NaN once a probability underflows without a mixture).
+
+    Args:
+        posterior_logits (torch.Tensor): ``[..., S, K]``, e.g. ``[B, T, S, K]``.
+        prior_logits (torch.Tensor): ``[..., S, K]``.
+        free_bits (float, optional): Lower clip of each summed KL; ``0`` clips
+            nothing. Defaults to ``1.0``.
+        unimix (float, optional): Uniform mixture inside the KL. Defaults to ``0.0``.
+
+    Returns:
+        The scalars ``(dynamics, representation)``.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_r2.objectives.functional import kl_terms
+        >>> posterior = torch.randn(2, 3, 4, 8, requires_grad=True)
+        >>> prior = torch.randn(2, 3, 4, 8, requires_grad=True)
+        >>> dynamics, representation = kl_terms(posterior, prior)
+        >>> dynamics.backward()
+        >>> posterior.grad is None, prior.grad.shape
+        (True, torch.Size([2, 3, 4, 8]))
+    """
+    check_number("free_bits", free_bits, low=0)
+    dynamics = categorical_kl(posterior_logits.detach(), prior_logits, unimix=unimix)
+    representation = categorical_kl(posterior_logits, prior_logits.detach(), unimix=unimix)
+    if free_bits:
+        dynamics, representation = dynamics.clamp_min(free_bits), representation.clamp_min(free_bits)
+    return dynamics.mean(), representation.mean()

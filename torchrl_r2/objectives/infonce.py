@@ -40,7 +40,7 @@ class InfoNCEWorldModelLoss(DecoderFreeWorldModelLoss):
         lambda_reward, lambda_continue, lambda_dynamic, lambda_representation,
         free_bits, unimix, num_reward_bins, detach_output: see
             :class:`DecoderFreeWorldModelLoss` (paper defaults ``1.0, 1.0, 1.0,
-            0.1, 1.0, 0.01, 255, False``).
+            0.1, 1.0, 0.0, 255, False``).
 
     Returns (from ``forward``): ``(losses, posterior)``. ``losses`` holds the
     scalars ``loss_model_infonce``, ``loss_model_reward``, ``loss_model_continue``,
@@ -70,7 +70,7 @@ class InfoNCEWorldModelLoss(DecoderFreeWorldModelLoss):
         lambda_dynamic: float = 1.0,
         lambda_representation: float = 0.1,
         free_bits: float = 1.0,
-        unimix: float = 0.01,
+        unimix: float = 0.0,
         num_reward_bins: int = 255,
         detach_output: bool = False,
     ):

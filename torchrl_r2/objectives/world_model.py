@@ -21,9 +21,9 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey, unravel_key
 from torchrl.modules import RSSMPriorV3, RSSMRolloutV3, SymExpTwoHot
-from torchrl.objectives import LossModule, categorical_kl_terms, two_hot_cross_entropy
+from torchrl.objectives import LossModule, two_hot_cross_entropy
 
-from torchrl_r2.objectives.functional import barlow_twins_terms
+from torchrl_r2.objectives.functional import barlow_twins_terms, kl_terms
 from torchrl_r2.validation import check_entries, check_number
 
 __all__ = ["DecoderFreeWorldModelLoss", "BarlowTwinsWorldModelLoss", "rssm_input_entries"]
@@ -64,8 +64,10 @@ class DecoderFreeWorldModelLoss(LossModule):
 
     Runs ``world_model`` on ``[B, T]`` sequences and computes the prediction
     terms (255-bin symexp two-hot reward, Bernoulli continue) and the KL terms
-    (dynamics and representation, free bits applied after summing over the
-    categoricals, via :func:`torchrl.objectives.categorical_kl_terms`).
+    (dynamics and representation of the raw logits, free bits applied after
+    summing over the categoricals: :func:`~torchrl_r2.objectives.functional.kl_terms`,
+    which replaces TorchRL's ``categorical_kl_terms`` because that one takes
+    ``log(softmax)`` and turns an underflowed probability into NaN without a mixture).
     Subclasses add the representation objective in :meth:`_representation`,
     which replaces DreamerV3's reconstruction. Use a subclass:
     :class:`BarlowTwinsWorldModelLoss` (R2-Dreamer), or the baselines
@@ -82,8 +84,10 @@ class DecoderFreeWorldModelLoss(LossModule):
         free_bits (float, optional): Lower clip of each KL summed over the
             categoricals, per step. Defaults to ``1.0``.
         unimix (float, optional): Uniform mixture of the categoricals inside the
-            KL. Defaults to ``0.01`` (DreamerV3; the authors' PyTorch code takes
-            the KL of the raw logits, which ``unimix=0.0`` reproduces).
+            KL (the KL's only, as in TorchRL's ``DreamerV3ModelLoss``; the latents
+            are sampled with the RSSM's own mixture). Defaults to ``0.0``: the
+            authors' PyTorch code takes the KL of the raw logits; ``0.01`` gives
+            DreamerV3's KL of the unimix distributions.
         num_reward_bins (int, optional): Two-hot bins ``U``. Defaults to ``255``.
         detach_output (bool, optional): Detach the returned posterior. Keep
             ``False`` (the default, unlike TorchRL's) so that the replay value loss
@@ -145,7 +149,7 @@ class DecoderFreeWorldModelLoss(LossModule):
         lambda_dynamic: float = 1.0,
         lambda_representation: float = 0.1,
         free_bits: float = 1.0,
-        unimix: float = 0.01,
+        unimix: float = 0.0,
         num_reward_bins: int = 255,
         detach_output: bool = False,
     ):
@@ -306,10 +310,10 @@ class DecoderFreeWorldModelLoss(LossModule):
         self._check_outputs(tensordict, terms)
 
         # (), () : KL summed over S, clipped at free bits per step, mean over B*T (in fp32)
-        dynamic, representation = categorical_kl_terms(
+        dynamic, representation = kl_terms(
             terms["posterior_logits"].float(),
             terms["prior_logits"].float(),
-            free_nats=self.free_bits,
+            free_bits=self.free_bits,
             unimix=self.unimix,
         )
         # (B, T) -> ()
@@ -360,7 +364,7 @@ class BarlowTwinsWorldModelLoss(DecoderFreeWorldModelLoss):
         lambda_reward, lambda_continue, lambda_dynamic, lambda_representation,
         free_bits, unimix, num_reward_bins, detach_output: see
             :class:`DecoderFreeWorldModelLoss` (paper defaults ``1.0, 1.0, 1.0,
-            0.1, 1.0, 0.01, 255, False``).
+            0.1, 1.0, 0.0, 255, False``).
 
     Returns (from ``forward``): ``(losses, posterior)``. ``losses`` holds the
     scalars ``loss_model_barlow``, ``loss_model_reward``, ``loss_model_continue``,
@@ -396,7 +400,7 @@ class BarlowTwinsWorldModelLoss(DecoderFreeWorldModelLoss):
         lambda_dynamic: float = 1.0,
         lambda_representation: float = 0.1,
         free_bits: float = 1.0,
-        unimix: float = 0.01,
+        unimix: float = 0.0,
         num_reward_bins: int = 255,
         detach_output: bool = False,
     ):
