@@ -330,6 +330,7 @@ def make_agent(
         continuation_model=nets.continuation_model(),
         imagination_horizon=config.imagination_horizon,
         discount_loss=True,
+        discount_first_step=config.discount_first_step,
         entropy_bonus=config.actor_entropy,
         use_reinforce=True,
         return_normalization=True,

@@ -130,6 +130,9 @@ class R2DreamerConfig:
         discount_horizon (float): ``gamma = 1 - 1 / discount_horizon``.
             Defaults to ``333``.
         lmbda (float): lambda-return coefficient. Defaults to ``0.95``.
+        discount_first_step (bool): Weight the first imagined state's loss terms by
+            ``gamma * c_0`` (the authors' ``w_k = prod_{j<=k} gamma * c_j``);
+            ``False`` gives TorchRL's ``w_0 = c_0``. Defaults to ``True``.
         actor_entropy (float): Entropy bonus ``eta``. Defaults to ``3e-4``.
         actor_min_std (float): Defaults to ``0.1``.
         actor_max_std (float): Defaults to ``1.0``.
@@ -188,6 +191,7 @@ class R2DreamerConfig:
     imagination_horizon: int = 15
     discount_horizon: float = 333.0
     lmbda: float = 0.95
+    discount_first_step: bool = True
     actor_entropy: float = 3e-4
     actor_min_std: float = 0.1
     actor_max_std: float = 1.0

@@ -7,9 +7,11 @@ recorded through the actor and the prior that REINFORCE never uses. At the
 "tiny" size that plumbing is about 95% of the actor loss (0.36 s of TensorDict
 work for 512 starts x 15 steps, against well under 0.05 s of maths). This class
 keeps the keys, the outputs and the maths of TorchRL's loss (an equivalence
-test checks the losses match for the same random stream) and only changes how
+test checks the losses match for the same random stream) and changes how
 the rollout runs: plain tensors, no graph, the reward, value and continuation
-heads evaluated once on all ``H + 1`` imagined states.
+heads evaluated once on all ``H + 1`` imagined states. One default differs from
+TorchRL's: the first imagined state's weight is ``gamma * c_0``, as in the
+authors' code (``discount_first_step=False`` restores TorchRL's ``c_0``).
 """
 from __future__ import annotations
 
@@ -48,8 +50,13 @@ class ImaginationActorLoss(DreamerV3ActorLoss):
 
     ``loss_actor = -mean(w_k * (log pi(a_k | s_k) * sg(A_k) / max(1, S) + eta * H[pi(. | s_k)]))``
 
-    with ``A_k = R^lambda_k - v(s_k)``, ``w`` the cumulative ``gamma * c`` weights
-    and ``S`` the EMA 5-95% return range. Only the actor receives gradients.
+    with ``A_k = R^lambda_k - v(s_k)``, ``S`` the EMA 5-95% return range and ``w``
+    the weights ``w_k = prod_{j<=k} gamma * c_j`` of the imagined states
+    ``k = 0 .. H-1`` (``c_j`` the continuation probability of state ``j``), as the
+    authors' code; with ``discount_first_step=False`` the first factor is ``c_0``
+    (TorchRL's ``DreamerV3ActorLoss``). The weights are written as
+    ``discount_weight``, which ``DreamerV3ValueLoss`` reads for the critic loss.
+    Only the actor receives gradients.
 
     Args:
         actor_model, value_model, model_based_env: as in ``DreamerV3ActorLoss``.
@@ -64,6 +71,9 @@ class ImaginationActorLoss(DreamerV3ActorLoss):
         use_reinforce (bool, optional): Must be ``True`` (the imagination runs
             without a graph, so there is no reparameterised gradient). Defaults to
             ``True``.
+        discount_first_step (bool, optional): Include ``gamma`` in the first
+            weight, ``w_0 = gamma * c_0`` (the authors' code); ``False`` gives
+            ``w_0 = c_0`` (TorchRL's). Used when ``discount_loss``. Defaults to ``True``.
         **kwargs: The other keyword arguments of ``DreamerV3ActorLoss``
             (``imagination_horizon``, ``entropy_bonus``, ``return_normalization*``,
             ``discount_loss``).
@@ -80,7 +90,16 @@ class ImaginationActorLoss(DreamerV3ActorLoss):
         'ImaginationActorLoss'
     """
 
-    def __init__(self, actor_model, value_model, model_based_env, *, use_reinforce: bool = True, **kwargs):
+    def __init__(
+        self,
+        actor_model,
+        value_model,
+        model_based_env,
+        *,
+        use_reinforce: bool = True,
+        discount_first_step: bool = True,
+        **kwargs,
+    ):
         if not use_reinforce:
             raise ValueError(
                 "ImaginationActorLoss supports use_reinforce=True only (imagination runs "
@@ -89,7 +108,10 @@ class ImaginationActorLoss(DreamerV3ActorLoss):
             )
         if kwargs.get("continuation_model") is None:
             raise ValueError("ImaginationActorLoss needs a continuation_model.")
+        if not isinstance(discount_first_step, bool):
+            raise TypeError(f"discount_first_step must be a bool, got {discount_first_step!r}.")
         super().__init__(actor_model, value_model, model_based_env, use_reinforce=True, **kwargs)
+        self.discount_first_step = discount_first_step
         world_model = model_based_env.world_model
         transition = world_model.get_transition_model_operator()
         keys = self.tensor_keys
@@ -145,8 +167,10 @@ class ImaginationActorLoss(DreamerV3ActorLoss):
         lambda_target = self.lambda_target(reward[..., 1:, :], value[..., 1:, :], continuation[..., 1:, :])
         if self.discount_loss:
             gamma = self.value_estimator.gamma.to(lambda_target)
+            # (N, H, 1): w_k = prod_{j<=k} gamma * c_j (w_0 = c_0 without discount_first_step)
             root = continuation[..., :-1, :]
-            discount = torch.cat([root[..., :1, :], gamma * root[..., 1:, :]], -2).cumprod(-2)
+            first = gamma * root[..., :1, :] if self.discount_first_step else root[..., :1, :]
+            discount = torch.cat([first, gamma * root[..., 1:, :]], -2).cumprod(-2)
         else:
             discount = torch.ones_like(lambda_target)
 
