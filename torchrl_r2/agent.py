@@ -2,10 +2,11 @@
 
 :func:`make_agent` returns an :class:`R2DreamerAgent`: the networks, the world
 model, a :class:`torchrl.objectives.DreamerV3Loss` whose model loss is picked
-by ``config.rep_loss``, the LaProp + AGC optimiser, the slow-critic updater (plus
-the model loss's own per-update step, DreamerPro's EMA target), the update
-stepper, the acting policy and the imagination env. Every setting is
-passed explicitly with the paper's value: TorchRL's DreamerV3 defaults differ.
+by ``config.rep_loss``, the optimiser ``config.optimizer`` names (LaProp + AGC by
+default), the slow-critic updater (plus the model loss's own per-update step,
+DreamerPro's EMA target), the update stepper, the acting policy and the
+imagination env. Every setting is passed explicitly with the paper's value:
+TorchRL's DreamerV3 defaults differ.
 """
 from __future__ import annotations
 
@@ -33,6 +34,7 @@ from torchrl_r2.objectives.dreamer_pro import DreamerProUpdater, DreamerProWorld
 from torchrl_r2.objectives.imagination import ImaginationActorLoss
 from torchrl_r2.objectives.infonce import InfoNCEWorldModelLoss
 from torchrl_r2.objectives.world_model import BarlowTwinsWorldModelLoss
+from torchrl_r2.optim import LaProp
 from torchrl_r2.stepper import R2DreamerStepper, TargetUpdaters
 from torchrl_r2.validation import check_entries
 
@@ -46,6 +48,7 @@ __all__ = [
     "make_model_loss",
     "MODEL_LOSSES",
     "MODEL_UPDATERS",
+    "OPTIMIZER_CLASSES",
 ]
 
 
@@ -155,6 +158,13 @@ MODEL_UPDATERS: dict[str, Callable[[R2DreamerConfig, LossModule], TargetNetUpdat
 }
 
 
+#: ``config.optimizer`` name -> optimiser class; both take the same keywords.
+OPTIMIZER_CLASSES: dict[str, type[torch.optim.Optimizer]] = {
+    "laprop": LaProp,
+    "torchrl": DreamerV3Optimizer,
+}
+
+
 def make_model_loss(config: R2DreamerConfig, nets: DreamerNets) -> LossModule:
     """Return the world-model loss that ``config.rep_loss`` names, over ``nets``.
 
@@ -185,7 +195,10 @@ class R2DreamerAgent:
         nets (DreamerNets): All trainable networks (one owner of the parameters).
         loss_module (DreamerV3Loss): World-model + actor (:class:`ImaginationActorLoss`)
             + critic + replay-critic loss.
-        optimizer (DreamerV3Optimizer): LaProp with AGC and warm-up over all parameters.
+        optimizer (torch.optim.Optimizer): One optimiser over all parameters, the
+            class :data:`OPTIMIZER_CLASSES` maps ``config.optimizer`` to
+            (:class:`~torchrl_r2.optim.LaProp` with AGC and warm-up, or TorchRL's
+            ``DreamerV3Optimizer``).
         target_updater (SoftUpdate): Slow-critic EMA (``tau = slow_critic_tau``).
         stepper (R2DreamerStepper): TorchRL's ``DreamerV3OptimizationStepper`` (one
             forward/backward/step per update) with bf16 autocast available on CPU too.
@@ -202,7 +215,7 @@ class R2DreamerAgent:
     config: R2DreamerConfig
     nets: DreamerNets
     loss_module: DreamerV3Loss
-    optimizer: DreamerV3Optimizer
+    optimizer: torch.optim.Optimizer
     target_updater: SoftUpdate
     stepper: R2DreamerStepper
     policy: TensorDictSequential
@@ -358,7 +371,7 @@ def make_agent(
     # Built after ``.to(device)``, like the slow critic's: updaters keep references to the tensors.
     make_model_updater = MODEL_UPDATERS.get(config.rep_loss)
     model_updater = make_model_updater(config, model_loss) if make_model_updater else None
-    optimizer = DreamerV3Optimizer(
+    optimizer = OPTIMIZER_CLASSES[config.optimizer](
         loss_module.parameters(),
         lr=config.lr,
         agc=config.agc,

@@ -16,6 +16,7 @@ __all__ = [
     "R2DreamerConfig",
     "REP_LOSSES",
     "ENCODERS",
+    "OPTIMIZERS",
     "STRAIGHT_THROUGH_ESTIMATORS",
 ]
 
@@ -26,6 +27,8 @@ ENCODERS = ("reference", "torchrl")
 #: Straight-through estimators of the latents, ``R2DreamerConfig.straight_through``
 #: (``torchrl_r2.modules.distributions.STRAIGHT_THROUGH`` implements them).
 STRAIGHT_THROUGH_ESTIMATORS = ("gumbel", "probs")
+#: Optimisers selectable with ``R2DreamerConfig.optimizer`` (built by ``torchrl_r2.make_agent``).
+OPTIMIZERS = ("laprop", "torchrl")
 
 
 @dataclass(frozen=True)
@@ -142,7 +145,11 @@ class R2DreamerConfig:
             Defaults to ``1.0``.
         slow_critic_tau (float): EMA fraction of the slow critic. Defaults to ``0.02``.
         replay_value_weight (float): Replay critic loss weight. Defaults to ``0.3``.
-        lr (float): LaProp learning rate (all modules). Defaults to ``4e-5``.
+        optimizer (str): One of :data:`OPTIMIZERS`: ``"laprop"`` (the authors':
+            :class:`~torchrl_r2.optim.LaProp`, AGC and warm-up ``lr * min(1, k / W)``
+            at update ``k = 1, 2, ...``) or ``"torchrl"`` (TorchRL's
+            ``DreamerV3Optimizer``, whose warm-up starts at zero). Defaults to ``"laprop"``.
+        lr (float): Learning rate (all modules). Defaults to ``4e-5``.
         adam_eps (float): Defaults to ``1e-20``.
         beta1 (float): Defaults to ``0.9``.
         beta2 (float): Defaults to ``0.999``.
@@ -199,6 +206,7 @@ class R2DreamerConfig:
     slow_critic_regularization: float = 1.0
     slow_critic_tau: float = 0.02
     replay_value_weight: float = 0.3
+    optimizer: str = "laprop"
     lr: float = 4e-5
     adam_eps: float = 1e-20
     beta1: float = 0.9
@@ -224,6 +232,7 @@ class R2DreamerConfig:
         for name, allowed in (
             ("encoder", ENCODERS),
             ("straight_through", STRAIGHT_THROUGH_ESTIMATORS),
+            ("optimizer", OPTIMIZERS),
         ):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name}={getattr(self, name)!r} is unknown; choose one of {allowed}.")

@@ -1,0 +1,187 @@
+"""LaProp with adaptive gradient clipping and a linear warm-up: the authors' optimiser.
+
+Why it replaces :class:`torchrl.trainers.algorithms.DreamerV3Optimizer` as our
+default (``R2DreamerConfig.optimizer="laprop"``; ``"torchrl"`` keeps TorchRL's):
+
+- TorchRL's warm-up is ``lr * (k - 1) / W`` at update ``k = 1, 2, ...``, so its
+  first update does not move the parameters; the authors' is ``lr * min(1, k / W)``
+  (``LambdaLR`` of ``(step + 1) / W``), so the first update uses ``lr / W``.
+- TorchRL keeps the momentum of ``g / denom`` and divides it by ``1 - beta1^t``;
+  LaProp keeps the momentum of ``lr_t * g / denom`` and divides it by an EMA of the
+  learning rate itself. Both agree while ``lr`` is constant and differ during the
+  warm-up, where LaProp's correction stays exact.
+
+The maths (r2dreamer-reference.md section 3.1), per parameter tensor at update ``t``:
+
+.. code-block:: text
+
+    lr_t = lr * min(1, t / W)                          (W = 0: lr_t = lr)
+    g   <- g / max(1, |g| / (agc * max(|p|, pmin)))   (AGC, L2 norms per tensor; agc = 0: off)
+    v   <- beta2 * v + (1 - beta2) * g^2
+    denom = sqrt(v / (1 - beta2^t)) + eps
+    m   <- beta1 * m + (1 - beta1) * lr_t * g / denom
+    L_t  = beta1 * L_{t-1} + (1 - beta1) * lr_t        (L_0 = 0, one per group)
+    p   <- p - (lr_t / L_t) * m
+
+The parameter gradients are read, never modified. Moments are kept in at least
+float32; the step runs on multi-tensor (``torch._foreach_*``) kernels per device
+and dtype, with Python-float scalars only (no host sync).
+"""
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from typing import Any
+
+import torch
+
+from torchrl_r2.validation import check_number
+
+__all__ = ["LaProp"]
+
+
+class LaProp(torch.optim.Optimizer):
+    """LaProp with per-tensor adaptive gradient clipping and a linear learning-rate warm-up.
+
+    Same constructor keywords and parameter-group entries as TorchRL's
+    ``DreamerV3Optimizer`` (``lr``, ``agc``, ``parameter_norm_min``, ``beta1``,
+    ``beta2``, ``eps``, ``warmup_steps``, ``step``), plus the group's learning-rate
+    EMA ``lr_average`` (``L_t``); see the module docstring for the update. Parameters
+    without a gradient are skipped; a step where no parameter has one raises
+    ``RuntimeError``, as TorchRL's does. ``state_dict`` / ``load_state_dict`` save and
+    restore the moments, the step counts and ``lr_average``; loading a
+    ``DreamerV3Optimizer`` state raises ``ValueError``.
+
+    Args:
+        params (iterable of Tensor or dict): Parameters or parameter groups (group
+            entries override the keywords).
+
+    Keyword Args:
+        lr (float, optional): Learning rate after the warm-up. Defaults to ``4e-5``.
+        agc (float, optional): Clip ratio of the gradient norm to the parameter
+            norm; ``0`` disables clipping. Defaults to ``0.3``.
+        parameter_norm_min (float, optional): Floor of the parameter norm in the
+            clip. Defaults to ``1e-3``.
+        beta1 (float, optional): Momentum decay. Defaults to ``0.9``.
+        beta2 (float, optional): Decay of the squared-gradient average. Defaults to ``0.999``.
+        eps (float, optional): Added to the RMS denominator. Defaults to ``1e-20``.
+        warmup_steps (int, optional): Updates ``W`` of the linear warm-up; ``0``
+            disables it. Defaults to ``1000``.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_r2.optim import LaProp
+        >>> parameter = torch.nn.Parameter(torch.tensor([1.0, -2.0]))
+        >>> optimizer = LaProp([parameter], lr=0.1, warmup_steps=10)
+        >>> parameter.sum().backward()
+        >>> optimizer.step()  # the first update moves each entry by lr / W against its gradient
+        >>> parameter.data
+        tensor([ 0.9900, -2.0100])
+    """
+
+    def __init__(
+        self,
+        params: Iterable[torch.Tensor] | Iterable[dict[str, Any]],
+        *,
+        lr: float = 4e-5,
+        agc: float = 0.3,
+        parameter_norm_min: float = 1e-3,
+        beta1: float = 0.9,
+        beta2: float = 0.999,
+        eps: float = 1e-20,
+        warmup_steps: int = 1000,
+    ):
+        check_number("lr", lr, low=0, strict=True)
+        check_number("agc", agc, low=0)
+        check_number("parameter_norm_min", parameter_norm_min, low=0, strict=True)
+        check_number("beta1", beta1, low=0, high=1)
+        check_number("beta2", beta2, low=0, high=1)
+        check_number("eps", eps, low=0)
+        check_number("warmup_steps", warmup_steps, low=0, integer=True)
+        defaults = {
+            "lr": lr,
+            "agc": agc,
+            "parameter_norm_min": parameter_norm_min,
+            "beta1": beta1,
+            "beta2": beta2,
+            "eps": eps,
+            "warmup_steps": warmup_steps,
+            "step": 0,
+            "lr_average": 0.0,
+        }
+        super().__init__(params, defaults)
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        """Restore :meth:`state_dict` output; refuse another optimiser's state with a clear error.
+
+        Raises:
+            ValueError: a parameter group lacks ``lr_average`` (e.g. a checkpoint of
+                TorchRL's ``DreamerV3Optimizer``, whose moments LaProp cannot use).
+        """
+        if any("lr_average" not in group for group in state_dict.get("param_groups", [])):
+            raise ValueError(
+                "LaProp.load_state_dict: this optimiser state was not saved by LaProp (its "
+                "parameter groups have no 'lr_average'; TorchRL's DreamerV3Optimizer saves "
+                "such states). Resume it with R2DreamerConfig(optimizer='torchrl')."
+            )
+        super().load_state_dict(state_dict)
+
+    @torch.no_grad()
+    def step(self, closure: Callable[[], torch.Tensor] | None = None) -> torch.Tensor | None:
+        """Apply one update to every parameter with a gradient; return the closure's loss.
+
+        Args:
+            closure (callable, optional): Re-evaluates the model and returns the
+                loss (run with gradients enabled). Defaults to ``None``.
+        """
+        loss = None
+        if closure is not None:
+            with torch.enable_grad():
+                loss = closure()
+        if not any(p.grad is not None for group in self.param_groups for p in group["params"]):
+            raise RuntimeError("LaProp received no parameter gradients.")
+        for group in self.param_groups:
+            group["step"] += 1
+            step, beta1 = group["step"], group["beta1"]
+            warmup = group["warmup_steps"]
+            lr = group["lr"] * (min(1.0, step / warmup) if warmup else 1.0)
+            group["lr_average"] = beta1 * group["lr_average"] + (1 - beta1) * lr
+            buckets: dict[tuple[torch.device, torch.dtype], list[torch.Tensor]] = {}
+            for parameter in group["params"]:
+                if parameter.grad is not None:
+                    buckets.setdefault((parameter.device, parameter.dtype), []).append(parameter)
+            for parameters in buckets.values():
+                self._update(parameters, group, lr, step)
+        return loss
+
+    def _update(self, parameters: list[torch.Tensor], group: dict, lr: float, step: int) -> None:
+        """LaProp on one device/dtype bucket of a group (see the module docstring)."""
+        dtype = torch.promote_types(parameters[0].dtype, torch.float32)
+        beta1, beta2 = group["beta1"], group["beta2"]
+        # ``.to`` returns the gradient itself when its dtype already fits; no op below writes to it.
+        grads = [p.grad.to(dtype) for p in parameters]
+        if group["agc"]:
+            weights = [p.to(dtype) for p in parameters]
+            # |g| / (agc * max(|p|, pmin)), floored at 1: the divisor of each gradient
+            limits = list(torch._foreach_norm(weights))
+            torch._foreach_clamp_min_(limits, group["parameter_norm_min"])
+            torch._foreach_mul_(limits, group["agc"])
+            ratios = list(torch._foreach_div(list(torch._foreach_norm(grads)), limits))
+            torch._foreach_clamp_min_(ratios, 1.0)
+            grads = torch._foreach_div(grads, ratios)
+        momenta, squares = [], []
+        for parameter in parameters:
+            state = self.state[parameter]
+            if not state:
+                state["exp_avg"] = torch.zeros_like(parameter, dtype=dtype)
+                state["exp_avg_sq"] = torch.zeros_like(parameter, dtype=dtype)
+            momenta.append(state["exp_avg"])
+            squares.append(state["exp_avg_sq"])
+        torch._foreach_mul_(squares, beta2)
+        torch._foreach_addcmul_(squares, grads, grads, value=1 - beta2)
+        denominators = torch._foreach_div(squares, 1 - beta2**step)
+        torch._foreach_sqrt_(denominators)
+        torch._foreach_add_(denominators, group["eps"])
+        torch._foreach_mul_(momenta, beta1)
+        torch._foreach_add_(momenta, torch._foreach_div(grads, denominators), alpha=(1 - beta1) * lr)
+        updates = momenta if dtype == parameters[0].dtype else [m.to(parameters[0].dtype) for m in momenta]
+        torch._foreach_add_(parameters, updates, alpha=-lr / group["lr_average"])
