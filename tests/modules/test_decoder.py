@@ -195,8 +195,10 @@ class TestReferenceImageDecoder:
         losses, _ = loss(td)
         # squared error against pixels / 255, summed over (C, H, W), averaged over (B, T)
         reco = world_model.decoder(td["state"], td["belief"])
-        expected = (pixels.float() / 255.0 - reco).pow(2).flatten(2).sum(-1).mean()
-        torch.testing.assert_close(losses["loss_model_reco"], expected.reshape(1))
+        expected = (pixels.double() / 255.0 - reco.double()).pow(2).flatten(2).sum(-1).mean()
+        # float64 reference of a float32 sum of 768 squares per frame: float32 accuracy, whatever
+        # order TorchRL sums in.
+        torch.testing.assert_close(losses["loss_model_reco"], expected.reshape(1).float(), rtol=1e-5, atol=0)
         losses["loss_model_reco"].sum().backward()
         assert all(
             p.grad is not None and p.grad.abs().sum() > 0 for p in world_model.decoder.parameters()
