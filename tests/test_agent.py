@@ -1,16 +1,22 @@
 from __future__ import annotations
 
+import re
+
 import pytest
 import torch
 from torchrl.objectives import DreamerV3Loss, DreamerV3ModelLoss
+from torchrl.trainers.algorithms import DreamerV3Optimizer
 
 from torchrl_r2 import MODEL_SIZES, REP_LOSSES, DreamerNets, R2DreamerConfig, make_agent, make_sample
+from torchrl_r2.agent import OPTIMIZER_CLASSES
+from torchrl_r2.config import OPTIMIZERS
 from torchrl_r2.objectives import (
     BarlowTwinsWorldModelLoss,
     DreamerProUpdater,
     DreamerProWorldModelLoss,
     InfoNCEWorldModelLoss,
 )
+from torchrl_r2.optim import LaProp
 from torchrl_r2.stepper import TargetUpdaters
 
 A = 2
@@ -113,6 +119,43 @@ class TestMakeAgent:
         assert (group["lr"], group["eps"], group["agc"]) == (4e-5, 1e-20, 0.3)
         assert agent.nets.prior.recurrent_model == "block_gru" and agent.nets.prior.unimix == 0.01
         assert loss.model_loss.free_bits == 1.0 and loss.model_loss.lambda_representation == 0.1
+
+    def test_authors_maths_by_default(self):
+        agent = make_agent(_tiny(), A)
+        assert type(agent.optimizer) is LaProp
+        assert agent.nets.prior.straight_through == agent.nets.posterior.straight_through == "gumbel"
+        assert agent.loss_module.model_loss.unimix == 0.0  # the KL's mixture; sampling keeps 0.01
+        assert agent.loss_module.actor_loss.discount_first_step
+
+    @pytest.mark.parametrize("rep_loss", REP_LOSSES)
+    def test_kl_unimix_reaches_every_model_loss(self, rep_loss):
+        # TorchRL's DreamerV3ModelLoss ("dreamer") uses its ``unimix`` for the KL only, as ours do.
+        agent = make_agent(_tiny(rep_loss, kl_unimix=0.01), A)
+        assert agent.loss_module.model_loss.unimix == 0.01
+        assert agent.nets.prior.unimix == agent.nets.posterior.unimix == 0.01
+
+    def test_torchrl_options(self):
+        agent = make_agent(
+            _tiny(optimizer="torchrl", straight_through="probs", kl_unimix=0.01, discount_first_step=False), A
+        )
+        assert type(agent.optimizer) is DreamerV3Optimizer
+        assert agent.nets.posterior.straight_through == "probs"
+        assert not agent.loss_module.actor_loss.discount_first_step
+        assert tuple(OPTIMIZER_CLASSES) == OPTIMIZERS
+        agent.update(make_sample(agent.config, A, batch=2, length=3))
+
+    @pytest.mark.parametrize(("optimizer", "moves"), [("laprop", True), ("torchrl", False)])
+    def test_first_update_during_warm_up(self, optimizer, moves):
+        # Warm-up lr * min(1, k / W) moves the parameters at the first update k = 1; TorchRL's
+        # lr * (k - 1) / W does not (the default before the authors' optimiser).
+        torch.manual_seed(0)
+        agent = make_agent(_tiny(optimizer=optimizer).replace(warmup_updates=1000), A)
+        before = {name: p.detach().clone() for name, p in _trainable(agent).items()}
+        agent.update(make_sample(agent.config, action_dim=A, batch=2, length=4))
+        moved = [n for n, p in _trainable(agent).items() if not torch.equal(p.detach(), before[n])]
+        assert bool(moved) == moves
+        if moves:  # (tests/test_optim.py checks the size of the step: lr / W per entry)
+            assert {"encoder.layers.0.weight", "posterior.obs_rnn_to_post_projector.0.weight"} <= set(moved)
 
     def test_slow_critic_gets_no_gradient_and_follows_ema(self):
         agent = make_agent(_tiny(lr=1e-3), A)
@@ -249,11 +292,18 @@ class TestConfig:
             ("num_prototypes", 0, "num_prototypes must be >= 1"),
             ("target_encoder_tau", 0.0, "target_encoder_tau must be in (0, 1]"),
             ("dreamer_pro_shift", -1, "dreamer_pro_shift must be >= 0"),
+            ("straight_through", "st", "straight_through='st' is unknown; choose one of ('gumbel', 'probs')"),
+            ("optimizer", "adam", "optimizer='adam' is unknown; choose one of ('laprop', 'torchrl')"),
+            ("kl_unimix", 1.0, "kl_unimix must be in [0, 1), got 1.0"),
         ],
     )
     def test_bad_values(self, field, value, message):
-        with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        with pytest.raises(ValueError, match=re.escape(message)):
             R2DreamerConfig(**{field: value})
+
+    def test_discount_first_step_must_be_bool(self):
+        with pytest.raises(TypeError, match="discount_first_step must be a bool, got 1"):
+            R2DreamerConfig(discount_first_step=1)
 
     def test_replace_validates(self):
         with pytest.raises(ValueError, match="lr must be > 0"):

@@ -19,6 +19,10 @@ model:
   size: 12M
   rep_loss: r2dreamer      # r2dreamer | dreamer | infonce | dreamerpro | none
   encoder: reference       # reference (authors') | torchrl (stride-2)
+  straight_through: gumbel # latent gradient: gumbel (authors') | probs (DreamerV3, TorchRL)
+  kl_unimix: 0.0           # KL of the raw logits (authors'); 0.01: DreamerV3's unimix KL
+  discount_first_step: true  # first imagined weight gamma*c_0 (authors'); false: c_0 (TorchRL)
+  optimizer: laprop        # laprop (authors', warm-up from lr/W) | torchrl (DreamerV3Optimizer)
   lambda_barlow: 0.05
   redundancy_weight: 5.0e-4
   imagination_horizon: 15

@@ -40,6 +40,19 @@ class TestPresets:
         model, _ = _compose(f"model.rep_loss={rep_loss}")
         assert model.rep_loss == rep_loss
 
+    def test_torchrl_maths_selectable(self):
+        model, _ = _compose()
+        assert (model.straight_through, model.kl_unimix, model.discount_first_step, model.optimizer) == (
+            "gumbel", 0.0, True, "laprop"
+        )
+        model, _ = _compose(
+            "model.straight_through=probs", "model.kl_unimix=0.01", "model.discount_first_step=false",
+            "model.optimizer=torchrl",
+        )
+        assert (model.straight_through, model.kl_unimix, model.discount_first_step, model.optimizer) == (
+            "probs", 0.01, False, "torchrl"
+        )
+
 
 def _leaves(tree: dict, prefix: str = "") -> set[str]:
     keys = set()
