@@ -17,7 +17,7 @@ from matplotlib.image import imread  # noqa: E402
 
 from torchrl_r2 import R2DreamerConfig  # noqa: E402
 from torchrl_r2.analysis import figures, saliency  # noqa: E402
-from torchrl_r2.analysis.runs import load_agent, read_eval_history  # noqa: E402
+from torchrl_r2.analysis.runs import configs_from_saved, load_agent, read_eval_history  # noqa: E402
 from torchrl_r2.training import TrainConfig, Trainer  # noqa: E402
 
 
@@ -56,6 +56,8 @@ def test_load_agent_restores_the_trained_networks(finished_run):
     assert trainer.updates > 0
     agent, model, train = load_agent(run)
     assert (model.size, train.task, train.seed) == ("tiny", "reacher_easy", 3)
+    assert (model.optimizer, model.straight_through) == ("laprop", "gumbel")  # as saved
+    assert type(agent.optimizer) is type(trainer.agent.optimizer)
     for loaded, trained in zip(agent.nets.parameters(), trainer.agent.nets.parameters()):
         torch.testing.assert_close(loaded, trained.detach())
 
@@ -138,3 +140,14 @@ def test_evaluate_command_needs_a_run_or_a_task():
         evaluate.main([])
     with pytest.raises(ValueError, match="episodes=0"):
         evaluate.evaluate_random("reacher_easy", episodes=0)
+
+
+def test_configs_saved_before_the_maths_options_keep_torchrl_maths():
+    old = {"model": {"size": "tiny", "unimix": 0.01}, "train": {"task": "reacher_easy"}}
+    model, _ = configs_from_saved(old)
+    assert (model.straight_through, model.kl_unimix, model.discount_first_step, model.optimizer) == (
+        "probs", 0.01, False, "torchrl"
+    )
+    new = {"model": {"size": "tiny", "optimizer": "laprop", "straight_through": "gumbel", "kl_unimix": 0.0,
+                     "discount_first_step": True}, "train": {}}
+    assert configs_from_saved(new)[0] == R2DreamerConfig(size="tiny")

@@ -36,11 +36,30 @@ __all__ = [
 
 _CONFIG = "config.json"
 _EVAL = "eval.jsonl"
+#: The training maths of a model config saved before these four options existed (TorchRL's):
+#: a saved config without a field ran with this value, and its optimiser state is TorchRL's.
+_BEFORE_MATHS_OPTIONS = {
+    "straight_through": "probs",
+    "kl_unimix": 0.01,
+    "discount_first_step": False,
+    "optimizer": "torchrl",
+}
 
 
 def configs_from_saved(saved: dict) -> tuple[R2DreamerConfig, TrainConfig]:
-    """Rebuild ``(R2DreamerConfig, TrainConfig)`` from a saved ``{"model", "train"}`` dict."""
-    return R2DreamerConfig(**saved["model"]), TrainConfig(**saved["train"])
+    """Rebuild ``(R2DreamerConfig, TrainConfig)`` from a saved ``{"model", "train"}`` dict.
+
+    A model config saved before ``straight_through``, ``kl_unimix``,
+    ``discount_first_step`` and ``optimizer`` existed gets the values that run
+    trained with (TorchRL's maths: ``"probs"``, ``0.01``, ``False``, ``"torchrl"``),
+    not today's defaults, so its checkpoint loads and behaves as it did.
+
+    Examples:
+        >>> model, _ = configs_from_saved({"model": {"size": "tiny"}, "train": {}})
+        >>> model.optimizer, model.straight_through
+        ('torchrl', 'probs')
+    """
+    return R2DreamerConfig(**{**_BEFORE_MATHS_OPTIONS, **saved["model"]}), TrainConfig(**saved["train"])
 
 
 def read_config(run_dir: str | Path) -> dict:
