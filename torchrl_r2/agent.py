@@ -118,7 +118,8 @@ def _reconstruction(config: R2DreamerConfig, world_model, nets: DreamerNets) -> 
         kl_mode="separate",
         lambda_dynamic=config.lambda_dynamic,
         lambda_representation=config.lambda_representation,
-        # The loss's ``unimix`` is its KL's mixture only (the latents are sampled by the RSSM).
+        # The loss's ``unimix`` is its KL's mixture only (the latents are sampled by the RSSM). At 0
+        # its KL takes log(softmax): NaN once a probability underflows (a logit gap above ~104).
         unimix=config.kl_unimix,
         free_bits=config.free_bits,
         reco_loss="l2",
