@@ -132,7 +132,7 @@ def straight_through_probs(
     """DreamerV3's straight-through sample: a one-hot of ``p`` with the gradient of ``p`` itself.
 
     The class is drawn by inverse CDF, the first class whose cumulative
-    probability exceeds the uniform ``noise``; the value is exactly that one-hot
+    probability reaches the uniform ``noise``; the value is exactly that one-hot
     and the gradient with respect to ``logits`` is the Jacobian of ``p`` (the
     estimator of TorchRL's ``RSSMPriorV3`` / ``RSSMPosteriorV3``). Computed in at
     least float32; returned in the logits' dtype.
