@@ -12,6 +12,10 @@ with (``straight_through``), wherever they run: the training rollout, imaginatio
 accepts them (TorchRL's takes it only for its exact classes) and samples the
 posterior with their estimator. The training prior's logits feed the KL, its sample
 is never used, so the rollout draws noise for the posterior only.
+
+The subclasses reuse TorchRL 0.14.1's internal steps (``_belief_and_logits``,
+``_logits``, the rollout's ``_step`` and ``_forward_fast``); ``tests/modules/test_rssm.py``
+pins the logits and beliefs to TorchRL's and the loop to the scan.
 """
 from __future__ import annotations
 
