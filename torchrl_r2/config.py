@@ -10,12 +10,25 @@ from dataclasses import dataclass
 
 from torchrl_r2.validation import check_fields, check_number
 
-__all__ = ["ModelSize", "MODEL_SIZES", "R2DreamerConfig", "REP_LOSSES", "ENCODERS"]
+__all__ = [
+    "ModelSize",
+    "MODEL_SIZES",
+    "R2DreamerConfig",
+    "REP_LOSSES",
+    "ENCODERS",
+    "OPTIMIZERS",
+    "STRAIGHT_THROUGH_ESTIMATORS",
+]
 
 #: Representation objectives selectable with ``R2DreamerConfig.rep_loss``.
 REP_LOSSES = ("r2dreamer", "dreamer", "infonce", "dreamerpro", "none")
 #: Image encoders selectable with ``R2DreamerConfig.encoder``.
 ENCODERS = ("reference", "torchrl")
+#: Straight-through estimators of the latents, ``R2DreamerConfig.straight_through``
+#: (``torchrl_r2.modules.distributions.STRAIGHT_THROUGH`` implements them).
+STRAIGHT_THROUGH_ESTIMATORS = ("gumbel", "probs")
+#: Optimisers selectable with ``R2DreamerConfig.optimizer`` (built by ``torchrl_r2.make_agent``).
+OPTIMIZERS = ("laprop", "torchrl")
 
 
 @dataclass(frozen=True)
@@ -74,8 +87,17 @@ class R2DreamerConfig:
             critic. Defaults to ``3``.
         head_layers (int): Hidden layers of the reward and continue heads.
             Defaults to ``1``.
-        unimix (float): Uniform mixture of the latent categoricals (sampling and
-            KL). Defaults to ``0.01``.
+        unimix (float): Uniform mixture of the latent categoricals when they are
+            sampled (posterior rollout, imagination, acting). Defaults to ``0.01``.
+        straight_through (str): Gradient estimator of the sampled latents, one of
+            :data:`STRAIGHT_THROUGH_ESTIMATORS`: ``"gumbel"`` (the authors' code:
+            Gumbel-softmax hard sample, tau 1, of the unimix distribution; gradient
+            of ``softmax(log p + g)``) or ``"probs"`` (DreamerV3 and TorchRL: a
+            sample of ``p`` with the gradient of ``p``). Defaults to ``"gumbel"``.
+        kl_unimix (float): Uniform mixture of the categoricals inside the dynamics
+            and representation KL. Defaults to ``0.0`` (the authors' code: KL of the
+            raw logits); ``0.01`` is DreamerV3's and TorchRL's KL of the unimix
+            distributions.
         lambda_barlow (float): Barlow Twins weight ``beta_BT``. Defaults to ``0.05``.
         redundancy_weight (float): Barlow Twins ``alpha``. Defaults to ``5e-4``.
         barlow_eps (float): Barlow Twins standardisation epsilon. Defaults to ``1e-5``.
@@ -111,6 +133,9 @@ class R2DreamerConfig:
         discount_horizon (float): ``gamma = 1 - 1 / discount_horizon``.
             Defaults to ``333``.
         lmbda (float): lambda-return coefficient. Defaults to ``0.95``.
+        discount_first_step (bool): Weight the first imagined state's loss terms by
+            ``gamma * c_0`` (the authors' ``w_k = prod_{j<=k} gamma * c_j``);
+            ``False`` gives TorchRL's ``w_0 = c_0``. Defaults to ``True``.
         actor_entropy (float): Entropy bonus ``eta``. Defaults to ``3e-4``.
         actor_min_std (float): Defaults to ``0.1``.
         actor_max_std (float): Defaults to ``1.0``.
@@ -120,7 +145,11 @@ class R2DreamerConfig:
             Defaults to ``1.0``.
         slow_critic_tau (float): EMA fraction of the slow critic. Defaults to ``0.02``.
         replay_value_weight (float): Replay critic loss weight. Defaults to ``0.3``.
-        lr (float): LaProp learning rate (all modules). Defaults to ``4e-5``.
+        optimizer (str): One of :data:`OPTIMIZERS`: ``"laprop"`` (the authors':
+            :class:`~torchrl_r2.optim.LaProp`, AGC and warm-up ``lr * min(1, k / W)``
+            at update ``k = 1, 2, ...``) or ``"torchrl"`` (TorchRL's
+            ``DreamerV3Optimizer``, whose warm-up starts at zero). Defaults to ``"laprop"``.
+        lr (float): Learning rate (all modules). Defaults to ``4e-5``.
         adam_eps (float): Defaults to ``1e-20``.
         beta1 (float): Defaults to ``0.9``.
         beta2 (float): Defaults to ``0.999``.
@@ -142,6 +171,8 @@ class R2DreamerConfig:
     mlp_layers: int = 3
     head_layers: int = 1
     unimix: float = 0.01
+    straight_through: str = "gumbel"
+    kl_unimix: float = 0.0
     lambda_barlow: float = 0.05
     redundancy_weight: float = 5e-4
     barlow_eps: float = 1e-5
@@ -167,6 +198,7 @@ class R2DreamerConfig:
     imagination_horizon: int = 15
     discount_horizon: float = 333.0
     lmbda: float = 0.95
+    discount_first_step: bool = True
     actor_entropy: float = 3e-4
     actor_min_std: float = 0.1
     actor_max_std: float = 1.0
@@ -174,6 +206,7 @@ class R2DreamerConfig:
     slow_critic_regularization: float = 1.0
     slow_critic_tau: float = 0.02
     replay_value_weight: float = 0.3
+    optimizer: str = "laprop"
     lr: float = 4e-5
     adam_eps: float = 1e-20
     beta1: float = 0.9
@@ -196,8 +229,13 @@ class R2DreamerConfig:
             raise ValueError(f"size={self.size!r} is unknown; choose one of {sorted(MODEL_SIZES)}.")
         if self.rep_loss not in REP_LOSSES:
             raise ValueError(f"rep_loss={self.rep_loss!r} is unknown; choose one of {REP_LOSSES}.")
-        if self.encoder not in ENCODERS:
-            raise ValueError(f"encoder={self.encoder!r} is unknown; choose one of {ENCODERS}.")
+        for name, allowed in (
+            ("encoder", ENCODERS),
+            ("straight_through", STRAIGHT_THROUGH_ESTIMATORS),
+            ("optimizer", OPTIMIZERS),
+        ):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"{name}={getattr(self, name)!r} is unknown; choose one of {allowed}.")
         for name in (
             "lambda_barlow", "redundancy_weight", "lambda_reconstruction", "lambda_reward",
             "lambda_continue", "lambda_dynamic", "lambda_representation", "free_bits",
@@ -216,7 +254,7 @@ class R2DreamerConfig:
         ):
             check_number(name, getattr(self, name), low=1)
         check_number("discount_horizon", self.discount_horizon, low=1, strict=True)
-        for name in ("lmbda", "beta1", "beta2", "unimix", "slow_critic_tau"):
+        for name in ("lmbda", "beta1", "beta2", "unimix", "kl_unimix", "slow_critic_tau"):
             if not 0 <= getattr(self, name) < 1:
                 raise ValueError(f"{name} must be in [0, 1), got {getattr(self, name)}.")
         if not 0 < self.target_encoder_tau <= 1:
