@@ -61,8 +61,9 @@ class TestNonFiniteGuard:
         for key in a.keys():
             torch.testing.assert_close(a[key], b[key], rtol=0, atol=0)
         _assert_same(_state(plain), _state(guarded))
-        # The guard's norm is the global L2 norm of the gradients the optimiser received.
-        torch.testing.assert_close(b["grad_norm"].double(), seen[-1])
+        # The guard's norm is the global L2 norm of the gradients the optimiser received: a float32 sum
+        # over every entry against a float64 one, so a float32 tolerance (the order differs between CPUs).
+        torch.testing.assert_close(b["grad_norm"].double(), seen[-1], rtol=1e-5, atol=0)
 
     @pytest.mark.parametrize("where", ["batch", "loss", "gradient"])
     def test_bad_update_is_skipped_without_a_trace(self, where, caplog):
