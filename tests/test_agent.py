@@ -4,7 +4,7 @@ import re
 
 import pytest
 import torch
-from torchrl.objectives import DreamerV3Loss, DreamerV3ModelLoss
+from torchrl.objectives import DreamerV3Loss
 from torchrl.trainers.algorithms import DreamerV3Optimizer
 
 from torchrl_r2 import MODEL_SIZES, REP_LOSSES, DreamerNets, R2DreamerConfig, make_agent, make_sample
@@ -15,6 +15,7 @@ from torchrl_r2.objectives import (
     DreamerProUpdater,
     DreamerProWorldModelLoss,
     InfoNCEWorldModelLoss,
+    ReconstructionWorldModelLoss,
 )
 from torchrl_r2.optim import LaProp
 from torchrl_r2.stepper import TargetUpdaters
@@ -60,7 +61,7 @@ class TestMakeAgent:
 
     def test_model_loss_classes(self):
         assert isinstance(make_agent(_tiny("r2dreamer"), A).loss_module.model_loss, BarlowTwinsWorldModelLoss)
-        assert isinstance(make_agent(_tiny("dreamer"), A).loss_module.model_loss, DreamerV3ModelLoss)
+        assert isinstance(make_agent(_tiny("dreamer"), A).loss_module.model_loss, ReconstructionWorldModelLoss)
         none = make_agent(_tiny("none"), A)
         assert none.loss_module.model_loss.lambda_barlow == 0 and none.nets.projector is None
         infonce = make_agent(_tiny("infonce"), A)
@@ -129,7 +130,7 @@ class TestMakeAgent:
 
     @pytest.mark.parametrize("rep_loss", REP_LOSSES)
     def test_kl_unimix_reaches_every_model_loss(self, rep_loss):
-        # TorchRL's DreamerV3ModelLoss ("dreamer") uses its ``unimix`` for the KL only, as ours do.
+        # The losses' ``unimix`` is their KL's (the "dreamer" one too); the RSSM samples with its own.
         agent = make_agent(_tiny(rep_loss, kl_unimix=0.01), A)
         assert agent.loss_module.model_loss.unimix == 0.01
         assert agent.nets.prior.unimix == agent.nets.posterior.unimix == 0.01

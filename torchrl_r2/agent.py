@@ -20,7 +20,6 @@ from tensordict.nn import TensorDictSequential
 from torchrl.envs.model_based import DreamerEnv
 from torchrl.objectives import (
     DreamerV3Loss,
-    DreamerV3ModelLoss,
     DreamerV3ValueLoss,
     LossModule,
     SoftUpdate,
@@ -33,6 +32,7 @@ from torchrl_r2.modules.world_model import DreamerNets
 from torchrl_r2.objectives.dreamer_pro import DreamerProUpdater, DreamerProWorldModelLoss
 from torchrl_r2.objectives.imagination import ImaginationActorLoss
 from torchrl_r2.objectives.infonce import InfoNCEWorldModelLoss
+from torchrl_r2.objectives.reconstruction import ReconstructionWorldModelLoss
 from torchrl_r2.objectives.world_model import BarlowTwinsWorldModelLoss
 from torchrl_r2.optim import LaProp
 from torchrl_r2.stepper import R2DreamerStepper, TargetUpdaters
@@ -108,25 +108,12 @@ def _prototype_updater(config: R2DreamerConfig, loss: LossModule) -> TargetNetUp
 
 
 def _reconstruction(config: R2DreamerConfig, world_model, nets: DreamerNets) -> LossModule:
-    # TorchRL's loss with the reference's settings: images compared in [0, 1]
-    # (not symlog), vectors in symlog space; separate KL terms; continue on.
-    loss = DreamerV3ModelLoss(
+    # The reference's Dreamer: images compared in [0, 1] (no symlog), vectors with symlog(x).
+    loss = ReconstructionWorldModelLoss(
         world_model,
-        lambda_reco=config.lambda_reconstruction,
-        lambda_reward=config.lambda_reward,
-        lambda_continue=config.lambda_continue,
-        kl_mode="separate",
-        lambda_dynamic=config.lambda_dynamic,
-        lambda_representation=config.lambda_representation,
-        # The loss's ``unimix`` is its KL's mixture only (the latents are sampled by the RSSM). At 0
-        # its KL takes log(softmax): NaN once a probability underflows (a logit gap above ~104).
-        unimix=config.kl_unimix,
-        free_bits=config.free_bits,
-        reco_loss="l2",
-        reco_symlog=not nets.from_pixels,
-        reward_two_hot=True,
-        global_average=False,
-        detach_output=False,
+        lambda_reconstruction=config.lambda_reconstruction,
+        symlog_target=not nets.from_pixels,
+        **_prediction_and_kl(config),
     )
     loss.set_keys(pixels=nets.observation_key)
     return loss
@@ -174,7 +161,7 @@ def make_model_loss(config: R2DreamerConfig, nets: DreamerNets) -> LossModule:
         nets (DreamerNets): Networks built for the same config.
 
     Returns:
-        A loss with the ``DreamerV3ModelLoss`` interface (``forward(sample) ->
+        A loss with TorchRL's ``DreamerV3ModelLoss`` interface (``forward(sample) ->
         (losses, posterior)``).
 
     Examples:
@@ -182,7 +169,7 @@ def make_model_loss(config: R2DreamerConfig, nets: DreamerNets) -> LossModule:
         >>> from torchrl_r2.modules import DreamerNets
         >>> cfg = R2DreamerConfig(size="tiny", rep_loss="dreamer")
         >>> type(make_model_loss(cfg, DreamerNets(cfg, action_dim=2))).__name__
-        'DreamerV3ModelLoss'
+        'ReconstructionWorldModelLoss'
     """
     return MODEL_LOSSES[config.rep_loss](config, nets.world_model(), nets)
 

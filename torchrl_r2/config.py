@@ -73,8 +73,8 @@ class R2DreamerConfig:
     Args:
         size (str): A key of :data:`MODEL_SIZES`. Defaults to ``"12M"``.
         rep_loss (str): Representation objective, one of :data:`REP_LOSSES`:
-            ``"r2dreamer"`` (Barlow Twins), ``"dreamer"`` (TorchRL's
-            ``DreamerV3ModelLoss`` with a decoder), ``"infonce"`` (contrastive,
+            ``"r2dreamer"`` (Barlow Twins), ``"dreamer"`` (a decoder:
+            ``ReconstructionWorldModelLoss``), ``"infonce"`` (contrastive,
             Dreamer-InfoNCE), ``"dreamerpro"`` (SwAV prototypes with augmentation,
             pixels only) or ``"none"`` (no representation loss: the paper's "Dreamer
             without decoder"). Defaults to ``"r2dreamer"``.

@@ -6,7 +6,8 @@ the concatenated latent and outputs unbounded pixels. The official R2-Dreamer co
 ``rep_loss=dreamer``) projects the belief and the stochastic state separately, upsamples with
 nearest-neighbour resizing followed by stride-1 convolutions and ends with a sigmoid; we provide
 that architecture for fidelity. Its output is in ``[0, 1]``: pair it with
-``DreamerV3ModelLoss(..., reco_symlog=False)``, which compares it with ``uint8`` pixels / 255.
+:class:`~torchrl_r2.objectives.ReconstructionWorldModelLoss` (the Dreamer baseline) or TorchRL's
+``DreamerV3ModelLoss(..., reco_symlog=False)``, which compare it with ``uint8`` pixels / 255.
 
 Speed, measured on 1 CPU thread (12M size, 1024 frames, forward + backward, process CPU seconds,
 shared machine): ``channels_last`` feature maps took 8.7 s against 14.8 s in contiguous NCHW, and

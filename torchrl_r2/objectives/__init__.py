@@ -1,4 +1,4 @@
-"""Losses: Barlow Twins and the decoder-free DreamerV3 world-model losses (R2-Dreamer and baselines)."""
+"""Losses: Barlow Twins and the DreamerV3 world-model losses of R2-Dreamer and its baselines."""
 from __future__ import annotations
 
 from torchrl_r2.objectives.barlow_twins import BarlowTwinsLoss
@@ -6,6 +6,7 @@ from torchrl_r2.objectives.dreamer_pro import DreamerProUpdater, DreamerProWorld
 from torchrl_r2.objectives.functional import barlow_twins_loss, info_nce_loss
 from torchrl_r2.objectives.imagination import ImaginationActorLoss
 from torchrl_r2.objectives.infonce import InfoNCEWorldModelLoss
+from torchrl_r2.objectives.reconstruction import ReconstructionWorldModelLoss
 from torchrl_r2.objectives.world_model import BarlowTwinsWorldModelLoss, DecoderFreeWorldModelLoss
 
 __all__ = [
@@ -16,6 +17,7 @@ __all__ = [
     "DreamerProWorldModelLoss",
     "ImaginationActorLoss",
     "InfoNCEWorldModelLoss",
+    "ReconstructionWorldModelLoss",
     "barlow_twins_loss",
     "info_nce_loss",
 ]

@@ -35,6 +35,7 @@ _WRITERS = {
     "terminated": "the replay sample (the environment's terminated flag)",
     "encoded_latents": "the world model's image encoder",
     "projection": "the world model's projector (torchrl_r2.modules.Projector)",
+    "reco_pixels": "the world model's decoder (torchrl_r2.modules.ReferenceImageDecoder)",
     "prior_logits": "the world model's RSSM prior (RSSMRolloutV3)",
     "posterior_logits": "the world model's RSSM posterior (RSSMRolloutV3)",
     "reward_logits": "the world model's reward head",
@@ -71,8 +72,10 @@ class DecoderFreeWorldModelLoss(LossModule):
     Subclasses add the representation objective in :meth:`_representation`,
     which replaces DreamerV3's reconstruction. Use a subclass:
     :class:`BarlowTwinsWorldModelLoss` (R2-Dreamer), or the baselines
-    :class:`~torchrl_r2.objectives.InfoNCEWorldModelLoss` and
-    :class:`~torchrl_r2.objectives.DreamerProWorldModelLoss`.
+    :class:`~torchrl_r2.objectives.InfoNCEWorldModelLoss`,
+    :class:`~torchrl_r2.objectives.DreamerProWorldModelLoss` and
+    :class:`~torchrl_r2.objectives.ReconstructionWorldModelLoss` (Dreamer, which
+    puts the decoder back: every baseline shares these terms, code and all).
 
     Args:
         world_model (TensorDictModuleBase): Maps a ``[B, T]`` sample to the
