@@ -219,7 +219,10 @@ class R2DreamerAgent:
         ``[B, T, C, H, W]`` pixels or float ``[B, T, O]``), float ``reward`` and bool
         ``done`` / ``terminated`` ``[B, T, 1]``, all on the parameters' device, with
         ``T >= 2``. A wrong entry raises one error naming it, the expected and the
-        actual shape, dtype or device.
+        actual shape, dtype or device. Row ``t`` steps from ``state``, ``belief`` and
+        ``action`` into the ``"next"`` frame; ``is_init`` marks the rows whose inputs
+        the RSSM zeroes (:func:`~torchrl_r2.training.frames.learner_batch` builds such
+        batches from replay, with ``is_init`` on the steps into an episode's first frame).
 
         Returns the detached scalar metrics (every ``loss_*`` term and the
         diagnostics); writes the detached posterior under ``"replay_context"`` of
