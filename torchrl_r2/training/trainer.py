@@ -138,8 +138,8 @@ class Trainer:
         self.update_ratio = DreamerV3UpdateRatio(train.updates_per_step)
         self.frames = self.agent_steps = self.updates = self.episodes = self.env_faults = 0
         self.history: list[dict] = []
-        # (frames, evaluations) that the newest checkpoint holds: the end of a run saves only what is new.
-        self._saved: tuple[int, int] | None = None
+        # The frame count the newest checkpoint holds: the end of a run saves only what is new.
+        self._saved: int | None = None
         self._warmed_up = False
         # Added to the collector's episode ids (which restart at 0 with every collector) to keep them
         # unique over the run; ``_episode_end`` is one past the largest id handed to replay.
@@ -391,7 +391,7 @@ class Trainer:
         # A checkpoint at this frame count already holds the learner. The loop's last one holds the final
         # evaluation too; one added after a resume that trained nothing is not saved (replay was only loaded,
         # not written): a later resume re-runs it from the same weights, RNG state and env seeds, identically.
-        if self._saved is None or self._saved[0] != self.frames:
+        if self._saved != self.frames:
             self._checkpoint()
         # Needs only the run's settings; its own generator leaves the global RNG alone.
         baseline = self._random_baseline() if config.random_baseline else None
@@ -469,7 +469,7 @@ class Trainer:
             "config": {"model": asdict(self.model_config), "train": asdict(self.config)},
         }
         save_checkpoint(self.run_dir, self.frames, state, self.buffer, keep=self.config.keep_checkpoints)
-        self._saved = (self.frames, len(self.history))
+        self._saved = self.frames
         self._next["checkpoint"] = self.frames + self.config.checkpoint_every
 
     def _resume(self, path: str) -> None:
@@ -494,7 +494,7 @@ class Trainer:
         # Evaluations the killed process logged after this checkpoint are not part of the run.
         write_text_atomic(self.run_dir / "eval.jsonl", "".join(json.dumps(e) + "\n" for e in self.history))
         set_rng_state(state["rng"])
-        self._saved = (self.frames, len(self.history))
+        self._saved = self.frames
         if self.logger is not None and state["logger"] is not None:
             self.logger.load_state_dict(state["logger"])
         log.info("resumed from %s at frame %d (%d updates)", path, self.frames, self.updates)
