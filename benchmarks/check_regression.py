@@ -11,9 +11,17 @@ process-CPU times, never absolute times (the machine is shared and noisy):
   timed in the same rounds (normalises the machine speed). A rise above
   ``baseline * (1 + tolerance)`` means the update got slower.
 
+The second ratio depends on the CPU (its vector units speed the matmul and the
+update differently: on a 2-core Intel Xeon it reads about 22 where a 2-core AMD
+EPYC reads about 16), so ``baseline.json`` keeps one entry per CPU model
+(``/proc/cpuinfo``'s model name) under ``"machines"``. On a CPU with an entry both
+ratios are checked against it; on any other CPU only the machine-independent
+``dreamer/r2dreamer`` is checked (against the lowest baseline of all machines), and
+the other ratio is printed with a hint to add the machine.
+
 Exit status 1 with one line per regressed ratio (name, baseline, measured,
 allowed bound); 0 otherwise. ``--update-baseline`` measures ``--repeats`` times
-and stores the median of each ratio.
+and stores the median of each ratio as this CPU's entry, keeping the others.
 
 Usage:
     python benchmarks/check_regression.py
@@ -35,7 +43,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import bench_update  # noqa: E402
 
-__all__ = ["REGRESSES_WHEN", "SETTINGS", "find_regressions", "measured_ratios", "main"]
+__all__ = ["MACHINE_INDEPENDENT", "REGRESSES_WHEN", "SETTINGS", "baseline_for", "find_regressions",
+           "measured_ratios", "main"]
 
 #: Keyword arguments of ``bench_update.measure`` for the check (a few seconds per round).
 SETTINGS = {
@@ -51,6 +60,8 @@ SETTINGS = {
 }
 #: Ratio name -> the direction that is a regression.
 REGRESSES_WHEN = {"dreamer/r2dreamer": "lower", f"r2dreamer/{bench_update.MATMUL}": "higher"}
+#: Ratios that hold across CPU models (checked on a CPU without a baseline of its own).
+MACHINE_INDEPENDENT = ("dreamer/r2dreamer",)
 #: Which clock the ratios use: process CPU time varies less than wall time when
 #: other processes share the cores.
 CLOCK = "cpu"
@@ -103,6 +114,45 @@ def find_regressions(measured: Mapping[str, float], baseline: Mapping) -> list[s
     return messages
 
 
+def baseline_for(baseline: Mapping, cpu_model: str) -> tuple[dict, str | None]:
+    """The ratios to check on ``cpu_model``: its own entry, or the machine-independent ones.
+
+    Args:
+        baseline (mapping): ``baseline.json``: ``{"tolerance", "machines": {cpu model:
+            {"ratios": {name: value}, ...}}}``.
+        cpu_model (str): This CPU's model name.
+
+    Returns:
+        ``({"ratios": ..., "tolerance": ...}, note)``: ``note`` is ``None`` when the CPU
+        has an entry, else a line saying which ratios go unchecked and how to add it.
+
+    Examples:
+        >>> baseline = {"tolerance": 0.25, "machines": {
+        ...     "A": {"ratios": {"dreamer/r2dreamer": 1.4, "r2dreamer/matmul": 16.0}},
+        ...     "B": {"ratios": {"dreamer/r2dreamer": 1.3, "r2dreamer/matmul": 22.0}}}}
+        >>> baseline_for(baseline, "B")[0]["ratios"]["r2dreamer/matmul"]
+        22.0
+        >>> checked, note = baseline_for(baseline, "C")
+        >>> checked["ratios"], note.split(":")[0]
+        ({'dreamer/r2dreamer': 1.3}, "no baseline for CPU 'C'")
+    """
+    machines = baseline["machines"]
+    if cpu_model in machines:
+        return {"ratios": machines[cpu_model]["ratios"], "tolerance": baseline["tolerance"]}, None
+    # The lowest of the machines': a drop below every known machine's bound is a regression anywhere.
+    ratios = {
+        name: min(entry["ratios"][name] for entry in machines.values() if name in entry["ratios"])
+        for name in MACHINE_INDEPENDENT
+        if any(name in entry["ratios"] for entry in machines.values())
+    }
+    unchecked = sorted(set(REGRESSES_WHEN) - set(ratios))
+    note = (
+        f"no baseline for CPU {cpu_model!r}: {', '.join(unchecked)} reported, not checked "
+        f"(known: {sorted(machines)}; add this CPU with --update-baseline on an idle machine)."
+    )
+    return {"ratios": ratios, "tolerance": baseline["tolerance"]}, note
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
@@ -143,21 +193,26 @@ def _write_baseline(args: argparse.Namespace, measure: Callable[..., dict]) -> N
         else previous.get("tolerance", _DEFAULT_TOLERANCE)
     )
     result = runs[-1][0]
-    baseline = {
+    cpu_model = result["machine"]["cpu_model"]
+    machines = dict(previous.get("machines", {}))
+    machines[cpu_model] = {
         "ratios": {
             name: statistics.median(run[1][name] for run in runs) for name in REGRESSES_WHEN
         },
-        "tolerance": tolerance,
-        "clock": CLOCK,
-        "settings": result["settings"],
         "measured_on": {
             **result["machine"],
             "date": datetime.date.today().isoformat(),
             "runs": [run[1] for run in runs],
         },
     }
+    baseline = {
+        "tolerance": tolerance,
+        "clock": CLOCK,
+        "settings": result["settings"],
+        "machines": machines,
+    }
     args.baseline.write_text(json.dumps(baseline, indent=2) + "\n")
-    print(f"wrote {args.baseline}")
+    print(f"wrote the entry for CPU {cpu_model!r} in {args.baseline}")
 
 
 def main(
@@ -175,7 +230,11 @@ def main(
         )
         return 1
     baseline = json.loads(args.baseline.read_text())
-    messages = find_regressions(_measure(measure, args.rounds)[1], baseline)
+    result, measured = _measure(measure, args.rounds)
+    checked, note = baseline_for(baseline, result["machine"]["cpu_model"])
+    if note:
+        print(note)
+    messages = find_regressions(measured, checked)
     for message in messages:
         print(message, file=sys.stderr)
     if messages:
@@ -185,7 +244,10 @@ def main(
             file=sys.stderr,
         )
         return 1
-    print(f"no regression against {args.baseline} (tolerance {baseline['tolerance']:.0%}).")
+    print(
+        f"no regression against {args.baseline} ({', '.join(sorted(checked['ratios']))}; "
+        f"tolerance {baseline['tolerance']:.0%})."
+    )
     return 0
 
 

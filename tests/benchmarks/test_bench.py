@@ -36,8 +36,9 @@ def _fake_measure(r2dreamer: float, dreamer: float, matmul: float):
     return measure
 
 
-def _write_baseline(path: Path, ratios: dict, tolerance: float = 0.25) -> Path:
-    path.write_text(json.dumps({"ratios": ratios, "tolerance": tolerance, "measured_on": {}}))
+def _write_baseline(path: Path, ratios: dict, tolerance: float = 0.25, cpu_model: str = "fake") -> Path:
+    entry = {"ratios": ratios, "measured_on": {}}
+    path.write_text(json.dumps({"tolerance": tolerance, "machines": {cpu_model: entry}}))
     return path
 
 
@@ -130,15 +131,39 @@ class TestCheckRegression:
             == 0
         )
         written = json.loads(path.read_text())
-        assert written["ratios"] == pytest.approx(
-            {"dreamer/r2dreamer": 1.6, "r2dreamer/matmul": 2.0}
-        )
-        assert written["tolerance"] == 0.25 and written["measured_on"]["cpu_model"] == "fake"
-        assert len(written["measured_on"]["runs"]) == 3
+        entry = written["machines"]["fake"]
+        assert entry["ratios"] == pytest.approx({"dreamer/r2dreamer": 1.6, "r2dreamer/matmul": 2.0})
+        assert written["tolerance"] == 0.25 and entry["measured_on"]["cpu_model"] == "fake"
+        assert len(entry["measured_on"]["runs"]) == 3
         assert (
             check_regression.main(["--baseline", str(path)], measure=_fake_measure(1.0, 1.6, 0.5))
             == 0
         )
+
+    def test_update_baseline_keeps_the_other_machines(self, tmp_path):
+        path = _write_baseline(tmp_path / "baseline.json", {"dreamer/r2dreamer": 1.4}, cpu_model="other")
+        check_regression.main(["--baseline", str(path), "--update-baseline"], measure=_fake_measure(1.0, 1.6, 0.5))
+        assert set(json.loads(path.read_text())["machines"]) == {"other", "fake"}
+
+    def test_another_cpu_checks_only_the_machine_independent_ratio(self, tmp_path, capsys):
+        # This CPU ("fake") has no entry: r2dreamer/matmul (4.0, far above 2.0) is reported, not
+        # checked; dreamer/r2dreamer is checked against the lowest known machine's.
+        path = tmp_path / "baseline.json"
+        path.write_text(json.dumps({"tolerance": 0.25, "machines": {
+            "A": {"ratios": {"dreamer/r2dreamer": 1.5, "r2dreamer/matmul": 2.0}},
+            "B": {"ratios": {"dreamer/r2dreamer": 1.4, "r2dreamer/matmul": 3.0}},
+        }}))
+        assert check_regression.main(["--baseline", str(path)], measure=_fake_measure(1.0, 1.1, 0.25)) == 0
+        assert "no baseline for CPU 'fake': r2dreamer/matmul reported, not checked" in capsys.readouterr().out
+        # 1.0 < 1.4 * 0.75: a regression on any machine
+        assert check_regression.main(["--baseline", str(path)], measure=_fake_measure(1.0, 1.0, 0.25)) == 1
+        assert "REGRESSION dreamer/r2dreamer: measured 1.000, baseline 1.400" in capsys.readouterr().err
+
+    def test_the_committed_baseline_has_the_ci_machine(self):
+        committed = json.loads((Path(check_regression.__file__).parent / "baseline.json").read_text())
+        assert "AMD EPYC" in committed["machines"]
+        for entry in committed["machines"].values():
+            assert set(entry["ratios"]) == set(check_regression.REGRESSES_WHEN)
 
     def test_unknown_baseline_ratio_raises(self):
         with pytest.raises(ValueError, match="baseline ratio 'planet/r2dreamer' is unknown"):
