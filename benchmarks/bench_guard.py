@@ -38,16 +38,18 @@ def _summary(values: Sequence[float]) -> dict:
 
 def _guard_work(agent, sample, repeats: int) -> dict:
     """Time the guard's own work alone on the agent's tensors (after an update left gradients)."""
-    stepper, guard = agent.stepper, agent.stepper.guard
-    prepared = stepper._prepare_sample(sample)
+    guard = agent.stepper.guard
+    # What the guard checks: the entries the loss module reads.
+    checked = sample.select(*agent.loss_module.in_keys, strict=False)
     losses = agent.update(sample)
     buffers = [b for b in agent.loss_module.buffers() if b.is_floating_point()]
+    saved = [b.detach().clone() for b in buffers]
     grads = [p.grad for p in agent.loss_module.parameters() if p.grad is not None]
     wall, cpu = time.perf_counter(), time.process_time()
     for _ in range(repeats):
-        stepper._save_buffers(buffers)
+        torch._foreach_copy_(saved, buffers)  # the stepper's copy of the buffers a skip restores
         grad_norm = torch.nn.utils.get_total_norm(grads)
-        bool(guard.finite(prepared, losses, grad_norm))
+        bool(guard.finite(checked, losses, grad_norm))
     return {"wall": (time.perf_counter() - wall) / repeats, "cpu": (time.process_time() - cpu) / repeats}
 
 

@@ -8,7 +8,17 @@ runs about 40% faster in bf16 (8.0-9.8 against 14.4-14.6 CPU-s measured here,
 ``benchmarks/RESULTS.md``), so this subclass honours ``mixed_precision`` on every
 device. With a ``guard`` (:class:`torchrl_r2.training.guard.NonFiniteGuard`) an
 update whose batch, losses or gradient norm is not finite is skipped before the
-optimiser step. Everything else (compile, CUDA graphs, warm-up, checkpoints) is TorchRL's.
+optimiser step. Everything else (the step's control flow, compile, CUDA graphs,
+warm-up, checkpoints) is TorchRL's.
+
+How the guard sits around TorchRL's ``step``: TorchRL runs the forward/backward,
+checks that gradients exist, then calls ``optimizer.step()``, the target update
+and writes ``replay_context``. The guard is an optimiser *step pre-hook*
+(``torch.optim.Optimizer.register_step_pre_hook``), so it runs exactly between
+the backward pass and the optimiser step. A failed check raises
+:class:`SkippedUpdate` out of the hook: TorchRL's ``step`` stops there, before
+the optimiser, the target updaters and the ``replay_context`` write, and
+:meth:`R2DreamerStepper.step` turns it into the skipped update's metrics.
 
 The stepper runs one target updater after each optimiser step;
 :class:`TargetUpdaters` chains several (the slow critic's ``SoftUpdate`` and,
@@ -16,13 +26,30 @@ for DreamerPro, :class:`~torchrl_r2.objectives.DreamerProUpdater`).
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 from tensordict import TensorDictBase
 from torch import nn
 from torchrl.objectives.utils import TargetNetUpdater
 from torchrl.trainers.algorithms import DreamerV3OptimizationStepper
 
-__all__ = ["R2DreamerStepper", "TargetUpdaters"]
+__all__ = ["R2DreamerStepper", "SkippedUpdate", "TargetUpdaters"]
+
+
+class SkippedUpdate(Exception):
+    """Raised by the guard's optimiser pre-hook to stop TorchRL's ``step`` before the optimiser step.
+
+    :meth:`R2DreamerStepper.step` catches it; it never reaches the caller.
+    """
+
+
+@dataclass
+class _GuardedUpdate:
+    """The update in flight: its batch (the loss module's inputs) and, once checked, its gradient norm."""
+
+    batch: TensorDictBase
+    grad_norm: torch.Tensor | None = None
 
 
 class R2DreamerStepper(DreamerV3OptimizationStepper):
@@ -61,9 +88,25 @@ class R2DreamerStepper(DreamerV3OptimizationStepper):
         super().__init__(*args, **kwargs)
         self.guard = guard
         self.parameter_names = parameter_names
+        # The detached output of the latest forward/backward pass, which the guard checks.
+        self._losses: TensorDictBase | None = None
+        self._update: _GuardedUpdate | None = None
         self._saved_buffers: list[torch.Tensor] | None = None
+        if guard is not None:
+            self.optimizer.register_step_pre_hook(self._check_before_optimizer_step)
 
     def _forward_backward(self, sample: TensorDictBase) -> TensorDictBase:
+        """TorchRL's forward/backward pass, with the bf16 autocast on every device, keeping its losses.
+
+        TorchRL has no public way to change the autocast region or to see the
+        losses before the optimiser step, so this overrides the one method that
+        TorchRL compiles and captures as the update (``DreamerV3OptimizationStepper``
+        builds ``torch.compile`` and ``CudaGraphModule`` around it in ``warmup``).
+        It keeps the detached output for the guard: eagerly and under
+        ``torch.compile`` it is set on every call; under CUDA-graph capture the
+        assignment runs once, at capture, and holds the graph's output tensors,
+        which every replay rewrites, so it still reads the current update's values.
+        """
         reference = sample.get(self.loss_module.in_keys[0])
         with torch.autocast(
             device_type=reference.device.type, dtype=torch.bfloat16, enabled=self.mixed_precision
@@ -74,48 +117,50 @@ class R2DreamerStepper(DreamerV3OptimizationStepper):
             )
         self.optimizer.zero_grad(set_to_none=False)
         total.backward()
-        return losses.detach()
+        self._losses = losses.detach()
+        return self._losses
 
     def step(self, trainer, sub_batch: TensorDictBase) -> TensorDictBase:
-        """One update; with a guard, skipped when anything it checks is not finite."""
+        """TorchRL's update; with a guard, skipped when anything it checks is not finite."""
         if self.guard is None:
             return super().step(trainer, sub_batch)
         if trainer is not None:
             raise ValueError("A guarded R2DreamerStepper is driven by agent.update (trainer=None).")
-        sample = self._prepare_sample(sub_batch)
-        if not self._ready:
-            if any(self.resolve(sample.get(self.loss_module.in_keys[0]).device)):
-                raise RuntimeError(
-                    "Call warmup(sample) before compiled or captured learner updates "
-                    "(or build the agent with compile_update=False and cudagraph=False)."
-                )
-            self._train_step, self._ready = self._forward_backward, True
         # What the forward pass may move (the return normaliser): target copies (slow critic,
         # DreamerPro's EMA encoder) change only in target updaters, which a skipped update never runs.
         buffers = [
             b for name, b in self.loss_module.named_buffers() if b.is_floating_point() and "target_" not in name
         ]
         self._save_buffers(buffers)
-        result = self._train_step(sample)
-        grads = [p.grad for group in self.optimizer.param_groups for p in group["params"] if p.grad is not None]
-        if not grads:
-            raise RuntimeError("The learner update produced no parameter gradients.")
-        # () global L2 norm of the gradients, before AGC
-        grad_norm = torch.nn.utils.get_total_norm(grads)
-        finite = bool(self.guard.finite(sample, result, grad_norm))  # the one host sync
-        names = self.parameter_names if self.parameter_names is not None else self.loss_module
-        if self.guard.record(finite, sample, result, grad_norm, names.named_parameters()):
-            self.optimizer.step()
-            if self.target_updater is not None:
-                self.target_updater.step()
-            key = self.loss_module.tensor_keys.replay_context
-            sub_batch.set(key, result.get(key))
-        else:
+        self._update = update = _GuardedUpdate(sub_batch.select(*self.loss_module.in_keys, strict=False))
+        try:
+            metrics = super().step(None, sub_batch)
+        except SkippedUpdate:
             # The forward pass moved running statistics (the return normaliser) with bad values.
             torch._foreach_copy_(buffers, self._saved_buffers)
-        metrics = result.select(*(k for k, v in result.items() if isinstance(v, torch.Tensor)))
-        metrics.set("grad_norm", grad_norm.detach())
+            # A copy: under CUDA-graph replay these tensors are the graph's outputs, rewritten by the next update.
+            losses = self._losses
+            metrics = losses.select(*(k for k, v in losses.items() if isinstance(v, torch.Tensor))).clone()
+        finally:
+            self._update = None
+        metrics.set("grad_norm", update.grad_norm.detach())
         return metrics
+
+    def _check_before_optimizer_step(self, optimizer: torch.optim.Optimizer, args, kwargs) -> None:
+        """The guard, as an optimiser step pre-hook: raise :class:`SkippedUpdate` on a non-finite update.
+
+        It acts only inside :meth:`step`; an ``optimizer.step()`` elsewhere is left alone.
+        """
+        update = self._update
+        if update is None:
+            return
+        grads = [p.grad for group in optimizer.param_groups for p in group["params"] if p.grad is not None]
+        # () global L2 norm of the gradients, before AGC
+        update.grad_norm = torch.nn.utils.get_total_norm(grads)
+        finite = bool(self.guard.finite(update.batch, self._losses, update.grad_norm))  # the one host sync
+        names = self.parameter_names if self.parameter_names is not None else self.loss_module
+        if not self.guard.record(finite, update.batch, self._losses, update.grad_norm, names.named_parameters()):
+            raise SkippedUpdate
 
     def _save_buffers(self, buffers: list[torch.Tensor]) -> None:
         saved = self._saved_buffers
