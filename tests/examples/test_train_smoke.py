@@ -98,8 +98,8 @@ class TestTrainer:
         run_dir, trainer, summary = finished_run
         model, train = _configs(run_dir, frames=360, resume=str(run_dir))
         resumed = Trainer(model, train)
-        assert (resumed.frames, resumed.updates, resumed.episodes) == (
-            trainer.frames, trainer.updates, trainer.episodes
+        assert (resumed.frames, resumed.updates, resumed.counters.episodes) == (
+            trainer.frames, trainer.updates, trainer.counters.episodes
         )
         assert len(resumed.buffer) == len(trainer.buffer)
         rows = len(trainer.buffer)
@@ -112,14 +112,14 @@ class TestTrainer:
         assert result["frames"] >= 360 and result["updates"] > summary["updates"]
         stored = stored_rows(resumed.buffer)
         old, new = stored[:rows], stored[rows:]
-        assert trainer.stream.pending["open"].all()  # both envs stopped inside an episode
+        assert trainer.counters.stream.pending["open"].all()  # both envs stopped inside an episode
         for env in range(trainer.config.num_envs):
             mine = new[new["stream"] == env]
             # The interrupted episode is closed by its newest frame, truncated; a new episode follows.
             closed, first = mine[0], mine[1]
             assert closed["done"] and closed["truncated"] and not closed["terminated"]
             assert closed["episode"] == old["episode"][old["stream"] == env][-1]
-            assert torch.equal(closed["pixels"], trainer.stream.pending["pixels"][env])
+            assert torch.equal(closed["pixels"], trainer.counters.stream.pending["pixels"][env])
             assert first["is_first"] and first["episode"] > old["episode"].max()
             steps = stored["step"][stored["stream"] == env]
             assert torch.equal(steps, torch.arange(len(steps)))  # one unbroken stream per env
@@ -134,7 +134,7 @@ class TestTrainer:
         seen = []
         monkeypatch.setattr("torchrl_r2.training.trainer.sample_rows", lambda *args: (rows.clone(), index))
         monkeypatch.setattr(trainer.agent, "update", lambda sample: seen.append(sample["next", "pixels"]))
-        trainer._learning, trainer.agent_steps = True, 4
+        trainer.counters.learning, trainer.counters.agent_steps = True, 4
         trainer._train()
         assert seen and not torch.equal(seen[0], original)
         padded = torch.nn.functional.pad(original.flatten(0, 1).float(), (2,) * 4, mode="replicate")

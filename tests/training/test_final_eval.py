@@ -19,6 +19,7 @@ import torchrl  # noqa: E402,F401  (torchrl before dm_control)
 from torchrl_r2 import R2DreamerConfig  # noqa: E402
 from torchrl_r2.envs import make_env  # noqa: E402
 from torchrl_r2.training import TrainConfig, Trainer  # noqa: E402
+from torchrl_r2.training import evaluator as evaluator_module  # noqa: E402
 from torchrl_r2.training import trainer as trainer_module  # noqa: E402
 
 LINE = re.compile(r"final return -?\d+\.\d \+- \d+\.\d \(\d+\)( vs random -?\d+\.\d \+- \d+\.\d \(\d+\))?")
@@ -89,9 +90,9 @@ def _last_csv_value(run_dir, name: str) -> float:
 def pixel_run(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("pixels")
     curves = []
-    save_curve = trainer_module.save_curve
+    save_curve = evaluator_module.save_curve
     with pytest.MonkeyPatch.context() as monkeypatch:
-        monkeypatch.setattr(trainer_module, "save_curve",
+        monkeypatch.setattr(evaluator_module, "save_curve",
                             lambda history, *args, **kwargs: (curves.append((list(history), kwargs)),
                                                               save_curve(history, *args, **kwargs)))
         trainer = Trainer(*_pixel_configs(run_dir))
@@ -242,11 +243,11 @@ class TestFinalEvaluationOptions:
         seen = []
 
         def failing(self):
-            seen.append(self._eval_env)
+            seen.append(self.evaluator.env)
             raise RuntimeError("update failed")
 
         monkeypatch.setattr(Trainer, "_train", failing)
         with pytest.raises(RuntimeError, match="update failed"):
             trainer.run()
-        assert seen[0] is not None and seen[0].is_closed and trainer._eval_env is None
+        assert seen[0] is not None and seen[0].is_closed and trainer.evaluator.env is None
         assert not (tmp_path / "summary.json").exists()

@@ -137,7 +137,7 @@ def _child(
 
     run_dir, journal = Path(run_dir), Path(journal)
     trainer = trainer_module.Trainer(*_configs(run_dir, resume, frames, memmap))
-    stream = trainer.stream
+    stream = trainer.counters.stream
 
     class JournaledStream:
         """The Trainer's FrameStream, writing each batch's transitions and rows to the journal first."""
@@ -150,7 +150,7 @@ def _child(
             position = len(trainer.buffer)
             record = {
                 "position": position,
-                "agent_steps": trainer.agent_steps,
+                "agent_steps": trainer.counters.agent_steps,
                 "rows": _row_prints(rows),
                 # (N, t): what the collector gave, env by env
                 "transitions": _transition_prints(
@@ -163,7 +163,7 @@ def _child(
             os.replace(tmp, journal / f"{segment:03d}_{position:08d}.pt")
             return rows
 
-    trainer.stream = JournaledStream()
+    trainer.counters.stream = JournaledStream()
     if slow_writes:
         _slow_checkpoint_writes(trainer_module, checkpoint_module, journal / f"saving_{segment:03d}")
     (journal / f"ready_{segment:03d}").touch()

@@ -81,7 +81,7 @@ class TestTrainerRobustness:
         stored = stored_rows(trainer.buffer)
         truncated = stored.get("truncated").squeeze(-1)
         reward = stored.get("reward").squeeze(-1)
-        assert trainer.env_faults == int(truncated.sum()) == trainer.episodes
+        assert trainer.env_faults == int(truncated.sum()) == trainer.counters.episodes
         assert (reward[truncated] == 0).all() and not stored.get("terminated").any()
         assert torch.equal(truncated, stored.get("done").squeeze(-1))
         episode = stored.get("episode")

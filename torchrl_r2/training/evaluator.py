@@ -1,0 +1,211 @@
+"""A run's evaluations: periodic ones, the final one, the random baseline, and the records they leave.
+
+The :class:`Evaluator` runs the acting policy with its mode action
+(:func:`~torchrl_r2.training.evaluation.evaluate`) and keeps the evaluation
+history. Each evaluation is appended to ``eval.jsonl``, redraws ``curve.png``,
+may write a GIF and logs ``eval/return``. Periodic evaluations reuse one env
+batch (``eval_episodes`` envs), which :meth:`Evaluator.close` closes. The final
+evaluation runs on ``final_episodes`` fresh envs, and the random baseline on the
+same env seeds. :meth:`Evaluator.summary` writes ``summary.json`` at the end of
+a run.
+"""
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable
+from functools import partial
+from pathlib import Path
+
+from tensordict.nn import TensorDictModuleBase
+from torchrl.envs import EnvBase
+
+from torchrl_r2.training.checkpoint import write_text_atomic
+from torchrl_r2.training.config import TrainConfig
+from torchrl_r2.training.envs import make_task_env
+from torchrl_r2.training.evaluation import evaluate, evaluate_random_policy, return_statistics, save_curve, save_video
+from torchrl_r2.training.progress import Every, RunCounters
+
+__all__ = ["EVAL_SEED_OFFSET", "Evaluator"]
+
+#: Evaluation env ``i`` is seeded ``seed + EVAL_SEED_OFFSET + i``, far from the training envs' seeds.
+EVAL_SEED_OFFSET = 1_000_000
+
+
+class Evaluator:
+    """Evaluate a run's policy and record the results in its directory and logger.
+
+    Args:
+        policy (TensorDictModuleBase): The recurrent acting policy.
+        make_envs (Callable[[int, int], EnvBase]): ``(count, seed)`` -> a batch of
+            ``count`` envs, env ``i`` seeded ``seed + i``, with the state primer.
+        train (TrainConfig): Task, episode length, episode counts, video interval.
+        run_dir (Path): Where ``eval.jsonl``, ``curve.png``, ``videos/`` and
+            ``summary.json`` go.
+        schedule (Every): The evaluation schedule; every evaluation marks it as run.
+        title (str): The curve's title.
+        logger (torchrl.record.loggers.Logger, optional): Receives ``eval/return``
+            (and ``eval/success_rate``), and the final statistics. Defaults to ``None``.
+
+    Attributes:
+        history (list[dict]): One entry per evaluation: ``{"frames", "episodes",
+            "return_mean", "return_std", "return_stderr", "returns"}``, plus
+            ``"successes"`` and ``"success_rate"`` on Meta-World; the final
+            evaluation's entry has ``"final": True``.
+        seed (int): Env ``i`` of every evaluation is seeded ``seed + i``
+            (``train.seed + EVAL_SEED_OFFSET``).
+
+    Examples:
+        Evaluation builds envs (needs dm_control), so this is a sketch::
+
+            evaluator = Evaluator(agent.policy, make_envs, train, run_dir, Every(train.eval_every, 0), "walker_walk")
+            try:
+                evaluator.evaluate(frames=0)
+            finally:
+                evaluator.close()
+    """
+
+    def __init__(
+        self,
+        policy: TensorDictModuleBase,
+        make_envs: Callable[[int, int], EnvBase],
+        train: TrainConfig,
+        run_dir: Path,
+        schedule: Every,
+        title: str,
+        logger=None,
+    ):
+        self.policy, self.make_envs, self.config = policy, make_envs, train
+        self.run_dir, self.schedule, self.title, self.logger = Path(run_dir), schedule, title, logger
+        self.history: list[dict] = []
+        self.seed = train.seed + EVAL_SEED_OFFSET
+        self._env: EnvBase | None = None
+
+    @property
+    def env(self) -> EnvBase | None:
+        """The periodic evaluations' env batch, built at the first one; ``None`` once closed."""
+        return self._env
+
+    @property
+    def episode_steps(self) -> int:
+        """Agent steps of one evaluation episode (the env's time limit over the action repeat)."""
+        return math.ceil(self.config.time_limit / self.config.action_repeat)
+
+    def close(self) -> None:
+        """Close the periodic evaluations' envs (a later evaluation builds them again)."""
+        if self._env is not None:
+            self._env.close()
+            self._env = None
+
+    def restore(self, history: list[dict]) -> None:
+        """Take a checkpoint's history; ``eval.jsonl`` is rewritten to match it.
+
+        Evaluations a killed process logged after that checkpoint are not part of the run.
+        """
+        self.history = history
+        self._write_history()
+
+    def evaluate(self, frames: int, *, final: bool = False) -> dict:
+        """Evaluate at ``frames``: on the kept envs, or with ``final`` on ``final_episodes`` fresh ones.
+
+        Returns:
+            The new history entry.
+        """
+        config = self.config
+        if final:
+            # Fresh envs: episode i starts from env seed seed + i, as the random baseline's does.
+            env = self.make_envs(config.final_episodes, self.seed)
+        else:
+            if self._env is None:
+                self._env = self.make_envs(config.eval_episodes, self.seed)
+            env = self._env
+        keep_frames = config.from_pixels and config.video_every and len(self.history) % config.video_every == 0
+        try:
+            result = evaluate(self.policy, env, self.episode_steps, keep_frames=bool(keep_frames))
+        finally:
+            if final:
+                env.close()
+        entry = {"frames": frames, **return_statistics(result["returns"])}
+        if result["success_rate"] is not None:  # Meta-World
+            entry.update(successes=result["successes"], success_rate=result["success_rate"])
+        if final:
+            entry["final"] = True
+        self.history.append(entry)
+        self.schedule.ran(frames)
+        with open(self.run_dir / "eval.jsonl", "a") as handle:
+            handle.write(json.dumps(entry) + "\n")
+        save_curve(self.history, self.run_dir / "curve.png", title=self.title)
+        if result["frames"] is not None:
+            (self.run_dir / "videos").mkdir(exist_ok=True)
+            save_video(result["frames"], self.run_dir / "videos" / f"eval_{frames:010d}.gif")
+        if self.logger is not None:
+            self.logger.log_scalar("eval/return", result["return_mean"], step=frames)
+            if "success_rate" in entry:
+                self.logger.log_scalar("eval/success_rate", entry["success_rate"], step=frames)
+        return entry
+
+    def final(self, frames: int) -> dict:
+        """The final evaluation at ``frames``: its statistics (``summary.json``'s ``"final_eval"``).
+
+        It runs unless the history already ends with it (a finished run, resumed);
+        a periodic evaluation at the same frame count (from before a resume) gives
+        way to it.
+        """
+        last = self.history[-1] if self.history else None
+        if last is not None and last["frames"] == frames:
+            if last.get("final") and len(last["returns"]) == self.config.final_episodes:
+                return self._statistics(last)
+            self.history.pop()
+            self._write_history()
+        return self._statistics(self.evaluate(frames, final=True))
+
+    def random_baseline(self) -> dict:
+        """The uniform random policy on the final evaluation's env seeds, task, action repeat and episode length.
+
+        It ignores observations, so it steps the state-vector env (no rendering),
+        which gives the same rewards and done flags as the pixel env for the same
+        seed and actions (``tests/envs/test_pixels_state_equivalence.py``). The
+        actions come from a generator seeded with the first env's seed, which
+        leaves the global random state alone.
+        """
+        make = partial(make_task_env, self.config, from_pixels=False)
+        return self._statistics(evaluate_random_policy(make, self.config.final_episodes, self.seed, self.episode_steps))
+
+    def summary(self, counters: RunCounters, final: dict, baseline: dict | None, wall_seconds: float) -> dict:
+        """Write ``summary.json`` (and with a baseline, the curve with its line) and log the final statistics.
+
+        Returns:
+            The summary; see :meth:`torchrl_r2.training.Trainer.run`.
+        """
+        if baseline is not None:
+            save_curve(self.history, self.run_dir / "curve.png", title=self.title,
+                       random_baseline=baseline["return_mean"])
+        summary = {
+            "frames": counters.frames,
+            "updates": counters.updates,
+            "episodes": counters.episodes,
+            "final_eval_return": final["return_mean"],
+            "wall_seconds": wall_seconds,
+            "final_eval": final,
+        }
+        if "success_rate" in final:  # Meta-World
+            summary["final_eval_success_rate"] = final["success_rate"]
+        if baseline is not None:
+            summary["random_baseline"] = baseline
+        write_text_atomic(self.run_dir / "summary.json", json.dumps(summary, indent=2))
+        if self.logger is not None:
+            for group, stats in (("final_eval", final), ("random_baseline", baseline)):
+                for name in ("return_mean", "return_std", "return_stderr", "success_rate"):
+                    if stats is not None and name in stats:
+                        self.logger.log_scalar(f"{group}/{name}", stats[name], step=counters.frames)
+        return summary
+
+    def _statistics(self, result: dict) -> dict:
+        # summary.json's "final_eval" / "random_baseline": env i was seeded seed + i.
+        stats = {"seed": self.seed, **return_statistics(result["returns"])}
+        if result.get("success_rate") is not None:  # Meta-World
+            stats["success_rate"] = result["success_rate"]
+        return stats
+
+    def _write_history(self) -> None:
+        write_text_atomic(self.run_dir / "eval.jsonl", "".join(json.dumps(e) + "\n" for e in self.history))
