@@ -74,8 +74,7 @@ def evaluate_run(path: str | Path, *, episodes: int = 10, seed: int = 100, devic
         ['path', 'episodes', 'seed', 'device']
     """
     from torchrl_r2.analysis.runs import load_agent
-    from torchrl_r2.training.checkpoint import _order as checkpoint_order
-    from torchrl_r2.training.checkpoint import resolve_checkpoint
+    from torchrl_r2.training.checkpoint import checkpoint_order, resolve_checkpoint
 
     if episodes < 1:
         raise ValueError(f"episodes={episodes}: need at least 1.")

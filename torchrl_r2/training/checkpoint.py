@@ -34,6 +34,7 @@ import torch
 from torchrl.data import TensorDictReplayBuffer
 
 __all__ = [
+    "checkpoint_order",
     "save_checkpoint",
     "load_checkpoint",
     "resolve_checkpoint",
@@ -114,8 +115,23 @@ def write_text_atomic(path: str | Path, text: str) -> None:
     _fsync_dir(path.parent)
 
 
-def _order(path: Path) -> tuple[int, int] | None:
-    """``(frames, revision)`` of a checkpoint directory name, ``None`` for anything else."""
+def checkpoint_order(path: str | Path) -> tuple[int, int] | None:
+    """``(frames, revision)`` of a checkpoint directory ``step_<frames>[.<revision>]``, ``None`` for anything else.
+
+    Checkpoints sort by it, oldest first; ``frames`` is the run's frame count when it was written.
+
+    Args:
+        path (str or Path): A directory (a path that is not one gives ``None``).
+
+    Examples:
+        >>> import tempfile
+        >>> from pathlib import Path
+        >>> with tempfile.TemporaryDirectory() as folder:
+        ...     (Path(folder) / "step_0000000040.1").mkdir()
+        ...     checkpoint_order(Path(folder) / "step_0000000040.1"), checkpoint_order(folder)
+        ((40, 1), None)
+    """
+    path = Path(path)
     match = _NAME.fullmatch(path.name)
     return (int(match.group(1)), int(match.group(2) or 0)) if match and path.is_dir() else None
 
@@ -131,7 +147,7 @@ def _free_path(directory: Path, name: str) -> Path:
 
 def _checkpoints(root: Path) -> list[Path]:
     """Complete checkpoint directories (renamed into place), oldest first."""
-    return sorted((p for p in root.glob("step_*") if _order(p) is not None), key=_order)
+    return sorted((p for p in root.glob("step_*") if checkpoint_order(p) is not None), key=checkpoint_order)
 
 
 def _free_name(root: Path, frames: int) -> str:
@@ -142,17 +158,17 @@ def _free_name(root: Path, frames: int) -> str:
 
 
 def _prune(root: Path, newest: Path, keep: int) -> None:
-    frames = _order(newest)[0]
+    frames = checkpoint_order(newest)[0]
     # Newer than the one just written: left by a process killed before publishing them, or a
     # run resumed from an older checkpoint. They are not this timeline's, but may be someone's
     # data: moved aside into ``abandoned/`` (which resume never reads), not deleted.
-    stale = [p for p in _checkpoints(root) if p != newest and _order(p)[0] > frames]
+    stale = [p for p in _checkpoints(root) if p != newest and checkpoint_order(p)[0] > frames]
     if stale:
         (root / _ABANDONED).mkdir(exist_ok=True)
     for path in stale:
         log.warning("moving %s (newer than the checkpoint just written) into %s/", path.name, _ABANDONED)
         os.replace(path, _free_path(root / _ABANDONED, path.name))
-    older = [p for p in _checkpoints(root) if p != newest and _order(p)[0] <= frames]
+    older = [p for p in _checkpoints(root) if p != newest and checkpoint_order(p)[0] <= frames]
     for old in older[: max(len(older) - (keep - 1), 0)]:
         shutil.rmtree(old, ignore_errors=True)
     for tmp in root.glob(".tmp_*"):
