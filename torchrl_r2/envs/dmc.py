@@ -65,7 +65,12 @@ DMC_TASKS: tuple[str, ...] = (
 _CAMERAS = {"quadruped": 2, "fish": 3}
 
 
-def _require_dm_control() -> None:
+def require_dm_control() -> None:
+    """Raise an ``ImportError`` naming the ``dmc`` extra when dm_control is not installed.
+
+    Examples:
+        >>> require_dm_control()  # dm_control is installed: nothing happens
+    """
     if importlib.util.find_spec("dm_control") is None:
         raise ImportError(
             "torchrl_r2.envs.dmc needs dm_control and mujoco; install the 'dmc' extra: "
@@ -100,7 +105,7 @@ def split_dmc_task(task: str) -> tuple[str, str]:
         >>> split_dmc_task("ball_in_cup_catch"), split_dmc_task("cartpole_balance_sparse")
         (('ball_in_cup', 'catch'), ('cartpole', 'balance_sparse'))
     """
-    _require_dm_control()
+    require_dm_control()
     from dm_control import suite
 
     pairs = {f"{domain}_{name}": (domain, name) for domain, name in suite.ALL_TASKS}
@@ -263,7 +268,19 @@ class DMCEnv(EnvBase):
 
     def _set_seed(self, seed: int | None) -> None:
         if seed is not None:
-            self._env.task._random = np.random.RandomState(seed)
+            _reseed_task(self._env.task, seed)
+
+
+def _reseed_task(task, seed: int) -> None:
+    """Give a dm_control task a fresh ``np.random.RandomState(seed)``: its initial states follow ``seed``.
+
+    dm_control takes a task's random state only at construction (``random=``) and
+    exposes it read-only (``task.random``); an env built once and seeded later
+    (TorchRL's ``set_seed``) has no public way to replace it, so this one place
+    assigns the task's ``_random``. (Reseeding ``task.random`` in place would also
+    reseed a ``RandomState`` the caller shared with the task.)
+    """
+    task._random = np.random.RandomState(seed)
 
 
 def make_dmc_env(

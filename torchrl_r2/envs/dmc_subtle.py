@@ -69,6 +69,16 @@ DMC_SUBTLE_TASKS: tuple[str, ...] = (
 """The five DMC-Subtle tasks of the paper (Appendix ``app:dmc_subtle_details``)."""
 
 
+def _suite_constant(module, name: str) -> float:
+    """A module-level constant of a dm_control suite domain, e.g. ``reacher._SMALL_TARGET``.
+
+    dm_control keeps its tasks' sizes, time limits and control timesteps private to
+    each domain module and has no public accessor; the subtle tasks need exactly the
+    suite's values (as the reference reads them), so they are read here, in one place.
+    """
+    return getattr(module, name)
+
+
 def _shrunk_physics(domain, edits: tuple[tuple[str, str], ...], divisor: int):
     """Compiles ``domain``'s model with each ``(xpath, attribute)`` divided by ``divisor``.
 
@@ -97,7 +107,7 @@ def _environment(domain, physics, task, time_limit: float | None, **kwargs):
     from dm_control.rl import control
 
     if time_limit is None:
-        time_limit = domain._DEFAULT_TIME_LIMIT
+        time_limit = _suite_constant(domain, "_DEFAULT_TIME_LIMIT")
     return control.Environment(physics, task, time_limit=time_limit, **kwargs)
 
 
@@ -111,7 +121,7 @@ def _ball_in_cup_catch(random, time_limit: float | None):
         physics,
         ball_in_cup.BallInCup(random=random),
         time_limit,
-        control_timestep=ball_in_cup._CONTROL_TIMESTEP,
+        control_timestep=_suite_constant(ball_in_cup, "_CONTROL_TIMESTEP"),
     )
 
 
@@ -137,9 +147,9 @@ def _finger_turn(random, time_limit: float | None):
     return _environment(
         finger,
         physics,
-        finger.Turn(target_radius=finger._HARD_TARGET_SIZE / 2, random=random),
+        finger.Turn(target_radius=_suite_constant(finger, "_HARD_TARGET_SIZE") / 2, random=random),
         time_limit,
-        control_timestep=finger._CONTROL_TIMESTEP,
+        control_timestep=_suite_constant(finger, "_CONTROL_TIMESTEP"),
     )
 
 
@@ -164,7 +174,7 @@ def _reacher(random, time_limit: float | None):
     return _environment(
         reacher,
         physics,
-        reacher.Reacher(target_size=reacher._SMALL_TARGET / 3, random=random),
+        reacher.Reacher(target_size=_suite_constant(reacher, "_SMALL_TARGET") / 3, random=random),
         time_limit,
     )
 
@@ -209,7 +219,7 @@ def load_subtle_env(task: str, *, random=None, time_limit: float | None = None):
             f"Valid names: {', '.join(DMC_SUBTLE_TASKS)}."
         )
     # imported here: dmc.py imports this module
-    from torchrl_r2.envs.dmc import _require_dm_control
+    from torchrl_r2.envs.dmc import require_dm_control
 
-    _require_dm_control()
+    require_dm_control()
     return _BUILDERS[task](random, time_limit)

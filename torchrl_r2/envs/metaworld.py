@@ -140,6 +140,19 @@ def metaworld_task_name(task: str) -> str:
     return name
 
 
+def _redraw_positions_at_reset(env) -> None:
+    """Make ``env`` draw new object and goal positions at every reset, from its own seeded RNG.
+
+    ``set_task`` freezes them (Meta-World's ``_freeze_rand_vec``), and Meta-World
+    has no public switch back: its own factories (``metaworld.MT1`` benchmarks'
+    ``env_dict`` and ``metaworld.make_mt_envs``) assign the attribute directly, as
+    this one place does. ``seeded_rand_vec`` (public) makes the draws come from
+    ``env.np_random``, which ``env.seed`` seeds.
+    """
+    env._freeze_rand_vec = False
+    env.seeded_rand_vec = True
+
+
 class MetaWorldEnv(EnvBase):
     """TorchRL env around a Meta-World (``SawyerXYZEnv``) task, one render per agent step.
 
@@ -211,9 +224,7 @@ class MetaWorldEnv(EnvBase):
         self.max_agent_steps = time_limit // action_repeat
         self._agent_steps = 0
         env.max_path_length = time_limit
-        # Object and goal positions are re-drawn at every reset from the env's own RNG.
-        env._freeze_rand_vec = False
-        env.seeded_rand_vec = True
+        _redraw_positions_at_reset(env)
         self._renderer = self._make_renderer(shadow_size) if from_pixels else None
         self._make_specs(env.action_space.shape)
 
