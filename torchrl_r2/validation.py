@@ -15,7 +15,16 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 
-__all__ = ["check_entries", "check_env_settings", "check_fields", "check_number", "entry_name"]
+__all__ = [
+    "check_conv_args",
+    "check_entries",
+    "check_env_settings",
+    "check_fields",
+    "check_image_size",
+    "check_number",
+    "check_positive_int",
+    "entry_name",
+]
 
 
 def entry_name(key: NestedKey) -> str:
@@ -188,4 +197,61 @@ def check_env_settings(image_size: object, action_repeat: object, time_limit: ob
     if isinstance(time_limit, bool) or not isinstance(time_limit, int) or time_limit < action_repeat:
         raise ValueError(
             f"time_limit must be an int >= action_repeat ({action_repeat}) frames; got {time_limit!r}."
+        )
+
+
+def check_positive_int(name: str, value: object) -> None:
+    """Raise ``ValueError`` unless ``value`` is an ``int`` >= 1 (``bool`` is refused).
+
+    Examples:
+        >>> check_positive_int("depth", 0)
+        Traceback (most recent call last):
+        ...
+        ValueError: depth must be a positive int, got 0.
+    """
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ValueError(f"{name} must be a positive int, got {value!r}.")
+
+
+def check_conv_args(depth: int, mults: Sequence[int], kernel_size: int, norm_eps: float) -> None:
+    """Check the arguments the image encoder and decoder share.
+
+    Args:
+        depth (int): Channels of the first stage (``>= 1``).
+        mults (sequence of int): Stage multipliers (at least one, each ``>= 1``).
+        kernel_size (int): A positive odd kernel size.
+        norm_eps (float): RMSNorm epsilon (``> 0``).
+
+    Examples:
+        >>> check_conv_args(16, (1, 2), kernel_size=4, norm_eps=1e-3)
+        Traceback (most recent call last):
+        ...
+        ValueError: kernel_size must be a positive odd int, got 4.
+    """
+    check_positive_int("depth", depth)
+    odd = isinstance(kernel_size, int) and not isinstance(kernel_size, bool) and kernel_size % 2
+    if not odd or kernel_size < 1:
+        raise ValueError(f"kernel_size must be a positive odd int, got {kernel_size!r}.")
+    if len(mults) == 0:
+        raise ValueError("mults must hold at least one stage multiplier, got an empty sequence.")
+    for mult in mults:
+        check_positive_int("every entry of mults", mult)
+    if not norm_eps > 0:
+        raise ValueError(f"norm_eps must be > 0, got {norm_eps!r}.")
+
+
+def check_image_size(name: str, height: int, width: int, num_stages: int) -> None:
+    """Check that ``num_stages`` halvings (one per conv stage) divide the image exactly.
+
+    Examples:
+        >>> check_image_size("image_shape", 64, 60, num_stages=4)
+        Traceback (most recent call last):
+        ...
+        ValueError: image_shape: height and width must be divisible by 2 ** len(mults) = 16, got 64x60.
+    """
+    factor = 2**num_stages
+    if height % factor or width % factor:
+        raise ValueError(
+            f"{name}: height and width must be divisible by 2 ** len(mults) = {factor}, "
+            f"got {height}x{width}."
         )

@@ -23,13 +23,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from torchrl_r2.modules.encoder import (
-    ChannelRMSNorm,
-    _check_conv_args,
-    _check_image_size,
-    _check_positive_int,
-    dreamer_init_,
-)
+from torchrl_r2.modules.encoder import ChannelRMSNorm, dreamer_init_
+from torchrl_r2.validation import check_conv_args, check_image_size, check_positive_int
 
 __all__ = ["ReferenceImageDecoder"]
 
@@ -165,16 +160,16 @@ class ReferenceImageDecoder(nn.Module):
     ):
         super().__init__()
         mults = tuple(mults)
-        _check_conv_args(depth, mults, kernel_size, norm_eps)
-        _check_positive_int("state_dim", state_dim)
-        _check_positive_int("belief_dim", belief_dim)
-        _check_positive_int("units", units)
-        _check_positive_int("num_blocks", num_blocks)
+        check_conv_args(depth, mults, kernel_size, norm_eps)
+        check_positive_int("state_dim", state_dim)
+        check_positive_int("belief_dim", belief_dim)
+        check_positive_int("units", units)
+        check_positive_int("num_blocks", num_blocks)
         if len(image_shape) != 3:
             raise ValueError(f"image_shape must be (C, H, W), got {tuple(image_shape)}.")
         channels, height, width = image_shape
-        _check_positive_int("image_shape[0] (channels)", channels)
-        _check_image_size(f"image_shape {tuple(image_shape)}", height, width, len(mults))
+        check_positive_int("image_shape[0] (channels)", channels)
+        check_image_size(f"image_shape {tuple(image_shape)}", height, width, len(mults))
         widths = [depth * mult for mult in mults]
         if belief_dim % num_blocks or widths[-1] % num_blocks:
             raise ValueError(

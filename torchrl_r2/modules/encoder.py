@@ -21,6 +21,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from torchrl_r2.validation import check_conv_args, check_image_size, check_positive_int
+
 __all__ = ["ReferenceImageEncoder"]
 
 # A unit normal truncated at +-2 std has std 0.8796 = 1 / 1.1368: the gain restores unit variance.
@@ -65,34 +67,6 @@ class ChannelRMSNorm(nn.Module):
         normalised = F.rms_norm(value_last, (value_last.shape[-1],), self.weight, self.eps)
         # (N, C, H, W)
         return normalised.movedim(-1, -3).to(value.dtype)
-
-
-def _check_positive_int(name: str, value: object) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise ValueError(f"{name} must be a positive int, got {value!r}.")
-
-
-def _check_conv_args(depth: int, mults: tuple[int, ...], kernel_size: int, norm_eps: float) -> None:
-    """Validate the arguments that the encoder and the decoder share."""
-    _check_positive_int("depth", depth)
-    odd = isinstance(kernel_size, int) and not isinstance(kernel_size, bool) and kernel_size % 2
-    if not odd or kernel_size < 1:
-        raise ValueError(f"kernel_size must be a positive odd int, got {kernel_size!r}.")
-    if len(mults) == 0:
-        raise ValueError("mults must hold at least one stage multiplier, got an empty sequence.")
-    for mult in mults:
-        _check_positive_int("every entry of mults", mult)
-    if not norm_eps > 0:
-        raise ValueError(f"norm_eps must be > 0, got {norm_eps!r}.")
-
-
-def _check_image_size(name: str, height: int, width: int, num_stages: int) -> None:
-    factor = 2**num_stages
-    if height % factor or width % factor:
-        raise ValueError(
-            f"{name}: height and width must be divisible by 2 ** len(mults) = {factor}, "
-            f"got {height}x{width}."
-        )
 
 
 class ReferenceImageEncoder(nn.Module):
@@ -143,9 +117,9 @@ class ReferenceImageEncoder(nn.Module):
         device=None,
     ):
         super().__init__()
-        _check_positive_int("in_channels", in_channels)
+        check_positive_int("in_channels", in_channels)
         mults = tuple(mults)
-        _check_conv_args(depth, mults, kernel_size, norm_eps)
+        check_conv_args(depth, mults, kernel_size, norm_eps)
         self.in_channels = in_channels
         self.num_stages = len(mults)
         layers = []
@@ -175,7 +149,7 @@ class ReferenceImageEncoder(nn.Module):
                 f"image_shape must have C = in_channels = {self.in_channels}, "
                 f"got {tuple(image_shape)}."
             )
-        _check_image_size("image_shape", height, width, self.num_stages)
+        check_image_size("image_shape", height, width, self.num_stages)
         return self.out_channels * (height >> self.num_stages) * (width >> self.num_stages)
 
     def forward(self, image: torch.Tensor) -> torch.Tensor:
@@ -189,7 +163,7 @@ class ReferenceImageEncoder(nn.Module):
                 f"image must be uint8 in [0, 255] or floating point in [0, 1]; got {image.dtype}."
             )
         height, width = image.shape[-2:]
-        _check_image_size(f"image of shape {tuple(image.shape)}", height, width, self.num_stages)
+        check_image_size(f"image of shape {tuple(image.shape)}", height, width, self.num_stages)
         batch_shape = image.shape[:-3]
         # (N, C, H, W), N = prod(batch), channels_last memory (no copy if the frames are stored HWC)
         image = image.reshape(-1, *image.shape[-3:]).contiguous(memory_format=torch.channels_last)
