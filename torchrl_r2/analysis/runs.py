@@ -11,6 +11,7 @@ from a checkpoint, :func:`read_eval_history` parses the evaluations and
 
 from __future__ import annotations
 
+import contextlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -189,9 +190,8 @@ def load_agent(
     state = torch.load(directory / "state.pt", weights_only=False, map_location=device)
     model, train = configs_from_saved(state["config"])
     # The shapes come from the run's own task, as in the Trainer.
-    probe = make_run_env(model, train, seed=train.seed)
-    action_dim, observation_shape = agent_shapes(probe, train.from_pixels)
-    probe.close()
+    with contextlib.closing(make_run_env(model, train, seed=train.seed)) as probe:
+        action_dim, observation_shape = agent_shapes(probe, train.from_pixels)
     agent = make_agent(model, action_dim, observation_shape, device=device)
     agent.load_state_dict(state["agent"])
     return agent, model, train

@@ -28,6 +28,7 @@ for a grid of maps: one column per run (or checkpoint), one row per env seed.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import math
 from collections.abc import Callable
@@ -337,9 +338,8 @@ def _first_frame(
     env = make_env(
         task, image_size=image_size, action_repeat=action_repeat, seed=seed, time_limit=time_limit
     )
-    frame = env.reset().get("pixels")
-    env.close()
-    return frame
+    with contextlib.closing(env):
+        return env.reset().get("pixels")
 
 
 def main(argv: list[str] | None = None) -> dict:
