@@ -123,6 +123,36 @@ class TestNonFiniteGuard:
             _update(agent, bad, 4)
         assert guard.state_dict() == {"skipped": 4, "consecutive": 3}
 
+    @pytest.mark.parametrize("bad", [False, True])
+    def test_the_guard_is_a_hook_in_torchrl_own_step(self, bad, monkeypatch):
+        from torchrl.trainers.algorithms import DreamerV3OptimizationStepper
+
+        calls = []
+        torchrl_step = DreamerV3OptimizationStepper.step
+
+        def spying(stepper, trainer, sub_batch):
+            calls.append(trainer)
+            return torchrl_step(stepper, trainer, sub_batch)
+
+        monkeypatch.setattr(DreamerV3OptimizationStepper, "step", spying)
+        guard = NonFiniteGuard()
+        agent = _agent(guard)
+        batch = _batch(0)
+        if bad:
+            batch["action"][0, 0, 0] = float("nan")
+        metrics = _update(agent, batch, 0)
+        # TorchRL's step ran (and stopped before its optimiser step on a skip); the skip never escapes.
+        assert calls == [None] and guard.last_skipped == bad and "grad_norm" in metrics.keys()
+        assert ("replay_context" in batch.keys()) == (not bad)
+
+    def test_optimiser_steps_outside_an_update_are_left_alone(self):
+        guard = NonFiniteGuard()
+        agent = _agent(guard)
+        parameter = agent.nets.reward.model[0].weight
+        parameter.grad = torch.full_like(parameter, float("nan"))
+        agent.optimizer.step()  # not an update: the guard does not check it
+        assert guard.skipped == 0 and not torch.isfinite(parameter).all()
+
     def test_check_module_names_the_parameter(self):
         agent = _agent()
         NonFiniteGuard.check_module(agent.loss_module)
