@@ -65,19 +65,20 @@ class Trainer:
 
     Attributes:
         agent, buffer, run_dir: the learner, the replay buffer and the output directory.
-        counters (RunCounters): Frames, agent steps, updates, episodes, env faults,
-            the evaluate / log / checkpoint schedules, the frame stream and the
-            guard; a checkpoint saves and restores them as one.
-        frames, updates, env_faults, guard: the same as ``counters.frames``, ... .
-            ``guard`` (:class:`NonFiniteGuard`) skips non-finite updates
+        counters (RunCounters): Where the run stands: frames, agent steps, updates,
+            episodes, env faults, the evaluate / log / checkpoint schedules, the
+            frame stream and the guard. A checkpoint saves and restores it whole.
+        frames, updates, env_faults (int): Read-only views of ``counters``;
+            ``env_faults`` counts the training-env failures survived (each env runs
+            in a :class:`~torchrl_r2.envs.FaultTolerantEnv`).
+        guard (NonFiniteGuard): ``counters.guard``: skips non-finite updates
             (``guard.skipped`` counts them) and stops the run after
-            ``max_nonfinite_skips`` in a row; ``env_faults`` counts the training-env
-            failures survived (each env runs in a :class:`~torchrl_r2.envs.FaultTolerantEnv`).
-        evaluator (Evaluator): The evaluations and their records; ``history`` is
-            ``evaluator.history`` (``[{"frames", "episodes", "return_mean",
-            "return_std", "return_stderr", "returns"}]``, plus ``"successes"`` and
-            ``"success_rate"`` on Meta-World; the final evaluation's entry has
-            ``"final": True``).
+            ``max_nonfinite_skips`` in a row.
+        evaluator (Evaluator): The evaluations and their records.
+        history (list[dict]): ``evaluator.history``: ``[{"frames", "episodes",
+            "return_mean", "return_std", "return_stderr", "returns"}]``, plus
+            ``"successes"`` and ``"success_rate"`` on Meta-World; the final
+            evaluation's entry has ``"final": True``.
 
     Examples:
         Construction builds envs (needs dm_control), so this is a sketch::
