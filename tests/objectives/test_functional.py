@@ -206,7 +206,12 @@ class TestSinkhornKnopp:
         assert not sinkhorn_knopp(scores).requires_grad
 
     @pytest.mark.parametrize(
-        ("kwargs", "message"), [({"eps": 0.0}, "eps > 0"), ({"iterations": 0}, "iterations >= 1")]
+        ("kwargs", "message"),
+        [
+            ({"eps": 0.0}, "eps must be > 0"),
+            ({"eps": float("nan")}, "eps must be > 0, got nan"),
+            ({"iterations": 0}, "iterations must be >= 1"),
+        ],
     )
     def test_bad_arguments(self, kwargs, message):
         with pytest.raises(ValueError, match=message):
@@ -238,6 +243,11 @@ class TestPrototypeCrossEntropy:
     def test_shape_mismatch(self):
         with pytest.raises(ValueError, match=r"same shape.*\(4, 3\).*\(4, 2\)"):
             prototype_cross_entropy(torch.randn(4, 3), torch.rand(4, 2))
+
+    def test_temperature_must_be_positive_and_finite(self):
+        for temperature in (0.0, float("nan")):
+            with pytest.raises(ValueError, match=f"temperature must be > 0, got {temperature}"):
+                prototype_cross_entropy(torch.zeros(2, 3), torch.full((2, 3), 1 / 3), temperature=temperature)
 
 
 def _categorical(logits: np.ndarray, unimix: float) -> np.ndarray:

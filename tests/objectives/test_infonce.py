@@ -113,6 +113,7 @@ class TestInfoNCEWorldModelLoss:
         with pytest.raises(ValueError, match="projector's output size"):
             InfoNCEWorldModelLoss(world_model)(make_sample(cfg, action_dim=2, batch=2, length=3))
 
-    def test_bad_weight(self):
-        with pytest.raises(ValueError, match="lambda_infonce must be >= 0"):
-            InfoNCEWorldModelLoss(_stub(), lambda_infonce=-1.0)
+    @pytest.mark.parametrize("value", [-1.0, float("nan")])
+    def test_bad_weight(self, value):
+        with pytest.raises(ValueError, match=f"lambda_infonce must be >= 0, got {value}"):
+            InfoNCEWorldModelLoss(_stub(), lambda_infonce=value)

@@ -70,7 +70,6 @@ class TestNonFiniteGuard:
         guard = NonFiniteGuard()
         agent = _agent(guard)
         _update(agent, _batch(0), 0)  # fills the optimiser moments
-        before = _state(agent)
         batch = _batch(1)
         expected = {
             "batch": "batch: ('next', 'reward') (1 of 8 non-finite: nan)",
@@ -85,6 +84,7 @@ class TestNonFiniteGuard:
         else:
             weight = agent.nets.encoder.layers[0].weight
             handle = weight.register_hook(lambda grad: grad * float("nan"))
+        before = _state(agent)  # after the fault: a weight set to inf is a buffer the update must not touch
         with caplog.at_level(logging.WARNING, logger="torchrl_r2.training.guard"):
             metrics = _update(agent, batch, 1)
         if handle is not None:

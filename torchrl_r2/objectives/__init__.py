@@ -7,6 +7,7 @@ from torchrl_r2.objectives.functional import barlow_twins_loss, info_nce_loss
 from torchrl_r2.objectives.imagination import ImaginationActorLoss
 from torchrl_r2.objectives.infonce import InfoNCEWorldModelLoss
 from torchrl_r2.objectives.reconstruction import ReconstructionWorldModelLoss
+from torchrl_r2.objectives.weights import WorldModelWeights
 from torchrl_r2.objectives.world_model import BarlowTwinsWorldModelLoss, DecoderFreeWorldModelLoss
 
 __all__ = [
@@ -18,6 +19,7 @@ __all__ = [
     "ImaginationActorLoss",
     "InfoNCEWorldModelLoss",
     "ReconstructionWorldModelLoss",
+    "WorldModelWeights",
     "barlow_twins_loss",
     "info_nce_loss",
 ]

@@ -31,8 +31,10 @@ from torchrl.objectives import SoftUpdate
 
 from torchrl_r2.modules.prototypes import PrototypeHeads
 from torchrl_r2.objectives.functional import prototype_cross_entropy, sinkhorn_knopp
+from torchrl_r2.objectives.weights import register_coefficients
 from torchrl_r2.objectives.world_model import DecoderFreeWorldModelLoss
 from torchrl_r2.transforms.random_shift import RandomShift
+from torchrl_r2.validation import check_number
 
 __all__ = ["DreamerProUpdater", "DreamerProWorldModelLoss"]
 
@@ -105,9 +107,9 @@ class DreamerProWorldModelLoss(DecoderFreeWorldModelLoss):
         shift (int, optional): Maximum shift of the views in pixels. Defaults to ``3``.
         warm_up (int, optional): First steps of each sequence left out of the
             SwAV and temporal terms. Defaults to ``1``.
-        lambda_reward, lambda_continue, lambda_dynamic, lambda_representation,
-        free_bits, unimix, num_reward_bins, detach_output: see
-            :class:`DecoderFreeWorldModelLoss`.
+        **kwargs: ``weights``, ``num_reward_bins``, ``detach_output`` and the
+            :class:`~torchrl_r2.objectives.WorldModelWeights` fields by name: see
+            :class:`~torchrl_r2.objectives.DecoderFreeWorldModelLoss`.
 
     Returns (from ``forward``): ``(losses, posterior)``: the scalars
     ``loss_model_swav``, ``loss_model_temporal``, ``loss_model_norm``,
@@ -151,6 +153,7 @@ class DreamerProWorldModelLoss(DecoderFreeWorldModelLoss):
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
     representation_keys = ("loss_model_swav", "loss_model_temporal", "loss_model_norm")
+    _schedulable_buffers = frozenset({"lambda_swav", "lambda_temporal", "lambda_norm"})
 
     observation_encoder: _ObservationBranch
     observation_encoder_params: TensorDictParams
@@ -171,41 +174,18 @@ class DreamerProWorldModelLoss(DecoderFreeWorldModelLoss):
         freeze_prototypes_updates: int = 10_000,
         shift: int = 3,
         warm_up: int = 1,
-        lambda_reward: float = 1.0,
-        lambda_continue: float = 1.0,
-        lambda_dynamic: float = 1.0,
-        lambda_representation: float = 0.1,
-        free_bits: float = 1.0,
-        unimix: float = 0.0,
-        num_reward_bins: int = 255,
-        detach_output: bool = False,
+        **kwargs,
     ):
-        super().__init__(
-            world_model,
-            lambda_reward=lambda_reward,
-            lambda_continue=lambda_continue,
-            lambda_dynamic=lambda_dynamic,
-            lambda_representation=lambda_representation,
-            free_bits=free_bits,
-            unimix=unimix,
-            num_reward_bins=num_reward_bins,
-            detach_output=detach_output,
-        )
-        for name, value in (
-            ("lambda_swav", lambda_swav),
-            ("lambda_temporal", lambda_temporal),
-            ("lambda_norm", lambda_norm),
-            ("freeze_prototypes_updates", freeze_prototypes_updates),
-            ("shift", shift),
-            ("warm_up", warm_up),
-        ):
-            if value < 0:
-                raise ValueError(f"{name} must be >= 0, got {value}.")
-        if temperature <= 0 or sinkhorn_eps <= 0 or sinkhorn_iterations < 1:
-            raise ValueError(
-                "need temperature > 0, sinkhorn_eps > 0 and sinkhorn_iterations >= 1; got "
-                f"{temperature}, {sinkhorn_eps} and {sinkhorn_iterations}."
-            )
+        super().__init__(world_model, **kwargs)
+        coefficients = {"lambda_swav": lambda_swav, "lambda_temporal": lambda_temporal, "lambda_norm": lambda_norm}
+        for name, value in coefficients.items():
+            check_number(name, value, low=0)
+        counts = {"freeze_prototypes_updates": freeze_prototypes_updates, "shift": shift, "warm_up": warm_up}
+        for name, value in counts.items():
+            check_number(name, value, integer=True, low=0)
+        check_number("temperature", temperature, low=0, strict=True)
+        check_number("sinkhorn_eps", sinkhorn_eps, low=0, strict=True)
+        check_number("sinkhorn_iterations", sinkhorn_iterations, integer=True, low=1)
         if not isinstance(heads, PrototypeHeads):
             raise TypeError(f"heads must be a PrototypeHeads, got {type(heads).__name__}.")
         world_params = {id(p) for p in world_model.parameters()}
@@ -216,9 +196,7 @@ class DreamerProWorldModelLoss(DecoderFreeWorldModelLoss):
                 "EMA target follows it, and the views run through the world model."
             )
         self.heads = heads
-        self.lambda_swav = lambda_swav
-        self.lambda_temporal = lambda_temporal
-        self.lambda_norm = lambda_norm
+        register_coefficients(self, **coefficients)
         self.temperature = temperature
         self.sinkhorn_eps = sinkhorn_eps
         self.sinkhorn_iterations = sinkhorn_iterations

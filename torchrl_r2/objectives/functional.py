@@ -281,10 +281,8 @@ def sinkhorn_knopp(scores: torch.Tensor, *, eps: float = 0.05, iterations: int =
     """
     if scores.ndim != 2:
         raise ValueError(f"sinkhorn_knopp expects scores [N, P]; got shape {tuple(scores.shape)}.")
-    if eps <= 0 or iterations < 1:
-        raise ValueError(
-            f"sinkhorn_knopp needs eps > 0 and iterations >= 1; got {eps}, {iterations}."
-        )
+    check_number("eps", eps, low=0, strict=True)
+    check_number("iterations", iterations, integer=True, low=1)
     samples, prototypes = scores.shape
     dtype = torch.promote_types(scores.dtype, torch.float32)
     with torch.no_grad(), torch.autocast(device_type=scores.device.type, enabled=False):
@@ -328,8 +326,7 @@ def prototype_cross_entropy(
             "prototype_cross_entropy needs scores and targets of the same shape [..., P]; got "
             f"{tuple(scores.shape)} and {tuple(targets.shape)}."
         )
-    if temperature <= 0:
-        raise ValueError(f"temperature must be > 0, got {temperature}.")
+    check_number("temperature", temperature, low=0, strict=True)
     dtype = torch.promote_types(scores.dtype, torch.float32)
     with torch.autocast(device_type=scores.device.type, enabled=False):
         # (..., P)

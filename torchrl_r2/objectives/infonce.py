@@ -12,7 +12,9 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from torchrl_r2.objectives.functional import info_nce_terms
+from torchrl_r2.objectives.weights import register_coefficients
 from torchrl_r2.objectives.world_model import DecoderFreeWorldModelLoss
+from torchrl_r2.validation import check_number
 
 __all__ = ["InfoNCEWorldModelLoss"]
 
@@ -37,10 +39,9 @@ class InfoNCEWorldModelLoss(DecoderFreeWorldModelLoss):
             ``reward_logits`` ``[B, T, 255]`` and ``continue_pred`` ``[B, T, 1]``
             (:func:`torchrl_r2.make_world_model` with ``rep_loss="infonce"``).
         lambda_infonce (float, optional): Weight of InfoNCE. Defaults to ``1.0``.
-        lambda_reward, lambda_continue, lambda_dynamic, lambda_representation,
-        free_bits, unimix, num_reward_bins, detach_output: see
-            :class:`DecoderFreeWorldModelLoss` (paper defaults ``1.0, 1.0, 1.0,
-            0.1, 1.0, 0.0, 255, False``).
+        **kwargs: ``weights``, ``num_reward_bins``, ``detach_output`` and the
+            :class:`~torchrl_r2.objectives.WorldModelWeights` fields by name: see
+            :class:`~torchrl_r2.objectives.DecoderFreeWorldModelLoss`.
 
     Returns (from ``forward``): ``(losses, posterior)``. ``losses`` holds the
     scalars ``loss_model_infonce``, ``loss_model_reward``, ``loss_model_continue``,
@@ -60,34 +61,12 @@ class InfoNCEWorldModelLoss(DecoderFreeWorldModelLoss):
 
     representation_keys = ("loss_model_infonce",)
 
-    def __init__(
-        self,
-        world_model: TensorDictModuleBase,
-        *,
-        lambda_infonce: float = 1.0,
-        lambda_reward: float = 1.0,
-        lambda_continue: float = 1.0,
-        lambda_dynamic: float = 1.0,
-        lambda_representation: float = 0.1,
-        free_bits: float = 1.0,
-        unimix: float = 0.0,
-        num_reward_bins: int = 255,
-        detach_output: bool = False,
-    ):
-        super().__init__(
-            world_model,
-            lambda_reward=lambda_reward,
-            lambda_continue=lambda_continue,
-            lambda_dynamic=lambda_dynamic,
-            lambda_representation=lambda_representation,
-            free_bits=free_bits,
-            unimix=unimix,
-            num_reward_bins=num_reward_bins,
-            detach_output=detach_output,
-        )
-        if lambda_infonce < 0:
-            raise ValueError(f"lambda_infonce must be >= 0, got {lambda_infonce}.")
-        self.lambda_infonce = lambda_infonce
+    _schedulable_buffers = frozenset({"lambda_infonce"})
+
+    def __init__(self, world_model: TensorDictModuleBase, *, lambda_infonce: float = 1.0, **kwargs):
+        super().__init__(world_model, **kwargs)
+        check_number("lambda_infonce", lambda_infonce, low=0)
+        register_coefficients(self, lambda_infonce=lambda_infonce)
 
     def _representation(self, output: TensorDictBase) -> dict[str, torch.Tensor]:
         projection, embedding = self._projection_and_embedding(output)

@@ -24,6 +24,7 @@ from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torchrl.objectives import symlog
 
+from torchrl_r2.objectives.weights import register_coefficients
 from torchrl_r2.objectives.world_model import DecoderFreeWorldModelLoss
 from torchrl_r2.validation import check_number
 
@@ -99,10 +100,9 @@ class ReconstructionWorldModelLoss(DecoderFreeWorldModelLoss):
         lambda_reconstruction (float, optional): Weight of ``L_rec``. Defaults to ``1.0``.
         symlog_target (bool, optional): Vector observations, compared in symlog
             space; ``False`` for images in ``[0, 1]``. Defaults to ``False``.
-        lambda_reward, lambda_continue, lambda_dynamic, lambda_representation,
-        free_bits, unimix, num_reward_bins, detach_output: see
-            :class:`~torchrl_r2.objectives.DecoderFreeWorldModelLoss` (paper defaults
-            ``1.0, 1.0, 1.0, 0.1, 1.0, 0.0, 255, False``).
+        **kwargs: ``weights``, ``num_reward_bins``, ``detach_output`` and the
+            :class:`~torchrl_r2.objectives.WorldModelWeights` fields by name: see
+            :class:`~torchrl_r2.objectives.DecoderFreeWorldModelLoss`.
 
     Returns (from ``forward``): ``(losses, posterior)``. ``losses`` holds the
     scalars ``loss_model_reco`` (TorchRL's name), ``loss_model_reward``,
@@ -134,34 +134,19 @@ class ReconstructionWorldModelLoss(DecoderFreeWorldModelLoss):
     default_keys = _AcceptedKeys
     representation_keys = ("loss_model_reco",)
 
+    _schedulable_buffers = frozenset({"lambda_reconstruction"})
+
     def __init__(
         self,
         world_model: TensorDictModuleBase,
         *,
         lambda_reconstruction: float = 1.0,
         symlog_target: bool = False,
-        lambda_reward: float = 1.0,
-        lambda_continue: float = 1.0,
-        lambda_dynamic: float = 1.0,
-        lambda_representation: float = 0.1,
-        free_bits: float = 1.0,
-        unimix: float = 0.0,
-        num_reward_bins: int = 255,
-        detach_output: bool = False,
+        **kwargs,
     ):
-        super().__init__(
-            world_model,
-            lambda_reward=lambda_reward,
-            lambda_continue=lambda_continue,
-            lambda_dynamic=lambda_dynamic,
-            lambda_representation=lambda_representation,
-            free_bits=free_bits,
-            unimix=unimix,
-            num_reward_bins=num_reward_bins,
-            detach_output=detach_output,
-        )
+        super().__init__(world_model, **kwargs)
         check_number("lambda_reconstruction", lambda_reconstruction, low=0)
-        self.lambda_reconstruction = lambda_reconstruction
+        register_coefficients(self, lambda_reconstruction=lambda_reconstruction)
         self.symlog_target = bool(symlog_target)
 
     def _representation(self, output: TensorDictBase) -> dict[str, torch.Tensor]:

@@ -24,6 +24,7 @@ from torchrl.modules import RSSMPriorV3, RSSMRolloutV3, SymExpTwoHot
 from torchrl.objectives import LossModule, two_hot_cross_entropy
 
 from torchrl_r2.objectives.functional import barlow_twins_terms, kl_terms
+from torchrl_r2.objectives.weights import WorldModelWeights, register_coefficients
 from torchrl_r2.validation import check_entries, check_number
 
 __all__ = ["DecoderFreeWorldModelLoss", "BarlowTwinsWorldModelLoss", "rssm_input_entries"]
@@ -80,22 +81,25 @@ class DecoderFreeWorldModelLoss(LossModule):
     Args:
         world_model (TensorDictModuleBase): Maps a ``[B, T]`` sample to the
             entries named by :attr:`tensor_keys` under ``"next"``.
-        lambda_reward (float, optional): Reward weight. Defaults to ``1.0``.
-        lambda_continue (float, optional): Continue weight. Defaults to ``1.0``.
-        lambda_dynamic (float, optional): ``beta_dyn``. Defaults to ``1.0``.
-        lambda_representation (float, optional): ``beta_rep``. Defaults to ``0.1``.
-        free_bits (float, optional): Lower clip of each KL summed over the
-            categoricals, per step. Defaults to ``1.0``.
-        unimix (float, optional): Uniform mixture of the categoricals inside the
-            KL (the KL's only, as in TorchRL's ``DreamerV3ModelLoss``; the latents
-            are sampled with the RSSM's own mixture). Defaults to ``0.0``: the
-            authors' PyTorch code takes the KL of the raw logits; ``0.01`` gives
-            DreamerV3's KL of the unimix distributions.
+        weights (WorldModelWeights, optional): Reward, continue, dynamics and
+            representation weights, free bits and the KL's unimix
+            (:class:`~torchrl_r2.objectives.WorldModelWeights`). Defaults to
+            ``WorldModelWeights()``: the paper's ``1.0, 1.0, 1.0, 0.1``, free bits
+            ``1.0`` and the authors' KL of the raw logits (``unimix=0.0``).
         num_reward_bins (int, optional): Two-hot bins ``U``. Defaults to ``255``.
         detach_output (bool, optional): Detach the returned posterior. Keep
             ``False`` (the default, unlike TorchRL's) so that the replay value loss
             of :class:`torchrl.objectives.DreamerV3Loss` trains the representation,
             as in the paper.
+        **weight_overrides (float): Fields of :class:`WorldModelWeights` by name
+            (``lambda_reward=0.5``, ``free_bits=0.0``, ``unimix=0.01``, ...),
+            applied over ``weights``; an unknown name raises ``TypeError``.
+
+    The coefficients ``lambda_reward``, ``lambda_continue``, ``lambda_dynamic`` and
+    ``lambda_representation`` (and each subclass's own) are buffers that follow
+    ``.to()``; assigning a number (``loss.lambda_reward = 0.5``) updates them in
+    place, so they can be scheduled (see :mod:`torchrl_r2.objectives.weights`).
+    ``free_bits`` and ``unimix`` are plain floats: they choose code paths.
 
     Examples:
         >>> from torchrl_r2.objectives import BarlowTwinsWorldModelLoss, DecoderFreeWorldModelLoss
@@ -143,39 +147,24 @@ class DecoderFreeWorldModelLoss(LossModule):
     #: Names of the loss entries added by the subclass, in output order.
     representation_keys: tuple[str, ...] = ()
 
+    _schedulable_buffers = frozenset(WorldModelWeights.COEFFICIENTS)
+
     def __init__(
         self,
         world_model: TensorDictModuleBase,
         *,
-        lambda_reward: float = 1.0,
-        lambda_continue: float = 1.0,
-        lambda_dynamic: float = 1.0,
-        lambda_representation: float = 0.1,
-        free_bits: float = 1.0,
-        unimix: float = 0.0,
+        weights: WorldModelWeights | None = None,
         num_reward_bins: int = 255,
         detach_output: bool = False,
+        **weight_overrides: float,
     ):
         super().__init__()
-        for name, value in (
-            ("lambda_reward", lambda_reward),
-            ("lambda_continue", lambda_continue),
-            ("lambda_dynamic", lambda_dynamic),
-            ("lambda_representation", lambda_representation),
-            ("free_bits", free_bits),
-        ):
-            check_number(name, value, low=0)
-        check_number("unimix", unimix)
-        if not 0 <= unimix < 1:
-            raise ValueError(f"unimix must be in [0, 1), got {unimix}.")
+        weights = WorldModelWeights.merged(weights, weight_overrides, owner=type(self).__name__)
         check_number("num_reward_bins", num_reward_bins, integer=True, low=2)
         self.world_model = world_model
-        self.lambda_reward = lambda_reward
-        self.lambda_continue = lambda_continue
-        self.lambda_dynamic = lambda_dynamic
-        self.lambda_representation = lambda_representation
-        self.free_bits = free_bits
-        self.unimix = unimix
+        register_coefficients(self, **{name: getattr(weights, name) for name in WorldModelWeights.COEFFICIENTS})
+        self.free_bits = weights.free_bits
+        self.unimix = weights.unimix
         self.detach_output = detach_output
         self.reward_two_hot = SymExpTwoHot(num_reward_bins)
 
@@ -351,7 +340,8 @@ class BarlowTwinsWorldModelLoss(DecoderFreeWorldModelLoss):
     image embedding ``e_t`` over all ``B*T`` steps, with no augmentation.
     ``lambda_barlow=0`` gives the paper's "Dreamer without decoder" ablation: the
     term is then not computed (its entry is zero) and the world model needs no
-    projector.
+    projector. That is decided at construction: a schedule that raises the
+    ``lambda_barlow`` buffer from zero later leaves the term out.
 
     Args:
         world_model (TensorDictModuleBase): Writes, under ``"next"``,
@@ -364,10 +354,9 @@ class BarlowTwinsWorldModelLoss(DecoderFreeWorldModelLoss):
         redundancy_weight (float, optional): ``alpha``. Defaults to ``5e-4``.
         eps (float, optional): Standardisation epsilon of Barlow Twins.
             Defaults to ``1e-5`` (paper; the authors' code uses ``1e-8``).
-        lambda_reward, lambda_continue, lambda_dynamic, lambda_representation,
-        free_bits, unimix, num_reward_bins, detach_output: see
-            :class:`DecoderFreeWorldModelLoss` (paper defaults ``1.0, 1.0, 1.0,
-            0.1, 1.0, 0.0, 255, False``).
+        **kwargs: ``weights``, ``num_reward_bins``, ``detach_output`` and the
+            :class:`~torchrl_r2.objectives.WorldModelWeights` fields by name: see
+            :class:`DecoderFreeWorldModelLoss`.
 
     Returns (from ``forward``): ``(losses, posterior)``. ``losses`` holds the
     scalars ``loss_model_barlow``, ``loss_model_reward``, ``loss_model_continue``,
@@ -390,6 +379,7 @@ class BarlowTwinsWorldModelLoss(DecoderFreeWorldModelLoss):
     """
 
     representation_keys = ("loss_model_barlow",)
+    _schedulable_buffers = frozenset({"lambda_barlow", "redundancy_weight"})
 
     def __init__(
         self,
@@ -398,35 +388,19 @@ class BarlowTwinsWorldModelLoss(DecoderFreeWorldModelLoss):
         lambda_barlow: float = 0.05,
         redundancy_weight: float = 5e-4,
         eps: float = 1e-5,
-        lambda_reward: float = 1.0,
-        lambda_continue: float = 1.0,
-        lambda_dynamic: float = 1.0,
-        lambda_representation: float = 0.1,
-        free_bits: float = 1.0,
-        unimix: float = 0.0,
-        num_reward_bins: int = 255,
-        detach_output: bool = False,
+        **kwargs,
     ):
-        super().__init__(
-            world_model,
-            lambda_reward=lambda_reward,
-            lambda_continue=lambda_continue,
-            lambda_dynamic=lambda_dynamic,
-            lambda_representation=lambda_representation,
-            free_bits=free_bits,
-            unimix=unimix,
-            num_reward_bins=num_reward_bins,
-            detach_output=detach_output,
-        )
+        super().__init__(world_model, **kwargs)
         check_number("lambda_barlow", lambda_barlow, low=0)
         check_number("redundancy_weight", redundancy_weight, low=0)
         check_number("eps", eps, low=0, strict=True)
-        self.lambda_barlow = lambda_barlow
-        self.redundancy_weight = redundancy_weight
+        # Decided once: a loss built without the term never computes it (no projector needed).
+        self._computes_barlow = lambda_barlow != 0
+        register_coefficients(self, lambda_barlow=lambda_barlow, redundancy_weight=redundancy_weight)
         self.eps = eps
 
     def _representation(self, output: TensorDictBase) -> dict[str, torch.Tensor]:
-        if not self.lambda_barlow:
+        if not self._computes_barlow:
             zero = self._get(output, "posterior_logits").new_zeros((), dtype=torch.float32)
             return {"loss_model_barlow": zero, "barlow_invariance": zero, "barlow_redundancy": zero}
         projection, embedding = self._projection_and_embedding(output)
