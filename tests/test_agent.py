@@ -9,13 +9,14 @@ from torchrl.trainers.algorithms import DreamerV3Optimizer
 
 from torchrl_r2 import MODEL_SIZES, REP_LOSSES, DreamerNets, R2DreamerConfig, make_agent, make_sample
 from torchrl_r2.agent import OPTIMIZER_CLASSES
-from torchrl_r2.config import OPTIMIZERS
+from torchrl_r2.config import OPTIMIZERS, BarlowTwinsConfig, DreamerProConfig
 from torchrl_r2.objectives import (
     BarlowTwinsWorldModelLoss,
     DreamerProUpdater,
     DreamerProWorldModelLoss,
     InfoNCEWorldModelLoss,
     ReconstructionWorldModelLoss,
+    WorldModelWeights,
 )
 from torchrl_r2.optim import LaProp
 from torchrl_r2.stepper import TargetUpdaters
@@ -23,9 +24,14 @@ from torchrl_r2.stepper import TargetUpdaters
 A = 2
 
 
-def _tiny(rep_loss: str = "r2dreamer", **kwargs) -> R2DreamerConfig:
+def _tiny(rep_loss: str = "r2dreamer", *, freeze_prototypes_updates: int = 10_000, **kwargs):
     return R2DreamerConfig(
-        size="tiny", rep_loss=rep_loss, imagination_horizon=3, warmup_updates=0, **kwargs
+        size="tiny",
+        rep_loss=rep_loss,
+        imagination_horizon=3,
+        warmup_updates=0,
+        dreamer_pro=DreamerProConfig(freeze_prototypes_updates=freeze_prototypes_updates),
+        **kwargs,
     )
 
 
@@ -284,23 +290,46 @@ class TestConfig:
             ("size", "13M", "size='13M' is unknown"),
             ("rep_loss", "vae", "rep_loss='vae' is unknown"),
             ("encoder", "resnet", "encoder='resnet'"),
-            ("lambda_barlow", -1.0, "lambda_barlow must be >= 0"),
+            ("barlow_twins.lambda_barlow", -1.0, "BarlowTwinsConfig.lambda_barlow must be >= 0"),
             ("lmbda", 1.5, "lmbda must be in"),
             ("imagination_horizon", 0, "imagination_horizon must be >= 1"),
             ("actor_min_std", 2.0, "actor_min_std < actor_max_std"),
-            ("lambda_infonce", -1.0, "lambda_infonce must be >= 0"),
-            ("sinkhorn_eps", 0.0, "sinkhorn_eps must be > 0"),
-            ("num_prototypes", 0, "num_prototypes must be >= 1"),
-            ("target_encoder_tau", 0.0, "target_encoder_tau must be in (0, 1]"),
-            ("dreamer_pro_shift", -1, "dreamer_pro_shift must be >= 0"),
+            ("infonce.lambda_infonce", -1.0, "InfoNCEConfig.lambda_infonce must be >= 0"),
+            ("reconstruction.lambda_reconstruction", float("nan"), "ReconstructionConfig.lambda_reconstruction must be finite, got nan"),
+            ("dreamer_pro.sinkhorn_eps", 0.0, "DreamerProConfig.sinkhorn_eps must be > 0"),
+            ("dreamer_pro.num_prototypes", 0, "DreamerProConfig.num_prototypes must be >= 1"),
+            ("dreamer_pro.target_encoder_tau", 0.0, "DreamerProConfig.target_encoder_tau must be in (0, 1]"),
+            ("dreamer_pro.shift", -1, "DreamerProConfig.shift must be >= 0"),
+            ("dreamer_pro.temperature", float("inf"), "DreamerProConfig.temperature must be finite, got inf"),
+            ("lambda_reward", float("nan"), "R2DreamerConfig.lambda_reward must be finite, got nan"),
             ("straight_through", "st", "straight_through='st' is unknown; choose one of ('gumbel', 'probs')"),
             ("optimizer", "adam", "optimizer='adam' is unknown; choose one of ('laprop', 'torchrl')"),
             ("kl_unimix", 1.0, "kl_unimix must be in [0, 1), got 1.0"),
         ],
     )
     def test_bad_values(self, field, value, message):
+        settings, _, name = field.rpartition(".")
         with pytest.raises(ValueError, match=re.escape(message)):
-            R2DreamerConfig(**{field: value})
+            R2DreamerConfig(**({settings: {name: value}} if settings else {name: value}))
+
+    def test_method_settings_are_nested_dataclasses(self):
+        config = R2DreamerConfig(rep_loss="dreamerpro", dreamer_pro={"num_prototypes": 64})
+        assert config.dreamer_pro == DreamerProConfig(num_prototypes=64)
+        assert config.barlow_twins == BarlowTwinsConfig()
+        assert config.replace(rep_loss="r2dreamer").dreamer_pro.num_prototypes == 64
+        with pytest.raises(TypeError, match=r"dreamer_pro has no field 'shfit'; its fields are \['lambda_swav'"):
+            R2DreamerConfig(dreamer_pro={"shfit": 2})
+        with pytest.raises(TypeError, match=r"R2DreamerConfig.infonce must hold a InfoNCEConfig \(or a dict"):
+            R2DreamerConfig(infonce=1.0)
+        # A nested field changed after construction is checked again by validate().
+        config.dreamer_pro.shift = -2
+        with pytest.raises(ValueError, match="DreamerProConfig.shift must be >= 0, got -2"):
+            config.validate()
+
+    def test_world_model_weights(self):
+        weights = R2DreamerConfig(lambda_representation=0.2, kl_unimix=0.01).world_model_weights
+        assert weights == WorldModelWeights(lambda_representation=0.2, unimix=0.01)
+        assert R2DreamerConfig().world_model_weights == WorldModelWeights()
 
     def test_discount_first_step_must_be_bool(self):
         with pytest.raises(TypeError, match="discount_first_step must be a bool, got 1"):

@@ -1,16 +1,15 @@
 """Assemble the whole learner from TorchRL's DreamerV3 classes and ours.
 
 :func:`make_agent` returns an :class:`R2DreamerAgent`: the networks, the world
-model, a :class:`torchrl.objectives.DreamerV3Loss` whose model loss is picked
-by ``config.rep_loss``, the optimiser ``config.optimizer`` names (LaProp + AGC by
-default), the slow-critic updater (plus the model loss's own per-update step,
+model, a :class:`torchrl.objectives.DreamerV3Loss` whose model loss is built by
+the registry entry (:mod:`torchrl_r2.registry`) that ``config.rep_loss`` names, the
+optimiser ``config.optimizer`` names (LaProp + AGC by default), the slow-critic updater (plus the model loss's own per-update step,
 DreamerPro's EMA target), the update stepper, the acting policy and the
 imagination env. Every setting is passed explicitly with the paper's value:
 TorchRL's DreamerV3 defaults differ.
 """
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -27,14 +26,12 @@ from torchrl.objectives import (
 from torchrl.objectives.utils import TargetNetUpdater, ValueEstimators
 from torchrl.trainers.algorithms import DreamerV3Optimizer
 
+from torchrl_r2 import methods  # noqa: F401  (registers the built-in representation methods)
 from torchrl_r2.config import R2DreamerConfig
 from torchrl_r2.modules.world_model import DreamerNets
-from torchrl_r2.objectives.dreamer_pro import DreamerProUpdater, DreamerProWorldModelLoss
 from torchrl_r2.objectives.imagination import ImaginationActorLoss
-from torchrl_r2.objectives.infonce import InfoNCEWorldModelLoss
-from torchrl_r2.objectives.reconstruction import ReconstructionWorldModelLoss
-from torchrl_r2.objectives.world_model import BarlowTwinsWorldModelLoss
 from torchrl_r2.optim import LaProp
+from torchrl_r2.registry import MODEL_LOSSES, MODEL_UPDATERS, get_method
 from torchrl_r2.stepper import R2DreamerStepper, TargetUpdaters
 from torchrl_r2.validation import check_entries
 
@@ -52,100 +49,6 @@ __all__ = [
 ]
 
 
-def _barlow_twins(config: R2DreamerConfig, world_model, nets: DreamerNets) -> LossModule:
-    loss = BarlowTwinsWorldModelLoss(
-        world_model,
-        lambda_barlow=config.lambda_barlow,
-        redundancy_weight=config.redundancy_weight,
-        eps=config.barlow_eps,
-        **_prediction_and_kl(config),
-    )
-    loss.set_keys(pixels=nets.observation_key)
-    return loss
-
-
-def _no_representation(config: R2DreamerConfig, world_model, nets: DreamerNets) -> LossModule:
-    loss = BarlowTwinsWorldModelLoss(world_model, lambda_barlow=0.0, **_prediction_and_kl(config))
-    loss.set_keys(pixels=nets.observation_key)
-    return loss
-
-
-def _info_nce(config: R2DreamerConfig, world_model, nets: DreamerNets) -> LossModule:
-    loss = InfoNCEWorldModelLoss(
-        world_model, lambda_infonce=config.lambda_infonce, **_prediction_and_kl(config)
-    )
-    loss.set_keys(pixels=nets.observation_key)
-    return loss
-
-
-def _prototypes(config: R2DreamerConfig, world_model, nets: DreamerNets) -> LossModule:
-    if not nets.from_pixels:
-        raise ValueError(
-            "rep_loss='dreamerpro' augments images and needs pixel observations (C, H, W); got "
-            f"observation_shape {nets.observation_shape}."
-        )
-    loss = DreamerProWorldModelLoss(
-        world_model,
-        nets.encoder,
-        nets.prototype_heads,
-        lambda_swav=config.lambda_swav,
-        lambda_temporal=config.lambda_temporal,
-        lambda_norm=config.lambda_norm,
-        temperature=config.prototype_temperature,
-        sinkhorn_eps=config.sinkhorn_eps,
-        sinkhorn_iterations=config.sinkhorn_iterations,
-        freeze_prototypes_updates=config.freeze_prototypes_updates,
-        shift=config.dreamer_pro_shift,
-        warm_up=config.prototype_warm_up,
-        **_prediction_and_kl(config),
-    )
-    loss.set_keys(pixels=nets.observation_key)
-    return loss
-
-
-def _prototype_updater(config: R2DreamerConfig, loss: LossModule) -> TargetNetUpdater:
-    return DreamerProUpdater(loss, tau=config.target_encoder_tau)
-
-
-def _reconstruction(config: R2DreamerConfig, world_model, nets: DreamerNets) -> LossModule:
-    # The reference's Dreamer: images compared in [0, 1] (no symlog), vectors with symlog(x).
-    loss = ReconstructionWorldModelLoss(
-        world_model,
-        lambda_reconstruction=config.lambda_reconstruction,
-        symlog_target=not nets.from_pixels,
-        **_prediction_and_kl(config),
-    )
-    loss.set_keys(pixels=nets.observation_key)
-    return loss
-
-
-def _prediction_and_kl(config: R2DreamerConfig) -> dict:
-    return {
-        "lambda_reward": config.lambda_reward,
-        "lambda_continue": config.lambda_continue,
-        "lambda_dynamic": config.lambda_dynamic,
-        "lambda_representation": config.lambda_representation,
-        "free_bits": config.free_bits,
-        "unimix": config.kl_unimix,
-    }
-
-
-#: ``rep_loss`` name -> builder of the world-model loss (one place to add a baseline).
-MODEL_LOSSES: dict[str, Callable[[R2DreamerConfig, TensorDictSequential, DreamerNets], LossModule]] = {
-    "r2dreamer": _barlow_twins,
-    "dreamer": _reconstruction,
-    "infonce": _info_nce,
-    "dreamerpro": _prototypes,
-    "none": _no_representation,
-}
-
-#: ``rep_loss`` name -> builder of the model loss's own per-update step, run after the
-#: optimiser step next to the slow critic's (losses without one are not listed).
-MODEL_UPDATERS: dict[str, Callable[[R2DreamerConfig, LossModule], TargetNetUpdater]] = {
-    "dreamerpro": _prototype_updater,
-}
-
-
 #: ``config.optimizer`` name -> optimiser class; both take the same keywords.
 OPTIMIZER_CLASSES: dict[str, type[torch.optim.Optimizer]] = {
     "laprop": LaProp,
@@ -158,7 +61,11 @@ def make_model_loss(config: R2DreamerConfig, nets: DreamerNets) -> LossModule:
 
     Args:
         config (R2DreamerConfig): Weights and ``rep_loss``.
-        nets (DreamerNets): Networks built for the same config.
+        nets (DreamerNets): Networks built for the same config (the same ``rep_loss``).
+
+    The builder of the method's registry entry makes the loss; its ``pixels`` key
+    is then set to the observation key of ``nets``. A pixels-only method on vector
+    observations raises ``ValueError``.
 
     Returns:
         A loss with TorchRL's ``DreamerV3ModelLoss`` interface (``forward(sample) ->
@@ -171,7 +78,15 @@ def make_model_loss(config: R2DreamerConfig, nets: DreamerNets) -> LossModule:
         >>> type(make_model_loss(cfg, DreamerNets(cfg, action_dim=2))).__name__
         'ReconstructionWorldModelLoss'
     """
-    return MODEL_LOSSES[config.rep_loss](config, nets.world_model(), nets)
+    method = get_method(config.rep_loss)
+    if method.pixels_only and not nets.from_pixels:
+        raise ValueError(
+            f"rep_loss={method.name!r} ({method.title}) augments images and needs pixel observations "
+            f"(C, H, W); got observation_shape {nets.observation_shape}."
+        )
+    loss = method.build_loss(config, nets.world_model(), nets)
+    loss.set_keys(pixels=nets.observation_key)
+    return loss
 
 
 @dataclass
@@ -360,8 +275,8 @@ def make_agent(
     ).to(device)
     target_updater = SoftUpdate(value_loss, tau=config.slow_critic_tau)
     # Built after ``.to(device)``, like the slow critic's: updaters keep references to the tensors.
-    make_model_updater = MODEL_UPDATERS.get(config.rep_loss)
-    model_updater = make_model_updater(config, model_loss) if make_model_updater else None
+    build_updater = get_method(config.rep_loss).build_updater
+    model_updater = build_updater(config, model_loss) if build_updater else None
     optimizer = OPTIMIZER_CLASSES[config.optimizer](
         loss_module.parameters(),
         lr=config.lr,

@@ -1,27 +1,37 @@
 """Configuration of the R2-Dreamer learner: paper defaults and model sizes.
 
-Every hyperparameter lives in exactly one field here; the Hydra YAML of
-``examples/`` uses the same names. Sizes are overlays that set widths only.
+Every hyperparameter lives in exactly one field here, with its default; the
+settings of one representation method only are a nested dataclass of their own
+(``R2DreamerConfig.dreamer_pro``: :class:`DreamerProConfig`). The Hydra recipe of
+``examples/`` registers these dataclasses as its schema
+(:mod:`torchrl_r2.training.recipe`), so ``model.<field>`` and
+``model.dreamer_pro.<field>`` are these names. Sizes are overlays that set widths only.
 """
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+import functools
+import typing
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 
+from torchrl_r2.objectives.weights import WorldModelWeights
+from torchrl_r2.registry import REP_LOSSES, get_method
 from torchrl_r2.validation import check_fields, check_number
 
 __all__ = [
+    "BarlowTwinsConfig",
+    "DreamerProConfig",
+    "InfoNCEConfig",
     "ModelSize",
     "MODEL_SIZES",
     "R2DreamerConfig",
+    "ReconstructionConfig",
     "REP_LOSSES",
     "ENCODERS",
     "OPTIMIZERS",
     "STRAIGHT_THROUGH_ESTIMATORS",
 ]
-
-#: Representation objectives selectable with ``R2DreamerConfig.rep_loss``.
-REP_LOSSES = ("r2dreamer", "dreamer", "infonce", "dreamerpro", "none")
 #: Image encoders selectable with ``R2DreamerConfig.encoder``.
 ENCODERS = ("reference", "torchrl")
 #: Straight-through estimators of the latents, ``R2DreamerConfig.straight_through``
@@ -66,6 +76,152 @@ MODEL_SIZES: dict[str, ModelSize] = {
 }
 
 
+class _MethodSettings:
+    """Base of a method's nested settings: checked on construction and by :meth:`validate`.
+
+    Subclasses (dataclasses) list the fields that must be ``>= 0``, ``> 0`` and ``>= 1``.
+    """
+
+    _non_negative: tuple[str, ...] = ()
+    _positive: tuple[str, ...] = ()
+    _at_least_one: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> None:
+        """Types, then ranges; one error naming ``Class.field`` and the value (NaN and inf refused)."""
+        check_fields(self)
+        for names, low, strict in ((self._non_negative, 0, False), (self._positive, 0, True), (self._at_least_one, 1, False)):
+            for name in names:
+                check_number(f"{type(self).__name__}.{name}", getattr(self, name), low=low, strict=strict)
+
+
+@dataclass
+class BarlowTwinsConfig(_MethodSettings):
+    """Settings of R2-Dreamer's Barlow Twins term (``rep_loss="r2dreamer"``; Hydra ``model.barlow_twins.*``).
+
+    Args:
+        lambda_barlow (float): Barlow Twins weight ``beta_BT``. Defaults to ``0.05``.
+        redundancy_weight (float): Barlow Twins ``alpha``. Defaults to ``5e-4``.
+        eps (float): Standardisation epsilon. Defaults to ``1e-5``.
+
+    Examples:
+        >>> from torchrl_r2.config import BarlowTwinsConfig
+        >>> BarlowTwinsConfig(lambda_barlow=-1.0)
+        Traceback (most recent call last):
+        ...
+        ValueError: BarlowTwinsConfig.lambda_barlow must be >= 0, got -1.0.
+    """
+
+    lambda_barlow: float = 0.05
+    redundancy_weight: float = 5e-4
+    eps: float = 1e-5
+
+    _non_negative = ("lambda_barlow", "redundancy_weight")
+    _positive = ("eps",)
+
+
+@dataclass
+class ReconstructionConfig(_MethodSettings):
+    """Settings of Dreamer's decoder term (``rep_loss="dreamer"``; Hydra ``model.reconstruction.*``).
+
+    Args:
+        lambda_reconstruction (float): Decoder weight. Defaults to ``1.0``.
+
+    Examples:
+        >>> from torchrl_r2.config import ReconstructionConfig
+        >>> ReconstructionConfig().lambda_reconstruction
+        1.0
+    """
+
+    lambda_reconstruction: float = 1.0
+
+    _non_negative = ("lambda_reconstruction",)
+
+
+@dataclass
+class InfoNCEConfig(_MethodSettings):
+    """Settings of the InfoNCE term (``rep_loss="infonce"``; Hydra ``model.infonce.*``).
+
+    Args:
+        lambda_infonce (float): InfoNCE weight. Defaults to ``1.0``.
+
+    Examples:
+        >>> from torchrl_r2.config import InfoNCEConfig
+        >>> InfoNCEConfig(lambda_infonce=float("nan"))
+        Traceback (most recent call last):
+        ...
+        ValueError: InfoNCEConfig.lambda_infonce must be finite, got nan.
+    """
+
+    lambda_infonce: float = 1.0
+
+    _non_negative = ("lambda_infonce",)
+
+
+@dataclass
+class DreamerProConfig(_MethodSettings):
+    """Settings of DreamerPro (``rep_loss="dreamerpro"``; Hydra ``model.dreamer_pro.*``).
+
+    Args:
+        lambda_swav (float): The SwAV term between two augmented views.
+            Defaults to ``1.0``.
+        lambda_temporal (float): The temporal term (latent state predicts the
+            prototype assignment of its frame). Defaults to ``1.0``.
+        lambda_norm (float): The penalty on projection norms away from 1.
+            Defaults to ``1.0``.
+        num_prototypes (int): Prototypes ``P``. Defaults to ``2500``.
+        prototype_dim (int): Size of the prototype space. Defaults to ``32``.
+        temperature (float): Softmax temperature of the prototype scores.
+            Defaults to ``0.1``.
+        sinkhorn_eps (float): Entropic regularisation of Sinkhorn-Knopp.
+            Defaults to ``0.05``.
+        sinkhorn_iterations (int): Sinkhorn-Knopp rounds. Defaults to ``3``.
+        freeze_prototypes_updates (int): Updates during which the prototypes get
+            no gradient. Defaults to ``10_000``.
+        target_encoder_tau (float): EMA fraction of the target encoder and
+            projection per update, in ``(0, 1]``. Defaults to ``0.05``.
+        shift (int): Maximum random shift (pixels) of the augmented views, one
+            shift per sequence. Defaults to ``3``.
+        warm_up (int): First steps of each sequence left out of the SwAV and
+            temporal terms. Defaults to ``1``.
+
+    Examples:
+        >>> from torchrl_r2.config import DreamerProConfig
+        >>> DreamerProConfig(num_prototypes=64).num_prototypes
+        64
+        >>> DreamerProConfig(target_encoder_tau=0.0)
+        Traceback (most recent call last):
+        ...
+        ValueError: DreamerProConfig.target_encoder_tau must be in (0, 1], got 0.0.
+    """
+
+    lambda_swav: float = 1.0
+    lambda_temporal: float = 1.0
+    lambda_norm: float = 1.0
+    num_prototypes: int = 2500
+    prototype_dim: int = 32
+    temperature: float = 0.1
+    sinkhorn_eps: float = 0.05
+    sinkhorn_iterations: int = 3
+    freeze_prototypes_updates: int = 10_000
+    target_encoder_tau: float = 0.05
+    shift: int = 3
+    warm_up: int = 1
+
+    _non_negative = ("lambda_swav", "lambda_temporal", "lambda_norm", "freeze_prototypes_updates", "shift", "warm_up")
+    _positive = ("temperature", "sinkhorn_eps")
+    _at_least_one = ("num_prototypes", "prototype_dim", "sinkhorn_iterations")
+
+    def validate(self) -> None:
+        super().validate()
+        if not 0 < self.target_encoder_tau <= 1:
+            raise ValueError(
+                f"DreamerProConfig.target_encoder_tau must be in (0, 1], got {self.target_encoder_tau}."
+            )
+
+
 @dataclass
 class R2DreamerConfig:
     """All learner hyperparameters, with the paper's values as defaults.
@@ -98,37 +254,19 @@ class R2DreamerConfig:
             and representation KL. Defaults to ``0.0`` (the authors' code: KL of the
             raw logits); ``0.01`` is DreamerV3's and TorchRL's KL of the unimix
             distributions.
-        lambda_barlow (float): Barlow Twins weight ``beta_BT``. Defaults to ``0.05``.
-        redundancy_weight (float): Barlow Twins ``alpha``. Defaults to ``5e-4``.
-        barlow_eps (float): Barlow Twins standardisation epsilon. Defaults to ``1e-5``.
-        lambda_reconstruction (float): Decoder weight (``"dreamer"``). Defaults to ``1.0``.
-        lambda_infonce (float): InfoNCE weight (``"infonce"``). Defaults to ``1.0``.
-        lambda_swav (float): DreamerPro's SwAV term between two augmented views.
-            Defaults to ``1.0``.
-        lambda_temporal (float): DreamerPro's temporal term (latent state predicts
-            the prototype assignment of its frame). Defaults to ``1.0``.
-        lambda_norm (float): DreamerPro's penalty on projection norms away from 1.
-            Defaults to ``1.0``.
-        num_prototypes (int): DreamerPro prototypes ``P``. Defaults to ``2500``.
-        prototype_dim (int): Size of the prototype space. Defaults to ``32``.
-        prototype_temperature (float): Softmax temperature of the prototype
-            scores. Defaults to ``0.1``.
-        sinkhorn_eps (float): Entropic regularisation of Sinkhorn-Knopp.
-            Defaults to ``0.05``.
-        sinkhorn_iterations (int): Sinkhorn-Knopp rounds. Defaults to ``3``.
-        freeze_prototypes_updates (int): Updates during which the prototypes get
-            no gradient. Defaults to ``10_000``.
-        target_encoder_tau (float): EMA fraction of DreamerPro's target encoder and
-            projection per update. Defaults to ``0.05``.
-        dreamer_pro_shift (int): Maximum random shift (pixels) of DreamerPro's
-            augmented views, one shift per sequence. Defaults to ``3``.
-        prototype_warm_up (int): First steps of each sequence left out of the
-            SwAV and temporal terms. Defaults to ``1``.
-        lambda_reward (float): Defaults to ``1.0``.
-        lambda_continue (float): Defaults to ``1.0``.
+        lambda_reward (float): Reward NLL weight. Defaults to ``1.0``.
+        lambda_continue (float): Continue NLL weight. Defaults to ``1.0``.
         lambda_dynamic (float): ``beta_dyn``. Defaults to ``1.0``.
         lambda_representation (float): ``beta_rep``. Defaults to ``0.1``.
-        free_bits (float): Defaults to ``1.0``.
+        free_bits (float): Lower clip of each KL summed over the categoricals.
+            Defaults to ``1.0``.
+        barlow_twins (BarlowTwinsConfig): ``"r2dreamer"``'s settings
+            (``lambda_barlow`` 0.05, ``redundancy_weight`` 5e-4, ``eps`` 1e-5).
+        reconstruction (ReconstructionConfig): ``"dreamer"``'s
+            (``lambda_reconstruction`` 1.0).
+        infonce (InfoNCEConfig): ``"infonce"``'s (``lambda_infonce`` 1.0).
+        dreamer_pro (DreamerProConfig): ``"dreamerpro"``'s (prototypes, Sinkhorn,
+            EMA target, shift: see :class:`DreamerProConfig`).
         imagination_horizon (int): Imagined steps. Defaults to ``15``.
         discount_horizon (float): ``gamma = 1 - 1 / discount_horizon``.
             Defaults to ``333``.
@@ -172,29 +310,18 @@ class R2DreamerConfig:
     head_layers: int = 1
     unimix: float = 0.01
     straight_through: str = "gumbel"
-    kl_unimix: float = 0.0
-    lambda_barlow: float = 0.05
-    redundancy_weight: float = 5e-4
-    barlow_eps: float = 1e-5
-    lambda_reconstruction: float = 1.0
-    lambda_infonce: float = 1.0
-    lambda_swav: float = 1.0
-    lambda_temporal: float = 1.0
-    lambda_norm: float = 1.0
-    num_prototypes: int = 2500
-    prototype_dim: int = 32
-    prototype_temperature: float = 0.1
-    sinkhorn_eps: float = 0.05
-    sinkhorn_iterations: int = 3
-    freeze_prototypes_updates: int = 10_000
-    target_encoder_tau: float = 0.05
-    dreamer_pro_shift: int = 3
-    prototype_warm_up: int = 1
-    lambda_reward: float = 1.0
-    lambda_continue: float = 1.0
-    lambda_dynamic: float = 1.0
-    lambda_representation: float = 0.1
-    free_bits: float = 1.0
+    kl_unimix: float = WorldModelWeights.unimix
+    # The terms every method shares; their defaults are those of the losses' WorldModelWeights.
+    lambda_reward: float = WorldModelWeights.lambda_reward
+    lambda_continue: float = WorldModelWeights.lambda_continue
+    lambda_dynamic: float = WorldModelWeights.lambda_dynamic
+    lambda_representation: float = WorldModelWeights.lambda_representation
+    free_bits: float = WorldModelWeights.free_bits
+    # One method's settings each (registry entry ``settings``).
+    barlow_twins: BarlowTwinsConfig = field(default_factory=BarlowTwinsConfig)
+    reconstruction: ReconstructionConfig = field(default_factory=ReconstructionConfig)
+    infonce: InfoNCEConfig = field(default_factory=InfoNCEConfig)
+    dreamer_pro: DreamerProConfig = field(default_factory=DreamerProConfig)
     imagination_horizon: int = 15
     discount_horizon: float = 333.0
     lmbda: float = 0.95
@@ -216,19 +343,37 @@ class R2DreamerConfig:
 
     def __post_init__(self) -> None:
         self.cnn_mults = tuple(self.cnn_mults)
+        for name, settings_class in _settings_fields(type(self)).items():
+            value = getattr(self, name)
+            if isinstance(value, Mapping):  # from a saved config or a Hydra dict
+                setattr(self, name, _settings_from_mapping(settings_class, value, f"{type(self).__name__}.{name}"))
         self.validate()
 
     def validate(self) -> None:
         """Check every field; raise one error naming the field, the allowed values and the value.
 
         Types first (``TypeError``: an ``int`` field given ``2.5``, a number given
-        ``"1e-4"``), then ranges (``ValueError``; NaN and inf are refused everywhere).
+        ``"1e-4"``, a nested settings field given something else), then ranges
+        (``ValueError``; NaN and inf are refused everywhere). ``rep_loss`` must be
+        registered (:data:`REP_LOSSES`), and the method's settings field must exist.
         """
         check_fields(self)
+        for name, settings_class in _settings_fields(type(self)).items():
+            value = getattr(self, name)
+            if not isinstance(value, settings_class):
+                raise TypeError(
+                    f"{type(self).__name__}.{name} must hold a {settings_class.__name__} (or a dict of its "
+                    f"fields), got {value!r}."
+                )
+            value.validate()
         if self.size not in MODEL_SIZES:
             raise ValueError(f"size={self.size!r} is unknown; choose one of {sorted(MODEL_SIZES)}.")
-        if self.rep_loss not in REP_LOSSES:
-            raise ValueError(f"rep_loss={self.rep_loss!r} is unknown; choose one of {REP_LOSSES}.")
+        method = get_method(self.rep_loss)
+        if method.settings is not None and method.settings not in _settings_fields(type(self)):
+            raise ValueError(
+                f"rep_loss={self.rep_loss!r} reads its settings from {type(self).__name__}.{method.settings}, "
+                "which is not a field; add it (a dataclass with defaults) to the config class."
+            )
         for name, allowed in (
             ("encoder", ENCODERS),
             ("straight_through", STRAIGHT_THROUGH_ESTIMATORS),
@@ -237,33 +382,36 @@ class R2DreamerConfig:
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name}={getattr(self, name)!r} is unknown; choose one of {allowed}.")
         for name in (
-            "lambda_barlow", "redundancy_weight", "lambda_reconstruction", "lambda_reward",
-            "lambda_continue", "lambda_dynamic", "lambda_representation", "free_bits",
-            "actor_entropy", "slow_critic_regularization", "replay_value_weight", "agc",
-            "warmup_updates", "head_layers", "lambda_infonce", "lambda_swav", "lambda_temporal",
-            "lambda_norm", "freeze_prototypes_updates", "dreamer_pro_shift", "prototype_warm_up",
+            "lambda_reward", "lambda_continue", "lambda_dynamic", "lambda_representation", "free_bits",
+            "actor_entropy", "slow_critic_regularization", "replay_value_weight", "agc", "warmup_updates",
+            "head_layers",
         ):
             check_number(name, getattr(self, name), low=0)
-        for name in (
-            "barlow_eps", "lr", "adam_eps", "return_norm_rate", "prototype_temperature", "sinkhorn_eps",
-        ):
+        for name in ("lr", "adam_eps", "return_norm_rate"):
             check_number(name, getattr(self, name), low=0, strict=True)
-        for name in (
-            "imagination_horizon", "mlp_layers", "cnn_kernel", "num_prototypes", "prototype_dim",
-            "sinkhorn_iterations",
-        ):
+        for name in ("imagination_horizon", "mlp_layers", "cnn_kernel"):
             check_number(name, getattr(self, name), low=1)
         check_number("discount_horizon", self.discount_horizon, low=1, strict=True)
         for name in ("lmbda", "beta1", "beta2", "unimix", "kl_unimix", "slow_critic_tau"):
             if not 0 <= getattr(self, name) < 1:
                 raise ValueError(f"{name} must be in [0, 1), got {getattr(self, name)}.")
-        if not 0 < self.target_encoder_tau <= 1:
-            raise ValueError(f"target_encoder_tau must be in (0, 1], got {self.target_encoder_tau}.")
         if not 0 < self.actor_min_std < self.actor_max_std:
             raise ValueError(
                 "need 0 < actor_min_std < actor_max_std, got "
                 f"{self.actor_min_std} and {self.actor_max_std}."
             )
+
+    @property
+    def world_model_weights(self) -> WorldModelWeights:
+        """The shared world-model weights (``lambda_*``, ``free_bits``, ``kl_unimix``) for the loss."""
+        return WorldModelWeights(
+            lambda_reward=self.lambda_reward,
+            lambda_continue=self.lambda_continue,
+            lambda_dynamic=self.lambda_dynamic,
+            lambda_representation=self.lambda_representation,
+            free_bits=self.free_bits,
+            unimix=self.kl_unimix,
+        )
 
     @property
     def model(self) -> ModelSize:
@@ -278,3 +426,22 @@ class R2DreamerConfig:
     def replace(self, **changes) -> R2DreamerConfig:
         """Return a validated copy with ``changes`` applied."""
         return dataclasses.replace(self, **changes)
+
+
+@functools.cache
+def _settings_fields(config_class: type) -> dict[str, type]:
+    """The fields of ``config_class`` that hold a method's nested settings: name -> dataclass."""
+    hints = typing.get_type_hints(config_class)
+    return {
+        f.name: hints[f.name]
+        for f in dataclasses.fields(config_class)
+        if isinstance(hints[f.name], type) and issubclass(hints[f.name], _MethodSettings)
+    }
+
+
+def _settings_from_mapping(settings_class: type, values: Mapping, owner: str):
+    names = [f.name for f in dataclasses.fields(settings_class)]
+    unknown = sorted(set(values) - set(names))
+    if unknown:
+        raise TypeError(f"{owner} has no field {unknown[0]!r}; its fields are {names}.")
+    return settings_class(**values)

@@ -21,8 +21,9 @@ model:
   kl_unimix: 0.0           # KL of the raw logits (authors'); 0.01: DreamerV3's unimix KL
   discount_first_step: true  # first imagined weight gamma*c_0 (authors'); false: c_0 (TorchRL)
   optimizer: laprop        # laprop (authors', warm-up from lr/W) | torchrl (DreamerV3Optimizer)
-  lambda_barlow: 0.05
-  redundancy_weight: 5.0e-4
+  barlow_twins:
+    lambda_barlow: 0.05
+    redundancy_weight: 5.0e-4
   imagination_horizon: 15
   lr: 4.0e-5
   warmup_updates: 1000

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
+import shutil
 
 import pytest
 
@@ -16,6 +18,7 @@ pytest.importorskip("dm_control")
 from matplotlib.image import imread  # noqa: E402
 
 from torchrl_r2 import R2DreamerConfig  # noqa: E402
+from torchrl_r2.config import BarlowTwinsConfig, DreamerProConfig  # noqa: E402
 from torchrl_r2.analysis import figures, saliency  # noqa: E402
 from torchrl_r2.analysis.runs import configs_from_saved, load_agent, read_eval_history  # noqa: E402
 from torchrl_r2.training import TrainConfig, Trainer  # noqa: E402
@@ -60,6 +63,27 @@ def test_load_agent_restores_the_trained_networks(finished_run):
     assert type(agent.optimizer) is type(trainer.agent.optimizer)
     for loaded, trained in zip(agent.nets.parameters(), trainer.agent.nets.parameters()):
         torch.testing.assert_close(loaded, trained.detach())
+
+
+def test_load_agent_reads_a_checkpoint_saved_with_flat_method_settings(finished_run, tmp_path):
+    # Checkpoints written before the methods' settings were nested hold, e.g., "lambda_barlow"
+    # and "dreamer_pro_shift" at the top of the model config.
+    run, trainer = finished_run
+    checkpoint = tmp_path / "step_old"
+    shutil.copytree(next((run / "checkpoints").glob("step_*")), checkpoint)
+    state = torch.load(checkpoint / "state.pt", weights_only=False)
+    model = state["config"]["model"]
+    barlow, pro = model.pop("barlow_twins"), model.pop("dreamer_pro")
+    model.update(lambda_barlow=barlow["lambda_barlow"], redundancy_weight=barlow["redundancy_weight"],
+                 barlow_eps=barlow["eps"], lambda_infonce=model.pop("infonce")["lambda_infonce"],
+                 lambda_reconstruction=model.pop("reconstruction")["lambda_reconstruction"],
+                 dreamer_pro_shift=pro.pop("shift"), prototype_temperature=pro.pop("temperature"),
+                 prototype_warm_up=pro.pop("warm_up"), **pro)
+    torch.save(state, checkpoint / "state.pt")
+    agent, loaded, _ = load_agent(checkpoint)
+    assert loaded == trainer.model_config
+    for restored, trained in zip(agent.nets.parameters(), trainer.agent.nets.parameters()):
+        torch.testing.assert_close(restored, trained.detach())
 
 
 def test_saliency_command(finished_run, tmp_path):
@@ -152,3 +176,24 @@ def test_configs_saved_before_the_maths_options_keep_torchrl_maths():
     new = {"model": {"size": "tiny", "optimizer": "laprop", "straight_through": "gumbel", "kl_unimix": 0.0,
                      "discount_first_step": True}, "train": {}}
     assert configs_from_saved(new)[0] == R2DreamerConfig(size="tiny")
+
+
+def test_configs_saved_with_flat_method_settings_map_onto_the_nested_ones():
+    flat = {
+        "size": "tiny", "rep_loss": "dreamerpro", "lambda_barlow": 0.1, "redundancy_weight": 1e-3, "barlow_eps": 1e-6,
+        "lambda_reconstruction": 2.0, "lambda_infonce": 0.5, "lambda_swav": 0.9, "lambda_temporal": 0.8,
+        "lambda_norm": 0.7, "num_prototypes": 64, "prototype_dim": 8, "prototype_temperature": 0.2, "sinkhorn_eps": 0.1,
+        "sinkhorn_iterations": 4, "freeze_prototypes_updates": 5, "target_encoder_tau": 0.1, "dreamer_pro_shift": 2,
+        "prototype_warm_up": 0, "optimizer": "laprop", "straight_through": "gumbel", "kl_unimix": 0.0,
+        "discount_first_step": True,
+    }
+    model, _ = configs_from_saved({"model": flat, "train": {}})
+    assert model.barlow_twins == BarlowTwinsConfig(lambda_barlow=0.1, redundancy_weight=1e-3, eps=1e-6)
+    assert (model.reconstruction.lambda_reconstruction, model.infonce.lambda_infonce) == (2.0, 0.5)
+    assert model.dreamer_pro == DreamerProConfig(
+        lambda_swav=0.9, lambda_temporal=0.8, lambda_norm=0.7, num_prototypes=64, prototype_dim=8, temperature=0.2,
+        sinkhorn_eps=0.1, sinkhorn_iterations=4, freeze_prototypes_updates=5, target_encoder_tau=0.1, shift=2,
+        warm_up=0,
+    )
+    # A config saved with today's nested fields (Trainer's config.json, via asdict) comes back as it was.
+    assert configs_from_saved({"model": dataclasses.asdict(model), "train": {}})[0] == model

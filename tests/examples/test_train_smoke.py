@@ -151,7 +151,7 @@ class TestTrainer:
     def test_random_shift_is_refused_with_dreamerpro(self, tmp_path):
         model, train = _configs(tmp_path, random_shift=3)
         model = R2DreamerConfig(size="tiny", rep_loss="dreamerpro")
-        with pytest.raises(ValueError, match="DreamerPro already shifts its views"):
+        with pytest.raises(ValueError, match=r"random_shift=3 with model.rep_loss='dreamerpro': DreamerPro already augments its own inputs"):
             Trainer(model, train)
 
     def test_one_checkpoint_per_frame_count_and_compile_warms_up_once(self, tmp_path, monkeypatch):
@@ -207,7 +207,7 @@ class TestConfigs:
             ({"oops": 1}, TypeError, "oops"),
             ({"train": {"batch_length": 1}}, ValueError, "batch_length must be >= 2"),
             ({"logger": {"backend": "mlflow"}}, ValueError, "logger='mlflow'"),
-            ({"model": {"lambda_barlow": -1.0}}, ValueError, "lambda_barlow"),
+            ({"model": {"barlow_twins": {"lambda_barlow": -1.0}}}, ValueError, "BarlowTwinsConfig.lambda_barlow"),
             ({"eval": {"final_episodes": 0}}, ValueError, "final_episodes must be >= 1, got 0"),
             ({"eval": {"final_episodes": 2.5}}, TypeError, "final_episodes must be an int"),
             ({"eval": {"random_baseline": "yes"}}, TypeError, "random_baseline must be a bool"),

@@ -28,6 +28,7 @@ __all__ = [
     "RunCurve",
     "configs_from_saved",
     "find_run_dirs",
+    "nest_saved_model",
     "load_agent",
     "read_config",
     "read_eval_history",
@@ -44,6 +45,50 @@ _BEFORE_MATHS_OPTIONS = {
     "discount_first_step": False,
     "optimizer": "torchrl",
 }
+#: Where the flat fields of a model config saved before the methods' nested settings went:
+#: ``saved name -> (R2DreamerConfig field, field of its settings)``.
+_FLAT_METHOD_SETTINGS = {
+    "lambda_barlow": ("barlow_twins", "lambda_barlow"),
+    "redundancy_weight": ("barlow_twins", "redundancy_weight"),
+    "barlow_eps": ("barlow_twins", "eps"),
+    "lambda_reconstruction": ("reconstruction", "lambda_reconstruction"),
+    "lambda_infonce": ("infonce", "lambda_infonce"),
+    "lambda_swav": ("dreamer_pro", "lambda_swav"),
+    "lambda_temporal": ("dreamer_pro", "lambda_temporal"),
+    "lambda_norm": ("dreamer_pro", "lambda_norm"),
+    "num_prototypes": ("dreamer_pro", "num_prototypes"),
+    "prototype_dim": ("dreamer_pro", "prototype_dim"),
+    "prototype_temperature": ("dreamer_pro", "temperature"),
+    "sinkhorn_eps": ("dreamer_pro", "sinkhorn_eps"),
+    "sinkhorn_iterations": ("dreamer_pro", "sinkhorn_iterations"),
+    "freeze_prototypes_updates": ("dreamer_pro", "freeze_prototypes_updates"),
+    "target_encoder_tau": ("dreamer_pro", "target_encoder_tau"),
+    "dreamer_pro_shift": ("dreamer_pro", "shift"),
+    "prototype_warm_up": ("dreamer_pro", "warm_up"),
+}
+
+
+def nest_saved_model(model: dict) -> dict:
+    """A saved model config with the flat method fields of older runs moved to their nested settings.
+
+    Runs saved before the methods' settings were nested wrote, e.g.,
+    ``"dreamer_pro_shift": 3``; today that is ``{"dreamer_pro": {"shift": 3}}``. A
+    config that is nested already comes back unchanged.
+
+    Examples:
+        >>> nest_saved_model({"size": "tiny", "lambda_barlow": 0.1, "dreamer_pro_shift": 2})
+        {'size': 'tiny', 'barlow_twins': {'lambda_barlow': 0.1}, 'dreamer_pro': {'shift': 2}}
+    """
+    nested: dict = {}
+    for name, value in model.items():
+        if name in _FLAT_METHOD_SETTINGS:
+            settings, field = _FLAT_METHOD_SETTINGS[name]
+            nested.setdefault(settings, {})[field] = value
+        elif isinstance(value, dict):
+            nested.setdefault(name, {}).update(value)
+        else:
+            nested[name] = value
+    return nested
 
 
 def configs_from_saved(saved: dict) -> tuple[R2DreamerConfig, TrainConfig]:
@@ -52,14 +97,20 @@ def configs_from_saved(saved: dict) -> tuple[R2DreamerConfig, TrainConfig]:
     A model config saved before ``straight_through``, ``kl_unimix``,
     ``discount_first_step`` and ``optimizer`` existed gets the values that run
     trained with (TorchRL's maths: ``"probs"``, ``0.01``, ``False``, ``"torchrl"``),
-    not today's defaults, so its checkpoint loads and behaves as it did.
+    not today's defaults, so its checkpoint loads and behaves as it did. One saved
+    with flat method settings (``lambda_barlow``, ``num_prototypes``, ...) has them
+    moved to the nested ones (:func:`nest_saved_model`).
 
     Examples:
         >>> model, _ = configs_from_saved({"model": {"size": "tiny"}, "train": {}})
         >>> model.optimizer, model.straight_through
         ('torchrl', 'probs')
+        >>> flat = {"model": {"size": "tiny", "num_prototypes": 64}, "train": {}}
+        >>> configs_from_saved(flat)[0].dreamer_pro.num_prototypes
+        64
     """
-    return R2DreamerConfig(**{**_BEFORE_MATHS_OPTIONS, **saved["model"]}), TrainConfig(**saved["train"])
+    model = nest_saved_model({**_BEFORE_MATHS_OPTIONS, **saved["model"]})
+    return R2DreamerConfig(**model), TrainConfig(**saved["train"])
 
 
 def read_config(run_dir: str | Path) -> dict:
@@ -240,7 +291,9 @@ def read_run_curve(
         run_dir (str or Path): With ``config.json`` and ``eval.jsonl``.
         metric (str, optional): Entry of each eval line. Defaults to ``"return_mean"``.
         method_keys (tuple of str, optional): Dotted ``config.json`` entries whose
-            values, joined by ``"/"``, name the method. Defaults to ``("model.rep_loss",)``.
+            values, joined by ``"/"``, name the method (today's names, e.g.
+            ``"model.barlow_twins.lambda_barlow"``, for old runs too). Defaults to
+            ``("model.rep_loss",)``.
         labels (dict, optional): Renames methods (``{"r2dreamer": "R2-Dreamer"}``).
 
     Returns:
@@ -259,6 +312,7 @@ def read_run_curve(
     """
     run_dir = Path(run_dir)
     config = read_config(run_dir)
+    config["model"] = nest_saved_model(config.get("model", {}))  # old runs answer today's names
     history = read_eval_history(run_dir)
     missing = [entry["frames"] for entry in history if metric not in entry]
     if missing:

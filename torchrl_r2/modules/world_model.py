@@ -19,6 +19,8 @@ root and the observation under ``"next"``; the world model writes
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import torch
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torch import nn
@@ -32,19 +34,21 @@ from torchrl.modules import (
     WorldModelWrapper,
 )
 
-from torchrl_r2.config import R2DreamerConfig
 from torchrl_r2.modules.actor import DreamerV3ContinuousActor
-from torchrl_r2.modules.decoder import ReferenceImageDecoder
 from torchrl_r2.modules.encoder import ReferenceImageEncoder
-from torchrl_r2.modules.projector import Projector
-from torchrl_r2.modules.rssm import R2RSSMPosterior, R2RSSMPrior, R2RSSMRollout
-from torchrl_r2.modules.prototypes import PrototypeHeads
 from torchrl_r2.modules.proprio_encoder import ProprioEncoder
+from torchrl_r2.modules.rssm import R2RSSMPosterior, R2RSSMPrior, R2RSSMRollout
+from torchrl_r2.registry import get_method
+
+if TYPE_CHECKING:  # the config imports the losses, which import these modules
+    from torchrl_r2.config import R2DreamerConfig
 
 __all__ = ["DreamerNets", "make_world_model"]
 
 _NEXT_FEATURES = [("next", "state"), ("next", "belief")]
 _FEATURES = ["state", "belief"]
+#: The networks every method shares (a method's head takes another name).
+_SHARED_NETWORKS = ("encoder", "prior", "posterior", "reward", "cont", "actor", "value", "two_hot")
 
 
 class _Carry(nn.Module):
@@ -58,8 +62,9 @@ class DreamerNets(nn.Module):
     """All trainable networks of R2-Dreamer (or a baseline) for one environment.
 
     Args:
-        config (R2DreamerConfig): Sizes and options (``rep_loss`` picks the
-            projector, the decoder, the prototype heads or none; ``encoder`` the CNN).
+        config (R2DreamerConfig): Sizes and options (``rep_loss`` names the
+            registered method whose heads are built: the projector, the decoder, the
+            prototype heads or none; ``encoder`` picks the CNN).
         action_dim (int): Size ``A`` of the continuous action, in ``[-1, 1]``.
         observation_shape (tuple[int, ...], optional): ``(C, H, W)`` uint8 pixels
             (read from ``"pixels"``) or ``(O,)`` float vectors (read from
@@ -72,7 +77,8 @@ class DreamerNets(nn.Module):
         sampling with ``config.straight_through``);
         projector (``"r2dreamer"``, ``"infonce"``), decoder (``"dreamer"``) and
         prototype_heads (``"dreamerpro"``) are ``None`` when ``rep_loss`` has no
-        use for them.
+        use for them; a registered method's other heads are attributes by their name.
+        method (RepresentationMethod): The registry entry of ``config.rep_loss``.
         observation_key (str): ``"pixels"`` or ``"observation"``.
         state_dim, belief_dim, embed_dim (int): ``S*K``, ``D``, ``E``.
 
@@ -142,22 +148,16 @@ class DreamerNets(nn.Module):
             unimix=config.unimix,
             straight_through=config.straight_through,
         )
-        self.projector = (
-            Projector(self.state_dim, self.belief_dim, self.embed_dim)
-            if config.rep_loss in ("r2dreamer", "infonce")
-            else None
-        )
-        self.prototype_heads = (
-            PrototypeHeads(
-                self.embed_dim,
-                feature_dim,
-                num_prototypes=config.num_prototypes,
-                prototype_dim=config.prototype_dim,
-            )
-            if config.rep_loss == "dreamerpro"
-            else None
-        )
-        self.decoder = self._make_decoder() if config.rep_loss == "dreamer" else None
+        # The representation method's own networks (its registry entry's heads), here in the
+        # build order: parameter initialisation draws from the global RNG.
+        self.method = get_method(config.rep_loss)
+        self.projector = self.decoder = self.prototype_heads = None
+        for head in self.method.heads:
+            if head.name in _SHARED_NETWORKS or getattr(self, head.name, None) is not None:
+                raise ValueError(
+                    f"rep_loss={config.rep_loss!r} has a head named {head.name!r}, which DreamerNets uses itself."
+                )
+            setattr(self, head.name, head.build(self))
         self.reward = DreamerV3MLP(
             feature_dim, 255, depth=config.head_layers, num_cells=size.units, outscale=0.0
         )
@@ -191,26 +191,6 @@ class DreamerNets(nn.Module):
             kernel_size=config.cnn_kernel,
         )
 
-    def _make_decoder(self) -> nn.Module:
-        config, size = self.config, self.config.model
-        if not self.from_pixels:
-            return DreamerV3MLP(
-                self.state_dim + self.belief_dim,
-                self.observation_shape[0],
-                depth=config.mlp_layers,
-                num_cells=size.units,
-            )
-        return ReferenceImageDecoder(
-            self.state_dim,
-            self.belief_dim,
-            image_shape=self.observation_shape,
-            depth=size.cnn_depth,
-            mults=config.cnn_mults,
-            kernel_size=config.cnn_kernel,
-            units=size.units,
-            num_blocks=size.blocks,
-        )
-
     def parameter_counts(self) -> dict[str, int]:
         """Trainable parameters per network (``None`` networks are left out)."""
         return {
@@ -226,7 +206,7 @@ class DreamerNets(nn.Module):
         ]
 
     def world_model(self) -> TensorDictSequential:
-        """``[B, T]`` sample -> encoder, RSSM posterior rollout, projector/decoder, heads."""
+        """``[B, T]`` sample -> encoder, RSSM posterior rollout, the method's heads, reward and continue."""
         obs = ("next", self.observation_key)
         modules = [
             TensorDictModule(self.encoder, in_keys=[obs], out_keys=[("next", "encoded_latents")]),
@@ -244,14 +224,11 @@ class DreamerNets(nn.Module):
                 reset_key="is_init",
             ),
         ]
-        if self.projector is not None:
-            modules.append(
-                TensorDictModule(self.projector, in_keys=_NEXT_FEATURES, out_keys=[("next", "projection")])
-            )
-        if self.decoder is not None:
-            modules.append(
-                TensorDictModule(self.decoder, in_keys=_NEXT_FEATURES, out_keys=[("next", "reco_pixels")])
-            )
+        for head in self.method.heads:
+            if head.out_key is not None:
+                modules.append(
+                    TensorDictModule(getattr(self, head.name), in_keys=_NEXT_FEATURES, out_keys=[head.out_key])
+                )
         return TensorDictSequential(*modules, *self._heads(_NEXT_FEATURES))
 
     def value_model(self) -> TensorDictSequential:

@@ -31,6 +31,7 @@ from torchrl.trainers.algorithms import DreamerV3UpdateRatio
 from torchrl_r2.agent import make_agent
 from torchrl_r2.config import R2DreamerConfig
 from torchrl_r2.envs import FAULT_KEY, FaultTolerantEnv
+from torchrl_r2.registry import get_method
 from torchrl_r2.training.checkpoint import (
     load_checkpoint,
     resolve_checkpoint,
@@ -92,10 +93,11 @@ class Trainer:
         model.validate()
         train.validate()
         check_device(train.device)
-        if train.random_shift and model.rep_loss == "dreamerpro":
+        method = get_method(model.rep_loss)
+        if train.random_shift and method.augments_itself:
             raise ValueError(
-                f"train.random_shift={train.random_shift} with model.rep_loss='dreamerpro': DreamerPro already "
-                f"shifts its views (model.dreamer_pro_shift={model.dreamer_pro_shift}); set train.random_shift=0."
+                f"train.random_shift={train.random_shift} with model.rep_loss={model.rep_loss!r}: {method.title} "
+                "already augments its own inputs; set train.random_shift=0."
             )
         if train.resume:
             resolve_checkpoint(train.resume)  # a bad path fails before any heavy work
