@@ -1,4 +1,4 @@
-"""Train R2-Dreamer (or a baseline) on pixel DMC with TorchRL collectors and replay buffers.
+"""Train R2-Dreamer (or a baseline) on DMC or Meta-World with TorchRL collectors and replay buffers.
 
 Usage::
 
@@ -6,10 +6,15 @@ Usage::
     python examples/r2dreamer_dmc.py preset=paper                 # the paper's setting (GPU)
     python examples/r2dreamer_dmc.py preset=subtle                # reacher_subtle, paper setting
     python examples/r2dreamer_dmc.py env.task=cheetah_run model.rep_loss=dreamer seed=1
+    python examples/r2dreamer_dmc.py env=metaworld env.task=door-open-v3 device=cuda
+    python examples/r2dreamer_dmc.py preset=metaworld_cpu_demo    # a short Meta-World run on CPU
     python examples/r2dreamer_dmc.py resume=runs/walker_walk/r2dreamer/seed0_...
 
-The run directory holds config.json, eval.jsonl, curve.png, videos/, logs/ (the
-TorchRL logger) and checkpoints/ (resumable).
+Every setting and its default come from the dataclasses (``torchrl_r2.R2DreamerConfig`` for
+``model.*``, ``torchrl_r2.training.TrainConfig`` for the rest), registered as the recipe's
+schema; ``configs/`` holds only the suites (``env=dmc|metaworld``) and the presets. The run
+directory holds config.json, eval.jsonl, curve.png, videos/, logs/ (the TorchRL logger) and
+checkpoints/ (resumable); on Meta-World the evaluations also log the success rate.
 """
 from __future__ import annotations
 
@@ -21,6 +26,9 @@ from omegaconf import DictConfig, OmegaConf
 
 from torchrl_r2.training import Trainer
 from torchrl_r2.training.config import configs_from_dict
+from torchrl_r2.training.recipe import register_recipe
+
+register_recipe()
 
 
 @hydra.main(version_base="1.3", config_path="configs", config_name="config")

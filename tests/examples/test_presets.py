@@ -8,12 +8,14 @@ hydra = pytest.importorskip("hydra")
 from omegaconf import OmegaConf  # noqa: E402
 
 from torchrl_r2.training.config import configs_from_dict  # noqa: E402
+from torchrl_r2.training.recipe import register_recipe  # noqa: E402
 
 CONFIGS = Path(__file__).resolve().parents[2] / "examples" / "configs"
 PRESETS = sorted(p.stem for p in (CONFIGS / "preset").glob("*.yaml"))
 
 
 def _compose(*overrides):
+    register_recipe()
     with hydra.initialize_config_dir(config_dir=str(CONFIGS), version_base="1.3"):
         cfg = hydra.compose(config_name="config", overrides=list(overrides))
     return configs_from_dict(OmegaConf.to_container(cfg, resolve=False), run_dir="/tmp/x")
@@ -63,23 +65,18 @@ class TestPresets:
         )
 
 
-def _leaves(tree: dict, prefix: str = "") -> set[str]:
-    keys = set()
-    for key, value in tree.items():
-        if isinstance(value, dict):
-            keys |= _leaves(value, f"{prefix}{key}.")
-        else:
-            keys.add(f"{prefix}{key}")
-    return keys
+class TestSuites:
+    def test_dmc_is_the_default_suite(self):
+        _, train = _compose()
+        assert (train.task, train.time_limit) == ("walker_walk", 1000)
 
+    def test_metaworld_group(self):
+        # Meta-World's own 500-frame episodes come from the suite, not from the YAML.
+        _, train = _compose("env=metaworld")
+        assert (train.task, train.time_limit, train.action_repeat, train.num_envs) == ("assembly-v3", 500, 2, 16)
+        _, train = _compose("env=metaworld", "env.task=door-open-v3", "env.time_limit=60")
+        assert (train.task, train.time_limit) == ("door-open-v3", 60)
 
-def test_the_metaworld_config_has_every_field_of_the_dmc_config():
-    import yaml
-
-    configs = Path(__file__).resolve().parents[2] / "examples" / "configs"
-    dmc = yaml.safe_load((configs / "config.yaml").read_text())
-    metaworld = yaml.safe_load((configs / "metaworld.yaml").read_text())
-    for tree in (dmc, metaworld):
-        tree.pop("hydra")
-    # Meta-World states its 500-frame episodes; DMC leaves time_limit to the task's suite.
-    assert _leaves(metaworld) - {"env.time_limit"} == _leaves(dmc)
+    def test_the_metaworld_preset_selects_the_suite(self):
+        _, train = _compose("preset=metaworld_cpu_demo")
+        assert (train.task, train.time_limit, train.frames, train.final_episodes) == ("reach-v3", 500, 5000, 2)

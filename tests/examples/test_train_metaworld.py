@@ -1,4 +1,4 @@
-"""The Trainer and examples/r2dreamer_metaworld.py on Meta-World: eval success rate next to the return."""
+"""The Trainer and examples/r2dreamer_dmc.py env=metaworld on Meta-World: eval success rate next to the return."""
 from __future__ import annotations
 
 import json
@@ -17,7 +17,7 @@ pytest.importorskip("metaworld")
 from torchrl_r2 import R2DreamerConfig  # noqa: E402
 from torchrl_r2.training import TrainConfig, Trainer  # noqa: E402
 
-SCRIPT = Path(__file__).resolve().parents[2] / "examples" / "r2dreamer_metaworld.py"
+SCRIPT = Path(__file__).resolve().parents[2] / "examples" / "r2dreamer_dmc.py"
 
 
 def _evaluations(run_dir: Path) -> list[dict]:
@@ -68,7 +68,7 @@ def test_trainer_logs_eval_success_rate(tmp_path):
 @pytest.mark.slow
 def test_metaworld_example_runs_from_pixels(tmp_path):
     overrides = [
-        "env.task=reach", "env.num_envs=1", "env.time_limit=60",
+        "env=metaworld", "env.task=reach", "env.num_envs=1", "env.time_limit=60",
         "model.size=tiny", "model.encoder=torchrl", "model.imagination_horizon=3", "model.warmup_updates=0",
         "train.steps=200", "train.batch_size=2", "train.batch_length=8", "train.train_ratio=8",
         "train.steps_per_collect=10", "train.replay_capacity=1000",

@@ -1,8 +1,9 @@
 """Configuration of a training run (env, replay, schedule, logging, checkpoints)."""
 from __future__ import annotations
 
+import dataclasses
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
@@ -11,10 +12,29 @@ from torchrl_r2.training.frames import EPISODE_STARTS
 from torchrl_r2.training.replay import SLICES
 from torchrl_r2.validation import check_fields, check_number
 
-__all__ = ["TrainConfig", "LOGGER_BACKENDS", "check_device", "configs_from_dict"]
+__all__ = ["TrainConfig", "LOGGER_BACKENDS", "check_device", "configs_from_dict", "recipe_defaults", "recipe_keys"]
 
 #: ``TrainConfig.logger`` values (TorchRL loggers); ``"none"`` logs to the console only.
 LOGGER_BACKENDS = ("csv", "tensorboard", "wandb", "none")
+
+_UNCHANGED = object()
+
+
+def _recipe(group: str | None, default, *, name: str | None = None, recipe_default=_UNCHANGED):
+    """A ``TrainConfig`` field with its default and its place in the Hydra recipe.
+
+    Args:
+        group (str or None): The recipe group (``"eval"``); ``None`` for the top level.
+        default: The field's default, the only place it is written.
+        name (str, optional): The name inside the group when it differs from the
+            field's (``eval.every`` sets ``eval_every``).
+        recipe_default (optional): What the recipe starts from when it differs from
+            ``default`` (``run_dir``: ``None``, Hydra's output directory).
+    """
+    metadata = {"recipe_group": group, "recipe_name": name}
+    if recipe_default is not _UNCHANGED:
+        metadata["recipe_default"] = recipe_default
+    return field(default=default, metadata=metadata)
 
 
 @dataclass
@@ -22,7 +42,9 @@ class TrainConfig:
     """Everything about a run except the learner's hyperparameters (see ``R2DreamerConfig``).
 
     Frames are **environment frames** (agent steps times ``action_repeat``), as in
-    the paper.
+    the paper. Each field also has its place in the Hydra recipe, given next to its
+    default (:func:`recipe_keys`: ``env.task``, ``train.steps`` for ``frames``,
+    ``eval.every`` for ``eval_every``, ``seed`` at the top, ...).
 
     Args:
         task (str): DMC task (``"walker_walk"``) or Meta-World MT1 task
@@ -118,42 +140,42 @@ class TrainConfig:
         0.5
     """
 
-    task: str = "walker_walk"
-    from_pixels: bool = True
-    image_size: int = 64
-    action_repeat: int = 2
-    time_limit: int | None = None
-    frames: int = 1_010_000
-    num_envs: int = 16
-    steps_per_collect: int = 4
-    batch_size: int = 16
-    batch_length: int = 64
-    train_ratio: float = 512.0
-    replay_capacity: int = 500_000
-    replay_memmap: bool = False
-    random_shift: int = 0
-    latent_write_back: bool = True
-    slices: str = "stream"
-    episode_starts: str = "encode"
-    eval_every: int = 10_000
-    eval_episodes: int = 10
-    final_episodes: int = 10
-    random_baseline: bool = False
-    video_every: int = 5
-    log_every: int = 5_000
-    checkpoint_every: int = 50_000
-    keep_checkpoints: int = 2
-    max_nonfinite_skips: int = 10
-    logger: str = "csv"
-    wandb_mode: str = "offline"
-    run_dir: str = "runs/r2dreamer"
-    resume: str = ""
-    seed: int = 0
-    device: str = "cpu"
-    threads: int = 0
-    compile: bool = False
-    mixed_precision: bool = False
-    progress: bool = True
+    task: str = _recipe("env", "walker_walk")
+    from_pixels: bool = _recipe("env", True)
+    image_size: int = _recipe("env", 64)
+    action_repeat: int = _recipe("env", 2)
+    time_limit: int | None = _recipe("env", None)
+    frames: int = _recipe("train", 1_010_000, name="steps")
+    num_envs: int = _recipe("env", 16)
+    steps_per_collect: int = _recipe("train", 4)
+    batch_size: int = _recipe("train", 16)
+    batch_length: int = _recipe("train", 64)
+    train_ratio: float = _recipe("train", 512.0)
+    replay_capacity: int = _recipe("train", 500_000)
+    replay_memmap: bool = _recipe("train", False)
+    random_shift: int = _recipe("train", 0)
+    latent_write_back: bool = _recipe("train", True)
+    slices: str = _recipe("train", "stream")
+    episode_starts: str = _recipe("train", "encode")
+    eval_every: int = _recipe("eval", 10_000, name="every")
+    eval_episodes: int = _recipe("eval", 10, name="episodes")
+    final_episodes: int = _recipe("eval", 10)
+    random_baseline: bool = _recipe("eval", False)
+    video_every: int = _recipe("eval", 5)
+    log_every: int = _recipe("logger", 5_000)
+    checkpoint_every: int = _recipe("checkpoint", 50_000, name="every")
+    keep_checkpoints: int = _recipe("checkpoint", 2, name="keep")
+    max_nonfinite_skips: int = _recipe("train", 10)
+    logger: str = _recipe("logger", "csv", name="backend")
+    wandb_mode: str = _recipe("logger", "offline")
+    run_dir: str = _recipe(None, "runs/r2dreamer", recipe_default=None)
+    resume: str = _recipe(None, "")
+    seed: int = _recipe(None, 0)
+    device: str = _recipe(None, "cpu")
+    threads: int = _recipe(None, 0)
+    compile: bool = _recipe("train", False)
+    mixed_precision: bool = _recipe("train", False)
+    progress: bool = _recipe(None, True)
 
     def __post_init__(self) -> None:
         if self.time_limit is None and isinstance(self.task, str):
@@ -258,14 +280,56 @@ DMC_TIME_LIMIT = 1000
 METAWORLD_TIME_LIMIT = 500
 
 
+def recipe_keys() -> dict[str, str]:
+    """``TrainConfig`` field -> its dotted name in the Hydra recipe, from the fields' own metadata.
+
+    Most names are the field's under its group (``env.task``); a few read better
+    in their group (``train.steps`` sets ``frames``, ``eval.every`` ``eval_every``,
+    ``logger.backend`` ``logger``); the run-wide ones sit at the top (``seed``).
+    ``model.*`` are the fields of :class:`~torchrl_r2.R2DreamerConfig` as they are.
+
+    Examples:
+        >>> keys = recipe_keys()
+        >>> keys["task"], keys["frames"], keys["eval_every"], keys["seed"]
+        ('env.task', 'train.steps', 'eval.every', 'seed')
+    """
+    keys = {}
+    for item in dataclasses.fields(TrainConfig):
+        group, name = item.metadata["recipe_group"], item.metadata["recipe_name"] or item.name
+        keys[item.name] = f"{group}.{name}" if group else name
+    return keys
+
+
+def recipe_defaults() -> dict:
+    """The grouped defaults of the Hydra recipe: ``model`` (``R2DreamerConfig``) and the ``TrainConfig`` groups.
+
+    Every value comes from the dataclasses' defaults (``run_dir`` starts at
+    ``None``: Hydra's output directory). :func:`torchrl_r2.training.recipe.register_recipe`
+    stores this tree as the recipe's schema.
+
+    Examples:
+        >>> tree = recipe_defaults()
+        >>> tree["train"]["steps"], tree["eval"]["every"], tree["model"]["dreamer_pro"]["shift"]
+        (1010000, 10000, 3)
+    """
+    from torchrl_r2.config import R2DreamerConfig
+
+    tree: dict = {"model": dataclasses.asdict(R2DreamerConfig())}
+    for item in dataclasses.fields(TrainConfig):
+        *group, name = recipe_keys()[item.name].split(".")
+        node = tree.setdefault(group[0], {}) if group else tree
+        node[name] = item.metadata.get("recipe_default", item.default)
+    return tree
+
+
 def configs_from_dict(cfg: dict, *, run_dir: str | None = None):
-    """Map the grouped Hydra config of ``examples/configs/config.yaml`` onto the dataclasses.
+    """Map the grouped config of the Hydra recipe (:func:`recipe_defaults`) onto the dataclasses.
 
     Args:
         cfg (dict): With groups ``env``, ``model``, ``train``, ``eval``, ``logger``,
             ``checkpoint`` and the top-level ``resume``, ``run_dir``, ``device``,
-            ``seed``, ``threads``, ``progress``. Unknown fields raise ``TypeError``
-            naming them.
+            ``seed``, ``threads``, ``progress`` (:func:`recipe_keys`); a missing entry
+            keeps the dataclass default. Unknown entries raise ``TypeError`` naming them.
         run_dir (str, optional): Used when ``cfg["run_dir"]`` is empty.
 
     Returns:
@@ -279,33 +343,22 @@ def configs_from_dict(cfg: dict, *, run_dir: str | None = None):
     """
     from torchrl_r2.config import R2DreamerConfig
 
-    groups = {"env", "model", "train", "eval", "logger", "checkpoint"}
-    top = {"resume", "run_dir", "device", "seed", "threads", "progress"}
-    unknown = set(cfg) - groups - top - {"preset", "hydra"}
+    fields_by_key = {key: name for name, key in recipe_keys().items()}
+    groups = {key.split(".")[0] for key in fields_by_key if "." in key}
+    unknown = set(cfg) - groups - set(fields_by_key) - {"model", "preset", "hydra"}
     if unknown:
-        raise TypeError(f"unknown config entries {sorted(unknown)}; expected {sorted(groups | top)}.")
-    renames = {
-        "train": {"steps": "frames"},
-        "eval": {
-            "every": "eval_every",
-            "episodes": "eval_episodes",
-            "final_episodes": "final_episodes",
-            "random_baseline": "random_baseline",
-            "video_every": "video_every",
-        },
-        "logger": {"backend": "logger", "wandb_mode": "wandb_mode", "log_every": "log_every"},
-        "checkpoint": {"every": "checkpoint_every", "keep": "keep_checkpoints"},
-    }
+        expected = sorted(groups | {"model"} | {key for key in fields_by_key if "." not in key})
+        raise TypeError(f"unknown config entries {sorted(unknown)}; expected {expected}.")
     fields: dict = {}
-    for group in ("env", "train", "eval", "logger", "checkpoint"):
-        for name, value in dict(cfg.get(group) or {}).items():
-            target = renames.get(group, {}).get(name, name)
-            if group in ("eval", "logger", "checkpoint") and name not in renames[group]:
-                raise TypeError(f"unknown config entry {group}.{name}; expected {sorted(renames[group])}.")
-            fields[target] = value
-    for name in top:
-        if cfg.get(name) is not None:
-            fields[name] = cfg[name]
+    for key, value in cfg.items():
+        if key in groups:
+            for name, entry in dict(value or {}).items():
+                if f"{key}.{name}" not in fields_by_key:
+                    allowed = sorted(k.split(".", 1)[1] for k in fields_by_key if k.startswith(f"{key}."))
+                    raise TypeError(f"unknown config entry {key}.{name}; expected {allowed}.")
+                fields[fields_by_key[f"{key}.{name}"]] = entry
+        elif key in fields_by_key and value is not None:
+            fields[fields_by_key[key]] = value
     if not fields.get("run_dir") and fields.get("resume"):
         # Resuming continues in the run's own directory.
         resume = Path(fields["resume"])

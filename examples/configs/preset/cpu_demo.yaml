@@ -20,7 +20,6 @@ model:
   warmup_updates: 50
 train:
   steps: 10000
-  batch_size: 16
   batch_length: 32
   train_ratio: 128
   steps_per_collect: 16

@@ -1,7 +1,5 @@
 # @package _global_
 # The paper's "R2-Dreamer (half batch)" ablation: B = 8 sequences per update instead of 16
 # (the train ratio is unchanged, so there are twice as many updates per environment step).
-model:
-  rep_loss: r2dreamer
 train:
   batch_size: 8

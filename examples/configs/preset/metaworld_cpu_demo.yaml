@@ -1,7 +1,9 @@
 # @package _global_
-# A short Meta-World run on a 2-core CPU, for examples/r2dreamer_metaworld.py: reach-v3 from
+# A short Meta-World run on a 2-core CPU (it selects env=metaworld): reach-v3 from
 # pixels, the "tiny" model with TorchRL's stride-2 encoder, one env, a train ratio of 128 and a
 # faster learning rate than the paper's. Rendering (about 8 frames/s here) dominates the time.
+defaults:
+  - override /env: metaworld
 env:
   task: reach-v3
   num_envs: 1
@@ -12,7 +14,6 @@ model:
   warmup_updates: 50
 train:
   steps: 5000
-  batch_size: 16
   batch_length: 32
   train_ratio: 128
   steps_per_collect: 16

@@ -11,7 +11,6 @@ model:
   warmup_updates: 50
 train:
   steps: 30000
-  batch_size: 16
   batch_length: 32
   train_ratio: 64
   steps_per_collect: 16

@@ -1,0 +1,176 @@
+"""The Hydra recipe has one source: the dataclasses. Every field is reachable and no YAML restates a default."""
+from __future__ import annotations
+
+import dataclasses
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+hydra = pytest.importorskip("hydra")
+import yaml  # noqa: E402
+from omegaconf import OmegaConf  # noqa: E402
+
+from torchrl_r2 import R2DreamerConfig  # noqa: E402
+from torchrl_r2.training import TrainConfig  # noqa: E402
+from torchrl_r2.training.config import configs_from_dict, recipe_defaults, recipe_keys  # noqa: E402
+from torchrl_r2.training.recipe import register_recipe  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[2]
+CONFIGS = ROOT / "examples" / "configs"
+YAMLS = sorted(CONFIGS.rglob("*.yaml"))
+
+
+def _composed(*overrides: str) -> dict:
+    register_recipe()
+    with hydra.initialize_config_dir(config_dir=str(CONFIGS), version_base="1.3"):
+        return OmegaConf.to_container(hydra.compose(config_name="config", overrides=list(overrides)))
+
+
+def _leaves(tree: dict, prefix: str = "") -> dict:
+    leaves = {}
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            leaves.update(_leaves(value, f"{prefix}{key}."))
+        else:
+            leaves[f"{prefix}{key}"] = value
+    return leaves
+
+
+def _override(key: str, value) -> str:
+    """``key=value`` in Hydra's override grammar."""
+    if isinstance(value, bool) or value is None:
+        return f"{key}={str(value).lower() if value is not None else 'null'}"
+    if isinstance(value, list):
+        return f"{key}=[{','.join(map(str, value))}]"
+    return f"{key}={value}"
+
+
+def _model_fields(config_class=R2DreamerConfig, prefix: str = "model.") -> dict:
+    """Dotted recipe name -> (owner dataclass, field) for every field of R2DreamerConfig, settings nested."""
+    found = {}
+    for item in dataclasses.fields(config_class):
+        value = getattr(config_class(), item.name)
+        if dataclasses.is_dataclass(value):
+            found.update(_model_fields(type(value), f"{prefix}{item.name}."))
+        else:
+            found[f"{prefix}{item.name}"] = item.name
+    return found
+
+
+def _attribute(model: R2DreamerConfig, train: TrainConfig, key: str):
+    if key.startswith("model."):
+        value = model
+        for part in key.split(".")[1:]:
+            value = getattr(value, part)
+        return value
+    field = {dotted: name for name, dotted in recipe_keys().items()}[key]
+    return getattr(train, field)
+
+
+class TestEveryFieldIsReachable:
+    def test_the_composed_recipe_has_every_field_once(self):
+        leaves = set(_leaves(_composed()))
+        expected = set(_model_fields()) | set(recipe_keys().values())
+        assert leaves == expected
+        assert len(recipe_keys()) == len(dataclasses.fields(TrainConfig))
+
+    def test_the_default_recipe_is_the_dataclass_defaults(self):
+        model, train = configs_from_dict(_composed(), run_dir="/tmp/run")
+        assert model == R2DreamerConfig()
+        assert train == TrainConfig(run_dir="/tmp/run")
+
+    def test_every_field_can_be_set_from_the_command_line(self):
+        # One changed, valid value per field; strings from their allowed values.
+        strings = {
+            "model.size": "tiny", "model.rep_loss": "dreamer", "model.encoder": "torchrl",
+            "model.straight_through": "probs", "model.optimizer": "torchrl", "env.task": "cheetah_run",
+            "train.slices": "episode", "train.episode_starts": "torchrl", "logger.backend": "none",
+            "logger.wandb_mode": "online", "run_dir": "/tmp/elsewhere", "resume": "/tmp/no_run", "device": "cuda",
+        }
+        special = {"env.time_limit": 500, "model.cnn_mults": [3, 4]}
+
+        def changed(key, value):
+            if key in strings or key in special:
+                return {**strings, **special}[key]
+            if isinstance(value, bool):
+                return not value
+            if isinstance(value, int):
+                return value + 1
+            return value / 2 if value else 0.5
+
+        defaults = _leaves(_composed())
+        values = {key: changed(key, value) for key, value in defaults.items()}
+        assert set(values) - set(strings) - set(special) == {
+            key for key, value in defaults.items() if not isinstance(value, (str, list)) and value is not None
+        }
+        # Vectors take no random shift: env.from_pixels changes in a second composition.
+        for keys in (set(values) - {"env.from_pixels"}, {"env.from_pixels"}):
+            model, train = configs_from_dict(_composed(*(_override(key, values[key]) for key in sorted(keys))))
+            wrong = {key: (_attribute(model, train, key), values[key]) for key in keys
+                     if _attribute(model, train, key) != (tuple(values[key]) if key == "model.cnn_mults" else values[key])}
+            assert not wrong
+
+    @pytest.mark.parametrize(
+        ("override", "field", "value"),
+        [
+            ("env.task=reacher_easy", "task", "reacher_easy"),
+            ("model.rep_loss=infonce", "model.rep_loss", "infonce"),
+            ("train.steps=2000", "frames", 2000),
+            ("eval.every=500", "eval_every", 500),
+            ("logger.backend=tensorboard", "logger", "tensorboard"),
+            ("checkpoint.every=700", "checkpoint_every", 700),
+            ("checkpoint.keep=3", "keep_checkpoints", 3),
+            ("device=cuda", "device", "cuda"),
+            ("seed=4", "seed", 4),
+            ("model.dreamer_pro.num_prototypes=64", "model.dreamer_pro.num_prototypes", 64),
+            ("model.barlow_twins.lambda_barlow=0.1", "model.barlow_twins.lambda_barlow", 0.1),
+            ("model.kl_unimix=0.01", "model.kl_unimix", 0.01),
+        ],
+    )
+    def test_the_readme_overrides(self, override, field, value):
+        model, train = configs_from_dict(_composed(override), run_dir="/tmp/run")
+        got = _attribute(model, train, field) if field.startswith("model.") else getattr(train, field)
+        assert got == value
+
+    def test_resume_continues_in_the_run_directory(self, tmp_path):
+        _, train = configs_from_dict(_composed(f"resume={tmp_path}"), run_dir="/tmp/hydra_output")
+        assert (train.resume, train.run_dir) == (str(tmp_path), str(tmp_path))
+
+    def test_an_unknown_name_is_refused(self):
+        with pytest.raises(hydra.errors.ConfigCompositionException, match="model.lambda_barlow"):
+            _composed("model.lambda_barlow=0.1")  # now model.barlow_twins.lambda_barlow
+        with pytest.raises(hydra.errors.ConfigCompositionException, match="eval.often"):
+            _composed("eval.often=3")
+
+
+@pytest.mark.parametrize("path", YAMLS, ids=[str(p.relative_to(CONFIGS)) for p in YAMLS])
+def test_no_yaml_restates_a_default(path):
+    text = path.read_text()
+    tree = yaml.safe_load(text) or {}
+    tree.pop("defaults", None)
+    tree.pop("hydra", None)
+    group = path.parent.name if path.parent != CONFIGS else None
+    if group and not text.startswith("# @package _global_"):
+        tree = {group: tree}
+    defaults = _leaves(recipe_defaults())
+    for key, value in _leaves(tree).items():
+        assert key in defaults, f"{path.name} sets {key}, which is not a setting of the recipe"
+        assert value != defaults[key], f"{path.name} restates the default {key}={value!r}"
+
+
+def test_the_entry_point_composes_the_demo():
+    # The README's main job, through the real script: composition only (--cfg job), no training.
+    result = subprocess.run(
+        [sys.executable, str(ROOT / "examples" / "r2dreamer_dmc.py"), "preset=cpu_demo", "--cfg", "job"],
+        capture_output=True, text=True, timeout=300, check=True,
+        env={**os.environ, "PYTHONPATH": f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"},
+    )
+    job = yaml.safe_load(result.stdout)
+    model, train = configs_from_dict(job, run_dir="/tmp/run")
+    assert (train.task, train.frames, train.action_repeat, model.size, model.encoder) == (
+        "cartpole_swingup", 10_000, 4, "tiny", "torchrl"
+    )
+    assert (train.random_baseline, train.final_episodes, train.mixed_precision) == (True, 10, True)
