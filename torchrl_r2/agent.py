@@ -3,9 +3,9 @@
 :func:`make_agent` returns an :class:`R2DreamerAgent`: the networks, the world
 model, a :class:`torchrl.objectives.DreamerV3Loss` whose model loss is built by
 the registry entry (:mod:`torchrl_r2.registry`) that ``config.rep_loss`` names, the
-optimiser ``config.optimizer`` names (LaProp + AGC by default), the slow-critic updater (plus the model loss's own per-update step,
-DreamerPro's EMA target), the update stepper, the acting policy and the
-imagination env. Every setting is passed explicitly with the paper's value:
+optimiser ``config.optimizer`` names (LaProp + AGC by default), the slow-critic
+updater (plus the model loss's own per-update step, DreamerPro's EMA target), the
+update stepper, the acting policy and the imagination env. Every setting is passed explicitly with the paper's value:
 TorchRL's DreamerV3 defaults differ.
 """
 from __future__ import annotations

@@ -92,7 +92,8 @@ class _MethodSettings:
     def validate(self) -> None:
         """Types, then ranges; one error naming ``Class.field`` and the value (NaN and inf refused)."""
         check_fields(self)
-        for names, low, strict in ((self._non_negative, 0, False), (self._positive, 0, True), (self._at_least_one, 1, False)):
+        rules = ((self._non_negative, 0, False), (self._positive, 0, True), (self._at_least_one, 1, False))
+        for names, low, strict in rules:
             for name in names:
                 check_number(f"{type(self).__name__}.{name}", getattr(self, name), low=low, strict=strict)
 
@@ -210,7 +211,9 @@ class DreamerProConfig(_MethodSettings):
     shift: int = 3
     warm_up: int = 1
 
-    _non_negative = ("lambda_swav", "lambda_temporal", "lambda_norm", "freeze_prototypes_updates", "shift", "warm_up")
+    _non_negative = (
+        "lambda_swav", "lambda_temporal", "lambda_norm", "freeze_prototypes_updates", "shift", "warm_up"
+    )
     _positive = ("temperature", "sinkhorn_eps")
     _at_least_one = ("num_prototypes", "prototype_dim", "sinkhorn_iterations")
 
@@ -346,7 +349,8 @@ class R2DreamerConfig:
         for name, settings_class in _settings_fields(type(self)).items():
             value = getattr(self, name)
             if isinstance(value, Mapping):  # from a saved config or a Hydra dict
-                setattr(self, name, _settings_from_mapping(settings_class, value, f"{type(self).__name__}.{name}"))
+                owner = f"{type(self).__name__}.{name}"
+                setattr(self, name, _settings_from_mapping(settings_class, value, owner))
         self.validate()
 
     def validate(self) -> None:
@@ -371,8 +375,8 @@ class R2DreamerConfig:
         method = get_method(self.rep_loss)
         if method.settings is not None and method.settings not in _settings_fields(type(self)):
             raise ValueError(
-                f"rep_loss={self.rep_loss!r} reads its settings from {type(self).__name__}.{method.settings}, "
-                "which is not a field; add it (a dataclass with defaults) to the config class."
+                f"rep_loss={self.rep_loss!r} reads its settings from {type(self).__name__}."
+                f"{method.settings}, which is not a field; add it (a dataclass with defaults) to the config class."
             )
         for name, allowed in (
             ("encoder", ENCODERS),

@@ -49,9 +49,8 @@ def _projector(nets: DreamerNets) -> nn.Module:
 def _decoder(nets: DreamerNets) -> nn.Module:
     config, size = nets.config, nets.config.model
     if not nets.from_pixels:
-        return DreamerV3MLP(
-            nets.state_dim + nets.belief_dim, nets.observation_shape[0], depth=config.mlp_layers, num_cells=size.units
-        )
+        features = nets.state_dim + nets.belief_dim
+        return DreamerV3MLP(features, nets.observation_shape[0], depth=config.mlp_layers, num_cells=size.units)
     return ReferenceImageDecoder(
         nets.state_dim,
         nets.belief_dim,
@@ -82,7 +81,9 @@ DECODER = Head("decoder", _decoder, out_key=("next", "reco_pixels"))
 PROTOTYPE_HEADS = Head("prototype_heads", _prototype_heads)
 
 
-def _barlow_twins(config: R2DreamerConfig, world_model: TensorDictSequential, nets: DreamerNets) -> LossModule:
+def _barlow_twins(
+    config: R2DreamerConfig, world_model: TensorDictSequential, nets: DreamerNets
+) -> LossModule:
     settings = config.barlow_twins
     return BarlowTwinsWorldModelLoss(
         world_model,
@@ -93,11 +94,15 @@ def _barlow_twins(config: R2DreamerConfig, world_model: TensorDictSequential, ne
     )
 
 
-def _no_representation(config: R2DreamerConfig, world_model: TensorDictSequential, nets: DreamerNets) -> LossModule:
+def _no_representation(
+    config: R2DreamerConfig, world_model: TensorDictSequential, nets: DreamerNets
+) -> LossModule:
     return BarlowTwinsWorldModelLoss(world_model, lambda_barlow=0.0, weights=config.world_model_weights)
 
 
-def _reconstruction(config: R2DreamerConfig, world_model: TensorDictSequential, nets: DreamerNets) -> LossModule:
+def _reconstruction(
+    config: R2DreamerConfig, world_model: TensorDictSequential, nets: DreamerNets
+) -> LossModule:
     # The reference's Dreamer: images compared in [0, 1] (no symlog), vectors with symlog(x).
     return ReconstructionWorldModelLoss(
         world_model,
@@ -107,13 +112,17 @@ def _reconstruction(config: R2DreamerConfig, world_model: TensorDictSequential, 
     )
 
 
-def _info_nce(config: R2DreamerConfig, world_model: TensorDictSequential, nets: DreamerNets) -> LossModule:
+def _info_nce(
+    config: R2DreamerConfig, world_model: TensorDictSequential, nets: DreamerNets
+) -> LossModule:
     return InfoNCEWorldModelLoss(
         world_model, lambda_infonce=config.infonce.lambda_infonce, weights=config.world_model_weights
     )
 
 
-def _prototypes(config: R2DreamerConfig, world_model: TensorDictSequential, nets: DreamerNets) -> LossModule:
+def _prototypes(
+    config: R2DreamerConfig, world_model: TensorDictSequential, nets: DreamerNets
+) -> LossModule:
     settings = config.dreamer_pro
     return DreamerProWorldModelLoss(
         world_model,
@@ -137,7 +146,9 @@ def _prototype_updater(config: R2DreamerConfig, loss: LossModule) -> TargetNetUp
 
 
 register_method(
-    RepresentationMethod("r2dreamer", "R2-Dreamer", _barlow_twins, heads=(PROJECTOR,), settings="barlow_twins")
+    RepresentationMethod(
+        "r2dreamer", "R2-Dreamer", _barlow_twins, heads=(PROJECTOR,), settings="barlow_twins"
+    )
 )
 register_method(
     RepresentationMethod("dreamer", "Dreamer", _reconstruction, heads=(DECODER,), settings="reconstruction")

@@ -131,7 +131,8 @@ def register_method(method: RepresentationMethod, *, replace: bool = False) -> R
             Defaults to ``False`` (a taken name raises ``ValueError``).
 
     Examples:
-        >>> from torchrl_r2.registry import RepresentationMethod, get_method, register_method, unregister_method
+        >>> from torchrl_r2.registry import RepresentationMethod, get_method, register_method
+        >>> from torchrl_r2.registry import unregister_method
         >>> plain = get_method("none")
         >>> method = register_method(RepresentationMethod("plain", "Plain", plain.build_loss))
         >>> "plain" in REP_LOSSES
@@ -151,7 +152,9 @@ def register_method(method: RepresentationMethod, *, replace: bool = False) -> R
             raise TypeError(f"{method.name}: {field} must be callable, got {type(value).__name__}.")
     names = [head.name for head in method.heads if isinstance(head, Head)]
     if len(names) != len(method.heads) or len(set(names)) != len(names):
-        raise ValueError(f"{method.name}: heads must be Head entries with distinct names; got {method.heads!r}.")
+        raise ValueError(
+            f"{method.name}: heads must be Head entries with distinct names; got {method.heads!r}."
+        )
     _METHODS[method.name] = method
     return method
 

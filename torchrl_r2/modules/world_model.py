@@ -155,7 +155,8 @@ class DreamerNets(nn.Module):
         for head in self.method.heads:
             if head.name in _SHARED_NETWORKS or getattr(self, head.name, None) is not None:
                 raise ValueError(
-                    f"rep_loss={config.rep_loss!r} has a head named {head.name!r}, which DreamerNets uses itself."
+                    f"rep_loss={config.rep_loss!r} has a head named {head.name!r}, which DreamerNets "
+                    "uses itself."
                 )
             setattr(self, head.name, head.build(self))
         self.reward = DreamerV3MLP(
@@ -226,9 +227,8 @@ class DreamerNets(nn.Module):
         ]
         for head in self.method.heads:
             if head.out_key is not None:
-                modules.append(
-                    TensorDictModule(getattr(self, head.name), in_keys=_NEXT_FEATURES, out_keys=[head.out_key])
-                )
+                module = getattr(self, head.name)
+                modules.append(TensorDictModule(module, in_keys=_NEXT_FEATURES, out_keys=[head.out_key]))
         return TensorDictSequential(*modules, *self._heads(_NEXT_FEATURES))
 
     def value_model(self) -> TensorDictSequential:

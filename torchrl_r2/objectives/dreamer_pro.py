@@ -177,7 +177,7 @@ class DreamerProWorldModelLoss(DecoderFreeWorldModelLoss):
         **kwargs,
     ):
         super().__init__(world_model, **kwargs)
-        coefficients = {"lambda_swav": lambda_swav, "lambda_temporal": lambda_temporal, "lambda_norm": lambda_norm}
+        coefficients = dict(lambda_swav=lambda_swav, lambda_temporal=lambda_temporal, lambda_norm=lambda_norm)
         for name, value in coefficients.items():
             check_number(name, value, low=0)
         counts = {"freeze_prototypes_updates": freeze_prototypes_updates, "shift": shift, "warm_up": warm_up}

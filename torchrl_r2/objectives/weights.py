@@ -94,7 +94,9 @@ class WorldModelWeights:
         names = [field.name for field in dataclasses.fields(cls)]
         unknown = sorted(set(overrides) - set(names))
         if unknown:
-            raise TypeError(f"{owner} got unknown keyword arguments {unknown}; the world-model weights are {names}.")
+            raise TypeError(
+                f"{owner} got unknown keyword arguments {unknown}; the world-model weights are {names}."
+            )
         if weights is not None and not isinstance(weights, cls):
             raise TypeError(f"{owner}: weights must be a {cls.__name__}, got {type(weights).__name__}.")
         return dataclasses.replace(weights or cls(), **overrides)

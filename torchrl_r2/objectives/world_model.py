@@ -162,7 +162,8 @@ class DecoderFreeWorldModelLoss(LossModule):
         weights = WorldModelWeights.merged(weights, weight_overrides, owner=type(self).__name__)
         check_number("num_reward_bins", num_reward_bins, integer=True, low=2)
         self.world_model = world_model
-        register_coefficients(self, **{name: getattr(weights, name) for name in WorldModelWeights.COEFFICIENTS})
+        coefficients = {name: getattr(weights, name) for name in WorldModelWeights.COEFFICIENTS}
+        register_coefficients(self, **coefficients)
         self.free_bits = weights.free_bits
         self.unimix = weights.unimix
         self.detach_output = detach_output

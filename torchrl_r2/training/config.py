@@ -12,7 +12,14 @@ from torchrl_r2.training.frames import EPISODE_STARTS
 from torchrl_r2.training.replay import SLICES
 from torchrl_r2.validation import check_fields, check_number
 
-__all__ = ["TrainConfig", "LOGGER_BACKENDS", "check_device", "configs_from_dict", "recipe_defaults", "recipe_keys"]
+__all__ = [
+    "TrainConfig",
+    "LOGGER_BACKENDS",
+    "check_device",
+    "configs_from_dict",
+    "recipe_defaults",
+    "recipe_keys",
+]
 
 #: ``TrainConfig.logger`` values (TorchRL loggers); ``"none"`` logs to the console only.
 LOGGER_BACKENDS = ("csv", "tensorboard", "wandb", "none")
@@ -301,7 +308,7 @@ def recipe_keys() -> dict[str, str]:
 
 
 def recipe_defaults() -> dict:
-    """The grouped defaults of the Hydra recipe: ``model`` (``R2DreamerConfig``) and the ``TrainConfig`` groups.
+    """The grouped defaults of the Hydra recipe: ``model`` (``R2DreamerConfig``), then the ``TrainConfig`` groups.
 
     Every value comes from the dataclasses' defaults (``run_dir`` starts at
     ``None``: Hydra's output directory). :func:`torchrl_r2.training.recipe.register_recipe`
