@@ -143,6 +143,10 @@ CASES = {
                              r"time_limit=40 at action_repeat=2 gives 21"),
     "hydra group": (_raises(configs_from_dict, {"oops": 1}), TypeError, r"unknown config entries \['oops'\]"),
     "hydra entry": (_raises(configs_from_dict, {"eval": {"often": 1}}), TypeError, r"eval.often"),
+    "hydra renamed field": (_raises(configs_from_dict, {"train": {"steps": "1e5"}}), TypeError,
+                            r"TrainConfig.frames must be an int, got '1e5' \(str\). \(in the recipe, frames is train.steps\)"),
+    "hydra group entry": (_raises(configs_from_dict, {"train": {"num_envs": 2}}), TypeError,
+                          r"unknown config entry train.num_envs; expected \['batch_length'"),
     # barlow_twins_loss
     "bt feature sizes": (_raises(barlow_twins_loss, torch.randn(4, 3), torch.randn(4, 5)), ValueError,
                          r"same feature size D.*\(4, 3\) \(D=3\).*\(4, 5\) \(D=5\)"),

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -372,4 +373,14 @@ def configs_from_dict(cfg: dict, *, run_dir: str | None = None):
         fields["run_dir"] = str(resume.parent.parent if (resume / "state.pt").is_file() else resume)
     if not fields.get("run_dir"):
         fields["run_dir"] = run_dir or TrainConfig.run_dir
-    return R2DreamerConfig(**dict(cfg.get("model") or {})), TrainConfig(**fields)
+    model = R2DreamerConfig(**dict(cfg.get("model") or {}))
+    try:
+        train = TrainConfig(**fields)
+    except (TypeError, ValueError) as error:
+        # The message names the dataclass field; say which recipe name sets it when they differ.
+        renamed = [f"{name} is {key}" for name, key in recipe_keys().items()
+                   if key.rsplit(".", 1)[-1] != name and re.search(rf"\b{name}\b", str(error))]
+        if not renamed:
+            raise
+        raise type(error)(f"{error} (in the recipe, {', '.join(renamed)})") from None
+    return model, train
