@@ -303,6 +303,11 @@ def recipe_keys() -> dict[str, str]:
     """
     keys = {}
     for item in dataclasses.fields(TrainConfig):
+        if "recipe_group" not in item.metadata:
+            raise TypeError(
+                f"TrainConfig.{item.name} has no place in the Hydra recipe; declare it with "
+                "_recipe(group, default), e.g. _recipe(\"train\", 0)."
+            )
         group, name = item.metadata["recipe_group"], item.metadata["recipe_name"] or item.name
         keys[item.name] = f"{group}.{name}" if group else name
     return keys
