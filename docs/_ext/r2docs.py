@@ -1,0 +1,357 @@
+"""Sphinx helpers of the torchrl-r2 docs: generated config tables and API checks.
+
+- ``.. config-fields:: torchrl_r2.R2DreamerConfig`` renders every field of a
+  dataclass (name, type, default, the description from its ``Args:`` docstring
+  section). Names, types and defaults come from ``dataclasses.fields``, so the
+  table follows the code; a field missing from the docstring, a documented name
+  that is no field, or a ``Defaults to ``X``.`` that disagrees with the field's
+  default is a warning (an error in CI, which builds with ``-W``).
+- ``.. yaml-files:: ../examples/configs/preset`` includes every YAML file of a
+  folder, sorted by name.
+- Every name in the ``__all__`` of every ``torchrl_r2`` module must be documented
+  once, under one of its import paths; a missing one or one documented twice is
+  a warning.
+- A cross-reference to any import path of a documented object resolves to the
+  page that documents it (``torchrl_r2.objectives.world_model.BarlowTwinsWorldModelLoss``
+  finds ``torchrl_r2.objectives.BarlowTwinsWorldModelLoss``); one to a
+  ``torchrl_r2`` name that does not exist is a warning.
+"""
+from __future__ import annotations
+
+import ast
+import dataclasses
+import importlib
+import inspect
+import pkgutil
+import re
+import textwrap
+from pathlib import Path
+
+from docutils import nodes
+from docutils.parsers.rst import directives
+from docutils.statemachine import StringList
+from sphinx.application import Sphinx
+from sphinx.util import logging
+from sphinx.util.docutils import SphinxDirective
+from sphinx.util.inspect import stringify_signature
+from sphinx.util.nodes import make_refnode
+
+PACKAGE = "torchrl_r2"
+logger = logging.getLogger(__name__)
+
+_SECTION = re.compile(r"^(Args|Arguments|Attributes|Keyword Args|Returns|Raises|Examples?|Notes?):\s*$")
+_ENTRY = re.compile(r"^(?P<names>[A-Za-z_][\w, ]*?)\s*(\((?P<type>[^)]*)\))?:\s?(?P<text>.*)$")
+_DEFAULT = re.compile(r"Defaults to ``(?P<value>[^`]*)``")
+_IMMUTABLE = (str, bytes, int, float, bool, tuple, frozenset, type(None))
+
+
+# ------------------------------------------------------------------ config tables
+def docstring_args(obj: object) -> dict[str, str]:
+    """``{name: description}`` of the first-level entries of a Google ``Args:`` section."""
+    lines = (inspect.getdoc(obj) or "").splitlines()
+    entries: dict[str, list[str]] = {}
+    inside, current, indent = False, None, None
+    for line in lines:
+        stripped = line.strip()
+        if _SECTION.match(line):
+            inside, current, indent = line.startswith("Args") or line.startswith("Arguments"), None, None
+            continue
+        if not inside or not stripped:
+            continue
+        depth = len(line) - len(line.lstrip())
+        if indent is None:
+            indent = depth
+        if depth == indent and (match := _ENTRY.match(stripped)):
+            current = [match.group("text")]
+            for name in match.group("names").split(","):
+                entries[name.strip()] = current
+        elif current is not None and depth > indent:
+            current.append(stripped)
+    return {name: " ".join(text).strip() for name, text in entries.items()}
+
+
+def _literal(text: str) -> object:
+    try:
+        return ast.literal_eval(text)
+    except (ValueError, SyntaxError):
+        return inspect.Parameter.empty
+
+
+def field_defaults_as_written(cls: type) -> dict[str, str]:
+    """``{field: default as written in the class body}`` (``5e-4`` rather than ``0.0005``)."""
+    try:
+        source = textwrap.dedent(inspect.getsource(cls))
+    except (OSError, TypeError):
+        return {}
+    body = ast.parse(source).body[0].body
+    return {
+        node.target.id: ast.get_source_segment(source, node.value)
+        for node in body
+        if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name) and node.value is not None
+    }
+
+
+class ConfigFields(SphinxDirective):
+    """A table of every field of a dataclass, from the code (see the module docstring)."""
+
+    required_arguments = 1
+    has_content = False
+
+    def run(self) -> list[nodes.Node]:
+        path = self.arguments[0]
+        cls = resolve(path)
+        if cls is None or not dataclasses.is_dataclass(cls):
+            raise self.error(f"config-fields: {path} is not an importable dataclass.")
+        self.env.note_dependency(inspect.getsourcefile(cls))
+        described = docstring_args(cls)
+        written = field_defaults_as_written(cls)
+        fields = dataclasses.fields(cls)
+        location = self.get_location()
+        for name in sorted(set(described) - {f.name for f in fields}):
+            logger.warning(f"{path}: the docstring documents {name!r}, which is not a field", location=location)
+        rows = []
+        for field in fields:
+            default = field.default
+            if default is dataclasses.MISSING and field.default_factory is not dataclasses.MISSING:
+                default = field.default_factory()
+            text = described.get(field.name)
+            if text is None:
+                logger.warning(f"{path}: field {field.name!r} is missing from the Args: docstring", location=location)
+                text = ""
+            stated = _DEFAULT.search(text)
+            if stated and (value := _literal(stated.group("value"))) is not inspect.Parameter.empty:
+                if value != default:
+                    logger.warning(
+                        f"{path}.{field.name}: the docstring says the default is {stated.group('value')}, "
+                        f"the field's is {default!r}",
+                        location=location,
+                    )
+                # The default has its own column; keep any explanation that follows it.
+                if text[stated.end():].strip() in ("", "."):
+                    text = text[: stated.start()].rstrip()
+            shown = "(required)" if default is dataclasses.MISSING else f"``{written.get(field.name, repr(default))}``"
+            rows.append((f"``{field.name}``", f"``{field.type}``", shown, text))
+        lines = [".. list-table::", "   :header-rows: 1", "   :widths: 18 14 14 54", ""]
+        for row in (("field", "type", "default", "description"), *rows):
+            lines.append(f"   * - {row[0]}")
+            lines.extend(f"     - {cell}" if cell else "     -" for cell in row[1:])
+        container = nodes.container(classes=["config-fields"])
+        # Short references in the descriptions (:data:`MODEL_SIZES`) resolve in the class's module.
+        context = self.env.ref_context
+        previous = context.get("py:module")
+        context["py:module"] = cls.__module__
+        try:
+            self.state.nested_parse(StringList(lines, source=f"<config-fields {path}>"), self.content_offset, container)
+        finally:
+            if previous is None:
+                context.pop("py:module", None)
+            else:
+                context["py:module"] = previous
+        return [container]
+
+
+class YamlFiles(SphinxDirective):
+    """``literalinclude`` every ``*.yaml`` of a folder (relative to this document), sorted by name."""
+
+    required_arguments = 1
+    option_spec = {"heading": directives.unchanged}
+
+    def run(self) -> list[nodes.Node]:
+        folder = (Path(self.env.doc2path(self.env.docname)).parent / self.arguments[0]).resolve()
+        files = sorted(folder.glob("*.yaml"))
+        if not files:
+            raise self.error(f"yaml-files: no YAML file in {folder}.")
+        lines: list[str] = []
+        for file in files:
+            self.env.note_dependency(str(file))
+            relative = Path(self.arguments[0]) / file.name
+            lines += [f".. rubric:: ``{file.stem}``", "", f".. literalinclude:: {relative.as_posix()}",
+                      "   :language: yaml", ""]
+        container = nodes.container()
+        self.state.nested_parse(StringList(lines, source="<yaml-files>"), self.content_offset, container)
+        return container.children
+
+
+# ------------------------------------------------------------------ public names
+def resolve(path: str) -> object | None:
+    """The object a dotted path names (module, then attributes), or ``None``."""
+    parts = path.split(".")
+    for cut in range(len(parts), 0, -1):
+        try:
+            obj = importlib.import_module(".".join(parts[:cut]))
+        except ImportError:
+            continue
+        for attribute in parts[cut:]:
+            try:
+                obj = getattr(obj, attribute)
+            except AttributeError:
+                return None
+        return obj
+    return None
+
+
+def _identity(obj: object, name: str) -> tuple:
+    # Equal immutable values (an interned "pixels", a small int) are only the same
+    # public name when the short name matches too.
+    return (id(obj), name.rsplit(".", 1)[-1]) if isinstance(obj, _IMMUTABLE) else (id(obj),)
+
+
+def public_names() -> dict[str, object]:
+    """``{module.name: object}`` for every name in the ``__all__`` of every torchrl_r2 module."""
+    package = importlib.import_module(PACKAGE)
+    modules = [PACKAGE] + [info.name for info in pkgutil.walk_packages(package.__path__, f"{PACKAGE}.")]
+    names = {}
+    for module_name in modules:
+        module = importlib.import_module(module_name)
+        for name in getattr(module, "__all__", ()):
+            names[f"{module_name}.{name}"] = getattr(module, name)
+    return names
+
+
+_DOCUMENTED: dict[tuple, str] = {}  # identities hold for one process: rebuilt after each read
+
+
+def _documented(env) -> dict[tuple, str]:
+    """Identity -> documented name of every Python object the docs describe."""
+    if not _DOCUMENTED:
+        for name in env.get_domain("py").objects:
+            obj = resolve(name)
+            if obj is not None:
+                _DOCUMENTED.setdefault(_identity(obj, name), name)
+    return _DOCUMENTED
+
+
+def check_public_names(app: Sphinx, env) -> None:
+    """Warn about public names without documentation, and objects documented twice."""
+    _DOCUMENTED.clear()
+    py_objects = env.get_domain("py").objects
+    documented: dict[tuple, list[str]] = {}
+    for name, entry in py_objects.items():
+        if entry.objtype in ("module",) or entry.aliased:
+            continue
+        obj = resolve(name)
+        parent = resolve(name.rsplit(".", 1)[0]) if "." in name else None
+        if obj is not None and inspect.ismodule(parent):
+            documented.setdefault(_identity(obj, name), []).append(name)
+    for names in documented.values():
+        if len(names) > 1:
+            logger.warning(f"documented more than once: {', '.join(sorted(names))} (keep one)")
+    missing = [name for name, obj in public_names().items() if _identity(obj, name) not in documented]
+    if missing:
+        logger.warning(
+            f"{len(missing)} public name(s) have no API entry (add them to an autosummary "
+            f"table of docs/api/): {', '.join(sorted(missing))}"
+        )
+
+
+def resolve_alias(app: Sphinx, env, node: nodes.Element, contnode: nodes.Node) -> nodes.Node | None:
+    """Resolve a reference to any import path of a documented torchrl_r2 object."""
+    if node.get("refdomain") != "py" or node.get("refspecific"):
+        return None
+    target = node["reftarget"]
+    module, cls = node.get("py:module"), node.get("py:class")
+    candidates = [target]
+    if module:
+        candidates.append(f"{module}.{target}")
+        if cls:
+            candidates.append(f"{module}.{cls}.{target}")
+    ours = [c for c in candidates if c == PACKAGE or c.startswith(f"{PACKAGE}.")]
+    if not ours:
+        return None
+    documented = _documented(env)
+    py_objects = env.get_domain("py").objects
+    for candidate in ours:
+        obj = resolve(candidate)
+        if obj is None:
+            continue
+        name = documented.get(_identity(obj, candidate))
+        if name is None:
+            return None  # a real but undocumented (private) object: plain text
+        entry = py_objects[name]
+        return make_refnode(app.builder, node["refdoc"], entry.docname, entry.node_id, contnode, name)
+    if target.startswith(f"{PACKAGE}."):
+        logger.warning(f"reference to {target}, which does not exist", location=node)
+    return None
+
+
+# ------------------------------------------------------------------ docstring rendering
+def join_wrapped_names(app: Sphinx, what: str, name: str, obj: object, options, lines: list[str]) -> None:
+    """Join an ``Args:`` entry whose list of names wraps onto the next line, before napoleon reads it.
+
+    Napoleon reads ``a, b, c: text`` as one entry for several names only when the
+    names share a line; ours sometimes wrap after a comma.
+    """
+    inside, indent = False, None
+    index = 0
+    while index < len(lines):
+        line = lines[index]
+        stripped = line.strip()
+        depth = len(line) - len(line.lstrip())
+        if _SECTION.match(stripped):
+            inside, indent = stripped in ("Args:", "Arguments:", "Keyword Args:"), None
+        elif inside and stripped:
+            indent = depth if indent is None else indent
+            following = lines[index + 1] if index + 1 < len(lines) else ""
+            wrapped = depth == indent and stripped.endswith(",") and ":" not in stripped
+            if wrapped and len(following) - len(following.lstrip()) == indent:
+                lines[index] = f"{line} {following.strip()}"
+                del lines[index + 1]
+                continue
+        index += 1
+
+
+def skip_tuple_fields(app: Sphinx, what: str, name: str, obj: object, skip: bool, options) -> bool | None:
+    """Leave out a NamedTuple's generated field accessors: its ``Attributes:`` section documents them."""
+    if (getattr(obj, "__doc__", None) or "").startswith("Alias for field number"):
+        return True
+    return None
+
+
+class _SourceText:
+    """A default value shown as written in the source (``5e-4``, not ``0.0005``)."""
+
+    def __init__(self, text: str):
+        self.text = text
+
+    def __repr__(self) -> str:
+        return self.text
+
+
+def constructor_signature(app: Sphinx, what: str, name: str, obj: object, options, signature, return_annotation):
+    """Show ``__init__``'s signature for classes whose ``__new__`` takes ``(*args, **kwargs)``.
+
+    TorchRL's ``LossModule`` defines such a ``__new__``, which autodoc reads before
+    ``__init__``, so every loss would be listed as ``Loss(*args, **kwargs)``.
+    """
+    if what != "class" or signature != "(*args, **kwargs)" or not inspect.isfunction(obj.__init__):
+        return None
+    init = obj.__init__
+    parameters = list(inspect.signature(init).parameters.values())[1:]
+    try:
+        source = inspect.getsource(init)
+        tree = ast.parse(textwrap.dedent(source))
+    except (OSError, TypeError, SyntaxError):
+        tree = None
+    if tree is not None:
+        arguments = tree.body[0].args
+        positional = arguments.posonlyargs + arguments.args
+        written = dict(zip([a.arg for a in positional[len(positional) - len(arguments.defaults):]], arguments.defaults))
+        written.update({a.arg: d for a, d in zip(arguments.kwonlyargs, arguments.kw_defaults) if d is not None})
+        dedented = textwrap.dedent(source)
+        parameters = [
+            p.replace(default=_SourceText(ast.get_source_segment(dedented, written[p.name])))
+            if p.name in written else p
+            for p in parameters
+        ]
+    return stringify_signature(inspect.Signature(parameters), show_return_annotation=False), return_annotation
+
+
+def setup(app: Sphinx) -> dict:
+    app.add_directive("config-fields", ConfigFields)
+    app.add_directive("yaml-files", YamlFiles)
+    app.connect("autodoc-process-docstring", join_wrapped_names, priority=400)  # napoleon: 500
+    app.connect("autodoc-skip-member", skip_tuple_fields)
+    app.connect("autodoc-process-signature", constructor_signature)
+    app.connect("env-check-consistency", check_public_names)
+    app.connect("missing-reference", resolve_alias)
+    return {"parallel_read_safe": True, "parallel_write_safe": True}
