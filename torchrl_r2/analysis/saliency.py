@@ -53,7 +53,7 @@ log = logging.getLogger(__name__)
 
 
 def occlusion_centres(height: int, width: int, stride: int = 5) -> torch.Tensor:
-    """Return the grid of mask centres ``(i, j)``, ``i`` in ``0, stride, ... < height``.
+    """Return the grid of mask centres ``(i, j)``, ``i`` in ``range(0, height, stride)``.
 
     Args:
         height (int): Frame height ``H``.
