@@ -54,6 +54,9 @@ napoleon_use_rtype = False
 # One "Parameters" list per object, so that ``a, b, c: text`` stays one entry.
 napoleon_use_param = False
 napoleon_use_keyword = False
+# "Attributes:" sections rendered like "Args:" (one list, ``a, b: text`` kept together), not as
+# attribute directives, which would clash with the properties autodoc documents.
+napoleon_custom_sections = [("Attributes", "params_style")]
 
 # ``sphinx-build -b doctest`` runs the tutorial's ``testcode`` blocks only: the docstring
 # Examples already run under ``pytest --doctest-modules``, so plain ``>>>`` blocks are skipped.

@@ -27,7 +27,7 @@ export PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}"
 export MUJOCO_GL="${MUJOCO_GL:-egl}"
 export OMP_NUM_THREADS="${OMP_NUM_THREADS:-1}"
 # A clean build: no generated API page outlives the object it documents.
-rm -rf build/docs docs/api/generated
+rm -rf build/docs docs/api/generated docs/api/_pages
 SPHINX=("$VENV/bin/python" -m sphinx -W --keep-going -q -d build/docs/doctrees "$@" docs)
 start=$SECONDS
 "${SPHINX[@]}" -b html build/docs/html

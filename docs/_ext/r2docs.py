@@ -6,8 +6,8 @@
   table follows the code; a field missing from the docstring, a documented name
   that is no field, or a ``Defaults to ``X``.`` that disagrees with the field's
   default is a warning (an error in CI, which builds with ``-W``).
-- ``.. yaml-files:: ../examples/configs/preset`` includes every YAML file of a
-  folder, sorted by name.
+- ``.. yaml-files:: ../examples/configs`` includes every YAML file under a
+  folder, the folder's own first, then each subfolder's, sorted by name.
 - Every name in the ``__all__`` of every ``torchrl_r2`` module must be documented
   once, under one of its import paths; a missing one or one documented twice is
   a warning.
@@ -28,9 +28,9 @@ import textwrap
 from pathlib import Path
 
 from docutils import nodes
-from docutils.parsers.rst import directives
 from docutils.statemachine import StringList
 from sphinx.application import Sphinx
+from sphinx.ext import autosummary
 from sphinx.util import logging
 from sphinx.util.docutils import SphinxDirective
 from sphinx.util.inspect import stringify_signature
@@ -40,7 +40,7 @@ PACKAGE = "torchrl_r2"
 logger = logging.getLogger(__name__)
 
 _SECTION = re.compile(r"^(Args|Arguments|Attributes|Keyword Args|Returns|Raises|Examples?|Notes?):\s*$")
-_ENTRY = re.compile(r"^(?P<names>[A-Za-z_][\w, ]*?)\s*(\((?P<type>[^)]*)\))?:\s?(?P<text>.*)$")
+_ENTRY = re.compile(r"^(?P<names>\*{0,2}[A-Za-z_][\w, *]*?)\s*(\((?P<type>[^)]*)\))?:\s?(?P<text>.*)$")
 _DEFAULT = re.compile(r"Defaults to ``(?P<value>[^`]*)``")
 _IMMUTABLE = (str, bytes, int, float, bool, tuple, frozenset, type(None))
 
@@ -151,21 +151,21 @@ class ConfigFields(SphinxDirective):
 
 
 class YamlFiles(SphinxDirective):
-    """``literalinclude`` every ``*.yaml`` of a folder (relative to this document), sorted by name."""
+    """``literalinclude`` every ``*.yaml`` under a folder (relative to this document), folder by folder."""
 
     required_arguments = 1
-    option_spec = {"heading": directives.unchanged}
 
     def run(self) -> list[nodes.Node]:
         folder = (Path(self.env.doc2path(self.env.docname)).parent / self.arguments[0]).resolve()
-        files = sorted(folder.glob("*.yaml"))
+        files = sorted(folder.rglob("*.yaml"), key=lambda f: (len(f.relative_to(folder).parts), str(f)))
         if not files:
-            raise self.error(f"yaml-files: no YAML file in {folder}.")
+            raise self.error(f"yaml-files: no YAML file under {folder}.")
         lines: list[str] = []
         for file in files:
             self.env.note_dependency(str(file))
-            relative = Path(self.arguments[0]) / file.name
-            lines += [f".. rubric:: ``{file.stem}``", "", f".. literalinclude:: {relative.as_posix()}",
+            relative = file.relative_to(folder).as_posix()
+            lines += [f".. rubric:: ``{relative}``", "",
+                      f".. literalinclude:: {(Path(self.arguments[0]) / relative).as_posix()}",
                       "   :language: yaml", ""]
         container = nodes.container()
         self.state.nested_parse(StringList(lines, source="<yaml-files>"), self.content_offset, container)
@@ -198,10 +198,8 @@ def _identity(obj: object, name: str) -> tuple:
 
 def public_names() -> dict[str, object]:
     """``{module.name: object}`` for every name in the ``__all__`` of every torchrl_r2 module."""
-    package = importlib.import_module(PACKAGE)
-    modules = [PACKAGE] + [info.name for info in pkgutil.walk_packages(package.__path__, f"{PACKAGE}.")]
     names = {}
-    for module_name in modules:
+    for module_name in _modules():
         module = importlib.import_module(module_name)
         for name in getattr(module, "__all__", ()):
             names[f"{module_name}.{name}"] = getattr(module, name)
@@ -209,6 +207,80 @@ def public_names() -> dict[str, object]:
 
 
 _DOCUMENTED: dict[tuple, str] = {}  # identities hold for one process: rebuilt after each read
+
+
+def _modules() -> list[str]:
+    package = importlib.import_module(PACKAGE)
+    return [PACKAGE] + [info.name for info in pkgutil.walk_packages(package.__path__, f"{PACKAGE}.")]
+
+
+def _is_package(module_name: str) -> bool:
+    return hasattr(importlib.import_module(module_name), "__path__")
+
+
+def canonical_paths(names: dict[str, object]) -> dict[tuple, str]:
+    """Identity -> the one ``module.name`` under which an object is documented.
+
+    A class or function goes under the shortest path of a subpackage that exports
+    it (``torchrl_r2.objectives.BarlowTwinsWorldModelLoss``), else the shortest
+    path (``torchrl_r2.make_agent``); a constant goes under its deepest path, the
+    module that defines it and holds its ``#:`` comment.
+    """
+    paths: dict[tuple, list[str]] = {}
+    for name, obj in names.items():
+        paths.setdefault(_identity(obj, name), []).append(name)
+    chosen = {}
+    for key, options in paths.items():
+        obj = names[options[0]]
+        if inspect.isclass(obj) or inspect.isroutine(obj):
+            in_subpackages = [n for n in options if n.count(".") > 1 and _is_package(n.rsplit(".", 1)[0])]
+            chosen[key] = min(in_subpackages or options, key=lambda n: (n.count("."), options.index(n)))
+        else:
+            chosen[key] = max(options, key=lambda n: (n.count("."), -options.index(n)))
+    return chosen
+
+
+def _heading(text: str, underline: str) -> list[str]:
+    return [text, underline * len(text), ""]
+
+
+def api_pages() -> dict[str, str]:
+    """The reST of one page per subpackage of torchrl_r2 (the root page takes the root's modules)."""
+    names = public_names()
+    canonical = canonical_paths(names)
+    pages: dict[str, list[str]] = {}
+    for module_name in _modules():
+        parts = module_name.split(".")
+        page = ".".join(parts[:2]) if len(parts) > 1 and _is_package(".".join(parts[:2])) else PACKAGE
+        lines = pages.setdefault(page, _heading(page, "="))
+        if module_name != page:
+            lines += _heading(module_name, "-")
+        lines += [f".. automodule:: {module_name}", "", f".. currentmodule:: {module_name}", ""]
+        module = importlib.import_module(module_name)
+        own, elsewhere = [], []
+        for name in getattr(module, "__all__", ()):
+            home = canonical[_identity(getattr(module, name), f"{module_name}.{name}")]
+            (own if home == f"{module_name}.{name}" else elsewhere).append((name, home))
+        if own:
+            lines += [".. autosummary::", "   :toctree: ../generated", "   :nosignatures:", ""]
+            lines += [f"   {name}" for name, _ in own] + [""]
+        if elsewhere:
+            links = ", ".join(f":obj:`{name} <{home}>`" for name, home in elsewhere)
+            lines += [f"Also exported here: {links}.", ""]
+    return {page: "\n".join(lines) for page, lines in pages.items()}
+
+
+def write_api_pages(app: Sphinx, config) -> None:
+    """Write ``api/_pages/*.rst`` from the ``__all__`` of every module, before Sphinx looks for sources."""
+    folder = Path(app.srcdir) / "api" / "_pages"
+    folder.mkdir(parents=True, exist_ok=True)
+    pages = api_pages()
+    for stale in set(folder.glob("*.rst")) - {folder / f"{page}.rst" for page in pages}:
+        stale.unlink()
+    for page, text in pages.items():
+        path = folder / f"{page}.rst"
+        if not path.exists() or path.read_text() != text:
+            path.write_text(text)
 
 
 def _documented(env) -> dict[tuple, str]:
@@ -275,11 +347,13 @@ def resolve_alias(app: Sphinx, env, node: nodes.Element, contnode: nodes.Node) -
 
 
 # ------------------------------------------------------------------ docstring rendering
-def join_wrapped_names(app: Sphinx, what: str, name: str, obj: object, options, lines: list[str]) -> None:
-    """Join an ``Args:`` entry whose list of names wraps onto the next line, before napoleon reads it.
+def normalise_fields(app: Sphinx, what: str, name: str, obj: object, options, lines: list[str]) -> None:
+    """Tidy ``Args:`` and ``Attributes:`` entries before napoleon reads them.
 
     Napoleon reads ``a, b, c: text`` as one entry for several names only when the
-    names share a line; ours sometimes wrap after a comma.
+    names share a line, and a continuation line only when it is indented deeper
+    than its entry. Some of our entries wrap their names after a comma, or
+    continue their text at the entry's own indent; both are joined to the entry.
     """
     inside, indent = False, None
     index = 0
@@ -287,16 +361,22 @@ def join_wrapped_names(app: Sphinx, what: str, name: str, obj: object, options, 
         line = lines[index]
         stripped = line.strip()
         depth = len(line) - len(line.lstrip())
-        if _SECTION.match(stripped):
-            inside, indent = stripped in ("Args:", "Arguments:", "Keyword Args:"), None
+        if _SECTION.match(stripped) and depth == 0:
+            inside, indent = stripped in ("Args:", "Arguments:", "Keyword Args:", "Attributes:"), None
         elif inside and stripped:
+            if depth == 0:  # the section ended without a header
+                inside = False
+                index += 1
+                continue
             indent = depth if indent is None else indent
             following = lines[index + 1] if index + 1 < len(lines) else ""
-            wrapped = depth == indent and stripped.endswith(",") and ":" not in stripped
-            if wrapped and len(following) - len(following.lstrip()) == indent:
-                lines[index] = f"{line} {following.strip()}"
-                del lines[index + 1]
-                continue
+            if depth == indent and stripped.endswith(",") and ":" not in stripped:
+                if len(following) - len(following.lstrip()) == indent:
+                    lines[index] = f"{line} {following.strip()}"
+                    del lines[index + 1]
+                    continue
+            if depth == indent and index > 0 and not _ENTRY.match(stripped):
+                lines[index] = " " * 4 + line  # text of the entry above
         index += 1
 
 
@@ -347,9 +427,13 @@ def constructor_signature(app: Sphinx, what: str, name: str, obj: object, option
 
 
 def setup(app: Sphinx) -> dict:
+    # Autosummary's table shows a docstring's first sentence and ends it at ". " unless the text
+    # ends with a known abbreviation: our summaries cite equations as "(``eq:bt_loss``, Eq. 5)".
+    autosummary.WELL_KNOWN_ABBREVIATIONS = (*autosummary.WELL_KNOWN_ABBREVIATIONS, "Eq.")
+    app.connect("config-inited", write_api_pages)
     app.add_directive("config-fields", ConfigFields)
     app.add_directive("yaml-files", YamlFiles)
-    app.connect("autodoc-process-docstring", join_wrapped_names, priority=400)  # napoleon: 500
+    app.connect("autodoc-process-docstring", normalise_fields, priority=400)  # napoleon: 500
     app.connect("autodoc-skip-member", skip_tuple_fields)
     app.connect("autodoc-process-signature", constructor_signature)
     app.connect("env-check-consistency", check_public_names)
