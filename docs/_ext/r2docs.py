@@ -1,4 +1,11 @@
-"""Sphinx helpers of the torchrl-r2 docs: generated config tables and API checks.
+"""Sphinx helpers of the torchrl-r2 docs: the generated API pages, config tables and checks.
+
+- ``api/_pages/*.rst`` are written before each build from the ``__all__`` of
+  every ``torchrl_r2`` module: one page per subpackage (the root page takes the
+  root's own modules), a section per module with its docstring and an
+  autosummary table of the names documented there. An object exported under
+  several paths is documented once (see :func:`canonical_paths`); the other
+  sections link to it. A new public name needs no edit of the docs.
 
 - ``.. config-fields:: torchrl_r2.R2DreamerConfig`` renders every field of a
   dataclass (name, type, default, the description from its ``Args:`` docstring
@@ -8,9 +15,12 @@
   default is a warning (an error in CI, which builds with ``-W``).
 - ``.. yaml-files:: ../examples/configs`` includes every YAML file under a
   folder, the folder's own first, then each subfolder's, sorted by name.
-- Every name in the ``__all__`` of every ``torchrl_r2`` module must be documented
-  once, under one of its import paths; a missing one or one documented twice is
-  a warning.
+- Every name in the ``__all__`` of every ``torchrl_r2`` module must end up
+  documented once, under one of its import paths; a missing one or one
+  documented twice is a warning (a check of the generated pages).
+- Docstrings are tidied for napoleon (:func:`normalise_fields`), a NamedTuple's
+  field accessors are left out, and a class whose ``__new__`` hides its
+  constructor (TorchRL's losses) shows ``__init__``'s signature.
 - A cross-reference to any import path of a documented object resolves to the
   page that documents it (``torchrl_r2.objectives.world_model.BarlowTwinsWorldModelLoss``
   finds ``torchrl_r2.objectives.BarlowTwinsWorldModelLoss``); one to a
