@@ -6,7 +6,6 @@
   autosummary table of the names documented there. An object exported under
   several paths is documented once (see :func:`canonical_paths`); the other
   sections link to it. A new public name needs no edit of the docs.
-
 - ``.. config-fields:: torchrl_r2.R2DreamerConfig`` renders every field of a
   dataclass (name, type, default, the description from its ``Args:`` docstring
   section). Names, types and defaults come from ``dataclasses.fields``, so the
