@@ -45,8 +45,7 @@ from torchrl.envs import ParallelEnv  # noqa: E402
 
 from torchrl_r2.envs import DMC_SUBTLE_TASKS, METAWORLD_TASKS, load_subtle_env, make_env  # noqa: E402
 from torchrl_r2.envs.dmc import split_dmc_task  # noqa: E402
-from torchrl_r2.envs.factory import is_metaworld_task  # noqa: E402
-from torchrl_r2.envs.metaworld import metaworld_task_name  # noqa: E402
+from torchrl_r2.envs.metaworld import is_metaworld_task, metaworld_task_name  # noqa: E402
 
 _WARMUP_STEPS = 5
 

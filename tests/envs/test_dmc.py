@@ -18,7 +18,7 @@ pytest.importorskip("dm_control")
 import dm_env  # noqa: E402
 from dm_control import suite  # noqa: E402
 
-import torchrl_r2.envs.dmc as dmc_module  # noqa: E402
+import torchrl_r2.envs.requirements as requirements_module  # noqa: E402
 from torchrl_r2.envs import DMC_TASKS, add_state_primer, make_dmc_env  # noqa: E402
 from torchrl_r2.envs.dmc import DMCEnv, split_dmc_task  # noqa: E402
 
@@ -206,7 +206,7 @@ class TestMakeDmcEnv:
             make_dmc_env("cartpole_balance", **kwargs)
 
     def test_missing_dm_control(self, monkeypatch):
-        monkeypatch.setattr(dmc_module.importlib.util, "find_spec", lambda name: None)
+        monkeypatch.setattr(requirements_module.importlib.util, "find_spec", lambda name: None)
         with pytest.raises(ImportError, match=r"torchrl-r2\[dmc\]"):
             make_dmc_env("walker_walk")
 

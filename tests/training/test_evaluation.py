@@ -8,7 +8,7 @@ import statistics
 import pytest
 import torch
 from tensordict import TensorDict
-from torchrl.data import Bounded, OneHot
+from torchrl.data import Binary, Bounded, Categorical, MultiCategorical, MultiOneHot, OneHot, Unbounded
 from torchrl.envs.utils import RandomPolicy
 
 from torchrl_r2.training.evaluation import (
@@ -63,9 +63,29 @@ class TestUniformRandomPolicy:
         for _ in range(5):
             torch.testing.assert_close(ours(TensorDict())["action"], theirs(TensorDict())["action"], rtol=0, atol=0)
 
-    def test_needs_a_continuous_box(self):
-        with pytest.raises(TypeError, match="continuous Bounded action spec; got OneHot"):
-            UniformRandomPolicy(OneHot(4), seed=0)
+    @pytest.mark.parametrize("spec", [Unbounded(3), Binary(3), Bounded(0, 4, shape=(2,), dtype=torch.int64)])
+    def test_needs_a_supported_action_spec(self, spec):
+        with pytest.raises(TypeError, match=f"Categorical or MultiCategorical action spec; got {type(spec).__name__}"):
+            UniformRandomPolicy(spec, seed=0)
+
+    def test_one_hot_actions_are_uniform_over_the_classes(self):
+        policy = UniformRandomPolicy(OneHot(4, shape=(2000, 4)), seed=3)
+        action = policy(TensorDict())["action"]
+        assert action.dtype == torch.bool and (action.sum(-1) == 1).all()
+        # (4,) class frequencies, each about 1/4 (binomial std about 0.01)
+        frequency = action.float().mean(0)
+        assert (frequency - 0.25).abs().max() < 0.04
+        again = UniformRandomPolicy(OneHot(4, shape=(2000, 4)), seed=3)(TensorDict())["action"]
+        assert torch.equal(action, again)
+
+    def test_multi_discrete_actions(self):
+        one_hot = UniformRandomPolicy(MultiOneHot([2, 3], shape=(500, 5)), seed=0)(TensorDict())["action"]
+        assert one_hot.shape == (500, 5) and (one_hot[:, :2].sum(-1) == 1).all() and (one_hot[:, 2:].sum(-1) == 1).all()
+        assert one_hot[:, 2:].float().mean(0).min() > 0.25
+        index = UniformRandomPolicy(MultiCategorical([2, 3], shape=(500, 2)), seed=0)(TensorDict())["action"]
+        assert index.dtype == torch.int64 and set(index[:, 0].tolist()) == {0, 1} and set(index[:, 1].tolist()) == {0, 1, 2}
+        single = UniformRandomPolicy(Categorical(5, shape=(500,)), seed=0)(TensorDict())["action"]
+        assert single.shape == (500,) and set(single.tolist()) == set(range(5))
 
 
 class TestFinalReturnLine:

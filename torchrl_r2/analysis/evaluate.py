@@ -38,7 +38,7 @@ from pathlib import Path  # noqa: E402
 import torchrl  # noqa: E402,F401  (torchrl before dm_control)
 from torchrl.envs import SerialEnv  # noqa: E402
 
-from torchrl_r2.envs import make_env  # noqa: E402
+from torchrl_r2.envs import make_env, suite_of  # noqa: E402
 from torchrl_r2.training.envs import make_run_env  # noqa: E402
 from torchrl_r2.training.evaluation import evaluate, evaluate_random_policy, return_statistics  # noqa: E402
 
@@ -49,8 +49,9 @@ log = logging.getLogger(__name__)
 
 def _summary(result: dict, **info) -> dict:
     summary = {**info, **return_statistics(result["returns"])}
-    if result.get("success_rate") is not None:  # Meta-World
-        summary["success_rate"] = result["success_rate"]
+    for flag in suite_of(info["task"]).extras:  # Meta-World: success_rate
+        if f"{flag}_rate" in result:
+            summary[f"{flag}_rate"] = result[f"{flag}_rate"]
     return summary
 
 
@@ -84,7 +85,7 @@ def evaluate_run(path: str | Path, *, episodes: int = 10, seed: int = 100, devic
     env = SerialEnv(episodes, [partial(make_run_env, model, train, seed + i) for i in range(episodes)])
     try:
         steps = math.ceil(train.time_limit / train.action_repeat)
-        result = evaluate(agent.policy, env, steps)
+        result = evaluate(agent.policy, env, steps, extras=suite_of(train.task).extras)
     finally:
         env.close()
     order = checkpoint_order(checkpoint)  # (frames, revision) of step_<frames>[.<n>]
@@ -98,7 +99,7 @@ def evaluate_random(
     *,
     episodes: int = 10,
     seed: int = 100,
-    action_repeat: int = 2,
+    action_repeat: int | None = None,
     time_limit: int | None = None,
     from_pixels: bool = False,
     image_size: int = 64,
@@ -111,7 +112,7 @@ def evaluate_random(
         episodes (int, optional): Episodes. Defaults to 10.
         seed (int, optional): Env ``i`` is seeded ``seed + i``; the actions come
             from a generator seeded ``seed``. Defaults to 100.
-        action_repeat (int, optional): Defaults to 2.
+        action_repeat (int, optional): Defaults to the suite's (2 for DMC and Meta-World).
         time_limit (int, optional): Episode length in frames. Defaults to the
             suite's (DMC 1000, Meta-World 500).
         from_pixels (bool, optional): Render observations (slower; the policy
@@ -129,13 +130,17 @@ def evaluate_random(
     """
     if episodes < 1:
         raise ValueError(f"episodes={episodes}: need at least 1.")
+    suite = suite_of(task)
+    action_repeat = suite.action_repeat if action_repeat is None else action_repeat
+    time_limit = suite.time_limit if time_limit is None else time_limit
 
     def make(env_seed: int):
         return make_env(task, from_pixels=from_pixels, image_size=image_size,
                         action_repeat=action_repeat, seed=env_seed, time_limit=time_limit)
 
     # Episodes end at the env's own limit; the rollout only needs to be long enough.
-    result = evaluate_random_policy(make, episodes, seed, math.ceil((time_limit or 1000) / action_repeat))
+    steps = math.ceil(time_limit / action_repeat)
+    result = evaluate_random_policy(make, episodes, seed, steps, extras=suite.extras)
     return _summary(result, task=task, policy="random", action_repeat=action_repeat)
 
 
@@ -147,7 +152,7 @@ def _parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("run", nargs="?", help="run directory or checkpoint directory")
     parser.add_argument("--random", action="store_true", help="evaluate the uniform random policy")
     parser.add_argument("--task", help="task for --random (default: the run's task)")
-    parser.add_argument("--action-repeat", type=int, help="for --random (default: the run's, else 2)")
+    parser.add_argument("--action-repeat", type=int, help="for --random (default: the run's, else the suite's)")
     parser.add_argument("--time-limit", type=int, help="for --random, frames (default: the run's, else the suite's)")
     parser.add_argument("--pixels", action="store_true", help="render observations for --random")
     parser.add_argument("--episodes", type=int, default=10)
@@ -166,7 +171,7 @@ def main(argv: list[str] | None = None) -> dict:
     """Command line; prints and returns the result dict."""
     args = _parse_args(argv)
     if args.random:
-        settings = {"task": args.task, "action_repeat": 2, "time_limit": None}
+        settings = {"task": args.task, "action_repeat": None, "time_limit": None}
         if args.run:
             from torchrl_r2.analysis.runs import read_config
 

@@ -1,22 +1,35 @@
-"""Environments: DMC (with DMC-Subtle) and Meta-World MT1 as TorchRL envs, fault tolerance, the recurrent-state primer."""
+"""Environments: the suite table (DMC, DMC-Subtle, Meta-World MT1) behind one ``make_env``, the shared action-repeat env, fault tolerance, the recurrent-state primer."""
 from __future__ import annotations
 
+from torchrl_r2.envs.actions import OneHotActions, one_hot_actions
+from torchrl_r2.envs.base import ActionRepeatEnv, FrameStep
 from torchrl_r2.envs.dmc import DMC_TASKS, make_dmc_env
 from torchrl_r2.envs.dmc_subtle import DMC_SUBTLE_TASKS, load_subtle_env
 from torchrl_r2.envs.factory import make_env
 from torchrl_r2.envs.faults import FAULT_KEY, FaultTolerantEnv
 from torchrl_r2.envs.metaworld import METAWORLD_TASKS, make_metaworld_env
 from torchrl_r2.envs.primers import add_state_primer
+from torchrl_r2.envs.suites import SUITES, Suite, get_suite, register_suite, suite_of, unregister_suite
 
 __all__ = [
+    "ActionRepeatEnv",
     "DMC_SUBTLE_TASKS",
     "DMC_TASKS",
     "FAULT_KEY",
     "FaultTolerantEnv",
+    "FrameStep",
     "METAWORLD_TASKS",
+    "OneHotActions",
+    "SUITES",
+    "Suite",
     "add_state_primer",
+    "get_suite",
     "load_subtle_env",
     "make_dmc_env",
     "make_env",
     "make_metaworld_env",
+    "one_hot_actions",
+    "register_suite",
+    "suite_of",
+    "unregister_suite",
 ]

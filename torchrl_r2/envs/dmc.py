@@ -22,21 +22,20 @@ task aliases it to ``np.isin`` (identical on the 1-D sensor-type array it is use
 """
 from __future__ import annotations
 
-import importlib.util
 import os
 
 import numpy as np
 import torch
-from tensordict import TensorDict, TensorDictBase
-from torchrl.data import Bounded, Categorical, Composite, Unbounded
-from torchrl.envs import EnvBase, InitTracker, TransformedEnv
+from torchrl.data import Bounded
+from torchrl.envs import InitTracker, TransformedEnv
 
+from torchrl_r2.envs.base import ActionRepeatEnv, FrameStep
 from torchrl_r2.envs.dmc_subtle import DMC_SUBTLE_TASKS, load_subtle_env
-from torchrl_r2.validation import check_env_settings
+from torchrl_r2.envs.requirements import require_dm_control
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-__all__ = ["DMC_TASKS", "DMCEnv", "default_camera", "make_dmc_env", "split_dmc_task"]
+__all__ = ["DMC_TASKS", "DMCEnv", "default_camera", "is_dmc_task", "make_dmc_env", "split_dmc_task"]
 
 DMC_TASKS: tuple[str, ...] = (
     "acrobot_swingup",
@@ -63,19 +62,6 @@ DMC_TASKS: tuple[str, ...] = (
 """The 20 DMC tasks of the paper (reference ``runs/dmc.sh``)."""
 
 _CAMERAS = {"quadruped": 2, "fish": 3}
-
-
-def require_dm_control() -> None:
-    """Raise an ``ImportError`` naming the ``dmc`` extra when dm_control is not installed.
-
-    Examples:
-        >>> require_dm_control()  # dm_control is installed: nothing happens
-    """
-    if importlib.util.find_spec("dm_control") is None:
-        raise ImportError(
-            "torchrl_r2.envs.dmc needs dm_control and mujoco; install the 'dmc' extra: "
-            "pip install 'torchrl-r2[dmc]'"
-        )
 
 
 def _alias_numpy_in1d() -> None:
@@ -124,6 +110,32 @@ def split_dmc_task(task: str) -> tuple[str, str]:
     return pairs[task]
 
 
+def is_dmc_task(task: str) -> bool:
+    """Whether ``task`` names a dm_control suite pair (``"walker_walk"``, ``"point_mass_easy"``).
+
+    The DMC suite's predicate in :data:`~torchrl_r2.envs.SUITES`: the paper's
+    :data:`DMC_TASKS` and every other ``"<domain>_<task>"`` pair of
+    ``suite.ALL_TASKS``. The DMC-Subtle names are their own suite.
+
+    Args:
+        task (str): a task name.
+
+    Returns:
+        bool: ``True`` for a suite pair; without dm_control, for :data:`DMC_TASKS` only.
+
+    Examples:
+        >>> is_dmc_task("humanoid_run"), is_dmc_task("reacher_subtle"), is_dmc_task("assembly-v3")
+        (True, False, False)
+    """
+    if task in DMC_TASKS:
+        return True
+    try:
+        split_dmc_task(task)
+    except (ValueError, ImportError):
+        return False
+    return True
+
+
 def default_camera(domain: str) -> int:
     """Camera id the reference renders for a DMC domain: 2 for quadruped, 3 for fish, else 0.
 
@@ -140,15 +152,16 @@ def default_camera(domain: str) -> int:
     return _CAMERAS.get(domain, 0)
 
 
-class DMCEnv(EnvBase):
+class DMCEnv(ActionRepeatEnv):
     """TorchRL env around a dm_control ``control.Environment``, one render per agent step.
 
-    Each :meth:`step` applies the action ``action_repeat`` times (rewards summed,
-    stopping early at the end of a dm_control episode), then renders one frame. The
-    episode is truncated after ``time_limit // action_repeat`` agent steps (reference
-    ``TimeLimit``); it is terminated only when dm_control ends it with discount 0.
-    Actions in ``[-1, 1]`` are mapped affinely onto the dm_control action bounds
-    without clipping (reference ``NormalizeActions``; unbounded dimensions pass through).
+    The :class:`~torchrl_r2.envs.base.ActionRepeatEnv` loop: each :meth:`step`
+    applies the action ``action_repeat`` times (rewards summed, stopping early at the
+    end of a dm_control episode), then renders one frame. The episode is truncated
+    after ``time_limit // action_repeat`` agent steps (reference ``TimeLimit``); it is
+    terminated only when dm_control ends it with discount 0. Actions in ``[-1, 1]``
+    are mapped affinely onto the dm_control action bounds without clipping (reference
+    ``NormalizeActions``; unbounded dimensions pass through).
 
     Args:
         env (dm_control.rl.control.Environment): the environment to wrap.
@@ -185,15 +198,16 @@ class DMCEnv(EnvBase):
         time_limit: int = 1000,
         device: torch.device | str = "cpu",
     ):
-        check_env_settings(image_size, action_repeat, time_limit)
-        super().__init__(device=device, batch_size=())
+        super().__init__(
+            from_pixels=from_pixels,
+            image_size=image_size,
+            action_repeat=action_repeat,
+            time_limit=time_limit,
+            device=device,
+        )
         self._env = env
-        self.from_pixels = from_pixels
-        self.image_size = image_size
-        self.action_repeat = action_repeat
         self.camera_id = camera_id
-        self.max_agent_steps = time_limit // action_repeat
-        self._agent_steps = 0
+        self._timestep = None
 
         bounds = env.action_spec()
         low = np.broadcast_to(getattr(bounds, "minimum", -np.inf), bounds.shape)
@@ -202,69 +216,37 @@ class DMCEnv(EnvBase):
         # (A,) affine map a -> low + (a + 1) * (high - low) / 2 on bounded dimensions
         self._action_low = np.where(finite, low, -1.0)
         self._action_half_range = np.where(finite, (high - low) / 2, 1.0)
-        self._make_specs(env, bounds.shape)
-
-    def _make_specs(self, env, action_shape: tuple[int, ...]) -> None:
-        size = self.image_size
-        if self.from_pixels:
-            observation = Bounded(0, 255, shape=(3, size, size), dtype=torch.uint8)
-            self._observation_key = "pixels"
-        else:
-            dim = sum(int(np.prod(spec.shape)) for spec in env.observation_spec().values())
-            observation = Unbounded(shape=(dim,), dtype=torch.float32)
-            self._observation_key = "observation"
-        self.observation_spec = Composite({self._observation_key: observation}, shape=())
-        self.action_spec = Bounded(-1.0, 1.0, shape=action_shape, dtype=torch.float32)
-        self.reward_spec = Unbounded(shape=(1,), dtype=torch.float32)
-        flag = Categorical(2, shape=(1,), dtype=torch.bool)
-        self.done_spec = Composite(done=flag, terminated=flag.clone(), truncated=flag.clone())
+        state_dim = sum(int(np.prod(spec.shape)) for spec in env.observation_spec().values())
+        self._make_specs(Bounded(-1.0, 1.0, shape=bounds.shape, dtype=torch.float32), state_dim)
 
     @property
     def physics(self):
         """dm_control ``Physics`` of the wrapped environment (e.g. for videos)."""
         return self._env.physics
 
-    def _observe(self, timestep) -> torch.Tensor:
+    def _observe(self) -> torch.Tensor:
         if self.from_pixels:
             size = self.image_size
             frame = self._env.physics.render(size, size, camera_id=self.camera_id)
             # (H, W, 3) -> (3, H, W), contiguous copy (dm_control returns a flipped view)
             return torch.from_numpy(np.ascontiguousarray(frame.transpose(2, 0, 1)))
         # (O,) concatenation of the flattened proprio entries
-        parts = [np.asarray(v, dtype=np.float32).ravel() for v in timestep.observation.values()]
+        parts = [np.asarray(v, dtype=np.float32).ravel() for v in self._timestep.observation.values()]
         return torch.from_numpy(np.concatenate(parts))
 
-    def _output(self, observation, reward, terminated: bool, truncated: bool) -> TensorDictBase:
-        out = {
-            self._observation_key: observation,
-            "done": torch.tensor([terminated or truncated]),
-            "terminated": torch.tensor([terminated]),
-            "truncated": torch.tensor([truncated]),
-        }
-        if reward is not None:
-            out["reward"] = torch.tensor([reward], dtype=torch.float32)
-        return TensorDict(out, batch_size=(), device=self.device)
+    def _reset_frame(self) -> None:
+        self._timestep = self._env.reset()
 
-    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        self._agent_steps = 0
-        timestep = self._env.reset()
-        return self._output(self._observe(timestep), None, False, False)
-
-    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = tensordict.get("action").detach().cpu().numpy()
+    def _prepare_action(self, action: np.ndarray) -> np.ndarray:
         # (A,) [-1, 1] -> dm_control bounds
-        action = self._action_low + (action.astype(np.float64) + 1.0) * self._action_half_range
-        reward = 0.0
-        for _ in range(self.action_repeat):
-            timestep = self._env.step(action)
-            reward += timestep.reward
-            if timestep.last():
-                break
-        self._agent_steps += 1
-        last = timestep.last()
-        terminated = bool(last and timestep.discount == 0)
-        truncated = not terminated and (last or self._agent_steps >= self.max_agent_steps)
-        return self._output(self._observe(timestep), reward, terminated, truncated)
+        return self._action_low + (action.astype(np.float64) + 1.0) * self._action_half_range
+
+    def _frame_step(self, action: np.ndarray) -> FrameStep:
+        self._timestep = timestep = self._env.step(action)
+        # dm_control's own time limit is lifted (make_dmc_env): an episode end without
+        # discount 0 is still a truncation.
+        terminated = bool(timestep.last() and timestep.discount == 0)
+        return FrameStep(timestep.reward, terminated=terminated, truncated=timestep.last() and not terminated)
 
     def _set_seed(self, seed: int | None) -> None:
         if seed is not None:

@@ -57,6 +57,8 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+from torchrl_r2.envs.requirements import require_dm_control
+
 __all__ = ["DMC_SUBTLE_TASKS", "load_subtle_env"]
 
 DMC_SUBTLE_TASKS: tuple[str, ...] = (
@@ -218,8 +220,5 @@ def load_subtle_env(task: str, *, random=None, time_limit: float | None = None):
             f"task must be a DMC-Subtle task; got {task!r}. "
             f"Valid names: {', '.join(DMC_SUBTLE_TASKS)}."
         )
-    # imported here: dmc.py imports this module
-    from torchrl_r2.envs.dmc import require_dm_control
-
     require_dm_control()
     return _BUILDERS[task](random, time_limit)

@@ -1,86 +1,74 @@
-"""One entry point for every task family: DMC (``"walker_walk"``) or Meta-World (``"assembly-v3"``)."""
+"""One entry point for every suite: :func:`make_env` looks the task up in :data:`~torchrl_r2.envs.SUITES`."""
 from __future__ import annotations
 
 import torch
-from torchrl.envs import TransformedEnv
+from torchrl.envs import EnvBase
 
-from torchrl_r2.envs.dmc import make_dmc_env
-from torchrl_r2.envs.metaworld import make_metaworld_env, metaworld_task_name
+from torchrl_r2.envs.actions import one_hot_actions
+from torchrl_r2.envs.suites import suite_of
 
-__all__ = ["is_metaworld_task", "make_env"]
-
-
-def is_metaworld_task(task: str) -> bool:
-    """Whether ``task`` names a Meta-World MT1 task (``"assembly-v3"`` or ``"assembly"``).
-
-    DMC names are ``"<domain>_<task>"``; no MT1 name contains an underscore, so the
-    two families never overlap.
-
-    Args:
-        task (str): a task name.
-
-    Returns:
-        bool: ``True`` for one of :data:`~torchrl_r2.envs.metaworld.METAWORLD_TASKS`.
-
-    Examples:
-        >>> is_metaworld_task("reach"), is_metaworld_task("reach-v3"), is_metaworld_task("reacher_easy")
-        (True, True, False)
-    """
-    try:
-        metaworld_task_name(task)
-    except ValueError:
-        return False
-    return True
+__all__ = ["make_env"]
 
 
 def make_env(
     task: str,
     *,
+    seed: int = 0,
     from_pixels: bool = True,
     image_size: int = 64,
-    action_repeat: int = 2,
-    seed: int = 0,
+    action_repeat: int | None = None,
     device: torch.device | str = "cpu",
     time_limit: int | None = None,
-) -> TransformedEnv:
-    """Builds ``task`` with :func:`make_metaworld_env` or :func:`make_dmc_env`, by its name.
+) -> EnvBase:
+    """Builds ``task`` with the builder of the suite that claims it (:func:`~torchrl_r2.envs.suite_of`).
 
-    Both give the same keys (``"pixels"`` or ``"observation"``, ``"reward"``,
-    ``"done"``/``"terminated"``/``"truncated"``, ``"is_init"``); Meta-World adds
-    ``"success"``.
+    Every suite gives the same keys (``"pixels"`` uint8 ``(3, H, W)`` or
+    ``"observation"``, ``"reward"``, ``"done"``/``"terminated"``/``"truncated"``,
+    ``"is_init"``) plus its extras (Meta-World's ``"success"``). An env whose actions
+    are indices (``Categorical``, ``MultiCategorical``) gets one-hot actions
+    (:class:`~torchrl_r2.envs.OneHotActions`), the form the agent writes.
 
     Args:
-        task (str): a Meta-World MT1 name (``"assembly-v3"``, ``"assembly"``) or a
-            DMC ``"<domain>_<task>"`` name (``"walker_walk"``).
-        from_pixels (bool, optional): pixels or the state vector. Defaults to ``True``.
-        image_size (int, optional): square frame size. Defaults to ``64``.
-        action_repeat (int, optional): simulator steps per agent step. Defaults to ``2``.
-        seed (int, optional): task seed. Defaults to ``0``.
-        device (torch.device or str, optional): output device. Defaults to ``"cpu"``.
-        time_limit (int, optional): episode length in frames; ``None`` keeps the
-            family's default (DMC 1000, Meta-World 500). Defaults to ``None``.
+        task (str): A task of one of :data:`~torchrl_r2.envs.SUITES`: a DMC
+            ``"<domain>_<task>"`` name (``"walker_walk"``), a DMC-Subtle task
+            (``"reacher_subtle"``), a Meta-World MT1 name (``"assembly-v3"``,
+            ``"assembly"``), ...
+        seed (int, optional): Task seed. Defaults to ``0``.
+        from_pixels (bool, optional): Pixels or the state vector (for suites that
+            have one). Defaults to ``True``.
+        image_size (int, optional): Square frame size. Defaults to ``64``.
+        action_repeat (int, optional): Simulator frames per agent step; ``None``
+            keeps the suite's (2 for DMC and Meta-World). Defaults to ``None``.
+        device (torch.device or str, optional): Output device. Defaults to ``"cpu"``.
+        time_limit (int, optional): Episode length in frames; ``None`` keeps the
+            suite's (DMC 1000, Meta-World 500). Defaults to ``None``.
 
     Returns:
-        TransformedEnv: the env, batch size ``()``.
+        EnvBase: the env, batch size ``()``.
 
     Raises:
-        ValueError: ``task`` is neither: the Meta-World error (listing the MT1 tasks)
-            for a name with a ``-``, the DMC error otherwise.
+        ValueError: no suite claims ``task`` (the message lists every suite's tasks
+            and the closest names), or ``from_pixels=False`` for a suite without a
+            state vector.
 
     Examples:
         >>> env = make_env("cartpole_balance", from_pixels=False)  # "reach-v3" builds Meta-World
-        >>> print(env.rollout(3)["observation"].shape)
-        torch.Size([3, 5])
+        >>> print(env.rollout(3)["observation"].shape, env.base_env.action_repeat)
+        torch.Size([3, 5]) 2
     """
-    # DMC names never contain "-": a near-miss such as "assembly-v2" gets Meta-World's error.
-    maker = make_metaworld_env if is_metaworld_task(task) or "-" in task else make_dmc_env
-    kwargs = {} if time_limit is None else {"time_limit": time_limit}
-    return maker(
+    suite = suite_of(task)
+    if not from_pixels and "observation" not in suite.observation_keys:
+        raise ValueError(
+            f"{suite.title} ({task!r}) has no state vector: its observations are {suite.observation_keys}; "
+            "use from_pixels=True."
+        )
+    env = suite.make(
         task,
         from_pixels=from_pixels,
         image_size=image_size,
-        action_repeat=action_repeat,
+        action_repeat=suite.action_repeat if action_repeat is None else action_repeat,
         seed=seed,
         device=device,
-        **kwargs,
+        time_limit=suite.time_limit if time_limit is None else time_limit,
     )
+    return one_hot_actions(env)

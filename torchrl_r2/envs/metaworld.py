@@ -33,21 +33,21 @@ metaworld is imported lazily: import torchrl/tensordict before it in every proce
 """
 from __future__ import annotations
 
-import importlib.util
 import os
 
 import numpy as np
 import torch
-from tensordict import TensorDict, TensorDictBase
-from torchrl.data import Bounded, Categorical, Composite, Unbounded
-from torchrl.envs import EnvBase, InitTracker, TransformedEnv
+from torchrl.data import Bounded
+from torchrl.envs import InitTracker, TransformedEnv
 
+from torchrl_r2.envs.base import ActionRepeatEnv, FrameStep
 from torchrl_r2.envs.renderer import FrameRenderer
+from torchrl_r2.envs.requirements import require_extra
 from torchrl_r2.validation import check_env_settings
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-__all__ = ["METAWORLD_TASKS", "MetaWorldEnv", "make_metaworld_env", "metaworld_task_name"]
+__all__ = ["METAWORLD_TASKS", "MetaWorldEnv", "is_metaworld_task", "make_metaworld_env", "metaworld_task_name"]
 
 METAWORLD_TASKS: tuple[str, ...] = (
     "assembly-v3",
@@ -107,14 +107,6 @@ METAWORLD_TASKS: tuple[str, ...] = (
 _CORNER2_POSITION = (0.75, 0.075, 0.7)
 
 
-def _require_metaworld() -> None:
-    if importlib.util.find_spec("metaworld") is None:
-        raise ImportError(
-            "torchrl_r2.envs.metaworld needs metaworld 3.1.1 (mujoco 3.3.0); install the "
-            "'metaworld' extra: pip install 'torchrl-r2[metaworld]'"
-        )
-
-
 def metaworld_task_name(task: str) -> str:
     """Returns the MT1 name (``"assembly-v3"``) for ``"assembly-v3"`` or ``"assembly"``.
 
@@ -140,6 +132,30 @@ def metaworld_task_name(task: str) -> str:
     return name
 
 
+def is_metaworld_task(task: str) -> bool:
+    """Whether ``task`` names a Meta-World MT1 task (``"assembly-v3"`` or ``"assembly"``).
+
+    The Meta-World suite's predicate in :data:`~torchrl_r2.envs.SUITES`. DMC names
+    are ``"<domain>_<task>"``; no MT1 name contains an underscore, so the two
+    suites never overlap.
+
+    Args:
+        task (str): a task name.
+
+    Returns:
+        bool: ``True`` for one of :data:`METAWORLD_TASKS`, with or without ``-v3``.
+
+    Examples:
+        >>> is_metaworld_task("reach"), is_metaworld_task("reach-v3"), is_metaworld_task("reacher_easy")
+        (True, True, False)
+    """
+    try:
+        metaworld_task_name(task)
+    except ValueError:
+        return False
+    return True
+
+
 def _redraw_positions_at_reset(env) -> None:
     """Make ``env`` draw new object and goal positions at every reset, from its own seeded RNG.
 
@@ -153,11 +169,12 @@ def _redraw_positions_at_reset(env) -> None:
     env.seeded_rand_vec = True
 
 
-class MetaWorldEnv(EnvBase):
+class MetaWorldEnv(ActionRepeatEnv):
     """TorchRL env around a Meta-World (``SawyerXYZEnv``) task, one render per agent step.
 
-    Each :meth:`step` applies the action ``action_repeat`` times, sums the rewards and
-    ORs the per-frame ``info["success"]`` flags (stopping early if Meta-World ends the
+    The :class:`~torchrl_r2.envs.base.ActionRepeatEnv` loop: each :meth:`step`
+    applies the action ``action_repeat`` times, sums the rewards and ORs the
+    per-frame ``info["success"]`` flags (stopping early if Meta-World ends the
     episode), then renders one frame. The episode is truncated after
     ``time_limit // action_repeat`` agent steps; Meta-World's own limit
     (``max_path_length``, 500 frames) is raised to ``time_limit`` so that
@@ -213,20 +230,23 @@ class MetaWorldEnv(EnvBase):
         device: torch.device | str = "cpu",
         shadow_size: int | None = None,
     ):
-        extra = {} if shadow_size is None else {"shadow_size": shadow_size}
-        check_env_settings(image_size, action_repeat, time_limit, **extra)
-        super().__init__(device=device, batch_size=())
+        if shadow_size is not None:
+            check_env_settings(image_size, action_repeat, time_limit, shadow_size=shadow_size)
+        super().__init__(
+            from_pixels=from_pixels,
+            image_size=image_size,
+            action_repeat=action_repeat,
+            time_limit=time_limit,
+            device=device,
+        )
         self._env = env
-        self.from_pixels = from_pixels
-        self.image_size = image_size
-        self.action_repeat = action_repeat
         self.camera = camera
-        self.max_agent_steps = time_limit // action_repeat
-        self._agent_steps = 0
+        self._state = None
         env.max_path_length = time_limit
         _redraw_positions_at_reset(env)
         self._renderer = self._make_renderer(shadow_size) if from_pixels else None
-        self._make_specs(env.action_space.shape)
+        action = Bounded(-1.0, 1.0, shape=env.action_space.shape, dtype=torch.float32)
+        self._make_specs(action, int(np.prod(env.observation_space.shape)), flag_keys=("success",))
 
     def _make_renderer(self, shadow_size: int | None) -> FrameRenderer:
         import mujoco
@@ -242,23 +262,6 @@ class MetaWorldEnv(EnvBase):
         return FrameRenderer(
             model, self.image_size, camera_id, shadow_size=shadow_size, reflections=False
         )
-
-    def _make_specs(self, action_shape: tuple[int, ...]) -> None:
-        size = self.image_size
-        if self.from_pixels:
-            observation = Bounded(0, 255, shape=(3, size, size), dtype=torch.uint8)
-            self._observation_key = "pixels"
-        else:
-            dim = int(np.prod(self._env.observation_space.shape))
-            observation = Unbounded(shape=(dim,), dtype=torch.float32)
-            self._observation_key = "observation"
-        flag = Categorical(2, shape=(1,), dtype=torch.bool)
-        self.observation_spec = Composite(
-            {self._observation_key: observation, "success": flag.clone()}, shape=()
-        )
-        self.action_spec = Bounded(-1.0, 1.0, shape=action_shape, dtype=torch.float32)
-        self.reward_spec = Unbounded(shape=(1,), dtype=torch.float32)
-        self.done_spec = Composite(done=flag, terminated=flag.clone(), truncated=flag.clone())
 
     @property
     def task_env(self):
@@ -277,44 +280,18 @@ class MetaWorldEnv(EnvBase):
         # reference flips corner2's frames once more, so corner2 keeps OpenGL's order.
         return frame if self.camera == "corner2" else frame[::-1]
 
-    def _observe(self, state: np.ndarray) -> torch.Tensor:
+    def _observe(self) -> torch.Tensor:
         if self.from_pixels:
             # (H, W, 3) -> (3, H, W), contiguous copy
             return torch.from_numpy(np.ascontiguousarray(self.render().transpose(2, 0, 1)))
-        return torch.from_numpy(np.asarray(state, dtype=np.float32).ravel())
+        return torch.from_numpy(np.asarray(self._state, dtype=np.float32).ravel())
 
-    def _output(
-        self, observation, reward, success: bool, terminated: bool, truncated: bool
-    ) -> TensorDictBase:
-        out = {
-            self._observation_key: observation,
-            "success": torch.tensor([success]),
-            "done": torch.tensor([terminated or truncated]),
-            "terminated": torch.tensor([terminated]),
-            "truncated": torch.tensor([truncated]),
-        }
-        if reward is not None:
-            out["reward"] = torch.tensor([reward], dtype=torch.float32)
-        return TensorDict(out, batch_size=(), device=self.device)
+    def _reset_frame(self) -> None:
+        self._state, _ = self._env.reset()
 
-    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        self._agent_steps = 0
-        state, _ = self._env.reset()
-        return self._output(self._observe(state), None, False, False, False)
-
-    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = tensordict.get("action").detach().cpu().numpy()
-        reward, success = 0.0, False
-        for _ in range(self.action_repeat):
-            state, frame_reward, terminated, truncated, info = self._env.step(action)
-            reward += float(frame_reward)
-            success = success or bool(info["success"])
-            if terminated or truncated:
-                break
-        self._agent_steps += 1
-        terminated = bool(terminated)
-        truncated = not terminated and (bool(truncated) or self._agent_steps >= self.max_agent_steps)
-        return self._output(self._observe(state), reward, success, terminated, truncated)
+    def _frame_step(self, action: np.ndarray) -> FrameStep:
+        self._state, reward, terminated, truncated, info = self._env.step(action)
+        return FrameStep(reward, bool(terminated), bool(truncated), {"success": bool(info["success"])})
 
     def _set_seed(self, seed: int | None) -> None:
         if seed is not None:
@@ -379,7 +356,7 @@ def make_metaworld_env(
         >>> env.close()
     """
     name = metaworld_task_name(task)
-    _require_metaworld()
+    require_extra("metaworld", "metaworld", "torchrl_r2.envs.metaworld needs metaworld 3.1.1 (mujoco 3.3.0)")
     import metaworld
 
     benchmark = metaworld.MT1(name, seed=seed)

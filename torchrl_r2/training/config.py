@@ -55,15 +55,18 @@ class TrainConfig:
     ``eval.every`` for ``eval_every``, ``seed`` at the top, ...).
 
     Args:
-        task (str): DMC task (``"walker_walk"``) or Meta-World MT1 task
+        task (str): A task of one of :data:`~torchrl_r2.envs.SUITES`: DMC
+            (``"walker_walk"``), DMC-Subtle (``"reacher_subtle"``) or Meta-World MT1
             (``"assembly-v3"``), see :func:`torchrl_r2.envs.make_env`. Defaults to
             ``"walker_walk"``.
         from_pixels (bool): 64x64 pixels (``True``) or proprio vectors. Defaults to ``True``.
         image_size (int): Defaults to ``64``.
-        action_repeat (int): Defaults to ``2``.
+        action_repeat (int, optional): Simulator frames per agent step. ``None`` (the
+            default) takes the suite's own (:attr:`~torchrl_r2.envs.Suite.action_repeat`):
+            2 for DMC and Meta-World.
         time_limit (int, optional): Episode length in frames. ``None`` (the default)
-            takes the suite's own: 1000 for DMC (500 agent steps at repeat 2), 500 for
-            Meta-World.
+            takes the suite's own (:attr:`~torchrl_r2.envs.Suite.time_limit`): 1000 for
+            DMC (500 agent steps at repeat 2), 500 for Meta-World.
         frames (int): Environment frames to train for. Defaults to ``1_010_000``.
         num_envs (int): Training envs stepped together. Defaults to ``16``.
         steps_per_collect (int): Agent steps per env between two update phases.
@@ -151,7 +154,7 @@ class TrainConfig:
     task: str = _recipe("env", "walker_walk")
     from_pixels: bool = _recipe("env", True)
     image_size: int = _recipe("env", 64)
-    action_repeat: int = _recipe("env", 2)
+    action_repeat: int | None = _recipe("env", None)
     time_limit: int | None = _recipe("env", None)
     frames: int = _recipe("train", 1_010_000, name="steps")
     num_envs: int = _recipe("env", 16)
@@ -186,10 +189,15 @@ class TrainConfig:
     progress: bool = _recipe(None, True)
 
     def __post_init__(self) -> None:
-        if self.time_limit is None and isinstance(self.task, str):
-            from torchrl_r2.envs.factory import is_metaworld_task
+        if (self.time_limit is None or self.action_repeat is None) and isinstance(self.task, str):
+            # The suite's defaults; an unknown task fails here, naming every suite's tasks.
+            from torchrl_r2.envs import suite_of
 
-            self.time_limit = METAWORLD_TIME_LIMIT if is_metaworld_task(self.task) else DMC_TIME_LIMIT
+            suite = suite_of(self.task)
+            if self.time_limit is None:
+                self.time_limit = suite.time_limit
+            if self.action_repeat is None:
+                self.action_repeat = suite.action_repeat
         self.validate()
 
     def validate(self) -> None:
@@ -281,11 +289,6 @@ def check_device(device: str) -> None:
         count = torch.cuda.device_count() if torch.cuda.is_available() else 0
         if count == 0 or (target.index or 0) >= count:
             raise ValueError(f"device={device!r}, but this machine has {count} CUDA device(s).")
-
-
-#: The suites' own episode lengths in frames (``TrainConfig.time_limit=None``).
-DMC_TIME_LIMIT = 1000
-METAWORLD_TIME_LIMIT = 500
 
 
 def recipe_keys() -> dict[str, str]:

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from functools import partial
 from pathlib import Path
 
@@ -10,12 +10,14 @@ import numpy as np
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
-from torchrl.data import Bounded
+from torch import nn
+from torchrl.data import Binary, Bounded, Categorical, MultiCategorical, MultiOneHot, OneHot, TensorSpec
 from torchrl.envs import EnvBase, SerialEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 __all__ = [
     "UniformRandomPolicy",
+    "episode_extras",
     "episode_success",
     "evaluate",
     "evaluate_random_policy",
@@ -74,8 +76,46 @@ def _parameters(policy) -> list[torch.Tensor]:
     return list(policy.parameters()) if isinstance(policy, torch.nn.Module) else []
 
 
+def episode_extras(rollout: TensorDictBase, done: torch.Tensor, extras: Mapping[str, str]) -> dict:
+    """Each extra flag of a suite, per episode and as a rate (:attr:`~torchrl_r2.envs.Suite.extras`).
+
+    For every ``flag -> name`` of ``extras`` whose ``("next", flag)`` the rollout
+    holds, ``name`` is the per-env list of :func:`episode_success` (the flag set at
+    any step of the env's first episode) and ``"<flag>_rate"`` the fraction of them.
+
+    Args:
+        rollout (TensorDictBase): ``(N, T)``.
+        done (torch.Tensor): bool ``(N, T)``, ``("next", "done")`` of the rollout.
+        extras (Mapping[str, str]): ``flag -> per-episode name``, e.g.
+            ``{"success": "successes"}`` (Meta-World).
+
+    Returns:
+        dict: e.g. ``{"successes": [True, False], "success_rate": 0.5}``; empty when
+        the rollout has none of the flags.
+
+    Examples:
+        >>> from tensordict import TensorDict
+        >>> done = torch.tensor([[False, True], [False, True]])
+        >>> rollout = TensorDict({("next", "success"): torch.tensor([[True, False], [False, False]])}, [2, 2])
+        >>> episode_extras(rollout, done, {"success": "successes"})
+        {'successes': [True, False], 'success_rate': 0.5}
+    """
+    entries = {}
+    for flag, name in extras.items():
+        if ("next", flag) in rollout.keys(include_nested=True):
+            episodes = episode_success(rollout.get(("next", flag)).reshape(*rollout.batch_size), done)
+            entries[name] = episodes.tolist()
+            entries[f"{flag}_rate"] = float(episodes.float().mean())
+    return entries
+
+
 def evaluate(
-    policy: TensorDictModuleBase, env: EnvBase, max_steps: int, *, keep_frames: bool = False
+    policy: TensorDictModuleBase,
+    env: EnvBase,
+    max_steps: int,
+    *,
+    keep_frames: bool = False,
+    extras: Mapping[str, str] | None = None,
 ) -> dict:
     """Run one episode in each of the ``env.batch_size`` evaluation envs.
 
@@ -93,12 +133,14 @@ def evaluate(
         max_steps (int): Agent steps of one episode.
         keep_frames (bool, optional): Return env 0's ``pixels`` frames
             ``[steps, H, W, C]`` uint8 for a video. Defaults to ``False``.
+        extras (Mapping[str, str], optional): The suite's extra flags
+            (:attr:`~torchrl_r2.envs.Suite.extras`), scored by :func:`episode_extras`.
+            Defaults to ``None`` (none).
 
     Returns:
-        ``{"returns": list[float], "return_mean": float, "frames": ndarray | None,
-        "successes": list[bool] | None, "success_rate": float | None}``; the success
-        entries are ``None`` unless the env writes ``"success"`` (Meta-World), see
-        :func:`episode_success`.
+        ``{"returns": list[float], "return_mean": float, "frames": ndarray | None}``
+        plus the entries of :func:`episode_extras` (Meta-World: ``"successes"``,
+        ``"success_rate"``).
     """
     devices = sorted({p.device.index or 0 for p in _parameters(policy) if p.device.type == "cuda"})
     with torch.random.fork_rng(devices=devices), set_exploration_type(ExplorationType.DETERMINISTIC):
@@ -113,15 +155,11 @@ def evaluate(
     frames = None
     if keep_frames and "pixels" in rollout.keys():
         frames = rollout.get("pixels")[0][alive[0]].permute(0, 2, 3, 1).cpu().numpy()
-    successes = None
-    if ("next", "success") in rollout.keys(include_nested=True):
-        successes = episode_success(rollout.get(("next", "success")).reshape(*rollout.batch_size), done)
     return {
         "returns": returns.tolist(),
         "return_mean": float(returns.mean()),
         "frames": frames,
-        "successes": None if successes is None else successes.tolist(),
-        "success_rate": None if successes is None else float(successes.float().mean()),
+        **episode_extras(rollout, done, extras or {}),
     }
 
 
@@ -185,50 +223,82 @@ def final_return_line(final: dict, random: dict | None = None) -> str:
 
 
 class UniformRandomPolicy:
-    """Uniform random actions in a bounded action box, drawn from the policy's own seeded generator.
+    """Uniform random actions for an env's action spec, drawn from the policy's own seeded generator.
 
     The actions ignore the observations and leave torch's global random state alone,
     so one ``seed`` gives the same actions whatever else the process does. Each call
-    draws one action for every env of the batch: ``low + (high - low) * u`` with
-    ``u ~ U[0, 1)`` per entry, the numbers TorchRL's ``RandomPolicy(action_spec)``
-    draws after ``torch.manual_seed(seed)``.
+    draws one action for every env of the batch:
+
+    - ``Bounded`` (continuous): ``low + (high - low) * u`` with ``u ~ U[0, 1)`` per
+      entry, the numbers TorchRL's ``RandomPolicy(action_spec)`` draws after
+      ``torch.manual_seed(seed)``;
+    - ``OneHot`` / ``MultiOneHot``: a one-hot of a uniform class per sub-action;
+    - ``Categorical`` / ``MultiCategorical``: a uniform index per sub-action.
 
     Args:
-        action_spec (Bounded): A continuous ``Bounded`` spec, e.g. the ``action_spec``
-            of a batched env, shape ``(N, A)``.
+        action_spec (TensorSpec): The ``action_spec`` of a (batched) env, e.g.
+            ``Bounded`` of shape ``(N, A)`` or ``OneHot`` of shape ``(N, n)``.
         seed (int): Seed of the generator.
 
     Keys written: ``"action"``, with the spec's shape and dtype.
 
     Raises:
-        TypeError: ``action_spec`` is not a floating-point ``Bounded`` spec.
+        TypeError: ``action_spec`` is none of these (or an integer ``Bounded``).
 
     Examples:
         >>> from tensordict import TensorDict
+        >>> from torchrl.data import OneHot
         >>> policy = UniformRandomPolicy(Bounded(-1.0, 1.0, shape=(2, 3)), seed=0)
         >>> action = policy(TensorDict())["action"]
         >>> action.shape, bool(action.abs().max() <= 1)
         (torch.Size([2, 3]), True)
+        >>> UniformRandomPolicy(OneHot(4, shape=(2, 4)), seed=0)(TensorDict())["action"].sum(-1).tolist()
+        [1, 1]
     """
 
-    def __init__(self, action_spec: Bounded, seed: int):
-        if not isinstance(action_spec, Bounded) or not action_spec.dtype.is_floating_point:
+    def __init__(self, action_spec: TensorSpec, seed: int):
+        continuous = isinstance(action_spec, Bounded) and action_spec.dtype.is_floating_point
+        discrete = isinstance(action_spec, (OneHot, Categorical)) and not isinstance(action_spec, Binary)
+        if not (continuous or discrete):
             raise TypeError(
-                "UniformRandomPolicy needs a continuous Bounded action spec; got "
-                f"{type(action_spec).__name__} with dtype {action_spec.dtype}."
+                "UniformRandomPolicy needs a continuous Bounded, OneHot, MultiOneHot, Categorical or "
+                f"MultiCategorical action spec; got {type(action_spec).__name__} with dtype {action_spec.dtype}."
             )
         self.action_spec = action_spec
         self.generator = torch.Generator().manual_seed(seed)
 
+    def _classes(self, sizes: Sequence[int], shape: Sequence[int]) -> list[torch.Tensor]:
+        # One uniform class index per sub-action, each of shape ``shape``.
+        return [torch.randint(size, tuple(shape), generator=self.generator) for size in sizes]
+
     def __call__(self, tensordict: TensorDictBase) -> TensorDictBase:
         spec = self.action_spec
-        # (N, A) in [0, 1), then mapped onto [low, high)
-        unit = torch.empty(spec.shape, dtype=spec.dtype).uniform_(generator=self.generator)
-        action = spec.space.low + unit * (spec.space.high - spec.space.low)
-        return tensordict.set("action", action.to(spec.device))
+        if isinstance(spec, OneHot):
+            sizes = spec.nvec if isinstance(spec, MultiOneHot) else [spec.n]
+            # (N, sum(sizes)): the sub-actions' one-hots side by side
+            classes = self._classes(sizes, spec.shape[:-1])
+            action = torch.cat([nn.functional.one_hot(c, size) for c, size in zip(classes, sizes)], -1)
+        elif isinstance(spec, MultiCategorical):
+            # (N, k): one index per sub-action
+            nvec = spec.nvec.reshape(-1, spec.nvec.shape[-1])[0].tolist()
+            action = torch.stack(self._classes(nvec, spec.shape[:-1]), -1)
+        elif isinstance(spec, Categorical):
+            action = self._classes([spec.n], spec.shape)[0]
+        else:
+            # (N, A) in [0, 1), then mapped onto [low, high)
+            unit = torch.empty(spec.shape, dtype=spec.dtype).uniform_(generator=self.generator)
+            action = spec.space.low + unit * (spec.space.high - spec.space.low)
+        return tensordict.set("action", action.to(device=spec.device, dtype=spec.dtype))
 
 
-def evaluate_random_policy(make_env: Callable[[int], EnvBase], episodes: int, seed: int, max_steps: int) -> dict:
+def evaluate_random_policy(
+    make_env: Callable[[int], EnvBase],
+    episodes: int,
+    seed: int,
+    max_steps: int,
+    *,
+    extras: Mapping[str, str] | None = None,
+) -> dict:
     """One episode of the uniform random policy in each of ``episodes`` envs, env ``i`` seeded ``seed + i``.
 
     The actions come from a :class:`UniformRandomPolicy` seeded ``seed``, so the
@@ -240,6 +310,8 @@ def evaluate_random_policy(make_env: Callable[[int], EnvBase], episodes: int, se
         episodes (int): Envs, one episode each.
         seed (int): First env seed and the actions' seed.
         max_steps (int): Agent steps of one episode.
+        extras (Mapping[str, str], optional): The suite's extra flags, as in
+            :func:`evaluate`. Defaults to ``None``.
 
     Returns:
         The dict of :func:`evaluate` (``"frames"`` is ``None``).
@@ -253,7 +325,7 @@ def evaluate_random_policy(make_env: Callable[[int], EnvBase], episodes: int, se
     """
     env = SerialEnv(episodes, [partial(make_env, seed + i) for i in range(episodes)])
     try:
-        return evaluate(UniformRandomPolicy(env.action_spec, seed), env, max_steps)
+        return evaluate(UniformRandomPolicy(env.action_spec, seed), env, max_steps, extras=extras)
     finally:
         env.close()
 

@@ -20,6 +20,7 @@ from pathlib import Path
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import EnvBase
 
+from torchrl_r2.envs import suite_of
 from torchrl_r2.training.checkpoint import write_text_atomic
 from torchrl_r2.training.config import TrainConfig
 from torchrl_r2.training.envs import make_task_env
@@ -45,13 +46,16 @@ class Evaluator:
         schedule (Every): The evaluation schedule; every evaluation marks it as run.
         title (str): The curve's title.
         logger (torchrl.record.loggers.Logger, optional): Receives ``eval/return``
-            (and ``eval/success_rate``), and the final statistics. Defaults to ``None``.
+            (and ``eval/<flag>_rate`` for each of the suite's extras: Meta-World's
+            ``eval/success_rate``), and the final statistics. Defaults to ``None``.
 
     Attributes:
         history (list[dict]): One entry per evaluation: ``{"frames", "episodes",
-            "return_mean", "return_std", "return_stderr", "returns"}``, plus
-            ``"successes"`` and ``"success_rate"`` on Meta-World; the final
+            "return_mean", "return_std", "return_stderr", "returns"}``, plus the
+            suite's extras (:func:`~torchrl_r2.training.evaluation.episode_extras`:
+            ``"successes"`` and ``"success_rate"`` on Meta-World); the final
             evaluation's entry has ``"final": True``.
+        suite (Suite): The suite of ``train.task`` (its extras, its observations).
         seed (int): Env ``i`` of every evaluation is seeded ``seed + i``
             (``train.seed + EVAL_SEED_OFFSET``).
 
@@ -79,6 +83,7 @@ class Evaluator:
         self.run_dir, self.schedule, self.title, self.logger = Path(run_dir), schedule, title, logger
         self.history: list[dict] = []
         self.seed = train.seed + EVAL_SEED_OFFSET
+        self.suite = suite_of(train.task)
         self._env: EnvBase | None = None
 
     @property
@@ -121,13 +126,13 @@ class Evaluator:
             env = self._env
         keep_frames = config.from_pixels and config.video_every and len(self.history) % config.video_every == 0
         try:
-            result = evaluate(self.policy, env, self.episode_steps, keep_frames=bool(keep_frames))
+            result = evaluate(
+                self.policy, env, self.episode_steps, keep_frames=bool(keep_frames), extras=self.suite.extras
+            )
         finally:
             if final:
                 env.close()
-        entry = {"frames": frames, **return_statistics(result["returns"])}
-        if result["success_rate"] is not None:  # Meta-World
-            entry.update(successes=result["successes"], success_rate=result["success_rate"])
+        entry = {"frames": frames, **return_statistics(result["returns"]), **self._extras(result)}
         if final:
             entry["final"] = True
         self.history.append(entry)
@@ -140,8 +145,8 @@ class Evaluator:
             save_video(result["frames"], self.run_dir / "videos" / f"eval_{frames:010d}.gif")
         if self.logger is not None:
             self.logger.log_scalar("eval/return", result["return_mean"], step=frames)
-            if "success_rate" in entry:
-                self.logger.log_scalar("eval/success_rate", entry["success_rate"], step=frames)
+            for name in self._rates(entry):
+                self.logger.log_scalar(f"eval/{name}", entry[name], step=frames)
         return entry
 
     def final(self, frames: int) -> dict:
@@ -162,14 +167,19 @@ class Evaluator:
     def random_baseline(self) -> dict:
         """The uniform random policy on the final evaluation's env seeds, task, action repeat and episode length.
 
-        It ignores observations, so it steps the state-vector env (no rendering),
-        which gives the same rewards and done flags as the pixel env for the same
-        seed and actions (``tests/envs/test_pixels_state_equivalence.py``). The
-        actions come from a generator seeded with the first env's seed, which
+        It ignores observations, so where the suite has a state vector it steps the
+        state-vector env (no rendering), which gives the same rewards and done flags
+        as the pixel env for the same seed and actions
+        (``tests/envs/test_pixels_state_equivalence.py``); a pixels-only suite renders.
+        The actions come from a generator seeded with the first env's seed, which
         leaves the global random state alone.
         """
-        make = partial(make_task_env, self.config, from_pixels=False)
-        return self._statistics(evaluate_random_policy(make, self.config.final_episodes, self.seed, self.episode_steps))
+        state = "observation" in self.suite.observation_keys
+        make = partial(make_task_env, self.config, from_pixels=False if state else None)
+        result = evaluate_random_policy(
+            make, self.config.final_episodes, self.seed, self.episode_steps, extras=self.suite.extras
+        )
+        return self._statistics(result)
 
     def summary(self, counters: RunCounters, final: dict, baseline: dict | None, wall_seconds: float) -> dict:
         """Write ``summary.json`` (and with a baseline, the curve with its line) and log the final statistics.
@@ -188,14 +198,14 @@ class Evaluator:
             "wall_seconds": wall_seconds,
             "final_eval": final,
         }
-        if "success_rate" in final:  # Meta-World
-            summary["final_eval_success_rate"] = final["success_rate"]
+        for name in self._rates(final):  # Meta-World: final_eval_success_rate
+            summary[f"final_eval_{name}"] = final[name]
         if baseline is not None:
             summary["random_baseline"] = baseline
         write_text_atomic(self.run_dir / "summary.json", json.dumps(summary, indent=2))
         if self.logger is not None:
             for group, stats in (("final_eval", final), ("random_baseline", baseline)):
-                for name in ("return_mean", "return_std", "return_stderr", "success_rate"):
+                for name in ("return_mean", "return_std", "return_stderr", *self._rates(final)):
                     if stats is not None and name in stats:
                         self.logger.log_scalar(f"{group}/{name}", stats[name], step=counters.frames)
         return summary
@@ -203,9 +213,17 @@ class Evaluator:
     def _statistics(self, result: dict) -> dict:
         # summary.json's "final_eval" / "random_baseline": env i was seeded seed + i.
         stats = {"seed": self.seed, **return_statistics(result["returns"])}
-        if result.get("success_rate") is not None:  # Meta-World
-            stats["success_rate"] = result["success_rate"]
+        stats.update({name: result[name] for name in self._rates(result)})
         return stats
+
+    def _rates(self, result: dict) -> list[str]:
+        """The ``<flag>_rate`` entries of the suite's extras that ``result`` holds."""
+        return [f"{flag}_rate" for flag in self.suite.extras if f"{flag}_rate" in result]
+
+    def _extras(self, result: dict) -> dict:
+        """The per-episode lists and rates of the suite's extras that ``result`` holds."""
+        names = [name for name in self.suite.extras.values() if name in result]
+        return {name: result[name] for name in [*names, *self._rates(result)]}
 
     def _write_history(self) -> None:
         write_text_atomic(self.run_dir / "eval.jsonl", "".join(json.dumps(e) + "\n" for e in self.history))

@@ -1,0 +1,217 @@
+"""The suite table: one :class:`Suite` entry per task family, the only place a task name is looked up.
+
+:func:`~torchrl_r2.envs.make_env` builds a task through the entry that claims its
+name, and :class:`~torchrl_r2.training.TrainConfig` takes its default episode
+length and action repeat from the same entry; the Trainer's evaluation logs the
+entry's extras (Meta-World's ``success``). A new suite is one module with its env
+(an :class:`~torchrl_r2.envs.base.ActionRepeatEnv` subclass), a builder and its
+task list, plus one :func:`register_suite` call in :func:`_register_builtin_suites`
+below (or in the user's own code). Entries are matched in registration order; a
+name two entries claim is an error, so the suites never overlap silently.
+"""
+from __future__ import annotations
+
+import difflib
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+
+from torchrl.envs import EnvBase
+
+__all__ = [
+    "OBSERVATION_KEYS",
+    "SUITES",
+    "Suite",
+    "get_suite",
+    "register_suite",
+    "suite_of",
+    "unregister_suite",
+]
+
+#: The observation modes an entry may offer: rendered frames, or the simulator's state vector.
+OBSERVATION_KEYS = ("pixels", "observation")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Suite:
+    """One task family: how to build its tasks, which names are its own, and its defaults.
+
+    Args:
+        name (str): The entry's key in :data:`SUITES` (``"metaworld"``).
+        title (str): How messages name it (``"Meta-World MT1"``).
+        make (callable): ``make(task, *, from_pixels, image_size, action_repeat, seed,
+            device, time_limit) -> EnvBase``, an env of batch size ``()`` with an
+            ``InitTracker``, the keys of :class:`~torchrl_r2.envs.base.ActionRepeatEnv`
+            and an action spec that is ``Bounded`` (float, in ``[-1, 1]``), ``OneHot``,
+            ``MultiOneHot``, ``Categorical`` or ``MultiCategorical`` (index actions are
+            turned into one-hot ones by :func:`~torchrl_r2.envs.make_env`).
+            ``from_pixels=False`` is only asked of entries whose ``observation_keys``
+            hold ``"observation"``.
+        time_limit (int): Default episode length in frames (``TrainConfig.time_limit=None``).
+        action_repeat (int): Default simulator frames per agent step.
+        tasks (tuple of str, optional): The suite's listed tasks (the paper's). Defaults to ``()``.
+        accepts (callable, optional): ``accepts(task) -> bool`` for names beyond ``tasks``
+            (aliases such as ``"assembly"``, any dm_control suite pair). Defaults to ``None``.
+        observation_keys (tuple of str, optional): The observations it offers, from
+            :data:`OBSERVATION_KEYS`. Defaults to ``("pixels",)``.
+        extras (Mapping[str, str], optional): Per-step bool flags its env writes,
+            each mapped to the name of its per-episode list in the evaluation
+            records (``{"success": "successes"}``): an episode counts when the flag is
+            set at any of its steps, and the fraction of such episodes is logged as
+            ``<flag>_rate``. Defaults to none.
+
+    Examples:
+        >>> from torchrl_r2.envs import SUITES
+        >>> suite = SUITES["metaworld"]
+        >>> suite.title, suite.time_limit, suite.action_repeat, dict(suite.extras)
+        ('Meta-World MT1', 500, 2, {'success': 'successes'})
+        >>> suite.claims("assembly"), suite.claims("walker_walk")
+        (True, False)
+    """
+
+    name: str
+    title: str
+    make: Callable[..., EnvBase]
+    time_limit: int
+    action_repeat: int
+    tasks: tuple[str, ...] = ()
+    accepts: Callable[[str], bool] | None = None
+    observation_keys: tuple[str, ...] = ("pixels",)
+    extras: Mapping[str, str] = field(default_factory=lambda: MappingProxyType({}))
+
+    def claims(self, task: str) -> bool:
+        """Whether ``task`` is one of this suite's names (listed, or accepted by ``accepts``)."""
+        return task in self.tasks or (self.accepts is not None and self.accepts(task))
+
+    def describe(self) -> str:
+        """``a <title> task (<tasks>)``, how the unknown-task error lists the suite."""
+        names = ", ".join(self.tasks)
+        if self.accepts is not None:
+            accepted = f"a name {self.accepts.__name__} accepts"
+            names = f"{names}, or {accepted}" if names else accepted
+        return f"a {self.title} task ({names})"
+
+
+_SUITES: dict[str, Suite] = {}
+
+#: Every registered suite by name, in registration order (a read-only view).
+SUITES: Mapping[str, Suite] = MappingProxyType(_SUITES)
+
+
+def register_suite(suite: Suite, *, replace: bool = False) -> Suite:
+    """Add ``suite`` to :data:`SUITES` under ``suite.name`` and return it.
+
+    Args:
+        suite (Suite): The entry.
+        replace (bool, optional): Allow replacing an entry of the same name.
+            Defaults to ``False`` (a taken name raises ``ValueError``).
+
+    Raises:
+        TypeError: ``suite`` is not a :class:`Suite`, or ``make`` / ``accepts`` is not callable.
+        ValueError: a taken or empty name, a non-positive default, or an unknown observation key.
+
+    Examples:
+        >>> from torchrl_r2.envs import SUITES, Suite, make_dmc_env, register_suite, unregister_suite
+        >>> toy = register_suite(Suite(name="toy", title="Toy", make=make_dmc_env, time_limit=100,
+        ...                            action_repeat=1, tasks=("toy_cartpole",)))
+        >>> "toy" in SUITES, unregister_suite("toy") is toy
+        (True, True)
+    """
+    if not isinstance(suite, Suite):
+        raise TypeError(f"register_suite takes a Suite, got {type(suite).__name__}.")
+    if not isinstance(suite.name, str) or not suite.name:
+        raise ValueError(f"a suite needs a non-empty str name, got {suite.name!r}.")
+    if suite.name in _SUITES and not replace:
+        raise ValueError(f"suite {suite.name!r} is already registered; pass replace=True to replace it.")
+    for name in ("make", "accepts"):
+        value = getattr(suite, name)
+        if value is not None and not callable(value):
+            raise TypeError(f"suite {suite.name!r}: {name} must be callable, got {type(value).__name__}.")
+    for name in ("time_limit", "action_repeat"):
+        value = getattr(suite, name)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(f"suite {suite.name!r}: {name} must be a positive int, got {value!r}.")
+    unknown = set(suite.observation_keys) - set(OBSERVATION_KEYS)
+    if not suite.observation_keys or unknown:
+        raise ValueError(
+            f"suite {suite.name!r}: observation_keys must be a non-empty subset of {OBSERVATION_KEYS}; "
+            f"got {suite.observation_keys!r}."
+        )
+    _SUITES[suite.name] = suite
+    return suite
+
+
+def unregister_suite(name: str) -> Suite:
+    """Remove the suite registered as ``name`` and return it (see :func:`register_suite`)."""
+    get_suite(name)
+    return _SUITES.pop(name)
+
+
+def get_suite(name: str) -> Suite:
+    """The suite registered as ``name``; an unknown name raises ``ValueError`` listing the known ones.
+
+    Examples:
+        >>> get_suite("dmc").title
+        'DeepMind Control'
+    """
+    suite = _SUITES.get(name) if isinstance(name, str) else None
+    if suite is None:
+        raise ValueError(f"suite {name!r} is unknown; choose one of {tuple(_SUITES)}.")
+    return suite
+
+
+def suite_of(task: str) -> Suite:
+    """The one suite that claims ``task`` (see :meth:`Suite.claims`).
+
+    Args:
+        task (str): A task name, e.g. ``"walker_walk"``, ``"reacher_subtle"``, ``"assembly-v3"``.
+
+    Returns:
+        Suite: its entry in :data:`SUITES`.
+
+    Raises:
+        ValueError: no suite claims ``task`` (the message lists every suite's tasks and
+            the closest listed names), or more than one does.
+
+    Examples:
+        >>> suite_of("walker_walk").name, suite_of("reacher_subtle").name, suite_of("assembly").name
+        ('dmc', 'dmc_subtle', 'metaworld')
+        >>> suite_of("asembly-v3")  # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        ...
+        ValueError: task 'asembly-v3' is in no suite (did you mean 'assembly-v3' ...?). It must be ...
+    """
+    if not isinstance(task, str) or not task:
+        raise ValueError(f"task must name an environment, e.g. 'walker_walk'; got {task!r}.")
+    claiming = [suite for suite in _SUITES.values() if suite.claims(task)]
+    if len(claiming) > 1:
+        raise ValueError(
+            f"task {task!r} is claimed by more than one suite: {[suite.name for suite in claiming]}; "
+            "make their task lists and accepts predicates disjoint."
+        )
+    if not claiming:
+        listed = [name for suite in _SUITES.values() for name in suite.tasks]
+        close = difflib.get_close_matches(task, listed, n=3)
+        hint = f" (did you mean {' or '.join(map(repr, close))}?)" if close else ""
+        suites = "; ".join(suite.describe() for suite in _SUITES.values())
+        raise ValueError(f"task {task!r} is in no suite{hint}. It must be {suites}.")
+    return claiming[0]
+
+
+def _register_builtin_suites() -> None:
+    """The suites of the paper. A new suite adds its entry here."""
+    from torchrl_r2.envs.dmc import DMC_TASKS, is_dmc_task, make_dmc_env
+    from torchrl_r2.envs.dmc_subtle import DMC_SUBTLE_TASKS
+    from torchrl_r2.envs.metaworld import METAWORLD_TASKS, is_metaworld_task, make_metaworld_env
+
+    both = OBSERVATION_KEYS
+    register_suite(Suite(name="dmc", title="DeepMind Control", make=make_dmc_env, time_limit=1000,
+                         action_repeat=2, tasks=DMC_TASKS, accepts=is_dmc_task, observation_keys=both))
+    register_suite(Suite(name="dmc_subtle", title="DMC-Subtle", make=make_dmc_env, time_limit=1000,
+                         action_repeat=2, tasks=DMC_SUBTLE_TASKS, observation_keys=both))
+    register_suite(Suite(name="metaworld", title="Meta-World MT1", make=make_metaworld_env, time_limit=500,
+                         action_repeat=2, tasks=METAWORLD_TASKS, accepts=is_metaworld_task,
+                         observation_keys=both, extras=MappingProxyType({"success": "successes"})))
+
+
+_register_builtin_suites()
