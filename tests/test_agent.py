@@ -1,15 +1,18 @@
 from __future__ import annotations
 
+import math
 import re
 
 import pytest
 import torch
+from torchrl.data import Binary, Bounded, Categorical, Composite, MultiCategorical, MultiOneHot, OneHot, Unbounded
 from torchrl.objectives import DreamerV3Loss
 from torchrl.trainers.algorithms import DreamerV3Optimizer
 
 from torchrl_r2 import MODEL_SIZES, REP_LOSSES, DreamerNets, R2DreamerConfig, make_agent, make_sample
 from torchrl_r2.agent import OPTIMIZER_CLASSES
 from torchrl_r2.config import OPTIMIZERS, BarlowTwinsConfig, DreamerProConfig
+from torchrl_r2.modules import DreamerV3OneHotActor
 from torchrl_r2.objectives import (
     BarlowTwinsWorldModelLoss,
     DreamerProUpdater,
@@ -247,6 +250,103 @@ class TestMakeAgent:
         agent = make_agent(_tiny(encoder="torchrl"), A)
         assert type(agent.nets.encoder).__name__ == "DreamerV3ImageEncoder"
         agent.update(make_sample(agent.config, A, batch=2, length=3))
+
+
+class TestDiscreteActions:
+    """The one-hot actor behind make_agent(action_spec=...): the learner and the acting policy."""
+
+    @pytest.mark.parametrize("rep_loss", REP_LOSSES)
+    def test_updates_change_every_parameter(self, rep_loss):
+        torch.manual_seed(0)
+        spec = OneHot(4)
+        agent = make_agent(_tiny(rep_loss, lr=1e-3, freeze_prototypes_updates=1), action_spec=spec)
+        assert isinstance(agent.nets.actor, DreamerV3OneHotActor)
+        before = {name: p.detach().clone() for name, p in _trainable(agent).items()}
+        batch = make_sample(agent.config, action_spec=spec, batch=2, length=4)
+        for _ in range(3):
+            metrics = agent.update(batch)
+        unchanged = [n for n, p in _trainable(agent).items() if torch.equal(p.detach(), before[n])]
+        assert not unchanged, unchanged
+        assert all(torch.isfinite(v).all() for v in metrics.values())
+        # The categorical's entropy, near log 4 at the start (weighted by the imagined discounts).
+        assert 0 < metrics["actor_entropy"] <= math.log(4)
+
+    @pytest.mark.parametrize(
+        "spec, width, sizes",
+        [
+            (OneHot(6), 6, (6,)),
+            (Categorical(6), 6, (6,)),
+            (MultiOneHot([2, 3]), 5, (2, 3)),
+            (MultiCategorical([2, 3]), 5, (2, 3)),
+        ],
+    )
+    def test_spec_picks_the_head(self, spec, width, sizes):
+        agent = make_agent(_tiny(), action_spec=spec)
+        assert agent.nets.action_dim == width and agent.nets.action_space.sizes == sizes
+        assert agent.nets.prior.action_shape == (width,)
+        imagination = agent.imagination_env.action_spec
+        assert imagination.shape == (width,) and imagination.dtype == torch.float32
+        metrics = agent.update(make_sample(agent.config, action_spec=spec, batch=2, length=3))
+        assert torch.isfinite(metrics["loss_actor"])
+
+    def test_bounded_spec_is_the_continuous_actor(self):
+        torch.manual_seed(0)
+        by_spec = make_agent(_tiny(), action_spec=Bounded(-1.0, 1.0, shape=(A,)))
+        torch.manual_seed(0)
+        by_dim = make_agent(_tiny(), A)
+        assert type(by_spec.nets.actor).__name__ == "DreamerV3ContinuousActor"
+        for (name, ours), theirs in zip(by_spec.nets.state_dict().items(), by_dim.nets.state_dict().values()):
+            assert torch.equal(ours, theirs), name
+
+    def test_policy_acts_with_one_hots(self):
+        from tensordict import TensorDict
+        from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+        agent = make_agent(_tiny(), action_spec=MultiOneHot([2, 3]))
+        nets = agent.nets
+        td = TensorDict(
+            {
+                "pixels": torch.randint(0, 255, (4, 3, 64, 64), dtype=torch.uint8),
+                "state": torch.zeros(4, nets.state_dim),
+                "belief": torch.zeros(4, nets.belief_dim),
+                "previous_action": torch.zeros(4, 5),
+                "is_init": torch.ones(4, 1, dtype=torch.bool),
+            },
+            [4],
+        )
+        for exploration in (ExplorationType.RANDOM, ExplorationType.DETERMINISTIC):
+            with torch.no_grad(), set_exploration_type(exploration):
+                out = agent.policy(td.clone())
+            first, second = out["action"].split((2, 3), -1)
+            assert torch.equal(first.sum(-1), torch.ones(4)) and torch.equal(second.sum(-1), torch.ones(4))
+            assert torch.equal(out["next", "previous_action"], out["action"])
+
+    @pytest.mark.parametrize(
+        "spec, name",
+        [(Unbounded(3), "UnboundedContinuous"), (Binary(3), "Binary"),
+         (Bounded(0, 3, shape=(1,), dtype=torch.int64), "BoundedDiscrete"), (Composite(), "Composite")],
+    )
+    def test_unsupported_spec_is_one_clear_error(self, spec, name):
+        with pytest.raises(TypeError, match=f"Bounded \\(float, continuous\\), OneHot, Categorical, MultiOneHot or "
+                                            f"MultiCategorical; got {name}"):
+            make_agent(_tiny(), action_spec=spec)
+
+    def test_action_dim_or_spec(self):
+        with pytest.raises(ValueError, match="either action_dim .* or action_spec .*, not both"):
+            make_agent(_tiny(), 2, action_spec=OneHot(2))
+        with pytest.raises(ValueError, match="not neither"):
+            make_agent(_tiny())
+        with pytest.raises(ValueError, match="action_dim must be a positive integer, got 0"):
+            make_agent(_tiny(), 0)
+
+    def test_make_sample_draws_uniform_one_hots(self):
+        sample = make_sample(_tiny(), action_spec=MultiCategorical([2, 3]), batch=200, length=5,
+                             generator=torch.Generator().manual_seed(0))
+        action = sample["action"]
+        assert action.shape == (200, 5, 5) and action.dtype == torch.float32
+        first, second = action.split((2, 3), -1)
+        assert torch.equal(first.sum(-1), torch.ones(200, 5)) and torch.equal(second.sum(-1), torch.ones(200, 5))
+        torch.testing.assert_close(second.mean((0, 1)), torch.full((3,), 1 / 3), atol=0.03, rtol=0)
 
 
 class TestParameterCounts:

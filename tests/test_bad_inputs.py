@@ -264,7 +264,7 @@ class TestEnvInputs:
 
         from torchrl_r2.training import Trainer
 
-        with pytest.raises(ValueError, match=r"got 'walker_wlak'\. The paper's tasks are: .*walker_walk"):
+        with pytest.raises(ValueError, match=r"task 'walker_wlak' is in no suite .*DeepMind Control task .*walker_walk"):
             Trainer(
                 R2DreamerConfig(size="tiny"), TrainConfig(task="walker_wlak", run_dir=str(tmp_path), progress=False)
             )

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictSequential
+from torchrl.data import TensorSpec
 from torchrl.envs.model_based import DreamerEnv
 from torchrl.objectives import (
     DreamerV3Loss,
@@ -129,7 +130,8 @@ class R2DreamerAgent:
         """Run one learner update on a ``[B, T]`` replay batch.
 
         The batch is checked first (metadata only): ``state`` ``[B, T, S*K]``,
-        ``belief`` ``[B, T, D]``, ``action`` ``[B, T, A]`` in the parameters' dtype,
+        ``belief`` ``[B, T, D]``, ``action`` ``[B, T, A]`` in the parameters' dtype
+        (one-hot rows for discrete actions, :attr:`DreamerNets.action_space`),
         ``is_init`` bool ``[B, T, 1]``, and under ``"next"`` the observation (uint8
         ``[B, T, C, H, W]`` pixels or float ``[B, T, O]``), float ``reward`` and bool
         ``done`` / ``terminated`` ``[B, T, 1]``, all on the parameters' device, with
@@ -195,9 +197,10 @@ def check_replay_batch(batch: TensorDictBase, nets: DreamerNets) -> None:
 
 def make_agent(
     config: R2DreamerConfig,
-    action_dim: int,
+    action_dim: int | None = None,
     observation_shape: tuple[int, ...] = (3, 64, 64),
     *,
+    action_spec: TensorSpec | None = None,
     device: torch.device | str = "cpu",
     compile_update: bool = False,
     cudagraph: bool = False,
@@ -208,9 +211,18 @@ def make_agent(
 
     Args:
         config (R2DreamerConfig): Hyperparameters (paper defaults).
-        action_dim (int): Continuous action size ``A`` (actions in ``[-1, 1]``).
+        action_dim (int, optional): Continuous action size ``A`` (actions in ``[-1, 1]``).
         observation_shape (tuple[int, ...], optional): ``(C, H, W)`` uint8 pixels
             or ``(O,)`` vectors. Defaults to ``(3, 64, 64)``.
+
+    Keyword Args:
+        action_spec (TensorSpec, optional): The env's action spec, in place of
+            ``action_dim``; it picks the actor head (:class:`~torchrl_r2.modules.ActionSpace`):
+            ``Bounded`` (float) the continuous bounded-normal actor, ``OneHot`` /
+            ``Categorical`` the one-hot actor (1% unimix, Gumbel straight-through
+            samples), ``MultiOneHot`` / ``MultiCategorical`` its multi-discrete form.
+            Any other spec raises ``TypeError`` naming it. Give exactly one of
+            ``action_dim`` and ``action_spec``.
         device (torch.device or str, optional): Where the parameters live.
             Defaults to ``"cpu"``.
         compile_update (bool, optional): Compile the forward/backward of the
@@ -236,8 +248,13 @@ def make_agent(
         >>> metrics = agent.update(make_sample(cfg, action_dim=2, batch=2, length=4))
         >>> sorted(k for k in metrics.keys() if k.startswith("loss_"))[:3]
         ['loss_actor', 'loss_model_barlow', 'loss_model_continue']
+        >>> from torchrl.data import OneHot  # discrete actions: the one-hot actor
+        >>> agent = make_agent(cfg, action_spec=OneHot(4))
+        >>> metrics = agent.update(make_sample(cfg, action_spec=OneHot(4), batch=2, length=4))
+        >>> float(metrics["actor_entropy"]) > 0
+        True
     """
-    nets = DreamerNets(config, action_dim, observation_shape).to(device)
+    nets = DreamerNets(config, action_dim, observation_shape, action_spec=action_spec).to(device)
     model_loss = make_model_loss(config, nets)
     imagination_env = nets.imagination_env()
     value_model = nets.value_model()

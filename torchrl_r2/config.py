@@ -280,6 +280,9 @@ class R2DreamerConfig:
         actor_entropy (float): Entropy bonus ``eta``. Defaults to ``3e-4``.
         actor_min_std (float): Defaults to ``0.1``.
         actor_max_std (float): Defaults to ``1.0``.
+        actor_unimix (float): Uniform mixture of the one-hot actor's categorical
+            (discrete actions; :class:`~torchrl_r2.modules.DreamerV3OneHotActor`).
+            Defaults to ``0.01``.
         return_norm_rate (float): EMA rate of the 5-95% return range (decay
             ``1 - rate`` = 0.99). Defaults to ``0.01``.
         slow_critic_regularization (float): Weight of the slow-critic target.
@@ -332,6 +335,7 @@ class R2DreamerConfig:
     actor_entropy: float = 3e-4
     actor_min_std: float = 0.1
     actor_max_std: float = 1.0
+    actor_unimix: float = 0.01
     return_norm_rate: float = 0.01
     slow_critic_regularization: float = 1.0
     slow_critic_tau: float = 0.02
@@ -396,7 +400,7 @@ class R2DreamerConfig:
         for name in ("imagination_horizon", "mlp_layers", "cnn_kernel"):
             check_number(name, getattr(self, name), low=1)
         check_number("discount_horizon", self.discount_horizon, low=1, strict=True)
-        for name in ("lmbda", "beta1", "beta2", "unimix", "kl_unimix", "slow_critic_tau"):
+        for name in ("lmbda", "beta1", "beta2", "unimix", "kl_unimix", "actor_unimix", "slow_critic_tau"):
             if not 0 <= getattr(self, name) < 1:
                 raise ValueError(f"{name} must be in [0, 1), got {getattr(self, name)}.")
         if not 0 < self.actor_min_std < self.actor_max_std:

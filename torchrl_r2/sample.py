@@ -3,16 +3,19 @@ from __future__ import annotations
 
 import torch
 from tensordict import TensorDict
+from torchrl.data import TensorSpec
 
 from torchrl_r2.config import R2DreamerConfig
+from torchrl_r2.modules.action_space import ActionSpace
 
 __all__ = ["make_sample"]
 
 
 def make_sample(
     config: R2DreamerConfig,
-    action_dim: int,
+    action_dim: int | None = None,
     *,
+    action_spec: TensorSpec | None = None,
     batch: int = 16,
     length: int = 64,
     observation_shape: tuple[int, ...] = (3, 64, 64),
@@ -22,7 +25,8 @@ def make_sample(
     """Return a random ``[batch, length]`` sample shaped like a replay slice.
 
     Entries: ``state`` ``[B, T, S*K]`` and ``belief`` ``[B, T, D]`` (zeros),
-    ``action`` ``[B, T, A]`` in ``[-1, 1]``, ``is_init`` ``[B, T, 1]`` (true on the
+    ``action`` ``[B, T, A]`` (uniform in ``[-1, 1]``, or one-hots of uniform
+    classes for discrete actions), ``is_init`` ``[B, T, 1]`` (true on the
     first step: each sequence starts an episode, its inputs zeroed), and under ``"next"``: the observation (``pixels`` uint8
     ``[B, T, C, H, W]`` or ``observation`` float ``[B, T, O]``), ``reward``
     ``[B, T, 1]`` float32, ``done`` / ``terminated`` / ``truncated`` ``[B, T, 1]``
@@ -30,7 +34,9 @@ def make_sample(
 
     Args:
         config (R2DreamerConfig): Gives the latent sizes.
-        action_dim (int): Action size ``A``.
+        action_dim (int, optional): Continuous action size ``A``.
+        action_spec (TensorSpec, optional): The env's action spec, in place of
+            ``action_dim``, as :func:`~torchrl_r2.make_agent` takes it.
         batch (int, optional): ``B``. Defaults to ``16``.
         length (int, optional): ``T``. Defaults to ``64``.
         observation_shape (tuple[int, ...], optional): ``(C, H, W)`` or ``(O,)``.
@@ -43,7 +49,13 @@ def make_sample(
         >>> sample = make_sample(R2DreamerConfig(size="tiny"), action_dim=2, batch=2, length=3)
         >>> sample.batch_size, sample["next", "pixels"].dtype
         (torch.Size([2, 3]), torch.uint8)
+        >>> from torchrl.data import Categorical
+        >>> one_hots = make_sample(R2DreamerConfig(size="tiny"), action_spec=Categorical(5), batch=2, length=3)
+        >>> one_hots["action"].sum(-1)
+        tensor([[1., 1., 1.],
+                [1., 1., 1.]])
     """
+    actions = ActionSpace.resolve(action_dim, action_spec)
     size = config.model
     shape = (batch, length)
     kwargs = {"device": device, "generator": generator}
@@ -58,7 +70,7 @@ def make_sample(
         {
             "state": torch.zeros(*shape, size.stoch * size.classes, device=device),
             "belief": torch.zeros(*shape, size.deter, device=device),
-            "action": torch.rand(*shape, action_dim, **kwargs) * 2 - 1,
+            "action": actions.sample(shape, **kwargs),
             "is_init": is_init,
             "next": {
                 **observation,

@@ -90,7 +90,7 @@ class TestEveryFieldIsReachable:
             "train.slices": "episode", "train.episode_starts": "torchrl", "logger.backend": "none",
             "logger.wandb_mode": "online", "run_dir": "/tmp/elsewhere", "resume": "/tmp/no_run", "device": "cuda",
         }
-        special = {"env.time_limit": 500, "model.cnn_mults": [3, 4]}
+        special = {"env.time_limit": 500, "env.action_repeat": 4, "model.cnn_mults": [3, 4]}
 
         def changed(key, value):
             if key in strings or key in special:

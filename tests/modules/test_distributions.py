@@ -10,6 +10,8 @@ from torch.autograd.functional import jacobian
 from torchrl_r2.config import STRAIGHT_THROUGH_ESTIMATORS
 from torchrl_r2.modules.distributions import (
     STRAIGHT_THROUGH,
+    MultiUnimixOneHotCategorical,
+    UnimixOneHotCategorical,
     gumbel_noise,
     straight_through_gumbel,
     straight_through_probs,
@@ -125,3 +127,94 @@ def test_unimix_log_probs_are_finite_without_a_mixture():
     assert unimix_log_probs(logits, 0.0).tolist() == pytest.approx([0.0, -200.0])
     assert torch.log(torch.softmax(logits, -1))[1] == -math.inf  # what log(softmax) would give
     torch.testing.assert_close(unimix_log_probs(logits, 0.01), torch.log(torch.tensor([0.995, 0.005])))
+
+
+def _gumbel_draws(shape, seed: int) -> torch.Tensor:
+    """The Gumbel noise ``gumbel_noise`` draws after ``torch.manual_seed(seed)``, written out."""
+    torch.manual_seed(seed)
+    uniform = torch.rand(shape).clamp_min(torch.finfo(torch.float32).tiny).double()
+    return -(-uniform.log()).log()
+
+
+class TestUnimixOneHotCategorical:
+    def test_probabilities_log_prob_entropy_and_mode(self):
+        logits, _ = _inputs()
+        policy = UnimixOneHotCategorical(logits.float(), UNIMIX)
+        p = _unimix(logits, UNIMIX)
+        torch.testing.assert_close(policy.probs.double(), p)
+        # log-probability of each one-hot action: log p of its class
+        for action in range(K):
+            one_hot = torch.nn.functional.one_hot(torch.full((S,), action), K).float()
+            torch.testing.assert_close(policy.log_prob(one_hot).double(), p[:, action].log())
+        torch.testing.assert_close(policy.entropy().double(), -(p * p.log()).sum(-1))
+        assert torch.equal(policy.mode, torch.nn.functional.one_hot(p.argmax(-1), K).float())
+        assert torch.equal(policy.deterministic_sample, policy.mode)
+        assert policy.batch_shape == (S,) and policy.event_shape == (K,)
+
+    def test_mode_carries_the_gradient_of_p(self):
+        logits, _ = _inputs(3)
+        ours = jacobian(lambda x: UnimixOneHotCategorical(x, UNIMIX).mode, logits)
+        torch.testing.assert_close(ours, jacobian(lambda x: _unimix(x, UNIMIX), logits))
+
+    def test_rsample_is_the_gumbel_straight_through_sample(self):
+        logits, _ = _inputs(4)
+        logits = logits.float().requires_grad_()
+        noise = _gumbel_draws((S, K), seed=5)
+        scores = _unimix(logits.detach(), UNIMIX).log() + noise
+        expected = torch.nn.functional.one_hot(scores.argmax(-1), K).float()
+        torch.manual_seed(5)
+        sample = UnimixOneHotCategorical(logits, UNIMIX).rsample()
+        assert sample.dtype == torch.float32 and torch.equal(sample.detach(), expected)
+        # Gradient of sum(w * sample): that of softmax(log p + g), with the same noise.
+        weights = torch.randn(S, K, generator=torch.Generator().manual_seed(6))
+        (sample * weights).sum().backward()
+        reference = logits.detach().double().requires_grad_()
+        (_softmax(_unimix(reference, UNIMIX).log() + noise) * weights.double()).sum().backward()
+        torch.testing.assert_close(logits.grad.double(), reference.grad, rtol=1e-5, atol=1e-6)
+
+    def test_sample_has_no_graph_and_follows_p(self):
+        logits = torch.tensor([1.0, 0.0, -1.0, -30.0], requires_grad=True)
+        torch.manual_seed(0)
+        samples = UnimixOneHotCategorical(logits.expand(100_000, 4), 0.2).sample()
+        assert not samples.requires_grad and torch.equal(samples.sum(-1), torch.ones(100_000))
+        torch.testing.assert_close(samples.mean(0).double(), _unimix(logits.detach(), 0.2), rtol=0, atol=0.008)
+
+    def test_sample_shape(self):
+        policy = UnimixOneHotCategorical(torch.zeros(2, K))
+        assert policy.rsample((3,)).shape == (3, 2, K) and policy.sample((4, 1)).shape == (4, 1, 2, K)
+
+    def test_bad_unimix(self):
+        with pytest.raises(ValueError, match=r"unimix must be in \[0, 1\), got 1.0"):
+            UnimixOneHotCategorical(torch.zeros(K), 1.0)
+
+
+class TestMultiUnimixOneHotCategorical:
+    sizes = (2, 3, 4)
+
+    def test_sums_over_independent_sub_actions(self):
+        logits = torch.randn(5, sum(self.sizes), generator=torch.Generator().manual_seed(0))
+        policy = MultiUnimixOneHotCategorical(logits, self.sizes, UNIMIX)
+        parts = [UnimixOneHotCategorical(part, UNIMIX) for part in logits.split(self.sizes, -1)]
+        torch.manual_seed(1)
+        action = policy.sample()
+        pieces = action.split(self.sizes, -1)
+        assert all(torch.equal(piece.sum(-1), torch.ones(5)) for piece in pieces)
+        torch.testing.assert_close(policy.log_prob(action), sum(q.log_prob(a) for q, a in zip(parts, pieces)))
+        torch.testing.assert_close(policy.entropy(), sum(q.entropy() for q in parts))
+        assert torch.equal(policy.mode, torch.cat([q.mode for q in parts], -1))
+        # Independent: the joint probability of an action is the product over the sub-actions.
+        p = [_unimix(part, UNIMIX) for part in logits.split(self.sizes, -1)]
+        joint = p[0][:, 1] * p[1][:, 2] * p[2][:, 0]
+        action = torch.cat([torch.nn.functional.one_hot(torch.full((5,), c), n).float()
+                            for c, n in zip((1, 2, 0), self.sizes)], -1)
+        torch.testing.assert_close(policy.log_prob(action).double(), joint.log())
+
+    def test_rsample_gradient_reaches_every_sub_action(self):
+        logits = torch.randn(3, sum(self.sizes), requires_grad=True)
+        sample = MultiUnimixOneHotCategorical(logits, self.sizes).rsample()
+        (sample * torch.randn_like(sample)).sum().backward()
+        assert all(part.abs().sum() > 0 for part in logits.grad.split(self.sizes, -1))
+
+    def test_logit_count_must_match_the_sizes(self):
+        with pytest.raises(ValueError, match=r"sum\(sizes\) = 9 logits .*got shape \[3, 8\]"):
+            MultiUnimixOneHotCategorical(torch.zeros(3, 8), self.sizes)

@@ -3,6 +3,7 @@ from __future__ import annotations
 import pytest
 import torch
 from tensordict import TensorDict
+from torchrl.data import MultiOneHot, OneHot
 from torchrl.objectives import DreamerV3ActorLoss
 from torchrl.objectives.utils import ValueEstimators
 
@@ -32,10 +33,15 @@ def _losses(nets: DreamerNets, discount_first_step: bool = False):
     return ours, theirs
 
 
-@pytest.fixture
-def nets():
+@pytest.fixture(params=["continuous", "one_hot", "multi_one_hot"])
+def nets(request):
     torch.manual_seed(0)
-    nets = DreamerNets(R2DreamerConfig(size="tiny"), action_dim=2)
+    actions = {
+        "continuous": {"action_dim": 2},
+        "one_hot": {"action_spec": OneHot(3)},
+        "multi_one_hot": {"action_spec": MultiOneHot([2, 3])},
+    }[request.param]
+    nets = DreamerNets(R2DreamerConfig(size="tiny"), **actions)
     # Non-trivial but well-conditioned heads (the reward and critic start at zero): each
     # two-hot distribution is a narrow bump on a moderate bin (bin 127 is 0; the reward's
     # centre decodes to about 2, the critic's to about 7) plus a small state-dependent part,

@@ -65,7 +65,8 @@ class TestUniformRandomPolicy:
 
     @pytest.mark.parametrize("spec", [Unbounded(3), Binary(3), Bounded(0, 4, shape=(2,), dtype=torch.int64)])
     def test_needs_a_supported_action_spec(self, spec):
-        with pytest.raises(TypeError, match=f"Categorical or MultiCategorical action spec; got {type(spec).__name__}"):
+        message = f"Categorical or MultiCategorical action spec; got {type(spec).__name__}"
+        with pytest.raises(TypeError, match=message):
             UniformRandomPolicy(spec, seed=0)
 
     def test_one_hot_actions_are_uniform_over_the_classes(self):
@@ -80,10 +81,12 @@ class TestUniformRandomPolicy:
 
     def test_multi_discrete_actions(self):
         one_hot = UniformRandomPolicy(MultiOneHot([2, 3], shape=(500, 5)), seed=0)(TensorDict())["action"]
-        assert one_hot.shape == (500, 5) and (one_hot[:, :2].sum(-1) == 1).all() and (one_hot[:, 2:].sum(-1) == 1).all()
+        assert one_hot.shape == (500, 5)
+        assert (one_hot[:, :2].sum(-1) == 1).all() and (one_hot[:, 2:].sum(-1) == 1).all()
         assert one_hot[:, 2:].float().mean(0).min() > 0.25
         index = UniformRandomPolicy(MultiCategorical([2, 3], shape=(500, 2)), seed=0)(TensorDict())["action"]
-        assert index.dtype == torch.int64 and set(index[:, 0].tolist()) == {0, 1} and set(index[:, 1].tolist()) == {0, 1, 2}
+        assert index.dtype == torch.int64
+        assert set(index[:, 0].tolist()) == {0, 1} and set(index[:, 1].tolist()) == {0, 1, 2}
         single = UniformRandomPolicy(Categorical(5, shape=(500,)), seed=0)(TensorDict())["action"]
         assert single.shape == (500,) and set(single.tolist()) == set(range(5))
 

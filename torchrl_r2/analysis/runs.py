@@ -242,8 +242,8 @@ def load_agent(
     model, train = configs_from_saved(state["config"])
     # The shapes come from the run's own task, as in the Trainer.
     with contextlib.closing(make_run_env(model, train, seed=train.seed)) as probe:
-        action_dim, observation_shape = agent_shapes(probe, train.from_pixels)
-    agent = make_agent(model, action_dim, observation_shape, device=device)
+        action_spec, observation_shape = agent_shapes(probe, train.from_pixels)
+    agent = make_agent(model, observation_shape=observation_shape, action_spec=action_spec, device=device)
     agent.load_state_dict(state["agent"])
     return agent, model, train
 

@@ -1,4 +1,7 @@
-"""Environments: the suite table (DMC, DMC-Subtle, Meta-World MT1) behind one ``make_env``, the shared action-repeat env, fault tolerance, the recurrent-state primer."""
+"""Environments: the suite table behind one ``make_env``, the shared action-repeat env, faults, the state primer.
+
+The suites are DMC, DMC-Subtle and Meta-World MT1 (:data:`SUITES`).
+"""
 from __future__ import annotations
 
 from torchrl_r2.envs.actions import OneHotActions, one_hot_actions

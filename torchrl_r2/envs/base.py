@@ -76,7 +76,8 @@ class ActionRepeatEnv(EnvBase):
     Examples:
         >>> class Counter(ActionRepeatEnv):  # reward 1 per frame, a terminal state at frame 5
         ...     def __init__(self):
-        ...         super().__init__(from_pixels=False, image_size=64, action_repeat=2, time_limit=100, device="cpu")
+        ...         settings = dict(image_size=64, action_repeat=2, time_limit=100, device="cpu")
+        ...         super().__init__(from_pixels=False, **settings)
         ...         self._make_specs(Bounded(-1.0, 1.0, shape=(1,)), state_dim=1)
         ...     def _reset_frame(self):
         ...         self.frame = 0
@@ -112,19 +113,25 @@ class ActionRepeatEnv(EnvBase):
         self._agent_steps = 0
 
     def _make_specs(
-        self, action_spec: TensorSpec, state_dim: int, flag_keys: Sequence[str] = ()
+        self, action_spec: TensorSpec, state_dim: int | None = None, flag_keys: Sequence[str] = ()
     ) -> None:
         """Set the observation, action, reward and done specs.
 
         Args:
             action_spec (TensorSpec): The spec of ``"action"`` as :meth:`_step` reads it.
-            state_dim (int): Size ``O`` of the state vector (used when not ``from_pixels``).
+            state_dim (int, optional): Size ``O`` of the state vector (used when not
+                ``from_pixels``); ``None`` for a suite without one. Defaults to ``None``.
             flag_keys (sequence of str, optional): Per-step bool flags the env writes
                 (:attr:`FrameStep.flags`). Defaults to ``()``.
+
+        Raises:
+            ValueError: ``from_pixels=False`` without a ``state_dim``.
         """
         size = self.image_size
         if self.from_pixels:
             observation = Bounded(0, 255, shape=(3, size, size), dtype=torch.uint8)
+        elif state_dim is None:
+            raise ValueError(f"{type(self).__name__} has no state vector; use from_pixels=True.")
         else:
             observation = Unbounded(shape=(state_dim,), dtype=torch.float32)
         flag = Categorical(2, shape=(1,), dtype=torch.bool)
@@ -179,7 +186,8 @@ class ActionRepeatEnv(EnvBase):
         for _ in range(self.action_repeat):
             frame = self._frame_step(action)
             reward += float(frame.reward)
-            flags = {key: flags.get(key, False) or bool(frame.flags.get(key, False)) for key in self.flag_keys}
+            flags = {key: flags.get(key, False) or bool(frame.flags.get(key, False))
+                     for key in self.flag_keys}
             if frame.terminated or frame.truncated:
                 break
         self._agent_steps += 1

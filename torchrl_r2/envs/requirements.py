@@ -20,10 +20,10 @@ def require_extra(module: str, extra: str, what: str) -> None:
 
     Examples:
         >>> require_extra("dm_control", "dmc", "torchrl_r2.envs.dmc needs dm_control and mujoco")
-        >>> require_extra("no_such_simulator", "nothing", "this example needs no_such_simulator")
+        >>> require_extra("no_such_sim", "sim", "this needs no_such_sim")
         Traceback (most recent call last):
         ...
-        ImportError: this example needs no_such_simulator; install the 'nothing' extra: pip install 'torchrl-r2[nothing]'
+        ImportError: this needs no_such_sim; install the 'sim' extra: pip install 'torchrl-r2[sim]'
     """
     if importlib.util.find_spec(module) is None:
         raise ImportError(f"{what}; install the {extra!r} extra: pip install 'torchrl-r2[{extra}]'")

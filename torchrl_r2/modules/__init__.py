@@ -1,7 +1,8 @@
 """Networks for R2-Dreamer and its baselines (TensorDict-compatible ``nn.Module`` s)."""
 from __future__ import annotations
 
-from torchrl_r2.modules.actor import DreamerV3ContinuousActor
+from torchrl_r2.modules.action_space import ActionSpace
+from torchrl_r2.modules.actor import DreamerV3ContinuousActor, DreamerV3OneHotActor
 from torchrl_r2.modules.decoder import ReferenceImageDecoder
 from torchrl_r2.modules.encoder import ReferenceImageEncoder
 from torchrl_r2.modules.projector import Projector
@@ -11,8 +12,10 @@ from torchrl_r2.modules.rssm import R2RSSMPosterior, R2RSSMPrior, R2RSSMRollout
 from torchrl_r2.modules.world_model import DreamerNets, make_world_model
 
 __all__: list[str] = [
+    "ActionSpace",
     "DreamerNets",
     "DreamerV3ContinuousActor",
+    "DreamerV3OneHotActor",
     "Projector",
     "PrototypeHeads",
     "ProprioEncoder",

@@ -1,8 +1,11 @@
-"""DreamerV3 bounded-normal actor for continuous actions.
+"""DreamerV3 actors: bounded normal for continuous actions, unimix one-hot for discrete ones.
 
-TorchRL 0.14.1 ships only :class:`~torchrl.modules.DreamerV3DiscreteActor`; this is its
-continuous sibling, following DreamerV3 (Hafner et al., 2023, https://arxiv.org/abs/2301.04104)
-and the R2-Dreamer reference implementation (``actor.dist.cont = bounded_normal``).
+TorchRL 0.14.1 ships only :class:`~torchrl.modules.DreamerV3DiscreteActor`.
+:class:`DreamerV3ContinuousActor` is its continuous sibling, following DreamerV3
+(Hafner et al., 2023, https://arxiv.org/abs/2301.04104) and the R2-Dreamer reference
+implementation (``actor.dist.cont = bounded_normal``). :class:`DreamerV3OneHotActor`
+replaces TorchRL's discrete actor (the reference's ``onehot`` and ``multi_onehot``);
+its docstring says why. Both share one trunk.
 """
 
 from __future__ import annotations
@@ -20,7 +23,9 @@ from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.modules import DreamerV3MLP, IndependentNormal
 
-__all__ = ["DreamerV3ContinuousActor"]
+from torchrl_r2.modules.distributions import MultiUnimixOneHotCategorical, UnimixOneHotCategorical
+
+__all__ = ["DreamerV3ContinuousActor", "DreamerV3OneHotActor"]
 
 # Offset added to the raw std output before the sigmoid (DreamerV3): sigmoid(0 + 2) ~ 0.88.
 _STD_SHIFT = 2.0
@@ -33,28 +38,24 @@ def _check_positive_int(name: str, value: int) -> None:
         raise ValueError(f"{name} must be a positive int, got {value}.")
 
 
-class _BoundedNormalNet(nn.Module):
-    """DreamerV3 MLP trunk whose ``2A`` outputs become a tanh mean and a sigmoid-bounded std."""
+class _ActorNet(nn.Module):
+    """DreamerV3 MLP trunk over the concatenated inputs; subclasses turn its output into parameters."""
 
     def __init__(
         self,
         in_features: int,
-        action_dim: int,
+        out_features: int,
         depth: int,
         num_cells: int,
-        min_std: float,
-        max_std: float,
         outscale: float,
         norm_eps: float,
         device: torch.device | str | None,
     ):
         super().__init__()
         self.in_features = in_features
-        self.min_std = min_std
-        self.max_std = max_std
         self.mlp = DreamerV3MLP(
             in_features,
-            2 * action_dim,
+            out_features,
             depth=depth,
             num_cells=num_cells,
             outscale=outscale,
@@ -62,7 +63,8 @@ class _BoundedNormalNet(nn.Module):
             device=device,
         )
 
-    def forward(self, *inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def head(self, inputs: tuple[torch.Tensor, ...]) -> torch.Tensor:
+        """The trunk's output for ``inputs`` (concatenated in in_keys order), in float32."""
         # (..., F) with F = sum of the input widths, concatenated in in_keys order
         features = inputs[0] if len(inputs) == 1 else torch.cat(inputs, -1)
         if features.shape[-1] != self.in_features:
@@ -70,8 +72,21 @@ class _BoundedNormalNet(nn.Module):
                 f"The actor inputs concatenate to {features.shape[-1]} features, but in_features="
                 f"{self.in_features}; input shapes were {[tuple(x.shape) for x in inputs]}."
             )
-        # (..., 2A), kept in float32 under autocast like TorchRL's discrete actor
-        head = self.mlp(features).float()
+        # kept in float32 under autocast like TorchRL's discrete actor
+        return self.mlp(features).float()
+
+
+class _BoundedNormalNet(_ActorNet):
+    """The trunk's ``2A`` outputs become a tanh mean and a sigmoid-bounded std."""
+
+    def __init__(self, in_features: int, action_dim: int, *, min_std: float, max_std: float, **trunk):
+        super().__init__(in_features, 2 * action_dim, **trunk)
+        self.min_std = min_std
+        self.max_std = max_std
+
+    def forward(self, *inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        # (..., 2A)
+        head = self.head(inputs)
         # (..., A), (..., A)
         mu, raw_std = head.chunk(2, dim=-1)
         # (..., A)
@@ -79,6 +94,30 @@ class _BoundedNormalNet(nn.Module):
         # (..., A), in [min_std, max_std]
         scale = (self.max_std - self.min_std) * torch.sigmoid(raw_std + _STD_SHIFT) + self.min_std
         return loc, scale
+
+
+class _LogitsNet(_ActorNet):
+    """The trunk's outputs are the raw logits of the one-hot policy."""
+
+    def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
+        # (..., sum of the class counts)
+        return self.head(inputs)
+
+
+def _check_actor_args(
+    in_keys: Sequence[NestedKey] | None, outscale: float, norm_eps: float, **ints: int
+) -> list:
+    """Validate the arguments both actors share; return the in_keys (``["state", "belief"]`` by default)."""
+    for name, value in ints.items():
+        _check_positive_int(name, value)
+    if not outscale >= 0:
+        raise ValueError(f"outscale must be non-negative, got {outscale}.")
+    if not norm_eps > 0:
+        raise ValueError(f"norm_eps must be positive, got {norm_eps}.")
+    in_keys = list(in_keys) if in_keys is not None else ["state", "belief"]
+    if not in_keys:
+        raise ValueError("in_keys must name at least one input key, got an empty sequence.")
+    return in_keys
 
 
 class DreamerV3ContinuousActor(ProbabilisticTensorDictSequential):
@@ -172,36 +211,26 @@ class DreamerV3ContinuousActor(ProbabilisticTensorDictSequential):
         log_prob_key: NestedKey = "action_log_prob",
         device: torch.device | str | None = None,
     ):
-        for name, value in (
-            ("in_features", in_features),
-            ("action_dim", action_dim),
-            ("depth", depth),
-            ("num_cells", num_cells),
-        ):
-            _check_positive_int(name, value)
         if not 0 < min_std < max_std:
             raise ValueError(
                 f"Expected 0 < min_std < max_std, got min_std={min_std} and max_std={max_std}."
             )
-        if not outscale >= 0:
-            raise ValueError(f"outscale must be non-negative, got {outscale}.")
-        if not norm_eps > 0:
-            raise ValueError(f"norm_eps must be positive, got {norm_eps}.")
-        in_keys = list(in_keys) if in_keys is not None else ["state", "belief"]
-        if not in_keys:
-            raise ValueError("in_keys must name at least one input key, got an empty sequence.")
+        in_keys = _check_actor_args(
+            in_keys, outscale, norm_eps,
+            in_features=in_features, action_dim=action_dim, depth=depth, num_cells=num_cells,
+        )
         super().__init__(
             TensorDictModule(
                 _BoundedNormalNet(
                     in_features,
                     action_dim,
-                    depth,
-                    num_cells,
-                    min_std,
-                    max_std,
-                    outscale,
-                    norm_eps,
-                    device,
+                    min_std=min_std,
+                    max_std=max_std,
+                    depth=depth,
+                    num_cells=num_cells,
+                    outscale=outscale,
+                    norm_eps=norm_eps,
+                    device=device,
                 ),
                 in_keys=in_keys,
                 out_keys=[loc_key, scale_key],
@@ -210,6 +239,130 @@ class DreamerV3ContinuousActor(ProbabilisticTensorDictSequential):
                 in_keys={"loc": loc_key, "scale": scale_key},
                 out_keys=[action_key],
                 distribution_class=IndependentNormal,
+                default_interaction_type=InteractionType.RANDOM,
+                return_log_prob=return_log_prob,
+                log_prob_key=log_prob_key,
+            ),
+        )
+
+
+class DreamerV3OneHotActor(ProbabilisticTensorDictSequential):
+    """DreamerV3 one-hot categorical policy over stochastic state and belief (discrete actions).
+
+    The trunk of :class:`DreamerV3ContinuousActor` (``depth`` x [Linear -> RMSNorm ->
+    SiLU], then a Linear to the logits, its weight scaled by ``outscale``) maps
+    ``[state, belief]`` to raw logits. With ``num_actions`` an int the policy is a
+    :class:`~torchrl_r2.modules.distributions.UnimixOneHotCategorical` over that many
+    actions; with a sequence of class counts it is a
+    :class:`~torchrl_r2.modules.distributions.MultiUnimixOneHotCategorical`
+    (independent sub-actions, concatenated one-hots, log-probabilities and entropies
+    summed). Either way: 1% unimix, float one-hot samples with the Gumbel
+    straight-through gradient (the estimator of the RSSM's latents and of the
+    authors' code), the mode (one-hot of the argmax) under
+    ``ExplorationType.DETERMINISTIC``, and the analytic entropy of the mixed
+    categorical (r2dreamer-reference.md §1.7).
+
+    Why not TorchRL's :class:`~torchrl.modules.DreamerV3DiscreteActor`: its samples
+    use DreamerV3's ``one_hot + p - sg(p)`` estimator, not the authors' Gumbel one;
+    its mode and samples are ``int64`` (and the mode is not one-hot when two logits
+    tie), while the RSSM and replay take float actions; it concatenates belief
+    before state, unlike the continuous actor and the reference's ``feat``; and it
+    has no multi-discrete form.
+
+    Args:
+        in_features (int): Sum of the flattened ``in_keys`` widths (``F = S*K + D``).
+        num_actions (int or sequence of int): Actions ``A`` of a single categorical,
+            or the class counts of the sub-actions (the action is ``sum`` wide).
+
+    Keyword Args:
+        depth (int, optional): Number of hidden layers. Defaults to ``3``.
+        num_cells (int, optional): Width of each hidden layer (``units``). Defaults to ``256``.
+        unimix (float, optional): Uniform mixture in ``[0, 1)``. Defaults to ``0.01``.
+        outscale (float, optional): Non-negative scale of the output layer's initial
+            weight. Defaults to ``0.01``.
+        norm_eps (float, optional): RMS normalization epsilon. Defaults to ``1e-4``.
+        in_keys (list of NestedKey or None, optional): Input keys, concatenated in order.
+            Defaults to ``["state", "belief"]`` when ``None``.
+        action_key (NestedKey, optional): Written one-hot action, float ``(..., A)``.
+            Defaults to ``"action"``.
+        logits_key (NestedKey, optional): Written raw logits ``(..., A)``. Defaults to ``"logits"``.
+        return_log_prob (bool, optional): Also write the action's log-probability ``(...)``.
+            Defaults to ``False``.
+        log_prob_key (NestedKey, optional): Log-probability key. Defaults to ``"action_log_prob"``.
+        device (torch.device or str or None, optional): Initial parameter device.
+            Defaults to ``None``.
+
+    Keys read: ``in_keys`` with shapes ``(..., F_i)``. Keys written: ``logits_key``,
+    ``action_key`` (and ``log_prob_key`` when ``return_log_prob``).
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.envs import ExplorationType, set_exploration_type
+        >>> from torchrl_r2.modules import DreamerV3OneHotActor
+        >>> actor = DreamerV3OneHotActor(12, 4, depth=2, num_cells=32)
+        >>> data = TensorDict({"state": torch.randn(3, 8), "belief": torch.randn(3, 4)}, [3])
+        >>> action = actor(data)["action"]
+        >>> action.shape, action.dtype, action.sum(-1).tolist()
+        (torch.Size([3, 4]), torch.float32, [1.0, 1.0, 1.0])
+        >>> with set_exploration_type(ExplorationType.DETERMINISTIC):
+        ...     torch.equal(actor(data)["action"].argmax(-1), data["logits"].argmax(-1))
+        True
+        >>> DreamerV3OneHotActor(12, (2, 3), depth=1, num_cells=8).get_dist(data).entropy().shape
+        torch.Size([3])
+    """
+
+    def __init__(
+        self,
+        in_features: int,
+        num_actions: int | Sequence[int],
+        *,
+        depth: int = 3,
+        num_cells: int = 256,
+        unimix: float = 0.01,
+        outscale: float = 0.01,
+        norm_eps: float = 1e-4,
+        in_keys: Sequence[NestedKey] | None = None,
+        action_key: NestedKey = "action",
+        logits_key: NestedKey = "logits",
+        return_log_prob: bool = False,
+        log_prob_key: NestedKey = "action_log_prob",
+        device: torch.device | str | None = None,
+    ):
+        multi = isinstance(num_actions, Sequence)
+        sizes = tuple(num_actions) if multi else (num_actions,)
+        if not sizes:
+            raise ValueError("num_actions must be an int or a non-empty sequence of class counts, got ().")
+        for size in sizes:
+            _check_positive_int("num_actions", size)
+        if not 0 <= unimix < 1:
+            raise ValueError(f"unimix must be in [0, 1), got {unimix}.")
+        in_keys = _check_actor_args(
+            in_keys, outscale, norm_eps, in_features=in_features, depth=depth, num_cells=num_cells
+        )
+        self.action_sizes = sizes
+        distribution, options = (
+            (MultiUnimixOneHotCategorical, {"sizes": sizes}) if multi else (UnimixOneHotCategorical, {})
+        )
+        super().__init__(
+            TensorDictModule(
+                _LogitsNet(
+                    in_features,
+                    sum(sizes),
+                    depth=depth,
+                    num_cells=num_cells,
+                    outscale=outscale,
+                    norm_eps=norm_eps,
+                    device=device,
+                ),
+                in_keys=in_keys,
+                out_keys=[logits_key],
+            ),
+            ProbabilisticTensorDictModule(
+                in_keys={"logits": logits_key},
+                out_keys=[action_key],
+                distribution_class=distribution,
+                distribution_kwargs={**options, "unimix": unimix},
                 default_interaction_type=InteractionType.RANDOM,
                 return_log_prob=return_log_prob,
                 log_prob_key=log_prob_key,

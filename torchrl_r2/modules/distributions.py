@@ -1,4 +1,4 @@
-"""Straight-through samples of the RSSM's categorical latents.
+"""Straight-through samples of categoricals: the RSSM's latents and the discrete actions.
 
 Each of the ``S`` categoricals of a latent state has ``K`` classes and is sampled
 from its *unimix* distribution ``p = (1 - u) * softmax(l) + u / K`` (``u`` the
@@ -14,6 +14,10 @@ two estimators differ in the gradient they give the logits ``l``:
 Both values are distributed as ``p``. :data:`STRAIGHT_THROUGH` names them; each
 pairs the sampler with the noise it consumes, so that a rollout can draw the noise
 of all its steps at once. Shape letters: ``S`` categoricals, ``K`` classes.
+
+The discrete actor's policies (:class:`UnimixOneHotCategorical` and its
+multi-discrete sibling :class:`MultiUnimixOneHotCategorical`) sample with the same
+Gumbel estimator, as the authors' code does.
 """
 from __future__ import annotations
 
@@ -21,10 +25,13 @@ from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
 import torch
+from torch.distributions import Distribution, constraints
 
 __all__ = [
+    "MultiUnimixOneHotCategorical",
     "STRAIGHT_THROUGH",
     "StraightThrough",
+    "UnimixOneHotCategorical",
     "gumbel_noise",
     "straight_through_gumbel",
     "straight_through_probs",
@@ -179,3 +186,148 @@ STRAIGHT_THROUGH: dict[str, StraightThrough] = {
     "gumbel": StraightThrough(straight_through_gumbel, gumbel_noise),
     "probs": StraightThrough(straight_through_probs, uniform_noise),
 }
+
+
+class UnimixOneHotCategorical(Distribution):
+    """One-hot categorical with a uniform mixture, sampled with the Gumbel straight-through estimator.
+
+    The DreamerV3 discrete policy (the reference's ``onehot`` actor,
+    r2dreamer-reference.md §1.7): probabilities ``p = (1 - unimix) * softmax(l) +
+    unimix / K`` over the last dim of the raw logits ``l``. Samples are float one-hot
+    vectors.
+
+    - :meth:`rsample` is :func:`straight_through_gumbel` (the estimator of the RSSM's
+      latents and of the authors' code): value ``one_hot(argmax(log p + g))``,
+      gradient that of ``softmax(log p + g)``; :meth:`sample` is the same without a
+      graph.
+    - :attr:`mode` (the deterministic action) is ``one_hot(argmax p)`` with the
+      gradient of ``p`` (straight-through argmax).
+    - :meth:`log_prob` of a one-hot ``a`` is ``sum(a * log p)``; :meth:`entropy` is
+      ``-sum(p * log p)``. Both are computed in at least float32.
+
+    Args:
+        logits (torch.Tensor): ``[..., K]`` raw logits.
+        unimix (float, optional): Uniform mixture in ``[0, 1)``. Defaults to ``0.01``.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_r2.modules.distributions import UnimixOneHotCategorical
+        >>> policy = UnimixOneHotCategorical(torch.tensor([[0.0, 3.0, -200.0]]))
+        >>> policy.mode, policy.sample().sum(-1)
+        (tensor([[0., 1., 0.]]), tensor([1.]))
+        >>> policy.log_prob(torch.tensor([[0.0, 0.0, 1.0]])).exp()  # the 1% mixture's floor: 0.01 / 3
+        tensor([0.0033])
+    """
+
+    arg_constraints: dict = {}
+    support = constraints.one_hot
+    has_rsample = True
+
+    def __init__(self, logits: torch.Tensor, unimix: float = 0.01):
+        if not 0 <= unimix < 1:
+            raise ValueError(f"unimix must be in [0, 1), got {unimix}.")
+        self.logits = logits
+        self.unimix = unimix
+        # (..., K) log p, in at least float32
+        self.log_probs = unimix_log_probs(logits.to(torch.promote_types(logits.dtype, torch.float32)), unimix)
+        super().__init__(logits.shape[:-1], logits.shape[-1:], validate_args=False)
+
+    @property
+    def probs(self) -> torch.Tensor:
+        """``[..., K]`` the mixed probabilities ``p``."""
+        return self.log_probs.exp()
+
+    def rsample(self, sample_shape: Sequence[int] = ()) -> torch.Tensor:
+        """``[*sample_shape, ..., K]`` one-hot samples carrying the Gumbel straight-through gradient."""
+        logits = self.logits.expand(*sample_shape, *self.logits.shape)
+        return straight_through_gumbel(logits, self.unimix)
+
+    def sample(self, sample_shape: Sequence[int] = ()) -> torch.Tensor:
+        """The values of :meth:`rsample`, without a graph."""
+        with torch.no_grad():
+            return self.rsample(sample_shape)
+
+    def log_prob(self, value: torch.Tensor) -> torch.Tensor:
+        """``[...]`` log-probability of the one-hot ``value`` ``[..., K]``."""
+        return (value * self.log_probs).sum(-1)
+
+    def entropy(self) -> torch.Tensor:
+        """``[...]`` entropy of the mixed distribution."""
+        return -(self.probs * self.log_probs).sum(-1)
+
+    @property
+    def mode(self) -> torch.Tensor:
+        """``[..., K]`` one-hot of the most likely class, with the straight-through gradient of ``p``."""
+        probs = self.probs
+        return _one_hot(probs.argmax(-1), probs) + (probs - probs.detach())
+
+    @property
+    def deterministic_sample(self) -> torch.Tensor:
+        """The :attr:`mode` (what ``ExplorationType.DETERMINISTIC`` acts with)."""
+        return self.mode
+
+
+class MultiUnimixOneHotCategorical(Distribution):
+    """Independent :class:`UnimixOneHotCategorical` s over consecutive slices of the last dim.
+
+    The multi-discrete policy (the reference's ``multi_onehot``): sub-action ``i``
+    is a one-hot over ``sizes[i]`` classes, and the action is their concatenation
+    ``[..., sum(sizes)]``. :meth:`log_prob` and :meth:`entropy` are the sums over the
+    sub-actions; samples and the mode are concatenated.
+
+    Args:
+        logits (torch.Tensor): ``[..., sum(sizes)]`` raw logits.
+        sizes (sequence of int): Classes of each sub-action.
+        unimix (float, optional): Uniform mixture of each sub-action. Defaults to ``0.01``.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_r2.modules.distributions import MultiUnimixOneHotCategorical
+        >>> policy = MultiUnimixOneHotCategorical(torch.zeros(4, 5), sizes=(2, 3))
+        >>> policy.sample().shape, policy.entropy()  # log 2 + log 3 for uniform sub-actions
+        (torch.Size([4, 5]), tensor([1.7918, 1.7918, 1.7918, 1.7918]))
+    """
+
+    arg_constraints: dict = {}
+    has_rsample = True
+
+    def __init__(self, logits: torch.Tensor, sizes: Sequence[int], unimix: float = 0.01):
+        self.sizes = tuple(int(size) for size in sizes)
+        if logits.shape[-1] != sum(self.sizes):
+            raise ValueError(
+                f"MultiUnimixOneHotCategorical needs sum(sizes) = {sum(self.sizes)} logits per action "
+                f"(sizes {self.sizes}); got shape {list(logits.shape)}."
+            )
+        self.logits = logits
+        self.parts = [UnimixOneHotCategorical(part, unimix) for part in logits.split(self.sizes, -1)]
+        super().__init__(logits.shape[:-1], logits.shape[-1:], validate_args=False)
+
+    def _split(self, value: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        return value.split(self.sizes, -1)
+
+    def rsample(self, sample_shape: Sequence[int] = ()) -> torch.Tensor:
+        """``[*sample_shape, ..., sum(sizes)]`` concatenated straight-through one-hot samples."""
+        return torch.cat([part.rsample(sample_shape) for part in self.parts], -1)
+
+    def sample(self, sample_shape: Sequence[int] = ()) -> torch.Tensor:
+        """The values of :meth:`rsample`, without a graph."""
+        with torch.no_grad():
+            return self.rsample(sample_shape)
+
+    def log_prob(self, value: torch.Tensor) -> torch.Tensor:
+        """``[...]`` the sum of the sub-actions' log-probabilities."""
+        return sum(part.log_prob(piece) for part, piece in zip(self.parts, self._split(value)))
+
+    def entropy(self) -> torch.Tensor:
+        """``[...]`` the sum of the sub-actions' entropies."""
+        return sum(part.entropy() for part in self.parts)
+
+    @property
+    def mode(self) -> torch.Tensor:
+        """``[..., sum(sizes)]`` the sub-actions' modes, concatenated."""
+        return torch.cat([part.mode for part in self.parts], -1)
+
+    @property
+    def deterministic_sample(self) -> torch.Tensor:
+        """The :attr:`mode`."""
+        return self.mode

@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING
 import torch
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torch import nn
-from torchrl.data import Bounded, Composite, Unbounded
+from torchrl.data import Composite, TensorSpec, Unbounded
 from torchrl.envs.model_based import DreamerEnv
 from torchrl.modules import (
     DreamerV3ImageEncoder,
@@ -34,7 +34,8 @@ from torchrl.modules import (
     WorldModelWrapper,
 )
 
-from torchrl_r2.modules.actor import DreamerV3ContinuousActor
+from torchrl_r2.modules.action_space import ActionSpace
+from torchrl_r2.modules.actor import DreamerV3ContinuousActor, DreamerV3OneHotActor
 from torchrl_r2.modules.encoder import ReferenceImageEncoder
 from torchrl_r2.modules.proprio_encoder import ProprioEncoder
 from torchrl_r2.modules.rssm import R2RSSMPosterior, R2RSSMPrior, R2RSSMRollout
@@ -65,22 +66,32 @@ class DreamerNets(nn.Module):
         config (R2DreamerConfig): Sizes and options (``rep_loss`` names the
             registered method whose heads are built: the projector, the decoder, the
             prototype heads or none; ``encoder`` picks the CNN).
-        action_dim (int): Size ``A`` of the continuous action, in ``[-1, 1]``.
+        action_dim (int, optional): Size ``A`` of a continuous action, in ``[-1, 1]``.
         observation_shape (tuple[int, ...], optional): ``(C, H, W)`` uint8 pixels
             (read from ``"pixels"``) or ``(O,)`` float vectors (read from
             ``"observation"``). Defaults to ``(3, 64, 64)``.
+
+    Keyword Args:
+        action_spec (TensorSpec, optional): The env's action spec, in place of
+            ``action_dim``; it picks the actor (:class:`~torchrl_r2.modules.ActionSpace`):
+            ``Bounded`` the continuous one, ``OneHot`` / ``Categorical`` /
+            ``MultiOneHot`` / ``MultiCategorical`` the one-hot one. Give exactly one
+            of the two.
 
     Attributes:
         encoder, prior, posterior, reward, cont, actor, value: the networks
         (``prior`` / ``posterior``: :class:`~torchrl_r2.modules.rssm.R2RSSMPrior` /
         :class:`~torchrl_r2.modules.rssm.R2RSSMPosterior`, TorchRL's V3 modules
-        sampling with ``config.straight_through``);
+        sampling with ``config.straight_through``; ``actor``:
+        :class:`~torchrl_r2.modules.DreamerV3ContinuousActor` or
+        :class:`~torchrl_r2.modules.DreamerV3OneHotActor`);
         projector (``"r2dreamer"``, ``"infonce"``), decoder (``"dreamer"``) and
         prototype_heads (``"dreamerpro"``) are ``None`` when ``rep_loss`` has no
         use for them; a registered method's other heads are attributes by their name.
         method (RepresentationMethod): The registry entry of ``config.rep_loss``.
+        action_space (ActionSpace): The kind and sizes of the actions.
         observation_key (str): ``"pixels"`` or ``"observation"``.
-        state_dim, belief_dim, embed_dim (int): ``S*K``, ``D``, ``E``.
+        action_dim, state_dim, belief_dim, embed_dim (int): ``A``, ``S*K``, ``D``, ``E``.
 
     Examples:
         >>> from torchrl_r2 import R2DreamerConfig
@@ -90,17 +101,22 @@ class DreamerNets(nn.Module):
         (128, 256, 512)
         >>> sorted(nets.parameter_counts())[:3]
         ['actor', 'cont', 'encoder']
+        >>> from torchrl.data import OneHot
+        >>> type(DreamerNets(R2DreamerConfig(size="tiny"), action_spec=OneHot(5)).actor).__name__
+        'DreamerV3OneHotActor'
     """
 
     def __init__(
         self,
         config: R2DreamerConfig,
-        action_dim: int,
+        action_dim: int | None = None,
         observation_shape: tuple[int, ...] = (3, 64, 64),
+        *,
+        action_spec: TensorSpec | None = None,
     ):
         super().__init__()
-        if action_dim < 1:
-            raise ValueError(f"action_dim must be a positive integer, got {action_dim}.")
+        self.action_space = ActionSpace.resolve(action_dim, action_spec)
+        action_dim = self.action_space.dim
         observation_shape = tuple(observation_shape)
         if len(observation_shape) not in (1, 3):
             raise ValueError(
@@ -165,14 +181,7 @@ class DreamerNets(nn.Module):
         self.cont = DreamerV3MLP(
             feature_dim, 1, depth=config.head_layers, num_cells=size.units, outscale=1.0
         )
-        self.actor = DreamerV3ContinuousActor(
-            feature_dim,
-            action_dim,
-            depth=config.mlp_layers,
-            num_cells=size.units,
-            min_std=config.actor_min_std,
-            max_std=config.actor_max_std,
-        )
+        self.actor = self._make_actor(feature_dim)
         self.value = DreamerV3MLP(
             feature_dim, 255, depth=config.mlp_layers, num_cells=size.units, outscale=0.0
         )
@@ -190,6 +199,22 @@ class DreamerNets(nn.Module):
             depth=size.cnn_depth,
             mults=config.cnn_mults,
             kernel_size=config.cnn_kernel,
+        )
+
+    def _make_actor(self, feature_dim: int) -> nn.Module:
+        config, units, space = self.config, self.config.model.units, self.action_space
+        if space.discrete:
+            sizes = space.sizes[0] if len(space.sizes) == 1 else space.sizes
+            return DreamerV3OneHotActor(
+                feature_dim, sizes, depth=config.mlp_layers, num_cells=units, unimix=config.actor_unimix
+            )
+        return DreamerV3ContinuousActor(
+            feature_dim,
+            space.dim,
+            depth=config.mlp_layers,
+            num_cells=units,
+            min_std=config.actor_min_std,
+            max_std=config.actor_max_std,
         )
 
     def parameter_counts(self) -> dict[str, int]:
@@ -263,7 +288,7 @@ class DreamerNets(nn.Module):
             state=Unbounded(self.state_dim), belief=Unbounded(self.belief_dim)
         )
         env.state_spec = env.observation_spec.clone()
-        env.action_spec = Bounded(-1, 1, (self.action_dim,))
+        env.action_spec = self.action_space.spec()
         env.reward_spec = Unbounded((1,))
         return env
 
@@ -273,7 +298,8 @@ class DreamerNets(nn.Module):
         Reads ``pixels`` (or ``observation``), ``state``, ``belief``,
         ``previous_action`` and ``is_init``; writes the posterior ``state`` and
         ``belief``, ``action`` (sampled under ``ExplorationType.RANDOM``, the mode
-        ``tanh(mu)`` under ``DETERMINISTIC``) and ``("next", state / belief /
+        under ``DETERMINISTIC``: ``tanh(mu)``, or the one-hot of the most likely
+        action) and ``("next", state / belief /
         previous_action)`` for the next step. The env needs a primer for the three
         recurrent entries and an ``InitTracker``.
         """
@@ -291,16 +317,20 @@ class DreamerNets(nn.Module):
 
 def make_world_model(
     config: R2DreamerConfig,
-    action_dim: int,
+    action_dim: int | None = None,
     observation_shape: tuple[int, ...] = (3, 64, 64),
+    *,
+    action_spec: TensorSpec | None = None,
 ) -> TensorDictSequential:
     """Build fresh networks and return their world-model view.
 
     Args:
         config (R2DreamerConfig): Sizes and options.
-        action_dim (int): Action size ``A``.
+        action_dim (int, optional): Continuous action size ``A``.
         observation_shape (tuple[int, ...], optional): ``(C, H, W)`` or ``(O,)``.
             Defaults to ``(3, 64, 64)``.
+        action_spec (TensorSpec, optional): The env's action spec, in place of
+            ``action_dim`` (see :class:`DreamerNets`).
 
     Returns:
         The ``TensorDictSequential`` of :meth:`DreamerNets.world_model`.
@@ -311,4 +341,4 @@ def make_world_model(
         >>> sorted(map(str, world_model.in_keys))  # plus the rollout's reset key "is_init"
         ["('next', 'pixels')", 'action', 'belief', 'state']
     """
-    return DreamerNets(config, action_dim, observation_shape).world_model()
+    return DreamerNets(config, action_dim, observation_shape, action_spec=action_spec).world_model()

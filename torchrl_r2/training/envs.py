@@ -1,10 +1,12 @@
 """The env a run acts in, built from its configs: one definition for the Trainer and the analysis commands."""
 from __future__ import annotations
 
+from torchrl.data import TensorSpec
 from torchrl.envs import EnvBase
 
 from torchrl_r2.config import R2DreamerConfig
 from torchrl_r2.envs import add_state_primer, make_env
+from torchrl_r2.modules.action_space import ActionSpace
 from torchrl_r2.training.config import TrainConfig
 
 __all__ = ["agent_shapes", "make_run_env", "make_task_env"]
@@ -40,7 +42,8 @@ def make_run_env(model: R2DreamerConfig, train: TrainConfig, seed: int) -> EnvBa
     """``train.task`` built by :func:`~torchrl_r2.envs.make_env` with the run's settings, plus the state primer.
 
     The primer adds the recurrent entries (``state`` ``(stoch * classes,)``,
-    ``belief`` ``(deter,)``, ``action``) that the acting policy reads and writes.
+    ``belief`` ``(deter,)``, ``previous_action`` ``(A,)``, a one-hot for discrete
+    actions) that the acting policy reads and writes.
 
     Args:
         model (R2DreamerConfig): Gives the latent sizes.
@@ -56,20 +59,26 @@ def make_run_env(model: R2DreamerConfig, train: TrainConfig, seed: int) -> EnvBa
     """
     size = model.model
     env = make_task_env(train, seed)
-    return add_state_primer(env, size.stoch * size.classes, size.deter, env.action_spec.shape[-1])
+    action_dim = ActionSpace.from_spec(env.action_spec).dim
+    return add_state_primer(env, size.stoch * size.classes, size.deter, action_dim)
 
 
-def agent_shapes(env: EnvBase, from_pixels: bool) -> tuple[int, tuple[int, ...]]:
-    """``(action_dim, observation_shape)`` that :func:`torchrl_r2.make_agent` needs for ``env``.
+def agent_shapes(env: EnvBase, from_pixels: bool) -> tuple[TensorSpec, tuple[int, ...]]:
+    """``(action_spec, observation_shape)`` that :func:`torchrl_r2.make_agent` needs for ``env``.
 
     Args:
         env (EnvBase): An env from :func:`make_run_env` (or :func:`~torchrl_r2.envs.make_env`).
         from_pixels (bool): Observation key ``"pixels"`` (``True``) or ``"observation"``.
 
+    Returns:
+        The env's action spec (``make_agent(action_spec=...)`` picks the actor from
+        it) and the observation's shape.
+
     Examples:
         >>> from torchrl_r2.envs import make_env
-        >>> agent_shapes(make_env("cartpole_balance", from_pixels=False), from_pixels=False)
-        (1, (5,))
+        >>> action_spec, shape = agent_shapes(make_env("cartpole_balance", from_pixels=False), from_pixels=False)
+        >>> type(action_spec).__name__, action_spec.shape, shape
+        ('BoundedContinuous', torch.Size([1]), (5,))
     """
     key = "pixels" if from_pixels else "observation"
-    return env.action_spec.shape[-1], tuple(env.observation_spec[key].shape)
+    return env.action_spec, tuple(env.observation_spec[key].shape)

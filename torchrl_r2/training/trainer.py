@@ -57,7 +57,10 @@ log = logging.getLogger(__name__)
 
 
 class Trainer:
-    """Train an R2-Dreamer (or baseline) agent on a DMC or Meta-World task.
+    """Train an R2-Dreamer (or baseline) agent on a task of any suite (:data:`~torchrl_r2.envs.SUITES`).
+
+    The env's action spec picks the actor (continuous or one-hot,
+    :func:`~torchrl_r2.make_agent`).
 
     Args:
         model (R2DreamerConfig): Learner hyperparameters.
@@ -108,13 +111,13 @@ class Trainer:
         _seed_everything(train.seed)
 
         with contextlib.closing(self._make_env(train.seed)) as probe:
-            action_dim, observation_shape = agent_shapes(probe, train.from_pixels)
+            action_spec, observation_shape = agent_shapes(probe, train.from_pixels)
         self.observation_key = "pixels" if train.from_pixels else "observation"
         guard = NonFiniteGuard(train.max_nonfinite_skips)
         self.agent = make_agent(
             model,
-            action_dim,
-            observation_shape,
+            observation_shape=observation_shape,
+            action_spec=action_spec,
             device=train.device,
             compile_update=train.compile,
             mixed_precision=train.mixed_precision,
