@@ -62,11 +62,11 @@ class TrainConfig:
         from_pixels (bool): 64x64 pixels (``True``) or proprio vectors. Defaults to ``True``.
         image_size (int): Defaults to ``64``.
         action_repeat (int, optional): Simulator frames per agent step. ``None`` (the
-            default) takes the suite's own (:attr:`~torchrl_r2.envs.Suite.action_repeat`):
-            2 for DMC and Meta-World.
+            default) takes the suite's own (``action_repeat`` of its
+            :class:`~torchrl_r2.envs.Suite`): 2 for DMC and Meta-World.
         time_limit (int, optional): Episode length in frames. ``None`` (the default)
-            takes the suite's own (:attr:`~torchrl_r2.envs.Suite.time_limit`): 1000 for
-            DMC (500 agent steps at repeat 2), 500 for Meta-World.
+            takes the suite's own (``time_limit`` of its :class:`~torchrl_r2.envs.Suite`):
+            1000 for DMC (500 agent steps at repeat 2), 500 for Meta-World.
         frames (int): Environment frames to train for. Defaults to ``1_010_000``.
         num_envs (int): Training envs stepped together. Defaults to ``16``.
         steps_per_collect (int): Agent steps per env between two update phases.

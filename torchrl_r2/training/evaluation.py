@@ -77,7 +77,7 @@ def _parameters(policy) -> list[torch.Tensor]:
 
 
 def episode_extras(rollout: TensorDictBase, done: torch.Tensor, extras: Mapping[str, str]) -> dict:
-    """Each extra flag of a suite, per episode and as a rate (:attr:`~torchrl_r2.envs.Suite.extras`).
+    """A suite's extra flags (the ``extras`` of its :class:`~torchrl_r2.envs.Suite`), per episode and as rates.
 
     For every ``flag -> name`` of ``extras`` whose ``("next", flag)`` the rollout
     holds, ``name`` is the per-env list of :func:`episode_success` (the flag set at
@@ -134,7 +134,7 @@ def evaluate(
         keep_frames (bool, optional): Return env 0's ``pixels`` frames
             ``[steps, H, W, C]`` uint8 for a video. Defaults to ``False``.
         extras (Mapping[str, str], optional): The suite's extra flags
-            (:attr:`~torchrl_r2.envs.Suite.extras`), scored by :func:`episode_extras`.
+            (the ``extras`` of its :class:`~torchrl_r2.envs.Suite`), scored by :func:`episode_extras`.
             Defaults to ``None`` (none).
 
     Returns:
