@@ -43,13 +43,14 @@ def _trainable(agent):
 
 
 class TestMakeAgent:
+    @pytest.mark.parametrize("actions", [{"action_dim": A}, {"action_spec": OneHot(4)}], ids=["continuous", "one_hot"])
     @pytest.mark.parametrize("rep_loss", REP_LOSSES)
-    def test_updates_change_every_parameter(self, rep_loss):
+    def test_updates_change_every_parameter(self, rep_loss, actions):
         torch.manual_seed(0)
         # DreamerPro's prototypes train once the freeze is over: after the first update here.
-        agent = make_agent(_tiny(rep_loss, lr=1e-3, freeze_prototypes_updates=1), action_dim=A)
+        agent = make_agent(_tiny(rep_loss, lr=1e-3, freeze_prototypes_updates=1), **actions)
         before = {name: p.detach().clone() for name, p in _trainable(agent).items()}
-        batch = make_sample(agent.config, action_dim=A, batch=2, length=4)
+        batch = make_sample(agent.config, batch=2, length=4, **actions)
         # Zero-initialised output layers (reward, critic) pass no gradient to their
         # trunks on the first update, so take three.
         for _ in range(3):
@@ -255,22 +256,6 @@ class TestMakeAgent:
 class TestDiscreteActions:
     """The one-hot actor behind make_agent(action_spec=...): the learner and the acting policy."""
 
-    @pytest.mark.parametrize("rep_loss", REP_LOSSES)
-    def test_updates_change_every_parameter(self, rep_loss):
-        torch.manual_seed(0)
-        spec = OneHot(4)
-        agent = make_agent(_tiny(rep_loss, lr=1e-3, freeze_prototypes_updates=1), action_spec=spec)
-        assert isinstance(agent.nets.actor, DreamerV3OneHotActor)
-        before = {name: p.detach().clone() for name, p in _trainable(agent).items()}
-        batch = make_sample(agent.config, action_spec=spec, batch=2, length=4)
-        for _ in range(3):
-            metrics = agent.update(batch)
-        unchanged = [n for n, p in _trainable(agent).items() if torch.equal(p.detach(), before[n])]
-        assert not unchanged, unchanged
-        assert all(torch.isfinite(v).all() for v in metrics.values())
-        # The categorical's entropy, near log 4 at the start (weighted by the imagined discounts).
-        assert 0 < metrics["actor_entropy"] <= math.log(4)
-
     @pytest.mark.parametrize(
         "spec, width, sizes",
         [
@@ -286,8 +271,11 @@ class TestDiscreteActions:
         assert agent.nets.prior.action_shape == (width,)
         imagination = agent.imagination_env.action_spec
         assert imagination.shape == (width,) and imagination.dtype == torch.float32
+        assert isinstance(agent.nets.actor, DreamerV3OneHotActor)
         metrics = agent.update(make_sample(agent.config, action_spec=spec, batch=2, length=3))
         assert torch.isfinite(metrics["loss_actor"])
+        # The categorical's entropy, near the uniform's at the start (weighted by the imagined discounts).
+        assert 0 < metrics["actor_entropy"] <= sum(math.log(n) for n in sizes)
 
     def test_bounded_spec_is_the_continuous_actor(self):
         torch.manual_seed(0)

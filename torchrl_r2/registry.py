@@ -38,6 +38,7 @@ __all__ = [
     "MODEL_UPDATERS",
     "REP_LOSSES",
     "RepresentationMethod",
+    "check_registration",
     "get_method",
     "register_method",
     "unregister_method",
@@ -140,16 +141,10 @@ def register_method(method: RepresentationMethod, *, replace: bool = False) -> R
         >>> unregister_method("plain") is method
         True
     """
-    if not isinstance(method, RepresentationMethod):
-        raise TypeError(f"register_method takes a RepresentationMethod, got {type(method).__name__}.")
-    if not isinstance(method.name, str) or not method.name:
-        raise ValueError(f"a method needs a non-empty str name, got {method.name!r}.")
-    if method.name in _METHODS and not replace:
-        raise ValueError(f"rep_loss={method.name!r} is already registered; pass replace=True to replace it.")
-    for field in ("build_loss", "build_updater"):
-        value = getattr(method, field)
-        if value is not None and not callable(value):
-            raise TypeError(f"{method.name}: {field} must be callable, got {type(value).__name__}.")
+    check_registration(
+        method, RepresentationMethod, _METHODS, replace=replace, noun="method", label="rep_loss={!r}",
+        callables=("build_loss", "build_updater"),
+    )
     names = [head.name for head in method.heads if isinstance(head, Head)]
     if len(names) != len(method.heads) or len(set(names)) != len(names):
         raise ValueError(
@@ -157,6 +152,51 @@ def register_method(method: RepresentationMethod, *, replace: bool = False) -> R
         )
     _METHODS[method.name] = method
     return method
+
+
+def check_registration(
+    entry: Any,
+    kind: type,
+    registered: Mapping[str, Any],
+    *,
+    replace: bool,
+    noun: str,
+    label: str,
+    callables: Sequence[str],
+) -> None:
+    """The checks every registry of the package runs before it adds ``entry`` under ``entry.name``.
+
+    Args:
+        entry: The new entry (a dataclass with a ``name``).
+        kind (type): The class entries must be.
+        registered (Mapping): The registry so far.
+        replace (bool): Whether a taken name may be replaced.
+        noun (str): What an entry is called in messages (``"method"``, ``"suite"``).
+        label (str): How messages name the entry, a format string of its name (``"rep_loss={!r}"``).
+        callables (sequence of str): The entry's fields that must be callable or ``None``.
+
+    Raises:
+        TypeError: ``entry`` is not a ``kind``, or a field of ``callables`` is not callable.
+        ValueError: an empty name, or a taken one without ``replace``.
+
+    Examples:
+        >>> check_registration(get_method("none"), RepresentationMethod, METHODS, replace=False, noun="method",
+        ...                    label="rep_loss={!r}", callables=("build_loss",))
+        Traceback (most recent call last):
+        ...
+        ValueError: rep_loss='none' is already registered; pass replace=True to replace it.
+    """
+    if not isinstance(entry, kind):
+        raise TypeError(f"register_{noun} takes a {kind.__name__}, got {type(entry).__name__}.")
+    if not isinstance(entry.name, str) or not entry.name:
+        raise ValueError(f"a {noun} needs a non-empty str name, got {entry.name!r}.")
+    name = label.format(entry.name)
+    if entry.name in registered and not replace:
+        raise ValueError(f"{name} is already registered; pass replace=True to replace it.")
+    for field in callables:
+        value = getattr(entry, field)
+        if value is not None and not callable(value):
+            raise TypeError(f"{name}: {field} must be callable, got {type(value).__name__}.")
 
 
 def unregister_method(name: str) -> RepresentationMethod:

@@ -17,6 +17,15 @@ from torchrl_r2.modules import DreamerV3ContinuousActor, DreamerV3OneHotActor
 from torchrl_r2.modules.distributions import UnimixOneHotCategorical
 
 
+#: The three ways to ask for the deterministic action.
+DETERMINISTIC = [
+    lambda: set_exploration_type(ExplorationType.DETERMINISTIC),
+    lambda: set_interaction_type(InteractionType.DETERMINISTIC),
+    lambda: set_exploration_type(ExplorationType.MODE),
+]
+DETERMINISTIC_IDS = ["exploration-deterministic", "interaction-deterministic", "mode"]
+
+
 class TestDreamerV3ContinuousActor:
     state_dim = 4
     belief_dim = 8
@@ -125,15 +134,7 @@ class TestDreamerV3ContinuousActor:
         torch.testing.assert_close(distribution.log_prob(action), hand_log_prob)
         torch.testing.assert_close(distribution.entropy(), hand_entropy)
 
-    @pytest.mark.parametrize(
-        "context",
-        [
-            lambda: set_exploration_type(ExplorationType.DETERMINISTIC),
-            lambda: set_interaction_type(InteractionType.DETERMINISTIC),
-            lambda: set_exploration_type(ExplorationType.MODE),
-        ],
-        ids=["exploration-deterministic", "interaction-deterministic", "mode"],
-    )
+    @pytest.mark.parametrize("context", DETERMINISTIC, ids=DETERMINISTIC_IDS)
     def test_deterministic_action_is_tanh_mu(self, context):
         actor = self.make_actor()
         mu = torch.tensor([0.5, -2.0, 0.0])
@@ -342,15 +343,7 @@ class TestDreamerV3OneHotActor:
         torch.testing.assert_close(policy.entropy().double(), (-(p * p.log()).sum()).expand(3))
         assert p[3] > 0.019  # the mixture keeps the -30 logit's action alive
 
-    @pytest.mark.parametrize(
-        "context",
-        [
-            lambda: set_exploration_type(ExplorationType.DETERMINISTIC),
-            lambda: set_interaction_type(InteractionType.DETERMINISTIC),
-            lambda: set_exploration_type(ExplorationType.MODE),
-        ],
-        ids=["exploration-deterministic", "interaction-deterministic", "mode"],
-    )
+    @pytest.mark.parametrize("context", DETERMINISTIC, ids=DETERMINISTIC_IDS)
     def test_deterministic_action_is_the_argmax_one_hot(self, context):
         actor = self.make_actor()
         self.set_logits(actor, torch.tensor([0.1, 0.3, 2.0, 0.3, -1.0]))

@@ -18,6 +18,8 @@ from types import MappingProxyType
 
 from torchrl.envs import EnvBase
 
+from torchrl_r2.registry import check_registration
+
 __all__ = [
     "OBSERVATION_KEYS",
     "SUITES",
@@ -117,16 +119,9 @@ def register_suite(suite: Suite, *, replace: bool = False) -> Suite:
         >>> "toy" in SUITES, unregister_suite("toy") is toy
         (True, True)
     """
-    if not isinstance(suite, Suite):
-        raise TypeError(f"register_suite takes a Suite, got {type(suite).__name__}.")
-    if not isinstance(suite.name, str) or not suite.name:
-        raise ValueError(f"a suite needs a non-empty str name, got {suite.name!r}.")
-    if suite.name in _SUITES and not replace:
-        raise ValueError(f"suite {suite.name!r} is already registered; pass replace=True to replace it.")
-    for name in ("make", "accepts"):
-        value = getattr(suite, name)
-        if value is not None and not callable(value):
-            raise TypeError(f"suite {suite.name!r}: {name} must be callable, got {type(value).__name__}.")
+    check_registration(
+        suite, Suite, _SUITES, replace=replace, noun="suite", label="suite {!r}", callables=("make", "accepts")
+    )
     for name in ("time_limit", "action_repeat"):
         value = getattr(suite, name)
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
