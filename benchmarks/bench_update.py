@@ -44,7 +44,10 @@ from torchrl_r2 import MODEL_SIZES, REP_LOSSES, R2DreamerConfig, make_agent  # n
 from torchrl_r2 import make_sample  # noqa: E402
 from torchrl_r2.config import ENCODERS  # noqa: E402
 
-__all__ = ["measure", "machine_info", "main"]
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import op_count  # noqa: E402
+
+__all__ = ["count_ops", "measure", "machine_info", "main"]
 
 #: Name of the optional machine-speed workload in the results.
 MATMUL = "matmul"
@@ -131,8 +134,8 @@ def _update_workload(
     cudagraph: bool,
     amp: str,
     seed: int,
-) -> tuple[Callable[[], object], dict]:
-    """Build one agent and its batch; return the update closure and its parameter counts."""
+) -> tuple[Callable[[], object], dict, torch.nn.Module]:
+    """Build one agent and its batch; return the update closure, its parameter counts and its loss module."""
     config = R2DreamerConfig(
         size=size, rep_loss=method, encoder=encoder, imagination_horizon=horizon, warmup_updates=0
     )
@@ -157,7 +160,7 @@ def _update_workload(
         agent.stepper.warmup(sample)
     counts = agent.nets.parameter_counts()
     counts["total"] = sum(counts.values())
-    return (lambda: agent.update(sample)), counts
+    return (lambda: agent.update(sample)), counts, agent.loss_module
 
 
 def _check_arguments(methods, size, encoder, amp, device, rounds, warmup) -> None:
@@ -239,7 +242,7 @@ def measure(
     workloads: dict[str, Callable[[], object]] = {}
     parameters: dict[str, dict] = {}
     for method in methods:
-        workloads[method], parameters[method] = _update_workload(
+        workloads[method], parameters[method], _ = _update_workload(
             method,
             size=size,
             batch=batch,
@@ -310,6 +313,49 @@ def measure(
     }
 
 
+def count_ops(
+    methods: Sequence[str] = ("r2dreamer",),
+    *,
+    size: str = "tiny",
+    batch: int = 16,
+    length: int = 32,
+    horizon: int = 15,
+    encoder: str = "reference",
+    action_dim: int = 6,
+    seed: int = 0,
+    amp: str = "none",
+) -> dict:
+    """Kernels of one eager CPU update per method (:func:`op_count.count_update_ops`).
+
+    Each method's agent runs one unprofiled update first; the second one is
+    counted. The count does not depend on the machine or its load (the
+    regression check uses it as an exact upper bound).
+
+    Args:
+        methods (sequence of str): ``rep_loss`` names. Defaults to ``("r2dreamer",)``.
+        size, batch, length, horizon, encoder, action_dim, seed, amp: as in :func:`measure`
+            (defaults: the "tiny" 16 x 32, horizon 15 update with the reference encoder).
+
+    Returns:
+        A JSON-ready dict: ``benchmark`` ``"op_count"``, ``settings`` and
+        ``methods[name]`` with ``total``, ``phases`` and ``top_ops``.
+    """
+    _check_arguments(methods, size, encoder, amp, torch.device("cpu"), 1, 0)
+    torch.set_num_threads(1)
+    results = {}
+    for method in methods:
+        update, _, loss_module = _update_workload(
+            method, size=size, batch=batch, length=length, horizon=horizon, encoder=encoder,
+            action_dim=action_dim, device=torch.device("cpu"), compile_update=False, cudagraph=False,
+            amp=amp, seed=seed,
+        )
+        update()
+        results[method] = op_count.count_update_ops(update, loss_module)
+    settings = {"methods": list(methods), "size": size, "batch": batch, "length": length, "horizon": horizon,
+                "encoder": encoder, "action_dim": action_dim, "seed": seed, "amp": amp}
+    return {"benchmark": "op_count", "unit": "kernels_per_update", "settings": settings, "methods": results}
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
@@ -333,14 +379,37 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--reference-matmul", action="store_true", help="also time a fixed matmul")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=None, help="also write the JSON here")
+    parser.add_argument(
+        "--count-ops", action="store_true",
+        help="count the kernels (leaf aten ops) of one eager CPU update per method and phase instead of timing",
+    )
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> dict:
     """Parse ``argv``, measure, print the JSON (and write ``--out``); return the result."""
     args = _parser().parse_args(argv)
-    result = measure(
-        [m.strip() for m in args.methods.split(",") if m.strip()],
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    if args.count_ops:
+        result = count_ops(
+            methods, size=args.size, batch=args.batch, length=args.length, horizon=args.horizon,
+            encoder=args.encoder, action_dim=args.action_dim, seed=args.seed, amp=args.amp,
+        )
+    else:
+        result = _measure_from(args, methods)
+    result["command"] = " ".join(["python", "benchmarks/bench_update.py", *(argv or sys.argv[1:])])
+    text = json.dumps(result, indent=2)
+    print(text)
+    if args.out:
+        with open(args.out, "w") as f:
+            f.write(text + "\n")
+    return result
+
+
+def _measure_from(args: argparse.Namespace, methods: Sequence[str]) -> dict:
+    """:func:`measure` with the parsed command line."""
+    return measure(
+        methods,
         size=args.size,
         batch=args.batch,
         length=args.length,
@@ -357,13 +426,6 @@ def main(argv: Sequence[str] | None = None) -> dict:
         reference_matmul=args.reference_matmul,
         seed=args.seed,
     )
-    result["command"] = " ".join(["python", "benchmarks/bench_update.py", *(argv or sys.argv[1:])])
-    text = json.dumps(result, indent=2)
-    print(text)
-    if args.out:
-        with open(args.out, "w") as f:
-            f.write(text + "\n")
-    return result
 
 
 if __name__ == "__main__":

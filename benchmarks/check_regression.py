@@ -19,7 +19,13 @@ ratios are checked against it; on any other CPU only the machine-independent
 ``dreamer/r2dreamer`` is checked (against the lowest baseline of all machines), and
 the other ratio is printed with a hint to add the machine.
 
-Exit status 1 with one line per regressed ratio (name, baseline, measured,
+It also counts the kernels of one eager tiny update (``bench_update.count_ops``, 16 x 32,
+horizon 15, reference encoder) and checks the count against ``baseline.json``'s
+``"op_counts"`` as an exact upper bound: a count does not drift with load or CPU, so
+any rise is a change of the code (a new op in the hot loop), and a fall is progress
+to record with ``--update-baseline``.
+
+Exit status 1 with one line per regressed ratio or count (name, baseline, measured,
 allowed bound); 0 otherwise. ``--update-baseline`` measures ``--repeats`` times
 and stores the median of each ratio as this CPU's entry, keeping the others.
 
@@ -43,8 +49,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import bench_update  # noqa: E402
 
-__all__ = ["MACHINE_INDEPENDENT", "REGRESSES_WHEN", "SETTINGS", "baseline_for", "find_regressions",
-           "measured_ratios", "main"]
+__all__ = ["COUNT_SETTINGS", "MACHINE_INDEPENDENT", "REGRESSES_WHEN", "SETTINGS", "baseline_for",
+           "find_count_regressions", "find_regressions", "measured_ratios", "main"]
 
 #: Keyword arguments of ``bench_update.measure`` for the check (a few seconds per round).
 SETTINGS = {
@@ -58,6 +64,8 @@ SETTINGS = {
     "warmup": 1,
     "reference_matmul": True,
 }
+#: Keyword arguments of ``bench_update.count_ops`` for the kernel-count bound.
+COUNT_SETTINGS = {"methods": ("r2dreamer",), "size": "tiny", "batch": 16, "length": 32, "horizon": 15}
 #: Ratio name -> the direction that is a regression.
 REGRESSES_WHEN = {"dreamer/r2dreamer": "lower", f"r2dreamer/{bench_update.MATMUL}": "higher"}
 #: Ratios that hold across CPU models (checked on a CPU without a baseline of its own).
@@ -110,6 +118,37 @@ def find_regressions(measured: Mapping[str, float], baseline: Mapping) -> list[s
             messages.append(
                 f"REGRESSION {name}: measured {value:.3f}, baseline {expected:.3f}, "
                 f"{relation} the allowed {bound:.3f} (tolerance {tolerance:.0%}, {CLOCK} time)."
+            )
+    return messages
+
+
+def find_count_regressions(measured: Mapping[str, int], bounds: Mapping[str, int]) -> list[str]:
+    """One message per method whose kernel count rose above its bound.
+
+    Args:
+        measured (mapping of str to int): Method -> kernels of one update.
+        bounds (mapping of str to int): Method -> the committed count (an exact upper bound).
+
+    Returns:
+        Messages naming the method, the count and the bound; empty when none rose.
+
+    Raises:
+        ValueError: A bound for a method that was not counted.
+
+    Examples:
+        >>> find_count_regressions({"r2dreamer": 12000}, {"r2dreamer": 12204})
+        []
+        >>> find_count_regressions({"r2dreamer": 12210}, {"r2dreamer": 12204})
+        ['REGRESSION kernels per update (r2dreamer): 12210, above the bound 12204 (+6).']
+    """
+    messages = []
+    for method, bound in bounds.items():
+        if method not in measured:
+            raise ValueError(f"op-count bound for {method!r} was not counted; counted {sorted(measured)}.")
+        if measured[method] > bound:
+            messages.append(
+                f"REGRESSION kernels per update ({method}): {measured[method]}, above the bound {bound} "
+                f"(+{measured[method] - bound})."
             )
     return messages
 
@@ -183,7 +222,18 @@ def _measure(measure: Callable[..., dict], rounds: int) -> tuple[dict, dict[str,
     return result, measured
 
 
-def _write_baseline(args: argparse.Namespace, measure: Callable[..., dict]) -> None:
+def _count(count_ops: Callable[..., dict]) -> dict[str, int]:
+    start = time.perf_counter()
+    result = count_ops(**COUNT_SETTINGS)
+    counts = {method: entry["total"] for method, entry in result["methods"].items()}
+    summary = ", ".join(f"{method} = {count}" for method, count in counts.items())
+    print(f"kernels per eager tiny update ({time.perf_counter() - start:.0f} s): {summary}")
+    return counts
+
+
+def _write_baseline(
+    args: argparse.Namespace, measure: Callable[..., dict], count_ops: Callable[..., dict]
+) -> None:
     """Store the median of ``args.repeats`` measurements (one run may sit at the edge)."""
     runs = [_measure(measure, args.rounds) for _ in range(args.repeats)]
     previous = json.loads(args.baseline.read_text()) if args.baseline.exists() else {}
@@ -210,18 +260,22 @@ def _write_baseline(args: argparse.Namespace, measure: Callable[..., dict]) -> N
         "clock": CLOCK,
         "settings": result["settings"],
         "machines": machines,
+        "op_counts": {"settings": {**COUNT_SETTINGS, "methods": list(COUNT_SETTINGS["methods"])},
+                      "bounds": _count(count_ops)},
     }
     args.baseline.write_text(json.dumps(baseline, indent=2) + "\n")
     print(f"wrote the entry for CPU {cpu_model!r} in {args.baseline}")
 
 
 def main(
-    argv: Sequence[str] | None = None, measure: Callable[..., dict] = bench_update.measure
+    argv: Sequence[str] | None = None,
+    measure: Callable[..., dict] = bench_update.measure,
+    count_ops: Callable[..., dict] = bench_update.count_ops,
 ) -> int:
-    """Measure with ``measure(**SETTINGS)``; check or rewrite the baseline; return the status."""
+    """Measure with ``measure(**SETTINGS)`` and ``count_ops(**COUNT_SETTINGS)``; check or rewrite the baseline."""
     args = _parser().parse_args(argv)
     if args.update_baseline:
-        _write_baseline(args, measure)
+        _write_baseline(args, measure, count_ops)
         return 0
     if not args.baseline.exists():
         print(
@@ -235,6 +289,8 @@ def main(
     if note:
         print(note)
     messages = find_regressions(measured, checked)
+    if "op_counts" in baseline:
+        messages += find_count_regressions(_count(count_ops), baseline["op_counts"]["bounds"])
     for message in messages:
         print(message, file=sys.stderr)
     if messages:
@@ -246,7 +302,8 @@ def main(
         return 1
     print(
         f"no regression against {args.baseline} ({', '.join(sorted(checked['ratios']))}; "
-        f"tolerance {baseline['tolerance']:.0%})."
+        f"tolerance {baseline['tolerance']:.0%}"
+        + ("; kernel counts" if "op_counts" in baseline else "") + ")."
     )
     return 0
 

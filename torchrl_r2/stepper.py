@@ -34,6 +34,8 @@ from torch import nn
 from torchrl.objectives.utils import TargetNetUpdater
 from torchrl.trainers.algorithms import DreamerV3OptimizationStepper
 
+from torchrl_r2.profiling import phase_scope
+
 __all__ = ["R2DreamerStepper", "SkippedUpdate", "TargetUpdaters"]
 
 
@@ -116,7 +118,8 @@ class R2DreamerStepper(DreamerV3OptimizationStepper):
                 value for key, value in losses.items() if isinstance(key, str) and key.startswith("loss_")
             )
         self.optimizer.zero_grad(set_to_none=False)
-        total.backward()
+        with phase_scope("backward"):
+            total.backward()
         self._losses = losses.detach()
         return self._losses
 

@@ -9,6 +9,8 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
 
 import bench_update  # noqa: E402
+import op_count  # noqa: E402
+import torch  # noqa: E402
 import check_regression  # noqa: E402
 
 
@@ -34,6 +36,15 @@ def _fake_measure(r2dreamer: float, dreamer: float, matmul: float):
         }
 
     return measure
+
+
+def _fake_count(total: int):
+    """A ``count_ops`` stand-in with a fixed count."""
+
+    def count_ops(**settings) -> dict:
+        return {"settings": settings, "methods": {"r2dreamer": {"total": total}}}
+
+    return count_ops
 
 
 def _write_baseline(path: Path, ratios: dict, tolerance: float = 0.25, cpu_model: str = "fake") -> Path:
@@ -126,23 +137,37 @@ class TestCheckRegression:
         path = tmp_path / "baseline.json"
         assert (
             check_regression.main(
-                ["--baseline", str(path), "--update-baseline"], measure=_fake_measure(1.0, 1.6, 0.5)
+                ["--baseline", str(path), "--update-baseline"], measure=_fake_measure(1.0, 1.6, 0.5),
+                count_ops=_fake_count(1000),
             )
             == 0
         )
         written = json.loads(path.read_text())
+        assert written["op_counts"]["bounds"] == {"r2dreamer": 1000}
         entry = written["machines"]["fake"]
         assert entry["ratios"] == pytest.approx({"dreamer/r2dreamer": 1.6, "r2dreamer/matmul": 2.0})
         assert written["tolerance"] == 0.25 and entry["measured_on"]["cpu_model"] == "fake"
         assert len(entry["measured_on"]["runs"]) == 3
         assert (
-            check_regression.main(["--baseline", str(path)], measure=_fake_measure(1.0, 1.6, 0.5))
+            check_regression.main(
+                ["--baseline", str(path)], measure=_fake_measure(1.0, 1.6, 0.5), count_ops=_fake_count(1000)
+            )
             == 0
+        )
+        # One kernel more than the committed count is a regression: the bound is exact.
+        assert (
+            check_regression.main(
+                ["--baseline", str(path)], measure=_fake_measure(1.0, 1.6, 0.5), count_ops=_fake_count(1001)
+            )
+            == 1
         )
 
     def test_update_baseline_keeps_the_other_machines(self, tmp_path):
         path = _write_baseline(tmp_path / "baseline.json", {"dreamer/r2dreamer": 1.4}, cpu_model="other")
-        check_regression.main(["--baseline", str(path), "--update-baseline"], measure=_fake_measure(1.0, 1.6, 0.5))
+        check_regression.main(
+            ["--baseline", str(path), "--update-baseline"], measure=_fake_measure(1.0, 1.6, 0.5),
+            count_ops=_fake_count(1000),
+        )
         assert set(json.loads(path.read_text())["machines"]) == {"other", "fake"}
 
     def test_another_cpu_checks_only_the_machine_independent_ratio(self, tmp_path, capsys):
@@ -164,9 +189,52 @@ class TestCheckRegression:
         assert "AMD EPYC" in committed["machines"]
         for entry in committed["machines"].values():
             assert set(entry["ratios"]) == set(check_regression.REGRESSES_WHEN)
+        assert committed["op_counts"]["settings"]["methods"] == list(check_regression.COUNT_SETTINGS["methods"])
+        assert set(committed["op_counts"]["bounds"]) == set(check_regression.COUNT_SETTINGS["methods"])
 
     def test_unknown_baseline_ratio_raises(self):
         with pytest.raises(ValueError, match="baseline ratio 'planet/r2dreamer' is unknown"):
             check_regression.find_regressions(
                 {}, {"ratios": {"planet/r2dreamer": 1.0}, "tolerance": 0.25}
             )
+
+
+class TestCountOps:
+    def test_phases_add_up_and_the_count_repeats(self):
+        settings = dict(size="tiny", batch=2, length=4, horizon=3)
+        first = bench_update.count_ops(("r2dreamer", "dreamer"), **settings)
+        again = bench_update.count_ops(("r2dreamer", "dreamer"), **settings)
+        json.dumps(first)
+        for method, entry in first["methods"].items():
+            assert entry["total"] == sum(entry["phases"].values()) == again["methods"][method]["total"]
+            phases = entry["phases"]
+            # every phase of an update launches kernels
+            assert all(phases[p] > 0 for p in op_count.PHASES), phases
+        # the decoder's forward and backward are extra work
+        assert first["methods"]["dreamer"]["total"] > first["methods"]["r2dreamer"]["total"]
+
+    def test_one_more_op_in_a_phase_is_counted_there(self):
+        from torch import nn
+
+        class Double(nn.Module):
+            def forward(self, x):
+                return x * 2
+
+        class Loss(nn.Module):
+            def __init__(self, extra: int):
+                super().__init__()
+                self.model_loss, self.actor_loss, self.value_loss = Double(), Double(), Double()
+                self.extra = extra
+
+            def update(self):
+                x = self.model_loss(torch.ones(3))
+                for _ in range(self.extra):
+                    x = self.model_loss(x)
+                return x.view(3, 1).sum()
+
+        loss0, loss1 = Loss(0), Loss(1)
+        c0, c1 = op_count.count_update_ops(loss0.update, loss0), op_count.count_update_ops(loss1.update, loss1)
+        # a kernel per model_loss call (the doubling), none for the view
+        assert c0["phases"]["world_model"] == 1 and c1["phases"]["world_model"] == 2
+        assert c1["total"] == c0["total"] + 1
+        assert "aten::view" not in c0["top_ops"]

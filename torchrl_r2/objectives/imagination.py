@@ -23,6 +23,7 @@ from torchrl.modules import RSSMPriorV3
 from torchrl.modules.distributions.utils import has_analytic_entropy, rsample_and_log_prob
 from torchrl.objectives import DreamerV3ActorLoss
 
+from torchrl_r2.profiling import phase_scope
 from torchrl_r2.validation import check_entries
 
 __all__ = ["ImaginationActorLoss"]
@@ -156,9 +157,10 @@ class ImaginationActorLoss(DreamerV3ActorLoss):
             size = transition.num_categoricals * transition.num_classes
             expected = {keys.state: ([(size,)], "float"), keys.belief: ([(transition.rnn_hidden_dim,)], "float")}
         check_entries(tensordict, expected, owner=type(self).__name__)
-        imagined, actions = self._imagine(
-            tensordict.get(keys.state).detach(), tensordict.get(keys.belief).detach()
-        )
+        with phase_scope("imagination"):
+            imagined, actions = self._imagine(
+                tensordict.get(keys.state).detach(), tensordict.get(keys.belief).detach()
+            )
         # (N, H+1, 1) heads of every imagined state
         reward = imagined.get(keys.reward)
         value = imagined.get(keys.value)
