@@ -61,6 +61,10 @@ class Suite:
             records (``{"success": "successes"}``): an episode counts when the flag is
             set at any of its steps, and the fraction of such episodes is logged as
             ``<flag>_rate``. Defaults to none.
+        metrics (Mapping[str, callable], optional): Suite scores computed from an
+            evaluation's record (its extras' rates), ``name -> metric(record) -> float``
+            (Crafter's ``{"crafter_score": evaluation_crafter_score}``); each goes into
+            the record and is logged as ``eval/<name>``. Defaults to none.
 
     Examples:
         >>> from torchrl_r2.envs import SUITES
@@ -80,6 +84,7 @@ class Suite:
     accepts: Callable[[str], bool] | None = None
     observation_keys: tuple[str, ...] = ("pixels",)
     extras: Mapping[str, str] = field(default_factory=lambda: MappingProxyType({}))
+    metrics: Mapping[str, Callable[[Mapping], float]] = field(default_factory=lambda: MappingProxyType({}))
 
     def claims(self, task: str) -> bool:
         """Whether ``task`` is one of this suite's names (listed, or accepted by ``accepts``)."""
@@ -109,7 +114,7 @@ def register_suite(suite: Suite, *, replace: bool = False) -> Suite:
             Defaults to ``False`` (a taken name raises ``ValueError``).
 
     Raises:
-        TypeError: ``suite`` is not a :class:`Suite`, or ``make`` / ``accepts`` is not callable.
+        TypeError: ``suite`` is not a :class:`Suite`, or ``make`` / ``accepts`` / a metric is not callable.
         ValueError: a taken or empty name, a non-positive default, or an unknown observation key.
 
     Examples:
@@ -132,6 +137,9 @@ def register_suite(suite: Suite, *, replace: bool = False) -> Suite:
             f"suite {suite.name!r}: observation_keys must be a non-empty subset of {OBSERVATION_KEYS}; "
             f"got {suite.observation_keys!r}."
         )
+    for name, metric in suite.metrics.items():
+        if not callable(metric):
+            raise TypeError(f"suite {suite.name!r}: metrics[{name!r}] must be callable, got {metric!r}.")
     _SUITES[suite.name] = suite
     return suite
 
@@ -198,6 +206,8 @@ def _register_builtin_suites() -> None:
     from torchrl_r2.envs.dmc import DMC_TASKS, is_dmc_task, make_dmc_env
     from torchrl_r2.envs.dmc_subtle import DMC_SUBTLE_TASKS
     from torchrl_r2.envs.metaworld import METAWORLD_TASKS, is_metaworld_task, make_metaworld_env
+    from torchrl_r2.envs.crafter import (ACHIEVEMENT_FLAGS, CRAFTER_ACHIEVEMENTS, CRAFTER_TASKS,
+                                         evaluation_crafter_score, make_crafter_env)
 
     both = OBSERVATION_KEYS
     register_suite(Suite(name="dmc", title="DeepMind Control", make=make_dmc_env, time_limit=1000,
@@ -207,6 +217,11 @@ def _register_builtin_suites() -> None:
     register_suite(Suite(name="metaworld", title="Meta-World MT1", make=make_metaworld_env, time_limit=500,
                          action_repeat=2, tasks=METAWORLD_TASKS, accepts=is_metaworld_task,
                          observation_keys=both, extras=MappingProxyType({"success": "successes"})))
+    register_suite(Suite(name="crafter", title="Crafter", make=make_crafter_env, time_limit=1000,
+                         action_repeat=1, tasks=CRAFTER_TASKS,
+                         extras=MappingProxyType({flag: f"unlocked_{name}"
+                                                  for flag, name in zip(ACHIEVEMENT_FLAGS, CRAFTER_ACHIEVEMENTS)}),
+                         metrics=MappingProxyType({"crafter_score": evaluation_crafter_score})))
 
 
 _register_builtin_suites()

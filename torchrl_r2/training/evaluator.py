@@ -47,14 +47,16 @@ class Evaluator:
         title (str): The curve's title.
         logger (torchrl.record.loggers.Logger, optional): Receives ``eval/return``
             (and ``eval/<flag>_rate`` for each of the suite's extras: Meta-World's
-            ``eval/success_rate``), and the final statistics. Defaults to ``None``.
+            ``eval/success_rate``; and ``eval/<name>`` for each of its metrics:
+            Crafter's ``eval/crafter_score``), and the final statistics. Defaults to ``None``.
 
     Attributes:
         history (list[dict]): One entry per evaluation: ``{"frames", "episodes",
             "return_mean", "return_std", "return_stderr", "returns"}``, plus the
             suite's extras (:func:`~torchrl_r2.training.evaluation.episode_extras`:
-            ``"successes"`` and ``"success_rate"`` on Meta-World); the final
-            evaluation's entry has ``"final": True``.
+            ``"successes"`` and ``"success_rate"`` on Meta-World), and the suite's
+            metrics (``"crafter_score"`` on Crafter); the final evaluation's entry has
+            ``"final": True``.
         suite (Suite): The suite of ``train.task`` (its extras, its observations).
         seed (int): Env ``i`` of every evaluation is seeded ``seed + i``
             (``train.seed + EVAL_SEED_OFFSET``).
@@ -198,7 +200,7 @@ class Evaluator:
             "wall_seconds": wall_seconds,
             "final_eval": final,
         }
-        for name in self._rates(final):  # Meta-World: final_eval_success_rate
+        for name in self._rates(final):  # Meta-World: final_eval_success_rate; Crafter: final_eval_crafter_score
             summary[f"final_eval_{name}"] = final[name]
         if baseline is not None:
             summary["random_baseline"] = baseline
@@ -213,17 +215,26 @@ class Evaluator:
     def _statistics(self, result: dict) -> dict:
         # summary.json's "final_eval" / "random_baseline": env i was seeded seed + i.
         stats = {"seed": self.seed, **return_statistics(result["returns"])}
+        result = {**result, **self._metrics(result)}
         stats.update({name: result[name] for name in self._rates(result)})
         return stats
 
     def _rates(self, result: dict) -> list[str]:
-        """The ``<flag>_rate`` entries of the suite's extras that ``result`` holds."""
-        return [f"{flag}_rate" for flag in self.suite.extras if f"{flag}_rate" in result]
+        """The ``<flag>_rate`` entries of the suite's extras, and its metrics, that ``result`` holds."""
+        rates = [f"{flag}_rate" for flag in self.suite.extras if f"{flag}_rate" in result]
+        return rates + [name for name in self.suite.metrics if name in result]
 
     def _extras(self, result: dict) -> dict:
-        """The per-episode lists and rates of the suite's extras that ``result`` holds."""
+        """The per-episode lists and rates of the suite's extras that ``result`` holds, and its metrics."""
         names = [name for name in self.suite.extras.values() if name in result]
-        return {name: result[name] for name in [*names, *self._rates(result)]}
+        extras = {name: result[name] for name in [*names, *self._rates(result)]}
+        return {**extras, **self._metrics(extras)}
+
+    def _metrics(self, result: dict) -> dict:
+        """The suite's metrics (Crafter's ``crafter_score``) of a result that holds its extras' rates."""
+        if not any(f"{flag}_rate" in result for flag in self.suite.extras):
+            return {}
+        return {name: float(metric(result)) for name, metric in self.suite.metrics.items()}
 
     def _write_history(self) -> None:
         write_text_atomic(self.run_dir / "eval.jsonl", "".join(json.dumps(e) + "\n" for e in self.history))
