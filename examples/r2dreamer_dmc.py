@@ -8,6 +8,8 @@ Usage::
     python examples/r2dreamer_dmc.py env.task=cheetah_run model.rep_loss=dreamer seed=1
     python examples/r2dreamer_dmc.py env=metaworld env.task=door-open-v3 device=cuda
     python examples/r2dreamer_dmc.py preset=metaworld_cpu_demo    # a short Meta-World run on CPU
+    python examples/r2dreamer_dmc.py env=crafter device=cuda      # Crafter, the authors' settings
+    python examples/r2dreamer_dmc.py preset=crafter_cpu_demo      # a short Crafter run on CPU
     python examples/r2dreamer_dmc.py resume=runs/walker_walk/r2dreamer/seed0_...
 
 Every setting and its default come from the dataclasses (``torchrl_r2.R2DreamerConfig`` for

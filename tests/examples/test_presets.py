@@ -80,3 +80,19 @@ class TestSuites:
     def test_the_metaworld_preset_selects_the_suite(self):
         _, train = _compose("preset=metaworld_cpu_demo")
         assert (train.task, train.time_limit, train.frames, train.final_episodes) == ("reach-v3", 500, 5000, 2)
+
+    def test_crafter_group_has_the_authors_settings(self):
+        # Action repeat 1 and 1000-frame episodes come from the suite, not from the YAML.
+        model, train = _compose("env=crafter")
+        assert (train.task, train.time_limit, train.action_repeat, train.num_envs) == ("crafter_reward", 1000, 1, 1)
+        assert (train.frames, train.train_ratio, train.eval_episodes, model.size) == (1_010_000, 512, 10, "200M")
+        _, train = _compose("env=crafter", "env.task=crafter_noreward")
+        assert train.task == "crafter_noreward"
+
+    def test_the_crafter_presets_select_the_suite(self):
+        model, train = _compose("preset=crafter")
+        assert (train.task, train.device, model.size) == ("crafter_reward", "cuda", "200M")
+        model, train = _compose("preset=crafter_cpu_demo")
+        assert (train.task, train.time_limit, train.num_envs, train.frames) == ("crafter_reward", 1000, 1, 3000)
+        assert (model.size, model.encoder, train.train_ratio, train.final_episodes) == ("tiny", "torchrl", 64, 10)
+        assert train.random_baseline
