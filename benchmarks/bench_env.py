@@ -19,8 +19,17 @@ per agent step (all threads of the process), which waiting for a core on a share
 machine does not inflate. ``--parallel K`` also times TorchRL's
 ``ParallelEnv`` over K ``make_env`` workers (total agent steps/s).
 
+Crafter (``--task crafter_reward``): the raw loop is ``crafter.Env(size, reward=True, seed)``
+and one ``env.step`` per agent step (action repeat 1, Crafter draws the frame in its step);
+ours is ``make_env``'s ``env.step`` plus ``step_mdp``, the same seed and the same
+precomputed random actions (one-hot for ours), each env reset when its episode ends. A
+random agent dies after about 180 steps and a reset (world generation) costs about as much
+as 800 steps, so resets are timed apart: ``ratio`` compares the steps only, and
+``ratio_with_resets`` the whole loop (``--action-repeat`` does not apply).
+
 Usage:
     python benchmarks/bench_env.py --steps 200 --rounds 3 --parallel 2 --out bench_env.json
+    python benchmarks/bench_env.py --task crafter_reward --steps 1000 --rounds 4
     python benchmarks/bench_env.py --task reacher_subtle --steps 100 --rounds 2
     python benchmarks/bench_env.py --task assembly-v3 --steps 50 --rounds 3 --render-variants 10
 """
@@ -43,7 +52,10 @@ import torch  # noqa: E402
 import torchrl  # noqa: E402  (torchrl before dm_control: the other order segfaults)
 from torchrl.envs import ParallelEnv  # noqa: E402
 
+from torchrl.envs.utils import step_mdp  # noqa: E402
+
 from torchrl_r2.envs import DMC_SUBTLE_TASKS, METAWORLD_TASKS, load_subtle_env, make_env  # noqa: E402
+from torchrl_r2.envs.crafter import CRAFTER_TASKS  # noqa: E402
 from torchrl_r2.envs.dmc import split_dmc_task  # noqa: E402
 from torchrl_r2.envs.metaworld import is_metaworld_task, metaworld_task_name  # noqa: E402
 
@@ -233,6 +245,109 @@ def _render_variants(task: str, size: int, renders: int) -> dict:
     return result
 
 
+class _Clock:
+    """Wall and CPU seconds of the steps and of the resets of one Crafter loop."""
+
+    def __init__(self):
+        self.seconds = {"step": 0.0, "reset": 0.0}
+        self.cpu = {"step": 0.0, "reset": 0.0}
+        self.resets = 0
+
+    def time(self, part: str, call):
+        start, cpu = time.perf_counter(), time.process_time()
+        out = call()
+        self.seconds[part] += time.perf_counter() - start
+        self.cpu[part] += time.process_time() - cpu
+        self.resets += part == "reset"
+        return out
+
+    def rates(self, steps: int) -> dict:
+        total = self.seconds["step"] + self.seconds["reset"]
+        return {
+            "steps_per_s": steps / self.seconds["step"],
+            "steps_per_s_with_resets": steps / total,
+            "cpu_ms_per_step": 1000 * self.cpu["step"] / steps,
+            "reset_s": self.seconds["reset"] / max(self.resets, 1),
+            "resets": self.resets,
+        }
+
+
+def _crafter_raw(task: str, size: int, actions: np.ndarray, seed: int) -> dict:
+    """Crafter's own loop over ``actions``: ``env.step`` per agent step, ``env.reset`` at each end."""
+    import crafter
+
+    env = crafter.Env(size=(size, size), reward=task == "crafter_reward", seed=seed)
+    clock = _Clock()
+    clock.time("reset", env.reset)
+    for action in actions.tolist():
+        *_, done, _ = clock.time("step", functools.partial(env.step, action))
+        if done:
+            clock.time("reset", env.reset)
+    return clock.rates(len(actions))
+
+
+def _crafter_ours(task: str, size: int, actions: np.ndarray, seed: int) -> dict:
+    """``make_env``'s loop over the same actions: ``env.step`` and ``step_mdp``, ``env.reset`` at each end."""
+    env = make_env(task, image_size=size, seed=seed)
+    one_hot = torch.eye(env.action_spec.shape[-1])
+    clock = _Clock()
+    td = clock.time("reset", env.reset)
+    for action in actions.tolist():
+        td["action"] = one_hot[action]
+        td = clock.time("step", lambda: step_mdp(env.step(td)))
+        if td["done"].item():
+            td = clock.time("reset", env.reset)
+    env.close()
+    return clock.rates(len(actions))
+
+
+def measure_crafter(task: str, *, steps: int = 1000, rounds: int = 3, image_size: int = 64) -> dict:
+    """Times ``make_env(task)`` and Crafter's own loop, interleaved A B A B; returns the JSON dict.
+
+    Round ``r`` gives both loops the seed ``r`` and the same ``steps`` uniform random actions.
+    """
+    measured = []
+    for round_ in range(rounds):
+        actions = np.random.default_rng(round_).integers(17, size=steps)
+        ours = _crafter_ours(task, image_size, actions, seed=round_)
+        raw = _crafter_raw(task, image_size, actions, seed=round_)
+        measured.append({
+            "torchrl_r2": ours,
+            "raw": raw,
+            "ratio": ours["steps_per_s"] / raw["steps_per_s"],
+            "ratio_with_resets": ours["steps_per_s_with_resets"] / raw["steps_per_s_with_resets"],
+            "cpu_ratio": raw["cpu_ms_per_step"] / ours["cpu_ms_per_step"],
+        })
+    names = ("steps_per_s", "steps_per_s_with_resets", "cpu_ms_per_step", "reset_s")
+    result = {
+        "benchmark": "crafter_pixel_env_throughput",
+        "unit": "agent_steps_per_s",
+        "task": task,
+        "image_size": image_size,
+        "action_repeat": 1,
+        "steps_per_measurement": steps,
+        "rounds": measured,
+        **{side: {name: statistics.median(r[side][name] for r in measured) for name in names}
+           for side in ("torchrl_r2", "raw")},
+    }
+    for name in ("ratio", "ratio_with_resets", "cpu_ratio"):
+        result[name] = statistics.median(r[name] for r in measured)
+    result["env"] = _machine()
+    return result
+
+
+def _machine() -> dict:
+    return {
+        "torch": torch.__version__,
+        "torchrl": torchrl.__version__,
+        "torch_threads": torch.get_num_threads(),
+        "cpus": os.cpu_count(),
+        "machine": platform.machine(),
+        "mujoco_gl": os.environ["MUJOCO_GL"],
+        "load_average_after": list(os.getloadavg()),
+    }
+
+
 def measure(
     task: str = "walker_walk",
     *,
@@ -312,21 +427,16 @@ def measure(
         result["frame_max_abs_diff"] = {name: _frame_max_abs_diff(name, image_size) for name in tasks}
     if metaworld and render_variants:
         result["render_variants"] = _render_variants(task, image_size, render_variants)
-    result["env"] = {
-        "torch": torch.__version__,
-        "torchrl": torchrl.__version__,
-        "torch_threads": torch.get_num_threads(),
-        "cpus": os.cpu_count(),
-        "machine": platform.machine(),
-        "mujoco_gl": os.environ["MUJOCO_GL"],
-        "load_average_after": list(os.getloadavg()),
-    }
+    result["env"] = _machine()
     return result
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--task", default="walker_walk", help="a DMC (DMC-Subtle) or Meta-World (assembly-v3) task")
+    parser.add_argument(
+        "--task", default="walker_walk",
+        help="a DMC (DMC-Subtle), Meta-World (assembly-v3) or Crafter (crafter_reward) task",
+    )
     parser.add_argument("--steps", type=int, default=200, help="agent steps per measurement")
     parser.add_argument("--rounds", type=int, default=3, help="A B rounds (interleaved)")
     parser.add_argument("--image-size", type=int, default=64)
@@ -343,16 +453,19 @@ def main() -> None:
     parser.add_argument("--out", default=None, help="also write the JSON here")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    result = measure(
-        args.task,
-        steps=args.steps,
-        rounds=args.rounds,
-        image_size=args.image_size,
-        action_repeat=args.action_repeat,
-        parallel=args.parallel,
-        frame_check=args.frame_check,
-        render_variants=args.render_variants,
-    )
+    if args.task in CRAFTER_TASKS:
+        result = measure_crafter(args.task, steps=args.steps, rounds=args.rounds, image_size=args.image_size)
+    else:
+        result = measure(
+            args.task,
+            steps=args.steps,
+            rounds=args.rounds,
+            image_size=args.image_size,
+            action_repeat=args.action_repeat,
+            parallel=args.parallel,
+            frame_check=args.frame_check,
+            render_variants=args.render_variants,
+        )
     text = json.dumps(result, indent=2)
     print(text)
     if args.out:

@@ -1,4 +1,4 @@
-"""The Trainer on Crafter: discrete actions from pixels, the achievements' rates and the Crafter score in every evaluation."""
+"""The Trainer on Crafter: discrete actions from pixels, achievement rates and the Crafter score per evaluation."""
 from __future__ import annotations
 
 import json

@@ -1,11 +1,12 @@
 """Environments: the suite table behind one ``make_env``, the shared action-repeat env, faults, the state primer.
 
-The suites are DMC, DMC-Subtle and Meta-World MT1 (:data:`SUITES`).
+The suites are DMC, DMC-Subtle, Meta-World MT1 and Crafter (:data:`SUITES`).
 """
 from __future__ import annotations
 
 from torchrl_r2.envs.actions import OneHotActions, one_hot_actions
 from torchrl_r2.envs.base import ActionRepeatEnv, FrameStep
+from torchrl_r2.envs.crafter import CRAFTER_TASKS, crafter_score, make_crafter_env
 from torchrl_r2.envs.dmc import DMC_TASKS, make_dmc_env
 from torchrl_r2.envs.dmc_subtle import DMC_SUBTLE_TASKS, load_subtle_env
 from torchrl_r2.envs.factory import make_env
@@ -16,6 +17,7 @@ from torchrl_r2.envs.suites import SUITES, Suite, get_suite, register_suite, sui
 
 __all__ = [
     "ActionRepeatEnv",
+    "CRAFTER_TASKS",
     "DMC_SUBTLE_TASKS",
     "DMC_TASKS",
     "FAULT_KEY",
@@ -26,8 +28,10 @@ __all__ = [
     "SUITES",
     "Suite",
     "add_state_primer",
+    "crafter_score",
     "get_suite",
     "load_subtle_env",
+    "make_crafter_env",
     "make_dmc_env",
     "make_env",
     "make_metaworld_env",
