@@ -116,6 +116,10 @@ class TestSpecsAndKeys:
             make_crafter_env("crafter_reward", from_pixels=False)
         with pytest.raises(ValueError, match="one of the Crafter tasks"):
             make_crafter_env("crafter")
+        with pytest.raises(ValueError, match="length .* must be a positive int, got 0"):
+            CrafterEnv(length=0)
+        with pytest.raises(ValueError, match="time_limit must be an int >= action_repeat"):
+            CrafterEnv(action_repeat=4, time_limit=2)
 
 
 class TestSuiteEntry:

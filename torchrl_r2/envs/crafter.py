@@ -189,6 +189,10 @@ class CrafterEnv(ActionRepeatEnv):
             truncation. Defaults to ``10000`` (Crafter's).
         device (torch.device or str, optional): Output device. Defaults to ``"cpu"``.
 
+    Raises:
+        ValueError: a non-positive ``length``, or settings
+            :class:`~torchrl_r2.envs.base.ActionRepeatEnv` refuses.
+
     Keys written (reset and step): ``"pixels"`` uint8 ``(3, image_size, image_size)``,
     each of :data:`ACHIEVEMENT_FLAGS` bool ``(1,)`` (set on the step that first
     unlocks it in the episode, ``False`` at reset), ``"done"``, ``"terminated"``,
@@ -214,6 +218,8 @@ class CrafterEnv(ActionRepeatEnv):
         device: torch.device | str = "cpu",
     ):
         require_extra("crafter", "crafter", "torchrl_r2.envs.crafter needs crafter 1.8.3")
+        if isinstance(length, bool) or not isinstance(length, int) or length < 1:
+            raise ValueError(f"length (Crafter's own episode length) must be a positive int, got {length!r}.")
         super().__init__(
             from_pixels=True, image_size=image_size, action_repeat=action_repeat, time_limit=time_limit,
             device=device,

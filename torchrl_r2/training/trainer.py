@@ -81,8 +81,9 @@ class Trainer:
         evaluator (Evaluator): The evaluations and their records.
         history (list[dict]): ``evaluator.history``: ``[{"frames", "episodes",
             "return_mean", "return_std", "return_stderr", "returns"}]``, plus
-            ``"successes"`` and ``"success_rate"`` on Meta-World; the final
-            evaluation's entry has ``"final": True``.
+            ``"successes"`` and ``"success_rate"`` on Meta-World (on Crafter the
+            ``"unlocked_<name>"`` lists, ``"achievement_<name>_rate"`` and
+            ``"crafter_score"``); the final evaluation's entry has ``"final": True``.
 
     Examples:
         Construction builds envs (needs dm_control), so this is a sketch::
@@ -230,12 +231,13 @@ class Trainer:
 
         Returns:
             ``{"frames", "updates", "episodes", "final_eval_return", "wall_seconds",
-            "final_eval"}``, plus ``"final_eval_success_rate"`` on Meta-World and
-            ``"random_baseline"`` when it is on. ``"final_eval"`` and
+            "final_eval"}``, plus ``"final_eval_success_rate"`` on Meta-World
+            (``"final_eval_crafter_score"`` and ``"final_eval_achievement_<name>_rate"``
+            on Crafter) and ``"random_baseline"`` when it is on. ``"final_eval"`` and
             ``"random_baseline"`` are ``{"seed", "episodes", "return_mean",
             "return_std", "return_stderr", "returns"}`` (env ``i`` seeded
             ``seed + i``; sample std, ``ddof=1``; ``stderr = std / sqrt(episodes)``),
-            plus ``"success_rate"`` on Meta-World.
+            plus ``"success_rate"`` on Meta-World (the rates and ``"crafter_score"`` on Crafter).
         """
         from tqdm import tqdm
 
