@@ -116,6 +116,8 @@ class TestSpecsAndKeys:
             make_crafter_env("crafter_reward", from_pixels=False)
         with pytest.raises(ValueError, match="one of the Crafter tasks"):
             make_crafter_env("crafter")
+        with pytest.raises(ValueError, match="image_size must be >= 18 for Crafter"):
+            make_env("crafter_reward", image_size=16)
         with pytest.raises(ValueError, match="length .* must be a positive int, got 0"):
             CrafterEnv(length=0)
         with pytest.raises(ValueError, match="time_limit must be an int >= action_repeat"):

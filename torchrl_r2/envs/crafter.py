@@ -96,6 +96,7 @@ ACHIEVEMENT_FLAGS: tuple[str, ...] = tuple(f"achievement_{name}" for name in CRA
 """The env's per-step flag keys, one per achievement (``"achievement_collect_wood"``, ...)."""
 
 _CRAFTER_LENGTH = 10000  # Crafter's own episode length (crafter.Env's default)
+_MIN_IMAGE_SIZE = 18  # Crafter draws 9 x 9 cells; below 2 pixels per cell its textures fail to resize
 
 
 def crafter_score(success_rates: Sequence[float]) -> float:
@@ -180,8 +181,8 @@ class CrafterEnv(ActionRepeatEnv):
     Args:
         reward (bool, optional): Crafter's reward (``True``) or 0 on every step.
             Defaults to ``True``.
-        image_size (int, optional): Square frame size (Crafter's ``size``).
-            Defaults to ``64``.
+        image_size (int, optional): Square frame size (Crafter's ``size``), at
+            least 18. Defaults to ``64``.
         action_repeat (int, optional): Crafter steps per agent step. Defaults to ``1``.
         time_limit (int, optional): Episode length in frames. Defaults to ``1000``.
         seed (int, optional): Crafter's world seed. Defaults to ``0``.
@@ -190,7 +191,7 @@ class CrafterEnv(ActionRepeatEnv):
         device (torch.device or str, optional): Output device. Defaults to ``"cpu"``.
 
     Raises:
-        ValueError: a non-positive ``length``, or settings
+        ValueError: ``image_size`` below 18, a non-positive ``length``, or settings
             :class:`~torchrl_r2.envs.base.ActionRepeatEnv` refuses.
 
     Keys written (reset and step): ``"pixels"`` uint8 ``(3, image_size, image_size)``,
@@ -218,6 +219,11 @@ class CrafterEnv(ActionRepeatEnv):
         device: torch.device | str = "cpu",
     ):
         require_extra("crafter", "crafter", "torchrl_r2.envs.crafter needs crafter 1.8.3")
+        if isinstance(image_size, int) and image_size < _MIN_IMAGE_SIZE:
+            raise ValueError(
+                f"image_size must be >= {_MIN_IMAGE_SIZE} for Crafter (9 x 9 cells of at least 2 pixels), "
+                f"got {image_size}."
+            )
         if isinstance(length, bool) or not isinstance(length, int) or length < 1:
             raise ValueError(f"length (Crafter's own episode length) must be a positive int, got {length!r}.")
         super().__init__(
