@@ -93,6 +93,6 @@ class TestSuites:
         model, train = _compose("preset=crafter")
         assert (train.task, train.device, model.size) == ("crafter_reward", "cuda", "200M")
         model, train = _compose("preset=crafter_cpu_demo")
-        assert (train.task, train.time_limit, train.num_envs, train.frames) == ("crafter_reward", 1000, 1, 3000)
-        assert (model.size, model.encoder, train.train_ratio, train.final_episodes) == ("tiny", "torchrl", 64, 10)
+        assert (train.task, train.time_limit, train.num_envs, train.frames) == ("crafter_reward", 1000, 1, 2000)
+        assert (model.size, model.encoder, train.train_ratio, train.final_episodes) == ("tiny", "torchrl", 32, 10)
         assert train.random_baseline
