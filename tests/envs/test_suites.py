@@ -219,6 +219,7 @@ class TestSuiteTable:
             ({"action_repeat": 1.5}, ValueError, "action_repeat must be a positive int"),
             ({"observation_keys": ("rgb",)}, ValueError, "observation_keys must be a non-empty subset"),
             ({"make": "make_env"}, TypeError, "make must be callable"),
+            ({"metrics": {"score": 1.0}}, TypeError, r"metrics\['score'\] must be callable"),
         ],
     )
     def test_bad_entries(self, fields, error, match):
