@@ -1,10 +1,11 @@
 """Environments: the suite table behind one ``make_env``, the shared action-repeat env, faults, the state primer.
 
-The suites are DMC, DMC-Subtle and Meta-World MT1 (:data:`SUITES`).
+The suites are DMC, DMC-Subtle, Meta-World MT1 and Atari 100k (:data:`SUITES`).
 """
 from __future__ import annotations
 
 from torchrl_r2.envs.actions import OneHotActions, one_hot_actions
+from torchrl_r2.envs.atari import ATARI100K_TASKS, make_atari_env
 from torchrl_r2.envs.base import ActionRepeatEnv, FrameStep
 from torchrl_r2.envs.dmc import DMC_TASKS, make_dmc_env
 from torchrl_r2.envs.dmc_subtle import DMC_SUBTLE_TASKS, load_subtle_env
@@ -15,6 +16,7 @@ from torchrl_r2.envs.primers import add_state_primer
 from torchrl_r2.envs.suites import SUITES, Suite, get_suite, register_suite, suite_of, unregister_suite
 
 __all__ = [
+    "ATARI100K_TASKS",
     "ActionRepeatEnv",
     "DMC_SUBTLE_TASKS",
     "DMC_TASKS",
@@ -31,6 +33,7 @@ __all__ = [
     "make_dmc_env",
     "make_env",
     "make_metaworld_env",
+    "make_atari_env",
     "one_hot_actions",
     "register_suite",
     "suite_of",

@@ -198,6 +198,7 @@ def _register_builtin_suites() -> None:
     from torchrl_r2.envs.dmc import DMC_TASKS, is_dmc_task, make_dmc_env
     from torchrl_r2.envs.dmc_subtle import DMC_SUBTLE_TASKS
     from torchrl_r2.envs.metaworld import METAWORLD_TASKS, is_metaworld_task, make_metaworld_env
+    from torchrl_r2.envs.atari import ATARI100K_TASKS, is_atari_task, make_atari_env
 
     both = OBSERVATION_KEYS
     register_suite(Suite(name="dmc", title="DeepMind Control", make=make_dmc_env, time_limit=1000,
@@ -207,6 +208,8 @@ def _register_builtin_suites() -> None:
     register_suite(Suite(name="metaworld", title="Meta-World MT1", make=make_metaworld_env, time_limit=500,
                          action_repeat=2, tasks=METAWORLD_TASKS, accepts=is_metaworld_task,
                          observation_keys=both, extras=MappingProxyType({"success": "successes"})))
+    register_suite(Suite(name="atari", title="Atari 100k", make=make_atari_env, time_limit=108_000,
+                         action_repeat=4, tasks=ATARI100K_TASKS, accepts=is_atari_task))
 
 
 _register_builtin_suites()
