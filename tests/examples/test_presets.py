@@ -80,3 +80,17 @@ class TestSuites:
     def test_the_metaworld_preset_selects_the_suite(self):
         _, train = _compose("preset=metaworld_cpu_demo")
         assert (train.task, train.time_limit, train.frames, train.final_episodes) == ("reach-v3", 500, 5000, 2)
+
+    def test_atari100k_group_has_the_authors_settings(self):
+        model, train = _compose("env=atari100k")
+        assert (train.task, train.time_limit, train.action_repeat, train.num_envs) == ("atari_pong", 108_000, 4, 1)
+        assert (train.frames, train.train_ratio, model.size) == (410_000, 128, "200M")
+        assert (train.eval_episodes, train.final_episodes) == (100, 100)
+        _, train = _compose("preset=atari100k", "env.task=atari_ms_pacman")
+        assert (train.task, train.device, train.frames) == ("atari_ms_pacman", "cuda", 410_000)
+
+    def test_the_atari_cpu_demo_selects_the_suite(self):
+        model, train = _compose("preset=atari100k_cpu_demo")
+        assert (train.task, train.time_limit, train.action_repeat, train.num_envs) == ("atari_breakout", 4000, 4, 1)
+        assert (model.size, model.encoder, train.frames, train.train_ratio) == ("tiny", "torchrl", 20_000, 64)
+        assert (train.final_episodes, train.random_baseline) == (10, True)

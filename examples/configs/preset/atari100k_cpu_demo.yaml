@@ -1,0 +1,35 @@
+# @package _global_
+# A short Atari run on a 2-core CPU (it selects env=atari100k): Breakout with the suite's settings
+# (action repeat 4, max-pool, 64x64, no-op starts, no sticky actions), the "tiny" model with TorchRL's
+# stride-2 encoder, a train ratio of 64 with 32-step slices and a faster learning rate than the paper's.
+# Episodes are capped at 4,000 frames (1,000 agent steps): an evaluation policy that never presses FIRE
+# would otherwise play Breakout's full 108,000 frames. It ends with 10 evaluation episodes and the random
+# policy on the same seeds ("final return A +- s (n) vs random B +- s (n)"). Measured:
+# benchmarks/results_atari.md.
+defaults:
+  - override /env: atari100k
+env:
+  task: atari_breakout
+  time_limit: 4000
+model:
+  size: tiny
+  encoder: torchrl
+  lr: 3.0e-4
+  warmup_updates: 50
+train:
+  steps: 20000
+  batch_length: 32
+  train_ratio: 64
+  steps_per_collect: 16
+  replay_capacity: 100000
+eval:
+  every: 10000
+  episodes: 2
+  final_episodes: 10
+  random_baseline: true
+  video_every: 1
+logger:
+  log_every: 2000
+checkpoint:
+  every: 20000
+threads: 1
