@@ -23,7 +23,6 @@ train:
   steps_per_collect: 16
   replay_capacity: 100000
 eval:
-  every: 10000
   episodes: 2
   final_episodes: 10
   random_baseline: true
