@@ -156,6 +156,13 @@ def test_no_yaml_restates_a_default(path):
     if group and not text.startswith("# @package _global_"):
         tree = {group: tree}
     defaults = _leaves(recipe_defaults())
+    # A preset that overrides the env group composes over that group's values (env=atari100k's 100
+    # final episodes): setting one back to the recipe's default is then no restatement.
+    for entry in yaml.safe_load(text).get("defaults", []) if group == "preset" else []:
+        if isinstance(entry, dict) and "override /env" in entry:
+            env_tree = yaml.safe_load((CONFIGS / "env" / f"{entry['override /env']}.yaml").read_text())
+            env_tree.pop("hydra", None)
+            defaults.update(_leaves(env_tree))
     for key, value in _leaves(tree).items():
         assert key in defaults, f"{path.name} sets {key}, which is not a setting of the recipe"
         assert value != defaults[key], f"{path.name} restates the default {key}={value!r}"
