@@ -1,4 +1,4 @@
-"""Pixel env throughput: ``make_env`` (DMC or Meta-World) against the raw simulator loop.
+"""Pixel env throughput: ``make_env`` (DMC, Meta-World or Atari) against the raw simulator loop.
 
 DMC: one agent step of the raw loop is ``action_repeat`` ``env.step`` calls plus one
 ``physics.render(size, size, camera_id)`` (the camera ``make_dmc_env`` renders), the least
@@ -11,6 +11,10 @@ agent step ``action_repeat`` ``env.step`` calls plus one ``np.flip(env.render(),
 pixel (``frame_max_abs_diff``; ``--frame-check all`` checks all 50 tasks).
 ``--render-variants`` also times renderer settings that change the image (shadow map
 size, MSAA, shadows off) with their pixel differences from the reference frame.
+Atari (``--task atari_pong``): the raw loop is ``ale_py.ALEInterface`` with the suite's
+settings, and per agent step ``action_repeat`` ``ale.act`` calls, the screens of the last
+two frames read with ``getScreenRGB``, their ``np.maximum`` and one PIL bilinear resize:
+the least work that gives our observation (``frame_max_abs_diff`` compares the frames).
 
 The two are timed in the same process, interleaved A B A B, with one torch thread; the
 ratio (torchrl_r2 / raw, of the per-method medians; per-round ratios are reported too) is
@@ -23,6 +27,7 @@ Usage:
     python benchmarks/bench_env.py --steps 200 --rounds 3 --parallel 2 --out bench_env.json
     python benchmarks/bench_env.py --task reacher_subtle --steps 100 --rounds 2
     python benchmarks/bench_env.py --task assembly-v3 --steps 50 --rounds 3 --render-variants 10
+    python benchmarks/bench_env.py --task atari_pong --steps 2000 --rounds 5
 """
 from __future__ import annotations
 
@@ -43,7 +48,8 @@ import torch  # noqa: E402
 import torchrl  # noqa: E402  (torchrl before dm_control: the other order segfaults)
 from torchrl.envs import ParallelEnv  # noqa: E402
 
-from torchrl_r2.envs import DMC_SUBTLE_TASKS, METAWORLD_TASKS, load_subtle_env, make_env  # noqa: E402
+from torchrl_r2.envs import DMC_SUBTLE_TASKS, METAWORLD_TASKS, load_subtle_env, make_env, suite_of  # noqa: E402
+from torchrl_r2.envs.atari import atari_game, is_atari_task  # noqa: E402
 from torchrl_r2.envs.dmc import split_dmc_task  # noqa: E402
 from torchrl_r2.envs.metaworld import is_metaworld_task, metaworld_task_name  # noqa: E402
 
@@ -233,13 +239,107 @@ def _render_variants(task: str, size: int, renders: int) -> dict:
     return result
 
 
+def _time_fixed_actions(env, steps: int) -> float:
+    """Agent steps/s of ``env.rollout`` under a policy that reads pre-drawn one-hot actions.
+
+    ``rollout(steps)``'s default random policy is ``action_spec.rand()``, which costs
+    TorchRL about 0.2 ms a step (a Composite and a TensorDict built per call): a fifth of
+    an Atari step, whereas the raw loop draws an index from NumPy.
+    """
+    count = env.action_spec.shape[-1]
+    actions = torch.nn.functional.one_hot(torch.randint(count, (steps + 1,)), count).float()
+    step = iter(range(steps + 1))
+
+    def policy(td):
+        return td.set("action", actions[next(step)])
+
+    env.reset()
+    start = time.perf_counter()
+    env.rollout(steps, policy, break_when_any_done=False)
+    return steps / (time.perf_counter() - start)
+
+
+def _time_base_env_step(env, steps: int) -> float:
+    """Agent steps/s of the bare :class:`~torchrl_r2.envs.atari.AtariEnv`'s ``step`` (index actions, no transforms)."""
+    base = env.base_env
+    actions = torch.randint(base.action_spec.n, (steps,))
+    td = base.reset()
+    start = time.perf_counter()
+    for action in actions:
+        td["action"] = action
+        td = base.step(td)["next"]
+        if td["done"].item():
+            td = base.reset()
+    return steps / (time.perf_counter() - start)
+
+
+class _RawAtariLoop:
+    """The raw ALE agent step: ``action_repeat`` ``act`` calls, two screen reads, their max, one resize."""
+
+    def __init__(self, task: str, size: int, action_repeat: int, seed: int):
+        import ale_py
+
+        ale_py.ALEInterface.setLoggerMode(ale_py.LoggerMode.Error)
+        self.ale = ale_py.ALEInterface()
+        self.ale.setInt("random_seed", seed)
+        self.ale.setFloat("repeat_action_probability", 0.0)
+        self.ale.loadROM(ale_py.roms.get_rom_path(atari_game(task)))
+        self.actions = self.ale.getMinimalActionSet()
+        self.size, self.action_repeat = size, action_repeat
+        self.rng = np.random.default_rng(seed)
+        self.screens = np.zeros((2, *self.ale.getScreenDims(), 3), dtype=np.uint8)
+
+    def frame(self) -> np.ndarray:
+        """The max of the last two screens read, resized: ``(size, size, 3)``."""
+        from PIL import Image
+
+        image = Image.fromarray(np.maximum(self.screens[0], self.screens[1]))
+        return np.asarray(image.resize((self.size, self.size), Image.BILINEAR))
+
+    def step(self, index: int) -> float:
+        reward = 0.0
+        for repeat in range(self.action_repeat):
+            reward += self.ale.act(self.actions[index])
+            if repeat >= self.action_repeat - 2:
+                self.ale.getScreenRGB(self.screens[repeat - self.action_repeat + 2])
+        return reward
+
+    def run(self, steps: int) -> float:
+        self.ale.reset_game()
+        start = time.perf_counter()
+        for _ in range(steps):
+            self.step(int(self.rng.integers(len(self.actions))))
+            self.frame()
+            if self.ale.game_over():
+                self.ale.reset_game()
+        return steps / (time.perf_counter() - start)
+
+
+def _atari_frame_max_abs_diff(task: str, size: int, steps: int = 50) -> int:
+    """Largest pixel difference between ``make_env(task)``'s frames and the raw loop's (no-ops at 0)."""
+    env = make_env(task, image_size=size)
+    env.base_env.noop_max = 0
+    raw = _RawAtariLoop(task, size, env.base_env.action_repeat, seed=0)
+    env.reset()
+    raw.ale.reset_game()
+    worst, td = 0, env.reset()
+    for index in np.random.default_rng(1).integers(len(raw.actions), size=steps):
+        td["action"] = torch.nn.functional.one_hot(torch.tensor(int(index)), len(raw.actions))
+        td = env.step(td)["next"]
+        raw.step(int(index))
+        diff = np.abs(td["pixels"].numpy().transpose(1, 2, 0).astype(int) - raw.frame().astype(int)).max()
+        worst = max(worst, int(diff))
+    env.close()
+    return worst
+
+
 def measure(
     task: str = "walker_walk",
     *,
     steps: int = 200,
     rounds: int = 3,
     image_size: int = 64,
-    action_repeat: int = 2,
+    action_repeat: int | None = None,
     parallel: int = 0,
     frame_check: str = "task",
     render_variants: int = 0,
@@ -249,13 +349,18 @@ def measure(
     ``frame_check`` (``"task"``, ``"all"``, ``"none"``) and ``render_variants`` apply to
     Meta-World tasks only (see the module docstring).
     """
-    metaworld = is_metaworld_task(task)
+    metaworld, atari = is_metaworld_task(task), is_atari_task(task)
     if metaworld:
         task = metaworld_task_name(task)
+    if action_repeat is None:
+        action_repeat = suite_of(task).action_repeat
     env = make_env(task, image_size=image_size, action_repeat=action_repeat)
     if metaworld:
         camera_id = None
         raw = _RawMetaWorldLoop(task, image_size, action_repeat, seed=0)
+    elif atari:
+        camera_id = None
+        raw = _RawAtariLoop(task, image_size, action_repeat, seed=0)
     else:
         camera_id = env.base_env.camera_id
         raw = _RawDMCLoop(task, image_size, action_repeat, seed=0, camera_id=camera_id)
@@ -272,8 +377,13 @@ def measure(
             "cpu_ms_per_step": {"torchrl_r2": ours_cpu, "raw": theirs_cpu},
             "cpu_ratio": theirs_cpu / ours_cpu,
         })
+        if atari:  # where the TorchRL overhead goes: the same rollout without spec.rand(), the bare env
+            for name, run in (("fixed_actions", _time_fixed_actions), ("base_env_step", _time_base_env_step)):
+                rate, _ = _timed(functools.partial(run, env), steps)
+                measured[-1][f"torchrl_r2_{name}"] = rate
+                measured[-1][f"ratio_{name}"] = rate / theirs
     result = {
-        "benchmark": f"{'metaworld' if metaworld else 'dmc'}_pixel_env_throughput",
+        "benchmark": f"{'metaworld' if metaworld else 'atari' if atari else 'dmc'}_pixel_env_throughput",
         "unit": "agent_steps_per_s",
         "task": task,
         "image_size": image_size,
@@ -286,6 +396,8 @@ def measure(
     }
     result["ratio"] = result["torchrl_r2"] / result["raw"]
     result["ratio_median_of_rounds"] = statistics.median(r["ratio"] for r in measured)
+    for name in ("fixed_actions", "base_env_step") if atari else ():
+        result[f"ratio_{name}"] = statistics.median(r[f"ratio_{name}"] for r in measured)
     result["cpu_ms_per_step"] = {
         name: statistics.median(r["cpu_ms_per_step"][name] for r in measured) for name in ("torchrl_r2", "raw")
     }
@@ -310,6 +422,8 @@ def measure(
     if metaworld and frame_check != "none":
         tasks = METAWORLD_TASKS if frame_check == "all" else (task,)
         result["frame_max_abs_diff"] = {name: _frame_max_abs_diff(name, image_size) for name in tasks}
+    if atari and frame_check != "none":
+        result["frame_max_abs_diff"] = {task: _atari_frame_max_abs_diff(task, image_size)}
     if metaworld and render_variants:
         result["render_variants"] = _render_variants(task, image_size, render_variants)
     result["env"] = {
@@ -326,11 +440,13 @@ def measure(
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--task", default="walker_walk", help="a DMC (DMC-Subtle) or Meta-World (assembly-v3) task")
+    parser.add_argument(
+        "--task", default="walker_walk", help="a DMC (DMC-Subtle), Meta-World (assembly-v3) or Atari (atari_pong) task"
+    )
     parser.add_argument("--steps", type=int, default=200, help="agent steps per measurement")
     parser.add_argument("--rounds", type=int, default=3, help="A B rounds (interleaved)")
     parser.add_argument("--image-size", type=int, default=64)
-    parser.add_argument("--action-repeat", type=int, default=2)
+    parser.add_argument("--action-repeat", type=int, default=None, help="default: the suite's (2; Atari 4)")
     parser.add_argument("--parallel", type=int, default=0, help="ParallelEnv workers (0: skip)")
     parser.add_argument(
         "--frame-check", default="task", choices=("task", "all", "none"),
