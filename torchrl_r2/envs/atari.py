@@ -206,6 +206,7 @@ class AtariEnv(ActionRepeatEnv):
         self._action_set = list(self._ale.getMinimalActionSet())
         height, width = self._ale.getScreenDims()
         self._screens = np.zeros((POOLED_FRAMES, height, width, 3), dtype=np.uint8)
+        self._pooled = np.zeros((height, width, 3), dtype=np.uint8)
         self._grabbed = 0  # screens read in the current agent step (or reset)
         self._frame = 0  # frames played in the current agent step
         self._rng = np.random.default_rng(seed)
@@ -261,8 +262,10 @@ class AtariEnv(ActionRepeatEnv):
         """
         from PIL import Image
 
-        screens = self._screens[: min(self._grabbed, POOLED_FRAMES)]
-        screen = screens[0] if len(screens) == 1 else screens.max(axis=0)
+        if self._grabbed >= POOLED_FRAMES:
+            screen = np.maximum(self._screens[0], self._screens[1], out=self._pooled)
+        else:
+            screen = self._screens[0]
         size = (self.image_size, self.image_size)
         return np.asarray(Image.fromarray(screen).resize(size, Image.BILINEAR))
 
