@@ -28,3 +28,13 @@ class TestMeasure:
             assert speeds["ratio"] == pytest.approx(speeds["torchrl_r2"] / speeds["raw"])
         assert result["ratio"] == pytest.approx(result["torchrl_r2"] / result["raw"])
         assert "parallel" not in result
+
+    def test_atari_loop_matches_and_is_timed(self):
+        pytest.importorskip("ale_py")
+        result = bench_env.measure("atari_pong", steps=20, rounds=2)
+        json.dumps(result)
+        assert result["benchmark"] == "atari_pixel_env_throughput" and result["action_repeat"] == 4
+        assert result["frame_max_abs_diff"] == {"atari_pong": 0}  # the raw loop gives our frames exactly
+        for speeds in result["rounds"]:
+            assert speeds["torchrl_r2_fixed_actions"] > 0 and speeds["torchrl_r2_base_env_step"] > 0
+        assert {"ratio_fixed_actions", "ratio_base_env_step"} <= set(result)

@@ -92,5 +92,5 @@ class TestSuites:
     def test_the_atari_cpu_demo_selects_the_suite(self):
         model, train = _compose("preset=atari100k_cpu_demo")
         assert (train.task, train.time_limit, train.action_repeat, train.num_envs) == ("atari_breakout", 4000, 4, 1)
-        assert (model.size, model.encoder, train.frames, train.train_ratio) == ("tiny", "torchrl", 20_000, 64)
+        assert (model.size, model.encoder, train.frames, train.train_ratio) == ("tiny", "torchrl", 10_000, 64)
         assert (train.final_episodes, train.random_baseline) == (10, True)

@@ -17,12 +17,13 @@ model:
   lr: 3.0e-4
   warmup_updates: 50
 train:
-  steps: 20000
+  steps: 10000
   batch_length: 32
   train_ratio: 64
   steps_per_collect: 16
   replay_capacity: 100000
 eval:
+  every: 5000
   episodes: 2
   final_episodes: 10
   random_baseline: true
@@ -30,5 +31,5 @@ eval:
 logger:
   log_every: 2000
 checkpoint:
-  every: 20000
+  every: 10000
 threads: 1
