@@ -5,7 +5,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 PYTHON="${PYTHON:-python3}"
 # metaworld 3.1.1 pins mujoco==3.3.0, the version the dmc extra pins too (env-matrix.md).
-EXTRAS="${EXTRAS:-dmc,metaworld,dev,wandb,tensorboard}"
+EXTRAS="${EXTRAS:-dmc,metaworld,atari,dev,wandb,tensorboard}"
 
 "$PYTHON" -m pip install -q --disable-pip-version-check "torch==2.13.0"
 "$PYTHON" -m pip install -q --disable-pip-version-check -e ".[${EXTRAS}]"

@@ -132,8 +132,9 @@ class AtariEnv(ActionRepeatEnv):
     pixel-wise maximum of the screens of the last two frames, resized to
     ``image_size`` with PIL's bilinear filter. The screen is read only on those two
     frames. When the game ends inside the repeat, the step stops there and observes
-    the screens of the frames played among the last two (the final screen alone if
-    it ended earlier). Game over is ``"terminated"``; losing a life is not an episode
+    the screens of this step's frames played among the last two (the final screen
+    alone if it ended earlier; DreamerV3's wrapper pools the last two screens it
+    read, which may then be the previous step's). Game over is ``"terminated"``; losing a life is not an episode
     end (lives are not observed). The episode is truncated after
     ``time_limit // action_repeat`` agent steps. Each reset restarts the game and
     plays a number of no-op frames drawn uniformly from ``0 .. noop_max`` (both
