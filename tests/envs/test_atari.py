@@ -145,6 +145,36 @@ class TestDynamics:
         assert lost == 5 and ale.game_over()
         assert out["terminated"].item() and not out["truncated"].item()
 
+    @pytest.mark.parametrize("seed", [2, 0])  # the game ends on the first / the third frame of a repeat
+    def test_a_game_over_inside_the_repeat_stops_it_and_observes_its_screens(self, seed):
+        """Breakout to its end against the raw ALE: the frames played among the last two are pooled."""
+        env = AtariEnv("breakout", seed=seed)
+        ale = raw_ale("breakout")
+        actions = ale.getMinimalActionSet()
+        td = env.reset()
+        ale.reset_game()
+        for _ in range(env.noops):
+            ale.act(ale_py.Action.NOOP)
+        rng = np.random.default_rng(seed)
+        for _ in range(5000):
+            index = int(rng.integers(len(actions)))
+            td["action"] = torch.tensor(index)
+            out = env.step(td)["next"]
+            reward, screens = 0.0, []
+            for frame in range(4):
+                reward += ale.act(actions[index])
+                if frame >= 2 or ale.game_over():
+                    screens.append(ale.getScreenRGB())
+                if ale.game_over():
+                    break
+            expected = resize(np.maximum(*screens) if len(screens) == 2 else screens[-1])
+            np.testing.assert_array_equal(out["pixels"].numpy(), expected)
+            assert out["reward"].item() == reward and out["terminated"].item() == ale.game_over()
+            if out["done"].item():
+                break
+            td = out
+        assert ale.game_over() and out["terminated"].item()
+
     def test_time_limit_truncates(self):
         rollout = make_env("atari_pong", time_limit=40).rollout(100)
         assert rollout.shape == (10,)
