@@ -56,8 +56,8 @@ class TrainConfig:
 
     Args:
         task (str): A task of one of :data:`~torchrl_r2.envs.SUITES`: DMC
-            (``"walker_walk"``), DMC-Subtle (``"reacher_subtle"``) or Meta-World MT1
-            (``"assembly-v3"``), see :func:`torchrl_r2.envs.make_env`. Defaults to
+            (``"walker_walk"``), DMC-Subtle (``"reacher_subtle"``), Meta-World MT1
+            (``"assembly-v3"``) or Atari (``"atari_pong"``), see :func:`torchrl_r2.envs.make_env`. Defaults to
             ``"walker_walk"``.
         from_pixels (bool): 64x64 pixels (``True``) or proprio vectors. Defaults to ``True``.
         image_size (int): Defaults to ``64``.
