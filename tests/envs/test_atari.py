@@ -228,3 +228,23 @@ def test_a_short_training_run(tmp_path):
     evals = [json.loads(line) for line in (tmp_path / "eval.jsonl").read_text().splitlines()]
     assert evals[-1]["final"]
     assert all(torch.isfinite(p).all() for p in trainer.agent.nets.parameters())
+
+
+def test_evaluation_stops_when_every_episode_has_ended():
+    """Atari episodes end long before their 27,000-step limit: the evaluation rollout stops there."""
+    from functools import partial
+
+    from torchrl.envs import SerialEnv
+
+    from torchrl_r2.training.evaluation import UniformRandomPolicy, evaluate
+
+    env = SerialEnv(2, [partial(make_env, "atari_breakout", seed=seed) for seed in range(2)])
+    random_policy, calls = UniformRandomPolicy(env.action_spec, 0), []
+
+    def policy(td):
+        calls.append(1)
+        return random_policy(td)
+
+    result = evaluate(policy, env, max_steps=27_000)
+    env.close()
+    assert len(result["returns"]) == 2 and len(calls) < 1000  # a random Breakout episode: about 200 steps

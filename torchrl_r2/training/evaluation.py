@@ -120,7 +120,8 @@ def evaluate(
     """Run one episode in each of the ``env.batch_size`` evaluation envs.
 
     The policy acts with its mode (``ExplorationType.DETERMINISTIC``). Rewards
-    after an env's first ``done`` are ignored, so each env counts one episode.
+    after an env's first ``done`` are ignored, so each env counts one episode, and
+    the rollout stops once every env is done (TorchRL's ``break_when_all_done``).
     The rollout draws from a fork of torch's random state (the posterior latents
     are still sampled), so an evaluation leaves the caller's random stream as it
     was: a run's training does not depend on when, or how often, it evaluates.
@@ -144,7 +145,11 @@ def evaluate(
     """
     devices = sorted({p.device.index or 0 for p in _parameters(policy) if p.device.type == "cuda"})
     with torch.random.fork_rng(devices=devices), set_exploration_type(ExplorationType.DETERMINISTIC):
-        rollout = env.rollout(max_steps, policy, break_when_any_done=False, auto_reset=True)
+        # The rollout ends once every env is done (an Atari episode is rarely its 27,000-step limit);
+        # a done env is not stepped again and its later rows repeat its last one, masked out below.
+        rollout = env.rollout(
+            max_steps, policy, break_when_any_done=False, break_when_all_done=True, auto_reset=True
+        )
     if rollout.ndim == 1:  # a single, unbatched env
         rollout = rollout.unsqueeze(0)
     # (N, steps)
