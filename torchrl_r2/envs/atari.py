@@ -134,12 +134,13 @@ class AtariEnv(ActionRepeatEnv):
     frames. When the game ends inside the repeat, the step stops there and observes
     the screens of this step's frames played among the last two (the final screen
     alone if it ended earlier; DreamerV3's wrapper pools the last two screens it
-    read, which may then be the previous step's). Game over is ``"terminated"``; losing a life is not an episode
-    end (lives are not observed). The episode is truncated after
-    ``time_limit // action_repeat`` agent steps. Each reset restarts the game and
-    plays a number of no-op frames drawn uniformly from ``0 .. noop_max`` (both
-    included), restarting the game if it ends during them; those frames do not count
-    towards the time limit. Pixels only: there is no state vector.
+    read, which may then be the previous step's). Game over is ``"terminated"``;
+    losing a life is not an episode end (lives are not observed). The episode is
+    truncated after ``time_limit // action_repeat`` agent steps. Each reset restarts
+    the game and plays a number of no-op frames drawn uniformly from
+    ``0 .. noop_max`` (both included), restarting the game if it ends during them;
+    those frames do not count towards the time limit. Pixels only: there is no
+    state vector.
 
     Args:
         game (str): An ALE ROM id, e.g. ``"pong"`` (see :func:`atari_game`).
