@@ -202,13 +202,13 @@ def suite_of(task: str) -> Suite:
 
 
 def _register_builtin_suites() -> None:
-    """The suites of the paper. A new suite adds its entry here."""
+    """The suites of the paper and of the authors' code (IsaacLab aside). A new suite adds its entry here."""
     from torchrl_r2.envs.dmc import DMC_TASKS, is_dmc_task, make_dmc_env
     from torchrl_r2.envs.dmc_subtle import DMC_SUBTLE_TASKS
     from torchrl_r2.envs.metaworld import METAWORLD_TASKS, is_metaworld_task, make_metaworld_env
+    from torchrl_r2.envs.atari import ATARI100K_TASKS, is_atari_task, make_atari_env
     from torchrl_r2.envs.crafter import (ACHIEVEMENT_FLAGS, CRAFTER_ACHIEVEMENTS, CRAFTER_TASKS,
                                          evaluation_crafter_score, make_crafter_env)
-
     both = OBSERVATION_KEYS
     register_suite(Suite(name="dmc", title="DeepMind Control", make=make_dmc_env, time_limit=1000,
                          action_repeat=2, tasks=DMC_TASKS, accepts=is_dmc_task, observation_keys=both))
@@ -217,6 +217,8 @@ def _register_builtin_suites() -> None:
     register_suite(Suite(name="metaworld", title="Meta-World MT1", make=make_metaworld_env, time_limit=500,
                          action_repeat=2, tasks=METAWORLD_TASKS, accepts=is_metaworld_task,
                          observation_keys=both, extras=MappingProxyType({"success": "successes"})))
+    register_suite(Suite(name="atari", title="Atari 100k", make=make_atari_env, time_limit=108_000,
+                         action_repeat=4, tasks=ATARI100K_TASKS, accepts=is_atari_task))
     register_suite(Suite(name="crafter", title="Crafter", make=make_crafter_env, time_limit=1000,
                          action_repeat=1, tasks=CRAFTER_TASKS,
                          extras=MappingProxyType({flag: f"unlocked_{name}"
