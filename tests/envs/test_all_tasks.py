@@ -11,7 +11,7 @@ import torchrl  # noqa: E402,F401  (torchrl before dm_control / metaworld)
 
 pytest.importorskip("dm_control")
 
-from torchrl_r2.envs import DMC_SUBTLE_TASKS, DMC_TASKS, METAWORLD_TASKS, make_env  # noqa: E402
+from torchrl_r2.envs import DMC_SUBTLE_TASKS, DMC_TASKS, MEMORY_MAZE_TASKS, METAWORLD_TASKS, make_env  # noqa: E402
 
 
 def _check_task(task: str, *, success: bool) -> None:
@@ -41,3 +41,10 @@ def test_every_dmc_task_builds_steps_and_renders(task):
 def test_every_metaworld_task_builds_steps_and_renders(task):
     pytest.importorskip("metaworld")
     _check_task(task, success=True)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task", MEMORY_MAZE_TASKS)
+def test_every_memory_maze_task_builds_steps_and_renders(task):
+    pytest.importorskip("memory_maze")
+    _check_task(task, success=False)

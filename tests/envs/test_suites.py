@@ -120,12 +120,13 @@ class TestActionRepeatEnv:
 
 class TestSuiteTable:
     def test_builtin_entries(self):
-        assert list(SUITES) == ["dmc", "dmc_subtle", "metaworld"]
+        assert list(SUITES)[:3] == ["dmc", "dmc_subtle", "metaworld"]
         assert SUITES["dmc"].tasks == DMC_TASKS and SUITES["dmc_subtle"].tasks == DMC_SUBTLE_TASKS
         assert SUITES["metaworld"].tasks == METAWORLD_TASKS
         assert (SUITES["dmc"].time_limit, SUITES["metaworld"].time_limit) == (1000, 500)
-        assert all(suite.action_repeat == 2 for suite in SUITES.values())
-        assert all(suite.observation_keys == ("pixels", "observation") for suite in SUITES.values())
+        mujoco_suites = [SUITES[name] for name in ("dmc", "dmc_subtle", "metaworld")]
+        assert all(suite.action_repeat == 2 for suite in mujoco_suites)
+        assert all(suite.observation_keys == ("pixels", "observation") for suite in mujoco_suites)
         assert dict(SUITES["metaworld"].extras) == {"success": "successes"} and not SUITES["dmc"].extras
 
     @pytest.mark.parametrize(

@@ -1,6 +1,6 @@
 """Environments: the suite table behind one ``make_env``, the shared action-repeat env, faults, the state primer.
 
-The suites are DMC, DMC-Subtle and Meta-World MT1 (:data:`SUITES`).
+The suites are DMC, DMC-Subtle, Meta-World MT1 and Memory Maze (:data:`SUITES`).
 """
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ from torchrl_r2.envs.dmc_subtle import DMC_SUBTLE_TASKS, load_subtle_env
 from torchrl_r2.envs.factory import make_env
 from torchrl_r2.envs.faults import FAULT_KEY, FaultTolerantEnv
 from torchrl_r2.envs.metaworld import METAWORLD_TASKS, make_metaworld_env
+from torchrl_r2.envs.memory_maze import MEMORY_MAZE_TASKS, make_memory_maze_env
 from torchrl_r2.envs.primers import add_state_primer
 from torchrl_r2.envs.suites import SUITES, Suite, get_suite, register_suite, suite_of, unregister_suite
 
@@ -22,6 +23,7 @@ __all__ = [
     "FaultTolerantEnv",
     "FrameStep",
     "METAWORLD_TASKS",
+    "MEMORY_MAZE_TASKS",
     "OneHotActions",
     "SUITES",
     "Suite",
@@ -31,6 +33,7 @@ __all__ = [
     "make_dmc_env",
     "make_env",
     "make_metaworld_env",
+    "make_memory_maze_env",
     "one_hot_actions",
     "register_suite",
     "suite_of",

@@ -198,6 +198,7 @@ def _register_builtin_suites() -> None:
     from torchrl_r2.envs.dmc import DMC_TASKS, is_dmc_task, make_dmc_env
     from torchrl_r2.envs.dmc_subtle import DMC_SUBTLE_TASKS
     from torchrl_r2.envs.metaworld import METAWORLD_TASKS, is_metaworld_task, make_metaworld_env
+    from torchrl_r2.envs.memory_maze import MEMORY_MAZE_TASKS, is_memory_maze_task, make_memory_maze_env
 
     both = OBSERVATION_KEYS
     register_suite(Suite(name="dmc", title="DeepMind Control", make=make_dmc_env, time_limit=1000,
@@ -207,6 +208,9 @@ def _register_builtin_suites() -> None:
     register_suite(Suite(name="metaworld", title="Meta-World MT1", make=make_metaworld_env, time_limit=500,
                          action_repeat=2, tasks=METAWORLD_TASKS, accepts=is_metaworld_task,
                          observation_keys=both, extras=MappingProxyType({"success": "successes"})))
+    # One Memory Maze step per agent step and 2000-step episodes: the authors' data (memory_maze.py).
+    register_suite(Suite(name="memorymaze", title="Memory Maze", make=make_memory_maze_env, time_limit=2000,
+                         action_repeat=1, tasks=MEMORY_MAZE_TASKS, accepts=is_memory_maze_task))
 
 
 _register_builtin_suites()
