@@ -80,3 +80,20 @@ class TestSuites:
     def test_the_metaworld_preset_selects_the_suite(self):
         _, train = _compose("preset=metaworld_cpu_demo")
         assert (train.task, train.time_limit, train.frames, train.final_episodes) == ("reach-v3", 500, 5000, 2)
+
+    def test_memorymaze_group(self):
+        # One Memory Maze step per agent step and 2000-step episodes come from the suite; the budget is
+        # the authors' 1.001e8 frames counted as their trainer does, 2 per step.
+        model, train = _compose("env=memorymaze")
+        assert (train.task, train.time_limit, train.action_repeat, train.num_envs) == ("memory_maze_9x9", 2000, 1, 1)
+        assert (train.frames, train.train_ratio, model.size) == (50_050_000, 512, "12M")
+        assert (train.eval_every, train.log_every) == (5000, 2500)
+        _, train = _compose("env=memorymaze", "env.task=memory_maze_15x15")
+        assert (train.task, train.time_limit) == ("memory_maze_15x15", 2000)
+
+    def test_the_memorymaze_presets_select_the_suite(self):
+        _, paper = _compose("preset=memorymaze")
+        assert (paper.task, paper.frames, paper.device) == ("memory_maze_9x9", 50_050_000, "cuda")
+        model, train = _compose("preset=memorymaze_cpu_demo")
+        assert (train.task, train.time_limit, train.action_repeat, train.frames) == ("memory_maze_9x9", 250, 1, 3000)
+        assert (model.size, model.encoder, train.train_ratio, train.num_envs) == ("tiny", "torchrl", 64, 1)

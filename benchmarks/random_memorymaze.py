@@ -1,0 +1,64 @@
+"""The uniform random policy on Memory Maze at the suite's defaults: mean return, std and standard error.
+
+The same measurement as the Trainer's random baseline
+(:func:`torchrl_r2.training.evaluation.evaluate_random_policy`): episode ``i`` in an
+env seeded ``seed + i``, actions from a generator seeded ``seed``, one full episode
+each at the suite's defaults (64x64, one Memory Maze step per agent step, episodes
+of 2000 steps or the task's own limit: 1000 for 9x9). Writes one JSON object per task.
+
+Usage:
+    python benchmarks/random_memorymaze.py --task memory_maze_9x9 --episodes 10 --out random_9x9.json
+"""
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import time  # noqa: E402
+
+import torch  # noqa: E402
+import torchrl  # noqa: E402,F401  (torchrl before memory_maze / dm_control: the other order segfaults)
+
+from torchrl_r2.envs import get_suite, make_env  # noqa: E402
+from torchrl_r2.training.evaluation import evaluate_random_policy, return_statistics  # noqa: E402
+
+
+def measure(task: str, episodes: int, seed: int) -> dict:
+    """``episodes`` random-policy episodes of ``task`` (env ``i`` seeded ``seed + i``), with their statistics."""
+    suite = get_suite("memorymaze")
+    start = time.perf_counter()
+    result = evaluate_random_policy(lambda env_seed: make_env(task, seed=env_seed), episodes, seed, suite.time_limit)
+    wall = time.perf_counter() - start
+    return {
+        "benchmark": "memorymaze_random_policy",
+        "task": task,
+        "seed": seed,
+        "time_limit": suite.time_limit,
+        "action_repeat": suite.action_repeat,
+        **return_statistics(result["returns"]),
+        "wall_seconds": wall,
+        "torch": torch.__version__,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--task", default="memory_maze_9x9")
+    parser.add_argument("--episodes", type=int, default=10)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", default=None, help="also write the JSON here")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    text = json.dumps(measure(args.task, args.episodes, args.seed), indent=2)
+    print(text)
+    if args.out:
+        with open(args.out, "w") as f:
+            f.write(text + "\n")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,31 @@
+# @package _global_
+# A short Memory Maze run on a 2-core CPU (it selects env=memorymaze): memory_maze_9x9 from pixels,
+# 250-step episodes instead of 1000 (a reset builds a new maze, about 1.2 s here), the "tiny" model with
+# TorchRL's stride-2 encoder, a train ratio of 64 and a faster learning rate than the paper's.
+# A step renders one frame (about 25 ms here). It only shows that the loop runs: 3000 steps are far too
+# few to learn the task (the paper trains for 5.005e7).
+defaults:
+  - override /env: memorymaze
+env:
+  time_limit: 250
+model:
+  size: tiny
+  encoder: torchrl
+  lr: 3.0e-4
+  warmup_updates: 50
+train:
+  steps: 3000
+  batch_length: 32
+  train_ratio: 64
+  steps_per_collect: 16
+  replay_capacity: 100000
+eval:
+  every: 1500
+  episodes: 1
+  final_episodes: 2
+  video_every: 1
+logger:
+  log_every: 500
+checkpoint:
+  every: 3000
+threads: 1
