@@ -1,4 +1,4 @@
-"""Pixel env throughput: ``make_env`` (DMC or Meta-World) against the raw simulator loop.
+"""Pixel env throughput: ``make_env`` (DMC, Meta-World or Memory Maze) against the raw simulator loop.
 
 DMC: one agent step of the raw loop is ``action_repeat`` ``env.step`` calls plus one
 ``physics.render(size, size, camera_id)`` (the camera ``make_dmc_env`` renders), the least
@@ -11,6 +11,11 @@ agent step ``action_repeat`` ``env.step`` calls plus one ``np.flip(env.render(),
 pixel (``frame_max_abs_diff``; ``--frame-check all`` checks all 50 tasks).
 ``--render-variants`` also times renderer settings that change the image (shadow map
 size, MSAA, shadows off) with their pixel differences from the reference frame.
+Memory Maze (``--task memory_maze_9x9``): the raw loop is the dm_env task
+(``memory_maze.tasks.<task>(seed=0, camera_resolution=size)``), per agent step
+``action_repeat`` ``env.step(random index)`` calls (each renders the camera) and a reset
+at the episode's end; the run checks that our frames equal the task's ``"image"``
+(``frame_max_abs_diff``). ``--action-repeat`` defaults to the suite's (2; Memory Maze 1).
 
 The two are timed in the same process, interleaved A B A B, with one torch thread; the
 ratio (torchrl_r2 / raw, of the per-method medians; per-round ratios are reported too) is
@@ -23,6 +28,7 @@ Usage:
     python benchmarks/bench_env.py --steps 200 --rounds 3 --parallel 2 --out bench_env.json
     python benchmarks/bench_env.py --task reacher_subtle --steps 100 --rounds 2
     python benchmarks/bench_env.py --task assembly-v3 --steps 50 --rounds 3 --render-variants 10
+    python benchmarks/bench_env.py --task memory_maze_9x9 --steps 200 --rounds 4
 """
 from __future__ import annotations
 
@@ -43,8 +49,9 @@ import torch  # noqa: E402
 import torchrl  # noqa: E402  (torchrl before dm_control: the other order segfaults)
 from torchrl.envs import ParallelEnv  # noqa: E402
 
-from torchrl_r2.envs import DMC_SUBTLE_TASKS, METAWORLD_TASKS, load_subtle_env, make_env  # noqa: E402
+from torchrl_r2.envs import DMC_SUBTLE_TASKS, METAWORLD_TASKS, load_subtle_env, make_env, suite_of  # noqa: E402
 from torchrl_r2.envs.dmc import split_dmc_task  # noqa: E402
+from torchrl_r2.envs.memory_maze import is_memory_maze_task, memory_maze_task_name  # noqa: E402
 from torchrl_r2.envs.metaworld import is_metaworld_task, metaworld_task_name  # noqa: E402
 
 _WARMUP_STEPS = 5
@@ -163,6 +170,48 @@ class _RawMetaWorldLoop:
         return steps / (time.perf_counter() - start)
 
 
+class _RawMemoryMazeLoop:
+    """The raw Memory Maze agent step: ``action_repeat`` dm_env steps (each renders), a reset at the end."""
+
+    def __init__(self, task: str, size: int, action_repeat: int, seed: int):
+        from memory_maze import tasks
+
+        self.env = getattr(tasks, task)(seed=seed, camera_resolution=size)
+        self.action_repeat = action_repeat
+        self.rng = np.random.default_rng(seed)
+
+    def run(self, steps: int) -> float:
+        self.env.reset()
+        start = time.perf_counter()
+        for _ in range(steps):
+            action = int(self.rng.integers(6))
+            for _ in range(self.action_repeat):
+                last = self.env.step(action).last()
+                if last:
+                    break
+            if last:
+                self.env.reset()
+        return steps / (time.perf_counter() - start)
+
+
+def _memory_maze_frame_max_abs_diff(task: str, size: int, steps: int = 20) -> int:
+    """Largest pixel difference between our frames and the task's own ``"image"`` over ``steps`` random steps."""
+    from memory_maze import tasks
+
+    env = make_env(task, image_size=size, action_repeat=1, seed=1)
+    raw = getattr(tasks, task)(seed=1, camera_resolution=size)
+    td = env.reset()
+    diffs = [np.abs(td["pixels"].numpy().astype(int) - raw.reset().observation["image"].transpose(2, 0, 1)).max()]
+    for index in np.random.default_rng(0).integers(6, size=steps):
+        td["action"] = torch.nn.functional.one_hot(torch.tensor(int(index)), 6).bool()
+        td = env.step(td)["next"]
+        image = raw.step(int(index)).observation["image"].transpose(2, 0, 1)
+        diffs.append(np.abs(td["pixels"].numpy().astype(int) - image).max())
+    env.close()
+    raw.close()
+    return int(max(diffs))
+
+
 def _frame_max_abs_diff(task: str, size: int, steps: int = 3) -> int:
     """Largest pixel difference between our frames and the reference's, over ``steps`` random steps."""
     env = make_env(task, image_size=size)
@@ -239,23 +288,32 @@ def measure(
     steps: int = 200,
     rounds: int = 3,
     image_size: int = 64,
-    action_repeat: int = 2,
+    action_repeat: int | None = None,
     parallel: int = 0,
     frame_check: str = "task",
     render_variants: int = 0,
 ) -> dict:
     """Times ``make_env(task)`` and the raw loop, interleaved; returns the JSON dict.
 
-    ``frame_check`` (``"task"``, ``"all"``, ``"none"``) and ``render_variants`` apply to
-    Meta-World tasks only (see the module docstring).
+    ``frame_check`` (``"task"``, ``"all"``, ``"none"``) applies to Meta-World and
+    Memory Maze tasks, ``render_variants`` to Meta-World (see the module docstring).
+    ``action_repeat=None`` takes the suite's.
     """
     metaworld = is_metaworld_task(task)
+    memory_maze = is_memory_maze_task(task)
     if metaworld:
         task = metaworld_task_name(task)
+    if memory_maze:
+        task = memory_maze_task_name(task)
+    if action_repeat is None:
+        action_repeat = suite_of(task).action_repeat
     env = make_env(task, image_size=image_size, action_repeat=action_repeat)
     if metaworld:
         camera_id = None
         raw = _RawMetaWorldLoop(task, image_size, action_repeat, seed=0)
+    elif memory_maze:
+        camera_id = None
+        raw = _RawMemoryMazeLoop(task, image_size, action_repeat, seed=0)
     else:
         camera_id = env.base_env.camera_id
         raw = _RawDMCLoop(task, image_size, action_repeat, seed=0, camera_id=camera_id)
@@ -273,7 +331,7 @@ def measure(
             "cpu_ratio": theirs_cpu / ours_cpu,
         })
     result = {
-        "benchmark": f"{'metaworld' if metaworld else 'dmc'}_pixel_env_throughput",
+        "benchmark": f"{'metaworld' if metaworld else 'memorymaze' if memory_maze else 'dmc'}_pixel_env_throughput",
         "unit": "agent_steps_per_s",
         "task": task,
         "image_size": image_size,
@@ -307,6 +365,10 @@ def measure(
     if metaworld:
         _close_reference_renderer(raw.env)
         raw.env.close()
+    if memory_maze:
+        raw.env.close()
+        if frame_check != "none":
+            result["frame_max_abs_diff"] = {task: _memory_maze_frame_max_abs_diff(task, image_size)}
     if metaworld and frame_check != "none":
         tasks = METAWORLD_TASKS if frame_check == "all" else (task,)
         result["frame_max_abs_diff"] = {name: _frame_max_abs_diff(name, image_size) for name in tasks}
@@ -326,15 +388,19 @@ def measure(
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--task", default="walker_walk", help="a DMC (DMC-Subtle) or Meta-World (assembly-v3) task")
+    parser.add_argument(
+        "--task", default="walker_walk",
+        help="a DMC (DMC-Subtle), Meta-World (assembly-v3) or Memory Maze (memory_maze_9x9) task",
+    )
     parser.add_argument("--steps", type=int, default=200, help="agent steps per measurement")
     parser.add_argument("--rounds", type=int, default=3, help="A B rounds (interleaved)")
     parser.add_argument("--image-size", type=int, default=64)
-    parser.add_argument("--action-repeat", type=int, default=2)
+    parser.add_argument("--action-repeat", type=int, default=None, help="default: the suite's")
     parser.add_argument("--parallel", type=int, default=0, help="ParallelEnv workers (0: skip)")
     parser.add_argument(
         "--frame-check", default="task", choices=("task", "all", "none"),
-        help="Meta-World: compare our frames with the reference's for this task, all 50, or none",
+        help="Meta-World: compare our frames with the reference's for this task, all 50, or none; "
+        "Memory Maze: with the task's own images (task or none)",
     )
     parser.add_argument(
         "--render-variants", type=int, default=0, metavar="N",

@@ -28,3 +28,11 @@ class TestMeasure:
             assert speeds["ratio"] == pytest.approx(speeds["torchrl_r2"] / speeds["raw"])
         assert result["ratio"] == pytest.approx(result["torchrl_r2"] / result["raw"])
         assert "parallel" not in result
+
+    def test_memory_maze_loop(self):
+        pytest.importorskip("memory_maze")
+        result = bench_env.measure("memory_maze_9x9", steps=2, rounds=1, image_size=16)
+        json.dumps(result)
+        assert result["benchmark"] == "memorymaze_pixel_env_throughput" and result["action_repeat"] == 1
+        assert result["frame_max_abs_diff"] == {"memory_maze_9x9": 0}
+        assert result["rounds"][0]["torchrl_r2"] > 0 and result["rounds"][0]["raw"] > 0
