@@ -8,11 +8,13 @@ Usage::
     python examples/r2dreamer_dmc.py env.task=cheetah_run model.rep_loss=dreamer seed=1
     python examples/r2dreamer_dmc.py env=metaworld env.task=door-open-v3 device=cuda
     python examples/r2dreamer_dmc.py preset=metaworld_cpu_demo    # a short Meta-World run on CPU
+    python examples/r2dreamer_dmc.py env=memorymaze env.task=memory_maze_15x15 device=cuda
+    python examples/r2dreamer_dmc.py preset=memorymaze_cpu_demo   # a short Memory Maze run on CPU
     python examples/r2dreamer_dmc.py resume=runs/walker_walk/r2dreamer/seed0_...
 
 Every setting and its default come from the dataclasses (``torchrl_r2.R2DreamerConfig`` for
 ``model.*``, ``torchrl_r2.training.TrainConfig`` for the rest), registered as the recipe's
-schema; ``configs/`` holds only the suites (``env=dmc|metaworld``) and the presets. The run
+schema; ``configs/`` holds only the suites (``env=dmc|metaworld|memorymaze``) and the presets. The run
 directory holds config.json, eval.jsonl, curve.png, videos/, logs/ (the TorchRL logger) and
 checkpoints/ (resumable); on Meta-World the evaluations also log the success rate.
 """

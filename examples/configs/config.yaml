@@ -3,8 +3,9 @@
 # model.* are the fields of torchrl_r2.R2DreamerConfig (one method's settings nested, e.g.
 # model.dreamer_pro.num_prototypes), the other groups are torchrl_r2.training.TrainConfig's
 # (torchrl_r2.training.config.recipe_keys: env.task, train.steps, eval.every, logger.backend, seed, ...);
-# their docstrings document each field. env=dmc|metaworld picks the suite and
-# preset=paper|cpu_demo|subtle|no_decoder|r2dreamer_da|half_batch|proprio_check|metaworld_cpu_demo
+# their docstrings document each field. env=dmc|metaworld|memorymaze picks the suite and
+# preset=paper|cpu_demo|subtle|no_decoder|r2dreamer_da|half_batch|proprio_check|metaworld_cpu_demo|
+# memorymaze|memorymaze_cpu_demo
 # adds a preset; both list only what differs from the defaults.
 defaults:
   - recipe

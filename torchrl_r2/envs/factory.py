@@ -32,16 +32,16 @@ def make_env(
         task (str): A task of one of :data:`~torchrl_r2.envs.SUITES`: a DMC
             ``"<domain>_<task>"`` name (``"walker_walk"``), a DMC-Subtle task
             (``"reacher_subtle"``), a Meta-World MT1 name (``"assembly-v3"``,
-            ``"assembly"``), ...
+            ``"assembly"``), a Memory Maze task (``"memory_maze_9x9"``), ...
         seed (int, optional): Task seed. Defaults to ``0``.
         from_pixels (bool, optional): Pixels or the state vector (for suites that
             have one). Defaults to ``True``.
         image_size (int, optional): Square frame size. Defaults to ``64``.
         action_repeat (int, optional): Simulator frames per agent step; ``None``
-            keeps the suite's (2 for DMC and Meta-World). Defaults to ``None``.
+            keeps the suite's (2 for DMC and Meta-World, 1 for Memory Maze). Defaults to ``None``.
         device (torch.device or str, optional): Output device. Defaults to ``"cpu"``.
         time_limit (int, optional): Episode length in frames; ``None`` keeps the
-            suite's (DMC 1000, Meta-World 500). Defaults to ``None``.
+            suite's (DMC 1000, Meta-World 500, Memory Maze 2000). Defaults to ``None``.
 
     Returns:
         EnvBase: the env, batch size ``()``.
