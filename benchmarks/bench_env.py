@@ -69,10 +69,14 @@ def _timed(run, steps: int) -> tuple[float, float]:
 
 
 def _time_torchrl_r2(env, steps: int) -> float:
-    """Agent steps/s of a random-action rollout (no resets within ``steps`` < 500)."""
-    env.reset()
+    """Agent steps/s of a random-action rollout from a reset done before the clock starts, as the raw loops.
+
+    No resets within ``steps`` < 500 on DMC and Meta-World (a Memory Maze reset, about
+    1.2 s, builds a new maze: the raw loop times the resets inside its steps too).
+    """
+    first = env.reset()
     start = time.perf_counter()
-    env.rollout(steps, break_when_any_done=False)
+    env.rollout(steps, break_when_any_done=False, auto_reset=False, tensordict=first)
     return steps * env.batch_size.numel() / (time.perf_counter() - start)
 
 

@@ -4,7 +4,9 @@ The same measurement as the Trainer's random baseline
 (:func:`torchrl_r2.training.evaluation.evaluate_random_policy`): episode ``i`` in an
 env seeded ``seed + i``, actions from a generator seeded ``seed``, one full episode
 each at the suite's defaults (64x64, one Memory Maze step per agent step, episodes
-of 2000 steps or the task's own limit: 1000 for 9x9). Writes one JSON object per task.
+of 2000 steps or the task's own limit: 1000 for 9x9). The rollout runs for the episode's
+length, ``min(2000, the task's own)`` steps (the Trainer's evaluation runs ``2000`` on 9x9,
+the last 1000 of them in a second, ignored episode). Writes one JSON object per task.
 
 Usage:
     python benchmarks/random_memorymaze.py --task memory_maze_9x9 --episodes 10 --out random_9x9.json
@@ -27,11 +29,17 @@ from torchrl_r2.envs import get_suite, make_env  # noqa: E402
 from torchrl_r2.training.evaluation import evaluate_random_policy, return_statistics  # noqa: E402
 
 
+# memory_maze.tasks' own time limits in steps: 250, 500, 750 and 1000 s at 4 Hz.
+_OWN_EPISODE_STEPS = {"memory_maze_9x9": 1000, "memory_maze_11x11": 2000, "memory_maze_13x13": 3000,
+                      "memory_maze_15x15": 4000}
+
+
 def measure(task: str, episodes: int, seed: int) -> dict:
     """``episodes`` random-policy episodes of ``task`` (env ``i`` seeded ``seed + i``), with their statistics."""
     suite = get_suite("memorymaze")
+    steps = min(suite.time_limit // suite.action_repeat, _OWN_EPISODE_STEPS[task])
     start = time.perf_counter()
-    result = evaluate_random_policy(lambda env_seed: make_env(task, seed=env_seed), episodes, seed, suite.time_limit)
+    result = evaluate_random_policy(lambda env_seed: make_env(task, seed=env_seed), episodes, seed, steps)
     wall = time.perf_counter() - start
     return {
         "benchmark": "memorymaze_random_policy",
@@ -39,6 +47,7 @@ def measure(task: str, episodes: int, seed: int) -> dict:
         "seed": seed,
         "time_limit": suite.time_limit,
         "action_repeat": suite.action_repeat,
+        "episode_steps": steps,
         **return_statistics(result["returns"]),
         "wall_seconds": wall,
         "torch": torch.__version__,
