@@ -1,9 +1,11 @@
 """The uniform random policy on Memory Maze at the suite's defaults: mean return, std and standard error.
 
-The same measurement as the Trainer's random baseline
-(:func:`torchrl_r2.training.evaluation.evaluate_random_policy`): episode ``i`` in an
-env seeded ``seed + i``, actions from a generator seeded ``seed``, one full episode
-each at the suite's defaults (64x64, one Memory Maze step per agent step, episodes
+The Trainer's random baseline
+(:func:`torchrl_r2.training.evaluation.evaluate_random_policy`), one episode at a time:
+episode ``i`` in an env seeded ``seed + i`` with actions from a generator seeded
+``seed + i`` (the Trainer steps all its envs together, about 1 GB of memory per Memory
+Maze env here, and draws all actions from one generator), one full episode each at
+the suite's defaults (64x64, one Memory Maze step per agent step, episodes
 of 2000 steps or the task's own limit: 1000 for 9x9). The rollout runs for the episode's
 length, ``min(2000, the task's own)`` steps (the Trainer's evaluation runs ``2000`` on 9x9,
 the last 1000 of them in a second, ignored episode). Writes one JSON object per task.
@@ -39,7 +41,10 @@ def measure(task: str, episodes: int, seed: int) -> dict:
     suite = get_suite("memorymaze")
     steps = min(suite.time_limit // suite.action_repeat, _OWN_EPISODE_STEPS[task])
     start = time.perf_counter()
-    result = evaluate_random_policy(lambda env_seed: make_env(task, seed=env_seed), episodes, seed, steps)
+    returns = []
+    for episode in range(episodes):
+        result = evaluate_random_policy(lambda env_seed: make_env(task, seed=env_seed), 1, seed + episode, steps)
+        returns += result["returns"]
     wall = time.perf_counter() - start
     return {
         "benchmark": "memorymaze_random_policy",
@@ -48,7 +53,7 @@ def measure(task: str, episodes: int, seed: int) -> dict:
         "time_limit": suite.time_limit,
         "action_repeat": suite.action_repeat,
         "episode_steps": steps,
-        **return_statistics(result["returns"]),
+        **return_statistics(returns),
         "wall_seconds": wall,
         "torch": torch.__version__,
     }

@@ -45,8 +45,11 @@ What this suite does, and what "frames" means here:
 * Actions: ``Categorical(6)`` indices (noop, forward, left, right, forward-left,
   forward-right); :func:`~torchrl_r2.envs.make_env` turns them into one-hot actions.
 
-Cost here (2 shared CPU cores, Mesa llvmpipe): a step is about 25 ms (the render), a
-reset about 1.2 s (a new maze: the MJCF model is recompiled), a build about 1.4 s.
+Cost here (2 shared CPU cores, Mesa llvmpipe): a step is about 25 ms (physics and the
+render), a reset about 1.2 s (a new maze: the MJCF model is recompiled), a build about
+1.4 s, and each env holds about 0.85 GB of resident memory (1, 2 and 3 envs in one
+process: 1.7, 2.5 and 3.4 GB), so the 10 evaluation envs of ``env=memorymaze`` need
+about 9 GB.
 
 Requirements: the ``memorymaze`` extra (memory-maze 1.0.3, gym 0.26.2, dm_control
 1.0.28, mujoco 3.3.0). We step the dm_env tasks and never gym, but
