@@ -95,5 +95,5 @@ class TestSuites:
         _, paper = _compose("preset=memorymaze")
         assert (paper.task, paper.frames, paper.device) == ("memory_maze_9x9", 50_050_000, "cuda")
         model, train = _compose("preset=memorymaze_cpu_demo")
-        assert (train.task, train.time_limit, train.action_repeat, train.frames) == ("memory_maze_9x9", 250, 1, 3000)
-        assert (model.size, model.encoder, train.train_ratio, train.num_envs) == ("tiny", "torchrl", 64, 1)
+        assert (train.task, train.time_limit, train.action_repeat, train.frames) == ("memory_maze_9x9", 250, 1, 2000)
+        assert (model.size, model.encoder, train.train_ratio, train.num_envs) == ("tiny", "torchrl", 32, 1)

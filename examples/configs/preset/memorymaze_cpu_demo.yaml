@@ -1,9 +1,10 @@
 # @package _global_
 # A short Memory Maze run on a 2-core CPU (it selects env=memorymaze): memory_maze_9x9 from pixels,
 # 250-step episodes instead of 1000 (a reset builds a new maze, about 1.2 s here), the "tiny" model with
-# TorchRL's stride-2 encoder, a train ratio of 64 and a faster learning rate than the paper's.
-# A step renders one frame (about 25 ms here). It only shows that the loop runs: 3000 steps are far too
-# few to learn the task (the paper trains for 5.005e7).
+# TorchRL's stride-2 encoder, a train ratio of 32 (125 updates) and a faster learning rate than the
+# paper's. A step renders one frame (about 25 ms here). It only shows that the loop runs: 2000 steps are
+# far too few to learn the task (the paper trains for 5.005e7). A first try with a ratio of 64 and 3000
+# steps had reached 1024 steps and 123 updates after 10 minutes on the shared 2-core CPU (load 5-7).
 defaults:
   - override /env: memorymaze
 env:
@@ -14,18 +15,18 @@ model:
   lr: 3.0e-4
   warmup_updates: 50
 train:
-  steps: 3000
+  steps: 2000
   batch_length: 32
-  train_ratio: 64
+  train_ratio: 32
   steps_per_collect: 16
   replay_capacity: 100000
 eval:
-  every: 1500
+  every: 1000
   episodes: 1
   final_episodes: 2
   video_every: 1
 logger:
   log_every: 500
 checkpoint:
-  every: 3000
+  every: 2000
 threads: 1
