@@ -102,6 +102,14 @@ class TestSuiteEntry:
         with pytest.raises(ValueError, match="has no state vector"):
             make_memory_maze_env("memory_maze_9x9", from_pixels=False)
 
+    def test_missing_gym_names_the_extra(self, monkeypatch):
+        import importlib.util
+
+        find_spec = importlib.util.find_spec
+        monkeypatch.setattr(importlib.util, "find_spec", lambda name: None if name == "gym" else find_spec(name))
+        with pytest.raises(ImportError, match=r"gym==0\.26\.2.*pip install 'torchrl-r2\[memorymaze\]'"):
+            make_memory_maze_env("memory_maze_9x9")
+
 
 class TestMemoryMazeEnv:
     def test_specs_keys_and_dtypes(self, env_seed_3):
