@@ -29,10 +29,11 @@ What this suite does, and what "frames" means here:
   renders its camera on every step, so a repeat saves no rendering. The authors'
   setting is ``action_repeat=1``, not 2: a user asking for 2 gets a real repeat.
 * Memory Maze has no terminal state: its dm_env ends an episode only at the time
-  limit, with a ``LAST`` step of discount 1. Every episode end is a truncation
-  (``"truncated"``, never ``"terminated"``), as in the authors' wrapper (its
-  ``is_terminal`` is always ``False``). That includes the one other ``LAST`` step
-  composer can return, discount 0 after a physics error.
+  limit, with a ``LAST`` step of discount 1 (the rolling ball's aliveness is always 0,
+  so the maze task's failure termination never fires, and composer raises on a
+  physics error). Every episode end is a truncation (``"truncated"``, never
+  ``"terminated"``), as in the authors' wrapper (its ``is_terminal`` is always
+  ``False``).
 * Seeding: ``seed`` builds the task with ``seed=seed``, as the authors'
   ``gym.make(..., seed=seed)`` does; the sequence of mazes, targets and spawn points
   follows it. labmaze takes its generator's seed from that ``RandomState`` when the
