@@ -3,8 +3,8 @@
 # 250-step episodes instead of 1000 (a reset builds a new maze, about 1.2 s here), the "tiny" model with
 # TorchRL's stride-2 encoder, a train ratio of 32 (125 updates) and a faster learning rate than the
 # paper's. A step renders one frame (about 25 ms here). It only shows that the loop runs: 2000 steps are
-# far too few to learn the task (the paper trains for 5.005e7). A first try with a ratio of 64 and 3000
-# steps had reached 1024 steps and 123 updates after 10 minutes on the shared 2-core CPU (load 5-7).
+# far too few to learn the task (the paper trains for 5.005e7). Measured: 706 s (123 updates) on the
+# shared 2-core CPU under load 5-7 (benchmarks/results_memorymaze.md).
 defaults:
   - override /env: memorymaze
 env:
