@@ -1,4 +1,4 @@
-"""Pixel env throughput: ``make_env`` (DMC, Meta-World or Atari) against the raw simulator loop.
+"""Pixel env throughput: ``make_env`` (DMC, Meta-World, Atari, Crafter or Memory Maze) against the raw simulator loop.
 
 DMC: one agent step of the raw loop is ``action_repeat`` ``env.step`` calls plus one
 ``physics.render(size, size, camera_id)`` (the camera ``make_dmc_env`` renders), the least
@@ -15,6 +15,11 @@ Atari (``--task atari_pong``): the raw loop is ``ale_py.ALEInterface`` with the 
 settings, and per agent step ``action_repeat`` ``ale.act`` calls, the screens of the last
 two frames read with ``getScreenRGB``, their ``np.maximum`` and one PIL bilinear resize:
 the least work that gives our observation (``frame_max_abs_diff`` compares the frames).
+Memory Maze (``--task memory_maze_9x9``): the raw loop is the dm_env task
+(``memory_maze.tasks.<task>(seed=0, camera_resolution=size)``), per agent step
+``action_repeat`` ``env.step(random index)`` calls (each renders the camera) and a reset
+at the episode's end; the run checks that our frames equal the task's ``"image"``
+(``frame_max_abs_diff``). ``--action-repeat`` defaults to the suite's (2; Memory Maze 1).
 
 The two are timed in the same process, interleaved A B A B, with one torch thread; the
 ratio (torchrl_r2 / raw, of the per-method medians; per-round ratios are reported too) is
@@ -37,6 +42,7 @@ Usage:
     python benchmarks/bench_env.py --task reacher_subtle --steps 100 --rounds 2
     python benchmarks/bench_env.py --task assembly-v3 --steps 50 --rounds 3 --render-variants 10
     python benchmarks/bench_env.py --task atari_pong --steps 2000 --rounds 5
+    python benchmarks/bench_env.py --task memory_maze_9x9 --steps 200 --rounds 4
 """
 from __future__ import annotations
 
@@ -63,6 +69,7 @@ from torchrl_r2.envs import DMC_SUBTLE_TASKS, METAWORLD_TASKS, load_subtle_env, 
 from torchrl_r2.envs.atari import atari_game, is_atari_task  # noqa: E402
 from torchrl_r2.envs.crafter import CRAFTER_TASKS  # noqa: E402
 from torchrl_r2.envs.dmc import split_dmc_task  # noqa: E402
+from torchrl_r2.envs.memory_maze import is_memory_maze_task, memory_maze_task_name  # noqa: E402
 from torchrl_r2.envs.metaworld import is_metaworld_task, metaworld_task_name  # noqa: E402
 
 _WARMUP_STEPS = 5
@@ -80,10 +87,14 @@ def _timed(run, steps: int) -> tuple[float, float]:
 
 
 def _time_torchrl_r2(env, steps: int) -> float:
-    """Agent steps/s of a random-action rollout (no resets within ``steps`` < 500)."""
-    env.reset()
+    """Agent steps/s of a random-action rollout from a reset done before the clock starts, as the raw loops.
+
+    No resets within ``steps`` < 500 on DMC and Meta-World (a Memory Maze reset, about
+    1.2 s, builds a new maze: the raw loop times the resets inside its steps too).
+    """
+    first = env.reset()
     start = time.perf_counter()
-    env.rollout(steps, break_when_any_done=False)
+    env.rollout(steps, break_when_any_done=False, auto_reset=False, tensordict=first)
     return steps * env.batch_size.numel() / (time.perf_counter() - start)
 
 
@@ -179,6 +190,48 @@ class _RawMetaWorldLoop:
             if truncated:
                 self.env.reset()
         return steps / (time.perf_counter() - start)
+
+
+class _RawMemoryMazeLoop:
+    """The raw Memory Maze agent step: ``action_repeat`` dm_env steps (each renders), a reset at the end."""
+
+    def __init__(self, task: str, size: int, action_repeat: int, seed: int):
+        from memory_maze import tasks
+
+        self.env = getattr(tasks, task)(seed=seed, camera_resolution=size)
+        self.action_repeat = action_repeat
+        self.rng = np.random.default_rng(seed)
+
+    def run(self, steps: int) -> float:
+        self.env.reset()
+        start = time.perf_counter()
+        for _ in range(steps):
+            action = int(self.rng.integers(6))
+            for _ in range(self.action_repeat):
+                last = self.env.step(action).last()
+                if last:
+                    break
+            if last:
+                self.env.reset()
+        return steps / (time.perf_counter() - start)
+
+
+def _memory_maze_frame_max_abs_diff(task: str, size: int, steps: int = 20) -> int:
+    """Largest pixel difference between our frames and the task's own ``"image"`` over ``steps`` random steps."""
+    from memory_maze import tasks
+
+    env = make_env(task, image_size=size, action_repeat=1, seed=1)
+    raw = getattr(tasks, task)(seed=1, camera_resolution=size)
+    td = env.reset()
+    diffs = [np.abs(td["pixels"].numpy().astype(int) - raw.reset().observation["image"].transpose(2, 0, 1)).max()]
+    for index in np.random.default_rng(0).integers(6, size=steps):
+        td["action"] = torch.nn.functional.one_hot(torch.tensor(int(index)), 6).bool()
+        td = env.step(td)["next"]
+        image = raw.step(int(index)).observation["image"].transpose(2, 0, 1)
+        diffs.append(np.abs(td["pixels"].numpy().astype(int) - image).max())
+    env.close()
+    raw.close()
+    return int(max(diffs))
 
 
 def _frame_max_abs_diff(task: str, size: int, steps: int = 3) -> int:
@@ -459,12 +512,16 @@ def measure(
 ) -> dict:
     """Times ``make_env(task)`` and the raw loop, interleaved; returns the JSON dict.
 
-    ``frame_check`` (``"task"``, ``"all"``, ``"none"``) and ``render_variants`` apply to
-    Meta-World tasks only (see the module docstring).
+    ``frame_check`` (``"task"``, ``"all"``, ``"none"``) applies to Meta-World and
+    Memory Maze tasks, ``render_variants`` to Meta-World (see the module docstring).
+    ``action_repeat=None`` takes the suite's.
     """
     metaworld, atari = is_metaworld_task(task), is_atari_task(task)
+    memory_maze = is_memory_maze_task(task)
     if metaworld:
         task = metaworld_task_name(task)
+    if memory_maze:
+        task = memory_maze_task_name(task)
     if action_repeat is None:
         action_repeat = suite_of(task).action_repeat
     env = make_env(task, image_size=image_size, action_repeat=action_repeat)
@@ -474,6 +531,9 @@ def measure(
     elif atari:
         camera_id = None
         raw = _RawAtariLoop(task, image_size, action_repeat, seed=0)
+    elif memory_maze:
+        camera_id = None
+        raw = _RawMemoryMazeLoop(task, image_size, action_repeat, seed=0)
     else:
         camera_id = env.base_env.camera_id
         raw = _RawDMCLoop(task, image_size, action_repeat, seed=0, camera_id=camera_id)
@@ -496,7 +556,7 @@ def measure(
                 measured[-1][f"torchrl_r2_{name}"] = rate
                 measured[-1][f"ratio_{name}"] = rate / theirs
     result = {
-        "benchmark": f"{'metaworld' if metaworld else 'atari' if atari else 'dmc'}_pixel_env_throughput",
+        "benchmark": f"{'metaworld' if metaworld else 'atari' if atari else 'memorymaze' if memory_maze else 'dmc'}_pixel_env_throughput",
         "unit": "agent_steps_per_s",
         "task": task,
         "image_size": image_size,
@@ -532,6 +592,10 @@ def measure(
     if metaworld:
         _close_reference_renderer(raw.env)
         raw.env.close()
+    if memory_maze:
+        raw.env.close()
+        if frame_check != "none":
+            result["frame_max_abs_diff"] = {task: _memory_maze_frame_max_abs_diff(task, image_size)}
     if metaworld and frame_check != "none":
         tasks = METAWORLD_TASKS if frame_check == "all" else (task,)
         result["frame_max_abs_diff"] = {name: _frame_max_abs_diff(name, image_size) for name in tasks}
@@ -547,16 +611,18 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
         "--task", default="walker_walk",
-        help="a DMC (DMC-Subtle), Meta-World (assembly-v3), Atari (atari_pong) or Crafter (crafter_reward) task",
+        help="a DMC (DMC-Subtle), Meta-World (assembly-v3), Atari (atari_pong), Crafter (crafter_reward) or "
+        "Memory Maze (memory_maze_9x9) task",
     )
     parser.add_argument("--steps", type=int, default=200, help="agent steps per measurement")
     parser.add_argument("--rounds", type=int, default=3, help="A B rounds (interleaved)")
     parser.add_argument("--image-size", type=int, default=64)
-    parser.add_argument("--action-repeat", type=int, default=None, help="default: the suite's (2; Atari 4)")
+    parser.add_argument("--action-repeat", type=int, default=None, help="default: the suite's")
     parser.add_argument("--parallel", type=int, default=0, help="ParallelEnv workers (0: skip)")
     parser.add_argument(
         "--frame-check", default="task", choices=("task", "all", "none"),
-        help="Meta-World: compare our frames with the reference's for this task, all 50, or none",
+        help="Meta-World: compare our frames with the reference's for this task, all 50, or none; "
+        "Memory Maze: with the task's own images (task or none)",
     )
     parser.add_argument(
         "--render-variants", type=int, default=0, metavar="N",

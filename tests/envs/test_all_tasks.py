@@ -11,7 +11,9 @@ import torchrl  # noqa: E402,F401  (torchrl before dm_control / metaworld)
 
 pytest.importorskip("dm_control")
 
-from torchrl_r2.envs import ATARI100K_TASKS, CRAFTER_TASKS, DMC_SUBTLE_TASKS, DMC_TASKS, METAWORLD_TASKS, make_env  # noqa: E402
+from torchrl_r2.envs import (  # noqa: E402
+    ATARI100K_TASKS, CRAFTER_TASKS, DMC_SUBTLE_TASKS, DMC_TASKS, MEMORY_MAZE_TASKS, METAWORLD_TASKS, make_env,
+)
 
 
 def _check_task(task: str, *, success: bool) -> None:
@@ -51,7 +53,17 @@ def test_every_crafter_task_builds_steps_and_renders(task):
     env = make_env(task, image_size=32, seed=1)
     env.reset()
     assert env.base_env.render().shape == (32, 32, 3)
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("task", ATARI100K_TASKS)
 def test_every_atari_game_builds_steps_and_renders(task):
     pytest.importorskip("ale_py")
+    _check_task(task, success=False)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task", MEMORY_MAZE_TASKS)
+def test_every_memory_maze_task_builds_steps_and_renders(task):
+    pytest.importorskip("memory_maze")
     _check_task(task, success=False)

@@ -121,7 +121,7 @@ class TestActionRepeatEnv:
 class TestSuiteTable:
     def test_builtin_entries(self):
         assert list(SUITES)[:3] == ["dmc", "dmc_subtle", "metaworld"]
-        assert "atari" in SUITES and "crafter" in SUITES  # their entries: tests/envs/test_atari.py, test_crafter.py
+        assert {"atari", "crafter", "memorymaze"} <= set(SUITES)  # their entries: tests/envs/test_<suite>.py
         paper = [SUITES[name] for name in ("dmc", "dmc_subtle", "metaworld")]
         assert SUITES["dmc"].tasks == DMC_TASKS and SUITES["dmc_subtle"].tasks == DMC_SUBTLE_TASKS
         assert SUITES["metaworld"].tasks == METAWORLD_TASKS

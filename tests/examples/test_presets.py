@@ -96,6 +96,7 @@ class TestSuites:
         assert (train.task, train.time_limit, train.num_envs, train.frames) == ("crafter_reward", 1000, 1, 2000)
         assert (model.size, model.encoder, train.train_ratio, train.final_episodes) == ("tiny", "torchrl", 32, 10)
         assert train.random_baseline
+
     def test_atari100k_group_has_the_authors_settings(self):
         model, train = _compose("env=atari100k")
         assert (train.task, train.time_limit, train.action_repeat, train.num_envs) == ("atari_pong", 108_000, 4, 1)
@@ -109,3 +110,20 @@ class TestSuites:
         assert (train.task, train.time_limit, train.action_repeat, train.num_envs) == ("atari_breakout", 4000, 4, 1)
         assert (model.size, model.encoder, train.frames, train.train_ratio) == ("tiny", "torchrl", 10_000, 64)
         assert (train.final_episodes, train.random_baseline) == (10, True)
+
+    def test_memorymaze_group(self):
+        # One Memory Maze step per agent step and 2000-step episodes come from the suite; the budget is
+        # the authors' 1.001e8 frames counted as their trainer does, 2 per step.
+        model, train = _compose("env=memorymaze")
+        assert (train.task, train.time_limit, train.action_repeat, train.num_envs) == ("memory_maze_9x9", 2000, 1, 1)
+        assert (train.frames, train.train_ratio, model.size) == (50_050_000, 512, "12M")
+        assert (train.eval_every, train.log_every) == (5000, 2500)
+        _, train = _compose("env=memorymaze", "env.task=memory_maze_15x15")
+        assert (train.task, train.time_limit) == ("memory_maze_15x15", 2000)
+
+    def test_the_memorymaze_presets_select_the_suite(self):
+        _, paper = _compose("preset=memorymaze")
+        assert (paper.task, paper.frames, paper.device) == ("memory_maze_9x9", 50_050_000, "cuda")
+        model, train = _compose("preset=memorymaze_cpu_demo")
+        assert (train.task, train.time_limit, train.action_repeat, train.frames) == ("memory_maze_9x9", 250, 1, 2000)
+        assert (model.size, model.encoder, train.train_ratio, train.num_envs) == ("tiny", "torchrl", 32, 1)

@@ -1,6 +1,6 @@
 """Environments: the suite table behind one ``make_env``, the shared action-repeat env, faults, the state primer.
 
-The suites are DMC, DMC-Subtle, Meta-World MT1, Atari 100k and Crafter (:data:`SUITES`).
+The suites are DMC, DMC-Subtle, Meta-World MT1, Atari 100k, Crafter and Memory Maze (:data:`SUITES`).
 """
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ from torchrl_r2.envs.dmc_subtle import DMC_SUBTLE_TASKS, load_subtle_env
 from torchrl_r2.envs.factory import make_env
 from torchrl_r2.envs.faults import FAULT_KEY, FaultTolerantEnv
 from torchrl_r2.envs.metaworld import METAWORLD_TASKS, make_metaworld_env
+from torchrl_r2.envs.memory_maze import MEMORY_MAZE_TASKS, make_memory_maze_env
 from torchrl_r2.envs.primers import add_state_primer
 from torchrl_r2.envs.suites import SUITES, Suite, get_suite, register_suite, suite_of, unregister_suite
 
@@ -26,6 +27,7 @@ __all__ = [
     "FaultTolerantEnv",
     "FrameStep",
     "METAWORLD_TASKS",
+    "MEMORY_MAZE_TASKS",
     "OneHotActions",
     "SUITES",
     "Suite",
@@ -38,6 +40,7 @@ __all__ = [
     "make_env",
     "make_metaworld_env",
     "make_atari_env",
+    "make_memory_maze_env",
     "one_hot_actions",
     "register_suite",
     "suite_of",

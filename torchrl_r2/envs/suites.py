@@ -209,6 +209,8 @@ def _register_builtin_suites() -> None:
     from torchrl_r2.envs.atari import ATARI100K_TASKS, is_atari_task, make_atari_env
     from torchrl_r2.envs.crafter import (ACHIEVEMENT_FLAGS, CRAFTER_ACHIEVEMENTS, CRAFTER_TASKS,
                                          evaluation_crafter_score, make_crafter_env)
+    from torchrl_r2.envs.memory_maze import MEMORY_MAZE_TASKS, is_memory_maze_task, make_memory_maze_env
+
     both = OBSERVATION_KEYS
     register_suite(Suite(name="dmc", title="DeepMind Control", make=make_dmc_env, time_limit=1000,
                          action_repeat=2, tasks=DMC_TASKS, accepts=is_dmc_task, observation_keys=both))
@@ -224,6 +226,9 @@ def _register_builtin_suites() -> None:
                          extras=MappingProxyType({flag: f"unlocked_{name}"
                                                   for flag, name in zip(ACHIEVEMENT_FLAGS, CRAFTER_ACHIEVEMENTS)}),
                          metrics=MappingProxyType({"crafter_score": evaluation_crafter_score})))
+    # One Memory Maze step per agent step and 2000-step episodes: the authors' data (memory_maze.py).
+    register_suite(Suite(name="memorymaze", title="Memory Maze", make=make_memory_maze_env, time_limit=2000,
+                         action_repeat=1, tasks=MEMORY_MAZE_TASKS, accepts=is_memory_maze_task))
 
 
 _register_builtin_suites()
