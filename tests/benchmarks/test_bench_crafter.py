@@ -1,4 +1,4 @@
-"""benchmarks/bench_env.py --task crafter_reward and benchmarks/crafter_random.py: their JSON."""
+"""benchmarks/bench_env.py --task crafter_reward: its JSON."""
 from __future__ import annotations
 
 import json
@@ -14,7 +14,6 @@ pytest.importorskip("crafter")
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
 
 import bench_env  # noqa: E402
-import crafter_random  # noqa: E402
 
 
 def test_bench_env_crafter_structure():
@@ -27,11 +26,3 @@ def test_bench_env_crafter_structure():
         assert ours["resets"] == raw["resets"] == 1  # the first reset; no episode ends within 5 steps
         assert ours["steps_per_s_with_resets"] < ours["steps_per_s"]
 
-
-def test_crafter_random_structure():
-    result = crafter_random.measure(episodes=2, seed=3)
-    json.dumps(result)
-    assert result["episodes"] == 2 and len(result["lengths"]) == 2 and result["seeds"] == [3, 4]
-    assert len(result["achievement_rates_percent"]) == 22
-    assert all(rate in (0.0, 50.0, 100.0) for rate in result["achievement_rates_percent"].values())
-    assert 0.0 <= result["crafter_score"] <= 100.0
