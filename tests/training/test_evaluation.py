@@ -144,3 +144,32 @@ def test_evaluation_leaves_the_callers_random_stream_alone():
     assert torch.equal(torch.rand(3), expected)
     torch.manual_seed(0)  # the same global state and a fresh env with the same seed: the same episode
     assert evaluate(policy, make_run_env(model, train, 0), 10)["returns"] == first["returns"]
+
+
+def test_evaluation_builds_no_autograd_graph():
+    # The policy's parameters require grad; a rollout that kept each step's graph held every activation of
+    # every env and step (a 600-frame Atari run with 10 final episodes peaked at 4.6 GB, 2.2 GB without).
+    import os
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    import torchrl  # noqa: F401  (torchrl before dm_control)
+
+    pytest.importorskip("dm_control")
+    from torchrl_r2 import R2DreamerConfig
+    from torchrl_r2.modules import DreamerNets
+    from torchrl_r2.training import TrainConfig
+    from torchrl_r2.training.envs import make_run_env
+    from torchrl_r2.training.evaluation import evaluate
+
+    model = R2DreamerConfig(size="tiny")
+    train = TrainConfig(task="cartpole_balance", from_pixels=False, time_limit=20)
+    nets = DreamerNets(model, 1, (5,))
+    policy = nets.acting_policy()
+    grad_enabled = []
+    handle = nets.actor.register_forward_hook(lambda module, args, out: grad_enabled.append(torch.is_grad_enabled()))
+    try:
+        evaluate(policy, make_run_env(model, train, 0), 5)
+    finally:
+        handle.remove()
+    assert grad_enabled and not any(grad_enabled)
+    assert all(p.requires_grad for p in nets.actor.parameters())  # the caller's parameters are untouched

@@ -119,7 +119,8 @@ def evaluate(
 ) -> dict:
     """Run one episode in each of the ``env.batch_size`` evaluation envs.
 
-    The policy acts with its mode (``ExplorationType.DETERMINISTIC``). Rewards
+    The policy acts with its mode (``ExplorationType.DETERMINISTIC``), without an
+    autograd graph (``torch.no_grad``). Rewards
     after an env's first ``done`` are ignored, so each env counts one episode, and
     the rollout stops once every env is done (TorchRL's ``break_when_all_done``).
     The rollout draws from a fork of torch's random state (the posterior latents
@@ -144,7 +145,13 @@ def evaluate(
         ``"success_rate"``).
     """
     devices = sorted({p.device.index or 0 for p in _parameters(policy) if p.device.type == "cuda"})
-    with torch.random.fork_rng(devices=devices), set_exploration_type(ExplorationType.DETERMINISTIC):
+    # No graph: the policy's parameters require grad, and a rollout that kept each step's graph would
+    # hold every activation of every env and step (gigabytes for 10 envs x 1000 steps of the tiny model).
+    with (
+        torch.random.fork_rng(devices=devices),
+        set_exploration_type(ExplorationType.DETERMINISTIC),
+        torch.no_grad(),
+    ):
         # The rollout ends once every env is done (an Atari episode is rarely its 27,000-step limit);
         # a done env is not stepped again and its later rows repeat its last one, masked out below.
         rollout = env.rollout(
