@@ -26,7 +26,8 @@ run update_compiled_cudagraph_bf16 240 python3 "${common[@]}" --amp bf16 --compi
 run update_baselines_bf16 120 python3 "${common[@]/r2dreamer,dreamer/r2dreamer,infonce,dreamerpro}" --amp bf16
 echo "== walker_walk frames/s"
 timeout 120 python3 examples/r2dreamer_dmc.py env.task=walker_walk env.num_envs=4 model.size=12M \
-  train.steps=6000 eval.every=1000000 eval.episodes=1 checkpoint.every=1000000 logger.backend=none \
+  train.steps=6000 eval.every=1000000 eval.episodes=1 eval.final_episodes=1 eval.random_baseline=false \
+  checkpoint.every=1000000 logger.backend=none \
   device=cuda progress=false hydra.run.dir="$OUT/walker_run" > "$OUT/walker_run.log" 2>&1
 echo "rc=$? $(grep -o 'fps[^,]*' "$OUT/walker_run.log" | tail -n 3 | tr '\n' ' ')"
 cat "$OUT/walker_run/summary.json" 2>/dev/null
