@@ -1,6 +1,6 @@
 # @package _global_
-# A short real run on a 2-core CPU (13.6 minutes measured with the final evaluation and the random
-# baseline, with other jobs on the machine, benchmarks/RESULTS.md): pixel
+# A short real run on a 2-core CPU (9.2 minutes measured idle with the final evaluation and the random
+# baseline, 13.6 with other jobs on the machine, benchmarks/RESULTS.md): pixel
 # cartpole_swingup with the "tiny" model and TorchRL's stride-2 encoder (cheaper than the
 # reference one), one env, action repeat 4 (PlaNet's choice for cartpole; the paper uses 2),
 # a train ratio of 128 instead of 512, a faster learning rate than the paper's and a bf16
