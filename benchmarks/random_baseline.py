@@ -77,7 +77,7 @@ def measure(task: str, *, episodes: int = 10, seed: int = 0) -> dict:
     runs = [random_episode(task, seed + i, extras) for i in range(episodes)]
     lists = {name: [flag for run in runs for flag in run[name]] for name in extras.values() if name in runs[0]}
     rates = {f"{flag}_rate": sum(lists[name]) / episodes for flag, name in extras.items() if name in lists}
-    metrics = {name: float(metric(rates)) for name, metric in suite.metrics.items()} if rates else {}
+    metrics = suite.score(rates)
     lengths = [run["length"] for run in runs]
     return {
         "benchmark": "random_policy",

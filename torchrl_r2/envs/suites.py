@@ -98,6 +98,22 @@ class Suite:
             names = f"{names}, or {accepted}" if names else accepted
         return f"a {self.title} task ({names})"
 
+    def score(self, record: Mapping) -> dict[str, float]:
+        """This suite's metrics of an evaluation record that holds its extras' ``<flag>_rate`` entries.
+
+        Returns:
+            dict: ``{name: float}`` for every entry of ``metrics``; empty when the
+            record holds none of the rates (a run without the extras' flags).
+
+        Examples:
+            >>> from torchrl_r2.envs import SUITES
+            >>> SUITES["metaworld"].score({"success_rate": 0.5})  # no metrics of its own
+            {}
+        """
+        if not any(f"{flag}_rate" in record for flag in self.extras):
+            return {}
+        return {name: float(metric(record)) for name, metric in self.metrics.items()}
+
 
 _SUITES: dict[str, Suite] = {}
 

@@ -215,7 +215,7 @@ class Evaluator:
     def _statistics(self, result: dict) -> dict:
         # summary.json's "final_eval" / "random_baseline": env i was seeded seed + i.
         stats = {"seed": self.seed, **return_statistics(result["returns"])}
-        result = {**result, **self._metrics(result)}
+        result = {**result, **self.suite.score(result)}
         stats.update({name: result[name] for name in self._rates(result)})
         return stats
 
@@ -228,13 +228,7 @@ class Evaluator:
         """The per-episode lists and rates of the suite's extras that ``result`` holds, and its metrics."""
         names = [name for name in self.suite.extras.values() if name in result]
         extras = {name: result[name] for name in [*names, *self._rates(result)]}
-        return {**extras, **self._metrics(extras)}
-
-    def _metrics(self, result: dict) -> dict:
-        """The suite's metrics (Crafter's ``crafter_score``) of a result that holds its extras' rates."""
-        if not any(f"{flag}_rate" in result for flag in self.suite.extras):
-            return {}
-        return {name: float(metric(result)) for name, metric in self.suite.metrics.items()}
+        return {**extras, **self.suite.score(extras)}
 
     def _write_history(self) -> None:
         write_text_atomic(self.run_dir / "eval.jsonl", "".join(json.dumps(e) + "\n" for e in self.history))
