@@ -210,14 +210,12 @@ class TestSuite:
         assert make_atari_env("atari_ms_pacman", time_limit=8).rollout(5).shape == (2,)
 
 
-def test_a_short_training_run(tmp_path):
+def test_a_short_training_run(tmp_path, smoke_train_config):
     """A Trainer run of a few hundred frames on Pong: one-hot actor, updates, evaluation, random baseline."""
     model = R2DreamerConfig(size="tiny", imagination_horizon=3, warmup_updates=0)
-    train = TrainConfig(
-        task="atari_pong", image_size=32, time_limit=200, frames=400, num_envs=1, steps_per_collect=10,
-        batch_size=2, batch_length=8, train_ratio=16, replay_capacity=1000, eval_every=400, eval_episodes=1,
-        final_episodes=2, random_baseline=True, video_every=0, log_every=200, checkpoint_every=10**9,
-        run_dir=str(tmp_path), threads=1, progress=False,
+    train = smoke_train_config(
+        "atari_pong", tmp_path, image_size=32, time_limit=200, frames=400, train_ratio=16, eval_every=400,
+        final_episodes=2, random_baseline=True, log_every=200, checkpoint_every=10**9,
     )
     trainer = Trainer(model, train)
     summary = trainer.run()

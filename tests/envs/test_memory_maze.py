@@ -239,30 +239,13 @@ def test_next_to_metaworld_in_one_process():
     assert all(torch.equal(a, b) for a, b in zip(maze_frames, expected))
 
 
-def test_trainer_runs_on_memory_maze(tmp_path):
+def test_trainer_runs_on_memory_maze(tmp_path, smoke_train_config):
     """A few hundred frames of the whole loop on memory_maze_9x9: one-hot actor, updates, evaluations."""
     model = R2DreamerConfig(size="tiny", imagination_horizon=3, warmup_updates=0, lr=1e-3)
-    train = TrainConfig(
-        task="memory_maze_9x9",
-        image_size=16,
-        time_limit=60,
-        frames=200,
-        num_envs=1,
-        steps_per_collect=10,
-        batch_size=2,
-        batch_length=8,
-        train_ratio=8,
-        replay_capacity=1000,
-        eval_every=200,
-        eval_episodes=1,
-        final_episodes=1,
-        random_baseline=True,  # pixels only: the baseline renders
-        video_every=0,
-        log_every=100,
-        checkpoint_every=1000,
-        run_dir=str(tmp_path),
-        threads=1,
-        progress=False,
+    train = smoke_train_config(
+        "memory_maze_9x9", tmp_path, image_size=16, time_limit=60, frames=200, train_ratio=8, eval_every=200,
+        final_episodes=1, random_baseline=True,  # pixels only: the baseline renders
+        log_every=100, checkpoint_every=1000,
     )
     assert train.action_repeat == 1
     trainer = Trainer(model, train)

@@ -12,7 +12,7 @@ pytest.importorskip("crafter")
 from torchrl_r2 import R2DreamerConfig  # noqa: E402
 from torchrl_r2.envs.crafter import ACHIEVEMENT_FLAGS, CRAFTER_ACHIEVEMENTS, evaluation_crafter_score  # noqa: E402
 from torchrl_r2.modules import DreamerV3OneHotActor  # noqa: E402
-from torchrl_r2.training import TrainConfig, Trainer  # noqa: E402
+from torchrl_r2.training import Trainer  # noqa: E402
 
 
 def _evaluations(run_dir: Path) -> list[dict]:
@@ -20,29 +20,12 @@ def _evaluations(run_dir: Path) -> list[dict]:
 
 
 @pytest.fixture(scope="module")
-def crafter_run(tmp_path_factory):
+def crafter_run(tmp_path_factory, smoke_train_config):
     run_dir = tmp_path_factory.mktemp("crafter")
     model = R2DreamerConfig(size="tiny", encoder="torchrl", imagination_horizon=3, warmup_updates=0, lr=1e-3)
-    train = TrainConfig(
-        task="crafter_reward",
-        time_limit=40,
-        frames=200,
-        num_envs=1,
-        steps_per_collect=10,
-        batch_size=2,
-        batch_length=8,
-        train_ratio=8,
-        replay_capacity=1000,
-        eval_every=100,
-        eval_episodes=1,
-        final_episodes=2,
-        random_baseline=True,
-        video_every=0,
-        log_every=100,
-        checkpoint_every=1000,
-        run_dir=str(run_dir),
-        threads=1,
-        progress=False,
+    train = smoke_train_config(
+        "crafter_reward", run_dir, time_limit=40, frames=200, train_ratio=8, eval_every=100, final_episodes=2,
+        random_baseline=True, log_every=100, checkpoint_every=1000,
     )
     trainer = Trainer(model, train)
     return run_dir, trainer, trainer.run()

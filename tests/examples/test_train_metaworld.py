@@ -15,7 +15,7 @@ import torchrl  # noqa: E402,F401  (torchrl before metaworld)
 pytest.importorskip("metaworld")
 
 from torchrl_r2 import R2DreamerConfig  # noqa: E402
-from torchrl_r2.training import TrainConfig, Trainer  # noqa: E402
+from torchrl_r2.training import Trainer  # noqa: E402
 
 SCRIPT = Path(__file__).resolve().parents[2] / "examples" / "r2dreamer_dmc.py"
 
@@ -31,29 +31,12 @@ def _check_success_entries(evals: list[dict], episodes: int) -> None:
         assert entry["success_rate"] == pytest.approx(sum(entry["successes"]) / episodes)
 
 
-def test_trainer_logs_eval_success_rate(tmp_path):
+def test_trainer_logs_eval_success_rate(tmp_path, smoke_train_config):
     model = R2DreamerConfig(size="tiny", imagination_horizon=3, warmup_updates=0, lr=1e-3)
-    train = TrainConfig(
-        task="reach-v3",
-        from_pixels=False,  # the state vector: no rendering, so this stays fast
-        time_limit=40,
-        frames=120,
-        num_envs=1,
-        steps_per_collect=10,
-        batch_size=2,
-        batch_length=8,
-        train_ratio=8,
-        replay_capacity=1000,
-        eval_every=100,
-        eval_episodes=2,
-        final_episodes=2,
-        random_baseline=True,
-        video_every=0,
-        log_every=100,
-        checkpoint_every=1000,
-        run_dir=str(tmp_path),
-        threads=1,
-        progress=False,
+    train = smoke_train_config(
+        "reach-v3", tmp_path, from_pixels=False,  # the state vector: no rendering, so this stays fast
+        time_limit=40, frames=120, train_ratio=8, eval_every=100, eval_episodes=2, final_episodes=2,
+        random_baseline=True, log_every=100, checkpoint_every=1000,
     )
     summary = Trainer(model, train).run()
     evals = _evaluations(tmp_path)
