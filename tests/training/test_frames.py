@@ -182,11 +182,14 @@ class TestLearnerBatch:
             learner_batch(rows[:, :2], "observation")
 
 
+ON_DEVICES = ["cpu", pytest.param("cuda", marks=pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA"))]
+
+
 class TestReplaySlices:
-    def _buffer(self, slices: str, slice_length: int = 6):
+    def _buffer(self, slices: str, slice_length: int = 6, device: str = "cpu"):
         truth = _ground_truth(3, 80, seed=11)
         transitions = [_transitions(frames)[:80] for frames in truth]
-        buffer = make_replay_buffer(10_000, slice_length, slices=slices)
+        buffer = make_replay_buffer(10_000, slice_length, slices=slices, device=device)
         stream = FrameStream(3, "observation")
         for start in range(0, 80, 4):  # rows of the three envs interleave in storage
             buffer.extend(stream(_batch(transitions, start, 4)))
@@ -209,6 +212,27 @@ class TestReplaySlices:
         assert (rows["episode"] == rows["episode"][:, :1]).all()
         assert (rows["step"][:, 1:] - rows["step"][:, :-1] == 1).all()
         assert not rows["is_first"][:, 1:].any() and not rows["done"][:, :-1].any()
+
+    @pytest.mark.parametrize("device", ON_DEVICES)
+    def test_replay_on_the_learner_device_serves_the_same_slices(self, device):
+        torch.manual_seed(0)
+        cpu_rows, cpu_index = sample_rows(self._buffer("stream"), 64, 6)
+        buffer = self._buffer("stream", device=device)
+        assert buffer.storage.device.type == device
+        torch.manual_seed(0)
+        rows, index = sample_rows(buffer, 64, 6)
+        assert rows.device.type == device and rows["observation"].dtype == cpu_rows["observation"].dtype
+        assert (rows["stream"] == rows["stream"][:, :1]).all()
+        assert (rows["step"][:, 1:] - rows["step"][:, :-1] == 1).all()
+        batch = learner_batch(rows, "observation")
+        batch.set("replay_context", TensorDict({"state": torch.ones(64, 5, Z), "belief": torch.ones(64, 5, Z)},
+                                               [64, 5], device=device))
+        write_back(buffer, batch, index)
+        assert (stored_rows(buffer)["belief"][index[:, 1:].reshape(-1)] == 1).all()
+
+    def test_a_memory_mapped_replay_stays_on_the_cpu(self, tmp_path):
+        with pytest.raises(ValueError, match="memory-mapped replay lives on disk: device must be 'cpu', got 'cuda'"):
+            make_replay_buffer(10, 3, memmap_dir=tmp_path, device="cuda")
 
     def test_unknown_slices(self):
         with pytest.raises(ValueError, match="slices='frames' is unknown"):

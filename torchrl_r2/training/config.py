@@ -80,6 +80,10 @@ class TrainConfig:
             authors' code; the paper says 5e6).
         replay_memmap (bool): Memory-mapped replay storage in the run directory
             (large capacities). Defaults to ``False``.
+        replay_device (str): Where replay lives: ``"cpu"`` (sampled slices go to
+            a CUDA learner through pinned memory, without blocking) or the learner's
+            CUDA device (``"cuda"``, as the authors keep it: no copy per update).
+            Pixels stay uint8 until the encoder either way. Defaults to ``"cpu"``.
         random_shift (int): Maximum shift in pixels of a random-shift augmentation
             (:class:`~torchrl_r2.transforms.RandomShift`, one shift per sequence)
             applied to every replay batch before the update; ``0`` turns it off.
@@ -119,6 +123,13 @@ class TrainConfig:
             Defaults to ``False``.
         video_every (int): Write an eval video every this many evaluations
             (``0``: never). Defaults to ``5``.
+        eval_background (bool): Run the periodic evaluations in their own process
+            (:class:`~torchrl_r2.training.eval_process.EvalProcess`) on a copy of the
+            weights, so that training does not stop for them; each keeps the frame
+            count it was requested at, and gives the same returns as in the training
+            process (the same weights, env seeds and random state). A checkpoint and
+            the final evaluation (in the training process) wait for the pending ones.
+            Defaults to ``False``.
         log_every (int): Frames between training-metric logs. Defaults to ``5_000``.
         checkpoint_every (int): Frames between checkpoints (and one at the end).
             Defaults to ``50_000``.
@@ -164,6 +175,7 @@ class TrainConfig:
     train_ratio: float = _recipe("train", 512.0)
     replay_capacity: int = _recipe("train", 500_000)
     replay_memmap: bool = _recipe("train", False)
+    replay_device: str = _recipe("train", "cpu")
     random_shift: int = _recipe("train", 0)
     latent_write_back: bool = _recipe("train", True)
     slices: str = _recipe("train", "stream")
@@ -173,6 +185,7 @@ class TrainConfig:
     final_episodes: int = _recipe("eval", 10)
     random_baseline: bool = _recipe("eval", False)
     video_every: int = _recipe("eval", 5)
+    eval_background: bool = _recipe("eval", False, name="background")
     log_every: int = _recipe("logger", 5_000)
     checkpoint_every: int = _recipe("checkpoint", 50_000, name="every")
     keep_checkpoints: int = _recipe("checkpoint", 2, name="keep")
@@ -245,10 +258,27 @@ class TrainConfig:
                 f"{self.batch_length + 1} step slice per env (num_envs={self.num_envs})."
             )
         self._validate_replay_slices()
+        self._validate_replay_device()
         if self.logger not in LOGGER_BACKENDS:
             raise ValueError(f"logger={self.logger!r} is unknown; choose one of {LOGGER_BACKENDS}.")
         if self.wandb_mode not in ("offline", "online", "disabled"):
             raise ValueError(f"wandb_mode={self.wandb_mode!r}: choose offline, online or disabled.")
+
+    def _validate_replay_device(self) -> None:
+        try:
+            replay, learner = torch.device(self.replay_device), torch.device(self.device)
+        except RuntimeError:
+            raise ValueError(f"replay_device={self.replay_device!r} is not a torch device; use 'cpu' or 'cuda'.") from None
+        if replay.type not in ("cpu", learner.type):
+            raise ValueError(
+                f"replay_device={self.replay_device!r} with device={self.device!r}: replay lives on the CPU "
+                "or on the learner's device."
+            )
+        if replay.type != "cpu" and self.replay_memmap:
+            raise ValueError(
+                f"replay_device={self.replay_device!r} with replay_memmap=True: a memory-mapped replay lives on "
+                "disk; set replay_device='cpu' or replay_memmap=False."
+            )
 
     def _validate_replay_slices(self) -> None:
         if self.slices not in SLICES:

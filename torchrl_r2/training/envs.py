@@ -1,15 +1,17 @@
 """The env a run acts in, built from its configs: one definition for the Trainer and the analysis commands."""
 from __future__ import annotations
 
+from functools import partial
+
 from torchrl.data import TensorSpec
-from torchrl.envs import EnvBase
+from torchrl.envs import EnvBase, SerialEnv
 
 from torchrl_r2.config import R2DreamerConfig
-from torchrl_r2.envs import add_state_primer, make_env
+from torchrl_r2.envs import FaultTolerantEnv, add_state_primer, make_env
 from torchrl_r2.modules.action_space import ActionSpace
 from torchrl_r2.training.config import TrainConfig
 
-__all__ = ["agent_shapes", "make_run_env", "make_task_env"]
+__all__ = ["agent_shapes", "make_batched_run_env", "make_run_env", "make_task_env"]
 
 
 def make_task_env(train: TrainConfig, seed: int, *, from_pixels: bool | None = None) -> EnvBase:
@@ -61,6 +63,32 @@ def make_run_env(model: R2DreamerConfig, train: TrainConfig, seed: int) -> EnvBa
     env = make_task_env(train, seed)
     action_dim = ActionSpace.from_spec(env.action_spec).dim
     return add_state_primer(env, size.stoch * size.classes, size.deter, action_dim)
+
+
+def make_batched_run_env(model: R2DreamerConfig, train: TrainConfig, count: int, seed: int) -> EnvBase:
+    """``count`` run envs (:func:`make_run_env`) in one ``SerialEnv``, env ``i`` seeded ``seed + i``.
+
+    Each env runs in a :class:`~torchrl_r2.envs.FaultTolerantEnv`: a failing env
+    ends its episode as truncated and is rebuilt. One env is returned unbatched.
+
+    Args:
+        model (R2DreamerConfig): Gives the latent sizes.
+        train (TrainConfig): The run's env settings.
+        count (int): Envs in the batch.
+        seed (int): Seed of env 0.
+
+    Examples:
+        >>> from torchrl_r2 import R2DreamerConfig
+        >>> from torchrl_r2.training import TrainConfig
+        >>> train = TrainConfig(task="cartpole_balance", from_pixels=False)
+        >>> env = make_batched_run_env(R2DreamerConfig(size="tiny"), train, 2, seed=0)
+        >>> env.rollout(3).batch_size  # 2 envs, 3 steps
+        torch.Size([2, 3])
+        >>> env.close()
+    """
+    if count == 1:
+        return FaultTolerantEnv(partial(make_run_env, model, train, seed))
+    return SerialEnv(count, [partial(FaultTolerantEnv, partial(make_run_env, model, train, seed + i)) for i in range(count)])
 
 
 def agent_shapes(env: EnvBase, from_pixels: bool) -> tuple[TensorSpec, tuple[int, ...]]:

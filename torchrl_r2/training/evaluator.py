@@ -1,9 +1,11 @@
 """A run's evaluations: periodic ones, the final one, the random baseline, and the records they leave.
 
 The :class:`Evaluator` runs the acting policy with its mode action
-(:func:`~torchrl_r2.training.evaluation.evaluate`) and keeps the evaluation
-history. Each evaluation is appended to ``eval.jsonl``, redraws ``curve.png``,
-may write a GIF and logs ``eval/return``. Periodic evaluations reuse one env
+(:func:`~torchrl_r2.training.evaluation.evaluate`), in this process or, for the
+periodic evaluations, in an :class:`~torchrl_r2.training.eval_process.EvalProcess`
+(``eval.background``), and keeps the evaluation history. Each evaluation is
+appended to ``eval.jsonl``, redraws ``curve.png``, may write a GIF and logs
+``eval/return``. Periodic evaluations reuse one env
 batch (``eval_episodes`` envs), which :meth:`Evaluator.close` closes. The final
 evaluation runs on ``final_episodes`` fresh envs, and the random baseline on the
 same env seeds. :meth:`Evaluator.summary` writes ``summary.json`` at the end of
@@ -17,13 +19,17 @@ from collections.abc import Callable
 from functools import partial
 from pathlib import Path
 
+import torch
 from tensordict.nn import TensorDictModuleBase
+from torchrl.data import TensorSpec
 from torchrl.envs import EnvBase
 
+from torchrl_r2.config import R2DreamerConfig
 from torchrl_r2.envs import suite_of
 from torchrl_r2.training.checkpoint import write_text_atomic
 from torchrl_r2.training.config import TrainConfig
 from torchrl_r2.training.envs import make_task_env
+from torchrl_r2.training.eval_process import EvalProcess
 from torchrl_r2.training.evaluation import evaluate, evaluate_random_policy, return_statistics, save_curve, save_video
 from torchrl_r2.training.progress import Every, RunCounters
 
@@ -49,6 +55,11 @@ class Evaluator:
             (and ``eval/<flag>_rate`` for each of the suite's extras: Meta-World's
             ``eval/success_rate``; and ``eval/<name>`` for each of its metrics:
             Crafter's ``eval/crafter_score``), and the final statistics. Defaults to ``None``.
+
+    Attributes:
+        background (EvalProcess or None): Where the periodic evaluations run after
+            :meth:`run_in_background`; the final evaluation and the random baseline
+            stay in this process.
 
     Attributes:
         history (list[dict]): One entry per evaluation: ``{"frames", "episodes",
@@ -82,6 +93,8 @@ class Evaluator:
         logger=None,
     ):
         self.policy, self.make_envs, self.config = policy, make_envs, train
+        self.background: EvalProcess | None = None
+        self.nets: torch.nn.Module | None = None
         self.run_dir, self.schedule, self.title, self.logger = Path(run_dir), schedule, title, logger
         self.history: list[dict] = []
         self.seed = train.seed + EVAL_SEED_OFFSET
@@ -99,7 +112,13 @@ class Evaluator:
         return math.ceil(self.config.time_limit / self.config.action_repeat)
 
     def close(self) -> None:
-        """Close the periodic evaluations' envs (a later evaluation builds them again)."""
+        """Close the periodic evaluations' envs (a later evaluation builds them again) and the evaluation process.
+
+        Evaluations still running in the process are dropped.
+        """
+        if self.background is not None:
+            self.background.close()
+            self.background = None
         if self._env is not None:
             self._env.close()
             self._env = None
@@ -112,13 +131,23 @@ class Evaluator:
         self.history = history
         self._write_history()
 
-    def evaluate(self, frames: int, *, final: bool = False) -> dict:
+    def evaluate(self, frames: int, *, final: bool = False) -> dict | None:
         """Evaluate at ``frames``: on the kept envs, or with ``final`` on ``final_episodes`` fresh ones.
 
+        With an evaluation process (``background``), a periodic evaluation is only
+        sent to it: its entry is recorded by a later :meth:`collect`.
+
         Returns:
-            The new history entry.
+            The new history entry (``None`` for an evaluation sent to the process).
         """
         config = self.config
+        keep_frames = bool(
+            config.from_pixels and config.video_every and self._requested() % config.video_every == 0
+        )
+        if self.background is not None and not final:
+            self.background.submit(frames, self.nets, keep_frames=keep_frames)
+            self.schedule.ran(frames)
+            return None
         if final:
             # Fresh envs: episode i starts from env seed seed + i, as the random baseline's does.
             env = self.make_envs(config.final_episodes, self.seed)
@@ -126,19 +155,58 @@ class Evaluator:
             if self._env is None:
                 self._env = self.make_envs(config.eval_episodes, self.seed)
             env = self._env
-        keep_frames = config.from_pixels and config.video_every and len(self.history) % config.video_every == 0
         try:
-            result = evaluate(
-                self.policy, env, self.episode_steps, keep_frames=bool(keep_frames), extras=self.suite.extras
-            )
+            result = evaluate(self.policy, env, self.episode_steps, keep_frames=keep_frames, extras=self.suite.extras)
         finally:
             if final:
                 env.close()
+        self.schedule.ran(frames)
+        return self._record(frames, result, final=final)
+
+    def run_in_background(
+        self,
+        model: R2DreamerConfig,
+        observation_shape: tuple[int, ...],
+        action_spec: TensorSpec,
+        nets: torch.nn.Module,
+    ) -> None:
+        """Send the periodic evaluations to an :class:`EvalProcess` from now on (``eval.background``).
+
+        Args:
+            model (R2DreamerConfig): The run's learner settings (the process builds
+                the same networks).
+            observation_shape (tuple[int, ...]): ``make_agent``'s observation shape.
+            action_spec (TensorSpec): The env's action spec.
+            nets (torch.nn.Module): The networks whose weights each evaluation copies.
+        """
+        self.nets = nets
+        self.background = EvalProcess(
+            model, self.config, observation_shape, action_spec,
+            seed=self.seed, episode_steps=self.episode_steps, extras=self.suite.extras,
+        )
+
+    def collect(self, *, wait: bool = False) -> list[dict]:
+        """Record the evaluations the evaluation process has finished (all pending ones with ``wait``).
+
+        Without an evaluation process there is nothing to collect.
+
+        Returns:
+            The new history entries, oldest first.
+        """
+        if self.background is None:
+            return []
+        return [self._record(frames, result) for frames, result in self.background.poll(wait=wait)]
+
+    def _requested(self) -> int:
+        """Evaluations recorded or still running in the evaluation process."""
+        return len(self.history) + (len(self.background.pending) if self.background is not None else 0)
+
+    def _record(self, frames: int, result: dict, *, final: bool = False) -> dict:
+        """Append an evaluation's entry to the history, ``eval.jsonl``, the curve, the videos and the logger."""
         entry = {"frames": frames, **return_statistics(result["returns"]), **self._extras(result)}
         if final:
             entry["final"] = True
         self.history.append(entry)
-        self.schedule.ran(frames)
         with open(self.run_dir / "eval.jsonl", "a") as handle:
             handle.write(json.dumps(entry) + "\n")
         save_curve(self.history, self.run_dir / "curve.png", title=self.title)
@@ -158,6 +226,7 @@ class Evaluator:
         a periodic evaluation at the same frame count (from before a resume) gives
         way to it.
         """
+        self.collect(wait=True)
         last = self.history[-1] if self.history else None
         if last is not None and last["frames"] == frames:
             if last.get("final") and len(last["returns"]) == self.config.final_episodes:

@@ -38,6 +38,7 @@ def make_replay_buffer(
     *,
     slices: str = "stream",
     memmap_dir: str | Path | None = None,
+    device: torch.device | str = "cpu",
 ) -> TensorDictReplayBuffer:
     """Build the frame-row replay buffer.
 
@@ -48,6 +49,10 @@ def make_replay_buffer(
         slices (str, optional): ``"stream"`` (across episodes, the authors') or
             ``"episode"``; see the module docstring. Defaults to ``"stream"``.
         memmap_dir (str or Path, optional): Use a ``LazyMemmapStorage`` there.
+        device (torch.device or str, optional): Where the storage lives
+            (``train.replay_device``): ``"cpu"``, or the learner's CUDA device, as the
+            authors keep replay, so that sampled slices need no host-to-device copy.
+            Pixels stay uint8 there. Defaults to ``"cpu"``.
 
     Returns:
         A buffer whose :func:`sample_rows` draws ``[B, slice_length]`` slices.
@@ -68,10 +73,13 @@ def make_replay_buffer(
         raise ValueError(f"slices={slices!r} is unknown; choose one of {tuple(SLICES)}.")
     if slice_length < 2:
         raise ValueError(f"slice_length must be >= 2 (a context row and a step), got {slice_length}.")
+    device = torch.device(device)
+    if memmap_dir is not None and device.type != "cpu":
+        raise ValueError(f"a memory-mapped replay lives on disk: device must be 'cpu', got {str(device)!r}.")
     storage = (
         LazyMemmapStorage(capacity, scratch_dir=str(memmap_dir), existsok=True)
         if memmap_dir is not None
-        else LazyTensorStorage(capacity)
+        else LazyTensorStorage(capacity, device=device)
     )
     sampler = SliceSampler(
         slice_len=slice_length,

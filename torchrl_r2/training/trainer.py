@@ -26,13 +26,13 @@ import numpy as np
 import torch
 from tensordict import TensorDictBase
 from torchrl.collectors import Collector
-from torchrl.envs import EnvBase, SerialEnv
+from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType
 from torchrl.trainers.algorithms import DreamerV3UpdateRatio
 
 from torchrl_r2.agent import make_agent
 from torchrl_r2.config import R2DreamerConfig
-from torchrl_r2.envs import FAULT_KEY, FaultTolerantEnv
+from torchrl_r2.envs import FAULT_KEY
 from torchrl_r2.registry import get_method
 from torchrl_r2.training.checkpoint import (
     load_checkpoint,
@@ -42,7 +42,7 @@ from torchrl_r2.training.checkpoint import (
     set_rng_state,
 )
 from torchrl_r2.training.config import TrainConfig, check_device
-from torchrl_r2.training.envs import agent_shapes, make_run_env
+from torchrl_r2.training.envs import agent_shapes, make_batched_run_env, make_run_env
 from torchrl_r2.training.evaluation import final_return_line
 from torchrl_r2.training.evaluator import Evaluator
 from torchrl_r2.training.frames import TRAJ_KEY, FrameStream, learner_batch
@@ -139,7 +139,10 @@ class Trainer:
             train.batch_length + 1,  # a context row, then T steps
             slices=train.slices,
             memmap_dir=self.run_dir / "replay_memmap" if train.replay_memmap else None,
+            device=_replay_device(train),
         )
+        # Host-to-device copies of sampled slices go through pinned memory (CPU replay, CUDA learner).
+        self._pin = torch.device(train.device).type == "cuda" and self.buffer.storage.device.type == "cpu"
         self.update_ratio = DreamerV3UpdateRatio(train.updates_per_step)
         # The frame count the newest checkpoint holds: the end of a run saves only what is new.
         self._saved: int | None = None
@@ -154,6 +157,8 @@ class Trainer:
             title=f"{train.task} ({model.rep_loss})",
             logger=self.logger,
         )
+        if train.eval_background:
+            self.evaluator.run_in_background(model, observation_shape, action_spec, self.agent.nets)
         if train.resume:
             self._resume(train.resume)
         (self.run_dir / "config.json").write_text(
@@ -191,9 +196,7 @@ class Trainer:
 
     def _make_batched_env(self, count: int, seed: int) -> EnvBase:
         # A failing env ends its episode as truncated and is rebuilt (torchrl_r2.envs.faults).
-        if count == 1:
-            return FaultTolerantEnv(partial(self._make_env, seed))
-        return SerialEnv(count, [partial(FaultTolerantEnv, partial(self._make_env, seed + i)) for i in range(count)])
+        return make_batched_run_env(self.model_config, self.config, count, seed)
 
     def _make_logger(self):
         if self.config.logger == "none":
@@ -262,6 +265,7 @@ class Trainer:
                 train_returns += self._finished_episodes(data, episode_return)
                 latest = self._train()
                 metrics = latest if latest is not None else metrics
+                self.evaluator.collect()  # the background evaluations that finished (eval.background)
                 progress.update(counters.frames - progress.n)
                 if counters.frames >= config.frames:  # in place of a periodic one, before the last checkpoint
                     self.evaluator.final(counters.frames)
@@ -326,6 +330,8 @@ class Trainer:
         for _ in range(self.update_ratio(counters.agent_steps)):
             rows, index = sample_rows(self.buffer, config.batch_size, config.batch_length + 1)
             batch = learner_batch(rows, self.observation_key, config.episode_starts)
+            if self._pin:
+                batch = batch.pin_memory()
             batch = batch.to(config.device, non_blocking=True)
             if self.augment is not None:
                 batch = self.augment(batch)
@@ -392,6 +398,7 @@ class Trainer:
         # A non-finite state never replaces the last good checkpoint.
         NonFiniteGuard.check_module(self.agent.nets, "network")
         NonFiniteGuard.check_module(self.agent.loss_module, "learner")
+        self.evaluator.collect(wait=True)  # the checkpoint holds every evaluation requested before it
         frames = self.counters.frames
         state = {
             "agent": self.agent.state_dict(),
@@ -423,6 +430,12 @@ class Trainer:
         if self.logger is not None and state["logger"] is not None:
             self.logger.load_state_dict(state["logger"])
         log.info("resumed from %s at frame %d (%d updates)", path, self.counters.frames, self.counters.updates)
+
+
+def _replay_device(train: TrainConfig) -> torch.device:
+    """``train.replay_device``, with a bare ``"cuda"`` meaning the learner's CUDA device."""
+    replay = torch.device(train.replay_device)
+    return torch.device(train.device) if replay.type != "cpu" and replay.index is None else replay
 
 
 def _seed_everything(seed: int) -> None:
