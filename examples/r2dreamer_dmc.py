@@ -30,7 +30,7 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from torchrl_r2.training import Trainer
+from torchrl_r2.training.autoresume import train_or_resume
 from torchrl_r2.training.config import configs_from_dict
 from torchrl_r2.training.recipe import register_recipe
 
@@ -43,7 +43,7 @@ def main(cfg: DictConfig) -> None:
     model, train = configs_from_dict(
         OmegaConf.to_container(cfg, resolve=True), run_dir=HydraConfig.get().runtime.output_dir
     )
-    summary = Trainer(model, train).run()
+    summary = train_or_resume(model, train)  # resume=auto: skip a finished run, continue an unfinished one
     logging.info("done: %s", summary)
 
 

@@ -5,7 +5,9 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 PYTHON="${PYTHON:-python3}"
 # metaworld 3.1.1 pins mujoco==3.3.0, the version the dmc extra pins too (env-matrix.md).
-EXTRAS="${EXTRAS:-dmc,metaworld,atari,crafter,memorymaze,dev,wandb,tensorboard}"
+# cluster (ray, submitit and their Hydra launchers, about 1 minute and 300 MB) and analysis (rliable)
+# are there for the sweep tests (tests/analysis/test_sweeps.py).
+EXTRAS="${EXTRAS:-dmc,metaworld,atari,crafter,memorymaze,dev,wandb,tensorboard,cluster,analysis}"
 
 "$PYTHON" -m pip install -q --disable-pip-version-check "torch==2.13.0"
 "$PYTHON" -m pip install -q --disable-pip-version-check -e ".[${EXTRAS}]"

@@ -7,14 +7,23 @@
 # suite and preset=paper|cpu_demo|subtle|no_decoder|r2dreamer_da|half_batch|proprio_check
 # |metaworld_cpu_demo|atari100k|atari100k_cpu_demo|crafter|crafter_cpu_demo|memorymaze
 # |memorymaze_cpu_demo adds a preset; both list only what differs from the defaults.
+# sweep=dmc_vision|dmc_subtle|metaworld is one of the paper's grids for a multirun (-m), with
+# resume=auto; hydra/launcher=submitit_slurm|submitit_local|ray (the plugins') or slurm|ray_cluster
+# (ours, sized for the paper's runs) runs its jobs. A multirun puts each run in
+# <hydra.sweep.dir>/<task>/<method>/seed<seed>, no timestamp: rerunning a command with resume=auto
+# skips its finished runs and continues the others (torchrl_r2/training/autoresume.py).
 defaults:
   - recipe
   - _self_
   - env: dmc
   - preset: null
+  - sweep: null
 
 hydra:
   run:
     dir: runs/${env.task}/${model.rep_loss}/seed${seed}_${now:%Y%m%d-%H%M%S}
+  sweep:
+    dir: sweeps/${now:%Y%m%d-%H%M%S}
+    subdir: ${env.task}/${model.rep_loss}/seed${seed}
   job:
     chdir: false

@@ -132,7 +132,11 @@ class TrainConfig:
             ``"offline"``.
         run_dir (str): Output directory. Defaults to ``"runs/r2dreamer"``.
         resume (str): Run directory or checkpoint directory to resume from
-            (``""``: start fresh). Defaults to ``""``.
+            (``""``: start fresh), or ``"auto"``: this run's own ``run_dir``, resumed
+            from its newest checkpoint when it has one, started fresh when not, and
+            skipped when finished (``summary.json``) by
+            :func:`~torchrl_r2.training.autoresume.train_or_resume` (what the recipe
+            runs; the sweep presets set it). Defaults to ``""``.
         seed (int): Defaults to ``0``.
         device (str): Learner device. Defaults to ``"cpu"``.
         threads (int): torch intra-op threads (``0``: leave torch's default).
@@ -375,8 +379,8 @@ def configs_from_dict(cfg: dict, *, run_dir: str | None = None):
                 fields[fields_by_key[f"{key}.{name}"]] = entry
         elif key in fields_by_key and value is not None:
             fields[fields_by_key[key]] = value
-    if not fields.get("run_dir") and fields.get("resume"):
-        # Resuming continues in the run's own directory.
+    if not fields.get("run_dir") and fields.get("resume") and fields["resume"] != "auto":
+        # Resuming continues in the run's own directory ("auto" is the run directory's own state).
         resume = Path(fields["resume"])
         fields["run_dir"] = str(resume.parent.parent if (resume / "state.pt").is_file() else resume)
     if not fields.get("run_dir"):

@@ -34,6 +34,7 @@ from torchrl_r2.agent import make_agent
 from torchrl_r2.config import R2DreamerConfig
 from torchrl_r2.envs import FAULT_KEY, FaultTolerantEnv
 from torchrl_r2.registry import get_method
+from torchrl_r2.training.autoresume import resolve_auto_resume
 from torchrl_r2.training.checkpoint import (
     load_checkpoint,
     resolve_checkpoint,
@@ -102,6 +103,7 @@ class Trainer:
                 f"train.random_shift={train.random_shift} with model.rep_loss={model.rep_loss!r}: {method.title} "
                 "already augments its own inputs; set train.random_shift=0."
             )
+        train = resolve_auto_resume(train)  # resume="auto": this run directory's newest checkpoint, if any
         if train.resume:
             resolve_checkpoint(train.resume)  # a bad path fails before any heavy work
         self.model_config, self.config = model, train
