@@ -19,8 +19,17 @@ across seeds" (section ``sec:setup`` and the figures of ``sec:results``). Here:
 
 Standard deviations are population ones (``numpy.std``, ``ddof=0``).
 
-Run ``python -m torchrl_r2.analysis.figures RUNS_ROOT --out DIR`` to write
-``DIR/tasks.png``, ``DIR/aggregate.png`` and the numbers in ``DIR/curves.json``.
+Next to the curves go the final scores of the finished runs (``summary.json``):
+the per-task score table of :mod:`torchrl_r2.analysis.scores` (``scores.md``,
+``scores.csv``, ``runs.csv``; DMC scores are returns / 1000, Meta-World's success
+rates) and the ``rliable`` aggregates of :mod:`torchrl_r2.analysis.aggregate` (IQM,
+mean, median and optimality gap with stratified bootstrap intervals, performance
+profiles: ``aggregates.md``, ``aggregates_<suite>.json``, ``intervals_<suite>.png``,
+``profiles_<suite>.png``).
+
+Run ``python -m torchrl_r2.analysis.figures SWEEP_DIR`` (or any folders of run
+directories; ``--out DIR``, by default ``<first folder>/figures``) to write them all,
+with ``DIR/tasks.png``, ``DIR/aggregate.png`` and the curves' numbers in ``DIR/curves.json``.
 """
 
 from __future__ import annotations
@@ -29,7 +38,7 @@ import argparse
 import json
 import logging
 from collections import defaultdict
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -275,7 +284,7 @@ def _parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument(
         "runs", nargs="+", help="run directories, or folders holding them at any depth"
     )
-    parser.add_argument("--out", required=True, help="output directory")
+    parser.add_argument("--out", default=None, help="output directory (default: <first runs folder>/figures)")
     parser.add_argument("--metric", default="return_mean", help="eval.jsonl entry to plot")
     parser.add_argument(
         "--method-key",
@@ -289,11 +298,18 @@ def _parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument(
         "--points", type=int, default=51, help="grid points of the interpolated curves"
     )
+    parser.add_argument(
+        "--reps", type=int, default=50_000, help="stratified bootstrap resamples of the aggregates' intervals"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed of the bootstrap resampling")
     return parser.parse_args(argv)
 
 
 def main(argv: list[str] | None = None) -> dict:
-    """Command line: write ``tasks.png``, ``aggregate.png`` and ``curves.json``.
+    """Command line: write the curves (``tasks.png``, ``aggregate.png``, ``curves.json``), the scores and aggregates.
+
+    The score table and the ``rliable`` aggregates are those of the finished runs
+    (with ``summary.json``); see the module's docstring for the files.
 
     Args:
         argv (list of str, optional): Arguments (``--help`` lists them); ``None``
@@ -302,8 +318,15 @@ def main(argv: list[str] | None = None) -> dict:
     Returns:
         The dict written to ``curves.json``: ``{"metric", "tasks": {task: {method:
         band}}, "aggregate": {method: {"tasks", "mean": band, "median": band}},
-        "runs"}`` with ``band = {"frames", "mean", "std", "seeds"}``.
+        "runs", "unfinished", "scores", "aggregates"}`` with ``band = {"frames", "mean",
+        "std", "seeds"}``; ``"unfinished"``: the run directories without ``summary.json``,
+        ``"scores"``: the rows of the score table
+        (:class:`~torchrl_r2.analysis.scores.TaskScore` as dicts), ``"aggregates"``: what
+        :func:`~torchrl_r2.analysis.aggregate.write_aggregates` returned.
     """
+    from torchrl_r2.analysis.aggregate import write_aggregates
+    from torchrl_r2.analysis.scores import read_run_score, score_table, write_score_table
+
     import matplotlib
 
     matplotlib.use("Agg")
@@ -314,19 +337,21 @@ def main(argv: list[str] | None = None) -> dict:
             raise SystemExit(f"--label expects METHOD=LABEL, got {item!r}.")
         method, label = item.split("=", 1)
         labels[method] = label
+    method_keys = tuple(args.method_key or ["model.rep_loss"])
+    run_dirs = find_run_dirs(args.runs)
     curves = [
-        read_run_curve(
-            run,
-            metric=args.metric,
-            method_keys=tuple(args.method_key or ["model.rep_loss"]),
-            labels=labels,
-        )
-        for run in find_run_dirs(args.runs)
+        read_run_curve(run, metric=args.metric, method_keys=method_keys, labels=labels)
+        for run in run_dirs
     ]
+    scores = [read_run_score(run, method_keys=method_keys, labels=labels) for run in run_dirs]
+    unfinished = [str(run) for run, score in zip(run_dirs, scores) if score is None]
+    if unfinished:
+        log.warning("%d runs have no summary.json yet (not scored): %s", len(unfinished), unfinished)
+    scores = [score for score in scores if score is not None]
     log.info("%d runs: %s", len(curves), sorted({(c.method, c.task) for c in curves}))
     bands = task_curves(curves, args.points)
     aggregate = aggregate_curves(curves, args.points)
-    out = Path(args.out)
+    out = Path(args.out) if args.out else Path(args.runs[0]) / "figures"
     out.mkdir(parents=True, exist_ok=True)
     _plot_tasks(bands, out / "tasks.png", args.metric)
     _plot_aggregate(aggregate, out / "aggregate.png", args.metric)
@@ -349,8 +374,14 @@ def main(argv: list[str] | None = None) -> dict:
             for method, entry in sorted(aggregate.items())
         },
         "runs": [curve.path for curve in curves],
+        "unfinished": unfinished,
     }
+    rows = score_table(scores)
+    write_score_table(rows, scores, out)
+    summary["scores"] = [asdict(row) for row in rows]
+    summary["aggregates"] = write_aggregates(scores, out, reps=args.reps, seed=args.seed)
     (out / "curves.json").write_text(json.dumps(summary, indent=1))
+    log.info("wrote the figures, scores.md / scores.csv and the aggregates to %s", out)
     return summary
 
 
