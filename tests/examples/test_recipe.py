@@ -20,7 +20,8 @@ from torchrl_r2.training.recipe import register_recipe  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIGS = ROOT / "examples" / "configs"
-YAMLS = sorted(CONFIGS.rglob("*.yaml"))
+# The recipe's own YAMLs; those under hydra/ configure Hydra itself (its launchers), not the recipe.
+YAMLS = sorted(p for p in CONFIGS.rglob("*.yaml") if "hydra" not in p.relative_to(CONFIGS).parts)
 
 
 def _composed(*overrides: str) -> dict:
