@@ -116,7 +116,7 @@ def test_saliency_command(finished_run, tmp_path):
 
 def test_figures_command(finished_run, tmp_path):
     run, _ = finished_run
-    summary = figures.main([str(run.parent), "--out", str(tmp_path), "--points", "3"])
+    summary = figures.main([str(run.parent), "--out", str(tmp_path), "--points", "3", "--reps", "200"])
     aggregate = summary["aggregate"]["r2dreamer"]
     assert aggregate["tasks"] == ["reacher_easy"] and aggregate["mean"]["seeds"] == [3]
     assert aggregate["mean"]["frames"] == [0.0, 20.0, 40.0]
@@ -127,6 +127,11 @@ def test_figures_command(finished_run, tmp_path):
         and aggregate["median"]["std"] == [0.0] * 3
     )
     assert (tmp_path / "tasks.png").is_file() and (tmp_path / "aggregate.png").is_file()
+    # The finished run is scored: its final return, normalised by DMC's 1000.
+    final = json.loads((run / "summary.json").read_text())["final_eval_return"]
+    (row,) = summary["scores"]
+    assert (row["task"], row["seeds"], row["mean"]) == ("reacher_easy", [3], pytest.approx(final))
+    assert summary["aggregates"]["dmc"]["estimates"]["r2dreamer"]["iqm"]["value"] == pytest.approx(final / 1000)
 
 
 def test_evaluate_command_reevaluates_the_checkpoint(finished_run, tmp_path):

@@ -270,6 +270,16 @@ def _markdown(suite: str, matrices: dict[str, ScoreMatrix], estimates: dict) -> 
     return "\n".join(lines) + "\n"
 
 
+def _require_rliable() -> None:
+    try:
+        import rliable  # noqa: F401
+    except ImportError as error:
+        raise ImportError(
+            "the aggregate metrics need rliable, which is not installed: pip install 'torchrl-r2[analysis]' "
+            "(rliable==1.2.0, arch==7.2.0, pandas==2.3.3)."
+        ) from error
+
+
 def write_aggregates(runs: list[RunScore], out: str | Path, *, reps: int = 50_000, seed: int = 0) -> dict:
     """Compute the aggregates and profiles of every suite with normalised scores, and write them.
 
@@ -291,7 +301,10 @@ def write_aggregates(runs: list[RunScore], out: str | Path, *, reps: int = 50_00
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     result, sections = {}, []
-    for suite, matrices in score_matrices(runs).items():
+    by_suite = score_matrices(runs)
+    if by_suite:
+        _require_rliable()
+    for suite, matrices in by_suite.items():
         estimates = interval_estimates(matrices, reps=reps, seed=seed)
         profiles = performance_profiles(matrices, reps=min(reps, 2000), seed=seed)
         result[suite] = {
