@@ -295,8 +295,24 @@ def write_aggregates(runs: list[RunScore], out: str | Path, *, reps: int = 50_00
         seed (int, optional): Seeds the resampling. Defaults to ``0``.
 
     Returns:
-        ``{suite: {"tasks", "runs", "estimates", "profiles"}}`` as written to the JSON files
-        (empty when no run has a normalised score).
+        ``{suite: {"tasks", "runs", "bootstrap", "estimates", "profiles"}}`` as written to the
+        JSON files (empty when no run has a normalised score).
+
+    Raises:
+        ImportError: rliable is not installed (the ``analysis`` extra) and some run has a
+            normalised score.
+
+    Examples:
+        >>> import tempfile
+        >>> runs = [RunScore("m", task, seed, "metaworld", "final_eval_success_rate", rate, rate, 10, "")
+        ...         for task, seed, rate in [("reach-v3", 0, 1.0), ("reach-v3", 1, 0.5), ("push-v3", 0, 0.0),
+        ...                                  ("push-v3", 1, 0.5)]]
+        >>> with tempfile.TemporaryDirectory() as out:
+        ...     result = write_aggregates(runs, out, reps=100)
+        ...     sorted(p.name for p in Path(out).iterdir())
+        ['aggregates.md', 'aggregates_metaworld.json', 'intervals_metaworld.png', 'profiles_metaworld.png']
+        >>> result["metaworld"]["tasks"], result["metaworld"]["estimates"]["m"]["mean"]["value"]
+        (['push-v3', 'reach-v3'], 0.5)
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
