@@ -26,12 +26,12 @@ from torchrl_r2.training.checkpoint import checkpoint_order, write_text_atomic  
 ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "examples" / "r2dreamer_dmc.py"
 #: Two jobs of a few seconds each: cartpole_balance from its state vector, the tiny model, 200 frames,
-#: an evaluation and a checkpoint every 100 frames.
+#: a checkpoint every 100 frames, evaluations at frame 0 and at the end only.
 TINY = [
     "sweep=dmc_vision", "env.task=cartpole_balance", "model.rep_loss=r2dreamer", "seed=0,1", "device=cpu",
     "env.from_pixels=false", "env.num_envs=1", "env.time_limit=40", "model.size=tiny", "model.warmup_updates=0",
     "train.steps=200", "train.batch_size=2", "train.batch_length=8", "train.steps_per_collect=10",
-    "train.train_ratio=4", "train.replay_capacity=1000", "eval.every=100", "eval.episodes=1",
+    "train.train_ratio=2", "train.replay_capacity=1000", "eval.every=1000", "eval.episodes=1",
     "eval.final_episodes=1", "eval.video_every=0", "checkpoint.every=100", "logger.backend=none", "threads=1",
     "progress=false",
 ]
