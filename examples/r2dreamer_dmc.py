@@ -15,6 +15,13 @@ Usage::
     python examples/r2dreamer_dmc.py env=memorymaze env.task=memory_maze_15x15 device=cuda
     python examples/r2dreamer_dmc.py preset=memorymaze_cpu_demo   # a short Memory Maze run on CPU
     python examples/r2dreamer_dmc.py resume=runs/walker_walk/r2dreamer/seed0_...
+    python examples/r2dreamer_dmc.py -m sweep=dmc_vision hydra/launcher=slurm hydra.launcher.partition=gpu
+    python examples/r2dreamer_dmc.py -m sweep=metaworld hydra/launcher=ray_cluster   # an existing Ray cluster
+
+A sweep (``-m sweep=dmc_vision|dmc_subtle|metaworld``, the paper's grids) puts each run in
+``sweeps/<sweep>/<task>/<method>/seed<seed>`` with ``resume=auto``: rerunning the same command skips
+the finished runs and continues the others from their newest checkpoint (README, "Running the
+paper's experiments on a cluster").
 
 Every setting and its default come from the dataclasses (``torchrl_r2.R2DreamerConfig`` for
 ``model.*``, ``torchrl_r2.training.TrainConfig`` for the rest), registered as the recipe's
