@@ -2,12 +2,17 @@
 from __future__ import annotations
 
 import copy
+import sys
+from pathlib import Path
 
 import pytest
 import torch
 from torchrl.trainers.algorithms import DreamerV3Optimizer
 
 from torchrl_r2.optim import LaProp
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+import op_count  # noqa: E402
 
 LR, WARMUP, AGC, PMIN = 0.1, 10, 0.3, 1e-3
 BETA1, BETA2, EPS = 0.9, 0.999, 1e-20
@@ -172,6 +177,63 @@ class TestLaProp:
         torchrl.step()
         with pytest.raises(ValueError, match=r"not saved by LaProp.*optimizer='torchrl'"):
             _laprop(parameters).load_state_dict(torchrl.state_dict())
+
+    def test_flat_step_matches_the_per_tensor_step(self):
+        # One LaProp on its flat buffers, one made to take the per-tensor path (no buckets).
+        flat_parameters, tensor_parameters = _parameters(torch.float32), _parameters(torch.float32)
+        flat, per_tensor = _laprop(flat_parameters), _laprop(tensor_parameters)
+        per_tensor._flat.clear()
+        for step in range(6):
+            _set(flat_parameters, _gradients(step))
+            _set(tensor_parameters, _gradients(step))
+            flat.step()
+            per_tensor.step()
+        for a, b in zip(flat_parameters, tensor_parameters):
+            torch.testing.assert_close(a.detach(), b.detach(), rtol=1e-6, atol=1e-7)  # float32 sums reordered
+            torch.testing.assert_close(flat.state[a]["exp_avg"], per_tensor.state[b]["exp_avg"],
+                                       rtol=1e-5, atol=1e-9)
+
+    def test_parameters_and_moments_are_views_of_one_buffer(self):
+        parameters = _parameters()
+        optimizer = _laprop(parameters)
+        bucket = next(iter(optimizer._flat.values()))
+        _set(parameters, _gradients(0))
+        optimizer.step()
+        storages = {p.untyped_storage().data_ptr() for p in parameters}
+        storages |= {optimizer.state[p][name].untyped_storage().data_ptr()
+                     for p in parameters for name in ("exp_avg", "exp_avg_sq")}
+        assert len(storages) == 3 and bucket._weights.untyped_storage().data_ptr() in storages
+
+    def test_a_replaced_parameter_is_updated_from_its_new_value(self):
+        # ``module.to`` and friends replace ``.data``: the next step rebuilds the buffer from the new values.
+        parameters, reference_parameters = _parameters(), _parameters()
+        optimizer, reference = _laprop(parameters), _Reference(reference_parameters)
+        for step in range(2):
+            _set(parameters, _gradients(step))
+            optimizer.step()
+            reference.step(_gradients(step), LR)
+        with torch.no_grad():
+            parameters[0].data = parameters[0].data * 2
+        reference.parameters[0] = reference.parameters[0] * 2
+        _set(parameters, _gradients(2))
+        optimizer.step()
+        reference.step(_gradients(2), LR)
+        for ours, expected in zip(parameters, reference.parameters):
+            torch.testing.assert_close(ours.detach(), expected, rtol=1e-12, atol=1e-14)
+
+    def test_the_flat_step_launches_the_same_kernels_for_any_number_of_tensors(self):
+        def kernels(count):
+            gen = torch.Generator().manual_seed(0)
+            parameters = [torch.nn.Parameter(torch.randn(3, generator=gen)) for _ in range(count)]
+            optimizer = _laprop(parameters)
+            for parameter in parameters:
+                parameter.grad = torch.randn(3, generator=gen)
+            optimizer.step()  # the first step also creates the moments
+            with torch.profiler.profile() as prof:
+                optimizer.step()
+            return sum(1 for _ in op_count.leaf_kernels(prof.events()))
+
+        assert kernels(40) == kernels(4)
 
     @pytest.mark.parametrize(
         ("kwargs", "message"),

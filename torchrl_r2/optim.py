@@ -24,8 +24,21 @@ The maths (r2dreamer-reference.md section 3.1), per parameter tensor at update `
     p   <- p - (lr_t / L_t) * m
 
 The parameter gradients are read, never modified. Moments are kept in at least
-float32; the step runs on multi-tensor (``torch._foreach_*``) kernels per device
-and dtype, with Python-float scalars only (no host sync).
+float32, with Python-float scalars only (no host sync).
+
+How the step runs (issue 15: one eager update launched about 1,100 optimiser
+kernels, mostly per-tensor pieces of the ``torch._foreach_*`` calls): the
+parameters of each group, device and dtype live in one flat buffer (the
+constructor makes every such parameter a view of it, with the same values,
+shapes and autograd behaviour) and so do their moments. A step gathers the
+gradients with one ``torch.cat`` and runs AGC (per-tensor norms by one segment
+sum each), the moments and the parameter update on the flat buffers, about
+twenty kernels whatever the number of tensors. When a parameter or a moment no
+longer aliases its buffer (``module.to``, ``load_state_dict(assign=True)``, this
+optimiser's ``load_state_dict``) the buffer is rebuilt from the current values
+before the step; a bucket where some parameter has no gradient, or a
+non-contiguous or sparse one, takes the per-tensor ``torch._foreach_*`` path.
+The two paths compute the same formulas (sums in a different order).
 """
 from __future__ import annotations
 
@@ -109,6 +122,11 @@ class LaProp(torch.optim.Optimizer):
             "lr_average": 0.0,
         }
         super().__init__(params, defaults)
+        # (group index, device, dtype) -> the flat storage of those parameters and their moments
+        self._flat: dict[tuple[int, torch.device, torch.dtype], _FlatBucket] = {}
+        for index, group in enumerate(self.param_groups):
+            for key, parameters in _buckets(group["params"]).items():
+                self._flat[(index, *key)] = _FlatBucket(parameters)
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
         """Restore :meth:`state_dict` output; refuse another optimiser's state with a clear error.
@@ -139,19 +157,44 @@ class LaProp(torch.optim.Optimizer):
                 loss = closure()
         if not any(p.grad is not None for group in self.param_groups for p in group["params"]):
             raise RuntimeError("LaProp received no parameter gradients.")
-        for group in self.param_groups:
+        for index, group in enumerate(self.param_groups):
             group["step"] += 1
             step, beta1 = group["step"], group["beta1"]
             warmup = group["warmup_steps"]
             lr = group["lr"] * (min(1.0, step / warmup) if warmup else 1.0)
             group["lr_average"] = beta1 * group["lr_average"] + (1 - beta1) * lr
-            buckets: dict[tuple[torch.device, torch.dtype], list[torch.Tensor]] = {}
-            for parameter in group["params"]:
-                if parameter.grad is not None:
-                    buckets.setdefault((parameter.device, parameter.dtype), []).append(parameter)
-            for parameters in buckets.values():
-                self._update(parameters, group, lr, step)
+            for key, parameters in _buckets(group["params"]).items():
+                with_grad = [p for p in parameters if p.grad is not None]
+                if not with_grad:
+                    continue
+                bucket = self._flat.get((index, *key))
+                if bucket is not None and bucket.holds(parameters) and len(with_grad) == len(parameters) and not any(
+                    p.grad.is_sparse for p in parameters
+                ):
+                    self._update_flat(bucket, group, lr, step)
+                else:
+                    self._update(with_grad, group, lr, step)
         return loss
+
+    def _update_flat(self, bucket: _FlatBucket, group: dict, lr: float, step: int) -> None:
+        """LaProp on one flat bucket where every parameter has a dense gradient (module docstring)."""
+        parameters = bucket.parameters
+        dtype = torch.promote_types(parameters[0].dtype, torch.float32)
+        beta1, beta2 = group["beta1"], group["beta2"]
+        weights = bucket.parameters_flat()
+        exp_avg, exp_avg_sq = bucket.moments_flat([self.state[p] for p in parameters], dtype)
+        # (N,) every gradient, in the buffer's order; a new tensor, so the gradients are not modified
+        grads = torch.cat([p.grad.reshape(-1) for p in parameters]).to(dtype)
+        if group["agc"]:
+            # |g| / (agc * max(|p|, pmin)) per tensor, floored at 1: the divisor of each gradient
+            limits = bucket.norms(weights.to(dtype)).clamp_min_(group["parameter_norm_min"]).mul_(group["agc"])
+            ratios = bucket.norms(grads).div_(limits).clamp_min_(1.0)
+            grads = grads / bucket.spread(ratios)
+        exp_avg_sq.mul_(beta2).addcmul_(grads, grads, value=1 - beta2)
+        denominators = (exp_avg_sq / (1 - beta2**step)).sqrt_().add_(group["eps"])
+        exp_avg.mul_(beta1).addcdiv_(grads, denominators, value=(1 - beta1) * lr)
+        update = exp_avg if dtype == weights.dtype else exp_avg.to(weights.dtype)
+        weights.add_(update, alpha=-lr / group["lr_average"])
 
     def _update(self, parameters: list[torch.Tensor], group: dict, lr: float, step: int) -> None:
         """LaProp on one device/dtype bucket of a group (see the module docstring)."""
@@ -185,3 +228,92 @@ class LaProp(torch.optim.Optimizer):
         torch._foreach_add_(momenta, torch._foreach_div(grads, denominators), alpha=(1 - beta1) * lr)
         updates = momenta if dtype == parameters[0].dtype else [m.to(parameters[0].dtype) for m in momenta]
         torch._foreach_add_(parameters, updates, alpha=-lr / group["lr_average"])
+
+
+def _buckets(parameters: Iterable[torch.Tensor]) -> dict[tuple[torch.device, torch.dtype], list[torch.Tensor]]:
+    """The parameters by device and dtype, in order."""
+    buckets: dict[tuple[torch.device, torch.dtype], list[torch.Tensor]] = {}
+    for parameter in parameters:
+        buckets.setdefault((parameter.device, parameter.dtype), []).append(parameter)
+    return buckets
+
+
+class _FlatBucket:
+    """Parameters of one device and dtype kept as views of one flat buffer, with their moments.
+
+    The views are checked (by address, no kernel) before each use and the buffers
+    rebuilt from the current values when something replaced a tensor.
+    """
+
+    def __init__(self, parameters: list[torch.Tensor]):
+        self.parameters = parameters
+        self.numels = [p.numel() for p in parameters]
+        device = parameters[0].device
+        # (P,) the tensors' sizes, for the per-tensor norms; (N,) the index of each entry's tensor
+        self.lengths = torch.tensor(self.numels, device=device)
+        self.owner = torch.repeat_interleave(torch.arange(len(parameters), device=device), self.lengths)
+        self._weights: torch.Tensor | None = None
+        self._moments: tuple[torch.Tensor, torch.Tensor] | None = None
+        self.parameters_flat()
+
+    def holds(self, parameters: list[torch.Tensor]) -> bool:
+        """Whether ``parameters`` are this bucket's, in its order."""
+        return len(parameters) == len(self.parameters) and all(a is b for a, b in zip(parameters, self.parameters))
+
+    @staticmethod
+    def _aliases(tensors: list[torch.Tensor], flat: torch.Tensor, numels: list[int]) -> bool:
+        address, step = flat.data_ptr(), flat.element_size()
+        for tensor, numel in zip(tensors, numels):
+            if tensor.data_ptr() != address or not tensor.is_contiguous():
+                return False
+            address += numel * step
+        return True
+
+    def _point(self, tensors: list[torch.Tensor], flat: torch.Tensor) -> list[torch.Tensor]:
+        return [view.view_as(t) for view, t in zip(flat.split(self.numels), tensors)]
+
+    @torch.no_grad()
+    def parameters_flat(self) -> torch.Tensor:
+        """The flat parameter buffer; the parameters made its views again if one was replaced."""
+        weights = self._weights
+        if weights is None or not self._aliases(self.parameters, weights, self.numels):
+            weights = torch.cat([p.detach().reshape(-1) for p in self.parameters])
+            for parameter, view in zip(self.parameters, self._point(self.parameters, weights)):
+                parameter.data = view
+            self._weights = weights
+        return weights
+
+    @torch.no_grad()
+    def moments_flat(self, states: list[dict], dtype: torch.dtype) -> tuple[torch.Tensor, torch.Tensor]:
+        """The flat ``exp_avg`` and ``exp_avg_sq``; each state's entries are views of them.
+
+        Missing moments (a first step) start at zero; moments that are not views
+        (a loaded state) are copied in.
+        """
+        moments = self._moments
+        names = ("exp_avg", "exp_avg_sq")
+        if moments is not None and moments[0].dtype == dtype and all(
+            all(name in state for state in states)
+            and self._aliases([state[name] for state in states], flat, self.numels)
+            for name, flat in zip(names, moments)
+        ):
+            return moments
+        moments = []
+        for name in names:
+            flat = torch.cat([
+                state[name].to(dtype).reshape(-1) if name in state else p.new_zeros(p.numel(), dtype=dtype)
+                for state, p in zip(states, self.parameters)
+            ])
+            for state, view in zip(states, self._point(self.parameters, flat)):
+                state[name] = view
+            moments.append(flat)
+        self._moments = moments = tuple(moments)
+        return moments
+
+    def norms(self, flat: torch.Tensor) -> torch.Tensor:
+        """``(P,)`` L2 norm of each tensor's entries of ``flat``."""
+        return torch.segment_reduce(flat * flat, "sum", lengths=self.lengths, unsafe=True).sqrt_()
+
+    def spread(self, per_tensor: torch.Tensor) -> torch.Tensor:
+        """``(N,)``: each tensor's value of ``per_tensor`` ``(P,)`` at each of its entries."""
+        return per_tensor.index_select(0, self.owner)

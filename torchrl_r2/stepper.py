@@ -117,7 +117,10 @@ class R2DreamerStepper(DreamerV3OptimizationStepper):
             total = sum(
                 value for key, value in losses.items() if isinstance(key, str) and key.startswith("loss_")
             )
-        self.optimizer.zero_grad(set_to_none=False)
+        # Eagerly the gradients are dropped rather than zeroed (no zero_ per tensor, and the
+        # backward pass stores each gradient instead of adding it to zeros); a compiled or
+        # CUDA-graphed step keeps TorchRL's zeroing, whose gradient tensors the capture reuses.
+        self.optimizer.zero_grad(set_to_none=not any(self.resolve(reference.device)))
         with phase_scope("backward"):
             total.backward()
         self._losses = losses.detach()
