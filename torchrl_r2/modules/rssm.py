@@ -20,9 +20,11 @@ pins the logits and beliefs to TorchRL's and the loop to the scan.
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from tensordict.utils import unravel_key
 from torchrl.modules import RSSMPosteriorV3, RSSMPriorV3, RSSMRolloutV3
 
+from torchrl_r2.modules.block_gru import block_gru_action_features, block_gru_update
 from torchrl_r2.modules.distributions import STRAIGHT_THROUGH
 
 __all__ = ["R2RSSMPosterior", "R2RSSMPrior", "R2RSSMRollout"]
@@ -100,6 +102,19 @@ class R2RSSMPrior(_StraightThroughSampler, RSSMPriorV3):
         prior_logits, belief = self._belief_and_logits(state, belief, action)
         return prior_logits, self.sample_state(prior_logits), belief
 
+    def _update_belief(self, state: torch.Tensor, belief: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """TorchRL's belief update; the block GRU's through :mod:`~torchrl_r2.modules.block_gru` (same values)."""
+        if self.recurrent_model != "block_gru":
+            return super()._update_belief(state, belief, action)
+        if not action.is_floating_point():
+            action = action.to(belief.dtype)
+        return block_gru_update(self.rnn, state, belief, block_gru_action_features(self.rnn, action))
+
+    def logits_of(self, belief: torch.Tensor) -> torch.Tensor:
+        """The prior logits ``[..., S, K]`` of beliefs ``[..., D]`` (any leading dims, e.g. all ``T`` at once)."""
+        logits = self.rnn_to_prior_projector(belief)
+        return logits.view(*logits.shape[:-1], self.num_categoricals, self.num_classes)
+
 
 class R2RSSMPosterior(_StraightThroughSampler, RSSMPosteriorV3):
     """:class:`~torchrl.modules.RSSMPosteriorV3` sampling its state with a chosen straight-through estimator.
@@ -129,6 +144,22 @@ class R2RSSMPosterior(_StraightThroughSampler, RSSMPosteriorV3):
         # (..., S, K)
         posterior_logits = self._logits(belief, obs_embedding)
         return posterior_logits, self.sample_state(posterior_logits)
+
+    def embedding_part(self, obs_embedding: torch.Tensor) -> torch.Tensor:
+        """The first layer's embedding half plus its bias, ``[..., hidden]``, for any leading dims.
+
+        ``linear([h, e]) = W_h h + (W_e e + b)``: a rollout computes the bracket for
+        all steps before its loop and :meth:`logits_from_part` adds ``W_h h`` per step.
+        """
+        first = self.obs_rnn_to_post_projector[0]
+        return F.linear(obs_embedding, first.weight[:, -obs_embedding.shape[-1]:], first.bias)
+
+    def logits_from_part(self, belief: torch.Tensor, embedding_part: torch.Tensor) -> torch.Tensor:
+        """The posterior logits ``[..., S, K]`` from a belief and its step's :meth:`embedding_part`."""
+        first = self.obs_rnn_to_post_projector[0]
+        hidden = embedding_part + F.linear(belief, first.weight[:, : belief.shape[-1]])
+        logits = self.obs_rnn_to_post_projector[1:](hidden)
+        return logits.view(*logits.shape[:-1], self.num_categoricals, self.num_classes)
 
 
 class R2RSSMRollout(RSSMRolloutV3):
@@ -200,6 +231,57 @@ class R2RSSMRollout(RSSMRolloutV3):
 
     def _loop(self, state, belief, action, embedding, reset):
         """The recurrence as an explicit loop (TorchRL's outputs, in its order)."""
+        prior = self.rssm_prior.module
+        posterior_first = self.rssm_posterior.module.obs_rnn_to_post_projector[0]
+        if (
+            self._step_fn is None
+            and prior.recurrent_model == "block_gru"
+            and isinstance(posterior_first, torch.nn.Linear)
+            and posterior_first.in_features == belief.shape[-1] + embedding.shape[-1]
+        ):
+            return self._lean_loop(state, belief, action, embedding, reset)
+        return self._stepwise_loop(state, belief, action, embedding, reset)
+
+    def _lean_loop(self, state, belief, action, embedding, reset):
+        """The loop with everything that does not depend on the recurrence taken out of it.
+
+        Before the loop, for all ``T`` steps at once: the reset mask of the
+        actions, their block-GRU projection and the embedding half of the
+        posterior's first layer. After it: the prior logits of all beliefs (the
+        training rollout never samples the prior). The loop itself runs the block
+        GRU, the rest of the posterior and its sample. Same maths as TorchRL's
+        step; the batched matrix products sum in another order.
+        """
+        prior, posterior = self.rssm_prior.module, self.rssm_posterior.module
+        if not action.is_floating_point():
+            action = action.to(belief.dtype)
+        zero = belief.new_zeros(())
+        # (*batch, T, A) and, time first, (T, *batch, hidden) x 2
+        masked_actions = torch.where(reset, zero.to(action.dtype), action)
+        # Unbound rather than indexed per step: one stack backward instead of a zero-fill, a copy
+        # and an accumulation per step.
+        action_features = block_gru_action_features(prior.rnn, masked_actions).movedim(-2, 0).unbind(0)
+        embedding_parts = posterior.embedding_part(embedding.movedim(-2, 0).contiguous()).unbind(0)
+        # (T, *batch, 1): 0 at an episode start, where the state and belief from before are dropped
+        keep = (~reset).to(belief.dtype).movedim(-2, 0).unbind(0)
+        noise = self._noise(action).unbind(0)
+        outputs = []
+        for t in range(action.shape[-2]):
+            # A product, not TorchRL's ``where``: the same values for finite states (one kernel less backward)
+            state, belief = state * keep[t], belief * keep[t]
+            masked = (state, belief)
+            belief = block_gru_update(prior.rnn, state, belief, action_features[t])
+            logits = posterior.logits_from_part(belief, embedding_parts[t])
+            state = posterior.sample_state(logits, noise[t])
+            outputs.append((*masked, logits, state, belief))
+        input_states, input_beliefs, posterior_logits, states, beliefs = (
+            torch.stack(values, _time_dim(index)) for index, values in zip((0, 1, 3, 5, 6), zip(*outputs))
+        )
+        return (input_states, input_beliefs, masked_actions, prior.logits_of(beliefs), posterior_logits,
+                states, beliefs)
+
+    def _stepwise_loop(self, state, belief, action, embedding, reset):
+        """TorchRL's step in a loop (a compiled step, or modules the lean loop does not know)."""
         step = self._step_fn or self._step
         noise = self._noise(action)
         outputs = []
