@@ -97,6 +97,37 @@ def _one_hot(index: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
     return torch.zeros_like(like).scatter_(-1, index.unsqueeze(-1), 1.0)
 
 
+class _OneHotStraightThrough(torch.autograd.Function):
+    """``one_hot(index) + (soft - sg(soft))`` in one step: the one-hot's value, ``soft``'s gradient.
+
+    The sum's value is exactly the one-hot (``soft - sg(soft)`` is zero) and its
+    gradient with respect to ``soft`` is the identity; written out it costs a
+    subtraction and an addition forward and their backward, per sample.
+    """
+
+    @staticmethod
+    def forward(soft: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+        return _one_hot(index, soft)
+
+    @staticmethod
+    def setup_context(ctx, inputs, output) -> None:
+        ctx.mark_non_differentiable(inputs[1])
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor) -> tuple[torch.Tensor, None]:
+        return grad, None
+
+
+def _straight_through(soft: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+    """The one-hot of ``index`` carrying ``soft``'s gradient (straight-through)."""
+    if not (torch.is_grad_enabled() and soft.requires_grad):
+        return _one_hot(index, soft)
+    if torch.compiler.is_compiling():
+        # Traced code (torch.compile, the rollout's scan) gets the written-out sum, which it fuses.
+        return _one_hot(index, soft) + (soft - soft.detach())
+    return _OneHotStraightThrough.apply(soft, index)
+
+
 def straight_through_gumbel(
     logits: torch.Tensor, unimix: float = 0.0, noise: torch.Tensor | None = None
 ) -> torch.Tensor:
@@ -122,15 +153,15 @@ def straight_through_gumbel(
         >>> logits = torch.zeros(2, 3, requires_grad=True)
         >>> straight_through_gumbel(logits, 0.01, noise=torch.tensor([[0.0, 1.0, 0.0], [2.0, 0.0, 0.0]]))
         tensor([[0., 1., 0.],
-                [1., 0., 0.]], grad_fn=<AddBackward0>)
+                [1., 0., 0.]], grad_fn=<_OneHotStraightThroughBackward>)
     """
     dtype = torch.promote_types(logits.dtype, torch.float32)
     # (..., S, K)
     scores = unimix_log_probs(logits.to(dtype), unimix)
     scores = scores + (gumbel_noise(scores.shape, device=scores.device) if noise is None else noise.to(dtype))
     soft = scores.softmax(-1)
-    # ``soft - sg(soft)`` is exactly zero: the value is the one-hot itself.
-    return (_one_hot(scores.argmax(-1), soft) + (soft - soft.detach())).to(logits.dtype)
+    # ``one_hot + soft - sg(soft)``: the value is exactly the one-hot, the gradient that of ``soft``.
+    return _straight_through(soft, scores.argmax(-1)).to(logits.dtype)
 
 
 def straight_through_probs(
@@ -166,7 +197,7 @@ def straight_through_probs(
         noise = uniform_noise(probs.shape, device=probs.device)
     # (..., S): number of classes whose cumulative probability the uniform passes
     index = (noise.to(dtype).unsqueeze(-1) > probs.cumsum(-1)).sum(-1).clamp_max(probs.shape[-1] - 1)
-    return (_one_hot(index, probs) + (probs - probs.detach())).to(logits.dtype)
+    return _straight_through(probs, index).to(logits.dtype)
 
 
 class StraightThrough(NamedTuple):
@@ -259,7 +290,7 @@ class UnimixOneHotCategorical(Distribution):
     def mode(self) -> torch.Tensor:
         """``[..., K]`` one-hot of the most likely class, with the straight-through gradient of ``p``."""
         probs = self.probs
-        return _one_hot(probs.argmax(-1), probs) + (probs - probs.detach())
+        return _straight_through(probs, probs.argmax(-1))
 
     @property
     def deterministic_sample(self) -> torch.Tensor:
