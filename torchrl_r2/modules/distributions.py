@@ -92,6 +92,17 @@ def uniform_noise(shape: Sequence[int], *, device: torch.device | str | None = N
     return torch.rand(tuple(shape)[:-1], device=device)
 
 
+_AT_LEAST_FLOAT32: dict[torch.dtype, torch.dtype] = {}
+
+
+def _at_least_float32(dtype: torch.dtype) -> torch.dtype:
+    """``torch.promote_types(dtype, torch.float32)``, looked up once per dtype (a sample runs every step)."""
+    promoted = _AT_LEAST_FLOAT32.get(dtype)
+    if promoted is None:
+        promoted = _AT_LEAST_FLOAT32[dtype] = torch.promote_types(dtype, torch.float32)
+    return promoted
+
+
 def _one_hot(index: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
     # (..., K): 1 at ``index`` (shape [...]), 0 elsewhere
     return torch.zeros_like(like).scatter_(-1, index.unsqueeze(-1), 1.0)
@@ -155,10 +166,13 @@ def straight_through_gumbel(
         tensor([[0., 1., 0.],
                 [1., 0., 0.]], grad_fn=<_OneHotStraightThroughBackward>)
     """
-    dtype = torch.promote_types(logits.dtype, torch.float32)
+    dtype = _at_least_float32(logits.dtype)
     # (..., S, K)
     scores = unimix_log_probs(logits.to(dtype), unimix)
     scores = scores + (gumbel_noise(scores.shape, device=scores.device) if noise is None else noise.to(dtype))
+    if not (torch.is_grad_enabled() and scores.requires_grad):
+        # No gradient to carry (imagination, acting): the value alone, without the softmax.
+        return _one_hot(scores.argmax(-1), scores).to(logits.dtype)
     soft = scores.softmax(-1)
     # ``one_hot + soft - sg(soft)``: the value is exactly the one-hot, the gradient that of ``soft``.
     return _straight_through(soft, scores.argmax(-1)).to(logits.dtype)
@@ -190,7 +204,7 @@ def straight_through_probs(
         >>> straight_through_probs(torch.zeros(1, 4), noise=torch.tensor([0.6]))
         tensor([[0., 0., 1., 0.]])
     """
-    dtype = torch.promote_types(logits.dtype, torch.float32)
+    dtype = _at_least_float32(logits.dtype)
     # (..., S, K)
     probs = unimix_log_probs(logits.to(dtype), unimix).exp()
     if noise is None:
