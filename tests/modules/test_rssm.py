@@ -43,8 +43,8 @@ class TestModules:
         ours.load_state_dict(theirs.state_dict())
         state, belief, action = torch.zeros(B, 12), torch.randn(B, 16), torch.randn(B, A)
         logits, _, new_belief = ours(state, belief, action)
-        # Same formulas; our gates are read as views, not copies, so a few entries take the
-        # vectorised exp where TorchRL's take the scalar one (float32 ulps).
+        # Same formulas, float32 rounding apart: the gated sum is one lerp, and the gates are read
+        # as views, so a few entries take the vectorised exp where TorchRL's take the scalar one.
         torch.testing.assert_close(logits, theirs(state, belief, action)[0], rtol=1e-5, atol=1e-6)
         torch.testing.assert_close(new_belief, theirs(state, belief, action)[2], rtol=1e-5, atol=1e-6)
 

@@ -6,10 +6,12 @@ copies each of them (a kernel per gate per step, and one more each in the
 backward pass). Here the action projection is a separate function, so a rollout
 can project all ``T`` actions at once before its loop, and the gates are read as
 views of the gate block ``[..., blocks, 3, size]``; the belief is flattened once,
-at the end. Every operation is TorchRL's, on the same values; only the layout
-the sigmoid and tanh read changes, so which entries fall in the scalar tail of the
-vectorised CPU kernels changes, and a few of them differ from TorchRL's by a
-float32 ulp (``tests/modules/test_rssm.py`` checks the beliefs and logits to 1e-5).
+at the end, and the gated sum ``u * c + (1 - u) * h`` is one ``torch.lerp(h, c, u)``
+(one kernel for four). The formulas are TorchRL's; the values differ from TorchRL's
+by float32 rounding: the interpolation rounds differently, and with the gates read
+as views a few entries fall in the scalar tail of the vectorised CPU sigmoid and
+tanh instead of the vector body (``tests/modules/test_rssm.py`` checks the beliefs
+and logits to 1e-5).
 
 The functions take TorchRL's module (``RSSMPriorV3(recurrent_model="block_gru").rnn``)
 and use its parameters as they are; nothing here owns parameters.
@@ -89,4 +91,5 @@ def block_gru_update(
     reset = reset.sigmoid()
     candidate = (reset * candidate).tanh()
     update = (update + UPDATE_BIAS).sigmoid()
-    return (update * candidate + (1 - update) * grouped_belief).flatten(-2)
+    # update * candidate + (1 - update) * belief, as one interpolation kernel
+    return torch.lerp(grouped_belief, candidate, update).flatten(-2)
