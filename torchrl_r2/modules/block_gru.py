@@ -91,5 +91,8 @@ def block_gru_update(
     reset = reset.sigmoid()
     candidate = (reset * candidate).tanh()
     update = (update + UPDATE_BIAS).sigmoid()
+    if not grouped_belief.dtype == candidate.dtype == update.dtype:
+        # Mixed precision (bf16 gates, a float32 belief): TorchRL's sum, which promotes.
+        return (update * candidate + (1 - update) * grouped_belief).flatten(-2)
     # update * candidate + (1 - update) * belief, as one interpolation kernel
     return torch.lerp(grouped_belief, candidate, update).flatten(-2)
