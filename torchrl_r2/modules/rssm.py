@@ -111,7 +111,22 @@ class R2RSSMPrior(_StraightThroughSampler, RSSMPriorV3):
         return block_gru_update(self.rnn, state, belief, block_gru_action_features(self.rnn, action))
 
     def logits_of(self, belief: torch.Tensor) -> torch.Tensor:
-        """The prior logits ``[..., S, K]`` of beliefs ``[..., D]`` (any leading dims, e.g. all ``T`` at once)."""
+        """The prior logits of beliefs, for any leading dims (the training rollout passes all ``T`` at once).
+
+        Args:
+            belief (torch.Tensor): ``[..., D]``.
+
+        Returns:
+            ``[..., S, K]`` raw logits, those of :meth:`forward` for the same belief.
+
+        Examples:
+            >>> import torch
+            >>> from torchrl_r2.modules.rssm import R2RSSMPrior
+            >>> prior = R2RSSMPrior(action_shape=(2,), action_dim=2, hidden_dim=8, rnn_hidden_dim=8,
+            ...                     num_categoricals=3, num_classes=4, recurrent_model="block_gru", num_blocks=2)
+            >>> prior.logits_of(torch.randn(2, 5, 8)).shape
+            torch.Size([2, 5, 3, 4])
+        """
         logits = self.rnn_to_prior_projector(belief)
         return logits.view(*logits.shape[:-1], self.num_categoricals, self.num_classes)
 
@@ -146,16 +161,40 @@ class R2RSSMPosterior(_StraightThroughSampler, RSSMPosteriorV3):
         return posterior_logits, self.sample_state(posterior_logits)
 
     def embedding_part(self, obs_embedding: torch.Tensor) -> torch.Tensor:
-        """The first layer's embedding half plus its bias, ``[..., hidden]``, for any leading dims.
+        """The first layer's embedding half plus its bias, for any leading dims.
 
         ``linear([h, e]) = W_h h + (W_e e + b)``: a rollout computes the bracket for
         all steps before its loop and :meth:`logits_from_part` adds ``W_h h`` per step.
+
+        Args:
+            obs_embedding (torch.Tensor): ``[..., E]``.
+
+        Returns:
+            ``[..., hidden]``: ``W_e e + b``.
+
+        Examples:
+            >>> import torch
+            >>> from torchrl_r2.modules.rssm import R2RSSMPosterior
+            >>> posterior = R2RSSMPosterior(hidden_dim=8, num_categoricals=3, num_classes=4,
+            ...                             rnn_hidden_dim=8, obs_embed_dim=6, use_rms_norm=True)
+            >>> belief, embedding = torch.randn(5, 8), torch.randn(5, 6)
+            >>> split = posterior.logits_from_part(belief, posterior.embedding_part(embedding))
+            >>> torch.allclose(split, posterior._logits(belief, embedding), atol=1e-6)
+            True
         """
         first = self.obs_rnn_to_post_projector[0]
         return F.linear(obs_embedding, first.weight[:, -obs_embedding.shape[-1]:], first.bias)
 
     def logits_from_part(self, belief: torch.Tensor, embedding_part: torch.Tensor) -> torch.Tensor:
-        """The posterior logits ``[..., S, K]`` from a belief and its step's :meth:`embedding_part`."""
+        """The posterior logits from a belief and its step's :meth:`embedding_part` (example there).
+
+        Args:
+            belief (torch.Tensor): ``[..., D]``.
+            embedding_part (torch.Tensor): ``[..., hidden]``, :meth:`embedding_part` of the step's embedding.
+
+        Returns:
+            ``[..., S, K]`` raw logits, :meth:`forward`'s up to float reassociation.
+        """
         first = self.obs_rnn_to_post_projector[0]
         hidden = embedding_part + F.linear(belief, first.weight[:, : belief.shape[-1]])
         logits = self.obs_rnn_to_post_projector[1:](hidden)
