@@ -182,7 +182,7 @@ class TestLaProp:
         # One LaProp on its flat buffers, one made to take the per-tensor path (no buckets).
         flat_parameters, tensor_parameters = _parameters(torch.float32), _parameters(torch.float32)
         flat, per_tensor = _laprop(flat_parameters), _laprop(tensor_parameters)
-        per_tensor._flat.clear()
+        per_tensor._flat_bucket = lambda key, parameters: None
         for step in range(6):
             _set(flat_parameters, _gradients(step))
             _set(tensor_parameters, _gradients(step))
@@ -220,6 +220,13 @@ class TestLaProp:
         reference.step(_gradients(2), LR)
         for ours, expected in zip(parameters, reference.parameters):
             torch.testing.assert_close(ours.detach(), expected, rtol=1e-12, atol=1e-14)
+
+    def test_a_lazy_parameter_gets_its_buffer_once_built(self):
+        module = torch.nn.LazyLinear(2)
+        optimizer = _laprop(module.parameters())
+        module(torch.ones(3, 4)).sum().backward()
+        optimizer.step()
+        assert optimizer._flat and module.weight.untyped_storage().data_ptr() == module.bias.untyped_storage().data_ptr()
 
     def test_the_flat_step_launches_the_same_kernels_for_any_number_of_tensors(self):
         def kernels(count):

@@ -126,7 +126,7 @@ class LaProp(torch.optim.Optimizer):
         self._flat: dict[tuple[int, torch.device, torch.dtype], _FlatBucket] = {}
         for index, group in enumerate(self.param_groups):
             for key, parameters in _buckets(group["params"]).items():
-                self._flat[(index, *key)] = _FlatBucket(parameters)
+                self._flat_bucket((index, *key), parameters)
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
         """Restore :meth:`state_dict` output; refuse another optimiser's state with a clear error.
@@ -167,7 +167,7 @@ class LaProp(torch.optim.Optimizer):
                 with_grad = [p for p in parameters if p.grad is not None]
                 if not with_grad:
                     continue
-                bucket = self._flat.get((index, *key))
+                bucket = self._flat_bucket((index, *key), parameters)
                 if bucket is not None and bucket.holds(parameters) and len(with_grad) == len(parameters) and not any(
                     p.grad.is_sparse for p in parameters
                 ):
@@ -175,6 +175,13 @@ class LaProp(torch.optim.Optimizer):
                 else:
                     self._update(with_grad, group, lr, step)
         return loss
+
+    def _flat_bucket(self, key: tuple, parameters: list[torch.Tensor]) -> _FlatBucket | None:
+        """The flat storage of ``parameters``, made on first use; ``None`` while one is lazy (not built)."""
+        bucket = self._flat.get(key)
+        if bucket is None and not any(isinstance(p, torch.nn.parameter.UninitializedParameter) for p in parameters):
+            bucket = self._flat[key] = _FlatBucket(parameters)
+        return bucket
 
     def _update_flat(self, bucket: _FlatBucket, group: dict, lr: float, step: int) -> None:
         """LaProp on one flat bucket where every parameter has a dense gradient (module docstring)."""
