@@ -39,6 +39,11 @@ optimiser's ``load_state_dict``) the buffer is rebuilt from the current values
 before the step; a bucket where some parameter has no gradient, or a
 non-contiguous or sparse one, takes the per-tensor ``torch._foreach_*`` path.
 The two paths compute the same formulas (sums in a different order).
+
+Saving: a ``state_dict`` of the whole model (or of this optimiser) stores each flat
+buffer once. ``torch.save`` of one part alone, e.g. ``actor.state_dict()``, stores the
+views' whole buffer; save ``{k: v.clone() for k, v in part.state_dict().items()}``
+to keep such a file small.
 """
 from __future__ import annotations
 
