@@ -122,7 +122,7 @@ def _train_config(args: argparse.Namespace, case: Case, run_dir: Path, **changes
         eval_every=args.eval_every or 10 * args.frames, eval_episodes=args.eval_episodes, final_episodes=1,
         eval_background=args.eval_background, video_every=0, checkpoint_every=10 * args.frames,
         logger="none", progress=False, threads=args.threads, device=args.device, seed=args.seed,
-        run_dir=str(run_dir),
+        replay_device=args.replay_device, run_dir=str(run_dir),
     )
     extra = {"collection": case.collection, "env_backend": case.backend}
     known = {field.name for field in dataclasses.fields(TrainConfig)}
@@ -170,7 +170,9 @@ def measure(args: argparse.Namespace, case: Case) -> dict:
     Returns:
         ``{"case", "frames", "updates", "evaluations", "loop_seconds", "loop_fps",
         "env_fps", "learner_fps", "updates_per_second", "eval_seconds",
-        "expected_seconds", "efficiency", "overhead"}``.
+        "expected_seconds", "efficiency", "overhead", "learner_busy"}``
+        (``learner_busy``: the loop's updates at the learner-only rate over its wall
+        time, the share of the run the learner is busy).
     """
     model = R2DreamerConfig(size=args.size)
     with tempfile.TemporaryDirectory(prefix="bench_train_") as root:
@@ -211,6 +213,7 @@ def measure(args: argparse.Namespace, case: Case) -> dict:
         "expected_seconds": expected,
         "efficiency": expected / loop_seconds,
         "overhead": 1.0 - expected / loop_seconds,
+        "learner_busy": updates * update_seconds / loop_seconds,
     }
 
 
@@ -230,6 +233,7 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--eval-background", action="store_true", help="evaluations in their own process")
     parser.add_argument("--learner-updates", type=int, default=20, help="timed updates of the learner-only rate")
     parser.add_argument("--device", default="cpu")
+    parser.add_argument("--replay-device", default="cpu", help="train.replay_device: cpu or cuda")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=None, help="also write the JSON here")
@@ -248,7 +252,8 @@ def main(argv: Sequence[str] | None = None) -> dict:
             f"{result['case']:>18}: loop {result['loop_fps']:7.1f} frames/s | env {result['env_fps']:7.1f} | "
             f"learner {result['learner_fps']:7.1f} ({result['updates_per_second']:.2f} updates/s) | "
             f"{result['evaluations']} evals x {result['eval_seconds']:.1f} s | "
-            f"efficiency {result['efficiency']:.3f}, overhead {result['overhead']:+.1%}",
+            f"efficiency {result['efficiency']:.3f}, overhead {result['overhead']:+.1%}, "
+            f"learner busy {result['learner_busy']:.0%}",
             flush=True,
         )
     report = {"machine": machine_info(torch.device(args.device)), "settings": vars(args), "results": results}
