@@ -15,6 +15,8 @@ from torchrl_r2.validation import check_fields, check_number
 
 __all__ = [
     "TrainConfig",
+    "COLLECTION_MODES",
+    "ENV_BACKENDS",
     "LOGGER_BACKENDS",
     "check_device",
     "configs_from_dict",
@@ -24,6 +26,12 @@ __all__ = [
 
 #: ``TrainConfig.logger`` values (TorchRL loggers); ``"none"`` logs to the console only.
 LOGGER_BACKENDS = ("csv", "tensorboard", "wandb", "none")
+#: ``TrainConfig.env_backend`` values: the training envs in this process (``SerialEnv``) or one worker process each
+#: (``ParallelEnv``).
+ENV_BACKENDS = ("serial", "parallel")
+#: ``TrainConfig.collection`` values: collect, then train, in turn (``sync``) or collect in a process of its own
+#: while the learner trains (``async``).
+COLLECTION_MODES = ("sync", "async")
 
 _UNCHANGED = object()
 
@@ -69,8 +77,29 @@ class TrainConfig:
             1000 for DMC (500 agent steps at repeat 2), 500 for Meta-World.
         frames (int): Environment frames to train for. Defaults to ``1_010_000``.
         num_envs (int): Training envs stepped together. Defaults to ``16``.
+        env_backend (str): How the training envs run, one of :data:`ENV_BACKENDS`
+            (recipe ``env.backend``): ``"serial"``, one after the other in the
+            collecting process (TorchRL ``SerialEnv``), or ``"parallel"``, one worker
+            process each (``ParallelEnv``). A worker that dies (SIGKILL, a crash in
+            the renderer) does not end the run: the batched env is rebuilt, the
+            episodes it held end as truncated and ``env_faults`` counts the fault
+            (:class:`~torchrl_r2.training.collection.TrainingCollection`). The
+            evaluation envs stay serial. Defaults to ``"serial"``.
         steps_per_collect (int): Agent steps per env between two update phases.
             Defaults to ``4``.
+        collection (str): One of :data:`COLLECTION_MODES` (recipe ``train.collection``).
+            ``"sync"``: collect ``steps_per_collect`` steps per env, then train, in
+            turn, in this process (bitwise reproducible). ``"async"``: a TorchRL
+            ``AsyncCollector`` steps the envs in a process of its own with a copy of
+            the policy, collecting the next batch while the learner trains on the
+            frames stored so far. The train ratio still holds: the learner runs the
+            updates the stored frames allow and then waits for the next batch when
+            it is ahead; the collector, one batch ahead at most, waits for the
+            learner to take its batch. Not reproducible bitwise (the policy weights
+            reach the collector while it steps). Defaults to ``"sync"``.
+        weight_sync_every (int): With ``collection="async"``, learner updates
+            between two copies of the policy weights to the collector (TorchRL's
+            weight sync, ``update_policy_weights_``). Defaults to ``16``.
         batch_size (int): Sequences per batch ``B``. Defaults to ``16``.
         batch_length (int): Steps per sequence ``T``. Defaults to ``64``.
         train_ratio (float): Replayed steps per policy step (``B*T`` per update).
@@ -158,7 +187,10 @@ class TrainConfig:
     time_limit: int | None = _recipe("env", None)
     frames: int = _recipe("train", 1_010_000, name="steps")
     num_envs: int = _recipe("env", 16)
+    env_backend: str = _recipe("env", "serial", name="backend")
     steps_per_collect: int = _recipe("train", 4)
+    collection: str = _recipe("train", "sync")
+    weight_sync_every: int = _recipe("train", 16)
     batch_size: int = _recipe("train", 16)
     batch_length: int = _recipe("train", 64)
     train_ratio: float = _recipe("train", 512.0)
@@ -212,7 +244,7 @@ class TrainConfig:
         positive = (
             "image_size", "action_repeat", "time_limit", "frames", "num_envs", "steps_per_collect",
             "batch_size", "eval_every", "eval_episodes", "final_episodes", "log_every", "checkpoint_every",
-            "keep_checkpoints", "max_nonfinite_skips",
+            "keep_checkpoints", "max_nonfinite_skips", "weight_sync_every",
         )
         for name in positive:
             if getattr(self, name) < 1:
@@ -245,6 +277,10 @@ class TrainConfig:
                 f"{self.batch_length + 1} step slice per env (num_envs={self.num_envs})."
             )
         self._validate_replay_slices()
+        if self.env_backend not in ENV_BACKENDS:
+            raise ValueError(f"env_backend={self.env_backend!r} is unknown; choose one of {ENV_BACKENDS}.")
+        if self.collection not in COLLECTION_MODES:
+            raise ValueError(f"collection={self.collection!r} is unknown; choose one of {COLLECTION_MODES}.")
         if self.logger not in LOGGER_BACKENDS:
             raise ValueError(f"logger={self.logger!r} is unknown; choose one of {LOGGER_BACKENDS}.")
         if self.wandb_mode not in ("offline", "online", "disabled"):

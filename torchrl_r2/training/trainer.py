@@ -1,7 +1,9 @@
 """The training loop: collect, frame rows into replay, update, then evaluate, log and checkpoint on schedule.
 
-TorchRL does the heavy lifting: a ``Collector`` steps the training envs with the
-agent's recurrent policy (sampled actions), a ``TensorDictReplayBuffer`` with a
+TorchRL does the heavy lifting: a ``Collector`` (or, with ``train.collection="async"``,
+an ``AsyncCollector`` in a process of its own) steps the training envs with the
+agent's recurrent policy (sampled actions; :mod:`~torchrl_r2.training.collection`
+builds it for ``env.backend`` and rebuilds it when a worker process dies), a ``TensorDictReplayBuffer`` with a
 ``SliceSampler`` serves sequences, ``DreamerV3UpdateRatio`` keeps the train ratio,
 the learner is :class:`torchrl_r2.R2DreamerAgent` and the metrics go through
 ``torchrl.record.loggers``. Replay holds the authors' per-frame rows
@@ -19,20 +21,17 @@ import logging
 import random
 import time
 from dataclasses import asdict
-from functools import partial
 from pathlib import Path
 
 import numpy as np
 import torch
 from tensordict import TensorDictBase
-from torchrl.collectors import Collector
-from torchrl.envs import EnvBase, SerialEnv
-from torchrl.envs.utils import ExplorationType
+from torchrl.envs import EnvBase
 from torchrl.trainers.algorithms import DreamerV3UpdateRatio
 
 from torchrl_r2.agent import make_agent
 from torchrl_r2.config import R2DreamerConfig
-from torchrl_r2.envs import FAULT_KEY, FaultTolerantEnv
+from torchrl_r2.envs import FAULT_KEY
 from torchrl_r2.registry import get_method
 from torchrl_r2.training.checkpoint import (
     load_checkpoint,
@@ -41,6 +40,7 @@ from torchrl_r2.training.checkpoint import (
     save_checkpoint,
     set_rng_state,
 )
+from torchrl_r2.training.collection import TrainingCollection, make_batched_env
 from torchrl_r2.training.config import TrainConfig, check_device
 from torchrl_r2.training.envs import agent_shapes, make_run_env
 from torchrl_r2.training.evaluation import final_return_line
@@ -79,6 +79,10 @@ class Trainer:
             (``guard.skipped`` counts them) and stops the run after
             ``max_nonfinite_skips`` in a row.
         evaluator (Evaluator): The evaluations and their records.
+        collection (TrainingCollection or None): The training collector while
+            :meth:`run` runs (``env.backend`` x ``train.collection``; it rebuilds the
+            batched env when a worker process dies, see
+            :mod:`torchrl_r2.training.collection`), ``None`` otherwise.
         history (list[dict]): ``evaluator.history``: ``[{"frames", "episodes",
             "return_mean", "return_std", "return_stderr", "returns"}]``, plus
             ``"successes"`` and ``"success_rate"`` on Meta-World (on Crafter the
@@ -144,6 +148,8 @@ class Trainer:
         # The frame count the newest checkpoint holds: the end of a run saves only what is new.
         self._saved: int | None = None
         self._warmed_up = False
+        self.collection: TrainingCollection | None = None
+        self._episode_return = torch.zeros(train.num_envs)
         self.logger = self._make_logger()
         self.evaluator = Evaluator(
             self.agent.policy,
@@ -190,10 +196,8 @@ class Trainer:
         return make_run_env(self.model_config, self.config, seed)
 
     def _make_batched_env(self, count: int, seed: int) -> EnvBase:
-        # A failing env ends its episode as truncated and is rebuilt (torchrl_r2.envs.faults).
-        if count == 1:
-            return FaultTolerantEnv(partial(self._make_env, seed))
-        return SerialEnv(count, [partial(FaultTolerantEnv, partial(self._make_env, seed + i)) for i in range(count)])
+        # The evaluation envs: serial, each a FaultTolerantEnv (torchrl_r2.envs.faults).
+        return make_batched_env(self.model_config, self.config, count, seed)
 
     def _make_logger(self):
         if self.config.logger == "none":
@@ -205,20 +209,23 @@ class Trainer:
             kwargs["wandb_kwargs"] = {"mode": self.config.wandb_mode, "project": "torchrl-r2"}
         return get_logger(self.config.logger, str(self.run_dir), "logs", **kwargs)
 
-    def _collector(self) -> Collector:
-        config = self.config
+    def _collection(self) -> TrainingCollection:
+        """The training collector (``env.backend`` x ``train.collection``), rebuilt when a worker process dies."""
         # After a resume the seeds move on, so new episodes differ from the first run's.
-        seed = config.seed + self.counters.frames
-        return Collector(
-            partial(self._make_batched_env, config.num_envs, seed),
-            self.agent.policy,
-            frames_per_batch=config.num_envs * config.steps_per_collect,
-            total_frames=-1,
-            exploration_type=ExplorationType.RANDOM,
-            storing_device="cpu",
-            env_device="cpu",
-            policy_device=config.device,
+        return TrainingCollection(
+            self.model_config, self.config, self.agent.policy, lambda: self.config.seed + self.counters.frames,
+            on_restart=self._collector_restarted,
         )
+
+    def _collector_restarted(self) -> None:
+        """A worker process died and the collector is rebuilt: the fault counts, episode ids move on.
+
+        The new envs start new episodes; the frame stream closes the open ones as truncated, as after a resume.
+        """
+        counters = self.counters
+        counters.env_faults += 1
+        counters.traj_offset = max(counters.traj_offset, counters.episode_end)
+        self._episode_return.zero_()
 
     # --------------------------------------------------------------- the loop
     def run(self) -> dict:
@@ -246,21 +253,23 @@ class Trainer:
         last = {"time": start, "frames": counters.frames, "updates": counters.updates}
         if counters.frames >= config.frames:  # resumed at the end: only the final evaluation can be missing
             return self._finish(start)
-        episode_return = torch.zeros(config.num_envs)
+        self._episode_return = episode_return = torch.zeros(config.num_envs)
         metrics: TensorDictBase | None = None
         train_returns: list[float] = []
         progress = tqdm(
             total=config.frames, initial=counters.frames, unit="frame", disable=not config.progress,
             dynamic_ncols=True, desc=config.task,
         )
-        collector = self._collector()
+        collection = self._collection()
+        self.collection = collection
         try:
             if schedules.eval.due(counters.frames):
                 self.evaluator.evaluate(counters.frames)
-            for data in collector:
+            for data in collection:
                 data = self._store(data)
                 train_returns += self._finished_episodes(data, episode_return)
                 latest = self._train()
+                collection.updated(counters.updates)
                 metrics = latest if latest is not None else metrics
                 progress.update(counters.frames - progress.n)
                 if counters.frames >= config.frames:  # in place of a periodic one, before the last checkpoint
@@ -268,7 +277,7 @@ class Trainer:
                 elif schedules.eval.due(counters.frames):
                     self.evaluator.evaluate(counters.frames)
                 if schedules.log.due(counters.frames):
-                    self._log(metrics, train_returns, last)
+                    self._log(metrics, train_returns, last, collection)
                     train_returns = []
                 if schedules.checkpoint.due(counters.frames):
                     self._checkpoint()
@@ -280,7 +289,8 @@ class Trainer:
                 if counters.frames >= config.frames:
                     break
         finally:
-            collector.shutdown()
+            collection.shutdown()
+            self.collection = None
             progress.close()
             self.evaluator.close()
         return self._finish(start)
@@ -364,7 +374,8 @@ class Trainer:
         log.info(line)
         return summary
 
-    def _log(self, metrics: TensorDictBase | None, train_returns: list[float], last: dict) -> None:
+    def _log(self, metrics: TensorDictBase | None, train_returns: list[float], last: dict,
+             collection: TrainingCollection) -> None:
         counters = self.counters
         now = time.perf_counter()
         elapsed = max(now - last["time"], 1e-9)
@@ -374,13 +385,16 @@ class Trainer:
             "updates": float(counters.updates),
             "skipped_updates": float(counters.guard.skipped),
             "env_faults": float(counters.env_faults),
+            # The measured train ratio (target: config.updates_per_step) and the learner's wait for data.
+            "updates_per_agent_step": counters.updates / max(counters.agent_steps, 1),
+            "learner_wait_fraction": (collection.wait_seconds - last.get("wait", 0.0)) / elapsed,
         }
         if train_returns:
             scalars["train/episode_return"] = float(np.mean(train_returns))
         if metrics is not None:
             # One host sync per log interval, not per update.
             scalars.update({f"train/{k}": float(v) for k, v in metrics.items() if v.numel() == 1})
-        last.update(time=now, frames=counters.frames, updates=counters.updates)
+        last.update(time=now, frames=counters.frames, updates=counters.updates, wait=collection.wait_seconds)
         counters.schedules.log.ran(counters.frames)
         if self.logger is not None:
             for name, value in scalars.items():

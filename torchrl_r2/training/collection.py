@@ -1,0 +1,281 @@
+"""The training collector for ``env.backend`` x ``train.collection``, rebuilt when a worker process dies.
+
+Two choices make four ways of collecting, all built here and nowhere else:
+
+- ``env.backend``: the ``num_envs`` training envs step one after the other in the
+  collecting process (TorchRL ``SerialEnv``, ``"serial"``) or in a worker process each
+  (``ParallelEnv``, ``"parallel"``). Each env is a
+  :class:`~torchrl_r2.envs.FaultTolerantEnv`, which survives a failing *step*.
+- ``train.collection``: a TorchRL ``Collector`` in the learner's process, which
+  collects a batch and hands it over before the learner trains (``"sync"``), or an
+  ``AsyncCollector``, which steps the envs in a process of its own with a copy of the
+  policy and collects the next batch while the learner trains (``"async"``).
+
+A *process* that dies (a SIGKILLed ``ParallelEnv`` worker, a segfault in a renderer,
+the async collector's own process) takes the batched env with it. No
+``FaultTolerantEnv`` can catch that, since the env is gone. :class:`TrainingCollection`
+catches it where the batch is asked for: it shuts what is left of the collector down
+(with a time limit, killing any process that does not stop), calls its ``on_restart``
+hook (the Trainer counts the fault and moves its episode ids on) and builds a fresh
+collector. The fresh envs start new episodes; the
+:class:`~torchrl_r2.training.frames.FrameStream` closes the open ones with their
+newest frame as *truncated*, exactly as after a resume. The batch being collected
+when the process died is lost (it never reached replay), nothing is stored twice.
+
+Who waits in ``async`` mode: the collector process sends a batch and waits until the
+learner takes it, then collects the next one while the learner trains (TorchRL's
+``MultiAsyncCollector`` protocol: one batch in flight at most). The learner trains the
+updates the train ratio allows for the frames stored so far, then asks for the next
+batch and waits when it is not ready. So the learner waits when it is ahead of the
+data, the collector when it is ahead of the learner, and the ratio of updates to
+frames is the same as in ``sync`` mode, batch by batch. The policy weights reach the
+collector every ``train.weight_sync_every`` updates through the collector's weight
+sync (``update_policy_weights_``): the batch in flight was acted with weights up to
+that many updates (plus one batch) old.
+"""
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable, Iterator
+from functools import partial
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torchrl.collectors import AsyncCollector, BaseCollector, Collector
+from torchrl.envs import EnvBase, ParallelEnv, SerialEnv
+from torchrl.envs.utils import ExplorationType
+
+from torchrl_r2.config import R2DreamerConfig
+from torchrl_r2.envs import FaultTolerantEnv
+from torchrl_r2.training.config import TrainConfig
+from torchrl_r2.training.envs import make_run_env
+
+__all__ = ["TrainingCollection", "WorkerFaultError", "make_batched_env"]
+
+log = logging.getLogger(__name__)
+
+# Seconds a broken collector gets to shut down before its processes are killed.
+_SHUTDOWN_TIMEOUT = 10.0
+
+
+class WorkerFaultError(RuntimeError):
+    """The collector's processes died ``max_restarts`` times in a row, with no batch collected in between."""
+
+
+def make_batched_env(model: R2DreamerConfig, train: TrainConfig, count: int, seed: int,
+                     backend: str = "serial") -> EnvBase:
+    """``count`` fault-tolerant envs of ``train.task`` (env ``i`` seeded ``seed + i``), batched by ``backend``.
+
+    Built from module-level callables only, so the factory pickles into a worker
+    process (``functools.partial(make_batched_env, model, train, count, seed, backend)``).
+
+    Args:
+        model (R2DreamerConfig): Gives the latent sizes of the state primer.
+        train (TrainConfig): The task and its settings.
+        count (int): Envs. One env with ``backend="serial"`` is returned unbatched.
+        seed (int): Seed of env 0.
+        backend (str, optional): ``"serial"`` (``SerialEnv``) or ``"parallel"``
+            (``ParallelEnv``, one worker process per env). Defaults to ``"serial"``.
+
+    Returns:
+        The env: each sub-env a :class:`~torchrl_r2.envs.FaultTolerantEnv`.
+
+    Examples:
+        >>> from torchrl_r2 import R2DreamerConfig
+        >>> from torchrl_r2.training import TrainConfig
+        >>> env = make_batched_env(R2DreamerConfig(size="tiny"),
+        ...                        TrainConfig(task="cartpole_balance", from_pixels=False), 2, seed=0)
+        >>> type(env).__name__, env.batch_size
+        ('SerialEnv', torch.Size([2]))
+    """
+    factories = [partial(FaultTolerantEnv, partial(make_run_env, model, train, seed + i)) for i in range(count)]
+    if backend == "serial":
+        # A failing env ends its episode as truncated and is rebuilt (torchrl_r2.envs.faults).
+        return factories[0]() if count == 1 else SerialEnv(count, factories)
+    if backend == "parallel":
+        return ParallelEnv(count, factories)
+    raise ValueError(f"env.backend={backend!r} is unknown; choose 'serial' or 'parallel'.")
+
+
+class TrainingCollection:
+    """Iterate the training collector of a run; rebuild it when one of its processes dies.
+
+    Args:
+        model (R2DreamerConfig): The learner's sizes (the envs' state primer).
+        train (TrainConfig): ``num_envs``, ``steps_per_collect``, ``env_backend``,
+            ``collection``, ``weight_sync_every`` and ``device`` are read.
+        policy (TensorDictModuleBase): The acting policy. ``sync`` acts with it
+            directly; ``async`` sends the collector process a copy and keeps it
+            up to date (:meth:`updated`).
+        seed (Callable[[], int]): Seed of env 0 of the next collector built (the
+            Trainer gives ``seed + frames``, so a rebuilt env starts new episodes).
+
+    Keyword Args:
+        on_restart (Callable[[], None], optional): Called after a broken collector
+            was shut down and before the new one is built.
+        max_restarts (int, optional): Rebuilds in a row without a batch collected
+            in between after which :class:`WorkerFaultError` ends the run (a
+            persistent bug should not loop). Defaults to ``3``.
+
+    Attributes:
+        collector (BaseCollector): The current collector.
+        restarts (int): Collectors rebuilt so far.
+        wait_seconds (float): Time the learner spent waiting for batches.
+
+    Examples:
+        Building envs needs dm_control, so this is a sketch::
+
+            collection = TrainingCollection(model, train, agent.policy, lambda: 0)
+            for batch in collection:  # [num_envs, steps_per_collect]
+                ...
+                collection.updated(updates)
+            collection.shutdown()
+    """
+
+    def __init__(self, model: R2DreamerConfig, train: TrainConfig, policy: TensorDictModuleBase,
+                 seed: Callable[[], int], *, on_restart: Callable[[], None] | None = None,
+                 max_restarts: int = 3):
+        if max_restarts < 1:
+            raise ValueError(f"max_restarts must be >= 1, got {max_restarts}.")
+        self.model, self.train, self.policy = model, train, policy
+        self._seed, self._on_restart, self.max_restarts = seed, on_restart, max_restarts
+        self.restarts = 0
+        self.wait_seconds = 0.0
+        self._synced_at = 0
+        self.collector = self._build()
+        self._iterator: Iterator[TensorDictBase] | None = None
+
+    @property
+    def is_async(self) -> bool:
+        """Whether the collector steps the envs in a process of its own."""
+        return self.train.collection == "async"
+
+    def _build(self) -> BaseCollector:
+        train = self.train
+        seed = self._seed()
+        if self.restarts:  # a fresh set of episodes, even when no frame came in between
+            seed += 1_000_003 * self.restarts
+        make_env = partial(make_batched_env, self.model, train, train.num_envs, seed, train.env_backend)
+        kwargs = dict(
+            frames_per_batch=train.num_envs * train.steps_per_collect,
+            total_frames=-1,
+            exploration_type=ExplorationType.RANDOM,
+            storing_device="cpu",
+            env_device="cpu",
+            policy_device=train.device,
+        )
+        if self.is_async:
+            # One collector process holds all the envs: its batches are [num_envs, t], as the frame stream needs.
+            return AsyncCollector(
+                make_env, self.policy, num_threads=torch.get_num_threads(), num_sub_threads=1, **kwargs
+            )
+        return Collector(make_env, self.policy, **kwargs)
+
+    def __iter__(self) -> Iterator[TensorDictBase]:
+        """Yield collector batches, ``[num_envs, steps_per_collect]`` (``[t]`` for a single serial env)."""
+        in_a_row = 0
+        while True:
+            if self._iterator is None:
+                self._iterator = iter(self.collector)
+            start = time.perf_counter()
+            try:
+                data = next(self._iterator)
+            except Exception as error:
+                dead = self.dead_processes()
+                if not dead:
+                    raise
+                in_a_row += 1
+                if in_a_row > self.max_restarts:
+                    raise WorkerFaultError(
+                        f"the training collector's processes died {in_a_row} times in a row "
+                        f"(max_restarts={self.max_restarts}); the last failure is chained below."
+                    ) from error
+                self._restart(error, dead)
+                continue
+            finally:
+                self.wait_seconds += time.perf_counter() - start
+            in_a_row = 0
+            yield data
+
+    def _restart(self, error: Exception, dead: list[str]) -> None:
+        log.warning(
+            "training collector lost %s (%s: %s); collector rebuilt, its episodes end as truncated",
+            ", ".join(dead), type(error).__name__, error,
+        )
+        self.shutdown()
+        self.restarts += 1
+        if self._on_restart is not None:
+            self._on_restart()
+        self.collector = self._build()
+        self._iterator = None
+
+    def updated(self, updates: int) -> None:
+        """The learner reached ``updates``: in ``async`` mode, send the weights every ``weight_sync_every``.
+
+        Args:
+            updates (int): Learner updates so far.
+        """
+        if self.is_async and updates - self._synced_at >= self.train.weight_sync_every:
+            self.collector.update_policy_weights_(self.policy)
+            self._synced_at = updates
+
+    # ------------------------------------------------------------ processes
+    def processes(self) -> list:
+        """The live worker processes: the ``ParallelEnv`` workers (``sync``) or the collector's process (``async``).
+
+        Their ``pid`` is what a test kills.
+        """
+        if self.is_async:
+            return list(getattr(self.collector, "procs", []))
+        return list(getattr(self.collector.env, "_workers", None) or [])
+
+    def dead_processes(self) -> list[str]:
+        """``"pid P (exit code C)"`` for each worker process that has ended (closed ones included)."""
+        dead = []
+        for process in self.processes():
+            if getattr(process, "_closed", False):
+                dead.append("a closed worker process")
+                continue
+            try:
+                code = process.exitcode
+            except ValueError:  # closed meanwhile
+                code = "closed"
+            if code is not None:
+                dead.append(f"pid {process.pid} (exit code {code})")
+        return dead
+
+    def shutdown(self) -> None:
+        """Shut the collector down; a broken one gets a few seconds, then its processes are killed."""
+        collector, processes = self.collector, self.processes()
+        errors: list[BaseException] = []
+
+        def close():
+            try:
+                if isinstance(collector, AsyncCollector):
+                    collector.shutdown(timeout=_SHUTDOWN_TIMEOUT, raise_on_error=False)
+                else:
+                    collector.shutdown(raise_on_error=False)
+            except BaseException as error:  # a broken env may not close cleanly
+                errors.append(error)
+
+        thread = threading.Thread(target=close, name="collector-shutdown", daemon=True)
+        thread.start()
+        thread.join(_SHUTDOWN_TIMEOUT)
+        if thread.is_alive() or errors:
+            log.warning("the training collector did not shut down cleanly (%s); killing its processes",
+                        errors[0] if errors else f"still closing after {_SHUTDOWN_TIMEOUT:.0f} s")
+        for process in processes:
+            _kill(process)
+
+
+def _kill(process) -> None:
+    """Kill a worker process that is still alive and reap it (a closed one is skipped)."""
+    try:
+        if process.is_alive():
+            process.kill()
+        process.join(1.0)
+    except (ValueError, AssertionError, OSError):  # closed, or not our child
+        pass
