@@ -178,10 +178,10 @@ class TrainingCollection:
         """Yield collector batches, ``[num_envs, steps_per_collect]`` (``[t]`` for a single serial env)."""
         in_a_row = 0
         while True:
-            if self._iterator is None:
-                self._iterator = iter(self.collector)
             start = time.perf_counter()
             try:
+                if self._iterator is None:
+                    self._iterator = iter(self.collector)
                 data = next(self._iterator)
             except Exception as error:
                 dead = self.dead_processes()
@@ -218,9 +218,18 @@ class TrainingCollection:
         Args:
             updates (int): Learner updates so far.
         """
-        if self.is_async and updates - self._synced_at >= self.train.weight_sync_every:
+        if not self.is_async or updates - self._synced_at < self.train.weight_sync_every:
+            return
+        if self.dead_processes():  # no one to wait for: the next batch asked for rebuilds the collector
+            return
+        try:
+            # Waits for the collector's acknowledgement (TorchRL's shared-memory weight sync).
             self.collector.update_policy_weights_(self.policy)
-            self._synced_at = updates
+        except Exception:
+            if not self.dead_processes():
+                raise
+            return  # it died meanwhile: the next batch asked for rebuilds the collector
+        self._synced_at = updates
 
     # ------------------------------------------------------------ processes
     def processes(self) -> list:
