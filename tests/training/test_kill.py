@@ -19,7 +19,9 @@ loads the latest checkpoint and checks:
   next frame the checkpoint keeps aside until the resumed run closes the episode
   with it. Any difference counts as lost or duplicated transitions.
 
-The short version (2 kills) runs in the default suite; the long one is ``slow``.
+The short version (2 kills) runs in the default suite; the long one is ``slow``, also with
+``train.collection="async"`` (the collector's own process outlives its killed learner only
+until it finds the pipe closed; the resumed run starts a new one).
 """
 from __future__ import annotations
 
@@ -54,7 +56,7 @@ WRITE_DELAY = 0.12  # seconds added after each step of a slowed checkpoint write
 PHASES = ("started", "state written", "replay written", "files flushed", "renamed", "latest replaced", "pruned")
 
 
-def _configs(run_dir: Path, resume: bool, frames: int, memmap: bool):
+def _configs(run_dir: Path, resume: bool, frames: int, memmap: bool, collection: str = "sync"):
     model = R2DreamerConfig(size="tiny", imagination_horizon=2, warmup_updates=0, lr=1e-3)
     train = TrainConfig(
         task="cartpole_balance",
@@ -74,6 +76,8 @@ def _configs(run_dir: Path, resume: bool, frames: int, memmap: bool):
         log_every=40,
         checkpoint_every=20,  # every collection
         keep_checkpoints=2,
+        collection=collection,
+        weight_sync_every=2,
         run_dir=str(run_dir),
         resume=str(run_dir) if resume else "",
         threads=1,
@@ -128,7 +132,8 @@ def _slow_checkpoint_writes(trainer_module, checkpoint_module, marker: Path) -> 
 
 
 def _child(
-    run_dir: str, journal: str, segment: int, resume: bool, frames: int, slow_writes: bool, memmap: bool
+    run_dir: str, journal: str, segment: int, resume: bool, frames: int, slow_writes: bool, memmap: bool,
+    collection: str = "sync",
 ) -> None:
     """One training segment; journals every batch before it enters the replay buffer."""
     torch.set_num_threads(1)
@@ -136,7 +141,7 @@ def _child(
     from torchrl_r2.training import trainer as trainer_module
 
     run_dir, journal = Path(run_dir), Path(journal)
-    trainer = trainer_module.Trainer(*_configs(run_dir, resume, frames, memmap))
+    trainer = trainer_module.Trainer(*_configs(run_dir, resume, frames, memmap, collection))
     stream = trainer.counters.stream
 
     class JournaledStream:
@@ -278,7 +283,9 @@ def _wait_for(path: Path, process, timeout: float) -> bool:
     return False
 
 
-def _kill_and_resume(tmp_path: Path, kills: int, seed: int, method: str, memmap: bool = False) -> dict:
+def _kill_and_resume(
+    tmp_path: Path, kills: int, seed: int, method: str, memmap: bool = False, collection: str = "sync"
+) -> dict:
     rng = random.Random(seed)
     run_dir, journal = tmp_path / "run", tmp_path / "journal"
     journal.mkdir()
@@ -291,7 +298,8 @@ def _kill_and_resume(tmp_path: Path, kills: int, seed: int, method: str, memmap:
         # The last segment finishes a few collections after the latest checkpoint.
         frames = audit.counters["frames"] + 60 if final else 10**7
         process = context.Process(
-            target=_child, args=(str(run_dir), str(journal), segment, segment > 0, frames, during_write, memmap)
+            target=_child,
+            args=(str(run_dir), str(journal), segment, segment > 0, frames, during_write, memmap, collection),
         )
         process.start()
         assert _wait_for(journal / f"ready_{segment:03d}", process, 120), f"segment {segment} did not start"
@@ -340,12 +348,15 @@ def test_kill_twice_and_resume(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("memmap", [False, True], ids=["memory replay", "memmap replay"])
-def test_kill_many_times_and_resume(tmp_path, memmap):
+@pytest.mark.parametrize(
+    ("memmap", "collection"), [(False, "sync"), (True, "sync"), (False, "async")],
+    ids=["memory replay", "memmap replay", "async collection"],
+)
+def test_kill_many_times_and_resume(tmp_path, memmap, collection):
     kills = int(os.environ.get("TORCHRL_R2_KILLS", "14"))
     seed = int(os.environ.get("TORCHRL_R2_KILL_SEED", "1"))
-    report = _kill_and_resume(tmp_path, kills=kills, seed=seed, method="spawn", memmap=memmap)
-    report["replay_memmap"] = memmap
+    report = _kill_and_resume(tmp_path, kills=kills, seed=seed, method="spawn", memmap=memmap, collection=collection)
+    report["replay_memmap"], report["collection"] = memmap, collection
     print("kill test:", json.dumps(report))
     out = os.environ.get("TORCHRL_R2_KILL_REPORT")
     if out:
