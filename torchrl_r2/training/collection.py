@@ -205,7 +205,7 @@ class TrainingCollection:
             "training collector lost %s (%s: %s); collector rebuilt, its episodes end as truncated",
             ", ".join(dead), type(error).__name__, error,
         )
-        self.shutdown()
+        self.shutdown(broken=True)
         self.restarts += 1
         if self._on_restart is not None:
             self._on_restart()
@@ -256,25 +256,40 @@ class TrainingCollection:
                 dead.append(f"pid {process.pid} (exit code {code})")
         return dead
 
-    def shutdown(self) -> None:
-        """Shut the collector down; a broken one gets a few seconds, then its processes are killed."""
+    def shutdown(self, *, broken: bool = False) -> None:
+        """Shut the collector down.
+
+        Args:
+            broken (bool, optional): One of its processes died (also assumed when
+                :meth:`dead_processes` finds one). The shutdown then
+                runs in a helper thread and gets ``10`` seconds, after which the
+                processes still alive are killed, so a half-dead env cannot hang the
+                run. A healthy collector closes in this thread (its envs' renderers
+                belong to it). Defaults to ``False``.
+        """
         collector, processes = self.collector, self.processes()
+        broken = broken or bool(self.dead_processes())
         errors: list[BaseException] = []
 
         def close():
             try:
                 if isinstance(collector, AsyncCollector):
-                    collector.shutdown(timeout=_SHUTDOWN_TIMEOUT, raise_on_error=False)
+                    collector.shutdown(timeout=_SHUTDOWN_TIMEOUT, raise_on_error=not broken)
                 else:
-                    collector.shutdown(raise_on_error=False)
+                    collector.shutdown(raise_on_error=not broken)
             except BaseException as error:  # a broken env may not close cleanly
+                if not broken:
+                    raise
                 errors.append(error)
 
+        if not broken:
+            close()
+            return
         thread = threading.Thread(target=close, name="collector-shutdown", daemon=True)
         thread.start()
         thread.join(_SHUTDOWN_TIMEOUT)
         if thread.is_alive() or errors:
-            log.warning("the training collector did not shut down cleanly (%s); killing its processes",
+            log.warning("the broken training collector did not shut down cleanly (%s); killing its processes",
                         errors[0] if errors else f"still closing after {_SHUTDOWN_TIMEOUT:.0f} s")
         for process in processes:
             _kill(process)
