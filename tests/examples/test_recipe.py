@@ -88,6 +88,7 @@ class TestEveryFieldIsReachable:
             "model.size": "tiny", "model.rep_loss": "dreamer", "model.encoder": "torchrl",
             "model.straight_through": "probs", "model.optimizer": "torchrl", "env.task": "cheetah_run",
             "train.slices": "episode", "train.episode_starts": "torchrl", "logger.backend": "none",
+            "env.backend": "parallel", "train.collection": "async",
             "logger.wandb_mode": "online", "run_dir": "/tmp/elsewhere", "resume": "/tmp/no_run", "device": "cuda",
         }
         special = {"env.time_limit": 500, "env.action_repeat": 4, "model.cnn_mults": [3, 4]}
