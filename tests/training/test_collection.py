@@ -147,9 +147,11 @@ class TestDeadWorker:
 
 
 class TestAsyncCollection:
+    @pytest.mark.parametrize("backend", ["serial", "parallel"])  # parallel: env workers inside the collector's
     @pytest.mark.parametrize("start_method", START_METHODS)
-    def test_async_collection_stores_every_transition_once_and_keeps_the_ratio(self, tmp_path, start_method):
-        result = _run(tmp_path, start_method, kill_at=None, collection="async", weight_sync_every=2)
+    def test_async_collection_stores_every_transition_once_and_keeps_the_ratio(self, tmp_path, start_method, backend):
+        result = _run(tmp_path, start_method, kill_at=None, collection="async", weight_sync_every=2,
+                      env_backend=backend)
         assert result["env_faults"] == 0
         # The learner trained what the ratio allows for the frames it stored (from the first full slice on).
         expected = result["updates_per_step"] * result["agent_steps"]
