@@ -5,8 +5,8 @@ train ratio, evaluations on their schedule) with one collection mode
 (``train.collection``), env backend (``env.backend``) and env count. In the same
 process and the same minutes it measures what the loop is made of:
 
-- **env-only**: the same collection (same envs, same policy acting) with no
-  learner, frames/s (frame rows stored, as in the loop);
+- **env-only**: the same collection (same envs, backend and mode, the same
+  policy acting) with no learner, frames/s (frame rows stored, as in the loop);
 - **learner-only**: the same learner on batches from that replay, updates/s,
   turned into frames/s with the loop's frames per update (the train ratio);
 - **evaluation**: the seconds of one periodic evaluation, times the loop's count
@@ -136,15 +136,15 @@ def _train_config(args: argparse.Namespace, case: Case, run_dir: Path, **changes
 
 def _env_only(trainer: Trainer, frames: int) -> float:
     """Seconds to collect ``frames`` with the trainer's collection and policy, rows stored, no updates."""
-    collector = trainer._collector()
+    collection = trainer._collection()
     start = time.perf_counter()
     try:
-        for data in collector:
+        for data in collection:
             trainer._store(data)
             if trainer.counters.frames >= frames:
                 break
     finally:
-        collector.shutdown()
+        collection.shutdown()
     return time.perf_counter() - start
 
 
@@ -183,7 +183,7 @@ def measure(args: argparse.Namespace, case: Case) -> dict:
         frames, updates = trainer.frames, trainer.updates
         evaluations = sum(1 for entry in trainer.history if not entry.get("final"))
 
-        parts = Trainer(model, _train_config(args, Case("sync", case.backend, case.num_envs), Path(root) / "parts"))
+        parts = Trainer(model, _train_config(args, case, Path(root) / "parts"))
         try:
             env_seconds = _env_only(parts, frames)
             env_fps = parts.frames / env_seconds

@@ -171,7 +171,7 @@ def _worker(model, train, observation_shape, action_spec, seed, episode_steps, e
     """The worker's loop: build the policy and the env batch once, then evaluate each job."""
     # torchrl (through torchrl_r2) is imported before any env library: the other order segfaults here.
     from torchrl_r2.agent import make_agent
-    from torchrl_r2.training.envs import make_batched_run_env
+    from torchrl_r2.training.collection import make_batched_env
     from torchrl_r2.training.evaluation import evaluate
 
     torch.set_num_threads(1)
@@ -181,7 +181,7 @@ def _worker(model, train, observation_shape, action_spec, seed, episode_steps, e
         while (job := jobs.get()) is not None:
             try:
                 if env is None:
-                    env = make_batched_run_env(model, train, train.eval_episodes, seed)
+                    env = make_batched_env(model, train, train.eval_episodes, seed)  # serial, as in-process evaluations
                 agent.nets.load_state_dict(job.weights)
                 torch.set_rng_state(job.rng_state)
                 if job.cuda_rng_state is not None:
