@@ -89,7 +89,8 @@ class TestEveryFieldIsReachable:
             "model.size": "tiny", "model.rep_loss": "dreamer", "model.encoder": "torchrl",
             "model.straight_through": "probs", "model.optimizer": "torchrl", "env.task": "cheetah_run",
             "train.slices": "episode", "train.episode_starts": "torchrl", "logger.backend": "none",
-            "env.backend": "parallel", "train.collection": "async", "train.replay_device": "cuda",
+            "env.backend": "parallel", "train.collection": "async",
+            "train.replay_device": "cpu:0",  # cuda would clash with the flipped train.replay_memmap
             "logger.wandb_mode": "online", "run_dir": "/tmp/elsewhere", "resume": "/tmp/no_run", "device": "cuda",
         }
         special = {"env.time_limit": 500, "env.action_repeat": 4, "model.cnn_mults": [3, 4]}
