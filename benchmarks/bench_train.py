@@ -17,8 +17,10 @@ The loop's expected time is then ``F / env + U / learner + evals`` in sync mode
 async mode (they overlap). ``efficiency = expected / measured``; ``overhead =
 1 - efficiency`` is the share of wall time spent in neither (the loop's own work:
 batching, frame rows, replay writes, sampling, logging, waiting). The issue's
-target is ``overhead <= 5 %``. Start-up, the final evaluation and the last
-checkpoint are outside the timed loop. Wall-clock seconds throughout: on a shared
+target is ``overhead <= 5 %``. The loop is timed from its first stored batch
+(start-up, env construction and the evaluation at frame 0 are outside it) to
+its last one (the final evaluation and the last checkpoint are outside too);
+the env-only rate is timed the same way. Wall-clock seconds throughout: on a shared
 machine, compare cases measured in one run.
 
 Usage:
@@ -105,13 +107,28 @@ def expected_seconds(collection: str, env_seconds: float, learner_seconds: float
 
 
 class _TimedTrainer(Trainer):
-    """A Trainer that notes when its loop ends (before the final evaluation and checkpoint)."""
+    """A Trainer that notes when its loop starts (the first batch stored) and ends (the final evaluation starts)."""
 
+    loop_start: float | None = None
+    start_frames: int = 0
     loop_end: float | None = None
 
-    def _finish(self, start: float) -> dict:
-        self.loop_end = time.perf_counter()
-        return super()._finish(start)
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        final = self.evaluator.final
+
+        def timed_final(frames: int) -> dict:
+            # The loop's last step runs the final evaluation: the loop ends where it begins.
+            self.loop_end = self.loop_end or time.perf_counter()
+            return final(frames)
+
+        self.evaluator.final = timed_final
+
+    def _store(self, data):
+        data = super()._store(data)
+        if self.loop_start is None:  # start-up (env construction, the first batch) is not the loop's
+            self.loop_start, self.start_frames = time.perf_counter(), self.counters.frames
+        return data
 
 
 def _train_config(args: argparse.Namespace, case: Case, run_dir: Path, **changes) -> TrainConfig:
@@ -135,17 +152,19 @@ def _train_config(args: argparse.Namespace, case: Case, run_dir: Path, **changes
 
 
 def _env_only(trainer: Trainer, frames: int) -> float:
-    """Seconds to collect ``frames`` with the trainer's collection and policy, rows stored, no updates."""
+    """Frames/s of the trainer's collection and policy with no updates, rows stored, after the first batch."""
     collection = trainer._collection()
-    start = time.perf_counter()
+    start = first = None
     try:
         for data in collection:
             trainer._store(data)
-            if trainer.counters.frames >= frames:
+            if start is None:
+                start, first = time.perf_counter(), trainer.counters.frames
+            elif trainer.counters.frames >= frames:
                 break
     finally:
         collection.shutdown()
-    return time.perf_counter() - start
+    return (trainer.counters.frames - first) / (time.perf_counter() - start)
 
 
 def _learner_only(trainer: Trainer, updates: int) -> float:
@@ -177,16 +196,15 @@ def measure(args: argparse.Namespace, case: Case) -> dict:
     model = R2DreamerConfig(size=args.size)
     with tempfile.TemporaryDirectory(prefix="bench_train_") as root:
         trainer = _TimedTrainer(model, _train_config(args, case, Path(root) / "loop"))
-        start = time.perf_counter()
         trainer.run()
-        loop_seconds = trainer.loop_end - start
-        frames, updates = trainer.frames, trainer.updates
-        evaluations = sum(1 for entry in trainer.history if not entry.get("final"))
+        loop_seconds = trainer.loop_end - trainer.loop_start
+        # Frames and updates of the timed loop: training starts after the first batch.
+        frames, updates = trainer.frames - trainer.start_frames, trainer.updates
+        evaluations = sum(1 for entry in trainer.history if entry["frames"] > 0 and not entry.get("final"))
 
         parts = Trainer(model, _train_config(args, case, Path(root) / "parts"))
         try:
-            env_seconds = _env_only(parts, frames)
-            env_fps = parts.frames / env_seconds
+            env_fps = _env_only(parts, trainer.frames)
             update_seconds = _learner_only(parts, min(max(updates, 1), args.learner_updates))
             eval_seconds = 0.0
             if evaluations and not args.eval_background:
@@ -195,7 +213,7 @@ def measure(args: argparse.Namespace, case: Case) -> dict:
                 eval_seconds = time.perf_counter() - begin
         finally:
             parts.evaluator.close()
-    frames_per_update = frames / max(updates, 1)
+    frames_per_update = trainer.frames / max(updates, 1)  # the train ratio over the whole run
     expected = expected_seconds(
         case.collection, frames / env_fps, updates * update_seconds, evaluations * eval_seconds
     )

@@ -25,6 +25,14 @@ horizon 15, reference encoder) and checks the count against ``baseline.json``'s
 any rise is a change of the code (a new op in the hot loop), and a fall is progress
 to record with ``--update-baseline``.
 
+It also times the whole training loop once (``bench_train.measure``, the tiny CPU
+case: sync collection, one serial pixel env, ``LOOP_ARGS``) and checks its overhead,
+the share of the loop's wall time spent neither stepping envs nor updating
+(``1 - expected / measured`` with the env-only and learner-only rates timed in the
+same run), against ``baseline.json``'s ``"loop"`` ``"max_overhead"``. The bound is
+loose (a ratio of wall times on a shared machine), so it catches a gross cost
+added to the loop (a sync per step, a copy of the replay per update), not drift.
+
 Exit status 1 with one line per regressed ratio or count (name, baseline, measured,
 allowed bound); 0 otherwise. ``--update-baseline`` measures ``--repeats`` times
 and stores the median of each ratio as this CPU's entry, keeping the others.
@@ -47,10 +55,12 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+import bench_train  # noqa: E402
 import bench_update  # noqa: E402
 
-__all__ = ["COUNT_SETTINGS", "MACHINE_INDEPENDENT", "REGRESSES_WHEN", "SETTINGS", "baseline_for",
-           "find_count_regressions", "find_regressions", "measured_ratios", "main"]
+__all__ = ["COUNT_SETTINGS", "LOOP_ARGS", "MACHINE_INDEPENDENT", "REGRESSES_WHEN", "SETTINGS", "baseline_for",
+           "find_count_regressions", "find_loop_regression", "find_regressions", "measure_loop",
+           "measured_ratios", "main"]
 
 #: Keyword arguments of ``bench_update.measure`` for the check (a few seconds per round).
 SETTINGS = {
@@ -66,6 +76,8 @@ SETTINGS = {
 }
 #: Keyword arguments of ``bench_update.count_ops`` for the kernel-count bound.
 COUNT_SETTINGS = {"methods": ("r2dreamer",), "size": "tiny", "batch": 16, "length": 32, "horizon": 15}
+#: ``bench_train.py`` arguments of the loop-overhead check (about a minute on 2 cores).
+LOOP_ARGS = ["--frames", "300", "--cases", "sync:serial:1"]
 #: Ratio name -> the direction that is a regression.
 REGRESSES_WHEN = {"dreamer/r2dreamer": "lower", f"r2dreamer/{bench_update.MATMUL}": "higher"}
 #: Ratios that hold across CPU models (checked on a CPU without a baseline of its own).
@@ -231,6 +243,29 @@ def _count(count_ops: Callable[..., dict]) -> dict[str, int]:
     return counts
 
 
+def measure_loop() -> dict:
+    """``bench_train``'s tiny CPU case (``LOOP_ARGS``): its result dict, one line printed."""
+    args = bench_train._parser().parse_args(LOOP_ARGS)
+    return bench_train.measure(args, bench_train.parse_cases(args.cases)[0])
+
+
+def find_loop_regression(result: dict, bound: float) -> list[str]:
+    """A message when the loop's overhead is above ``bound``; empty otherwise.
+
+    Examples:
+        >>> find_loop_regression({"case": "sync:serial:1", "overhead": 0.12}, 0.4)
+        []
+        >>> find_loop_regression({"case": "sync:serial:1", "overhead": 0.52}, 0.4)
+        ['REGRESSION training-loop overhead (sync:serial:1): 52.0% of wall time, above the bound 40.0%.']
+    """
+    if result["overhead"] <= bound:
+        return []
+    return [
+        f"REGRESSION training-loop overhead ({result['case']}): {result['overhead']:.1%} of wall time, "
+        f"above the bound {bound:.1%}."
+    ]
+
+
 def _write_baseline(
     args: argparse.Namespace, measure: Callable[..., dict], count_ops: Callable[..., dict]
 ) -> None:
@@ -263,6 +298,8 @@ def _write_baseline(
         "op_counts": {"settings": {**COUNT_SETTINGS, "methods": list(COUNT_SETTINGS["methods"])},
                       "bounds": _count(count_ops)},
     }
+    if "loop" in previous:  # a hand-set bound: kept
+        baseline["loop"] = previous["loop"]
     args.baseline.write_text(json.dumps(baseline, indent=2) + "\n")
     print(f"wrote the entry for CPU {cpu_model!r} in {args.baseline}")
 
@@ -271,8 +308,9 @@ def main(
     argv: Sequence[str] | None = None,
     measure: Callable[..., dict] = bench_update.measure,
     count_ops: Callable[..., dict] = bench_update.count_ops,
+    loop: Callable[[], dict] = measure_loop,
 ) -> int:
-    """Measure with ``measure(**SETTINGS)`` and ``count_ops(**COUNT_SETTINGS)``; check or rewrite the baseline."""
+    """Measure with ``measure(**SETTINGS)``, ``count_ops(**COUNT_SETTINGS)`` and ``loop()``; check or rewrite the baseline."""
     args = _parser().parse_args(argv)
     if args.update_baseline:
         _write_baseline(args, measure, count_ops)
@@ -291,6 +329,12 @@ def main(
     messages = find_regressions(measured, checked)
     if "op_counts" in baseline:
         messages += find_count_regressions(_count(count_ops), baseline["op_counts"]["bounds"])
+    if "loop" in baseline:
+        start = time.perf_counter()
+        result = loop()
+        print(f"training-loop overhead ({result['case']}, {time.perf_counter() - start:.0f} s): "
+              f"{result['overhead']:.1%} (efficiency {result['efficiency']:.3f})")
+        messages += find_loop_regression(result, baseline["loop"]["max_overhead"])
     for message in messages:
         print(message, file=sys.stderr)
     if messages:
@@ -303,7 +347,8 @@ def main(
     print(
         f"no regression against {args.baseline} ({', '.join(sorted(checked['ratios']))}; "
         f"tolerance {baseline['tolerance']:.0%}"
-        + ("; kernel counts" if "op_counts" in baseline else "") + ")."
+        + ("; kernel counts" if "op_counts" in baseline else "")
+        + ("; loop overhead" if "loop" in baseline else "") + ")."
     )
     return 0
 

@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import json
+from functools import partial
 import sys
 from pathlib import Path
 
@@ -8,6 +9,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
 
+import bench_train  # noqa: E402
 import bench_update  # noqa: E402
 import op_count  # noqa: E402
 import torch  # noqa: E402
@@ -161,6 +163,30 @@ class TestCheckRegression:
             )
             == 1
         )
+
+    def test_the_loop_overhead_bound(self, tmp_path, capsys):
+        path = _write_baseline(tmp_path / "baseline.json", {"dreamer/r2dreamer": 1.4})
+        baseline = json.loads(path.read_text())
+        baseline["loop"] = {"max_overhead": 0.3}
+        path.write_text(json.dumps(baseline))
+
+        def loop(overhead):
+            return lambda: {"case": "sync:serial:1", "overhead": overhead, "efficiency": 1 - overhead}
+
+        run = partial(check_regression.main, ["--baseline", str(path)], measure=_fake_measure(1.0, 1.5, 0.5))
+        assert run(loop=loop(0.1)) == 0
+        assert run(loop=loop(0.45)) == 1
+        assert "training-loop overhead (sync:serial:1): 45.0% of wall time, above the bound 30.0%" in (
+            capsys.readouterr().err
+        )
+
+    def test_bench_train_cases_and_expected_time(self):
+        assert bench_train.parse_cases("sync:serial:1,async:parallel:4")[1] == bench_train.Case("async", "parallel", 4)
+        with pytest.raises(ValueError, match="case 'sync:threads:1' must read collection:backend:num_envs"):
+            bench_train.parse_cases("sync:threads:1")
+        # Sync collection and updates take turns; async ones overlap.
+        assert bench_train.expected_seconds("sync", 2.0, 3.0, 0.5) == 5.5
+        assert bench_train.expected_seconds("async", 2.0, 3.0, 0.5) == 3.5
 
     def test_update_baseline_keeps_the_other_machines(self, tmp_path):
         path = _write_baseline(tmp_path / "baseline.json", {"dreamer/r2dreamer": 1.4}, cpu_model="other")
