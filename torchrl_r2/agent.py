@@ -28,6 +28,7 @@ from torchrl.objectives.utils import TargetNetUpdater, ValueEstimators
 from torchrl.trainers.algorithms import DreamerV3Optimizer
 
 from torchrl_r2 import methods  # noqa: F401  (registers the built-in representation methods)
+from torchrl_r2.compile_cells import compile_cells, resolve_compile_mode
 from torchrl_r2.config import R2DreamerConfig
 from torchrl_r2.modules.world_model import DreamerNets
 from torchrl_r2.objectives.imagination import ImaginationActorLoss
@@ -202,7 +203,7 @@ def make_agent(
     *,
     action_spec: TensorSpec | None = None,
     device: torch.device | str = "cpu",
-    compile_update: bool = False,
+    compile_update: bool | str = False,
     cudagraph: bool = False,
     mixed_precision: bool = False,
     guard: NonFiniteGuard | None = None,
@@ -225,11 +226,17 @@ def make_agent(
             ``action_dim`` and ``action_spec``.
         device (torch.device or str, optional): Where the parameters live.
             Defaults to ``"cpu"``.
-        compile_update (bool, optional): Compile the forward/backward of the
-            update with ``torch.compile`` (call ``agent.stepper.warmup(batch)``
+        compile_update (bool or str, optional): One of
+            :data:`~torchrl_r2.compile_cells.COMPILE_MODES`. ``"off"`` (or ``False``):
+            eager. ``"regional"``: ``torch.compile`` of the per-step cells, the RSSM
+            posterior step and the imagination step, each compiled on its first call
+            and reused for every step (:mod:`torchrl_r2.compile_cells`). ``"full"``
+            (or ``True``): the whole forward/backward of the update (call
+            ``agent.stepper.warmup(batch)`` first). Defaults to ``False``.
+        cudagraph (bool, optional): Capture in CUDA graphs (CUDA only): with
+            ``compile_update="regional"`` each cell (``torch.compile(mode="reduce-overhead")``),
+            otherwise the whole forward/backward (call ``agent.stepper.warmup(batch)``
             first). Defaults to ``False``.
-        cudagraph (bool, optional): Capture the forward/backward in a CUDA graph
-            (CUDA only; call ``agent.stepper.warmup(batch)`` first). Defaults to ``False``.
         mixed_precision (bool, optional): bfloat16 autocast of the forward pass, on
             CPU and CUDA (:class:`~torchrl_r2.stepper.R2DreamerStepper`; TorchRL's
             stepper applies it on CUDA only). Defaults to ``False``.
@@ -254,6 +261,7 @@ def make_agent(
         >>> float(metrics["actor_entropy"]) > 0
         True
     """
+    compile_mode = resolve_compile_mode(compile_update, "compile_update")
     nets = DreamerNets(config, action_dim, observation_shape, action_spec=action_spec).to(device)
     model_loss = make_model_loss(config, nets)
     imagination_env = nets.imagination_env()
@@ -307,12 +315,14 @@ def make_agent(
         loss_module,
         optimizer,
         target_updater if model_updater is None else TargetUpdaters(target_updater, model_updater),
-        compile_train_step=compile_update,
-        cudagraph=cudagraph,
+        compile_train_step=compile_mode == "full",
+        cudagraph=cudagraph and compile_mode != "regional",
         mixed_precision=mixed_precision,
         guard=guard,
         parameter_names=nets,
     )
+    if compile_mode == "regional":
+        compile_cells(loss_module, **({"mode": "reduce-overhead"} if cudagraph else {}))
     return R2DreamerAgent(
         config=config,
         nets=nets,

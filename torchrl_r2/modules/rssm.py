@@ -304,20 +304,75 @@ class R2RSSMRollout(RSSMRolloutV3):
         # (T, *batch, 1): 0 at an episode start, where the state and belief from before are dropped
         keep = (~reset).to(belief.dtype).movedim(-2, 0).unbind(0)
         noise = self._noise(action).unbind(0)
+        # The compiled cell (``compile_step``) or the eager step: one graph for every t >= 1. The first
+        # step runs eagerly: its input state carries no gradient, which would be a second graph.
+        cell = self.__dict__.get("_posterior_cell") or self.posterior_step
         outputs = []
         for t in range(action.shape[-2]):
-            # A product, not TorchRL's ``where``: the same values for finite states (one kernel less backward)
-            state, belief = state * keep[t], belief * keep[t]
-            masked = (state, belief)
-            belief = block_gru_update(prior.rnn, state, belief, action_features[t])
-            logits = posterior.logits_from_part(belief, embedding_parts[t])
-            state = posterior.sample_state(logits, noise[t])
-            outputs.append((*masked, logits, state, belief))
+            step = cell if t else self.posterior_step
+            output = step(state, belief, keep[t], action_features[t], embedding_parts[t], noise[t])
+            state, belief = output[3], output[4]
+            outputs.append(output)
         input_states, input_beliefs, posterior_logits, states, beliefs = (
             torch.stack(values, _time_dim(index)) for index, values in zip((0, 1, 3, 5, 6), zip(*outputs))
         )
         return (input_states, input_beliefs, masked_actions, prior.logits_of(beliefs), posterior_logits,
                 states, beliefs)
+
+    def posterior_step(self, state, belief, keep, action_features, embedding_part, noise):
+        """One step of the lean training loop: mask, block GRU, posterior logits and sample.
+
+        The per-step cell that :meth:`compile_step` compiles: all its inputs are
+        ``[*batch, ...]`` tensors of one step, so one graph serves every ``t``.
+
+        Args:
+            state (torch.Tensor): ``[*batch, S*K]`` state before the step.
+            belief (torch.Tensor): ``[*batch, D]`` belief before the step.
+            keep (torch.Tensor): ``[*batch, 1]``, ``0`` at an episode start (drops state and belief).
+            action_features (torch.Tensor): ``[*batch, hidden]``, the block GRU's action projection.
+            embedding_part (torch.Tensor): ``[*batch, hidden]``,
+                :meth:`R2RSSMPosterior.embedding_part` of the step's embedding.
+            noise (torch.Tensor): ``[*batch, S, K]``, the posterior estimator's noise.
+
+        Returns:
+            ``(masked_state, masked_belief, posterior_logits [*batch, S, K], state, belief)``.
+
+        Examples:
+            >>> from torchrl_r2 import R2DreamerConfig, make_agent
+            >>> from torchrl_r2.compile_cells import find_cells
+            >>> rollout = find_cells(make_agent(R2DreamerConfig(size="tiny"), action_dim=1).loss_module)[0]
+            >>> type(rollout).__name__
+            'R2RSSMRollout'
+        """
+        prior, posterior = self.rssm_prior.module, self.rssm_posterior.module
+        # A product, not TorchRL's ``where``: the same values for finite states (one kernel less backward)
+        state, belief = state * keep, belief * keep
+        masked_state, masked_belief = state, belief
+        belief = block_gru_update(prior.rnn, state, belief, action_features)
+        logits = posterior.logits_from_part(belief, embedding_part)
+        state = posterior.sample_state(logits, noise)
+        return masked_state, masked_belief, logits, state, belief
+
+    def compile_step(self, **options) -> None:
+        """Compile :meth:`posterior_step` with ``torch.compile(**options)`` for the lean loop (``None``: eager).
+
+        Args:
+            **options: ``torch.compile`` keyword arguments (e.g. ``dynamic=False``,
+                ``mode="reduce-overhead"``). ``compile_step(off=True)`` drops the compiled cell.
+
+        Examples:
+            >>> from torchrl_r2 import R2DreamerConfig, make_agent
+            >>> from torchrl_r2.compile_cells import find_cells
+            >>> rollout = find_cells(make_agent(R2DreamerConfig(size="tiny"), action_dim=1).loss_module)[0]
+            >>> rollout.compile_step(dynamic=False)
+            >>> callable(rollout.__dict__["_posterior_cell"])
+            True
+        """
+        if options.pop("off", False):
+            self.__dict__.pop("_posterior_cell", None)
+            return
+        # Kept out of the module's attributes: a function, not a submodule or state.
+        self.__dict__["_posterior_cell"] = torch.compile(self.posterior_step, **options)
 
     def _stepwise_loop(self, state, belief, action, embedding, reset):
         """TorchRL's step in a loop (a compiled step, or modules the lean loop does not know)."""

@@ -126,15 +126,65 @@ class ImaginationActorLoss(DreamerV3ActorLoss):
         self.__dict__["_transition"] = transition.module
         self.__dict__["_reward_model"] = world_model.get_reward_operator()
 
+    def imagine_step(
+        self, state: torch.Tensor, belief: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """One imagined step: the actor's sampled action, then the prior's next state and belief.
+
+        The per-step cell that :meth:`compile_step` compiles (one graph for all
+        ``H`` steps). It samples with the exploration type in force
+        (:meth:`_imagine` sets ``RANDOM``).
+
+        Args:
+            state (torch.Tensor): ``[N, S*K]``.
+            belief (torch.Tensor): ``[N, D]``.
+
+        Returns:
+            ``(action [N, A], next_state [N, S*K], next_belief [N, D])``.
+
+        Examples:
+            >>> import torch
+            >>> from torchrl_r2 import R2DreamerConfig, make_agent
+            >>> agent = make_agent(R2DreamerConfig(size="tiny"), action_dim=2)
+            >>> loss, nets = agent.loss_module.actor_loss, agent.nets
+            >>> action, state, belief = loss.imagine_step(torch.zeros(3, nets.state_dim), torch.zeros(3, nets.belief_dim))
+            >>> action.shape, state.shape == (3, nets.state_dim)
+            (torch.Size([3, 2]), True)
+        """
+        keys = self.tensor_keys
+        step = TensorDict({keys.state: state, keys.belief: belief}, batch_size=state.shape[:-1])
+        action = self.actor_model(step).get(keys.action)
+        _, state, belief = self.__dict__["_transition"](state, belief, action)
+        return action, state, belief
+
+    def compile_step(self, **options) -> None:
+        """Compile :meth:`imagine_step` with ``torch.compile(**options)`` for the imagination loop.
+
+        Args:
+            **options: ``torch.compile`` keyword arguments (e.g. ``dynamic=False``).
+                ``compile_step(off=True)`` drops the compiled cell.
+
+        Examples:
+            >>> from torchrl_r2 import R2DreamerConfig, make_agent
+            >>> loss = make_agent(R2DreamerConfig(size="tiny"), action_dim=1).loss_module.actor_loss
+            >>> loss.compile_step(dynamic=False)
+            >>> callable(loss.__dict__["_imagine_cell"])
+            True
+        """
+        if options.pop("off", False):
+            self.__dict__.pop("_imagine_cell", None)
+            return
+        self.__dict__["_imagine_cell"] = torch.compile(torch.no_grad()(self.imagine_step), **options)
+
     @torch.no_grad()
     def _imagine(self, state: torch.Tensor, belief: torch.Tensor) -> tuple[TensorDictBase, torch.Tensor]:
         keys, horizon = self.tensor_keys, self.imagination_horizon
         states, beliefs, actions = [state], [belief], []
+        # The compiled cell (``compile_step``) or the eager step: one graph for every imagined step.
+        step = self.__dict__.get("_imagine_cell") or self.imagine_step
         with set_exploration_type(ExplorationType.RANDOM):
             for _ in range(horizon):
-                step = TensorDict({keys.state: state, keys.belief: belief}, batch_size=state.shape[:-1])
-                action = self.actor_model(step).get(keys.action)
-                _, state, belief = self._transition(state, belief, action)
+                action, state, belief = step(state, belief)
                 states.append(state)
                 beliefs.append(belief)
                 actions.append(action)

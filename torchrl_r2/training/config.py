@@ -9,6 +9,7 @@ from pathlib import Path
 
 import torch
 
+from torchrl_r2.compile_cells import resolve_compile_mode
 from torchrl_r2.training.frames import EPISODE_STARTS
 from torchrl_r2.training.replay import SLICES
 from torchrl_r2.validation import check_fields, check_number
@@ -152,7 +153,11 @@ class TrainConfig:
         device (str): Learner device. Defaults to ``"cpu"``.
         threads (int): torch intra-op threads (``0``: leave torch's default).
             Defaults to ``0``.
-        compile (bool): Compile the update with ``torch.compile``. Defaults to ``False``.
+        compile (str): ``"off"`` (eager), ``"regional"`` (``torch.compile`` of the
+            per-step cells: the RSSM posterior step and the imagination step, see
+            :mod:`torchrl_r2.compile_cells`) or ``"full"`` (the whole update, compiled
+            in a warm-up before the first update). The old bools are accepted:
+            ``True`` is ``"full"``, ``False`` ``"off"``. Defaults to ``"off"``.
         mixed_precision (bool): Run the learner's forward pass under a bfloat16
             autocast, also on CPU (:class:`torchrl_r2.stepper.R2DreamerStepper`);
             distributions, KL and the Barlow Twins correlation stay fp32.
@@ -201,7 +206,7 @@ class TrainConfig:
     seed: int = _recipe(None, 0)
     device: str = _recipe(None, "cpu")
     threads: int = _recipe(None, 0)
-    compile: bool = _recipe("train", False)
+    compile: str = _recipe("train", "off")
     mixed_precision: bool = _recipe("train", False)
     progress: bool = _recipe(None, True)
 
@@ -215,6 +220,8 @@ class TrainConfig:
                 self.time_limit = suite.time_limit
             if self.action_repeat is None:
                 self.action_repeat = suite.action_repeat
+        if isinstance(self.compile, bool):  # the old setting: True compiled the whole update
+            self.compile = resolve_compile_mode(self.compile, "train.compile")
         self.validate()
 
     def validate(self) -> None:
@@ -261,6 +268,7 @@ class TrainConfig:
                 f"replay_capacity={self.replay_capacity} cannot hold one batch_length + 1 = "
                 f"{self.batch_length + 1} step slice per env (num_envs={self.num_envs})."
             )
+        resolve_compile_mode(self.compile, "train.compile")
         self._validate_replay_slices()
         self._validate_replay_device()
         if self.logger not in LOGGER_BACKENDS:

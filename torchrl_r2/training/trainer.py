@@ -337,7 +337,7 @@ class Trainer:
             batch = batch.to(config.device, non_blocking=True)
             if self.augment is not None:
                 batch = self.augment(batch)
-            if config.compile and not self._warmed_up:
+            if config.compile == "full" and not self._warmed_up:
                 # Compiles (and on CUDA captures) the update on a real batch, without training on it.
                 self.agent.stepper.warmup(batch)
                 self._warmed_up = True

@@ -1,0 +1,120 @@
+"""Regional compilation (``compile_update="regional"``): per-step cells compiled once, same maths as eager."""
+import pytest
+import torch
+from torch._dynamo.testing import CompileCounterWithBackend
+from torchrl.data import OneHot
+
+from torchrl_r2 import R2DreamerConfig, make_agent, make_sample
+from torchrl_r2.compile_cells import COMPILE_MODES, compile_cells, find_cells, resolve_compile_mode
+from torchrl_r2.training import TrainConfig
+
+_LENGTH, _HORIZON = 5, 3
+# Dynamo probes ``.grad`` of the non-leaf inputs while tracing; the suite turns that warning into an error.
+pytestmark = pytest.mark.filterwarnings("ignore:The .grad attribute of a Tensor that is not a leaf:UserWarning")
+
+
+def _losses(metrics):
+    return {k: v for k, v in metrics.items() if isinstance(k, str) and k.startswith("loss_")}
+
+
+def _agent_and_sample(action_spec=None, compile_update=False):
+    config = R2DreamerConfig(size="tiny", imagination_horizon=_HORIZON, warmup_updates=0)
+    action_dim = None if action_spec is not None else 2
+    torch.manual_seed(0)
+    agent = make_agent(config, action_dim, action_spec=action_spec, compile_update=compile_update)
+    sample = make_sample(config, action_dim, action_spec=action_spec, batch=2, length=_LENGTH,
+                         generator=torch.Generator().manual_seed(1))
+    return agent, sample
+
+
+def test_resolve_compile_mode():
+    assert [resolve_compile_mode(m) for m in COMPILE_MODES] == list(COMPILE_MODES)
+    assert resolve_compile_mode(True) == "full" and resolve_compile_mode(False) == "off"
+    with pytest.raises(ValueError, match=r"train\.compile must be one of .*'regional'.*got 'fast'"):
+        resolve_compile_mode("fast", "train.compile")
+    with pytest.raises(ValueError, match="compile_update must be one of"):
+        make_agent(R2DreamerConfig(size="tiny"), action_dim=1, compile_update="yes")
+
+
+def test_train_config_compile_setting():
+    assert TrainConfig(task="cartpole_swingup", num_envs=1).compile == "off"
+    assert TrainConfig(task="cartpole_swingup", num_envs=1, compile=True).compile == "full"
+    assert TrainConfig(task="cartpole_swingup", num_envs=1, compile="regional").compile == "regional"
+    with pytest.raises(ValueError, match=r"train\.compile must be one of"):
+        TrainConfig(task="cartpole_swingup", num_envs=1, compile="cells")
+
+
+@pytest.mark.parametrize("action_spec", [None, OneHot(3)], ids=["continuous", "onehot"])
+def test_cells_compile_once_and_match_eager(action_spec):
+    """Each cell is one graph (fullgraph), compiled once and reused for every t and every update."""
+    torch._dynamo.reset()
+    eager, sample = _agent_and_sample(action_spec)
+    regional, _ = _agent_and_sample(action_spec)
+    counter = CompileCounterWithBackend("aot_eager")  # counts compiled frames; cheap backend
+    assert len(compile_cells(regional.loss_module, backend=counter, fullgraph=True)) == 2
+    rollout, actor_loss = find_cells(regional.loss_module)
+    calls = {"posterior": 0, "imagine": 0}
+    for name, owner, key in (("posterior", rollout, "_posterior_cell"), ("imagine", actor_loss, "_imagine_cell")):
+        compiled = owner.__dict__[key]
+
+        def counted(*args, _compiled=compiled, _name=name):
+            calls[_name] += 1
+            return _compiled(*args)
+
+        owner.__dict__[key] = counted
+    for update in range(2):
+        torch.manual_seed(10 + update)
+        expected = _losses(eager.update(sample))
+        torch.manual_seed(10 + update)
+        got = _losses(regional.update(sample))
+        assert expected.keys() == got.keys()
+        for key in expected:
+            torch.testing.assert_close(got[key], expected[key], rtol=1e-5, atol=1e-6, msg=key)
+    # Two graphs in all (posterior step, imagination step), though the cells ran (T-1) and H times per update.
+    assert counter.frame_count == 2
+    assert calls == {"posterior": 2 * (_LENGTH - 1), "imagine": 2 * _HORIZON}
+    for p_eager, p_regional in zip(eager.loss_module.parameters(), regional.loss_module.parameters()):
+        torch.testing.assert_close(p_regional, p_eager, rtol=1e-5, atol=1e-6)
+
+
+def test_eager_default_has_no_cells():
+    agent, _ = _agent_and_sample()
+    rollout, actor_loss = find_cells(agent.loss_module)
+    assert "_posterior_cell" not in rollout.__dict__ and "_imagine_cell" not in actor_loss.__dict__
+    with pytest.raises(ValueError, match="nothing to compile"):
+        compile_cells(torch.nn.Linear(1, 1))
+
+
+@pytest.mark.slow
+def test_inductor_cells_match_eager_cells():
+    """Inductor's compiled cells give the eager cells' outputs on the same inputs (about 2 minutes on CPU)."""
+    torch._dynamo.reset()
+    agent, sample = _agent_and_sample(compile_update="regional")
+    rollout, actor_loss = find_cells(agent.loss_module)
+    nets = agent.nets
+    generator = torch.Generator().manual_seed(3)
+    n = 4
+    state = torch.randn(n, nets.state_dim, generator=generator).requires_grad_()
+    belief = torch.randn(n, nets.belief_dim, generator=generator).requires_grad_()
+    keep = (torch.rand(n, 1, generator=generator) > 0.3).float()
+    prior, posterior = rollout.rssm_prior.module, rollout.rssm_posterior.module
+    hidden = posterior.obs_rnn_to_post_projector[0].out_features
+    features = torch.randn(n, prior.rnn.action_projection.out_features, generator=generator)
+    part = torch.randn(n, hidden, generator=generator)
+    noise = posterior.draw_noise((n, posterior.num_categoricals, posterior.num_classes), torch.device("cpu"))
+    inputs = (state, belief, keep, features, part, noise)
+    expected = rollout.posterior_step(*inputs)
+    got = rollout.__dict__["_posterior_cell"](*inputs)
+    for e, g in zip(expected, got):
+        torch.testing.assert_close(g, e, rtol=1e-5, atol=1e-5)
+    grads_e = torch.autograd.grad(sum(x.square().sum() for x in expected), (state, belief))
+    grads_g = torch.autograd.grad(sum(x.square().sum() for x in got), (state, belief))
+    for e, g in zip(grads_e, grads_g):
+        torch.testing.assert_close(g, e, rtol=1e-4, atol=1e-5)
+    with torch._inductor.config.patch(fallback_random=True):
+        torch.manual_seed(5)
+        expected = actor_loss.imagine_step(state.detach(), belief.detach())
+        torch.manual_seed(5)
+        got = actor_loss.__dict__["_imagine_cell"](state.detach(), belief.detach())
+    for e, g in zip(expected, got):
+        torch.testing.assert_close(g, e, rtol=1e-5, atol=1e-5)

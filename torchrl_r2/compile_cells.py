@@ -1,0 +1,112 @@
+"""Regional compilation: ``torch.compile`` of the per-step cells of the update, not of the whole update.
+
+Why: compiling the whole update (``train.compile="full"``, TorchRL's
+``compile_train_step``) unrolls the ``T``-step RSSM loop and the ``H``-step
+imagination loop into one graph, which takes minutes to compile on a CPU (about
+9 minutes at the "tiny" size). The loops repeat one step, so this module compiles
+that step once and the Python loop reuses its graph for every ``t``:
+
+* the RSSM posterior step (:meth:`~torchrl_r2.modules.rssm.R2RSSMRollout.posterior_step`:
+  reset mask, block GRU, posterior logits and straight-through sample, forward and
+  backward), reused for the ``T`` steps of the training rollout;
+* the imagination step (:meth:`~torchrl_r2.objectives.ImaginationActorLoss.imagine_step`:
+  the actor's sample and the prior's next state, under ``no_grad``), reused for the
+  ``H`` imagined steps.
+
+Everything outside the loops stays eager. The cells take their inputs as separate
+one-step tensors of fixed shapes, so with ``dynamic=False`` each compiles once per
+batch shape. Compiled cells compute the same maths; Inductor's random numbers
+differ from eager ones unless ``torch._inductor.config.fallback_random`` is set (the
+posterior's noise is drawn before the loop, in eager, so only the actor's samples
+in imagination are affected).
+"""
+from __future__ import annotations
+
+from torch import nn
+
+__all__ = ["COMPILE_MODES", "compile_cells", "find_cells", "resolve_compile_mode"]
+
+#: ``train.compile`` values: eager, per-step cells, the whole update.
+COMPILE_MODES = ("off", "regional", "full")
+
+
+def resolve_compile_mode(value, name: str = "compile") -> str:
+    """The compile mode of a setting: one of :data:`COMPILE_MODES`; ``True`` is ``"full"``, ``False`` ``"off"``.
+
+    Args:
+        value (str or bool): ``"off"``, ``"regional"``, ``"full"`` or a bool (the old setting).
+        name (str, optional): The option's name in the error. Defaults to ``"compile"``.
+
+    Returns:
+        The mode, a str.
+
+    Examples:
+        >>> from torchrl_r2.compile_cells import resolve_compile_mode
+        >>> resolve_compile_mode(True), resolve_compile_mode("regional")
+        ('full', 'regional')
+    """
+    if value is True:
+        return "full"
+    if value is False:
+        return "off"
+    if isinstance(value, str) and value in COMPILE_MODES:
+        return value
+    raise ValueError(
+        f"{name} must be one of {COMPILE_MODES} (or a bool: True means 'full', False 'off'); got {value!r}."
+    )
+
+
+def find_cells(module: nn.Module) -> list[nn.Module]:
+    """The modules under ``module`` that have a compilable per-step cell (``compile_step``).
+
+    Args:
+        module (nn.Module): Usually the agent's ``loss_module``.
+
+    Returns:
+        The :class:`~torchrl_r2.modules.rssm.R2RSSMRollout` and
+        :class:`~torchrl_r2.objectives.ImaginationActorLoss` instances, in module order.
+
+    Examples:
+        >>> from torchrl_r2 import R2DreamerConfig, make_agent
+        >>> from torchrl_r2.compile_cells import find_cells
+        >>> agent = make_agent(R2DreamerConfig(size="tiny"), action_dim=1)
+        >>> [type(m).__name__ for m in find_cells(agent.loss_module)]
+        ['R2RSSMRollout', 'ImaginationActorLoss']
+    """
+    from torchrl_r2.modules.rssm import R2RSSMRollout
+    from torchrl_r2.objectives.imagination import ImaginationActorLoss
+
+    return [m for m in module.modules() if isinstance(m, (R2RSSMRollout, ImaginationActorLoss))]
+
+
+def compile_cells(module: nn.Module, **options) -> list[nn.Module]:
+    """Compile every per-step cell under ``module`` (regional compilation).
+
+    Args:
+        module (nn.Module): Usually the agent's ``loss_module``.
+        **options: ``torch.compile`` keyword arguments; ``dynamic`` defaults to
+            ``False`` (one graph per batch shape, reused for every step). On CUDA,
+            ``mode="reduce-overhead"`` captures each cell in a CUDA graph.
+
+    Returns:
+        The modules whose cell was compiled (:func:`find_cells`).
+
+    Raises:
+        ValueError: If ``module`` has no cell to compile.
+
+    Examples:
+        >>> from torchrl_r2 import R2DreamerConfig, make_agent
+        >>> from torchrl_r2.compile_cells import compile_cells
+        >>> agent = make_agent(R2DreamerConfig(size="tiny"), action_dim=1)
+        >>> len(compile_cells(agent.loss_module))
+        2
+    """
+    cells = find_cells(module)
+    if not cells:
+        raise ValueError(
+            f"{type(module).__name__} holds no R2RSSMRollout or ImaginationActorLoss; nothing to compile."
+        )
+    options.setdefault("dynamic", False)
+    for cell in cells:
+        cell.compile_step(**options)
+    return cells
