@@ -43,6 +43,7 @@ import torchrl  # noqa: E402
 from torchrl_r2 import MODEL_SIZES, REP_LOSSES, R2DreamerConfig, make_agent  # noqa: E402
 from torchrl_r2 import make_sample  # noqa: E402
 from torchrl_r2.config import ENCODERS  # noqa: E402
+from torchrl_r2.compile_cells import resolve_compile_mode  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import op_count  # noqa: E402
@@ -130,12 +131,17 @@ def _update_workload(
     encoder: str,
     action_dim: int,
     device: torch.device,
-    compile_update: bool,
+    compile_update: bool | str,
     cudagraph: bool,
     amp: str,
     seed: int,
-) -> tuple[Callable[[], object], dict, torch.nn.Module]:
-    """Build one agent and its batch; return the update closure, its parameter counts and its loss module."""
+) -> tuple[Callable[[], object], dict, torch.nn.Module, float]:
+    """Build one agent and its batch.
+
+    Returns:
+        The update closure, its parameter counts, its loss module and the seconds of
+        ``agent.stepper.warmup`` (compile / capture; ``0.0`` when it is not needed).
+    """
     config = R2DreamerConfig(
         size=size, rep_loss=method, encoder=encoder, imagination_horizon=horizon, warmup_updates=0
     )
@@ -156,11 +162,16 @@ def _update_workload(
         length=length,
         generator=torch.Generator().manual_seed(seed),
     ).to(device)
-    if compile_update or cudagraph:
+    warmup_s = 0.0
+    mode = resolve_compile_mode(compile_update)
+    if mode == "full" or (cudagraph and mode == "off"):
+        # Compiles (and captures) the whole update. Regional cells compile in the first update (first_update_s).
+        start = time.perf_counter()
         agent.stepper.warmup(sample)
+        warmup_s = time.perf_counter() - start
     counts = agent.nets.parameter_counts()
     counts["total"] = sum(counts.values())
-    return (lambda: agent.update(sample)), counts, agent.loss_module
+    return (lambda: agent.update(sample)), counts, agent.loss_module, warmup_s
 
 
 def _check_arguments(methods, size, encoder, amp, device, rounds, warmup) -> None:
@@ -190,7 +201,7 @@ def measure(
     threads: int = 1,
     rounds: int = 3,
     warmup: int = 1,
-    compile_update: bool = False,
+    compile_update: bool | str | Sequence[str] = False,
     cudagraph: bool = False,
     amp: str = "none",
     encoder: str = "reference",
@@ -212,8 +223,13 @@ def measure(
         rounds (int, optional): Timed rounds (one update per method each).
             Defaults to ``3``.
         warmup (int, optional): Untimed updates per method first. Defaults to ``1``.
-        compile_update (bool, optional): ``make_agent(compile_update=True)`` and
-            ``agent.stepper.warmup(batch)`` before timing. Defaults to ``False``.
+        compile_update (bool, str or sequence of str, optional): ``make_agent(compile_update=...)``:
+            ``"off"`` / ``False``, ``"regional"`` (per-step cells) or ``"full"`` / ``True``
+            (the whole update); ``"full"`` runs ``agent.stepper.warmup(batch)`` before
+            timing (``warmup_s``), regional cells compile in the first untimed update
+            (``first_update_s``). Several modes (e.g. ``["off",
+            "regional"]``) time each method in each mode, interleaved, named
+            ``"<method>[<mode>]"``. Defaults to ``False``.
         cudagraph (bool, optional): ``make_agent(cudagraph=True)`` (CUDA only; the
             stepper raises on CPU). Defaults to ``False``.
         amp (str, optional): ``"none"`` (fp32) or ``"bf16"`` (stepper autocast).
@@ -228,7 +244,8 @@ def measure(
     Returns:
         A JSON-ready dict: ``settings``; ``methods[name]`` with ``wall_s`` and
         ``cpu_s`` (per round), their ``wall`` / ``cpu`` summaries (median, min,
-        max) and ``parameters``; ``ratios["<method>/<first>"]`` (and
+        max), ``parameters``, ``warmup_s`` (``stepper.warmup``: the full compile, five
+        passes) and ``first_update_s`` (the first untimed update, where regional cells compile); ``ratios["<method>/<first>"]`` (and
         ``"<first>/matmul"``) with ``wall`` and ``cpu`` ratios of medians;
         ``machine`` with ``load_average_before`` / ``after``.
 
@@ -237,12 +254,23 @@ def measure(
     """
     device = torch.device(device)
     _check_arguments(methods, size, encoder, amp, device, rounds, warmup)
+    modes = (
+        [resolve_compile_mode(compile_update, "compile_update")]
+        if isinstance(compile_update, (bool, str))
+        else [resolve_compile_mode(mode, "compile_update") for mode in compile_update]
+    )
+    if not modes or len(set(modes)) != len(modes):
+        raise ValueError(f"compile_update must list distinct modes, got {compile_update!r}.")
     torch.set_num_threads(threads)
     load_before = os.getloadavg()
     workloads: dict[str, Callable[[], object]] = {}
     parameters: dict[str, dict] = {}
-    for method in methods:
-        workloads[method], parameters[method], _ = _update_workload(
+    warmups: dict[str, dict] = {}
+    names = []
+    for method, mode in ((method, mode) for method in methods for mode in modes):
+        name = method if len(modes) == 1 else f"{method}[{mode}]"
+        names.append(name)
+        workloads[name], parameters[name], _, warmup_s = _update_workload(
             method,
             size=size,
             batch=batch,
@@ -251,16 +279,20 @@ def measure(
             encoder=encoder,
             action_dim=action_dim,
             device=device,
-            compile_update=compile_update,
+            compile_update=mode,
             cudagraph=cudagraph,
             amp=amp,
             seed=seed,
         )
+        warmups[name] = {"warmup_s": warmup_s}
     if reference_matmul:
         workloads[MATMUL] = _matmul_workload(device)
-    for run in workloads.values():
-        for _ in range(warmup):
+    for name, run in workloads.items():
+        for index in range(warmup):
+            start = time.perf_counter()
             run()
+            if index == 0 and name in warmups:
+                warmups[name]["first_update_s"] = time.perf_counter() - start
     samples = {name: {"wall_s": [], "cpu_s": []} for name in workloads}
     for _ in range(rounds):
         for name, run in workloads.items():
@@ -272,7 +304,8 @@ def measure(
         sample["cpu"] = _summary(sample["cpu_s"])
         if name in parameters:
             sample["parameters"] = parameters[name]
-    first = methods[0]
+            sample.update(warmups[name])
+    first = names[0]
 
     def ratio(numerator: str, denominator: str) -> dict:
         return {
@@ -280,7 +313,7 @@ def measure(
             for clock in ("wall", "cpu")
         }
 
-    ratios = {f"{method}/{first}": ratio(method, first) for method in methods[1:]}
+    ratios = {f"{name}/{first}": ratio(name, first) for name in names[1:]}
     if reference_matmul:
         ratios[f"{first}/{MATMUL}"] = ratio(first, MATMUL)
     machine = machine_info(device)
@@ -299,14 +332,14 @@ def measure(
             "threads": threads,
             "rounds": rounds,
             "warmup": warmup,
-            "compile": compile_update,
+            "compile": modes[0] if len(modes) == 1 else modes,
             "cudagraph": cudagraph,
             "amp": amp,
             "encoder": encoder,
             "action_dim": action_dim,
             "seed": seed,
         },
-        "methods": {name: samples[name] for name in methods},
+        "methods": {name: samples[name] for name in names},
         **({MATMUL: samples[MATMUL]} if reference_matmul else {}),
         "ratios": ratios,
         "machine": machine,
@@ -344,7 +377,7 @@ def count_ops(
     torch.set_num_threads(1)
     results = {}
     for method in methods:
-        update, _, loss_module = _update_workload(
+        update, _, loss_module, _ = _update_workload(
             method, size=size, batch=batch, length=length, horizon=horizon, encoder=encoder,
             action_dim=action_dim, device=torch.device("cpu"), compile_update=False, cudagraph=False,
             amp=amp, seed=seed,
@@ -371,7 +404,11 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--rounds", type=int, default=3, help="timed interleaved rounds")
     parser.add_argument("--warmup", type=int, default=1, help="untimed updates per method")
-    parser.add_argument("--compile", action="store_true", help="compile the update (torch.compile)")
+    parser.add_argument(
+        "--compile", nargs="?", const="full", default="off",
+        help="compile mode(s), comma-separated from off, regional, full (bare --compile: full); "
+        "several modes time each method in each, interleaved",
+    )
     parser.add_argument("--cudagraph", action="store_true", help="CUDA-graph the update (CUDA only)")
     parser.add_argument("--amp", default="none", choices=AMP_MODES)
     parser.add_argument("--encoder", default="reference", choices=ENCODERS)
@@ -418,7 +455,7 @@ def _measure_from(args: argparse.Namespace, methods: Sequence[str]) -> dict:
         threads=args.threads,
         rounds=args.rounds,
         warmup=args.warmup,
-        compile_update=args.compile,
+        compile_update=args.compile.split(",") if "," in args.compile else args.compile,
         cudagraph=args.cudagraph,
         amp=args.amp,
         encoder=args.encoder,
