@@ -5,6 +5,7 @@ from torch._dynamo.testing import CompileCounterWithBackend
 from torchrl.data import OneHot
 
 from torchrl_r2 import R2DreamerConfig, make_agent, make_sample
+from torchrl_r2.modules.block_gru import block_gru_action_features
 from torchrl_r2.compile_cells import COMPILE_MODES, compile_cells, find_cells, resolve_compile_mode
 from torchrl_r2.training import TrainConfig
 
@@ -99,7 +100,7 @@ def test_inductor_cells_match_eager_cells():
     keep = (torch.rand(n, 1, generator=generator) > 0.3).float()
     prior, posterior = rollout.rssm_prior.module, rollout.rssm_posterior.module
     hidden = posterior.obs_rnn_to_post_projector[0].out_features
-    features = torch.randn(n, prior.rnn.action_projection.out_features, generator=generator)
+    features = block_gru_action_features(prior.rnn, torch.rand(n, 2, generator=generator) * 2 - 1).detach()
     part = torch.randn(n, hidden, generator=generator)
     noise = posterior.draw_noise((n, posterior.num_categoricals, posterior.num_classes), torch.device("cpu"))
     inputs = (state, belief, keep, features, part, noise)

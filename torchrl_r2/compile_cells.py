@@ -19,6 +19,12 @@ batch shape. Compiled cells compute the same maths; Inductor's random numbers
 differ from eager ones unless ``torch._inductor.config.fallback_random`` is set (the
 posterior's noise is drawn before the loop, in eager, so only the actor's samples
 in imagination are affected).
+
+Cost and gain on a 2-core CPU (``benchmarks/RESULTS.md``, issue 15): the first
+update compiles both cells in about 70-80 s cold (seconds with Inductor's on-disk
+cache); at the 12M size the update is then about 10% faster, at "tiny" it is not
+measurably faster. ``TORCHINDUCTOR_VEC_ISA_OK=0`` (scalar C++ kernels) roughly
+halves the cold compile and keeps most of the 12M gain.
 """
 from __future__ import annotations
 

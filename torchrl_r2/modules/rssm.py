@@ -338,11 +338,20 @@ class R2RSSMRollout(RSSMRolloutV3):
             ``(masked_state, masked_belief, posterior_logits [*batch, S, K], state, belief)``.
 
         Examples:
+            >>> import torch
             >>> from torchrl_r2 import R2DreamerConfig, make_agent
             >>> from torchrl_r2.compile_cells import find_cells
-            >>> rollout = find_cells(make_agent(R2DreamerConfig(size="tiny"), action_dim=1).loss_module)[0]
-            >>> type(rollout).__name__
-            'R2RSSMRollout'
+            >>> from torchrl_r2.modules.block_gru import block_gru_action_features
+            >>> agent = make_agent(R2DreamerConfig(size="tiny"), action_dim=1)
+            >>> rollout, nets = find_cells(agent.loss_module)[0], agent.nets
+            >>> prior, posterior = rollout.rssm_prior.module, rollout.rssm_posterior.module
+            >>> n, hidden = 2, posterior.obs_rnn_to_post_projector[0].out_features
+            >>> noise = posterior.draw_noise((n, posterior.num_categoricals, posterior.num_classes), "cpu")
+            >>> out = rollout.posterior_step(
+            ...     torch.zeros(n, nets.state_dim), torch.zeros(n, nets.belief_dim), torch.ones(n, 1),
+            ...     block_gru_action_features(prior.rnn, torch.zeros(n, 1)), torch.zeros(n, hidden), noise)
+            >>> out[2].shape == (n, posterior.num_categoricals, posterior.num_classes), out[3].shape == (n, nets.state_dim)
+            (True, True)
         """
         prior, posterior = self.rssm_prior.module, self.rssm_posterior.module
         # A product, not TorchRL's ``where``: the same values for finite states (one kernel less backward)
@@ -354,7 +363,10 @@ class R2RSSMRollout(RSSMRolloutV3):
         return masked_state, masked_belief, logits, state, belief
 
     def compile_step(self, **options) -> None:
-        """Compile :meth:`posterior_step` with ``torch.compile(**options)`` for the lean loop (``None``: eager).
+        """Compile :meth:`posterior_step` with ``torch.compile(**options)`` for the lean loop.
+
+        The lean loop runs for the block GRU (the default ``recurrent_model``) without
+        ``compile_rollout``; other rollouts keep their own step.
 
         Args:
             **options: ``torch.compile`` keyword arguments (e.g. ``dynamic=False``,
