@@ -173,6 +173,31 @@ class TestTrainer:
         names = sorted(p.name for p in (tmp_path / "checkpoints").glob("step_*"))
         assert names == ["step_0000000040", "step_0000000080"]
 
+    @pytest.mark.filterwarnings("ignore:The .grad attribute of a Tensor that is not a leaf:UserWarning")
+    def test_regional_compile_compiles_the_cells_without_a_warm_up(self, tmp_path, monkeypatch):
+        import torchrl_r2.agent as agent_module
+        from torchrl_r2.compile_cells import find_cells
+        from torchrl_r2.stepper import R2DreamerStepper
+
+        def no_warmup(stepper, sample):
+            raise AssertionError("train.compile=regional compiles its cells lazily, without stepper.warmup")
+
+        compiled, real = [], agent_module.compile_cells
+
+        def cheap(module, **options):  # Inductor takes minutes on this CPU; Dynamo's capture is what is wired
+            compiled.append(module)
+            return real(module, backend="aot_eager", **options)
+
+        monkeypatch.setattr(R2DreamerStepper, "warmup", no_warmup)
+        monkeypatch.setattr(agent_module, "compile_cells", cheap)
+        trainer = Trainer(*_configs(tmp_path, frames=40, checkpoint_every=40, eval_every=40, compile="regional",
+                                    video_every=0))
+        assert trainer.config.compile == "regional"
+        summary = trainer.run()
+        rollout, actor_loss = find_cells(trainer.agent.loss_module)
+        assert summary["updates"] > 0 and compiled == [trainer.agent.loss_module]
+        assert "_posterior_cell" in rollout.__dict__ and "_imagine_cell" in actor_loss.__dict__
+
     def test_bad_resume_path(self, tmp_path):
         with pytest.raises(FileNotFoundError, match="no checkpoint there"):
             Trainer(*_configs(tmp_path / "new", resume=str(tmp_path / "missing")))
