@@ -94,6 +94,28 @@ class TestMeasure:
         assert result["methods"]["infonce"]["parameters"]["projector"] > 0
         assert result["methods"]["dreamerpro"]["parameters"]["prototype_heads"] > 0
 
+    @pytest.mark.filterwarnings("ignore:The .grad attribute of a Tensor that is not a leaf:UserWarning")
+    def test_compile_modes_interleaved(self, monkeypatch):
+        import torchrl_r2.agent as agent_module
+
+        real = agent_module.compile_cells  # Dynamo's capture without Inductor's minutes of C++ compile
+        monkeypatch.setattr(agent_module, "compile_cells", lambda m, **o: real(m, backend="aot_eager", **o))
+        result = bench_update.measure(
+            ("r2dreamer",), size="tiny", batch=2, length=4, horizon=2, rounds=1, warmup=1,
+            compile_update=["off", "regional"],
+        )
+        assert list(result["methods"]) == ["r2dreamer[off]", "r2dreamer[regional]"]
+        assert set(result["ratios"]) == {"r2dreamer[regional]/r2dreamer[off]"}
+        assert result["settings"]["compile"] == ["off", "regional"]
+        for timing in result["methods"].values():
+            assert timing["warmup_s"] == 0.0 and timing["first_update_s"] > 0
+        parse = bench_update._parser().parse_args
+        assert (parse(["--compile"]).compile, parse([]).compile) == ("full", "off")
+        with pytest.raises(ValueError, match="distinct modes"):
+            bench_update.measure(("r2dreamer",), size="tiny", compile_update=["off", False])
+        with pytest.raises(ValueError, match="compile_update must be one of"):
+            bench_update.measure(("r2dreamer",), size="tiny", compile_update="cells")
+
     def test_unknown_method_raises(self):
         with pytest.raises(ValueError, match="methods must be distinct names"):
             bench_update.measure(("r2dreamer", "planet"), size="tiny")
