@@ -89,7 +89,7 @@ class TestEveryFieldIsReachable:
             "model.size": "tiny", "model.rep_loss": "dreamer", "model.encoder": "torchrl",
             "model.straight_through": "probs", "model.optimizer": "torchrl", "env.task": "cheetah_run",
             "train.slices": "episode", "train.episode_starts": "torchrl", "logger.backend": "none",
-            "env.backend": "parallel", "train.collection": "async",
+            "env.backend": "parallel", "train.collection": "async", "train.compile": "regional",
             "train.replay_device": "cpu:0",  # cuda would clash with the flipped train.replay_memmap
             "logger.wandb_mode": "online", "run_dir": "/tmp/elsewhere", "resume": "/tmp/no_run", "device": "cuda",
         }
