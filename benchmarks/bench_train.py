@@ -26,6 +26,8 @@ machine, compare cases measured in one run.
 Usage:
     python benchmarks/bench_train.py                          # tiny, pixels, sync, serial, 1 env
     python benchmarks/bench_train.py --cases sync:serial:1,async:serial:1,sync:parallel:2,async:parallel:2
+    python benchmarks/bench_train.py --action-repeat 4 --batch 16 --length 32 --train-ratio 128 \
+        --steps-per-collect 16 --frames 800 --cases sync:serial:1,async:serial:1   # the cpu_demo's loop
     python benchmarks/bench_train.py --size 12M --device cuda --cases async:parallel:16 --frames 20000
 """
 
@@ -134,6 +136,7 @@ class _TimedTrainer(Trainer):
 def _train_config(args: argparse.Namespace, case: Case, run_dir: Path, **changes) -> TrainConfig:
     fields = dict(
         task=args.task, from_pixels=not args.proprio, num_envs=case.num_envs, frames=args.frames,
+        action_repeat=args.action_repeat,
         steps_per_collect=args.steps_per_collect, batch_size=args.batch, batch_length=args.length,
         train_ratio=args.train_ratio, replay_capacity=max(args.frames, case.num_envs * (args.length + 1)) + 1000,
         eval_every=args.eval_every or 10 * args.frames, eval_episodes=args.eval_episodes, final_episodes=1,
@@ -242,6 +245,7 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--proprio", action="store_true", help="state vectors instead of pixels")
     parser.add_argument("--size", default="tiny", choices=sorted(MODEL_SIZES))
     parser.add_argument("--frames", type=int, default=1000)
+    parser.add_argument("--action-repeat", type=int, default=None, help="default: the suite's (2 on DMC)")
     parser.add_argument("--steps-per-collect", type=int, default=4)
     parser.add_argument("--batch", type=int, default=8)
     parser.add_argument("--length", type=int, default=16)
