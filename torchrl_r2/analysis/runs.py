@@ -34,6 +34,7 @@ __all__ = [
     "read_config",
     "read_eval_history",
     "read_run_curve",
+    "run_identity",
 ]
 
 _CONFIG = "config.json"
@@ -278,6 +279,36 @@ def _lookup(config: dict, dotted: str, run_dir: Path):
     return value
 
 
+def run_identity(
+    run_dir: str | Path,
+    method_keys: tuple[str, ...] = ("model.rep_loss",),
+    labels: dict[str, str] | None = None,
+) -> tuple[str, str, int]:
+    """``(method, task, seed)`` of a run directory, from its ``config.json``.
+
+    Old runs answer today's model names (``nest_saved_model``). The method is the
+    values of ``method_keys`` joined by ``"/"``, renamed by ``labels``.
+
+    Raises:
+        KeyError: ``config.json`` lacks one of the entries (the message names it).
+
+    Examples:
+        >>> import json, tempfile
+        >>> from pathlib import Path
+        >>> run = Path(tempfile.mkdtemp())
+        >>> config = {"model": {"rep_loss": "r2dreamer"}, "train": {"task": "hopper", "seed": 3}}
+        >>> _ = (run / "config.json").write_text(json.dumps(config))
+        >>> run_identity(run, labels={"r2dreamer": "R2-Dreamer"})
+        ('R2-Dreamer', 'hopper', 3)
+    """
+    run_dir = Path(run_dir)
+    config = read_config(run_dir)
+    config["model"] = nest_saved_model(config.get("model", {}))  # old runs answer today's names
+    method = "/".join(str(_lookup(config, key, run_dir)) for key in method_keys)
+    task = str(_lookup(config, "train.task", run_dir))
+    return (labels or {}).get(method, method), task, int(_lookup(config, "train.seed", run_dir))
+
+
 def read_run_curve(
     run_dir: str | Path,
     *,
@@ -311,8 +342,7 @@ def read_run_curve(
         ('R2-Dreamer', 'hopper', 3, [1.5])
     """
     run_dir = Path(run_dir)
-    config = read_config(run_dir)
-    config["model"] = nest_saved_model(config.get("model", {}))  # old runs answer today's names
+    method, task, seed = run_identity(run_dir, method_keys, labels)
     history = read_eval_history(run_dir)
     missing = [entry["frames"] for entry in history if metric not in entry]
     if missing:
@@ -320,11 +350,10 @@ def read_run_curve(
             f"{run_dir}/eval.jsonl has no {metric!r} at frames {missing[:5]}; "
             f"its entries have {sorted(history[0])}."
         )
-    method = "/".join(str(_lookup(config, key, run_dir)) for key in method_keys)
     return RunCurve(
-        method=(labels or {}).get(method, method),
-        task=str(_lookup(config, "train.task", run_dir)),
-        seed=int(_lookup(config, "train.seed", run_dir)),
+        method=method,
+        task=task,
+        seed=seed,
         frames=np.array([entry["frames"] for entry in history], dtype=np.float64),
         values=np.array([entry[metric] for entry in history], dtype=np.float64),
         path=str(run_dir),

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from torchrl_r2.analysis.runs import nest_saved_model, read_config
+from torchrl_r2.analysis.runs import run_identity
 
 __all__ = [
     "NORMALISED", "RunScore", "TaskScore", "markdown_table", "read_run_score", "score_table", "write_score_table",
@@ -105,15 +105,6 @@ def _suite_name(task: str) -> str:
         return ""
 
 
-def _lookup(config: dict, dotted: str, run_dir: Path):
-    value = config
-    for part in dotted.split("."):
-        if not isinstance(value, dict) or part not in value:
-            raise KeyError(f"{run_dir}/config.json has no {dotted!r} (missing {part!r}).")
-        value = value[part]
-    return value
-
-
 def read_run_score(
     run_dir: str | Path,
     *,
@@ -150,20 +141,17 @@ def read_run_score(
     run_dir = Path(run_dir)
     if not (run_dir / _SUMMARY).is_file():
         return None
-    config = read_config(run_dir)
-    config["model"] = nest_saved_model(config.get("model", {}))
+    method, task, seed = run_identity(run_dir, method_keys, labels)
     summary = json.loads((run_dir / _SUMMARY).read_text())
-    task = str(_lookup(config, "train.task", run_dir))
     suite = _suite_name(task)
     metric, scale = NORMALISED.get(suite, ("final_eval_return", None))
     if metric not in summary:
         raise KeyError(f"{run_dir}/{_SUMMARY} has no {metric!r}; its entries are {sorted(summary)}.")
-    method = "/".join(str(_lookup(config, key, run_dir)) for key in method_keys)
     value = float(summary[metric])
     return RunScore(
-        method=(labels or {}).get(method, method),
+        method=method,
         task=task,
-        seed=int(_lookup(config, "train.seed", run_dir)),
+        seed=seed,
         suite=suite,
         metric=metric,
         value=value,
