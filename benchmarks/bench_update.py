@@ -13,6 +13,9 @@ which gives a machine-speed unit (``r2dreamer/matmul``).
 (:class:`torchrl_r2.stepper.R2DreamerStepper`), a bfloat16 autocast of the
 forward pass on CPU and CUDA (TorchRL's own stepper applies it on CUDA only).
 
+``--malloc retain`` (the default, as in the Trainer) keeps freed CPU memory in the heap
+(:mod:`torchrl_r2.cpu_memory`); ``--malloc default`` times glibc's own behaviour.
+
 ``--methods`` takes any ``rep_loss`` names (``torchrl_r2.REP_LOSSES``):
 ``r2dreamer``, ``dreamer``, ``infonce``, ``dreamerpro``, ``none``.
 
@@ -44,6 +47,7 @@ from torchrl_r2 import MODEL_SIZES, REP_LOSSES, R2DreamerConfig, make_agent  # n
 from torchrl_r2 import make_sample  # noqa: E402
 from torchrl_r2.config import ENCODERS  # noqa: E402
 from torchrl_r2.compile_cells import resolve_compile_mode  # noqa: E402
+from torchrl_r2.cpu_memory import retain_freed_memory  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import op_count  # noqa: E402
@@ -54,6 +58,8 @@ __all__ = ["count_ops", "measure", "machine_info", "main"]
 MATMUL = "matmul"
 #: Precisions accepted by ``--amp``.
 AMP_MODES = ("none", "bf16")
+#: CPU allocator settings accepted by ``--malloc`` (``torchrl_r2.cpu_memory``).
+MALLOC_MODES = ("retain", "default")
 _MATMUL_SIZE = 512
 _MATMUL_REPEATS = 16
 
@@ -417,6 +423,11 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=None, help="also write the JSON here")
     parser.add_argument(
+        "--malloc", default="retain", choices=MALLOC_MODES,
+        help="retain: glibc keeps freed blocks (train.retain_cpu_memory, the Trainer's default); "
+        "default: glibc's own mmap/trim thresholds",
+    )
+    parser.add_argument(
         "--count-ops", action="store_true",
         help="count the kernels (leaf aten ops) of one eager CPU update per method and phase instead of timing",
     )
@@ -427,6 +438,8 @@ def main(argv: Sequence[str] | None = None) -> dict:
     """Parse ``argv``, measure, print the JSON (and write ``--out``); return the result."""
     args = _parser().parse_args(argv)
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    if args.malloc == "retain":
+        retain_freed_memory()  # process-wide, before the first large allocation
     if args.count_ops:
         result = count_ops(
             methods, size=args.size, batch=args.batch, length=args.length, horizon=args.horizon,
@@ -434,6 +447,7 @@ def main(argv: Sequence[str] | None = None) -> dict:
         )
     else:
         result = _measure_from(args, methods)
+    result["malloc"] = args.malloc
     result["command"] = " ".join(["python", "benchmarks/bench_update.py", *(argv or sys.argv[1:])])
     text = json.dumps(result, indent=2)
     print(text)

@@ -191,6 +191,12 @@ class TrainConfig:
             autocast, also on CPU (:class:`torchrl_r2.stepper.R2DreamerStepper`);
             distributions, KL and the Barlow Twins correlation stay fp32.
             Defaults to ``False``.
+        retain_cpu_memory (bool): Keep freed CPU memory in the process's heap
+            (:func:`torchrl_r2.cpu_memory.retain_freed_memory`): the learner's large
+            temporaries are reused instead of page-faulting on every allocation (about
+            20% less CPU time per tiny update here; the same values). Resident memory
+            then stays at its peak. Linux with glibc only (elsewhere nothing changes).
+            Defaults to ``True``.
         progress (bool): Show a tqdm progress bar. Defaults to ``True``.
 
     Examples:
@@ -240,6 +246,7 @@ class TrainConfig:
     threads: int = _recipe(None, 0)
     compile: str = _recipe("train", "off")
     mixed_precision: bool = _recipe("train", False)
+    retain_cpu_memory: bool = _recipe("train", True)
     progress: bool = _recipe(None, True)
 
     def __post_init__(self) -> None:

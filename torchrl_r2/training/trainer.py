@@ -31,6 +31,7 @@ from torchrl.trainers.algorithms import DreamerV3UpdateRatio
 
 from torchrl_r2.agent import make_agent
 from torchrl_r2.config import R2DreamerConfig
+from torchrl_r2.cpu_memory import retain_freed_memory
 from torchrl_r2.envs import FAULT_KEY
 from torchrl_r2.registry import get_method
 from torchrl_r2.training.autoresume import resolve_auto_resume
@@ -113,6 +114,8 @@ class Trainer:
         self.model_config, self.config = model, train
         if train.threads:
             torch.set_num_threads(train.threads)
+        if train.retain_cpu_memory:
+            retain_freed_memory()  # glibc keeps freed blocks: no page faults per large temporary
         self.run_dir = Path(train.run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         _seed_everything(train.seed)
