@@ -24,6 +24,7 @@ from torch import nn
 from torchrl.modules import DreamerV3MLP, IndependentNormal
 
 from torchrl_r2.modules.distributions import MultiUnimixOneHotCategorical, UnimixOneHotCategorical
+from torchrl_r2.modules.scalars import scalar_like
 
 __all__ = ["DreamerV3ContinuousActor", "DreamerV3OneHotActor"]
 
@@ -92,7 +93,9 @@ class _BoundedNormalNet(_ActorNet):
         # (..., A)
         loc = mu.tanh()
         # (..., A), in [min_std, max_std]
-        scale = (self.max_std - self.min_std) * torch.sigmoid(raw_std + _STD_SHIFT) + self.min_std
+        # min + (max - min) * sigmoid(s + 2), the constants as tensors (no conversion kernels on CPU)
+        squashed = torch.sigmoid(raw_std + scalar_like(_STD_SHIFT, raw_std))
+        scale = torch.add(scalar_like(self.min_std, squashed), squashed, alpha=self.max_std - self.min_std)
         return loc, scale
 
 

@@ -21,6 +21,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from torchrl_r2.modules.scalars import scalar_like
+
 __all__ = ["UPDATE_BIAS", "block_gru_action_features", "block_gru_update"]
 
 #: The update gate's fixed logit offset (TorchRL's and DreamerV3's ``-1``).
@@ -50,6 +52,34 @@ def block_gru_action_features(rnn: nn.Module, action: torch.Tensor) -> torch.Ten
     """
     action = action / action.detach().abs().clamp_min(1)
     return rnn.action_projection(action)
+
+
+def _block_linear(layer: nn.Module, value: torch.Tensor) -> torch.Tensor:
+    """TorchRL's ``_DreamerV3BlockLinear`` on ``[..., blocks, in / blocks]``: ``[..., blocks, out / blocks]``.
+
+    The same products and bias as its forward, without its flatten: the result is a view of
+    the batched product's ``[blocks, N, out / blocks]`` output, so nothing is copied into
+    ``[N, out]`` order (TorchRL's ``reshape`` of the transposed product copies, and so does its
+    backward).
+    """
+    batch, blocks = value.shape[:-2], value.shape[-2]
+    # (blocks, N, in / blocks) @ (blocks, in / blocks, out / blocks) -> (blocks, N, out / blocks)
+    product = torch.bmm(value.reshape(-1, blocks, value.shape[-1]).transpose(0, 1), layer.weight.to(value.dtype))
+    bias = layer.bias.to(product.dtype).view(blocks, -1)
+    return product.transpose(0, 1).reshape(*batch, blocks, product.shape[-1]) + bias
+
+
+def _hidden_layers(rnn: nn.Module, value: torch.Tensor) -> torch.Tensor:
+    """``rnn.hidden_layers`` (TorchRL's [block linear, RMSNorm, SiLU] x L) on ``[..., blocks, F]``: ``[..., D]``."""
+    layers = list(rnn.hidden_layers)
+    if len(layers) % 3 or not all(type(layer).__name__ == "_DreamerV3BlockLinear" for layer in layers[::3]):
+        return rnn.hidden_layers(value.flatten(-2))  # another layout: TorchRL's own modules
+    for index in range(0, len(layers), 3):
+        linear, norm, activation = layers[index : index + 3]
+        if index:
+            value = value.view(*value.shape[:-1], linear.num_blocks, -1)
+        value = activation(norm(_block_linear(linear, value).flatten(-2)))
+    return value
 
 
 def block_gru_update(
@@ -85,12 +115,14 @@ def block_gru_update(
     # (..., blocks, D / blocks) and (..., blocks, F): every block sees all the features
     grouped_belief = belief.reshape(*batch, blocks, belief.shape[-1] // blocks)
     repeated = features.unsqueeze(-2).expand(*batch, blocks, features.shape[-1])
-    hidden = rnn.hidden_layers(torch.cat([grouped_belief, repeated], -1).flatten(-2))
+    # (..., blocks, D / blocks + F), fed to the first block linear as it is (no flatten and split)
+    hidden = _hidden_layers(rnn, torch.cat([grouped_belief, repeated], -1))
     # (..., blocks, 3, D / blocks) -> three (..., blocks, D / blocks) views: reset, candidate, update
-    reset, candidate, update = rnn.gates(hidden).reshape(*batch, blocks, 3, grouped_belief.shape[-1]).unbind(-2)
+    gates = _block_linear(rnn.gates, hidden.view(*batch, blocks, hidden.shape[-1] // blocks))
+    reset, candidate, update = gates.unflatten(-1, (3, grouped_belief.shape[-1])).unbind(-2)
     reset = reset.sigmoid()
     candidate = (reset * candidate).tanh()
-    update = (update + UPDATE_BIAS).sigmoid()
+    update = (update + scalar_like(UPDATE_BIAS, update)).sigmoid()
     if not grouped_belief.dtype == candidate.dtype == update.dtype:
         # Mixed precision (bf16 gates, a float32 belief): TorchRL's sum, which promotes.
         return (update * candidate + (1 - update) * grouped_belief).flatten(-2)

@@ -23,7 +23,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from torchrl_r2.modules.encoder import ChannelRMSNorm, dreamer_init_
+from torchrl_r2.modules.encoder import dreamer_init_
+from torchrl_r2.modules.rms_norm import ChannelRMSNorm, RMSNorm
 from torchrl_r2.validation import check_conv_args, check_image_size, check_positive_int
 
 __all__ = ["ReferenceImageDecoder"]
@@ -184,7 +185,7 @@ class ReferenceImageDecoder(nn.Module):
         self.belief_projection = _BlockLinear(belief_dim, start_features, num_blocks, device=device)
         self.state_projection = nn.Sequential(
             nn.Linear(state_dim, 2 * units, device=device),
-            nn.RMSNorm(2 * units, eps=norm_eps, device=device),
+            RMSNorm(2 * units, eps=norm_eps, device=device),
             nn.SiLU(),
             nn.Linear(2 * units, start_features, device=device),
         )

@@ -27,6 +27,8 @@ from typing import NamedTuple
 import torch
 from torch.distributions import Distribution, constraints
 
+from torchrl_r2.modules.scalars import scalar_like
+
 __all__ = [
     "MultiUnimixOneHotCategorical",
     "STRAIGHT_THROUGH",
@@ -62,7 +64,9 @@ def unimix_log_probs(logits: torch.Tensor, unimix: float = 0.0) -> torch.Tensor:
     """
     if unimix == 0:
         return logits.log_softmax(-1)
-    return ((1 - unimix) * logits.softmax(-1) + unimix / logits.shape[-1]).log()
+    probs = logits.softmax(-1)
+    # unimix / K + (1 - unimix) * p in one op (the constant as a tensor: no conversion kernel on CPU)
+    return torch.add(scalar_like(unimix / logits.shape[-1], probs), probs, alpha=1 - unimix).log()
 
 
 def gumbel_noise(shape: Sequence[int], *, device: torch.device | str | None = None) -> torch.Tensor:

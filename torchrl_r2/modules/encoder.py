@@ -18,9 +18,9 @@ from __future__ import annotations
 import math
 
 import torch
-import torch.nn.functional as F
 from torch import nn
 
+from torchrl_r2.modules.rms_norm import ChannelRMSNorm
 from torchrl_r2.validation import check_conv_args, check_image_size, check_positive_int
 
 __all__ = ["ReferenceImageEncoder"]
@@ -45,28 +45,6 @@ def dreamer_init_(module: nn.Module) -> None:
     bias = getattr(module, "bias", None)
     if isinstance(bias, torch.Tensor):
         nn.init.zeros_(bias)
-
-
-class ChannelRMSNorm(nn.Module):
-    """RMS normalisation over the channels of ``(N, C, H, W)`` maps, learned scale, no shift.
-
-    Statistics are computed in float32 and the result is cast back to the input dtype. On
-    ``channels_last`` maps (as the encoder and decoder keep them) ``movedim(-3, -1)`` is a
-    contiguous ``(N, H, W, C)`` view, so ``F.rms_norm`` runs without copies, and its output moved
-    back is ``channels_last`` again.
-    """
-
-    def __init__(self, channels: int, eps: float, device=None):
-        super().__init__()
-        self.eps = eps
-        self.weight = nn.Parameter(torch.ones(channels, device=device, dtype=torch.float32))
-
-    def forward(self, value: torch.Tensor) -> torch.Tensor:
-        # (N, H, W, C) view
-        value_last = value.float().movedim(-3, -1)
-        normalised = F.rms_norm(value_last, (value_last.shape[-1],), self.weight, self.eps)
-        # (N, C, H, W)
-        return normalised.movedim(-1, -3).to(value.dtype)
 
 
 class ReferenceImageEncoder(nn.Module):

@@ -185,18 +185,33 @@ class R2RSSMPosterior(_StraightThroughSampler, RSSMPosteriorV3):
         first = self.obs_rnn_to_post_projector[0]
         return F.linear(obs_embedding, first.weight[:, -obs_embedding.shape[-1]:], first.bias)
 
-    def logits_from_part(self, belief: torch.Tensor, embedding_part: torch.Tensor) -> torch.Tensor:
+    def belief_weight(self, belief_dim: int) -> torch.Tensor:
+        """``W_h``, the first layer's belief columns ``[hidden, D]`` (a view of its weight), ``D = belief_dim``.
+
+        A rollout takes it once and hands it to every step's :meth:`logits_from_part`:
+        the backward pass then writes the weight's gradient through one slice, not one
+        per step (a zero-fill, a copy and an accumulation of the whole weight each).
+        """
+        first = self.obs_rnn_to_post_projector[0]
+        return first.weight[:, :belief_dim]
+
+    def logits_from_part(
+        self, belief: torch.Tensor, embedding_part: torch.Tensor, belief_weight: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """The posterior logits from a belief and its step's :meth:`embedding_part` (example there).
 
         Args:
             belief (torch.Tensor): ``[..., D]``.
             embedding_part (torch.Tensor): ``[..., hidden]``, :meth:`embedding_part` of the step's embedding.
+            belief_weight (torch.Tensor, optional): :meth:`belief_weight`, taken once per rollout;
+                by default sliced here.
 
         Returns:
             ``[..., S, K]`` raw logits, :meth:`forward`'s up to float reassociation.
         """
-        first = self.obs_rnn_to_post_projector[0]
-        hidden = embedding_part + F.linear(belief, first.weight[:, : belief.shape[-1]])
+        if belief_weight is None:
+            belief_weight = self.belief_weight(belief.shape[-1])
+        hidden = embedding_part + F.linear(belief, belief_weight)
         logits = self.obs_rnn_to_post_projector[1:](hidden)
         return logits.view(*logits.shape[:-1], self.num_categoricals, self.num_classes)
 
@@ -304,13 +319,14 @@ class R2RSSMRollout(RSSMRolloutV3):
         # (T, *batch, 1): 0 at an episode start, where the state and belief from before are dropped
         keep = (~reset).to(belief.dtype).movedim(-2, 0).unbind(0)
         noise = self._noise(action).unbind(0)
+        belief_weight = posterior.belief_weight(belief.shape[-1])
         # The compiled cell (``compile_step``) or the eager step: one graph for every t >= 1. The first
         # step runs eagerly: its input state carries no gradient, which would be a second graph.
         cell = self.__dict__.get("_posterior_cell") or self.posterior_step
         outputs = []
         for t in range(action.shape[-2]):
             step = cell if t else self.posterior_step
-            output = step(state, belief, keep[t], action_features[t], embedding_parts[t], noise[t])
+            output = step(state, belief, keep[t], action_features[t], embedding_parts[t], noise[t], belief_weight)
             state, belief = output[3], output[4]
             outputs.append(output)
         input_states, input_beliefs, posterior_logits, states, beliefs = (
@@ -319,7 +335,7 @@ class R2RSSMRollout(RSSMRolloutV3):
         return (input_states, input_beliefs, masked_actions, prior.logits_of(beliefs), posterior_logits,
                 states, beliefs)
 
-    def posterior_step(self, state, belief, keep, action_features, embedding_part, noise):
+    def posterior_step(self, state, belief, keep, action_features, embedding_part, noise, belief_weight=None):
         """One step of the lean training loop: mask, block GRU, posterior logits and sample.
 
         The per-step cell that :meth:`compile_step` compiles: all its inputs are
@@ -333,6 +349,8 @@ class R2RSSMRollout(RSSMRolloutV3):
             embedding_part (torch.Tensor): ``[*batch, hidden]``,
                 :meth:`R2RSSMPosterior.embedding_part` of the step's embedding.
             noise (torch.Tensor): ``[*batch, S, K]``, the posterior estimator's noise.
+            belief_weight (torch.Tensor, optional): :meth:`R2RSSMPosterior.belief_weight`, taken
+                once per rollout (by default sliced in the step).
 
         Returns:
             ``(masked_state, masked_belief, posterior_logits [*batch, S, K], state, belief)``.
@@ -358,7 +376,7 @@ class R2RSSMRollout(RSSMRolloutV3):
         state, belief = state * keep, belief * keep
         masked_state, masked_belief = state, belief
         belief = block_gru_update(prior.rnn, state, belief, action_features)
-        logits = posterior.logits_from_part(belief, embedding_part)
+        logits = posterior.logits_from_part(belief, embedding_part, belief_weight)
         state = posterior.sample_state(logits, noise)
         return masked_state, masked_belief, logits, state, belief
 

@@ -39,6 +39,7 @@ from torchrl_r2.modules.actor import DreamerV3ContinuousActor, DreamerV3OneHotAc
 from torchrl_r2.modules.encoder import ReferenceImageEncoder
 from torchrl_r2.modules.proprio_encoder import ProprioEncoder
 from torchrl_r2.modules.rssm import R2RSSMPosterior, R2RSSMPrior, R2RSSMRollout
+from torchrl_r2.modules.rms_norm import use_fast_rms_norm
 from torchrl_r2.registry import get_method
 
 if TYPE_CHECKING:  # the config imports the losses, which import these modules
@@ -186,6 +187,8 @@ class DreamerNets(nn.Module):
             feature_dim, 255, depth=config.mlp_layers, num_cells=size.units, outscale=0.0
         )
         self.two_hot = SymExpTwoHot(255)
+        # TorchRL's norm modules -> ours (same weights; fewer passes on CPU, F.rms_norm elsewhere)
+        use_fast_rms_norm(self)
 
     def _make_encoder(self) -> nn.Module:
         config, size = self.config, self.config.model
