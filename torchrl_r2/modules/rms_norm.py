@@ -8,10 +8,12 @@ elementwise ops and its backward as the autograd of that chain (about 6 leaf ops
 backward, each a full pass over the tensor). :class:`_CPURMSNorm` is the same function with a
 hand-written backward:
 
-    forward:  q = sqrt(|x|^2 + eps D) (one reduction, then hypot),   x^ = sqrt(D) x / q,   y = x^ w
-    backward: p = g * x^,   g_w = sum_rows(p),   g_x = sqrt(D) / q * (g w - x^ (p @ w) / D)
+    forward:  q = sqrt(|x|^2 + eps D) (one reduction, then hypot),   u = x / q,   y = sqrt(D) u w
+    backward: p = sqrt(D) g u (= g x^),   g_w = sum_rows(p),   g_x = (sqrt(D) g w - u (p @ w)) / q
 
-(``q / sqrt(D)`` is the rms.) It saves ``x^`` and ``q``; without a gradient the forward is four ops. On the
+(``q / sqrt(D)`` is the rms and ``x^ = sqrt(D) u`` the normalised input.) It saves ``u`` and ``q``;
+forward and backward are 4 and 6 ops, each one pass (a division by the per-row ``q`` is a plain
+``div``: the fused ``addcdiv`` with a broadcast divisor runs 3x slower on CPU). On the
 encoder's first feature map at ``tiny`` (16 x 32 frames of 32 x 32 x 16) forward and backward
 took 229 ms against 349 ms for ``F.rms_norm`` (fp32, one thread). The values agree with
 ``F.rms_norm`` to float32 rounding (the rms comes from ``vector_norm`` and ``hypot``, and the
@@ -41,43 +43,45 @@ class _CPURMSNorm(torch.autograd.Function):
     @staticmethod
     def forward(ctx, value: torch.Tensor, weight: torch.Tensor, eps: float) -> torch.Tensor:
         with torch.autocast("cpu", enabled=False):
-            normalised, root = _normalise(value, eps)
-            output = torch.mul(normalised, weight.float())
-        ctx.save_for_backward(normalised, weight, root)
+            unit, root = _unit_rows(value, eps)
+            output = _scaled(unit, weight.float())
+        ctx.save_for_backward(unit, weight, root)
         ctx.input_dtype = value.dtype
         return output.to(value.dtype)
 
     @staticmethod
     def backward(ctx, grad_output: torch.Tensor):
-        normalised, weight, root = ctx.saved_tensors
+        unit, weight, root = ctx.saved_tensors
         with torch.autocast("cpu", enabled=False):
             grad32 = grad_output.float()
-            features = normalised.shape[-1]
-            # (rows, D) g * x^: its column sums are the scale's gradient, and the features' mean
-            # of g w x^ (what the input's gradient subtracts) is one product with w
-            product = torch.mul(grad32, normalised).reshape(-1, features)
+            features = unit.shape[-1]
+            # (rows, D) g * x^ with x^ = sqrt(D) u: its column sums are the scale's gradient
+            product = _scaled(grad32, unit).reshape(-1, features)
             grad_value = grad_weight = None
             if ctx.needs_input_grad[0]:
                 weight32 = weight.float()
-                # (..., 1)
-                mean = torch.mv(product, weight32).reshape(*normalised.shape[:-1], 1)
-                centred = torch.addcmul(torch.mul(grad32, weight32), normalised, mean, value=-1.0 / features)
-                # times 1 / rms = sqrt(D) / root
-                grad_value = torch.addcdiv(scalar_like(0.0, root), centred, root, value=features**0.5)
+                # (..., 1) sum over the features of g w x^
+                dot = torch.mv(product, weight32).reshape(*unit.shape[:-1], 1)
+                # sqrt(D) / q * (g w - x^ dot / D) = (sqrt(D) g w - u dot) / q
+                grad_value = torch.addcmul(_scaled(grad32, weight32), unit, dot, value=-1.0).div_(root)
                 grad_value = grad_value.to(ctx.input_dtype)
             if ctx.needs_input_grad[1]:
                 grad_weight = product.sum(0).to(weight.dtype)
         return grad_value, grad_weight, None
 
 
-def _normalise(value: torch.Tensor, eps: float) -> tuple[torch.Tensor, torch.Tensor]:
-    """``(x / rms(x), sqrt(|x|^2 + eps D))`` in float32: ``rms = root / sqrt(D)``, one reduction."""
+def _unit_rows(value: torch.Tensor, eps: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(u, q)`` in float32: ``q = sqrt(|x|^2 + eps D)`` per row and ``u = x / q`` (so ``x / rms = sqrt(D) u``)."""
     value32 = value.float()
-    features = value.shape[-1]
-    # (..., 1) sqrt(|x|^2 + eps D) = sqrt(D) * sqrt(mean(x^2) + eps)
+    # (..., 1) sqrt(|x|^2 + eps D) = sqrt(D) * sqrt(mean(x^2) + eps): one reduction and a hypot
     norm = torch.linalg.vector_norm(value32, dim=-1, keepdim=True)
-    root = torch.hypot(norm, scalar_like((eps * features) ** 0.5, norm))
-    return torch.addcdiv(scalar_like(0.0, root), value32, root, value=features**0.5), root
+    root = torch.hypot(norm, scalar_like((eps * value.shape[-1]) ** 0.5, norm))
+    return torch.div(value32, root), root
+
+
+def _scaled(unit: torch.Tensor, other: torch.Tensor) -> torch.Tensor:
+    """``sqrt(D) * unit * other`` (``D = unit.shape[-1]``) in one kernel."""
+    return torch.addcmul(scalar_like(0.0, unit), unit, other, value=unit.shape[-1] ** 0.5)
 
 
 def rms_norm(value: torch.Tensor, weight: torch.Tensor, eps: float) -> torch.Tensor:
@@ -106,8 +110,8 @@ def rms_norm(value: torch.Tensor, weight: torch.Tensor, eps: float) -> torch.Ten
         if torch.is_grad_enabled() and (value.requires_grad or weight.requires_grad):
             return _CPURMSNorm.apply(value, weight, eps)
         with torch.autocast("cpu", enabled=False):
-            normalised, _ = _normalise(value, eps)
-            return normalised.mul_(weight.float()).to(value.dtype)
+            unit, _ = _unit_rows(value, eps)
+            return _scaled(unit, weight.float()).to(value.dtype)
     return F.rms_norm(value.float(), (weight.shape[0],), weight.float(), eps).to(value.dtype)
 
 
