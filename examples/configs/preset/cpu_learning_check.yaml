@@ -23,7 +23,6 @@ train:
   replay_capacity: 100000
   mixed_precision: true
 eval:
-  every: 10000
   episodes: 2
   random_baseline: true
   video_every: 3           # frames 0, 30k and 60k, and the final evaluation
