@@ -33,6 +33,10 @@ same run), against ``baseline.json``'s ``"loop"`` ``"max_overhead"``. The bound 
 loose (a ratio of wall times on a shared machine), so it catches a gross cost
 added to the loop (a sync per step, a copy of the replay per update), not drift.
 
+A ratio past its tolerance is measured a second time and counts as regressed only when
+that measurement confirms it (each ratio at the less regressed of its two values): on a
+shared 2-core VM one measurement can be 35% off for seconds (seen in a CI run, 2026-12-15).
+
 Exit status 1 with one line per regressed ratio or count (name, baseline, measured,
 allowed bound); 0 otherwise. ``--update-baseline`` measures ``--repeats`` times
 and stores the median of each ratio as this CPU's entry, keeping the others.
@@ -327,6 +331,16 @@ def main(
     if note:
         print(note)
     messages = find_regressions(measured, checked)
+    if messages:
+        # A shared machine can slow one measurement down for seconds: a regression counts only when a
+        # second measurement confirms it (each ratio at its less regressed value of the two).
+        print("a ratio regressed; measuring again to confirm")
+        _, again = _measure(measure, args.rounds)
+        measured = {
+            name: (max if REGRESSES_WHEN.get(name) == "lower" else min)(value, again.get(name, value))
+            for name, value in measured.items()
+        }
+        messages = find_regressions(measured, checked)
     if "op_counts" in baseline:
         messages += find_count_regressions(_count(count_ops), baseline["op_counts"]["bounds"])
     if "loop" in baseline:

@@ -146,6 +146,20 @@ class TestCheckRegression:
         assert status == 1
         assert "r2dreamer/matmul: measured 2.600, baseline 2.000" in capsys.readouterr().err
 
+    def test_one_slow_measurement_is_not_a_regression(self, tmp_path, capsys):
+        baseline = _write_baseline(tmp_path / "baseline.json", {"r2dreamer/matmul": 2.0})
+        slow, normal = _fake_measure(1.3, 2.0, 0.5), _fake_measure(1.0, 2.0, 0.5)
+        calls = []
+
+        def measure(**settings):
+            calls.append(settings)
+            return (slow if len(calls) == 1 else normal)(**settings)
+
+        # 2.6 regresses, the confirming 2.0 does not: the less regressed value counts
+        status = check_regression.main(["--baseline", str(baseline)], measure=measure)
+        assert (status, len(calls)) == (0, 2)
+        assert "measuring again to confirm" in capsys.readouterr().out
+
     def test_within_tolerance_passes(self, tmp_path):
         ratios = {"dreamer/r2dreamer": 1.6, "r2dreamer/matmul": 2.0}
         baseline = _write_baseline(tmp_path / "baseline.json", ratios)
