@@ -6,7 +6,7 @@ returns the input's dtype. On CUDA that is one fused ``F.rms_norm`` kernel forwa
 backward, and :func:`rms_norm` leaves it so. On CPU, torch 2.13 runs ``F.rms_norm`` as a chain of
 elementwise ops and its backward as the autograd of that chain (about 6 leaf ops forward and 13
 backward, each a full pass over the tensor). :class:`_CPURMSNorm` is the same function with a
-hand-written backward:
+hand-written backward::
 
     forward:  q = sqrt(|x|^2 + eps D) (one reduction, then hypot),   u = x / q,   y = sqrt(D) u w
     backward: p = sqrt(D) g u (= g x^),   g_w = sum_rows(p),   g_x = (sqrt(D) g w - u (p @ w)) / q
@@ -15,7 +15,8 @@ hand-written backward:
 forward and backward are 4 and 6 ops, each one pass (a division by the per-row ``q`` is a plain
 ``div``: the fused ``addcdiv`` with a broadcast divisor runs 3x slower on CPU). On the
 encoder's first feature map at ``tiny`` (16 x 32 frames of 32 x 32 x 16) forward and backward
-took 229 ms against 349 ms for ``F.rms_norm`` (fp32, one thread). The values agree with
+took 65-81 ms against 115-155 ms for ``F.rms_norm`` (fp32, one thread, freed memory kept by
+:mod:`torchrl_r2.cpu_memory`). The values agree with
 ``F.rms_norm`` to float32 rounding (the rms comes from ``vector_norm`` and ``hypot``, and the
 sums run in another order).
 
