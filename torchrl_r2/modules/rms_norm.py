@@ -29,7 +29,6 @@ fuses it better than this, and CUDA has its fused kernel.
 from __future__ import annotations
 
 import torch
-import torch.nn.functional as F
 from torch import nn
 from torchrl.modules.models import model_based as _torchrl_model_based
 
@@ -88,9 +87,9 @@ def _scaled(unit: torch.Tensor, other: torch.Tensor) -> torch.Tensor:
 def rms_norm(value: torch.Tensor, weight: torch.Tensor, eps: float) -> torch.Tensor:
     """RMS-normalise the last dim of ``value`` in float32, scale by ``weight``, return ``value``'s dtype.
 
-    TorchRL's ``_dreamer_v3_rms_norm``: ``F.rms_norm(value.float(), (D,), weight.float(), eps)``
-    cast back; on CPU in eager mode through :class:`_CPURMSNorm` (same values to float32
-    rounding, fewer passes).
+    TorchRL's ``_dreamer_v3_rms_norm`` (``F.rms_norm`` in float32, cast back), which runs as it
+    is on other devices and in traced code; on CPU in eager mode through :class:`_CPURMSNorm`
+    (same values to float32 rounding, fewer passes).
 
     Args:
         value (torch.Tensor): ``[..., D]``, any float dtype.
@@ -113,7 +112,7 @@ def rms_norm(value: torch.Tensor, weight: torch.Tensor, eps: float) -> torch.Ten
         with torch.autocast("cpu", enabled=False):
             unit, _ = _unit_rows(value, eps)
             return _scaled(unit, weight.float()).to(value.dtype)
-    return F.rms_norm(value.float(), (weight.shape[0],), weight.float(), eps).to(value.dtype)
+    return _torchrl_model_based._dreamer_v3_rms_norm(value, weight, eps)
 
 
 class RMSNorm(nn.Module):
@@ -162,9 +161,7 @@ def _replacement(module: nn.Module) -> nn.Module | None:
         kind = RMSNorm
     else:
         return None
-    new = kind.__new__(kind)
-    nn.Module.__init__(new)
-    new.eps = module.eps
+    new = kind(module.weight.shape[0], module.eps, device=module.weight.device)
     new.weight = module.weight  # the same Parameter: optimisers and state dicts are unaffected
     return new
 
