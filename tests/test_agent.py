@@ -6,6 +6,7 @@ import re
 import pytest
 import torch
 from torchrl.data import Binary, Bounded, Categorical, Composite, MultiCategorical, MultiOneHot, OneHot, Unbounded
+from torchrl.modules import DreamerV3ImageEncoder
 from torchrl.objectives import DreamerV3Loss
 from torchrl.trainers.algorithms import DreamerV3Optimizer
 
@@ -249,7 +250,7 @@ class TestMakeAgent:
 
     def test_torchrl_encoder_option(self):
         agent = make_agent(_tiny(encoder="torchrl"), A)
-        assert type(agent.nets.encoder).__name__ == "DreamerV3ImageEncoder"
+        assert isinstance(agent.nets.encoder, DreamerV3ImageEncoder)
         agent.update(make_sample(agent.config, A, batch=2, length=3))
 
 

@@ -238,7 +238,8 @@ class R2DreamerConfig:
             pixels only) or ``"none"`` (no representation loss: the paper's "Dreamer
             without decoder"). Defaults to ``"r2dreamer"``.
         encoder (str): ``"reference"`` (stride-1 convs + max-pooling, as the
-            authors) or ``"torchrl"`` (``DreamerV3ImageEncoder``, stride-2 convs).
+            authors) or ``"torchrl"`` (TorchRL's ``DreamerV3ImageEncoder``, stride-2 convs, run on
+            ``channels_last`` maps: ``StrideTwoImageEncoder``).
             Pixel observations only. Defaults to ``"reference"``.
         cnn_mults (tuple[int, ...]): Channel multipliers. Defaults to ``(2, 3, 4, 4)``.
         cnn_kernel (int): Convolution kernel size. Defaults to ``5``.

@@ -9,6 +9,7 @@ from torchrl_r2.modules.projector import Projector
 from torchrl_r2.modules.prototypes import PrototypeHeads
 from torchrl_r2.modules.proprio_encoder import ProprioEncoder
 from torchrl_r2.modules.rssm import R2RSSMPosterior, R2RSSMPrior, R2RSSMRollout
+from torchrl_r2.modules.stride_encoder import StrideTwoImageEncoder
 from torchrl_r2.modules.world_model import DreamerNets, make_world_model
 
 __all__: list[str] = [
@@ -24,5 +25,6 @@ __all__: list[str] = [
     "R2RSSMRollout",
     "ReferenceImageDecoder",
     "ReferenceImageEncoder",
+    "StrideTwoImageEncoder",
     "make_world_model",
 ]

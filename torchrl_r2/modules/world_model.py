@@ -27,7 +27,6 @@ from torch import nn
 from torchrl.data import Composite, TensorSpec, Unbounded
 from torchrl.envs.model_based import DreamerEnv
 from torchrl.modules import (
-    DreamerV3ImageEncoder,
     DreamerV3MLP,
     RSSMStateEstimatorV3,
     SymExpTwoHot,
@@ -38,6 +37,7 @@ from torchrl_r2.modules.action_space import ActionSpace
 from torchrl_r2.modules.actor import DreamerV3ContinuousActor, DreamerV3OneHotActor
 from torchrl_r2.modules.encoder import ReferenceImageEncoder
 from torchrl_r2.modules.proprio_encoder import ProprioEncoder
+from torchrl_r2.modules.stride_encoder import StrideTwoImageEncoder
 from torchrl_r2.modules.rssm import R2RSSMPosterior, R2RSSMPrior, R2RSSMRollout
 from torchrl_r2.modules.rms_norm import use_fast_rms_norm
 from torchrl_r2.registry import get_method
@@ -194,7 +194,7 @@ class DreamerNets(nn.Module):
         config, size = self.config, self.config.model
         if not self.from_pixels:
             return ProprioEncoder(self.observation_shape[0], units=size.units, depth=config.mlp_layers)
-        encoder_class = {"reference": ReferenceImageEncoder, "torchrl": DreamerV3ImageEncoder}[
+        encoder_class = {"reference": ReferenceImageEncoder, "torchrl": StrideTwoImageEncoder}[
             config.encoder
         ]
         return encoder_class(
