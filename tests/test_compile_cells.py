@@ -52,8 +52,11 @@ def test_cells_compile_once_and_match_eager(action_spec):
     eager, sample = _agent_and_sample(action_spec)
     regional, _ = _agent_and_sample(action_spec)
     counter = CompileCounterWithBackend("aot_eager")  # counts compiled frames; cheap backend
-    assert len(compile_cells(regional.loss_module, backend=counter, fullgraph=True)) == 2
-    rollout, actor_loss = find_cells(regional.loss_module)
+    cells = compile_cells(regional.loss_module, backend=counter, fullgraph=True)
+    rollout, actor_loss, *norms = cells
+    # The reference encoder's four stages: each channel norm with its SiLU, fused into one cell.
+    assert [type(m).__name__ for m in norms] == ["ChannelRMSNorm"] * 4
+    assert all(isinstance(m.activation, torch.nn.SiLU) for m in norms)
     calls = {"posterior": 0, "imagine": 0}
     for name, owner, key in (("posterior", rollout, "_posterior_cell"), ("imagine", actor_loss, "_imagine_cell")):
         compiled = owner.__dict__[key]
@@ -71,8 +74,9 @@ def test_cells_compile_once_and_match_eager(action_spec):
         assert expected.keys() == got.keys()
         for key in expected:
             torch.testing.assert_close(got[key], expected[key], rtol=1e-5, atol=1e-6, msg=key)
-    # Two graphs in all (posterior step, imagination step), though the cells ran (T-1) and H times per update.
-    assert counter.frame_count == 2
+    # Six graphs in all (posterior step, imagination step, four norm-activation cells), though the
+    # cells ran (T-1), H and once per update each.
+    assert counter.frame_count == 2 + len(norms)
     assert calls == {"posterior": 2 * (_LENGTH - 1), "imagine": 2 * _HORIZON}
     for p_eager, p_regional in zip(eager.loss_module.parameters(), regional.loss_module.parameters()):
         torch.testing.assert_close(p_regional, p_eager, rtol=1e-5, atol=1e-6)

@@ -11,7 +11,11 @@ that step once and the Python loop reuses its graph for every ``t``:
   backward), reused for the ``T`` steps of the training rollout;
 * the imagination step (:meth:`~torchrl_r2.objectives.ImaginationActorLoss.imagine_step`:
   the actor's sample and the prior's next state, under ``no_grad``), reused for the
-  ``H`` imagined steps.
+  ``H`` imagined steps;
+* each channel RMSNorm of the image encoder (and decoder) with the SiLU after it
+  (:meth:`~torchrl_r2.modules.rms_norm.ChannelRMSNorm.compile_step`, forward and
+  backward): on the largest maps of the update, eager code makes about ten passes over
+  memory where Inductor's fused kernels make two or three.
 
 Everything outside the loops stays eager. The cells take their inputs as separate
 one-step tensors of fixed shapes, so with ``dynamic=False`` each compiles once per
@@ -88,6 +92,11 @@ def find_cells(module: nn.Module) -> list[nn.Module]:
 def compile_cells(module: nn.Module, **options) -> list[nn.Module]:
     """Compile every per-step cell under ``module`` (regional compilation).
 
+    The cells of :func:`find_cells`, and the norm-activation pairs of the image encoder and
+    decoder: each :class:`~torchrl_r2.modules.rms_norm.ChannelRMSNorm` followed by a SiLU is
+    fused (:func:`~torchrl_r2.modules.rms_norm.fuse_norm_activations`, same values) and
+    compiled as one cell, used when gradients are on (the update; acting stays eager).
+
     Args:
         module (nn.Module): Usually the agent's ``loss_module``.
         **options: ``torch.compile`` keyword arguments; ``dynamic`` defaults to
@@ -95,7 +104,7 @@ def compile_cells(module: nn.Module, **options) -> list[nn.Module]:
             ``mode="reduce-overhead"`` captures each cell in a CUDA graph.
 
     Returns:
-        The modules whose cell was compiled (:func:`find_cells`).
+        The modules whose cell was compiled: those of :func:`find_cells`, then the fused norms.
 
     Raises:
         ValueError: If ``module`` has no cell to compile.
@@ -104,15 +113,18 @@ def compile_cells(module: nn.Module, **options) -> list[nn.Module]:
         >>> from torchrl_r2 import R2DreamerConfig, make_agent
         >>> from torchrl_r2.compile_cells import compile_cells
         >>> agent = make_agent(R2DreamerConfig(size="tiny"), action_dim=1)
-        >>> len(compile_cells(agent.loss_module))
-        2
+        >>> [type(m).__name__ for m in compile_cells(agent.loss_module)][:3]
+        ['R2RSSMRollout', 'ImaginationActorLoss', 'ChannelRMSNorm']
     """
+    from torchrl_r2.modules.rms_norm import fuse_norm_activations
+
     cells = find_cells(module)
     if not cells:
         raise ValueError(
             f"{type(module).__name__} holds no R2RSSMRollout or ImaginationActorLoss; nothing to compile."
         )
     options.setdefault("dynamic", False)
+    cells += fuse_norm_activations(module)
     for cell in cells:
         cell.compile_step(**options)
     return cells

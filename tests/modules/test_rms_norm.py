@@ -6,7 +6,7 @@ from torchrl.modules import DreamerV3ImageEncoder, DreamerV3MLP
 from torchrl.modules.models import model_based
 
 from torchrl_r2 import R2DreamerConfig
-from torchrl_r2.modules.rms_norm import ChannelRMSNorm, RMSNorm, rms_norm, use_fast_rms_norm
+from torchrl_r2.modules.rms_norm import ChannelRMSNorm, RMSNorm, fuse_norm_activations, rms_norm, use_fast_rms_norm
 from torchrl_r2.modules.world_model import DreamerNets
 
 EPS = 1e-4
@@ -110,3 +110,64 @@ def test_dreamer_nets_hold_only_our_norms():
     kinds = {type(m) for m in nets.modules() if type(m).__name__.endswith("Norm")}
     assert kinds <= {RMSNorm, ChannelRMSNorm}, kinds
     assert RMSNorm in kinds and ChannelRMSNorm in kinds
+
+
+def _encoder_pair():
+    torch.manual_seed(0)
+    config = R2DreamerConfig(size="tiny")
+    return DreamerNets(config, 2, (3, 16, 16)).encoder, torch.randint(0, 256, (2, 3, 3, 16, 16), dtype=torch.uint8)
+
+
+def test_fuse_norm_activations_keeps_values_and_state_dict():
+    encoder, image = _encoder_pair()
+    with torch.no_grad():
+        for p in encoder.parameters():
+            p.add_(0.1 * torch.randn_like(p))
+    before, keys = encoder(image), list(encoder.state_dict())
+    fused = fuse_norm_activations(encoder)
+    assert len(fused) == 4 and all(isinstance(norm.activation, torch.nn.SiLU) for norm in fused)
+    assert not any(type(m) is torch.nn.SiLU for m in encoder.layers)  # moved into the norms
+    assert list(encoder.state_dict()) == keys
+    torch.testing.assert_close(encoder(image), before, rtol=0, atol=0)
+    assert fuse_norm_activations(encoder) == []  # nothing left to fuse
+
+
+def test_norm_cell_runs_with_gradients_only():
+    from torch._dynamo.testing import CompileCounterWithBackend
+
+    torch._dynamo.reset()
+    norm = ChannelRMSNorm(4, activation=torch.nn.SiLU())
+    with torch.no_grad():
+        norm.weight.add_(torch.linspace(-0.3, 0.3, 4))
+    x = torch.randn(3, 4, 5, 5).contiguous(memory_format=torch.channels_last).requires_grad_()
+    expected = norm(x)
+    (grad_expected,) = torch.autograd.grad(expected.square().sum(), x)
+    counter = CompileCounterWithBackend("aot_eager")
+    norm.compile_step(backend=counter, dynamic=False, fullgraph=True)
+    got = norm(x)
+    (grad_got,) = torch.autograd.grad(got.square().sum(), x)
+    assert counter.frame_count == 1
+    torch.testing.assert_close(got, expected, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(grad_got, grad_expected, rtol=1e-5, atol=1e-5)
+    with torch.no_grad():  # acting: eager, whatever the batch
+        torch.testing.assert_close(norm(x[:1]), expected[:1], rtol=0, atol=0)
+    assert counter.frame_count == 1
+    norm.compile_step(off=True)
+    assert "_norm_cell" not in norm.__dict__
+
+
+@pytest.mark.slow
+def test_inductor_norm_cell_matches_eager():
+    """Inductor's fused norm-SiLU cell against the eager norm, values and gradients (seconds to compile)."""
+    torch._dynamo.reset()
+    norm = ChannelRMSNorm(8, activation=torch.nn.SiLU())
+    with torch.no_grad():
+        norm.weight.add_(torch.linspace(-0.3, 0.3, 8))
+    x = torch.randn(6, 8, 7, 7).contiguous(memory_format=torch.channels_last).requires_grad_()
+    expected = norm(x)
+    (grad_expected,) = torch.autograd.grad(expected.square().sum(), x)
+    norm.compile_step(dynamic=False)
+    got = norm(x)
+    (grad_got,) = torch.autograd.grad(got.square().sum(), x)
+    torch.testing.assert_close(got, expected, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(grad_got, grad_expected, rtol=1e-4, atol=1e-5)

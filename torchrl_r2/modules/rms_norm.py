@@ -34,7 +34,7 @@ from torchrl.modules.models import model_based as _torchrl_model_based
 
 from torchrl_r2.modules.scalars import scalar_like
 
-__all__ = ["ChannelRMSNorm", "RMSNorm", "rms_norm", "use_fast_rms_norm"]
+__all__ = ["ChannelRMSNorm", "RMSNorm", "fuse_norm_activations", "rms_norm", "use_fast_rms_norm"]
 
 
 class _CPURMSNorm(torch.autograd.Function):
@@ -139,10 +139,21 @@ class RMSNorm(nn.Module):
 
 
 class ChannelRMSNorm(RMSNorm):
-    """:class:`RMSNorm` over the channels of ``(..., C, H, W)`` maps.
+    """:class:`RMSNorm` over the channels of ``(..., C, H, W)`` maps, optionally followed by an activation.
 
     On ``channels_last`` maps ``movedim(-3, -1)`` is a contiguous ``(..., H, W, C)`` view, so
     the norm runs without copies and its output moved back is ``channels_last`` again.
+
+    :func:`fuse_norm_activations` moves the activation that follows the norm in an
+    ``nn.Sequential`` into :attr:`activation` (same values), so that :meth:`compile_step` can
+    compile the two as one cell: Inductor reads and writes the map once or twice each way
+    where eager code takes about ten passes (``train.compile=regional``).
+
+    Args:
+        features (int): ``C``.
+        eps (float, optional): Defaults to ``1e-4``.
+        device (torch.device, optional): Of the scale.
+        activation (nn.Module, optional): Applied to the normalised map. Defaults to ``None``.
 
     Examples:
         >>> import torch
@@ -150,8 +161,71 @@ class ChannelRMSNorm(RMSNorm):
         torch.Size([2, 3, 4, 4])
     """
 
+    def __init__(self, features: int, eps: float = 1e-4, device=None, activation: nn.Module | None = None):
+        super().__init__(features, eps, device=device)
+        self.activation = activation
+
+    def normalise(self, value: torch.Tensor) -> torch.Tensor:
+        """The norm (and :attr:`activation`, when set) of ``(..., C, H, W)`` maps, uncompiled."""
+        value = rms_norm(value.movedim(-3, -1), self.weight, self.eps).movedim(-1, -3)
+        return value if self.activation is None else self.activation(value)
+
+    def compile_step(self, **options) -> None:
+        """Compile :meth:`normalise` with ``torch.compile(**options)``, used when gradients are on.
+
+        The compiled cell serves the learner's update (fixed shapes); acting and targets under
+        ``no_grad`` keep the eager path, so their batch sizes compile nothing.
+
+        Args:
+            **options: ``torch.compile`` keyword arguments. ``compile_step(off=True)`` drops the cell.
+
+        Examples:
+            >>> import torch
+            >>> norm = ChannelRMSNorm(3, activation=torch.nn.SiLU())
+            >>> norm.compile_step(dynamic=False)
+            >>> callable(norm.__dict__["_norm_cell"])
+            True
+        """
+        if options.pop("off", False):
+            self.__dict__.pop("_norm_cell", None)
+            return
+        self.__dict__["_norm_cell"] = torch.compile(self.normalise, **options)
+
     def forward(self, value: torch.Tensor) -> torch.Tensor:
-        return rms_norm(value.movedim(-3, -1), self.weight, self.eps).movedim(-1, -3)
+        cell = self.__dict__.get("_norm_cell")
+        if cell is not None and torch.is_grad_enabled() and not torch.compiler.is_compiling():
+            return cell(value)
+        return self.normalise(value)
+
+
+def fuse_norm_activations(model: nn.Module) -> list[ChannelRMSNorm]:
+    """Move each ``nn.SiLU`` that follows a :class:`ChannelRMSNorm` in an ``nn.Sequential`` into the norm.
+
+    The SiLU's place becomes an ``nn.Identity`` (neither holds parameters, so state dicts
+    keep their keys) and the norm applies it: the same values, one module to compile.
+
+    Args:
+        model (nn.Module): Any module tree (the encoders' and the decoder's ``layers``).
+
+    Returns:
+        The norms that now hold an activation, in module order.
+
+    Examples:
+        >>> import torch
+        >>> from torch import nn
+        >>> layers = nn.Sequential(nn.Conv2d(3, 4, 3), ChannelRMSNorm(4), nn.SiLU())
+        >>> [type(m).__name__ for m in fuse_norm_activations(layers)], type(layers[2]).__name__
+        (['ChannelRMSNorm'], 'Identity')
+    """
+    fused = []
+    for sequence in [m for m in model.modules() if isinstance(m, nn.Sequential)]:
+        for index in range(len(sequence) - 1):
+            norm, activation = sequence[index], sequence[index + 1]
+            if isinstance(norm, ChannelRMSNorm) and norm.activation is None and type(activation) is nn.SiLU:
+                norm.activation = activation
+                sequence[index + 1] = nn.Identity()
+                fused.append(norm)
+    return fused
 
 
 def _replacement(module: nn.Module) -> nn.Module | None:
