@@ -23,3 +23,13 @@ if ! dpkg -s libegl1 libopengl0 libgl1-mesa-dri >/dev/null 2>&1; then
       "pixel-DMC tests will be skipped" >&2
   fi
 fi
+
+# A C++ compiler for TorchInductor on CPU (train.compile=regional, the cpu_demo's setting).
+if ! command -v "${CXX:-g++}" >/dev/null 2>&1; then
+  if [ "$(id -u)" = "0" ]; then
+    apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends g++ >/dev/null
+  else
+    echo "warning: no C++ compiler (${CXX:-g++}); train.compile=regional needs one, use train.compile=off" >&2
+  fi
+fi

@@ -123,3 +123,10 @@ def test_inductor_cells_match_eager_cells():
         got = actor_loss.__dict__["_imagine_cell"](state.detach(), belief.detach())
     for e, g in zip(expected, got):
         torch.testing.assert_close(g, e, rtol=1e-5, atol=1e-5)
+
+
+def test_missing_cpu_compiler_is_one_clear_error(monkeypatch):
+    monkeypatch.setattr(torch._inductor.config.cpp, "cxx", ("no-such-cxx-compiler",))
+    with pytest.raises(RuntimeError, match=r"train\.compile='regional' on CPU needs a C\+\+ compiler.*no-such-cxx"):
+        make_agent(R2DreamerConfig(size="tiny"), action_dim=1, compile_update="regional")
+    make_agent(R2DreamerConfig(size="tiny"), action_dim=1, compile_update="off")  # eager needs none

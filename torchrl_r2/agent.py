@@ -28,7 +28,7 @@ from torchrl.objectives.utils import TargetNetUpdater, ValueEstimators
 from torchrl.trainers.algorithms import DreamerV3Optimizer
 
 from torchrl_r2 import methods  # noqa: F401  (registers the built-in representation methods)
-from torchrl_r2.compile_cells import compile_cells, resolve_compile_mode
+from torchrl_r2.compile_cells import check_cpu_compiler, compile_cells, resolve_compile_mode
 from torchrl_r2.config import R2DreamerConfig
 from torchrl_r2.modules.world_model import DreamerNets
 from torchrl_r2.objectives.imagination import ImaginationActorLoss
@@ -262,6 +262,7 @@ def make_agent(
         True
     """
     compile_mode = resolve_compile_mode(compile_update, "compile_update")
+    check_cpu_compiler(compile_mode, device)
     nets = DreamerNets(config, action_dim, observation_shape, action_spec=action_spec).to(device)
     model_loss = make_model_loss(config, nets)
     imagination_env = nets.imagination_env()

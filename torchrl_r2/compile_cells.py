@@ -17,24 +17,26 @@ that step once and the Python loop reuses its graph for every ``t``:
   backward): on the largest maps of the update, eager code makes about ten passes over
   memory where Inductor's fused kernels make two or three.
 
-Everything outside the loops stays eager. The cells take their inputs as separate
+Everything else stays eager. The step cells take their inputs as separate
 one-step tensors of fixed shapes, so with ``dynamic=False`` each compiles once per
 batch shape. Compiled cells compute the same maths; Inductor's random numbers
 differ from eager ones unless ``torch._inductor.config.fallback_random`` is set (the
 posterior's noise is drawn before the loop, in eager, so only the actor's samples
 in imagination are affected).
 
-Cost and gain on a 2-core CPU (``benchmarks/RESULTS.md``, issue 15): the first
-update compiles both cells in about 70-80 s cold (seconds with Inductor's on-disk
-cache); at the 12M size the update is then about 10% faster, at "tiny" it is not
-measurably faster. ``TORCHINDUCTOR_VEC_ISA_OK=0`` (scalar C++ kernels) roughly
-halves the cold compile and keeps most of the 12M gain.
+Cost and gain on a 2-core CPU (``benchmarks/RESULTS.md``, issue 15, one thread): the
+first update compiles the cells in about 40-50 s cold (seconds with Inductor's on-disk
+cache); the update then takes 0.89x the eager time at "tiny" (fp32), 0.73x for the
+cpu_demo's learner (bf16, stride-2 encoder) and 0.85x at 12M.
 """
 from __future__ import annotations
 
+import shutil
+
+import torch
 from torch import nn
 
-__all__ = ["COMPILE_MODES", "compile_cells", "find_cells", "resolve_compile_mode"]
+__all__ = ["COMPILE_MODES", "check_cpu_compiler", "compile_cells", "find_cells", "resolve_compile_mode"]
 
 #: ``train.compile`` values: eager, per-step cells, the whole update.
 COMPILE_MODES = ("off", "regional", "full")
@@ -64,6 +66,35 @@ def resolve_compile_mode(value, name: str = "compile") -> str:
     raise ValueError(
         f"{name} must be one of {COMPILE_MODES} (or a bool: True means 'full', False 'off'); got {value!r}."
     )
+
+
+def check_cpu_compiler(mode: str, device: torch.device | str) -> None:
+    """Fail early, with the fix, when Inductor would need a C++ compiler on CPU and there is none.
+
+    TorchInductor builds its CPU kernels with the compiler of ``torch._inductor.config.cpp.cxx``
+    (``$CXX`` or ``g++``); without one the first update would fail deep inside ``torch.compile``.
+
+    Args:
+        mode (str): A :data:`COMPILE_MODES` value; ``"off"`` needs nothing.
+        device (torch.device or str): The learner's device; only CPU is checked.
+
+    Raises:
+        RuntimeError: If ``mode`` compiles on CPU and no C++ compiler is on ``PATH``.
+
+    Examples:
+        >>> from torchrl_r2.compile_cells import check_cpu_compiler
+        >>> check_cpu_compiler("off", "cpu")  # eager: nothing to check
+    """
+    if mode == "off" or torch.device(device).type != "cpu":
+        return
+    candidates = torch._inductor.config.cpp.cxx
+    candidates = [c for c in (candidates if isinstance(candidates, (list, tuple)) else (candidates,)) if c]
+    if not any(shutil.which(c) for c in candidates):
+        raise RuntimeError(
+            f"train.compile={mode!r} on CPU needs a C++ compiler for TorchInductor (tried "
+            f"{', '.join(candidates) or 'none configured'} on PATH; set CXX to choose another). "
+            "Install one (Debian/Ubuntu: apt-get install g++) or use train.compile=off."
+        )
 
 
 def find_cells(module: nn.Module) -> list[nn.Module]:

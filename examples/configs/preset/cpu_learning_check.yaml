@@ -1,7 +1,8 @@
 # @package _global_
 # A learning check from pixels that fits 2 hours of this 2-core CPU: pixel cartpole_swingup,
 # "tiny" model, TorchRL's stride-2 encoder, one env, action repeat 4, train ratio 128, lr 3e-4
-# with a 50-update warm-up, bf16 autocast of the learner (the cpu_demo's settings) for 60k frames:
+# with a 50-update warm-up, bf16 autocast of the eager learner (the cpu_demo's settings before it
+# moved to train ratio 256 and regional compilation) for 60k frames:
 # 3,750 updates. It ends with 10 evaluation episodes and the random policy
 # on the same seeds ("final return A +- s (n) vs random B +- s (n)"); the check passes when the
 # final return is at least 3 standard errors above random's. Measured: benchmarks/RESULTS.md,
