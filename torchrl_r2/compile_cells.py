@@ -87,6 +87,8 @@ def check_cpu_compiler(mode: str, device: torch.device | str) -> None:
     """
     if mode == "off" or torch.device(device).type != "cpu":
         return
+    import torch._inductor.config  # noqa: F401  (loaded lazily by torch)
+
     candidates = torch._inductor.config.cpp.cxx
     candidates = [c for c in (candidates if isinstance(candidates, (list, tuple)) else (candidates,)) if c]
     if not any(shutil.which(c) for c in candidates):
