@@ -31,6 +31,7 @@ cpu_demo's learner (bf16, stride-2 encoder) and 0.85x at 12M.
 """
 from __future__ import annotations
 
+import importlib
 import shutil
 
 import torch
@@ -87,9 +88,8 @@ def check_cpu_compiler(mode: str, device: torch.device | str) -> None:
     """
     if mode == "off" or torch.device(device).type != "cpu":
         return
-    import torch._inductor.config  # noqa: F401  (loaded lazily by torch)
-
-    candidates = torch._inductor.config.cpp.cxx
+    inductor_config = importlib.import_module("torch._inductor.config")  # loaded lazily by torch
+    candidates = inductor_config.cpp.cxx
     candidates = [c for c in (candidates if isinstance(candidates, (list, tuple)) else (candidates,)) if c]
     if not any(shutil.which(c) for c in candidates):
         raise RuntimeError(
