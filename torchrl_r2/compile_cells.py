@@ -37,7 +37,7 @@ import shutil
 import torch
 from torch import nn
 
-__all__ = ["COMPILE_MODES", "check_cpu_compiler", "compile_cells", "find_cells", "resolve_compile_mode"]
+__all__ = ["COMPILE_MODES", "check_cpu_compiler", "compile_cells", "find_cells", "resolve_compile_mode", "set_cell"]
 
 #: ``train.compile`` values: eager, per-step cells, the whole update.
 COMPILE_MODES = ("off", "regional", "full")
@@ -67,6 +67,35 @@ def resolve_compile_mode(value, name: str = "compile") -> str:
     raise ValueError(
         f"{name} must be one of {COMPILE_MODES} (or a bool: True means 'full', False 'off'); got {value!r}."
     )
+
+
+def set_cell(owner: nn.Module, name: str, function, **options) -> None:
+    """Store ``torch.compile(function, **options)`` as ``owner``'s cell ``name``; ``off=True`` drops it.
+
+    The cell lives in ``owner.__dict__``, outside the module's attributes: a function, not a
+    submodule or state, so state dicts, ``.to()`` and ``deepcopy`` of the module ignore it. Every
+    ``compile_step`` (the posterior step, the imagination step, the fused norms) stores its
+    cell this way.
+
+    Args:
+        owner (nn.Module): The module whose forward looks the cell up.
+        name (str): The key in ``owner.__dict__``.
+        function (callable): What to compile.
+        **options: ``torch.compile`` keyword arguments, plus ``off`` (bool).
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_r2.compile_cells import set_cell
+        >>> layer = torch.nn.Linear(2, 2)
+        >>> set_cell(layer, "_cell", layer.forward, dynamic=False)
+        >>> set_cell(layer, "_cell", layer.forward, off=True)
+        >>> "_cell" in layer.__dict__
+        False
+    """
+    if options.pop("off", False):
+        owner.__dict__.pop(name, None)
+        return
+    owner.__dict__[name] = torch.compile(function, **options)
 
 
 def check_cpu_compiler(mode: str, device: torch.device | str) -> None:

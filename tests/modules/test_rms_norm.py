@@ -132,16 +132,22 @@ def test_fuse_norm_activations_keeps_values_and_state_dict():
     assert fuse_norm_activations(encoder) == []  # nothing left to fuse
 
 
+def _norm_cell_case(batch, channels, size):
+    """A fused norm-SiLU (scales away from 1), a channels_last input and its eager output and input gradient."""
+    torch._dynamo.reset()
+    norm = ChannelRMSNorm(channels, activation=torch.nn.SiLU())
+    with torch.no_grad():
+        norm.weight.add_(torch.linspace(-0.3, 0.3, channels))
+    x = torch.randn(batch, channels, size, size).contiguous(memory_format=torch.channels_last).requires_grad_()
+    expected = norm(x)
+    (grad_expected,) = torch.autograd.grad(expected.square().sum(), x)
+    return norm, x, expected, grad_expected
+
+
 def test_norm_cell_runs_with_gradients_only():
     from torch._dynamo.testing import CompileCounterWithBackend
 
-    torch._dynamo.reset()
-    norm = ChannelRMSNorm(4, activation=torch.nn.SiLU())
-    with torch.no_grad():
-        norm.weight.add_(torch.linspace(-0.3, 0.3, 4))
-    x = torch.randn(3, 4, 5, 5).contiguous(memory_format=torch.channels_last).requires_grad_()
-    expected = norm(x)
-    (grad_expected,) = torch.autograd.grad(expected.square().sum(), x)
+    norm, x, expected, grad_expected = _norm_cell_case(3, 4, 5)
     counter = CompileCounterWithBackend("aot_eager")
     norm.compile_step(backend=counter, dynamic=False, fullgraph=True)
     got = norm(x)
@@ -159,13 +165,7 @@ def test_norm_cell_runs_with_gradients_only():
 @pytest.mark.slow
 def test_inductor_norm_cell_matches_eager():
     """Inductor's fused norm-SiLU cell against the eager norm, values and gradients (seconds to compile)."""
-    torch._dynamo.reset()
-    norm = ChannelRMSNorm(8, activation=torch.nn.SiLU())
-    with torch.no_grad():
-        norm.weight.add_(torch.linspace(-0.3, 0.3, 8))
-    x = torch.randn(6, 8, 7, 7).contiguous(memory_format=torch.channels_last).requires_grad_()
-    expected = norm(x)
-    (grad_expected,) = torch.autograd.grad(expected.square().sum(), x)
+    norm, x, expected, grad_expected = _norm_cell_case(6, 8, 7)
     norm.compile_step(dynamic=False)
     got = norm(x)
     (grad_got,) = torch.autograd.grad(got.square().sum(), x)

@@ -23,7 +23,7 @@ from torch import nn
 from torchrl_r2.modules.rms_norm import ChannelRMSNorm
 from torchrl_r2.validation import check_conv_args, check_image_size, check_positive_int
 
-__all__ = ["ReferenceImageEncoder"]
+__all__ = ["ReferenceImageEncoder", "frames_as_maps"]
 
 # A unit normal truncated at +-2 std has std 0.8796 = 1 / 1.1368: the gain restores unit variance.
 _TRUNC_NORMAL_GAIN = 1.1368
@@ -45,6 +45,25 @@ def dreamer_init_(module: nn.Module) -> None:
     bias = getattr(module, "bias", None)
     if isinstance(bias, torch.Tensor):
         nn.init.zeros_(bias)
+
+
+def frames_as_maps(image: torch.Tensor) -> torch.Tensor:
+    """``(*batch, C, H, W)`` frames as float32 ``(N, C, H, W)`` maps in ``[-0.5, 0.5]``, ``channels_last`` memory.
+
+    ``uint8`` frames become ``x / 255 - 0.5``, float frames in ``[0, 1]`` ``x - 0.5``, in float32
+    whatever their precision (autocast still applies to the convolutions). No layout copy when
+    the frames are stored HWC.
+
+    Examples:
+        >>> import torch
+        >>> maps = frames_as_maps(torch.full((2, 5, 3, 4, 4), 255, dtype=torch.uint8))
+        >>> maps.shape, maps.is_contiguous(memory_format=torch.channels_last), maps.max().item()
+        (torch.Size([10, 3, 4, 4]), True, 0.5)
+    """
+    image = image.reshape(-1, *image.shape[-3:]).contiguous(memory_format=torch.channels_last)
+    if image.is_floating_point():
+        return image.float() - 0.5
+    return image.float().div_(255.0).sub_(0.5)
 
 
 class ReferenceImageEncoder(nn.Module):
@@ -142,15 +161,7 @@ class ReferenceImageEncoder(nn.Module):
             )
         height, width = image.shape[-2:]
         check_image_size(f"image of shape {tuple(image.shape)}", height, width, self.num_stages)
-        batch_shape = image.shape[:-3]
-        # (N, C, H, W), N = prod(batch), channels_last memory (no copy if the frames are stored HWC)
-        image = image.reshape(-1, *image.shape[-3:]).contiguous(memory_format=torch.channels_last)
-        if image.is_floating_point():
-            # Any float precision in, the parameters' float32 in (autocast still applies).
-            image = image.float() - 0.5
-        else:
-            image = image.float().div_(255.0).sub_(0.5)
         # (N, C_last, H/2**n, W/2**n)
-        hidden = self.layers(image)
+        hidden = self.layers(frames_as_maps(image))
         # (*batch, E), flattened in (C, H, W) order
-        return hidden.reshape(*batch_shape, -1)
+        return hidden.reshape(*image.shape[:-3], -1)

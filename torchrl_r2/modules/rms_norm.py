@@ -32,6 +32,7 @@ import torch
 from torch import nn
 from torchrl.modules.models import model_based as _torchrl_model_based
 
+from torchrl_r2.compile_cells import set_cell
 from torchrl_r2.modules.scalars import scalar_like
 
 __all__ = ["ChannelRMSNorm", "RMSNorm", "fuse_norm_activations", "rms_norm", "use_fast_rms_norm"]
@@ -186,10 +187,7 @@ class ChannelRMSNorm(RMSNorm):
             >>> callable(norm.__dict__["_norm_cell"])
             True
         """
-        if options.pop("off", False):
-            self.__dict__.pop("_norm_cell", None)
-            return
-        self.__dict__["_norm_cell"] = torch.compile(self.normalise, **options)
+        set_cell(self, "_norm_cell", self.normalise, **options)
 
     def forward(self, value: torch.Tensor) -> torch.Tensor:
         cell = self.__dict__.get("_norm_cell")

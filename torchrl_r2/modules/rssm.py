@@ -24,6 +24,7 @@ import torch.nn.functional as F
 from tensordict.utils import unravel_key
 from torchrl.modules import RSSMPosteriorV3, RSSMPriorV3, RSSMRolloutV3
 
+from torchrl_r2.compile_cells import set_cell
 from torchrl_r2.modules.block_gru import block_gru_action_features, block_gru_update
 from torchrl_r2.modules.distributions import STRAIGHT_THROUGH
 
@@ -398,11 +399,7 @@ class R2RSSMRollout(RSSMRolloutV3):
             >>> callable(rollout.__dict__["_posterior_cell"])
             True
         """
-        if options.pop("off", False):
-            self.__dict__.pop("_posterior_cell", None)
-            return
-        # Kept out of the module's attributes: a function, not a submodule or state.
-        self.__dict__["_posterior_cell"] = torch.compile(self.posterior_step, **options)
+        set_cell(self, "_posterior_cell", self.posterior_step, **options)
 
     def _stepwise_loop(self, state, belief, action, embedding, reset):
         """TorchRL's step in a loop (a compiled step, or modules the lean loop does not know)."""

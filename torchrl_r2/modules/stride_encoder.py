@@ -17,6 +17,8 @@ from __future__ import annotations
 import torch
 from torchrl.modules import DreamerV3ImageEncoder
 
+from torchrl_r2.modules.encoder import frames_as_maps
+
 __all__ = ["StrideTwoImageEncoder"]
 
 
@@ -50,15 +52,7 @@ class StrideTwoImageEncoder(DreamerV3ImageEncoder):
     def forward(self, image: torch.Tensor) -> torch.Tensor:
         if image.dim() < 3:
             raise ValueError(f"image must have shape (*batch, C, H, W), got {tuple(image.shape)}.")
-        batch_shape = image.shape[:-3]
-        # (N, C, H, W) in channels_last memory (no copy when the frames are stored HWC)
-        image = image.reshape(-1, *image.shape[-3:]).contiguous(memory_format=torch.channels_last)
-        if image.is_floating_point():
-            image = image - 0.5
-        else:
-            # TorchRL's x / 255 - 0.5, in place on the fresh float copy
-            image = image.float().div_(255.0).sub_(0.5)
-        # (N, C_last, h, w) in channels_last memory
-        features = self.layers(image)
+        # (N, C_last, h, w) in channels_last memory, from TorchRL's x / 255 - 0.5 (or x - 0.5 for floats)
+        features = self.layers(frames_as_maps(image))
         # (*batch, E), flattened in (C, H, W) order
-        return features.reshape(*batch_shape, -1)
+        return features.reshape(*image.shape[:-3], -1)

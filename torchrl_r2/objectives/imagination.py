@@ -23,6 +23,7 @@ from torchrl.modules import RSSMPriorV3
 from torchrl.modules.distributions.utils import has_analytic_entropy, rsample_and_log_prob
 from torchrl.objectives import DreamerV3ActorLoss
 
+from torchrl_r2.compile_cells import set_cell
 from torchrl_r2.profiling import phase_scope
 from torchrl_r2.validation import check_entries
 
@@ -171,10 +172,7 @@ class ImaginationActorLoss(DreamerV3ActorLoss):
             >>> callable(loss.__dict__["_imagine_cell"])
             True
         """
-        if options.pop("off", False):
-            self.__dict__.pop("_imagine_cell", None)
-            return
-        self.__dict__["_imagine_cell"] = torch.compile(torch.no_grad()(self.imagine_step), **options)
+        set_cell(self, "_imagine_cell", torch.no_grad()(self.imagine_step), **options)
 
     @torch.no_grad()
     def _imagine(self, state: torch.Tensor, belief: torch.Tensor) -> tuple[TensorDictBase, torch.Tensor]:
