@@ -38,7 +38,8 @@ import platform  # noqa: E402
 import statistics  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
-from collections.abc import Callable, Sequence  # noqa: E402
+from collections.abc import Callable, Mapping, Sequence  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 import torch  # noqa: E402
 import torchrl  # noqa: E402
@@ -48,16 +49,19 @@ from torchrl_r2 import make_sample  # noqa: E402
 from torchrl_r2.config import ENCODERS  # noqa: E402
 from torchrl_r2.compile_cells import resolve_compile_mode  # noqa: E402
 from torchrl_r2.cpu_memory import retain_freed_memory  # noqa: E402
+from torchrl_r2.precision import native_bf16, resolve_mixed_precision  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import op_count  # noqa: E402
 
-__all__ = ["count_ops", "measure", "machine_info", "main"]
+__all__ = ["count_ops", "measure", "machine_info", "main", "preset_learner", "resolve_amp"]
 
 #: Name of the optional machine-speed workload in the results.
 MATMUL = "matmul"
-#: Precisions accepted by ``--amp``.
-AMP_MODES = ("none", "bf16")
+#: Precisions accepted by ``--amp``: float32, bf16 autocast, or what ``train.mixed_precision="auto"`` picks here.
+AMP_MODES = ("none", "bf16", "auto")
+#: Where the recipe's presets live (``--preset``).
+CONFIGS = Path(__file__).resolve().parents[1] / "examples" / "configs"
 #: CPU allocator settings accepted by ``--malloc`` (``torchrl_r2.cpu_memory``).
 MALLOC_MODES = ("retain", "default")
 _MATMUL_SIZE = 512
@@ -85,6 +89,8 @@ def machine_info(device: torch.device) -> dict:
         "omp_num_threads": os.environ.get("OMP_NUM_THREADS"),
         "cpus": os.cpu_count(),
         "cpu_model": _cpu_model(),
+        "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        "native_bf16": native_bf16("cpu")[0],
         "machine": platform.machine(),
         "device": str(device),
     }
@@ -141,6 +147,7 @@ def _update_workload(
     cudagraph: bool,
     amp: str,
     seed: int,
+    model: Mapping | None = None,
 ) -> tuple[Callable[[], object], dict, torch.nn.Module, float]:
     """Build one agent and its batch.
 
@@ -149,7 +156,8 @@ def _update_workload(
         ``agent.stepper.warmup`` (compile / capture; ``0.0`` when it is not needed).
     """
     config = R2DreamerConfig(
-        size=size, rep_loss=method, encoder=encoder, imagination_horizon=horizon, warmup_updates=0
+        **{**dict(model or {}), "size": size, "rep_loss": method, "encoder": encoder,
+           "imagination_horizon": horizon, "warmup_updates": 0}
     )
     torch.manual_seed(seed)
     agent = make_agent(
@@ -158,7 +166,7 @@ def _update_workload(
         device=device,
         compile_update=compile_update,
         cudagraph=cudagraph,
-        mixed_precision=amp == "bf16",
+        mixed_precision=resolve_amp(amp, device) == "bf16",
     )
     # Drawn on the CPU with a seeded generator, then moved: the same batch on every device.
     sample = make_sample(
@@ -178,6 +186,70 @@ def _update_workload(
     counts = agent.nets.parameter_counts()
     counts["total"] = sum(counts.values())
     return (lambda: agent.update(sample)), counts, agent.loss_module, warmup_s
+
+
+def resolve_amp(amp: str, device: torch.device | str) -> str:
+    """``"none"`` or ``"bf16"``: ``amp`` itself, or for ``"auto"`` what ``train.mixed_precision="auto"`` picks.
+
+    Examples:
+        >>> resolve_amp("bf16", "cpu"), resolve_amp("auto", "meta")
+        ('bf16', 'none')
+    """
+    if amp != "auto":
+        return amp
+    return "bf16" if resolve_mixed_precision("auto", device).mixed_precision else "none"
+
+
+def preset_learner(preset: str) -> dict:
+    """The :func:`measure` keyword arguments of a recipe preset's learner (``examples/configs/preset``).
+
+    The model's size, encoder and every other field the preset sets (``model``), the
+    batch ``B x T``, the imagination horizon, ``train.compile`` and
+    ``train.mixed_precision`` (as ``amp``: ``"auto"``, ``"bf16"`` or ``"none"``), and the
+    action size of the preset's task (its state env's action spec).
+
+    Args:
+        preset (str): A preset's name, e.g. ``"cpu_demo"``.
+
+    Returns:
+        ``{"size", "encoder", "batch", "length", "horizon", "compile_update", "amp",
+        "action_dim", "model"}``.
+
+    Examples:
+        >>> settings = preset_learner("cpu_demo")
+        >>> settings["size"], settings["encoder"], settings["action_dim"]
+        ('tiny', 'torchrl', 1)
+    """
+    import dataclasses
+
+    import hydra
+    from omegaconf import OmegaConf
+
+    from torchrl_r2.envs import make_env
+    from torchrl_r2.training.config import configs_from_dict
+    from torchrl_r2.training.recipe import register_recipe
+
+    register_recipe()
+    with hydra.initialize_config_dir(config_dir=str(CONFIGS), version_base="1.3"):
+        composed = hydra.compose(config_name="config", overrides=[f"preset={preset}"])
+    model, train = configs_from_dict(OmegaConf.to_container(composed, resolve=False), run_dir="unused")
+    defaults = R2DreamerConfig()
+    overrides = {
+        item.name: getattr(model, item.name) for item in dataclasses.fields(model)
+        if getattr(model, item.name) != getattr(defaults, item.name)
+        and item.name not in ("size", "encoder", "imagination_horizon", "rep_loss")
+    }
+    env = make_env(train.task, from_pixels=False, action_repeat=train.action_repeat)
+    try:
+        action_dim = int(env.action_spec.shape[-1])
+    finally:
+        env.close()
+    amp = {True: "bf16", False: "none"}.get(train.mixed_precision, train.mixed_precision)
+    return {
+        "size": model.size, "encoder": model.encoder, "batch": train.batch_size, "length": train.batch_length,
+        "horizon": model.imagination_horizon, "compile_update": train.compile, "amp": amp,
+        "action_dim": action_dim, "model": overrides,
+    }
 
 
 def _check_arguments(methods, size, encoder, amp, device, rounds, warmup) -> None:
@@ -214,6 +286,7 @@ def measure(
     action_dim: int = 6,
     reference_matmul: bool = False,
     seed: int = 0,
+    model: Mapping | None = None,
 ) -> dict:
     """Time full learner updates of several methods, interleaved, in this process.
 
@@ -238,14 +311,17 @@ def measure(
             ``"<method>[<mode>]"``. Defaults to ``False``.
         cudagraph (bool, optional): ``make_agent(cudagraph=True)`` (CUDA only; the
             stepper raises on CPU). Defaults to ``False``.
-        amp (str, optional): ``"none"`` (fp32) or ``"bf16"`` (stepper autocast).
-            Defaults to ``"none"``.
+        amp (str, optional): ``"none"`` (fp32), ``"bf16"`` (stepper autocast) or
+            ``"auto"`` (what ``train.mixed_precision="auto"`` picks on this device,
+            :func:`resolve_amp`; the result's ``settings["amp_resolved"]``). Defaults to ``"none"``.
         encoder (str, optional): ``"reference"`` or ``"torchrl"``. Defaults to
             ``"reference"``.
         action_dim (int, optional): Action size. Defaults to ``6`` (walker).
         reference_matmul (bool, optional): Also time the fixed matmul workload in
             every round (key ``"matmul"``). Defaults to ``False``.
         seed (int, optional): Seed of the parameters and the batch. Defaults to ``0``.
+        model (mapping, optional): Further :class:`~torchrl_r2.R2DreamerConfig` fields
+            (e.g. ``{"cnn_kernel": 3}``; :func:`preset_learner` gives a preset's). Defaults to none.
 
     Returns:
         A JSON-ready dict: ``settings``; ``methods[name]`` with ``wall_s`` and
@@ -289,6 +365,7 @@ def measure(
             cudagraph=cudagraph,
             amp=amp,
             seed=seed,
+            model=model,
         )
         warmups[name] = {"warmup_s": warmup_s}
     if reference_matmul:
@@ -341,9 +418,11 @@ def measure(
             "compile": modes[0] if len(modes) == 1 else modes,
             "cudagraph": cudagraph,
             "amp": amp,
+            "amp_resolved": resolve_amp(amp, device),
             "encoder": encoder,
             "action_dim": action_dim,
             "seed": seed,
+            "model": dict(model or {}),
         },
         "methods": {name: samples[name] for name in names},
         **({MATMUL: samples[MATMUL]} if reference_matmul else {}),
@@ -420,6 +499,11 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--encoder", default="reference", choices=ENCODERS)
     parser.add_argument("--action-dim", type=int, default=6)
     parser.add_argument("--reference-matmul", action="store_true", help="also time a fixed matmul")
+    parser.add_argument(
+        "--preset", default=None,
+        help="time a recipe preset's learner (e.g. cpu_demo): its size, encoder, model fields, B x T, horizon, "
+        "compile and precision replace --size ... --amp",
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=None, help="also write the JSON here")
     parser.add_argument(
@@ -459,23 +543,28 @@ def main(argv: Sequence[str] | None = None) -> dict:
 
 def _measure_from(args: argparse.Namespace, methods: Sequence[str]) -> dict:
     """:func:`measure` with the parsed command line."""
-    return measure(
-        methods,
+    learner = dict(
         size=args.size,
         batch=args.batch,
         length=args.length,
         horizon=args.horizon,
+        compile_update=args.compile.split(",") if "," in args.compile else args.compile,
+        amp=args.amp,
+        encoder=args.encoder,
+        action_dim=args.action_dim,
+    )
+    if args.preset:
+        learner = preset_learner(args.preset)
+    return measure(
+        methods,
         device=args.device,
         threads=args.threads,
         rounds=args.rounds,
         warmup=args.warmup,
-        compile_update=args.compile.split(",") if "," in args.compile else args.compile,
         cudagraph=args.cudagraph,
-        amp=args.amp,
-        encoder=args.encoder,
-        action_dim=args.action_dim,
         reference_matmul=args.reference_matmul,
         seed=args.seed,
+        **learner,
     )
 
 

@@ -11,13 +11,23 @@ process-CPU times, never absolute times (the machine is shared and noisy):
   timed in the same rounds (normalises the machine speed). A rise above
   ``baseline * (1 + tolerance)`` means the update got slower.
 
-The second ratio depends on the CPU (its vector units speed the matmul and the
-update differently: on a 2-core Intel Xeon it reads about 22 where a 2-core AMD
-EPYC reads about 16), so ``baseline.json`` keeps one entry per CPU model
-(``/proc/cpuinfo``'s model name) under ``"machines"``. On a CPU with an entry both
-ratios are checked against it; on any other CPU only the machine-independent
-``dreamer/r2dreamer`` is checked (against the lowest baseline of all machines), and
-the other ratio is printed with a hint to add the machine.
+It also times **the main job's learner** (``cpu_demo/matmul``): the ``cpu_demo`` preset's
+update as the demo runs it (:func:`bench_update.preset_learner`: its model, encoder, batch,
+``train.compile`` and the precision ``train.mixed_precision="auto"`` picks here, with the
+Trainer's retained heap), after ``DEMO_SETTINGS["warmup"]`` untimed updates (the first
+compiles the regional cells), in units of the same matmul workload.
+
+The unit ratios depend on the CPU (its vector units speed the matmul and the update
+differently: a 2-core Intel Xeon with AVX-512 and bf16 reads about 24 where an AVX2-only
+AMD EPYC reads about 13-16), and one model name ("AMD EPYC") can name CPUs of either kind,
+so ``baseline.json`` keys its ``"machines"`` by :func:`machine_key`: the model name, torch's
+CPU capability (the vector ISA) and whether the CPU computes bf16 natively. On a machine
+with an entry every ratio is checked against it (``tolerance``). On any other machine the
+machine-independent ``dreamer/r2dreamer`` is checked against the lowest baseline of all
+machines, and each unit ratio against the highest baseline of the machines of its class
+(the same capability and bf16; failing that, the same capability; failing that, all) times
+``UNKNOWN_MACHINE_FACTOR``: loose enough for another CPU of the class, tight enough to catch
+a uniform 2x slowdown.
 
 It also counts the kernels of one eager tiny update (``bench_update.count_ops``, 16 x 32,
 horizon 15, reference encoder) and checks the count against ``baseline.json``'s
@@ -62,8 +72,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_train  # noqa: E402
 import bench_update  # noqa: E402
 
-__all__ = ["COUNT_SETTINGS", "LOOP_ARGS", "MACHINE_INDEPENDENT", "REGRESSES_WHEN", "SETTINGS", "baseline_for",
-           "find_count_regressions", "find_loop_regression", "find_regressions", "measure_loop",
+__all__ = ["COUNT_SETTINGS", "DEMO_PRESET", "DEMO_RATIO", "DEMO_SETTINGS", "LOOP_ARGS", "MACHINE_INDEPENDENT",
+           "REGRESSES_WHEN", "SETTINGS", "UNKNOWN_MACHINE_FACTOR", "baseline_for", "find_count_regressions",
+           "find_loop_regression", "find_regressions", "machine_key", "measure_demo", "measure_loop",
            "measured_ratios", "main"]
 
 #: Keyword arguments of ``bench_update.measure`` for the check (a few seconds per round).
@@ -82,10 +93,21 @@ SETTINGS = {
 COUNT_SETTINGS = {"methods": ("r2dreamer",), "size": "tiny", "batch": 16, "length": 32, "horizon": 15}
 #: ``bench_train.py`` arguments of the loop-overhead check (about a minute on 2 cores).
 LOOP_ARGS = ["--frames", "300", "--cases", "sync:serial:1"]
+#: The preset whose learner is the main job's (``scripts/demo.sh``).
+DEMO_PRESET = "cpu_demo"
+#: The main job's learner update in units of the matmul workload timed in the same rounds.
+DEMO_RATIO = f"{DEMO_PRESET}/{bench_update.MATMUL}"
+#: ``bench_update.measure`` settings of the demo case, besides the preset's learner; the first untimed
+#: update compiles the regional cells (about 40-75 s cold on a 2-core CPU).
+DEMO_SETTINGS = {"methods": ("r2dreamer",), "threads": 1, "rounds": 4, "warmup": 2, "reference_matmul": True}
 #: Ratio name -> the direction that is a regression.
-REGRESSES_WHEN = {"dreamer/r2dreamer": "lower", f"r2dreamer/{bench_update.MATMUL}": "higher"}
+REGRESSES_WHEN = {
+    "dreamer/r2dreamer": "lower", f"r2dreamer/{bench_update.MATMUL}": "higher", DEMO_RATIO: "higher",
+}
 #: Ratios that hold across CPU models (checked on a CPU without a baseline of its own).
 MACHINE_INDEPENDENT = ("dreamer/r2dreamer",)
+#: On a machine without an entry, a unit ratio may reach this many times the highest of its class.
+UNKNOWN_MACHINE_FACTOR = 1.5
 #: Which clock the ratios use: process CPU time varies less than wall time when
 #: other processes share the cores.
 CLOCK = "cpu"
@@ -94,8 +116,22 @@ _DEFAULT_BASELINE = Path(__file__).resolve().parent / "baseline.json"
 
 
 def measured_ratios(result: Mapping) -> dict[str, float]:
-    """The checked ratios (``CLOCK`` medians) of a ``bench_update.measure`` result."""
-    return {name: result["ratios"][name][CLOCK] for name in REGRESSES_WHEN}
+    """The checked ratios (``CLOCK`` medians) of a ``bench_update.measure`` result of ``SETTINGS``."""
+    return {name: result["ratios"][name][CLOCK] for name in REGRESSES_WHEN if name in result["ratios"]}
+
+
+def machine_key(machine: Mapping) -> str:
+    """The ``baseline.json`` key of a machine: model name, vector ISA and native bf16.
+
+    Args:
+        machine (mapping): ``bench_update.machine_info``: ``cpu_model``, ``cpu_capability``, ``native_bf16``.
+
+    Examples:
+        >>> machine_key({"cpu_model": "AMD EPYC", "cpu_capability": "AVX2", "native_bf16": False})
+        'AMD EPYC | AVX2 | native bf16 no'
+    """
+    bf16 = "yes" if machine["native_bf16"] else "no"
+    return f"{machine['cpu_model']} | {machine['cpu_capability']} | native bf16 {bf16}"
 
 
 def find_regressions(measured: Mapping[str, float], baseline: Mapping) -> list[str]:
@@ -103,7 +139,8 @@ def find_regressions(measured: Mapping[str, float], baseline: Mapping) -> list[s
 
     Args:
         measured (mapping of str to float): Ratio name -> measured value.
-        baseline (mapping): ``{"ratios": {name: value}, "tolerance": float}``.
+        baseline (mapping): ``{"ratios": {name: value}, "tolerance": float}``, optionally
+            ``"tolerances": {name: float}`` for ratios with their own.
 
     Returns:
         Messages naming the ratio, the baseline, the measured value and the bound;
@@ -112,9 +149,9 @@ def find_regressions(measured: Mapping[str, float], baseline: Mapping) -> list[s
     Raises:
         ValueError: A baseline ratio this check does not know, or one not measured.
     """
-    tolerance = baseline["tolerance"]
     messages = []
     for name, expected in baseline["ratios"].items():
+        tolerance = baseline.get("tolerances", {}).get(name, baseline["tolerance"])
         if name not in REGRESSES_WHEN:
             raise ValueError(
                 f"baseline ratio {name!r} is unknown; expected names from {sorted(REGRESSES_WHEN)}."
@@ -169,43 +206,70 @@ def find_count_regressions(measured: Mapping[str, int], bounds: Mapping[str, int
     return messages
 
 
-def baseline_for(baseline: Mapping, cpu_model: str) -> tuple[dict, str | None]:
-    """The ratios to check on ``cpu_model``: its own entry, or the machine-independent ones.
+def _class_of(machines: Mapping, machine: Mapping) -> tuple[list[dict], str]:
+    """The entries of ``machine``'s class: same capability and bf16, else same capability, else all."""
+    entries = list(machines.values())
+    same_isa = [e for e in entries if e["measured_on"].get("cpu_capability") == machine["cpu_capability"]]
+    same = [e for e in same_isa if e["measured_on"].get("native_bf16") == machine["native_bf16"]]
+    if same:
+        return same, f"{machine['cpu_capability']}, native bf16 {'yes' if machine['native_bf16'] else 'no'}"
+    if same_isa:
+        return same_isa, machine["cpu_capability"]
+    return entries, "any"
+
+
+def baseline_for(baseline: Mapping, machine: Mapping) -> tuple[dict, str | None]:
+    """The ratios to check on ``machine``: its own entry, or class-wide bounds.
 
     Args:
-        baseline (mapping): ``baseline.json``: ``{"tolerance", "machines": {cpu model:
-            {"ratios": {name: value}, ...}}}``.
-        cpu_model (str): This CPU's model name.
+        baseline (mapping): ``baseline.json``: ``{"tolerance", "machines": {machine key:
+            {"ratios": {name: value}, "measured_on": {..., "cpu_capability", "native_bf16"}}}}``.
+        machine (mapping): This machine (``bench_update.machine_info``, see :func:`machine_key`).
 
     Returns:
-        ``({"ratios": ..., "tolerance": ...}, note)``: ``note`` is ``None`` when the CPU
-        has an entry, else a line saying which ratios go unchecked and how to add it.
+        ``({"ratios", "tolerance", "tolerances"}, note)``: ``note`` is ``None`` when the
+        machine has an entry, else a line saying how it is checked and how to add it.
 
     Examples:
+        >>> def entry(isa, bf16, ratios):
+        ...     return {"ratios": ratios, "measured_on": {"cpu_capability": isa, "native_bf16": bf16}}
         >>> baseline = {"tolerance": 0.25, "machines": {
-        ...     "A": {"ratios": {"dreamer/r2dreamer": 1.4, "r2dreamer/matmul": 16.0}},
-        ...     "B": {"ratios": {"dreamer/r2dreamer": 1.3, "r2dreamer/matmul": 22.0}}}}
-        >>> baseline_for(baseline, "B")[0]["ratios"]["r2dreamer/matmul"]
-        22.0
-        >>> checked, note = baseline_for(baseline, "C")
-        >>> checked["ratios"], note.split(":")[0]
-        ({'dreamer/r2dreamer': 1.3}, "no baseline for CPU 'C'")
+        ...     "A | AVX2 | native bf16 no": entry("AVX2", False, {"dreamer/r2dreamer": 1.4, "r2dreamer/matmul": 13.0}),
+        ...     "B | AVX512 | native bf16 yes": entry("AVX512", True, {"dreamer/r2dreamer": 1.3, "r2dreamer/matmul": 24.0})}}
+        >>> own, note = baseline_for(baseline, {"cpu_model": "B", "cpu_capability": "AVX512", "native_bf16": True})
+        >>> own["ratios"]["r2dreamer/matmul"], note
+        (24.0, None)
+        >>> other = {"cpu_model": "C", "cpu_capability": "AVX2", "native_bf16": False}
+        >>> checked, note = baseline_for(baseline, other)
+        >>> checked["ratios"], checked["tolerances"]["r2dreamer/matmul"]
+        ({'dreamer/r2dreamer': 1.3, 'r2dreamer/matmul': 13.0}, 0.5)
+        >>> note.split(":")[0]
+        "no baseline for 'C | AVX2 | native bf16 no'"
     """
-    machines = baseline["machines"]
-    if cpu_model in machines:
-        return {"ratios": machines[cpu_model]["ratios"], "tolerance": baseline["tolerance"]}, None
+    machines, key = baseline["machines"], machine_key(machine)
+    if key in machines:
+        return {"ratios": machines[key]["ratios"], "tolerance": baseline["tolerance"]}, None
     # The lowest of the machines': a drop below every known machine's bound is a regression anywhere.
     ratios = {
         name: min(entry["ratios"][name] for entry in machines.values() if name in entry["ratios"])
         for name in MACHINE_INDEPENDENT
         if any(name in entry["ratios"] for entry in machines.values())
     }
+    # A unit ratio: the highest of the class, times a generous factor (a uniform 2x slowdown still shows).
+    entries, found = _class_of(machines, machine)
+    units = [name for name in REGRESSES_WHEN if name not in MACHINE_INDEPENDENT]
+    for name in units:
+        values = [entry["ratios"][name] for entry in entries if name in entry["ratios"]]
+        if values:
+            ratios[name] = max(values)
+    tolerances = {name: UNKNOWN_MACHINE_FACTOR - 1 for name in units if name in ratios}
     unchecked = sorted(set(REGRESSES_WHEN) - set(ratios))
     note = (
-        f"no baseline for CPU {cpu_model!r}: {', '.join(unchecked)} reported, not checked "
-        f"(known: {sorted(machines)}; add this CPU with --update-baseline on an idle machine)."
+        f"no baseline for {key!r}: unit ratios checked against the highest of class {found!r} "
+        f"x {UNKNOWN_MACHINE_FACTOR}" + (f", {', '.join(unchecked)} not checked" if unchecked else "")
+        + f" (known: {sorted(machines)}; add this machine with --update-baseline on an idle machine)."
     )
-    return {"ratios": ratios, "tolerance": baseline["tolerance"]}, note
+    return {"ratios": ratios, "tolerance": baseline["tolerance"], "tolerances": tolerances}, note
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -236,6 +300,32 @@ def _measure(measure: Callable[..., dict], rounds: int) -> tuple[dict, dict[str,
     summary = ", ".join(f"{name} = {value:.3f}" for name, value in measured.items())
     print(f"learner-update ratios ({CLOCK} time, {time.perf_counter() - start:.0f} s): {summary}")
     return result, measured
+
+
+def measure_demo(
+    measure: Callable[..., dict] = bench_update.measure, learner: Mapping | None = None
+) -> tuple[dict, dict[str, float]]:
+    """The main job's learner (``DEMO_PRESET``'s, :func:`bench_update.preset_learner`) in matmul units.
+
+    Args:
+        measure (callable, optional): ``bench_update.measure`` or a stand-in.
+        learner (mapping, optional): The learner's ``measure`` settings. Defaults to the preset's.
+
+    Returns:
+        ``(result, {DEMO_RATIO: value})``, one line printed.
+    """
+    start = time.perf_counter()
+    learner = dict(bench_update.preset_learner(DEMO_PRESET) if learner is None else learner)
+    result = measure(**DEMO_SETTINGS, **learner)
+    value = result["ratios"][f"r2dreamer/{bench_update.MATMUL}"][CLOCK]
+    update = result["methods"]["r2dreamer"]
+    print(
+        f"{DEMO_PRESET} learner ({learner.get('compile_update', 'off')} compile, "
+        f"{result['settings'].get('amp_resolved', 'none')}, "
+        f"{time.perf_counter() - start:.0f} s): {DEMO_RATIO} = {value:.3f} "
+        f"({update[CLOCK]['median']:.3f} s per update, first {update.get('first_update_s', 0):.0f} s)"
+    )
+    return result, {DEMO_RATIO: value}
 
 
 def _count(count_ops: Callable[..., dict]) -> dict[str, int]:
@@ -271,10 +361,14 @@ def find_loop_regression(result: dict, bound: float) -> list[str]:
 
 
 def _write_baseline(
-    args: argparse.Namespace, measure: Callable[..., dict], count_ops: Callable[..., dict]
+    args: argparse.Namespace, measure: Callable[..., dict], count_ops: Callable[..., dict],
+    demo_learner: Mapping | None,
 ) -> None:
     """Store the median of ``args.repeats`` measurements (one run may sit at the edge)."""
-    runs = [_measure(measure, args.rounds) for _ in range(args.repeats)]
+    runs = []
+    for _ in range(args.repeats):
+        result, ratios = _measure(measure, args.rounds)
+        runs.append((result, {**ratios, **measure_demo(measure, demo_learner)[1]}))
     previous = json.loads(args.baseline.read_text()) if args.baseline.exists() else {}
     tolerance = (
         args.tolerance
@@ -282,9 +376,9 @@ def _write_baseline(
         else previous.get("tolerance", _DEFAULT_TOLERANCE)
     )
     result = runs[-1][0]
-    cpu_model = result["machine"]["cpu_model"]
+    key = machine_key(result["machine"])
     machines = dict(previous.get("machines", {}))
-    machines[cpu_model] = {
+    machines[key] = {
         "ratios": {
             name: statistics.median(run[1][name] for run in runs) for name in REGRESSES_WHEN
         },
@@ -305,7 +399,7 @@ def _write_baseline(
     if "loop" in previous:  # a hand-set bound: kept
         baseline["loop"] = previous["loop"]
     args.baseline.write_text(json.dumps(baseline, indent=2) + "\n")
-    print(f"wrote the entry for CPU {cpu_model!r} in {args.baseline}")
+    print(f"wrote the entry for {key!r} in {args.baseline}")
 
 
 def main(
@@ -313,11 +407,13 @@ def main(
     measure: Callable[..., dict] = bench_update.measure,
     count_ops: Callable[..., dict] = bench_update.count_ops,
     loop: Callable[[], dict] = measure_loop,
+    demo_learner: Mapping | None = None,
 ) -> int:
-    """Measure with ``measure(**SETTINGS)``, ``count_ops(**COUNT_SETTINGS)`` and ``loop()``; check or rewrite the baseline."""
+    """Measure with ``measure(**SETTINGS)``, the demo's learner (:func:`measure_demo`), ``count_ops(**COUNT_SETTINGS)``
+    and ``loop()``; check or rewrite the baseline. ``demo_learner`` replaces the preset's learner settings."""
     args = _parser().parse_args(argv)
     if args.update_baseline:
-        _write_baseline(args, measure, count_ops)
+        _write_baseline(args, measure, count_ops, demo_learner)
         return 0
     if not args.baseline.exists():
         print(
@@ -327,7 +423,8 @@ def main(
         return 1
     baseline = json.loads(args.baseline.read_text())
     result, measured = _measure(measure, args.rounds)
-    checked, note = baseline_for(baseline, result["machine"]["cpu_model"])
+    measured.update(measure_demo(measure, demo_learner)[1])
+    checked, note = baseline_for(baseline, result["machine"])
     if note:
         print(note)
     messages = find_regressions(measured, checked)
@@ -336,6 +433,8 @@ def main(
         # second measurement confirms it (each ratio at its less regressed value of the two).
         print("a ratio regressed; measuring again to confirm")
         _, again = _measure(measure, args.rounds)
+        if DEMO_RATIO in checked["ratios"]:
+            again.update(measure_demo(measure, demo_learner)[1])
         measured = {
             name: (max if REGRESSES_WHEN.get(name) == "lower" else min)(value, again.get(name, value))
             for name, value in measured.items()

@@ -20,7 +20,7 @@ if ! dpkg -s libegl1 libopengl0 libgl1-mesa-dri >/dev/null 2>&1; then
       libegl1 libopengl0 libgl1-mesa-dri >/dev/null
   else
     echo "warning: libegl1 libopengl0 libgl1-mesa-dri are missing and we are not root;" \
-      "pixel-DMC tests will be skipped" >&2
+      "pixel rendering (MUJOCO_GL=egl), the demo and the pixel tests will fail until they are installed" >&2
   fi
 fi
 

@@ -90,6 +90,31 @@ def test_eager_default_has_no_cells():
         compile_cells(torch.nn.Linear(1, 1))
 
 
+def test_inductor_compiles_a_tiny_cell_like_eager():
+    """The default suite's Inductor check: a C++-compiled fused norm cell, forward and backward, equals eager.
+
+    It runs TorchInductor's real CPU path (a C++ compiler, the generated kernels), which the
+    ``aot_eager`` tests above do not; the full cells are checked in the slow test below.
+    """
+    from torchrl_r2.modules.rms_norm import ChannelRMSNorm
+
+    torch._dynamo.reset()
+    norm = ChannelRMSNorm(4, activation=torch.nn.SiLU())
+    with torch.no_grad():
+        norm.weight.uniform_(0.5, 1.5, generator=torch.Generator().manual_seed(0))
+    maps = torch.randn(2, 4, 6, 6, generator=torch.Generator().manual_seed(1)).requires_grad_()
+    expected = norm.normalise(maps)
+    (grad_e, weight_e) = torch.autograd.grad(expected.square().sum(), (maps, norm.weight))
+    counter = CompileCounterWithBackend("inductor")
+    norm.compile_step(backend=counter, dynamic=False)
+    got = norm(maps)  # gradients on: the compiled cell
+    (grad_g, weight_g) = torch.autograd.grad(got.square().sum(), (maps, norm.weight))
+    assert counter.frame_count == 1
+    torch.testing.assert_close(got, expected, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(grad_g, grad_e, rtol=1e-4, atol=1e-5)
+    torch.testing.assert_close(weight_g, weight_e, rtol=1e-4, atol=1e-5)
+
+
 @pytest.mark.slow
 def test_inductor_cells_match_eager_cells():
     """Inductor's compiled cells give the eager cells' outputs on the same inputs (about 2 minutes on CPU)."""

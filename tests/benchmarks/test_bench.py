@@ -16,6 +16,13 @@ import torch  # noqa: E402
 import check_regression  # noqa: E402
 
 
+#: The machine every fake measurement reports, and its baseline key.
+FAKE_MACHINE = {"cpu_model": "fake", "cpu_capability": "AVX2", "native_bf16": False}
+FAKE_KEY = "fake | AVX2 | native bf16 no"
+#: The demo case's learner settings in these tests (no preset composed, no env built).
+NO_PRESET: dict = {}
+
+
 def _timing(median: float) -> dict:
     summary = dict.fromkeys(("median", "min", "max"), median)
     return {"wall_s": [median], "cpu_s": [median], "wall": summary, "cpu": summary}
@@ -34,7 +41,7 @@ def _fake_measure(r2dreamer: float, dreamer: float, matmul: float):
                 "dreamer/r2dreamer": dict.fromkeys(("wall", "cpu"), dreamer / r2dreamer),
                 "r2dreamer/matmul": dict.fromkeys(("wall", "cpu"), r2dreamer / matmul),
             },
-            "machine": {"cpu_model": "fake"},
+            "machine": dict(FAKE_MACHINE),
         }
 
     return measure
@@ -49,10 +56,16 @@ def _fake_count(total: int):
     return count_ops
 
 
-def _write_baseline(path: Path, ratios: dict, tolerance: float = 0.25, cpu_model: str = "fake") -> Path:
-    entry = {"ratios": ratios, "measured_on": {}}
-    path.write_text(json.dumps({"tolerance": tolerance, "machines": {cpu_model: entry}}))
+def _write_baseline(path: Path, ratios: dict, tolerance: float = 0.25, key: str = FAKE_KEY,
+                    machine: dict = FAKE_MACHINE) -> Path:
+    entry = {"ratios": ratios, "measured_on": dict(machine)}
+    path.write_text(json.dumps({"tolerance": tolerance, "machines": {key: entry}}))
     return path
+
+
+def _main(argv, **kwargs) -> int:
+    """``check_regression.main`` with the demo case on fixed settings (fakes measure it)."""
+    return check_regression.main(argv, demo_learner=NO_PRESET, **kwargs)
 
 
 class TestMeasure:
@@ -126,7 +139,7 @@ class TestMeasure:
 class TestCheckRegression:
     def test_flags_impossible_ratio(self, tmp_path, capsys):
         baseline = _write_baseline(tmp_path / "baseline.json", {"dreamer/r2dreamer": 100.0})
-        status = check_regression.main(
+        status = _main(
             ["--baseline", str(baseline)], measure=_fake_measure(1.0, 1.5, 0.5)
         )
         assert status == 1
@@ -140,7 +153,7 @@ class TestCheckRegression:
     def test_slower_update_regresses_against_matmul(self, tmp_path, capsys):
         baseline = _write_baseline(tmp_path / "baseline.json", {"r2dreamer/matmul": 2.0})
         # 2.6 > 2.0 * 1.25
-        status = check_regression.main(
+        status = _main(
             ["--baseline", str(baseline)], measure=_fake_measure(1.3, 2.0, 0.5)
         )
         assert status == 1
@@ -156,8 +169,10 @@ class TestCheckRegression:
             return (slow if len(calls) == 1 else normal)(**settings)
 
         # 2.6 regresses, the confirming 2.0 does not: the less regressed value counts
-        status = check_regression.main(["--baseline", str(baseline)], measure=measure)
-        assert (status, len(calls)) == (0, 2)
+        status = _main(["--baseline", str(baseline)], measure=measure)
+        # the check's ratios, the demo case, then the check's ratios again (the demo has no baseline here)
+        assert (status, len(calls)) == (0, 3)
+        assert calls[1]["methods"] == ("r2dreamer",) and calls[1]["reference_matmul"]
         assert "measuring again to confirm" in capsys.readouterr().out
 
     def test_within_tolerance_passes(self, tmp_path):
@@ -165,7 +180,7 @@ class TestCheckRegression:
         baseline = _write_baseline(tmp_path / "baseline.json", ratios)
         # 1.25 > 1.6 * 0.75 and 2.4 < 2.0 * 1.25
         assert (
-            check_regression.main(
+            _main(
                 ["--baseline", str(baseline)], measure=_fake_measure(1.2, 1.5, 0.5)
             )
             == 0
@@ -174,7 +189,7 @@ class TestCheckRegression:
     def test_update_baseline_round_trip(self, tmp_path):
         path = tmp_path / "baseline.json"
         assert (
-            check_regression.main(
+            _main(
                 ["--baseline", str(path), "--update-baseline"], measure=_fake_measure(1.0, 1.6, 0.5),
                 count_ops=_fake_count(1000),
             )
@@ -182,19 +197,22 @@ class TestCheckRegression:
         )
         written = json.loads(path.read_text())
         assert written["op_counts"]["bounds"] == {"r2dreamer": 1000}
-        entry = written["machines"]["fake"]
-        assert entry["ratios"] == pytest.approx({"dreamer/r2dreamer": 1.6, "r2dreamer/matmul": 2.0})
+        entry = written["machines"][FAKE_KEY]
+        assert entry["ratios"] == pytest.approx(
+            {"dreamer/r2dreamer": 1.6, "r2dreamer/matmul": 2.0, check_regression.DEMO_RATIO: 2.0}
+        )
         assert written["tolerance"] == 0.25 and entry["measured_on"]["cpu_model"] == "fake"
+        assert entry["measured_on"]["cpu_capability"] == "AVX2" and entry["measured_on"]["native_bf16"] is False
         assert len(entry["measured_on"]["runs"]) == 3
         assert (
-            check_regression.main(
+            _main(
                 ["--baseline", str(path)], measure=_fake_measure(1.0, 1.6, 0.5), count_ops=_fake_count(1000)
             )
             == 0
         )
         # One kernel more than the committed count is a regression: the bound is exact.
         assert (
-            check_regression.main(
+            _main(
                 ["--baseline", str(path)], measure=_fake_measure(1.0, 1.6, 0.5), count_ops=_fake_count(1001)
             )
             == 1
@@ -209,7 +227,7 @@ class TestCheckRegression:
         def loop(overhead):
             return lambda: {"case": "sync:serial:1", "overhead": overhead, "efficiency": 1 - overhead}
 
-        run = partial(check_regression.main, ["--baseline", str(path)], measure=_fake_measure(1.0, 1.5, 0.5))
+        run = partial(_main, ["--baseline", str(path)], measure=_fake_measure(1.0, 1.5, 0.5))
         assert run(loop=loop(0.1)) == 0
         assert run(loop=loop(0.45)) == 1
         assert "training-loop overhead (sync:serial:1): 45.0% of wall time, above the bound 30.0%" in (
@@ -225,32 +243,62 @@ class TestCheckRegression:
         assert bench_train.expected_seconds("async", 2.0, 3.0, 0.5) == 3.5
 
     def test_update_baseline_keeps_the_other_machines(self, tmp_path):
-        path = _write_baseline(tmp_path / "baseline.json", {"dreamer/r2dreamer": 1.4}, cpu_model="other")
-        check_regression.main(
+        path = _write_baseline(tmp_path / "baseline.json", {"dreamer/r2dreamer": 1.4}, key="other")
+        _main(
             ["--baseline", str(path), "--update-baseline"], measure=_fake_measure(1.0, 1.6, 0.5),
             count_ops=_fake_count(1000),
         )
-        assert set(json.loads(path.read_text())["machines"]) == {"other", "fake"}
+        assert set(json.loads(path.read_text())["machines"]) == {"other", FAKE_KEY}
 
-    def test_another_cpu_checks_only_the_machine_independent_ratio(self, tmp_path, capsys):
-        # This CPU ("fake") has no entry: r2dreamer/matmul (4.0, far above 2.0) is reported, not
-        # checked; dreamer/r2dreamer is checked against the lowest known machine's.
-        path = tmp_path / "baseline.json"
-        path.write_text(json.dumps({"tolerance": 0.25, "machines": {
-            "A": {"ratios": {"dreamer/r2dreamer": 1.5, "r2dreamer/matmul": 2.0}},
-            "B": {"ratios": {"dreamer/r2dreamer": 1.4, "r2dreamer/matmul": 3.0}},
-        }}))
-        assert check_regression.main(["--baseline", str(path)], measure=_fake_measure(1.0, 1.1, 0.25)) == 0
-        assert "no baseline for CPU 'fake': r2dreamer/matmul reported, not checked" in capsys.readouterr().out
+    @staticmethod
+    def _machines(path: Path, **entries) -> Path:
+        machines = {
+            f"{name} | {isa} | native bf16 {'yes' if bf16 else 'no'}": {
+                "ratios": ratios, "measured_on": {"cpu_model": name, "cpu_capability": isa, "native_bf16": bf16}}
+            for name, (isa, bf16, ratios) in entries.items()
+        }
+        path.write_text(json.dumps({"tolerance": 0.25, "machines": machines}))
+        return path
+
+    def test_another_cpu_of_a_known_class_is_checked_loosely(self, tmp_path, capsys):
+        # "fake" (AVX2, no native bf16) has no entry: the unit ratios are checked against the highest of its
+        # class (A) times 1.5, dreamer/r2dreamer against the lowest known machine's.
+        path = self._machines(
+            tmp_path / "baseline.json",
+            A=("AVX2", False, {"dreamer/r2dreamer": 1.5, "r2dreamer/matmul": 2.0}),
+            B=("AVX512", True, {"dreamer/r2dreamer": 1.4, "r2dreamer/matmul": 3.0}),
+        )
+        # 2.8 < 2.0 * 1.5: another CPU of the class may read higher
+        assert _main(["--baseline", str(path)], measure=_fake_measure(0.7, 0.77, 0.25)) == 0
+        assert "no baseline for 'fake | AVX2 | native bf16 no': unit ratios checked against the highest of " \
+            "class 'AVX2, native bf16 no' x 1.5" in capsys.readouterr().out
+        # a uniform 2x slowdown (2.0 -> 4.0) is caught even here
+        assert _main(["--baseline", str(path)], measure=_fake_measure(1.0, 1.1, 0.25)) == 1
+        assert "REGRESSION r2dreamer/matmul: measured 4.000, baseline 2.000, above the allowed 3.000" in (
+            capsys.readouterr().err
+        )
         # 1.0 < 1.4 * 0.75: a regression on any machine
-        assert check_regression.main(["--baseline", str(path)], measure=_fake_measure(1.0, 1.0, 0.25)) == 1
+        assert _main(["--baseline", str(path)], measure=_fake_measure(0.5, 0.5, 0.25)) == 1
         assert "REGRESSION dreamer/r2dreamer: measured 1.000, baseline 1.400" in capsys.readouterr().err
 
-    def test_the_committed_baseline_has_the_ci_machine(self):
+    def test_one_model_name_of_two_classes_is_two_machines(self, tmp_path):
+        # "AMD EPYC" names AVX2-only and AVX-512 CPUs: the key holds the class, so neither borrows the other's entry.
+        path = self._machines(tmp_path / "baseline.json", fake=("AVX512", True, {"r2dreamer/matmul": 4.0}))
+        checked, note = check_regression.baseline_for(json.loads(path.read_text()), FAKE_MACHINE)
+        assert note is not None and checked["ratios"]["r2dreamer/matmul"] == 4.0  # only as its ISA's nearest
+        assert "class 'any'" in note
+
+    def test_the_committed_baseline_has_both_cpu_classes(self):
         committed = json.loads((Path(check_regression.__file__).parent / "baseline.json").read_text())
-        assert "AMD EPYC" in committed["machines"]
-        for entry in committed["machines"].values():
-            assert set(entry["ratios"]) == set(check_regression.REGRESSES_WHEN)
+        classes = {(e["measured_on"]["cpu_capability"], e["measured_on"]["native_bf16"])
+                   for e in committed["machines"].values()}
+        assert ("AVX2", False) in classes and ("AVX512", True) in classes
+        for key, entry in committed["machines"].items():
+            assert key == check_regression.machine_key(entry["measured_on"])
+            assert set(entry["ratios"]) <= set(check_regression.REGRESSES_WHEN)
+            assert set(check_regression.MACHINE_INDEPENDENT) <= set(entry["ratios"])
+        avx2 = [e for e in committed["machines"].values() if e["measured_on"]["cpu_capability"] == "AVX2"]
+        assert all(set(e["ratios"]) == set(check_regression.REGRESSES_WHEN) for e in avx2)
         assert committed["op_counts"]["settings"]["methods"] == list(check_regression.COUNT_SETTINGS["methods"])
         assert set(committed["op_counts"]["bounds"]) == set(check_regression.COUNT_SETTINGS["methods"])
 

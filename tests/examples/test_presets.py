@@ -43,7 +43,7 @@ class TestPresets:
         # Only the evaluation schedule changed for the final evaluation: the learner's settings stay.
         assert (train.eval_every, train.eval_episodes, train.video_every) == (5000, 1, 1)
         assert (train.frames, train.action_repeat, train.train_ratio, model.lr) == (10000, 4, 256, 3.0e-4)
-        assert (train.compile, train.mixed_precision) == ("regional", True)
+        assert (train.compile, train.mixed_precision) == ("regional", "auto")
         _, default = _compose()
         assert (default.final_episodes, default.random_baseline) == (10, False)
 

@@ -93,7 +93,8 @@ class TestEveryFieldIsReachable:
             "train.replay_device": "cpu:0",  # cuda would clash with the flipped train.replay_memmap
             "logger.wandb_mode": "online", "run_dir": "/tmp/elsewhere", "resume": "/tmp/no_run", "device": "cuda",
         }
-        special = {"env.time_limit": 500, "env.action_repeat": 4, "model.cnn_mults": [3, 4]}
+        special = {"env.time_limit": 500, "env.action_repeat": 4, "model.cnn_mults": [3, 4],
+                   "train.mixed_precision": True}
 
         def changed(key, value):
             if key in strings or key in special:
@@ -183,4 +184,4 @@ def test_the_entry_point_composes_the_demo():
     assert (train.task, train.frames, train.action_repeat, model.size, model.encoder) == (
         "cartpole_swingup", 10_000, 4, "tiny", "torchrl"
     )
-    assert (train.random_baseline, train.final_episodes, train.mixed_precision) == (True, 10, True)
+    assert (train.random_baseline, train.final_episodes, train.mixed_precision) == (True, 10, "auto")

@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import json
+import logging
 import os
 
 import pytest
@@ -67,6 +68,20 @@ class TestTrainer:
         assert {"eval/return.csv", "fps.csv", "train/loss_model_barlow.csv", "train/episode_return.csv"} <= logged
         evals = [json.loads(line) for line in (run_dir / "eval.jsonl").read_text().splitlines()]
         assert evals[0]["frames"] == 0 and evals[-1]["frames"] == summary["frames"]
+        # The training episodes' returns (curve.png draws them too), one line each, in frame order.
+        episodes = [json.loads(line) for line in (run_dir / "train_episodes.jsonl").read_text().splitlines()]
+        assert len(episodes) == summary["episodes"] == len(trainer.evaluator.train_episodes)
+        assert [e["frames"] for e in episodes] == sorted(e["frames"] for e in episodes)
+
+    def test_the_precision_that_ran_and_why_is_recorded(self, finished_run):
+        run_dir, trainer, summary = finished_run
+        expected = trainer.precision.as_dict()
+        assert trainer.config.mixed_precision == "auto" and expected["setting"] == "auto"
+        assert expected["dtype"] == ("bfloat16" if expected["native_bf16"] else "float32")
+        assert json.loads((run_dir / "config.json").read_text())["resolved"]["mixed_precision"] == expected
+        assert json.loads((run_dir / "summary.json").read_text())["resolved"]["mixed_precision"] == expected
+        assert summary["resolved"]["mixed_precision"] == expected
+        assert trainer.agent.stepper.mixed_precision == expected["mixed_precision"]
 
     def test_replay_slices_follow_one_env_stream_across_episodes(self, finished_run):
         _, trainer, _ = finished_run
@@ -106,6 +121,7 @@ class TestTrainer:
         for key in ["reward", "episode", "action", "stream", "step"]:
             torch.testing.assert_close(stored_rows(resumed.buffer).get(key), stored_rows(trainer.buffer).get(key))
         assert resumed.history == trainer.history
+        assert resumed.evaluator.train_episodes == trainer.evaluator.train_episodes
         for a, b in zip(resumed.agent.nets.parameters(), trainer.saved_parameters):
             torch.testing.assert_close(a.detach(), b)
         result = resumed.run()
@@ -197,6 +213,16 @@ class TestTrainer:
         rollout, actor_loss = find_cells(trainer.agent.loss_module)
         assert summary["updates"] > 0 and compiled == [trainer.agent.loss_module]
         assert "_posterior_cell" in rollout.__dict__ and "_imagine_cell" in actor_loss.__dict__
+
+    def test_one_log_line_says_which_precision_runs_and_why(self, tmp_path, caplog, monkeypatch):
+        import torchrl_r2.precision as precision
+
+        monkeypatch.setattr(precision, "native_bf16", lambda device: (False, "CPU AVX2, stubbed"))
+        with caplog.at_level(logging.INFO, logger="torchrl_r2.training.trainer"):
+            trainer = Trainer(*_configs(tmp_path))
+        lines = [r.getMessage() for r in caplog.records if r.getMessage().startswith("precision:")]
+        assert lines == ["precision: float32 (auto: CPU AVX2, stubbed has no native bf16, so float32)"]
+        assert not trainer.agent.stepper.mixed_precision
 
     def test_bad_resume_path(self, tmp_path):
         with pytest.raises(FileNotFoundError, match="no checkpoint there"):

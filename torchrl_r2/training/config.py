@@ -187,10 +187,15 @@ class TrainConfig:
             :mod:`torchrl_r2.compile_cells`) or ``"full"`` (the whole update, compiled
             in a warm-up before the first update). The old bools are accepted:
             ``True`` is ``"full"``, ``False`` ``"off"``. Defaults to ``"off"``.
-        mixed_precision (bool): Run the learner's forward pass under a bfloat16
+        mixed_precision (str or bool): Run the learner's forward pass under a bfloat16
             autocast, also on CPU (:class:`torchrl_r2.stepper.R2DreamerStepper`);
-            distributions, KL and the Barlow Twins correlation stay fp32.
-            Defaults to ``False``.
+            distributions, KL and the Barlow Twins correlation stay fp32. ``"auto"``:
+            only where the device computes bf16 natively (CUDA from compute capability
+            8.0, a CPU with AVX512-BF16 or AMX), float32 elsewhere
+            (:func:`torchrl_r2.precision.resolve_mixed_precision`); ``True`` forces it
+            (with a warning where bf16 is emulated, 24-35x slower per matmul), ``False``
+            runs float32. The run records the choice and why (``config.json``'s
+            ``"resolved"``, ``summary.json``, the log). Defaults to ``"auto"``.
         retain_cpu_memory (bool): Keep freed CPU memory in the process's heap
             (:func:`torchrl_r2.cpu_memory.retain_freed_memory`): the learner's large
             temporaries are reused instead of page-faulting on every allocation (about
@@ -245,7 +250,7 @@ class TrainConfig:
     device: str = _recipe(None, "cpu")
     threads: int = _recipe(None, 0)
     compile: str = _recipe("train", "off")
-    mixed_precision: bool = _recipe("train", False)
+    mixed_precision: bool | str = _recipe("train", "auto")
     retain_cpu_memory: bool = _recipe("train", True)
     progress: bool = _recipe(None, True)
 
@@ -308,6 +313,11 @@ class TrainConfig:
                 f"{self.batch_length + 1} step slice per env (num_envs={self.num_envs})."
             )
         resolve_compile_mode(self.compile, "train.compile")
+        if not (isinstance(self.mixed_precision, bool) or self.mixed_precision == "auto"):
+            raise ValueError(
+                f"mixed_precision={self.mixed_precision!r} is unknown; choose 'auto' (bf16 where the device "
+                "computes it natively), True or False."
+            )
         self._validate_replay_slices()
         self._validate_replay_device()
         if self.env_backend not in ENV_BACKENDS:

@@ -343,7 +343,12 @@ def evaluate_random_policy(
 
 
 def save_curve(
-    history: list[dict], path: str | Path, title: str = "", *, random_baseline: float | None = None
+    history: list[dict],
+    path: str | Path,
+    title: str = "",
+    *,
+    random_baseline: float | None = None,
+    train_episodes: list[dict] = (),
 ) -> None:
     """Write the eval-return curve (mean and per-episode spread) as a PNG.
 
@@ -357,13 +362,16 @@ def save_curve(
         title (str, optional): Plot title.
         random_baseline (float, optional): The uniform random policy's mean return,
             drawn as a labelled horizontal line. Defaults to ``None`` (no line).
+        train_episodes (list[dict], optional): Training episodes, ``{"frames": int,
+            "return": float}`` each, drawn as points. Defaults to none.
 
     Examples:
         >>> import tempfile
         >>> from pathlib import Path
         >>> path = Path(tempfile.mkdtemp()) / "curve.png"
         >>> history = [{"frames": 0, "returns": [0.0, 1.0]}, {"frames": 100, "returns": [5.0, 9.0]}]
-        >>> save_curve(history, path, "cartpole_swingup", random_baseline=3.5)
+        >>> train = [{"frames": 40, "return": 2.0}, {"frames": 80, "return": 4.0}]
+        >>> save_curve(history, path, "cartpole_swingup", random_baseline=3.5, train_episodes=train)
         >>> path.is_file()
         True
     """
@@ -380,6 +388,9 @@ def save_curve(
     fig, ax = plt.subplots(figsize=(6, 4))
     ax.plot(frames, mean, marker="o", label="eval return (mean)")
     ax.fill_between(frames, low, high, alpha=0.25, label="min-max over episodes")
+    if train_episodes:
+        ax.scatter([e["frames"] for e in train_episodes], [e["return"] for e in train_episodes], s=12,
+                   color="tab:gray", alpha=0.7, label="training episodes (sampled actions)")
     if random_baseline is not None:
         ax.axhline(random_baseline, color="tab:red", linestyle="--",
                    label=f"random policy (mean {random_baseline:.1f})")

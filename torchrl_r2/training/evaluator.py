@@ -33,8 +33,10 @@ from torchrl_r2.training.eval_process import EvalProcess
 from torchrl_r2.training.evaluation import evaluate, evaluate_random_policy, return_statistics, save_curve, save_video
 from torchrl_r2.training.progress import Every, RunCounters
 
-__all__ = ["EVAL_SEED_OFFSET", "Evaluator"]
+__all__ = ["EVAL_SEED_OFFSET", "TRAIN_EPISODES", "Evaluator"]
 
+#: The training episodes' returns in a run directory, one ``{"frames", "return"}`` a line.
+TRAIN_EPISODES = "train_episodes.jsonl"
 #: Evaluation env ``i`` is seeded ``seed + EVAL_SEED_OFFSET + i``, far from the training envs' seeds.
 EVAL_SEED_OFFSET = 1_000_000
 
@@ -97,6 +99,7 @@ class Evaluator:
         self.nets: torch.nn.Module | None = None
         self.run_dir, self.schedule, self.title, self.logger = Path(run_dir), schedule, title, logger
         self.history: list[dict] = []
+        self.train_episodes: list[dict] = []
         self.seed = train.seed + EVAL_SEED_OFFSET
         self.suite = suite_of(train.task)
         self._env: EnvBase | None = None
@@ -123,13 +126,30 @@ class Evaluator:
             self._env.close()
             self._env = None
 
-    def restore(self, history: list[dict]) -> None:
-        """Take a checkpoint's history; ``eval.jsonl`` is rewritten to match it.
+    def restore(self, history: list[dict], train_episodes: list[dict] = ()) -> None:
+        """Take a checkpoint's history and training episodes; ``eval.jsonl`` and ``train_episodes.jsonl`` follow.
 
-        Evaluations a killed process logged after that checkpoint are not part of the run.
+        Evaluations and episodes a killed process logged after that checkpoint are not part of the run.
         """
         self.history = history
+        self.train_episodes = list(train_episodes)
         self._write_history()
+        write_text_atomic(
+            self.run_dir / TRAIN_EPISODES, "".join(json.dumps(e) + "\n" for e in self.train_episodes)
+        )
+
+    def record_training_episodes(self, frames: int, returns: list[float]) -> None:
+        """Keep the returns of the training episodes that ended by ``frames`` (sampled actions, exploration on).
+
+        They are appended to ``train_episodes.jsonl`` (``{"frames", "return"}`` a line)
+        and drawn on ``curve.png`` beside the evaluations.
+        """
+        if not returns:
+            return
+        entries = [{"frames": frames, "return": value} for value in returns]
+        self.train_episodes += entries
+        with open(self.run_dir / TRAIN_EPISODES, "a") as handle:
+            handle.write("".join(json.dumps(e) + "\n" for e in entries))
 
     def evaluate(self, frames: int, *, final: bool = False) -> dict | None:
         """Evaluate at ``frames``: on the kept envs, or with ``final`` on ``final_episodes`` fresh ones.
@@ -209,7 +229,7 @@ class Evaluator:
         self.history.append(entry)
         with open(self.run_dir / "eval.jsonl", "a") as handle:
             handle.write(json.dumps(entry) + "\n")
-        save_curve(self.history, self.run_dir / "curve.png", title=self.title)
+        save_curve(self.history, self.run_dir / "curve.png", title=self.title, train_episodes=self.train_episodes)
         if result["frames"] is not None:
             (self.run_dir / "videos").mkdir(exist_ok=True)
             save_video(result["frames"], self.run_dir / "videos" / f"eval_{frames:010d}.gif")
@@ -252,15 +272,26 @@ class Evaluator:
         )
         return self._statistics(result)
 
-    def summary(self, counters: RunCounters, final: dict, baseline: dict | None, wall_seconds: float) -> dict:
+    def summary(
+        self, counters: RunCounters, final: dict, baseline: dict | None, wall_seconds: float, *,
+        resolved: dict | None = None,
+    ) -> dict:
         """Write ``summary.json`` (and with a baseline, the curve with its line) and log the final statistics.
+
+        Args:
+            counters (RunCounters): Where the run stands.
+            final (dict): The final evaluation's statistics.
+            baseline (dict or None): The random policy's, when it ran.
+            wall_seconds (float): The run's wall time.
+            resolved (dict, optional): What the ``"auto"`` settings became (``Trainer.resolved``),
+                stored as ``summary["resolved"]``.
 
         Returns:
             The summary; see :meth:`torchrl_r2.training.Trainer.run`.
         """
         if baseline is not None:
             save_curve(self.history, self.run_dir / "curve.png", title=self.title,
-                       random_baseline=baseline["return_mean"])
+                       random_baseline=baseline["return_mean"], train_episodes=self.train_episodes)
         summary = {
             "frames": counters.frames,
             "updates": counters.updates,
@@ -269,6 +300,8 @@ class Evaluator:
             "wall_seconds": wall_seconds,
             "final_eval": final,
         }
+        if resolved is not None:
+            summary["resolved"] = resolved
         for name in self._rates(final):  # Meta-World: final_eval_success_rate; Crafter: final_eval_crafter_score
             summary[f"final_eval_{name}"] = final[name]
         if baseline is not None:

@@ -33,6 +33,7 @@ from torchrl_r2.agent import make_agent
 from torchrl_r2.config import R2DreamerConfig
 from torchrl_r2.cpu_memory import retain_freed_memory
 from torchrl_r2.envs import FAULT_KEY
+from torchrl_r2.precision import resolve_mixed_precision
 from torchrl_r2.registry import get_method
 from torchrl_r2.training.autoresume import resolve_auto_resume
 from torchrl_r2.training.checkpoint import (
@@ -124,13 +125,16 @@ class Trainer:
             action_spec, observation_shape = agent_shapes(probe, train.from_pixels)
         self.observation_key = "pixels" if train.from_pixels else "observation"
         guard = NonFiniteGuard(train.max_nonfinite_skips)
+        # train.mixed_precision="auto": bf16 only where the device computes it natively.
+        self.precision = resolve_mixed_precision(train.mixed_precision, train.device)
+        log.info("precision: %s (%s)", self.precision.dtype, self.precision.reason)
         self.agent = make_agent(
             model,
             observation_shape=observation_shape,
             action_spec=action_spec,
             device=train.device,
             compile_update=train.compile,
-            mixed_precision=train.mixed_precision,
+            mixed_precision=self.precision.mixed_precision,
             guard=guard,
         )
         # Collector transitions -> the authors' frame rows (one stream per training env).
@@ -173,8 +177,18 @@ class Trainer:
         if train.resume:
             self._resume(train.resume)
         (self.run_dir / "config.json").write_text(
-            json.dumps({"model": asdict(model), "train": asdict(train)}, indent=2, default=str)
+            json.dumps({"model": asdict(model), "train": asdict(train), "resolved": self.resolved}, indent=2,
+                       default=str)
         )
+
+    @property
+    def resolved(self) -> dict:
+        """What the run's ``"auto"`` settings became on this machine, and why (``config.json``, ``summary.json``).
+
+        ``{"mixed_precision": {"setting", "mixed_precision", "native_bf16", "reason", "dtype"}}``
+        (:class:`~torchrl_r2.precision.PrecisionChoice`).
+        """
+        return {"mixed_precision": self.precision.as_dict()}
 
     @property
     def frames(self) -> int:
@@ -248,7 +262,7 @@ class Trainer:
 
         Returns:
             ``{"frames", "updates", "episodes", "final_eval_return", "wall_seconds",
-            "final_eval"}``, plus ``"final_eval_success_rate"`` on Meta-World
+            "final_eval", "resolved"}`` (``"resolved"``: :attr:`resolved`), plus ``"final_eval_success_rate"`` on Meta-World
             (``"final_eval_crafter_score"`` and ``"final_eval_achievement_<name>_rate"``
             on Crafter) and ``"random_baseline"`` when it is on. ``"final_eval"`` and
             ``"random_baseline"`` are ``{"seed", "episodes", "return_mean",
@@ -277,7 +291,9 @@ class Trainer:
                 self.evaluator.evaluate(counters.frames)
             for data in collection:
                 data = self._store(data)
-                train_returns += self._finished_episodes(data, episode_return)
+                finished = self._finished_episodes(data, episode_return)
+                self.evaluator.record_training_episodes(counters.frames, finished)
+                train_returns += finished
                 latest = self._train()
                 collection.updated(counters.updates)
                 metrics = latest if latest is not None else metrics
@@ -381,7 +397,9 @@ class Trainer:
         if self._saved != frames:
             self._checkpoint()
         baseline = self.evaluator.random_baseline() if self.config.random_baseline else None
-        summary = self.evaluator.summary(self.counters, final, baseline, time.perf_counter() - start)
+        summary = self.evaluator.summary(
+            self.counters, final, baseline, time.perf_counter() - start, resolved=self.resolved
+        )
         line = final_return_line(final, baseline)
         print(line)
         log.info(line)
@@ -426,6 +444,7 @@ class Trainer:
             "update_ratio": self.update_ratio.state_dict(),
             "counters": self.counters.state_dict(),
             "history": self.history,
+            "train_episodes": self.evaluator.train_episodes,
             "rng": rng_state(),
             "logger": self.logger.state_dict() if self.logger is not None else None,
             "config": {"model": asdict(self.model_config), "train": asdict(self.config)},
@@ -445,7 +464,7 @@ class Trainer:
         self.update_ratio.load_state_dict(state["update_ratio"])
         # The collector restarts every env: the stream closes their open episodes as truncated.
         self.counters.load_state_dict(state["counters"])
-        self.evaluator.restore(state["history"])
+        self.evaluator.restore(state["history"], state.get("train_episodes", ()))
         set_rng_state(state["rng"])
         self._saved = self.counters.frames
         if self.logger is not None and state["logger"] is not None:

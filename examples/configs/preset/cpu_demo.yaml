@@ -24,7 +24,6 @@ train:
   train_ratio: 256
   steps_per_collect: 16
   replay_capacity: 100000
-  mixed_precision: true
   compile: regional
 eval:
   every: 5000

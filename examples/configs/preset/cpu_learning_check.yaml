@@ -22,7 +22,6 @@ train:
   train_ratio: 128
   steps_per_collect: 16
   replay_capacity: 100000
-  mixed_precision: true
 eval:
   episodes: 2
   random_baseline: true
