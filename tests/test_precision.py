@@ -112,3 +112,9 @@ class TestLearnerDtype:
         choice = resolve_mixed_precision("auto", "cpu")
         assert isinstance(choice, PrecisionChoice) and not choice.mixed_precision
         assert _activation_dtype(choice.mixed_precision) == torch.float32
+
+    @pytest.mark.parametrize("native", [True, False])
+    def test_make_agent_takes_auto(self, monkeypatch, native):
+        monkeypatch.setattr(precision, "native_bf16", lambda device: (native, "stubbed"))
+        agent = make_agent(R2DreamerConfig(size="tiny"), action_dim=1, mixed_precision="auto")
+        assert agent.stepper.mixed_precision is native

@@ -33,6 +33,7 @@ from torchrl_r2.config import R2DreamerConfig
 from torchrl_r2.modules.world_model import DreamerNets
 from torchrl_r2.objectives.imagination import ImaginationActorLoss
 from torchrl_r2.optim import LaProp
+from torchrl_r2.precision import resolve_mixed_precision
 from torchrl_r2.registry import MODEL_LOSSES, MODEL_UPDATERS, get_method
 from torchrl_r2.stepper import R2DreamerStepper, TargetUpdaters
 from torchrl_r2.validation import check_entries
@@ -205,7 +206,7 @@ def make_agent(
     device: torch.device | str = "cpu",
     compile_update: bool | str = False,
     cudagraph: bool = False,
-    mixed_precision: bool = False,
+    mixed_precision: bool | str = False,
     guard: NonFiniteGuard | None = None,
 ) -> R2DreamerAgent:
     """Build the learner for an environment with these action and observation shapes.
@@ -237,9 +238,12 @@ def make_agent(
             ``compile_update="regional"`` each cell (``torch.compile(mode="reduce-overhead")``),
             otherwise the whole forward/backward (call ``agent.stepper.warmup(batch)``
             first). Defaults to ``False``.
-        mixed_precision (bool, optional): bfloat16 autocast of the forward pass, on
+        mixed_precision (bool or str, optional): bfloat16 autocast of the forward pass, on
             CPU and CUDA (:class:`~torchrl_r2.stepper.R2DreamerStepper`; TorchRL's
-            stepper applies it on CUDA only). Defaults to ``False``.
+            stepper applies it on CUDA only). ``"auto"``: only where ``device`` computes
+            bf16 natively (:func:`~torchrl_r2.precision.resolve_mixed_precision`, the run
+            configs' default; bf16 is emulated elsewhere, 24-35x slower per matmul).
+            Defaults to ``False`` (float32: the same maths on every machine).
         guard (NonFiniteGuard, optional): Skip updates whose batch, losses or
             gradient norm are not finite, before the optimiser step
             (:class:`~torchrl_r2.training.guard.NonFiniteGuard`; the Trainer always
@@ -262,6 +266,8 @@ def make_agent(
         True
     """
     compile_mode = resolve_compile_mode(compile_update, "compile_update")
+    if isinstance(mixed_precision, str):  # "auto" (a bool is taken as given; the run config warns for it)
+        mixed_precision = resolve_mixed_precision(mixed_precision, device).mixed_precision
     check_cpu_compiler(compile_mode, device)
     nets = DreamerNets(config, action_dim, observation_shape, action_spec=action_spec).to(device)
     model_loss = make_model_loss(config, nets)
