@@ -192,8 +192,9 @@ CASES = {
                             r"\('next', 'terminated'\) must be a bool tensor; got torch.float32"),
     "wm reward shape": (_wm(**{"next.reward": lambda x: x.expand(2, 3, 3).clone()}),
                         ValueError, r"reward must be \[B, T, 1\] = \(2, 3, 1\); got \(2, 3, 3\)"),
-    "wm terminated missing": (_wm(**{"next.terminated": None}), KeyError,
-                              r"\('next', 'terminated'\) is missing; it should be written by the replay sample"),
+    "wm terminated missing": (_wm(**{"next.terminated": None, "next.done": None}), KeyError,
+                              r"\('next', 'terminated'\) and its fallback \('next', 'done'\) are both missing; one should be "
+                              r"written by the replay sample"),
     "wm channels": (_wm(**{"next.pixels": lambda x: x[:, :, :1]}), ValueError,
                     r"image must have shape \(\*batch, 3, H, W\), got \(2, 3, 1, 64, 64\)"),
     "wm weight nan": (lambda: BarlowTwinsWorldModelLoss(_world_model_loss().world_model, lambda_barlow=float("nan")),

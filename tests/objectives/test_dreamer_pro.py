@@ -166,15 +166,15 @@ class TestDreamerProWorldModelLoss:
         swav, temporal, norm = _expected(
             sample, encoder, latent, prototypes, target_encoder, target_projection, frozen=frozen
         )
-        torch.testing.assert_close(losses["loss_model_swav"], swav, rtol=1e-4, atol=1e-5)
-        torch.testing.assert_close(losses["loss_model_temporal"], temporal, rtol=1e-4, atol=1e-5)
-        torch.testing.assert_close(losses["loss_model_norm"], norm, rtol=1e-5, atol=1e-6)
+        torch.testing.assert_close(losses["loss_model_swav"], swav.reshape(1), rtol=1e-4, atol=1e-5)
+        torch.testing.assert_close(losses["loss_model_temporal"], temporal.reshape(1), rtol=1e-4, atol=1e-5)
+        torch.testing.assert_close(losses["loss_model_norm"], norm.reshape(1), rtol=1e-5, atol=1e-6)
         assert losses["prototypes_frozen"].item() == float(frozen)
 
         params = dict(world_model.named_parameters())
         params |= {f"heads.{k}": v for k, v in prototypes.named_parameters()}
         terms = ("loss_model_swav", "loss_model_temporal", "loss_model_norm")
-        got = torch.autograd.grad(sum(losses[k] for k in terms), list(params.values()), allow_unused=True)
+        got = torch.autograd.grad(sum(losses[k] for k in terms).sum(), list(params.values()), allow_unused=True)
         want = torch.autograd.grad(swav + temporal + norm, list(params.values()), allow_unused=True)
         for name, a, b in zip(params, got, want):
             if b is None:

@@ -60,7 +60,7 @@ class TestReconstructionWorldModelLoss:
         reference, _ = theirs(sample)
         for name in ("reco", "reward", "continue", "dynamic", "representation"):
             key = f"loss_model_{name}"
-            torch.testing.assert_close(mine[key], reference[key].reshape(()), rtol=1e-5, atol=1e-6, msg=key)
+            torch.testing.assert_close(mine[key], reference[key], rtol=1e-5, atol=1e-6, msg=key)
 
     def test_raw_logit_kl_stays_finite_where_torchrl_gives_nan(self):
         config = R2DreamerConfig(size="tiny", rep_loss="dreamer", unimix=0.0)
@@ -94,7 +94,7 @@ class TestReconstructionWorldModelLoss:
         losses, posterior = loss(make_sample(config, 2, batch=2, length=3, observation_shape=(5,)))
         expected = reconstruction_loss(posterior["next", "reco_pixels"], posterior["next", "observation"],
                                        symlog_target=True)
-        torch.testing.assert_close(losses["loss_model_reco"], expected)
+        torch.testing.assert_close(losses["loss_model_reco"], expected.reshape(1))
 
     def test_bad_weight(self):
         config = R2DreamerConfig(size="tiny", rep_loss="dreamer")

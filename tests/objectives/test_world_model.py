@@ -85,6 +85,8 @@ class TestBarlowTwinsWorldModelLoss:
         loss = BarlowTwinsWorldModelLoss(world_model, free_bits=0.5, **kwargs)
         sample = _stub_sample()
         losses, posterior = loss(sample)
+        assert all(v.shape == torch.Size([1]) for v in losses.values())  # as TorchRL's DreamerV3ModelLoss
+        losses = losses.apply(torch.squeeze)
         net = world_model.module
         with torch.no_grad():
             dyn = _kl(net.posterior, net.prior, unimix or 0.0).clamp_min(0.5).mean().float()
@@ -99,7 +101,6 @@ class TestBarlowTwinsWorldModelLoss:
         torch.testing.assert_close(losses["loss_model_barlow"], 0.05 * bt)
         torch.testing.assert_close(losses["loss_model_reward"], reward, rtol=1e-4, atol=1e-4)
         torch.testing.assert_close(losses["loss_model_continue"], cont)
-        assert all(v.shape == torch.Size([]) for v in losses.values())
         assert posterior["next", "projection"].requires_grad  # detach_output=False
 
     def test_free_bits_clip_after_sum_over_categoricals(self):

@@ -9,12 +9,13 @@ from tensordict.utils import NestedKey
 from torchrl.objectives import LossModule
 
 from torchrl_r2.objectives.functional import barlow_twins_terms
+from torchrl_r2.objectives.keys import AcceptedKeysMixin
 from torchrl_r2.validation import check_number
 
 __all__ = ["BarlowTwinsLoss"]
 
 
-class BarlowTwinsLoss(LossModule):
+class BarlowTwinsLoss(AcceptedKeysMixin, LossModule):
     """Barlow Twins redundancy reduction between two embeddings (``eq:bt_loss``).
 
     A thin :class:`~torchrl.objectives.LossModule` around

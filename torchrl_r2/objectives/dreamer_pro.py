@@ -234,7 +234,7 @@ class DreamerProWorldModelLoss(DecoderFreeWorldModelLoss):
             raise ValueError(
                 f"DreamerProWorldModelLoss needs T > warm_up = {self.warm_up} steps; got T = {length}."
             )
-        inputs = output.select(*self.in_keys)
+        inputs = output.select(*self.in_keys, strict=False)
         # (2B, T): the batch twice, each sequence with its own shift (same for all T frames)
         views = self.augmentation(torch.cat([inputs, inputs], 0))
         # preserve_module_state=False: the EMA tensors go in as they are (buffers); otherwise

@@ -1,12 +1,16 @@
 """Decoder-free DreamerV3 world-model losses (R2-Dreamer, ``eq:world_loss``).
 
-:class:`BarlowTwinsWorldModelLoss` is interface-compatible with
-:class:`torchrl.objectives.DreamerV3ModelLoss`: it drops into
+:class:`BarlowTwinsWorldModelLoss` is a drop-in for
+:class:`torchrl.objectives.DreamerV3ModelLoss`: it accepts every keyword argument
+of TorchRL 0.14.1's class, with TorchRL's meaning when given (our defaults are the
+authors'), takes TorchRL's key names in :meth:`set_keys`, returns ``[1]``-shaped
+``loss_model_*`` entries as TorchRL does, and drops into
 :class:`torchrl.objectives.DreamerV3Loss` and
 :class:`torchrl.trainers.algorithms.DreamerV3OptimizationStepper` unchanged. Those
 classes rely on four attributes of a model loss, all provided here:
 ``world_model`` (its ``in_keys``), ``tensor_keys.pixels``, ``tensor_keys.reward``
-and ``detach_output``; and on ``forward(sample) -> (losses, posterior)``.
+and ``detach_output``; and on ``forward(sample) -> (losses, posterior)``. The
+shared terms are in :mod:`torchrl_r2.objectives.model_terms`.
 
 Shape letters: ``B`` batch, ``T`` time, ``S`` categoricals, ``K`` classes,
 ``E`` embedding, ``U`` reward bins.
@@ -16,52 +20,37 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
-import torch.nn.functional as F
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey, unravel_key
-from torchrl.modules import RSSMPriorV3, RSSMRolloutV3, SymExpTwoHot
-from torchrl.objectives import LossModule, two_hot_cross_entropy
+from torchrl.modules import SymExpTwoHot
+from torchrl.objectives import LossModule
 
-from torchrl_r2.objectives.functional import barlow_twins_terms, kl_terms
+from torchrl_r2.objectives.functional import barlow_twins_terms
+from torchrl_r2.objectives.keys import AcceptedKeysMixin
+from torchrl_r2.objectives.model_terms import (
+    KL_MODES,
+    check_kl_mode,
+    continue_nll,
+    kl_by_mode,
+    refuse_decoder_arguments,
+    reward_nll,
+    weighted_kl,
+)
 from torchrl_r2.objectives.weights import WorldModelWeights, register_coefficients
-from torchrl_r2.validation import check_entries, check_number
+from torchrl_r2.objectives.world_model_checks import (
+    check_outputs,
+    check_sample,
+    get_entry,
+    rssm_input_entries,
+    rssm_resets,
+)
+from torchrl_r2.validation import check_number
 
 __all__ = ["DecoderFreeWorldModelLoss", "BarlowTwinsWorldModelLoss", "rssm_input_entries"]
 
-# Who is expected to write each ``("next", key)`` entry: used in error messages.
-_WRITERS = {
-    "pixels": "the replay sample (the environment's observation)",
-    "reward": "the replay sample (the environment's reward)",
-    "terminated": "the replay sample (the environment's terminated flag)",
-    "encoded_latents": "the world model's image encoder",
-    "projection": "the world model's projector (torchrl_r2.modules.Projector)",
-    "reco_pixels": "the world model's decoder (torchrl_r2.modules.ReferenceImageDecoder)",
-    "prior_logits": "the world model's RSSM prior (RSSMRolloutV3)",
-    "posterior_logits": "the world model's RSSM posterior (RSSMRolloutV3)",
-    "reward_logits": "the world model's reward head",
-    "continue_pred": "the world model's continue head",
-}
 
-
-def rssm_input_entries(prior: TensorDictModuleBase) -> dict:
-    """Expected ``state`` / ``belief`` / ``action`` entries of an ``RSSMPriorV3`` module, for checks.
-
-    Returns ``{}`` for any other prior (nothing is known about its inputs).
-    """
-    module = getattr(prior, "module", None)
-    if not isinstance(module, RSSMPriorV3) or len(prior.in_keys) != 3:
-        return {}
-    dtype = next(module.parameters()).dtype
-    state, belief, action = map(unravel_key, prior.in_keys)
-    return {
-        state: ([(module.num_categoricals * module.num_classes,)], dtype),
-        belief: ([(module.rnn_hidden_dim,)], dtype),
-        action: ([tuple(module.action_shape)], dtype),
-    }
-
-
-class DecoderFreeWorldModelLoss(LossModule):
+class DecoderFreeWorldModelLoss(AcceptedKeysMixin, LossModule):
     """Shared terms of a decoder-free DreamerV3 world model (``eq:loss_components``).
 
     Runs ``world_model`` on ``[B, T]`` sequences and computes the prediction
@@ -78,6 +67,12 @@ class DecoderFreeWorldModelLoss(LossModule):
     :class:`~torchrl_r2.objectives.ReconstructionWorldModelLoss` (Dreamer, which
     puts the decoder back: every baseline shares these terms, code and all).
 
+    Every keyword argument of TorchRL 0.14.1's ``DreamerV3ModelLoss`` is accepted,
+    with TorchRL's meaning when given; the defaults are the authors' (TorchRL's
+    differ: ``lambda_continue=0``, ``kl_mode="balanced"``, ``detach_output=True``).
+    Unlike TorchRL's, the continue entry is there at ``lambda_continue=0`` (zero),
+    every setting that a mode would ignore raises, and a missing entry raises.
+
     Args:
         world_model (TensorDictModuleBase): Maps a ``[B, T]`` sample to the
             entries named by :attr:`tensor_keys` under ``"next"``.
@@ -91,15 +86,37 @@ class DecoderFreeWorldModelLoss(LossModule):
             ``False`` (the default, unlike TorchRL's) so that the replay value loss
             of :class:`torchrl.objectives.DreamerV3Loss` trains the representation,
             as in the paper.
+        lambda_kl (float, optional): Scales every KL entry (TorchRL's). Defaults to ``1.0``.
+        kl_mode (str, optional): ``"separate"``: ``loss_model_dynamic`` and
+            ``loss_model_representation`` (the paper's); ``"balanced"``: one
+            ``loss_model_kl``, TorchRL's ``categorical_kl_balanced`` (free bits per
+            categorical, no mixture). Defaults to ``"separate"``.
+        kl_alpha (float, optional): The balance of ``kl_mode="balanced"`` (only
+            there). Defaults to ``0.8`` in that mode.
+        continue_target_scale (float, optional): The continue target of a
+            non-terminal step, in ``(0, 1]``: TorchRL's script puts the discount
+            there (``1 - 1/horizon``, with ``gamma=1`` in the actor's value
+            estimator), so keep it when porting. Defaults to ``1.0``.
+        reward_two_hot (bool, optional): Two-hot reward logits at ``reward_logits``;
+            ``False``: a decoded reward at ``("next", reward)`` of the output, squared
+            symlog error (TorchRL's). Defaults to ``True``.
+        global_average (bool, optional): TorchRL's switch of the reconstruction's
+            reduction; ``False`` (its default) changes nothing without a decoder,
+            ``True`` raises. Defaults to ``False``.
+        lambda_reco, reco_loss, reco_symlog: TorchRL's reconstruction settings:
+            a decoder-free loss has no reconstruction and raises ``ValueError``
+            saying so (:class:`~torchrl_r2.objectives.ReconstructionWorldModelLoss`
+            takes them). Default to ``None``.
         **weight_overrides (float): Fields of :class:`WorldModelWeights` by name
             (``lambda_reward=0.5``, ``free_bits=0.0``, ``unimix=0.01``, ...),
             applied over ``weights``; an unknown name raises ``TypeError``.
 
-    The coefficients ``lambda_reward``, ``lambda_continue``, ``lambda_dynamic`` and
-    ``lambda_representation`` (and each subclass's own) are buffers that follow
-    ``.to()``; assigning a number (``loss.lambda_reward = 0.5``) updates them in
-    place, so they can be scheduled (see :mod:`torchrl_r2.objectives.weights`).
-    ``free_bits`` and ``unimix`` are plain floats: they choose code paths.
+    The coefficients ``lambda_kl``, ``lambda_reward``, ``lambda_continue``,
+    ``lambda_dynamic`` and ``lambda_representation`` (and each subclass's own) are
+    buffers that follow ``.to()``; assigning a number (``loss.lambda_reward = 0.5``)
+    updates them in place, so they can be scheduled (see
+    :mod:`torchrl_r2.objectives.weights`). ``free_bits`` and ``unimix`` are plain
+    floats: they choose code paths.
 
     Examples:
         >>> from torchrl_r2.objectives import BarlowTwinsWorldModelLoss, DecoderFreeWorldModelLoss
@@ -107,19 +124,31 @@ class DecoderFreeWorldModelLoss(LossModule):
         True
         >>> BarlowTwinsWorldModelLoss.representation_keys
         ('loss_model_barlow',)
+        >>> BarlowTwinsWorldModelLoss(None, reco_loss="l1")
+        Traceback (most recent call last):
+        ...
+        ValueError: BarlowTwinsWorldModelLoss: reco_loss='l1' configures the reconstruction term of TorchRL's DreamerV3ModelLoss, and this loss has no decoder (its representation term is loss_model_barlow): drop it, or use ReconstructionWorldModelLoss.
     """
 
     @dataclass
     class _AcceptedKeys:
         """Configurable tensordict keys; all are read under ``"next"``.
 
+        The names of TorchRL's ``DreamerV3ModelLoss`` for the same entries.
+
         Attributes:
-            pixels (NestedKey): Observation (the sample's, used by the encoder).
-                Defaults to ``"pixels"``.
-            reward (NestedKey): True reward of the sample, ``[B, T, 1]``.
+            pixels (NestedKey or list of NestedKey): Observation (the sample's, used
+                by the encoder). Defaults to ``"pixels"``.
+            reward (NestedKey): True reward of the sample, ``[B, T, 1]``, and (with
+                ``reward_two_hot=False``) the world model's decoded prediction.
                 Defaults to ``"reward"``.
+            true_reward (NestedKey): Where the output keeps the sample's reward: it
+                moves there before the world model runs, as in TorchRL. Defaults to
+                ``"true_reward"``.
             terminated (NestedKey): True terminal flag, ``[B, T, 1]`` bool; the
                 continue target is ``1 - terminated``. Defaults to ``"terminated"``.
+            done (NestedKey): Read in place of ``terminated`` when that entry is
+                missing (TorchRL's fallback). Defaults to ``"done"``.
             encoded_latents (NestedKey): Image embedding ``e_t``, ``[B, T, E]``.
                 Defaults to ``"encoded_latents"``.
             projection (NestedKey): Projector output ``k_t``, ``[B, T, E]``.
@@ -132,9 +161,11 @@ class DecoderFreeWorldModelLoss(LossModule):
                 ``"continue_pred"``.
         """
 
-        pixels: NestedKey = "pixels"
+        pixels: NestedKey | list[NestedKey] = "pixels"
         reward: NestedKey = "reward"
+        true_reward: NestedKey = "true_reward"
         terminated: NestedKey = "terminated"
+        done: NestedKey = "done"
         encoded_latents: NestedKey = "encoded_latents"
         projection: NestedKey = "projection"
         prior_logits: NestedKey = "prior_logits"
@@ -146,8 +177,12 @@ class DecoderFreeWorldModelLoss(LossModule):
     default_keys = _AcceptedKeys
     #: Names of the loss entries added by the subclass, in output order.
     representation_keys: tuple[str, ...] = ()
+    _refused_keys = {
+        "reco_pixels": "names the decoder's output, and this loss has no decoder "
+        "(ReconstructionWorldModelLoss has one).",
+    }
 
-    _schedulable_buffers = frozenset(WorldModelWeights.COEFFICIENTS)
+    _schedulable_buffers = frozenset({*WorldModelWeights.COEFFICIENTS, "lambda_kl"})
 
     def __init__(
         self,
@@ -156,18 +191,44 @@ class DecoderFreeWorldModelLoss(LossModule):
         weights: WorldModelWeights | None = None,
         num_reward_bins: int = 255,
         detach_output: bool = False,
+        lambda_kl: float = 1.0,
+        kl_mode: str = "separate",
+        kl_alpha: float | None = None,
+        continue_target_scale: float = 1.0,
+        reward_two_hot: bool = True,
+        global_average: bool = False,
+        lambda_reco: float | None = None,
+        reco_loss: str | None = None,
+        reco_symlog: bool | list[bool] | None = None,
         **weight_overrides: float,
     ):
         super().__init__()
-        weights = WorldModelWeights.merged(weights, weight_overrides, owner=type(self).__name__)
+        owner = type(self).__name__
+        refuse_decoder_arguments(
+            self, lambda_reco=lambda_reco, reco_loss=reco_loss, reco_symlog=reco_symlog, global_average=global_average
+        )
+        weights = WorldModelWeights.merged(weights, weight_overrides, owner=owner)
         check_number("num_reward_bins", num_reward_bins, integer=True, low=2)
+        check_number("lambda_kl", lambda_kl, low=0)
+        check_number("continue_target_scale", continue_target_scale, low=0, strict=True, high=1, high_strict=False)
+        if not isinstance(reward_two_hot, bool):
+            raise TypeError(f"{owner}: reward_two_hot must be a bool, got {reward_two_hot!r}.")
+        self.kl_alpha = check_kl_mode(owner, kl_mode, kl_alpha, weights)
+        self.kl_mode = kl_mode
         self.world_model = world_model
         coefficients = {name: getattr(weights, name) for name in WorldModelWeights.COEFFICIENTS}
-        register_coefficients(self, **coefficients)
+        register_coefficients(self, **coefficients, lambda_kl=lambda_kl)
         self.free_bits = weights.free_bits
         self.unimix = weights.unimix
+        self.continue_target_scale = float(continue_target_scale)
+        #: ``reward_two_hot`` as given (TorchRL's name holds our two-hot module).
+        self.two_hot_reward = reward_two_hot
         self.detach_output = detach_output
         self.reward_two_hot = SymExpTwoHot(num_reward_bins)
+
+    def _observation_keys(self) -> list[NestedKey]:
+        pixels = self.tensor_keys.pixels
+        return list(pixels) if isinstance(pixels, list) else [pixels]
 
     @property
     def in_keys(self) -> list[NestedKey]:
@@ -177,10 +238,11 @@ class DecoderFreeWorldModelLoss(LossModule):
             dict.fromkeys(
                 [
                     *map(unravel_key, self.world_model.in_keys),
-                    *self._resets(),
-                    unravel_key(("next", keys.pixels)),
+                    *rssm_resets(self.world_model),
+                    *(unravel_key(("next", key)) for key in self._observation_keys()),
                     unravel_key(("next", keys.reward)),
                     unravel_key(("next", keys.terminated)),
+                    unravel_key(("next", keys.done)),
                 ]
             )
         )
@@ -191,72 +253,28 @@ class DecoderFreeWorldModelLoss(LossModule):
             *self.representation_keys,
             "loss_model_reward",
             "loss_model_continue",
-            "loss_model_dynamic",
-            "loss_model_representation",
+            *KL_MODES[self.kl_mode][1],
         ]
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
 
     def _get(self, tensordict: TensorDictBase, name: str) -> torch.Tensor:
-        key = getattr(self.tensor_keys, name)
-        value = tensordict.get(("next", key), None)
-        if value is None:
+        return get_entry(self, tensordict, name)
+
+    def _terminated(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, NestedKey]:
+        """``("next", terminated)``, or ``("next", done)`` when it is missing (TorchRL's fallback)."""
+        keys = self.tensor_keys
+        terminated = tensordict.get(("next", keys.terminated), None)
+        if terminated is not None:
+            return terminated, keys.terminated
+        if tensordict.get(("next", keys.done), None) is None:
             raise KeyError(
-                f"{type(self).__name__}: entry ('next', {key!r}) is missing; it should be "
-                f"written by {_WRITERS[name]}. Present under 'next': "
-                f"{sorted(map(str, tensordict.get('next', TensorDict()).keys(True, True)))}."
+                f"{type(self).__name__}: entries ('next', {keys.terminated!r}) and its fallback "
+                f"('next', {keys.done!r}) are both missing; one should be written by the replay sample "
+                "(the environment's terminated or done flag)."
             )
-        return value
-
-    def _resets(self) -> list[NestedKey]:
-        # RSSMRolloutV3 reads its reset key without declaring it in ``in_keys``.
-        return [
-            m.reset_key for m in self.world_model.modules()
-            if isinstance(m, RSSMRolloutV3) and m.reset_key is not None
-        ]
-
-    def _check_inputs(self, sample: TensorDictBase, reward: torch.Tensor, terminated: torch.Tensor) -> None:
-        """Keys, shapes and dtypes of the sample, before the world model runs."""
-        owner = type(self).__name__
-        batch = tuple(sample.batch_size)
-        if len(batch) != 2:
-            raise ValueError(f"{owner} expects a [B, T] sample; got batch_size {batch}.")
-        check_entries(sample, {unravel_key(k): (None, None) for k in self.world_model.in_keys}, owner=owner)
-        check_entries(sample, {key: ([(1,), ()], torch.bool) for key in self._resets()}, owner=owner)
-        for rollout in self.world_model.modules():
-            if isinstance(rollout, RSSMRolloutV3):
-                check_entries(sample, rssm_input_entries(rollout.rssm_prior), owner=owner)
-        for name, value in (("reward", reward), ("terminated", terminated)):
-            if value.shape not in ((*batch, 1), batch):
-                raise ValueError(f"{name} must be [B, T, 1] = {(*batch, 1)}; got {tuple(value.shape)}.")
-        if terminated.dtype != torch.bool:
-            raise TypeError(
-                f"('next', {self.tensor_keys.terminated!r}) must be a bool tensor; got {terminated.dtype}."
-            )
-        if not reward.is_floating_point():
-            raise TypeError(
-                f"('next', {self.tensor_keys.reward!r}) must be floating point; got {reward.dtype}."
-            )
-
-    def _check_outputs(self, sample: TensorDictBase, terms: dict[str, torch.Tensor]) -> None:
-        batch = tuple(sample.batch_size)
-        prior, posterior = terms["prior_logits"], terms["posterior_logits"]
-        if prior.shape != posterior.shape or prior.ndim != 4 or prior.shape[:2] != batch:
-            raise ValueError(
-                "prior_logits and posterior_logits must both be [B, T, S, K] with "
-                f"B, T = {batch}; got {tuple(prior.shape)} and {tuple(posterior.shape)}."
-            )
-        bins = self.reward_two_hot.num_bins
-        if terms["reward_logits"].shape != (*batch, bins):
-            raise ValueError(
-                f"reward_logits must be [B, T, {bins}] = {(*batch, bins)}; got "
-                f"{tuple(terms['reward_logits'].shape)}."
-            )
-        if terms["continue_pred"].shape not in ((*batch, 1), batch):
-            raise ValueError(
-                f"continue_pred must be [B, T, 1] = {(*batch, 1)}; got {tuple(terms['continue_pred'].shape)}."
-            )
+        return tensordict.get(("next", keys.done)), keys.done
 
     def _representation(self, output: TensorDictBase) -> dict[str, torch.Tensor]:
         """Return the representation loss entries (weighted) and diagnostics."""
@@ -280,55 +298,56 @@ class DecoderFreeWorldModelLoss(LossModule):
 
         Args:
             tensordict (TensorDictBase): ``[B, T]`` sample with the world model's
-                inputs and the true ``("next", reward)`` / ``("next", terminated)``.
-                It is not modified.
+                inputs and the true ``("next", reward)`` / ``("next", terminated)``
+                (or ``("next", done)``). It is not modified.
 
         Returns:
-            ``(losses, posterior)``: scalar ``loss_model_*`` entries plus detached
-            diagnostics, and the world-model output TensorDict (detached when
-            ``detach_output``).
+            ``(losses, posterior)``: the ``loss_model_*`` entries plus detached
+            diagnostics, each of shape ``[1]`` as in TorchRL; and the world-model
+            output TensorDict (detached when ``detach_output``), which holds the
+            sample's reward at ``("next", true_reward)``.
         """
+        keys = self.tensor_keys
         # Targets come from the caller's sample: the world model may write its own
         # predictions under the same names.
         reward = self._get(tensordict, "reward")
-        terminated = self._get(tensordict, "terminated")
-        self._get(tensordict, "pixels")
-        self._check_inputs(tensordict, reward, terminated)
-        # A shallow copy: the world model writes into it, not into the sample.
-        output = self.world_model(tensordict.select(*tensordict.keys(True, True)))
-        terms = {
-            name: self._get(output, name)
-            for name in ("prior_logits", "posterior_logits", "reward_logits", "continue_pred")
-        }
-        self._check_outputs(tensordict, terms)
+        terminated, terminal_key = self._terminated(tensordict)
+        for key in self._observation_keys():
+            get_entry(self, tensordict, "pixels", key)
+        check_sample(self, tensordict, reward, terminated, terminal_key)
+        # A shallow copy: the world model writes into it, not into the sample. The true
+        # reward moves aside, as in TorchRL, so that a head may write its prediction there.
+        output = tensordict.select(*tensordict.keys(True, True))
+        output.rename_key_(("next", keys.reward), ("next", keys.true_reward))
+        output = self.world_model(output)
+        terms = {name: self._get(output, name) for name in ("prior_logits", "posterior_logits", "continue_pred")}
+        bins = self.reward_two_hot.bins if self.two_hot_reward else None
+        if bins is None:
+            terms["reward"] = get_entry(self, output, "predicted_reward", keys.reward)
+        else:
+            terms["reward"] = self._get(output, "reward_logits")
+        check_outputs(tensordict.batch_size, terms, None if bins is None else bins.numel())
 
-        # (), () : KL summed over S, clipped at free bits per step, mean over B*T (in fp32)
-        dynamic, representation = kl_terms(
-            terms["posterior_logits"].float(),
-            terms["prior_logits"].float(),
+        kl = kl_by_mode(
+            self.kl_mode,
+            terms["posterior_logits"],
+            terms["prior_logits"],
             free_bits=self.free_bits,
             unimix=self.unimix,
+            alpha=self.kl_alpha,
         )
-        # (B, T) -> ()
-        reward_nll = two_hot_cross_entropy(
-            terms["reward_logits"].float(), reward.reshape(tensordict.batch_size), self.reward_two_hot.bins
-        ).mean()
-        # (B, T) -> ()
-        continue_nll = F.binary_cross_entropy_with_logits(
-            terms["continue_pred"].float().reshape(tensordict.batch_size),
-            (~terminated).reshape(tensordict.batch_size).float(),
-        )
+        reward_term = reward_nll(terms["reward"], reward, bins)
+        continue_term = continue_nll(terms["continue_pred"], terminated, self.continue_target_scale)
         losses = TensorDict(
             {
                 **self._representation(output),
-                "loss_model_reward": self.lambda_reward * reward_nll,
-                "loss_model_continue": self.lambda_continue * continue_nll,
-                "loss_model_dynamic": self.lambda_dynamic * dynamic,
-                "loss_model_representation": self.lambda_representation * representation,
-                "kl_dynamic": dynamic.detach(),
-                "kl_representation": representation.detach(),
+                "loss_model_reward": self.lambda_reward * reward_term,
+                "loss_model_continue": self.lambda_continue * continue_term,
+                **weighted_kl(self, kl),
             }
         )
+        # [1] entries, as TorchRL's DreamerV3ModelLoss (DreamerV3Loss squeezes them).
+        losses = losses.apply(lambda value: value.reshape(1))
         return losses, output.detach() if self.detach_output else output
 
 
@@ -355,15 +374,22 @@ class BarlowTwinsWorldModelLoss(DecoderFreeWorldModelLoss):
         redundancy_weight (float, optional): ``alpha``. Defaults to ``5e-4``.
         eps (float, optional): Standardisation epsilon of Barlow Twins.
             Defaults to ``1e-5`` (paper; the authors' code uses ``1e-8``).
-        **kwargs: ``weights``, ``num_reward_bins``, ``detach_output`` and the
-            :class:`~torchrl_r2.objectives.WorldModelWeights` fields by name: see
+        **kwargs: ``weights``, ``num_reward_bins``, ``detach_output``, the
+            :class:`~torchrl_r2.objectives.WorldModelWeights` fields by name and
+            every keyword argument of TorchRL's ``DreamerV3ModelLoss``: see
             :class:`DecoderFreeWorldModelLoss`.
 
+    In place of TorchRL's ``DreamerV3ModelLoss`` (``docs/torchrl_script.md``): put a
+    projector in the world model, after the RSSM rollout, reading ``("next",
+    "state")`` and ``("next", "belief")`` and writing ``("next", "projection")``; and
+    read ``loss_model_barlow`` where TorchRL's code reads ``loss_model_reco``.
+
     Returns (from ``forward``): ``(losses, posterior)``. ``losses`` holds the
-    scalars ``loss_model_barlow``, ``loss_model_reward``, ``loss_model_continue``,
-    ``loss_model_dynamic``, ``loss_model_representation`` and the diagnostics
-    ``barlow_invariance``, ``barlow_redundancy``, ``kl_dynamic``,
-    ``kl_representation``; ``posterior`` is the world-model output.
+    ``[1]`` entries ``loss_model_barlow``, ``loss_model_reward``, ``loss_model_continue``,
+    ``loss_model_dynamic``, ``loss_model_representation`` (``loss_model_kl`` in their
+    place with ``kl_mode="balanced"``) and the diagnostics ``barlow_invariance``,
+    ``barlow_redundancy``, ``kl_dynamic``, ``kl_representation``; ``posterior`` is
+    the world-model output.
 
     Examples:
         >>> import torch
@@ -375,8 +401,8 @@ class BarlowTwinsWorldModelLoss(DecoderFreeWorldModelLoss):
         >>> losses, posterior = loss(make_sample(cfg, action_dim=2, batch=2, length=4))
         >>> sorted(k for k in losses.keys() if k.startswith("loss_"))
         ['loss_model_barlow', 'loss_model_continue', 'loss_model_dynamic', 'loss_model_representation', 'loss_model_reward']
-        >>> posterior["next", "projection"].shape
-        torch.Size([2, 4, 512])
+        >>> losses["loss_model_barlow"].shape, posterior["next", "projection"].shape
+        (torch.Size([1]), torch.Size([2, 4, 512]))
     """
 
     representation_keys = ("loss_model_barlow",)
