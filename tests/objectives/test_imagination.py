@@ -3,7 +3,9 @@ from __future__ import annotations
 import pytest
 import torch
 from tensordict import TensorDict
+from tensordict.nn import TensorDictSequential
 from torchrl.data import MultiOneHot, OneHot
+from torchrl.modules import SafeSequential, WorldModelWrapper
 from torchrl.objectives import DreamerV3ActorLoss
 from torchrl.objectives.utils import ValueEstimators
 
@@ -16,15 +18,23 @@ H = 4
 GAMMA = 0.99
 
 
-def _losses(nets: DreamerNets, discount_first_step: bool = False):
+def _wrapped_env(nets: DreamerNets, sequence=TensorDictSequential):
+    """The imagination env with its prior's module in a one-module sequence, as TorchRL's script builds it."""
+    env = nets.imagination_env()
+    model = env.world_model
+    env.world_model = WorldModelWrapper(sequence(model.get_transition_model_operator()), model.get_reward_operator())
+    return env
+
+
+def _losses(nets: DreamerNets, discount_first_step: bool = False, continuation: bool = True, env=None):
     kwargs = dict(
-        continuation_model=nets.continuation_model(),
+        continuation_model=nets.continuation_model() if continuation else None,
         imagination_horizon=H,
         entropy_bonus=3e-4,
         use_reinforce=True,
     )
     ours = ImaginationActorLoss(
-        nets.actor, nets.value_model(), nets.imagination_env(), discount_first_step=discount_first_step,
+        nets.actor, nets.value_model(), env or nets.imagination_env(), discount_first_step=discount_first_step,
         **kwargs,
     )
     theirs = DreamerV3ActorLoss(nets.actor, nets.value_model(), nets.imagination_env(), **kwargs)
@@ -83,6 +93,43 @@ class TestImaginationActorLoss:
         for key in ["state", "belief", "action", "lambda_target", "discount_weight", ("next", "reward")]:
             torch.testing.assert_close(data_ours[key], data_theirs[key], msg=str(key))
 
+    def test_matches_torchrl_without_a_continuation_model(self, nets):
+        # TorchRL accepts no continuation model: every state continues, TD(lambda) returns.
+        loss_ours, data_ours, loss_theirs, data_theirs = _run_both(*_losses(nets, continuation=False), _start(nets))
+        for key in ("loss_actor", "actor_entropy", "return_scale", "continuation_mean"):
+            torch.testing.assert_close(loss_ours[key], loss_theirs[key], msg=key)
+        for key in ["lambda_target", "discount_weight", ("next", "reward")]:
+            torch.testing.assert_close(data_ours[key], data_theirs[key], msg=str(key))
+        for data in (data_ours, data_theirs):  # neither writes continuations it did not model
+            assert "continuation" not in data.keys() and "continuation" not in data["next"].keys()
+
+    @pytest.mark.parametrize("sequence", [TensorDictSequential, SafeSequential])
+    def test_prior_in_a_sequence_as_torchrl_builds_it(self, nets, sequence):
+        # TorchRL's script passes the prior as TensorDictSequential(TensorDictModule(prior, ...)).
+        plain, theirs = _losses(nets)
+        wrapped, _ = _losses(nets, env=_wrapped_env(nets, sequence))
+        loss_plain, data_plain, loss_theirs, _ = _run_both(plain, theirs, _start(nets))
+        torch.manual_seed(3)
+        loss_wrapped, data_wrapped = wrapped(_start(nets))
+        torch.testing.assert_close(loss_wrapped["loss_actor"], loss_plain["loss_actor"])
+        torch.testing.assert_close(loss_wrapped["loss_actor"], loss_theirs["loss_actor"])
+        torch.testing.assert_close(data_wrapped["next", "state"], data_plain["next", "state"])
+
+    def test_transition_with_other_wiring_is_refused(self, nets):
+        env = nets.imagination_env()
+        transition = env.world_model.get_transition_model_operator()
+        transition.out_keys = ["prior_logits", "belief", "state"]
+        with pytest.raises(ValueError, match=r"writing \[_, 'state', 'belief'\]; got TensorDictModule"):
+            _losses(nets, env=env)
+
+    def test_set_keys_unknown_is_one_line(self, nets):
+        ours, _ = _losses(nets)
+        with pytest.raises(ValueError) as error:
+            ours.set_keys(continuation_prob="c")
+        assert "\n" not in str(error.value) and "Field(" not in str(error.value)
+        assert str(error.value).endswith("state, belief, reward, value, action, action_log_prob, done, terminated, "
+                                         "continuation, discount_weight.")
+
     def test_first_step_weight_includes_gamma(self, nets):
         ours, theirs = _losses(nets, discount_first_step=True)
         loss_ours, data_ours, loss_theirs, data_theirs = _run_both(ours, theirs, _start(nets))
@@ -136,7 +183,3 @@ class TestImaginationActorLoss:
                 nets.actor, nets.value_model(), nets.imagination_env(),
                 continuation_model=nets.continuation_model(), use_reinforce=False,
             )
-
-    def test_needs_continuation(self, nets):
-        with pytest.raises(ValueError, match="continuation_model"):
-            ImaginationActorLoss(nets.actor, nets.value_model(), nets.imagination_env())

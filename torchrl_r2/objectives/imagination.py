@@ -11,19 +11,25 @@ test checks the losses match for the same random stream) and changes how
 the rollout runs: plain tensors, no graph, the reward, value and continuation
 heads evaluated once on all ``H + 1`` imagined states. One default differs from
 TorchRL's: the first imagined state's weight is ``gamma * c_0``, as in the
-authors' code (``discount_first_step=False`` restores TorchRL's ``c_0``).
+authors' code (``discount_first_step=False`` restores TorchRL's ``c_0``; with
+TorchRL's script, which sets ``gamma=1`` and puts the discount into the continue
+target, both are ``c_0``). It accepts what ``DreamerV3ActorLoss`` accepts, the
+prior wrapped in a ``TensorDictSequential`` (as TorchRL's script builds it) and no
+continuation model included, except ``use_reinforce=False``: with no graph
+through the imagination there is no reparameterised gradient.
 """
 from __future__ import annotations
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from tensordict.nn import TensorDictModule
+from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import RSSMPriorV3
 from torchrl.modules.distributions.utils import has_analytic_entropy, rsample_and_log_prob
 from torchrl.objectives import DreamerV3ActorLoss
 
 from torchrl_r2.compile_cells import set_cell
+from torchrl_r2.objectives.keys import AcceptedKeysMixin
 from torchrl_r2.profiling import phase_scope
 from torchrl_r2.validation import check_entries
 
@@ -39,7 +45,7 @@ def _align(source: torch.Tensor, reference: torch.Tensor) -> torch.Tensor:
     return source
 
 
-class ImaginationActorLoss(DreamerV3ActorLoss):
+class ImaginationActorLoss(AcceptedKeysMixin, DreamerV3ActorLoss):
     """DreamerV3 REINFORCE actor loss (paper's ``L_actor``) with a fast imagination loop.
 
     A drop-in for ``DreamerV3ActorLoss(..., use_reinforce=True,
@@ -64,12 +70,16 @@ class ImaginationActorLoss(DreamerV3ActorLoss):
         actor_model, value_model, model_based_env: as in ``DreamerV3ActorLoss``.
             ``model_based_env.world_model`` must be a ``WorldModelWrapper`` whose
             transition module maps ``(state, belief, action)`` to ``(logits, state,
-            belief)`` (TorchRL's ``RSSMPriorV3`` wiring) and whose reward module
-            writes the decoded ``reward``.
+            belief)`` (TorchRL's ``RSSMPriorV3`` wiring: a ``TensorDictModule`` with
+            ``in_keys=[state, belief, action]`` and ``out_keys=[_, state, belief]``,
+            alone or in a ``TensorDictSequential`` / ``SafeSequential``) and whose
+            reward module writes the decoded ``reward``.
 
     Keyword Args:
-        continuation_model (TensorDictModuleBase): Writes the ``continuation``
-            probability of a state (required).
+        continuation_model (TensorDictModuleBase, optional): Writes the
+            ``continuation`` probability of a state. ``None``: every continuation is
+            ``1`` and the returns are TorchRL's TD(lambda) estimate, as in TorchRL.
+            Defaults to ``None``.
         use_reinforce (bool, optional): Must be ``True`` (the imagination runs
             without a graph, so there is no reparameterised gradient). Defaults to
             ``True``.
@@ -108,21 +118,28 @@ class ImaginationActorLoss(DreamerV3ActorLoss):
                 "under no_grad); use torchrl.objectives.DreamerV3ActorLoss for the "
                 "reparameterised estimator."
             )
-        if kwargs.get("continuation_model") is None:
-            raise ValueError("ImaginationActorLoss needs a continuation_model.")
         if not isinstance(discount_first_step, bool):
             raise TypeError(f"discount_first_step must be a bool, got {discount_first_step!r}.")
         super().__init__(actor_model, value_model, model_based_env, use_reinforce=True, **kwargs)
         self.discount_first_step = discount_first_step
         world_model = model_based_env.world_model
         transition = world_model.get_transition_model_operator()
+        # TorchRL's script (and its docs) wrap the prior's module in a one-module sequence.
+        while isinstance(transition, TensorDictSequential) and len(transition.module) == 1:
+            transition = transition.module[0]
         keys = self.tensor_keys
         expected = [keys.state, keys.belief, keys.action]
-        if not isinstance(transition, TensorDictModule) or list(transition.in_keys) != expected:
+        if (
+            not isinstance(transition, TensorDictModule)
+            or list(transition.in_keys) != expected
+            or list(transition.out_keys[1:]) != expected[:2]
+        ):
             raise ValueError(
                 "ImaginationActorLoss needs the imagination env's transition module to be a "
-                f"TensorDictModule reading {expected} and returning (logits, state, belief); got "
-                f"{type(transition).__name__} with in_keys {list(getattr(transition, 'in_keys', []))}."
+                f"TensorDictModule (alone or in a one-module TensorDictSequential) reading {expected} "
+                f"and writing [_, {keys.state!r}, {keys.belief!r}]; got {type(transition).__name__} with "
+                f"in_keys {list(getattr(transition, 'in_keys', []))} and out_keys "
+                f"{list(getattr(transition, 'out_keys', []))}."
             )
         self.__dict__["_transition"] = transition.module
         self.__dict__["_reward_model"] = world_model.get_reward_operator()
@@ -193,7 +210,8 @@ class ImaginationActorLoss(DreamerV3ActorLoss):
         )
         self._reward_model(imagined)
         self.__dict__["value_model"](imagined)
-        self.__dict__["continuation_model"](imagined)
+        if self.__dict__["continuation_model"] is not None:
+            self.__dict__["continuation_model"](imagined)
         # (N, H, A)
         return imagined, torch.stack(actions, -2)
 
@@ -212,9 +230,14 @@ class ImaginationActorLoss(DreamerV3ActorLoss):
         # (N, H+1, 1) heads of every imagined state
         reward = imagined.get(keys.reward)
         value = imagined.get(keys.value)
-        continuation = imagined.get(keys.continuation)
+        modelled = self.__dict__["continuation_model"] is not None
+        # (N, H+1, 1); without a continuation model every imagined state continues
+        continuation = imagined.get(keys.continuation) if modelled else torch.ones_like(reward)
         # (N, H, 1): returns from the rewards, values and continuations of s_1..s_H
-        lambda_target = self.lambda_target(reward[..., 1:, :], value[..., 1:, :], continuation[..., 1:, :])
+        # (TorchRL's TD(lambda) estimator without a continuation model)
+        lambda_target = self.lambda_target(
+            reward[..., 1:, :], value[..., 1:, :], continuation[..., 1:, :] if modelled else None
+        )
         if self.discount_loss:
             gamma = self.value_estimator.gamma.to(lambda_target)
             # (N, H, 1): w_k = prod_{j<=k} gamma * c_j (w_0 = c_0 without discount_first_step)
@@ -242,6 +265,8 @@ class ImaginationActorLoss(DreamerV3ActorLoss):
             },
             batch_size=(*imagined.batch_size[:-1], horizon),
         )
+        if not modelled:  # as TorchRL's: no continuation entries
+            fake_data = fake_data.exclude(keys.continuation, ("next", keys.continuation))
 
         # The only graph: log-probability and entropy of the stopped actions and states.
         policy = self.actor_model.get_dist(fake_data.select(*self.actor_model.in_keys, strict=False))

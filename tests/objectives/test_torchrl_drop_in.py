@@ -1,0 +1,184 @@
+"""Our world-model losses in place of TorchRL's ``DreamerV3ModelLoss``: its arguments, keys and shapes.
+
+Both losses run over one world model wired as TorchRL's script wires it
+(``tests/dreamer_v3_parts.py``: encoder, RSSM rollout, decoder, projector, reward and
+continue heads) on the same sample with the same noise, so every term they share
+must agree to float32 noise.
+"""
+from __future__ import annotations
+
+import inspect
+
+import dreamer_v3_parts as parts
+import pytest
+import torch
+from torchrl.objectives import DreamerV3ModelLoss
+
+from torchrl_r2.objectives import BarlowTwinsWorldModelLoss, ReconstructionWorldModelLoss, WorldModelWeights
+from torchrl_r2.objectives.world_model import DecoderFreeWorldModelLoss
+
+OBS, ACT = 3, 1
+#: What TorchRL's script passes to DreamerV3ModelLoss (its continuation horizon 333).
+SCRIPT = dict(
+    num_reward_bins=parts.SIZES.bins, free_bits=1.0, kl_mode="separate", lambda_dynamic=0.5,
+    lambda_representation=0.1, unimix=0.01, lambda_continue=1.0, continue_target_scale=1 - 1 / 333,
+    global_average=False,
+)
+SHARED = ("loss_model_reward", "loss_model_continue", "loss_model_dynamic", "loss_model_representation")
+
+
+def _world_model(seed: int = 0):
+    torch.manual_seed(seed)
+    return parts.world_model(parts.nets(OBS, ACT), decoder=True, projector=True)
+
+
+def _both(ours_class, ours_settings: dict, theirs_settings: dict | None = None, world_model=None, sample=None):
+    """``(ours, theirs)`` outputs: ``((losses, posterior), (losses, posterior))`` with the same noise."""
+    world_model = world_model or _world_model()
+    sample = parts.sample(OBS, ACT) if sample is None else sample
+    ours = ours_class(world_model, **ours_settings)
+    theirs = DreamerV3ModelLoss(world_model, **(ours_settings if theirs_settings is None else theirs_settings))
+    results = []
+    for loss in (ours, theirs):
+        loss.set_keys(pixels="observation")
+        torch.manual_seed(7)  # the posterior's samples
+        results.append(loss(sample))
+    return results
+
+
+def _assert_terms_equal(mine, reference, keys) -> None:
+    for key in keys:
+        assert mine[key].shape == reference[key].shape == (1,), key
+        torch.testing.assert_close(mine[key], reference[key], rtol=1e-5, atol=1e-6, msg=key)
+
+
+class TestDreamerV3ModelLossArguments:
+    def test_every_torchrl_argument_is_accepted(self):
+        torchrl = set(inspect.signature(DreamerV3ModelLoss).parameters) - {"world_model"}
+        ours = {
+            *inspect.signature(DecoderFreeWorldModelLoss).parameters,
+            *inspect.signature(ReconstructionWorldModelLoss).parameters,
+            *WorldModelWeights.__dataclass_fields__,
+        }
+        assert torchrl <= ours, sorted(torchrl - ours)
+        defaults = {name: p.default for name, p in inspect.signature(DreamerV3ModelLoss).parameters.items()
+                    if name != "world_model"}
+        ReconstructionWorldModelLoss(_world_model(), **defaults)  # all of them at once, TorchRL's defaults
+
+    @pytest.mark.parametrize(
+        "settings",
+        [
+            SCRIPT,
+            {**SCRIPT, "lambda_kl": 2.0, "free_bits": 0.0, "lambda_reward": 0.7, "detach_output": True},
+            {**SCRIPT, "reward_two_hot": False},
+            {**SCRIPT, "kl_mode": "balanced", "kl_alpha": 0.7, "lambda_kl": 1.5, "free_bits": 0.0,
+             "lambda_dynamic": 1.0, "lambda_representation": 0.1, "unimix": 0.0},
+        ],
+        ids=["script", "weights", "scalar-reward", "balanced"],
+    )
+    def test_shared_terms_equal_torchrl(self, settings):
+        (mine, posterior), (reference, theirs) = _both(BarlowTwinsWorldModelLoss, settings)
+        shared = [key for key in reference.keys() if key != "loss_model_reco"]
+        assert set(shared) <= set(mine.keys())
+        _assert_terms_equal(mine, reference, shared)
+        for key in [("next", "state"), ("next", "belief"), ("next", "true_reward"), ("next", "reward")]:
+            torch.testing.assert_close(posterior[key], theirs[key], msg=str(key))
+        assert mine["loss_model_barlow"].shape == (1,)
+
+    def test_shared_gradients_equal_torchrl(self):
+        world_model = _world_model()
+        # free_bits=0: the KL terms pass gradients too
+        settings = {**SCRIPT, "free_bits": 0.0}
+        (mine, _), (reference, _) = _both(BarlowTwinsWorldModelLoss, settings, world_model=world_model)
+        params = [p for p in world_model.parameters() if p.requires_grad]
+        ours = torch.autograd.grad(sum(mine[k] for k in SHARED).sum(), params, allow_unused=True)
+        theirs = torch.autograd.grad(sum(reference[k] for k in SHARED).sum(), params, allow_unused=True)
+        assert sum(g is not None for g in ours) > 10
+        for a, b in zip(ours, theirs):
+            assert (a is None) == (b is None)
+            if a is not None:
+                torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
+
+    @pytest.mark.parametrize(
+        "settings",
+        [
+            {"reco_symlog": True},
+            {"reco_symlog": False, "reco_loss": "l1", "lambda_reco": 0.5},
+            {"reco_symlog": True, "global_average": True},
+        ],
+        ids=["symlog", "l1", "global-average"],
+    )
+    def test_reconstruction_equals_torchrl(self, settings):
+        (mine, _), (reference, _) = _both(ReconstructionWorldModelLoss, {**SCRIPT, **settings})
+        _assert_terms_equal(mine, reference, ["loss_model_reco", *SHARED])
+
+    def test_reconstruction_of_several_observations_equals_torchrl(self):
+        world_model, sample = _world_model(), parts.sample(OBS, ACT)
+        settings = {**SCRIPT, "reco_symlog": [True, False]}
+        losses = []
+        for loss_class in (ReconstructionWorldModelLoss, DreamerV3ModelLoss):
+            loss = loss_class(world_model, **settings)
+            loss.set_keys(pixels=["observation", "observation"], reco_pixels=["reco_pixels", "reco_symlog"])
+            torch.manual_seed(7)
+            losses.append(loss(sample)[0])
+        _assert_terms_equal(*losses, ["loss_model_reco"])
+
+    def test_zero_continue_weight_keeps_its_entry(self):
+        (mine, _), (reference, _) = _both(BarlowTwinsWorldModelLoss, {**SCRIPT, "lambda_continue": 0.0})
+        assert "loss_model_continue" not in reference.keys()
+        assert mine["loss_model_continue"].item() == 0.0
+
+    @pytest.mark.parametrize(
+        "settings", [{"lambda_reco": 1.0}, {"reco_loss": "l2"}, {"reco_symlog": True}, {"global_average": True}]
+    )
+    def test_reconstruction_settings_without_a_decoder_raise(self, settings):
+        name = next(iter(settings))
+        with pytest.raises(ValueError, match=rf"{name}=.* reconstruction term .* has no decoder .* loss_model_barlow"):
+            BarlowTwinsWorldModelLoss(_world_model(), **settings)
+
+    @pytest.mark.parametrize(
+        "settings, message",
+        [
+            ({"kl_alpha": 0.8}, "kl_alpha weighs TorchRL's balanced KL; pass kl_mode='balanced'"),
+            ({"kl_mode": "balanced", "lambda_dynamic": 0.5}, r"lambda_dynamic=0.5 would be ignored"),
+            ({"kl_mode": "balanced", "unimix": 0.01}, r"unimix=0.01 would be ignored"),
+            ({"kl_mode": "mixed"}, r"kl_mode must be one of \['balanced', 'separate'\], got 'mixed'"),
+            ({"continue_target_scale": 0.0}, "continue_target_scale must be > 0, got 0.0"),
+            ({"continue_target_scale": 1.5}, "continue_target_scale must be <= 1, got 1.5"),
+        ],
+    )
+    def test_settings_that_would_be_ignored_or_are_out_of_range_raise(self, settings, message):
+        with pytest.raises(ValueError, match=message):
+            BarlowTwinsWorldModelLoss(_world_model(), **settings)
+
+
+class TestDreamerV3ModelLossKeys:
+    def test_torchrl_key_names(self):
+        world_model = _world_model()
+        loss = BarlowTwinsWorldModelLoss(world_model, **SCRIPT)
+        loss.set_keys(pixels="observation", true_reward="sample_reward", done="finished")
+        sample = parts.sample(OBS, ACT)
+        torch.manual_seed(7)
+        losses, posterior = loss(sample)
+        torch.testing.assert_close(posterior["next", "sample_reward"], sample["next", "reward"])
+        # Without ``terminated`` the flag is read from ``done`` (TorchRL's fallback).
+        fallback = sample.clone()
+        fallback["next", "finished"] = fallback["next"].pop("terminated")
+        torch.manual_seed(7)
+        other, _ = loss(fallback)
+        torch.testing.assert_close(other["loss_model_continue"], losses["loss_model_continue"])
+        assert ("next", "finished") in loss.in_keys
+
+    def test_decoder_key_without_a_decoder_raises_why(self):
+        with pytest.raises(ValueError, match=r"^BarlowTwinsWorldModelLoss.set_keys: 'reco_pixels' names the "
+                                             r"decoder's output, and this loss has no decoder"):
+            BarlowTwinsWorldModelLoss(_world_model()).set_keys(reco_pixels="x")
+
+    def test_unknown_key_gets_one_line(self):
+        with pytest.raises(ValueError) as error:
+            ReconstructionWorldModelLoss(_world_model()).set_keys(reco="x")
+        assert str(error.value) == (
+            "ReconstructionWorldModelLoss.set_keys: unknown key 'reco'; the accepted keys are pixels, reward, "
+            "true_reward, terminated, done, encoded_latents, projection, prior_logits, posterior_logits, "
+            "reward_logits, continue_pred, reco_pixels."
+        )
