@@ -111,7 +111,7 @@ class DreamerProWorldModelLoss(DecoderFreeWorldModelLoss):
             :class:`~torchrl_r2.objectives.WorldModelWeights` fields by name: see
             :class:`~torchrl_r2.objectives.DecoderFreeWorldModelLoss`.
 
-    Returns (from ``forward``): ``(losses, posterior)``: the scalars
+    Returns (from ``forward``): ``(losses, posterior)``: the ``[1]`` entries
     ``loss_model_swav``, ``loss_model_temporal``, ``loss_model_norm``,
     ``loss_model_reward``, ``loss_model_continue``, ``loss_model_dynamic``,
     ``loss_model_representation`` and the diagnostics ``prototypes_frozen``

@@ -44,7 +44,7 @@ class InfoNCEWorldModelLoss(DecoderFreeWorldModelLoss):
             :class:`~torchrl_r2.objectives.DecoderFreeWorldModelLoss`.
 
     Returns (from ``forward``): ``(losses, posterior)``. ``losses`` holds the
-    scalars ``loss_model_infonce``, ``loss_model_reward``, ``loss_model_continue``,
+    ``[1]`` entries ``loss_model_infonce``, ``loss_model_reward``, ``loss_model_continue``,
     ``loss_model_dynamic``, ``loss_model_representation`` and the diagnostics
     ``infonce_accuracy`` (fraction of steps whose largest logit is the positive),
     ``kl_dynamic`` and ``kl_representation``; ``posterior`` is the world-model output.
@@ -56,7 +56,7 @@ class InfoNCEWorldModelLoss(DecoderFreeWorldModelLoss):
         >>> loss = InfoNCEWorldModelLoss(make_world_model(cfg, action_dim=2))
         >>> losses, posterior = loss(make_sample(cfg, action_dim=2, batch=2, length=4))
         >>> losses["loss_model_infonce"].shape, losses["infonce_accuracy"].requires_grad
-        (torch.Size([]), False)
+        (torch.Size([1]), False)
     """
 
     representation_keys = ("loss_model_infonce",)

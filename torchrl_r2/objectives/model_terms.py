@@ -42,6 +42,12 @@ __all__ = [
 #: :class:`~torchrl_r2.objectives.ReconstructionWorldModelLoss` has one).
 DECODER_ARGUMENTS = ("lambda_reco", "reco_loss", "reco_symlog", "global_average")
 
+#: ``kl_mode`` -> the loss entries its terms become (:func:`weighted_kl`).
+KL_MODES = {
+    "separate": ("loss_model_dynamic", "loss_model_representation"),
+    "balanced": ("loss_model_kl",),
+}
+
 
 def refuse_decoder_arguments(loss, **settings) -> None:
     """Raise ``ValueError`` for a reconstruction setting given to a decoder-free ``loss``.
@@ -49,6 +55,17 @@ def refuse_decoder_arguments(loss, **settings) -> None:
     ``global_average=False`` (TorchRL's default) is accepted: it changes nothing
     without a reconstruction term; every other value of :data:`DECODER_ARGUMENTS`
     except ``None`` raises, naming the setting and why.
+
+    Args:
+        loss: The decoder-free loss (its class name and ``representation_keys`` go
+            into the message).
+        **settings: ``lambda_reco``, ``reco_loss``, ``reco_symlog``, ``global_average``.
+
+    Examples:
+        >>> from torchrl_r2.objectives import BarlowTwinsWorldModelLoss
+        >>> from torchrl_r2.objectives.model_terms import refuse_decoder_arguments
+        >>> loss = BarlowTwinsWorldModelLoss(None)
+        >>> refuse_decoder_arguments(loss, lambda_reco=None, reco_loss=None, reco_symlog=None, global_average=False)
     """
     settings["global_average"] = settings.get("global_average") or None
     for name in DECODER_ARGUMENTS:
@@ -99,30 +116,14 @@ def check_kl_mode(owner: str, kl_mode: str, kl_alpha: float | None, weights: Wor
     return alpha
 
 
-def _separate(posterior_logits, prior_logits, *, free_bits, unimix, alpha) -> dict[str, torch.Tensor]:
-    # (), (): KL summed over S, clipped at free bits per step, mean over B*T (in fp32)
-    dynamic, representation = kl_terms(
-        posterior_logits.float(), prior_logits.float(), free_bits=free_bits, unimix=unimix
-    )
-    return {"dynamic": dynamic, "representation": representation}
-
-
-def _balanced(posterior_logits, prior_logits, *, free_bits, unimix, alpha) -> dict[str, torch.Tensor]:
-    # (): alpha * KL(sg(q) || p) + (1 - alpha) * KL(q || sg(p)), free bits per categorical, no mixture
-    kl = categorical_kl_balanced(posterior_logits.float(), prior_logits.float(), alpha=alpha, free_bits=free_bits)
-    return {"kl": kl}
-
-
-#: ``kl_mode`` -> (the function of the unweighted terms, the loss entries they become).
-KL_MODES = {
-    "separate": (_separate, ("loss_model_dynamic", "loss_model_representation")),
-    "balanced": (_balanced, ("loss_model_kl",)),
-}
-
-
 def kl_by_mode(
-    mode: str, posterior_logits: torch.Tensor, prior_logits: torch.Tensor, *, free_bits: float,
-    unimix: float = 0.0, alpha: float | None = None,
+    mode: str,
+    posterior_logits: torch.Tensor,
+    prior_logits: torch.Tensor,
+    *,
+    free_bits: float,
+    unimix: float = 0.0,
+    alpha: float | None = None,
 ) -> dict[str, torch.Tensor]:
     """The unweighted KL terms of ``kl_mode``; :func:`weighted_kl` turns them into loss entries.
 
@@ -144,7 +145,17 @@ def kl_by_mode(
         >>> kl_by_mode("balanced", logits, logits, free_bits=0.0, alpha=0.8)
         {'kl': tensor(0.)}
     """
-    return KL_MODES[mode][0](posterior_logits, prior_logits, free_bits=free_bits, unimix=unimix, alpha=alpha)
+    if mode == "balanced":
+        # (): alpha * KL(sg(q) || p) + (1 - alpha) * KL(q || sg(p)), free bits per categorical, no mixture
+        kl = categorical_kl_balanced(
+            posterior_logits.float(), prior_logits.float(), alpha=alpha, free_bits=free_bits
+        )
+        return {"kl": kl}
+    # (), (): KL summed over S, clipped at free bits per step, mean over B*T (in fp32)
+    dynamic, representation = kl_terms(
+        posterior_logits.float(), prior_logits.float(), free_bits=free_bits, unimix=unimix
+    )
+    return {"dynamic": dynamic, "representation": representation}
 
 
 def weighted_kl(loss, terms: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
@@ -154,6 +165,19 @@ def weighted_kl(loss, terms: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]
     ``loss_model_representation = lambda_kl * lambda_representation * representation``
     with the detached ``kl_dynamic``, ``kl_representation``; or
     ``loss_model_kl = lambda_kl * kl``.
+
+    Args:
+        loss: The world-model loss (its ``lambda_kl``, ``lambda_dynamic``,
+            ``lambda_representation`` buffers).
+        terms (dict): :func:`kl_by_mode`'s output.
+
+    Examples:
+        >>> import torch
+        >>> from types import SimpleNamespace
+        >>> from torchrl_r2.objectives.model_terms import weighted_kl
+        >>> loss = SimpleNamespace(lambda_kl=2.0, lambda_dynamic=1.0, lambda_representation=0.1)
+        >>> weighted_kl(loss, {"kl": torch.tensor(0.5)})
+        {'loss_model_kl': tensor(1.)}
     """
     if "kl" in terms:
         return {"loss_model_kl": loss.lambda_kl * terms["kl"]}

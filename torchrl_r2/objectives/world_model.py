@@ -253,7 +253,7 @@ class DecoderFreeWorldModelLoss(AcceptedKeysMixin, LossModule):
             *self.representation_keys,
             "loss_model_reward",
             "loss_model_continue",
-            *KL_MODES[self.kl_mode][1],
+            *KL_MODES[self.kl_mode],
         ]
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:

@@ -82,14 +82,42 @@ def rssm_input_entries(prior: TensorDictModuleBase) -> dict:
 
 
 def rssm_resets(world_model: torch.nn.Module) -> list:
-    """The reset keys of the world model's ``RSSMRolloutV3`` modules (read without being in ``in_keys``)."""
+    """The reset keys of the world model's ``RSSMRolloutV3`` modules (read without being in ``in_keys``).
+
+    Examples:
+        >>> from torchrl_r2 import R2DreamerConfig, make_world_model
+        >>> from torchrl_r2.objectives.world_model_checks import rssm_resets
+        >>> rssm_resets(make_world_model(R2DreamerConfig(size="tiny"), action_dim=1))
+        ['is_init']
+    """
     return [
         m.reset_key for m in world_model.modules() if isinstance(m, RSSMRolloutV3) and m.reset_key is not None
     ]
 
 
 def check_sample(loss, sample: TensorDictBase, reward: torch.Tensor, terminated: torch.Tensor, terminal_key) -> None:
-    """Keys, shapes and dtypes of the ``[B, T]`` sample, before the world model runs."""
+    """Keys, shapes and dtypes of the ``[B, T]`` sample, before the world model runs.
+
+    Args:
+        loss: The world-model loss (its ``world_model`` and ``tensor_keys``).
+        sample (TensorDictBase): The ``[B, T]`` sample.
+        reward (torch.Tensor): Its true reward, float ``[B, T, 1]`` or ``[B, T]``.
+        terminated (torch.Tensor): Its terminal flag, bool, same shapes.
+        terminal_key (NestedKey): Where ``terminated`` was read (for the message).
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_r2 import R2DreamerConfig, make_sample, make_world_model
+        >>> from torchrl_r2.objectives import BarlowTwinsWorldModelLoss
+        >>> from torchrl_r2.objectives.world_model_checks import check_sample
+        >>> cfg = R2DreamerConfig(size="tiny")
+        >>> loss = BarlowTwinsWorldModelLoss(make_world_model(cfg, action_dim=1))
+        >>> sample = make_sample(cfg, 1, batch=2, length=3)
+        >>> check_sample(loss, sample, sample["next", "reward"], sample["next", "terminated"].float(), "terminated")
+        Traceback (most recent call last):
+        ...
+        TypeError: ('next', 'terminated') must be a bool tensor; got torch.float32.
+    """
     owner = type(loss).__name__
     batch = tuple(sample.batch_size)
     if len(batch) != 2:
@@ -112,9 +140,23 @@ def check_sample(loss, sample: TensorDictBase, reward: torch.Tensor, terminated:
 def check_outputs(batch: tuple[int, ...], terms: dict[str, torch.Tensor], bins: int | None) -> None:
     """Shapes of the world model's outputs: logits ``[B, T, S, K]``, reward, continue.
 
-    ``terms`` holds ``prior_logits``, ``posterior_logits``, ``continue_pred`` and
-    ``reward``: the reward logits ``[B, T, bins]``, or a decoded reward when
-    ``bins`` is ``None``.
+    Args:
+        batch (tuple of int): ``(B, T)``.
+        terms (dict): ``prior_logits``, ``posterior_logits``, ``continue_pred`` and
+            ``reward``: the reward logits ``[B, T, bins]``, or a decoded reward when
+            ``bins`` is ``None``.
+        bins (int or None): The two-hot bins ``U``.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_r2.objectives.world_model_checks import check_outputs
+        >>> logits = torch.zeros(2, 3, 4, 4)
+        >>> terms = {"prior_logits": logits, "posterior_logits": logits, "continue_pred": torch.zeros(2, 3, 1)}
+        >>> check_outputs((2, 3), {**terms, "reward": torch.zeros(2, 3, 255)}, 255)
+        >>> check_outputs((2, 3), {**terms, "reward": torch.zeros(2, 3, 2)}, None)
+        Traceback (most recent call last):
+        ...
+        ValueError: reward must be [B, T, 1] = (2, 3, 1); got (2, 3, 2).
     """
     batch = tuple(batch)
     prior, posterior = terms["prior_logits"], terms["posterior_logits"]
