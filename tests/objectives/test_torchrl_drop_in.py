@@ -152,6 +152,34 @@ class TestDreamerV3ModelLossArguments:
             BarlowTwinsWorldModelLoss(_world_model(), **settings)
 
 
+    def test_lambda_kl_is_a_schedulable_buffer(self):
+        loss = BarlowTwinsWorldModelLoss(_world_model(), **{**SCRIPT, "free_bits": 0.0})
+        loss.set_keys(pixels="observation")
+        sample = parts.sample(OBS, ACT)
+        torch.manual_seed(7)
+        before, _ = loss(sample)
+        loss.lambda_kl = 2.0
+        torch.manual_seed(7)
+        after, _ = loss(sample)
+        assert "lambda_kl" in dict(loss.named_buffers())
+        for key in ("loss_model_dynamic", "loss_model_representation"):
+            torch.testing.assert_close(after[key], 2 * before[key])
+
+    @pytest.mark.parametrize(
+        "settings, error, message",
+        [
+            ({"lambda_reco": 0.5, "lambda_reconstruction": 0.5}, ValueError, "give one"),
+            ({"reco_symlog": True, "symlog_target": True}, ValueError, "not both"),
+            ({"reco_loss": "huber"}, ValueError, "reco_loss must be 'l1' or 'l2', got 'huber'"),
+            ({"reco_symlog": [True, 1]}, TypeError, "reco_symlog must be a bool or a list of bools"),
+            ({"lambda_reco": -1.0}, ValueError, "lambda_reco must be >= 0"),
+        ],
+    )
+    def test_bad_reconstruction_settings(self, settings, error, message):
+        with pytest.raises(error, match=message):
+            ReconstructionWorldModelLoss(_world_model(), **settings)
+
+
 class TestDreamerV3ModelLossKeys:
     def test_torchrl_key_names(self):
         world_model = _world_model()

@@ -138,8 +138,8 @@ class DreamerProWorldModelLoss(DecoderFreeWorldModelLoss):
         """Configurable tensordict keys; all are read under ``"next"``.
 
         Attributes:
-            pixels, reward, terminated, encoded_latents, projection, prior_logits,
-            posterior_logits, reward_logits, continue_pred (NestedKey): see
+            pixels, reward, true_reward, terminated, done, encoded_latents, projection,
+            prior_logits, posterior_logits, reward_logits, continue_pred (NestedKey): see
                 :class:`DecoderFreeWorldModelLoss` (``projection`` is unused here).
             state (NestedKey): Posterior stochastic state ``[B, T, S*K]``.
                 Defaults to ``"state"``.
