@@ -13,10 +13,10 @@ heads evaluated once on all ``H + 1`` imagined states. One default differs from
 TorchRL's: the first imagined state's weight is ``gamma * c_0``, as in the
 authors' code (``discount_first_step=False`` restores TorchRL's ``c_0``; with
 TorchRL's script, which sets ``gamma=1`` and puts the discount into the continue
-target, both are ``c_0``). It accepts what ``DreamerV3ActorLoss`` accepts, the
-prior wrapped in a ``TensorDictSequential`` (as TorchRL's script builds it) and no
-continuation model included, except ``use_reinforce=False``: with no graph
-through the imagination there is no reparameterised gradient.
+target, both are ``c_0``). It accepts what ``DreamerV3ActorLoss`` accepts (the
+prior inside a ``TensorDictSequential``, as TorchRL's script builds it; no
+continuation model) except ``use_reinforce=False``: with no graph through the
+imagination there is no reparameterised gradient.
 """
 from __future__ import annotations
 
