@@ -111,7 +111,7 @@ class DreamerProWorldModelLoss(DecoderFreeWorldModelLoss):
             :class:`~torchrl_r2.objectives.WorldModelWeights` fields by name: see
             :class:`~torchrl_r2.objectives.DecoderFreeWorldModelLoss`.
 
-    Returns (from ``forward``): ``(losses, posterior)``: the scalars
+    Returns (from ``forward``): ``(losses, posterior)``: the ``[1]`` entries
     ``loss_model_swav``, ``loss_model_temporal``, ``loss_model_norm``,
     ``loss_model_reward``, ``loss_model_continue``, ``loss_model_dynamic``,
     ``loss_model_representation`` and the diagnostics ``prototypes_frozen``
@@ -138,8 +138,8 @@ class DreamerProWorldModelLoss(DecoderFreeWorldModelLoss):
         """Configurable tensordict keys; all are read under ``"next"``.
 
         Attributes:
-            pixels, reward, terminated, encoded_latents, projection, prior_logits,
-            posterior_logits, reward_logits, continue_pred (NestedKey): see
+            pixels, reward, true_reward, terminated, done, encoded_latents, projection,
+            prior_logits, posterior_logits, reward_logits, continue_pred (NestedKey): see
                 :class:`DecoderFreeWorldModelLoss` (``projection`` is unused here).
             state (NestedKey): Posterior stochastic state ``[B, T, S*K]``.
                 Defaults to ``"state"``.
@@ -234,7 +234,7 @@ class DreamerProWorldModelLoss(DecoderFreeWorldModelLoss):
             raise ValueError(
                 f"DreamerProWorldModelLoss needs T > warm_up = {self.warm_up} steps; got T = {length}."
             )
-        inputs = output.select(*self.in_keys)
+        inputs = output.select(*self.in_keys, strict=False)
         # (2B, T): the batch twice, each sequence with its own shift (same for all T frames)
         views = self.augmentation(torch.cat([inputs, inputs], 0))
         # preserve_module_state=False: the EMA tensors go in as they are (buffers); otherwise
