@@ -130,3 +130,27 @@ def test_missing_cpu_compiler_is_one_clear_error(monkeypatch):
     with pytest.raises(RuntimeError, match=r"train\.compile='regional' on CPU needs a C\+\+ compiler.*no-such-cxx"):
         make_agent(R2DreamerConfig(size="tiny"), action_dim=1, compile_update="regional")
     make_agent(R2DreamerConfig(size="tiny"), action_dim=1, compile_update="off")  # eager needs none
+
+
+@pytest.mark.parametrize("compile_update", ["regional", "full"])
+def test_a_compiled_agent_policy_pickles_without_its_cells(compile_update):
+    """The async collector's process gets the policy by pickle: compiled code stays behind, eager runs there."""
+    import pickle
+
+    from tensordict import TensorDict
+
+    agent, _ = _agent_and_sample(compile_update=compile_update)
+    norms = [m for m in agent.policy.modules() if "_norm_cell" in m.__dict__]
+    assert len(norms) == (4 if compile_update == "regional" else 0)  # the encoder's fused norms
+    copy = pickle.loads(pickle.dumps(agent.policy))
+    assert not [m for m in copy.modules() if m.__dict__.get("_norm_cell") is not None]
+    nets = agent.nets
+    frame = TensorDict({
+        "pixels": torch.randint(0, 256, (2, 3, 64, 64), dtype=torch.uint8),
+        "state": torch.zeros(2, nets.state_dim), "belief": torch.zeros(2, nets.belief_dim),
+        "previous_action": torch.zeros(2, nets.action_dim), "is_init": torch.ones(2, 1, dtype=torch.bool),
+    }, [2])
+    torch.manual_seed(3)
+    expected = agent.policy(frame.clone())["action"]
+    torch.manual_seed(3)
+    torch.testing.assert_close(copy(frame.clone())["action"], expected)

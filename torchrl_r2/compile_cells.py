@@ -73,7 +73,9 @@ def set_cell(owner: nn.Module, name: str, function, **options) -> None:
     """Store ``torch.compile(function, **options)`` as ``owner``'s cell ``name``; ``off=True`` drops it.
 
     The cell lives in ``owner.__dict__``, outside the module's attributes: a function, not a
-    submodule or state, so state dicts, ``.to()`` and ``deepcopy`` of the module ignore it. Every
+    submodule or state, so state dicts and ``.to()`` ignore it, and a pickled or deep-copied
+    module carries ``None`` in its place (the eager path: compiled code cannot leave its
+    process, see :class:`_Cell`). Every
     ``compile_step`` (the posterior step, the imagination step, the fused norms) stores its
     cell this way.
 
@@ -95,7 +97,32 @@ def set_cell(owner: nn.Module, name: str, function, **options) -> None:
     if options.pop("off", False):
         owner.__dict__.pop(name, None)
         return
-    owner.__dict__[name] = torch.compile(function, **options)
+    owner.__dict__[name] = _Cell(torch.compile(function, **options))
+
+
+class _Cell:
+    """A compiled cell: called like the function; pickled (a process, ``deepcopy``) as ``None``.
+
+    A compiled function belongs to the process that compiled it and cannot be pickled. A module
+    sent to another process (the ``train.collection=async`` collector's policy) therefore arrives
+    without its cells and runs the eager path there, which the cells' owners fall back to when
+    the cell is ``None``.
+    """
+
+    __slots__ = ("function",)
+
+    def __init__(self, function):
+        self.function = function
+
+    def __call__(self, *args, **kwargs):
+        return self.function(*args, **kwargs)
+
+    def __reduce__(self):
+        return (_no_cell, ())
+
+
+def _no_cell() -> None:
+    return None
 
 
 def check_cpu_compiler(mode: str, device: torch.device | str) -> None:

@@ -14,6 +14,11 @@ import json
 import multiprocessing
 import os
 import signal
+import subprocess
+import sys
+import textwrap
+import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -29,7 +34,13 @@ from test_kill import _replayed_transitions, _row_prints, _transition_prints  # 
 from torchrl_r2 import R2DreamerConfig  # noqa: E402
 from torchrl_r2.training import TrainConfig  # noqa: E402
 from torchrl_r2.training import trainer as trainer_module  # noqa: E402
-from torchrl_r2.training.collection import TrainingCollection, WorkerFaultError, make_batched_env  # noqa: E402
+from torchrl_r2 import make_agent  # noqa: E402
+from torchrl_r2.training.collection import (  # noqa: E402
+    TrainingCollection,
+    WorkerFaultError,
+    WorkerStartError,
+    make_batched_env,
+)
 from torchrl_r2.training.frames import TRAJ_KEY  # noqa: E402
 from torchrl_r2.training.replay import stored_rows  # noqa: E402
 
@@ -206,3 +217,50 @@ class TestOptions:
         with pytest.raises(WorkerFaultError, match="max_restarts=2") as error:
             next(iter(collection))
         assert built == [0, 1, 2] and isinstance(error.value.__cause__, RuntimeError)
+
+
+# A training process whose async collector fails while its worker starts: the env factory raises in the worker.
+_FAILING_START = """
+import multiprocessing, sys
+multiprocessing.set_start_method("fork", force=True)  # the worker starts in a fraction of a second
+import torchrl  # before dm_control
+from torchrl_r2 import R2DreamerConfig, make_agent
+from torchrl_r2.training import TrainConfig
+from torchrl_r2.training import collection
+
+
+def failing_env(*args):
+    raise RuntimeError("the env failed in the worker: marker-42")
+
+
+collection.make_batched_env = failing_env  # pickled by reference: the forked worker has it
+model = R2DreamerConfig(size="tiny")
+train = TrainConfig(task="cartpole_balance", from_pixels=False, num_envs=1, collection="async")
+agent = make_agent(model, observation_shape=(5,), action_dim=1)
+collection.TrainingCollection(model, train, agent.policy, lambda: 0)
+"""
+
+
+class TestStartFailures:
+    @pytest.mark.timeout(120)
+    def test_a_worker_failing_at_start_raises_its_own_traceback_and_the_process_exits(self, tmp_path):
+        # TorchRL 0.14 left the process hanging at exit after such a failure (its weight sync's queues).
+        script = tmp_path / "failing_start.py"
+        script.write_text(textwrap.dedent(_FAILING_START))
+        start = time.monotonic()
+        done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=100,
+                              env={**os.environ, "OMP_NUM_THREADS": "1"})
+        assert done.returncode != 0
+        assert "Worker traceback" in done.stderr and "marker-42" in done.stderr, done.stderr[-3000:]
+        assert 'in failing_env' in done.stderr  # the worker's own frame
+        assert time.monotonic() - start < 100
+
+    def test_a_policy_that_cannot_travel_is_named_before_any_process_starts(self):
+        model, train = _configs("unused", collection="async")
+        agent = make_agent(model, observation_shape=(5,), action_dim=1)
+        agent.policy.lock = threading.Lock()
+        before = multiprocessing.active_children()
+        with pytest.raises(WorkerStartError, match=r"collector's policy \(TensorDictSequential\) cannot be sent .*"
+                                                   r"cannot pickle '_thread.lock' object"):
+            TrainingCollection(model, train, agent.policy, lambda: 0)
+        assert multiprocessing.active_children() == before

@@ -32,10 +32,24 @@ frames is the same as in ``sync`` mode, batch by batch. The policy weights reach
 collector every ``train.weight_sync_every`` updates through the collector's weight
 sync (``update_policy_weights_``): the batch in flight was acted with weights up to
 that many updates (plus one batch) old.
+
+Starting the ``async`` collector never hangs and never hides why it failed. Everything its
+process needs is pickled into it (TorchRL's spawn start method), so the policy and the env
+factory are pickled and unpickled here first: a part that cannot travel raises here, named,
+with its own error (TorchRL 0.14 drops such an error and then only reports that the worker
+"failed to initialize"). A compiled policy travels without its compiled cells
+(:func:`~torchrl_r2.compile_cells.set_cell`) and acts eagerly there. An error raised inside the
+worker while it starts comes back with the worker's traceback (TorchRL forwards it); a
+worker that dies without one is reported with its exit code. Either way the half-started
+collector is torn down (its processes killed, its weight-sync queues closed) before the error
+propagates, so the process exits at once (left to the garbage collector at exit, TorchRL's
+shared-memory weight sync blocks the interpreter forever).
 """
 from __future__ import annotations
 
 import logging
+import multiprocessing
+import pickle
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -47,13 +61,14 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.collectors import AsyncCollector, BaseCollector, Collector
 from torchrl.envs import EnvBase, ParallelEnv, SerialEnv
 from torchrl.envs.utils import ExplorationType
+from torchrl.weight_update import SharedMemWeightSyncScheme
 
 from torchrl_r2.config import R2DreamerConfig
 from torchrl_r2.envs import FaultTolerantEnv
 from torchrl_r2.training.config import TrainConfig
 from torchrl_r2.training.envs import make_run_env
 
-__all__ = ["TrainingCollection", "WorkerFaultError", "make_batched_env"]
+__all__ = ["TrainingCollection", "WorkerFaultError", "WorkerStartError", "make_batched_env"]
 
 log = logging.getLogger(__name__)
 
@@ -63,6 +78,10 @@ _SHUTDOWN_TIMEOUT = 10.0
 
 class WorkerFaultError(RuntimeError):
     """The collector's processes died ``max_restarts`` times in a row, with no batch collected in between."""
+
+
+class WorkerStartError(RuntimeError):
+    """The ``async`` collector's process could not be started: what it needs cannot reach it, or it died starting."""
 
 
 def make_batched_env(model: R2DreamerConfig, train: TrainConfig, count: int, seed: int,
@@ -169,7 +188,7 @@ class TrainingCollection:
         )
         if self.is_async:
             # One collector process holds all the envs: its batches are [num_envs, t], as the frame stream needs.
-            return AsyncCollector(
+            return _start_async_collector(
                 make_env, self.policy, num_threads=torch.get_num_threads(), num_sub_threads=1, **kwargs
             )
         return Collector(make_env, self.policy, **kwargs)
@@ -293,6 +312,41 @@ class TrainingCollection:
                         errors[0] if errors else f"still closing after {_SHUTDOWN_TIMEOUT:.0f} s")
         for process in processes:
             _kill(process)
+
+
+def _check_sendable(**parts) -> None:
+    """Pickle and unpickle each part here, as the collector's process will: raise naming the one that fails."""
+    for name, part in parts.items():
+        try:
+            pickle.loads(pickle.dumps(part))
+        except Exception as error:
+            raise WorkerStartError(
+                f"train.collection='async': the collector's {name} ({type(part).__name__}) cannot be sent to "
+                f"its process, which receives everything pickled: {type(error).__name__}: {error}"
+            ) from error
+
+
+def _start_async_collector(make_env, policy, **kwargs) -> AsyncCollector:
+    """An ``AsyncCollector``, or the reason it could not start, raised here with nothing left running."""
+    _check_sendable(**{"env factory": make_env, "policy": policy})
+    scheme = SharedMemWeightSyncScheme()
+    before = set(multiprocessing.active_children())
+    try:
+        return AsyncCollector(make_env, policy, weight_sync_schemes={"policy": scheme}, **kwargs)
+    except BaseException as error:
+        started = [p for p in multiprocessing.active_children() if p not in before]
+        codes = []
+        for process in started:
+            _kill(process)
+            codes.append(f"pid {process.pid} exit code {process.exitcode}")
+        scheme.shutdown()  # now, while threads can still start: at interpreter exit it would block
+        if isinstance(error, EOFError) or isinstance(error.__cause__, EOFError):
+            raise WorkerStartError(
+                f"train.collection='async': the collector's process died while starting, before it could "
+                f"report an error ({', '.join(codes) or 'already reaped'}); its own output, if any, is on "
+                "stderr above."
+            ) from error
+        raise
 
 
 def _kill(process) -> None:

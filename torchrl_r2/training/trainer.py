@@ -270,9 +270,9 @@ class Trainer:
             total=config.frames, initial=counters.frames, unit="frame", disable=not config.progress,
             dynamic_ncols=True, desc=config.task,
         )
-        collection = self._collection()
-        self.collection = collection
+        collection = None
         try:
+            collection = self.collection = self._collection()
             if schedules.eval.due(counters.frames):
                 self.evaluator.evaluate(counters.frames)
             for data in collection:
@@ -300,7 +300,8 @@ class Trainer:
                 if counters.frames >= config.frames:
                     break
         finally:
-            collection.shutdown()
+            if collection is not None:
+                collection.shutdown()
             self.collection = None
             progress.close()
             self.evaluator.close()
