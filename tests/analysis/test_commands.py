@@ -6,6 +6,7 @@ import dataclasses
 import json
 import os
 import shutil
+from functools import partial
 
 import pytest
 
@@ -19,9 +20,14 @@ from matplotlib.image import imread  # noqa: E402
 
 from torchrl_r2 import R2DreamerConfig  # noqa: E402
 from torchrl_r2.config import BarlowTwinsConfig, DreamerProConfig  # noqa: E402
-from torchrl_r2.analysis import figures, saliency  # noqa: E402
+from torchrl.collectors import Collector  # noqa: E402
+from torchrl.envs.utils import ExplorationType, set_exploration_type  # noqa: E402
+
+from torchrl_r2.analysis import export, figures, load_policy, make_policy_env, saliency  # noqa: E402
 from torchrl_r2.analysis.runs import configs_from_saved, load_agent, read_eval_history  # noqa: E402
 from torchrl_r2.training import TrainConfig, Trainer  # noqa: E402
+from torchrl_r2.training.checkpoint import resolve_checkpoint  # noqa: E402
+from torchrl_r2.training.safe_load import ArtefactError  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -71,15 +77,15 @@ def test_load_agent_reads_a_checkpoint_saved_with_flat_method_settings(finished_
     run, trainer = finished_run
     checkpoint = tmp_path / "step_old"
     shutil.copytree(next((run / "checkpoints").glob("step_*")), checkpoint)
-    state = torch.load(checkpoint / "state.pt", weights_only=False)
-    model = state["config"]["model"]
+    saved = torch.load(checkpoint / "state.pt", weights_only=True)
+    model = saved["state"]["config"]["model"]
     barlow, pro = model.pop("barlow_twins"), model.pop("dreamer_pro")
     model.update(lambda_barlow=barlow["lambda_barlow"], redundancy_weight=barlow["redundancy_weight"],
                  barlow_eps=barlow["eps"], lambda_infonce=model.pop("infonce")["lambda_infonce"],
                  lambda_reconstruction=model.pop("reconstruction")["lambda_reconstruction"],
                  dreamer_pro_shift=pro.pop("shift"), prototype_temperature=pro.pop("temperature"),
                  prototype_warm_up=pro.pop("warm_up"), **pro)
-    torch.save(state, checkpoint / "state.pt")
+    torch.save(saved, checkpoint / "state.pt")
     agent, loaded, _ = load_agent(checkpoint)
     assert loaded == trainer.model_config
     for restored, trained in zip(agent.nets.parameters(), trainer.agent.nets.parameters()):
@@ -202,3 +208,103 @@ def test_configs_saved_with_flat_method_settings_map_onto_the_nested_ones():
     )
     # A config saved with today's nested fields (Trainer's config.json, via asdict) comes back as it was.
     assert configs_from_saved({"model": dataclasses.asdict(model), "train": {}})[0] == model
+
+
+@pytest.mark.parametrize(("change", "message"), [
+    ("shape", r"'loss_module\.model_loss\.world_model\.module\.0\.module\.layers\.0\.weight' is float32 \(1, 2\); "
+              r"the model expects float32 \(.*\)"),
+    ("dtype", r"'loss_module\.model_loss\.world_model\.module\.0\.module\.layers\.0\.weight' is float64 .*; "
+              r"the model expects float32"),
+])
+def test_load_agent_names_a_tensor_that_does_not_fit_the_model(finished_run, tmp_path, change, message):
+    run, _ = finished_run
+    checkpoint = tmp_path / "step_changed"
+    shutil.copytree(next((run / "checkpoints").glob("step_*")), checkpoint)
+    saved = torch.load(checkpoint / "state.pt", weights_only=True)
+    weights = saved["state"]["agent"]["loss_module"]
+    name = next(iter(weights))
+    weights[name] = torch.zeros(1, 2) if change == "shape" else weights[name].double()
+    torch.save(saved, checkpoint / "state.pt")
+    with pytest.raises(ArtefactError, match=r"state\.pt: " + message):
+        load_agent(checkpoint)
+
+
+def test_load_agent_refuses_a_checkpoint_that_would_run_code(finished_run, tmp_path):
+    run, _ = finished_run
+    checkpoint, marker = tmp_path / "step_hostile", tmp_path / "marker"
+    shutil.copytree(next((run / "checkpoints").glob("step_*")), checkpoint)
+    saved = torch.load(checkpoint / "state.pt", weights_only=True)
+    saved["state"]["history"] = _Hostile(marker)
+    torch.save(saved, checkpoint / "state.pt")
+    with pytest.raises(ArtefactError, match=r"refused: loading it would call posix\.system"):
+        load_agent(checkpoint)
+    assert not marker.exists()
+
+
+class _Hostile:
+    def __init__(self, marker):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return (os.system, (f"touch {self.marker}",))
+
+
+class TestPolicyFile:
+    @pytest.fixture(scope="class")
+    def policy_file(self, finished_run, tmp_path_factory):
+        run, _ = finished_run
+        return export.main([str(run), "--out", str(tmp_path_factory.mktemp("export") / "policy.pt")])
+
+    def test_it_holds_the_acting_networks_and_config_as_plain_data(self, policy_file, finished_run):
+        run, trainer = finished_run
+        content = torch.load(policy_file, weights_only=True)  # no code can run, no allowlist needed
+        assert (content["kind"], content["format"], sorted(content["weights"])) == (
+            "torchrl_r2.policy", 1, ["actor", "encoder", "posterior", "prior"]
+        )
+        assert content["config"]["train"]["task"] == "reacher_easy" and content["frames"] == trainer.frames
+        checkpoint = sum(p.stat().st_size for p in resolve_checkpoint(run).rglob("*") if p.is_file())
+        assert policy_file.stat().st_size < checkpoint / 2  # no replay, critic, heads or optimiser state
+
+    @pytest.mark.parametrize("exploration", [ExplorationType.RANDOM, ExplorationType.DETERMINISTIC])
+    def test_its_first_action_on_a_reset_is_the_training_agents(self, policy_file, finished_run, exploration):
+        _, trainer = finished_run
+        policy = load_policy(policy_file)
+        env = make_policy_env(policy_file, seed=5)
+        try:
+            reset = env.reset()
+        finally:
+            env.close()
+        actions = []
+        for acting in (trainer.agent.policy, policy):
+            torch.manual_seed(11)  # the same noise: the posterior's and the actor's samples
+            with set_exploration_type(exploration), torch.no_grad():
+                actions.append(acting(reset.clone())["action"])
+        assert actions[0].shape == (2,)
+        torch.testing.assert_close(actions[1], actions[0], rtol=0, atol=0)
+
+    def test_a_users_collector_runs_it(self, policy_file):
+        collector = Collector(partial(make_policy_env, policy_file), load_policy(policy_file),
+                              frames_per_batch=6, total_frames=6)
+        try:
+            (batch,) = list(collector)
+        finally:
+            collector.shutdown()
+        assert batch["action"].shape == (6, 2) and batch["next", "pixels"].dtype == torch.uint8
+
+    def test_a_hostile_or_foreign_file_is_refused(self, policy_file, tmp_path):
+        marker = tmp_path / "marker"
+        hostile = tmp_path / "hostile.pt"
+        content = torch.load(policy_file, weights_only=True)
+        torch.save({**content, "frames": _Hostile(marker)}, hostile)
+        with pytest.raises(ArtefactError, match=r"hostile\.pt: refused: loading it would call posix\.system"):
+            load_policy(hostile)
+        assert not marker.exists()
+        newer = tmp_path / "newer.pt"
+        torch.save({**content, "format": 2}, newer)
+        with pytest.raises(ArtefactError, match=r"newer\.pt: format 2 is newer than this torchrl-r2 reads"):
+            load_policy(newer)
+        wrong = tmp_path / "wrong.pt"
+        content["weights"]["actor"] = {k: v[..., :1] for k, v in content["weights"]["actor"].items()}
+        torch.save(content, wrong)
+        with pytest.raises(ArtefactError, match=r"wrong\.pt: 'actor\..*' is float32 .*; the model expects float32"):
+            load_policy(wrong)

@@ -14,6 +14,7 @@ pytest.importorskip("dm_control")
 
 from torchrl_r2 import R2DreamerConfig, make_agent  # noqa: E402
 from torchrl_r2.training import Trainer  # noqa: E402
+from torchrl_r2.training.checkpoint import load_checkpoint_state  # noqa: E402
 from torchrl_r2.training.eval_process import EvalProcess  # noqa: E402
 
 
@@ -46,7 +47,7 @@ def test_background_evaluations_match_in_process_ones(tmp_path, smoke_train_conf
     lines = [json.loads(x) for x in (tmp_path / "background" / "eval.jsonl").read_text().splitlines()]
     assert [e["frames"] for e in lines] == [0, 80, 160, 240]
     # The checkpoint at 160 waited for the evaluation requested at 160.
-    state = torch.load(tmp_path / "background" / "checkpoints" / "step_0000000160" / "state.pt", weights_only=False)
+    state = load_checkpoint_state(tmp_path / "background" / "checkpoints" / "step_0000000160")
     assert [e["frames"] for e in state["history"]] == [0, 80, 160]
     assert background.evaluator.background is None  # closed with the run
 

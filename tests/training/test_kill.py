@@ -53,7 +53,8 @@ CAPACITY = 20_000  # agent steps: never wraps in these runs
 COUNTERS = ("frames", "agent_steps", "updates", "episodes")
 WRITE_DELAY = 0.12  # seconds added after each step of a slowed checkpoint write
 # The steps of save_checkpoint, as the slowed child names them; kills inside writes cycle through them.
-PHASES = ("started", "state written", "replay written", "files flushed", "renamed", "latest replaced", "pruned")
+PHASES = ("started", "state written", "replay rows written", "replay recorded", "files flushed", "renamed",
+          "latest replaced", "pruned")
 
 
 def _configs(run_dir: Path, resume: bool, frames: int, memmap: bool, collection: str = "sync"):
@@ -86,38 +87,33 @@ def _configs(run_dir: Path, resume: bool, frames: int, memmap: bool, collection:
     return model, train
 
 
-def _slow_checkpoint_writes(trainer_module, checkpoint_module, marker: Path) -> None:
+def _slow_checkpoint_writes(run_checkpoint, checkpoint_module, replay_files, marker: Path) -> None:
     """Widen the write window: sleep after each step of save_checkpoint, naming the step in ``marker``."""
     state = {"saving": False}
 
-    def slowed(owner, name, phase):
+    def slowed(owner, name, phase, only=lambda *args: True):
         original = getattr(owner, name)
 
         def wrapper(*args, **kwargs):
             result = original(*args, **kwargs)
-            if state["saving"]:
+            if state["saving"] and only(*args):
                 marker.write_text(phase)
                 time.sleep(WRITE_DELAY)
             return result
 
         setattr(owner, name, wrapper)
 
-    slowed(torch, "save", "state written")
+    slowed(torch, "save", "state written", only=lambda value, path, *rest: str(path).endswith("state.pt"))
+    # The new replay rows are in their files, not yet in the replay index (then: recorded).
+    slowed(replay_files, "_write_rows", "replay rows written")
+    slowed(replay_files, "_record", "replay recorded")
     slowed(checkpoint_module, "_fsync_tree", "files flushed")
     slowed(checkpoint_module.os, "replace", "renamed")
     slowed(checkpoint_module, "write_text_atomic", "latest replaced")
     slowed(checkpoint_module, "_prune", "pruned")
-    save = trainer_module.save_checkpoint
+    save = run_checkpoint.save_checkpoint
 
     def saving(run_dir, frames, state_dict, buffer, **kwargs):
-        dumps = buffer.dumps
-
-        def slowed_dumps(path):
-            dumps(path)
-            marker.write_text("replay written")
-            time.sleep(WRITE_DELAY)
-
-        buffer.dumps = slowed_dumps
         state["saving"] = True
         marker.write_text("started")
         time.sleep(WRITE_DELAY)
@@ -125,10 +121,9 @@ def _slow_checkpoint_writes(trainer_module, checkpoint_module, marker: Path) -> 
             return save(run_dir, frames, state_dict, buffer, **kwargs)
         finally:
             state["saving"] = False
-            buffer.dumps = dumps
             marker.write_text("idle")
 
-    trainer_module.save_checkpoint = saving
+    run_checkpoint.save_checkpoint = saving
 
 
 def _child(
@@ -138,6 +133,7 @@ def _child(
     """One training segment; journals every batch before it enters the replay buffer."""
     torch.set_num_threads(1)
     from torchrl_r2.training import checkpoint as checkpoint_module
+    from torchrl_r2.training import replay_files, run_checkpoint
     from torchrl_r2.training import trainer as trainer_module
 
     run_dir, journal = Path(run_dir), Path(journal)
@@ -170,7 +166,7 @@ def _child(
 
     trainer.counters.stream = JournaledStream()
     if slow_writes:
-        _slow_checkpoint_writes(trainer_module, checkpoint_module, journal / f"saving_{segment:03d}")
+        _slow_checkpoint_writes(run_checkpoint, checkpoint_module, replay_files, journal / f"saving_{segment:03d}")
     (journal / f"ready_{segment:03d}").touch()
     trainer.run()
     (journal / f"done_{segment:03d}").touch()
@@ -178,7 +174,7 @@ def _child(
 
 def _journal_records(journal: Path, segment: int) -> list[dict]:
     """The segment's records, in the order their rows entered replay."""
-    records = [torch.load(path, weights_only=False) for path in journal.glob(f"{segment:03d}_*.pt")]
+    records = [torch.load(path, weights_only=True) for path in journal.glob(f"{segment:03d}_*.pt")]
     return sorted(records, key=lambda record: record["position"])
 
 
@@ -315,7 +311,8 @@ def _kill_and_resume(
                 phases["random moment"] += 1
             else:
                 # Kill right after one step of save_checkpoint, in the pause the child takes there.
-                phase = PHASES[(segment // 2 + 4) % len(PHASES)]
+                # The default suite's one kill inside a write lands between new replay rows and their record.
+                phase = PHASES[(segment // 2 + 2) % len(PHASES)]
                 marker = journal / f"saving_{segment:03d}"
                 while process.is_alive() and not (marker.exists() and marker.read_text() == phase):
                     time.sleep(0.002)
@@ -353,7 +350,7 @@ def test_kill_twice_and_resume(tmp_path):
     ids=["memory replay", "memmap replay", "async collection"],
 )
 def test_kill_many_times_and_resume(tmp_path, memmap, collection):
-    kills = int(os.environ.get("TORCHRL_R2_KILLS", "14"))
+    kills = int(os.environ.get("TORCHRL_R2_KILLS", str(2 * len(PHASES))))  # one kill inside each write step
     seed = int(os.environ.get("TORCHRL_R2_KILL_SEED", "1"))
     report = _kill_and_resume(tmp_path, kills=kills, seed=seed, method="spawn", memmap=memmap, collection=collection)
     report["replay_memmap"], report["collection"] = memmap, collection

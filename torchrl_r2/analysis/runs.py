@@ -21,9 +21,10 @@ import torch
 
 from torchrl_r2.agent import R2DreamerAgent, make_agent
 from torchrl_r2.config import R2DreamerConfig
-from torchrl_r2.training.checkpoint import resolve_checkpoint
+from torchrl_r2.training.checkpoint import load_checkpoint_state, resolve_checkpoint
 from torchrl_r2.training.config import TrainConfig
 from torchrl_r2.training.envs import agent_shapes, make_run_env
+from torchrl_r2.training.safe_load import check_tensors
 
 __all__ = [
     "RunCurve",
@@ -237,14 +238,18 @@ def load_agent(
 
     Raises:
         FileNotFoundError: no complete checkpoint at ``path``.
+        ArtefactError: its ``state.pt`` is refused (it would run code: files are read with
+            ``torch.load(weights_only=True)``), damaged, of a newer format, or holds a tensor
+            that does not fit the rebuilt model (the message names the entry).
     """
     directory = resolve_checkpoint(path)
-    state = torch.load(directory / "state.pt", weights_only=False, map_location=device)
+    state = load_checkpoint_state(directory, map_location=device)
     model, train = configs_from_saved(state["config"])
     # The shapes come from the run's own task, as in the Trainer.
     with contextlib.closing(make_run_env(model, train, seed=train.seed)) as probe:
         action_spec, observation_shape = agent_shapes(probe, train.from_pixels)
     agent = make_agent(model, observation_shape=observation_shape, action_spec=action_spec, device=device)
+    check_tensors(state["agent"], agent.state_dict(), directory / "state.pt")
     agent.load_state_dict(state["agent"])
     return agent, model, train
 

@@ -1,14 +1,16 @@
-"""Atomic checkpoints of a run: learner, schedule, counters, RNG and the replay buffer.
+"""Atomic checkpoints of a run: learner, schedule, counters, RNG and the replay buffer, as plain data.
 
 Layout under ``<run_dir>/checkpoints/``: one directory per checkpoint,
-``step_<frames>/`` holding ``state.pt`` and ``replay/`` (``ReplayBuffer.dumps``),
-plus a ``latest`` file naming the newest complete one. A checkpoint is written
-into a hidden temporary directory, flushed to disk (``fsync`` of every file and
-directory), and renamed into place. ``latest`` is then replaced atomically. Only
-after that are old checkpoints pruned. So a kill (or a power loss) at any moment
-leaves the checkpoint that ``latest`` names intact and loadable. The test
-``tests/training/test_kill.py`` kills training runs during updates and inside each
-step of this function to check it.
+``step_<frames>/`` holding ``state.pt`` and ``replay/``
+(:mod:`~torchrl_r2.training.replay_files`: files of rows, each written once and hard-linked
+into the checkpoints after it, and the ``index.json`` naming them), plus a ``latest`` file naming
+the newest complete one. A checkpoint is written into a hidden temporary directory, flushed to
+disk (``fsync`` of every file and directory), and renamed into place. ``latest`` is then replaced
+atomically. Only after that are old checkpoints pruned. So a kill (or a power loss) at any moment
+leaves the checkpoint that ``latest`` names intact and loadable, and since each checkpoint
+links the previous one's rows files before it is published, pruning the previous one frees only
+rows no newer checkpoint holds. The test ``tests/training/test_kill.py`` kills training runs
+during updates and inside each step of this function to check it.
 
 Two rules keep ``latest`` valid:
 
@@ -19,6 +21,15 @@ Two rules keep ``latest`` valid:
   deletes checkpoints with *more* frames. Those were left by a run that was killed
   after it wrote them but before it updated ``latest``. A resumed run continues
   from an earlier state and makes them stale.
+
+Nothing loaded can run code (:mod:`~torchrl_r2.training.safe_load`). ``state.pt`` is
+``{"kind": "torchrl_r2.checkpoint", "format": 2, "state": ...}`` with tensors and plain data
+only (:func:`save_checkpoint` refuses anything else), read with ``torch.load(weights_only=True)``.
+Checkpoints of format 1 (torchrl-r2 before this layout: numpy's random state as an array, the
+replay as TorchRL's ``ReplayBuffer.dumps``) load too, read as safely: numpy's array
+reconstruction is the one allowlist (:data:`~torchrl_r2.training.safe_load.LEGACY_NUMPY_GLOBALS`),
+the replay comes from its raw memory-mapped files, and the resumed run's next checkpoint is
+format 2.
 """
 from __future__ import annotations
 
@@ -27,22 +38,35 @@ import os
 import random
 import re
 import shutil
+from collections import OrderedDict
 from pathlib import Path
+
+from collections.abc import Mapping
 
 import numpy as np
 import torch
 from torchrl.data import TensorDictReplayBuffer
 
+from torchrl_r2.training.replay_files import read_legacy_replay, read_replay, write_replay
+from torchrl_r2.training.safe_load import LEGACY_NUMPY_GLOBALS, ArtefactError, check_format, load_plain
+
 __all__ = [
+    "CHECKPOINT_FORMAT",
     "checkpoint_order",
-    "save_checkpoint",
+    "check_plain",
     "load_checkpoint",
+    "load_checkpoint_state",
     "resolve_checkpoint",
     "rng_state",
+    "save_checkpoint",
     "set_rng_state",
     "write_text_atomic",
 ]
 
+#: The format of ``state.pt`` this version writes (1: before plain data and incremental replay).
+CHECKPOINT_FORMAT = 2
+_KIND = "torchrl_r2.checkpoint"
+_WHAT = "a torchrl-r2 checkpoint's state.pt"
 _STATE = "state.pt"
 _REPLAY = "replay"
 _LATEST = "latest"
@@ -54,20 +78,75 @@ log = logging.getLogger(__name__)
 
 
 def rng_state() -> dict:
-    """Python, numpy and torch (CPU and CUDA) random states."""
-    state = {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state()}
+    """Python, numpy and torch (CPU and CUDA) random states, as plain data (tensors, tuples, numbers).
+
+    Examples:
+        >>> import random
+        >>> state = rng_state()
+        >>> first = random.random()
+        >>> set_rng_state(state)
+        >>> random.random() == first, sorted(state["numpy"])
+        (True, ['bit_generator', 'gauss', 'has_gauss', 'state'])
+    """
+    state = {"python": random.getstate(), "numpy": _plain_numpy_state(np.random.get_state(legacy=False)),
+             "torch": torch.get_rng_state()}
     if torch.cuda.is_available():
         state["cuda"] = torch.cuda.get_rng_state_all()
     return state
 
 
+def _plain_numpy_state(state) -> dict:
+    """numpy's global random state (``get_state``, either form) with its key as an int64 tensor."""
+    if isinstance(state, tuple):  # the legacy form, as format 1 checkpoints hold it
+        name, key, position, has_gauss, gauss = state
+        state = {"bit_generator": name, "state": {"key": key, "pos": position}, "has_gauss": has_gauss,
+                 "gauss": gauss}
+    inner = state["state"]
+    return {**state, "state": {"key": torch.as_tensor(np.asarray(inner["key"], dtype=np.int64)),
+                               "pos": int(inner["pos"])}}
+
+
 def set_rng_state(state: dict) -> None:
     """Restore :func:`rng_state` output."""
     random.setstate(state["python"])
-    np.random.set_state(state["numpy"])
+    numpy_state = state["numpy"]
+    key = numpy_state["state"]["key"].numpy().astype(np.uint32)
+    np.random.set_state({**numpy_state, "state": {**numpy_state["state"], "key": key}})
     torch.set_rng_state(state["torch"])
     if "cuda" in state and torch.cuda.is_available():
         torch.cuda.set_rng_state_all(state["cuda"])
+
+
+def check_plain(value, where: str = "state") -> None:
+    """Raise ``TypeError`` naming the first entry of ``value`` that is not a tensor or plain data.
+
+    Plain data is what ``torch.load(weights_only=True)`` rebuilds without running code: dicts
+    (ordered too), lists, tuples, strings, numbers, booleans and ``None``.
+
+    Examples:
+        >>> import torch
+        >>> check_plain({"weights": torch.ones(2), "counters": {"frames": 10}, "name": "run"})
+        >>> check_plain({"history": [{"return": object()}]})
+        Traceback (most recent call last):
+        ...
+        TypeError: state['history'][0]['return'] is a object, not a tensor or plain data (dict, list, tuple, str, int, float, bool, None): a checkpoint holds only what loads without running code.
+    """
+    if value is None or isinstance(value, (torch.Tensor, str, int, float, bool)):
+        return
+    if isinstance(value, Mapping) and type(value) in (dict, OrderedDict):
+        for key, item in value.items():
+            if not isinstance(key, (str, int)):
+                raise TypeError(f"{where} has a key of type {type(key).__name__}; keys must be str or int.")
+            check_plain(item, f"{where}[{key!r}]")
+        return
+    if type(value) in (list, tuple):
+        for number, item in enumerate(value):
+            check_plain(item, f"{where}[{number}]")
+        return
+    raise TypeError(
+        f"{where} is a {type(value).__name__}, not a tensor or plain data (dict, list, tuple, str, int, float, "
+        "bool, None): a checkpoint holds only what loads without running code."
+    )
 
 
 def _fsync_dir(path: Path) -> None:
@@ -182,18 +261,27 @@ def save_checkpoint(
     buffer: TensorDictReplayBuffer,
     *,
     keep: int = 2,
+    previous: str | Path | None = None,
 ) -> Path:
     """Write a checkpoint atomically and return its directory.
 
     Args:
         run_dir (str or Path): The run directory.
         frames (int): Frame counter, names the checkpoint.
-        state (dict): Everything but the replay buffer (``torch.save``-able).
-        buffer (TensorDictReplayBuffer): Saved with ``buffer.dumps``.
+        state (dict): Everything but the replay buffer: tensors and plain data only
+            (:func:`check_plain`).
+        buffer (TensorDictReplayBuffer): Its rows go to ``replay/``
+            (:func:`~torchrl_r2.training.replay_files.write_replay`).
         keep (int, optional): Newest checkpoints to keep (>= 1). Defaults to ``2``.
+        previous (str or Path, optional): The checkpoint directory whose replay this buffer
+            continues (the run's last one written or resumed from): its rows files are linked,
+            and only the rows added since are written. Defaults to ``None`` (all rows written).
 
     Returns:
         The checkpoint directory, ``<run_dir>/checkpoints/step_<frames>[.<n>]``.
+
+    Raises:
+        TypeError: ``state`` holds something other than tensors and plain data.
 
     Examples:
         >>> import tempfile, torch
@@ -203,20 +291,21 @@ def save_checkpoint(
         >>> _ = rb.extend(TensorDict({"x": torch.arange(6.0)}, [6]))
         >>> with tempfile.TemporaryDirectory() as run:
         ...     first = save_checkpoint(run, 10, {"frames": 10}, rb)
-        ...     again = save_checkpoint(run, 10, {"frames": 10}, rb)
+        ...     again = save_checkpoint(run, 10, {"frames": 10}, rb, previous=first)
         ...     print(first.name, again.name, resolve_checkpoint(run).name)
         step_0000000010 step_0000000010.1 step_0000000010.1
     """
     if keep < 1:
         raise ValueError(f"keep must be >= 1, got {keep}.")
+    check_plain(state)
     root = Path(run_dir) / "checkpoints"
     root.mkdir(parents=True, exist_ok=True)
     name = _free_name(root, frames)
     final, tmp = root / name, root / f".tmp_{name}"
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir()
-    torch.save(state, tmp / _STATE)
-    buffer.dumps(tmp / _REPLAY)
+    torch.save({"kind": _KIND, "format": CHECKPOINT_FORMAT, "state": state}, tmp / _STATE)
+    write_replay(buffer, tmp / _REPLAY, None if previous is None else Path(previous) / _REPLAY)
     _fsync_tree(tmp)
     os.replace(tmp, final)
     _fsync_dir(root)
@@ -254,9 +343,77 @@ def resolve_checkpoint(path: str | Path) -> Path:
     )
 
 
+def load_checkpoint_state(path: str | Path, *, map_location=None) -> dict:
+    """The state dict a checkpoint holds (what :func:`save_checkpoint` was given), without its replay.
+
+    Read with ``torch.load(weights_only=True)``: a file that would run code is refused.
+    A format-1 checkpoint comes back converted (numpy's random state as plain data).
+
+    Args:
+        path (str or Path): A run directory or a checkpoint directory (:func:`resolve_checkpoint`).
+        map_location (optional): ``torch.load``'s. Defaults to ``None``.
+
+    Raises:
+        FileNotFoundError: No complete checkpoint at ``path``.
+        ArtefactError: ``state.pt`` is refused, damaged, of another kind or of a newer format
+            (the message names the file and what was expected).
+
+    Examples:
+        >>> import tempfile
+        >>> from tensordict import TensorDict
+        >>> from torchrl_r2.training.replay import make_replay_buffer
+        >>> rb = make_replay_buffer(10, slice_length=2)
+        >>> _ = rb.extend(TensorDict({"x": torch.arange(3)}, [3]))
+        >>> with tempfile.TemporaryDirectory() as run:
+        ...     _ = save_checkpoint(run, 3, {"frames": 3}, rb)
+        ...     load_checkpoint_state(run)
+        {'frames': 3}
+    """
+    return _read_state(resolve_checkpoint(path), map_location)[0]
+
+
+def _read_state(directory: Path, map_location=None) -> tuple[dict, int]:
+    path = directory / _STATE
+    try:
+        data = load_plain(path, what=_WHAT, map_location=map_location)
+    except ArtefactError as refused:
+        legacy = _legacy_state(path, map_location)
+        if legacy is None:
+            raise refused from None
+        return legacy, 1
+    check_format(data, path, kind=_KIND, formats=range(CHECKPOINT_FORMAT, CHECKPOINT_FORMAT + 1), what=_WHAT)
+    return data["state"], CHECKPOINT_FORMAT
+
+
+def _legacy_state(path: Path, map_location) -> dict | None:
+    """A format-1 ``state.pt`` (it needs numpy's array globals), converted; ``None`` when it is not one."""
+    try:  # torch's scan of the pickle's globals: reads opcodes, runs nothing
+        unsafe = set(torch.serialization.get_unsafe_globals_in_checkpoint(path))
+    except Exception:
+        return None
+    if not unsafe or not unsafe <= {f"{g.__module__}.{g.__qualname__}" for g in LEGACY_NUMPY_GLOBALS}:
+        return None
+    state = load_plain(path, what=_WHAT, map_location=map_location, allow=LEGACY_NUMPY_GLOBALS)
+    if not isinstance(state, dict) or "kind" in state or not {"agent", "counters", "rng"} <= set(state):
+        return None
+    return {**state, "rng": {**state["rng"], "numpy": _plain_numpy_state(state["rng"]["numpy"])}}
+
+
 def load_checkpoint(path: str | Path, buffer: TensorDictReplayBuffer) -> dict:
-    """Load a checkpoint into ``buffer`` and return its state dict."""
+    """Load a checkpoint's replay into the empty ``buffer`` and return its state dict.
+
+    Args:
+        path (str or Path): A run directory or a checkpoint directory.
+        buffer (TensorDictReplayBuffer): Empty, of the run's capacity.
+
+    Returns:
+        The state :func:`save_checkpoint` was given (see :func:`load_checkpoint_state`).
+
+    Raises:
+        FileNotFoundError: No complete checkpoint at ``path``.
+        ArtefactError: A file of the checkpoint is refused, damaged or does not fit (named).
+    """
     directory = resolve_checkpoint(path)
-    state = torch.load(directory / _STATE, weights_only=False)
-    buffer.loads(directory / _REPLAY)
+    state, version = _read_state(directory)
+    (read_replay if version == CHECKPOINT_FORMAT else read_legacy_replay)(buffer, directory / _REPLAY)
     return state

@@ -26,10 +26,12 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.data import LazyMemmapStorage, LazyTensorStorage, SliceSampler, TensorDictReplayBuffer
 
-__all__ = ["SLICES", "make_replay_buffer", "sample_rows", "stored_rows", "write_back"]
+__all__ = ["SLICES", "WRITTEN_BACK", "make_replay_buffer", "sample_rows", "stored_rows", "write_back"]
 
 #: ``make_replay_buffer(slices=...)`` values and the row entry naming their trajectories.
 SLICES = {"stream": "stream", "episode": "episode"}
+#: The row entries :func:`write_back` rewrites after the row was stored; every other entry never changes.
+WRITTEN_BACK = ("state", "belief")
 
 
 def make_replay_buffer(
@@ -143,7 +145,7 @@ def write_back(buffer: TensorDictReplayBuffer, batch: TensorDictBase, index: tor
     # (B*T,) storage indices of rows 1..T
     target = index[:, 1:].reshape(-1)
     stored = stored_rows(buffer)
-    for key in ("state", "belief"):
+    for key in WRITTEN_BACK:
         # (B, T, F) -> (B*T, F)
         value = context.get(key)
         column = stored.get(key)

@@ -20,7 +20,6 @@ import json
 import logging
 import random
 import time
-from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -35,13 +34,7 @@ from torchrl_r2.cpu_memory import retain_freed_memory
 from torchrl_r2.envs import FAULT_KEY
 from torchrl_r2.registry import get_method
 from torchrl_r2.training.autoresume import resolve_auto_resume
-from torchrl_r2.training.checkpoint import (
-    load_checkpoint,
-    resolve_checkpoint,
-    rng_state,
-    save_checkpoint,
-    set_rng_state,
-)
+from torchrl_r2.training.checkpoint import resolve_checkpoint
 from torchrl_r2.training.collection import TrainingCollection, make_batched_env
 from torchrl_r2.training.config import TrainConfig, check_device
 from torchrl_r2.training.envs import agent_shapes, make_run_env
@@ -51,6 +44,7 @@ from torchrl_r2.training.frames import TRAJ_KEY, FrameStream, learner_batch
 from torchrl_r2.training.guard import NonFiniteGuard, NonFiniteUpdateError
 from torchrl_r2.training.progress import RunCounters, Schedules
 from torchrl_r2.training.replay import make_replay_buffer, sample_rows, write_back
+from torchrl_r2.training.run_checkpoint import CheckpointedRun
 from torchrl_r2.transforms import RandomShift
 
 __all__ = ["Trainer"]
@@ -58,7 +52,7 @@ __all__ = ["Trainer"]
 log = logging.getLogger(__name__)
 
 
-class Trainer:
+class Trainer(CheckpointedRun):
     """Train an R2-Dreamer (or baseline) agent on a task of any suite (:data:`~torchrl_r2.envs.SUITES`).
 
     The env's action spec picks the actor (continuous or one-hot,
@@ -155,6 +149,8 @@ class Trainer:
         self.update_ratio = DreamerV3UpdateRatio(train.updates_per_step)
         # The frame count the newest checkpoint holds: the end of a run saves only what is new.
         self._saved: int | None = None
+        # The checkpoint written or resumed from last: the next one links its replay rows.
+        self._checkpoint_dir: Path | None = None
         self._warmed_up = False
         self.collection: TrainingCollection | None = None
         self._episode_return = torch.zeros(train.num_envs)
@@ -172,9 +168,7 @@ class Trainer:
             self.evaluator.run_in_background(model, observation_shape, action_spec, self.agent.nets)
         if train.resume:
             self._resume(train.resume)
-        (self.run_dir / "config.json").write_text(
-            json.dumps({"model": asdict(model), "train": asdict(train)}, indent=2, default=str)
-        )
+        (self.run_dir / "config.json").write_text(json.dumps(self._saved_config(), indent=2))
 
     @property
     def frames(self) -> int:
@@ -414,44 +408,6 @@ class Trainer:
             for name, value in scalars.items():
                 self.logger.log_scalar(name, value, step=counters.frames)
         log.info("frames=%d %s", counters.frames, json.dumps({k: round(v, 4) for k, v in scalars.items()}))
-
-    # ------------------------------------------------------------ checkpoints
-    def _checkpoint(self) -> None:
-        # A non-finite state never replaces the last good checkpoint.
-        NonFiniteGuard.check_module(self.agent.nets, "network")
-        NonFiniteGuard.check_module(self.agent.loss_module, "learner")
-        self.evaluator.collect(wait=True)  # the checkpoint holds every evaluation requested before it
-        frames = self.counters.frames
-        state = {
-            "agent": self.agent.state_dict(),
-            "update_ratio": self.update_ratio.state_dict(),
-            "counters": self.counters.state_dict(),
-            "history": self.history,
-            "rng": rng_state(),
-            "logger": self.logger.state_dict() if self.logger is not None else None,
-            "config": {"model": asdict(self.model_config), "train": asdict(self.config)},
-        }
-        save_checkpoint(self.run_dir, frames, state, self.buffer, keep=self.config.keep_checkpoints)
-        self._saved = frames
-        self.counters.schedules.checkpoint.ran(frames)
-
-    def _resume(self, path: str) -> None:
-        state = load_checkpoint(path, self.buffer)
-        if "stream" not in state["counters"]:
-            raise ValueError(
-                f"resume={path!r}: this checkpoint holds transition replay from an older torchrl-r2 "
-                "(before frame rows); start a new run."
-            )
-        self.agent.load_state_dict(state["agent"])
-        self.update_ratio.load_state_dict(state["update_ratio"])
-        # The collector restarts every env: the stream closes their open episodes as truncated.
-        self.counters.load_state_dict(state["counters"])
-        self.evaluator.restore(state["history"])
-        set_rng_state(state["rng"])
-        self._saved = self.counters.frames
-        if self.logger is not None and state["logger"] is not None:
-            self.logger.load_state_dict(state["logger"])
-        log.info("resumed from %s at frame %d (%d updates)", path, self.counters.frames, self.counters.updates)
 
 
 def _replay_device(train: TrainConfig) -> torch.device:
