@@ -57,7 +57,7 @@ class CheckpointedRun:
             "agent": self.agent.state_dict(),
             "update_ratio": self.update_ratio.state_dict(),
             "counters": self.counters.state_dict(),
-            "history": self.history,
+            "history": json.loads(json.dumps(self.history)),  # as eval.jsonl holds it: plain data
             "rng": rng_state(),
             "logger": self.logger.state_dict() if self.logger is not None else None,
             "config": self._saved_config(),
