@@ -59,14 +59,15 @@ def write_policy_file(agent: R2DreamerAgent, model: R2DreamerConfig, train: Trai
 
     Examples:
         >>> import tempfile
+        >>> from torchrl.data import OneHot
         >>> from torchrl_r2 import R2DreamerConfig, make_agent
         >>> from torchrl_r2.training import TrainConfig
-        >>> model = R2DreamerConfig(size="tiny")
-        >>> agent = make_agent(model, action_dim=1, observation_shape=(5,))
-        >>> path = write_policy_file(agent, model, TrainConfig(task="cartpole_balance", from_pixels=False),
-        ...                          tempfile.mkdtemp() + "/policy.pt")
-        >>> sorted(torch.load(path, weights_only=True)["weights"])
-        ['actor', 'encoder', 'posterior', 'prior']
+        >>> agent = make_agent(R2DreamerConfig(size="tiny"), action_spec=OneHot(4))  # 64x64 pixels
+        >>> out = f"{tempfile.mkdtemp()}/policy.pt"
+        >>> content = torch.load(write_policy_file(agent, agent.config, TrainConfig(task="atari_pong"), out),
+        ...                      weights_only=True)
+        >>> sorted(content["weights"]), content["action_space"], content["observation_shape"]
+        (['actor', 'encoder', 'posterior', 'prior'], {'kind': 'one_hot', 'sizes': [4]}, [3, 64, 64])
     """
     nets = agent.nets
     space = nets.action_space
