@@ -41,9 +41,18 @@ class TestPresets:
         model, train = _compose("preset=cpu_demo")
         assert (train.final_episodes, train.random_baseline) == (10, True)
         # Only the evaluation schedule changed for the final evaluation: the learner's settings stay.
-        assert (train.eval_every, train.eval_episodes, train.video_every) == (5000, 1, 1)
-        assert (train.frames, train.action_repeat, train.train_ratio, model.lr) == (10000, 4, 256, 3.0e-4)
+        assert (train.eval_every, train.eval_episodes, train.video_every) == (7500, 1, 1)
+        assert (train.frames, train.action_repeat, train.train_ratio, model.lr) == (15000, 4, 64, 3.0e-4)
+        assert (model.cnn_kernel, train.batch_size, train.batch_length) == (3, 16, 16)
         assert (train.compile, train.mixed_precision) == ("regional", "auto")
+
+    def test_the_learning_check_follows_the_demo_for_longer(self):
+        demo_model, demo = _compose("preset=cpu_demo")
+        model, train = _compose("preset=cpu_learning_check")
+        assert model == demo_model
+        same = ("task", "action_repeat", "batch_size", "batch_length", "train_ratio", "compile", "mixed_precision")
+        assert {k: getattr(train, k) for k in same} == {k: getattr(demo, k) for k in same}
+        assert (train.frames, train.final_episodes, train.random_baseline) == (60000, 10, True)
         _, default = _compose()
         assert (default.final_episodes, default.random_baseline) == (10, False)
 

@@ -1,14 +1,27 @@
 # @package _global_
-# A short real run on a 2-core CPU (measured in benchmarks/RESULTS.md, "Learning checks" and issue 15):
-# pixel cartpole_swingup with the "tiny" model and TorchRL's stride-2 encoder (cheaper than the
-# reference one), one env, action repeat 4 (PlaNet's choice for cartpole; the paper uses 2),
-# a train ratio of 256 instead of 512 (1,233 updates), a faster learning rate than the paper's, a
-# bf16 autocast of the learner's forward pass and regional compilation of the learner's per-step
-# cells (about 30 s of TorchInductor compile on the first update; needs a C++ compiler, which
-# scripts/setup.sh installs; train.compile=off runs eager, train.train_ratio=128 halves the updates).
+# The main job: a short real R2-Dreamer run from pixels that fits 15 minutes of 2 idle cores on
+# both CPU classes (AVX2 without native bf16, and AVX-512 with bf16). Why each setting
+# (measured in benchmarks/RESULTS.md, "The main job on every CPU", issue 21):
+# - pixel cartpole_swingup: the DMC task a small model learns soonest from pixels;
+# - one env, action repeat 4 (PlaNet's choice for cartpole; the paper uses 2): twice the task time
+#   per rendered frame;
+# - the "tiny" model with TorchRL's stride-2 encoder and 3x3 kernels, and 16x16 replayed
+#   segments: on AVX2 in float32 the convolutions are half the update and run at the CPU's peak,
+#   so only fewer FLOPs help; 3x3 instead of 5x5 and 16 instead of 32 steps per segment cut the
+#   update from 1.68 s to 0.74 s (eager, one thread) with learning intact;
+# - 15k frames at a train ratio of 64 (937 updates): one seed in three collapsed with 10k frames
+#   and ratio 96; more frames and fewer updates per frame kept every seed learning;
+# - lr 3e-4 with a 50-update warm-up: the paper's 4e-5 learns nothing in 937 updates, 2e-4 less
+#   than 3e-4;
+# - train.mixed_precision stays "auto" (bf16 only where the CPU computes it natively: on AVX2 a
+#   bf16 matmul is 35x slower than float32) and regional compilation of the learner's per-step
+#   cells (faster than eager on both classes once compiled; about 70 s of TorchInductor compile
+#   on the first update, which needs the C++ compiler scripts/setup.sh installs;
+#   train.compile=off runs eager).
 # It ends with 10 evaluation episodes and the random policy on the same seeds, printed as
 # "final return A +- s (n) vs random B +- s (n)". A rendered evaluation episode costs 5-6 s
-# of CPU (a GIF 2.5 s), so the evaluations during training are 1 episode at 0 and 5k frames.
+# of CPU (a GIF 2.5 s), so the evaluations during training are 1 episode at 0 and 7.5k frames;
+# the curve also shows every training episode's return.
 env:
   task: cartpole_swingup
   num_envs: 1
@@ -16,20 +29,21 @@ env:
 model:
   size: tiny
   encoder: torchrl
+  cnn_kernel: 3
   lr: 3.0e-4
   warmup_updates: 50
 train:
-  steps: 10000
-  batch_length: 32
-  train_ratio: 256
+  steps: 15000
+  batch_length: 16
+  train_ratio: 64
   steps_per_collect: 16
   replay_capacity: 100000
   compile: regional
 eval:
-  every: 5000
+  every: 7500
   episodes: 1
   random_baseline: true
-  video_every: 1           # frames 0, 5k and the final evaluation
+  video_every: 1           # frames 0, 7.5k and the final evaluation
 logger:
   log_every: 1000
 checkpoint:

@@ -1,12 +1,12 @@
 # @package _global_
-# A learning check from pixels that fits 2 hours of this 2-core CPU: pixel cartpole_swingup,
-# "tiny" model, TorchRL's stride-2 encoder, one env, action repeat 4, train ratio 128, lr 3e-4
-# with a 50-update warm-up, bf16 autocast of the eager learner (the cpu_demo's settings before it
-# moved to train ratio 256 and regional compilation) for 60k frames:
-# 3,750 updates. It ends with 10 evaluation episodes and the random policy
-# on the same seeds ("final return A +- s (n) vs random B +- s (n)"); the check passes when the
-# final return is at least 3 standard errors above random's. Measured: benchmarks/RESULTS.md,
-# "Learning checks" (issue 15).
+# A longer learning check from pixels with the main job's settings (preset cpu_demo: pixel
+# cartpole_swingup, "tiny" model, TorchRL's stride-2 encoder with 3x3 kernels, 16x16 replayed
+# segments, one env, action repeat 4, train ratio 64, lr 3e-4 with a 50-update warm-up,
+# precision chosen by the machine, regional compilation) for 60k frames: 3,750 updates, about
+# an hour of this 2-core CPU. It ends with 10 evaluation episodes and the random policy on the
+# same seeds ("final return A +- s (n) vs random B +- s (n)"); the check passes when the final
+# return is at least 3 standard errors above random's. Measured: benchmarks/RESULTS.md,
+# "Learning checks".
 env:
   task: cartpole_swingup
   num_envs: 1
@@ -14,14 +14,16 @@ env:
 model:
   size: tiny
   encoder: torchrl
+  cnn_kernel: 3
   lr: 3.0e-4
   warmup_updates: 50
 train:
   steps: 60000
-  batch_length: 32
-  train_ratio: 128
+  batch_length: 16
+  train_ratio: 64
   steps_per_collect: 16
   replay_capacity: 100000
+  compile: regional
 eval:
   episodes: 2
   random_baseline: true
