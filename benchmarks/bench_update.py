@@ -47,7 +47,7 @@ import torchrl  # noqa: E402
 from torchrl_r2 import MODEL_SIZES, REP_LOSSES, R2DreamerConfig, make_agent  # noqa: E402
 from torchrl_r2 import make_sample  # noqa: E402
 from torchrl_r2.config import ENCODERS  # noqa: E402
-from torchrl_r2.compile_cells import resolve_compile_mode  # noqa: E402
+from torchrl_r2.cells import resolve_compile_mode  # noqa: E402
 from torchrl_r2.cpu_memory import retain_freed_memory  # noqa: E402
 from torchrl_r2.precision import native_bf16, resolve_mixed_precision  # noqa: E402
 

@@ -2,11 +2,12 @@
 
 :func:`make_agent` returns an :class:`R2DreamerAgent`: the networks, the world
 model, a :class:`torchrl.objectives.DreamerV3Loss` whose model loss is built by
-the registry entry (:mod:`torchrl_r2.registry`) that ``config.rep_loss`` names, the
+the registry entry (:mod:`torchrl_r2.methods`) that ``config.rep_loss`` names, the
 optimiser ``config.optimizer`` names (LaProp + AGC by default), the slow-critic
 updater (plus the model loss's own per-update step, DreamerPro's EMA target), the
 update stepper, the acting policy and the imagination env. Every setting is passed explicitly with the paper's value:
-TorchRL's DreamerV3 defaults differ.
+TorchRL's DreamerV3 defaults differ. The method is looked up once, here, and handed
+to the networks, whose heads, loss and updater it builds from its own settings.
 """
 from __future__ import annotations
 
@@ -27,14 +28,14 @@ from torchrl.objectives import (
 from torchrl.objectives.utils import TargetNetUpdater, ValueEstimators
 from torchrl.trainers.algorithms import DreamerV3Optimizer
 
-from torchrl_r2 import methods  # noqa: F401  (registers the built-in representation methods)
-from torchrl_r2.compile_cells import check_cpu_compiler, compile_cells, resolve_compile_mode
+from torchrl_r2.cells import resolve_compile_mode
+from torchrl_r2.compile_cells import check_cpu_compiler, compile_cells
 from torchrl_r2.config import R2DreamerConfig
+from torchrl_r2.methods.registry import get_method
 from torchrl_r2.modules.world_model import DreamerNets
 from torchrl_r2.objectives.imagination import ImaginationActorLoss
 from torchrl_r2.optim import LaProp
 from torchrl_r2.precision import resolve_mixed_precision
-from torchrl_r2.registry import MODEL_LOSSES, MODEL_UPDATERS, get_method
 from torchrl_r2.stepper import R2DreamerStepper, TargetUpdaters
 from torchrl_r2.validation import check_entries
 
@@ -46,8 +47,6 @@ __all__ = [
     "check_replay_batch",
     "make_agent",
     "make_model_loss",
-    "MODEL_LOSSES",
-    "MODEL_UPDATERS",
     "OPTIMIZER_CLASSES",
 ]
 
@@ -60,15 +59,17 @@ OPTIMIZER_CLASSES: dict[str, type[torch.optim.Optimizer]] = {
 
 
 def make_model_loss(config: R2DreamerConfig, nets: DreamerNets) -> LossModule:
-    """Return the world-model loss that ``config.rep_loss`` names, over ``nets``.
+    """Return the world-model loss of ``nets.method`` (the method ``config.rep_loss`` names), over ``nets``.
 
     Args:
-        config (R2DreamerConfig): Weights and ``rep_loss``.
-        nets (DreamerNets): Networks built for the same config (the same ``rep_loss``).
+        config (R2DreamerConfig): The shared weights (``config.world_model_weights``).
+        nets (DreamerNets): Networks built for the same config: their ``method`` and
+            ``method_settings``.
 
-    The builder of the method's registry entry makes the loss; its ``pixels`` key
-    is then set to the observation key of ``nets``. A pixels-only method on vector
-    observations raises ``ValueError``.
+    The builder of the method's registry entry makes the loss from the method's
+    settings and the shared weights; its ``pixels`` key is then set to the
+    observation key of ``nets``. A pixels-only method on vector observations
+    raises ``ValueError``.
 
     Returns:
         A loss with TorchRL's ``DreamerV3ModelLoss`` interface (``forward(sample) ->
@@ -81,13 +82,13 @@ def make_model_loss(config: R2DreamerConfig, nets: DreamerNets) -> LossModule:
         >>> type(make_model_loss(cfg, DreamerNets(cfg, action_dim=2))).__name__
         'ReconstructionWorldModelLoss'
     """
-    method = get_method(config.rep_loss)
+    method = nets.method
     if method.pixels_only and not nets.from_pixels:
         raise ValueError(
             f"rep_loss={method.name!r} ({method.title}) augments images and needs pixel observations "
             f"(C, H, W); got observation_shape {nets.observation_shape}."
         )
-    loss = method.build_loss(config, nets.world_model(), nets)
+    loss = method.build_loss(nets.world_model(), nets, nets.method_settings, config.world_model_weights)
     loss.set_keys(pixels=nets.observation_key)
     return loss
 
@@ -114,8 +115,8 @@ class R2DreamerAgent:
         policy (TensorDictSequential): Recurrent acting policy for collectors.
         imagination_env (DreamerEnv): The latent imagination environment.
         model_updater (TargetNetUpdater or None): The model loss's own per-update
-            step (:data:`MODEL_UPDATERS`; DreamerPro's EMA target, prototype
-            norm and update count), ``None`` for the other losses.
+            step (its method's ``build_updater``: DreamerPro's EMA target,
+            prototype norm and update count), ``None`` for the other losses.
     """
 
     config: R2DreamerConfig
@@ -269,7 +270,8 @@ def make_agent(
     if isinstance(mixed_precision, str):  # "auto" (a bool is taken as given; the run config warns for it)
         mixed_precision = resolve_mixed_precision(mixed_precision, device).mixed_precision
     check_cpu_compiler(compile_mode, device)
-    nets = DreamerNets(config, action_dim, observation_shape, action_spec=action_spec).to(device)
+    method = get_method(config.rep_loss)  # the one lookup: the networks, the loss and the updater follow it
+    nets = DreamerNets(config, action_dim, observation_shape, action_spec=action_spec, method=method).to(device)
     model_loss = make_model_loss(config, nets)
     imagination_env = nets.imagination_env()
     value_model = nets.value_model()
@@ -307,8 +309,7 @@ def make_agent(
     ).to(device)
     target_updater = SoftUpdate(value_loss, tau=config.slow_critic_tau)
     # Built after ``.to(device)``, like the slow critic's: updaters keep references to the tensors.
-    build_updater = get_method(config.rep_loss).build_updater
-    model_updater = build_updater(config, model_loss) if build_updater else None
+    model_updater = method.build_updater(model_loss, nets.method_settings) if method.build_updater else None
     optimizer = OPTIMIZER_CLASSES[config.optimizer](
         loss_module.parameters(),
         lr=config.lr,

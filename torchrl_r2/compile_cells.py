@@ -13,9 +13,13 @@ that step once and the Python loop reuses its graph for every ``t``:
   the actor's sample and the prior's next state, under ``no_grad``), reused for the
   ``H`` imagined steps;
 * each channel RMSNorm of the image encoder (and decoder) with the SiLU after it
-  (:meth:`~torchrl_r2.modules.rms_norm.ChannelRMSNorm.compile_step`, forward and
+  (:meth:`~torchrl_r2.modules.rms_norm.ChannelRMSNorm.normalise`, forward and
   backward): on the largest maps of the update, eager code makes about ten passes over
   memory where Inductor's fused kernels make two or three.
+
+This module is the one compile site: the modules expose their step functions and
+read the compiled forms through :mod:`torchrl_r2.cells`; only
+:func:`torchrl_r2.make_agent` imports this module, which fills those cells in.
 
 Everything else stays eager. The step cells take their inputs as separate
 one-step tensors of fixed shapes, so with ``dynamic=False`` each compiles once per
@@ -37,65 +41,18 @@ import shutil
 import torch
 from torch import nn
 
-__all__ = ["COMPILE_MODES", "check_cpu_compiler", "compile_cells", "find_cells", "resolve_compile_mode", "set_cell"]
+from torchrl_r2.cells import COMPILE_MODES, resolve_compile_mode, set_cell  # noqa: F401  (the first two:
+# deprecated import path, one release; they live in torchrl_r2.cells)
+from torchrl_r2.modules.rms_norm import ChannelRMSNorm, fuse_norm_activations
+from torchrl_r2.modules.rssm import R2RSSMRollout
+from torchrl_r2.objectives.imagination import ImaginationActorLoss
 
-#: ``train.compile`` values: eager, per-step cells, the whole update.
-COMPILE_MODES = ("off", "regional", "full")
+__all__ = ["check_cpu_compiler", "compile_cell", "compile_cells", "find_cells"]
 
-
-def resolve_compile_mode(value, name: str = "compile") -> str:
-    """The compile mode of a setting: one of :data:`COMPILE_MODES`; ``True`` is ``"full"``, ``False`` ``"off"``.
-
-    Args:
-        value (str or bool): ``"off"``, ``"regional"``, ``"full"`` or a bool (the old setting).
-        name (str, optional): The option's name in the error. Defaults to ``"compile"``.
-
-    Returns:
-        The mode, a str.
-
-    Examples:
-        >>> from torchrl_r2.compile_cells import resolve_compile_mode
-        >>> resolve_compile_mode(True), resolve_compile_mode("regional")
-        ('full', 'regional')
-    """
-    if value is True:
-        return "full"
-    if value is False:
-        return "off"
-    if isinstance(value, str) and value in COMPILE_MODES:
-        return value
-    raise ValueError(
-        f"{name} must be one of {COMPILE_MODES} (or a bool: True means 'full', False 'off'); got {value!r}."
-    )
-
-
-def set_cell(owner: nn.Module, name: str, function, **options) -> None:
-    """Store ``torch.compile(function, **options)`` as ``owner``'s cell ``name``; ``off=True`` drops it.
-
-    The cell lives in ``owner.__dict__``, outside the module's attributes: a function, not a
-    submodule or state, so state dicts, ``.to()`` and ``deepcopy`` of the module ignore it. Every
-    ``compile_step`` (the posterior step, the imagination step, the fused norms) stores its
-    cell this way.
-
-    Args:
-        owner (nn.Module): The module whose forward looks the cell up.
-        name (str): The key in ``owner.__dict__``.
-        function (callable): What to compile.
-        **options: ``torch.compile`` keyword arguments, plus ``off`` (bool).
-
-    Examples:
-        >>> import torch
-        >>> from torchrl_r2.compile_cells import set_cell
-        >>> layer = torch.nn.Linear(2, 2)
-        >>> set_cell(layer, "_cell", layer.forward, dynamic=False)
-        >>> set_cell(layer, "_cell", layer.forward, off=True)
-        >>> "_cell" in layer.__dict__
-        False
-    """
-    if options.pop("off", False):
-        owner.__dict__.pop(name, None)
-        return
-    owner.__dict__[name] = torch.compile(function, **options)
+#: The class of each module with a compilable step -> the step method's name.
+STEPS = {R2RSSMRollout: "posterior_step", ImaginationActorLoss: "imagine_step", ChannelRMSNorm: "normalise"}
+#: The steps that run without gradients (their compiled form is traced under ``no_grad``).
+NO_GRAD_STEPS = ("imagine_step",)
 
 
 def check_cpu_compiler(mode: str, device: torch.device | str) -> None:
@@ -112,7 +69,6 @@ def check_cpu_compiler(mode: str, device: torch.device | str) -> None:
         RuntimeError: If ``mode`` compiles on CPU and no C++ compiler is on ``PATH``.
 
     Examples:
-        >>> from torchrl_r2.compile_cells import check_cpu_compiler
         >>> check_cpu_compiler("off", "cpu")  # eager: nothing to check
     """
     if mode == "off" or torch.device(device).type != "cpu":
@@ -129,7 +85,7 @@ def check_cpu_compiler(mode: str, device: torch.device | str) -> None:
 
 
 def find_cells(module: nn.Module) -> list[nn.Module]:
-    """The modules under ``module`` that have a compilable per-step cell (``compile_step``).
+    """The RSSM rollouts and imagination losses under ``module``: the loops whose step is compiled.
 
     Args:
         module (nn.Module): Usually the agent's ``loss_module``.
@@ -140,14 +96,10 @@ def find_cells(module: nn.Module) -> list[nn.Module]:
 
     Examples:
         >>> from torchrl_r2 import R2DreamerConfig, make_agent
-        >>> from torchrl_r2.compile_cells import find_cells
         >>> agent = make_agent(R2DreamerConfig(size="tiny"), action_dim=1)
         >>> [type(m).__name__ for m in find_cells(agent.loss_module)]
         ['R2RSSMRollout', 'ImaginationActorLoss']
     """
-    from torchrl_r2.modules.rssm import R2RSSMRollout
-    from torchrl_r2.objectives.imagination import ImaginationActorLoss
-
     return [m for m in module.modules() if isinstance(m, (R2RSSMRollout, ImaginationActorLoss))]
 
 
@@ -173,13 +125,10 @@ def compile_cells(module: nn.Module, **options) -> list[nn.Module]:
 
     Examples:
         >>> from torchrl_r2 import R2DreamerConfig, make_agent
-        >>> from torchrl_r2.compile_cells import compile_cells
         >>> agent = make_agent(R2DreamerConfig(size="tiny"), action_dim=1)
         >>> [type(m).__name__ for m in compile_cells(agent.loss_module)][:3]
         ['R2RSSMRollout', 'ImaginationActorLoss', 'ChannelRMSNorm']
     """
-    from torchrl_r2.modules.rms_norm import fuse_norm_activations
-
     cells = find_cells(module)
     if not cells:
         raise ValueError(
@@ -188,5 +137,35 @@ def compile_cells(module: nn.Module, **options) -> list[nn.Module]:
     options.setdefault("dynamic", False)
     cells += fuse_norm_activations(module)
     for cell in cells:
-        cell.compile_step(**options)
+        compile_cell(cell, **options)
     return cells
+
+
+def compile_cell(owner: nn.Module, **options) -> None:
+    """Store ``torch.compile`` of ``owner``'s step (:data:`STEPS`) as its cell (:func:`torchrl_r2.cells.set_cell`).
+
+    Args:
+        owner (nn.Module): An :class:`~torchrl_r2.modules.rssm.R2RSSMRollout`, an
+            :class:`~torchrl_r2.objectives.ImaginationActorLoss` or a
+            :class:`~torchrl_r2.modules.rms_norm.ChannelRMSNorm`.
+        **options: ``torch.compile`` keyword arguments.
+
+    Raises:
+        TypeError: ``owner`` has no compilable step.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_r2.cells import get_cell
+        >>> from torchrl_r2.modules.rms_norm import ChannelRMSNorm
+        >>> norm = ChannelRMSNorm(3, activation=torch.nn.SiLU())
+        >>> compile_cell(norm, dynamic=False)
+        >>> callable(get_cell(norm, "normalise"))
+        True
+    """
+    step = next((name for kind, name in STEPS.items() if isinstance(owner, kind)), None)
+    if step is None:
+        raise TypeError(f"{type(owner).__name__} has no compilable step; the cells are {[k.__name__ for k in STEPS]}.")
+    function = getattr(owner, step)
+    if step in NO_GRAD_STEPS:
+        function = torch.no_grad()(function)
+    set_cell(owner, step, torch.compile(function, **options))

@@ -1,35 +1,38 @@
 """Configuration of the R2-Dreamer learner: paper defaults and model sizes.
 
-Every hyperparameter lives in exactly one field here, with its default; the
-settings of one representation method only are a nested dataclass of their own
-(``R2DreamerConfig.dreamer_pro``: :class:`DreamerProConfig`). The Hydra recipe of
-``examples/`` registers these dataclasses as its schema
-(:mod:`torchrl_r2.training.recipe`), so ``model.<field>`` and
-``model.dreamer_pro.<field>`` are these names. Sizes are overlays that set widths only.
+Every hyperparameter lives in exactly one field, with its default. The fields every
+method shares are :class:`R2DreamerConfig`'s own; the settings of one
+representation method are a nested dataclass that the method's registry entry
+names (:class:`~torchrl_r2.methods.RepresentationMethod`: ``settings`` and
+``settings_name``), and every registered method's settings are a field of the
+config: ``R2DreamerConfig().dreamer_pro`` is a
+:class:`~torchrl_r2.objectives.DreamerProConfig`. The Hydra recipe of
+``examples/`` registers the same fields as its schema
+(:mod:`torchrl_r2.training.recipe`, :meth:`R2DreamerConfig.recipe_schema`), so
+``model.<field>`` and ``model.dreamer_pro.<field>`` are these names. Sizes are
+overlays that set widths only.
+
+This module imports the registry and the shared loss weights, not the losses.
 """
 from __future__ import annotations
 
 import dataclasses
 import functools
-import typing
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import Any, ClassVar
 
-from torchrl_r2.objectives.weights import WorldModelWeights
-from torchrl_r2.registry import REP_LOSSES, get_method
+from torchrl_r2.loss_settings import MethodSettings, WorldModelWeights
+from torchrl_r2.methods.registry import RepresentationMethod, get_method, method_settings
 from torchrl_r2.validation import check_fields, check_number
 
 __all__ = [
-    "BarlowTwinsConfig",
-    "DreamerProConfig",
-    "InfoNCEConfig",
-    "ModelSize",
-    "MODEL_SIZES",
-    "R2DreamerConfig",
-    "ReconstructionConfig",
-    "REP_LOSSES",
     "ENCODERS",
+    "MODEL_SIZES",
+    "ModelSize",
     "OPTIMIZERS",
+    "R2DreamerConfig",
+    "METHOD_FOLLOWS_REP_LOSS",
     "STRAIGHT_THROUGH_ESTIMATORS",
 ]
 #: Image encoders selectable with ``R2DreamerConfig.encoder``.
@@ -76,162 +79,27 @@ MODEL_SIZES: dict[str, ModelSize] = {
 }
 
 
-class _MethodSettings:
-    """Base of a method's nested settings: checked on construction and by :meth:`validate`.
-
-    Subclasses (dataclasses) list the fields that must be ``>= 0``, ``> 0`` and ``>= 1``.
-    """
-
-    _non_negative: tuple[str, ...] = ()
-    _positive: tuple[str, ...] = ()
-    _at_least_one: tuple[str, ...] = ()
-
-    def __post_init__(self) -> None:
-        self.validate()
-
-    def validate(self) -> None:
-        """Types, then ranges; one error naming ``Class.field`` and the value (NaN and inf refused)."""
-        check_fields(self)
-        rules = ((self._non_negative, 0, False), (self._positive, 0, True), (self._at_least_one, 1, False))
-        for names, low, strict in rules:
-            for name in names:
-                check_number(f"{type(self).__name__}.{name}", getattr(self, name), low=low, strict=strict)
-
-
-@dataclass
-class BarlowTwinsConfig(_MethodSettings):
-    """Settings of R2-Dreamer's Barlow Twins term (``rep_loss="r2dreamer"``; Hydra ``model.barlow_twins.*``).
-
-    Args:
-        lambda_barlow (float): Barlow Twins weight ``beta_BT``. Defaults to ``0.05``.
-        redundancy_weight (float): Barlow Twins ``alpha``. Defaults to ``5e-4``.
-        eps (float): Standardisation epsilon. Defaults to ``1e-5``.
-
-    Examples:
-        >>> from torchrl_r2.config import BarlowTwinsConfig
-        >>> BarlowTwinsConfig(lambda_barlow=-1.0)
-        Traceback (most recent call last):
-        ...
-        ValueError: BarlowTwinsConfig.lambda_barlow must be >= 0, got -1.0.
-    """
-
-    lambda_barlow: float = 0.05
-    redundancy_weight: float = 5e-4
-    eps: float = 1e-5
-
-    _non_negative = ("lambda_barlow", "redundancy_weight")
-    _positive = ("eps",)
-
-
-@dataclass
-class ReconstructionConfig(_MethodSettings):
-    """Settings of Dreamer's decoder term (``rep_loss="dreamer"``; Hydra ``model.reconstruction.*``).
-
-    Args:
-        lambda_reconstruction (float): Decoder weight. Defaults to ``1.0``.
-
-    Examples:
-        >>> from torchrl_r2.config import ReconstructionConfig
-        >>> ReconstructionConfig().lambda_reconstruction
-        1.0
-    """
-
-    lambda_reconstruction: float = 1.0
-
-    _non_negative = ("lambda_reconstruction",)
-
-
-@dataclass
-class InfoNCEConfig(_MethodSettings):
-    """Settings of the InfoNCE term (``rep_loss="infonce"``; Hydra ``model.infonce.*``).
-
-    Args:
-        lambda_infonce (float): InfoNCE weight. Defaults to ``1.0``.
-
-    Examples:
-        >>> from torchrl_r2.config import InfoNCEConfig
-        >>> InfoNCEConfig(lambda_infonce=float("nan"))
-        Traceback (most recent call last):
-        ...
-        ValueError: InfoNCEConfig.lambda_infonce must be finite, got nan.
-    """
-
-    lambda_infonce: float = 1.0
-
-    _non_negative = ("lambda_infonce",)
-
-
-@dataclass
-class DreamerProConfig(_MethodSettings):
-    """Settings of DreamerPro (``rep_loss="dreamerpro"``; Hydra ``model.dreamer_pro.*``).
-
-    Args:
-        lambda_swav (float): The SwAV term between two augmented views.
-            Defaults to ``1.0``.
-        lambda_temporal (float): The temporal term (latent state predicts the
-            prototype assignment of its frame). Defaults to ``1.0``.
-        lambda_norm (float): The penalty on projection norms away from 1.
-            Defaults to ``1.0``.
-        num_prototypes (int): Prototypes ``P``. Defaults to ``2500``.
-        prototype_dim (int): Size of the prototype space. Defaults to ``32``.
-        temperature (float): Softmax temperature of the prototype scores.
-            Defaults to ``0.1``.
-        sinkhorn_eps (float): Entropic regularisation of Sinkhorn-Knopp.
-            Defaults to ``0.05``.
-        sinkhorn_iterations (int): Sinkhorn-Knopp rounds. Defaults to ``3``.
-        freeze_prototypes_updates (int): Updates during which the prototypes get
-            no gradient. Defaults to ``10_000``.
-        target_encoder_tau (float): EMA fraction of the target encoder and
-            projection per update, in ``(0, 1]``. Defaults to ``0.05``.
-        shift (int): Maximum random shift (pixels) of the augmented views, one
-            shift per sequence. Defaults to ``3``.
-        warm_up (int): First steps of each sequence left out of the SwAV and
-            temporal terms. Defaults to ``1``.
-
-    Examples:
-        >>> from torchrl_r2.config import DreamerProConfig
-        >>> DreamerProConfig(num_prototypes=64).num_prototypes
-        64
-        >>> DreamerProConfig(target_encoder_tau=0.0)
-        Traceback (most recent call last):
-        ...
-        ValueError: DreamerProConfig.target_encoder_tau must be in (0, 1], got 0.0.
-    """
-
-    lambda_swav: float = 1.0
-    lambda_temporal: float = 1.0
-    lambda_norm: float = 1.0
-    num_prototypes: int = 2500
-    prototype_dim: int = 32
-    temperature: float = 0.1
-    sinkhorn_eps: float = 0.05
-    sinkhorn_iterations: int = 3
-    freeze_prototypes_updates: int = 10_000
-    target_encoder_tau: float = 0.05
-    shift: int = 3
-    warm_up: int = 1
-
-    _non_negative = (
-        "lambda_swav", "lambda_temporal", "lambda_norm", "freeze_prototypes_updates", "shift", "warm_up"
-    )
-    _positive = ("temperature", "sinkhorn_eps")
-    _at_least_one = ("num_prototypes", "prototype_dim", "sinkhorn_iterations")
-
-    def validate(self) -> None:
-        super().validate()
-        if not 0 < self.target_encoder_tau <= 1:
-            raise ValueError(
-                f"DreamerProConfig.target_encoder_tau must be in (0, 1], got {self.target_encoder_tau}."
-            )
-
-
 @dataclass
 class R2DreamerConfig:
     """All learner hyperparameters, with the paper's values as defaults.
 
+    Besides the fields below, every registered representation method with settings
+    of its own adds one field, named by its entry's ``settings_name`` and holding its
+    settings dataclass (a dict of its fields is converted): ``barlow_twins``
+    (:class:`~torchrl_r2.objectives.BarlowTwinsConfig`, ``"r2dreamer"``),
+    ``reconstruction`` (:class:`~torchrl_r2.objectives.ReconstructionConfig`,
+    ``"dreamer"``), ``infonce`` (:class:`~torchrl_r2.objectives.InfoNCEConfig`) and
+    ``dreamer_pro`` (:class:`~torchrl_r2.objectives.DreamerProConfig`,
+    ``"dreamerpro"``), plus those of methods registered later. Every method's
+    settings are kept, not only those of ``rep_loss``. That is why an instance's
+    class is ``R2DreamerConfig`` extended with those fields, made when the config is
+    built (:meth:`recipe_schema` gives the same class to Hydra); it is still an
+    ``R2DreamerConfig`` (``isinstance``), prints, compares, copies and pickles as one.
+
     Args:
         size (str): A key of :data:`MODEL_SIZES`. Defaults to ``"12M"``.
-        rep_loss (str): Representation objective, one of :data:`REP_LOSSES`:
+        rep_loss (str): Representation objective, a registered method
+            (:func:`~torchrl_r2.methods.method_names`; Hydra also ``model.method``):
             ``"r2dreamer"`` (Barlow Twins), ``"dreamer"`` (a decoder:
             ``ReconstructionWorldModelLoss``), ``"infonce"`` (contrastive,
             Dreamer-InfoNCE), ``"dreamerpro"`` (SwAV prototypes with augmentation,
@@ -255,22 +123,17 @@ class R2DreamerConfig:
             of ``softmax(log p + g)``) or ``"probs"`` (DreamerV3 and TorchRL: a
             sample of ``p`` with the gradient of ``p``). Defaults to ``"gumbel"``.
         kl_unimix (float): Uniform mixture of the categoricals inside the dynamics
-            and representation KL. Defaults to ``0.0`` (the authors' code: KL of the
-            raw logits); ``0.01`` is DreamerV3's and TorchRL's KL of the unimix
-            distributions.
+            and representation KL (:attr:`WorldModelWeights.kl_unimix
+            <torchrl_r2.loss_settings.WorldModelWeights>`, the losses' ``unimix``), where
+            ``unimix`` is the mixture the latents are sampled from. Defaults to ``0.0``
+            (the authors' code: KL of the raw logits); ``0.01`` is DreamerV3's and
+            TorchRL's KL of the unimix distributions.
         lambda_reward (float): Reward NLL weight. Defaults to ``1.0``.
         lambda_continue (float): Continue NLL weight. Defaults to ``1.0``.
         lambda_dynamic (float): ``beta_dyn``. Defaults to ``1.0``.
         lambda_representation (float): ``beta_rep``. Defaults to ``0.1``.
         free_bits (float): Lower clip of each KL summed over the categoricals.
             Defaults to ``1.0``.
-        barlow_twins (BarlowTwinsConfig): ``"r2dreamer"``'s settings
-            (``lambda_barlow`` 0.05, ``redundancy_weight`` 5e-4, ``eps`` 1e-5).
-        reconstruction (ReconstructionConfig): ``"dreamer"``'s
-            (``lambda_reconstruction`` 1.0).
-        infonce (InfoNCEConfig): ``"infonce"``'s (``lambda_infonce`` 1.0).
-        dreamer_pro (DreamerProConfig): ``"dreamerpro"``'s (prototypes, Sinkhorn,
-            EMA target, shift: see :class:`DreamerProConfig`).
         imagination_horizon (int): Imagined steps. Defaults to ``15``.
         discount_horizon (float): ``gamma = 1 - 1 / discount_horizon``.
             Defaults to ``333``.
@@ -317,18 +180,13 @@ class R2DreamerConfig:
     head_layers: int = 1
     unimix: float = 0.01
     straight_through: str = "gumbel"
-    kl_unimix: float = WorldModelWeights.unimix
+    kl_unimix: float = WorldModelWeights.kl_unimix
     # The terms every method shares; their defaults are those of the losses' WorldModelWeights.
     lambda_reward: float = WorldModelWeights.lambda_reward
     lambda_continue: float = WorldModelWeights.lambda_continue
     lambda_dynamic: float = WorldModelWeights.lambda_dynamic
     lambda_representation: float = WorldModelWeights.lambda_representation
     free_bits: float = WorldModelWeights.free_bits
-    # One method's settings each (registry entry ``settings``).
-    barlow_twins: BarlowTwinsConfig = field(default_factory=BarlowTwinsConfig)
-    reconstruction: ReconstructionConfig = field(default_factory=ReconstructionConfig)
-    infonce: InfoNCEConfig = field(default_factory=InfoNCEConfig)
-    dreamer_pro: DreamerProConfig = field(default_factory=DreamerProConfig)
     imagination_horizon: int = 15
     discount_horizon: float = 333.0
     lmbda: float = 0.95
@@ -349,13 +207,24 @@ class R2DreamerConfig:
     agc: float = 0.3
     warmup_updates: int = 1000
 
+    #: The fields of the registered methods' settings, ``settings_name -> class`` (set on each instance's class).
+    _method_settings: ClassVar[dict[str, type[MethodSettings]]] = {}
+
+    def __new__(cls, *args, **kwargs):
+        return super().__new__(_with_method_settings(cls))
+
+    def __reduce__(self):
+        # The instance's class is made at run time: rebuild through the base class instead.
+        values = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        return (_rebuild, (_config_base(type(self)), values))
+
     def __post_init__(self) -> None:
         self.cnn_mults = tuple(self.cnn_mults)
-        for name, settings_class in _settings_fields(type(self)).items():
+        for name, settings_class in self._method_settings.items():
             value = getattr(self, name)
             if isinstance(value, Mapping):  # from a saved config or a Hydra dict
                 owner = f"{type(self).__name__}.{name}"
-                setattr(self, name, _settings_from_mapping(settings_class, value, owner))
+                setattr(self, name, settings_class.from_mapping(value, owner=owner))
         self.validate()
 
     def validate(self) -> None:
@@ -364,10 +233,10 @@ class R2DreamerConfig:
         Types first (``TypeError``: an ``int`` field given ``2.5``, a number given
         ``"1e-4"``, a nested settings field given something else), then ranges
         (``ValueError``; NaN and inf are refused everywhere). ``rep_loss`` must be
-        registered (:data:`REP_LOSSES`), and the method's settings field must exist.
+        registered (:func:`~torchrl_r2.methods.method_names`).
         """
         check_fields(self)
-        for name, settings_class in _settings_fields(type(self)).items():
+        for name, settings_class in self._method_settings.items():
             value = getattr(self, name)
             if not isinstance(value, settings_class):
                 raise TypeError(
@@ -378,10 +247,10 @@ class R2DreamerConfig:
         if self.size not in MODEL_SIZES:
             raise ValueError(f"size={self.size!r} is unknown; choose one of {sorted(MODEL_SIZES)}.")
         method = get_method(self.rep_loss)
-        if method.settings is not None and method.settings not in _settings_fields(type(self)):
+        if method.settings is not None and self._method_settings.get(method.settings_name) is not method.settings:
             raise ValueError(
-                f"rep_loss={self.rep_loss!r} reads its settings from {type(self).__name__}."
-                f"{method.settings}, which is not a field; add it (a dataclass with defaults) to the config class."
+                f"rep_loss={self.rep_loss!r} was registered after this config was built, which has no "
+                f"{method.settings_name!r} settings; build the config after registering the method."
             )
         for name, allowed in (
             ("encoder", ENCODERS),
@@ -419,8 +288,19 @@ class R2DreamerConfig:
             lambda_dynamic=self.lambda_dynamic,
             lambda_representation=self.lambda_representation,
             free_bits=self.free_bits,
-            unimix=self.kl_unimix,
+            kl_unimix=self.kl_unimix,
         )
+
+    def settings_of(self, method: RepresentationMethod) -> MethodSettings | None:
+        """``method``'s settings in this config (``self.<settings_name>``), ``None`` if it has none.
+
+        Examples:
+            >>> from torchrl_r2 import R2DreamerConfig
+            >>> from torchrl_r2.methods import get_method
+            >>> R2DreamerConfig(dreamer_pro={"shift": 2}).settings_of(get_method("dreamerpro")).shift
+            2
+        """
+        return None if method.settings is None else getattr(self, method.settings_name)
 
     @property
     def model(self) -> ModelSize:
@@ -436,21 +316,97 @@ class R2DreamerConfig:
         """Return a validated copy with ``changes`` applied."""
         return dataclasses.replace(self, **changes)
 
+    @classmethod
+    def recipe_schema(cls) -> type:
+        """The Hydra recipe's ``model`` node: the config's class with every registered method's settings.
+
+        It also has ``method``, the recipe's other name of ``rep_loss``
+        (``model.method=infonce``): its default is the interpolation
+        :data:`METHOD_FOLLOWS_REP_LOSS`, so it reads as ``rep_loss`` unless it is set,
+        and :meth:`from_recipe` takes it over ``rep_loss`` when it is set.
+
+        Examples:
+            >>> import dataclasses
+            >>> from torchrl_r2 import R2DreamerConfig
+            >>> names = [f.name for f in dataclasses.fields(R2DreamerConfig.recipe_schema())]
+            >>> names[:2], "dreamer_pro" in names, names[-1]
+            (['size', 'rep_loss'], True, 'method')
+        """
+        method = dataclasses.field(default=METHOD_FOLLOWS_REP_LOSS)
+        return dataclasses.make_dataclass(
+            cls.__name__, [("method", str, method)], bases=(_with_method_settings(cls),),
+            namespace={"__module__": cls.__module__, "__doc__": "The Hydra recipe's model node."},
+        )
+
+    @classmethod
+    def from_recipe(cls, values: Mapping[str, Any]) -> R2DreamerConfig:
+        """The config of the recipe's ``model`` node (:meth:`recipe_schema`): ``method``, when set, is ``rep_loss``.
+
+        Args:
+            values (Mapping): The node's entries, resolved or not.
+
+        Examples:
+            >>> from torchrl_r2 import R2DreamerConfig
+            >>> R2DreamerConfig.from_recipe({"method": "infonce", "infonce": {"lambda_infonce": 2.0}}).rep_loss
+            'infonce'
+            >>> R2DreamerConfig.from_recipe({"rep_loss": "dreamer", "method": "${.rep_loss}"}).rep_loss
+            'dreamer'
+        """
+        values = dict(values)
+        method = values.pop("method", None)
+        if method is not None and method != METHOD_FOLLOWS_REP_LOSS:
+            values["rep_loss"] = method
+        return cls(**values)
+
+
+#: The recipe's default of ``model.method``: an interpolation that reads ``model.rep_loss``.
+METHOD_FOLLOWS_REP_LOSS = "${.rep_loss}"
+
+
+def _config_base(config_class: type) -> type:
+    """The class a config's class was made from (the class itself when it is written in code)."""
+    return config_class.__dict__.get("_config_base", config_class)
+
+
+def _with_method_settings(config_class: type) -> type:
+    """``config_class``'s base with one field per registered method's settings (see :class:`R2DreamerConfig`)."""
+    return _config_class(_config_base(config_class), tuple(method_settings().items()))
+
 
 @functools.cache
-def _settings_fields(config_class: type) -> dict[str, type]:
-    """The fields of ``config_class`` that hold a method's nested settings: name -> dataclass."""
-    hints = typing.get_type_hints(config_class)
-    return {
-        f.name: hints[f.name]
-        for f in dataclasses.fields(config_class)
-        if isinstance(hints[f.name], type) and issubclass(hints[f.name], _MethodSettings)
+def _config_class(base: type, settings: tuple[tuple[str, type[MethodSettings]], ...]) -> type:
+    own = {f.name for f in dataclasses.fields(base)}
+    for name, settings_class in settings:
+        if name in own:
+            raise ValueError(
+                f"a method's settings_name {name!r} ({settings_class.__name__}) is a field of "
+                f"{base.__name__} itself; register the method under another settings_name."
+            )
+    fields = [(name, kind, dataclasses.field(default_factory=kind)) for name, kind in settings]
+    namespace = {
+        "__module__": base.__module__,
+        "__qualname__": base.__qualname__,
+        "__doc__": base.__doc__,
+        "_config_base": base,
+        "_method_settings": dict(settings),
     }
+    return dataclasses.make_dataclass(base.__name__, fields, bases=(base,), namespace=namespace)
 
 
-def _settings_from_mapping(settings_class: type, values: Mapping, owner: str):
-    names = [f.name for f in dataclasses.fields(settings_class)]
-    unknown = sorted(set(values) - set(names))
-    if unknown:
-        raise TypeError(f"{owner} has no field {unknown[0]!r}; its fields are {names}.")
-    return settings_class(**values)
+def _rebuild(base: type, values: dict) -> R2DreamerConfig:
+    return base(**values)
+
+
+#: Deprecated (one release): the settings classes moved next to their losses (:mod:`torchrl_r2.objectives`).
+_MOVED_SETTINGS = {
+    "BarlowTwinsConfig": "r2dreamer",
+    "ReconstructionConfig": "dreamer",
+    "InfoNCEConfig": "infonce",
+    "DreamerProConfig": "dreamerpro",
+}
+
+
+def __getattr__(name: str):
+    if name in _MOVED_SETTINGS:  # the registry holds the class: no import of the losses here
+        return get_method(_MOVED_SETTINGS[name]).settings
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Mapping, Sequence
+from typing import Any
 
 import torch
 from tensordict import TensorDictBase
@@ -23,6 +24,7 @@ __all__ = [
     "check_image_size",
     "check_number",
     "check_positive_int",
+    "check_registration",
     "entry_name",
 ]
 
@@ -255,3 +257,49 @@ def check_image_size(name: str, height: int, width: int, num_stages: int) -> Non
             f"{name}: height and width must be divisible by 2 ** len(mults) = {factor}, "
             f"got {height}x{width}."
         )
+
+
+def check_registration(
+    entry: Any,
+    kind: type,
+    registered: Mapping[str, Any],
+    *,
+    replace: bool,
+    noun: str,
+    label: str,
+    callables: Sequence[str],
+) -> None:
+    """The checks every registry of the package (methods, suites) runs before it adds ``entry`` under ``entry.name``.
+
+    Args:
+        entry: The new entry (a dataclass with a ``name``).
+        kind (type): The class entries must be.
+        registered (Mapping): The registry so far.
+        replace (bool): Whether a taken name may be replaced.
+        noun (str): What an entry is called in messages (``"method"``, ``"suite"``).
+        label (str): How messages name the entry, a format string of its name (``"suite {!r}"``).
+        callables (sequence of str): The entry's fields that must be callable or ``None``.
+
+    Raises:
+        TypeError: ``entry`` is not a ``kind``, or a field of ``callables`` is not callable.
+        ValueError: an empty name, or a taken one without ``replace``.
+
+    Examples:
+        >>> from torchrl_r2.envs import SUITES, Suite
+        >>> check_registration(SUITES["dmc"], Suite, SUITES, replace=False, noun="suite",
+        ...                    label="suite {!r}", callables=("build",))
+        Traceback (most recent call last):
+        ...
+        ValueError: suite 'dmc' is already registered; pass replace=True to replace it.
+    """
+    if not isinstance(entry, kind):
+        raise TypeError(f"register_{noun} takes a {kind.__name__}, got {type(entry).__name__}.")
+    if not isinstance(entry.name, str) or not entry.name:
+        raise ValueError(f"a {noun} needs a non-empty str name, got {entry.name!r}.")
+    name = label.format(entry.name)
+    if entry.name in registered and not replace:
+        raise ValueError(f"{name} is already registered; pass replace=True to replace it.")
+    for field in callables:
+        value = getattr(entry, field)
+        if value is not None and not callable(value):
+            raise TypeError(f"{name}: {field} must be callable, got {type(value).__name__}.")

@@ -32,7 +32,7 @@ import torch
 from torch import nn
 from torchrl.modules.models import model_based as _torchrl_model_based
 
-from torchrl_r2.compile_cells import set_cell
+from torchrl_r2.cells import get_cell
 from torchrl_r2.modules.scalars import scalar_like
 
 __all__ = ["ChannelRMSNorm", "RMSNorm", "fuse_norm_activations", "rms_norm", "use_fast_rms_norm"]
@@ -146,9 +146,12 @@ class ChannelRMSNorm(RMSNorm):
     the norm runs without copies and its output moved back is ``channels_last`` again.
 
     :func:`fuse_norm_activations` moves the activation that follows the norm in an
-    ``nn.Sequential`` into :attr:`activation` (same values), so that :meth:`compile_step` can
-    compile the two as one cell: Inductor reads and writes the map once or twice each way
-    where eager code takes about ten passes (``train.compile=regional``).
+    ``nn.Sequential`` into :attr:`activation` (same values), so that regional compilation
+    (:func:`~torchrl_r2.compile_cells.compile_cells`) compiles the two as one cell, its
+    :meth:`normalise` step: Inductor reads and writes the map once or twice each way where
+    eager code takes about ten passes (``train.compile=regional``). The compiled cell serves
+    the learner's update (fixed shapes); acting and targets under ``no_grad`` keep the eager
+    path, so their batch sizes compile nothing.
 
     Args:
         features (int): ``C``.
@@ -171,26 +174,8 @@ class ChannelRMSNorm(RMSNorm):
         value = rms_norm(value.movedim(-3, -1), self.weight, self.eps).movedim(-1, -3)
         return value if self.activation is None else self.activation(value)
 
-    def compile_step(self, **options) -> None:
-        """Compile :meth:`normalise` with ``torch.compile(**options)``, used when gradients are on.
-
-        The compiled cell serves the learner's update (fixed shapes); acting and targets under
-        ``no_grad`` keep the eager path, so their batch sizes compile nothing.
-
-        Args:
-            **options: ``torch.compile`` keyword arguments. ``compile_step(off=True)`` drops the cell.
-
-        Examples:
-            >>> import torch
-            >>> norm = ChannelRMSNorm(3, activation=torch.nn.SiLU())
-            >>> norm.compile_step(dynamic=False)
-            >>> callable(norm.__dict__["_norm_cell"])
-            True
-        """
-        set_cell(self, "_norm_cell", self.normalise, **options)
-
     def forward(self, value: torch.Tensor) -> torch.Tensor:
-        cell = self.__dict__.get("_norm_cell")
+        cell = get_cell(self, "normalise")
         if cell is not None and torch.is_grad_enabled() and not torch.compiler.is_compiling():
             return cell(value)
         return self.normalise(value)

@@ -24,7 +24,7 @@ import torch.nn.functional as F
 from tensordict.utils import unravel_key
 from torchrl.modules import RSSMPosteriorV3, RSSMPriorV3, RSSMRolloutV3
 
-from torchrl_r2.compile_cells import set_cell
+from torchrl_r2.cells import get_cell
 from torchrl_r2.modules.block_gru import block_gru_action_features, block_gru_update
 from torchrl_r2.modules.distributions import STRAIGHT_THROUGH
 
@@ -321,9 +321,9 @@ class R2RSSMRollout(RSSMRolloutV3):
         keep = (~reset).to(belief.dtype).movedim(-2, 0).unbind(0)
         noise = self._noise(action).unbind(0)
         belief_weight = posterior.belief_weight(belief.shape[-1])
-        # The compiled cell (``compile_step``) or the eager step: one graph for every t >= 1. The first
-        # step runs eagerly: its input state carries no gradient, which would be a second graph.
-        cell = self.__dict__.get("_posterior_cell") or self.posterior_step
+        # The compiled cell (regional compilation) or the eager step: one graph for every t >= 1. The
+        # first step runs eagerly: its input state carries no gradient, which would be a second graph.
+        cell = get_cell(self, "posterior_step") or self.posterior_step
         outputs = []
         for t in range(action.shape[-2]):
             step = cell if t else self.posterior_step
@@ -339,8 +339,10 @@ class R2RSSMRollout(RSSMRolloutV3):
     def posterior_step(self, state, belief, keep, action_features, embedding_part, noise, belief_weight=None):
         """One step of the lean training loop: mask, block GRU, posterior logits and sample.
 
-        The per-step cell that :meth:`compile_step` compiles: all its inputs are
-        ``[*batch, ...]`` tensors of one step, so one graph serves every ``t``.
+        The per-step cell that regional compilation compiles
+        (:func:`~torchrl_r2.compile_cells.compile_cells`; the lean loop runs for the block
+        GRU, the default ``recurrent_model``, without ``compile_rollout``): all its inputs
+        are ``[*batch, ...]`` tensors of one step, so one graph serves every ``t``.
 
         Args:
             state (torch.Tensor): ``[*batch, S*K]`` state before the step.
@@ -359,10 +361,9 @@ class R2RSSMRollout(RSSMRolloutV3):
         Examples:
             >>> import torch
             >>> from torchrl_r2 import R2DreamerConfig, make_agent
-            >>> from torchrl_r2.compile_cells import find_cells
             >>> from torchrl_r2.modules.block_gru import block_gru_action_features
             >>> agent = make_agent(R2DreamerConfig(size="tiny"), action_dim=1)
-            >>> rollout, nets = find_cells(agent.loss_module)[0], agent.nets
+            >>> rollout, nets = agent.loss_module.model_loss.world_model[1], agent.nets  # encoder, rollout, ...
             >>> prior, posterior = rollout.rssm_prior.module, rollout.rssm_posterior.module
             >>> n, hidden = 2, posterior.obs_rnn_to_post_projector[0].out_features
             >>> noise = posterior.draw_noise((n, posterior.num_categoricals, posterior.num_classes), "cpu")
@@ -380,26 +381,6 @@ class R2RSSMRollout(RSSMRolloutV3):
         logits = posterior.logits_from_part(belief, embedding_part, belief_weight)
         state = posterior.sample_state(logits, noise)
         return masked_state, masked_belief, logits, state, belief
-
-    def compile_step(self, **options) -> None:
-        """Compile :meth:`posterior_step` with ``torch.compile(**options)`` for the lean loop.
-
-        The lean loop runs for the block GRU (the default ``recurrent_model``) without
-        ``compile_rollout``; other rollouts keep their own step.
-
-        Args:
-            **options: ``torch.compile`` keyword arguments (e.g. ``dynamic=False``,
-                ``mode="reduce-overhead"``). ``compile_step(off=True)`` drops the compiled cell.
-
-        Examples:
-            >>> from torchrl_r2 import R2DreamerConfig, make_agent
-            >>> from torchrl_r2.compile_cells import find_cells
-            >>> rollout = find_cells(make_agent(R2DreamerConfig(size="tiny"), action_dim=1).loss_module)[0]
-            >>> rollout.compile_step(dynamic=False)
-            >>> callable(rollout.__dict__["_posterior_cell"])
-            True
-        """
-        set_cell(self, "_posterior_cell", self.posterior_step, **options)
 
     def _stepwise_loop(self, state, belief, action, embedding, reset):
         """TorchRL's step in a loop (a compiled step, or modules the lean loop does not know)."""

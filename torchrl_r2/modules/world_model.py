@@ -39,11 +39,12 @@ from torchrl_r2.modules.encoder import ReferenceImageEncoder
 from torchrl_r2.modules.proprio_encoder import ProprioEncoder
 from torchrl_r2.modules.stride_encoder import StrideTwoImageEncoder
 from torchrl_r2.modules.rssm import R2RSSMPosterior, R2RSSMPrior, R2RSSMRollout
+from torchrl_r2.methods.registry import RepresentationMethod, get_method
 from torchrl_r2.modules.rms_norm import use_fast_rms_norm
-from torchrl_r2.registry import get_method
 
-if TYPE_CHECKING:  # the config imports the losses, which import these modules
+if TYPE_CHECKING:
     from torchrl_r2.config import R2DreamerConfig
+    from torchrl_r2.loss_settings import MethodSettings
 
 __all__ = ["DreamerNets", "make_world_model"]
 
@@ -78,6 +79,9 @@ class DreamerNets(nn.Module):
             ``Bounded`` the continuous one, ``OneHot`` / ``Categorical`` /
             ``MultiOneHot`` / ``MultiCategorical`` the one-hot one. Give exactly one
             of the two.
+        method (RepresentationMethod, optional): The registry entry of
+            ``config.rep_loss``, when the caller has looked it up already
+            (:func:`~torchrl_r2.make_agent` does, once). Defaults to ``None``: looked up here.
 
     Attributes:
         encoder, prior, posterior, reward, cont, actor, value: the networks
@@ -90,6 +94,8 @@ class DreamerNets(nn.Module):
         prototype_heads (``"dreamerpro"``) are ``None`` when ``rep_loss`` has no
         use for them; a registered method's other heads are attributes by their name.
         method (RepresentationMethod): The registry entry of ``config.rep_loss``.
+        method_settings (MethodSettings or None): Its settings in ``config``
+            (``config.settings_of(method)``), which its heads and loss are built from.
         action_space (ActionSpace): The kind and sizes of the actions.
         observation_key (str): ``"pixels"`` or ``"observation"``.
         action_dim, state_dim, belief_dim, embed_dim (int): ``A``, ``S*K``, ``D``, ``E``.
@@ -114,8 +120,15 @@ class DreamerNets(nn.Module):
         observation_shape: tuple[int, ...] = (3, 64, 64),
         *,
         action_spec: TensorSpec | None = None,
+        method: RepresentationMethod | None = None,
     ):
         super().__init__()
+        if method is None:
+            method = get_method(config.rep_loss)
+        elif method.name != config.rep_loss:
+            raise ValueError(f"method {method.name!r} is not config.rep_loss={config.rep_loss!r}.")
+        self.method = method
+        self.method_settings: MethodSettings | None = config.settings_of(method)
         self.action_space = ActionSpace.resolve(action_dim, action_spec)
         action_dim = self.action_space.dim
         observation_shape = tuple(observation_shape)
@@ -167,15 +180,14 @@ class DreamerNets(nn.Module):
         )
         # The representation method's own networks (its registry entry's heads), here in the
         # build order: parameter initialisation draws from the global RNG.
-        self.method = get_method(config.rep_loss)
         self.projector = self.decoder = self.prototype_heads = None
-        for head in self.method.heads:
+        for head in method.heads:
             if head.name in _SHARED_NETWORKS or getattr(self, head.name, None) is not None:
                 raise ValueError(
                     f"rep_loss={config.rep_loss!r} has a head named {head.name!r}, which DreamerNets "
                     "uses itself."
                 )
-            setattr(self, head.name, head.build(self))
+            setattr(self, head.name, head.build(self, self.method_settings))
         self.reward = DreamerV3MLP(
             feature_dim, 255, depth=config.head_layers, num_cells=size.units, outscale=0.0
         )

@@ -12,7 +12,9 @@ projection, prototype re-normalisation, the update count that ends the prototype
 freeze) run after the optimiser step in :class:`DreamerProUpdater`, a
 :class:`torchrl.objectives.SoftUpdate` like the slow critic's, so the stepper
 needs no DreamerPro-specific code. The freeze itself is a ``torch.where`` on the
-count inside the loss: no host sync.
+count inside the loss: no host sync. :class:`DreamerProConfig` holds its settings,
+with their defaults written once, here (``R2DreamerConfig.dreamer_pro``, Hydra
+``model.dreamer_pro.*``; the ``"dreamerpro"`` method, :mod:`torchrl_r2.methods.dreamerpro`).
 
 Shape letters: ``B`` batch, ``T`` time, ``E`` embedding, ``F`` RSSM feature,
 ``L`` prototype space, ``P`` prototypes.
@@ -29,14 +31,82 @@ from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.objectives import SoftUpdate
 
+from torchrl_r2.loss_settings import MethodSettings
 from torchrl_r2.modules.prototypes import PrototypeHeads
+from torchrl_r2.objectives.decoder_free import DecoderFreeWorldModelLoss
 from torchrl_r2.objectives.functional import prototype_cross_entropy, sinkhorn_knopp
 from torchrl_r2.objectives.weights import register_coefficients
-from torchrl_r2.objectives.world_model import DecoderFreeWorldModelLoss
 from torchrl_r2.transforms.random_shift import RandomShift
-from torchrl_r2.validation import check_number
 
-__all__ = ["DreamerProUpdater", "DreamerProWorldModelLoss"]
+__all__ = ["DreamerProConfig", "DreamerProUpdater", "DreamerProWorldModelLoss"]
+
+
+@dataclass
+class DreamerProConfig(MethodSettings):
+    """Settings of DreamerPro (``rep_loss="dreamerpro"``; Hydra ``model.dreamer_pro.*``).
+
+    The loss reads the weights, the Sinkhorn, freeze, shift and warm-up settings;
+    the prototype heads ``num_prototypes`` and ``prototype_dim``; the
+    :class:`DreamerProUpdater` ``target_encoder_tau``.
+
+    Args:
+        lambda_swav (float): The SwAV term between two augmented views.
+            Defaults to ``1.0``.
+        lambda_temporal (float): The temporal term (latent state predicts the
+            prototype assignment of its frame). Defaults to ``1.0``.
+        lambda_norm (float): The penalty on projection norms away from 1.
+            Defaults to ``1.0``.
+        num_prototypes (int): Prototypes ``P``. Defaults to ``2500``.
+        prototype_dim (int): Size of the prototype space. Defaults to ``32``.
+        temperature (float): Softmax temperature of the prototype scores.
+            Defaults to ``0.1``.
+        sinkhorn_eps (float): Entropic regularisation of Sinkhorn-Knopp.
+            Defaults to ``0.05``.
+        sinkhorn_iterations (int): Sinkhorn-Knopp rounds. Defaults to ``3``.
+        freeze_prototypes_updates (int): Updates during which the prototypes get
+            no gradient. Defaults to ``10_000``.
+        target_encoder_tau (float): EMA fraction of the target encoder and
+            projection per update, in ``(0, 1]``. Defaults to ``0.05``.
+        shift (int): Maximum random shift (pixels) of the augmented views, one
+            shift per sequence. Defaults to ``3``.
+        warm_up (int): First steps of each sequence left out of the SwAV and
+            temporal terms. Defaults to ``1``.
+
+    Examples:
+        >>> from torchrl_r2.objectives import DreamerProConfig
+        >>> DreamerProConfig(num_prototypes=64).num_prototypes
+        64
+        >>> DreamerProConfig(target_encoder_tau=0.0)
+        Traceback (most recent call last):
+        ...
+        ValueError: DreamerProConfig.target_encoder_tau must be in (0, 1], got 0.0.
+    """
+
+    lambda_swav: float = 1.0
+    lambda_temporal: float = 1.0
+    lambda_norm: float = 1.0
+    num_prototypes: int = 2500
+    prototype_dim: int = 32
+    temperature: float = 0.1
+    sinkhorn_eps: float = 0.05
+    sinkhorn_iterations: int = 3
+    freeze_prototypes_updates: int = 10_000
+    target_encoder_tau: float = 0.05
+    shift: int = 3
+    warm_up: int = 1
+
+    _non_negative = (
+        "lambda_swav", "lambda_temporal", "lambda_norm", "freeze_prototypes_updates", "shift", "warm_up"
+    )
+    _positive = ("temperature", "sinkhorn_eps")
+    _at_least_one = ("num_prototypes", "prototype_dim", "sinkhorn_iterations")
+
+    def validate(self) -> None:
+        super().validate()
+        if not 0 < self.target_encoder_tau <= 1:
+            raise ValueError(
+                f"DreamerProConfig.target_encoder_tau must be in (0, 1], got {self.target_encoder_tau}."
+            )
 
 
 class _ObservationBranch(nn.Module):
@@ -95,18 +165,20 @@ class DreamerProWorldModelLoss(DecoderFreeWorldModelLoss):
         encoder (nn.Module): The world model's image encoder (``[..., C, H, W]``
             to ``[..., E]``); its EMA copy gives the targets.
         heads (PrototypeHeads): Prototypes and the two projections.
-        lambda_swav (float, optional): Defaults to ``1.0``.
-        lambda_temporal (float, optional): Defaults to ``1.0``.
-        lambda_norm (float, optional): Defaults to ``1.0``.
-        temperature (float, optional): Softmax temperature of the scores.
-            Defaults to ``0.1``.
-        sinkhorn_eps (float, optional): Defaults to ``0.05``.
-        sinkhorn_iterations (int, optional): Defaults to ``3``.
+        settings (DreamerProConfig, optional): The loss's settings (its
+            ``num_prototypes``, ``prototype_dim`` and ``target_encoder_tau`` belong
+            to the heads and the updater). Defaults to ``DreamerProConfig()``.
+        lambda_swav, lambda_temporal, lambda_norm (float, optional): The weights,
+            over ``settings`` (1.0 each).
+        temperature (float, optional): Softmax temperature of the scores, over
+            ``settings`` (0.1).
+        sinkhorn_eps (float, optional): Over ``settings`` (0.05).
+        sinkhorn_iterations (int, optional): Over ``settings`` (3).
         freeze_prototypes_updates (int, optional): Updates without prototype
-            gradient. Defaults to ``10_000``.
-        shift (int, optional): Maximum shift of the views in pixels. Defaults to ``3``.
+            gradient, over ``settings`` (10,000).
+        shift (int, optional): Maximum shift of the views in pixels, over ``settings`` (3).
         warm_up (int, optional): First steps of each sequence left out of the
-            SwAV and temporal terms. Defaults to ``1``.
+            SwAV and temporal terms, over ``settings`` (1).
         **kwargs: ``weights``, ``num_reward_bins``, ``detach_output`` and the
             :class:`~torchrl_r2.objectives.WorldModelWeights` fields by name: see
             :class:`~torchrl_r2.objectives.DecoderFreeWorldModelLoss`.
@@ -165,27 +237,25 @@ class DreamerProWorldModelLoss(DecoderFreeWorldModelLoss):
         encoder: nn.Module,
         heads: PrototypeHeads,
         *,
-        lambda_swav: float = 1.0,
-        lambda_temporal: float = 1.0,
-        lambda_norm: float = 1.0,
-        temperature: float = 0.1,
-        sinkhorn_eps: float = 0.05,
-        sinkhorn_iterations: int = 3,
-        freeze_prototypes_updates: int = 10_000,
-        shift: int = 3,
-        warm_up: int = 1,
+        settings: DreamerProConfig | None = None,
+        lambda_swav: float | None = None,
+        lambda_temporal: float | None = None,
+        lambda_norm: float | None = None,
+        temperature: float | None = None,
+        sinkhorn_eps: float | None = None,
+        sinkhorn_iterations: int | None = None,
+        freeze_prototypes_updates: int | None = None,
+        shift: int | None = None,
+        warm_up: int | None = None,
         **kwargs,
     ):
         super().__init__(world_model, **kwargs)
-        coefficients = dict(lambda_swav=lambda_swav, lambda_temporal=lambda_temporal, lambda_norm=lambda_norm)
-        for name, value in coefficients.items():
-            check_number(name, value, low=0)
-        counts = {"freeze_prototypes_updates": freeze_prototypes_updates, "shift": shift, "warm_up": warm_up}
-        for name, value in counts.items():
-            check_number(name, value, integer=True, low=0)
-        check_number("temperature", temperature, low=0, strict=True)
-        check_number("sinkhorn_eps", sinkhorn_eps, low=0, strict=True)
-        check_number("sinkhorn_iterations", sinkhorn_iterations, integer=True, low=1)
+        settings = DreamerProConfig.merged(
+            settings, owner=type(self).__name__, lambda_swav=lambda_swav, lambda_temporal=lambda_temporal,
+            lambda_norm=lambda_norm, temperature=temperature, sinkhorn_eps=sinkhorn_eps,
+            sinkhorn_iterations=sinkhorn_iterations, freeze_prototypes_updates=freeze_prototypes_updates,
+            shift=shift, warm_up=warm_up,
+        )
         if not isinstance(heads, PrototypeHeads):
             raise TypeError(f"heads must be a PrototypeHeads, got {type(heads).__name__}.")
         world_params = {id(p) for p in world_model.parameters()}
@@ -196,13 +266,16 @@ class DreamerProWorldModelLoss(DecoderFreeWorldModelLoss):
                 "EMA target follows it, and the views run through the world model."
             )
         self.heads = heads
-        register_coefficients(self, **coefficients)
-        self.temperature = temperature
-        self.sinkhorn_eps = sinkhorn_eps
-        self.sinkhorn_iterations = sinkhorn_iterations
-        self.freeze_prototypes_updates = freeze_prototypes_updates
-        self.shift = shift
-        self.warm_up = warm_up
+        register_coefficients(
+            self, lambda_swav=settings.lambda_swav, lambda_temporal=settings.lambda_temporal,
+            lambda_norm=settings.lambda_norm,
+        )
+        self.temperature = settings.temperature
+        self.sinkhorn_eps = settings.sinkhorn_eps
+        self.sinkhorn_iterations = settings.sinkhorn_iterations
+        self.freeze_prototypes_updates = settings.freeze_prototypes_updates
+        self.shift = settings.shift
+        self.warm_up = settings.warm_up
         self.register_buffer("update_count", torch.zeros((), dtype=torch.long))
         # Online weights shared with the world model and the heads; the EMA copy
         # lives in ``target_observation_encoder_params`` (buffers).
@@ -300,7 +373,8 @@ class DreamerProUpdater(SoftUpdate):
 
     Args:
         loss_module (DreamerProWorldModelLoss): The loss whose state it updates.
-        tau (float, optional): EMA fraction per update. Defaults to ``0.05``.
+        tau (float, optional): EMA fraction per update, in ``(0, 1]``. Defaults to
+            ``DreamerProConfig.target_encoder_tau`` (0.05).
 
     Examples:
         >>> from torchrl_r2 import DreamerNets, R2DreamerConfig
@@ -313,7 +387,7 @@ class DreamerProUpdater(SoftUpdate):
         1
     """
 
-    def __init__(self, loss_module: DreamerProWorldModelLoss, *, tau: float = 0.05):
+    def __init__(self, loss_module: DreamerProWorldModelLoss, *, tau: float = DreamerProConfig.target_encoder_tau):
         if not isinstance(loss_module, DreamerProWorldModelLoss):
             raise TypeError(
                 "DreamerProUpdater needs a DreamerProWorldModelLoss, got "

@@ -28,7 +28,7 @@ from torchrl.modules import RSSMPriorV3
 from torchrl.modules.distributions.utils import has_analytic_entropy, rsample_and_log_prob
 from torchrl.objectives import DreamerV3ActorLoss
 
-from torchrl_r2.compile_cells import set_cell
+from torchrl_r2.cells import get_cell
 from torchrl_r2.objectives.keys import AcceptedKeysMixin
 from torchrl_r2.profiling import phase_scope
 from torchrl_r2.validation import check_entries
@@ -149,9 +149,10 @@ class ImaginationActorLoss(AcceptedKeysMixin, DreamerV3ActorLoss):
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """One imagined step: the actor's sampled action, then the prior's next state and belief.
 
-        The per-step cell that :meth:`compile_step` compiles (one graph for all
-        ``H`` steps). It samples with the exploration type in force
-        (:meth:`_imagine` sets ``RANDOM``).
+        The per-step cell that regional compilation compiles, under ``no_grad``
+        (:func:`~torchrl_r2.compile_cells.compile_cells`: one graph for all ``H``
+        steps). It samples with the exploration type in force (:meth:`_imagine` sets
+        ``RANDOM``).
 
         Args:
             state (torch.Tensor): ``[N, S*K]``.
@@ -175,28 +176,12 @@ class ImaginationActorLoss(AcceptedKeysMixin, DreamerV3ActorLoss):
         _, state, belief = self.__dict__["_transition"](state, belief, action)
         return action, state, belief
 
-    def compile_step(self, **options) -> None:
-        """Compile :meth:`imagine_step` with ``torch.compile(**options)`` for the imagination loop.
-
-        Args:
-            **options: ``torch.compile`` keyword arguments (e.g. ``dynamic=False``).
-                ``compile_step(off=True)`` drops the compiled cell.
-
-        Examples:
-            >>> from torchrl_r2 import R2DreamerConfig, make_agent
-            >>> loss = make_agent(R2DreamerConfig(size="tiny"), action_dim=1).loss_module.actor_loss
-            >>> loss.compile_step(dynamic=False)
-            >>> callable(loss.__dict__["_imagine_cell"])
-            True
-        """
-        set_cell(self, "_imagine_cell", torch.no_grad()(self.imagine_step), **options)
-
     @torch.no_grad()
     def _imagine(self, state: torch.Tensor, belief: torch.Tensor) -> tuple[TensorDictBase, torch.Tensor]:
         keys, horizon = self.tensor_keys, self.imagination_horizon
         states, beliefs, actions = [state], [belief], []
-        # The compiled cell (``compile_step``) or the eager step: one graph for every imagined step.
-        step = self.__dict__.get("_imagine_cell") or self.imagine_step
+        # The compiled cell (regional compilation) or the eager step: one graph for every imagined step.
+        step = get_cell(self, "imagine_step") or self.imagine_step
         with set_exploration_type(ExplorationType.RANDOM):
             for _ in range(horizon):
                 action, state, belief = step(state, belief)

@@ -4,19 +4,43 @@ The paper's "Dreamer-InfoNCE" keeps R2-Dreamer's decoder-free world model and it
 projector ``k_t = W [z_t; h_t]`` and replaces the Barlow Twins term by InfoNCE
 (van den Oord et al., 2018) between ``k_t`` and the detached image embedding
 ``e_t``, without augmentation (``r2dreamer-reference.md`` section 2.4).
+:class:`InfoNCEConfig` holds its one setting (``R2DreamerConfig.infonce``, Hydra
+``model.infonce.*``; the ``"infonce"`` method, :mod:`torchrl_r2.methods.infonce`).
 """
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
+from torchrl_r2.loss_settings import MethodSettings
+from torchrl_r2.objectives.decoder_free import DecoderFreeWorldModelLoss
 from torchrl_r2.objectives.functional import info_nce_terms
 from torchrl_r2.objectives.weights import register_coefficients
-from torchrl_r2.objectives.world_model import DecoderFreeWorldModelLoss
-from torchrl_r2.validation import check_number
 
-__all__ = ["InfoNCEWorldModelLoss"]
+__all__ = ["InfoNCEConfig", "InfoNCEWorldModelLoss"]
+
+
+@dataclass
+class InfoNCEConfig(MethodSettings):
+    """Settings of the InfoNCE term (``rep_loss="infonce"``; Hydra ``model.infonce.*``).
+
+    Args:
+        lambda_infonce (float): InfoNCE weight. Defaults to ``1.0``.
+
+    Examples:
+        >>> from torchrl_r2.objectives import InfoNCEConfig
+        >>> InfoNCEConfig(lambda_infonce=float("nan"))
+        Traceback (most recent call last):
+        ...
+        ValueError: InfoNCEConfig.lambda_infonce must be finite, got nan.
+    """
+
+    lambda_infonce: float = 1.0
+
+    _non_negative = ("lambda_infonce",)
 
 
 class InfoNCEWorldModelLoss(DecoderFreeWorldModelLoss):
@@ -38,7 +62,9 @@ class InfoNCEWorldModelLoss(DecoderFreeWorldModelLoss):
             ``prior_logits`` / ``posterior_logits`` ``[B, T, S, K]``,
             ``reward_logits`` ``[B, T, 255]`` and ``continue_pred`` ``[B, T, 1]``
             (:func:`torchrl_r2.make_world_model` with ``rep_loss="infonce"``).
-        lambda_infonce (float, optional): Weight of InfoNCE. Defaults to ``1.0``.
+        settings (InfoNCEConfig, optional): The term's settings. Defaults to
+            ``InfoNCEConfig()`` (``lambda_infonce`` 1.0).
+        lambda_infonce (float, optional): Weight of InfoNCE, over ``settings``.
         **kwargs: ``weights``, ``num_reward_bins``, ``detach_output`` and the
             :class:`~torchrl_r2.objectives.WorldModelWeights` fields by name: see
             :class:`~torchrl_r2.objectives.DecoderFreeWorldModelLoss`.
@@ -63,10 +89,17 @@ class InfoNCEWorldModelLoss(DecoderFreeWorldModelLoss):
 
     _schedulable_buffers = frozenset({"lambda_infonce"})
 
-    def __init__(self, world_model: TensorDictModuleBase, *, lambda_infonce: float = 1.0, **kwargs):
+    def __init__(
+        self,
+        world_model: TensorDictModuleBase,
+        *,
+        settings: InfoNCEConfig | None = None,
+        lambda_infonce: float | None = None,
+        **kwargs,
+    ):
         super().__init__(world_model, **kwargs)
-        check_number("lambda_infonce", lambda_infonce, low=0)
-        register_coefficients(self, lambda_infonce=lambda_infonce)
+        settings = InfoNCEConfig.merged(settings, lambda_infonce=lambda_infonce, owner=type(self).__name__)
+        register_coefficients(self, lambda_infonce=settings.lambda_infonce)
 
     def _representation(self, output: TensorDictBase) -> dict[str, torch.Tensor]:
         projection, embedding = self._projection_and_embedding(output)

@@ -82,7 +82,7 @@ def check_kl_mode(owner: str, kl_mode: str, kl_alpha: float | None, weights: Wor
     """Validate ``kl_mode`` with the settings it uses or ignores; return ``kl_alpha`` (``0.8`` if balanced).
 
     ``kl_alpha`` belongs to ``"balanced"``, and ``lambda_dynamic``,
-    ``lambda_representation`` and ``unimix`` (away from their defaults) to
+    ``lambda_representation`` and ``kl_unimix`` (away from their defaults) to
     ``"separate"``: given to the other mode, they raise ``ValueError`` (TorchRL ignores them).
 
     Examples:
@@ -103,7 +103,7 @@ def check_kl_mode(owner: str, kl_mode: str, kl_alpha: float | None, weights: Wor
     defaults = WorldModelWeights()
     ignored = [
         f"{name}={getattr(weights, name)}"
-        for name in ("lambda_dynamic", "lambda_representation", "unimix")
+        for name in ("lambda_dynamic", "lambda_representation", "kl_unimix")
         if getattr(weights, name) != getattr(defaults, name)
     ]
     if ignored:

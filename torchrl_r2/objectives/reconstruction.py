@@ -24,15 +24,34 @@ from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torchrl.objectives import symlog
 
+from torchrl_r2.loss_settings import MethodSettings
+from torchrl_r2.objectives.decoder_free import DecoderFreeWorldModelLoss
 from torchrl_r2.objectives.weights import register_coefficients
-from torchrl_r2.objectives.world_model import DecoderFreeWorldModelLoss
 from torchrl_r2.objectives.world_model_checks import get_entry
 from torchrl_r2.validation import check_number
 
-__all__ = ["ReconstructionWorldModelLoss", "reconstruction_loss"]
+__all__ = ["ReconstructionConfig", "ReconstructionWorldModelLoss", "reconstruction_loss"]
 
 #: Squared errors of vector reconstructions below this count as zero (the reference's symlog MSE).
 VECTOR_ERROR_FLOOR = 1e-8
+
+
+@dataclass
+class ReconstructionConfig(MethodSettings):
+    """Settings of Dreamer's decoder term (``rep_loss="dreamer"``; Hydra ``model.reconstruction.*``).
+
+    Args:
+        lambda_reconstruction (float): Decoder weight. Defaults to ``1.0``.
+
+    Examples:
+        >>> from torchrl_r2.objectives import ReconstructionConfig
+        >>> ReconstructionConfig().lambda_reconstruction
+        1.0
+    """
+
+    lambda_reconstruction: float = 1.0
+
+    _non_negative = ("lambda_reconstruction",)
 
 
 def reconstruction_loss(
@@ -132,7 +151,9 @@ class ReconstructionWorldModelLoss(DecoderFreeWorldModelLoss):
             ``prior_logits`` / ``posterior_logits`` ``[B, T, S, K]``,
             ``reward_logits`` ``[B, T, 255]`` and ``continue_pred`` ``[B, T, 1]``
             (:func:`torchrl_r2.make_world_model` with ``rep_loss="dreamer"``).
-        lambda_reconstruction (float, optional): Weight of ``L_rec``. Defaults to ``1.0``.
+        settings (ReconstructionConfig, optional): The term's settings. Defaults to
+            ``ReconstructionConfig()`` (``lambda_reconstruction`` 1.0).
+        lambda_reconstruction (float, optional): Weight of ``L_rec``, over ``settings``.
         symlog_target (bool, optional): Vector observations, compared in symlog
             space; ``False`` for images in ``[0, 1]``. Defaults to ``False``.
         lambda_reco (float, optional): TorchRL's name of ``lambda_reconstruction``
@@ -187,6 +208,7 @@ class ReconstructionWorldModelLoss(DecoderFreeWorldModelLoss):
         self,
         world_model: TensorDictModuleBase,
         *,
+        settings: ReconstructionConfig | None = None,
         lambda_reconstruction: float | None = None,
         symlog_target: bool = False,
         lambda_reco: float | None = None,
@@ -201,8 +223,12 @@ class ReconstructionWorldModelLoss(DecoderFreeWorldModelLoss):
                 "ReconstructionWorldModelLoss: lambda_reco is TorchRL's name of lambda_reconstruction; "
                 f"give one, got lambda_reconstruction={lambda_reconstruction} and lambda_reco={lambda_reco}."
             )
-        weight = next((w for w in (lambda_reconstruction, lambda_reco) if w is not None), 1.0)
-        check_number("lambda_reconstruction" if lambda_reco is None else "lambda_reco", weight, low=0)
+        if lambda_reco is not None:
+            check_number("lambda_reco", lambda_reco, low=0)
+        settings = ReconstructionConfig.merged(
+            settings, lambda_reconstruction=lambda_reconstruction if lambda_reco is None else lambda_reco,
+            owner=type(self).__name__,
+        )
         symlogs = reco_symlog if isinstance(reco_symlog, list) else [reco_symlog]
         if not all(value is None or isinstance(value, bool) for value in symlogs):
             raise TypeError(f"reco_symlog must be a bool or a list of bools, got {reco_symlog!r}.")
@@ -214,7 +240,7 @@ class ReconstructionWorldModelLoss(DecoderFreeWorldModelLoss):
             raise ValueError(f"ReconstructionWorldModelLoss: reco_loss must be 'l1' or 'l2', got {reco_loss!r}.")
         if not isinstance(global_average, bool):
             raise TypeError(f"global_average must be a bool, got {global_average!r}.")
-        register_coefficients(self, lambda_reconstruction=weight)
+        register_coefficients(self, lambda_reconstruction=settings.lambda_reconstruction)
         self.symlog_target = bool(symlog_target)
         self.reco_symlog = reco_symlog
         self.reco_loss = reco_loss

@@ -1,354 +1,57 @@
-"""Decoder-free DreamerV3 world-model losses (R2-Dreamer, ``eq:world_loss``).
+"""R2-Dreamer's world-model loss (``eq:world_loss``) and its settings.
 
-:class:`BarlowTwinsWorldModelLoss` is a drop-in for
-:class:`torchrl.objectives.DreamerV3ModelLoss`: it accepts every keyword argument
-of TorchRL 0.14.1's class, with TorchRL's meaning when given (our defaults are the
-authors'), takes TorchRL's key names in :meth:`set_keys`, returns ``[1]``-shaped
-``loss_model_*`` entries as TorchRL does, and drops into
-:class:`torchrl.objectives.DreamerV3Loss` and
-:class:`torchrl.trainers.algorithms.DreamerV3OptimizationStepper` unchanged. Those
-classes rely on four attributes of a model loss, all provided here:
-``world_model`` (its ``in_keys``), ``tensor_keys.pixels``, ``tensor_keys.reward``
-and ``detach_output``; and on ``forward(sample) -> (losses, posterior)``. The
-shared terms are in :mod:`torchrl_r2.objectives.model_terms`.
+:class:`BarlowTwinsWorldModelLoss` is DreamerV3's world-model loss with the decoder
+replaced by Barlow Twins; it is a drop-in for
+:class:`torchrl.objectives.DreamerV3ModelLoss` (see
+:mod:`torchrl_r2.objectives.decoder_free`, whose shared terms it adds to).
+:class:`BarlowTwinsConfig` holds the settings of its term, with their defaults
+written once, here: the loss takes them (``settings=``), and the ``"r2dreamer"``
+method (:mod:`torchrl_r2.methods.r2dreamer`) makes them ``R2DreamerConfig.barlow_twins``
+(Hydra ``model.barlow_twins.*``).
 
-Shape letters: ``B`` batch, ``T`` time, ``S`` categoricals, ``K`` classes,
-``E`` embedding, ``U`` reward bins.
+Shape letters: ``B`` batch, ``T`` time, ``E`` embedding.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
-from tensordict.utils import NestedKey, unravel_key
-from torchrl.modules import SymExpTwoHot
-from torchrl.objectives import LossModule
 
+from torchrl_r2.loss_settings import MethodSettings
+from torchrl_r2.objectives.decoder_free import DecoderFreeWorldModelLoss
 from torchrl_r2.objectives.functional import barlow_twins_terms
-from torchrl_r2.objectives.keys import AcceptedKeysMixin
-from torchrl_r2.objectives.model_terms import (
-    KL_MODES,
-    check_kl_mode,
-    continue_nll,
-    kl_by_mode,
-    refuse_decoder_arguments,
-    reward_nll,
-    weighted_kl,
-)
-from torchrl_r2.objectives.weights import WorldModelWeights, register_coefficients
-from torchrl_r2.objectives.world_model_checks import (
-    check_outputs,
-    check_sample,
-    get_entry,
-    rssm_input_entries,
-    rssm_resets,
-)
-from torchrl_r2.validation import check_number
+from torchrl_r2.objectives.weights import register_coefficients
+from torchrl_r2.objectives.world_model_checks import rssm_input_entries
 
-__all__ = ["DecoderFreeWorldModelLoss", "BarlowTwinsWorldModelLoss", "rssm_input_entries"]
+__all__ = ["BarlowTwinsConfig", "BarlowTwinsWorldModelLoss", "DecoderFreeWorldModelLoss", "rssm_input_entries"]
 
 
-class DecoderFreeWorldModelLoss(AcceptedKeysMixin, LossModule):
-    """Shared terms of a decoder-free DreamerV3 world model (``eq:loss_components``).
-
-    Runs ``world_model`` on ``[B, T]`` sequences and computes the prediction
-    terms (255-bin symexp two-hot reward, Bernoulli continue) and the KL terms
-    (dynamics and representation of the raw logits, free bits applied after
-    summing over the categoricals: :func:`~torchrl_r2.objectives.functional.kl_terms`,
-    which replaces TorchRL's ``categorical_kl_terms`` because that one takes
-    ``log(softmax)`` and turns an underflowed probability into NaN without a mixture).
-    Subclasses add the representation objective in :meth:`_representation`,
-    which replaces DreamerV3's reconstruction. Use a subclass:
-    :class:`BarlowTwinsWorldModelLoss` (R2-Dreamer), or the baselines
-    :class:`~torchrl_r2.objectives.InfoNCEWorldModelLoss`,
-    :class:`~torchrl_r2.objectives.DreamerProWorldModelLoss` and
-    :class:`~torchrl_r2.objectives.ReconstructionWorldModelLoss` (Dreamer, which
-    puts the decoder back: every baseline shares these terms, code and all).
-
-    Every keyword argument of TorchRL 0.14.1's ``DreamerV3ModelLoss`` is accepted,
-    with TorchRL's meaning when given; the defaults are the authors' (TorchRL's
-    differ: ``lambda_continue=0``, ``kl_mode="balanced"``, ``detach_output=True``).
-    Unlike TorchRL's, the continue entry is there at ``lambda_continue=0`` (zero),
-    every setting that a mode would ignore raises, and a missing entry raises.
+@dataclass
+class BarlowTwinsConfig(MethodSettings):
+    """Settings of R2-Dreamer's Barlow Twins term (``rep_loss="r2dreamer"``; Hydra ``model.barlow_twins.*``).
 
     Args:
-        world_model (TensorDictModuleBase): Maps a ``[B, T]`` sample to the
-            entries named by :attr:`tensor_keys` under ``"next"``.
-        weights (WorldModelWeights, optional): Reward, continue, dynamics and
-            representation weights, free bits and the KL's unimix
-            (:class:`~torchrl_r2.objectives.WorldModelWeights`). Defaults to
-            ``WorldModelWeights()``: the paper's ``1.0, 1.0, 1.0, 0.1``, free bits
-            ``1.0`` and the authors' KL of the raw logits (``unimix=0.0``).
-        num_reward_bins (int, optional): Two-hot bins ``U``. Defaults to ``255``.
-        detach_output (bool, optional): Detach the returned posterior. Keep
-            ``False`` (the default, unlike TorchRL's) so that the replay value loss
-            of :class:`torchrl.objectives.DreamerV3Loss` trains the representation,
-            as in the paper.
-        lambda_kl (float, optional): Scales every KL entry (TorchRL's). Defaults to ``1.0``.
-        kl_mode (str, optional): ``"separate"``: ``loss_model_dynamic`` and
-            ``loss_model_representation`` (the paper's); ``"balanced"``: one
-            ``loss_model_kl``, TorchRL's ``categorical_kl_balanced`` (free bits per
-            categorical, no mixture). Defaults to ``"separate"``.
-        kl_alpha (float, optional): The balance of ``kl_mode="balanced"`` (only
-            there). Defaults to ``0.8`` in that mode.
-        continue_target_scale (float, optional): The continue target of a
-            non-terminal step, in ``(0, 1]``: TorchRL's script puts the discount
-            there (``1 - 1/horizon``, with ``gamma=1`` in the actor's value
-            estimator), so keep it when porting. Defaults to ``1.0``.
-        reward_two_hot (bool, optional): Two-hot reward logits at ``reward_logits``;
-            ``False``: a decoded reward at ``("next", reward)`` of the output, squared
-            symlog error (TorchRL's). Defaults to ``True``.
-        global_average (bool, optional): TorchRL's switch of the reconstruction's
-            reduction; ``False`` (its default) changes nothing without a decoder,
-            ``True`` raises. Defaults to ``False``.
-        lambda_reco, reco_loss, reco_symlog: TorchRL's reconstruction settings:
-            a decoder-free loss has no reconstruction and raises ``ValueError``
-            saying so (:class:`~torchrl_r2.objectives.ReconstructionWorldModelLoss`
-            takes them). Default to ``None``.
-        **weight_overrides (float): Fields of :class:`WorldModelWeights` by name
-            (``lambda_reward=0.5``, ``free_bits=0.0``, ``unimix=0.01``, ...),
-            applied over ``weights``; an unknown name raises ``TypeError``.
-
-    The coefficients ``lambda_kl``, ``lambda_reward``, ``lambda_continue``,
-    ``lambda_dynamic`` and ``lambda_representation`` (and each subclass's own) are
-    buffers that follow ``.to()``; assigning a number (``loss.lambda_reward = 0.5``)
-    updates them in place, so they can be scheduled (see
-    :mod:`torchrl_r2.objectives.weights`). ``free_bits`` and ``unimix`` are plain
-    floats: they choose code paths.
+        lambda_barlow (float): Barlow Twins weight ``beta_BT``. Defaults to ``0.05``.
+        redundancy_weight (float): Barlow Twins ``alpha``. Defaults to ``5e-4``.
+        eps (float): Standardisation epsilon. Defaults to ``1e-5`` (paper; the
+            authors' code uses ``1e-8``).
 
     Examples:
-        >>> from torchrl_r2.objectives import BarlowTwinsWorldModelLoss, DecoderFreeWorldModelLoss
-        >>> issubclass(BarlowTwinsWorldModelLoss, DecoderFreeWorldModelLoss)
-        True
-        >>> BarlowTwinsWorldModelLoss.representation_keys
-        ('loss_model_barlow',)
-        >>> BarlowTwinsWorldModelLoss(None, reco_loss="l1")
+        >>> from torchrl_r2.objectives import BarlowTwinsConfig
+        >>> BarlowTwinsConfig(lambda_barlow=-1.0)
         Traceback (most recent call last):
         ...
-        ValueError: BarlowTwinsWorldModelLoss: reco_loss='l1' configures the reconstruction term of TorchRL's DreamerV3ModelLoss, and this loss has no decoder (its representation term is loss_model_barlow): drop it, or use ReconstructionWorldModelLoss.
+        ValueError: BarlowTwinsConfig.lambda_barlow must be >= 0, got -1.0.
     """
 
-    @dataclass
-    class _AcceptedKeys:
-        """Configurable tensordict keys; all are read under ``"next"``.
+    lambda_barlow: float = 0.05
+    redundancy_weight: float = 5e-4
+    eps: float = 1e-5
 
-        The names of TorchRL's ``DreamerV3ModelLoss`` for the same entries.
-
-        Attributes:
-            pixels (NestedKey or list of NestedKey): Observation (the sample's, used
-                by the encoder). Defaults to ``"pixels"``.
-            reward (NestedKey): True reward of the sample, ``[B, T, 1]``, and (with
-                ``reward_two_hot=False``) the world model's decoded prediction.
-                Defaults to ``"reward"``.
-            true_reward (NestedKey): Where the output keeps the sample's reward: it
-                moves there before the world model runs, as in TorchRL. Defaults to
-                ``"true_reward"``.
-            terminated (NestedKey): True terminal flag, ``[B, T, 1]`` bool; the
-                continue target is ``1 - terminated``. Defaults to ``"terminated"``.
-            done (NestedKey): Read in place of ``terminated`` when that entry is
-                missing (TorchRL's fallback). Defaults to ``"done"``.
-            encoded_latents (NestedKey): Image embedding ``e_t``, ``[B, T, E]``.
-                Defaults to ``"encoded_latents"``.
-            projection (NestedKey): Projector output ``k_t``, ``[B, T, E]``.
-                Defaults to ``"projection"``.
-            prior_logits (NestedKey): ``[B, T, S, K]``. Defaults to ``"prior_logits"``.
-            posterior_logits (NestedKey): ``[B, T, S, K]``. Defaults to
-                ``"posterior_logits"``.
-            reward_logits (NestedKey): ``[B, T, U]``. Defaults to ``"reward_logits"``.
-            continue_pred (NestedKey): Continue logit, ``[B, T, 1]``. Defaults to
-                ``"continue_pred"``.
-        """
-
-        pixels: NestedKey | list[NestedKey] = "pixels"
-        reward: NestedKey = "reward"
-        true_reward: NestedKey = "true_reward"
-        terminated: NestedKey = "terminated"
-        done: NestedKey = "done"
-        encoded_latents: NestedKey = "encoded_latents"
-        projection: NestedKey = "projection"
-        prior_logits: NestedKey = "prior_logits"
-        posterior_logits: NestedKey = "posterior_logits"
-        reward_logits: NestedKey = "reward_logits"
-        continue_pred: NestedKey = "continue_pred"
-
-    tensor_keys: _AcceptedKeys
-    default_keys = _AcceptedKeys
-    #: Names of the loss entries added by the subclass, in output order.
-    representation_keys: tuple[str, ...] = ()
-    _refused_keys = {
-        "reco_pixels": "names the decoder's output, and this loss has no decoder "
-        "(ReconstructionWorldModelLoss has one).",
-    }
-
-    _schedulable_buffers = frozenset({*WorldModelWeights.COEFFICIENTS, "lambda_kl"})
-
-    def __init__(
-        self,
-        world_model: TensorDictModuleBase,
-        *,
-        weights: WorldModelWeights | None = None,
-        num_reward_bins: int = 255,
-        detach_output: bool = False,
-        lambda_kl: float = 1.0,
-        kl_mode: str = "separate",
-        kl_alpha: float | None = None,
-        continue_target_scale: float = 1.0,
-        reward_two_hot: bool = True,
-        global_average: bool = False,
-        lambda_reco: float | None = None,
-        reco_loss: str | None = None,
-        reco_symlog: bool | list[bool] | None = None,
-        **weight_overrides: float,
-    ):
-        super().__init__()
-        owner = type(self).__name__
-        refuse_decoder_arguments(
-            self, lambda_reco=lambda_reco, reco_loss=reco_loss, reco_symlog=reco_symlog, global_average=global_average
-        )
-        weights = WorldModelWeights.merged(weights, weight_overrides, owner=owner)
-        check_number("num_reward_bins", num_reward_bins, integer=True, low=2)
-        check_number("lambda_kl", lambda_kl, low=0)
-        check_number("continue_target_scale", continue_target_scale, low=0, strict=True, high=1, high_strict=False)
-        if not isinstance(reward_two_hot, bool):
-            raise TypeError(f"{owner}: reward_two_hot must be a bool, got {reward_two_hot!r}.")
-        self.kl_alpha = check_kl_mode(owner, kl_mode, kl_alpha, weights)
-        self.kl_mode = kl_mode
-        self.world_model = world_model
-        coefficients = {name: getattr(weights, name) for name in WorldModelWeights.COEFFICIENTS}
-        register_coefficients(self, **coefficients, lambda_kl=lambda_kl)
-        self.free_bits = weights.free_bits
-        self.unimix = weights.unimix
-        self.continue_target_scale = float(continue_target_scale)
-        #: ``reward_two_hot`` as given (TorchRL's name holds our two-hot module).
-        self.two_hot_reward = reward_two_hot
-        self.detach_output = detach_output
-        self.reward_two_hot = SymExpTwoHot(num_reward_bins)
-
-    def _observation_keys(self) -> list[NestedKey]:
-        pixels = self.tensor_keys.pixels
-        return list(pixels) if isinstance(pixels, list) else [pixels]
-
-    @property
-    def in_keys(self) -> list[NestedKey]:
-        """World-model inputs, RSSM reset keys and the true targets read under ``"next"``."""
-        keys = self.tensor_keys
-        return list(
-            dict.fromkeys(
-                [
-                    *map(unravel_key, self.world_model.in_keys),
-                    *rssm_resets(self.world_model),
-                    *(unravel_key(("next", key)) for key in self._observation_keys()),
-                    unravel_key(("next", keys.reward)),
-                    unravel_key(("next", keys.terminated)),
-                    unravel_key(("next", keys.done)),
-                ]
-            )
-        )
-
-    @property
-    def out_keys(self) -> list[str]:
-        return [
-            *self.representation_keys,
-            "loss_model_reward",
-            "loss_model_continue",
-            *KL_MODES[self.kl_mode],
-        ]
-
-    def _forward_value_estimator_keys(self, **kwargs) -> None:
-        pass
-
-    def _get(self, tensordict: TensorDictBase, name: str) -> torch.Tensor:
-        return get_entry(self, tensordict, name)
-
-    def _terminated(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, NestedKey]:
-        """``("next", terminated)``, or ``("next", done)`` when it is missing (TorchRL's fallback)."""
-        keys = self.tensor_keys
-        terminated = tensordict.get(("next", keys.terminated), None)
-        if terminated is not None:
-            return terminated, keys.terminated
-        if tensordict.get(("next", keys.done), None) is None:
-            raise KeyError(
-                f"{type(self).__name__}: entries ('next', {keys.terminated!r}) and its fallback "
-                f"('next', {keys.done!r}) are both missing; one should be written by the replay sample "
-                "(the environment's terminated or done flag)."
-            )
-        return tensordict.get(("next", keys.done)), keys.done
-
-    def _representation(self, output: TensorDictBase) -> dict[str, torch.Tensor]:
-        """Return the representation loss entries (weighted) and diagnostics."""
-        raise NotImplementedError
-
-    def _projection_and_embedding(self, output: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
-        """The projector output ``k_t`` and the embedding ``e_t``, both ``[B, T, E]``."""
-        # (B, T, E), (B, T, E)
-        projection = self._get(output, "projection")
-        embedding = self._get(output, "encoded_latents")
-        if projection.shape != embedding.shape:
-            raise ValueError(
-                "projection and encoded_latents must have the same shape [B, T, E]; got "
-                f"{tuple(projection.shape)} and {tuple(embedding.shape)}: the projector's "
-                "output size must equal the encoder's embedding size."
-            )
-        return projection, embedding
-
-    def forward(self, tensordict: TensorDictBase) -> tuple[TensorDictBase, TensorDictBase]:
-        """Run the world model and compute every term of ``eq:world_loss``.
-
-        Args:
-            tensordict (TensorDictBase): ``[B, T]`` sample with the world model's
-                inputs and the true ``("next", reward)`` / ``("next", terminated)``
-                (or ``("next", done)``). It is not modified.
-
-        Returns:
-            ``(losses, posterior)``: the ``loss_model_*`` entries plus detached
-            diagnostics, each of shape ``[1]`` as in TorchRL; and the world-model
-            output TensorDict (detached when ``detach_output``), which holds the
-            sample's reward at ``("next", true_reward)``.
-        """
-        keys = self.tensor_keys
-        # Targets come from the caller's sample: the world model may write its own
-        # predictions under the same names.
-        reward = self._get(tensordict, "reward")
-        terminated, terminal_key = self._terminated(tensordict)
-        for key in self._observation_keys():
-            get_entry(self, tensordict, "pixels", key)
-        check_sample(self, tensordict, reward, terminated, terminal_key)
-        # A shallow copy: the world model writes into it, not into the sample. The true
-        # reward moves aside, as in TorchRL, so that a head may write its prediction there.
-        output = tensordict.select(*tensordict.keys(True, True))
-        output.rename_key_(("next", keys.reward), ("next", keys.true_reward))
-        output = self.world_model(output)
-        terms = {name: self._get(output, name) for name in ("prior_logits", "posterior_logits", "continue_pred")}
-        bins = self.reward_two_hot.bins if self.two_hot_reward else None
-        if bins is None:
-            terms["reward"] = get_entry(self, output, "predicted_reward", keys.reward)
-        else:
-            terms["reward"] = self._get(output, "reward_logits")
-        check_outputs(tensordict.batch_size, terms, None if bins is None else bins.numel())
-
-        kl = kl_by_mode(
-            self.kl_mode,
-            terms["posterior_logits"],
-            terms["prior_logits"],
-            free_bits=self.free_bits,
-            unimix=self.unimix,
-            alpha=self.kl_alpha,
-        )
-        reward_term = reward_nll(terms["reward"], reward, bins)
-        continue_term = continue_nll(terms["continue_pred"], terminated, self.continue_target_scale)
-        losses = TensorDict(
-            {
-                **self._representation(output),
-                "loss_model_reward": self.lambda_reward * reward_term,
-                "loss_model_continue": self.lambda_continue * continue_term,
-                **weighted_kl(self, kl),
-            }
-        )
-        # [1] entries, as TorchRL's DreamerV3ModelLoss (DreamerV3Loss squeezes them).
-        losses = losses.apply(lambda value: value.reshape(1))
-        return losses, output.detach() if self.detach_output else output
+    _non_negative = ("lambda_barlow", "redundancy_weight")
+    _positive = ("eps",)
 
 
 class BarlowTwinsWorldModelLoss(DecoderFreeWorldModelLoss):
@@ -370,10 +73,12 @@ class BarlowTwinsWorldModelLoss(DecoderFreeWorldModelLoss):
             ``reward_logits`` ``[B, T, 255]`` and ``continue_pred`` ``[B, T, 1]``
             (:func:`torchrl_r2.make_world_model` builds one). Its ``in_keys`` are
             the sample keys it needs.
-        lambda_barlow (float, optional): ``beta_BT``. Defaults to ``0.05``.
-        redundancy_weight (float, optional): ``alpha``. Defaults to ``5e-4``.
-        eps (float, optional): Standardisation epsilon of Barlow Twins.
-            Defaults to ``1e-5`` (paper; the authors' code uses ``1e-8``).
+        settings (BarlowTwinsConfig, optional): The term's settings. Defaults to
+            ``BarlowTwinsConfig()``: ``lambda_barlow`` 0.05, ``redundancy_weight``
+            5e-4, ``eps`` 1e-5.
+        lambda_barlow (float, optional): ``beta_BT``, over ``settings``.
+        redundancy_weight (float, optional): ``alpha``, over ``settings``.
+        eps (float, optional): Standardisation epsilon of Barlow Twins, over ``settings``.
         **kwargs: ``weights``, ``num_reward_bins``, ``detach_output``, the
             :class:`~torchrl_r2.objectives.WorldModelWeights` fields by name and
             every keyword argument of TorchRL's ``DreamerV3ModelLoss``: see
@@ -412,19 +117,23 @@ class BarlowTwinsWorldModelLoss(DecoderFreeWorldModelLoss):
         self,
         world_model: TensorDictModuleBase,
         *,
-        lambda_barlow: float = 0.05,
-        redundancy_weight: float = 5e-4,
-        eps: float = 1e-5,
+        settings: BarlowTwinsConfig | None = None,
+        lambda_barlow: float | None = None,
+        redundancy_weight: float | None = None,
+        eps: float | None = None,
         **kwargs,
     ):
         super().__init__(world_model, **kwargs)
-        check_number("lambda_barlow", lambda_barlow, low=0)
-        check_number("redundancy_weight", redundancy_weight, low=0)
-        check_number("eps", eps, low=0, strict=True)
+        settings = BarlowTwinsConfig.merged(
+            settings, lambda_barlow=lambda_barlow, redundancy_weight=redundancy_weight, eps=eps,
+            owner=type(self).__name__,
+        )
         # Decided once: a loss built without the term never computes it (no projector needed).
-        self._computes_barlow = lambda_barlow != 0
-        register_coefficients(self, lambda_barlow=lambda_barlow, redundancy_weight=redundancy_weight)
-        self.eps = eps
+        self._computes_barlow = settings.lambda_barlow != 0
+        register_coefficients(
+            self, lambda_barlow=settings.lambda_barlow, redundancy_weight=settings.redundancy_weight
+        )
+        self.eps = settings.eps
 
     def _representation(self, output: TensorDictBase) -> dict[str, torch.Tensor]:
         if not self._computes_barlow:

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import torch
 
-from torchrl_r2.compile_cells import resolve_compile_mode
+from torchrl_r2.cells import resolve_compile_mode
 from torchrl_r2.training.frames import EPISODE_STARTS
 from torchrl_r2.training.replay import SLICES
 from torchrl_r2.validation import check_fields, check_number
@@ -476,7 +476,7 @@ def configs_from_dict(cfg: dict, *, run_dir: str | None = None):
         fields["run_dir"] = str(resume.parent.parent if (resume / "state.pt").is_file() else resume)
     if not fields.get("run_dir"):
         fields["run_dir"] = run_dir or TrainConfig.run_dir
-    model = R2DreamerConfig(**dict(cfg.get("model") or {}))
+    model = R2DreamerConfig.from_recipe(cfg.get("model") or {})
     try:
         train = TrainConfig(**fields)
     except (TypeError, ValueError) as error:

@@ -34,5 +34,5 @@ def register_recipe(name: str = RECIPE) -> None:
         ('r2dreamer', 2500, 1010000, None)
     """
     tree = recipe_defaults()
-    tree["model"] = R2DreamerConfig  # typed: Hydra checks model.* overrides against the dataclass
+    tree["model"] = R2DreamerConfig.recipe_schema()  # typed: Hydra checks model.* overrides against it
     ConfigStore.instance().store(name=name, node=tree)
