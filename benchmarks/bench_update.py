@@ -16,7 +16,7 @@ forward pass on CPU and CUDA (TorchRL's own stepper applies it on CUDA only).
 ``--malloc retain`` (the default, as in the Trainer) keeps freed CPU memory in the heap
 (:mod:`torchrl_r2.cpu_memory`); ``--malloc default`` times glibc's own behaviour.
 
-``--methods`` takes any ``rep_loss`` names (``torchrl_r2.REP_LOSSES``):
+``--methods`` takes any ``rep_loss`` names (``torchrl_r2.method_names()``):
 ``r2dreamer``, ``dreamer``, ``infonce``, ``dreamerpro``, ``none``.
 
 Usage:
@@ -44,7 +44,7 @@ from pathlib import Path  # noqa: E402
 import torch  # noqa: E402
 import torchrl  # noqa: E402
 
-from torchrl_r2 import MODEL_SIZES, REP_LOSSES, R2DreamerConfig, make_agent  # noqa: E402
+from torchrl_r2 import MODEL_SIZES, R2DreamerConfig, make_agent, method_names  # noqa: E402
 from torchrl_r2 import make_sample  # noqa: E402
 from torchrl_r2.config import ENCODERS  # noqa: E402
 from torchrl_r2.cells import resolve_compile_mode  # noqa: E402
@@ -255,9 +255,9 @@ def preset_learner(preset: str) -> dict:
 def _check_arguments(methods, size, encoder, amp, device, rounds, warmup) -> None:
     if not methods:
         raise ValueError("methods must name at least one rep_loss, got an empty list.")
-    unknown = [m for m in methods if m not in REP_LOSSES]
+    unknown = [m for m in methods if m not in method_names()]
     if unknown or len(set(methods)) != len(methods):
-        raise ValueError(f"methods must be distinct names from {REP_LOSSES}, got {list(methods)}.")
+        raise ValueError(f"methods must be distinct names from {method_names()}, got {list(methods)}.")
     if size not in MODEL_SIZES:
         raise ValueError(f"size={size!r} is unknown; choose one of {sorted(MODEL_SIZES)}.")
     if encoder not in ENCODERS:
@@ -479,7 +479,7 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--methods",
         default="r2dreamer,dreamer",
-        help=f"comma-separated rep_loss names from {', '.join(REP_LOSSES)}",
+        help=f"comma-separated rep_loss names from {', '.join(method_names())}",
     )
     parser.add_argument("--size", default="12M", choices=sorted(MODEL_SIZES))
     parser.add_argument("--batch", type=int, default=16)

@@ -19,12 +19,12 @@ import time
 import torch
 from tqdm import tqdm
 
-from torchrl_r2 import REP_LOSSES, R2DreamerConfig, make_agent, make_sample
+from torchrl_r2 import R2DreamerConfig, make_agent, make_sample, method_names
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--rep-loss", default="r2dreamer", choices=REP_LOSSES)
+    parser.add_argument("--rep-loss", default="r2dreamer", choices=method_names())
     parser.add_argument("--size", default="tiny")
     parser.add_argument("--updates", type=int, default=30)
     parser.add_argument("--batch", type=int, default=8)

@@ -10,9 +10,10 @@ from torchrl.modules import DreamerV3ImageEncoder
 from torchrl.objectives import DreamerV3Loss
 from torchrl.trainers.algorithms import DreamerV3Optimizer
 
-from torchrl_r2 import MODEL_SIZES, REP_LOSSES, DreamerNets, R2DreamerConfig, make_agent, make_sample
+from torchrl_r2 import MODEL_SIZES, DreamerNets, R2DreamerConfig, make_agent, make_sample, method_names
 from torchrl_r2.agent import OPTIMIZER_CLASSES
-from torchrl_r2.config import OPTIMIZERS, BarlowTwinsConfig, DreamerProConfig
+from torchrl_r2.config import OPTIMIZERS
+from torchrl_r2.objectives import BarlowTwinsConfig, DreamerProConfig
 from torchrl_r2.modules import DreamerV3OneHotActor
 from torchrl_r2.objectives import (
     BarlowTwinsWorldModelLoss,
@@ -45,7 +46,7 @@ def _trainable(agent):
 
 class TestMakeAgent:
     @pytest.mark.parametrize("actions", [{"action_dim": A}, {"action_spec": OneHot(4)}], ids=["continuous", "one_hot"])
-    @pytest.mark.parametrize("rep_loss", REP_LOSSES)
+    @pytest.mark.parametrize("rep_loss", method_names())
     def test_updates_change_every_parameter(self, rep_loss, actions):
         torch.manual_seed(0)
         # DreamerPro's prototypes train once the freeze is over: after the first update here.
@@ -139,7 +140,7 @@ class TestMakeAgent:
         assert agent.loss_module.model_loss.unimix == 0.0  # the KL's mixture; sampling keeps 0.01
         assert agent.loss_module.actor_loss.discount_first_step
 
-    @pytest.mark.parametrize("rep_loss", REP_LOSSES)
+    @pytest.mark.parametrize("rep_loss", method_names())
     def test_kl_unimix_reaches_every_model_loss(self, rep_loss):
         # The losses' ``unimix`` is their KL's (the "dreamer" one too); the RSSM samples with its own.
         agent = make_agent(_tiny(rep_loss, kl_unimix=0.01), A)
@@ -417,7 +418,7 @@ class TestConfig:
 
     def test_world_model_weights(self):
         weights = R2DreamerConfig(lambda_representation=0.2, kl_unimix=0.01).world_model_weights
-        assert weights == WorldModelWeights(lambda_representation=0.2, unimix=0.01)
+        assert weights == WorldModelWeights(lambda_representation=0.2, kl_unimix=0.01)
         assert R2DreamerConfig().world_model_weights == WorldModelWeights()
 
     def test_discount_first_step_must_be_bool(self):

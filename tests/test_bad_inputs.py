@@ -198,7 +198,7 @@ CASES = {
     "wm channels": (_wm(**{"next.pixels": lambda x: x[:, :, :1]}), ValueError,
                     r"image must have shape \(\*batch, 3, H, W\), got \(2, 3, 1, 64, 64\)"),
     "wm weight nan": (lambda: BarlowTwinsWorldModelLoss(_world_model_loss().world_model, lambda_barlow=float("nan")),
-                      ValueError, r"lambda_barlow must be >= 0, got nan"),
+                      ValueError, r"lambda_barlow must be finite, got nan"),
     "wm unimix": (lambda: BarlowTwinsWorldModelLoss(_world_model_loss().world_model, unimix=1.0), ValueError,
                   r"unimix must be in \[0, 1\), got 1.0"),
     # ImaginationActorLoss

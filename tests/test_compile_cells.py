@@ -6,7 +6,8 @@ from torchrl.data import OneHot
 
 from torchrl_r2 import R2DreamerConfig, make_agent, make_sample
 from torchrl_r2.modules.block_gru import block_gru_action_features
-from torchrl_r2.compile_cells import COMPILE_MODES, compile_cells, find_cells, resolve_compile_mode
+from torchrl_r2.cells import COMPILE_MODES, get_cell, resolve_compile_mode, set_cell
+from torchrl_r2.compile_cells import compile_cell, compile_cells, find_cells
 from torchrl_r2.training import TrainConfig
 
 _LENGTH, _HORIZON = 5, 3
@@ -58,14 +59,14 @@ def test_cells_compile_once_and_match_eager(action_spec):
     assert [type(m).__name__ for m in norms] == ["ChannelRMSNorm"] * 4
     assert all(isinstance(m.activation, torch.nn.SiLU) for m in norms)
     calls = {"posterior": 0, "imagine": 0}
-    for name, owner, key in (("posterior", rollout, "_posterior_cell"), ("imagine", actor_loss, "_imagine_cell")):
-        compiled = owner.__dict__[key]
+    for name, owner, step in (("posterior", rollout, "posterior_step"), ("imagine", actor_loss, "imagine_step")):
+        compiled = get_cell(owner, step)
 
         def counted(*args, _compiled=compiled, _name=name):
             calls[_name] += 1
             return _compiled(*args)
 
-        owner.__dict__[key] = counted
+        set_cell(owner, step, counted)
     for update in range(2):
         torch.manual_seed(10 + update)
         expected = _losses(eager.update(sample))
@@ -85,9 +86,11 @@ def test_cells_compile_once_and_match_eager(action_spec):
 def test_eager_default_has_no_cells():
     agent, _ = _agent_and_sample()
     rollout, actor_loss = find_cells(agent.loss_module)
-    assert "_posterior_cell" not in rollout.__dict__ and "_imagine_cell" not in actor_loss.__dict__
+    assert get_cell(rollout, "posterior_step") is None and get_cell(actor_loss, "imagine_step") is None
     with pytest.raises(ValueError, match="nothing to compile"):
         compile_cells(torch.nn.Linear(1, 1))
+    with pytest.raises(TypeError, match="Linear has no compilable step"):
+        compile_cell(torch.nn.Linear(1, 1))
 
 
 def test_inductor_compiles_a_tiny_cell_like_eager():
@@ -106,7 +109,7 @@ def test_inductor_compiles_a_tiny_cell_like_eager():
     expected = norm.normalise(maps)
     (grad_e, weight_e) = torch.autograd.grad(expected.square().sum(), (maps, norm.weight))
     counter = CompileCounterWithBackend("inductor")
-    norm.compile_step(backend=counter, dynamic=False)
+    compile_cell(norm, backend=counter, dynamic=False)
     got = norm(maps)  # gradients on: the compiled cell
     (grad_g, weight_g) = torch.autograd.grad(got.square().sum(), (maps, norm.weight))
     assert counter.frame_count == 1
@@ -134,7 +137,7 @@ def test_inductor_cells_match_eager_cells():
     noise = posterior.draw_noise((n, posterior.num_categoricals, posterior.num_classes), torch.device("cpu"))
     inputs = (state, belief, keep, features, part, noise)
     expected = rollout.posterior_step(*inputs)
-    got = rollout.__dict__["_posterior_cell"](*inputs)
+    got = get_cell(rollout, "posterior_step")(*inputs)
     for e, g in zip(expected, got):
         torch.testing.assert_close(g, e, rtol=1e-5, atol=1e-5)
     grads_e = torch.autograd.grad(sum(x.square().sum() for x in expected), (state, belief))
@@ -145,7 +148,7 @@ def test_inductor_cells_match_eager_cells():
         torch.manual_seed(5)
         expected = actor_loss.imagine_step(state.detach(), belief.detach())
         torch.manual_seed(5)
-        got = actor_loss.__dict__["_imagine_cell"](state.detach(), belief.detach())
+        got = get_cell(actor_loss, "imagine_step")(state.detach(), belief.detach())
     for e, g in zip(expected, got):
         torch.testing.assert_close(g, e, rtol=1e-5, atol=1e-5)
 

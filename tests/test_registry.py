@@ -1,4 +1,7 @@
-"""The method registry: each built-in method is one entry, and a new method is one registration call."""
+"""The method registry: each built-in method is one entry, and a new method is one registration call.
+
+``tests/test_toy_method.py`` trains a method with settings of its own, through the Hydra recipe too.
+"""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -9,19 +12,18 @@ from tensordict.utils import NestedKey
 from torch import nn
 
 from torchrl_r2 import (
-    MODEL_LOSSES,
-    MODEL_UPDATERS,
-    REP_LOSSES,
     DreamerNets,
     R2DreamerConfig,
     RepresentationMethod,
     get_method,
     make_agent,
     make_sample,
+    method_names,
     register_method,
 )
-from torchrl_r2.objectives import DecoderFreeWorldModelLoss
-from torchrl_r2.registry import Head, unregister_method
+from torchrl_r2.loss_settings import MethodSettings
+from torchrl_r2.methods import Head, method_settings, unregister_method
+from torchrl_r2.objectives import BarlowTwinsConfig, DecoderFreeWorldModelLoss
 
 A = 2
 
@@ -53,6 +55,15 @@ class _ToyLoss(DecoderFreeWorldModelLoss):
         return {"loss_model_toy": 0.5 * (prediction - embedding).pow(2).mean()}
 
 
+@dataclass
+class _Width(MethodSettings):
+    """A method's settings: one field."""
+
+    width: int = 4
+
+    _at_least_one = ("width",)
+
+
 class _CountingUpdater:
     """A per-update step (as DreamerPro's EMA): counts the optimiser steps."""
 
@@ -66,8 +77,9 @@ class _CountingUpdater:
         self.steps += 1
 
 
-TOY_HEAD = Head("toy_predictor", lambda nets: _Predictor(nets.state_dim, nets.belief_dim, nets.embed_dim),
+TOY_HEAD = Head("toy_predictor", lambda nets, settings: _Predictor(nets.state_dim, nets.belief_dim, nets.embed_dim),
                 out_key=("next", "toy_prediction"))
+NO_LOSS = get_method("none").build_loss
 
 
 @pytest.fixture
@@ -76,9 +88,9 @@ def toy():
         RepresentationMethod(
             "toy",
             "Toy",
-            lambda config, world_model, nets: _ToyLoss(world_model, weights=config.world_model_weights),
+            lambda world_model, nets, settings, weights: _ToyLoss(world_model, weights=weights),
             heads=(TOY_HEAD,),
-            build_updater=lambda config, loss: _CountingUpdater(),
+            build_updater=lambda loss, settings: _CountingUpdater(),
         )
     )
     yield method
@@ -103,11 +115,10 @@ class TestToyMethod:
         assert agent.nets.projector is None and agent.nets.decoder is None
         assert "toy_predictor" in agent.nets.parameter_counts()
 
-    def test_the_views_follow_the_registry(self, toy):
-        assert "toy" in REP_LOSSES and REP_LOSSES[-1] == "toy"
-        assert MODEL_LOSSES["toy"] is toy.build_loss and MODEL_UPDATERS["toy"] is toy.build_updater
+    def test_the_names_follow_the_registry(self, toy):
+        assert method_names()[-1] == "toy" and get_method("toy") is toy
         unregister_method("toy")
-        assert "toy" not in REP_LOSSES and "toy" not in MODEL_LOSSES
+        assert "toy" not in method_names()
         with pytest.raises(ValueError, match=r"rep_loss='toy' is unknown; choose one of \('r2dreamer'"):
             R2DreamerConfig(rep_loss="toy")
         register_method(toy)  # for the fixture's clean-up
@@ -131,25 +142,54 @@ class TestRegistration:
 
     def test_heads_must_be_heads_with_distinct_names(self):
         with pytest.raises(ValueError, match="heads must be Head entries with distinct names"):
-            register_method(RepresentationMethod("bad", "Bad", MODEL_LOSSES["none"], heads=(TOY_HEAD, TOY_HEAD)))
-        assert "bad" not in REP_LOSSES
+            register_method(RepresentationMethod("bad", "Bad", NO_LOSS, heads=(TOY_HEAD, TOY_HEAD)))
+        assert "bad" not in method_names()
 
     def test_a_head_may_not_take_a_shared_network_name(self):
-        clash = Head("reward", lambda nets: nn.Linear(1, 1))
-        register_method(RepresentationMethod("clash", "Clash", MODEL_LOSSES["none"], heads=(clash,)))
+        clash = Head("reward", lambda nets, settings: nn.Linear(1, 1))
+        register_method(RepresentationMethod("clash", "Clash", NO_LOSS, heads=(clash,)))
         try:
             with pytest.raises(ValueError, match="head named 'reward', which DreamerNets uses itself"):
                 DreamerNets(_config("clash"), A)
         finally:
             unregister_method("clash")
 
-    def test_settings_must_be_a_config_field(self):
-        register_method(RepresentationMethod("unset", "Unset", MODEL_LOSSES["none"], settings="unset_settings"))
+    def test_settings_are_a_method_settings_dataclass_with_an_identifier(self):
+        with pytest.raises(TypeError, match="settings must be a dataclass subclassing MethodSettings"):
+            register_method(RepresentationMethod("bad", "Bad", NO_LOSS, settings=dict))
+        with pytest.raises(ValueError, match="settings_name must be a Python identifier, got 'my-settings'"):
+            register_method(RepresentationMethod("bad", "Bad", NO_LOSS, settings=_Width, settings_name="my-settings"))
+        with pytest.raises(ValueError, match="settings_name 'barlow_twins' holds the BarlowTwinsConfig of rep_loss='r2dreamer'"):
+            register_method(RepresentationMethod("bad", "Bad", NO_LOSS, settings=_Width, settings_name="barlow_twins"))
+        assert "bad" not in method_names()
+
+    def test_a_settings_name_may_not_be_a_config_field(self):
+        register_method(RepresentationMethod("clash", "Clash", NO_LOSS, settings=_Width, settings_name="size"))
         try:
-            with pytest.raises(ValueError, match=r"R2DreamerConfig.unset_settings, which is not a field"):
-                R2DreamerConfig(rep_loss="unset")
+            with pytest.raises(ValueError, match="settings_name 'size' .* is a field of R2DreamerConfig itself"):
+                R2DreamerConfig()
         finally:
-            unregister_method("unset")
+            unregister_method("clash")
+
+    def test_two_methods_may_share_settings(self):
+        register_method(RepresentationMethod("twin", "Twin", NO_LOSS, settings=BarlowTwinsConfig,
+                                             settings_name="barlow_twins"))
+        try:
+            config = R2DreamerConfig(rep_loss="twin", barlow_twins={"lambda_barlow": 0.2})
+            assert config.settings_of(get_method("twin")) is config.barlow_twins
+            assert list(method_settings()).count("barlow_twins") == 1
+        finally:
+            unregister_method("twin")
+
+    def test_a_config_built_before_the_registration(self):
+        before = R2DreamerConfig(size="tiny")
+        register_method(RepresentationMethod("late", "Late", NO_LOSS, settings=_Width))
+        try:
+            assert R2DreamerConfig(rep_loss="late").late == _Width()
+            with pytest.raises(ValueError, match="rep_loss='late' was registered after this config was built"):
+                before.replace(rep_loss="late")
+        finally:
+            unregister_method("late")
 
     def test_unknown_names(self):
         with pytest.raises(ValueError, match=r"rep_loss='vae' is unknown; choose one of \('r2dreamer', 'dreamer'"):
@@ -162,24 +202,33 @@ class TestRegistration:
 
 class TestBuiltInMethods:
     def test_each_method_is_one_entry(self):
-        assert tuple(REP_LOSSES) == ("r2dreamer", "dreamer", "infonce", "dreamerpro", "none")
-        heads = {name: [head.name for head in get_method(name).heads] for name in REP_LOSSES}
+        assert method_names() == ("r2dreamer", "dreamer", "infonce", "dreamerpro", "none")
+        heads = {name: [head.name for head in get_method(name).heads] for name in method_names()}
         assert heads == {
             "r2dreamer": ["projector"], "dreamer": ["decoder"], "infonce": ["projector"],
             "dreamerpro": ["prototype_heads"], "none": [],
         }
-        settings = {name: get_method(name).settings for name in REP_LOSSES}
+        settings = {name: get_method(name).settings_name for name in method_names()}
         assert settings == {
             "r2dreamer": "barlow_twins", "dreamer": "reconstruction", "infonce": "infonce",
             "dreamerpro": "dreamer_pro", "none": None,
         }
-        assert list(MODEL_UPDATERS) == ["dreamerpro"]
-        assert [name for name in REP_LOSSES if get_method(name).pixels_only] == ["dreamerpro"]
-        assert [name for name in REP_LOSSES if get_method(name).augments_itself] == ["dreamerpro"]
+        names = method_names()
+        assert [name for name in names if get_method(name).build_updater] == ["dreamerpro"]
+        assert [name for name in names if get_method(name).pixels_only] == ["dreamerpro"]
+        assert [name for name in names if get_method(name).augments_itself] == ["dreamerpro"]
+
+    def test_each_method_module_registers_itself(self):
+        from torchrl_r2.methods import dreamer, dreamerpro, infonce, none, r2dreamer
+
+        entries = (r2dreamer.R2DREAMER, dreamer.DREAMER, infonce.INFONCE, dreamerpro.DREAMERPRO,
+                   none.NO_REPRESENTATION)
+        assert tuple(entry.name for entry in entries) == method_names()
+        assert all(get_method(entry.name) is entry for entry in entries)
 
     @pytest.mark.parametrize("rep_loss", ["r2dreamer", "dreamer", "infonce", "dreamerpro"])
     def test_settings_reach_the_loss(self, rep_loss):
-        settings_field = get_method(rep_loss).settings
+        settings_field = get_method(rep_loss).settings_name
         config = R2DreamerConfig(size="tiny", rep_loss=rep_loss)
         name = next(iter(vars(getattr(config, settings_field))))  # its first weight
         changed = config.replace(**{settings_field: {name: 0.5}})

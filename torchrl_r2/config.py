@@ -211,7 +211,10 @@ class R2DreamerConfig:
     _method_settings: ClassVar[dict[str, type[MethodSettings]]] = {}
 
     def __new__(cls, *args, **kwargs):
-        return super().__new__(_with_method_settings(cls))
+        # The class written in code makes an instance of itself with the methods' fields; a made
+        # class (``dataclasses.replace`` calls it) keeps its own fields.
+        made = "_config_base" in cls.__dict__
+        return super().__new__(cls if made else _with_method_settings(cls))
 
     def __reduce__(self):
         # The instance's class is made at run time: rebuild through the base class instead.

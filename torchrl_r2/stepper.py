@@ -32,8 +32,8 @@ import torch
 from tensordict import TensorDictBase
 from torch import nn
 from torchrl.objectives.utils import TargetNetUpdater
-from torchrl.trainers.algorithms import DreamerV3OptimizationStepper
 
+from torchrl_r2._torchrl_compat import OptimizationStepperHooks
 from torchrl_r2.profiling import phase_scope
 
 __all__ = ["R2DreamerStepper", "SkippedUpdate", "TargetUpdaters"]
@@ -54,7 +54,7 @@ class _GuardedUpdate:
     grad_norm: torch.Tensor | None = None
 
 
-class R2DreamerStepper(DreamerV3OptimizationStepper):
+class R2DreamerStepper(OptimizationStepperHooks):
     """``DreamerV3OptimizationStepper`` with bfloat16 autocast on CPU and an optional non-finite guard.
 
     Args and keyword args are those of
@@ -97,13 +97,15 @@ class R2DreamerStepper(DreamerV3OptimizationStepper):
         if guard is not None:
             self.optimizer.register_step_pre_hook(self._check_before_optimizer_step)
 
-    def _forward_backward(self, sample: TensorDictBase) -> TensorDictBase:
+    def forward_backward(self, sample: TensorDictBase) -> TensorDictBase:
         """TorchRL's forward/backward pass, with the bf16 autocast on every device, keeping its losses.
 
         TorchRL has no public way to change the autocast region or to see the
-        losses before the optimiser step, so this overrides the one method that
-        TorchRL compiles and captures as the update (``DreamerV3OptimizationStepper``
-        builds ``torch.compile`` and ``CudaGraphModule`` around it in ``warmup``).
+        losses before the optimiser step, so this replaces the one method that
+        TorchRL compiles and captures as the update (its private ``_forward_backward``,
+        reached through :class:`~torchrl_r2._torchrl_compat.OptimizationStepperHooks`;
+        ``DreamerV3OptimizationStepper`` builds ``torch.compile`` and ``CudaGraphModule``
+        around it in ``warmup``).
         It keeps the detached output for the guard: eagerly and under
         ``torch.compile`` it is set on every call; under CUDA-graph capture the
         assignment runs once, at capture, and holds the graph's output tensors,

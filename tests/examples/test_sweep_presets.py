@@ -9,7 +9,7 @@ hydra = pytest.importorskip("hydra")
 from omegaconf import OmegaConf  # noqa: E402
 
 from torchrl_r2.envs import DMC_SUBTLE_TASKS, DMC_TASKS, METAWORLD_TASKS  # noqa: E402
-from torchrl_r2.registry import METHODS  # noqa: E402
+from torchrl_r2.methods import method_names  # noqa: E402
 from torchrl_r2.training.config import configs_from_dict  # noqa: E402
 from torchrl_r2.training.recipe import register_recipe  # noqa: E402
 
@@ -31,7 +31,7 @@ def test_each_sweep_is_the_papers_grid(sweep):
     params = {key: str(value).split(",") for key, value in cfg.hydra.sweeper.params.items()}
     assert sorted(params) == ["env.task", "model.rep_loss", "seed"]
     assert sorted(params["env.task"]) == sorted(SWEEPS[sweep])
-    assert tuple(params["model.rep_loss"]) == PAPER_METHODS and set(PAPER_METHODS) <= set(METHODS)
+    assert tuple(params["model.rep_loss"]) == PAPER_METHODS and set(PAPER_METHODS) <= set(method_names())
     assert params["seed"] == ["0", "100", "200", "300", "400"]  # the reference's five seeds
     assert cfg.hydra.sweep.dir == f"sweeps/{sweep}"
     assert OmegaConf.select(cfg, "hydra.sweep.subdir", throw_on_resolution_failure=False) is not None

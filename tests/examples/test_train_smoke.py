@@ -192,6 +192,7 @@ class TestTrainer:
     @pytest.mark.filterwarnings("ignore:The .grad attribute of a Tensor that is not a leaf:UserWarning")
     def test_regional_compile_compiles_the_cells_without_a_warm_up(self, tmp_path, monkeypatch):
         import torchrl_r2.agent as agent_module
+        from torchrl_r2.cells import get_cell
         from torchrl_r2.compile_cells import find_cells
         from torchrl_r2.stepper import R2DreamerStepper
 
@@ -212,7 +213,7 @@ class TestTrainer:
         summary = trainer.run()
         rollout, actor_loss = find_cells(trainer.agent.loss_module)
         assert summary["updates"] > 0 and compiled == [trainer.agent.loss_module]
-        assert "_posterior_cell" in rollout.__dict__ and "_imagine_cell" in actor_loss.__dict__
+        assert get_cell(rollout, "posterior_step") and get_cell(actor_loss, "imagine_step")
 
     def test_one_log_line_says_which_precision_runs_and_why(self, tmp_path, caplog, monkeypatch):
         import torchrl_r2.precision as precision

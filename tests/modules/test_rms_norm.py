@@ -6,6 +6,8 @@ from torchrl.modules import DreamerV3ImageEncoder, DreamerV3MLP
 from torchrl.modules.models import model_based
 
 from torchrl_r2 import R2DreamerConfig
+from torchrl_r2.cells import get_cell, set_cell
+from torchrl_r2.compile_cells import compile_cell
 from torchrl_r2.modules.rms_norm import ChannelRMSNorm, RMSNorm, fuse_norm_activations, rms_norm, use_fast_rms_norm
 from torchrl_r2.modules.world_model import DreamerNets
 
@@ -149,7 +151,7 @@ def test_norm_cell_runs_with_gradients_only():
 
     norm, x, expected, grad_expected = _norm_cell_case(3, 4, 5)
     counter = CompileCounterWithBackend("aot_eager")
-    norm.compile_step(backend=counter, dynamic=False, fullgraph=True)
+    compile_cell(norm, backend=counter, dynamic=False, fullgraph=True)
     got = norm(x)
     (grad_got,) = torch.autograd.grad(got.square().sum(), x)
     assert counter.frame_count == 1
@@ -158,15 +160,15 @@ def test_norm_cell_runs_with_gradients_only():
     with torch.no_grad():  # acting: eager, whatever the batch
         torch.testing.assert_close(norm(x[:1]), expected[:1], rtol=0, atol=0)
     assert counter.frame_count == 1
-    norm.compile_step(off=True)
-    assert "_norm_cell" not in norm.__dict__
+    set_cell(norm, "normalise", None)
+    assert get_cell(norm, "normalise") is None
 
 
 @pytest.mark.slow
 def test_inductor_norm_cell_matches_eager():
     """Inductor's fused norm-SiLU cell against the eager norm, values and gradients (seconds to compile)."""
     norm, x, expected, grad_expected = _norm_cell_case(6, 8, 7)
-    norm.compile_step(dynamic=False)
+    compile_cell(norm, dynamic=False)
     got = norm(x)
     (grad_got,) = torch.autograd.grad(got.square().sum(), x)
     torch.testing.assert_close(got, expected, rtol=1e-5, atol=1e-5)

@@ -265,7 +265,7 @@ class TestDreamerProWorldModelLoss:
             ({"lambda_swav": -1.0}, "lambda_swav"),
             ({"shift": -1}, "shift"),
             ({"temperature": 0.0}, "temperature must be > 0"),
-            ({"temperature": float("nan")}, "temperature must be > 0, got nan"),
+            ({"temperature": float("nan")}, "temperature must be finite, got nan"),
             ({"lambda_norm": float("inf")}, "lambda_norm must be finite, got inf"),
         ],
     )

@@ -115,5 +115,5 @@ class TestInfoNCEWorldModelLoss:
 
     @pytest.mark.parametrize("value", [-1.0, float("nan")])
     def test_bad_weight(self, value):
-        with pytest.raises(ValueError, match=f"lambda_infonce must be >= 0, got {value}"):
+        with pytest.raises(ValueError, match=f"lambda_infonce must be (>= 0|finite), got {value}"):
             InfoNCEWorldModelLoss(_stub(), lambda_infonce=value)

@@ -59,6 +59,7 @@ class TestDreamerV3ModelLossArguments:
             *inspect.signature(DecoderFreeWorldModelLoss).parameters,
             *inspect.signature(ReconstructionWorldModelLoss).parameters,
             *WorldModelWeights.__dataclass_fields__,
+            *WorldModelWeights.TORCHRL_NAMES,
         }
         assert torchrl <= ours, sorted(torchrl - ours)
         defaults = {name: p.default for name, p in inspect.signature(DreamerV3ModelLoss).parameters.items()

@@ -58,9 +58,14 @@ class TestWorldModelWeights:
         with pytest.raises(TypeError, match=r"free_bits must be a number, got '1' \(str\)"):
             WorldModelWeights(free_bits="1")
 
-    def test_unimix_below_one(self):
-        with pytest.raises(ValueError, match=r"unimix must be in \[0, 1\), got 1.0"):
-            WorldModelWeights(unimix=1.0)
+    def test_kl_unimix_below_one(self):
+        with pytest.raises(ValueError, match=r"kl_unimix must be in \[0, 1\), got 1.0"):
+            WorldModelWeights(kl_unimix=1.0)
+
+    def test_torchrl_name_of_the_kl_mixture(self):
+        assert WorldModelWeights.merged(None, {"unimix": 0.01}, owner="Loss") == WorldModelWeights(kl_unimix=0.01)
+        with pytest.raises(TypeError, match="unimix is TorchRL's name of kl_unimix; give one"):
+            WorldModelWeights.merged(None, {"unimix": 0.01, "kl_unimix": 0.01}, owner="Loss")
 
     def test_frozen(self):
         with pytest.raises(dataclasses.FrozenInstanceError):
@@ -70,7 +75,7 @@ class TestWorldModelWeights:
 @pytest.mark.parametrize("rep_loss", ["r2dreamer", "infonce", "dreamer", "dreamerpro"])
 class TestEveryWorldModelLoss:
     def test_weights_object_and_keywords_agree(self, rep_loss):
-        weights = WorldModelWeights(lambda_reward=0.5, lambda_representation=0.3, free_bits=0.5, unimix=0.01)
+        weights = WorldModelWeights(lambda_reward=0.5, lambda_representation=0.3, free_bits=0.5, kl_unimix=0.01)
         by_object = _loss(rep_loss, weights=weights)
         by_keywords = _loss(rep_loss, lambda_reward=0.5, lambda_representation=0.3, free_bits=0.5, unimix=0.01)
         for loss in (by_object, by_keywords):

@@ -18,7 +18,9 @@ from __future__ import annotations
 import torch
 from tensordict.utils import NestedKey
 from torchrl.data import Binary, Categorical, Composite, TensorSpec
-from torchrl.envs import EnvBase, Transform, TransformedEnv
+from torchrl.envs import EnvBase, TransformedEnv
+
+from torchrl_r2._torchrl_compat import TransformHooks
 
 __all__ = ["OneHotActions", "has_index_actions", "one_hot_actions"]
 
@@ -34,7 +36,7 @@ def has_index_actions(spec: TensorSpec) -> bool:
     return isinstance(spec, Categorical) and not isinstance(spec, Binary)
 
 
-class OneHotActions(Transform):
+class OneHotActions(TransformHooks):
     """Give an env with ``Categorical`` / ``MultiCategorical`` actions a ``OneHot`` / ``MultiOneHot`` action spec.
 
     The action spec is replaced by the spec's one-hot counterpart
@@ -92,7 +94,7 @@ class OneHotActions(Transform):
             self.transform_action_spec(self.parent.full_action_spec)
         return self._one_hot_spec, self._index_spec
 
-    def _inv_apply_transform(self, action: torch.Tensor) -> torch.Tensor:
+    def invert(self, action: torch.Tensor) -> torch.Tensor:
         one_hot, index = self._one_hot_and_index_specs()
         return one_hot.to_categorical(action, safe=False).to(index.dtype)
 

@@ -275,7 +275,7 @@ class AtariEnv(ActionRepeatEnv):
         # (H, W, 3) -> (3, H, W), contiguous copy
         return torch.from_numpy(np.ascontiguousarray(self.render().transpose(2, 0, 1)))
 
-    def _set_seed(self, seed: int | None) -> None:
+    def seed_env(self, seed: int | None) -> None:
         self._rng = np.random.default_rng(seed)
 
 

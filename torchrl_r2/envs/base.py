@@ -20,8 +20,7 @@ import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, TensorSpec, Unbounded
-from torchrl.envs import EnvBase
-
+from torchrl_r2._torchrl_compat import EnvHooks
 from torchrl_r2.validation import check_env_settings
 
 __all__ = ["ActionRepeatEnv", "FrameStep"]
@@ -47,7 +46,7 @@ class FrameStep(NamedTuple):
     flags: Mapping[str, bool] = _NO_FLAGS
 
 
-class ActionRepeatEnv(EnvBase):
+class ActionRepeatEnv(EnvHooks):
     """A TorchRL env that repeats each action ``action_repeat`` times and observes once.
 
     :meth:`step` converts the action once (:meth:`_prepare_action`), then applies it
@@ -57,7 +56,7 @@ class ActionRepeatEnv(EnvBase):
     agent steps (the reference's ``TimeLimit``); it is terminated only when a frame
     says so. Subclasses set the simulator up, call :meth:`_make_specs`, and implement
     :meth:`_reset_frame`, :meth:`_frame_step` and :meth:`_observe` (and
-    ``_set_seed``).
+    ``seed_env``, TorchRL's ``_set_seed``: :class:`~torchrl_r2._torchrl_compat.EnvHooks`).
 
     Args:
         from_pixels (bool): Emit ``"pixels"`` (rendered) instead of ``"observation"``
@@ -86,7 +85,7 @@ class ActionRepeatEnv(EnvBase):
         ...         return FrameStep(1.0, terminated=self.frame == 5)
         ...     def _observe(self):
         ...         return torch.tensor([float(self.frame)])
-        ...     def _set_seed(self, seed):
+        ...     def seed_env(self, seed):
         ...         pass
         >>> rollout = Counter().rollout(10)
         >>> rollout["next", "reward"].squeeze(-1).tolist(), rollout["next", "terminated"][-1].item()
@@ -118,7 +117,7 @@ class ActionRepeatEnv(EnvBase):
         """Set the observation, action, reward and done specs.
 
         Args:
-            action_spec (TensorSpec): The spec of ``"action"`` as :meth:`_step` reads it.
+            action_spec (TensorSpec): The spec of ``"action"`` as :meth:`step_env` reads it.
             state_dim (int, optional): Size ``O`` of the state vector (used when not
                 ``from_pixels``); ``None`` for a suite without one. Defaults to ``None``.
             flag_keys (sequence of str, optional): Per-step bool flags the env writes
@@ -175,12 +174,12 @@ class ActionRepeatEnv(EnvBase):
             out["reward"] = torch.tensor([reward], dtype=torch.float32)
         return TensorDict(out, batch_size=(), device=self.device)
 
-    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+    def reset_env(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         self._agent_steps = 0
         self._reset_frame()
         return self._output(None, False, False, {})
 
-    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+    def step_env(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = self._prepare_action(tensordict.get("action").detach().cpu().numpy())
         reward, flags = 0.0, {}
         for _ in range(self.action_repeat):

@@ -269,7 +269,7 @@ class CrafterEnv(ActionRepeatEnv):
         flags = {f"achievement_{name}": True for name in unlocked}
         return FrameStep(reward, terminated=terminated, truncated=bool(done) and not terminated, flags=flags)
 
-    def _set_seed(self, seed: int | None) -> None:
+    def seed_env(self, seed: int | None) -> None:
         if seed is not None:
             self._env = self._make_crafter(seed)
 

@@ -248,7 +248,7 @@ class DMCEnv(ActionRepeatEnv):
         terminated = bool(timestep.last() and timestep.discount == 0)
         return FrameStep(timestep.reward, terminated=terminated, truncated=timestep.last() and not terminated)
 
-    def _set_seed(self, seed: int | None) -> None:
+    def seed_env(self, seed: int | None) -> None:
         if seed is not None:
             _reseed_task(self._env.task, seed)
 

@@ -25,6 +25,8 @@ from tensordict import TensorDictBase
 from torchrl.data import Categorical
 from torchrl.envs import EnvBase
 
+from torchrl_r2._torchrl_compat import EnvHooks
+
 __all__ = ["FAULT_KEY", "FaultTolerantEnv"]
 
 log = logging.getLogger(__name__)
@@ -33,7 +35,7 @@ log = logging.getLogger(__name__)
 FAULT_KEY = "env_fault"
 
 
-class FaultTolerantEnv(EnvBase):
+class FaultTolerantEnv(EnvHooks):
     """Wrap an env factory; a failing step ends the episode as truncated and the env is rebuilt.
 
     Args:
@@ -112,14 +114,14 @@ class FaultTolerantEnv(EnvBase):
         self._last = output.select(*self._observation_keys, strict=False)
         return output
 
-    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+    def reset_env(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         while True:
             try:
                 return self._remember(self.env.reset())
             except Exception as error:
                 self._fault(error, "reset")
 
-    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+    def step_env(self, tensordict: TensorDictBase) -> TensorDictBase:
         try:
             # A shallow copy: the wrapped env writes its "next" into it, not into ours.
             output = self.env.step(tensordict.copy()).get("next")
@@ -146,7 +148,7 @@ class FaultTolerantEnv(EnvBase):
                 done.set(key, torch.ones_like(done.get(key)))
         return output.update(done)
 
-    def _set_seed(self, seed: int | None) -> None:
+    def seed_env(self, seed: int | None) -> None:
         self.env.set_seed(seed)
 
     def close(self, *, raise_if_closed: bool = True) -> None:

@@ -235,7 +235,7 @@ class MemoryMazeEnv(ActionRepeatEnv):
         # No terminal states: the task's only episode end is its time limit (module docstring).
         return FrameStep(timestep.reward, terminated=False, truncated=timestep.last())
 
-    def _set_seed(self, seed: int | None) -> None:
+    def seed_env(self, seed: int | None) -> None:
         if seed is not None:
             self._build(seed)
 

@@ -293,7 +293,7 @@ class MetaWorldEnv(ActionRepeatEnv):
         self._state, reward, terminated, truncated, info = self._env.step(action)
         return FrameStep(reward, bool(terminated), bool(truncated), {"success": bool(info["success"])})
 
-    def _set_seed(self, seed: int | None) -> None:
+    def seed_env(self, seed: int | None) -> None:
         if seed is not None:
             self._env.seed(seed)
 

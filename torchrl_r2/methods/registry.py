@@ -178,8 +178,8 @@ def _check_settings(method: RepresentationMethod) -> None:
     for other in _METHODS.values():
         if other.name != method.name and other.settings_name == name and other.settings is not settings:
             raise ValueError(
-                f"rep_loss={method.name!r}: settings_name {name!r} holds {other.name!r}'s "
-                f"{other.settings.__name__}; choose another name."
+                f"rep_loss={method.name!r}: settings_name {name!r} holds the {other.settings.__name__} of "
+                f"rep_loss={other.name!r}; choose another name."
             )
 
 

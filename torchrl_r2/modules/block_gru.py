@@ -20,8 +20,7 @@ from __future__ import annotations
 
 import torch
 from torch import nn
-from torchrl.modules.models.model_based import _DreamerV3BlockLinear
-
+from torchrl_r2._torchrl_compat import TORCHRL_BLOCK_LINEAR
 from torchrl_r2.modules.scalars import scalar_like
 
 __all__ = ["UPDATE_BIAS", "block_gru_action_features", "block_gru_update"]
@@ -73,7 +72,7 @@ def _block_linear(layer: nn.Module, value: torch.Tensor) -> torch.Tensor:
 def _hidden_layers(rnn: nn.Module, value: torch.Tensor) -> torch.Tensor:
     """``rnn.hidden_layers`` (TorchRL's [block linear, RMSNorm, SiLU] x L) on ``[..., blocks, F]``: ``[..., D]``."""
     layers = list(rnn.hidden_layers)
-    if len(layers) % 3 or not all(isinstance(layer, _DreamerV3BlockLinear) for layer in layers[::3]):
+    if len(layers) % 3 or not all(isinstance(layer, TORCHRL_BLOCK_LINEAR) for layer in layers[::3]):
         return rnn.hidden_layers(value.flatten(-2))  # another layout: TorchRL's own modules
     for index in range(0, len(layers), 3):
         linear, norm, activation = layers[index : index + 3]

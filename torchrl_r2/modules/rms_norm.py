@@ -30,8 +30,7 @@ from __future__ import annotations
 
 import torch
 from torch import nn
-from torchrl.modules.models import model_based as _torchrl_model_based
-
+from torchrl_r2._torchrl_compat import TORCHRL_CHANNEL_RMS_NORM, TORCHRL_RMS_NORM, dreamer_v3_rms_norm
 from torchrl_r2.cells import get_cell
 from torchrl_r2.modules.scalars import scalar_like
 
@@ -113,7 +112,7 @@ def rms_norm(value: torch.Tensor, weight: torch.Tensor, eps: float) -> torch.Ten
         with torch.autocast("cpu", enabled=False):
             unit, _ = _unit_rows(value, eps)
             return _scaled(unit, weight.float()).to(value.dtype)
-    return _torchrl_model_based._dreamer_v3_rms_norm(value, weight, eps)
+    return dreamer_v3_rms_norm(value, weight, eps)
 
 
 class RMSNorm(nn.Module):
@@ -212,9 +211,9 @@ def fuse_norm_activations(model: nn.Module) -> list[ChannelRMSNorm]:
 
 
 def _replacement(module: nn.Module) -> nn.Module | None:
-    if isinstance(module, _torchrl_model_based._DreamerV3ChannelRMSNorm):
+    if isinstance(module, TORCHRL_CHANNEL_RMS_NORM):
         kind = ChannelRMSNorm
-    elif isinstance(module, _torchrl_model_based._DreamerV3RMSNorm):
+    elif isinstance(module, TORCHRL_RMS_NORM):
         kind = RMSNorm
     else:
         return None

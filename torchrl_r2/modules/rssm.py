@@ -14,16 +14,17 @@ posterior with their estimator. The training prior's logits feed the KL, its sam
 is never used, so the rollout draws noise for the posterior only.
 
 The subclasses reuse TorchRL 0.14.1's internal steps (``_belief_and_logits``,
-``_logits``, the rollout's ``_step`` and ``_forward_fast``); ``tests/modules/test_rssm.py``
-pins the logits and beliefs to TorchRL's and the loop to the scan.
+``_logits``, the rollout's ``_step``) and override its private hooks (``_update_belief``,
+``_check_fast_path``, ``_loop``, ``_scan``), all through the public names of
+:mod:`torchrl_r2._torchrl_compat`; ``tests/modules/test_rssm.py`` pins the logits and
+beliefs to TorchRL's and the loop to the scan.
 """
 from __future__ import annotations
 
 import torch
 import torch.nn.functional as F
 from tensordict.utils import unravel_key
-from torchrl.modules import RSSMPosteriorV3, RSSMPriorV3, RSSMRolloutV3
-
+from torchrl_r2._torchrl_compat import RSSMPosteriorHooks, RSSMPriorHooks, RSSMRolloutHooks
 from torchrl_r2.cells import get_cell
 from torchrl_r2.modules.block_gru import block_gru_action_features, block_gru_update
 from torchrl_r2.modules.distributions import STRAIGHT_THROUGH
@@ -67,7 +68,7 @@ class _StraightThroughSampler:
         return STRAIGHT_THROUGH[self.straight_through].noise(shape, device=device)
 
 
-class R2RSSMPrior(_StraightThroughSampler, RSSMPriorV3):
+class R2RSSMPrior(_StraightThroughSampler, RSSMPriorHooks):
     """:class:`~torchrl.modules.RSSMPriorV3` sampling its state with a chosen straight-through estimator.
 
     Args and keyword args are those of ``RSSMPriorV3`` (same parameters and
@@ -100,13 +101,13 @@ class R2RSSMPrior(_StraightThroughSampler, RSSMPriorV3):
         self, state: torch.Tensor, belief: torch.Tensor, action: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         # (..., S, K), (..., D)
-        prior_logits, belief = self._belief_and_logits(state, belief, action)
+        prior_logits, belief = self.belief_and_logits(state, belief, action)
         return prior_logits, self.sample_state(prior_logits), belief
 
-    def _update_belief(self, state: torch.Tensor, belief: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+    def update_belief(self, state: torch.Tensor, belief: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """TorchRL's belief update; the block GRU's through :mod:`~torchrl_r2.modules.block_gru` (same values)."""
         if self.recurrent_model != "block_gru":
-            return super()._update_belief(state, belief, action)
+            return super().update_belief(state, belief, action)
         if not action.is_floating_point():
             action = action.to(belief.dtype)
         return block_gru_update(self.rnn, state, belief, block_gru_action_features(self.rnn, action))
@@ -132,7 +133,7 @@ class R2RSSMPrior(_StraightThroughSampler, RSSMPriorV3):
         return logits.view(*logits.shape[:-1], self.num_categoricals, self.num_classes)
 
 
-class R2RSSMPosterior(_StraightThroughSampler, RSSMPosteriorV3):
+class R2RSSMPosterior(_StraightThroughSampler, RSSMPosteriorHooks):
     """:class:`~torchrl.modules.RSSMPosteriorV3` sampling its state with a chosen straight-through estimator.
 
     Args and keyword args are those of ``RSSMPosteriorV3`` (same parameters and
@@ -158,7 +159,7 @@ class R2RSSMPosterior(_StraightThroughSampler, RSSMPosteriorV3):
 
     def forward(self, belief: torch.Tensor, obs_embedding: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         # (..., S, K)
-        posterior_logits = self._logits(belief, obs_embedding)
+        posterior_logits = self.raw_logits(belief, obs_embedding)
         return posterior_logits, self.sample_state(posterior_logits)
 
     def embedding_part(self, obs_embedding: torch.Tensor) -> torch.Tensor:
@@ -180,7 +181,7 @@ class R2RSSMPosterior(_StraightThroughSampler, RSSMPosteriorV3):
             ...                             rnn_hidden_dim=8, obs_embed_dim=6, use_rms_norm=True)
             >>> belief, embedding = torch.randn(5, 8), torch.randn(5, 6)
             >>> split = posterior.logits_from_part(belief, posterior.embedding_part(embedding))
-            >>> torch.allclose(split, posterior._logits(belief, embedding), atol=1e-6)
+            >>> torch.allclose(split, posterior.raw_logits(belief, embedding), atol=1e-6)
             True
         """
         first = self.obs_rnn_to_post_projector[0]
@@ -217,7 +218,7 @@ class R2RSSMPosterior(_StraightThroughSampler, RSSMPosteriorV3):
         return logits.view(*logits.shape[:-1], self.num_categoricals, self.num_classes)
 
 
-class R2RSSMRollout(RSSMRolloutV3):
+class R2RSSMRollout(RSSMRolloutHooks):
     """:class:`~torchrl.modules.RSSMRolloutV3` over :class:`R2RSSMPrior` / :class:`R2RSSMPosterior`.
 
     Same arguments, keys and outputs as TorchRL's rollout. With TorchRL's standard
@@ -247,11 +248,11 @@ class R2RSSMRollout(RSSMRolloutV3):
         >>> td = TensorDict({"state": torch.zeros(2, 5, 12), "belief": torch.zeros(2, 5, 8),
         ...                  "action": torch.zeros(2, 5, 2),
         ...                  "next": {"encoded_latents": torch.randn(2, 5, 6)}}, [2, 5])
-        >>> rollout._fast_path, rollout(td)["next", "state"].shape
+        >>> rollout.tensor_path, rollout(td)["next", "state"].shape
         (True, torch.Size([2, 5, 12]))
     """
 
-    def _check_fast_path(self) -> bool:
+    def takes_tensor_path(self) -> bool:
         """``True`` for our two modules with TorchRL's standard DreamerV3 key wiring."""
         prior = getattr(self.rssm_prior, "module", None)
         posterior = getattr(self.rssm_posterior, "module", None)
@@ -284,12 +285,12 @@ class R2RSSMRollout(RSSMRolloutV3):
         outputs = (masked_state, masked_belief, action_t, prior_logits, posterior_logits, state, belief)
         return state, belief, outputs
 
-    def _loop(self, state, belief, action, embedding, reset):
+    def loop(self, state, belief, action, embedding, reset):
         """The recurrence as an explicit loop (TorchRL's outputs, in its order)."""
         prior = self.rssm_prior.module
         posterior_first = self.rssm_posterior.module.obs_rnn_to_post_projector[0]
         if (
-            self._step_fn is None
+            self.compiled_step is None
             and prior.recurrent_model == "block_gru"
             and isinstance(posterior_first, torch.nn.Linear)
             and posterior_first.in_features == belief.shape[-1] + embedding.shape[-1]
@@ -384,7 +385,7 @@ class R2RSSMRollout(RSSMRolloutV3):
 
     def _stepwise_loop(self, state, belief, action, embedding, reset):
         """TorchRL's step in a loop (a compiled step, or modules the lean loop does not know)."""
-        step = self._step_fn or self._step
+        step = self.compiled_step or self.torchrl_step
         noise = self._noise(action)
         outputs = []
         for t in range(action.shape[-2]):
@@ -394,7 +395,7 @@ class R2RSSMRollout(RSSMRolloutV3):
             outputs.append(output)
         return tuple(torch.stack(values, _time_dim(i)) for i, values in enumerate(zip(*outputs)))
 
-    def _scan(self, state, belief, action, embedding, reset, *, unroll: int = 1):
+    def scan(self, state, belief, action, embedding, reset, *, unroll: int = 1):
         """The recurrence as one higher-order scan, ``unroll`` steps per scan iteration."""
         from hoptorch import scan  # TorchRL's scan backend (a TorchRL dependency)
 
@@ -416,7 +417,7 @@ class R2RSSMRollout(RSSMRolloutV3):
             outputs = []
             for index in range(unroll):
                 step_inputs = (x[index] for x in chunk)
-                state, belief, output = self._sampled_step(self._step, state, belief, *step_inputs)
+                state, belief, output = self._sampled_step(self.torchrl_step, state, belief, *step_inputs)
                 # The scan operator refuses outputs that alias its inputs or carry.
                 outputs.append(tuple(value.clone() for value in output))
             carry = (state.to(carry_dtypes[0]).clone(), belief.to(carry_dtypes[1]).clone())

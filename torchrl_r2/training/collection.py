@@ -48,6 +48,7 @@ from torchrl.collectors import AsyncCollector, BaseCollector, Collector
 from torchrl.envs import EnvBase, ParallelEnv, SerialEnv
 from torchrl.envs.utils import ExplorationType
 
+from torchrl_r2._torchrl_compat import parallel_env_workers
 from torchrl_r2.config import R2DreamerConfig
 from torchrl_r2.envs import FaultTolerantEnv
 from torchrl_r2.training.config import TrainConfig
@@ -239,7 +240,7 @@ class TrainingCollection:
         """
         if self.is_async:
             return list(getattr(self.collector, "procs", []))
-        return list(getattr(self.collector.env, "_workers", None) or [])
+        return parallel_env_workers(self.collector.env)
 
     def dead_processes(self) -> list[str]:
         """``"pid P (exit code C)"`` for each worker process that has ended (closed ones included)."""

@@ -6,12 +6,13 @@ from collections.abc import Sequence
 import torch
 import torch.nn.functional as F
 from tensordict.utils import NestedKey
-from torchrl.envs.transforms import Transform
+
+from torchrl_r2._torchrl_compat import TransformHooks
 
 __all__ = ["RandomShift"]
 
 
-class RandomShift(Transform):
+class RandomShift(TransformHooks):
     """Shift images by a random integer offset in ``[-pad, pad]`` pixels (replicate padding).
 
     Each image ``[..., C, H, W]`` is padded by ``pad`` pixels on every side with its
@@ -80,7 +81,7 @@ class RandomShift(Transform):
         offsets = torch.randint(0, 2 * self.pad + 1, (*shape, 2), generator=self.generator, device=source)
         return offsets.to(device).expand(*leading, 2)
 
-    def _apply_transform(self, image: torch.Tensor) -> torch.Tensor:
+    def apply_to(self, image: torch.Tensor) -> torch.Tensor:
         if image.ndim < 3:
             raise ValueError(f"RandomShift expects images [..., C, H, W]; got shape {tuple(image.shape)}.")
         if not self.pad:
@@ -98,5 +99,5 @@ class RandomShift(Transform):
         crops = padded.permute(0, 2, 3, 1)[batch, rows[:, :, None], cols[:, None, :]].permute(0, 3, 1, 2)
         return crops.reshape(image.shape)
 
-    def _inv_apply_transform(self, state: torch.Tensor) -> torch.Tensor:
+    def invert(self, state: torch.Tensor) -> torch.Tensor:
         return state
