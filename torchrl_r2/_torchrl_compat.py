@@ -43,7 +43,7 @@ __all__ = [
 
 #: TorchRL's RMSNorm of DreamerV3's MLPs and RSSM (``weight``, ``eps``), swapped for ours on load.
 TORCHRL_RMS_NORM: type = _model_based._DreamerV3RMSNorm
-#: TorchRL's channel RMSNorm of DreamerV3's CNNs (a subclass of :data:`TORCHRL_RMS_NORM`'s kind).
+#: TorchRL's channel RMSNorm of DreamerV3's CNNs (``weight``, ``eps``; over dim ``-3`` of ``(..., C, H, W)``).
 TORCHRL_CHANNEL_RMS_NORM: type = _model_based._DreamerV3ChannelRMSNorm
 #: TorchRL's block-diagonal linear layer of the block GRU (``weight [blocks, in, out]``, ``bias``, ``num_blocks``).
 TORCHRL_BLOCK_LINEAR: type = _model_based._DreamerV3BlockLinear

@@ -12,7 +12,6 @@ to the networks, whose heads, loss and updater it builds from its own settings.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import torch
 from tensordict import TensorDictBase
@@ -36,11 +35,8 @@ from torchrl_r2.modules.world_model import DreamerNets
 from torchrl_r2.objectives.imagination import ImaginationActorLoss
 from torchrl_r2.optim import LaProp
 from torchrl_r2.precision import resolve_mixed_precision
-from torchrl_r2.stepper import R2DreamerStepper, TargetUpdaters
+from torchrl_r2.stepper import R2DreamerStepper, TargetUpdaters, UpdateGuard
 from torchrl_r2.validation import check_entries
-
-if TYPE_CHECKING:  # torchrl_r2.training imports this module
-    from torchrl_r2.training.guard import NonFiniteGuard
 
 __all__ = [
     "R2DreamerAgent",
@@ -208,7 +204,7 @@ def make_agent(
     compile_update: bool | str = False,
     cudagraph: bool = False,
     mixed_precision: bool | str = False,
-    guard: NonFiniteGuard | None = None,
+    guard: UpdateGuard | None = None,
 ) -> R2DreamerAgent:
     """Build the learner for an environment with these action and observation shapes.
 

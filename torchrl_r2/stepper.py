@@ -26,7 +26,9 @@ for DreamerPro, :class:`~torchrl_r2.objectives.DreamerProUpdater`).
 """
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import Protocol
 
 import torch
 from tensordict import TensorDictBase
@@ -36,7 +38,35 @@ from torchrl.objectives.utils import TargetNetUpdater
 from torchrl_r2._torchrl_compat import OptimizationStepperHooks
 from torchrl_r2.profiling import phase_scope
 
-__all__ = ["R2DreamerStepper", "SkippedUpdate", "TargetUpdaters"]
+__all__ = ["R2DreamerStepper", "SkippedUpdate", "TargetUpdaters", "UpdateGuard"]
+
+
+class UpdateGuard(Protocol):
+    """What the stepper asks of a guard (:class:`torchrl_r2.training.guard.NonFiniteGuard` is one).
+
+    Typed by what it does, so that the learner needs no import of the training package.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl_r2.training.guard import NonFiniteGuard
+        >>> guard: UpdateGuard = NonFiniteGuard()
+        >>> bool(guard.finite(TensorDict(), TensorDict(loss=torch.tensor(1.0)), torch.tensor(2.0)))
+        True
+    """
+
+    def finite(self, batch: TensorDictBase, losses: TensorDictBase, grad_norm: torch.Tensor) -> torch.Tensor:
+        """A ``()`` bool tensor: is everything the update read and computed finite."""
+
+    def record(
+        self,
+        finite: bool,
+        batch: TensorDictBase,
+        losses: TensorDictBase,
+        grad_norm: torch.Tensor,
+        named_parameters: Iterable[tuple[str, torch.Tensor]],
+    ) -> bool:
+        """Note the update's outcome; ``False`` skips it."""
 
 
 class SkippedUpdate(Exception):
@@ -86,7 +116,7 @@ class R2DreamerStepper(OptimizationStepperHooks):
         torch.float32
     """
 
-    def __init__(self, *args, guard=None, parameter_names: nn.Module | None = None, **kwargs):
+    def __init__(self, *args, guard: UpdateGuard | None = None, parameter_names: nn.Module | None = None, **kwargs):
         super().__init__(*args, **kwargs)
         self.guard = guard
         self.parameter_names = parameter_names
