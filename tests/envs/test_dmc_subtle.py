@@ -285,8 +285,16 @@ class TestSubtleNames:
         assert all(task in str(info.value) for task in DMC_SUBTLE_TASKS)
 
     def test_split_dmc_task_rejects_subtle_names(self):
-        with pytest.raises(ValueError, match="'reacher_subtle' is a DMC-Subtle task"):
+        with pytest.raises(ValueError, match="a dm_control suite pair\\); got 'reacher_subtle'") as info:
             split_dmc_task("reacher_subtle")
+        assert "the DMC-Subtle tasks, their own suite" in str(info.value)
+
+    def test_subtle_tasks_have_their_own_entry_and_builder(self):
+        from torchrl_r2.envs import SUITES
+        from torchrl_r2.envs.dmc_subtle import DMC_SUBTLE, build_dmc_subtle
+
+        assert SUITES["dmc_subtle"] is DMC_SUBTLE and DMC_SUBTLE.build is build_dmc_subtle
+        assert (DMC_SUBTLE.time_limit, DMC_SUBTLE.action_repeat) == (SUITES["dmc"].time_limit, SUITES["dmc"].action_repeat)
 
     def test_changed_suite_xml_raises(self, monkeypatch):
         xml, assets = ball_in_cup.get_model_and_assets()

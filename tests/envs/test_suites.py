@@ -36,6 +36,10 @@ from torchrl_r2.training import TrainConfig  # noqa: E402
 from torchrl_r2.training.evaluation import evaluate_random_policy  # noqa: E402
 
 
+def _no_env(task, settings):
+    raise AssertionError("this entry builds nothing")
+
+
 class Scripted(ActionRepeatEnv):
     """Frame ``i`` (from 1) gives reward ``i``, flag ``i in flagged``, and ends the episode at ``end``."""
 
@@ -48,7 +52,7 @@ class Scripted(ActionRepeatEnv):
         self._make_specs(spec, state_dim=1, flag_keys=("hit",))
         self.frame, self.actions, self.observed = 0, [], 0
 
-    def _set_seed(self, seed):
+    def seed_env(self, seed):
         pass
 
     def _reset_frame(self):
@@ -166,13 +170,13 @@ class TestSuiteTable:
             TrainConfig(task="walker_wlak")
 
     def test_register_a_suite(self):
-        def make(task, *, from_pixels, image_size, action_repeat, seed, device, time_limit):
-            scripted = Scripted(from_pixels=from_pixels, image_size=image_size, action_repeat=action_repeat,
-                                time_limit=time_limit, device=device, index_actions=task == "scripted_index",
-                                flagged={2})
+        def build(task, settings):
+            scripted = Scripted(from_pixels=settings.from_pixels, image_size=settings.image_size,
+                                action_repeat=settings.action_repeat, time_limit=settings.time_limit,
+                                device=settings.device, index_actions=task == "scripted_index", flagged={2})
             return TransformedEnv(scripted, InitTracker())
 
-        suite = register_suite(Suite(name="scripted", title="Scripted", make=make, time_limit=12, action_repeat=3,
+        suite = register_suite(Suite(name="scripted", title="Scripted", build=build, time_limit=12, action_repeat=3,
                                      accepts=lambda task: task.startswith("scripted"), extras={"hit": "hits"},
                                      observation_keys=("pixels", "observation")))
         try:
@@ -195,7 +199,7 @@ class TestSuiteTable:
         assert "scripted" not in SUITES
 
     def test_overlapping_suites_are_an_error(self):
-        register_suite(Suite(name="greedy", title="Greedy", make=make_env, time_limit=10, action_repeat=1,
+        register_suite(Suite(name="greedy", title="Greedy", build=_no_env, time_limit=10, action_repeat=1,
                              accepts=lambda task: True))
         try:
             with pytest.raises(ValueError, match=r"claimed by more than one suite: \['dmc', 'greedy'\]"):
@@ -204,7 +208,7 @@ class TestSuiteTable:
             unregister_suite("greedy")
 
     def test_pixels_only_suite_refuses_state_vectors(self):
-        register_suite(Suite(name="frames", title="Frames", make=make_env, time_limit=10, action_repeat=1,
+        register_suite(Suite(name="frames", title="Frames", build=_no_env, time_limit=10, action_repeat=1,
                              tasks=("frames_only",)))
         try:
             with pytest.raises(ValueError, match=r"Frames \('frames_only'\) has no state vector"):
@@ -219,12 +223,12 @@ class TestSuiteTable:
             ({"time_limit": 0}, ValueError, "time_limit must be a positive int"),
             ({"action_repeat": 1.5}, ValueError, "action_repeat must be a positive int"),
             ({"observation_keys": ("rgb",)}, ValueError, "observation_keys must be a non-empty subset"),
-            ({"make": "make_env"}, TypeError, "make must be callable"),
+            ({"build": "make_env"}, TypeError, "build must be callable"),
             ({"metrics": {"score": 1.0}}, TypeError, r"metrics\['score'\] must be callable"),
         ],
     )
     def test_bad_entries(self, fields, error, match):
-        entry = {"name": "bad", "title": "Bad", "make": make_env, "time_limit": 10, "action_repeat": 1, **fields}
+        entry = {"name": "bad", "title": "Bad", "build": _no_env, "time_limit": 10, "action_repeat": 1, **fields}
         with pytest.raises(error, match=match):
             register_suite(Suite(**entry))
         assert "bad" not in SUITES

@@ -37,7 +37,7 @@ class Corridor(ActionRepeatEnv):
         self._rng = np.random.default_rng(seed)
         self.position = 0
 
-    def _set_seed(self, seed: int | None) -> None:
+    def seed_env(self, seed: int | None) -> None:
         self._rng = np.random.default_rng(seed)
 
     def _reset_frame(self) -> None:
@@ -62,15 +62,15 @@ class Corridor(ActionRepeatEnv):
         return frame
 
 
-def make_corridor(task, *, from_pixels, image_size, action_repeat, seed, device, time_limit):
+def make_corridor(task, settings):
     env = Corridor(
         index_actions=task == "corridor_index",
-        seed=seed,
-        from_pixels=from_pixels,
-        image_size=image_size,
-        action_repeat=action_repeat,
-        time_limit=time_limit,
-        device=device,
+        seed=settings.seed,
+        from_pixels=settings.from_pixels,
+        image_size=settings.image_size,
+        action_repeat=settings.action_repeat,
+        time_limit=settings.time_limit,
+        device=settings.device,
     )
     return TransformedEnv(env, InitTracker())
 
@@ -81,7 +81,7 @@ def corridor_suite():
         Suite(
             name="corridor",
             title="Corridor",
-            make=make_corridor,
+            build=make_corridor,
             time_limit=24,
             action_repeat=1,
             tasks=("corridor", "corridor_index"),

@@ -1,21 +1,34 @@
 """Environments: the suite table behind one ``make_env``, the shared action-repeat env, faults, the state primer.
 
 The suites are DMC, DMC-Subtle, Meta-World MT1, Atari 100k, Crafter and Memory Maze (:data:`SUITES`).
+Each suite's module registers its own entry when it is imported; this package
+imports them in the order of :data:`SUITES`.
 """
 from __future__ import annotations
 
-from torchrl_r2.envs.actions import OneHotActions, one_hot_actions
-from torchrl_r2.envs.atari import ATARI100K_TASKS, make_atari_env
-from torchrl_r2.envs.base import ActionRepeatEnv, FrameStep
-from torchrl_r2.envs.crafter import CRAFTER_TASKS, crafter_score, make_crafter_env
+# isort: off
+# Each suite's module registers its entry when imported; this order is the table's.
 from torchrl_r2.envs.dmc import DMC_TASKS, make_dmc_env
 from torchrl_r2.envs.dmc_subtle import DMC_SUBTLE_TASKS, load_subtle_env
+from torchrl_r2.envs.metaworld import METAWORLD_TASKS, make_metaworld_env
+from torchrl_r2.envs.atari import ATARI100K_TASKS, make_atari_env
+from torchrl_r2.envs.crafter import CRAFTER_TASKS, crafter_score, make_crafter_env
+from torchrl_r2.envs.memory_maze import MEMORY_MAZE_TASKS, make_memory_maze_env
+# isort: on
+from torchrl_r2.envs.actions import OneHotActions, one_hot_actions
+from torchrl_r2.envs.base import ActionRepeatEnv, FrameStep
 from torchrl_r2.envs.factory import make_env
 from torchrl_r2.envs.faults import FAULT_KEY, FaultTolerantEnv
-from torchrl_r2.envs.metaworld import METAWORLD_TASKS, make_metaworld_env
-from torchrl_r2.envs.memory_maze import MEMORY_MAZE_TASKS, make_memory_maze_env
 from torchrl_r2.envs.primers import add_state_primer
-from torchrl_r2.envs.suites import SUITES, Suite, get_suite, register_suite, suite_of, unregister_suite
+from torchrl_r2.envs.suites import (
+    SUITES,
+    EnvSettings,
+    Suite,
+    get_suite,
+    register_suite,
+    suite_of,
+    unregister_suite,
+)
 
 __all__ = [
     "ATARI100K_TASKS",
@@ -23,6 +36,7 @@ __all__ = [
     "CRAFTER_TASKS",
     "DMC_SUBTLE_TASKS",
     "DMC_TASKS",
+    "EnvSettings",
     "FAULT_KEY",
     "FaultTolerantEnv",
     "FrameStep",

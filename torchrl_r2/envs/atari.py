@@ -32,11 +32,15 @@ from torchrl.envs import InitTracker, TransformedEnv
 
 from torchrl_r2.envs.base import ActionRepeatEnv, FrameStep
 from torchrl_r2.envs.requirements import require_extra
+from torchrl_r2.envs.suites import EnvSettings, Suite, register_suite
 
 __all__ = [
+    "ATARI",
     "ATARI100K_TASKS",
     "AtariEnv",
+    "NOOP_MAX",
     "atari_game",
+    "build_atari",
     "is_atari_task",
     "make_atari_env",
 ]
@@ -55,6 +59,8 @@ ATARI100K_TASKS: tuple[str, ...] = tuple(
 _PREFIX = "atari_"
 #: Frames at the end of each agent step whose screens are max-pooled (DreamerV3's ``pooling=2``).
 POOLED_FRAMES = 2
+#: Most no-op frames at a reset (DreamerV3's and the reference's ``noops=30``).
+NOOP_MAX = 30
 
 
 def _require_ale() -> None:
@@ -145,9 +151,11 @@ class AtariEnv(ActionRepeatEnv):
     Args:
         game (str): An ALE ROM id, e.g. ``"pong"`` (see :func:`atari_game`).
         image_size (int, optional): Square frame size. Defaults to ``64``.
-        action_repeat (int, optional): Emulator frames per agent step. Defaults to ``4``.
-        noop_max (int, optional): Most no-op frames at a reset. Defaults to ``30``.
-        time_limit (int, optional): Episode length in frames. Defaults to ``108_000``.
+        action_repeat (int, optional): Emulator frames per agent step. Defaults to
+            ``None``: the :data:`ATARI` entry's.
+        noop_max (int, optional): Most no-op frames at a reset. Defaults to :data:`NOOP_MAX`.
+        time_limit (int, optional): Episode length in frames. Defaults to ``None``: the
+            :data:`ATARI` entry's.
         seed (int, optional): Seed of the no-op draws (and of ALE's ``random_seed``).
             Defaults to ``0``.
         device (torch.device or str, optional): Output device. Defaults to ``"cpu"``.
@@ -176,20 +184,16 @@ class AtariEnv(ActionRepeatEnv):
         game: str,
         *,
         image_size: int = 64,
-        action_repeat: int = 4,
-        noop_max: int = 30,
-        time_limit: int = 108_000,
+        action_repeat: int | None = None,
+        noop_max: int = NOOP_MAX,
+        time_limit: int | None = None,
         seed: int = 0,
         device: torch.device | str = "cpu",
     ):
         if isinstance(noop_max, bool) or not isinstance(noop_max, int) or noop_max < 0:
             raise ValueError(f"noop_max must be an int >= 0 (no-op frames at a reset), got {noop_max!r}.")
         super().__init__(
-            from_pixels=True,
-            image_size=image_size,
-            action_repeat=action_repeat,
-            time_limit=time_limit,
-            device=device,
+            **ATARI.episode(action_repeat, time_limit), from_pixels=True, image_size=image_size, device=device
         )
         _require_ale()
         from ale_py import ALEInterface, LoggerMode, roms
@@ -284,19 +288,19 @@ def make_atari_env(
     *,
     from_pixels: bool = True,
     image_size: int = 64,
-    action_repeat: int = 4,
+    action_repeat: int | None = None,
     seed: int = 0,
     device: torch.device | str = "cpu",
-    time_limit: int = 108_000,
-    noop_max: int = 30,
+    time_limit: int | None = None,
+    noop_max: int = NOOP_MAX,
 ) -> TransformedEnv:
     """Builds an Atari game as the R2-Dreamer reference does (r2dreamer-reference.md §5.4).
 
     :class:`AtariEnv` (action repeat 4 with a max-pool over the last two frames,
     64x64 RGB, up to 30 no-ops, no sticky actions, the minimal action set, lives
-    unused, no reward clipping, 108,000-frame episodes) and an
-    :class:`~torchrl.envs.InitTracker`. Its action spec is ``Categorical``;
-    :func:`~torchrl_r2.envs.make_env` gives it one-hot actions.
+    unused, no reward clipping, 108,000-frame episodes: the :data:`ATARI` entry's
+    defaults) and an :class:`~torchrl.envs.InitTracker`. Its action spec is
+    ``Categorical``; :func:`~torchrl_r2.envs.make_env` gives it one-hot actions.
 
     Args:
         task (str): ``"atari_<game>"``, one of :data:`ATARI100K_TASKS` or another
@@ -304,11 +308,13 @@ def make_atari_env(
         from_pixels (bool, optional): Must be ``True``: Atari has no state vector.
             Defaults to ``True``.
         image_size (int, optional): Square frame size. Defaults to ``64``.
-        action_repeat (int, optional): Emulator frames per agent step. Defaults to ``4``.
+        action_repeat (int, optional): Emulator frames per agent step. Defaults to
+            ``None``: the entry's.
         seed (int, optional): Seed of the no-op draws. Defaults to ``0``.
         device (torch.device or str, optional): Output device. Defaults to ``"cpu"``.
-        time_limit (int, optional): Episode length in frames. Defaults to ``108_000``.
-        noop_max (int, optional): Most no-op frames at a reset. Defaults to ``30``.
+        time_limit (int, optional): Episode length in frames. Defaults to ``None``:
+            the entry's.
+        noop_max (int, optional): Most no-op frames at a reset. Defaults to :data:`NOOP_MAX`.
 
     Keys written: those of :class:`AtariEnv` plus ``"is_init"`` bool ``(1,)``.
 
@@ -325,16 +331,41 @@ def make_atari_env(
         >>> print(rollout.shape, rollout["next", "pixels"].dtype, env.action_spec.n)
         torch.Size([10]) torch.uint8 4
     """
+    settings = EnvSettings(
+        from_pixels=from_pixels, image_size=image_size, action_repeat=action_repeat, time_limit=time_limit,
+        seed=seed, device=device,
+    )
+    return build_atari(task, ATARI.resolved(settings), noop_max=noop_max)
+
+
+def build_atari(task: str, settings: EnvSettings, *, noop_max: int = NOOP_MAX) -> TransformedEnv:
+    """The :data:`ATARI` entry's builder (see :func:`make_atari_env`).
+
+    Args:
+        task (str): ``"atari_<game>"``.
+        settings (EnvSettings): Resolved (:meth:`~torchrl_r2.envs.Suite.resolved`).
+        noop_max (int, optional): Most no-op frames at a reset. Defaults to :data:`NOOP_MAX`.
+
+    Examples:
+        >>> env = build_atari("atari_pong", ATARI.resolved(EnvSettings()))
+        >>> env.base_env.max_agent_steps == ATARI.time_limit // ATARI.action_repeat
+        True
+    """
     game = atari_game(task)
-    if not from_pixels:
+    if not settings.from_pixels:
         raise ValueError(f"Atari ({task!r}) has no state vector: use from_pixels=True.")
     env = AtariEnv(
         game,
-        image_size=image_size,
-        action_repeat=action_repeat,
+        image_size=settings.image_size,
+        action_repeat=settings.action_repeat,
         noop_max=noop_max,
-        time_limit=time_limit,
-        seed=seed,
-        device=device,
+        time_limit=settings.time_limit,
+        seed=settings.seed,
+        device=settings.device,
     )
     return TransformedEnv(env, InitTracker())
+
+
+#: Atari 100k's entry of :data:`~torchrl_r2.envs.SUITES`: its defaults are written here only.
+ATARI = register_suite(Suite(name="atari", title="Atari 100k", build=build_atari, time_limit=108_000,
+                             action_repeat=4, tasks=ATARI100K_TASKS, accepts=is_atari_task))

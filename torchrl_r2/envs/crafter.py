@@ -44,6 +44,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Mapping, Sequence
+from types import MappingProxyType
 
 import numpy as np
 import torch
@@ -52,12 +53,15 @@ from torchrl.envs import InitTracker, TransformedEnv
 
 from torchrl_r2.envs.base import ActionRepeatEnv, FrameStep
 from torchrl_r2.envs.requirements import require_extra
+from torchrl_r2.envs.suites import EnvSettings, Suite, register_suite
 
 __all__ = [
     "ACHIEVEMENT_FLAGS",
+    "CRAFTER",
     "CRAFTER_ACHIEVEMENTS",
     "CRAFTER_TASKS",
     "CrafterEnv",
+    "build_crafter",
     "crafter_score",
     "evaluation_crafter_score",
     "make_crafter_env",
@@ -183,8 +187,10 @@ class CrafterEnv(ActionRepeatEnv):
             Defaults to ``True``.
         image_size (int, optional): Square frame size (Crafter's ``size``), at
             least 18. Defaults to ``64``.
-        action_repeat (int, optional): Crafter steps per agent step. Defaults to ``1``.
-        time_limit (int, optional): Episode length in frames. Defaults to ``1000``.
+        action_repeat (int, optional): Crafter steps per agent step. Defaults to
+            ``None``: the :data:`CRAFTER` entry's.
+        time_limit (int, optional): Episode length in frames. Defaults to ``None``: the
+            :data:`CRAFTER` entry's.
         seed (int, optional): Crafter's world seed. Defaults to ``0``.
         length (int, optional): Crafter's own episode length; its end is a
             truncation. Defaults to ``10000`` (Crafter's).
@@ -212,8 +218,8 @@ class CrafterEnv(ActionRepeatEnv):
         *,
         reward: bool = True,
         image_size: int = 64,
-        action_repeat: int = 1,
-        time_limit: int = 1000,
+        action_repeat: int | None = None,
+        time_limit: int | None = None,
         seed: int = 0,
         length: int = _CRAFTER_LENGTH,
         device: torch.device | str = "cpu",
@@ -227,8 +233,7 @@ class CrafterEnv(ActionRepeatEnv):
         if isinstance(length, bool) or not isinstance(length, int) or length < 1:
             raise ValueError(f"length (Crafter's own episode length) must be a positive int, got {length!r}.")
         super().__init__(
-            from_pixels=True, image_size=image_size, action_repeat=action_repeat, time_limit=time_limit,
-            device=device,
+            **CRAFTER.episode(action_repeat, time_limit), from_pixels=True, image_size=image_size, device=device
         )
         self.reward = reward
         self.length = length
@@ -279,10 +284,10 @@ def make_crafter_env(
     *,
     from_pixels: bool = True,
     image_size: int = 64,
-    action_repeat: int = 1,
+    action_repeat: int | None = None,
     seed: int = 0,
     device: torch.device | str = "cpu",
-    time_limit: int = 1000,
+    time_limit: int | None = None,
 ) -> TransformedEnv:
     """Builds a Crafter task as the R2-Dreamer reference does (r2dreamer-reference.md §5.4).
 
@@ -295,10 +300,12 @@ def make_crafter_env(
         from_pixels (bool, optional): Must be ``True``: Crafter has no state
             vector. Defaults to ``True``.
         image_size (int, optional): Square frame size. Defaults to ``64``.
-        action_repeat (int, optional): Crafter steps per agent step. Defaults to ``1``.
+        action_repeat (int, optional): Crafter steps per agent step. Defaults to
+            ``None``: the :data:`CRAFTER` entry's.
         seed (int, optional): Crafter's world seed. Defaults to ``0``.
         device (torch.device or str, optional): Output device. Defaults to ``"cpu"``.
-        time_limit (int, optional): Episode length in frames. Defaults to ``1000``.
+        time_limit (int, optional): Episode length in frames. Defaults to ``None``:
+            the :data:`CRAFTER` entry's.
 
     Keys written: those of :class:`CrafterEnv` plus ``"is_init"`` bool ``(1,)``.
 
@@ -315,16 +322,43 @@ def make_crafter_env(
         >>> rollout.shape, rollout["next", "reward"].abs().sum().item()
         (torch.Size([5]), 0.0)
     """
+    settings = EnvSettings(
+        from_pixels=from_pixels, image_size=image_size, action_repeat=action_repeat, time_limit=time_limit,
+        seed=seed, device=device,
+    )
+    return build_crafter(task, CRAFTER.resolved(settings))
+
+
+def build_crafter(task: str, settings: EnvSettings) -> TransformedEnv:
+    """The :data:`CRAFTER` entry's builder (see :func:`make_crafter_env`).
+
+    Args:
+        task (str): ``"crafter_reward"`` or ``"crafter_noreward"``.
+        settings (EnvSettings): Resolved (:meth:`~torchrl_r2.envs.Suite.resolved`).
+
+    Examples:
+        >>> env = build_crafter("crafter_reward", CRAFTER.resolved(EnvSettings()))
+        >>> env.base_env.reward, env.base_env.max_agent_steps == CRAFTER.time_limit // CRAFTER.action_repeat
+        (True, True)
+    """
     if task not in CRAFTER_TASKS:
         raise ValueError(f"task must be one of the Crafter tasks {CRAFTER_TASKS}; got {task!r}.")
-    if not from_pixels:
+    if not settings.from_pixels:
         raise ValueError(f"Crafter ({task!r}) has no state vector; use from_pixels=True.")
     env = CrafterEnv(
         reward=task == "crafter_reward",
-        image_size=image_size,
-        action_repeat=action_repeat,
-        time_limit=time_limit,
-        seed=seed,
-        device=device,
+        image_size=settings.image_size,
+        action_repeat=settings.action_repeat,
+        time_limit=settings.time_limit,
+        seed=settings.seed,
+        device=settings.device,
     )
     return TransformedEnv(env, InitTracker())
+
+
+#: Crafter's entry of :data:`~torchrl_r2.envs.SUITES`: its defaults are written here only.
+CRAFTER = register_suite(Suite(name="crafter", title="Crafter", build=build_crafter, time_limit=1000,
+                               action_repeat=1, tasks=CRAFTER_TASKS,
+                               extras=MappingProxyType({flag: f"unlocked_{name}"
+                                                        for flag, name in zip(ACHIEVEMENT_FLAGS, CRAFTER_ACHIEVEMENTS)}),
+                               metrics=MappingProxyType({"crafter_score": evaluation_crafter_score})))

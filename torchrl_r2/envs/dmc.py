@@ -30,12 +30,22 @@ from torchrl.data import Bounded
 from torchrl.envs import InitTracker, TransformedEnv
 
 from torchrl_r2.envs.base import ActionRepeatEnv, FrameStep
-from torchrl_r2.envs.dmc_subtle import DMC_SUBTLE_TASKS, load_subtle_env
 from torchrl_r2.envs.requirements import require_dm_control
+from torchrl_r2.envs.suites import OBSERVATION_KEYS, SUITES, EnvSettings, Suite, register_suite
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-__all__ = ["DMC_TASKS", "DMCEnv", "default_camera", "is_dmc_task", "make_dmc_env", "split_dmc_task"]
+__all__ = [
+    "DMC",
+    "DMC_TASKS",
+    "DMCEnv",
+    "build_dmc",
+    "default_camera",
+    "dmc_env",
+    "is_dmc_task",
+    "make_dmc_env",
+    "split_dmc_task",
+]
 
 DMC_TASKS: tuple[str, ...] = (
     "acrobot_swingup",
@@ -84,8 +94,8 @@ def split_dmc_task(task: str) -> tuple[str, str]:
         tuple[str, str]: ``(domain, task)``.
 
     Raises:
-        ValueError: not a suite pair; the message lists :data:`DMC_TASKS` and
-            :data:`~torchrl_r2.envs.DMC_SUBTLE_TASKS`.
+        ValueError: not a suite pair; the message lists :data:`DMC_TASKS` and the
+            tasks of the DMC-Subtle entry of :data:`~torchrl_r2.envs.SUITES`.
 
     Examples:
         >>> split_dmc_task("ball_in_cup_catch"), split_dmc_task("cartpole_balance_sparse")
@@ -95,17 +105,13 @@ def split_dmc_task(task: str) -> tuple[str, str]:
     from dm_control import suite
 
     pairs = {f"{domain}_{name}": (domain, name) for domain, name in suite.ALL_TASKS}
-    if task in DMC_SUBTLE_TASKS:
-        raise ValueError(
-            f"{task!r} is a DMC-Subtle task, not a dm_control suite pair; build it with "
-            "make_dmc_env or torchrl_r2.envs.load_subtle_env."
-        )
     if task not in pairs:
+        subtle = SUITES["dmc_subtle"].tasks if "dmc_subtle" in SUITES else ()
         raise ValueError(
-            f"task must be a DMC '<domain>_<task>' name or a DMC-Subtle task; got {task!r}. "
+            f"task must be a DMC '<domain>_<task>' name (a dm_control suite pair); got {task!r}. "
             f"The paper's tasks are: {', '.join(DMC_TASKS)} "
             "(any other dm_control suite pair such as 'point_mass_easy' works too); "
-            f"the DMC-Subtle tasks are: {', '.join(DMC_SUBTLE_TASKS)}."
+            f"the DMC-Subtle tasks, their own suite ({', '.join(subtle)}), build with make_dmc_env."
         )
     return pairs[task]
 
@@ -168,9 +174,11 @@ class DMCEnv(ActionRepeatEnv):
         from_pixels (bool, optional): emit ``"pixels"`` (rendered) instead of
             ``"observation"`` (proprio, never rendered). Defaults to ``True``.
         image_size (int, optional): square frame size. Defaults to ``64``.
-        action_repeat (int, optional): physics control steps per agent step. Defaults to ``2``.
+        action_repeat (int, optional): physics control steps per agent step. Defaults
+            to ``None``: the :data:`DMC` entry's.
         camera_id (int, optional): camera rendered in pixel mode. Defaults to ``0``.
-        time_limit (int, optional): episode length in frames (control steps). Defaults to ``1000``.
+        time_limit (int, optional): episode length in frames (control steps). Defaults
+            to ``None``: the :data:`DMC` entry's.
         device (torch.device or str, optional): output device. Defaults to ``"cpu"``.
 
     Keys written (reset and step): ``"pixels"`` uint8 ``(3, image_size, image_size)``
@@ -193,17 +201,13 @@ class DMCEnv(ActionRepeatEnv):
         *,
         from_pixels: bool = True,
         image_size: int = 64,
-        action_repeat: int = 2,
+        action_repeat: int | None = None,
         camera_id: int = 0,
-        time_limit: int = 1000,
+        time_limit: int | None = None,
         device: torch.device | str = "cpu",
     ):
         super().__init__(
-            from_pixels=from_pixels,
-            image_size=image_size,
-            action_repeat=action_repeat,
-            time_limit=time_limit,
-            device=device,
+            **DMC.episode(action_repeat, time_limit), from_pixels=from_pixels, image_size=image_size, device=device
         )
         self._env = env
         self.camera_id = camera_id
@@ -265,25 +269,80 @@ def _reseed_task(task, seed: int) -> None:
     task._random = np.random.RandomState(seed)
 
 
+def dmc_env(dm_env, settings: EnvSettings, *, camera_id: int = 0) -> TransformedEnv:
+    """A dm_control ``control.Environment`` (its own time limit lifted) as the package's env.
+
+    :class:`DMCEnv` (action repeat below a single render, truncation after
+    ``settings.time_limit`` frames) and an :class:`~torchrl.envs.InitTracker`: what the
+    DMC and the DMC-Subtle builders return.
+
+    Args:
+        dm_env: The environment, loaded with ``time_limit=inf``.
+        settings (EnvSettings): Resolved (:meth:`~torchrl_r2.envs.Suite.resolved`).
+        camera_id (int, optional): Camera to render. Defaults to ``0``.
+
+    Examples:
+        >>> from dm_control import suite
+        >>> env = dmc_env(suite.load("cartpole", "balance"), DMC.resolved(EnvSettings(from_pixels=False)))
+        >>> type(env.base_env).__name__, env.base_env.max_agent_steps == DMC.time_limit // DMC.action_repeat
+        ('DMCEnv', True)
+    """
+    env = DMCEnv(
+        dm_env,
+        from_pixels=settings.from_pixels,
+        image_size=settings.image_size,
+        action_repeat=settings.action_repeat,
+        camera_id=camera_id,
+        time_limit=settings.time_limit,
+        device=settings.device,
+    )
+    return TransformedEnv(env, InitTracker())
+
+
+def build_dmc(task: str, settings: EnvSettings, *, camera_id: int | None = None) -> TransformedEnv:
+    """The :data:`DMC` entry's builder: a dm_control suite pair, as the R2-Dreamer reference builds it (§5.1).
+
+    ``suite.load(domain, task, task_kwargs={"random": seed})`` through :func:`dmc_env`.
+    dm_control's own time limit is lifted so that ``settings.time_limit`` alone decides
+    truncation: 1000 frames are 500 agent steps at ``action_repeat=2``.
+
+    Args:
+        task (str): ``"<domain>_<task>"`` (:func:`split_dmc_task`).
+        settings (EnvSettings): Resolved (:meth:`~torchrl_r2.envs.Suite.resolved`).
+        camera_id (int, optional): Camera to render; ``None`` picks
+            :func:`default_camera` (0; quadruped 2; fish 3). Defaults to ``None``.
+
+    Examples:
+        >>> env = build_dmc("cartpole_balance", DMC.resolved(EnvSettings(from_pixels=False)))
+        >>> env.reset()["observation"].shape
+        torch.Size([5])
+    """
+    domain, name = split_dmc_task(task)
+    from dm_control import suite
+
+    if domain == "quadruped":
+        _alias_numpy_in1d()
+    dm_env = suite.load(domain, name, task_kwargs={"random": settings.seed, "time_limit": float("inf")})
+    return dmc_env(dm_env, settings, camera_id=default_camera(domain) if camera_id is None else camera_id)
+
+
 def make_dmc_env(
     task: str,
     *,
     from_pixels: bool = True,
     image_size: int = 64,
-    action_repeat: int = 2,
+    action_repeat: int | None = None,
     seed: int = 0,
     device: torch.device | str = "cpu",
     camera_id: int | None = None,
-    time_limit: int = 1000,
+    time_limit: int | None = None,
 ) -> TransformedEnv:
-    """Builds a DMC task as the R2-Dreamer reference does (r2dreamer-reference.md §5.1).
+    """Builds a DMC or a DMC-Subtle task with its suite entry's builder (:func:`build_dmc`, ``build_dmc_subtle``).
 
-    ``suite.load(domain, task, task_kwargs={"random": seed})`` (or, for a DMC-Subtle
-    name, :func:`~torchrl_r2.envs.load_subtle_env`, camera 0) wrapped in
-    :class:`DMCEnv` (action repeat below a single render) and an
-    :class:`~torchrl.envs.InitTracker`. dm_control's own time limit is lifted so that
-    ``time_limit`` alone decides truncation: 1000 frames are 500 agent steps at
-    ``action_repeat=2``. ``env.set_seed(s)`` reseeds the task like ``seed=s`` does.
+    The task's entry of :data:`~torchrl_r2.envs.SUITES` (``"dmc"`` or
+    ``"dmc_subtle"``) gives the defaults and the builder: :class:`DMCEnv` (action
+    repeat below a single render) and an :class:`~torchrl.envs.InitTracker`.
+    ``env.set_seed(s)`` reseeds the task like ``seed=s`` does.
 
     Args:
         task (str): ``"<domain>_<task>"``, e.g. ``"walker_walk"``,
@@ -293,12 +352,14 @@ def make_dmc_env(
         from_pixels (bool, optional): pixel observations (``True``) or the proprio
             vector with no rendering (``False``). Defaults to ``True``.
         image_size (int, optional): square frame size. Defaults to ``64``.
-        action_repeat (int, optional): control steps per agent step. Defaults to ``2``.
+        action_repeat (int, optional): control steps per agent step. Defaults to
+            ``None``: the entry's.
         seed (int, optional): task random seed. Defaults to ``0``.
         device (torch.device or str, optional): output device. Defaults to ``"cpu"``.
         camera_id (int, optional): camera to render; ``None`` picks
             :func:`default_camera` (0; quadruped 2; fish 3). Defaults to ``None``.
-        time_limit (int, optional): episode length in frames. Defaults to ``1000``.
+        time_limit (int, optional): episode length in frames. Defaults to ``None``:
+            the entry's.
 
     Keys written: those of :class:`DMCEnv` plus ``"is_init"`` bool ``(1,)``.
 
@@ -315,26 +376,15 @@ def make_dmc_env(
         >>> print(rollout.shape, rollout["observation"].shape, rollout["next", "truncated"][-1])
         torch.Size([10]) torch.Size([10, 24]) tensor([True])
     """
-    if task in DMC_SUBTLE_TASKS:
-        dm_env = load_subtle_env(task, random=seed, time_limit=float("inf"))
-        camera = 0  # none of the five domains is quadruped or fish
-    else:
-        domain, name = split_dmc_task(task)
-        from dm_control import suite
-
-        if domain == "quadruped":
-            _alias_numpy_in1d()
-        dm_env = suite.load(
-            domain, name, task_kwargs={"random": seed, "time_limit": float("inf")}
-        )
-        camera = default_camera(domain)
-    env = DMCEnv(
-        dm_env,
-        from_pixels=from_pixels,
-        image_size=image_size,
-        action_repeat=action_repeat,
-        camera_id=camera if camera_id is None else camera_id,
-        time_limit=time_limit,
-        device=device,
+    subtle = SUITES["dmc_subtle"]
+    entry = subtle if subtle.claims(task) else DMC  # an unknown name: split_dmc_task lists both
+    settings = EnvSettings(
+        from_pixels=from_pixels, image_size=image_size, action_repeat=action_repeat, time_limit=time_limit,
+        seed=seed, device=device,
     )
-    return TransformedEnv(env, InitTracker())
+    return entry.build(task, entry.resolved(settings), camera_id=camera_id)
+
+
+#: The DMC suite's entry of :data:`~torchrl_r2.envs.SUITES`: DMC's defaults are written here only.
+DMC = register_suite(Suite(name="dmc", title="DeepMind Control", build=build_dmc, time_limit=1000, action_repeat=2,
+                           tasks=DMC_TASKS, accepts=is_dmc_task, observation_keys=OBSERVATION_KEYS))

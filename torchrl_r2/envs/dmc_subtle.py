@@ -48,18 +48,24 @@ At 64x64 the reacher target and finger target stay visible (a few pixels); the b
 the pole and the point mass are mostly sub-pixel and often absent from the frame
 (env-matrix.md §3). All five render camera 0.
 
-Use them through :func:`torchrl_r2.envs.make_dmc_env` (pixels or proprio, action
-repeat below one render, time limit in frames); :func:`load_subtle_env` returns the
-raw ``dm_control.rl.control.Environment``. dm_control and lxml are imported lazily:
+Use them through :func:`torchrl_r2.envs.make_env` or :func:`torchrl_r2.envs.make_dmc_env`
+(pixels or proprio, action repeat below one render, time limit in frames), which
+build them with their own suite entry, :data:`DMC_SUBTLE` (builder
+:func:`build_dmc_subtle`); :func:`load_subtle_env` returns the raw
+``dm_control.rl.control.Environment``. dm_control and lxml are imported lazily:
 import torchrl/tensordict first (env-matrix.md, failure 4).
 """
 from __future__ import annotations
 
 from collections.abc import Callable
 
-from torchrl_r2.envs.requirements import require_dm_control
+from torchrl.envs import TransformedEnv
 
-__all__ = ["DMC_SUBTLE_TASKS", "load_subtle_env"]
+from torchrl_r2.envs.dmc import DMC, dmc_env
+from torchrl_r2.envs.requirements import require_dm_control
+from torchrl_r2.envs.suites import OBSERVATION_KEYS, EnvSettings, Suite, register_suite
+
+__all__ = ["DMC_SUBTLE", "DMC_SUBTLE_TASKS", "build_dmc_subtle", "load_subtle_env"]
 
 DMC_SUBTLE_TASKS: tuple[str, ...] = (
     "ball_in_cup_catch_subtle",
@@ -198,8 +204,8 @@ def load_subtle_env(task: str, *, random=None, time_limit: float | None = None):
         random (int or numpy.random.RandomState, optional): the task's random seed or
             state, as the suite's ``task_kwargs={"random": ...}``. Defaults to ``None``.
         time_limit (float, optional): episode length in seconds; ``None`` keeps the
-            base task's (1000 control steps). :func:`~torchrl_r2.envs.make_dmc_env`
-            passes ``inf`` and truncates in frames itself. Defaults to ``None``.
+            base task's (1000 control steps). :func:`build_dmc_subtle` passes ``inf``
+            and truncates in frames itself. Defaults to ``None``.
 
     Returns:
         dm_control.rl.control.Environment: the environment (its ``physics`` holds
@@ -222,3 +228,32 @@ def load_subtle_env(task: str, *, random=None, time_limit: float | None = None):
         )
     require_dm_control()
     return _BUILDERS[task](random, time_limit)
+
+
+def build_dmc_subtle(task: str, settings: EnvSettings, *, camera_id: int | None = None) -> TransformedEnv:
+    """The :data:`DMC_SUBTLE` entry's builder: :func:`load_subtle_env` as the package's DMC env.
+
+    The task loaded with ``random=settings.seed`` and no time limit of its own, then
+    :func:`~torchrl_r2.envs.dmc.dmc_env` (action repeat below one render, truncation
+    after ``settings.time_limit`` frames, an ``InitTracker``).
+
+    Args:
+        task (str): One of :data:`DMC_SUBTLE_TASKS`.
+        settings (EnvSettings): Resolved (:meth:`~torchrl_r2.envs.Suite.resolved`).
+        camera_id (int, optional): Camera to render; ``None`` is camera 0 (none of the
+            five domains is quadruped or fish). Defaults to ``None``.
+
+    Examples:
+        >>> env = build_dmc_subtle("reacher_subtle", DMC_SUBTLE.resolved(EnvSettings(from_pixels=False)))
+        >>> env.reset()["observation"].shape
+        torch.Size([6])
+    """
+    dm_env = load_subtle_env(task, random=settings.seed, time_limit=float("inf"))
+    return dmc_env(dm_env, settings, camera_id=0 if camera_id is None else camera_id)
+
+
+#: DMC-Subtle's entry of :data:`~torchrl_r2.envs.SUITES`: DMC tasks with shrunk objects, so DMC's episode
+#: length and action repeat.
+DMC_SUBTLE = register_suite(Suite(name="dmc_subtle", title="DMC-Subtle", build=build_dmc_subtle,
+                                  time_limit=DMC.time_limit, action_repeat=DMC.action_repeat,
+                                  tasks=DMC_SUBTLE_TASKS, observation_keys=OBSERVATION_KEYS))

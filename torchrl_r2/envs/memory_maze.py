@@ -72,12 +72,15 @@ from torchrl.envs import InitTracker, TransformedEnv
 
 from torchrl_r2.envs.base import ActionRepeatEnv, FrameStep
 from torchrl_r2.envs.requirements import require_extra
+from torchrl_r2.envs.suites import EnvSettings, Suite, register_suite
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 __all__ = [
+    "MEMORY_MAZE",
     "MEMORY_MAZE_TASKS",
     "MemoryMazeEnv",
+    "build_memory_maze",
     "is_memory_maze_task",
     "make_memory_maze_env",
     "memory_maze_task_name",
@@ -155,10 +158,10 @@ class MemoryMazeEnv(ActionRepeatEnv):
         seed (int, optional): Seed of the task (mazes, targets, spawn points). Defaults to ``0``.
         image_size (int, optional): Square frame size (the camera's resolution).
             Defaults to ``64``.
-        action_repeat (int, optional): Memory Maze steps per agent step. Defaults to ``1``
-            (the authors' code).
+        action_repeat (int, optional): Memory Maze steps per agent step. Defaults to
+            ``None``: the :data:`MEMORY_MAZE` entry's (the authors' code: one).
         time_limit (int, optional): Episode length in Memory Maze steps. Defaults to
-            ``2000`` (the authors' ``4000 // 2``).
+            ``None``: the :data:`MEMORY_MAZE` entry's (the authors' ``4000 // 2``).
         device (torch.device or str, optional): Output device. Defaults to ``"cpu"``.
         from_pixels (bool, optional): Must be ``True``: Memory Maze has no state vector.
             Defaults to ``True``.
@@ -183,16 +186,13 @@ class MemoryMazeEnv(ActionRepeatEnv):
         *,
         seed: int = 0,
         image_size: int = 64,
-        action_repeat: int = 1,
-        time_limit: int = 2000,
+        action_repeat: int | None = None,
+        time_limit: int | None = None,
         device: torch.device | str = "cpu",
         from_pixels: bool = True,
     ):
         super().__init__(
-            from_pixels=from_pixels,
-            image_size=image_size,
-            action_repeat=action_repeat,
-            time_limit=time_limit,
+            **MEMORY_MAZE.episode(action_repeat, time_limit), from_pixels=from_pixels, image_size=image_size,
             device=device,
         )
         self._make_specs(Categorical(_NUM_ACTIONS, shape=(), dtype=torch.int64))
@@ -252,28 +252,31 @@ def make_memory_maze_env(
     *,
     from_pixels: bool = True,
     image_size: int = 64,
-    action_repeat: int = 1,
+    action_repeat: int | None = None,
     seed: int = 0,
     device: torch.device | str = "cpu",
-    time_limit: int = 2000,
+    time_limit: int | None = None,
 ) -> TransformedEnv:
     """Builds a Memory Maze task as the R2-Dreamer authors' code does (r2dreamer-reference.md §5.4).
 
     ``memory_maze.tasks.<task>(seed=seed)`` (the dm_env task behind gym's
     ``MemoryMaze-<size>-v0``) in :class:`MemoryMazeEnv` and an
-    :class:`~torchrl.envs.InitTracker`. With the defaults, one agent step is one
-    Memory Maze step and episodes end after 2000 steps or at the task's own limit
-    (9x9: 1000), as in the authors' runs; see the module docstring for the frame count.
+    :class:`~torchrl.envs.InitTracker`. With the :data:`MEMORY_MAZE` entry's defaults,
+    one agent step is one Memory Maze step and episodes end after 2000 steps or at the
+    task's own limit (9x9: 1000), as in the authors' runs; see the module docstring for
+    the frame count.
     Index actions: :func:`~torchrl_r2.envs.make_env` adds one-hot actions.
 
     Args:
         task (str): One of :data:`MEMORY_MAZE_TASKS` (or ``"memorymaze_9x9"`` ...).
         from_pixels (bool, optional): Must be ``True`` (pixels only). Defaults to ``True``.
         image_size (int, optional): Square frame size. Defaults to ``64``.
-        action_repeat (int, optional): Memory Maze steps per agent step. Defaults to ``1``.
+        action_repeat (int, optional): Memory Maze steps per agent step. Defaults to
+            ``None``: the entry's.
         seed (int, optional): Task seed. Defaults to ``0``.
         device (torch.device or str, optional): Output device. Defaults to ``"cpu"``.
-        time_limit (int, optional): Episode length in Memory Maze steps. Defaults to ``2000``.
+        time_limit (int, optional): Episode length in Memory Maze steps. Defaults to
+            ``None``: the entry's.
 
     Keys written: those of :class:`MemoryMazeEnv` plus ``"is_init"`` bool ``(1,)``.
 
@@ -291,8 +294,28 @@ def make_memory_maze_env(
         torch.Size([4, 3, 32, 32]) 4
         >>> env.close()
     """
+    settings = EnvSettings(
+        from_pixels=from_pixels, image_size=image_size, action_repeat=action_repeat, time_limit=time_limit,
+        seed=seed, device=device,
+    )
+    return build_memory_maze(task, MEMORY_MAZE.resolved(settings))
+
+
+def build_memory_maze(task: str, settings: EnvSettings) -> TransformedEnv:
+    """The :data:`MEMORY_MAZE` entry's builder (see :func:`make_memory_maze_env`).
+
+    Args:
+        task (str): One of :data:`MEMORY_MAZE_TASKS` (or ``"memorymaze_9x9"`` ...).
+        settings (EnvSettings): Resolved (:meth:`~torchrl_r2.envs.Suite.resolved`).
+
+    Examples:
+        >>> env = build_memory_maze("memory_maze_9x9", MEMORY_MAZE.resolved(EnvSettings(image_size=32)))
+        >>> env.base_env.max_agent_steps == MEMORY_MAZE.time_limit // MEMORY_MAZE.action_repeat
+        True
+        >>> env.close()
+    """
     name = memory_maze_task_name(task)
-    if not from_pixels:
+    if not settings.from_pixels:
         raise ValueError(f"Memory Maze ({task!r}) has no state vector; use from_pixels=True.")
     require_extra(
         "memory_maze",
@@ -305,10 +328,17 @@ def make_memory_maze_env(
 
     env = MemoryMazeEnv(
         getattr(tasks, name),
-        seed=seed,
-        image_size=image_size,
-        action_repeat=action_repeat,
-        time_limit=time_limit,
-        device=device,
+        seed=settings.seed,
+        image_size=settings.image_size,
+        action_repeat=settings.action_repeat,
+        time_limit=settings.time_limit,
+        device=settings.device,
     )
     return TransformedEnv(env, InitTracker())
+
+
+# One Memory Maze step per agent step and 2000-step episodes: the authors' data (the module docstring).
+#: Memory Maze's entry of :data:`~torchrl_r2.envs.SUITES`: its defaults are written here only.
+MEMORY_MAZE = register_suite(Suite(name="memorymaze", title="Memory Maze", build=build_memory_maze,
+                                   time_limit=2000, action_repeat=1, tasks=MEMORY_MAZE_TASKS,
+                                   accepts=is_memory_maze_task))

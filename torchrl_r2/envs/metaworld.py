@@ -34,6 +34,7 @@ metaworld is imported lazily: import torchrl/tensordict before it in every proce
 from __future__ import annotations
 
 import os
+from types import MappingProxyType
 
 import numpy as np
 import torch
@@ -43,11 +44,20 @@ from torchrl.envs import InitTracker, TransformedEnv
 from torchrl_r2.envs.base import ActionRepeatEnv, FrameStep
 from torchrl_r2.envs.renderer import FrameRenderer
 from torchrl_r2.envs.requirements import require_extra
+from torchrl_r2.envs.suites import OBSERVATION_KEYS, EnvSettings, Suite, register_suite
 from torchrl_r2.validation import check_env_settings
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-__all__ = ["METAWORLD_TASKS", "MetaWorldEnv", "is_metaworld_task", "make_metaworld_env", "metaworld_task_name"]
+__all__ = [
+    "METAWORLD",
+    "METAWORLD_TASKS",
+    "MetaWorldEnv",
+    "build_metaworld",
+    "is_metaworld_task",
+    "make_metaworld_env",
+    "metaworld_task_name",
+]
 
 METAWORLD_TASKS: tuple[str, ...] = (
     "assembly-v3",
@@ -189,11 +199,13 @@ class MetaWorldEnv(ActionRepeatEnv):
         from_pixels (bool, optional): emit ``"pixels"`` (rendered) instead of
             ``"observation"`` (Meta-World's 39-d state, never rendered). Defaults to ``True``.
         image_size (int, optional): square frame size. Defaults to ``64``.
-        action_repeat (int, optional): Meta-World steps per agent step. Defaults to ``2``.
+        action_repeat (int, optional): Meta-World steps per agent step. Defaults to
+            ``None``: the :data:`METAWORLD` entry's.
         camera (str, optional): camera rendered in pixel mode. ``"corner2"`` is moved
             to ``(0.75, 0.075, 0.7)`` and its frames are flipped vertically, as the
             reference does. Defaults to ``"corner2"``.
-        time_limit (int, optional): episode length in frames. Defaults to ``500``.
+        time_limit (int, optional): episode length in frames. Defaults to ``None``:
+            the :data:`METAWORLD` entry's.
         device (torch.device or str, optional): output device. Defaults to ``"cpu"``.
         shadow_size (int, optional): shadow-map size in texels; ``None`` keeps the
             model's 4096, whose frames are identical to the reference's. Smaller is
@@ -224,25 +236,20 @@ class MetaWorldEnv(ActionRepeatEnv):
         *,
         from_pixels: bool = True,
         image_size: int = 64,
-        action_repeat: int = 2,
+        action_repeat: int | None = None,
         camera: str = "corner2",
-        time_limit: int = 500,
+        time_limit: int | None = None,
         device: torch.device | str = "cpu",
         shadow_size: int | None = None,
     ):
+        episode = METAWORLD.episode(action_repeat, time_limit)
         if shadow_size is not None:
-            check_env_settings(image_size, action_repeat, time_limit, shadow_size=shadow_size)
-        super().__init__(
-            from_pixels=from_pixels,
-            image_size=image_size,
-            action_repeat=action_repeat,
-            time_limit=time_limit,
-            device=device,
-        )
+            check_env_settings(image_size, **episode, shadow_size=shadow_size)
+        super().__init__(**episode, from_pixels=from_pixels, image_size=image_size, device=device)
         self._env = env
         self.camera = camera
         self._state = None
-        env.max_path_length = time_limit
+        env.max_path_length = episode["time_limit"]
         _redraw_positions_at_reset(env)
         self._renderer = self._make_renderer(shadow_size) if from_pixels else None
         action = Bounded(-1.0, 1.0, shape=env.action_space.shape, dtype=torch.float32)
@@ -311,10 +318,10 @@ def make_metaworld_env(
     *,
     from_pixels: bool = True,
     image_size: int = 64,
-    action_repeat: int = 2,
+    action_repeat: int | None = None,
     seed: int = 0,
     device: torch.device | str = "cpu",
-    time_limit: int = 500,
+    time_limit: int | None = None,
     shadow_size: int | None = None,
 ) -> TransformedEnv:
     """Builds a Meta-World MT1 task as the R2-Dreamer reference does (r2dreamer-reference.md §5.3).
@@ -323,8 +330,8 @@ def make_metaworld_env(
     then object and goal positions re-drawn at every reset (the reference's
     ``_freeze_rand_vec = False``), wrapped in :class:`MetaWorldEnv` (``corner2``
     camera, action repeat below a single render) and an
-    :class:`~torchrl.envs.InitTracker`. 500 frames are 250 agent steps at
-    ``action_repeat=2``. ``env.set_seed(s)`` reseeds the positions like ``seed=s``.
+    :class:`~torchrl.envs.InitTracker`: :func:`build_metaworld` with the
+    :data:`METAWORLD` entry's defaults. ``env.set_seed(s)`` reseeds the positions like ``seed=s``.
 
     Args:
         task (str): one of :data:`METAWORLD_TASKS`, with or without ``-v3``
@@ -332,10 +339,12 @@ def make_metaworld_env(
         from_pixels (bool, optional): 64x64 pixels (``True``) or the 39-d state
             with no rendering (``False``). Defaults to ``True``.
         image_size (int, optional): square frame size. Defaults to ``64``.
-        action_repeat (int, optional): Meta-World steps per agent step. Defaults to ``2``.
+        action_repeat (int, optional): Meta-World steps per agent step. Defaults to
+            ``None``: the :data:`METAWORLD` entry's.
         seed (int, optional): seed of the task's positions. Defaults to ``0``.
         device (torch.device or str, optional): output device. Defaults to ``"cpu"``.
-        time_limit (int, optional): episode length in frames. Defaults to ``500``.
+        time_limit (int, optional): episode length in frames. Defaults to ``None``:
+            the :data:`METAWORLD` entry's.
         shadow_size (int, optional): see :class:`MetaWorldEnv`; ``None`` renders the
             reference's frames. Defaults to ``None``.
 
@@ -355,21 +364,49 @@ def make_metaworld_env(
         torch.Size([10]) torch.Size([10, 1]) tensor([True])
         >>> env.close()
     """
+    settings = EnvSettings(
+        from_pixels=from_pixels, image_size=image_size, action_repeat=action_repeat, time_limit=time_limit,
+        seed=seed, device=device,
+    )
+    return build_metaworld(task, METAWORLD.resolved(settings), shadow_size=shadow_size)
+
+
+def build_metaworld(task: str, settings: EnvSettings, *, shadow_size: int | None = None) -> TransformedEnv:
+    """The :data:`METAWORLD` entry's builder (see :func:`make_metaworld_env`).
+
+    Args:
+        task (str): An MT1 task, with or without ``-v3``.
+        settings (EnvSettings): Resolved (:meth:`~torchrl_r2.envs.Suite.resolved`).
+        shadow_size (int, optional): See :class:`MetaWorldEnv`. Defaults to ``None``.
+
+    Examples:
+        >>> env = build_metaworld("reach", METAWORLD.resolved(EnvSettings(from_pixels=False)))
+        >>> env.base_env.max_agent_steps == METAWORLD.time_limit // METAWORLD.action_repeat
+        True
+        >>> env.close()
+    """
     name = metaworld_task_name(task)
     require_extra("metaworld", "metaworld", "torchrl_r2.envs.metaworld needs metaworld 3.1.1 (mujoco 3.3.0)")
     import metaworld
 
-    benchmark = metaworld.MT1(name, seed=seed)
+    benchmark = metaworld.MT1(name, seed=settings.seed)
     task_env = benchmark.train_classes[name]()
     task_env.set_task(benchmark.train_tasks[0])
-    task_env.seed(seed)
+    task_env.seed(settings.seed)
     env = MetaWorldEnv(
         task_env,
-        from_pixels=from_pixels,
-        image_size=image_size,
-        action_repeat=action_repeat,
-        time_limit=time_limit,
-        device=device,
+        from_pixels=settings.from_pixels,
+        image_size=settings.image_size,
+        action_repeat=settings.action_repeat,
+        time_limit=settings.time_limit,
+        device=settings.device,
         shadow_size=shadow_size,
     )
     return TransformedEnv(env, InitTracker())
+
+
+#: Meta-World MT1's entry of :data:`~torchrl_r2.envs.SUITES`: its defaults are written here only.
+METAWORLD = register_suite(Suite(name="metaworld", title="Meta-World MT1", build=build_metaworld, time_limit=500,
+                                 action_repeat=2, tasks=METAWORLD_TASKS, accepts=is_metaworld_task,
+                                 observation_keys=OBSERVATION_KEYS, extras=MappingProxyType({"success": "successes"})))
+

@@ -1,28 +1,35 @@
 """The suite table: one :class:`Suite` entry per task family, the only place a task name is looked up.
 
 :func:`~torchrl_r2.envs.make_env` builds a task through the entry that claims its
-name, and :class:`~torchrl_r2.training.TrainConfig` takes its default episode
-length and action repeat from the same entry; the Trainer's evaluation logs the
-entry's extras (Meta-World's ``success``). A new suite is one module with its env
-(an :class:`~torchrl_r2.envs.base.ActionRepeatEnv` subclass), a builder and its
-task list, plus one :func:`register_suite` call in :func:`_register_builtin_suites`
-below (or in the user's own code). Entries are matched in registration order; a
-name two entries claim is an error, so the suites never overlap silently.
+name (:meth:`Suite.make`, from an :class:`EnvSettings`), and
+:class:`~torchrl_r2.training.TrainConfig` takes its default episode length and
+action repeat from the same entry, the only place a suite's defaults are written;
+the Trainer's evaluation logs the entry's extras (Meta-World's ``success``). A new
+suite is one module with its env (an :class:`~torchrl_r2.envs.base.ActionRepeatEnv`
+subclass), a builder ``build(task, settings)``, its task list and one
+:func:`register_suite` call, which the module makes when it is imported (each
+built-in suite's module does; :mod:`torchrl_r2.envs` imports them, in the order of
+:data:`SUITES`). Entries are matched in registration order; a name two entries claim
+is an error, so the suites never overlap silently.
 """
 from __future__ import annotations
 
+import dataclasses
 import difflib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
 
+import torch
 from torchrl.envs import EnvBase
 
-from torchrl_r2.registry import check_registration
+from torchrl_r2.envs.actions import one_hot_actions
+from torchrl_r2.validation import check_registration
 
 __all__ = [
     "OBSERVATION_KEYS",
     "SUITES",
+    "EnvSettings",
     "Suite",
     "get_suite",
     "register_suite",
@@ -35,21 +42,52 @@ OBSERVATION_KEYS = ("pixels", "observation")
 
 
 @dataclass(frozen=True, kw_only=True)
+class EnvSettings:
+    """How to build one task's env: what every suite's builder takes.
+
+    Args:
+        from_pixels (bool, optional): Rendered frames (``"pixels"``) or the
+            simulator's state vector (``"observation"``). Defaults to ``True``.
+        image_size (int, optional): Square frame size. Defaults to ``64``.
+        action_repeat (int, optional): Simulator frames per agent step. Defaults to
+            ``None``: the suite's (:attr:`Suite.action_repeat`).
+        time_limit (int, optional): Episode length in frames. Defaults to ``None``:
+            the suite's (:attr:`Suite.time_limit`).
+        seed (int, optional): Task seed. Defaults to ``0``.
+        device (torch.device or str, optional): Output device. Defaults to ``"cpu"``.
+
+    Examples:
+        >>> from torchrl_r2.envs import SUITES, EnvSettings
+        >>> settings = SUITES["metaworld"].resolved(EnvSettings(image_size=32))
+        >>> settings.image_size, settings.action_repeat == SUITES["metaworld"].action_repeat
+        (32, True)
+    """
+
+    from_pixels: bool = True
+    image_size: int = 64
+    action_repeat: int | None = None
+    time_limit: int | None = None
+    seed: int = 0
+    device: torch.device | str = "cpu"
+
+
+@dataclass(frozen=True, kw_only=True)
 class Suite:
     """One task family: how to build its tasks, which names are its own, and its defaults.
 
     Args:
         name (str): The entry's key in :data:`SUITES` (``"metaworld"``).
         title (str): How messages name it (``"Meta-World MT1"``).
-        make (callable): ``make(task, *, from_pixels, image_size, action_repeat, seed,
-            device, time_limit) -> EnvBase``, an env of batch size ``()`` with an
-            ``InitTracker``, the keys of :class:`~torchrl_r2.envs.base.ActionRepeatEnv`
-            and an action spec that is ``Bounded`` (float, in ``[-1, 1]``), ``OneHot``,
-            ``MultiOneHot``, ``Categorical`` or ``MultiCategorical`` (index actions are
-            turned into one-hot ones by :func:`~torchrl_r2.envs.make_env`).
-            ``from_pixels=False`` is only asked of entries whose ``observation_keys``
-            hold ``"observation"``.
-        time_limit (int): Default episode length in frames (``TrainConfig.time_limit=None``).
+        build (callable): ``build(task, settings) -> EnvBase``, ``settings`` an
+            :class:`EnvSettings` with every field set (:meth:`resolved`): an env of batch
+            size ``()`` with an ``InitTracker``, the keys of
+            :class:`~torchrl_r2.envs.base.ActionRepeatEnv` and an action spec that is
+            ``Bounded`` (float, in ``[-1, 1]``), ``OneHot``, ``MultiOneHot``,
+            ``Categorical`` or ``MultiCategorical`` (:meth:`make` turns index actions
+            into one-hot ones). ``from_pixels=False`` is only asked of entries whose
+            ``observation_keys`` hold ``"observation"``.
+        time_limit (int): Default episode length in frames (``EnvSettings.time_limit=None``,
+            ``TrainConfig.time_limit=None``).
         action_repeat (int): Default simulator frames per agent step.
         tasks (tuple of str, optional): The suite's listed tasks (the paper's). Defaults to ``()``.
         accepts (callable, optional): ``accepts(task) -> bool`` for names beyond ``tasks``
@@ -77,7 +115,7 @@ class Suite:
 
     name: str
     title: str
-    make: Callable[..., EnvBase]
+    build: Callable[[str, EnvSettings], EnvBase]
     time_limit: int
     action_repeat: int
     tasks: tuple[str, ...] = ()
@@ -85,6 +123,51 @@ class Suite:
     observation_keys: tuple[str, ...] = ("pixels",)
     extras: Mapping[str, str] = field(default_factory=lambda: MappingProxyType({}))
     metrics: Mapping[str, Callable[[Mapping], float]] = field(default_factory=lambda: MappingProxyType({}))
+
+    def episode(self, action_repeat: int | None = None, time_limit: int | None = None) -> dict[str, int]:
+        """``{"action_repeat": ..., "time_limit": ...}``: the arguments, or this suite's where they are ``None``.
+
+        The suite's env classes take their defaults from here, so that an entry is the only
+        place a suite's defaults are written.
+
+        Examples:
+            >>> from torchrl_r2.envs import SUITES
+            >>> SUITES["dmc"].episode(time_limit=20) == {"action_repeat": SUITES["dmc"].action_repeat, "time_limit": 20}
+            True
+        """
+        return {
+            "action_repeat": self.action_repeat if action_repeat is None else action_repeat,
+            "time_limit": self.time_limit if time_limit is None else time_limit,
+        }
+
+    def resolved(self, settings: EnvSettings | None = None) -> EnvSettings:
+        """``settings`` (or the defaults) with this suite's ``action_repeat`` and ``time_limit`` where they are ``None``."""
+        settings = settings if settings is not None else EnvSettings()
+        return dataclasses.replace(settings, **self.episode(settings.action_repeat, settings.time_limit))
+
+    def make(self, task: str, settings: EnvSettings | None = None) -> EnvBase:
+        """Build ``task``: :attr:`build` with the :meth:`resolved` settings, index actions made one-hot.
+
+        Args:
+            task (str): One of this suite's names (:meth:`claims`).
+            settings (EnvSettings, optional): Defaults to ``EnvSettings()``.
+
+        Raises:
+            ValueError: ``from_pixels=False`` for a suite without a state vector.
+
+        Examples:
+            >>> from torchrl_r2.envs import SUITES, EnvSettings
+            >>> env = SUITES["dmc"].make("cartpole_balance", EnvSettings(from_pixels=False))
+            >>> env.base_env.action_repeat == SUITES["dmc"].action_repeat
+            True
+        """
+        settings = self.resolved(settings)
+        if not settings.from_pixels and "observation" not in self.observation_keys:
+            raise ValueError(
+                f"{self.title} ({task!r}) has no state vector: its observations are {self.observation_keys}; "
+                "use from_pixels=True."
+            )
+        return one_hot_actions(self.build(task, settings))
 
     def claims(self, task: str) -> bool:
         """Whether ``task`` is one of this suite's names (listed, or accepted by ``accepts``)."""
@@ -134,14 +217,14 @@ def register_suite(suite: Suite, *, replace: bool = False) -> Suite:
         ValueError: a taken or empty name, a non-positive default, or an unknown observation key.
 
     Examples:
-        >>> from torchrl_r2.envs import SUITES, Suite, make_dmc_env, register_suite, unregister_suite
-        >>> toy = register_suite(Suite(name="toy", title="Toy", make=make_dmc_env, time_limit=100,
-        ...                            action_repeat=1, tasks=("toy_cartpole",)))
+        >>> from torchrl_r2.envs import SUITES, Suite, register_suite, unregister_suite
+        >>> toy = register_suite(Suite(name="toy", title="Toy", build=lambda task, settings: None,
+        ...                            time_limit=100, action_repeat=1, tasks=("toy_cartpole",)))
         >>> "toy" in SUITES, unregister_suite("toy") is toy
         (True, True)
     """
     check_registration(
-        suite, Suite, _SUITES, replace=replace, noun="suite", label="suite {!r}", callables=("make", "accepts")
+        suite, Suite, _SUITES, replace=replace, noun="suite", label="suite {!r}", callables=("build", "accepts")
     )
     for name in ("time_limit", "action_repeat"):
         value = getattr(suite, name)
@@ -215,36 +298,3 @@ def suite_of(task: str) -> Suite:
         suites = "; ".join(suite.describe() for suite in _SUITES.values())
         raise ValueError(f"task {task!r} is in no suite{hint}. It must be {suites}.")
     return claiming[0]
-
-
-def _register_builtin_suites() -> None:
-    """The suites of the paper and of the authors' code (IsaacLab aside). A new suite adds its entry here."""
-    from torchrl_r2.envs.dmc import DMC_TASKS, is_dmc_task, make_dmc_env
-    from torchrl_r2.envs.dmc_subtle import DMC_SUBTLE_TASKS
-    from torchrl_r2.envs.metaworld import METAWORLD_TASKS, is_metaworld_task, make_metaworld_env
-    from torchrl_r2.envs.atari import ATARI100K_TASKS, is_atari_task, make_atari_env
-    from torchrl_r2.envs.crafter import (ACHIEVEMENT_FLAGS, CRAFTER_ACHIEVEMENTS, CRAFTER_TASKS,
-                                         evaluation_crafter_score, make_crafter_env)
-    from torchrl_r2.envs.memory_maze import MEMORY_MAZE_TASKS, is_memory_maze_task, make_memory_maze_env
-
-    both = OBSERVATION_KEYS
-    register_suite(Suite(name="dmc", title="DeepMind Control", make=make_dmc_env, time_limit=1000,
-                         action_repeat=2, tasks=DMC_TASKS, accepts=is_dmc_task, observation_keys=both))
-    register_suite(Suite(name="dmc_subtle", title="DMC-Subtle", make=make_dmc_env, time_limit=1000,
-                         action_repeat=2, tasks=DMC_SUBTLE_TASKS, observation_keys=both))
-    register_suite(Suite(name="metaworld", title="Meta-World MT1", make=make_metaworld_env, time_limit=500,
-                         action_repeat=2, tasks=METAWORLD_TASKS, accepts=is_metaworld_task,
-                         observation_keys=both, extras=MappingProxyType({"success": "successes"})))
-    register_suite(Suite(name="atari", title="Atari 100k", make=make_atari_env, time_limit=108_000,
-                         action_repeat=4, tasks=ATARI100K_TASKS, accepts=is_atari_task))
-    register_suite(Suite(name="crafter", title="Crafter", make=make_crafter_env, time_limit=1000,
-                         action_repeat=1, tasks=CRAFTER_TASKS,
-                         extras=MappingProxyType({flag: f"unlocked_{name}"
-                                                  for flag, name in zip(ACHIEVEMENT_FLAGS, CRAFTER_ACHIEVEMENTS)}),
-                         metrics=MappingProxyType({"crafter_score": evaluation_crafter_score})))
-    # One Memory Maze step per agent step and 2000-step episodes: the authors' data (memory_maze.py).
-    register_suite(Suite(name="memorymaze", title="Memory Maze", make=make_memory_maze_env, time_limit=2000,
-                         action_repeat=1, tasks=MEMORY_MAZE_TASKS, accepts=is_memory_maze_task))
-
-
-_register_builtin_suites()

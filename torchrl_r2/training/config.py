@@ -72,10 +72,10 @@ class TrainConfig:
         image_size (int): Defaults to ``64``.
         action_repeat (int, optional): Simulator frames per agent step. ``None`` (the
             default) takes the suite's own (``action_repeat`` of its
-            :class:`~torchrl_r2.envs.Suite`): 2 for DMC and Meta-World.
+            :class:`~torchrl_r2.envs.Suite`).
         time_limit (int, optional): Episode length in frames. ``None`` (the default)
             takes the suite's own (``time_limit`` of its :class:`~torchrl_r2.envs.Suite`):
-            1000 for DMC (500 agent steps at repeat 2), 500 for Meta-World.
+            the entry is the one place a suite's defaults are written.
         frames (int): Environment frames to train for. Defaults to ``1_010_000``.
         num_envs (int): Training envs stepped together. Defaults to ``16``.
         env_backend (str): How the training envs run, one of :data:`ENV_BACKENDS`
