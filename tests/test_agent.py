@@ -13,9 +13,10 @@ from torchrl.trainers.algorithms import DreamerV3Optimizer
 from torchrl_r2 import MODEL_SIZES, DreamerNets, R2DreamerConfig, make_agent, make_sample, method_names
 from torchrl_r2.agent import OPTIMIZER_CLASSES
 from torchrl_r2.config import OPTIMIZERS
-from torchrl_r2.objectives import BarlowTwinsConfig, DreamerProConfig
 from torchrl_r2.modules import DreamerV3OneHotActor
 from torchrl_r2.objectives import (
+    BarlowTwinsConfig,
+    DreamerProConfig,
     BarlowTwinsWorldModelLoss,
     DreamerProUpdater,
     DreamerProWorldModelLoss,

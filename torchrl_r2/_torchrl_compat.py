@@ -27,19 +27,7 @@ from torchrl.modules import RSSMPosteriorV3, RSSMPriorV3, RSSMRolloutV3
 from torchrl.modules.models import model_based as _model_based
 from torchrl.trainers.algorithms import DreamerV3OptimizationStepper
 
-__all__ = [
-    "TORCHRL_BLOCK_LINEAR",
-    "TORCHRL_CHANNEL_RMS_NORM",
-    "TORCHRL_RMS_NORM",
-    "EnvHooks",
-    "OptimizationStepperHooks",
-    "RSSMPosteriorHooks",
-    "RSSMPriorHooks",
-    "RSSMRolloutHooks",
-    "TransformHooks",
-    "dreamer_v3_rms_norm",
-    "parallel_env_workers",
-]
+# No __all__: the names below are for this package's modules, not an API of their own.
 
 #: TorchRL's RMSNorm of DreamerV3's MLPs and RSSM (``weight``, ``eps``), swapped for ours on load.
 TORCHRL_RMS_NORM: type = _model_based._DreamerV3RMSNorm

@@ -81,6 +81,14 @@ def set_cell(owner: nn.Module, step: str, function: Callable | None) -> None:
         owner (nn.Module): The module that runs the step.
         step (str): The step method's name.
         function (callable or None): What :func:`get_cell` returns from now on.
+
+    Examples:
+        >>> import torch
+        >>> norm = torch.nn.LayerNorm(4)
+        >>> set_cell(norm, "forward", torch.compile(norm.forward, dynamic=False))  # compiled on first call
+        >>> set_cell(norm, "forward", None)  # dropped: the eager step again
+        >>> get_cell(norm, "forward") is None
+        True
     """
     if function is None:
         owner.__dict__.pop(_key(step), None)

@@ -49,8 +49,11 @@ def _override(key: str, value) -> str:
     return f"{key}={value}"
 
 
-def _model_fields(config_class=R2DreamerConfig, prefix: str = "model.") -> dict:
-    """Dotted recipe name -> (owner dataclass, field) for every field of R2DreamerConfig, settings nested."""
+def _model_fields(config_class=type(R2DreamerConfig()), prefix: str = "model.") -> dict:
+    """Dotted recipe name -> (owner dataclass, field) for every field of R2DreamerConfig, settings nested.
+
+    The config's class is the one an instance has: every registered method's settings are its fields.
+    """
     found = {}
     for item in dataclasses.fields(config_class):
         value = getattr(config_class(), item.name)
@@ -62,6 +65,8 @@ def _model_fields(config_class=R2DreamerConfig, prefix: str = "model.") -> dict:
 
 
 def _attribute(model: R2DreamerConfig, train: TrainConfig, key: str):
+    if key == "model.method":  # the recipe's other name of rep_loss
+        key = "model.rep_loss"
     if key.startswith("model."):
         value = model
         for part in key.split(".")[1:]:
@@ -74,7 +79,7 @@ def _attribute(model: R2DreamerConfig, train: TrainConfig, key: str):
 class TestEveryFieldIsReachable:
     def test_the_composed_recipe_has_every_field_once(self):
         leaves = set(_leaves(_composed()))
-        expected = set(_model_fields()) | set(recipe_keys().values())
+        expected = set(_model_fields()) | {"model.method"} | set(recipe_keys().values())
         assert leaves == expected
         assert len(recipe_keys()) == len(dataclasses.fields(TrainConfig))
 
@@ -86,7 +91,7 @@ class TestEveryFieldIsReachable:
     def test_every_field_can_be_set_from_the_command_line(self):
         # One changed, valid value per field; strings from their allowed values.
         strings = {
-            "model.size": "tiny", "model.rep_loss": "dreamer", "model.encoder": "torchrl",
+            "model.size": "tiny", "model.rep_loss": "dreamer", "model.method": "dreamer", "model.encoder": "torchrl",
             "model.straight_through": "probs", "model.optimizer": "torchrl", "env.task": "cheetah_run",
             "train.slices": "episode", "train.episode_starts": "torchrl", "logger.backend": "none",
             "env.backend": "parallel", "train.collection": "async", "train.compile": "regional",
@@ -122,6 +127,7 @@ class TestEveryFieldIsReachable:
         [
             ("env.task=reacher_easy", "task", "reacher_easy"),
             ("model.rep_loss=infonce", "model.rep_loss", "infonce"),
+            ("model.method=infonce", "model.rep_loss", "infonce"),
             ("train.steps=2000", "frames", 2000),
             ("eval.every=500", "eval_every", 500),
             ("logger.backend=tensorboard", "logger", "tensorboard"),

@@ -141,7 +141,13 @@ class Suite:
         }
 
     def resolved(self, settings: EnvSettings | None = None) -> EnvSettings:
-        """``settings`` (or the defaults) with this suite's ``action_repeat`` and ``time_limit`` where they are ``None``."""
+        """``settings`` (or the defaults) with this suite's ``action_repeat`` and ``time_limit`` where they are ``None``.
+
+        Examples:
+            >>> from torchrl_r2.envs import SUITES, EnvSettings
+            >>> SUITES["atari"].resolved(EnvSettings(time_limit=400)).time_limit
+            400
+        """
         settings = settings if settings is not None else EnvSettings()
         return dataclasses.replace(settings, **self.episode(settings.action_repeat, settings.time_limit))
 
