@@ -26,17 +26,47 @@ for DreamerPro, :class:`~torchrl_r2.objectives.DreamerProUpdater`).
 """
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import Protocol
 
 import torch
 from tensordict import TensorDictBase
 from torch import nn
 from torchrl.objectives.utils import TargetNetUpdater
-from torchrl.trainers.algorithms import DreamerV3OptimizationStepper
 
+from torchrl_r2._torchrl_compat import OptimizationStepperHooks
 from torchrl_r2.profiling import phase_scope
 
-__all__ = ["R2DreamerStepper", "SkippedUpdate", "TargetUpdaters"]
+__all__ = ["R2DreamerStepper", "SkippedUpdate", "TargetUpdaters", "UpdateGuard"]
+
+
+class UpdateGuard(Protocol):
+    """What the stepper asks of a guard (:class:`torchrl_r2.training.guard.NonFiniteGuard` is one).
+
+    Typed by what it does, so that the learner needs no import of the training package.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl_r2.training.guard import NonFiniteGuard
+        >>> guard: UpdateGuard = NonFiniteGuard()
+        >>> bool(guard.finite(TensorDict(), TensorDict(loss=torch.tensor(1.0)), torch.tensor(2.0)))
+        True
+    """
+
+    def finite(self, batch: TensorDictBase, losses: TensorDictBase, grad_norm: torch.Tensor) -> torch.Tensor:
+        """A ``()`` bool tensor: is everything the update read and computed finite."""
+
+    def record(
+        self,
+        finite: bool,
+        batch: TensorDictBase,
+        losses: TensorDictBase,
+        grad_norm: torch.Tensor,
+        named_parameters: Iterable[tuple[str, torch.Tensor]],
+    ) -> bool:
+        """Note the update's outcome; ``False`` skips it."""
 
 
 class SkippedUpdate(Exception):
@@ -54,7 +84,7 @@ class _GuardedUpdate:
     grad_norm: torch.Tensor | None = None
 
 
-class R2DreamerStepper(DreamerV3OptimizationStepper):
+class R2DreamerStepper(OptimizationStepperHooks):
     """``DreamerV3OptimizationStepper`` with bfloat16 autocast on CPU and an optional non-finite guard.
 
     Args and keyword args are those of
@@ -86,7 +116,7 @@ class R2DreamerStepper(DreamerV3OptimizationStepper):
         torch.float32
     """
 
-    def __init__(self, *args, guard=None, parameter_names: nn.Module | None = None, **kwargs):
+    def __init__(self, *args, guard: UpdateGuard | None = None, parameter_names: nn.Module | None = None, **kwargs):
         super().__init__(*args, **kwargs)
         self.guard = guard
         self.parameter_names = parameter_names
@@ -97,13 +127,15 @@ class R2DreamerStepper(DreamerV3OptimizationStepper):
         if guard is not None:
             self.optimizer.register_step_pre_hook(self._check_before_optimizer_step)
 
-    def _forward_backward(self, sample: TensorDictBase) -> TensorDictBase:
+    def forward_backward(self, sample: TensorDictBase) -> TensorDictBase:
         """TorchRL's forward/backward pass, with the bf16 autocast on every device, keeping its losses.
 
         TorchRL has no public way to change the autocast region or to see the
-        losses before the optimiser step, so this overrides the one method that
-        TorchRL compiles and captures as the update (``DreamerV3OptimizationStepper``
-        builds ``torch.compile`` and ``CudaGraphModule`` around it in ``warmup``).
+        losses before the optimiser step, so this replaces the one method that
+        TorchRL compiles and captures as the update (its private ``_forward_backward``,
+        reached through :class:`~torchrl_r2._torchrl_compat.OptimizationStepperHooks`;
+        ``DreamerV3OptimizationStepper`` builds ``torch.compile`` and ``CudaGraphModule``
+        around it in ``warmup``).
         It keeps the detached output for the guard: eagerly and under
         ``torch.compile`` it is set on every call; under CUDA-graph capture the
         assignment runs once, at capture, and holds the graph's output tensors,
