@@ -31,8 +31,8 @@ class TestRule:
         on = resolve_mixed_precision("auto", "cpu", probe=_bf16)
         assert (off.mixed_precision, off.dtype, off.native_bf16) == (False, "float32", False)
         assert (on.mixed_precision, on.dtype, on.native_bf16) == (True, "bfloat16", True)
-        assert "no native bf16" in off.reason and "AVX2" in off.reason
-        assert "natively" in on.reason and "bf16 autocast" in on.reason
+        assert off.reason.startswith("auto: no native bf16") and "AVX2" in off.reason
+        assert on.reason.startswith("auto: native bf16") and "bf16 autocast" in on.reason
 
     def test_false_is_float32_whatever_the_device(self):
         for probe in (_bf16, _no_bf16):

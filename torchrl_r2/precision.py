@@ -144,8 +144,8 @@ def resolve_mixed_precision(
         return PrecisionChoice(text, False, native, f"train.mixed_precision=false: float32 ({found})")
     if setting == "auto":
         consequence = "bf16 autocast" if native else "float32"
-        verdict = "computes bf16 natively" if native else "has no native bf16"
-        return PrecisionChoice(text, native, native, f"auto: {found} {verdict}, so {consequence}")
+        verdict = "native bf16" if native else "no native bf16"
+        return PrecisionChoice(text, native, native, f"auto: {verdict} ({found}), so {consequence}")
     if not native:
         key = str(torch.device(device))
         if key not in _WARNED:

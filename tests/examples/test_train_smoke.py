@@ -222,7 +222,7 @@ class TestTrainer:
         with caplog.at_level(logging.INFO, logger="torchrl_r2.training.trainer"):
             trainer = Trainer(*_configs(tmp_path))
         lines = [r.getMessage() for r in caplog.records if r.getMessage().startswith("precision:")]
-        assert lines == ["precision: float32 (auto: CPU AVX2, stubbed has no native bf16, so float32)"]
+        assert lines == ["precision: float32 (auto: no native bf16 (CPU AVX2, stubbed), so float32)"]
         assert not trainer.agent.stepper.mixed_precision
 
     def test_bad_resume_path(self, tmp_path):
