@@ -1,13 +1,13 @@
 """The uniform random policy on any task of any suite: returns, episode lengths, and the suite's extras.
 
 Episode ``i`` runs in a fresh ``make_env(task, seed=seed + i)`` with the suite's
-defaults, under a :class:`~torchrl_r2.training.evaluation.UniformRandomPolicy`
+defaults, under a :class:`~torchrl_r2.training.eval.UniformRandomPolicy`
 seeded ``seed + i``, until its first ``done`` (a terminal state, the suite's time
 limit, or the simulator's own end): one episode per env, one env at a time (a
 Memory Maze env holds about 0.85 GB). The statistics are
-:func:`~torchrl_r2.training.evaluation.return_statistics` (sample std, standard
+:func:`~torchrl_r2.training.eval.return_statistics` (sample std, standard
 error); a suite with extras (Meta-World's ``success``, Crafter's 22 achievement
-flags) also gets their rates (:func:`~torchrl_r2.training.evaluation.episode_extras`)
+flags) also gets their rates (:func:`~torchrl_r2.training.eval.episode_extras`)
 and its metrics (Crafter's score), as the Trainer's evaluation reports them.
 
 The Trainer's own random baseline (``eval.random_baseline``) steps its envs side
@@ -34,7 +34,7 @@ import torch  # noqa: E402
 import torchrl  # noqa: E402,F401  (torchrl before the simulators: the other order segfaults)
 
 from torchrl_r2.envs import make_env, suite_of  # noqa: E402
-from torchrl_r2.training.evaluation import UniformRandomPolicy, episode_extras, return_statistics  # noqa: E402
+from torchrl_r2.training.eval import UniformRandomPolicy, episode_extras, return_statistics  # noqa: E402
 
 __all__ = ["measure", "random_episode"]
 

@@ -234,7 +234,7 @@ def test_evaluation_stops_when_every_episode_has_ended():
 
     from torchrl.envs import SerialEnv
 
-    from torchrl_r2.training.evaluation import UniformRandomPolicy, evaluate
+    from torchrl_r2.training.eval import UniformRandomPolicy, evaluate
 
     env = SerialEnv(2, [partial(make_env, "atari_breakout", seed=seed) for seed in range(2)])
     random_policy, calls = UniformRandomPolicy(env.action_spec, 0), []

@@ -29,7 +29,7 @@ from torchrl_r2.envs.crafter import (  # noqa: E402
     evaluation_crafter_score,
     make_crafter_env,
 )
-from torchrl_r2.training.evaluation import episode_extras  # noqa: E402
+from torchrl_r2.training.eval import episode_extras  # noqa: E402
 
 SEED = 1
 EYE = torch.eye(17)

@@ -18,7 +18,7 @@ from gymnasium.spaces import Box  # noqa: E402
 from torchrl_r2.envs import METAWORLD_TASKS, make_env, make_metaworld_env  # noqa: E402
 from torchrl_r2.envs.metaworld import is_metaworld_task  # noqa: E402
 from torchrl_r2.envs.metaworld import MetaWorldEnv, metaworld_task_name  # noqa: E402
-from torchrl_r2.training.evaluation import episode_success, first_episode_mask  # noqa: E402
+from torchrl_r2.training.eval import episode_success, first_episode_mask  # noqa: E402
 
 
 class _ScriptedTaskEnv:

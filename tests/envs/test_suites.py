@@ -33,7 +33,7 @@ from torchrl_r2.envs import (  # noqa: E402
 )
 from torchrl_r2.envs.dmc import DMCEnv  # noqa: E402
 from torchrl_r2.training import TrainConfig  # noqa: E402
-from torchrl_r2.training.evaluation import evaluate_random_policy  # noqa: E402
+from torchrl_r2.training.eval import evaluate_random_policy  # noqa: E402
 
 
 def _no_env(task, settings):

@@ -15,7 +15,7 @@ pytest.importorskip("dm_control")
 from torchrl_r2 import R2DreamerConfig, make_agent  # noqa: E402
 from torchrl_r2.training import Trainer  # noqa: E402
 from torchrl_r2.training.checkpoint import load_checkpoint_state  # noqa: E402
-from torchrl_r2.training.eval_process import EvalProcess  # noqa: E402
+from torchrl_r2.training.eval import EvalProcess  # noqa: E402
 
 
 def _run(tmp_path, smoke_train_config, name: str, background: bool) -> tuple[Trainer, dict]:

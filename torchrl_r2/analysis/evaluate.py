@@ -12,14 +12,14 @@ Usage::
 
 Each episode ``i`` runs in its own env seeded ``seed + i`` (default seed 100), for
 the run's episode length (``time_limit / action_repeat`` agent steps), with the
-policy's mode action (:func:`torchrl_r2.training.evaluation.evaluate`). The
+policy's mode action (:func:`torchrl_r2.training.eval.evaluate`). The
 random policy draws uniform actions from the action spec with its own generator
-seeded ``seed`` (:class:`~torchrl_r2.training.evaluation.UniformRandomPolicy`);
+seeded ``seed`` (:class:`~torchrl_r2.training.eval.UniformRandomPolicy`);
 it ignores observations, so it runs on the state vector (no rendering) unless
 ``--pixels`` is given: for the same env seed and actions the two give the same
 rewards and done flags (``tests/envs/test_pixels_state_equivalence.py``). Results
 carry the mean, the sample std (``ddof=1``) and the standard error
-(:func:`~torchrl_r2.training.evaluation.return_statistics`).
+(:func:`~torchrl_r2.training.eval.return_statistics`).
 """
 
 from __future__ import annotations
@@ -39,8 +39,8 @@ import torchrl  # noqa: E402,F401  (torchrl before dm_control)
 from torchrl.envs import SerialEnv  # noqa: E402
 
 from torchrl_r2.envs import make_env, suite_of  # noqa: E402
-from torchrl_r2.training.envs import make_run_env  # noqa: E402
-from torchrl_r2.training.evaluation import evaluate, evaluate_random_policy, return_statistics  # noqa: E402
+from torchrl_r2.training.run_env import make_run_env  # noqa: E402
+from torchrl_r2.training.eval import evaluate, evaluate_random_policy, return_statistics  # noqa: E402
 
 __all__ = ["evaluate_run", "evaluate_random", "main"]
 

@@ -164,7 +164,7 @@ def make_policy_env(path: str | Path, *, seed: int = 0) -> EnvBase:
     Returns:
         A TorchRL env :func:`load_policy`'s policy acts in (needs the task's suite installed).
     """
-    from torchrl_r2.training.envs import make_run_env
+    from torchrl_r2.training.run_env import make_run_env
 
     model, train = _configs(read_policy_file(path))
     return make_run_env(model, train, seed)

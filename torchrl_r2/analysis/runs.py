@@ -23,7 +23,7 @@ from torchrl_r2.agent import R2DreamerAgent, make_agent
 from torchrl_r2.config import R2DreamerConfig
 from torchrl_r2.training.checkpoint import load_checkpoint_state, resolve_checkpoint
 from torchrl_r2.training.config import TrainConfig
-from torchrl_r2.training.envs import agent_shapes, make_run_env
+from torchrl_r2.training.run_env import agent_shapes, make_run_env
 from torchrl_r2.training.safe_load import check_tensors
 
 __all__ = [

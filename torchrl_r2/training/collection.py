@@ -67,7 +67,7 @@ from torchrl_r2._torchrl_compat import parallel_env_workers
 from torchrl_r2.config import R2DreamerConfig
 from torchrl_r2.envs import FaultTolerantEnv
 from torchrl_r2.training.config import TrainConfig
-from torchrl_r2.training.envs import make_run_env
+from torchrl_r2.training.run_env import make_run_env
 
 __all__ = ["TrainingCollection", "WorkerFaultError", "WorkerStartError", "make_batched_env"]
 

@@ -11,7 +11,7 @@ the learner is :class:`torchrl_r2.R2DreamerAgent` and the metrics go through
 first frame included, and slices that run across episode ends by default
 (``train.slices``). The counters and schedules are one
 :class:`~torchrl_r2.training.progress.RunCounters`, the evaluations and the
-summary an :class:`~torchrl_r2.training.evaluator.Evaluator`.
+summary an :class:`~torchrl_r2.training.eval.Evaluator`.
 """
 from __future__ import annotations
 
@@ -38,9 +38,8 @@ from torchrl_r2.training.autoresume import resolve_auto_resume
 from torchrl_r2.training.checkpoint import resolve_checkpoint
 from torchrl_r2.training.collection import TrainingCollection, make_batched_env
 from torchrl_r2.training.config import TrainConfig, check_device
-from torchrl_r2.training.envs import agent_shapes, make_run_env
-from torchrl_r2.training.evaluation import final_return_line
-from torchrl_r2.training.evaluator import Evaluator
+from torchrl_r2.training.run_env import agent_shapes, make_run_env
+from torchrl_r2.training.eval import Evaluator, final_return_line
 from torchrl_r2.training.frames import TRAJ_KEY, FrameStream, learner_batch
 from torchrl_r2.training.guard import NonFiniteGuard, NonFiniteUpdateError
 from torchrl_r2.training.progress import RunCounters, Schedules

@@ -6,7 +6,7 @@ then runs the evaluations it is sent, in order. Each job carries what makes an
 evaluation the same as one run in the training process: a copy of the
 networks' weights, torch's random state at the moment of the request, and the
 frame count that stamps it. The worker keeps its env batch between jobs, as the
-in-process :class:`~torchrl_r2.training.evaluator.Evaluator` keeps its own, so
+in-process :class:`~torchrl_r2.training.eval.Evaluator` keeps its own, so
 a run's evaluation history is the same either way (on the same thread count).
 
 The training process never waits for an evaluation except where a record must
@@ -132,7 +132,7 @@ class EvalProcess:
                 Defaults to ``False`` (only what has finished).
 
         Returns:
-            ``result`` is :func:`~torchrl_r2.training.evaluation.evaluate`'s dict.
+            ``result`` is :func:`~torchrl_r2.training.eval.evaluate`'s dict.
 
         Raises:
             RuntimeError: the worker failed (its error is in the message) or exited.
@@ -172,7 +172,7 @@ def _worker(model, train, observation_shape, action_spec, seed, episode_steps, e
     # torchrl (through torchrl_r2) is imported before any env library: the other order segfaults here.
     from torchrl_r2.agent import make_agent
     from torchrl_r2.training.collection import make_batched_env
-    from torchrl_r2.training.evaluation import evaluate
+    from torchrl_r2.training.eval.episodes import evaluate
 
     torch.set_num_threads(1)
     agent = make_agent(model, observation_shape=observation_shape, action_spec=action_spec, device=train.device)

@@ -1,32 +1,22 @@
-"""Evaluation episodes (the mode action or uniform random actions), their statistics, curve plots and videos."""
+"""Evaluation episodes: run a policy (its mode action, or uniform random actions) for one episode per env.
+
+Each env counts its first episode only (:func:`first_episode_mask`); a suite's extra
+flags (Meta-World's ``success``) are scored per episode (:func:`episode_extras`).
+"""
 from __future__ import annotations
 
-import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping
 from functools import partial
-from pathlib import Path
 
-import numpy as np
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
-from torch import nn
-from torchrl.data import Binary, Bounded, Categorical, MultiCategorical, MultiOneHot, OneHot, TensorSpec
 from torchrl.envs import EnvBase, SerialEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-__all__ = [
-    "UniformRandomPolicy",
-    "episode_extras",
-    "episode_success",
-    "evaluate",
-    "evaluate_random_policy",
-    "final_return_line",
-    "first_episode_mask",
-    "return_statistics",
-    "save_curve",
-    "save_video",
-]
+from torchrl_r2.training.eval.random_policy import UniformRandomPolicy
+
+__all__ = ["episode_extras", "episode_success", "evaluate", "evaluate_random_policy", "first_episode_mask"]
 
 
 def first_episode_mask(done: torch.Tensor) -> torch.Tensor:
@@ -175,134 +165,6 @@ def evaluate(
     }
 
 
-def return_statistics(returns: Sequence[float]) -> dict:
-    """Mean, sample standard deviation and standard error of episode returns.
-
-    The standard deviation is the sample one (``ddof=1``, Bessel's correction) and
-    the standard error of the mean is ``std / sqrt(n)``. Neither is defined for a
-    single episode: both are ``0.0`` then. Computed in float64.
-
-    Args:
-        returns (sequence of float): One return per episode, at least one.
-
-    Returns:
-        ``{"episodes": int, "return_mean": float, "return_std": float,
-        "return_stderr": float, "returns": list[float]}``.
-
-    Raises:
-        ValueError: no returns.
-
-    Examples:
-        >>> stats = return_statistics([1.0, 2.0, 3.0, 6.0])
-        >>> stats["episodes"], stats["return_mean"], round(stats["return_std"], 4), round(stats["return_stderr"], 4)
-        (4, 3.0, 2.1602, 1.0801)
-    """
-    values = np.asarray(returns, dtype=np.float64)
-    if values.size == 0:
-        raise ValueError("return_statistics needs at least one episode return; got none.")
-    std = float(values.std(ddof=1)) if values.size > 1 else 0.0
-    return {
-        "episodes": int(values.size),
-        "return_mean": float(values.mean()),
-        "return_std": std,
-        "return_stderr": std / math.sqrt(values.size),
-        "returns": [float(value) for value in values],
-    }
-
-
-def final_return_line(final: dict, random: dict | None = None) -> str:
-    """The run's result in one line: ``final return A +- s (n) vs random B +- s (n)``.
-
-    ``A`` and ``B`` are mean returns, ``s`` the sample standard deviations
-    (``ddof=1``) and ``n`` the episodes, as :func:`return_statistics` gives them;
-    the ``vs random`` part is left out without a random baseline.
-
-    Args:
-        final (dict): Statistics of the final evaluation (``"return_mean"``,
-            ``"return_std"``, ``"episodes"``).
-        random (dict, optional): The same for the uniform random policy.
-            Defaults to ``None``.
-
-    Examples:
-        >>> final_return_line(return_statistics([200.0, 260.0]), return_statistics([100.0, 120.0, 80.0]))
-        'final return 230.0 +- 42.4 (2) vs random 100.0 +- 20.0 (3)'
-    """
-    def part(stats: dict) -> str:
-        return f"{stats['return_mean']:.1f} +- {stats['return_std']:.1f} ({stats['episodes']})"
-
-    line = f"final return {part(final)}"
-    return line if random is None else f"{line} vs random {part(random)}"
-
-
-class UniformRandomPolicy:
-    """Uniform random actions for an env's action spec, drawn from the policy's own seeded generator.
-
-    The actions ignore the observations and leave torch's global random state alone,
-    so one ``seed`` gives the same actions whatever else the process does. Each call
-    draws one action for every env of the batch:
-
-    - ``Bounded`` (continuous): ``low + (high - low) * u`` with ``u ~ U[0, 1)`` per
-      entry, the numbers TorchRL's ``RandomPolicy(action_spec)`` draws after
-      ``torch.manual_seed(seed)``;
-    - ``OneHot`` / ``MultiOneHot``: a one-hot of a uniform class per sub-action;
-    - ``Categorical`` / ``MultiCategorical``: a uniform index per sub-action.
-
-    Args:
-        action_spec (TensorSpec): The ``action_spec`` of a (batched) env, e.g.
-            ``Bounded`` of shape ``(N, A)`` or ``OneHot`` of shape ``(N, n)``.
-        seed (int): Seed of the generator.
-
-    Keys written: ``"action"``, with the spec's shape and dtype.
-
-    Raises:
-        TypeError: ``action_spec`` is none of these (or an integer ``Bounded``).
-
-    Examples:
-        >>> from tensordict import TensorDict
-        >>> from torchrl.data import OneHot
-        >>> policy = UniformRandomPolicy(Bounded(-1.0, 1.0, shape=(2, 3)), seed=0)
-        >>> action = policy(TensorDict())["action"]
-        >>> action.shape, bool(action.abs().max() <= 1)
-        (torch.Size([2, 3]), True)
-        >>> UniformRandomPolicy(OneHot(4, shape=(2, 4)), seed=0)(TensorDict())["action"].sum(-1).tolist()
-        [1, 1]
-    """
-
-    def __init__(self, action_spec: TensorSpec, seed: int):
-        continuous = isinstance(action_spec, Bounded) and action_spec.dtype.is_floating_point
-        discrete = isinstance(action_spec, (OneHot, Categorical)) and not isinstance(action_spec, Binary)
-        if not (continuous or discrete):
-            raise TypeError(
-                "UniformRandomPolicy needs a continuous Bounded, OneHot, MultiOneHot, Categorical or "
-                f"MultiCategorical action spec; got {type(action_spec).__name__} with dtype {action_spec.dtype}."
-            )
-        self.action_spec = action_spec
-        self.generator = torch.Generator().manual_seed(seed)
-
-    def _classes(self, sizes: Sequence[int], shape: Sequence[int]) -> list[torch.Tensor]:
-        # One uniform class index per sub-action, each of shape ``shape``.
-        return [torch.randint(size, tuple(shape), generator=self.generator) for size in sizes]
-
-    def __call__(self, tensordict: TensorDictBase) -> TensorDictBase:
-        spec = self.action_spec
-        if isinstance(spec, OneHot):
-            sizes = spec.nvec if isinstance(spec, MultiOneHot) else [spec.n]
-            # (N, sum(sizes)): the sub-actions' one-hots side by side
-            classes = self._classes(sizes, spec.shape[:-1])
-            action = torch.cat([nn.functional.one_hot(c, size) for c, size in zip(classes, sizes)], -1)
-        elif isinstance(spec, MultiCategorical):
-            # (N, k): one index per sub-action
-            nvec = spec.nvec.reshape(-1, spec.nvec.shape[-1])[0].tolist()
-            action = torch.stack(self._classes(nvec, spec.shape[:-1]), -1)
-        elif isinstance(spec, Categorical):
-            action = self._classes([spec.n], spec.shape)[0]
-        else:
-            # (N, A) in [0, 1), then mapped onto [low, high)
-            unit = torch.empty(spec.shape, dtype=spec.dtype).uniform_(generator=self.generator)
-            action = spec.space.low + unit * (spec.space.high - spec.space.low)
-        return tensordict.set("action", action.to(device=spec.device, dtype=spec.dtype))
-
-
 def evaluate_random_policy(
     make_env: Callable[[int], EnvBase],
     episodes: int,
@@ -340,81 +202,3 @@ def evaluate_random_policy(
         return evaluate(UniformRandomPolicy(env.action_spec, seed), env, max_steps, extras=extras)
     finally:
         env.close()
-
-
-def save_curve(
-    history: list[dict],
-    path: str | Path,
-    title: str = "",
-    *,
-    random_baseline: float | None = None,
-    train_episodes: list[dict] = (),
-) -> None:
-    """Write the eval-return curve (mean and per-episode spread) as a PNG.
-
-    When every entry has a ``"success_rate"`` (Meta-World), it is drawn too, on a
-    second y axis.
-
-    Args:
-        history (list[dict]): Entries ``{"frames": int, "returns": list[float]}``,
-            optionally ``"success_rate": float``.
-        path (str or Path): Output ``.png``.
-        title (str, optional): Plot title.
-        random_baseline (float, optional): The uniform random policy's mean return,
-            drawn as a labelled horizontal line. Defaults to ``None`` (no line).
-        train_episodes (list[dict], optional): Training episodes, ``{"frames": int,
-            "return": float}`` each, drawn as points. Defaults to none.
-
-    Examples:
-        >>> import tempfile
-        >>> from pathlib import Path
-        >>> path = Path(tempfile.mkdtemp()) / "curve.png"
-        >>> history = [{"frames": 0, "returns": [0.0, 1.0]}, {"frames": 100, "returns": [5.0, 9.0]}]
-        >>> train = [{"frames": 40, "return": 2.0}, {"frames": 80, "return": 4.0}]
-        >>> save_curve(history, path, "cartpole_swingup", random_baseline=3.5, train_episodes=train)
-        >>> path.is_file()
-        True
-    """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    frames = np.array([h["frames"] for h in history])
-    returns = [np.array(h["returns"]) for h in history]
-    mean = np.array([r.mean() for r in returns])
-    low = np.array([r.min() for r in returns])
-    high = np.array([r.max() for r in returns])
-    fig, ax = plt.subplots(figsize=(6, 4))
-    ax.plot(frames, mean, marker="o", label="eval return (mean)")
-    ax.fill_between(frames, low, high, alpha=0.25, label="min-max over episodes")
-    if train_episodes:
-        ax.scatter([e["frames"] for e in train_episodes], [e["return"] for e in train_episodes], s=12,
-                   color="tab:gray", alpha=0.7, label="training episodes (sampled actions)")
-    if random_baseline is not None:
-        ax.axhline(random_baseline, color="tab:red", linestyle="--",
-                   label=f"random policy (mean {random_baseline:.1f})")
-    ax.set_xlabel("environment frames")
-    ax.set_ylabel("episode return")
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend(loc="upper left")
-    if all("success_rate" in h for h in history):
-        rate_ax = ax.twinx()
-        rate = [h["success_rate"] for h in history]
-        rate_ax.plot(frames, rate, color="tab:green", marker="s", label="eval success rate")
-        rate_ax.set_ylim(-0.05, 1.05)
-        rate_ax.set_ylabel("success rate")
-        rate_ax.legend(loc="lower right")
-    fig.tight_layout()
-    tmp = Path(path).with_suffix(".tmp.png")
-    fig.savefig(tmp, dpi=100)
-    plt.close(fig)
-    tmp.replace(path)
-
-
-def save_video(frames: np.ndarray, path: str | Path, fps: int = 25) -> None:
-    """Write ``[steps, H, W, C]`` uint8 frames as a GIF."""
-    import imageio.v2 as imageio
-
-    imageio.mimsave(str(path), list(frames), duration=1000 / fps, loop=0)

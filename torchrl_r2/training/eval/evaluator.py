@@ -1,8 +1,8 @@
 """A run's evaluations: periodic ones, the final one, the random baseline, and the records they leave.
 
 The :class:`Evaluator` runs the acting policy with its mode action
-(:func:`~torchrl_r2.training.evaluation.evaluate`), in this process or, for the
-periodic evaluations, in an :class:`~torchrl_r2.training.eval_process.EvalProcess`
+(:func:`~torchrl_r2.training.eval.evaluate`), in this process or, for the
+periodic evaluations, in an :class:`~torchrl_r2.training.eval.EvalProcess`
 (``eval.background``), and keeps the evaluation history. Each evaluation is
 appended to ``eval.jsonl``, redraws ``curve.png``, may write a GIF and logs
 ``eval/return``. Periodic evaluations reuse one env
@@ -28,9 +28,12 @@ from torchrl_r2.config import R2DreamerConfig
 from torchrl_r2.envs import suite_of
 from torchrl_r2.training.checkpoint import write_text_atomic
 from torchrl_r2.training.config import TrainConfig
-from torchrl_r2.training.envs import make_task_env
-from torchrl_r2.training.eval_process import EvalProcess
-from torchrl_r2.training.evaluation import evaluate, evaluate_random_policy, return_statistics, save_curve, save_video
+from torchrl_r2.training.run_env import make_task_env
+from torchrl_r2.training.eval.background import EvalProcess
+from torchrl_r2.training.eval.curve import save_curve
+from torchrl_r2.training.eval.episodes import evaluate, evaluate_random_policy
+from torchrl_r2.training.eval.statistics import return_statistics
+from torchrl_r2.training.eval.video import save_video
 from torchrl_r2.training.progress import Every, RunCounters
 
 __all__ = ["EVAL_SEED_OFFSET", "TRAIN_EPISODES", "Evaluator"]
@@ -66,7 +69,7 @@ class Evaluator:
     Attributes:
         history (list[dict]): One entry per evaluation: ``{"frames", "episodes",
             "return_mean", "return_std", "return_stderr", "returns"}``, plus the
-            suite's extras (:func:`~torchrl_r2.training.evaluation.episode_extras`:
+            suite's extras (:func:`~torchrl_r2.training.eval.episode_extras`:
             ``"successes"`` and ``"success_rate"`` on Meta-World), and the suite's
             metrics (``"crafter_score"`` on Crafter); the final evaluation's entry has
             ``"final": True``.

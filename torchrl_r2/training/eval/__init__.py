@@ -1,0 +1,46 @@
+"""Evaluation of a run: episodes, their statistics, the curve plot, videos, the Evaluator and its process.
+
+One concept per module:
+
+- :mod:`~torchrl_r2.training.eval.episodes`: run a policy for one episode per env
+  (:func:`evaluate`, :func:`evaluate_random_policy`) and score a suite's flags;
+- :mod:`~torchrl_r2.training.eval.random_policy`: :class:`UniformRandomPolicy`;
+- :mod:`~torchrl_r2.training.eval.statistics`: :func:`return_statistics`, :func:`final_return_line`;
+- :mod:`~torchrl_r2.training.eval.curve`: :func:`save_curve`;
+- :mod:`~torchrl_r2.training.eval.video`: :func:`save_video`;
+- :mod:`~torchrl_r2.training.eval.evaluator`: the :class:`Evaluator` of a Trainer (schedule, records, summary);
+- :mod:`~torchrl_r2.training.eval.background`: :class:`EvalProcess`, evaluations in a process of their own.
+"""
+from __future__ import annotations
+
+from torchrl_r2.training.eval.background import EvalJob, EvalProcess
+from torchrl_r2.training.eval.curve import save_curve
+from torchrl_r2.training.eval.episodes import (
+    episode_extras,
+    episode_success,
+    evaluate,
+    evaluate_random_policy,
+    first_episode_mask,
+)
+from torchrl_r2.training.eval.evaluator import EVAL_SEED_OFFSET, TRAIN_EPISODES, Evaluator
+from torchrl_r2.training.eval.random_policy import UniformRandomPolicy
+from torchrl_r2.training.eval.statistics import final_return_line, return_statistics
+from torchrl_r2.training.eval.video import save_video
+
+__all__ = [
+    "EVAL_SEED_OFFSET",
+    "TRAIN_EPISODES",
+    "EvalJob",
+    "EvalProcess",
+    "Evaluator",
+    "UniformRandomPolicy",
+    "episode_extras",
+    "episode_success",
+    "evaluate",
+    "evaluate_random_policy",
+    "final_return_line",
+    "first_episode_mask",
+    "return_statistics",
+    "save_curve",
+    "save_video",
+]
