@@ -108,29 +108,28 @@ def expected_seconds(collection: str, env_seconds: float, learner_seconds: float
     return max(env_seconds, learner_seconds) + eval_seconds
 
 
-class _TimedTrainer(Trainer):
-    """A Trainer that notes when its loop starts (the first batch stored) and ends (the final evaluation starts)."""
+class _LoopClock:
+    """When a Trainer's loop starts (its first batch stored) and ends (its last step, before the final evaluation).
 
-    loop_start: float | None = None
-    start_frames: int = 0
-    loop_end: float | None = None
+    It subscribes to the loop's public callbacks (``Trainer.add_callback``): the
+    loop starts at the first ``"collect"`` event and ends at the latest ``"collect"``
+    or ``"update"`` event, after which the final evaluation runs.
+    """
 
-    def __init__(self, *args, **kwargs):
-        super().__init__(*args, **kwargs)
-        final = self.evaluator.final
+    def __init__(self, trainer: Trainer):
+        self.start: float | None = None
+        self.start_frames = 0
+        self.end: float | None = None
+        trainer.add_callback("collect", self._collected)
+        trainer.add_callback("update", self._stepped)
 
-        def timed_final(frames: int) -> dict:
-            # The loop's last step runs the final evaluation: the loop ends where it begins.
-            self.loop_end = self.loop_end or time.perf_counter()
-            return final(frames)
+    def _collected(self, info) -> None:
+        if self.start is None:  # start-up (env construction, the first batch) is not the loop's
+            self.start, self.start_frames = time.perf_counter(), info.frames
+        self.end = time.perf_counter()
 
-        self.evaluator.final = timed_final
-
-    def _store(self, data):
-        data = super()._store(data)
-        if self.loop_start is None:  # start-up (env construction, the first batch) is not the loop's
-            self.loop_start, self.start_frames = time.perf_counter(), self.counters.frames
-        return data
+    def _stepped(self, info) -> None:
+        self.end = time.perf_counter()
 
 
 def _train_config(args: argparse.Namespace, case: Case, run_dir: Path, **changes) -> TrainConfig:
@@ -156,11 +155,11 @@ def _train_config(args: argparse.Namespace, case: Case, run_dir: Path, **changes
 
 def _env_only(trainer: Trainer, frames: int) -> float:
     """Frames/s of the trainer's collection and policy with no updates, rows stored, after the first batch."""
-    collection = trainer._collection()
+    collection = trainer.make_collection()
     start = first = None
     try:
         for data in collection:
-            trainer._store(data)
+            trainer.store(data)
             if start is None:
                 start, first = time.perf_counter(), trainer.counters.frames
             elif trainer.counters.frames >= frames:
@@ -198,11 +197,12 @@ def measure(args: argparse.Namespace, case: Case) -> dict:
     """
     model = R2DreamerConfig(size=args.size)
     with tempfile.TemporaryDirectory(prefix="bench_train_") as root:
-        trainer = _TimedTrainer(model, _train_config(args, case, Path(root) / "loop"))
+        trainer = Trainer(model, _train_config(args, case, Path(root) / "loop"))
+        clock = _LoopClock(trainer)
         trainer.run()
-        loop_seconds = trainer.loop_end - trainer.loop_start
+        loop_seconds = clock.end - clock.start
         # Frames and updates of the timed loop: training starts after the first batch.
-        frames, updates = trainer.frames - trainer.start_frames, trainer.updates
+        frames, updates = trainer.frames - clock.start_frames, trainer.updates
         evaluations = sum(1 for entry in trainer.history if entry["frames"] > 0 and not entry.get("final"))
 
         parts = Trainer(model, _train_config(args, case, Path(root) / "parts"))

@@ -26,7 +26,9 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.data import LazyMemmapStorage, LazyTensorStorage, SliceSampler, TensorDictReplayBuffer
 
-__all__ = ["SLICES", "WRITTEN_BACK", "make_replay_buffer", "sample_rows", "stored_rows", "write_back"]
+__all__ = [
+    "SLICES", "WRITTEN_BACK", "make_replay_buffer", "replay_device", "sample_rows", "stored_rows", "write_back",
+]
 
 #: ``make_replay_buffer(slices=...)`` values and the row entry naming their trajectories.
 SLICES = {"stream": "stream", "episode": "episode"}
@@ -150,3 +152,18 @@ def write_back(buffer: TensorDictReplayBuffer, batch: TensorDictBase, index: tor
         value = context.get(key)
         column = stored.get(key)
         column[target.to(column.device)] = value.reshape(-1, value.shape[-1]).to(column.device, column.dtype)
+
+
+def replay_device(replay: str, learner: str) -> torch.device:
+    """The device replay lives on (``train.replay_device``): a bare ``"cuda"`` means the learner's CUDA device.
+
+    Args:
+        replay (str): ``train.replay_device``, e.g. ``"cpu"``, ``"cuda"`` or ``"cuda:1"``.
+        learner (str): ``train.device``.
+
+    Examples:
+        >>> replay_device("cuda", "cuda:1"), replay_device("cpu", "cuda:1")
+        (device(type='cuda', index=1), device(type='cpu'))
+    """
+    device = torch.device(replay)
+    return torch.device(learner) if device.type != "cpu" and device.index is None else device

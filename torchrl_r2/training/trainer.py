@@ -11,7 +11,8 @@ the learner is :class:`torchrl_r2.R2DreamerAgent` and the metrics go through
 first frame included, and slices that run across episode ends by default
 (``train.slices``). The counters and schedules are one
 :class:`~torchrl_r2.training.progress.RunCounters`, the evaluations and the
-summary an :class:`~torchrl_r2.training.eval.Evaluator`.
+summary an :class:`~torchrl_r2.training.eval.Evaluator`. Benchmarks and monitors subscribe to
+the loop through :meth:`Trainer.add_callback` (:mod:`~torchrl_r2.training.callbacks`).
 """
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ import json
 import logging
 import random
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +37,7 @@ from torchrl_r2.envs import FAULT_KEY
 from torchrl_r2.precision import resolve_mixed_precision
 from torchrl_r2.registry import get_method
 from torchrl_r2.training.autoresume import resolve_auto_resume
+from torchrl_r2.training.callbacks import LoopCallbacks, LoopEvent
 from torchrl_r2.training.checkpoint import resolve_checkpoint
 from torchrl_r2.training.collection import TrainingCollection, make_batched_env
 from torchrl_r2.training.config import TrainConfig, check_device
@@ -42,8 +45,9 @@ from torchrl_r2.training.run_env import agent_shapes, make_run_env
 from torchrl_r2.training.eval import Evaluator, final_return_line
 from torchrl_r2.training.frames import TRAJ_KEY, FrameStream, learner_batch
 from torchrl_r2.training.guard import NonFiniteGuard, NonFiniteUpdateError
+from torchrl_r2.training.loop_log import LogMark, finished_returns, loop_scalars
 from torchrl_r2.training.progress import RunCounters, Schedules
-from torchrl_r2.training.replay import make_replay_buffer, sample_rows, write_back
+from torchrl_r2.training.replay import make_replay_buffer, replay_device, sample_rows, write_back
 from torchrl_r2.training.run_checkpoint import CheckpointedRun
 from torchrl_r2.transforms import RandomShift
 
@@ -75,6 +79,7 @@ class Trainer(CheckpointedRun):
             (``guard.skipped`` counts them) and stops the run after
             ``max_nonfinite_skips`` in a row.
         evaluator (Evaluator): The evaluations and their records.
+        callbacks (LoopCallbacks): The loop's callbacks (:meth:`add_callback`).
         collection (TrainingCollection or None): The training collector while
             :meth:`run` runs (``env.backend`` x ``train.collection``; it rebuilds the
             batched env when a worker process dies, see
@@ -145,7 +150,7 @@ class Trainer(CheckpointedRun):
             train.batch_length + 1,  # a context row, then T steps
             slices=train.slices,
             memmap_dir=self.run_dir / "replay_memmap" if train.replay_memmap else None,
-            device=_replay_device(train),
+            device=replay_device(train.replay_device, train.device),
         )
         # Host-to-device copies of sampled slices go through pinned memory (CPU replay, CUDA learner).
         self._pin = torch.device(train.device).type == "cuda" and self.buffer.storage.device.type == "cpu"
@@ -157,6 +162,7 @@ class Trainer(CheckpointedRun):
         self._warmed_up = False
         self.collection: TrainingCollection | None = None
         self._episode_return = torch.zeros(train.num_envs)
+        self.callbacks = LoopCallbacks()
         self.logger = self._make_logger()
         self.evaluator = Evaluator(
             self.agent.policy,
@@ -166,6 +172,7 @@ class Trainer(CheckpointedRun):
             self.counters.schedules.eval,
             title=f"{train.task} ({model.rep_loss})",
             logger=self.logger,
+            on_record=self._evaluated,
         )
         if train.eval_background:
             self.evaluator.run_in_background(model, observation_shape, action_spec, self.agent.nets)
@@ -209,6 +216,23 @@ class Trainer(CheckpointedRun):
         """The evaluation history (``evaluator.history``)."""
         return self.evaluator.history
 
+    def add_callback(self, event: str, callback: Callable[[LoopEvent], None]) -> None:
+        """Call ``callback`` with a :class:`~torchrl_r2.training.callbacks.LoopEvent` after each ``event`` of :meth:`run`.
+
+        Args:
+            event (str): ``"collect"`` (a batch stored, before the learner trains on
+                it), ``"update"`` (a learner update applied) or ``"evaluate"`` (an
+                evaluation recorded), see :mod:`~torchrl_r2.training.callbacks`.
+            callback (Callable[[LoopEvent], None]): Gets ``frames``, ``updates`` and
+                the event's ``batch``, ``metrics`` or ``record``.
+
+        Examples:
+            A Trainer builds envs (needs dm_control), so this is a sketch::
+
+                trainer.add_callback("collect", lambda info: print(info.frames, info.batch.shape))
+        """
+        self.callbacks.add(event, callback)
+
     # ------------------------------------------------------------------ setup
     def _make_env(self, seed: int) -> EnvBase:
         return make_run_env(self.model_config, self.config, seed)
@@ -227,8 +251,11 @@ class Trainer(CheckpointedRun):
             kwargs["wandb_kwargs"] = {"mode": self.config.wandb_mode, "project": "torchrl-r2"}
         return get_logger(self.config.logger, str(self.run_dir), "logs", **kwargs)
 
-    def _collection(self) -> TrainingCollection:
-        """The training collector (``env.backend`` x ``train.collection``), rebuilt when a worker process dies."""
+    def make_collection(self) -> TrainingCollection:
+        """The training collector (``env.backend`` x ``train.collection``), rebuilt when a worker process dies.
+
+        :meth:`run` iterates one; a benchmark may iterate its own (with :meth:`store`) to time collection alone.
+        """
         # After a resume the seeds move on, so new episodes differ from the first run's.
         return TrainingCollection(
             self.model_config, self.config, self.agent.policy, lambda: self.config.seed + self.counters.frames,
@@ -244,6 +271,13 @@ class Trainer(CheckpointedRun):
         counters.env_faults += 1
         counters.traj_offset = max(counters.traj_offset, counters.episode_end)
         self._episode_return.zero_()
+
+    def _evaluated(self, record: dict) -> None:
+        self.callbacks.emit("evaluate", frames=self.counters.frames, updates=self.counters.updates, record=record)
+
+    def _at_end(self) -> bool:
+        """Whether the run collected its ``config.frames``."""
+        return self.counters.frames >= self.config.frames
 
     # --------------------------------------------------------------- the loop
     def run(self) -> dict:
@@ -268,8 +302,8 @@ class Trainer(CheckpointedRun):
 
         config, counters, schedules = self.config, self.counters, self.counters.schedules
         start = time.perf_counter()
-        last = {"time": start, "frames": counters.frames, "updates": counters.updates}
-        if counters.frames >= config.frames:  # resumed at the end: only the final evaluation can be missing
+        last = LogMark(start, counters.frames, counters.updates)
+        if self._at_end():  # resumed at the end: only the final evaluation can be missing
             return self._finish(start)
         self._episode_return = episode_return = torch.zeros(config.num_envs)
         metrics: TensorDictBase | None = None
@@ -280,12 +314,15 @@ class Trainer(CheckpointedRun):
         )
         collection = None
         try:
-            collection = self.collection = self._collection()
+            collection = self.collection = self.make_collection()
             if schedules.eval.due(counters.frames):
                 self.evaluator.evaluate(counters.frames)
             for data in collection:
-                data = self._store(data)
-                finished = self._finished_episodes(data, episode_return)
+                data = self.store(data)
+                done = self._at_end()
+                self.callbacks.emit("collect", frames=counters.frames, updates=counters.updates, batch=data)
+                finished = finished_returns(data, episode_return)
+                counters.episodes += len(finished)
                 self.evaluator.record_training_episodes(counters.frames, finished)
                 train_returns += finished
                 latest = self._train()
@@ -293,12 +330,12 @@ class Trainer(CheckpointedRun):
                 metrics = latest if latest is not None else metrics
                 self.evaluator.collect()  # the background evaluations that finished (eval.background)
                 progress.update(counters.frames - progress.n)
-                if counters.frames >= config.frames:  # in place of a periodic one, before the last checkpoint
+                if done:  # in place of a periodic one, before the last checkpoint
                     self.evaluator.final(counters.frames)
                 elif schedules.eval.due(counters.frames):
                     self.evaluator.evaluate(counters.frames)
                 if schedules.log.due(counters.frames):
-                    self._log(metrics, train_returns, last, collection)
+                    last = self._log(metrics, train_returns, last, collection.wait_seconds)
                     train_returns = []
                 if schedules.checkpoint.due(counters.frames):
                     self._checkpoint()
@@ -307,7 +344,7 @@ class Trainer(CheckpointedRun):
                     eval=f"{self.history[-1]['return_mean']:.1f}" if self.history else "-",
                     updates=counters.updates,
                 )
-                if counters.frames >= config.frames:
+                if done:
                     break
         finally:
             if collection is not None:
@@ -317,8 +354,12 @@ class Trainer(CheckpointedRun):
             self.evaluator.close()
         return self._finish(start)
 
-    def _store(self, data: TensorDictBase) -> TensorDictBase:
-        """Count a collector batch and write its frame rows into replay; return it as ``(N, t)``."""
+    def store(self, data: TensorDictBase) -> TensorDictBase:
+        """Count a collector batch and write its frame rows into replay; return it as ``(N, t)``.
+
+        Args:
+            data (TensorDictBase): A batch of :meth:`make_collection`, ``(N, t)`` (``(t,)`` for one env).
+        """
         counters = self.counters
         # (N, t): N training envs, t agent steps each (a single env gives (t,))
         counters.env_faults += int(data.get(("next", FAULT_KEY)).sum())
@@ -331,21 +372,6 @@ class Trainer(CheckpointedRun):
         counters.agent_steps += data.numel()
         counters.frames = counters.agent_steps * self.config.action_repeat
         return data
-
-    def _finished_episodes(self, data: TensorDictBase, running: torch.Tensor) -> list[float]:
-        # (N, t) cumulative rewards; only the (few) episode ends are visited in Python.
-        cumulative = data.get(("next", "reward")).reshape(*data.batch_size).cumsum(1)
-        done = data.get(("next", "done")).reshape(*data.batch_size)
-        # (N,) cumulative reward at each env's last episode end in this batch
-        consumed = torch.zeros_like(running)
-        finished = []
-        for env, step in done.nonzero().tolist():
-            finished.append(float(running[env] + cumulative[env, step] - consumed[env]))
-            running[env] = 0
-            consumed[env] = cumulative[env, step]
-        running += cumulative[:, -1] - consumed
-        self.counters.episodes += len(finished)
-        return finished
 
     def _train(self) -> TensorDictBase | None:
         config, counters = self.config, self.counters
@@ -380,6 +406,8 @@ class Trainer(CheckpointedRun):
             if config.latent_write_back:
                 write_back(self.buffer, batch, index)
             counters.updates += 1
+            self.callbacks.emit("update", frames=counters.frames, updates=counters.updates, batch=batch,
+                                metrics=update_metrics)
         return metrics
 
     def _finish(self, start: float) -> dict:
@@ -400,39 +428,18 @@ class Trainer(CheckpointedRun):
         log.info(line)
         return summary
 
-    def _log(self, metrics: TensorDictBase | None, train_returns: list[float], last: dict,
-             collection: TrainingCollection) -> None:
+    def _log(self, metrics: TensorDictBase | None, train_returns: list[float], last: LogMark,
+             wait_seconds: float) -> LogMark:
+        """Write one log line (rates since ``last``); return its mark, the next line's ``last``."""
         counters = self.counters
-        now = time.perf_counter()
-        elapsed = max(now - last["time"], 1e-9)
-        scalars = {
-            "fps": (counters.frames - last["frames"]) / elapsed,
-            "updates_per_second": (counters.updates - last["updates"]) / elapsed,
-            "updates": float(counters.updates),
-            "skipped_updates": float(counters.guard.skipped),
-            "env_faults": float(counters.env_faults),
-            # The measured train ratio (target: config.updates_per_step) and the learner's wait for data.
-            "updates_per_agent_step": counters.updates / max(counters.agent_steps, 1),
-            "learner_wait_fraction": (collection.wait_seconds - last.get("wait", 0.0)) / elapsed,
-        }
-        if train_returns:
-            scalars["train/episode_return"] = float(np.mean(train_returns))
-        if metrics is not None:
-            # One host sync per log interval, not per update.
-            scalars.update({f"train/{k}": float(v) for k, v in metrics.items() if v.numel() == 1})
-        last.update(time=now, frames=counters.frames, updates=counters.updates, wait=collection.wait_seconds)
+        now = LogMark(time.perf_counter(), counters.frames, counters.updates, wait_seconds)
+        scalars = loop_scalars(counters, last, now, train_returns, metrics)
         counters.schedules.log.ran(counters.frames)
         if self.logger is not None:
             for name, value in scalars.items():
                 self.logger.log_scalar(name, value, step=counters.frames)
         log.info("frames=%d %s", counters.frames, json.dumps({k: round(v, 4) for k, v in scalars.items()}))
-
-
-def _replay_device(train: TrainConfig) -> torch.device:
-    """``train.replay_device``, with a bare ``"cuda"`` meaning the learner's CUDA device."""
-    replay = torch.device(train.replay_device)
-    return torch.device(train.device) if replay.type != "cpu" and replay.index is None else replay
-
+        return now
 
 def _seed_everything(seed: int) -> None:
     random.seed(seed)

@@ -60,13 +60,14 @@ class Evaluator:
             (and ``eval/<flag>_rate`` for each of the suite's extras: Meta-World's
             ``eval/success_rate``; and ``eval/<name>`` for each of its metrics:
             Crafter's ``eval/crafter_score``), and the final statistics. Defaults to ``None``.
+        on_record (Callable[[dict], None], optional): Called with each new history
+            entry once it is written (the Trainer's ``"evaluate"`` callbacks,
+            :mod:`~torchrl_r2.training.callbacks`). Defaults to ``None``.
 
     Attributes:
         background (EvalProcess or None): Where the periodic evaluations run after
             :meth:`run_in_background`; the final evaluation and the random baseline
             stay in this process.
-
-    Attributes:
         history (list[dict]): One entry per evaluation: ``{"frames", "episodes",
             "return_mean", "return_std", "return_stderr", "returns"}``, plus the
             suite's extras (:func:`~torchrl_r2.training.eval.episode_extras`:
@@ -96,6 +97,7 @@ class Evaluator:
         schedule: Every,
         title: str,
         logger=None,
+        on_record: Callable[[dict], None] | None = None,
     ):
         self.policy, self.make_envs, self.config = policy, make_envs, train
         self.background: EvalProcess | None = None
@@ -106,6 +108,7 @@ class Evaluator:
         self.seed = train.seed + EVAL_SEED_OFFSET
         self.suite = suite_of(train.task)
         self._env: EnvBase | None = None
+        self._on_record = on_record
 
     @property
     def env(self) -> EnvBase | None:
@@ -240,6 +243,8 @@ class Evaluator:
             self.logger.log_scalar("eval/return", result["return_mean"], step=frames)
             for name in self._rates(entry):
                 self.logger.log_scalar(f"eval/{name}", entry[name], step=frames)
+        if self._on_record is not None:
+            self._on_record(entry)
         return entry
 
     def final(self, frames: int) -> dict:
