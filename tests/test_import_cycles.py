@@ -151,3 +151,38 @@ def test_the_config_imports_no_loss():
 @pytest.mark.xfail(strict=True, reason="the known remaining cycle and function imports (KNOWN_*), removed later")
 def test_no_cycle_at_all():
     assert cycles(import_graph()) == []
+
+
+#: The layers of docs/extending.md ("The package's layers"), bottom first: a module imports its own
+#: layer and those below it only.
+LAYERS = [
+    {"validation", "_torchrl_compat", "cells", "loss_settings", "precision", "profiling", "cpu_memory", "optim"},
+    {"envs", "transforms"},
+    {"modules", "objectives", "methods", "config"},
+    {"agent", "stepper", "compile_cells", "sample", "registry", "__init__"},
+    {"training"},
+    {"analysis"},
+]
+
+
+def _layer(module: str) -> int:
+    name = module.split(".")[1] if "." in module else "__init__"
+    return next(level for level, names in enumerate(LAYERS) if name in names)
+
+
+def test_each_layer_imports_only_the_layers_below():
+    upward = sorted(
+        (module, target)
+        for module, targets in import_graph().items()
+        for target in targets
+        if _layer(target) > _layer(module)
+    )
+    assert upward == []
+
+
+def test_the_envs_and_transforms_import_the_helpers_only():
+    for module, targets in import_graph().items():
+        if _layer(module) == 1:
+            package = ".".join(module.split(".")[:2])
+            others = {t for t in targets if _layer(t) != 0 and not (t == package or t.startswith(f"{package}."))}
+            assert others == set(), module

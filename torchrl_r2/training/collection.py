@@ -1,12 +1,13 @@
 """The training collector for ``env.backend`` x ``train.collection``, rebuilt when a worker process dies.
 
-Two choices make four ways of collecting, all built here and nowhere else:
+Two choices make four ways of collecting, all built here:
 
 - ``env.backend``: the ``num_envs`` training envs step one after the other in the
   collecting process (TorchRL ``SerialEnv``, ``"serial"``) or in a worker process each
   (``ParallelEnv``, ``"parallel"``). Each env is a
   :class:`~torchrl_r2.envs.FaultTolerantEnv`, which survives a failing *step*.
-- ``train.collection``: a TorchRL ``Collector`` in the learner's process, which
+- ``train.collection`` (a registered :class:`~torchrl_r2.training.collection_modes.CollectionMode`):
+  a TorchRL ``Collector`` in the learner's process, which
   collects a batch and hands it over before the learner trains (``"sync"``), or an
   ``AsyncCollector``, which steps the envs in a process of its own with a copy of the
   policy and collects the next batch while the learner trains (``"async"``).
@@ -33,39 +34,27 @@ collector every ``train.weight_sync_every`` updates through the collector's weig
 sync (``update_policy_weights_``): the batch in flight was acted with weights up to
 that many updates (plus one batch) old.
 
-Starting the ``async`` collector never hangs and never hides why it failed. Everything its
-process needs is pickled into it (TorchRL's spawn start method), so the policy and the env
-factory are pickled and unpickled here first: a part that cannot travel raises here, named,
-with its own error (TorchRL 0.14 drops such an error and then only reports that the worker
-"failed to initialize"). A compiled policy travels without its compiled cells
-(:func:`~torchrl_r2.compile_cells.set_cell`) and acts eagerly there. An error raised inside the
-worker while it starts comes back with the worker's traceback (TorchRL forwards it); a
-worker that dies without one is reported with its exit code. Either way the half-started
-collector is torn down (its processes killed, its weight-sync queues closed) before the error
-propagates, so the process exits at once (left to the garbage collector at exit, TorchRL's
-shared-memory weight sync blocks the interpreter forever).
+How each mode's collector is built (and why starting the ``async`` one never hangs) is
+:mod:`~torchrl_r2.training.collection_modes`, where a new mode registers by name.
 """
 from __future__ import annotations
 
 import logging
-import multiprocessing
-import pickle
 import threading
 import time
 from collections.abc import Callable, Iterator
 from functools import partial
 
-import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
-from torchrl.collectors import AsyncCollector, BaseCollector, Collector
+from torchrl.collectors import AsyncCollector, BaseCollector
 from torchrl.envs import EnvBase, ParallelEnv, SerialEnv
 from torchrl.envs.utils import ExplorationType
-from torchrl.weight_update import SharedMemWeightSyncScheme
 
 from torchrl_r2._torchrl_compat import parallel_env_workers
 from torchrl_r2.config import R2DreamerConfig
 from torchrl_r2.envs import FaultTolerantEnv
+from torchrl_r2.training.collection_modes import WorkerStartError, get_collection_mode, kill_process
 from torchrl_r2.training.config import TrainConfig
 from torchrl_r2.training.run_env import make_run_env
 
@@ -79,10 +68,6 @@ _SHUTDOWN_TIMEOUT = 10.0
 
 class WorkerFaultError(RuntimeError):
     """The collector's processes died ``max_restarts`` times in a row, with no batch collected in between."""
-
-
-class WorkerStartError(RuntimeError):
-    """The ``async`` collector's process could not be started: what it needs cannot reach it, or it died starting."""
 
 
 def make_batched_env(model: R2DreamerConfig, train: TrainConfig, count: int, seed: int,
@@ -141,6 +126,7 @@ class TrainingCollection:
             persistent bug should not loop). Defaults to ``3``.
 
     Attributes:
+        mode (CollectionMode): The registered mode of ``train.collection``, which builds the collector.
         collector (BaseCollector): The current collector.
         restarts (int): Collectors rebuilt so far.
         wait_seconds (float): Time the learner spent waiting for batches.
@@ -165,13 +151,14 @@ class TrainingCollection:
         self.restarts = 0
         self.wait_seconds = 0.0
         self._synced_at = 0
+        self.mode = get_collection_mode(train.collection)
         self.collector = self._build()
         self._iterator: Iterator[TensorDictBase] | None = None
 
     @property
     def is_async(self) -> bool:
-        """Whether the collector steps the envs in a process of its own."""
-        return self.train.collection == "async"
+        """Whether the collector steps the envs in a process of its own (``async``: ``mode.own_process``)."""
+        return self.mode.own_process
 
     def _build(self) -> BaseCollector:
         train = self.train
@@ -187,12 +174,7 @@ class TrainingCollection:
             env_device="cpu",
             policy_device=train.device,
         )
-        if self.is_async:
-            # One collector process holds all the envs: its batches are [num_envs, t], as the frame stream needs.
-            return _start_async_collector(
-                make_env, self.policy, num_threads=torch.get_num_threads(), num_sub_threads=1, **kwargs
-            )
-        return Collector(make_env, self.policy, **kwargs)
+        return self.mode.build(make_env, self.policy, **kwargs)
 
     def __iter__(self) -> Iterator[TensorDictBase]:
         """Yield collector batches, ``[num_envs, steps_per_collect]`` (``[t]`` for a single serial env)."""
@@ -312,49 +294,4 @@ class TrainingCollection:
             log.warning("the broken training collector did not shut down cleanly (%s); killing its processes",
                         errors[0] if errors else f"still closing after {_SHUTDOWN_TIMEOUT:.0f} s")
         for process in processes:
-            _kill(process)
-
-
-def _check_sendable(**parts) -> None:
-    """Pickle and unpickle each part here, as the collector's process will: raise naming the one that fails."""
-    for name, part in parts.items():
-        try:
-            pickle.loads(pickle.dumps(part))
-        except Exception as error:
-            raise WorkerStartError(
-                f"train.collection='async': the collector's {name} ({type(part).__name__}) cannot be sent to "
-                f"its process, which receives everything pickled: {type(error).__name__}: {error}"
-            ) from error
-
-
-def _start_async_collector(make_env, policy, **kwargs) -> AsyncCollector:
-    """An ``AsyncCollector``, or the reason it could not start, raised here with nothing left running."""
-    _check_sendable(**{"env factory": make_env, "policy": policy})
-    scheme = SharedMemWeightSyncScheme()
-    before = set(multiprocessing.active_children())
-    try:
-        return AsyncCollector(make_env, policy, weight_sync_schemes={"policy": scheme}, **kwargs)
-    except BaseException as error:
-        started = [p for p in multiprocessing.active_children() if p not in before]
-        codes = []
-        for process in started:
-            _kill(process)
-            codes.append(f"pid {process.pid} exit code {process.exitcode}")
-        scheme.shutdown()  # now, while threads can still start: at interpreter exit it would block
-        if isinstance(error, EOFError) or isinstance(error.__cause__, EOFError):
-            raise WorkerStartError(
-                f"train.collection='async': the collector's process died while starting, before it could "
-                f"report an error ({', '.join(codes) or 'already reaped'}); its own output, if any, is on "
-                "stderr above."
-            ) from error
-        raise
-
-
-def _kill(process) -> None:
-    """Kill a worker process that is still alive and reap it (a closed one is skipped)."""
-    try:
-        if process.is_alive():
-            process.kill()
-        process.join(1.0)
-    except (ValueError, AssertionError, OSError):  # closed, or not our child
-        pass
+            kill_process(process)

@@ -10,6 +10,7 @@ from pathlib import Path
 import torch
 
 from torchrl_r2.cells import resolve_compile_mode
+from torchrl_r2.training.collection_modes import COLLECTION_MODES  # the registered modes: sync, async, ...
 from torchrl_r2.training.frames import EPISODE_STARTS
 from torchrl_r2.training.replay import SLICES
 from torchrl_r2.validation import check_fields, check_number
@@ -30,9 +31,6 @@ LOGGER_BACKENDS = ("csv", "tensorboard", "wandb", "none")
 #: ``TrainConfig.env_backend`` values: the training envs in this process (``SerialEnv``) or one worker process each
 #: (``ParallelEnv``).
 ENV_BACKENDS = ("serial", "parallel")
-#: ``TrainConfig.collection`` values: collect, then train, in turn (``sync``) or collect in a process of its own
-#: while the learner trains (``async``).
-COLLECTION_MODES = ("sync", "async")
 
 _UNCHANGED = object()
 

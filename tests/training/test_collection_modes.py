@@ -1,0 +1,64 @@
+"""Collection modes are registered by name; the run config and the Trainer accept a registered one."""
+from __future__ import annotations
+
+import os
+
+import pytest
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+import torchrl  # noqa: E402,F401  (torchrl before dm_control)
+from torchrl.collectors import Collector  # noqa: E402
+
+from torchrl_r2 import R2DreamerConfig  # noqa: E402
+from torchrl_r2.training import TrainConfig, Trainer  # noqa: E402
+from torchrl_r2.training.collection_modes import (  # noqa: E402
+    COLLECTION_MODES,
+    CollectionMode,
+    get_collection_mode,
+    register_collection_mode,
+    unregister_collection_mode,
+)
+
+
+@pytest.fixture
+def counted_mode():
+    built = []
+
+    def build(make_env, policy, **kwargs):
+        built.append(kwargs["frames_per_batch"])
+        return Collector(make_env, policy, **kwargs)
+
+    register_collection_mode(CollectionMode("sync_counted", build))
+    yield built
+    unregister_collection_mode("sync_counted")
+
+
+class TestCollectionModes:
+    def test_the_built_in_modes(self):
+        assert tuple(COLLECTION_MODES) == ("sync", "async")
+        assert repr(COLLECTION_MODES) == "('sync', 'async')"
+        assert get_collection_mode("async").own_process and not get_collection_mode("sync").own_process
+
+    def test_a_registered_name_is_a_valid_train_collection(self, counted_mode):
+        assert "sync_counted" in COLLECTION_MODES
+        assert TrainConfig(collection="sync_counted").collection == "sync_counted"
+        with pytest.raises(ValueError, match="collection mode 'sync_counted' is already registered"):
+            register_collection_mode(CollectionMode("sync_counted", Collector))
+
+    def test_an_unknown_name_lists_the_registered_ones(self):
+        with pytest.raises(ValueError, match=r"collection='later' is unknown; choose one of \('sync', 'async'\)"):
+            TrainConfig(collection="later")
+        with pytest.raises(ValueError, match="collection='later' is unknown"):
+            get_collection_mode("later")
+
+    @pytest.mark.skipif(not __import__("importlib").util.find_spec("dm_control"), reason="needs dm_control")
+    def test_the_trainer_collects_with_a_registered_mode(self, counted_mode, tmp_path):
+        model = R2DreamerConfig(size="tiny", imagination_horizon=2, warmup_updates=0)
+        train = TrainConfig(
+            task="cartpole_balance", from_pixels=False, time_limit=40, frames=40, num_envs=2, steps_per_collect=5,
+            batch_size=2, batch_length=4, train_ratio=4, replay_capacity=1000, eval_every=10**9, eval_episodes=1,
+            final_episodes=1, video_every=0, checkpoint_every=10**9, run_dir=str(tmp_path), threads=1,
+            progress=False, logger="none", collection="sync_counted",
+        )
+        summary = Trainer(model, train).run()
+        assert counted_mode == [10] and summary["frames"] == 40 and summary["updates"] > 0

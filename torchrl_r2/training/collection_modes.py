@@ -1,0 +1,180 @@
+"""Collection modes (``train.collection``): how the training collector is built, registered by name.
+
+A mode is a :class:`CollectionMode`: a name, a builder ``build(make_env, policy, **kwargs) ->
+BaseCollector`` and whether the collector steps the envs in a process of its own (then the
+learner sends it the policy weights every ``train.weight_sync_every`` updates, and its
+process is what :class:`~torchrl_r2.training.collection.TrainingCollection` watches). The
+builder gets TorchRL's collector arguments: ``frames_per_batch``, ``total_frames``,
+``exploration_type``, ``storing_device``, ``env_device`` and ``policy_device``. Its batches
+must be ``[num_envs, t]`` (``[t]`` for a single serial env), as the frame stream needs.
+
+The built-in modes are ``"sync"`` (TorchRL's ``Collector`` in the learner's process: collect,
+then train, in turn) and ``"async"`` (an ``AsyncCollector``, which collects the next batch in
+its own process while the learner trains). :func:`register_collection_mode` adds one; the run
+config accepts every registered name.
+
+Starting the ``async`` collector never hangs and never hides why it failed. Everything its
+process needs is pickled into it (TorchRL's spawn start method), so the policy and the env
+factory are pickled and unpickled here first: a part that cannot travel raises here, named,
+with its own error (TorchRL 0.14 drops such an error and then only reports that the worker
+"failed to initialize"). A compiled policy travels without its compiled cells
+(:func:`~torchrl_r2.compile_cells.set_cell`) and acts eagerly there. An error raised inside the
+worker while it starts comes back with the worker's traceback (TorchRL forwards it); a
+worker that dies without one is reported with its exit code. Either way the half-started
+collector is torn down (its processes killed, its weight-sync queues closed) before the error
+propagates, so the process exits at once (left to the garbage collector at exit, TorchRL's
+shared-memory weight sync blocks the interpreter forever).
+"""
+from __future__ import annotations
+
+import multiprocessing
+import pickle
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+
+import torch
+from torchrl.collectors import AsyncCollector, BaseCollector, Collector
+from torchrl.weight_update import SharedMemWeightSyncScheme
+
+__all__ = [
+    "COLLECTION_MODES",
+    "CollectionMode",
+    "WorkerStartError",
+    "get_collection_mode",
+    "register_collection_mode",
+    "unregister_collection_mode",
+]
+
+
+class WorkerStartError(RuntimeError):
+    """The ``async`` collector's process could not be started: what it needs cannot reach it, or it died starting."""
+
+
+@dataclass(frozen=True)
+class CollectionMode:
+    """One value of ``train.collection``.
+
+    Args:
+        name (str): The value (``"sync"``, ``"async"``, ...).
+        build (Callable[..., BaseCollector]): ``build(make_env, policy, **kwargs)``, with
+            TorchRL's collector keyword arguments (see the module docstring).
+        own_process (bool, optional): The collector steps the envs in a process of its
+            own (its ``procs``), which gets the policy weights through the collector's
+            ``update_policy_weights_``. Defaults to ``False``.
+
+    Examples:
+        >>> get_collection_mode("async").own_process, get_collection_mode("sync").own_process
+        (True, False)
+    """
+
+    name: str
+    build: Callable[..., BaseCollector]
+    own_process: bool = False
+
+
+class _Registry:
+    """The registered modes by name; ``in``, iteration and ``repr`` see the names only."""
+
+    def __init__(self):
+        self._modes: dict[str, CollectionMode] = {}
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._modes
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._modes)
+
+    def __len__(self) -> int:
+        return len(self._modes)
+
+    def __repr__(self) -> str:
+        return repr(tuple(self._modes))
+
+
+#: The registered ``train.collection`` names (``"sync"``, ``"async"``, then any registered since).
+COLLECTION_MODES = _Registry()
+
+
+def register_collection_mode(mode: CollectionMode) -> CollectionMode:
+    """Add a collection mode; its name becomes a valid ``train.collection``.
+
+    Raises:
+        ValueError: the name is registered already.
+
+    Examples:
+        >>> from torchrl.collectors import Collector
+        >>> mode = register_collection_mode(CollectionMode("sync_copy", Collector))
+        >>> "sync_copy" in COLLECTION_MODES
+        True
+        >>> unregister_collection_mode("sync_copy")
+    """
+    if mode.name in COLLECTION_MODES:
+        raise ValueError(f"collection mode {mode.name!r} is already registered.")
+    COLLECTION_MODES._modes[mode.name] = mode
+    return mode
+
+
+def unregister_collection_mode(name: str) -> None:
+    """Remove a registered mode (tests, notebooks)."""
+    COLLECTION_MODES._modes.pop(name, None)
+
+
+def get_collection_mode(name: str) -> CollectionMode:
+    """The mode registered as ``name``; an unknown one raises ``ValueError`` listing the registered names."""
+    if name not in COLLECTION_MODES:
+        raise ValueError(f"collection={name!r} is unknown; choose one of {COLLECTION_MODES}.")
+    return COLLECTION_MODES._modes[name]
+
+
+def _check_sendable(**parts) -> None:
+    """Pickle and unpickle each part here, as the collector's process will: raise naming the one that fails."""
+    for name, part in parts.items():
+        try:
+            pickle.loads(pickle.dumps(part))
+        except Exception as error:
+            raise WorkerStartError(
+                f"train.collection='async': the collector's {name} ({type(part).__name__}) cannot be sent to "
+                f"its process, which receives everything pickled: {type(error).__name__}: {error}"
+            ) from error
+
+
+def start_async_collector(make_env, policy, **kwargs) -> AsyncCollector:
+    """An ``AsyncCollector``, or the reason it could not start, raised here with nothing left running."""
+    _check_sendable(**{"env factory": make_env, "policy": policy})
+    scheme = SharedMemWeightSyncScheme()
+    before = set(multiprocessing.active_children())
+    try:
+        return AsyncCollector(make_env, policy, weight_sync_schemes={"policy": scheme}, **kwargs)
+    except BaseException as error:
+        started = [p for p in multiprocessing.active_children() if p not in before]
+        codes = []
+        for process in started:
+            kill_process(process)
+            codes.append(f"pid {process.pid} exit code {process.exitcode}")
+        scheme.shutdown()  # now, while threads can still start: at interpreter exit it would block
+        if isinstance(error, EOFError) or isinstance(error.__cause__, EOFError):
+            raise WorkerStartError(
+                f"train.collection='async': the collector's process died while starting, before it could "
+                f"report an error ({', '.join(codes) or 'already reaped'}); its own output, if any, is on "
+                "stderr above."
+            ) from error
+        raise
+
+
+def kill_process(process) -> None:
+    """Kill a worker process that is still alive and reap it (a closed one is skipped)."""
+    try:
+        if process.is_alive():
+            process.kill()
+        process.join(1.0)
+    except (ValueError, AssertionError, OSError):  # closed, or not our child
+        pass
+
+
+def _async_collector(make_env, policy, **kwargs) -> AsyncCollector:
+    # One collector process holds all the envs: its batches are [num_envs, t], as the frame stream needs.
+    return start_async_collector(make_env, policy, num_threads=torch.get_num_threads(), num_sub_threads=1, **kwargs)
+
+
+register_collection_mode(CollectionMode("sync", Collector))
+register_collection_mode(CollectionMode("async", _async_collector, own_process=True))
