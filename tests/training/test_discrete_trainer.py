@@ -20,8 +20,8 @@ from torchrl_r2 import R2DreamerConfig
 from torchrl_r2.envs import ActionRepeatEnv, FrameStep, OneHotActions, Suite, make_env, register_suite, unregister_suite
 from torchrl_r2.modules import DreamerV3OneHotActor
 from torchrl_r2.training import TrainConfig, Trainer
-from torchrl_r2.training.run_env import make_run_env
 from torchrl_r2.training.replay import stored_rows
+from torchrl_r2.training.run_env import make_run_env
 
 LENGTH = 5  # corridor cells; the goal is the last one
 

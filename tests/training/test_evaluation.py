@@ -130,8 +130,8 @@ def test_evaluation_leaves_the_callers_random_stream_alone():
     from torchrl_r2 import R2DreamerConfig
     from torchrl_r2.modules import DreamerNets
     from torchrl_r2.training import TrainConfig
-    from torchrl_r2.training.run_env import make_run_env
     from torchrl_r2.training.eval import evaluate
+    from torchrl_r2.training.run_env import make_run_env
 
     model = R2DreamerConfig(size="tiny")
     train = TrainConfig(task="cartpole_balance", from_pixels=False, time_limit=20)
@@ -158,8 +158,8 @@ def test_evaluation_builds_no_autograd_graph():
     from torchrl_r2 import R2DreamerConfig
     from torchrl_r2.modules import DreamerNets
     from torchrl_r2.training import TrainConfig
-    from torchrl_r2.training.run_env import make_run_env
     from torchrl_r2.training.eval import evaluate
+    from torchrl_r2.training.run_env import make_run_env
 
     model = R2DreamerConfig(size="tiny")
     train = TrainConfig(task="cartpole_balance", from_pixels=False, time_limit=20)

@@ -17,9 +17,9 @@ from torchrl.envs import SerialEnv  # noqa: E402
 
 from torchrl_r2 import R2DreamerConfig, make_agent  # noqa: E402
 from torchrl_r2.training import TrainConfig  # noqa: E402
-from torchrl_r2.training.run_env import make_run_env  # noqa: E402
 from torchrl_r2.training.eval import EVAL_SEED_OFFSET, Evaluator  # noqa: E402
 from torchrl_r2.training.progress import Every  # noqa: E402
+from torchrl_r2.training.run_env import make_run_env  # noqa: E402
 
 
 @pytest.fixture

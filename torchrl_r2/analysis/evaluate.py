@@ -39,8 +39,8 @@ import torchrl  # noqa: E402,F401  (torchrl before dm_control)
 from torchrl.envs import SerialEnv  # noqa: E402
 
 from torchrl_r2.envs import make_env, suite_of  # noqa: E402
-from torchrl_r2.training.run_env import make_run_env  # noqa: E402
 from torchrl_r2.training.eval import evaluate, evaluate_random_policy, return_statistics  # noqa: E402
+from torchrl_r2.training.run_env import make_run_env  # noqa: E402
 
 __all__ = ["evaluate_run", "evaluate_random", "main"]
 
@@ -105,6 +105,9 @@ def evaluate_random(
     image_size: int = 64,
 ) -> dict:
     """Return of the uniform random policy on ``task`` with these env settings.
+
+    The task-name form of :func:`~torchrl_r2.training.eval.evaluate_random_policy`, which
+    runs the episodes: this builds its env factory from the settings and adds the statistics.
 
     Args:
         task (str): Any name :func:`torchrl_r2.envs.make_env` accepts (DMC,

@@ -41,7 +41,6 @@ from torchrl_r2.training.callbacks import LoopCallbacks, LoopEvent
 from torchrl_r2.training.checkpoint import resolve_checkpoint
 from torchrl_r2.training.collection import TrainingCollection, make_batched_env
 from torchrl_r2.training.config import TrainConfig, check_device
-from torchrl_r2.training.run_env import agent_shapes, make_run_env
 from torchrl_r2.training.eval import Evaluator, final_return_line
 from torchrl_r2.training.frames import TRAJ_KEY, FrameStream, learner_batch
 from torchrl_r2.training.guard import NonFiniteGuard, NonFiniteUpdateError
@@ -49,6 +48,7 @@ from torchrl_r2.training.loop_log import LogMark, finished_returns, loop_scalars
 from torchrl_r2.training.progress import RunCounters, Schedules
 from torchrl_r2.training.replay import make_replay_buffer, replay_device, sample_rows, write_back
 from torchrl_r2.training.run_checkpoint import CheckpointedRun
+from torchrl_r2.training.run_env import agent_shapes, make_run_env
 from torchrl_r2.transforms import RandomShift
 
 __all__ = ["Trainer"]

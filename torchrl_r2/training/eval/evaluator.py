@@ -28,13 +28,13 @@ from torchrl_r2.config import R2DreamerConfig
 from torchrl_r2.envs import suite_of
 from torchrl_r2.training.checkpoint import write_text_atomic
 from torchrl_r2.training.config import TrainConfig
-from torchrl_r2.training.run_env import make_task_env
 from torchrl_r2.training.eval.background import EvalProcess
 from torchrl_r2.training.eval.curve import save_curve
 from torchrl_r2.training.eval.episodes import evaluate, evaluate_random_policy
 from torchrl_r2.training.eval.statistics import return_statistics
 from torchrl_r2.training.eval.video import save_video
 from torchrl_r2.training.progress import Every, RunCounters
+from torchrl_r2.training.run_env import make_task_env
 
 __all__ = ["EVAL_SEED_OFFSET", "TRAIN_EPISODES", "Evaluator"]
 
