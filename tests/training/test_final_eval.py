@@ -19,8 +19,8 @@ import torchrl  # noqa: E402,F401  (torchrl before dm_control)
 from torchrl_r2 import R2DreamerConfig  # noqa: E402
 from torchrl_r2.envs import make_env  # noqa: E402
 from torchrl_r2.training import TrainConfig, Trainer  # noqa: E402
-from torchrl_r2.training import evaluator as evaluator_module  # noqa: E402
 from torchrl_r2.training import trainer as trainer_module  # noqa: E402
+from torchrl_r2.training.eval import evaluator as evaluator_module  # noqa: E402
 
 LINE = re.compile(r"final return -?\d+\.\d \+- \d+\.\d \(\d+\)( vs random -?\d+\.\d \+- \d+\.\d \(\d+\))?")
 MODEL = dict(size="tiny", imagination_horizon=2, warmup_updates=0, lr=1e-3)
