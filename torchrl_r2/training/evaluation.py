@@ -17,4 +17,7 @@ from torchrl_r2.training.eval import (  # noqa: F401
     save_video,
 )
 
-__all__ = ["UniformRandomPolicy", "episode_extras", "episode_success", "evaluate", "evaluate_random_policy", "final_return_line", "first_episode_mask", "return_statistics", "save_curve", "save_video"]
+__all__ = [
+    "UniformRandomPolicy", "episode_extras", "episode_success", "evaluate", "evaluate_random_policy",
+    "final_return_line", "first_episode_mask", "return_statistics", "save_curve", "save_video",
+]

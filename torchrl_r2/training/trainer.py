@@ -217,7 +217,7 @@ class Trainer(CheckpointedRun):
         return self.evaluator.history
 
     def add_callback(self, event: str, callback: Callable[[LoopEvent], None]) -> None:
-        """Call ``callback`` with a :class:`~torchrl_r2.training.callbacks.LoopEvent` after each ``event`` of :meth:`run`.
+        """Call ``callback(LoopEvent)`` after each ``event`` of :meth:`run` (:mod:`~torchrl_r2.training.callbacks`).
 
         Args:
             event (str): ``"collect"`` (a batch stored, before the learner trains on
