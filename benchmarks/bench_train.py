@@ -176,8 +176,8 @@ def _learner_only(trainer: Trainer, updates: int) -> float:
     seconds = []
     for step in range(updates + 1):
         start = time.perf_counter()
-        rows, _ = sample_rows(trainer.buffer, config.batch_size, config.batch_length + 1)
-        batch = learner_batch(rows, trainer.observation_key, config.episode_starts).to(config.device)
+        rows, _ = sample_rows(trainer.buffer, config.train.batch_size, config.train.batch_length + 1)
+        batch = learner_batch(rows, trainer.observation_key, config.train.episode_starts).to(config.device)
         trainer.agent.update(batch)
         if torch.device(config.device).type == "cuda":
             torch.cuda.synchronize()

@@ -226,24 +226,25 @@ def preset_learner(preset: str) -> dict:
     from omegaconf import OmegaConf
 
     from torchrl_r2.envs import make_env
-    from torchrl_r2.training.config import configs_from_dict
+    from torchrl_r2.training.run_config import configs_from_dict
     from torchrl_r2.training.recipe import register_recipe
 
     register_recipe()
     with hydra.initialize_config_dir(config_dir=str(CONFIGS), version_base="1.3"):
         composed = hydra.compose(config_name="config", overrides=[f"preset={preset}"])
-    model, train = configs_from_dict(OmegaConf.to_container(composed, resolve=False), run_dir="unused")
+    model, config = configs_from_dict(OmegaConf.to_container(composed, resolve=False), run_dir="unused")
     defaults = R2DreamerConfig()
     overrides = {
         item.name: getattr(model, item.name) for item in dataclasses.fields(model)
         if getattr(model, item.name) != getattr(defaults, item.name)
         and item.name not in ("size", "encoder", "imagination_horizon", "rep_loss")
     }
-    env = make_env(train.task, from_pixels=False, action_repeat=train.action_repeat)
+    env = make_env(config.env.task, from_pixels=False, action_repeat=config.env.action_repeat)
     try:
         action_dim = int(env.action_spec.shape[-1])
     finally:
         env.close()
+    train = config.train
     amp = {True: "bf16", False: "none"}.get(train.mixed_precision, train.mixed_precision)
     return {
         "size": model.size, "encoder": model.encoder, "batch": train.batch_size, "length": train.batch_length,

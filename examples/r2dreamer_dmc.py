@@ -37,9 +37,8 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from torchrl_r2.training.autoresume import train_or_resume
-from torchrl_r2.training.config import configs_from_dict
-from torchrl_r2.training.recipe import register_recipe
+from torchrl_r2.training.recipe import register_recipe, train_or_resume
+from torchrl_r2.training.run_config import configs_from_dict
 
 register_recipe()
 

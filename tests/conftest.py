@@ -24,9 +24,9 @@ SMOKE_RUN = dict(
 @pytest.fixture(scope="session")
 def smoke_train_config() -> Callable:
     """``smoke_train_config(task, run_dir, **fields) -> TrainConfig``: :data:`SMOKE_RUN` plus ``fields``."""
-    from torchrl_r2.training import TrainConfig
+    from run_configs import train_config
 
-    def make(task: str, run_dir: str | Path, **fields) -> TrainConfig:
-        return TrainConfig(task=task, run_dir=str(run_dir), **{**SMOKE_RUN, **fields})
+    def make(task: str, run_dir: str | Path, **fields):
+        return train_config(task=task, run_dir=str(run_dir), **{**SMOKE_RUN, **fields})
 
     return make

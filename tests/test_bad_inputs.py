@@ -22,8 +22,8 @@ from tensordict import TensorDict
 from torchrl_r2 import R2DreamerConfig, make_agent, make_sample, make_world_model
 from torchrl_r2.modules import DreamerNets, DreamerV3ContinuousActor, ProprioEncoder, Projector, ReferenceImageEncoder
 from torchrl_r2.objectives import BarlowTwinsLoss, BarlowTwinsWorldModelLoss, barlow_twins_loss
-from torchrl_r2.training import TrainConfig
-from torchrl_r2.training.config import check_device, configs_from_dict
+from torchrl_r2.training import RunEnvSettings, TrainConfig
+from torchrl_r2.training.run_config import check_device, configs_from_dict
 from torchrl_r2.training.guard import NonFiniteGuard
 from torchrl_r2.validation import entry_name
 
@@ -270,7 +270,7 @@ class TestEnvInputs:
 
         with pytest.raises(ValueError, match=r"task 'walker_wlak' is in no suite .*DeepMind Control task .*walker_walk"):
             Trainer(
-                R2DreamerConfig(size="tiny"), TrainConfig(task="walker_wlak", run_dir=str(tmp_path), progress=False)
+                R2DreamerConfig(size="tiny"), TrainConfig(env=RunEnvSettings(task="walker_wlak"), run_dir=str(tmp_path), progress=False)
             )
 
     def test_fault_wrapper_and_primer_arguments(self):

@@ -8,7 +8,7 @@ from torchrl_r2 import R2DreamerConfig, make_agent, make_sample
 from torchrl_r2.modules.block_gru import block_gru_action_features
 from torchrl_r2.cells import COMPILE_MODES, get_cell, resolve_compile_mode, set_cell
 from torchrl_r2.compile_cells import compile_cell, compile_cells, find_cells
-from torchrl_r2.training import TrainConfig
+from torchrl_r2.training import RunEnvSettings, TrainConfig, TrainSettings
 
 _LENGTH, _HORIZON = 5, 3
 # Dynamo probes ``.grad`` of the non-leaf inputs while tracing; the suite turns that warning into an error.
@@ -39,11 +39,11 @@ def test_resolve_compile_mode():
 
 
 def test_train_config_compile_setting():
-    assert TrainConfig(task="cartpole_swingup", num_envs=1).compile == "off"
-    assert TrainConfig(task="cartpole_swingup", num_envs=1, compile=True).compile == "full"
-    assert TrainConfig(task="cartpole_swingup", num_envs=1, compile="regional").compile == "regional"
+    assert TrainConfig(env=RunEnvSettings(task="cartpole_swingup", num_envs=1)).compile == "off"
+    assert TrainConfig(env=RunEnvSettings(task="cartpole_swingup", num_envs=1), train=TrainSettings(compile=True)).compile == "full"
+    assert TrainConfig(env=RunEnvSettings(task="cartpole_swingup", num_envs=1), train=TrainSettings(compile="regional")).compile == "regional"
     with pytest.raises(ValueError, match=r"train\.compile must be one of"):
-        TrainConfig(task="cartpole_swingup", num_envs=1, compile="cells")
+        TrainConfig(env=RunEnvSettings(task="cartpole_swingup", num_envs=1), train=TrainSettings(compile="cells"))
 
 
 @pytest.mark.parametrize("action_spec", [None, OneHot(3)], ids=["continuous", "onehot"])

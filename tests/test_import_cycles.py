@@ -15,10 +15,10 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1] / "torchrl_r2"
 PACKAGE = ROOT.name
 
-#: The cycle that remains, and the imports inside functions that hide one; the run-config work removes
-#: them (``train_or_resume`` moves to the recipe; ``training/config.py`` imports at the top).
-KNOWN_CYCLES = [{"torchrl_r2.training.autoresume", "torchrl_r2.training.trainer"}]
-KNOWN_FUNCTION_IMPORTS = {"torchrl_r2.training.config"}
+#: No cycle remains, and no import inside a function hides one (``train_or_resume`` moved to the recipe,
+#: the run config imports at the top). Add nothing here: break the cycle instead.
+KNOWN_CYCLES: list[set[str]] = []
+KNOWN_FUNCTION_IMPORTS: set[str] = set()
 
 
 def _module_name(path: Path) -> str:
@@ -129,7 +129,7 @@ def test_the_graph_sees_every_kind_of_import():
     graph = import_graph()
     assert "torchrl_r2.methods.registry" in graph["torchrl_r2.config"]  # a top-level import
     assert "torchrl_r2.config" in graph["torchrl_r2.modules.world_model"]  # under TYPE_CHECKING
-    assert "torchrl_r2.config" in graph["torchrl_r2.training.config"]  # inside a function
+    assert "torchrl_r2.analysis.runs" in graph["torchrl_r2.analysis.policy_file"]  # inside a function
     assert "torchrl_r2.objectives" in graph["torchrl_r2.methods.r2dreamer"]  # the package its import runs
 
 
@@ -148,6 +148,5 @@ def test_the_config_imports_no_loss():
     assert not {m for m in seen if m.startswith(("torchrl_r2.objectives", "torchrl_r2.modules"))}, sorted(seen)
 
 
-@pytest.mark.xfail(strict=True, reason="the known remaining cycle and function imports (KNOWN_*), removed later")
 def test_no_cycle_at_all():
     assert cycles(import_graph()) == []

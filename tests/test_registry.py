@@ -124,14 +124,14 @@ class TestToyMethod:
         register_method(toy)  # for the fixture's clean-up
 
     def test_flags_are_checked_by_the_builders_and_the_trainer(self, toy):
-        from torchrl_r2.training import TrainConfig, Trainer
+        from torchrl_r2.training import TrainConfig, TrainSettings, Trainer
 
         register_method(RepresentationMethod(**{**vars(toy), "pixels_only": True, "augments_itself": True}),
                         replace=True)
         with pytest.raises(ValueError, match=r"rep_loss='toy' \(Toy\) augments images and needs pixel observations"):
             make_agent(_config("toy"), A, observation_shape=(5,))
         with pytest.raises(ValueError, match="random_shift=2 with model.rep_loss='toy': Toy already augments"):
-            Trainer(_config("toy"), TrainConfig(random_shift=2))
+            Trainer(_config("toy"), TrainConfig(train=TrainSettings(random_shift=2)))
 
 
 class TestRegistration:

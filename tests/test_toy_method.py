@@ -103,7 +103,7 @@ def test_trains_through_the_hydra_recipe(simclr):
     hydra = pytest.importorskip("hydra")
     from omegaconf import OmegaConf
 
-    from torchrl_r2.training.config import configs_from_dict
+    from torchrl_r2.training.run_config import configs_from_dict
     from torchrl_r2.training.recipe import register_recipe
 
     register_recipe()  # the schema now has model.simclr

@@ -143,23 +143,29 @@ def check_number(
         raise ValueError(f"{name} must be finite, got {value}.")
 
 
-def check_fields(config) -> None:
+def check_fields(config, prefix: str | None = None) -> None:
     """Check every field of a dataclass against its annotation (``int``, ``float``, ``bool``, ``str``).
 
     ``int`` refuses ``bool`` and floats, ``float`` accepts ints and refuses NaN and
     inf, and ``tuple[int, ...]`` needs positive ints. Other annotations are left alone.
 
+    Args:
+        config: A dataclass instance.
+        prefix (str, optional): What the messages put before a field's name: the
+            class name when ``None`` (``R2DreamerConfig.lr``), the recipe path
+            otherwise (``train.steps``; ``""``: the name alone).
+
     Examples:
-        >>> from torchrl_r2.training import TrainConfig
-        >>> TrainConfig(frames="1000")
+        >>> from torchrl_r2.training import TrainSettings
+        >>> TrainSettings(steps="1000")
         Traceback (most recent call last):
         ...
-        TypeError: TrainConfig.frames must be an int, got '1000' (str).
+        TypeError: train.steps must be an int, got '1000' (str).
     """
-    owner = type(config).__name__
+    owner = type(config).__name__ if prefix is None else prefix
     for field in dataclasses.fields(config):
         value, annotation = getattr(config, field.name), str(field.type)
-        name = f"{owner}.{field.name}"
+        name = f"{owner}.{field.name}" if owner else field.name
         if annotation == "int":
             check_number(name, value, integer=True)
         elif annotation == "float":

@@ -3,7 +3,7 @@
 # model.* are the fields of torchrl_r2.R2DreamerConfig (each registered method's settings nested, e.g.
 # model.dreamer_pro.num_prototypes; model.method is model.rep_loss's other name, and reads as it unless
 # set), the other groups are torchrl_r2.training.TrainConfig's
-# (torchrl_r2.training.config.recipe_keys: env.task, train.steps, eval.every, logger.backend, seed, ...);
+# (torchrl_r2.training.run_config.recipe_keys: env.task, train.steps, eval.every, logger.backend, seed, ...);
 # their docstrings document each field. env=dmc|metaworld|atari100k|crafter|memorymaze picks the
 # suite and preset=paper|cpu_demo|subtle|no_decoder|r2dreamer_da|half_batch|proprio_check
 # |metaworld_cpu_demo|atari100k|atari100k_cpu_demo|crafter|crafter_cpu_demo|memorymaze

@@ -25,7 +25,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type  # noqa: E4
 
 from torchrl_r2.analysis import export, figures, load_policy, make_policy_env, saliency  # noqa: E402
 from torchrl_r2.analysis.runs import configs_from_saved, load_agent, read_eval_history  # noqa: E402
-from torchrl_r2.training import TrainConfig, Trainer  # noqa: E402
+from torchrl_r2.training import CheckpointSettings, EvalSettings, LoggerSettings, RunEnvSettings, TrainConfig, TrainSettings, Trainer  # noqa: E402
 from torchrl_r2.training.checkpoint import resolve_checkpoint  # noqa: E402
 from torchrl_r2.training.safe_load import ArtefactError  # noqa: E402
 
@@ -34,22 +34,11 @@ from torchrl_r2.training.safe_load import ArtefactError  # noqa: E402
 def finished_run(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("runs") / "reacher_easy_seed3"
     train = TrainConfig(
-        task="reacher_easy",
-        image_size=32,
-        time_limit=20,
-        frames=40,
-        num_envs=1,
-        steps_per_collect=10,
-        batch_size=2,
-        batch_length=4,
-        train_ratio=8,
-        replay_capacity=100,
-        eval_every=20,
-        eval_episodes=1,
-        video_every=0,
-        log_every=40,
-        checkpoint_every=40,
-        logger="none",
+        env=RunEnvSettings(task="reacher_easy", image_size=32, time_limit=20, num_envs=1),
+        train=TrainSettings(steps=40, steps_per_collect=10, batch_size=2, batch_length=4, train_ratio=8, replay_capacity=100),
+        eval=EvalSettings(every=20, episodes=1, video_every=0),
+        logger=LoggerSettings(log_every=40, backend="none"),
+        checkpoint=CheckpointSettings(every=40),
         threads=1,
         progress=False,
         seed=3,
@@ -64,7 +53,7 @@ def test_load_agent_restores_the_trained_networks(finished_run):
     run, trainer = finished_run
     assert trainer.updates > 0
     agent, model, train = load_agent(run)
-    assert (model.size, train.task, train.seed) == ("tiny", "reacher_easy", 3)
+    assert (model.size, train.env.task, train.seed) == ("tiny", "reacher_easy", 3)
     assert (model.optimizer, model.straight_through) == ("laprop", "gumbel")  # as saved
     assert type(agent.optimizer) is type(trainer.agent.optimizer)
     for loaded, trained in zip(agent.nets.parameters(), trainer.agent.nets.parameters()):

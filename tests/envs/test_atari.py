@@ -18,7 +18,7 @@ from PIL import Image  # noqa: E402
 from torchrl_r2 import R2DreamerConfig  # noqa: E402
 from torchrl_r2.envs import ATARI100K_TASKS, DMC_TASKS, METAWORLD_TASKS, SUITES, make_env, suite_of  # noqa: E402
 from torchrl_r2.envs.atari import AtariEnv, atari_game, is_atari_task, make_atari_env  # noqa: E402
-from torchrl_r2.training import TrainConfig, Trainer  # noqa: E402
+from torchrl_r2.training import RunEnvSettings, TrainConfig, Trainer  # noqa: E402
 
 
 def raw_ale(game: str):
@@ -188,8 +188,8 @@ class TestSuite:
         assert (suite.title, suite.time_limit, suite.action_repeat) == ("Atari 100k", 108_000, 4)
         assert suite.tasks == ATARI100K_TASKS and len(ATARI100K_TASKS) == 26
         assert suite.observation_keys == ("pixels",) and not suite.extras
-        assert TrainConfig(task="atari_pong").time_limit == 108_000
-        assert TrainConfig(task="atari_pong").action_repeat == 4
+        assert TrainConfig(env=RunEnvSettings(task="atari_pong")).time_limit == 108_000
+        assert TrainConfig(env=RunEnvSettings(task="atari_pong")).action_repeat == 4
 
     def test_names_are_claimed_by_atari_only(self):
         assert all(suite_of(task) is SUITES["atari"] for task in ATARI100K_TASKS)

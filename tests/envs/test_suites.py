@@ -32,7 +32,7 @@ from torchrl_r2.envs import (  # noqa: E402
     unregister_suite,
 )
 from torchrl_r2.envs.dmc import DMCEnv  # noqa: E402
-from torchrl_r2.training import TrainConfig  # noqa: E402
+from torchrl_r2.training import RunEnvSettings, TrainConfig  # noqa: E402
 from torchrl_r2.training.evaluation import evaluate_random_policy  # noqa: E402
 
 
@@ -163,11 +163,11 @@ class TestSuiteTable:
         assert make_env("cartpole_balance", from_pixels=False, action_repeat=4).base_env.action_repeat == 4
 
     def test_train_config_takes_the_suite_defaults(self):
-        train = TrainConfig(task="reacher_subtle")
-        assert (train.time_limit, train.action_repeat) == (1000, 2)
-        assert TrainConfig(task="walker_walk", action_repeat=4, time_limit=200).action_repeat == 4
+        train = TrainConfig(env=RunEnvSettings(task="reacher_subtle"))
+        assert (train.env.time_limit, train.env.action_repeat) == (1000, 2)
+        assert TrainConfig(env=RunEnvSettings(task="walker_walk", action_repeat=4, time_limit=200)).action_repeat == 4
         with pytest.raises(ValueError, match="task 'walker_wlak' is in no suite"):
-            TrainConfig(task="walker_wlak")
+            TrainConfig(env=RunEnvSettings(task="walker_wlak"))
 
     def test_register_a_suite(self):
         def build(task, settings):
@@ -183,8 +183,8 @@ class TestSuiteTable:
             assert get_suite("scripted") is suite and suite_of("scripted_a") is suite
             env = make_env("scripted_a", from_pixels=False)
             assert env.base_env.max_agent_steps == 4
-            train = TrainConfig(task="scripted_a", from_pixels=False)
-            assert (train.time_limit, train.action_repeat) == (12, 3)
+            train = TrainConfig(env=RunEnvSettings(task="scripted_a", from_pixels=False))
+            assert (train.env.time_limit, train.env.action_repeat) == (12, 3)
             # The suite's extras are scored per episode: frame 2 is flagged in every episode.
             result = evaluate_random_policy(
                 lambda seed: make_env("scripted_a", from_pixels=False, seed=seed), 2, 0, 4, extras=suite.extras

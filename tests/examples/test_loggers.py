@@ -11,10 +11,11 @@ pytest.importorskip("dm_control")
 
 from torchrl_r2 import R2DreamerConfig  # noqa: E402
 from torchrl_r2.training import TrainConfig, Trainer  # noqa: E402
+from run_configs import train_config  # noqa: E402
 
 
 def _trainer(tmp_path, logger, **extra):
-    train = TrainConfig(
+    train = train_config(
         task="cartpole_balance", from_pixels=False, frames=2, num_envs=1, eval_episodes=1,
         replay_capacity=100, batch_length=8, logger=logger, run_dir=str(tmp_path), progress=False,
         **extra,

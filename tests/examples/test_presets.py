@@ -7,7 +7,7 @@ import pytest
 hydra = pytest.importorskip("hydra")
 from omegaconf import OmegaConf  # noqa: E402
 
-from torchrl_r2.training.config import configs_from_dict  # noqa: E402
+from torchrl_r2.training.run_config import configs_from_dict  # noqa: E402
 from torchrl_r2.training.recipe import register_recipe  # noqa: E402
 
 CONFIGS = Path(__file__).resolve().parents[2] / "examples" / "configs"
@@ -31,20 +31,20 @@ class TestPresets:
         model, _ = _compose("preset=no_decoder")
         assert model.rep_loss == "none"
         model, train = _compose("preset=r2dreamer_da")
-        assert (model.rep_loss, train.random_shift) == ("r2dreamer", 3)
+        assert (model.rep_loss, train.train.random_shift) == ("r2dreamer", 3)
         model, train = _compose("preset=half_batch")
-        assert (train.batch_size, train.batch_length, train.train_ratio) == (8, 64, 512)
+        assert (train.train.batch_size, train.train.batch_length, train.train.train_ratio) == (8, 64, 512)
         _, default = _compose()
         assert (default.random_shift, default.batch_size) == (0, 16)
 
     def test_the_cpu_demo_ends_with_ten_episodes_and_the_random_baseline(self):
         model, train = _compose("preset=cpu_demo")
-        assert (train.final_episodes, train.random_baseline) == (10, True)
+        assert (train.eval.final_episodes, train.eval.random_baseline) == (10, True)
         # Only the evaluation schedule changed for the final evaluation: the learner's settings stay.
-        assert (train.eval_every, train.eval_episodes, train.video_every) == (7500, 1, 1)
-        assert (train.frames, train.action_repeat, train.train_ratio, model.lr) == (15000, 4, 64, 3.0e-4)
-        assert (model.cnn_kernel, train.batch_size, train.batch_length) == (3, 16, 16)
-        assert (train.compile, train.mixed_precision) == ("regional", "auto")
+        assert (train.eval.every, train.eval.episodes, train.eval.video_every) == (7500, 1, 1)
+        assert (train.train.steps, train.env.action_repeat, train.train.train_ratio, model.lr) == (15000, 4, 64, 3.0e-4)
+        assert (model.cnn_kernel, train.train.batch_size, train.train.batch_length) == (3, 16, 16)
+        assert (train.train.compile, train.train.mixed_precision) == ("regional", "auto")
 
     def test_the_learning_check_follows_the_demo_for_longer(self):
         demo_model, demo = _compose("preset=cpu_demo")
@@ -52,7 +52,7 @@ class TestPresets:
         assert model == demo_model
         same = ("task", "action_repeat", "batch_size", "batch_length", "train_ratio", "compile", "mixed_precision")
         assert {k: getattr(train, k) for k in same} == {k: getattr(demo, k) for k in same}
-        assert (train.frames, train.final_episodes, train.random_baseline) == (60000, 10, True)
+        assert (train.train.steps, train.eval.final_episodes, train.eval.random_baseline) == (60000, 10, True)
         _, default = _compose()
         assert (default.final_episodes, default.random_baseline) == (10, False)
 
@@ -78,62 +78,62 @@ class TestPresets:
 class TestSuites:
     def test_dmc_is_the_default_suite(self):
         _, train = _compose()
-        assert (train.task, train.time_limit) == ("walker_walk", 1000)
+        assert (train.env.task, train.env.time_limit) == ("walker_walk", 1000)
 
     def test_metaworld_group(self):
         # Meta-World's own 500-frame episodes come from the suite, not from the YAML.
         _, train = _compose("env=metaworld")
-        assert (train.task, train.time_limit, train.action_repeat, train.num_envs) == ("assembly-v3", 500, 2, 16)
+        assert (train.env.task, train.env.time_limit, train.env.action_repeat, train.env.num_envs) == ("assembly-v3", 500, 2, 16)
         _, train = _compose("env=metaworld", "env.task=door-open-v3", "env.time_limit=60")
-        assert (train.task, train.time_limit) == ("door-open-v3", 60)
+        assert (train.env.task, train.env.time_limit) == ("door-open-v3", 60)
 
     def test_the_metaworld_preset_selects_the_suite(self):
         _, train = _compose("preset=metaworld_cpu_demo")
-        assert (train.task, train.time_limit, train.frames, train.final_episodes) == ("reach-v3", 500, 5000, 2)
+        assert (train.env.task, train.env.time_limit, train.train.steps, train.eval.final_episodes) == ("reach-v3", 500, 5000, 2)
 
     def test_crafter_group_has_the_authors_settings(self):
         # Action repeat 1 and 1000-frame episodes come from the suite, not from the YAML.
         model, train = _compose("env=crafter")
-        assert (train.task, train.time_limit, train.action_repeat, train.num_envs) == ("crafter_reward", 1000, 1, 1)
-        assert (train.frames, train.train_ratio, train.eval_episodes, model.size) == (1_010_000, 512, 10, "200M")
+        assert (train.env.task, train.env.time_limit, train.env.action_repeat, train.env.num_envs) == ("crafter_reward", 1000, 1, 1)
+        assert (train.train.steps, train.train.train_ratio, train.eval.episodes, model.size) == (1_010_000, 512, 10, "200M")
         _, train = _compose("env=crafter", "env.task=crafter_noreward")
-        assert train.task == "crafter_noreward"
+        assert train.env.task == "crafter_noreward"
 
     def test_the_crafter_presets_select_the_suite(self):
         model, train = _compose("preset=crafter")
-        assert (train.task, train.device, model.size) == ("crafter_reward", "cuda", "200M")
+        assert (train.env.task, train.device, model.size) == ("crafter_reward", "cuda", "200M")
         model, train = _compose("preset=crafter_cpu_demo")
-        assert (train.task, train.time_limit, train.num_envs, train.frames) == ("crafter_reward", 1000, 1, 2000)
-        assert (model.size, model.encoder, train.train_ratio, train.final_episodes) == ("tiny", "torchrl", 32, 10)
-        assert train.random_baseline
+        assert (train.env.task, train.env.time_limit, train.env.num_envs, train.train.steps) == ("crafter_reward", 1000, 1, 2000)
+        assert (model.size, model.encoder, train.train.train_ratio, train.eval.final_episodes) == ("tiny", "torchrl", 32, 10)
+        assert train.eval.random_baseline
 
     def test_atari100k_group_has_the_authors_settings(self):
         model, train = _compose("env=atari100k")
-        assert (train.task, train.time_limit, train.action_repeat, train.num_envs) == ("atari_pong", 108_000, 4, 1)
-        assert (train.frames, train.train_ratio, model.size) == (410_000, 128, "200M")
-        assert (train.eval_episodes, train.final_episodes) == (100, 100)
+        assert (train.env.task, train.env.time_limit, train.env.action_repeat, train.env.num_envs) == ("atari_pong", 108_000, 4, 1)
+        assert (train.train.steps, train.train.train_ratio, model.size) == (410_000, 128, "200M")
+        assert (train.eval.episodes, train.eval.final_episodes) == (100, 100)
         _, train = _compose("preset=atari100k", "env.task=atari_ms_pacman")
-        assert (train.task, train.device, train.frames) == ("atari_ms_pacman", "cuda", 410_000)
+        assert (train.env.task, train.device, train.train.steps) == ("atari_ms_pacman", "cuda", 410_000)
 
     def test_the_atari_cpu_demo_selects_the_suite(self):
         model, train = _compose("preset=atari100k_cpu_demo")
-        assert (train.task, train.time_limit, train.action_repeat, train.num_envs) == ("atari_breakout", 4000, 4, 1)
-        assert (model.size, model.encoder, train.frames, train.train_ratio) == ("tiny", "torchrl", 10_000, 64)
-        assert (train.final_episodes, train.random_baseline) == (10, True)
+        assert (train.env.task, train.env.time_limit, train.env.action_repeat, train.env.num_envs) == ("atari_breakout", 4000, 4, 1)
+        assert (model.size, model.encoder, train.train.steps, train.train.train_ratio) == ("tiny", "torchrl", 10_000, 64)
+        assert (train.eval.final_episodes, train.eval.random_baseline) == (10, True)
 
     def test_memorymaze_group(self):
         # One Memory Maze step per agent step and 2000-step episodes come from the suite; the budget is
         # the authors' 1.001e8 frames counted as their trainer does, 2 per step.
         model, train = _compose("env=memorymaze")
-        assert (train.task, train.time_limit, train.action_repeat, train.num_envs) == ("memory_maze_9x9", 2000, 1, 1)
-        assert (train.frames, train.train_ratio, model.size) == (50_050_000, 512, "12M")
-        assert (train.eval_every, train.log_every) == (5000, 2500)
+        assert (train.env.task, train.env.time_limit, train.env.action_repeat, train.env.num_envs) == ("memory_maze_9x9", 2000, 1, 1)
+        assert (train.train.steps, train.train.train_ratio, model.size) == (50_050_000, 512, "12M")
+        assert (train.eval.every, train.logger.log_every) == (5000, 2500)
         _, train = _compose("env=memorymaze", "env.task=memory_maze_15x15")
-        assert (train.task, train.time_limit) == ("memory_maze_15x15", 2000)
+        assert (train.env.task, train.env.time_limit) == ("memory_maze_15x15", 2000)
 
     def test_the_memorymaze_presets_select_the_suite(self):
         _, paper = _compose("preset=memorymaze")
         assert (paper.task, paper.frames, paper.device) == ("memory_maze_9x9", 50_050_000, "cuda")
         model, train = _compose("preset=memorymaze_cpu_demo")
-        assert (train.task, train.time_limit, train.action_repeat, train.frames) == ("memory_maze_9x9", 250, 1, 2000)
-        assert (model.size, model.encoder, train.train_ratio, train.num_envs) == ("tiny", "torchrl", 32, 1)
+        assert (train.env.task, train.env.time_limit, train.env.action_repeat, train.train.steps) == ("memory_maze_9x9", 250, 1, 2000)
+        assert (model.size, model.encoder, train.train.train_ratio, train.env.num_envs) == ("tiny", "torchrl", 32, 1)

@@ -15,7 +15,7 @@ from omegaconf import OmegaConf  # noqa: E402
 
 from torchrl_r2 import R2DreamerConfig  # noqa: E402
 from torchrl_r2.training import TrainConfig  # noqa: E402
-from torchrl_r2.training.config import configs_from_dict, recipe_defaults, recipe_keys  # noqa: E402
+from torchrl_r2.training.run_config import configs_from_dict, recipe_defaults, recipe_keys  # noqa: E402
 from torchrl_r2.training.recipe import register_recipe  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -187,7 +187,7 @@ def test_the_entry_point_composes_the_demo():
     )
     job = yaml.safe_load(result.stdout)
     model, train = configs_from_dict(job, run_dir="/tmp/run")
-    assert (train.task, train.frames, train.action_repeat, model.size, model.encoder) == (
+    assert (train.env.task, train.train.steps, train.env.action_repeat, model.size, model.encoder) == (
         "cartpole_swingup", 10_000, 4, "tiny", "torchrl"
     )
-    assert (train.random_baseline, train.final_episodes, train.mixed_precision) == (True, 10, "auto")
+    assert (train.eval.random_baseline, train.eval.final_episodes, train.train.mixed_precision) == (True, 10, "auto")

@@ -10,7 +10,7 @@ from omegaconf import OmegaConf  # noqa: E402
 
 from torchrl_r2.envs import DMC_SUBTLE_TASKS, DMC_TASKS, METAWORLD_TASKS  # noqa: E402
 from torchrl_r2.methods import method_names  # noqa: E402
-from torchrl_r2.training.config import configs_from_dict  # noqa: E402
+from torchrl_r2.training.run_config import configs_from_dict  # noqa: E402
 from torchrl_r2.training.recipe import register_recipe  # noqa: E402
 
 CONFIGS = Path(__file__).resolve().parents[2] / "examples" / "configs"
@@ -39,7 +39,7 @@ def test_each_sweep_is_the_papers_grid(sweep):
     job.pop("hydra")
     _, train = configs_from_dict(job, run_dir="/tmp/sweep/job")
     assert (train.resume, train.device) == ("auto", "cuda")
-    assert (train.time_limit, train.frames) == ((500, 1_010_000) if sweep == "metaworld" else (1000, 1_010_000))
+    assert (train.env.time_limit, train.train.steps) == ((500, 1_010_000) if sweep == "metaworld" else (1000, 1_010_000))
 
 
 def test_sweep_runs_have_fixed_directories():

@@ -13,10 +13,11 @@ import torchrl  # noqa: E402,F401  (torchrl before dm_control)
 pytest.importorskip("dm_control")
 
 from torchrl_r2 import R2DreamerConfig  # noqa: E402
-from torchrl_r2.training import TrainConfig, Trainer  # noqa: E402
-from torchrl_r2.training.config import configs_from_dict  # noqa: E402
+from torchrl_r2.training import RunEnvSettings, TrainConfig, TrainSettings, Trainer  # noqa: E402
+from torchrl_r2.training.run_config import configs_from_dict  # noqa: E402
 from torchrl_r2.training.frames import learner_batch  # noqa: E402
 from torchrl_r2.training.replay import sample_rows, stored_rows, write_back  # noqa: E402
+from run_configs import train_config  # noqa: E402
 
 
 def _configs(run_dir, **train):
@@ -43,7 +44,7 @@ def _configs(run_dir, **train):
         progress=False,
     )
     fields.update(train)
-    return model, TrainConfig(**fields)
+    return model, train_config(**fields)
 
 
 @pytest.fixture(scope="module")
@@ -76,7 +77,7 @@ class TestTrainer:
     def test_the_precision_that_ran_and_why_is_recorded(self, finished_run):
         run_dir, trainer, summary = finished_run
         expected = trainer.precision.as_dict()
-        assert trainer.config.mixed_precision == "auto" and expected["setting"] == "auto"
+        assert trainer.config.train.mixed_precision == "auto" and expected["setting"] == "auto"
         assert expected["dtype"] == ("bfloat16" if expected["native_bf16"] else "float32")
         assert json.loads((run_dir / "config.json").read_text())["resolved"]["mixed_precision"] == expected
         assert json.loads((run_dir / "summary.json").read_text())["resolved"]["mixed_precision"] == expected
@@ -129,7 +130,7 @@ class TestTrainer:
         stored = stored_rows(resumed.buffer)
         old, new = stored[:rows], stored[rows:]
         assert trainer.counters.stream.pending["open"].all()  # both envs stopped inside an episode
-        for env in range(trainer.config.num_envs):
+        for env in range(trainer.config.env.num_envs):
             mine = new[new["stream"] == env]
             # The interrupted episode is closed by its newest frame, truncated; a new episode follows.
             closed, first = mine[0], mine[1]
@@ -162,7 +163,7 @@ class TestTrainer:
 
     def test_random_shift_needs_pixels(self, tmp_path):
         with pytest.raises(ValueError, match="random_shift=3"):
-            TrainConfig(from_pixels=False, random_shift=3)
+            TrainConfig(env=RunEnvSettings(from_pixels=False), train=TrainSettings(random_shift=3))
 
     def test_random_shift_is_refused_with_dreamerpro(self, tmp_path):
         model, train = _configs(tmp_path, random_shift=3)
@@ -209,7 +210,7 @@ class TestTrainer:
         monkeypatch.setattr(agent_module, "compile_cells", cheap)
         trainer = Trainer(*_configs(tmp_path, frames=40, checkpoint_every=40, eval_every=40, compile="regional",
                                     video_every=0))
-        assert trainer.config.compile == "regional"
+        assert trainer.config.train.compile == "regional"
         summary = trainer.run()
         rollout, actor_loss = find_cells(trainer.agent.loss_module)
         assert summary["updates"] > 0 and compiled == [trainer.agent.loss_module]
@@ -244,13 +245,13 @@ class TestConfigs:
             },
             run_dir="/tmp/x",
         )
-        assert (model.rep_loss, train.task, train.frames, train.eval_every) == ("dreamer", "reacher_easy", 5000, 1000)
-        assert (train.logger, train.keep_checkpoints, train.seed, train.run_dir) == ("none", 1, 3, "/tmp/x")
-        assert (train.final_episodes, train.random_baseline) == (4, True)
+        assert (model.rep_loss, train.env.task, train.train.steps, train.eval.every) == ("dreamer", "reacher_easy", 5000, 1000)
+        assert (train.logger.backend, train.checkpoint.keep, train.seed, train.run_dir) == ("none", 1, 3, "/tmp/x")
+        assert (train.eval.final_episodes, train.eval.random_baseline) == (4, True)
 
     def test_final_evaluation_defaults(self):
         _, train = configs_from_dict({})
-        assert (train.final_episodes, train.random_baseline) == (10, False)
+        assert (train.eval.final_episodes, train.eval.random_baseline) == (10, False)
 
     @pytest.mark.parametrize(
         ("cfg", "error", "message"),

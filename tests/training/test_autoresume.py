@@ -8,16 +8,18 @@ import torch
 from tensordict import TensorDict
 
 from torchrl_r2 import R2DreamerConfig
-from torchrl_r2.training import TrainConfig
+from torchrl_r2.training import RunEnvSettings, TrainConfig, TrainSettings
 from torchrl_r2.training import autoresume
-from torchrl_r2.training.autoresume import resolve_auto_resume, run_state, train_or_resume
+from torchrl_r2.training.autoresume import resolve_auto_resume, run_state
+from torchrl_r2.training.recipe import train_or_resume
 from torchrl_r2.training.checkpoint import save_checkpoint
-from torchrl_r2.training.config import configs_from_dict
+from torchrl_r2.training.run_config import configs_from_dict
 from torchrl_r2.training.replay import make_replay_buffer
+from run_configs import train_config
 
 
 def _config(run_dir, **fields) -> TrainConfig:
-    return TrainConfig(task="cartpole_balance", run_dir=str(run_dir), frames=200, resume="auto", **fields)
+    return train_config(task="cartpole_balance", run_dir=str(run_dir), frames=200, resume="auto", **fields)
 
 
 def _checkpoint(run_dir, frames: int) -> None:
@@ -46,10 +48,10 @@ class _NoTrainer:
 
 @pytest.fixture
 def no_trainer(monkeypatch):
-    from torchrl_r2.training import trainer
+    from torchrl_r2.training import recipe
 
     _NoTrainer.built = []
-    monkeypatch.setattr(trainer, "Trainer", _NoTrainer)
+    monkeypatch.setattr(recipe, "Trainer", _NoTrainer)
     return _NoTrainer
 
 
@@ -67,7 +69,7 @@ class TestRunState:
         assert resolve_auto_resume(_config(tmp_path)).resume == ""
         _checkpoint(tmp_path, 100)
         assert resolve_auto_resume(_config(tmp_path)).resume == str(tmp_path)
-        explicit = TrainConfig(task="cartpole_balance", run_dir=str(tmp_path), resume="/elsewhere")
+        explicit = TrainConfig(env=RunEnvSettings(task="cartpole_balance"), run_dir=str(tmp_path), resume="/elsewhere")
         assert resolve_auto_resume(explicit) is explicit
 
 
@@ -90,7 +92,7 @@ class TestTrainOrResume:
 
     def test_without_auto_the_config_goes_to_the_trainer_as_it_is(self, tmp_path, no_trainer):
         _summary(tmp_path, 200)
-        config = TrainConfig(task="cartpole_balance", run_dir=str(tmp_path), frames=200)
+        config = TrainConfig(env=RunEnvSettings(task="cartpole_balance"), train=TrainSettings(steps=200), run_dir=str(tmp_path))
         train_or_resume(R2DreamerConfig(size="tiny"), config)
         assert no_trainer.built == [config]
 
@@ -98,6 +100,13 @@ class TestTrainOrResume:
 def test_the_recipe_keeps_hydras_run_directory_for_auto(tmp_path):
     _, train = configs_from_dict({"resume": "auto"}, run_dir=str(tmp_path / "sweep" / "job"))
     assert (train.resume, train.run_dir) == ("auto", str(tmp_path / "sweep" / "job"))
+
+
+def test_the_old_import_path_of_train_or_resume_warns_and_works():
+    from torchrl_r2.training import autoresume
+
+    with pytest.deprecated_call(match="moved to torchrl_r2.training.recipe"):
+        assert autoresume.train_or_resume is train_or_resume
 
 
 def test_auto_is_documented_where_it_is_set():

@@ -32,7 +32,7 @@ pytest.importorskip("dm_control")
 from test_kill import _replayed_transitions, _row_prints, _transition_prints  # noqa: E402
 
 from torchrl_r2 import R2DreamerConfig  # noqa: E402
-from torchrl_r2.training import TrainConfig  # noqa: E402
+from torchrl_r2.training import RunEnvSettings, TrainConfig, TrainSettings  # noqa: E402
 from torchrl_r2.training import trainer as trainer_module  # noqa: E402
 from torchrl_r2 import make_agent  # noqa: E402
 from torchrl_r2.training.collection import (  # noqa: E402
@@ -43,13 +43,14 @@ from torchrl_r2.training.collection import (  # noqa: E402
 )
 from torchrl_r2.training.frames import TRAJ_KEY  # noqa: E402
 from torchrl_r2.training.replay import stored_rows  # noqa: E402
+from run_configs import train_config  # noqa: E402
 
 N = 2
 
 
 def _configs(run_dir, **fields):
     model = R2DreamerConfig(size="tiny", imagination_horizon=2, warmup_updates=0)
-    train = TrainConfig(
+    train = train_config(
         task="cartpole_balance", from_pixels=False, time_limit=60, frames=160, num_envs=N, steps_per_collect=5,
         batch_size=2, batch_length=8, train_ratio=4, replay_capacity=2000, eval_every=10**9, eval_episodes=1,
         final_episodes=1, video_every=0, log_every=40, checkpoint_every=10**9, logger="none", threads=1,
@@ -100,7 +101,7 @@ def _child(run_dir: str, report: str, start_method: str, kill_at: int | None, fi
         "frames": summary["frames"],
         "agent_steps": trainer.counters.agent_steps,
         "updates": trainer.updates,
-        "updates_per_step": trainer.config.updates_per_step,
+        "updates_per_step": trainer.config.train.updates_per_step,
         "env_faults": trainer.env_faults,
         "rows_in_order": _row_prints(stored) == journal.rows,
         "transitions": sum(want.values()),
@@ -170,14 +171,14 @@ class TestAsyncCollection:
 
 
 class TestOptions:
-    @pytest.mark.parametrize(("field", "value"), [("env_backend", "threads"), ("collection", "background")])
-    def test_unknown_values_name_the_option(self, field, value):
-        with pytest.raises(ValueError, match=field):
-            TrainConfig(task="cartpole_balance", **{field: value})
+    @pytest.mark.parametrize(("path", "value"), [("env.backend", "threads"), ("train.collection", "background")])
+    def test_unknown_values_name_the_option(self, path, value):
+        with pytest.raises(ValueError, match=path):
+            TrainConfig.from_overrides({"env.task": "cartpole_balance", path: value})
 
     def test_weight_sync_every_must_be_positive(self):
         with pytest.raises(ValueError, match="weight_sync_every"):
-            TrainConfig(task="cartpole_balance", weight_sync_every=0)
+            TrainConfig(env=RunEnvSettings(task="cartpole_balance"), train=TrainSettings(weight_sync_every=0))
 
     def test_make_batched_env_backends(self):
         model, train = _configs("unused")
@@ -225,7 +226,7 @@ import multiprocessing, sys
 multiprocessing.set_start_method("fork", force=True)  # the worker starts in a fraction of a second
 import torchrl  # before dm_control
 from torchrl_r2 import R2DreamerConfig, make_agent
-from torchrl_r2.training import TrainConfig
+from torchrl_r2.training import RunEnvSettings, TrainConfig, TrainSettings
 from torchrl_r2.training import collection
 
 
@@ -235,7 +236,7 @@ def failing_env(*args):
 
 collection.make_batched_env = failing_env  # pickled by reference: the forked worker has it
 model = R2DreamerConfig(size="tiny")
-train = TrainConfig(task="cartpole_balance", from_pixels=False, num_envs=1, collection="async")
+train = TrainConfig(env=RunEnvSettings(task="cartpole_balance", from_pixels=False, num_envs=1), train=TrainSettings(collection="async"))
 agent = make_agent(model, observation_shape=(5,), action_dim=1)
 collection.TrainingCollection(model, train, agent.policy, lambda: 0)
 """

@@ -64,7 +64,7 @@ def test_a_failing_background_evaluation_raises_in_the_training_process(tmp_path
             worker.poll(wait=True)
         worker.submit(5, agent.nets)
         ((frames, result),) = worker.poll(wait=True)
-        assert frames == 5 and len(result["returns"]) == train.eval_episodes
+        assert frames == 5 and len(result["returns"]) == train.eval.episodes
     finally:
         worker.close()
 

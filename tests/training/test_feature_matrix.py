@@ -35,7 +35,7 @@ ROWS = [
     ("async", "serial", "off", False, False),
     ("async", "parallel", "regional", True, True),
 ]
-SWITCHES = ("collection", "env_backend", "compile", "mixed_precision", "eval_background")
+SWITCHES = ("train.collection", "env.backend", "train.compile", "train.mixed_precision", "eval.background")
 
 _RUN = """
 import json, sys
@@ -51,12 +51,13 @@ if __name__ == "__main__":  # spawned workers import this file
     torch.compile = lambda function, **options: compile_with_inductor(function, **{"backend": "eager", **options})
     switches, run_dir = json.loads(sys.argv[1]), sys.argv[2]
     model = R2DreamerConfig(size="tiny", encoder="torchrl", imagination_horizon=2, warmup_updates=0)
-    train = TrainConfig(
-        task="cartpole_balance", image_size=32, time_limit=10, frames=20, num_envs=1, steps_per_collect=5,
-        batch_size=2, batch_length=4, train_ratio=4, replay_capacity=200, eval_every=10**6, eval_episodes=1,
-        final_episodes=1, video_every=0, log_every=10**6, checkpoint_every=10**6, logger="none", threads=1,
-        progress=False, run_dir=run_dir, **switches,
-    )
+    train = TrainConfig.from_overrides({
+        "env.task": "cartpole_balance", "env.image_size": 32, "env.time_limit": 10, "env.num_envs": 1,
+        "train.steps": 20, "train.steps_per_collect": 5, "train.batch_size": 2, "train.batch_length": 4,
+        "train.train_ratio": 4, "train.replay_capacity": 200, "eval.every": 10**6, "eval.episodes": 1,
+        "eval.final_episodes": 1, "eval.video_every": 0, "logger.log_every": 10**6, "checkpoint.every": 10**6,
+        "logger.backend": "none", "threads": 1, "progress": False, "run_dir": run_dir, **switches,
+    })
     summary = Trainer(model, train).run()
     print("SUMMARY", json.dumps({"frames": summary["frames"], "updates": summary["updates"]}))
 """

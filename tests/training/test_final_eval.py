@@ -21,6 +21,7 @@ from torchrl_r2.envs import make_env  # noqa: E402
 from torchrl_r2.training import TrainConfig, Trainer  # noqa: E402
 from torchrl_r2.training import evaluator as evaluator_module  # noqa: E402
 from torchrl_r2.training import trainer as trainer_module  # noqa: E402
+from run_configs import train_config  # noqa: E402
 
 LINE = re.compile(r"final return -?\d+\.\d \+- \d+\.\d \(\d+\)( vs random -?\d+\.\d \+- \d+\.\d \(\d+\))?")
 MODEL = dict(size="tiny", imagination_horizon=2, warmup_updates=0, lr=1e-3)
@@ -34,7 +35,7 @@ def _pixel_configs(run_dir, **train):
                   steps_per_collect=10, eval_every=1000, eval_episodes=1, final_episodes=3, random_baseline=True,
                   checkpoint_every=1000, run_dir=str(run_dir), **COMMON)
     fields.update(train)
-    return R2DreamerConfig(**MODEL), TrainConfig(**fields)
+    return R2DreamerConfig(**MODEL), train_config(**fields)
 
 
 def _state_configs(run_dir, **train):
@@ -43,7 +44,7 @@ def _state_configs(run_dir, **train):
                   steps_per_collect=5, eval_every=40, eval_episodes=1, final_episodes=2, checkpoint_every=40,
                   keep_checkpoints=3, run_dir=str(run_dir), **COMMON)
     fields.update(train)
-    return R2DreamerConfig(**MODEL), TrainConfig(**fields)
+    return R2DreamerConfig(**MODEL), train_config(**fields)
 
 
 class _Records(logging.Handler):
@@ -128,14 +129,14 @@ class TestFinalEvaluation:
     def test_random_baseline_is_a_seeded_rollout_on_the_same_pixel_envs(self, pixel_run):
         _, trainer, summary, *_ = pixel_run
         config = trainer.config
-        seed, count = config.seed + 1_000_000, config.final_episodes
-        envs = [make_env(config.task, from_pixels=True, image_size=config.image_size,
-                         action_repeat=config.action_repeat, seed=seed + i, time_limit=config.time_limit)
+        seed, count = config.seed + 1_000_000, config.eval.final_episodes
+        envs = [make_env(config.env.task, from_pixels=True, image_size=config.env.image_size,
+                         action_repeat=config.env.action_repeat, seed=seed + i, time_limit=config.env.time_limit)
                 for i in range(count)]
         generator = torch.Generator().manual_seed(seed)
         returns, running = [0.0] * count, [True] * count
         states = [env.reset() for env in envs]
-        for _ in range(math.ceil(config.time_limit / config.action_repeat)):
+        for _ in range(math.ceil(config.env.time_limit / config.env.action_repeat)):
             # One uniform [-1, 1) action per env and step, drawn for the whole batch.
             actions = torch.rand(count, *envs[0].action_spec.shape, generator=generator) * 2 - 1
             for i, env in enumerate(envs):
@@ -203,7 +204,7 @@ class TestFinalEvaluation:
 class TestFinalEvaluationOptions:
     def test_random_baseline_is_off_by_default(self, state_run):
         run_dir, _, summary, printed, logged = state_run
-        assert (TrainConfig().random_baseline, TrainConfig().final_episodes) == (False, 10)
+        assert (TrainConfig().eval.random_baseline, TrainConfig().eval.final_episodes) == (False, 10)
         assert "random_baseline" not in summary
         line = _expected_line(summary)
         assert LINE.fullmatch(line) and " vs random " not in line

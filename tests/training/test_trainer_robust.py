@@ -20,6 +20,7 @@ from torchrl_r2.training import trainer as trainer_module  # noqa: E402
 from torchrl_r2.training.checkpoint import load_checkpoint, resolve_checkpoint  # noqa: E402
 from torchrl_r2.training.guard import NonFiniteUpdateError  # noqa: E402
 from torchrl_r2.training.replay import make_replay_buffer, stored_rows  # noqa: E402
+from run_configs import train_config  # noqa: E402
 
 FAULT_STEP = 7  # agent step of every episode at which the physics "explodes"
 
@@ -32,7 +33,7 @@ def _configs(run_dir, **train):
         video_every=0, log_every=20, checkpoint_every=40, run_dir=str(run_dir), threads=1, progress=False,
     )
     fields.update(train)
-    return model, TrainConfig(**fields)
+    return model, train_config(**fields)
 
 
 def _nan_batches(monkeypatch, bad) -> list[int]:

@@ -84,13 +84,13 @@ def evaluate_run(path: str | Path, *, episodes: int = 10, seed: int = 100, devic
     agent, model, train = load_agent(checkpoint, device=device)
     env = SerialEnv(episodes, [partial(make_run_env, model, train, seed + i) for i in range(episodes)])
     try:
-        steps = math.ceil(train.time_limit / train.action_repeat)
-        result = evaluate(agent.policy, env, steps, extras=suite_of(train.task).extras)
+        steps = math.ceil(train.env.time_limit / train.env.action_repeat)
+        result = evaluate(agent.policy, env, steps, extras=suite_of(train.env.task).extras)
     finally:
         env.close()
     order = checkpoint_order(checkpoint)  # (frames, revision) of step_<frames>[.<n>]
     frames = order[0] if order is not None else None
-    return _summary(result, task=train.task, policy="checkpoint", path=str(checkpoint),
+    return _summary(result, task=train.env.task, policy="checkpoint", path=str(checkpoint),
                     frames=frames)
 
 
@@ -175,8 +175,8 @@ def main(argv: list[str] | None = None) -> dict:
         if args.run:
             from torchrl_r2.analysis.runs import read_config
 
-            train = read_config(args.run)["train"]
-            settings = {key: train[key] for key in settings}
+            env = read_config(args.run)["env"]
+            settings = {key: env[key] for key in settings}
         for key in ("task", "action_repeat", "time_limit"):
             if getattr(args, key) is not None:
                 settings[key] = getattr(args, key)

@@ -6,7 +6,7 @@ across seeds" (section ``sec:setup`` and the figures of ``sec:results``). Here:
 
 1. Each run directory gives one curve: ``eval.jsonl``'s ``metric`` (the mean eval
    return by default) against env frames, labelled by its method (``model.rep_loss``
-   of ``config.json`` by default), ``train.task`` and ``train.seed``.
+   of ``config.json`` by default), ``env.task`` and ``seed``.
 2. Curves evaluated at different frames are aligned by **linear interpolation**
    (``numpy.interp``) onto a common grid of ``points`` evenly spaced frames, from
    the latest first evaluation to the **earliest last evaluation** of the curves

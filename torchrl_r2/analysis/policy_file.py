@@ -4,7 +4,7 @@
 writes it from a checkpoint; :func:`load_policy` turns it back into the recurrent TorchRL policy
 the run acted with (:meth:`~torchrl_r2.modules.DreamerNets.acting_policy`), for any collector.
 The file is ``torch.save`` of ``{"kind": "torchrl_r2.policy", "format": 1, "config": {"model",
-"train"}, "observation_shape", "action_space": {"kind", "sizes"}, "frames", "weights":
+"env", "train", ...} (:func:`~torchrl_r2.training.run_config.saved_config`), "observation_shape", "action_space": {"kind", "sizes"}, "frames", "weights":
 {"encoder", "prior", "posterior", "actor": state dict}}``: tensors and plain data, read with
 ``torch.load(weights_only=True)`` (nothing in it can run code), without the replay, the critic,
 the world model's heads or the optimiser (about a third of a checkpoint's learner state at 12M).
@@ -17,8 +17,6 @@ recurrent entries. Its env needs the recurrent state's primer and an ``InitTrack
 """
 from __future__ import annotations
 
-import json
-from dataclasses import asdict
 from pathlib import Path
 
 import torch
@@ -29,7 +27,7 @@ from torchrl_r2.agent import R2DreamerAgent
 from torchrl_r2.config import R2DreamerConfig
 from torchrl_r2.modules import DreamerNets
 from torchrl_r2.modules.action_space import ActionSpace
-from torchrl_r2.training.config import TrainConfig
+from torchrl_r2.training.run_config import TrainConfig, saved_config
 from torchrl_r2.training.safe_load import check_format, check_tensors, load_plain
 
 __all__ = ["ACTING_NETWORKS", "POLICY_FORMAT", "load_policy", "make_policy_env", "read_policy_file",
@@ -61,10 +59,10 @@ def write_policy_file(agent: R2DreamerAgent, model: R2DreamerConfig, train: Trai
         >>> import tempfile
         >>> from torchrl.data import OneHot
         >>> from torchrl_r2 import R2DreamerConfig, make_agent
-        >>> from torchrl_r2.training import TrainConfig
+        >>> from torchrl_r2.training import RunEnvSettings, TrainConfig
         >>> agent = make_agent(R2DreamerConfig(size="tiny"), action_spec=OneHot(4))  # 64x64 pixels
         >>> out = f"{tempfile.mkdtemp()}/policy.pt"
-        >>> content = torch.load(write_policy_file(agent, agent.config, TrainConfig(task="atari_pong"), out),
+        >>> content = torch.load(write_policy_file(agent, agent.config, TrainConfig(env=RunEnvSettings(task="atari_pong")), out),
         ...                      weights_only=True)
         >>> sorted(content["weights"]), content["action_space"], content["observation_shape"]
         (['actor', 'encoder', 'posterior', 'prior'], {'kind': 'one_hot', 'sizes': [4]}, [3, 64, 64])
@@ -74,7 +72,7 @@ def write_policy_file(agent: R2DreamerAgent, model: R2DreamerConfig, train: Trai
     content = {
         "kind": _KIND,
         "format": POLICY_FORMAT,
-        "config": json.loads(json.dumps({"model": asdict(model), "train": asdict(train)}, default=str)),
+        "config": saved_config(model, train),
         "observation_shape": list(nets.observation_shape),
         "action_space": {"kind": space.kind, "sizes": list(space.sizes)},
         "frames": frames,
@@ -130,10 +128,10 @@ def load_policy(path: str | Path, *, device: torch.device | str = "cpu") -> Tens
         >>> import tempfile
         >>> from tensordict import TensorDict
         >>> from torchrl_r2 import R2DreamerConfig, make_agent
-        >>> from torchrl_r2.training import TrainConfig
+        >>> from torchrl_r2.training import RunEnvSettings, TrainConfig
         >>> model = R2DreamerConfig(size="tiny")
         >>> agent = make_agent(model, action_dim=1, observation_shape=(5,))
-        >>> path = write_policy_file(agent, model, TrainConfig(task="cartpole_balance", from_pixels=False),
+        >>> path = write_policy_file(agent, model, TrainConfig(env=RunEnvSettings(task="cartpole_balance", from_pixels=False)),
         ...                          tempfile.mkdtemp() + "/policy.pt")
         >>> policy = load_policy(path)
         >>> step = TensorDict({"observation": torch.zeros(5), "state": torch.zeros(128), "belief": torch.zeros(256),

@@ -1,7 +1,10 @@
 """Read what a :class:`~torchrl_r2.training.Trainer` run directory holds.
 
-A run directory has ``config.json`` (``{"model": ..., "train": ...}``, the two
-dataclasses as dicts), ``eval.jsonl`` (one ``{"frames", "returns",
+A run directory has ``config.json`` (the recipe's tree: ``"model"``, the
+``R2DreamerConfig``, then ``TrainConfig``'s groups ``"env"``, ``"train"``, ``"eval"``,
+``"logger"``, ``"checkpoint"`` and its top-level settings; runs written before the grouped
+layout hold a flat ``"train"`` and are read as if grouped, see
+:func:`~torchrl_r2.training.run_config.upgrade_saved`), ``eval.jsonl`` (one ``{"frames", "returns",
 "return_mean"}`` line per evaluation) and ``checkpoints/`` (see
 :mod:`torchrl_r2.training.checkpoint`). :func:`load_agent` rebuilds the learner
 from a checkpoint, :func:`read_eval_history` parses the evaluations and
@@ -22,7 +25,7 @@ import torch
 from torchrl_r2.agent import R2DreamerAgent, make_agent
 from torchrl_r2.config import R2DreamerConfig
 from torchrl_r2.training.checkpoint import load_checkpoint_state, resolve_checkpoint
-from torchrl_r2.training.config import TrainConfig
+from torchrl_r2.training.run_config import TrainConfig, upgrade_saved
 from torchrl_r2.training.envs import agent_shapes, make_run_env
 from torchrl_r2.training.safe_load import check_tensors
 
@@ -95,7 +98,11 @@ def nest_saved_model(model: dict) -> dict:
 
 
 def configs_from_saved(saved: dict) -> tuple[R2DreamerConfig, TrainConfig]:
-    """Rebuild ``(R2DreamerConfig, TrainConfig)`` from a saved ``{"model", "train"}`` dict.
+    """Rebuild ``(R2DreamerConfig, TrainConfig)`` from a saved config (``config.json``, a checkpoint's).
+
+    Both layouts load: the grouped one (``{"model", "env", "train", ..., "seed"}``) and the
+    flat one of runs written before it (``{"model", "train": {"task", "frames", ...}}``,
+    :func:`~torchrl_r2.training.run_config.upgrade_saved`).
 
     A model config saved before ``straight_through``, ``kl_unimix``,
     ``discount_first_step`` and ``optimizer`` existed gets the values that run
@@ -112,12 +119,17 @@ def configs_from_saved(saved: dict) -> tuple[R2DreamerConfig, TrainConfig]:
         >>> configs_from_saved(flat)[0].dreamer_pro.num_prototypes
         64
     """
-    model = nest_saved_model({**_BEFORE_MATHS_OPTIONS, **saved["model"]})
-    return R2DreamerConfig(**model), TrainConfig(**saved["train"])
+    tree = upgrade_saved(saved)
+    model = nest_saved_model({**_BEFORE_MATHS_OPTIONS, **tree["model"]})
+    run = {key: value for key, value in tree.items() if key not in ("model", "resolved")}
+    return R2DreamerConfig(**model), TrainConfig.from_tree(run)
 
 
 def read_config(run_dir: str | Path) -> dict:
-    """Return the ``{"model": {...}, "train": {...}}`` dict of a run's ``config.json``.
+    """Return the dict of a run's ``config.json``, in the grouped layout (``config["env"]["task"]``).
+
+    A run written before the grouped layout (a flat ``"train"``) comes back grouped
+    (:func:`~torchrl_r2.training.run_config.upgrade_saved`).
 
     Args:
         run_dir (str or Path): A run directory written by the Trainer.
@@ -129,14 +141,15 @@ def read_config(run_dir: str | Path) -> dict:
         >>> import json, tempfile
         >>> from pathlib import Path
         >>> with tempfile.TemporaryDirectory() as run:
-        ...     _ = (Path(run) / "config.json").write_text(json.dumps({"model": {}, "train": {"task": "reacher_easy"}}))
-        ...     read_config(run)["train"]["task"]
-        'reacher_easy'
+        ...     old = {"model": {}, "train": {"task": "reacher_easy", "frames": 1000}}
+        ...     _ = (Path(run) / "config.json").write_text(json.dumps(old))
+        ...     read_config(run)["env"]["task"], read_config(run)["train"]["steps"]
+        ('reacher_easy', 1000)
     """
     path = Path(run_dir) / _CONFIG
     if not path.is_file():
         raise FileNotFoundError(f"{str(run_dir)!r} is not a run directory: it has no {_CONFIG}.")
-    return json.loads(path.read_text())
+    return upgrade_saved(json.loads(path.read_text()))
 
 
 def read_eval_history(run_dir: str | Path) -> list[dict]:
@@ -247,7 +260,7 @@ def load_agent(
     model, train = configs_from_saved(state["config"])
     # The shapes come from the run's own task, as in the Trainer.
     with contextlib.closing(make_run_env(model, train, seed=train.seed)) as probe:
-        action_spec, observation_shape = agent_shapes(probe, train.from_pixels)
+        action_spec, observation_shape = agent_shapes(probe, train.env.from_pixels)
     agent = make_agent(model, observation_shape=observation_shape, action_spec=action_spec, device=device)
     check_tensors(state["agent"], agent.state_dict(), directory / "state.pt")
     agent.load_state_dict(state["agent"])
@@ -260,8 +273,8 @@ class RunCurve:
 
     Attributes:
         method (str): Label of the method (from the run's config).
-        task (str): ``train.task``.
-        seed (int): ``train.seed``.
+        task (str): ``env.task``.
+        seed (int): ``seed``.
         frames (ndarray): ``(evaluations,)`` increasing env frames of the evaluations.
         values (ndarray): ``(evaluations,)`` the metric at those frames.
         path (str): The run directory.
@@ -301,7 +314,7 @@ def run_identity(
         >>> import json, tempfile
         >>> from pathlib import Path
         >>> run = Path(tempfile.mkdtemp())
-        >>> config = {"model": {"rep_loss": "r2dreamer"}, "train": {"task": "hopper", "seed": 3}}
+        >>> config = {"model": {"rep_loss": "r2dreamer"}, "env": {"task": "hopper"}, "seed": 3}
         >>> _ = (run / "config.json").write_text(json.dumps(config))
         >>> run_identity(run, labels={"r2dreamer": "R2-Dreamer"})
         ('R2-Dreamer', 'hopper', 3)
@@ -310,8 +323,8 @@ def run_identity(
     config = read_config(run_dir)
     config["model"] = nest_saved_model(config.get("model", {}))  # old runs answer today's names
     method = "/".join(str(_lookup(config, key, run_dir)) for key in method_keys)
-    task = str(_lookup(config, "train.task", run_dir))
-    return (labels or {}).get(method, method), task, int(_lookup(config, "train.seed", run_dir))
+    task = str(_lookup(config, "env.task", run_dir))
+    return (labels or {}).get(method, method), task, int(_lookup(config, "seed", run_dir))
 
 
 def read_run_curve(
@@ -339,7 +352,7 @@ def read_run_curve(
         >>> import json, tempfile
         >>> from pathlib import Path
         >>> run = Path(tempfile.mkdtemp())
-        >>> config = {"model": {"rep_loss": "r2dreamer"}, "train": {"task": "hopper", "seed": 3}}
+        >>> config = {"model": {"rep_loss": "r2dreamer"}, "env": {"task": "hopper"}, "seed": 3}
         >>> _ = (run / "config.json").write_text(json.dumps(config))
         >>> _ = (run / "eval.jsonl").write_text('{"frames": 0, "return_mean": 1.5}\\n')
         >>> curve = read_run_curve(run, labels={"r2dreamer": "R2-Dreamer"})

@@ -356,10 +356,10 @@ def main(argv: list[str] | None = None) -> dict:
     for run in args.runs:
         agent, model, train = load_agent(run, device=args.device)
         policy = FirstStepPolicy(agent.nets, latent=args.latent).eval()
-        task = args.task or train.task
+        task = args.task or train.env.task
         for seed in args.seeds:
             frame = _first_frame(
-                task, seed, train.image_size, train.action_repeat, train.time_limit
+                task, seed, train.env.image_size, train.env.action_repeat, train.env.time_limit
             )
             saliency = occlusion_saliency(
                 policy,

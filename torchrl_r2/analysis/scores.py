@@ -50,8 +50,8 @@ class RunScore:
 
     Attributes:
         method (str): Its label (``model.rep_loss`` by default).
-        task (str): ``train.task``.
-        seed (int): ``train.seed``.
+        task (str): ``env.task``.
+        seed (int): ``seed``.
         suite (str): The task's suite (:func:`torchrl_r2.envs.suite_of`), ``""`` for a
             task no suite claims.
         metric (str): The ``summary.json`` entry read (``"final_eval_return"``,
@@ -129,7 +129,7 @@ def read_run_score(
         >>> import json, tempfile
         >>> from pathlib import Path
         >>> run = Path(tempfile.mkdtemp())
-        >>> config = {"model": {"rep_loss": "r2dreamer"}, "train": {"task": "walker_walk", "seed": 3}}
+        >>> config = {"model": {"rep_loss": "r2dreamer"}, "env": {"task": "walker_walk"}, "seed": 3}
         >>> _ = (run / "config.json").write_text(json.dumps(config))
         >>> read_run_score(run) is None
         True

@@ -4,9 +4,9 @@ A sweep gives each of its runs a fixed directory (the recipe's ``hydra.sweep.sub
 ``<task>/<method>/seed<seed>`` under ``hydra.sweep.dir``, no timestamp), so running the
 same multirun command again finds every run where it stopped. With
 ``TrainConfig.resume="auto"`` (``resume=auto`` in the recipe; the sweep presets set it)
-:func:`train_or_resume` reads the run directory and picks one of three:
+:func:`~torchrl_r2.training.recipe.train_or_resume` reads the run directory and picks one of three:
 
-* **finished**: ``summary.json`` is there and counts at least ``TrainConfig.frames``
+* **finished**: ``summary.json`` is there and counts at least ``train.steps``
   frames. The run is skipped: its summary is returned, no env and no network is
   built, nothing in the directory changes.
 * **unfinished**: a complete checkpoint is there (``checkpoints/latest``, see
@@ -28,9 +28,9 @@ import logging
 from pathlib import Path
 
 from torchrl_r2.training.checkpoint import resolve_checkpoint
-from torchrl_r2.training.config import TrainConfig
+from torchrl_r2.training.run_config import TrainConfig
 
-__all__ = ["AUTO", "RUN_STATES", "resolve_auto_resume", "run_state", "train_or_resume"]
+__all__ = ["AUTO", "RUN_STATES", "finished_summary", "resolve_auto_resume", "run_state"]
 
 #: The value of ``TrainConfig.resume`` that picks the run directory's own state.
 AUTO = "auto"
@@ -41,8 +41,15 @@ _SUMMARY = "summary.json"
 log = logging.getLogger(__name__)
 
 
-def _finished_summary(run_dir: Path, frames: int) -> dict | None:
-    """The run's ``summary.json`` when it counts at least ``frames`` frames, else ``None``."""
+def finished_summary(run_dir: Path, frames: int) -> dict | None:
+    """The run's ``summary.json`` when it counts at least ``frames`` frames, else ``None``.
+
+    Examples:
+        >>> import tempfile
+        >>> with tempfile.TemporaryDirectory() as run:
+        ...     finished_summary(Path(run), 1000) is None
+        True
+    """
     path = run_dir / _SUMMARY
     if not path.is_file():
         return None
@@ -63,7 +70,7 @@ def run_state(run_dir: str | Path, frames: int) -> str:
 
     Args:
         run_dir (str or Path): The run directory (need not exist).
-        frames (int): The frames the run is to reach (``TrainConfig.frames``).
+        frames (int): The frames the run is to reach (``train.steps``).
 
     Returns:
         ``"finished"`` (a ``summary.json`` of at least ``frames`` frames), ``"unfinished"``
@@ -79,7 +86,7 @@ def run_state(run_dir: str | Path, frames: int) -> str:
         ('new', 'finished', 'new')
     """
     run_dir = Path(run_dir)
-    if _finished_summary(run_dir, frames) is not None:
+    if finished_summary(run_dir, frames) is not None:
         return "finished"
     return "unfinished" if _has_checkpoint(run_dir) else "new"
 
@@ -97,8 +104,9 @@ def resolve_auto_resume(train: TrainConfig) -> TrainConfig:
 
     Examples:
         >>> import tempfile
+        >>> from torchrl_r2.training import RunEnvSettings
         >>> with tempfile.TemporaryDirectory() as run:
-        ...     config = TrainConfig(task="cartpole_balance", run_dir=run, resume="auto")
+        ...     config = TrainConfig(env=RunEnvSettings(task="cartpole_balance"), run_dir=run, resume="auto")
         ...     resolve_auto_resume(config).resume
         ''
     """
@@ -108,35 +116,17 @@ def resolve_auto_resume(train: TrainConfig) -> TrainConfig:
     return dataclasses.replace(train, resume=resume)
 
 
-def train_or_resume(model, train: TrainConfig) -> dict:
-    """Run a :class:`~torchrl_r2.training.Trainer`, or with ``resume="auto"`` skip a finished run.
+def __getattr__(name: str):
+    # Deprecated for one release: train_or_resume lives in torchrl_r2.training.recipe, which imports the
+    # Trainer (that imports this module); importlib keeps this shim out of the import graph.
+    if name == "train_or_resume":
+        import importlib
+        import warnings
 
-    The recipe (``examples/r2dreamer_dmc.py``) calls it for each of its jobs, so a rerun
-    sweep skips its finished runs and continues the others (see the module's docstring).
-
-    Args:
-        model (R2DreamerConfig): The learner's settings.
-        train (TrainConfig): The run's settings; ``resume="auto"`` applies the rule of
-            :func:`run_state`, any other value is passed to the Trainer as it is.
-
-    Returns:
-        The run's summary (:meth:`~torchrl_r2.training.Trainer.run`); for a skipped
-        finished run, the ``summary.json`` it wrote then.
-
-    Examples:
-        Training needs an env, so this is a sketch::
-
-            train = TrainConfig(task="cartpole_balance", run_dir="sweeps/demo/run0", resume="auto")
-            train_or_resume(R2DreamerConfig(size="tiny"), train)  # trains
-            train_or_resume(R2DreamerConfig(size="tiny"), train)  # skipped: summary.json is there
-    """
-    from torchrl_r2.training.trainer import Trainer
-
-    if train.resume == AUTO:
-        summary = _finished_summary(Path(train.run_dir), train.frames)
-        if summary is not None:
-            log.info("%s finished already (%d frames, summary.json): skipped", train.run_dir, summary["frames"])
-            return summary
-        train = resolve_auto_resume(train)
-        log.info("%s: %s", train.run_dir, f"resuming from {train.resume}" if train.resume else "new run")
-    return Trainer(model, train).run()
+        warnings.warn(
+            "torchrl_r2.training.autoresume.train_or_resume moved to torchrl_r2.training.recipe.train_or_resume.",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return importlib.import_module("torchrl_r2.training.recipe").train_or_resume
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

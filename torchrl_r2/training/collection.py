@@ -66,7 +66,7 @@ from torchrl.weight_update import SharedMemWeightSyncScheme
 from torchrl_r2._torchrl_compat import parallel_env_workers
 from torchrl_r2.config import R2DreamerConfig
 from torchrl_r2.envs import FaultTolerantEnv
-from torchrl_r2.training.config import TrainConfig
+from torchrl_r2.training.run_config import TrainConfig
 from torchrl_r2.training.envs import make_run_env
 
 __all__ = ["TrainingCollection", "WorkerFaultError", "WorkerStartError", "make_batched_env"]
@@ -85,16 +85,16 @@ class WorkerStartError(RuntimeError):
     """The ``async`` collector's process could not be started: what it needs cannot reach it, or it died starting."""
 
 
-def make_batched_env(model: R2DreamerConfig, train: TrainConfig, count: int, seed: int,
+def make_batched_env(model: R2DreamerConfig, config: TrainConfig, count: int, seed: int,
                      backend: str = "serial") -> EnvBase:
-    """``count`` fault-tolerant envs of ``train.task`` (env ``i`` seeded ``seed + i``), batched by ``backend``.
+    """``count`` fault-tolerant envs of ``config.env.task`` (env ``i`` seeded ``seed + i``), batched by ``backend``.
 
     Built from module-level callables only, so the factory pickles into a worker
-    process (``functools.partial(make_batched_env, model, train, count, seed, backend)``).
+    process (``functools.partial(make_batched_env, model, config, count, seed, backend)``).
 
     Args:
         model (R2DreamerConfig): Gives the latent sizes of the state primer.
-        train (TrainConfig): The task and its settings.
+        config (TrainConfig): The task and its settings.
         count (int): Envs. One env with ``backend="serial"`` is returned unbatched.
         seed (int): Seed of env 0.
         backend (str, optional): ``"serial"`` (``SerialEnv``) or ``"parallel"``
@@ -105,13 +105,13 @@ def make_batched_env(model: R2DreamerConfig, train: TrainConfig, count: int, see
 
     Examples:
         >>> from torchrl_r2 import R2DreamerConfig
-        >>> from torchrl_r2.training import TrainConfig
+        >>> from torchrl_r2.training import RunEnvSettings, TrainConfig
         >>> env = make_batched_env(R2DreamerConfig(size="tiny"),
-        ...                        TrainConfig(task="cartpole_balance", from_pixels=False), 2, seed=0)
+        ...                        TrainConfig(env=RunEnvSettings(task="cartpole_balance", from_pixels=False)), 2, seed=0)
         >>> type(env).__name__, env.batch_size
         ('SerialEnv', torch.Size([2]))
     """
-    factories = [partial(FaultTolerantEnv, partial(make_run_env, model, train, seed + i)) for i in range(count)]
+    factories = [partial(FaultTolerantEnv, partial(make_run_env, model, config, seed + i)) for i in range(count)]
     if backend == "serial":
         # A failing env ends its episode as truncated and is rebuilt (torchrl_r2.envs.faults).
         return factories[0]() if count == 1 else SerialEnv(count, factories)
@@ -125,7 +125,7 @@ class TrainingCollection:
 
     Args:
         model (R2DreamerConfig): The learner's sizes (the envs' state primer).
-        train (TrainConfig): ``num_envs``, ``steps_per_collect``, ``env_backend``,
+        config (TrainConfig): ``env.num_envs``, ``train.steps_per_collect``, ``env.backend``,
             ``collection``, ``weight_sync_every`` and ``device`` are read.
         policy (TensorDictModuleBase): The acting policy. ``sync`` acts with it
             directly; ``async`` sends the collector process a copy and keeps it
@@ -148,19 +148,19 @@ class TrainingCollection:
     Examples:
         Building envs needs dm_control, so this is a sketch::
 
-            collection = TrainingCollection(model, train, agent.policy, lambda: 0)
+            collection = TrainingCollection(model, config, agent.policy, lambda: 0)
             for batch in collection:  # [num_envs, steps_per_collect]
                 ...
                 collection.updated(updates)
             collection.shutdown()
     """
 
-    def __init__(self, model: R2DreamerConfig, train: TrainConfig, policy: TensorDictModuleBase,
+    def __init__(self, model: R2DreamerConfig, config: TrainConfig, policy: TensorDictModuleBase,
                  seed: Callable[[], int], *, on_restart: Callable[[], None] | None = None,
                  max_restarts: int = 3):
         if max_restarts < 1:
             raise ValueError(f"max_restarts must be >= 1, got {max_restarts}.")
-        self.model, self.train, self.policy = model, train, policy
+        self.model, self.config, self.policy = model, config, policy
         self._seed, self._on_restart, self.max_restarts = seed, on_restart, max_restarts
         self.restarts = 0
         self.wait_seconds = 0.0
@@ -171,21 +171,21 @@ class TrainingCollection:
     @property
     def is_async(self) -> bool:
         """Whether the collector steps the envs in a process of its own."""
-        return self.train.collection == "async"
+        return self.config.train.collection == "async"
 
     def _build(self) -> BaseCollector:
-        train = self.train
+        config = self.config
         seed = self._seed()
         if self.restarts:  # a fresh set of episodes, even when no frame came in between
             seed += 1_000_003 * self.restarts
-        make_env = partial(make_batched_env, self.model, train, train.num_envs, seed, train.env_backend)
+        make_env = partial(make_batched_env, self.model, config, config.env.num_envs, seed, config.env.backend)
         kwargs = dict(
-            frames_per_batch=train.num_envs * train.steps_per_collect,
+            frames_per_batch=config.env.num_envs * config.train.steps_per_collect,
             total_frames=-1,
             exploration_type=ExplorationType.RANDOM,
             storing_device="cpu",
             env_device="cpu",
-            policy_device=train.device,
+            policy_device=config.device,
         )
         if self.is_async:
             # One collector process holds all the envs: its batches are [num_envs, t], as the frame stream needs.
@@ -238,7 +238,7 @@ class TrainingCollection:
         Args:
             updates (int): Learner updates so far.
         """
-        if not self.is_async or updates - self._synced_at < self.train.weight_sync_every:
+        if not self.is_async or updates - self._synced_at < self.config.train.weight_sync_every:
             return
         if self.dead_processes():  # no one to wait for: the next batch asked for rebuilds the collector
             return

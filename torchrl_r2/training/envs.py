@@ -7,7 +7,7 @@ from torchrl.envs import EnvBase
 from torchrl_r2.config import R2DreamerConfig
 from torchrl_r2.envs import add_state_primer, make_env
 from torchrl_r2.modules.action_space import ActionSpace
-from torchrl_r2.training.config import TrainConfig
+from torchrl_r2.training.run_config import TrainConfig
 
 __all__ = ["agent_shapes", "make_run_env", "make_task_env"]
 
@@ -23,18 +23,18 @@ def make_task_env(train: TrainConfig, seed: int, *, from_pixels: bool | None = N
             rendering). Defaults to ``None`` (the run's).
 
     Examples:
-        >>> from torchrl_r2.training import TrainConfig
-        >>> env = make_task_env(TrainConfig(task="cartpole_balance"), 0, from_pixels=False)
+        >>> from torchrl_r2.training import RunEnvSettings, TrainConfig
+        >>> env = make_task_env(TrainConfig(env=RunEnvSettings(task="cartpole_balance")), 0, from_pixels=False)
         >>> sorted(env.observation_spec.keys())
         ['is_init', 'observation']
     """
     return make_env(
-        train.task,
-        from_pixels=train.from_pixels if from_pixels is None else from_pixels,
-        image_size=train.image_size,
-        action_repeat=train.action_repeat,
+        train.env.task,
+        from_pixels=train.env.from_pixels if from_pixels is None else from_pixels,
+        image_size=train.env.image_size,
+        action_repeat=train.env.action_repeat,
         seed=seed,
-        time_limit=train.time_limit,
+        time_limit=train.env.time_limit,
     )
 
 
@@ -52,8 +52,8 @@ def make_run_env(model: R2DreamerConfig, train: TrainConfig, seed: int) -> EnvBa
 
     Examples:
         >>> from torchrl_r2 import R2DreamerConfig
-        >>> from torchrl_r2.training import TrainConfig
-        >>> env = make_run_env(R2DreamerConfig(size="tiny"), TrainConfig(task="cartpole_balance", from_pixels=False), 0)
+        >>> from torchrl_r2.training import RunEnvSettings, TrainConfig
+        >>> env = make_run_env(R2DreamerConfig(size="tiny"), TrainConfig(env=RunEnvSettings(task="cartpole_balance", from_pixels=False)), 0)
         >>> env.reset()["belief"].shape
         torch.Size([256])
     """

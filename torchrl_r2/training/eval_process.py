@@ -24,7 +24,7 @@ import torch
 from torchrl.data import TensorSpec
 
 from torchrl_r2.config import R2DreamerConfig
-from torchrl_r2.training.config import TrainConfig
+from torchrl_r2.training.run_config import TrainConfig
 
 __all__ = ["EvalJob", "EvalProcess"]
 
@@ -181,7 +181,7 @@ def _worker(model, train, observation_shape, action_spec, seed, episode_steps, e
         while (job := jobs.get()) is not None:
             try:
                 if env is None:
-                    env = make_batched_env(model, train, train.eval_episodes, seed)  # serial, as in-process evaluations
+                    env = make_batched_env(model, train, train.eval.episodes, seed)  # serial, as in-process evaluations
                 agent.nets.load_state_dict(job.weights)
                 torch.set_rng_state(job.rng_state)
                 if job.cuda_rng_state is not None:

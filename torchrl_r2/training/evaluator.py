@@ -27,7 +27,7 @@ from torchrl.envs import EnvBase
 from torchrl_r2.config import R2DreamerConfig
 from torchrl_r2.envs import suite_of
 from torchrl_r2.training.checkpoint import write_text_atomic
-from torchrl_r2.training.config import TrainConfig
+from torchrl_r2.training.run_config import TrainConfig
 from torchrl_r2.training.envs import make_task_env
 from torchrl_r2.training.eval_process import EvalProcess
 from torchrl_r2.training.evaluation import evaluate, evaluate_random_policy, return_statistics, save_curve, save_video
@@ -101,7 +101,7 @@ class Evaluator:
         self.history: list[dict] = []
         self.train_episodes: list[dict] = []
         self.seed = train.seed + EVAL_SEED_OFFSET
-        self.suite = suite_of(train.task)
+        self.suite = suite_of(train.env.task)
         self._env: EnvBase | None = None
 
     @property
@@ -112,7 +112,7 @@ class Evaluator:
     @property
     def episode_steps(self) -> int:
         """Agent steps of one evaluation episode (the env's time limit over the action repeat)."""
-        return math.ceil(self.config.time_limit / self.config.action_repeat)
+        return math.ceil(self.config.env.time_limit / self.config.env.action_repeat)
 
     def close(self) -> None:
         """Close the periodic evaluations' envs (a later evaluation builds them again) and the evaluation process.
@@ -162,7 +162,7 @@ class Evaluator:
         """
         config = self.config
         keep_frames = bool(
-            config.from_pixels and config.video_every and self._requested() % config.video_every == 0
+            config.env.from_pixels and config.eval.video_every and self._requested() % config.eval.video_every == 0
         )
         if self.background is not None and not final:
             self.background.submit(frames, self.nets, keep_frames=keep_frames)
@@ -170,10 +170,10 @@ class Evaluator:
             return None
         if final:
             # Fresh envs: episode i starts from env seed seed + i, as the random baseline's does.
-            env = self.make_envs(config.final_episodes, self.seed)
+            env = self.make_envs(config.eval.final_episodes, self.seed)
         else:
             if self._env is None:
-                self._env = self.make_envs(config.eval_episodes, self.seed)
+                self._env = self.make_envs(config.eval.episodes, self.seed)
             env = self._env
         try:
             result = evaluate(self.policy, env, self.episode_steps, keep_frames=keep_frames, extras=self.suite.extras)
@@ -249,7 +249,7 @@ class Evaluator:
         self.collect(wait=True)
         last = self.history[-1] if self.history else None
         if last is not None and last["frames"] == frames:
-            if last.get("final") and len(last["returns"]) == self.config.final_episodes:
+            if last.get("final") and len(last["returns"]) == self.config.eval.final_episodes:
                 return self._statistics(last)
             self.history.pop()
             self._write_history()
@@ -268,7 +268,7 @@ class Evaluator:
         state = "observation" in self.suite.observation_keys
         make = partial(make_task_env, self.config, from_pixels=False if state else None)
         result = evaluate_random_policy(
-            make, self.config.final_episodes, self.seed, self.episode_steps, extras=self.suite.extras
+            make, self.config.eval.final_episodes, self.seed, self.episode_steps, extras=self.suite.extras
         )
         return self._statistics(result)
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
 
-from torchrl_r2.training.config import TrainConfig
+from torchrl_r2.training.run_config import TrainConfig
 from torchrl_r2.training.frames import FrameStream
 from torchrl_r2.training.guard import NonFiniteGuard
 
@@ -58,8 +58,8 @@ class Schedules:
         checkpoint (Every): Checkpoints (``checkpoint_every``).
 
     Examples:
-        >>> from torchrl_r2.training import TrainConfig
-        >>> schedules = Schedules.from_config(TrainConfig(eval_every=50, log_every=10, checkpoint_every=200))
+        >>> from torchrl_r2.training import CheckpointSettings, EvalSettings, LoggerSettings, TrainConfig
+        >>> schedules = Schedules.from_config(TrainConfig(eval=EvalSettings(every=50), logger=LoggerSettings(log_every=10), checkpoint=CheckpointSettings(every=200)))
         >>> schedules.state_dict()
         {'eval': 0, 'log': 10, 'checkpoint': 200}
     """
@@ -72,9 +72,9 @@ class Schedules:
     def from_config(cls, train: TrainConfig) -> Schedules:
         """The schedules of a new run: an evaluation at once, the first log and checkpoint one interval in."""
         return cls(
-            eval=Every(train.eval_every, 0),
-            log=Every(train.log_every, train.log_every),
-            checkpoint=Every(train.checkpoint_every, train.checkpoint_every),
+            eval=Every(train.eval.every, 0),
+            log=Every(train.logger.log_every, train.logger.log_every),
+            checkpoint=Every(train.checkpoint.every, train.checkpoint.every),
         )
 
     def state_dict(self) -> dict[str, int]:
@@ -113,8 +113,8 @@ class RunCounters:
             saved: it is the saved ``traj_offset``).
 
     Examples:
-        >>> from torchrl_r2.training import TrainConfig
-        >>> train = TrainConfig(log_every=100)
+        >>> from torchrl_r2.training import CheckpointSettings, EvalSettings, LoggerSettings, TrainConfig
+        >>> train = TrainConfig(logger=LoggerSettings(log_every=100))
         >>> def new():
         ...     return RunCounters(Schedules.from_config(train), FrameStream(2, "pixels"), NonFiniteGuard())
         >>> counters = new()

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import json
 import logging
-from dataclasses import asdict
 from pathlib import Path
 
 from torchrl_r2.training.checkpoint import (
@@ -23,6 +22,7 @@ from torchrl_r2.training.checkpoint import (
     set_rng_state,
 )
 from torchrl_r2.training.guard import NonFiniteGuard
+from torchrl_r2.training.run_config import saved_config
 from torchrl_r2.training.safe_load import check_tensors
 
 __all__ = ["CheckpointedRun"]
@@ -40,7 +40,7 @@ class CheckpointedRun:
     Examples:
         A Trainer builds envs (needs dm_control), so this is a sketch::
 
-            trainer = Trainer(R2DreamerConfig(size="tiny"), TrainConfig(task="cartpole_balance"))
+            trainer = Trainer(R2DreamerConfig(size="tiny"), TrainConfig(env=RunEnvSettings(task="cartpole_balance")))
             trainer._checkpoint()  # checkpoints/step_<frames>, then ``latest`` names it
     """
 
@@ -64,14 +64,14 @@ class CheckpointedRun:
             "config": self._saved_config(),
         }
         self._checkpoint_dir = save_checkpoint(
-            self.run_dir, frames, state, self.buffer, keep=self.config.keep_checkpoints, previous=self._checkpoint_dir
+            self.run_dir, frames, state, self.buffer, keep=self.config.checkpoint.keep, previous=self._checkpoint_dir
         )
         self._saved = frames
         self.counters.schedules.checkpoint.ran(frames)
 
     def _saved_config(self) -> dict:
-        """``{"model", "train"}`` as ``config.json`` holds them: JSON data (tuples become lists)."""
-        return json.loads(json.dumps({"model": asdict(self.model_config), "train": asdict(self.config)}, default=str))
+        """The two configs as ``config.json`` holds them (:func:`~torchrl_r2.training.run_config.saved_config`)."""
+        return saved_config(self.model_config, self.config)
 
     def _resume(self, path: str) -> None:
         directory = resolve_checkpoint(path)

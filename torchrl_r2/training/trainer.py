@@ -37,7 +37,7 @@ from torchrl_r2.registry import get_method
 from torchrl_r2.training.autoresume import resolve_auto_resume
 from torchrl_r2.training.checkpoint import resolve_checkpoint
 from torchrl_r2.training.collection import TrainingCollection, make_batched_env
-from torchrl_r2.training.config import TrainConfig, check_device
+from torchrl_r2.training.run_config import TrainConfig, check_device
 from torchrl_r2.training.envs import agent_shapes, make_run_env
 from torchrl_r2.training.evaluation import final_return_line
 from torchrl_r2.training.evaluator import Evaluator
@@ -60,9 +60,9 @@ class Trainer(CheckpointedRun):
     :func:`~torchrl_r2.make_agent`).
 
     Args:
-        model (R2DreamerConfig): Learner hyperparameters.
-        train (TrainConfig): Run settings. Both are validated before any env or
-            network is built.
+        model_config (R2DreamerConfig): Learner hyperparameters (``model_config``).
+        config (TrainConfig): Run settings (``config``). Both are validated before any
+            env or network is built.
 
     Attributes:
         agent, buffer, run_dir: the learner, the replay buffer and the output directory.
@@ -89,89 +89,89 @@ class Trainer(CheckpointedRun):
     Examples:
         Construction builds envs (needs dm_control), so this is a sketch::
 
-            trainer = Trainer(R2DreamerConfig(size="tiny"), TrainConfig(task="cartpole_balance"))
+            trainer = Trainer(R2DreamerConfig(size="tiny"), TrainConfig(env=RunEnvSettings(task="cartpole_balance")))
             trainer.run()
     """
 
-    def __init__(self, model: R2DreamerConfig, train: TrainConfig):
-        model.validate()
-        train.validate()
-        check_device(train.device)
-        method = get_method(model.rep_loss)
-        if train.random_shift and method.augments_itself:
+    def __init__(self, model_config: R2DreamerConfig, config: TrainConfig):
+        model_config.validate()
+        config.validate()
+        check_device(config.device)
+        method = get_method(model_config.rep_loss)
+        if config.train.random_shift and method.augments_itself:
             raise ValueError(
-                f"train.random_shift={train.random_shift} with model.rep_loss={model.rep_loss!r}: {method.title} "
-                "already augments its own inputs; set train.random_shift=0."
+                f"train.random_shift={config.train.random_shift} with model.rep_loss={model_config.rep_loss!r}: "
+                f"{method.title} already augments its own inputs; set train.random_shift=0."
             )
-        train = resolve_auto_resume(train)  # resume="auto": this run directory's newest checkpoint, if any
-        if train.resume:
-            resolve_checkpoint(train.resume)  # a bad path fails before any heavy work
-        self.model_config, self.config = model, train
-        if train.threads:
-            torch.set_num_threads(train.threads)
-        if train.retain_cpu_memory:
+        config = resolve_auto_resume(config)  # resume="auto": this run directory's newest checkpoint, if any
+        if config.resume:
+            resolve_checkpoint(config.resume)  # a bad path fails before any heavy work
+        self.model_config, self.config = model_config, config
+        if config.threads:
+            torch.set_num_threads(config.threads)
+        if config.train.retain_cpu_memory:
             retain_freed_memory()  # glibc keeps freed blocks: no page faults per large temporary
-        self.run_dir = Path(train.run_dir)
+        self.run_dir = Path(config.run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        _seed_everything(train.seed)
+        _seed_everything(config.seed)
 
-        with contextlib.closing(self._make_env(train.seed)) as probe:
-            action_spec, observation_shape = agent_shapes(probe, train.from_pixels)
-        self.observation_key = "pixels" if train.from_pixels else "observation"
-        guard = NonFiniteGuard(train.max_nonfinite_skips)
+        with contextlib.closing(self._make_env(config.seed)) as probe:
+            action_spec, observation_shape = agent_shapes(probe, config.env.from_pixels)
+        self.observation_key = "pixels" if config.env.from_pixels else "observation"
+        guard = NonFiniteGuard(config.train.max_nonfinite_skips)
         # train.mixed_precision="auto": bf16 only where the device computes it natively.
-        self.precision = resolve_mixed_precision(train.mixed_precision, train.device)
+        self.precision = resolve_mixed_precision(config.train.mixed_precision, config.device)
         log.info("precision: %s (%s)", self.precision.dtype, self.precision.reason)
         self.agent = make_agent(
-            model,
+            model_config,
             observation_shape=observation_shape,
             action_spec=action_spec,
-            device=train.device,
-            compile_update=train.compile,
+            device=config.device,
+            compile_update=config.train.compile,
             mixed_precision=self.precision.mixed_precision,
             guard=guard,
         )
         # Collector transitions -> the authors' frame rows (one stream per training env).
         self.counters = RunCounters(
-            Schedules.from_config(train), FrameStream(train.num_envs, self.observation_key), guard
+            Schedules.from_config(config), FrameStream(config.env.num_envs, self.observation_key), guard
         )
         # "R2-Dreamer + DA": the same random shift for all steps of a replayed sequence.
         self.augment = (
-            RandomShift(train.random_shift, in_keys=[("next", self.observation_key)], same_across_time=True)
-            if train.random_shift
+            RandomShift(config.train.random_shift, in_keys=[("next", self.observation_key)], same_across_time=True)
+            if config.train.random_shift
             else None
         )
         self.buffer = make_replay_buffer(
-            train.replay_capacity,
-            train.batch_length + 1,  # a context row, then T steps
-            slices=train.slices,
-            memmap_dir=self.run_dir / "replay_memmap" if train.replay_memmap else None,
-            device=_replay_device(train),
+            config.train.replay_capacity,
+            config.train.batch_length + 1,  # a context row, then T steps
+            slices=config.train.slices,
+            memmap_dir=self.run_dir / "replay_memmap" if config.train.replay_memmap else None,
+            device=_replay_device(config),
         )
         # Host-to-device copies of sampled slices go through pinned memory (CPU replay, CUDA learner).
-        self._pin = torch.device(train.device).type == "cuda" and self.buffer.storage.device.type == "cpu"
-        self.update_ratio = DreamerV3UpdateRatio(train.updates_per_step)
+        self._pin = torch.device(config.device).type == "cuda" and self.buffer.storage.device.type == "cpu"
+        self.update_ratio = DreamerV3UpdateRatio(config.train.updates_per_step)
         # The frame count the newest checkpoint holds: the end of a run saves only what is new.
         self._saved: int | None = None
         # The checkpoint written or resumed from last: the next one links its replay rows.
         self._checkpoint_dir: Path | None = None
         self._warmed_up = False
         self.collection: TrainingCollection | None = None
-        self._episode_return = torch.zeros(train.num_envs)
+        self._episode_return = torch.zeros(config.env.num_envs)
         self.logger = self._make_logger()
         self.evaluator = Evaluator(
             self.agent.policy,
             self._make_batched_env,
-            train,
+            config,
             self.run_dir,
             self.counters.schedules.eval,
-            title=f"{train.task} ({model.rep_loss})",
+            title=f"{config.env.task} ({model_config.rep_loss})",
             logger=self.logger,
         )
-        if train.eval_background:
-            self.evaluator.run_in_background(model, observation_shape, action_spec, self.agent.nets)
-        if train.resume:
-            self._resume(train.resume)
+        if config.eval.background:
+            self.evaluator.run_in_background(model_config, observation_shape, action_spec, self.agent.nets)
+        if config.resume:
+            self._resume(config.resume)
         (self.run_dir / "config.json").write_text(
             json.dumps({**self._saved_config(), "resolved": self.resolved}, indent=2)
         )
@@ -219,14 +219,14 @@ class Trainer(CheckpointedRun):
         return make_batched_env(self.model_config, self.config, count, seed)
 
     def _make_logger(self):
-        if self.config.logger == "none":
+        if self.config.logger.backend == "none":
             return None
         from torchrl.record.loggers import get_logger
 
         kwargs = {}
-        if self.config.logger == "wandb":
-            kwargs["wandb_kwargs"] = {"mode": self.config.wandb_mode, "project": "torchrl-r2"}
-        return get_logger(self.config.logger, str(self.run_dir), "logs", **kwargs)
+        if self.config.logger.backend == "wandb":
+            kwargs["wandb_kwargs"] = {"mode": self.config.logger.wandb_mode, "project": "torchrl-r2"}
+        return get_logger(self.config.logger.backend, str(self.run_dir), "logs", **kwargs)
 
     def _collection(self) -> TrainingCollection:
         """The training collector (``env.backend`` x ``train.collection``), rebuilt when a worker process dies."""
@@ -248,12 +248,12 @@ class Trainer(CheckpointedRun):
 
     # --------------------------------------------------------------- the loop
     def run(self) -> dict:
-        """Train until ``config.frames``, evaluate, and return the summary that ``summary.json`` holds.
+        """Train until ``config.train.steps`` frames, evaluate, and return the summary that ``summary.json`` holds.
 
         The last collection is followed by the final evaluation (``final_episodes``
         fresh envs, in place of a periodic one) and, with ``random_baseline``, by
         the uniform random policy on the same env seeds; see :meth:`_finish`. A run
-        resumed at or past ``config.frames`` trains no further.
+        resumed at or past ``config.train.steps`` trains no further.
 
         Returns:
             ``{"frames", "updates", "episodes", "final_eval_return", "wall_seconds",
@@ -270,14 +270,14 @@ class Trainer(CheckpointedRun):
         config, counters, schedules = self.config, self.counters, self.counters.schedules
         start = time.perf_counter()
         last = {"time": start, "frames": counters.frames, "updates": counters.updates}
-        if counters.frames >= config.frames:  # resumed at the end: only the final evaluation can be missing
+        if counters.frames >= config.train.steps:  # resumed at the end: only the final evaluation can be missing
             return self._finish(start)
-        self._episode_return = episode_return = torch.zeros(config.num_envs)
+        self._episode_return = episode_return = torch.zeros(config.env.num_envs)
         metrics: TensorDictBase | None = None
         train_returns: list[float] = []
         progress = tqdm(
-            total=config.frames, initial=counters.frames, unit="frame", disable=not config.progress,
-            dynamic_ncols=True, desc=config.task,
+            total=config.train.steps, initial=counters.frames, unit="frame", disable=not config.progress,
+            dynamic_ncols=True, desc=config.env.task,
         )
         collection = None
         try:
@@ -294,7 +294,7 @@ class Trainer(CheckpointedRun):
                 metrics = latest if latest is not None else metrics
                 self.evaluator.collect()  # the background evaluations that finished (eval.background)
                 progress.update(counters.frames - progress.n)
-                if counters.frames >= config.frames:  # in place of a periodic one, before the last checkpoint
+                if counters.frames >= config.train.steps:  # in place of a periodic one, before the last checkpoint
                     self.evaluator.final(counters.frames)
                 elif schedules.eval.due(counters.frames):
                     self.evaluator.evaluate(counters.frames)
@@ -308,7 +308,7 @@ class Trainer(CheckpointedRun):
                     eval=f"{self.history[-1]['return_mean']:.1f}" if self.history else "-",
                     updates=counters.updates,
                 )
-                if counters.frames >= config.frames:
+                if counters.frames >= config.train.steps:
                     break
         finally:
             if collection is not None:
@@ -330,7 +330,7 @@ class Trainer(CheckpointedRun):
         counters.episode_end = max(counters.episode_end, int(data.get(TRAJ_KEY).max()) + 1)
         self.buffer.extend(counters.stream(data))
         counters.agent_steps += data.numel()
-        counters.frames = counters.agent_steps * self.config.action_repeat
+        counters.frames = counters.agent_steps * self.config.env.action_repeat
         return data
 
     def _finished_episodes(self, data: TensorDictBase, running: torch.Tensor) -> list[float]:
@@ -352,19 +352,19 @@ class Trainer(CheckpointedRun):
         config, counters = self.config, self.counters
         if not counters.learning:
             # Every env's stream must hold a full slice of T + 1 rows (the reference's start rule).
-            if counters.agent_steps // config.num_envs < config.batch_length + 1:
+            if counters.agent_steps // config.env.num_envs < config.train.batch_length + 1:
                 return None
             counters.learning = True
         metrics = None
         for _ in range(self.update_ratio(counters.agent_steps)):
-            rows, index = sample_rows(self.buffer, config.batch_size, config.batch_length + 1)
-            batch = learner_batch(rows, self.observation_key, config.episode_starts)
+            rows, index = sample_rows(self.buffer, config.train.batch_size, config.train.batch_length + 1)
+            batch = learner_batch(rows, self.observation_key, config.train.episode_starts)
             if self._pin:
                 batch = batch.pin_memory()
             batch = batch.to(config.device, non_blocking=True)
             if self.augment is not None:
                 batch = self.augment(batch)
-            if config.compile == "full" and not self._warmed_up:
+            if config.train.compile == "full" and not self._warmed_up:
                 # Compiles (and on CUDA captures) the update on a real batch, without training on it.
                 self.agent.stepper.warmup(batch)
                 self._warmed_up = True
@@ -378,7 +378,7 @@ class Trainer(CheckpointedRun):
             if self.guard.last_skipped:  # logged by the guard; nothing to write back
                 continue
             metrics = update_metrics
-            if config.latent_write_back:
+            if config.train.latent_write_back:
                 write_back(self.buffer, batch, index)
             counters.updates += 1
         return metrics
@@ -392,7 +392,7 @@ class Trainer(CheckpointedRun):
         # not written): a later resume re-runs it from the same weights, RNG state and env seeds, identically.
         if self._saved != frames:
             self._checkpoint()
-        baseline = self.evaluator.random_baseline() if self.config.random_baseline else None
+        baseline = self.evaluator.random_baseline() if self.config.eval.random_baseline else None
         summary = self.evaluator.summary(
             self.counters, final, baseline, time.perf_counter() - start, resolved=self.resolved
         )
@@ -429,10 +429,10 @@ class Trainer(CheckpointedRun):
         log.info("frames=%d %s", counters.frames, json.dumps({k: round(v, 4) for k, v in scalars.items()}))
 
 
-def _replay_device(train: TrainConfig) -> torch.device:
+def _replay_device(config: TrainConfig) -> torch.device:
     """``train.replay_device``, with a bare ``"cuda"`` meaning the learner's CUDA device."""
-    replay = torch.device(train.replay_device)
-    return torch.device(train.device) if replay.type != "cpu" and replay.index is None else replay
+    replay = torch.device(config.train.replay_device)
+    return torch.device(config.device) if replay.type != "cpu" and replay.index is None else replay
 
 
 def _seed_everything(seed: int) -> None:
