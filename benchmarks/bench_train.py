@@ -133,25 +133,19 @@ class _TimedTrainer(Trainer):
         return data
 
 
-def _train_config(args: argparse.Namespace, case: Case, run_dir: Path, **changes) -> TrainConfig:
-    fields = dict(
-        task=args.task, from_pixels=not args.proprio, num_envs=case.num_envs, frames=args.frames,
-        action_repeat=args.action_repeat,
-        steps_per_collect=args.steps_per_collect, batch_size=args.batch, batch_length=args.length,
-        train_ratio=args.train_ratio, replay_capacity=max(args.frames, case.num_envs * (args.length + 1)) + 1000,
-        eval_every=args.eval_every or 10 * args.frames, eval_episodes=args.eval_episodes, final_episodes=1,
-        eval_background=args.eval_background, video_every=0, checkpoint_every=10 * args.frames,
-        logger="none", progress=False, threads=args.threads, device=args.device, seed=args.seed,
-        replay_device=args.replay_device, run_dir=str(run_dir),
-    )
-    extra = {"collection": case.collection, "env_backend": case.backend}
-    known = {field.name for field in dataclasses.fields(TrainConfig)}
-    for name, value in extra.items():
-        if name in known:
-            fields[name] = value
-        elif value not in ("sync", "serial"):
-            raise ValueError(f"this torchrl-r2 has no TrainConfig.{name}; case {case.name} needs it.")
-    return TrainConfig(**{**fields, **changes})
+def _train_config(args: argparse.Namespace, case: Case, run_dir: Path) -> TrainConfig:
+    return TrainConfig.from_overrides({
+        "env.task": args.task, "env.from_pixels": not args.proprio, "env.num_envs": case.num_envs,
+        "env.action_repeat": args.action_repeat, "env.backend": case.backend,
+        "train.steps": args.frames, "train.steps_per_collect": args.steps_per_collect, "train.batch_size": args.batch,
+        "train.batch_length": args.length, "train.train_ratio": args.train_ratio,
+        "train.replay_capacity": max(args.frames, case.num_envs * (args.length + 1)) + 1000,
+        "train.replay_device": args.replay_device, "train.collection": case.collection,
+        "eval.every": args.eval_every or 10 * args.frames, "eval.episodes": args.eval_episodes,
+        "eval.final_episodes": 1, "eval.background": args.eval_background, "eval.video_every": 0,
+        "checkpoint.every": 10 * args.frames, "logger.backend": "none", "progress": False,
+        "threads": args.threads, "device": args.device, "seed": args.seed, "run_dir": str(run_dir),
+    })
 
 
 def _env_only(trainer: Trainer, frames: int) -> float:

@@ -88,8 +88,8 @@ def _model(**kw):
     return _raises(R2DreamerConfig, **kw)
 
 
-def _train(**kw):
-    return _raises(TrainConfig, **kw)
+def _train(overrides: dict):
+    return _raises(TrainConfig.from_overrides, overrides)
 
 
 _float = st.sampled_from([torch.float16, torch.bfloat16, torch.float32, torch.float64])
@@ -119,35 +119,45 @@ CASES = {
     "model lmbda": (_model(lmbda=1.5), ValueError, r"lmbda must be in \[0, 1\), got 1.5"),
     "model std order": (_model(actor_min_std=1.0), ValueError, r"actor_min_std < actor_max_std, got 1.0 and 1.0"),
     # TrainConfig and the Hydra mapping
-    "train frames string": (_train(frames="100"), TypeError, r"TrainConfig.frames must be an int, got '100'"),
-    "train batch_length": (_train(batch_length=1), ValueError, r"batch_length must be >= 2, got 1"),
-    "train ratio nan": (_train(train_ratio=float("nan")), ValueError, r"train_ratio must be finite, got nan"),
-    "train ratio zero": (_train(train_ratio=0), ValueError, r"train_ratio must be > 0, got 0"),
-    "train time_limit": (_train(time_limit=1), ValueError, r"time_limit must be >= action_repeat \(2\) frames, got 1"),
-    "train device": (_train(device="gpu"), ValueError, r"device='gpu' is not a torch device"),
-    "train float batch": (_train(batch_size=2.5), TypeError, r"batch_size must be an int, got 2.5"),
-    "train bool flag": (_train(from_pixels="yes"), TypeError, r"from_pixels must be a bool, got 'yes'"),
-    "train task type": (_train(task=3), TypeError, r"task must be a str, got 3"),
-    "train empty task": (_train(task=""), ValueError, r"task must name an environment.*got ''"),
-    "train bool count": (_train(num_envs=True), TypeError, r"num_envs must be an int, got True"),
-    "train logger": (_train(logger="mlflow"), ValueError, r"logger='mlflow' is unknown; choose one of"),
-    "train capacity": (_train(replay_capacity=10), ValueError, r"replay_capacity=10 cannot hold"),
-    "train keep": (_train(keep_checkpoints=0), ValueError, r"keep_checkpoints must be >= 1, got 0"),
-    "train skips": (_train(max_nonfinite_skips=0), ValueError, r"max_nonfinite_skips must be >= 1, got 0"),
-    "train slices": (_train(slices="frames"), ValueError, r"slices='frames' is unknown; choose one of"),
-    "train replay device name": (_train(replay_device="gpu"), ValueError, r"replay_device='gpu' is not a torch device"),
-    "train replay device cpu learner": (_train(replay_device="cuda"), ValueError,
-                                        r"replay_device='cuda' with device='cpu': replay lives on the CPU or on"),
-    "train episode starts": (_train(episode_starts="zero"), ValueError, r"episode_starts='zero' is unknown"),
-    "train torchrl starts": (_train(episode_starts="torchrl"), ValueError,
-                             r"episode_starts='torchrl' .* use it with slices='episode' \(got slices='stream'\)"),
-    "train short episodes": (_train(slices="episode", time_limit=40), ValueError,
-                             r"slices='episode' needs episodes of at least batch_length \+ 1 = 65 frames; "
-                             r"time_limit=40 at action_repeat=2 gives 21"),
+    "train steps string": (_train({"train.steps": "100"}), TypeError, r"^train.steps must be an int, got '100'"),
+    "train batch_length": (_train({"train.batch_length": 1}), ValueError, r"^train.batch_length must be >= 2, got 1"),
+    "train ratio nan": (_train({"train.train_ratio": float("nan")}), ValueError,
+                        r"^train.train_ratio must be finite, got nan"),
+    "train ratio zero": (_train({"train.train_ratio": 0}), ValueError, r"^train.train_ratio must be > 0, got 0"),
+    "train time_limit": (_train({"env.time_limit": 1}), ValueError,
+                         r"^env.time_limit must be >= env.action_repeat \(2\) frames, got 1"),
+    "train device": (_train({"device": "gpu"}), ValueError, r"^device='gpu' is not a torch device"),
+    "train float batch": (_train({"train.batch_size": 2.5}), TypeError, r"^train.batch_size must be an int, got 2.5"),
+    "train bool flag": (_train({"env.from_pixels": "yes"}), TypeError, r"^env.from_pixels must be a bool, got 'yes'"),
+    "train task type": (_train({"env.task": 3}), TypeError, r"^env.task must be a str, got 3"),
+    "train empty task": (_train({"env.task": ""}), ValueError, r"^env.task must name an environment.*got ''"),
+    "train bool count": (_train({"env.num_envs": True}), TypeError, r"^env.num_envs must be an int, got True"),
+    "train logger": (_train({"logger.backend": "mlflow"}), ValueError, r"^logger.backend='mlflow' is unknown; choose"),
+    "train capacity": (_train({"train.replay_capacity": 10}), ValueError, r"^train.replay_capacity=10 cannot hold"),
+    "train keep": (_train({"checkpoint.keep": 0}), ValueError, r"^checkpoint.keep must be >= 1, got 0"),
+    "train skips": (_train({"train.max_nonfinite_skips": 0}), ValueError,
+                    r"^train.max_nonfinite_skips must be >= 1, got 0"),
+    "train threads": (_train({"threads": -1}), ValueError, r"^threads must be >= 0, got -1"),
+    "train video_every": (_train({"eval.video_every": -1}), ValueError, r"^eval.video_every must be >= 0, got -1"),
+    "train slices": (_train({"train.slices": "frames"}), ValueError, r"^train.slices='frames' is unknown; choose one of"),
+    "train replay device name": (_train({"train.replay_device": "gpu"}), ValueError,
+                                 r"^train.replay_device='gpu' is not a torch device"),
+    "train replay device cpu learner": (_train({"train.replay_device": "cuda"}), ValueError,
+                                        r"^train.replay_device='cuda' with device='cpu': replay lives on the CPU or"),
+    "train episode starts": (_train({"train.episode_starts": "zero"}), ValueError,
+                             r"^train.episode_starts='zero' is unknown"),
+    "train torchrl starts": (_train({"train.episode_starts": "torchrl"}), ValueError,
+                             r"^train.episode_starts='torchrl' .* use it with train.slices='episode' "
+                             r"\(got train.slices='stream'\)"),
+    "train short episodes": (_train({"train.slices": "episode", "env.time_limit": 40}), ValueError,
+                             r"^train.slices='episode' needs episodes of at least train.batch_length \+ 1 = 65 "
+                             r"frames; env.time_limit=40 at env.action_repeat=2 gives 21"),
+    "train random shift proprio": (_train({"train.random_shift": 3, "env.from_pixels": False}), ValueError,
+                                   r"^train.random_shift=3 needs pixels"),
     "hydra group": (_raises(configs_from_dict, {"oops": 1}), TypeError, r"unknown config entries \['oops'\]"),
     "hydra entry": (_raises(configs_from_dict, {"eval": {"often": 1}}), TypeError, r"eval.often"),
     "hydra renamed field": (_raises(configs_from_dict, {"train": {"steps": "1e5"}}), TypeError,
-                            r"TrainConfig.frames must be an int, got '1e5' \(str\). \(in the recipe, frames is train.steps\)"),
+                            r"^train.steps must be an int, got '1e5' \(str\).$"),
     "hydra group entry": (_raises(configs_from_dict, {"train": {"num_envs": 2}}), TypeError,
                           r"unknown config entry train.num_envs; expected \['batch_length'"),
     # barlow_twins_loss

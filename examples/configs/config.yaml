@@ -2,12 +2,13 @@
 # torchrl_r2.training.recipe.register_recipe() stores from the dataclasses, each default in one place:
 # model.* are the fields of torchrl_r2.R2DreamerConfig (each registered method's settings nested, e.g.
 # model.dreamer_pro.num_prototypes; model.method is model.rep_loss's other name, and reads as it unless
-# set), the other groups are torchrl_r2.training.TrainConfig's
-# (torchrl_r2.training.run_config.recipe_keys: env.task, train.steps, eval.every, logger.backend, seed, ...);
+# set), the other groups are torchrl_r2.training.TrainConfig's, under the same paths in Python
+# (cfg.env.task, cfg.train.steps, cfg.eval.every, cfg.logger.backend, cfg.seed, ...);
 # their docstrings document each field. env=dmc|metaworld|atari100k|crafter|memorymaze picks the
 # suite and preset=paper|cpu_demo|subtle|no_decoder|r2dreamer_da|half_batch|proprio_check
 # |metaworld_cpu_demo|atari100k|atari100k_cpu_demo|crafter|crafter_cpu_demo|memorymaze
-# |memorymaze_cpu_demo adds a preset; both list only what differs from the defaults.
+# |memorymaze_cpu_demo adds a preset; both list only what differs from the defaults (the CPU presets
+# share preset/cpu_base.yaml, and from pixels preset/cpu_pixels.yaml).
 # sweep=dmc_vision|dmc_subtle|metaworld is one of the paper's grids for a multirun (-m), with
 # resume=auto; hydra/launcher=submitit_slurm|submitit_local|ray (the plugins') or slurm|ray_cluster
 # (ours, sized for the paper's runs) runs its jobs. A multirun puts each run in

@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
@@ -14,11 +15,52 @@ CONFIGS = Path(__file__).resolve().parents[2] / "examples" / "configs"
 PRESETS = sorted(p.stem for p in (CONFIGS / "preset").glob("*.yaml"))
 
 
-def _compose(*overrides):
+#: Each CPU preset's composed config where it differs from the default composition, as a8fcae8 composed
+#: them (before the presets shared ``cpu_base`` / ``cpu_pixels``): dotted path -> value.
+PINNED = json.loads((Path(__file__).parent / "data" / "cpu_presets_composed.json").read_text())
+
+
+def _tree(*overrides) -> dict:
     register_recipe()
     with hydra.initialize_config_dir(config_dir=str(CONFIGS), version_base="1.3"):
         cfg = hydra.compose(config_name="config", overrides=list(overrides))
-    return configs_from_dict(OmegaConf.to_container(cfg, resolve=False), run_dir="/tmp/x")
+    return OmegaConf.to_container(cfg, resolve=False)
+
+
+def _compose(*overrides):
+    return configs_from_dict(_tree(*overrides), run_dir="/tmp/x")
+
+
+def _get(config, path: str):
+    for part in path.split("."):
+        config = getattr(config, part)
+    return config
+
+
+def _differences(tree: dict, default: dict, prefix: str = "") -> dict:
+    found = {}
+    for key in sorted(set(tree) | set(default)):
+        mine, theirs = tree.get(key, "<missing>"), default.get(key, "<missing>")
+        if isinstance(mine, dict) and isinstance(theirs, dict):
+            found.update(_differences(mine, theirs, f"{prefix}{key}."))
+        elif mine != theirs:
+            found[f"{prefix}{key}"] = mine
+    return found
+
+
+@pytest.mark.parametrize("preset", sorted(PINNED))
+def test_a_cpu_preset_composes_as_it_did_before_the_shared_base(preset):
+    tree, default = _tree(f"preset={preset}"), _tree()
+    for composed in (tree, default):
+        composed.pop("hydra", None)
+    assert _differences(tree, default) == PINNED[preset]
+
+
+def test_the_cpu_presets_share_one_base():
+    for preset in PINNED:
+        text = (CONFIGS / "preset" / f"{preset}.yaml").read_text()
+        assert "  - cpu_pixels" in text or "  - cpu_base" in text, preset
+        assert "warmup_updates" not in text and "threads" not in text, preset
 
 
 class TestPresets:
@@ -35,7 +77,7 @@ class TestPresets:
         model, train = _compose("preset=half_batch")
         assert (train.train.batch_size, train.train.batch_length, train.train.train_ratio) == (8, 64, 512)
         _, default = _compose()
-        assert (default.random_shift, default.batch_size) == (0, 16)
+        assert (default.train.random_shift, default.train.batch_size) == (0, 16)
 
     def test_the_cpu_demo_ends_with_ten_episodes_and_the_random_baseline(self):
         model, train = _compose("preset=cpu_demo")
@@ -50,11 +92,12 @@ class TestPresets:
         demo_model, demo = _compose("preset=cpu_demo")
         model, train = _compose("preset=cpu_learning_check")
         assert model == demo_model
-        same = ("task", "action_repeat", "batch_size", "batch_length", "train_ratio", "compile", "mixed_precision")
-        assert {k: getattr(train, k) for k in same} == {k: getattr(demo, k) for k in same}
+        same = ("env.task", "env.action_repeat", "train.batch_size", "train.batch_length", "train.train_ratio",
+                "train.compile", "train.mixed_precision")
+        assert {k: _get(train, k) for k in same} == {k: _get(demo, k) for k in same}
         assert (train.train.steps, train.eval.final_episodes, train.eval.random_baseline) == (60000, 10, True)
         _, default = _compose()
-        assert (default.final_episodes, default.random_baseline) == (10, False)
+        assert (default.eval.final_episodes, default.eval.random_baseline) == (10, False)
 
     @pytest.mark.parametrize("rep_loss", ["infonce", "dreamerpro"])
     def test_baselines_selectable(self, rep_loss):
@@ -133,7 +176,7 @@ class TestSuites:
 
     def test_the_memorymaze_presets_select_the_suite(self):
         _, paper = _compose("preset=memorymaze")
-        assert (paper.task, paper.frames, paper.device) == ("memory_maze_9x9", 50_050_000, "cuda")
+        assert (paper.env.task, paper.train.steps, paper.device) == ("memory_maze_9x9", 50_050_000, "cuda")
         model, train = _compose("preset=memorymaze_cpu_demo")
         assert (train.env.task, train.env.time_limit, train.env.action_repeat, train.train.steps) == ("memory_maze_9x9", 250, 1, 2000)
         assert (model.size, model.encoder, train.train.train_ratio, train.env.num_envs) == ("tiny", "torchrl", 32, 1)

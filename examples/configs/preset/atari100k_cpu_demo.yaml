@@ -7,21 +7,14 @@
 # policy on the same seeds ("final return A +- s (n) vs random B +- s (n)"). Measured:
 # benchmarks/results_atari.md.
 defaults:
+  - cpu_pixels
   - override /env: atari100k
 env:
   task: atari_breakout
   time_limit: 4000
-model:
-  size: tiny
-  encoder: torchrl
-  lr: 3.0e-4
-  warmup_updates: 50
 train:
   steps: 10000
-  batch_length: 32
   train_ratio: 64
-  steps_per_collect: 16
-  replay_capacity: 100000
 eval:
   every: 5000
   episodes: 2
@@ -32,4 +25,3 @@ logger:
   log_every: 2000
 checkpoint:
   every: 10000
-threads: 1

@@ -22,22 +22,17 @@
 # "final return A +- s (n) vs random B +- s (n)". A rendered evaluation episode costs 5-6 s
 # of CPU (a GIF 2.5 s), so the evaluations during training are 1 episode at 0 and 7.5k frames;
 # the curve also shows every training episode's return.
+defaults:
+  - cpu_pixels
 env:
   task: cartpole_swingup
-  num_envs: 1
   action_repeat: 4
 model:
-  size: tiny
-  encoder: torchrl
   cnn_kernel: 3
-  lr: 3.0e-4
-  warmup_updates: 50
 train:
   steps: 15000
   batch_length: 16
   train_ratio: 64
-  steps_per_collect: 16
-  replay_capacity: 100000
   compile: regional
 eval:
   every: 7500
@@ -48,4 +43,3 @@ logger:
   log_every: 1000
 checkpoint:
   every: 5000
-threads: 1

@@ -7,22 +7,17 @@
 # same seeds ("final return A +- s (n) vs random B +- s (n)"); the check passes when the final
 # return is at least 3 standard errors above random's. Measured: benchmarks/RESULTS.md,
 # "Learning checks".
+defaults:
+  - cpu_pixels
 env:
   task: cartpole_swingup
-  num_envs: 1
   action_repeat: 4
 model:
-  size: tiny
-  encoder: torchrl
   cnn_kernel: 3
-  lr: 3.0e-4
-  warmup_updates: 50
 train:
   steps: 60000
   batch_length: 16
   train_ratio: 64
-  steps_per_collect: 16
-  replay_capacity: 100000
   compile: regional
 eval:
   episodes: 2
@@ -32,4 +27,3 @@ logger:
   log_every: 2500
 checkpoint:
   every: 10000
-threads: 1

@@ -5,18 +5,11 @@
 # (achievement rates and Crafter score) and the random policy on the same seeds. Far too short to
 # learn much: it shows the pipeline (benchmarks/results_crafter.md has its measured time).
 defaults:
+  - cpu_pixels
   - override /env: crafter
-model:
-  size: tiny
-  encoder: torchrl
-  lr: 3.0e-4
-  warmup_updates: 50
 train:
   steps: 2000
-  batch_length: 32
   train_ratio: 32
-  steps_per_collect: 16
-  replay_capacity: 100000
 eval:
   every: 1000
   episodes: 1
@@ -26,4 +19,3 @@ logger:
   log_every: 1000
 checkpoint:
   every: 2000
-threads: 1

@@ -6,20 +6,13 @@
 # far too few to learn the task (the paper trains for 5.005e7). Measured: 706 s (123 updates) on the
 # shared 2-core CPU under load 5-7 (benchmarks/results_memorymaze.md).
 defaults:
+  - cpu_pixels
   - override /env: memorymaze
 env:
   time_limit: 250
-model:
-  size: tiny
-  encoder: torchrl
-  lr: 3.0e-4
-  warmup_updates: 50
 train:
   steps: 2000
-  batch_length: 32
   train_ratio: 32
-  steps_per_collect: 16
-  replay_capacity: 100000
 eval:
   every: 1000
   episodes: 1
@@ -29,4 +22,3 @@ logger:
   log_every: 500
 checkpoint:
   every: 2000
-threads: 1

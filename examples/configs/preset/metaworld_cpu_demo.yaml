@@ -3,21 +3,13 @@
 # pixels, the "tiny" model with TorchRL's stride-2 encoder, one env, a train ratio of 128 and a
 # faster learning rate than the paper's. Rendering (about 8 frames/s here) dominates the time.
 defaults:
+  - cpu_pixels
   - override /env: metaworld
 env:
   task: reach-v3
-  num_envs: 1
-model:
-  size: tiny
-  encoder: torchrl
-  lr: 3.0e-4
-  warmup_updates: 50
 train:
   steps: 5000
-  batch_length: 32
   train_ratio: 128
-  steps_per_collect: 16
-  replay_capacity: 100000
 eval:
   every: 2500
   episodes: 2
@@ -27,4 +19,3 @@ logger:
   log_every: 1000
 checkpoint:
   every: 5000
-threads: 1
