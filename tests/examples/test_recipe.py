@@ -15,7 +15,7 @@ from omegaconf import OmegaConf  # noqa: E402
 
 from torchrl_r2 import R2DreamerConfig  # noqa: E402
 from torchrl_r2.training import TrainConfig  # noqa: E402
-from torchrl_r2.training.run_config import configs_from_dict, recipe_defaults, recipe_keys  # noqa: E402
+from torchrl_r2.training.run_config import GROUPS, configs_from_dict, recipe_defaults  # noqa: E402
 from torchrl_r2.training.recipe import register_recipe  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -72,16 +72,22 @@ def _attribute(model: R2DreamerConfig, train: TrainConfig, key: str):
         for part in key.split(".")[1:]:
             value = getattr(value, part)
         return value
-    field = {dotted: name for name, dotted in recipe_keys().items()}[key]
-    return getattr(train, field)
+    value = train  # a run setting: its recipe path is its path in TrainConfig
+    for part in key.split("."):
+        value = getattr(value, part)
+    return value
+
+
+def _run_paths() -> set[str]:
+    """Every setting of TrainConfig by its path: ``env.task``, ..., ``seed``."""
+    paths = {f"{group}.{item.name}" for group, cls in GROUPS.items() for item in dataclasses.fields(cls)}
+    return paths | {item.name for item in dataclasses.fields(TrainConfig) if item.name not in GROUPS}
 
 
 class TestEveryFieldIsReachable:
     def test_the_composed_recipe_has_every_field_once(self):
         leaves = set(_leaves(_composed()))
-        expected = set(_model_fields()) | {"model.method"} | set(recipe_keys().values())
-        assert leaves == expected
-        assert len(recipe_keys()) == len(dataclasses.fields(TrainConfig))
+        assert leaves == set(_model_fields()) | {"model.method"} | _run_paths()
 
     def test_the_default_recipe_is_the_dataclass_defaults(self):
         model, train = configs_from_dict(_composed(), run_dir="/tmp/run")
@@ -125,14 +131,14 @@ class TestEveryFieldIsReachable:
     @pytest.mark.parametrize(
         ("override", "field", "value"),
         [
-            ("env.task=reacher_easy", "task", "reacher_easy"),
+            ("env.task=reacher_easy", "env.task", "reacher_easy"),
             ("model.rep_loss=infonce", "model.rep_loss", "infonce"),
             ("model.method=infonce", "model.rep_loss", "infonce"),
-            ("train.steps=2000", "frames", 2000),
-            ("eval.every=500", "eval_every", 500),
-            ("logger.backend=tensorboard", "logger", "tensorboard"),
-            ("checkpoint.every=700", "checkpoint_every", 700),
-            ("checkpoint.keep=3", "keep_checkpoints", 3),
+            ("train.steps=2000", "train.steps", 2000),
+            ("eval.every=500", "eval.every", 500),
+            ("logger.backend=tensorboard", "logger.backend", "tensorboard"),
+            ("checkpoint.every=700", "checkpoint.every", 700),
+            ("checkpoint.keep=3", "checkpoint.keep", 3),
             ("device=cuda", "device", "cuda"),
             ("seed=4", "seed", 4),
             ("model.dreamer_pro.num_prototypes=64", "model.dreamer_pro.num_prototypes", 64),
@@ -142,8 +148,7 @@ class TestEveryFieldIsReachable:
     )
     def test_the_readme_overrides(self, override, field, value):
         model, train = configs_from_dict(_composed(override), run_dir="/tmp/run")
-        got = _attribute(model, train, field) if field.startswith("model.") else getattr(train, field)
-        assert got == value
+        assert _attribute(model, train, field) == value
 
     def test_resume_continues_in_the_run_directory(self, tmp_path):
         _, train = configs_from_dict(_composed(f"resume={tmp_path}"), run_dir="/tmp/hydra_output")
@@ -188,6 +193,6 @@ def test_the_entry_point_composes_the_demo():
     job = yaml.safe_load(result.stdout)
     model, train = configs_from_dict(job, run_dir="/tmp/run")
     assert (train.env.task, train.train.steps, train.env.action_repeat, model.size, model.encoder) == (
-        "cartpole_swingup", 10_000, 4, "tiny", "torchrl"
+        "cartpole_swingup", 15_000, 4, "tiny", "torchrl"
     )
     assert (train.eval.random_baseline, train.eval.final_episodes, train.train.mixed_precision) == (True, 10, "auto")

@@ -53,7 +53,8 @@ def make_run_env(model: R2DreamerConfig, train: TrainConfig, seed: int) -> EnvBa
     Examples:
         >>> from torchrl_r2 import R2DreamerConfig
         >>> from torchrl_r2.training import RunEnvSettings, TrainConfig
-        >>> env = make_run_env(R2DreamerConfig(size="tiny"), TrainConfig(env=RunEnvSettings(task="cartpole_balance", from_pixels=False)), 0)
+        >>> config = TrainConfig(env=RunEnvSettings(task="cartpole_balance", from_pixels=False))
+        >>> env = make_run_env(R2DreamerConfig(size="tiny"), config, 0)
         >>> env.reset()["belief"].shape
         torch.Size([256])
     """

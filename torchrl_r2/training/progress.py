@@ -59,7 +59,9 @@ class Schedules:
 
     Examples:
         >>> from torchrl_r2.training import CheckpointSettings, EvalSettings, LoggerSettings, TrainConfig
-        >>> schedules = Schedules.from_config(TrainConfig(eval=EvalSettings(every=50), logger=LoggerSettings(log_every=10), checkpoint=CheckpointSettings(every=200)))
+        >>> config = TrainConfig(eval=EvalSettings(every=50), logger=LoggerSettings(log_every=10),
+        ...                      checkpoint=CheckpointSettings(every=200))
+        >>> schedules = Schedules.from_config(config)
         >>> schedules.state_dict()
         {'eval': 0, 'log': 10, 'checkpoint': 200}
     """
@@ -113,7 +115,7 @@ class RunCounters:
             saved: it is the saved ``traj_offset``).
 
     Examples:
-        >>> from torchrl_r2.training import CheckpointSettings, EvalSettings, LoggerSettings, TrainConfig
+        >>> from torchrl_r2.training import LoggerSettings, TrainConfig
         >>> train = TrainConfig(logger=LoggerSettings(log_every=100))
         >>> def new():
         ...     return RunCounters(Schedules.from_config(train), FrameStream(2, "pixels"), NonFiniteGuard())
