@@ -100,3 +100,19 @@ def test_an_old_run_resumes(old_run):
     summary = resumed.run()
     assert summary["frames"] >= 60 and summary["updates"] > trainer.updates
     assert read_config(run_dir)["train"]["steps"] == 60  # the resumed run writes the grouped layout
+
+
+def test_the_old_module_and_flat_names_answer_for_one_release():
+    from torchrl_r2.training import config as old_module
+
+    with pytest.deprecated_call(match="torchrl_r2.training.run_config"):
+        assert old_module.TrainConfig is TrainConfig
+    with pytest.deprecated_call(match="from_flat is deprecated"):
+        flat = TrainConfig.from_flat(task="cartpole_balance", from_pixels=False, time_limit=60, frames=40,
+                                     num_envs=1, steps_per_collect=10, batch_size=2, batch_length=4, train_ratio=8,
+                                     replay_capacity=200, eval_every=20, eval_episodes=1, final_episodes=1,
+                                     video_every=0, log_every=40, checkpoint_every=40, logger="none", threads=1,
+                                     progress=False, seed=3, run_dir="/run")
+    assert flat == _grouped(Path("/run"))
+    with pytest.deprecated_call(match="recipe_keys is deprecated"):
+        assert old_module.recipe_keys() == FLAT_NAMES

@@ -1,23 +1,13 @@
 """Deprecated: the run configuration moved to :mod:`torchrl_r2.training.run_config`.
 
-This module re-exports its names for one release and warns on import.
+Its names answer from here for one release, each with a ``DeprecationWarning`` when it is used.
 """
 from __future__ import annotations
 
+import importlib
 import warnings
 
-from torchrl_r2.training.run_config import (  # noqa: F401
-    COLLECTION_MODES,
-    ENV_BACKENDS,
-    LOGGER_BACKENDS,
-    TrainConfig,
-    check_device,
-    configs_from_dict,
-    recipe_defaults,
-    recipe_keys,
-)
-
-__all__ = [
+_MOVED = (
     "TrainConfig",
     "COLLECTION_MODES",
     "ENV_BACKENDS",
@@ -26,10 +16,15 @@ __all__ = [
     "configs_from_dict",
     "recipe_defaults",
     "recipe_keys",
-]
-
-warnings.warn(
-    "torchrl_r2.training.config is deprecated; import from torchrl_r2.training.run_config.",
-    DeprecationWarning,
-    stacklevel=2,
 )
+
+
+def __getattr__(name: str):
+    if name not in _MOVED:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    warnings.warn(
+        f"torchrl_r2.training.config.{name} is deprecated; import it from torchrl_r2.training.run_config.",
+        DeprecationWarning,
+        stacklevel=2,
+    )
+    return getattr(importlib.import_module("torchrl_r2.training.run_config"), name)
