@@ -39,11 +39,11 @@ def test_resolve_compile_mode():
 
 
 def test_train_config_compile_setting():
-    assert TrainConfig(env=RunEnvSettings(task="cartpole_swingup", num_envs=1)).compile == "off"
-    assert TrainConfig(env=RunEnvSettings(task="cartpole_swingup", num_envs=1), train=TrainSettings(compile=True)).compile == "full"
-    assert TrainConfig(env=RunEnvSettings(task="cartpole_swingup", num_envs=1), train=TrainSettings(compile="regional")).compile == "regional"
+    assert TrainConfig().train.compile == "off"
+    assert TrainSettings(compile=True).compile == "full"
+    assert TrainSettings(compile="regional").compile == "regional"
     with pytest.raises(ValueError, match=r"train\.compile must be one of"):
-        TrainConfig(env=RunEnvSettings(task="cartpole_swingup", num_envs=1), train=TrainSettings(compile="cells"))
+        TrainSettings(compile="cells")
 
 
 @pytest.mark.parametrize("action_spec", [None, OneHot(3)], ids=["continuous", "onehot"])

@@ -73,13 +73,22 @@ def test_trainer_runs_with_the_same_seed_match(tmp_path, monkeypatch):
     import torchrl  # noqa: F401  (torchrl before dm_control)
 
     pytest.importorskip("dm_control")
-    from torchrl_r2.training import CheckpointSettings, EvalSettings, LoggerSettings, RunEnvSettings, TrainConfig, TrainSettings, Trainer
+    from torchrl_r2.training import (
+        CheckpointSettings,
+        EvalSettings,
+        LoggerSettings,
+        RunEnvSettings,
+        TrainConfig,
+        TrainSettings,
+        Trainer,
+    )
 
     def losses(run_dir, seed) -> list[dict]:
         model = _config()
         train = TrainConfig(
             env=RunEnvSettings(task="cartpole_balance", from_pixels=False, time_limit=60, num_envs=2),
-            train=TrainSettings(steps=80, steps_per_collect=5, batch_size=2, batch_length=4, train_ratio=8, replay_capacity=1000),
+            train=TrainSettings(steps=80, steps_per_collect=5, batch_size=2, batch_length=4, train_ratio=8,
+                                replay_capacity=1000),
             eval=EvalSettings(every=10**9, episodes=1, video_every=0),
             logger=LoggerSettings(log_every=10**9, backend="none"),
             checkpoint=CheckpointSettings(every=10**9),

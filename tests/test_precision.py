@@ -60,7 +60,7 @@ class TestRule:
             TrainConfig(env=RunEnvSettings(task="cartpole_swingup"), train=TrainSettings(mixed_precision=bad))
 
     def test_auto_is_the_run_default(self):
-        assert TrainConfig(env=RunEnvSettings(task="cartpole_swingup")).mixed_precision == "auto"
+        assert TrainConfig(env=RunEnvSettings(task="cartpole_swingup")).train.mixed_precision == "auto"
 
     def test_the_record_is_plain_data(self):
         record = resolve_mixed_precision("auto", "cpu", probe=_no_bf16).as_dict()

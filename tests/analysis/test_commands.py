@@ -25,7 +25,15 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type  # noqa: E4
 
 from torchrl_r2.analysis import export, figures, load_policy, make_policy_env, saliency  # noqa: E402
 from torchrl_r2.analysis.runs import configs_from_saved, load_agent, read_eval_history  # noqa: E402
-from torchrl_r2.training import CheckpointSettings, EvalSettings, LoggerSettings, RunEnvSettings, TrainConfig, TrainSettings, Trainer  # noqa: E402
+from torchrl_r2.training import (  # noqa: E402
+    CheckpointSettings,
+    EvalSettings,
+    LoggerSettings,
+    RunEnvSettings,
+    TrainConfig,
+    TrainSettings,
+    Trainer,
+)
 from torchrl_r2.training.checkpoint import resolve_checkpoint  # noqa: E402
 from torchrl_r2.training.safe_load import ArtefactError  # noqa: E402
 
@@ -35,7 +43,8 @@ def finished_run(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("runs") / "reacher_easy_seed3"
     train = TrainConfig(
         env=RunEnvSettings(task="reacher_easy", image_size=32, time_limit=20, num_envs=1),
-        train=TrainSettings(steps=40, steps_per_collect=10, batch_size=2, batch_length=4, train_ratio=8, replay_capacity=100),
+        train=TrainSettings(steps=40, steps_per_collect=10, batch_size=2, batch_length=4, train_ratio=8,
+                            replay_capacity=100),
         eval=EvalSettings(every=20, episodes=1, video_every=0),
         logger=LoggerSettings(log_every=40, backend="none"),
         checkpoint=CheckpointSettings(every=40),

@@ -188,8 +188,8 @@ class TestSuite:
         assert (suite.title, suite.time_limit, suite.action_repeat) == ("Atari 100k", 108_000, 4)
         assert suite.tasks == ATARI100K_TASKS and len(ATARI100K_TASKS) == 26
         assert suite.observation_keys == ("pixels",) and not suite.extras
-        assert TrainConfig(env=RunEnvSettings(task="atari_pong")).time_limit == 108_000
-        assert TrainConfig(env=RunEnvSettings(task="atari_pong")).action_repeat == 4
+        assert RunEnvSettings(task="atari_pong").time_limit == 108_000
+        assert RunEnvSettings(task="atari_pong").action_repeat == 4
 
     def test_names_are_claimed_by_atari_only(self):
         assert all(suite_of(task) is SUITES["atari"] for task in ATARI100K_TASKS)

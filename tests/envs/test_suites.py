@@ -165,7 +165,7 @@ class TestSuiteTable:
     def test_train_config_takes_the_suite_defaults(self):
         train = TrainConfig(env=RunEnvSettings(task="reacher_subtle"))
         assert (train.env.time_limit, train.env.action_repeat) == (1000, 2)
-        assert TrainConfig(env=RunEnvSettings(task="walker_walk", action_repeat=4, time_limit=200)).action_repeat == 4
+        assert TrainConfig(env=RunEnvSettings(task="walker_walk", action_repeat=4, time_limit=200)).env.action_repeat == 4
         with pytest.raises(ValueError, match="task 'walker_wlak' is in no suite"):
             TrainConfig(env=RunEnvSettings(task="walker_wlak"))
 

@@ -43,7 +43,14 @@ import torchrl  # noqa: E402,F401  (torchrl before dm_control)
 pytest.importorskip("dm_control")
 
 from torchrl_r2 import R2DreamerConfig  # noqa: E402
-from torchrl_r2.training import CheckpointSettings, EvalSettings, LoggerSettings, RunEnvSettings, TrainConfig, TrainSettings  # noqa: E402
+from torchrl_r2.training import (  # noqa: E402
+    CheckpointSettings,
+    EvalSettings,
+    LoggerSettings,
+    RunEnvSettings,
+    TrainConfig,
+    TrainSettings,
+)
 from torchrl_r2.training.checkpoint import load_checkpoint, resolve_checkpoint  # noqa: E402
 from torchrl_r2.training.frames import TRAJ_KEY  # noqa: E402
 from torchrl_r2.training.replay import make_replay_buffer, stored_rows  # noqa: E402
@@ -61,10 +68,12 @@ def _configs(run_dir: Path, resume: bool, frames: int, memmap: bool, collection:
     model = R2DreamerConfig(size="tiny", imagination_horizon=2, warmup_updates=0, lr=1e-3)
     train = TrainConfig(
         env=RunEnvSettings(task="cartpole_balance", from_pixels=False, time_limit=60, num_envs=N),
-        train=TrainSettings(steps=frames, steps_per_collect=5, batch_size=2, batch_length=8, train_ratio=4, replay_capacity=CAPACITY, replay_memmap=memmap, collection=collection, weight_sync_every=2),
+        train=TrainSettings(steps=frames, steps_per_collect=5, batch_size=2, batch_length=8, train_ratio=4,
+                            replay_capacity=CAPACITY, replay_memmap=memmap, collection=collection,
+                            weight_sync_every=2),
         eval=EvalSettings(every=10**9, episodes=1, video_every=0),
         logger=LoggerSettings(log_every=40),
-        checkpoint=CheckpointSettings(every=20, keep=2),
+        checkpoint=CheckpointSettings(every=20, keep=2),  # a checkpoint every collection
         run_dir=str(run_dir),
         resume=str(run_dir) if resume else "",
         threads=1,

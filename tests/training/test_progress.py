@@ -26,7 +26,9 @@ class TestEvery:
 
 class TestSchedules:
     def test_a_new_run_evaluates_at_once_and_logs_and_checkpoints_one_interval_in(self):
-        schedules = Schedules.from_config(TrainConfig(eval=EvalSettings(every=50), logger=LoggerSettings(log_every=10), checkpoint=CheckpointSettings(every=200)))
+        config = TrainConfig(eval=EvalSettings(every=50), logger=LoggerSettings(log_every=10),
+                             checkpoint=CheckpointSettings(every=200))
+        schedules = Schedules.from_config(config)
         assert (schedules.eval.interval, schedules.log.interval, schedules.checkpoint.interval) == (50, 10, 200)
         assert schedules.state_dict() == {"eval": 0, "log": 10, "checkpoint": 200}
 

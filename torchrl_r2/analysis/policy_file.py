@@ -4,8 +4,9 @@
 writes it from a checkpoint; :func:`load_policy` turns it back into the recurrent TorchRL policy
 the run acted with (:meth:`~torchrl_r2.modules.DreamerNets.acting_policy`), for any collector.
 The file is ``torch.save`` of ``{"kind": "torchrl_r2.policy", "format": 1, "config": {"model",
-"env", "train", ...} (:func:`~torchrl_r2.training.run_config.saved_config`), "observation_shape", "action_space": {"kind", "sizes"}, "frames", "weights":
-{"encoder", "prior", "posterior", "actor": state dict}}``: tensors and plain data, read with
+"env", "train", ...}, "observation_shape", "action_space": {"kind", "sizes"}, "frames", "weights":
+{"encoder", "prior", "posterior", "actor": state dict}}`` (the config as
+:func:`~torchrl_r2.training.run_config.saved_config` writes it): tensors and plain data, read with
 ``torch.load(weights_only=True)`` (nothing in it can run code), without the replay, the critic,
 the world model's heads or the optimiser (about a third of a checkpoint's learner state at 12M).
 
@@ -62,8 +63,8 @@ def write_policy_file(agent: R2DreamerAgent, model: R2DreamerConfig, train: Trai
         >>> from torchrl_r2.training import RunEnvSettings, TrainConfig
         >>> agent = make_agent(R2DreamerConfig(size="tiny"), action_spec=OneHot(4))  # 64x64 pixels
         >>> out = f"{tempfile.mkdtemp()}/policy.pt"
-        >>> content = torch.load(write_policy_file(agent, agent.config, TrainConfig(env=RunEnvSettings(task="atari_pong")), out),
-        ...                      weights_only=True)
+        >>> config = TrainConfig(env=RunEnvSettings(task="atari_pong"))
+        >>> content = torch.load(write_policy_file(agent, agent.config, config, out), weights_only=True)
         >>> sorted(content["weights"]), content["action_space"], content["observation_shape"]
         (['actor', 'encoder', 'posterior', 'prior'], {'kind': 'one_hot', 'sizes': [4]}, [3, 64, 64])
     """
@@ -131,8 +132,8 @@ def load_policy(path: str | Path, *, device: torch.device | str = "cpu") -> Tens
         >>> from torchrl_r2.training import RunEnvSettings, TrainConfig
         >>> model = R2DreamerConfig(size="tiny")
         >>> agent = make_agent(model, action_dim=1, observation_shape=(5,))
-        >>> path = write_policy_file(agent, model, TrainConfig(env=RunEnvSettings(task="cartpole_balance", from_pixels=False)),
-        ...                          tempfile.mkdtemp() + "/policy.pt")
+        >>> config = TrainConfig(env=RunEnvSettings(task="cartpole_balance", from_pixels=False))
+        >>> path = write_policy_file(agent, model, config, tempfile.mkdtemp() + "/policy.pt")
         >>> policy = load_policy(path)
         >>> step = TensorDict({"observation": torch.zeros(5), "state": torch.zeros(128), "belief": torch.zeros(256),
         ...                    "previous_action": torch.zeros(1), "is_init": torch.ones(1, dtype=torch.bool)}, [])

@@ -106,8 +106,8 @@ def make_batched_env(model: R2DreamerConfig, config: TrainConfig, count: int, se
     Examples:
         >>> from torchrl_r2 import R2DreamerConfig
         >>> from torchrl_r2.training import RunEnvSettings, TrainConfig
-        >>> env = make_batched_env(R2DreamerConfig(size="tiny"),
-        ...                        TrainConfig(env=RunEnvSettings(task="cartpole_balance", from_pixels=False)), 2, seed=0)
+        >>> config = TrainConfig(env=RunEnvSettings(task="cartpole_balance", from_pixels=False))
+        >>> env = make_batched_env(R2DreamerConfig(size="tiny"), config, 2, seed=0)
         >>> type(env).__name__, env.batch_size
         ('SerialEnv', torch.Size([2]))
     """
