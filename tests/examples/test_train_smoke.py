@@ -258,12 +258,12 @@ class TestConfigs:
         [
             ({"eval": {"often": 1}}, TypeError, "eval.often"),
             ({"oops": 1}, TypeError, "oops"),
-            ({"train": {"batch_length": 1}}, ValueError, "batch_length must be >= 2"),
-            ({"logger": {"backend": "mlflow"}}, ValueError, "logger='mlflow'"),
+            ({"train": {"batch_length": 1}}, ValueError, "^train.batch_length must be >= 2"),
+            ({"logger": {"backend": "mlflow"}}, ValueError, "^logger.backend='mlflow'"),
             ({"model": {"barlow_twins": {"lambda_barlow": -1.0}}}, ValueError, "BarlowTwinsConfig.lambda_barlow"),
-            ({"eval": {"final_episodes": 0}}, ValueError, "final_episodes must be >= 1, got 0"),
-            ({"eval": {"final_episodes": 2.5}}, TypeError, "final_episodes must be an int"),
-            ({"eval": {"random_baseline": "yes"}}, TypeError, "random_baseline must be a bool"),
+            ({"eval": {"final_episodes": 0}}, ValueError, "^eval.final_episodes must be >= 1, got 0"),
+            ({"eval": {"final_episodes": 2.5}}, TypeError, "^eval.final_episodes must be an int"),
+            ({"eval": {"random_baseline": "yes"}}, TypeError, "^eval.random_baseline must be a bool"),
         ],
     )
     def test_invalid(self, cfg, error, message):

@@ -13,7 +13,7 @@ What this suite does, and what "frames" means here:
 * A frame is one Memory Maze step (one 4 Hz control step, 0.25 s of simulated time,
   one rendered image). The suite's default ``action_repeat`` is 1, so the default env
   gives the authors' data, one Memory Maze step per agent step, and the run's frame
-  counter (``TrainConfig.frames``: agent steps times ``action_repeat``) counts Memory
+  counter (``train.steps``: agent steps times ``action_repeat``) counts Memory
   Maze steps. The authors' counter reports twice as many: their ``1.001e8`` frames are
   ``50_050_000`` frames here (``env=memorymaze`` sets ``train.steps`` to that), and
   their curves' x-axis is twice ours for the same data.

@@ -87,7 +87,7 @@ class Suite:
             into one-hot ones). ``from_pixels=False`` is only asked of entries whose
             ``observation_keys`` hold ``"observation"``.
         time_limit (int): Default episode length in frames (``EnvSettings.time_limit=None``,
-            ``TrainConfig.time_limit=None``).
+            ``env.time_limit=None``).
         action_repeat (int): Default simulator frames per agent step.
         tasks (tuple of str, optional): The suite's listed tasks (the paper's). Defaults to ``()``.
         accepts (callable, optional): ``accepts(task) -> bool`` for names beyond ``tasks``

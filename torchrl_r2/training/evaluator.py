@@ -6,7 +6,7 @@ periodic evaluations, in an :class:`~torchrl_r2.training.eval_process.EvalProces
 (``eval.background``), and keeps the evaluation history. Each evaluation is
 appended to ``eval.jsonl``, redraws ``curve.png``, may write a GIF and logs
 ``eval/return``. Periodic evaluations reuse one env
-batch (``eval_episodes`` envs), which :meth:`Evaluator.close` closes. The final
+batch (``eval.episodes`` envs), which :meth:`Evaluator.close` closes. The final
 evaluation runs on ``final_episodes`` fresh envs, and the random baseline on the
 same env seeds. :meth:`Evaluator.summary` writes ``summary.json`` at the end of
 a run.
@@ -77,7 +77,7 @@ class Evaluator:
     Examples:
         Evaluation builds envs (needs dm_control), so this is a sketch::
 
-            evaluator = Evaluator(agent.policy, make_envs, train, run_dir, Every(train.eval_every, 0), "walker_walk")
+            evaluator = Evaluator(agent.policy, make_envs, train, run_dir, Every(train.eval.every, 0), "walker_walk")
             try:
                 evaluator.evaluate(frames=0)
             finally:

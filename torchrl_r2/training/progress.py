@@ -53,7 +53,7 @@ class Schedules:
     """The run's three schedules: evaluation (first at frame 0), logging and checkpoints.
 
     Args:
-        eval (Every): Periodic evaluation (``eval_every``).
+        eval (Every): Periodic evaluation (``eval.every``).
         log (Every): Metrics (``log_every``).
         checkpoint (Every): Checkpoints (``checkpoint_every``).
 
