@@ -259,7 +259,7 @@ class TestPolicyFile:
         assert (content["kind"], content["format"], sorted(content["weights"])) == (
             "torchrl_r2.policy", 1, ["actor", "encoder", "posterior", "prior"]
         )
-        assert content["config"]["train"]["task"] == "reacher_easy" and content["frames"] == trainer.frames
+        assert content["config"]["env"]["task"] == "reacher_easy" and content["frames"] == trainer.frames
         checkpoint = sum(p.stat().st_size for p in resolve_checkpoint(run).rglob("*") if p.is_file())
         assert policy_file.stat().st_size < checkpoint / 2  # no replay, critic, heads or optimiser state
 

@@ -63,7 +63,7 @@ def _check_finished(sweep_dir: Path) -> None:
         summary = _summary(run)
         assert summary["frames"] == 200 and summary["updates"] > 0, run
         config = json.loads((run / "config.json").read_text())
-        assert (config["train"]["seed"], config["train"]["run_dir"]) == (seed, str(run))
+        assert (config["seed"], config["run_dir"]) == (seed, str(run))
 
 
 @pytest.fixture(scope="module")

@@ -64,4 +64,4 @@ def test_metaworld_example_runs_from_pixels(tmp_path):
     assert summary["final_eval_success_rate"] in (0.0, 1.0)
     _check_success_entries(_evaluations(tmp_path), episodes=1)
     assert (tmp_path / "curve.png").is_file() and list((tmp_path / "videos").glob("*.gif"))
-    assert json.loads((tmp_path / "config.json").read_text())["train"]["time_limit"] == 60
+    assert json.loads((tmp_path / "config.json").read_text())["env"]["time_limit"] == 60
