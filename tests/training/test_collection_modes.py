@@ -12,6 +12,7 @@ from torchrl.collectors import Collector  # noqa: E402
 from torchrl_r2 import R2DreamerConfig  # noqa: E402
 from torchrl_r2.training import TrainConfig, Trainer  # noqa: E402
 from torchrl_r2.training.collection_modes import (  # noqa: E402
+from run_configs import train_config  # noqa: E402
     COLLECTION_MODES,
     CollectionMode,
     get_collection_mode,
@@ -41,20 +42,20 @@ class TestCollectionModes:
 
     def test_a_registered_name_is_a_valid_train_collection(self, counted_mode):
         assert "sync_counted" in COLLECTION_MODES
-        assert TrainConfig(collection="sync_counted").collection == "sync_counted"
+        assert TrainConfig.from_overrides({"train.collection": "sync_counted"}).train.collection == "sync_counted"
         with pytest.raises(ValueError, match="collection mode 'sync_counted' is already registered"):
             register_collection_mode(CollectionMode("sync_counted", Collector))
 
     def test_an_unknown_name_lists_the_registered_ones(self):
         with pytest.raises(ValueError, match=r"collection='later' is unknown; choose one of \('sync', 'async'\)"):
-            TrainConfig(collection="later")
+            TrainConfig.from_overrides({"train.collection": "later"})
         with pytest.raises(ValueError, match="collection='later' is unknown"):
             get_collection_mode("later")
 
     @pytest.mark.skipif(not __import__("importlib").util.find_spec("dm_control"), reason="needs dm_control")
     def test_the_trainer_collects_with_a_registered_mode(self, counted_mode, tmp_path):
         model = R2DreamerConfig(size="tiny", imagination_horizon=2, warmup_updates=0)
-        train = TrainConfig(
+        train = train_config(
             task="cartpole_balance", from_pixels=False, time_limit=40, frames=40, num_envs=2, steps_per_collect=5,
             batch_size=2, batch_length=4, train_ratio=4, replay_capacity=1000, eval_every=10**9, eval_episodes=1,
             final_episodes=1, video_every=0, checkpoint_every=10**9, run_dir=str(tmp_path), threads=1,

@@ -77,7 +77,7 @@ def loop_scalars(
         "updates": float(counters.updates),
         "skipped_updates": float(counters.guard.skipped),
         "env_faults": float(counters.env_faults),
-        # The measured train ratio (target: config.updates_per_step) and the learner's wait for data.
+        # The measured train ratio (target: config.train.updates_per_step) and the learner's wait for data.
         "updates_per_agent_step": counters.updates / max(counters.agent_steps, 1),
         "learner_wait_fraction": (now.wait - last.wait) / elapsed,
     }

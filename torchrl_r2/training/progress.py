@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
 
-from torchrl_r2.training.config import TrainConfig
+from torchrl_r2.training.run_config import TrainConfig
 from torchrl_r2.training.frames import FrameStream
 from torchrl_r2.training.guard import NonFiniteGuard
 
@@ -53,13 +53,15 @@ class Schedules:
     """The run's three schedules: evaluation (first at frame 0), logging and checkpoints.
 
     Args:
-        eval (Every): Periodic evaluation (``eval_every``).
+        eval (Every): Periodic evaluation (``eval.every``).
         log (Every): Metrics (``log_every``).
         checkpoint (Every): Checkpoints (``checkpoint_every``).
 
     Examples:
-        >>> from torchrl_r2.training import TrainConfig
-        >>> schedules = Schedules.from_config(TrainConfig(eval_every=50, log_every=10, checkpoint_every=200))
+        >>> from torchrl_r2.training import CheckpointSettings, EvalSettings, LoggerSettings, TrainConfig
+        >>> config = TrainConfig(eval=EvalSettings(every=50), logger=LoggerSettings(log_every=10),
+        ...                      checkpoint=CheckpointSettings(every=200))
+        >>> schedules = Schedules.from_config(config)
         >>> schedules.state_dict()
         {'eval': 0, 'log': 10, 'checkpoint': 200}
     """
@@ -72,9 +74,9 @@ class Schedules:
     def from_config(cls, train: TrainConfig) -> Schedules:
         """The schedules of a new run: an evaluation at once, the first log and checkpoint one interval in."""
         return cls(
-            eval=Every(train.eval_every, 0),
-            log=Every(train.log_every, train.log_every),
-            checkpoint=Every(train.checkpoint_every, train.checkpoint_every),
+            eval=Every(train.eval.every, 0),
+            log=Every(train.logger.log_every, train.logger.log_every),
+            checkpoint=Every(train.checkpoint.every, train.checkpoint.every),
         )
 
     def state_dict(self) -> dict[str, int]:
@@ -113,8 +115,8 @@ class RunCounters:
             saved: it is the saved ``traj_offset``).
 
     Examples:
-        >>> from torchrl_r2.training import TrainConfig
-        >>> train = TrainConfig(log_every=100)
+        >>> from torchrl_r2.training import LoggerSettings, TrainConfig
+        >>> train = TrainConfig(logger=LoggerSettings(log_every=100))
         >>> def new():
         ...     return RunCounters(Schedules.from_config(train), FrameStream(2, "pixels"), NonFiniteGuard())
         >>> counters = new()

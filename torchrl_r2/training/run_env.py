@@ -7,39 +7,39 @@ from torchrl.envs import EnvBase
 from torchrl_r2.config import R2DreamerConfig
 from torchrl_r2.envs import add_state_primer, make_env
 from torchrl_r2.modules.action_space import ActionSpace
-from torchrl_r2.training.config import TrainConfig
+from torchrl_r2.training.run_config import TrainConfig
 
 __all__ = ["agent_shapes", "make_run_env", "make_task_env"]
 
 
 def make_task_env(train: TrainConfig, seed: int, *, from_pixels: bool | None = None) -> EnvBase:
-    """``train.task`` built by :func:`~torchrl_r2.envs.make_env` with the run's settings, without the state primer.
+    """``train.env.task`` built by :func:`~torchrl_r2.envs.make_env` with the run's settings, without the state primer.
 
     Args:
         train (TrainConfig): Task, observations, image size, action repeat, episode length.
         seed (int): Env seed.
-        from_pixels (bool, optional): Replaces ``train.from_pixels``; the Trainer's
+        from_pixels (bool, optional): Replaces ``train.env.from_pixels``; the Trainer's
             random baseline asks for ``False`` (the same rewards and done flags, no
             rendering). Defaults to ``None`` (the run's).
 
     Examples:
-        >>> from torchrl_r2.training import TrainConfig
-        >>> env = make_task_env(TrainConfig(task="cartpole_balance"), 0, from_pixels=False)
+        >>> from torchrl_r2.training import RunEnvSettings, TrainConfig
+        >>> env = make_task_env(TrainConfig(env=RunEnvSettings(task="cartpole_balance")), 0, from_pixels=False)
         >>> sorted(env.observation_spec.keys())
         ['is_init', 'observation']
     """
     return make_env(
-        train.task,
-        from_pixels=train.from_pixels if from_pixels is None else from_pixels,
-        image_size=train.image_size,
-        action_repeat=train.action_repeat,
+        train.env.task,
+        from_pixels=train.env.from_pixels if from_pixels is None else from_pixels,
+        image_size=train.env.image_size,
+        action_repeat=train.env.action_repeat,
         seed=seed,
-        time_limit=train.time_limit,
+        time_limit=train.env.time_limit,
     )
 
 
 def make_run_env(model: R2DreamerConfig, train: TrainConfig, seed: int) -> EnvBase:
-    """``train.task`` built by :func:`~torchrl_r2.envs.make_env` with the run's settings, plus the state primer.
+    """``train.env.task`` built by :func:`~torchrl_r2.envs.make_env` with the run's settings, plus the state primer.
 
     The primer adds the recurrent entries (``state`` ``(stoch * classes,)``,
     ``belief`` ``(deter,)``, ``previous_action`` ``(A,)``, a one-hot for discrete
@@ -52,8 +52,9 @@ def make_run_env(model: R2DreamerConfig, train: TrainConfig, seed: int) -> EnvBa
 
     Examples:
         >>> from torchrl_r2 import R2DreamerConfig
-        >>> from torchrl_r2.training import TrainConfig
-        >>> env = make_run_env(R2DreamerConfig(size="tiny"), TrainConfig(task="cartpole_balance", from_pixels=False), 0)
+        >>> from torchrl_r2.training import RunEnvSettings, TrainConfig
+        >>> config = TrainConfig(env=RunEnvSettings(task="cartpole_balance", from_pixels=False))
+        >>> env = make_run_env(R2DreamerConfig(size="tiny"), config, 0)
         >>> env.reset()["belief"].shape
         torch.Size([256])
     """
