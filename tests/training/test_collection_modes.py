@@ -12,13 +12,13 @@ from torchrl.collectors import Collector  # noqa: E402
 from torchrl_r2 import R2DreamerConfig  # noqa: E402
 from torchrl_r2.training import TrainConfig, Trainer  # noqa: E402
 from torchrl_r2.training.collection_modes import (  # noqa: E402
-from run_configs import train_config  # noqa: E402
     COLLECTION_MODES,
     CollectionMode,
     get_collection_mode,
     register_collection_mode,
     unregister_collection_mode,
 )
+from run_configs import train_config  # noqa: E402
 
 
 @pytest.fixture
