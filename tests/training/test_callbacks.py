@@ -43,7 +43,7 @@ class TestLoopCallbacks:
         trainer, summary, seen = observed
         collects = [info for info in seen if info.event == "collect"]
         # 2 envs x 5 steps x action repeat per batch
-        per_batch = 2 * 5 * trainer.config.action_repeat
+        per_batch = 2 * 5 * trainer.config.env.action_repeat
         assert [info.frames for info in collects] == list(range(per_batch, summary["frames"] + 1, per_batch))
         assert all(info.batch.batch_size == torch.Size([2, 5]) for info in collects)
         assert all(info.metrics is None and info.record is None for info in collects)
@@ -54,7 +54,7 @@ class TestLoopCallbacks:
         assert [info.updates for info in updates] == list(range(1, summary["updates"] + 1))
         assert summary["updates"] > 0
         assert all("loss_model_barlow" in info.metrics.keys() for info in updates)
-        assert all(info.batch.batch_size[0] == trainer.config.batch_size for info in updates)
+        assert all(info.batch.batch_size[0] == trainer.config.train.batch_size for info in updates)
 
     def test_the_events_come_in_loop_order(self, observed):
         _, _, seen = observed
