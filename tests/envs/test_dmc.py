@@ -179,6 +179,33 @@ class TestMakeDmcEnv:
         assert make_dmc_env("quadruped_walk", camera_id=0).base_env.camera_id == 0
         assert make_dmc_env("fish_swim", image_size=16).base_env.camera_id == 3
 
+    def test_shadow_size_replaces_the_shadow_map_and_moves_few_pixels(self):
+        exact = make_dmc_env("cartpole_swingup", seed=0)
+        coarse = make_dmc_env("cartpole_swingup", seed=0, shadow_size=512)
+        assert exact.base_env.physics.model.vis.quality.shadowsize == 2048  # dm_control's own
+        assert coarse.base_env.physics.model.vis.quality.shadowsize == 512
+        actions = torch.linspace(-1.0, 1.0, 30).sin().unsqueeze(-1)
+        frames = []
+        for env in (exact, coarse):
+            td = env.reset()
+            shown = [td["pixels"]]
+            for action in actions:
+                td = step_mdp(env.step(td.set("action", action)))
+                shown.append(td["pixels"])
+            frames.append(torch.stack(shown).int())
+        changed = (frames[0] - frames[1]).abs().amax(1) > 0  # (steps, H, W) pixels
+        # the same scene: a shadow edge moves on a few pixels of some frames (measured 0.4 per frame)
+        assert 0 < changed.sum() < 0.01 * changed.numel()
+        torch.testing.assert_close(
+            make_dmc_env("cartpole_swingup", seed=0, shadow_size=2048).reset()["pixels"], exact.reset()["pixels"],
+            rtol=0, atol=0,
+        )
+
+    @pytest.mark.parametrize("shadow_size, error", [(0, ValueError), (256.0, TypeError), (True, TypeError)])
+    def test_bad_shadow_size(self, shadow_size, error):
+        with pytest.raises(error, match="shadow_size"):
+            make_dmc_env("cartpole_balance", shadow_size=shadow_size)
+
     def test_paper_tasks(self):
         assert isinstance(DMC_TASKS, tuple)
         assert len(DMC_TASKS) == len(set(DMC_TASKS)) == 20

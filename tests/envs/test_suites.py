@@ -216,6 +216,27 @@ class TestSuiteTable:
         finally:
             unregister_suite("frames")
 
+    def test_shadow_size_only_for_suites_with_a_shadow_map(self):
+        built = []
+        register_suite(Suite(name="shaded", title="Shaded", build=lambda task, settings: built.append(settings),
+                             time_limit=10, action_repeat=1, tasks=("shaded_task",), shadow_map=True))
+        register_suite(Suite(name="flat", title="Flat", build=_no_env, time_limit=10, action_repeat=1,
+                             tasks=("flat_task",)))
+        try:
+            with pytest.raises(ValueError, match=r"Flat \('flat_task'\) has none") as info:
+                make_env("flat_task", shadow_size=512)
+            assert "DeepMind Control" in str(info.value) and "Shaded" in str(info.value)
+            make_env("flat_task")  # None: nothing to apply
+            with pytest.raises(ValueError, match="shadow_size must be >= 1"):
+                make_env("shaded_task", shadow_size=0)
+            with pytest.raises(ValueError, match="shadow_size"):
+                SUITES["shaded"].make("shaded_task", EnvSettings(shadow_size=-3))
+            assert not built
+        finally:
+            unregister_suite("shaded")
+            unregister_suite("flat")
+        assert {name for name, suite in SUITES.items() if suite.shadow_map} == {"dmc", "dmc_subtle", "metaworld"}
+
     @pytest.mark.parametrize(
         "fields, error, match",
         [

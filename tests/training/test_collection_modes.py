@@ -40,6 +40,22 @@ class TestCollectionModes:
         assert repr(COLLECTION_MODES) == "('sync', 'async')"
         assert get_collection_mode("async").own_process and not get_collection_mode("sync").own_process
 
+    def test_the_async_collector_renders_with_one_llvmpipe_thread(self, monkeypatch):
+        import torchrl_r2.training.collection_modes as modes
+
+        started = {}
+        monkeypatch.setattr(modes, "start_async_collector", lambda make_env, policy, **kwargs: started.update(
+            make_env=make_env, kwargs=kwargs))
+        get_collection_mode("async").build(lambda: os.environ.get("LP_NUM_THREADS"), None, frames_per_batch=4)
+        factory = started["make_env"]
+        assert isinstance(factory, modes.OneRenderThread) and started["kwargs"]["num_sub_threads"] == 1
+        monkeypatch.delenv("LP_NUM_THREADS", raising=False)
+        assert factory() is None  # the learner's process keeps llvmpipe's threads
+        monkeypatch.setattr(modes.os, "getpid", lambda: factory.owner_pid + 1)
+        assert factory() == "1"  # another process (the collector's, after unpickling)
+        monkeypatch.setenv("LP_NUM_THREADS", "2")
+        assert factory() == "2"  # the user's own value stays
+
     def test_a_registered_name_is_a_valid_train_collection(self, counted_mode):
         assert "sync_counted" in COLLECTION_MODES
         assert TrainConfig.from_overrides({"train.collection": "sync_counted"}).train.collection == "sync_counted"

@@ -31,6 +31,7 @@ from torchrl.envs import InitTracker, TransformedEnv
 
 from torchrl_r2.envs.base import ActionRepeatEnv, FrameStep
 from torchrl_r2.envs.requirements import require_dm_control
+from torchrl_r2.validation import check_number
 from torchrl_r2.envs.suites import OBSERVATION_KEYS, SUITES, EnvSettings, Suite, register_suite
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -274,7 +275,8 @@ def dmc_env(dm_env, settings: EnvSettings, *, camera_id: int = 0) -> Transformed
 
     :class:`DMCEnv` (action repeat below a single render, truncation after
     ``settings.time_limit`` frames) and an :class:`~torchrl.envs.InitTracker`: what the
-    DMC and the DMC-Subtle builders return.
+    DMC and the DMC-Subtle builders return. ``settings.shadow_size`` (when set) replaces the
+    model's shadow-map size (dm_control's scenes: 2048) before anything is rendered.
 
     Args:
         dm_env: The environment, loaded with ``time_limit=inf``.
@@ -287,6 +289,10 @@ def dmc_env(dm_env, settings: EnvSettings, *, camera_id: int = 0) -> Transformed
         >>> type(env.base_env).__name__, env.base_env.max_agent_steps == DMC.time_limit // DMC.action_repeat
         ('DMCEnv', True)
     """
+    if settings.shadow_size is not None:
+        check_number("shadow_size", settings.shadow_size, integer=True, low=1)
+        # read when the physics makes its GL context, at its first render (none has happened yet)
+        dm_env.physics.model.vis.quality.shadowsize = settings.shadow_size
     env = DMCEnv(
         dm_env,
         from_pixels=settings.from_pixels,
@@ -336,6 +342,7 @@ def make_dmc_env(
     device: torch.device | str = "cpu",
     camera_id: int | None = None,
     time_limit: int | None = None,
+    shadow_size: int | None = None,
 ) -> TransformedEnv:
     """Builds a DMC or a DMC-Subtle task with its suite entry's builder (:func:`build_dmc`, ``build_dmc_subtle``).
 
@@ -360,6 +367,8 @@ def make_dmc_env(
             :func:`default_camera` (0; quadruped 2; fish 3). Defaults to ``None``.
         time_limit (int, optional): episode length in frames. Defaults to ``None``:
             the entry's.
+        shadow_size (int, optional): shadow-map size in texels. Defaults to ``None``: the
+            model's (2048), frames exactly dm_control's.
 
     Keys written: those of :class:`DMCEnv` plus ``"is_init"`` bool ``(1,)``.
 
@@ -380,11 +389,11 @@ def make_dmc_env(
     entry = subtle if subtle.claims(task) else DMC  # an unknown name: split_dmc_task lists both
     settings = EnvSettings(
         from_pixels=from_pixels, image_size=image_size, action_repeat=action_repeat, time_limit=time_limit,
-        seed=seed, device=device,
+        seed=seed, device=device, shadow_size=shadow_size,
     )
     return entry.build(task, entry.resolved(settings), camera_id=camera_id)
 
 
 #: The DMC suite's entry of :data:`~torchrl_r2.envs.SUITES`: DMC's defaults are written here only.
 DMC = register_suite(Suite(name="dmc", title="DeepMind Control", build=build_dmc, time_limit=1000, action_repeat=2,
-                           tasks=DMC_TASKS, accepts=is_dmc_task, observation_keys=OBSERVATION_KEYS))
+                           tasks=DMC_TASKS, accepts=is_dmc_task, observation_keys=OBSERVATION_KEYS, shadow_map=True))

@@ -256,4 +256,5 @@ def build_dmc_subtle(task: str, settings: EnvSettings, *, camera_id: int | None 
 #: length and action repeat.
 DMC_SUBTLE = register_suite(Suite(name="dmc_subtle", title="DMC-Subtle", build=build_dmc_subtle,
                                   time_limit=DMC.time_limit, action_repeat=DMC.action_repeat,
-                                  tasks=DMC_SUBTLE_TASKS, observation_keys=OBSERVATION_KEYS))
+                                  tasks=DMC_SUBTLE_TASKS, observation_keys=OBSERVATION_KEYS,
+                                  shadow_map=True))

@@ -18,6 +18,7 @@ def make_env(
     action_repeat: int | None = None,
     device: torch.device | str = "cpu",
     time_limit: int | None = None,
+    shadow_size: int | None = None,
 ) -> EnvBase:
     """Builds ``task`` with the suite that claims it (:func:`~torchrl_r2.envs.suite_of`, :meth:`~torchrl_r2.envs.Suite.make`).
 
@@ -33,17 +34,18 @@ def make_env(
             (``"reacher_subtle"``), a Meta-World MT1 name (``"assembly-v3"``,
             ``"assembly"``), an Atari game (``"atari_pong"``), a Crafter task (``"crafter_reward"``),
             a Memory Maze task (``"memory_maze_9x9"``), ...
-        seed, from_pixels, image_size, action_repeat, device, time_limit: The fields of
-            :class:`~torchrl_r2.envs.EnvSettings`, with its defaults; ``None`` for
-            ``action_repeat`` or ``time_limit`` keeps the suite entry's.
+        seed, from_pixels, image_size, action_repeat, device, time_limit, shadow_size: The
+            fields of :class:`~torchrl_r2.envs.EnvSettings`, with its defaults; ``None`` for
+            ``action_repeat`` or ``time_limit`` keeps the suite entry's, for ``shadow_size``
+            the task model's shadow map (DMC, DMC-Subtle and Meta-World take one).
 
     Returns:
         EnvBase: the env, batch size ``()``.
 
     Raises:
         ValueError: no suite claims ``task`` (the message lists every suite's tasks
-            and the closest names), or ``from_pixels=False`` for a suite without a
-            state vector.
+            and the closest names), ``from_pixels=False`` for a suite without a
+            state vector, or a ``shadow_size`` for a suite without a shadow map.
 
     Examples:
         >>> from torchrl_r2.envs import SUITES
@@ -53,6 +55,6 @@ def make_env(
     """
     settings = EnvSettings(
         from_pixels=from_pixels, image_size=image_size, action_repeat=action_repeat, time_limit=time_limit,
-        seed=seed, device=device,
+        seed=seed, device=device, shadow_size=shadow_size,
     )
     return suite_of(task).make(task, settings)

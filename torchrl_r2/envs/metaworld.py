@@ -366,18 +366,18 @@ def make_metaworld_env(
     """
     settings = EnvSettings(
         from_pixels=from_pixels, image_size=image_size, action_repeat=action_repeat, time_limit=time_limit,
-        seed=seed, device=device,
+        seed=seed, device=device, shadow_size=shadow_size,
     )
-    return build_metaworld(task, METAWORLD.resolved(settings), shadow_size=shadow_size)
+    return build_metaworld(task, METAWORLD.resolved(settings))
 
 
-def build_metaworld(task: str, settings: EnvSettings, *, shadow_size: int | None = None) -> TransformedEnv:
+def build_metaworld(task: str, settings: EnvSettings) -> TransformedEnv:
     """The :data:`METAWORLD` entry's builder (see :func:`make_metaworld_env`).
 
     Args:
         task (str): An MT1 task, with or without ``-v3``.
-        settings (EnvSettings): Resolved (:meth:`~torchrl_r2.envs.Suite.resolved`).
-        shadow_size (int, optional): See :class:`MetaWorldEnv`. Defaults to ``None``.
+        settings (EnvSettings): Resolved (:meth:`~torchrl_r2.envs.Suite.resolved`); its
+            ``shadow_size`` is :class:`MetaWorldEnv`'s.
 
     Examples:
         >>> env = build_metaworld("reach", METAWORLD.resolved(EnvSettings(from_pixels=False)))
@@ -400,7 +400,7 @@ def build_metaworld(task: str, settings: EnvSettings, *, shadow_size: int | None
         action_repeat=settings.action_repeat,
         time_limit=settings.time_limit,
         device=settings.device,
-        shadow_size=shadow_size,
+        shadow_size=settings.shadow_size,
     )
     return TransformedEnv(env, InitTracker())
 
@@ -408,5 +408,6 @@ def build_metaworld(task: str, settings: EnvSettings, *, shadow_size: int | None
 #: Meta-World MT1's entry of :data:`~torchrl_r2.envs.SUITES`: its defaults are written here only.
 METAWORLD = register_suite(Suite(name="metaworld", title="Meta-World MT1", build=build_metaworld, time_limit=500,
                                  action_repeat=2, tasks=METAWORLD_TASKS, accepts=is_metaworld_task,
-                                 observation_keys=OBSERVATION_KEYS, extras=MappingProxyType({"success": "successes"})))
+                                 observation_keys=OBSERVATION_KEYS, extras=MappingProxyType({"success": "successes"}),
+                                 shadow_map=True))
 

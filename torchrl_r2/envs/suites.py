@@ -24,7 +24,7 @@ import torch
 from torchrl.envs import EnvBase
 
 from torchrl_r2.envs.actions import one_hot_actions
-from torchrl_r2.validation import check_registration
+from torchrl_r2.validation import check_number, check_registration
 
 __all__ = [
     "OBSERVATION_KEYS",
@@ -55,6 +55,12 @@ class EnvSettings:
             the suite's (:attr:`Suite.time_limit`).
         seed (int, optional): Task seed. Defaults to ``0``.
         device (torch.device or str, optional): Output device. Defaults to ``"cpu"``.
+        shadow_size (int, optional): Side in texels of the MuJoCo scene's shadow map,
+            for the suites whose entry has ``shadow_map=True`` (DMC, DMC-Subtle,
+            Meta-World). Defaults to ``None``: the task model's own (DMC 2048,
+            Meta-World 4096), so frames are exactly the suite's. A smaller map renders
+            faster on a software renderer and moves shadow edges only (measured in
+            ``benchmarks/RESULTS.md``).
 
     Examples:
         >>> from torchrl_r2.envs import SUITES, EnvSettings
@@ -69,6 +75,7 @@ class EnvSettings:
     time_limit: int | None = None
     seed: int = 0
     device: torch.device | str = "cpu"
+    shadow_size: int | None = None
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -99,6 +106,9 @@ class Suite:
             records (``{"success": "successes"}``): an episode counts when the flag is
             set at any of its steps, and the fraction of such episodes is logged as
             ``<flag>_rate``. Defaults to none.
+        shadow_map (bool, optional): Its builder honours ``EnvSettings.shadow_size`` (a
+            MuJoCo scene with a shadow map). :meth:`make` refuses a ``shadow_size``
+            for an entry without one. Defaults to ``False``.
         metrics (Mapping[str, callable], optional): Suite scores computed from an
             evaluation's record (its extras' rates), ``name -> metric(record) -> float``
             (Crafter's ``{"crafter_score": evaluation_crafter_score}``); each goes into
@@ -122,6 +132,7 @@ class Suite:
     accepts: Callable[[str], bool] | None = None
     observation_keys: tuple[str, ...] = ("pixels",)
     extras: Mapping[str, str] = field(default_factory=lambda: MappingProxyType({}))
+    shadow_map: bool = False
     metrics: Mapping[str, Callable[[Mapping], float]] = field(default_factory=lambda: MappingProxyType({}))
 
     def episode(self, action_repeat: int | None = None, time_limit: int | None = None) -> dict[str, int]:
@@ -159,7 +170,9 @@ class Suite:
             settings (EnvSettings, optional): Defaults to ``EnvSettings()``.
 
         Raises:
-            ValueError: ``from_pixels=False`` for a suite without a state vector.
+            ValueError: ``from_pixels=False`` for a suite without a state vector, or a
+                ``shadow_size`` that is not a positive ``int`` or that this suite
+                cannot apply (``shadow_map=False``).
 
         Examples:
             >>> from torchrl_r2.envs import SUITES, EnvSettings
@@ -173,6 +186,14 @@ class Suite:
                 f"{self.title} ({task!r}) has no state vector: its observations are {self.observation_keys}; "
                 "use from_pixels=True."
             )
+        if settings.shadow_size is not None:
+            if not self.shadow_map:
+                takers = ", ".join(suite.title for suite in SUITES.values() if suite.shadow_map)
+                raise ValueError(
+                    f"shadow_size={settings.shadow_size!r} applies to the suites that render a MuJoCo shadow map "
+                    f"({takers}); {self.title} ({task!r}) has none: leave shadow_size None."
+                )
+            check_number("shadow_size", settings.shadow_size, integer=True, low=1)
         return one_hot_actions(self.build(task, settings))
 
     def claims(self, task: str) -> bool:

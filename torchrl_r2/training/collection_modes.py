@@ -10,7 +10,8 @@ must be ``[num_envs, t]`` (``[t]`` for a single serial env), as the frame stream
 
 The built-in modes are ``"sync"`` (TorchRL's ``Collector`` in the learner's process: collect,
 then train, in turn) and ``"async"`` (an ``AsyncCollector``, which collects the next batch in
-its own process while the learner trains). :func:`register_collection_mode` adds one; the run
+its own process while the learner trains; that process renders with one Mesa llvmpipe thread,
+:class:`OneRenderThread`, so that its frames do not preempt the learner). :func:`register_collection_mode` adds one; the run
 config accepts every registered name.
 
 Starting the ``async`` collector never hangs and never hides why it failed. Everything its
@@ -28,6 +29,7 @@ shared-memory weight sync blocks the interpreter forever).
 from __future__ import annotations
 
 import multiprocessing
+import os
 import pickle
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -39,6 +41,7 @@ from torchrl.weight_update import SharedMemWeightSyncScheme
 __all__ = [
     "COLLECTION_MODES",
     "CollectionMode",
+    "OneRenderThread",
     "WorkerStartError",
     "get_collection_mode",
     "register_collection_mode",
@@ -171,9 +174,52 @@ def kill_process(process) -> None:
         pass
 
 
+class OneRenderThread:
+    """An env factory that first gives Mesa's software renderer one thread in the process that calls it.
+
+    The ``async`` collector's process renders on the cores the learner computes on.
+    llvmpipe starts one render thread per core by default (``LP_NUM_THREADS``), so
+    each frame briefly takes every core and preempts the learner's thread: measured on
+    a 2-core AMD EPYC (AVX2), the cpu_demo learner took 0.82 s per update beside a
+    render loop with the default threads and 0.68 s beside one with a single thread,
+    as alone (``benchmarks/RESULTS.md``, issue 21). A value the user set is kept. The
+    variable is read when a process makes its first GL context, so it is set before
+    the envs are built, and only in a process other than the one that made the
+    factory: the learner's own renders (its evaluations) keep every thread.
+
+    Args:
+        make_env (Callable[[], EnvBase]): The collector's env factory (picklable).
+
+    Examples:
+        >>> import os
+        >>> factory = OneRenderThread(lambda: os.environ.get("LP_NUM_THREADS", "unset"))
+        >>> saved = os.environ.pop("LP_NUM_THREADS", None)
+        >>> factory()  # in the process that made it: left alone
+        'unset'
+        >>> factory.owner_pid = -1  # as in the collector's process
+        >>> factory()
+        '1'
+        >>> os.environ["LP_NUM_THREADS"] = "3"  # a value the user set stays
+        >>> factory()
+        '3'
+        >>> _ = os.environ.pop("LP_NUM_THREADS") if saved is None else os.environ.update(LP_NUM_THREADS=saved)
+    """
+
+    def __init__(self, make_env: Callable):
+        self.make_env = make_env
+        self.owner_pid = os.getpid()
+
+    def __call__(self, *args, **kwargs):
+        if os.getpid() != self.owner_pid:
+            os.environ.setdefault("LP_NUM_THREADS", "1")
+        return self.make_env(*args, **kwargs)
+
+
 def _async_collector(make_env, policy, **kwargs) -> AsyncCollector:
     # One collector process holds all the envs: its batches are [num_envs, t], as the frame stream needs.
-    return start_async_collector(make_env, policy, num_threads=torch.get_num_threads(), num_sub_threads=1, **kwargs)
+    return start_async_collector(
+        OneRenderThread(make_env), policy, num_threads=torch.get_num_threads(), num_sub_threads=1, **kwargs
+    )
 
 
 register_collection_mode(CollectionMode("sync", Collector))

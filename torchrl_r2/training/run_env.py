@@ -35,6 +35,7 @@ def make_task_env(train: TrainConfig, seed: int, *, from_pixels: bool | None = N
         action_repeat=train.env.action_repeat,
         seed=seed,
         time_limit=train.env.time_limit,
+        shadow_size=train.env.shadow_size,
     )
 
 

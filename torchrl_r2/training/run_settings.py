@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from typing import ClassVar
 
 from torchrl_r2.cells import resolve_compile_mode
-from torchrl_r2.envs import suite_of
+from torchrl_r2.envs import SUITES, suite_of
 from torchrl_r2.training.collection_modes import COLLECTION_MODES  # the registered modes: sync, async, ...
 from torchrl_r2.training.frames import EPISODE_STARTS
 from torchrl_r2.training.replay import SLICES
@@ -128,6 +128,12 @@ class RunEnvSettings(_Group):
             as truncated and ``env_faults`` counts the fault
             (:class:`~torchrl_r2.training.collection.TrainingCollection`). The
             evaluation envs stay serial. Defaults to ``"serial"``.
+        shadow_size (int, optional): Side in texels of the MuJoCo shadow map that every
+            env of the run (training and evaluation) renders with, for DMC, DMC-Subtle
+            and Meta-World (:class:`~torchrl_r2.envs.EnvSettings`). ``None`` (the
+            default) keeps the task model's, so the frames are the suite's own.
+            ``preset=cpu_demo`` sets 512: on a software renderer the 2048 map is most of
+            a DMC frame's cost, and a 512 map moves shadow edges on a handful of pixels.
 
     Examples:
         >>> env = RunEnvSettings(task="cartpole_swingup")
@@ -142,6 +148,7 @@ class RunEnvSettings(_Group):
     time_limit: int | None = setting(None, min=1)
     num_envs: int = setting(16, min=1)
     backend: str = setting("serial", choices=ENV_BACKENDS)
+    shadow_size: int | None = setting(None, min=1)
     path: ClassVar[str] = "env"
 
     def __post_init__(self) -> None:
@@ -161,6 +168,12 @@ class RunEnvSettings(_Group):
         if self.time_limit < self.action_repeat:
             raise ValueError(
                 f"env.time_limit must be >= env.action_repeat ({self.action_repeat}) frames, got {self.time_limit}."
+            )
+        if self.shadow_size is not None and not suite_of(self.task).shadow_map:
+            takers = ", ".join(suite.title for suite in SUITES.values() if suite.shadow_map)
+            raise ValueError(
+                f"env.shadow_size applies to the suites that render a MuJoCo shadow map ({takers}); "
+                f"{suite_of(self.task).title} ({self.task!r}) has none: leave it null, got {self.shadow_size}."
             )
 
 

@@ -27,12 +27,15 @@ defaults:
 env:
   task: cartpole_swingup
   action_repeat: 4
+  shadow_size: 512
 model:
   cnn_kernel: 3
 train:
   steps: 15000
   batch_length: 16
   train_ratio: 64
+  collection: async
+  weight_sync_every: 4
   compile: regional
 eval:
   every: 7500

@@ -1,9 +1,9 @@
 # @package _global_
 # A longer learning check from pixels with the main job's settings (preset cpu_demo: pixel
 # cartpole_swingup, "tiny" model, TorchRL's stride-2 encoder with 3x3 kernels, 16x16 replayed
-# segments, one env, action repeat 4, train ratio 64, lr 3e-4 with a 50-update warm-up,
-# precision chosen by the machine, regional compilation) for 60k frames: 3,750 updates, about
-# an hour of this 2-core CPU. It ends with 10 evaluation episodes and the random policy on the
+# segments, one env, action repeat 4, train ratio 64, lr 3e-4 with a 50-update warm-up, a 512
+# shadow map, collection in its own process, precision chosen by the machine, regional
+# compilation) for 60k frames: 3,750 updates, about 45 minutes of a 2-core AVX2 CPU. It ends with 10 evaluation episodes and the random policy on the
 # same seeds ("final return A +- s (n) vs random B +- s (n)"); the check passes when the final
 # return is at least 3 standard errors above random's. Measured: benchmarks/RESULTS.md,
 # "Learning checks".
@@ -12,12 +12,15 @@ defaults:
 env:
   task: cartpole_swingup
   action_repeat: 4
+  shadow_size: 512
 model:
   cnn_kernel: 3
 train:
   steps: 60000
   batch_length: 16
   train_ratio: 64
+  collection: async
+  weight_sync_every: 4
   compile: regional
 eval:
   episodes: 2
