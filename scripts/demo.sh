@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The main job: set up, then a short real training run on CPU (preset cpu_demo: pixel
-# cartpole_swingup, tiny model, about 14 minutes on 2 idle cores). Extra arguments are Hydra
-# overrides, e.g. `bash scripts/demo.sh env.task=reacher_easy`.
+# cartpole_swingup, tiny model; 8 minutes on 2 idle AVX2 cores of an AMD EPYC Zen 3, 14 on a
+# Zen 1). Extra arguments are Hydra overrides, e.g. `bash scripts/demo.sh env.task=reacher_easy`.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh

@@ -196,9 +196,10 @@ class TestMakeDmcEnv:
         changed = (frames[0] - frames[1]).abs().amax(1) > 0  # (steps, H, W) pixels
         # the same scene: a shadow edge moves on a few pixels of some frames (measured 0.4 per frame)
         assert 0 < changed.sum() < 0.01 * changed.numel()
+        # an explicit 2048 is dm_control's own map: the same first frame, bit for bit
         torch.testing.assert_close(
-            make_dmc_env("cartpole_swingup", seed=0, shadow_size=2048).reset()["pixels"], exact.reset()["pixels"],
-            rtol=0, atol=0,
+            make_dmc_env("cartpole_swingup", seed=0, shadow_size=2048).reset()["pixels"],
+            frames[0][0].to(torch.uint8), rtol=0, atol=0,
         )
 
     @pytest.mark.parametrize("shadow_size, error", [(0, ValueError), (256.0, TypeError), (True, TypeError)])

@@ -21,6 +21,7 @@ from torchrl_r2.envs import (  # noqa: E402
     METAWORLD_TASKS,
     SUITES,
     ActionRepeatEnv,
+    EnvSettings,
     FrameStep,
     OneHotActions,
     Suite,
@@ -220,13 +221,13 @@ class TestSuiteTable:
         built = []
         register_suite(Suite(name="shaded", title="Shaded", build=lambda task, settings: built.append(settings),
                              time_limit=10, action_repeat=1, tasks=("shaded_task",), shadow_map=True))
-        register_suite(Suite(name="flat", title="Flat", build=_no_env, time_limit=10, action_repeat=1,
-                             tasks=("flat_task",)))
+        register_suite(Suite(name="flat", title="Flat", time_limit=10, action_repeat=1, tasks=("flat_task",),
+                             build=lambda task, settings: Scripted(from_pixels=False, time_limit=10)))
         try:
             with pytest.raises(ValueError, match=r"Flat \('flat_task'\) has none") as info:
                 make_env("flat_task", shadow_size=512)
             assert "DeepMind Control" in str(info.value) and "Shaded" in str(info.value)
-            make_env("flat_task")  # None: nothing to apply
+            assert isinstance(make_env("flat_task"), Scripted)  # None: nothing to apply
             with pytest.raises(ValueError, match="shadow_size must be >= 1"):
                 make_env("shaded_task", shadow_size=0)
             with pytest.raises(ValueError, match="shadow_size"):

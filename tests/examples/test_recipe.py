@@ -105,7 +105,7 @@ class TestEveryFieldIsReachable:
             "logger.wandb_mode": "online", "run_dir": "/tmp/elsewhere", "resume": "/tmp/no_run", "device": "cuda",
         }
         special = {"env.time_limit": 500, "env.action_repeat": 4, "model.cnn_mults": [3, 4],
-                   "train.mixed_precision": True}
+                   "train.mixed_precision": True, "env.shadow_size": 512}
 
         def changed(key, value):
             if key in strings or key in special:

@@ -248,12 +248,17 @@ _RENAMED = {
 }
 
 
+#: Settings added after the grouped layout: no old ``config.json`` holds them, so they have no flat name.
+_NEWER_THAN_FLAT = frozenset({"env.shadow_size"})
+
+
 def _flat_names() -> dict[str, str]:
     names = {}
     for group, cls in GROUPS.items():
         for item in dataclasses.fields(cls):
             path = f"{group}.{item.name}"
-            names[_RENAMED.get(path, item.name)] = path
+            if path not in _NEWER_THAN_FLAT:
+                names[_RENAMED.get(path, item.name)] = path
     for item in dataclasses.fields(TrainConfig):
         if item.name not in GROUPS:
             names[item.name] = item.name

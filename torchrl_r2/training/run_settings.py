@@ -186,9 +186,10 @@ class TrainSettings(_Group):
         steps_per_collect (int): Agent steps per env between two update phases. Defaults to ``4``.
         collection (str): One of :data:`COLLECTION_MODES`. ``"sync"``: collect
             ``steps_per_collect`` steps per env, then train, in turn, in this process
-            (bitwise reproducible). ``"async"``: a TorchRL ``AsyncCollector`` steps the
-            envs in a process of its own with a copy of the policy, collecting the next
-            batch while the learner trains on the frames stored so far. The train ratio
+            (bitwise reproducible on one CPU type). ``"async"``: a TorchRL
+            ``AsyncCollector`` steps the envs in a process of its own with a copy of the
+            policy, collecting the next batch while the learner trains on the frames
+            stored so far. The train ratio
             still holds: the learner runs the updates the stored frames allow and then
             waits for the next batch when it is ahead; the collector, one batch ahead at
             most, waits for the learner to take its batch. Not reproducible bitwise (the

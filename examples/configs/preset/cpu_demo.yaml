@@ -1,6 +1,7 @@
 # @package _global_
 # The main job: a short real R2-Dreamer run from pixels that fits 15 minutes of 2 idle cores on
-# both CPU classes (AVX2 without native bf16, and AVX-512 with bf16). Why each setting
+# both CPU classes (AVX2 without native bf16: measured 7.7 min on an AMD EPYC Zen 3 and 13.7 on a
+# Zen 1; AVX-512 with bf16: about 5-7 min, derived). Why each setting
 # (measured in benchmarks/RESULTS.md, "The main job on every CPU", issue 21):
 # - pixel cartpole_swingup: the DMC task a small model learns soonest from pixels;
 # - one env, action repeat 4 (PlaNet's choice for cartpole; the paper uses 2): twice the task time
@@ -9,18 +10,26 @@
 #   segments: on AVX2 in float32 the convolutions are half the update and run at the CPU's peak,
 #   so only fewer FLOPs help; 3x3 instead of 5x5 and 16 instead of 32 steps per segment cut the
 #   update from 1.68 s to 0.74 s (eager, one thread) with learning intact;
-# - 15k frames at a train ratio of 64 (937 updates): one seed in three collapsed with 10k frames
-#   and ratio 96; more frames and fewer updates per frame kept every seed learning;
-# - lr 3e-4 with a 50-update warm-up: the paper's 4e-5 learns nothing in 937 updates, 2e-4 less
+# - 15k frames at a train ratio of 64 (933 updates): one seed in three collapsed with 10k frames
+#   and ratio 96; more frames and fewer updates per frame kept every seed learning (ratio 48 on
+#   15k frames, 703 updates, collapsed on seed 0);
+# - lr 3e-4 with a 50-update warm-up: the paper's 4e-5 learns nothing in 933 updates, 2e-4 less
 #   than 3e-4;
 # - train.mixed_precision stays "auto" (bf16 only where the CPU computes it natively: on AVX2 a
 #   bf16 matmul is 35x slower than float32) and regional compilation of the learner's per-step
 #   cells (faster than eager on both classes once compiled; about 70 s of TorchInductor compile
 #   on the first update, which needs the C++ compiler scripts/setup.sh installs;
-#   train.compile=off runs eager).
+#   train.compile=off runs eager);
+# - collection in its own process (train.collection=async, the weights sent after every batch's
+#   4 updates): the one training env renders on the second core while the learner trains on the
+#   first, so the 3,750 training frames (50 ms each on the AVX2 machine) no longer add to the
+#   learner's time; the collector renders with one llvmpipe thread, which leaves the learner alone;
+# - env.shadow_size=512 instead of dm_control's 2048: the shadow map is most of a frame's cost on
+#   Mesa's software renderer (cartpole 41 -> 25 ms a frame), and on a 64x64 frame a 512 map moves
+#   shadow edges on about 0.4 pixels a frame.
 # It ends with 10 evaluation episodes and the random policy on the same seeds, printed as
-# "final return A +- s (n) vs random B +- s (n)". A rendered evaluation episode costs 5-6 s
-# of CPU (a GIF 2.5 s), so the evaluations during training are 1 episode at 0 and 7.5k frames;
+# "final return A +- s (n) vs random B +- s (n)". A rendered evaluation episode costs about 7 s
+# (a GIF 2.5 s more), so the evaluations during training are 1 episode at 0 and 7.5k frames;
 # the curve also shows every training episode's return.
 defaults:
   - cpu_pixels
