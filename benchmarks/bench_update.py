@@ -79,6 +79,29 @@ def _cpu_model() -> str:
     return platform.processor() or "unknown"
 
 
+def _cpu_family_model() -> str | None:
+    """``"family F model M"`` of an x86 CPU (``/proc/cpuinfo``), else ``None``.
+
+    One model name can hide several cores: a VM reports "AMD EPYC" for a Zen 1 (family 23
+    model 1) and a Zen 3 (family 25 model 1) alike, whose vector units time differently.
+    """
+    fields = {}
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                name, _, value = line.partition(":")
+                name = name.strip()
+                if name in ("cpu family", "model") and name not in fields:
+                    fields[name] = value.strip()
+                if not line.strip() and fields:  # the first processor's block is enough
+                    break
+    except OSError:
+        return None
+    if set(fields) != {"cpu family", "model"}:
+        return None
+    return f"family {fields['cpu family']} model {fields['model']}"
+
+
 def machine_info(device: torch.device) -> dict:
     """Versions, threads and hardware of this process (recorded with every result)."""
     info = {
@@ -89,6 +112,7 @@ def machine_info(device: torch.device) -> dict:
         "omp_num_threads": os.environ.get("OMP_NUM_THREADS"),
         "cpus": os.cpu_count(),
         "cpu_model": _cpu_model(),
+        "cpu_family_model": _cpu_family_model(),
         "cpu_capability": torch.backends.cpu.get_cpu_capability(),
         "native_bf16": native_bf16("cpu")[0],
         "machine": platform.machine(),

@@ -20,8 +20,11 @@ compiles the regional cells), in units of the same matmul workload.
 The unit ratios depend on the CPU (its vector units speed the matmul and the update
 differently: a 2-core Intel Xeon with AVX-512 and bf16 reads about 24 where an AVX2-only
 AMD EPYC reads about 13-16), and one model name ("AMD EPYC") can name CPUs of either kind,
-so ``baseline.json`` keys its ``"machines"`` by :func:`machine_key`: the model name, torch's
-CPU capability (the vector ISA) and whether the CPU computes bf16 natively. On a machine
+and one name can also hide cores of one class that time differently (a Zen 1 reads
+``cpu_demo/matmul`` 4.3 where a Zen 3 reads 6.2), so ``baseline.json`` keys its
+``"machines"`` by :func:`machine_key`: the model name with the x86 family and model, torch's
+CPU capability (the vector ISA) and whether the CPU computes bf16 natively (an entry that
+recorded no family serves every family of its name and class). On a machine
 with an entry every ratio is checked against it (``tolerance``). On any other machine the
 machine-independent ``dreamer/r2dreamer`` is checked against the lowest baseline of all
 machines, and each unit ratio against the highest baseline of the machines of its class
@@ -121,17 +124,36 @@ def measured_ratios(result: Mapping) -> dict[str, float]:
 
 
 def machine_key(machine: Mapping) -> str:
-    """The ``baseline.json`` key of a machine: model name, vector ISA and native bf16.
+    """The ``baseline.json`` key of a machine: model name (and x86 family and model), vector ISA, native bf16.
 
     Args:
-        machine (mapping): ``bench_update.machine_info``: ``cpu_model``, ``cpu_capability``, ``native_bf16``.
+        machine (mapping): ``bench_update.machine_info``: ``cpu_model``, ``cpu_capability``,
+            ``native_bf16`` and, where ``/proc/cpuinfo`` gives it, ``cpu_family_model``
+            (``"family 25 model 1"``: a VM's "AMD EPYC" can be a Zen 1 or a Zen 3, whose
+            unit ratios differ by 1.4x).
 
     Examples:
+        >>> machine_key({"cpu_model": "AMD EPYC", "cpu_family_model": "family 25 model 1",
+        ...              "cpu_capability": "AVX2", "native_bf16": False})
+        'AMD EPYC (family 25 model 1) | AVX2 | native bf16 no'
         >>> machine_key({"cpu_model": "AMD EPYC", "cpu_capability": "AVX2", "native_bf16": False})
         'AMD EPYC | AVX2 | native bf16 no'
     """
     bf16 = "yes" if machine["native_bf16"] else "no"
-    return f"{machine['cpu_model']} | {machine['cpu_capability']} | native bf16 {bf16}"
+    family = machine.get("cpu_family_model")
+    name = f"{machine['cpu_model']} ({family})" if family else machine["cpu_model"]
+    return f"{name} | {machine['cpu_capability']} | native bf16 {bf16}"
+
+
+def _own_entry(machines: Mapping, machine: Mapping) -> str | None:
+    """``machine``'s key in ``machines``: its own, or an entry that recorded no family for its name and class."""
+    key = machine_key(machine)
+    if key in machines:
+        return key
+    legacy = machine_key({**machine, "cpu_family_model": None})
+    if legacy in machines and not machines[legacy]["measured_on"].get("cpu_family_model"):
+        return legacy
+    return None
 
 
 def find_regressions(measured: Mapping[str, float], baseline: Mapping) -> list[str]:
@@ -247,8 +269,9 @@ def baseline_for(baseline: Mapping, machine: Mapping) -> tuple[dict, str | None]
         "no baseline for 'C | AVX2 | native bf16 no'"
     """
     machines, key = baseline["machines"], machine_key(machine)
-    if key in machines:
-        return {"ratios": machines[key]["ratios"], "tolerance": baseline["tolerance"]}, None
+    own = _own_entry(machines, machine)
+    if own is not None:
+        return {"ratios": machines[own]["ratios"], "tolerance": baseline["tolerance"]}, None
     # The lowest of the machines': a drop below every known machine's bound is a regression anywhere.
     ratios = {
         name: min(entry["ratios"][name] for entry in machines.values() if name in entry["ratios"])

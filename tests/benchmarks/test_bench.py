@@ -1,6 +1,8 @@
 from __future__ import annotations
 
 import json
+import platform
+import re
 from functools import partial
 import sys
 from pathlib import Path
@@ -287,6 +289,32 @@ class TestCheckRegression:
         checked, note = check_regression.baseline_for(json.loads(path.read_text()), FAKE_MACHINE)
         assert note is not None and checked["ratios"]["r2dreamer/matmul"] == 4.0  # only as its ISA's nearest
         assert "class 'any'" in note
+
+    def test_two_cores_behind_one_model_name_are_two_machines(self):
+        # A VM's "AMD EPYC" is a Zen 1 or a Zen 3: the x86 family and model keep their entries apart.
+        zen1 = {"cpu_model": "AMD EPYC", "cpu_family_model": "family 23 model 1", "cpu_capability": "AVX2",
+                "native_bf16": False}
+        zen3 = {**zen1, "cpu_family_model": "family 25 model 1"}
+        baseline = {"tolerance": 0.25, "machines": {
+            check_regression.machine_key(zen1): {"ratios": {"cpu_demo/matmul": 4.3}, "measured_on": zen1}}}
+        own, note = check_regression.baseline_for(baseline, zen1)
+        assert note is None and own["ratios"] == {"cpu_demo/matmul": 4.3}
+        checked, note = check_regression.baseline_for(baseline, zen3)
+        assert note.startswith("no baseline for 'AMD EPYC (family 25 model 1) | AVX2 | native bf16 no'")
+        assert checked["tolerances"]["cpu_demo/matmul"] == check_regression.UNKNOWN_MACHINE_FACTOR - 1
+        # an entry measured before families were recorded serves every family of its name and class
+        legacy = {**zen1, "cpu_family_model": None}
+        baseline["machines"] = {check_regression.machine_key(legacy): {"ratios": {"cpu_demo/matmul": 5.0},
+                                                                       "measured_on": legacy}}
+        assert check_regression.baseline_for(baseline, zen3) == ({"ratios": {"cpu_demo/matmul": 5.0},
+                                                                  "tolerance": 0.25}, None)
+
+    def test_machine_info_names_the_x86_family(self):
+        family = bench_update.machine_info(torch.device("cpu"))["cpu_family_model"]
+        if platform.machine() in ("x86_64", "AMD64") and Path("/proc/cpuinfo").exists():
+            assert re.fullmatch(r"family \d+ model \d+", family)
+        else:
+            assert family is None
 
     def test_the_committed_baseline_has_both_cpu_classes(self):
         committed = json.loads((Path(check_regression.__file__).parent / "baseline.json").read_text())
