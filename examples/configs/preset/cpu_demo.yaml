@@ -17,7 +17,7 @@
 #   than 3e-4;
 # - train.mixed_precision stays "auto" (bf16 only where the CPU computes it natively: on AVX2 a
 #   bf16 matmul is 35x slower than float32) and regional compilation of the learner's per-step
-#   cells (faster than eager on both classes once compiled; about 70 s of TorchInductor compile
+#   cells (faster than eager on both classes once compiled; 35-75 s of TorchInductor compile
 #   on the first update, which needs the C++ compiler scripts/setup.sh installs;
 #   train.compile=off runs eager);
 # - collection in its own process (train.collection=async, the weights sent after every batch's
