@@ -68,42 +68,35 @@ _MATMUL_SIZE = 512
 _MATMUL_REPEATS = 16
 
 
-def _cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
-
-
-def _cpu_family_model() -> str | None:
-    """``"family F model M"`` of an x86 CPU (``/proc/cpuinfo``), else ``None``.
-
-    One model name can hide several cores: a VM reports "AMD EPYC" for a Zen 1 (family 23
-    model 1) and a Zen 3 (family 25 model 1) alike, whose vector units time differently.
-    """
+def _first_cpu() -> dict[str, str]:
+    """The first processor's fields of ``/proc/cpuinfo`` (``{}`` where there is none)."""
     fields = {}
     try:
         with open("/proc/cpuinfo") as f:
             for line in f:
-                name, _, value = line.partition(":")
-                name = name.strip()
-                if name in ("cpu family", "model") and name not in fields:
-                    fields[name] = value.strip()
-                if not line.strip() and fields:  # the first processor's block is enough
+                if not line.strip() and fields:
                     break
+                name, _, value = line.partition(":")
+                fields.setdefault(name.strip(), value.strip())
     except OSError:
+        pass
+    return fields
+
+
+def _cpu_family_model(cpu: dict[str, str]) -> str | None:
+    """``"family F model M"`` of an x86 CPU, else ``None``.
+
+    One model name can hide several cores: a VM reports "AMD EPYC" for a Zen 1 (family 23
+    model 1) and a Zen 3 (family 25 model 1) alike, whose vector units time differently.
+    """
+    if "cpu family" not in cpu or "model" not in cpu:
         return None
-    if set(fields) != {"cpu family", "model"}:
-        return None
-    return f"family {fields['cpu family']} model {fields['model']}"
+    return f"family {cpu['cpu family']} model {cpu['model']}"
 
 
 def machine_info(device: torch.device) -> dict:
     """Versions, threads and hardware of this process (recorded with every result)."""
+    cpu = _first_cpu()
     info = {
         "torch": torch.__version__,
         "torchrl": torchrl.__version__,
@@ -111,8 +104,8 @@ def machine_info(device: torch.device) -> dict:
         "torch_threads": torch.get_num_threads(),
         "omp_num_threads": os.environ.get("OMP_NUM_THREADS"),
         "cpus": os.cpu_count(),
-        "cpu_model": _cpu_model(),
-        "cpu_family_model": _cpu_family_model(),
+        "cpu_model": cpu.get("model name") or platform.processor() or "unknown",
+        "cpu_family_model": _cpu_family_model(cpu),
         "cpu_capability": torch.backends.cpu.get_cpu_capability(),
         "native_bf16": native_bf16("cpu")[0],
         "machine": platform.machine(),

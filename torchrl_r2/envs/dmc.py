@@ -31,7 +31,6 @@ from torchrl.envs import InitTracker, TransformedEnv
 
 from torchrl_r2.envs.base import ActionRepeatEnv, FrameStep
 from torchrl_r2.envs.requirements import require_dm_control
-from torchrl_r2.validation import check_number
 from torchrl_r2.envs.suites import OBSERVATION_KEYS, SUITES, EnvSettings, Suite, register_suite
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -289,8 +288,7 @@ def dmc_env(dm_env, settings: EnvSettings, *, camera_id: int = 0) -> Transformed
         >>> type(env.base_env).__name__, env.base_env.max_agent_steps == DMC.time_limit // DMC.action_repeat
         ('DMCEnv', True)
     """
-    if settings.shadow_size is not None:
-        check_number("shadow_size", settings.shadow_size, integer=True, low=1)
+    if settings.shadow_size is not None:  # a positive int: EnvSettings checks it
         # read when the physics makes its GL context, at its first render (none has happened yet)
         dm_env.physics.model.vis.quality.shadowsize = settings.shadow_size
     env = DMCEnv(

@@ -62,6 +62,9 @@ class EnvSettings:
             faster on a software renderer and moves shadow edges only (measured in
             ``benchmarks/RESULTS.md``).
 
+    Raises:
+        TypeError, ValueError: ``shadow_size`` not a positive ``int``.
+
     Examples:
         >>> from torchrl_r2.envs import SUITES, EnvSettings
         >>> settings = SUITES["metaworld"].resolved(EnvSettings(image_size=32))
@@ -76,6 +79,10 @@ class EnvSettings:
     seed: int = 0
     device: torch.device | str = "cpu"
     shadow_size: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.shadow_size is not None:
+            check_number("shadow_size", self.shadow_size, integer=True, low=1)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -171,8 +178,8 @@ class Suite:
 
         Raises:
             ValueError: ``from_pixels=False`` for a suite without a state vector, or a
-                ``shadow_size`` that is not a positive ``int`` or that this suite
-                cannot apply (``shadow_map=False``).
+                ``shadow_size`` this suite cannot apply (``shadow_map=False``;
+                :class:`EnvSettings` itself refuses one that is not a positive ``int``).
 
         Examples:
             >>> from torchrl_r2.envs import SUITES, EnvSettings
@@ -186,15 +193,32 @@ class Suite:
                 f"{self.title} ({task!r}) has no state vector: its observations are {self.observation_keys}; "
                 "use from_pixels=True."
             )
-        if settings.shadow_size is not None:
-            if not self.shadow_map:
-                takers = ", ".join(suite.title for suite in SUITES.values() if suite.shadow_map)
-                raise ValueError(
-                    f"shadow_size={settings.shadow_size!r} applies to the suites that render a MuJoCo shadow map "
-                    f"({takers}); {self.title} ({task!r}) has none: leave shadow_size None."
-                )
-            check_number("shadow_size", settings.shadow_size, integer=True, low=1)
+        self.check_shadow_size(task, settings.shadow_size)
         return one_hot_actions(self.build(task, settings))
+
+    def check_shadow_size(self, task: str, shadow_size: int | None, *, name: str = "shadow_size") -> None:
+        """Refuse a ``shadow_size`` this entry cannot apply (``shadow_map=False``).
+
+        Args:
+            task (str): The task, named in the error.
+            shadow_size (int, optional): The requested shadow-map size; ``None`` passes.
+            name (str, optional): The setting's name in the error (``"env.shadow_size"``
+                in the run config). Defaults to ``"shadow_size"``.
+
+        Raises:
+            ValueError: naming the suites that take a shadow map.
+
+        Examples:
+            >>> from torchrl_r2.envs import SUITES
+            >>> SUITES["dmc"].check_shadow_size("cartpole_swingup", 512)  # DMC has one
+        """
+        if shadow_size is None or self.shadow_map:
+            return
+        takers = ", ".join(suite.title for suite in SUITES.values() if suite.shadow_map)
+        raise ValueError(
+            f"{name} applies to the suites that render a MuJoCo shadow map ({takers}); "
+            f"{self.title} ({task!r}) has none: leave it unset, got {shadow_size!r}."
+        )
 
     def claims(self, task: str) -> bool:
         """Whether ``task`` is one of this suite's names (listed, or accepted by ``accepts``)."""

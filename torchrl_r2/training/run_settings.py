@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from typing import ClassVar
 
 from torchrl_r2.cells import resolve_compile_mode
-from torchrl_r2.envs import SUITES, suite_of
+from torchrl_r2.envs import suite_of
 from torchrl_r2.training.collection_modes import COLLECTION_MODES  # the registered modes: sync, async, ...
 from torchrl_r2.training.frames import EPISODE_STARTS
 from torchrl_r2.training.replay import SLICES
@@ -169,12 +169,7 @@ class RunEnvSettings(_Group):
             raise ValueError(
                 f"env.time_limit must be >= env.action_repeat ({self.action_repeat}) frames, got {self.time_limit}."
             )
-        if self.shadow_size is not None and not suite_of(self.task).shadow_map:
-            takers = ", ".join(suite.title for suite in SUITES.values() if suite.shadow_map)
-            raise ValueError(
-                f"env.shadow_size applies to the suites that render a MuJoCo shadow map ({takers}); "
-                f"{suite_of(self.task).title} ({self.task!r}) has none: leave it null, got {self.shadow_size}."
-            )
+        suite_of(self.task).check_shadow_size(self.task, self.shadow_size, name="env.shadow_size")
 
 
 @dataclass
@@ -189,10 +184,9 @@ class TrainSettings(_Group):
             (bitwise reproducible on one CPU type). ``"async"``: a TorchRL
             ``AsyncCollector`` steps the envs in a process of its own with a copy of the
             policy, collecting the next batch while the learner trains on the frames
-            stored so far. The train ratio
-            still holds: the learner runs the updates the stored frames allow and then
-            waits for the next batch when it is ahead; the collector, one batch ahead at
-            most, waits for the learner to take its batch. Not reproducible bitwise (the
+            stored so far. The train ratio still holds: the learner runs the updates the
+            stored frames allow and then waits for the next batch when it is ahead; the
+            collector, one batch ahead at most, waits for the learner to take its batch. Not reproducible bitwise (the
             policy weights reach the collector while it steps). Defaults to ``"sync"``.
         weight_sync_every (int): With ``collection="async"``, learner updates between
             two copies of the policy weights to the collector (TorchRL's weight sync,
