@@ -21,7 +21,10 @@ if [ ! -x "$VENV/bin/python" ]; then
 fi
 mapfile -t DOCS_DEPS < <("$VENV/bin/python" -c 'import tomllib
 print("\n".join(tomllib.load(open("pyproject.toml", "rb"))["project"]["optional-dependencies"]["docs"]))')
-"$VENV/bin/python" -m pip install -q --disable-pip-version-check --no-warn-conflicts "${DOCS_DEPS[@]}"
+CONSTRAINTS="${CONSTRAINTS-constraints.txt}"   # the pins of setup.sh (constraints.txt lists the docs' too)
+PIN=()
+[ -n "$CONSTRAINTS" ] && PIN=(-c "$CONSTRAINTS")
+"$VENV/bin/python" -m pip install -q --disable-pip-version-check --no-warn-conflicts "${PIN[@]}" "${DOCS_DEPS[@]}"
 
 export PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}"
 export MUJOCO_GL="${MUJOCO_GL:-egl}"

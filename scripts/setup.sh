@@ -1,16 +1,33 @@
 #!/usr/bin/env bash
-# Install everything torchrl-r2 needs on a fresh machine (idempotent, quick when done).
-# torch first and pinned: an open range would pull a multi-GB CUDA build.
+# Install everything torchrl-r2 needs on a fresh machine (idempotent, quick when done), into the
+# Python that $PYTHON names (default python3: use a virtual environment, see the README).
+#
+# Versions: every package is installed at the version of constraints.txt, the set the test suite and
+# CI passed with (pip's -c: a constraint pins a package without asking for it). pyproject.toml keeps
+# open ranges for installing the library into an environment of your own. CONSTRAINTS= (empty)
+# installs the newest versions those ranges allow; scripts/refresh_pins.sh does that in a new
+# environment, runs the tests and rewrites the pins.
+#
+# torch first, pinned: pip then keeps that build. On most Linux machines PyPI's torch==2.13.0 is the
+# CUDA build (several GB with its CUDA libraries); TORCH_CPU=1 takes the CPU-only wheel from
+# PyTorch's CPU index instead (about 200 MB).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PYTHON="${PYTHON:-python3}"
-# metaworld 3.1.1 pins mujoco==3.3.0, the version the dmc extra pins too (env-matrix.md).
+# metaworld 3.1.1 pins mujoco==3.3.0 (newer MuJoCo breaks Meta-World), the version the dmc extra pins too.
 # cluster (ray, submitit and their Hydra launchers, about 1 minute and 300 MB) and analysis (rliable)
 # are there for the sweep tests (tests/analysis/test_sweeps.py).
 EXTRAS="${EXTRAS:-dmc,metaworld,atari,crafter,memorymaze,dev,wandb,tensorboard,cluster,analysis}"
+CONSTRAINTS="${CONSTRAINTS-constraints.txt}"
+PIP=("$PYTHON" -m pip install -q --disable-pip-version-check)
+[ -n "$CONSTRAINTS" ] && PIP+=(-c "$CONSTRAINTS")
 
-"$PYTHON" -m pip install -q --disable-pip-version-check "torch==2.13.0"
-"$PYTHON" -m pip install -q --disable-pip-version-check -e ".[${EXTRAS}]"
+if [ "${TORCH_CPU:-0}" = "1" ]; then
+  "${PIP[@]}" --index-url https://download.pytorch.org/whl/cpu "torch==2.13.0"
+else
+  "${PIP[@]}" "torch==2.13.0"
+fi
+"${PIP[@]}" -e ".[${EXTRAS}]"
 
 # Headless MuJoCo rendering (MUJOCO_GL=egl on Mesa): install the EGL packages when missing.
 if ! dpkg -s libegl1 libopengl0 libgl1-mesa-dri >/dev/null 2>&1; then

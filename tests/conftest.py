@@ -30,3 +30,35 @@ def smoke_train_config() -> Callable:
         return train_config(task=task, run_dir=str(run_dir), **{**SMOKE_RUN, **fields})
 
     return make
+
+
+def _inductor_config_state() -> tuple[dict, set[str]]:
+    """TorchInductor's config values and the entries that cannot be read (deleted)."""
+    import torch._inductor.config as config  # loaded by the first test's torch.compile anyway
+
+    values = config.get_config_copy()
+    unreadable = set()
+    for name in values:
+        try:
+            config.__getattr__(name)
+        except AttributeError:
+            unreadable.add(name)
+    return values, unreadable
+
+
+@pytest.fixture(autouse=True)
+def inductor_config_unchanged(request):
+    """Fail a test that leaves TorchInductor's global config changed: later tests would inherit it.
+
+    A leak of this kind made the suite order-dependent (a patch undone with ``delattr`` hid
+    ``cpp.cxx`` from every later test). Patch the config with ``torch._inductor.config.patch``.
+    """
+    before = _inductor_config_state()
+    yield
+    after = _inductor_config_state()
+    changed = sorted(name for name in after[0] if before[0].get(name, after[0][name]) != after[0][name])
+    hidden = sorted(after[1] - before[1])
+    assert not changed and not hidden, (
+        f"{request.node.nodeid} left torch._inductor.config changed: values of {changed}, "
+        f"entries deleted {hidden}; patch it with torch._inductor.config.patch(...) instead"
+    )

@@ -15,7 +15,7 @@ import os
 
 import pytest
 import torch
-from hypothesis import HealthCheck, Phase, event, given, settings
+from hypothesis import HealthCheck, Phase, event, example, given, settings
 from hypothesis import strategies as st
 from tensordict import TensorDict
 
@@ -30,7 +30,8 @@ from torchrl_r2.validation import entry_name
 os.environ.setdefault("MUJOCO_GL", "egl")
 A = 2
 CLEAR_ERRORS = (ValueError, TypeError, KeyError)
-# Derandomised (the same draws on every run) and without the "explain" phase, whose
+# Derandomised: the same draws on every run of one hypothesis version (the draws change with the
+# version, which constraints.txt pins; the explicit @example cases run whatever the draws), and without the "explain" phase, whose
 # tracer trips a DeprecationWarning (an error under our pytest config) in this environment.
 # TORCHRL_R2_FUZZ_EXAMPLES=2000 runs a longer, randomised search.
 EXAMPLES = int(os.environ.get("TORCHRL_R2_FUZZ_EXAMPLES", "0"))
@@ -368,7 +369,9 @@ def _corrupt(value: torch.Tensor, kind: str, dtype: torch.dtype, size: int) -> t
 def _accepted(key, value: torch.Tensor | None, original: torch.Tensor, target: str) -> bool:
     """Whether a corruption keeps the meaning for ``target`` (so it must be accepted)."""
     if target == "world model loss" and key == ("next", "done"):
-        return True  # not an input of the world-model loss
+        return True  # read only when terminated is missing
+    if target == "world model loss" and key == ("next", "terminated") and value is None:
+        return True  # a missing terminated falls back to done, as in TorchRL's DreamerV3ModelLoss
     if value is None or value.shape != original.shape:
         return False
     floats = {"agent": [("next", "reward")], "world model loss": [("next", "reward"), ("next", "pixels")]}[target]
@@ -376,6 +379,11 @@ def _accepted(key, value: torch.Tensor | None, original: torch.Tensor, target: s
 
 
 @settings(FUZZ, max_examples=EXAMPLES or 80)
+# Cases that every run meets, whatever the draws: the done fallback and its limits.
+@example(key=("next", "terminated"), kind="drop", dtype=torch.float16, size=1, target="world model loss")
+@example(key=("next", "terminated"), kind="drop", dtype=torch.float16, size=1, target="agent")
+@example(key=("next", "terminated"), kind="dtype", dtype=torch.float32, size=1, target="world model loss")
+@example(key=("next", "done"), kind="drop", dtype=torch.float16, size=1, target="world model loss")
 @given(
     key=st.sampled_from(_ENTRIES),
     kind=st.sampled_from(["drop", "extra dim", "last size", "dtype"]),

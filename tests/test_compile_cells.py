@@ -166,10 +166,29 @@ def test_inductor_cells_match_eager_cells():
         torch.testing.assert_close(g, e, rtol=1e-5, atol=1e-5)
 
 
-def test_missing_cpu_compiler_is_one_clear_error(monkeypatch):
-    monkeypatch.setattr(torch._inductor.config.cpp, "cxx", ("no-such-cxx-compiler",))
-    with pytest.raises(RuntimeError, match=r"train\.compile='regional' on CPU needs a C\+\+ compiler.*no-such-cxx"):
-        make_agent(R2DreamerConfig(size="tiny"), action_dim=1, compile_update="regional")
+def test_missing_cpu_compiler_is_one_clear_error():
+    # TorchInductor's own patch: pytest's monkeypatch undoes a setattr on the config's proxy with
+    # delattr (pytest >= 9.2 finds no instance attribute), which hides the entry for every later test.
+    with torch._inductor.config.patch({"cpp.cxx": ("no-such-cxx-compiler",)}):
+        with pytest.raises(RuntimeError, match=r"train\.compile='regional' on CPU needs a C\+\+ compiler.*no-such-cxx"):
+            make_agent(R2DreamerConfig(size="tiny"), action_dim=1, compile_update="regional")
+
+
+def test_the_compiler_check_reads_a_hidden_entry_as_inductors_default():
+    """A deleted ``cpp.cxx`` (what monkeypatch's undo did) falls back to TorchInductor's default."""
+    from torchrl_r2.compile_cells import check_cpu_compiler
+
+    import torch._inductor.config as inductor_config
+
+    saved = inductor_config.get_config_copy()
+    try:
+        del inductor_config.cpp.cxx
+        with pytest.raises(AttributeError):
+            inductor_config.cpp.cxx
+        check_cpu_compiler("regional", "cpu")  # g++ (or $CXX), as TorchInductor's default
+    finally:
+        inductor_config.load_config(saved)
+    assert inductor_config.cpp.cxx == saved["cpp.cxx"]
     make_agent(R2DreamerConfig(size="tiny"), action_dim=1, compile_update="off")  # eager needs none
 
 

@@ -36,6 +36,7 @@ cpu_demo's learner (bf16, stride-2 encoder) and 0.85x at 12M.
 from __future__ import annotations
 
 import importlib
+import os
 import shutil
 
 import torch
@@ -74,7 +75,8 @@ def check_cpu_compiler(mode: str, device: torch.device | str) -> None:
     if mode == "off" or torch.device(device).type != "cpu":
         return
     inductor_config = importlib.import_module("torch._inductor.config")  # loaded lazily by torch
-    candidates = inductor_config.cpp.cxx
+    # TorchInductor's documented default, should the entry be hidden (a patch that deleted it).
+    candidates = getattr(inductor_config.cpp, "cxx", (None, os.environ.get("CXX", "g++")))
     candidates = [c for c in (candidates if isinstance(candidates, (list, tuple)) else (candidates,)) if c]
     if not any(shutil.which(c) for c in candidates):
         raise RuntimeError(

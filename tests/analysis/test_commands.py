@@ -247,12 +247,15 @@ class _Hostile:
         return (os.system, (f"touch {self.marker}",))
 
 
-class TestPolicyFile:
-    @pytest.fixture(scope="class")
-    def policy_file(self, finished_run, tmp_path_factory):
-        run, _ = finished_run
-        return export.main([str(run), "--out", str(tmp_path_factory.mktemp("export") / "policy.pt")])
+@pytest.fixture(scope="module")
+def policy_file(finished_run, tmp_path_factory):
+    """The finished run exported once (a module-level fixture: pytest 9 deprecates class-scoped
+    fixtures defined as instance methods, and our warnings-as-errors turn that into a setup error)."""
+    run, _ = finished_run
+    return export.main([str(run), "--out", str(tmp_path_factory.mktemp("export") / "policy.pt")])
 
+
+class TestPolicyFile:
     def test_it_holds_the_acting_networks_and_config_as_plain_data(self, policy_file, finished_run):
         run, trainer = finished_run
         content = torch.load(policy_file, weights_only=True)  # no code can run, no allowlist needed

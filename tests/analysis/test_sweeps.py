@@ -143,6 +143,7 @@ def test_rerunning_the_sweep_skips_finished_runs_and_resumes_the_interrupted_one
     assert max(checkpoint_order(p)[0] for p in (interrupted / "checkpoints").iterdir() if checkpoint_order(p)) == 200
 
 
+@pytest.mark.slow  # the launcher path is covered fast by the submitit sweeps above; Ray's start takes 30 s
 def test_a_local_ray_cluster_sweep(tmp_path):
     pytest.importorskip("hydra_plugins.hydra_ray_launcher")
     sweep_dir = tmp_path / "dmc_vision"

@@ -39,6 +39,7 @@ class TestMeasure:
             assert speeds["torchrl_r2_fixed_actions"] > 0 and speeds["torchrl_r2_base_env_step"] > 0
         assert {"ratio_fixed_actions", "ratio_base_env_step"} <= set(result)
 
+    @pytest.mark.slow  # the same measurement as the other suites' loops, on the slowest env to build
     def test_memory_maze_loop(self):
         pytest.importorskip("memory_maze")
         result = bench_env.measure("memory_maze_9x9", steps=2, rounds=1, image_size=16)

@@ -239,6 +239,7 @@ def test_next_to_metaworld_in_one_process():
     assert all(torch.equal(a, b) for a, b in zip(maze_frames, expected))
 
 
+@pytest.mark.slow  # the one-hot actor's Trainer run is fast in tests/envs/test_atari.py and the Crafter runs
 def test_trainer_runs_on_memory_maze(tmp_path, smoke_train_config):
     """A few hundred frames of the whole loop on memory_maze_9x9: one-hot actor, updates, evaluations."""
     model = R2DreamerConfig(size="tiny", imagination_horizon=3, warmup_updates=0, lr=1e-3)

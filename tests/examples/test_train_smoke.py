@@ -3,6 +3,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import shutil
 
 import pytest
 
@@ -112,6 +113,8 @@ class TestTrainer:
 
     def test_resume_restores_counters_and_replay(self, finished_run, tmp_path):
         run_dir, trainer, summary = finished_run
+        # A copy: the module's other tests read the finished run as it was, in any order.
+        run_dir = shutil.copytree(run_dir, tmp_path / "resumed")
         model, train = _configs(run_dir, frames=360, resume=str(run_dir))
         resumed = Trainer(model, train)
         assert (resumed.frames, resumed.updates, resumed.counters.episodes) == (

@@ -140,7 +140,8 @@ def _norm_cell_case(batch, channels, size):
     norm = ChannelRMSNorm(channels, activation=torch.nn.SiLU())
     with torch.no_grad():
         norm.weight.add_(torch.linspace(-0.3, 0.3, channels))
-    x = torch.randn(batch, channels, size, size).contiguous(memory_format=torch.channels_last).requires_grad_()
+    generator = torch.Generator().manual_seed(batch * 100 + channels * 10 + size)
+    x = torch.randn(batch, channels, size, size, generator=generator).contiguous(memory_format=torch.channels_last).requires_grad_()
     expected = norm(x)
     (grad_expected,) = torch.autograd.grad(expected.square().sum(), x)
     return norm, x, expected, grad_expected
@@ -150,6 +151,8 @@ def test_norm_cell_runs_with_gradients_only():
     from torch._dynamo.testing import CompileCounterWithBackend
 
     norm, x, expected, grad_expected = _norm_cell_case(3, 4, 5)
+    with torch.no_grad():  # eager on one frame: another batch size may round differently
+        expected_single = norm(x[:1])
     counter = CompileCounterWithBackend("aot_eager")
     compile_cell(norm, backend=counter, dynamic=False, fullgraph=True)
     got = norm(x)
@@ -158,7 +161,7 @@ def test_norm_cell_runs_with_gradients_only():
     torch.testing.assert_close(got, expected, rtol=1e-5, atol=1e-6)
     torch.testing.assert_close(grad_got, grad_expected, rtol=1e-5, atol=1e-5)
     with torch.no_grad():  # acting: eager, whatever the batch
-        torch.testing.assert_close(norm(x[:1]), expected[:1], rtol=0, atol=0)
+        torch.testing.assert_close(norm(x[:1]), expected_single, rtol=0, atol=0)
     assert counter.frame_count == 1
     set_cell(norm, "normalise", None)
     assert get_cell(norm, "normalise") is None

@@ -68,6 +68,8 @@ def _pairs(rows) -> set:
 
 
 def test_the_rows_cover_every_pair_of_values():
+    assert set(FAST_ROWS) <= set(ROWS)
+    assert all({row[i] for row in FAST_ROWS} == {row[i] for row in ROWS} for i in (0, 1, 2, 4))
     values = [sorted({row[i] for row in ROWS}, key=str) for i in range(len(SWITCHES))]
     assert all(len(v) == 2 for v in values)
     every = {(i, j, a, b) for i in range(len(values)) for j in range(i + 1, len(values))
@@ -75,8 +77,17 @@ def test_the_rows_cover_every_pair_of_values():
     assert _pairs(ROWS) == every
 
 
+#: The rows of the default suite: one with every switch on and a cheap one with the others' values;
+#: the other four complete the pairs under ``-m slow``.
+FAST_ROWS = [("sync", "serial", "off", True, False), ("async", "parallel", "regional", True, True)]
+
+
 @pytest.mark.timeout(300)
-@pytest.mark.parametrize("row", ROWS, ids=["-".join(str(v) for v in row) for row in ROWS])
+@pytest.mark.parametrize(
+    "row",
+    [pytest.param(row, marks=() if row in FAST_ROWS else pytest.mark.slow) for row in ROWS],
+    ids=["-".join(str(v) for v in row) for row in ROWS],
+)
 def test_a_combination_runs_to_its_summary(row, tmp_path):
     switches = dict(zip(SWITCHES, row))
     script = tmp_path / "run.py"

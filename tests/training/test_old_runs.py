@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 from pathlib import Path
 
 import pytest
@@ -91,8 +92,11 @@ def test_analysis_reads_an_old_run(old_run):
         torch.testing.assert_close(loaded, trained.detach())
 
 
-def test_an_old_run_resumes(old_run):
-    run_dir, trainer = old_run
+def test_an_old_run_resumes(old_run, tmp_path):
+    original, trainer = old_run
+    # A copy, rewritten to name its own directory: the other tests read the old run as it was, in any order.
+    run_dir = shutil.copytree(original, tmp_path / "run")
+    _write_old_format(run_dir)
     _, recipe = configs_from_dict({"resume": str(run_dir)})
     assert recipe.run_dir == str(run_dir)  # resuming continues in the run's own directory
     resumed = Trainer(MODEL, _grouped(run_dir, steps=60, resume=str(run_dir)))
