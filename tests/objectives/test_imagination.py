@@ -3,13 +3,20 @@ from __future__ import annotations
 import pytest
 import torch
 from tensordict import TensorDict
-from tensordict.nn import TensorDictSequential
+from tensordict.nn import (
+    InteractionType,
+    ProbabilisticTensorDictModule,
+    ProbabilisticTensorDictSequential,
+    TensorDictModule,
+    TensorDictSequential,
+)
 from torchrl.data import MultiOneHot, OneHot
 from torchrl.modules import SafeSequential, WorldModelWrapper
 from torchrl.objectives import DreamerV3ActorLoss
 from torchrl.objectives.utils import ValueEstimators
 
 from torchrl_r2 import DreamerNets, R2DreamerConfig
+from torchrl_r2.cells import set_cell
 from torchrl_r2.objectives.imagination import ImaginationActorLoss
 
 H = 4
@@ -177,9 +184,102 @@ class TestImaginationActorLoss:
         assert imagined["lambda_target"].shape == (5, H, 1)
         assert imagined["next", "state"].shape == (5, H, nets.state_dim)
 
-    def test_reparameterised_estimator_rejected(self, nets):
-        with pytest.raises(ValueError, match="use_reinforce=True only"):
-            ImaginationActorLoss(
-                nets.actor, nets.value_model(), nets.imagination_env(),
-                continuation_model=nets.continuation_model(), use_reinforce=False,
-            )
+    def test_fake_data_has_torchrl_keys(self, nets):
+        loss_ours, data_ours, _, data_theirs = _run_both(*_losses(nets), _start(nets))
+        assert set(data_ours.keys(True, True)) == set(data_theirs.keys(True, True))
+        for key, value in data_theirs.items(True, True):
+            assert data_ours[key].shape == value.shape and data_ours[key].dtype == value.dtype, key
+            assert not data_ours[key].requires_grad, key
+        for key in ("done", "terminated", ("next", "done"), ("next", "terminated")):
+            assert not data_ours[key].any()  # imagination does not end: the continuation carries it
+
+
+def _pathwise(nets, **kwargs):
+    ours = ImaginationActorLoss.with_torchrl_defaults(
+        nets.actor, nets.value_model(), nets.imagination_env(), continuation_model=nets.continuation_model(),
+        imagination_horizon=H, **kwargs,
+    )
+    theirs = DreamerV3ActorLoss(
+        nets.actor, nets.value_model(), nets.imagination_env(), continuation_model=nets.continuation_model(),
+        imagination_horizon=H, **kwargs,
+    )
+    for loss in (ours, theirs):
+        loss.make_value_estimator(ValueEstimators.TDLambda, gamma=GAMMA, lmbda=0.95)
+    return ours, theirs
+
+
+def _actor_gradients(nets, losses):
+    return torch.autograd.grad(losses["loss_actor"], list(nets.actor.parameters()))
+
+
+class TestPathwiseGradient:
+    """``use_reinforce=False``: TorchRL's default, the gradient of the returns through the imagined rollout."""
+
+    def test_matches_torchrl_loss_data_and_gradients(self, nets):
+        ours, theirs = _pathwise(nets)
+        assert (ours.use_reinforce, ours.discount_first_step) == (False, False)
+        loss_ours, data_ours, loss_theirs, data_theirs = _run_both(ours, theirs, _start(nets))
+        for key in ("loss_actor", "actor_entropy", "return_scale", "continuation_mean"):
+            torch.testing.assert_close(loss_ours[key], loss_theirs[key], msg=key)
+        for key, value in data_theirs.items(True, True):
+            torch.testing.assert_close(data_ours[key], value, msg=str(key))
+        for mine, reference in zip(_actor_gradients(nets, loss_ours), _actor_gradients(nets, loss_theirs)):
+            torch.testing.assert_close(mine, reference, rtol=1e-4, atol=1e-6)
+
+    def test_gradient_reaches_the_actor_through_imagination(self, nets):
+        # No entropy term: the actions reach the loss only through the prior's next states
+        # (their rewards, values, continuations), so the actor's gradient comes through the dynamics.
+        ours, _ = _pathwise(nets, entropy_bonus=0.0)
+        losses, imagined = ours(_start(nets))
+        assert sum(g.abs().sum() for g in _actor_gradients(nets, losses)) > 0
+        assert not imagined["lambda_target"].requires_grad and not imagined["action"].requires_grad
+
+    def test_only_the_actor_is_trained(self, nets):
+        ours, _ = _pathwise(nets)
+        losses, _ = ours(_start(nets))
+        losses["loss_actor"].backward()
+        assert all(p.grad is not None for p in nets.actor.parameters())
+        for module in (nets.prior, nets.value, nets.reward, nets.cont):
+            assert all(p.grad is None and p.requires_grad for p in module.parameters())  # held out, then restored
+
+    def test_compiled_no_grad_cell_is_not_used(self, nets):
+        ours, _ = _pathwise(nets)
+
+        def no_grad_cell(state, belief):
+            raise AssertionError("the pathwise gradient ran the no_grad cell")
+
+        set_cell(ours, "imagine_step", no_grad_cell)
+        losses, _ = ours(_start(nets))
+        assert losses["loss_actor"].requires_grad
+
+    def test_actions_without_a_gradient_raise(self, nets):
+        # torch's OneHotCategorical has no rsample: its samples carry no gradient.
+        actor = ProbabilisticTensorDictSequential(
+            TensorDictModule(_Logits(nets), in_keys=["state", "belief"], out_keys=["logits"]),
+            ProbabilisticTensorDictModule(
+                in_keys=["logits"], out_keys=["action"], distribution_class=torch.distributions.OneHotCategorical,
+                default_interaction_type=InteractionType.RANDOM,
+            ),
+        )
+        loss = ImaginationActorLoss.with_torchrl_defaults(actor, nets.value_model(), nets.imagination_env(),
+                                                         imagination_horizon=H)
+        with pytest.raises(ValueError, match=r"use_reinforce=False\) trains the actor through its sampled actions"):
+            loss(_start(nets))
+        with torch.no_grad():  # evaluation without gradients is fine
+            loss(_start(nets))
+
+    @pytest.mark.parametrize("flag", ["use_reinforce", "discount_first_step"])
+    def test_flags_must_be_bools(self, nets, flag):
+        with pytest.raises(TypeError, match=f"{flag} must be a bool, got 0"):
+            ImaginationActorLoss(nets.actor, nets.value_model(), nets.imagination_env(), **{flag: 0})
+
+
+class _Logits(torch.nn.Module):
+    """Linear logits over the actions from ``(state, belief)``."""
+
+    def __init__(self, nets: DreamerNets):
+        super().__init__()
+        self.linear = torch.nn.Linear(nets.state_dim + nets.belief_dim, nets.action_dim)
+
+    def forward(self, state: torch.Tensor, belief: torch.Tensor) -> torch.Tensor:
+        return self.linear(torch.cat([state, belief], -1))

@@ -21,7 +21,9 @@ Shape letters: ``B`` batch, ``T`` time, ``S`` categoricals, ``K`` classes,
 """
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
+from typing import ClassVar
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -41,7 +43,13 @@ from torchrl_r2.objectives.model_terms import (
     weighted_kl,
 )
 from torchrl_r2.objectives.weights import WorldModelWeights, register_coefficients
-from torchrl_r2.objectives.world_model_checks import check_outputs, check_sample, get_entry, rssm_resets
+from torchrl_r2.objectives.world_model_checks import (
+    check_outputs,
+    check_sample,
+    get_entry,
+    rssm_resets,
+    world_model_in_keys,
+)
 from torchrl_r2.validation import check_number
 
 __all__ = ["DecoderFreeWorldModelLoss"]
@@ -67,12 +75,20 @@ class DecoderFreeWorldModelLoss(AcceptedKeysMixin, LossModule):
     Every keyword argument of TorchRL 0.14.1's ``DreamerV3ModelLoss`` is accepted,
     with TorchRL's meaning when given; the defaults are the authors' (TorchRL's
     differ: ``lambda_continue=0``, ``kl_mode="balanced"``, ``detach_output=True``).
-    Unlike TorchRL's, the continue entry is there at ``lambda_continue=0`` (zero),
-    every setting that a mode would ignore raises, and a missing entry raises.
+    :meth:`with_torchrl_defaults` builds the loss with TorchRL's. Unlike TorchRL's,
+    every setting that a mode would ignore raises, and an entry that a computed
+    term needs raises when it is missing (TorchRL leaves a continue term without its
+    inputs out). A term at weight ``0`` when the loss is built is not computed and
+    its inputs are not read: the continue term at ``lambda_continue=0`` (no
+    ``continue_pred``, ``terminated`` or ``done`` needed), as in TorchRL. That is
+    decided once: a schedule that raises the ``lambda_continue`` buffer from zero
+    later leaves the term out.
 
     Args:
-        world_model (TensorDictModuleBase): Maps a ``[B, T]`` sample to the
-            entries named by :attr:`tensor_keys` under ``"next"``.
+        world_model (TensorDictModuleBase or nn.Module): Maps a ``[B, T]`` sample to
+            the entries named by :attr:`tensor_keys` under ``"next"``. Its ``in_keys``
+            are checked in the sample (with the reward moved to ``true_reward``); a
+            plain ``nn.Module`` without them, as TorchRL's tests use, is run unchecked.
         weights (WorldModelWeights, optional): Reward, continue, dynamics and
             representation weights, free bits and the KL's unimix
             (:class:`~torchrl_r2.objectives.WorldModelWeights`). Defaults to
@@ -100,6 +116,10 @@ class DecoderFreeWorldModelLoss(AcceptedKeysMixin, LossModule):
         global_average (bool, optional): TorchRL's switch of the reconstruction's
             reduction; ``False`` (its default) changes nothing without a decoder,
             ``True`` raises. Defaults to ``False``.
+        continue_entry_when_off (bool, optional): With the continue term off
+            (``lambda_continue=0``), still return ``loss_model_continue``, as zero, so
+            that the entries do not depend on the weights; ``False`` leaves it out,
+            as TorchRL does. Defaults to ``True``.
         lambda_reco, reco_loss, reco_symlog: TorchRL's reconstruction settings:
             a decoder-free loss has no reconstruction and raises ``ValueError``
             saying so (:class:`~torchrl_r2.objectives.ReconstructionWorldModelLoss`
@@ -122,6 +142,9 @@ class DecoderFreeWorldModelLoss(AcceptedKeysMixin, LossModule):
         True
         >>> BarlowTwinsWorldModelLoss.representation_keys
         ('loss_model_barlow',)
+        >>> loss = BarlowTwinsWorldModelLoss.with_torchrl_defaults(None)
+        >>> loss.kl_mode, float(loss.lambda_continue), loss.detach_output, loss.out_keys
+        ('balanced', 0.0, True, ['loss_model_barlow', 'loss_model_reward', 'loss_model_kl'])
         >>> BarlowTwinsWorldModelLoss(None, reco_loss="l1")
         Traceback (most recent call last):
         ...
@@ -182,9 +205,18 @@ class DecoderFreeWorldModelLoss(AcceptedKeysMixin, LossModule):
 
     _schedulable_buffers = frozenset({*WorldModelWeights.COEFFICIENTS, "lambda_kl"})
 
+    #: TorchRL 0.14.1's ``DreamerV3ModelLoss`` defaults where ours (the authors') differ,
+    #: and TorchRL's entries (no continue entry when the term is off).
+    TORCHRL_DEFAULTS: ClassVar[dict] = {
+        "lambda_continue": 0.0,
+        "kl_mode": "balanced",
+        "detach_output": True,
+        "continue_entry_when_off": False,
+    }
+
     def __init__(
         self,
-        world_model: TensorDictModuleBase,
+        world_model: TensorDictModuleBase | torch.nn.Module,
         *,
         weights: WorldModelWeights | None = None,
         num_reward_bins: int = 255,
@@ -194,6 +226,7 @@ class DecoderFreeWorldModelLoss(AcceptedKeysMixin, LossModule):
         kl_alpha: float | None = None,
         continue_target_scale: float = 1.0,
         reward_two_hot: bool = True,
+        continue_entry_when_off: bool = True,
         global_average: bool = False,
         lambda_reco: float | None = None,
         reco_loss: str | None = None,
@@ -209,8 +242,9 @@ class DecoderFreeWorldModelLoss(AcceptedKeysMixin, LossModule):
         check_number("num_reward_bins", num_reward_bins, integer=True, low=2)
         check_number("lambda_kl", lambda_kl, low=0)
         check_number("continue_target_scale", continue_target_scale, low=0, strict=True, high=1, high_strict=False)
-        if not isinstance(reward_two_hot, bool):
-            raise TypeError(f"{owner}: reward_two_hot must be a bool, got {reward_two_hot!r}.")
+        for name, flag in (("reward_two_hot", reward_two_hot), ("continue_entry_when_off", continue_entry_when_off)):
+            if not isinstance(flag, bool):
+                raise TypeError(f"{owner}: {name} must be a bool, got {flag!r}.")
         self.kl_alpha = check_kl_mode(owner, kl_mode, kl_alpha, weights)
         self.kl_mode = kl_mode
         self.world_model = world_model
@@ -224,6 +258,34 @@ class DecoderFreeWorldModelLoss(AcceptedKeysMixin, LossModule):
         self.two_hot_reward = reward_two_hot
         self.detach_output = detach_output
         self.reward_two_hot = SymExpTwoHot(num_reward_bins)
+        # Decided once, as TorchRL's lambda_continue > 0: an off term reads nothing.
+        self._computes_continue = weights.lambda_continue != 0
+        self.continue_entry_when_off = continue_entry_when_off
+
+    @classmethod
+    def with_torchrl_defaults(cls, world_model, **kwargs):
+        """This loss with TorchRL 0.14.1's ``DreamerV3ModelLoss`` defaults (:attr:`TORCHRL_DEFAULTS`).
+
+        For a TorchRL script: pass what it passes to ``DreamerV3ModelLoss``, and the
+        loss returns TorchRL's entries (no ``loss_model_continue`` at
+        ``lambda_continue=0``, ``loss_model_kl`` of the balanced KL) with TorchRL's
+        values: ``lambda_continue=0``, ``kl_mode="balanced"``, ``detach_output=True``
+        and, with a decoder, ``reco_symlog=True``. A decoder-free loss has
+        its representation entry (``loss_model_barlow``, ...) in place of
+        ``loss_model_reco``. Arguments given win over these defaults.
+
+        Args:
+            world_model (TensorDictModuleBase or nn.Module): As in the constructor.
+            **kwargs: The constructor's keyword arguments.
+
+        Examples:
+            >>> from torchrl_r2.objectives import ReconstructionWorldModelLoss
+            >>> loss = ReconstructionWorldModelLoss.with_torchrl_defaults(None, kl_mode="separate")
+            >>> loss.kl_mode, loss.reco_symlog, loss.detach_output
+            ('separate', True, True)
+        """
+        defaults = {name: value for name, value in cls.TORCHRL_DEFAULTS.items() if name not in kwargs}
+        return cls(world_model, **defaults, **kwargs)
 
     def _observation_keys(self) -> list[NestedKey]:
         pixels = self.tensor_keys.pixels
@@ -231,27 +293,31 @@ class DecoderFreeWorldModelLoss(AcceptedKeysMixin, LossModule):
 
     @property
     def in_keys(self) -> list[NestedKey]:
-        """World-model inputs, RSSM reset keys and the true targets read under ``"next"``."""
+        """World-model inputs (when it has ``in_keys``), RSSM reset keys and the true targets under ``"next"``."""
         keys = self.tensor_keys
         return list(
             dict.fromkeys(
                 [
-                    *map(unravel_key, self.world_model.in_keys),
+                    *world_model_in_keys(self.world_model),
                     *rssm_resets(self.world_model),
                     *(unravel_key(("next", key)) for key in self._observation_keys()),
                     unravel_key(("next", keys.reward)),
-                    unravel_key(("next", keys.terminated)),
-                    unravel_key(("next", keys.done)),
+                    *(
+                        (unravel_key(("next", keys.terminated)), unravel_key(("next", keys.done)))
+                        if self._computes_continue
+                        else ()
+                    ),
                 ]
             )
         )
 
     @property
     def out_keys(self) -> list[str]:
+        continues = self._computes_continue or self.continue_entry_when_off
         return [
             *self.representation_keys,
             "loss_model_reward",
-            "loss_model_continue",
+            *(["loss_model_continue"] if continues else []),
             *KL_MODES[self.kl_mode],
         ]
 
@@ -275,6 +341,37 @@ class DecoderFreeWorldModelLoss(AcceptedKeysMixin, LossModule):
             )
         return tensordict.get(("next", keys.done)), keys.done
 
+    def _reward_prediction(self, output: TensorDictBase) -> torch.Tensor:
+        """The reward head's output: the two-hot logits, or (``reward_two_hot=False``) the decoded reward.
+
+        Logits missing at ``("next", reward_logits)`` are read at ``("next", reward)``
+        with a ``DeprecationWarning``: TorchRL's deprecated layout, which it reads
+        the same way until v0.16.
+        """
+        keys = self.tensor_keys
+        if not self.two_hot_reward:
+            return get_entry(self, output, "predicted_reward", keys.reward)
+        logits = output.get(("next", keys.reward_logits), None)
+        legacy = output.get(("next", keys.reward), None)
+        if logits is not None or legacy is None:
+            return self._get(output, "reward_logits")
+        warnings.warn(
+            f"{type(self).__name__}: reward logits at ('next', {keys.reward!r}), the decoded reward's key, are "
+            f"TorchRL's deprecated layout (removed in v0.16); write them to ('next', {keys.reward_logits!r}).",
+            DeprecationWarning,
+            stacklevel=3,
+        )
+        return legacy
+
+    def _continue_entry(self, terms: dict[str, torch.Tensor], terminated: torch.Tensor | None) -> dict:
+        """``{"loss_model_continue": ...}``: the weighted NLL; zero or nothing when the term is off."""
+        if self._computes_continue:
+            term = continue_nll(terms["continue_pred"], terminated, self.continue_target_scale)
+            return {"loss_model_continue": self.lambda_continue * term}
+        if self.continue_entry_when_off:
+            return {"loss_model_continue": terms["prior_logits"].new_zeros((), dtype=torch.float32)}
+        return {}
+
     def _representation(self, output: TensorDictBase) -> dict[str, torch.Tensor]:
         """Return the representation loss entries (weighted) and diagnostics."""
         raise NotImplementedError
@@ -297,8 +394,8 @@ class DecoderFreeWorldModelLoss(AcceptedKeysMixin, LossModule):
 
         Args:
             tensordict (TensorDictBase): ``[B, T]`` sample with the world model's
-                inputs and the true ``("next", reward)`` / ``("next", terminated)``
-                (or ``("next", done)``). It is not modified.
+                inputs, the true ``("next", reward)`` and, when the loss has a continue
+                term, ``("next", terminated)`` (or ``("next", done)``). It is not modified.
 
         Returns:
             ``(losses, posterior)``: the ``loss_model_*`` entries plus detached
@@ -310,21 +407,21 @@ class DecoderFreeWorldModelLoss(AcceptedKeysMixin, LossModule):
         # Targets come from the caller's sample: the world model may write its own
         # predictions under the same names.
         reward = self._get(tensordict, "reward")
-        terminated, terminal_key = self._terminated(tensordict)
+        terminated, terminal_key = self._terminated(tensordict) if self._computes_continue else (None, None)
         for key in self._observation_keys():
             get_entry(self, tensordict, "pixels", key)
-        check_sample(self, tensordict, reward, terminated, terminal_key)
         # A shallow copy: the world model writes into it, not into the sample. The true
-        # reward moves aside, as in TorchRL, so that a head may write its prediction there.
+        # reward moves aside, as in TorchRL, so that a head may write its prediction there;
+        # the world model's inputs are checked after the move, where it reads them.
         output = tensordict.select(*tensordict.keys(True, True))
         output.rename_key_(("next", keys.reward), ("next", keys.true_reward))
+        check_sample(self, output, reward, terminated, terminal_key)
         output = self.world_model(output)
-        terms = {name: self._get(output, name) for name in ("prior_logits", "posterior_logits", "continue_pred")}
+        terms = {name: self._get(output, name) for name in ("prior_logits", "posterior_logits")}
+        terms["reward"] = self._reward_prediction(output)
+        if self._computes_continue:
+            terms["continue_pred"] = self._get(output, "continue_pred")
         bins = self.reward_two_hot.bins if self.two_hot_reward else None
-        if bins is None:
-            terms["reward"] = get_entry(self, output, "predicted_reward", keys.reward)
-        else:
-            terms["reward"] = self._get(output, "reward_logits")
         check_outputs(tensordict.batch_size, terms, None if bins is None else bins.numel())
 
         kl = kl_by_mode(
@@ -335,13 +432,11 @@ class DecoderFreeWorldModelLoss(AcceptedKeysMixin, LossModule):
             unimix=self.unimix,
             alpha=self.kl_alpha,
         )
-        reward_term = reward_nll(terms["reward"], reward, bins)
-        continue_term = continue_nll(terms["continue_pred"], terminated, self.continue_target_scale)
         losses = TensorDict(
             {
                 **self._representation(output),
-                "loss_model_reward": self.lambda_reward * reward_term,
-                "loss_model_continue": self.lambda_continue * continue_term,
+                "loss_model_reward": self.lambda_reward * reward_nll(terms["reward"], reward, bins),
+                **self._continue_entry(terms, terminated),
                 **weighted_kl(self, kl),
             }
         )

@@ -162,7 +162,9 @@ class ReconstructionWorldModelLoss(DecoderFreeWorldModelLoss):
             Defaults to ``"l2"``.
         reco_symlog (bool or list of bool, optional): TorchRL's symlog of both the
             prediction and the target (``True``), or neither (``False``); a list
-            sets it per observation key. Defaults to ``None``: ``symlog_target`` decides.
+            sets it per observation key. Defaults to ``None``: ``symlog_target``
+            decides (the authors' rule; TorchRL's default is ``True``, which
+            :meth:`with_torchrl_defaults` gives).
         global_average (bool, optional): TorchRL's mean over every element in place
             of the sum over each observation. Defaults to ``False``.
         **kwargs: ``weights``, ``num_reward_bins``, ``detach_output``, the
@@ -203,6 +205,7 @@ class ReconstructionWorldModelLoss(DecoderFreeWorldModelLoss):
     _refused_keys = {}
 
     _schedulable_buffers = frozenset({"lambda_reconstruction"})
+    TORCHRL_DEFAULTS = {**DecoderFreeWorldModelLoss.TORCHRL_DEFAULTS, "reco_symlog": True}
 
     def __init__(
         self,

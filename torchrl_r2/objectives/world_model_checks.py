@@ -13,7 +13,15 @@ from torchrl.modules import RSSMPriorV3, RSSMRolloutV3
 
 from torchrl_r2.validation import check_entries
 
-__all__ = ["WRITERS", "check_outputs", "check_sample", "get_entry", "rssm_input_entries", "rssm_resets"]
+__all__ = [
+    "WRITERS",
+    "check_outputs",
+    "check_sample",
+    "get_entry",
+    "rssm_input_entries",
+    "rssm_resets",
+    "world_model_in_keys",
+]
 
 #: Who is expected to write each ``("next", key)`` entry, by accepted-key name: used in error messages.
 WRITERS = {
@@ -81,6 +89,24 @@ def rssm_input_entries(prior: TensorDictModuleBase) -> dict:
     }
 
 
+def world_model_in_keys(world_model: torch.nn.Module) -> list:
+    """The world model's ``in_keys``, unravelled; ``[]`` for a module without them (its inputs are not known).
+
+    TorchRL's tests and docstrings use plain ``nn.Module`` world models that read the
+    sample themselves; those are accepted, and their inputs are not checked.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict.nn import TensorDictModule
+        >>> from torchrl_r2.objectives.world_model_checks import world_model_in_keys
+        >>> world_model_in_keys(TensorDictModule(torch.nn.Identity(), in_keys=[("next", "x")], out_keys=["y"]))
+        [('next', 'x')]
+        >>> world_model_in_keys(torch.nn.Identity())
+        []
+    """
+    return [unravel_key(key) for key in getattr(world_model, "in_keys", ())]
+
+
 def rssm_resets(world_model: torch.nn.Module) -> list:
     """The reset keys of the world model's ``RSSMRolloutV3`` modules (read without being in ``in_keys``).
 
@@ -95,14 +121,19 @@ def rssm_resets(world_model: torch.nn.Module) -> list:
     ]
 
 
-def check_sample(loss, sample: TensorDictBase, reward: torch.Tensor, terminated: torch.Tensor, terminal_key) -> None:
-    """Keys, shapes and dtypes of the ``[B, T]`` sample, before the world model runs.
+def check_sample(
+    loss, inputs: TensorDictBase, reward: torch.Tensor, terminated: torch.Tensor | None, terminal_key
+) -> None:
+    """Keys, shapes and dtypes of the world model's ``[B, T]`` input, before it runs.
 
     Args:
         loss: The world-model loss (its ``world_model`` and ``tensor_keys``).
-        sample (TensorDictBase): The ``[B, T]`` sample.
-        reward (torch.Tensor): Its true reward, float ``[B, T, 1]`` or ``[B, T]``.
-        terminated (torch.Tensor): Its terminal flag, bool, same shapes.
+        inputs (TensorDictBase): The ``[B, T]`` sample as the world model reads it:
+            with its reward moved to ``("next", true_reward)``, so that a world model
+            reading that entry is checked where it reads it.
+        reward (torch.Tensor): The sample's true reward, float ``[B, T, 1]`` or ``[B, T]``.
+        terminated (torch.Tensor or None): Its terminal flag, bool, same shapes;
+            ``None`` when the loss has no continue term (nothing to check).
         terminal_key (NestedKey): Where ``terminated`` was read (for the message).
 
     Examples:
@@ -119,19 +150,20 @@ def check_sample(loss, sample: TensorDictBase, reward: torch.Tensor, terminated:
         TypeError: ('next', 'terminated') must be a bool tensor; got torch.float32.
     """
     owner = type(loss).__name__
-    batch = tuple(sample.batch_size)
+    batch = tuple(inputs.batch_size)
     if len(batch) != 2:
         raise ValueError(f"{owner} expects a [B, T] sample; got batch_size {batch}.")
     world_model = loss.world_model
-    check_entries(sample, {unravel_key(k): (None, None) for k in world_model.in_keys}, owner=owner)
-    check_entries(sample, {key: ([(1,), ()], torch.bool) for key in rssm_resets(world_model)}, owner=owner)
+    check_entries(inputs, {key: (None, None) for key in world_model_in_keys(world_model)}, owner=owner)
+    check_entries(inputs, {key: ([(1,), ()], torch.bool) for key in rssm_resets(world_model)}, owner=owner)
     for rollout in world_model.modules():
         if isinstance(rollout, RSSMRolloutV3):
-            check_entries(sample, rssm_input_entries(rollout.rssm_prior), owner=owner)
-    for name, value in (("reward", reward), ("terminated", terminated)):
+            check_entries(inputs, rssm_input_entries(rollout.rssm_prior), owner=owner)
+    targets = {"reward": reward} if terminated is None else {"reward": reward, "terminated": terminated}
+    for name, value in targets.items():
         if value.shape not in ((*batch, 1), batch):
             raise ValueError(f"{name} must be [B, T, 1] = {(*batch, 1)}; got {tuple(value.shape)}.")
-    if terminated.dtype != torch.bool:
+    if terminated is not None and terminated.dtype != torch.bool:
         raise TypeError(f"('next', {terminal_key!r}) must be a bool tensor; got {terminated.dtype}.")
     if not reward.is_floating_point():
         raise TypeError(f"('next', {loss.tensor_keys.reward!r}) must be floating point; got {reward.dtype}.")
@@ -142,9 +174,9 @@ def check_outputs(batch: tuple[int, ...], terms: dict[str, torch.Tensor], bins: 
 
     Args:
         batch (tuple of int): ``(B, T)``.
-        terms (dict): ``prior_logits``, ``posterior_logits``, ``continue_pred`` and
-            ``reward``: the reward logits ``[B, T, bins]``, or a decoded reward when
-            ``bins`` is ``None``.
+        terms (dict): ``prior_logits``, ``posterior_logits``, ``reward`` (the reward
+            logits ``[B, T, bins]``, or a decoded reward when ``bins`` is ``None``) and,
+            when the loss has a continue term, ``continue_pred``.
         bins (int or None): The two-hot bins ``U``.
 
     Examples:
@@ -168,7 +200,9 @@ def check_outputs(batch: tuple[int, ...], terms: dict[str, torch.Tensor], bins: 
     reward = terms["reward"]
     if bins is not None and reward.shape != (*batch, bins):
         raise ValueError(f"reward_logits must be [B, T, {bins}] = {(*batch, bins)}; got {tuple(reward.shape)}.")
-    shapes = {"continue_pred": terms["continue_pred"], **({"reward": reward} if bins is None else {})}
+    shapes = {name: terms[name] for name in ("continue_pred",) if name in terms}
+    if bins is None:
+        shapes["reward"] = reward
     for name, value in shapes.items():
         if value.shape not in ((*batch, 1), batch):
             raise ValueError(f"{name} must be [B, T, 1] = {(*batch, 1)}; got {tuple(value.shape)}.")
