@@ -35,9 +35,11 @@ from tensordict.nn import TensorDictModule
 from torchrl.objectives import DreamerV3ActorLoss, DreamerV3ModelLoss, DreamerV3ValueLoss, symlog
 from torchrl.objectives.dreamer_v3 import _match_trailing_dim
 from torchrl.objectives.utils import SoftUpdate, ValueEstimators
+from torchrl.trainers.algorithms import DreamerV3OptimizationStepper, DreamerV3Optimizer
 
 from torchrl_r2.objectives import BarlowTwinsWorldModelLoss, ImaginationActorLoss, ReconstructionWorldModelLoss
 from torchrl_r2.objectives.model_terms import DECODER_ARGUMENTS
+from torchrl_r2.stepper import R2DreamerStepper
 
 #: Detached diagnostics our world-model losses add next to the ``loss_*`` entries.
 DIAGNOSTICS = {"kl_dynamic", "kl_representation", "barlow_invariance", "barlow_redundancy"}
@@ -502,3 +504,69 @@ class TestActorLossScenarios:
             value_loss.load_state_dict(checkpoint)
             for actual, wanted in zip(value_loss.target_value_model_params.values(True, True), expected):
                 torch.testing.assert_close(actual, wanted)
+
+
+#: The learners of the stepper scenario: TorchRL's losses, or ours from ``with_torchrl_defaults``.
+LEARNERS = {
+    "torchrl": (DreamerV3ModelLoss, DreamerV3ActorLoss),
+    "reconstruction-torchrl": (ReconstructionWorldModelLoss.with_torchrl_defaults, ImaginationActorLoss.with_torchrl_defaults),
+    "barlow-torchrl": (BarlowTwinsWorldModelLoss.with_torchrl_defaults, ImaginationActorLoss.with_torchrl_defaults),
+}
+
+
+def _train(learner: str, stepper_class, steps: int = 3):
+    """``(loss_module, metrics of each step)`` of ``steps`` updates of TorchRL's docstring learner."""
+    loss_module, updater = fx.doc_learner(*LEARNERS[learner])
+    optimizer = DreamerV3Optimizer(loss_module.parameters(), lr=1e-3, warmup_steps=0)
+    stepper = stepper_class(loss_module, optimizer, updater, warmup_steps=1)
+    stepper.warmup(fx.doc_sample())
+    metrics = []
+    for step in range(steps):
+        torch.manual_seed(step)
+        sample = fx.doc_sample(seed=step)
+        metrics.append(stepper.step(None, sample))
+        assert not sample["replay_context", "state"].requires_grad
+    return loss_module, metrics
+
+
+def _assert_same_training(ours, theirs) -> None:
+    (module, metrics), (reference_module, reference_metrics) = ours, theirs
+    for mine, reference in zip(metrics, reference_metrics):
+        assert set(mine.keys()) == set(reference.keys())
+        for key, value in reference.items():
+            torch.testing.assert_close(mine[key], value, rtol=1e-5, atol=1e-6, msg=key)
+    # Parameters, slow critic and return statistics (the two-hot bins have other names: docs/torchrl_script.md).
+    state, reference_state = module.state_dict(), reference_module.state_dict()
+    shared = set(state) & set(reference_state)
+    assert {name for name in reference_state if name not in shared} <= {"model_loss.reward_bins"}
+    for name in shared:
+        torch.testing.assert_close(state[name], reference_state[name], rtol=1e-5, atol=1e-6, msg=name)
+
+
+@pytest.mark.parametrize("learner", list(LEARNERS))
+class TestStepperScenarios:
+    """TorchRL's stepper docstring (TorchRL's test file has no stepper test) through ``DreamerV3Loss``."""
+
+    @pytest.mark.parametrize("stepper_class", [DreamerV3OptimizationStepper, R2DreamerStepper])
+    def test_docstring_example(self, learner, stepper_class):
+        before = {name: p.detach().clone() for name, p in fx.doc_learner(*LEARNERS[learner])[0].named_parameters()}
+        module, metrics = _train(learner, stepper_class, steps=1)
+        assert any(not torch.equal(p, before[name]) for name, p in module.named_parameters())
+        for key in ("loss_actor", "loss_value", "value_slow_loss", "loss_replay_value"):
+            assert metrics[0][key].isfinite(), key
+
+    def test_r2dreamer_stepper_updates_as_torchrl(self, learner):
+        # mixed_precision=False: the same forward/backward, optimiser and slow-critic updates.
+        _assert_same_training(_train(learner, R2DreamerStepper), _train(learner, DreamerV3OptimizationStepper))
+
+
+def test_our_losses_train_as_torchrl():
+    """With TorchRL's defaults, our model and actor losses (with TorchRL's value loss) update as TorchRL's."""
+    ours = _train("reconstruction-torchrl", DreamerV3OptimizationStepper)
+    _assert_same_training(ours, _train("torchrl", DreamerV3OptimizationStepper))
+    # The Barlow Twins learner logs loss_model_barlow (and its diagnostics) in place of loss_model_reco.
+    _, metrics = _train("barlow-torchrl", DreamerV3OptimizationStepper, steps=1)
+    keys = (set(ours[1][0].keys()) - {"loss_model_reco"}) | {"loss_model_barlow", *DIAGNOSTICS} - {
+        "kl_dynamic", "kl_representation"
+    }
+    assert set(metrics[0].keys()) == keys

@@ -12,6 +12,9 @@ import inspect
 import dreamer_v3_parts as parts
 import pytest
 import torch
+import torchrl_dreamer_v3_fixtures as fx
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.objectives import DreamerV3ModelLoss
 
 from torchrl_r2.objectives import BarlowTwinsWorldModelLoss, ReconstructionWorldModelLoss, WorldModelWeights
@@ -211,3 +214,123 @@ class TestDreamerV3ModelLossKeys:
             "true_reward, terminated, done, encoded_latents, projection, prior_logits, posterior_logits, "
             "reward_logits, continue_pred, reco_pixels."
         )
+
+
+def _stub_losses(loss_class, world_model=None, data=None, **settings):
+    """``(losses, output)`` of ``loss_class`` over the plain-module stub of TorchRL's tests."""
+    loss = loss_class(world_model or fx.stub_world_model(), num_reward_bins=fx.SIZES.bins, **settings)
+    return loss, *loss(fx.world_model_data() if data is None else data)
+
+
+class TestTorchRLWorldModels:
+    """What TorchRL's own tests and docstrings hand a DreamerV3 model loss."""
+
+    def test_plain_module_without_in_keys(self):
+        loss, losses, output = _stub_losses(ReconstructionWorldModelLoss, lambda_continue=0.0)
+        assert losses["loss_model_reco"].shape == (1,) and ("next", "reco_pixels") in output.keys(True)
+        # Only what the loss itself reads: the world model's inputs are not known.
+        assert loss.in_keys == [("next", "pixels"), ("next", "reward")]
+
+    def test_plain_module_without_a_continue_head_is_named(self):
+        # The authors' lambda_continue=1.0 trains a continue head; TorchRL's loss would skip the term.
+        with pytest.raises(KeyError, match=r"continue_pred\W+ is missing; it should be written by the world model"):
+            _stub_losses(BarlowTwinsWorldModelLoss)
+
+    @pytest.mark.parametrize("entry", [True, False])
+    def test_continue_term_off_reads_nothing(self, entry):
+        data = fx.world_model_data()
+        del data["next", "terminated"], data["next", "done"]
+        loss, losses, _ = _stub_losses(
+            BarlowTwinsWorldModelLoss, data=data, lambda_continue=0.0, continue_entry_when_off=entry
+        )
+        assert ("loss_model_continue" in losses.keys()) is entry == ("loss_model_continue" in loss.out_keys)
+        if entry:
+            assert losses["loss_model_continue"].item() == 0.0
+        assert not {("next", "terminated"), ("next", "done")} & set(loss.in_keys)
+
+    def test_continue_entry_when_off_must_be_a_bool(self):
+        with pytest.raises(TypeError, match="continue_entry_when_off must be a bool, got 0"):
+            BarlowTwinsWorldModelLoss(None, continue_entry_when_off=0)
+
+    def test_world_model_reading_true_reward(self):
+        # The inputs are checked after the loss moves the reward to true_reward, where the world model reads it.
+        copy = TensorDictModule(torch.clone, in_keys=[("next", "true_reward")], out_keys=[("next", "copied")])
+        world_model = TensorDictSequential(_world_model(), copy)
+        assert ("next", "true_reward") in world_model.in_keys
+        loss = BarlowTwinsWorldModelLoss(world_model, **SCRIPT)
+        loss.set_keys(pixels="observation")
+        sample = parts.sample(OBS, ACT)
+        _, output = loss(sample)
+        torch.testing.assert_close(output["next", "copied"], sample["next", "reward"])
+        with pytest.raises(KeyError, match="entry 'action' is missing"):
+            loss(sample.exclude("action"))
+
+    def test_deprecated_reward_logits_layout_warns_and_reads_them(self):
+        torch.manual_seed(0)
+        world_model = fx.stub_world_model()
+        data = fx.world_model_data()
+        _, expected, _ = _stub_losses(BarlowTwinsWorldModelLoss, world_model=world_model, data=data, lambda_continue=0.0)
+        with pytest.warns(DeprecationWarning, match=r"reward logits at \('next', 'reward'\).*removed in v0.16"):
+            _, losses, _ = _stub_losses(
+                BarlowTwinsWorldModelLoss, world_model=fx.LegacyRewardLogits(world_model), data=data,
+                lambda_continue=0.0,
+            )
+        torch.testing.assert_close(losses["loss_model_reward"], expected["loss_model_reward"])
+
+    def test_reward_logits_missing_in_both_places(self):
+        class NoReward(torch.nn.Module):
+            def forward(self, tensordict):
+                tensordict = world_model(tensordict)
+                del tensordict["next", "reward_logits"], tensordict["next", "reward"]
+                return tensordict
+
+        world_model = fx.stub_world_model()
+        with pytest.raises(KeyError, match=r"reward_logits\W+ is missing; it should be written by the world model"):
+            _stub_losses(BarlowTwinsWorldModelLoss, world_model=NoReward(), lambda_continue=0.0)
+
+
+class TestTorchRLDefaults:
+    @pytest.mark.parametrize("loss_class", [BarlowTwinsWorldModelLoss, ReconstructionWorldModelLoss])
+    def test_one_step_gives_torchrl_defaults(self, loss_class):
+        loss = loss_class.with_torchrl_defaults(None, kl_alpha=0.7)
+        assert (loss.kl_mode, loss.kl_alpha, float(loss.lambda_continue), loss.detach_output) == ("balanced", 0.7, 0.0, True)
+        assert not loss.continue_entry_when_off
+        assert getattr(loss, "reco_symlog", True) is True
+        # Arguments given win, as in TorchRL's constructor.
+        assert loss_class.with_torchrl_defaults(None, detach_output=False).detach_output is False
+
+    def test_defaults_equal_torchrl_on_the_script_world_model(self):
+        world_model, sample = _world_model(), parts.sample(OBS, ACT)
+        results = []
+        bins = {"num_reward_bins": parts.SIZES.bins}
+        for loss in (ReconstructionWorldModelLoss.with_torchrl_defaults(world_model, **bins),
+                     DreamerV3ModelLoss(world_model, **bins)):
+            loss.set_keys(pixels="observation")
+            torch.manual_seed(7)
+            results.append(loss(sample))
+        (mine, posterior), (reference, theirs) = results
+        assert set(mine.keys()) == set(reference.keys()) == {"loss_model_reco", "loss_model_reward", "loss_model_kl"}
+        _assert_terms_equal(mine, reference, reference.keys())
+        assert not posterior["next", "state"].requires_grad and not theirs["next", "state"].requires_grad
+
+    def test_authors_defaults_differ_as_documented(self):
+        # The input of TorchRL's "sums only event dims" scenario: a float vector of ones, reconstructed as zeros.
+        target = torch.ones(fx.B, fx.T, 4)
+        logits = torch.zeros(fx.B, fx.T, fx.SIZES.categoricals, fx.SIZES.classes)
+        data = TensorDict(
+            {"next": {"pixels": target, "reco_pixels": torch.zeros_like(target), "prior_logits": logits,
+                      "posterior_logits": logits, "reward": torch.zeros(fx.B, fx.T, 1)}},
+            [fx.B, fx.T],
+        )
+        world_model = TensorDictModule(torch.zeros_like, in_keys=[("next", "true_reward")], out_keys=[("next", "reward")])
+        settings = dict(reward_two_hot=False, free_bits=0.0, lambda_continue=0.0)
+        ours, _ = ReconstructionWorldModelLoss(world_model, **settings)(data)
+        torchrl_defaults, _ = ReconstructionWorldModelLoss.with_torchrl_defaults(world_model, **settings)(data)
+        theirs, _ = DreamerV3ModelLoss(world_model, **settings)(data)
+        # The authors' rule compares the observation as it is: 4 x 1^2; TorchRL's symlogs both: 4 x symlog(1)^2.
+        assert ours["loss_model_reco"].item() == pytest.approx(4.0)
+        assert theirs["loss_model_reco"].item() == pytest.approx(1.9218, abs=1e-4)
+        torch.testing.assert_close(torchrl_defaults["loss_model_reco"], theirs["loss_model_reco"])
+        # The authors' KL is the paper's two terms: no loss_model_kl.
+        assert {"loss_model_dynamic", "loss_model_representation"} <= set(ours.keys())
+        assert "loss_model_kl" not in ours.keys() and "loss_model_kl" in torchrl_defaults.keys()

@@ -19,18 +19,28 @@ import torch
 from tensordict import TensorDict
 from tensordict.nn import (
     InteractionType,
+    NormalParamExtractor,
     ProbabilisticTensorDictModule,
     ProbabilisticTensorDictSequential,
     TensorDictModule,
     TensorDictSequential,
 )
 from torch import nn
-from torchrl.data import Unbounded
+from torchrl.data import Bounded, Composite, Unbounded
 from torchrl.envs.model_based.dreamer import DreamerEnv
 from torchrl.envs.transforms import TensorDictPrimer, TransformedEnv
-from torchrl.modules import MLP, RSSMPosteriorV3, RSSMPriorV3, SafeSequential, SymExpTwoHot, WorldModelWrapper
+from torchrl.modules import (
+    MLP,
+    RSSMPosteriorV3,
+    RSSMPriorV3,
+    RSSMRolloutV3,
+    SafeSequential,
+    SymExpTwoHot,
+    WorldModelWrapper,
+)
 from torchrl.modules.distributions.continuous import TanhNormal
 from torchrl.modules.models.model_based import DreamerActor
+from torchrl.objectives import DreamerV3Loss, DreamerV3ValueLoss, SoftUpdate
 from torchrl.testing.mocking_classes import ContinuousActionConvMockEnv
 
 #: TorchRL's test sizes (its images are 64 x 64; 16 x 16 keeps the convolutions cheap).
@@ -285,3 +295,85 @@ class ConstantContinuation(nn.Module):
 
     def forward(self, state: torch.Tensor, belief: torch.Tensor) -> torch.Tensor:
         return state[..., :1] * 0 + 0.5
+
+
+def _doc_world_model(prior: RSSMPriorV3, posterior: RSSMPosteriorV3, reward: nn.Module) -> TensorDictSequential:
+    """Encoder, RSSM rollout, decoder, projector and a decoded reward over a 3-vector observation."""
+    features = [("next", "state"), ("next", "belief")]
+    return TensorDictSequential(
+        TensorDictModule(nn.Linear(3, 8), in_keys=[("next", "observation")], out_keys=[("next", "encoded")]),
+        RSSMRolloutV3(
+            TensorDictModule(prior, in_keys=["state", "belief", "action"],
+                             out_keys=[("next", "prior_logits"), ("next", "state"), ("next", "belief")]),
+            TensorDictModule(posterior, in_keys=[("next", "belief"), ("next", "encoded")],
+                             out_keys=[("next", "posterior_logits"), ("next", "state")]),
+            reset_key="is_init",
+        ),
+        TensorDictModule(MLP(in_features=12, out_features=3, num_cells=8, depth=1), in_keys=features,
+                         out_keys=[("next", "reco_pixels")]),
+        TensorDictModule(MLP(in_features=12, out_features=8, depth=0), in_keys=features, out_keys=[("next", "projection")]),
+        TensorDictModule(reward, in_keys=features, out_keys=[("next", "reward")]),
+    )
+
+
+def _doc_imagination_env(prior: RSSMPriorV3, reward: nn.Module) -> DreamerEnv:
+    env = DreamerEnv(
+        WorldModelWrapper(
+            TensorDictModule(prior, in_keys=["state", "belief", "action"], out_keys=["_", "state", "belief"]),
+            TensorDictModule(reward, in_keys=["state", "belief"], out_keys=["reward"]),
+        ),
+        prior_shape=(4,),
+        belief_shape=(8,),
+    )
+    env.observation_spec = Composite(state=Unbounded(4), belief=Unbounded(8))
+    env.state_spec = env.observation_spec.clone()
+    env.action_spec = Bounded(-1, 1, (1,))
+    env.reward_spec = Unbounded((1,))
+    return env
+
+
+def doc_learner(model_loss, actor_loss, seed: int = 0):
+    """The learner of TorchRL's ``DreamerV3Loss`` docstring example: ``(loss_module, target_updater)``.
+
+    ``model_loss(world_model, **kwargs)`` and ``actor_loss(actor, value, env, **kwargs)``
+    build the two losses (TorchRL's classes or a ``with_torchrl_defaults``); the value
+    loss is TorchRL's, with a slow critic. The same ``seed`` gives the same parameters.
+    """
+    torch.manual_seed(seed)
+    prior = RSSMPriorV3(action_shape=(1,), hidden_dim=8, rnn_hidden_dim=8, num_categoricals=2, num_classes=2,
+                        action_dim=1)
+    posterior = RSSMPosteriorV3(hidden_dim=8, rnn_hidden_dim=8, num_categoricals=2, num_classes=2, obs_embed_dim=8)
+    reward = MLP(in_features=12, out_features=1, num_cells=8, depth=1)
+    actor = ProbabilisticTensorDictSequential(
+        TensorDictModule(MLP(in_features=12, out_features=2, num_cells=8, depth=1), in_keys=["state", "belief"],
+                         out_keys=["params"]),
+        TensorDictModule(NormalParamExtractor(), in_keys=["params"], out_keys=["loc", "scale"]),
+        ProbabilisticTensorDictModule(in_keys=["loc", "scale"], out_keys=["action"], distribution_class=TanhNormal,
+                                      return_log_prob=True),
+    )
+    value = TensorDictModule(MLP(in_features=12, out_features=1, num_cells=8, depth=1), in_keys=["state", "belief"],
+                             out_keys=["state_value"])
+    world = model_loss(_doc_world_model(prior, posterior, reward), reward_two_hot=False, detach_output=False)
+    world.set_keys(pixels="observation")
+    if "encoded_latents" in type(world).default_keys.__dataclass_fields__:
+        world.set_keys(encoded_latents="encoded")
+    imagination = actor_loss(actor, value, _doc_imagination_env(prior, reward), imagination_horizon=3)
+    critic = DreamerV3ValueLoss(value, actor_loss=imagination, slow_critic_regularization=1.0)
+    return DreamerV3Loss(world, imagination, critic), SoftUpdate(critic, tau=0.02)
+
+
+def doc_sample(seed: int = 1) -> TensorDict:
+    """The ``[2, 3]`` replay sample of TorchRL's ``DreamerV3Loss`` docstring example, with random observations."""
+    generator = torch.Generator().manual_seed(seed)
+    flags = {key: torch.zeros(2, 3, 1, dtype=torch.bool) for key in ("done", "terminated")}
+    return TensorDict(
+        {
+            "state": torch.zeros(2, 3, 4),
+            "belief": torch.zeros(2, 3, 8),
+            "action": torch.rand(2, 3, 1, generator=generator) * 2 - 1,
+            "is_init": torch.tensor([True, False, False]).expand(2, 3).unsqueeze(-1).clone(),
+            "next": {"observation": torch.randn(2, 3, 3, generator=generator),
+                     "reward": torch.randn(2, 3, 1, generator=generator), **flags},
+        },
+        [2, 3],
+    )
