@@ -11,7 +11,8 @@ that step once and the Python loop reuses its graph for every ``t``:
   backward), reused for the ``T`` steps of the training rollout;
 * the imagination step (:meth:`~torchrl_r2.objectives.ImaginationActorLoss.imagine_step`:
   the actor's sample and the prior's next state, under ``no_grad``), reused for the
-  ``H`` imagined steps;
+  ``H`` imagined steps of REINFORCE (the pathwise gradient, ``use_reinforce=False``,
+  runs the step eagerly, with its graph);
 * each channel RMSNorm of the image encoder (and decoder) with the SiLU after it
   (:meth:`~torchrl_r2.modules.rms_norm.ChannelRMSNorm.normalise`, forward and
   backward): on the largest maps of the update, eager code makes about ten passes over

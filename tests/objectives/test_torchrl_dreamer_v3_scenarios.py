@@ -161,7 +161,7 @@ def _assert_same_tensordict(ours: TensorDict, theirs: TensorDict, values: bool =
 
 
 def run_model_loss(case: Case, world_model, data: TensorDict, set_keys=None, **kwargs):
-    """``(loss, losses, output)`` of ``case``'s loss on ``data``; with TorchRL's defaults, checked against TorchRL's."""
+    """``(loss, losses, output)`` of ``case``'s loss on ``data``; with TorchRL's defaults, checked against TorchRL."""
     loss = case.build(world_model, **kwargs)
     if set_keys:
         loss.set_keys(**set_keys)
@@ -314,7 +314,9 @@ class TestReconstructionScenarios:
             [fx.B, fx.T],
         )
         # A world model that reads the true reward the loss moved aside.
-        world_model = TensorDictModule(torch.zeros_like, in_keys=[("next", "true_reward")], out_keys=[("next", "reward")])
+        world_model = TensorDictModule(
+            torch.zeros_like, in_keys=[("next", "true_reward")], out_keys=[("next", "reward")]
+        )
         with case.runs("sums_only_event_dims"):
             _, losses, _ = run_model_loss(
                 case, world_model, data, reward_two_hot=False, free_bits=0.0, global_average=False
@@ -375,7 +377,9 @@ class TestActorLossScenarios:
 
     def test_continuation_lambda_and_weights(self, case):
         actor, value = fx.actor(log_prob=True), fx.value_model()
-        continuation = TensorDictModule(fx.ConstantContinuation(), in_keys=["state", "belief"], out_keys=["continuation"])
+        continuation = TensorDictModule(
+            fx.ConstantContinuation(), in_keys=["state", "belief"], out_keys=["continuation"]
+        )
         with case.runs("continuation_lambda_and_weights"):
             loss, losses, imagined = run_actor_loss(
                 case, actor, value, fx.imagination_env(), fx.actor_data(),
@@ -390,7 +394,8 @@ class TestActorLossScenarios:
             )
             # The first imagined state is weighted by its own continuation.
             torch.testing.assert_close(imagined["discount_weight"][0, :, 0], torch.tensor([0.5, 0.25, 0.125]))
-            torch.testing.assert_close(imagined["next", "continuation"], torch.full_like(imagined["next", "continuation"], 0.5))
+            next_continuation = imagined["next", "continuation"]
+            torch.testing.assert_close(next_continuation, torch.full_like(next_continuation, 0.5))
             assert not imagined["discount_weight"].requires_grad
             parameters = tuple(actor.parameters())
             gradients = torch.autograd.grad(losses["loss_actor"], parameters, retain_graph=True)
@@ -509,7 +514,9 @@ class TestActorLossScenarios:
 #: The learners of the stepper scenario: TorchRL's losses, or ours from ``with_torchrl_defaults``.
 LEARNERS = {
     "torchrl": (DreamerV3ModelLoss, DreamerV3ActorLoss),
-    "reconstruction-torchrl": (ReconstructionWorldModelLoss.with_torchrl_defaults, ImaginationActorLoss.with_torchrl_defaults),
+    "reconstruction-torchrl": (
+        ReconstructionWorldModelLoss.with_torchrl_defaults, ImaginationActorLoss.with_torchrl_defaults
+    ),
     "barlow-torchrl": (BarlowTwinsWorldModelLoss.with_torchrl_defaults, ImaginationActorLoss.with_torchrl_defaults),
 }
 

@@ -269,7 +269,9 @@ class TestTorchRLWorldModels:
         torch.manual_seed(0)
         world_model = fx.stub_world_model()
         data = fx.world_model_data()
-        _, expected, _ = _stub_losses(BarlowTwinsWorldModelLoss, world_model=world_model, data=data, lambda_continue=0.0)
+        _, expected, _ = _stub_losses(
+            BarlowTwinsWorldModelLoss, world_model=world_model, data=data, lambda_continue=0.0
+        )
         with pytest.warns(DeprecationWarning, match=r"reward logits at \('next', 'reward'\).*removed in v0.16"):
             _, losses, _ = _stub_losses(
                 BarlowTwinsWorldModelLoss, world_model=fx.LegacyRewardLogits(world_model), data=data,
@@ -293,7 +295,8 @@ class TestTorchRLDefaults:
     @pytest.mark.parametrize("loss_class", [BarlowTwinsWorldModelLoss, ReconstructionWorldModelLoss])
     def test_one_step_gives_torchrl_defaults(self, loss_class):
         loss = loss_class.with_torchrl_defaults(None, kl_alpha=0.7)
-        assert (loss.kl_mode, loss.kl_alpha, float(loss.lambda_continue), loss.detach_output) == ("balanced", 0.7, 0.0, True)
+        settings = (loss.kl_mode, loss.kl_alpha, float(loss.lambda_continue), loss.detach_output)
+        assert settings == ("balanced", 0.7, 0.0, True)
         assert not loss.continue_entry_when_off
         assert getattr(loss, "reco_symlog", True) is True
         # Arguments given win, as in TorchRL's constructor.
@@ -322,7 +325,9 @@ class TestTorchRLDefaults:
                       "posterior_logits": logits, "reward": torch.zeros(fx.B, fx.T, 1)}},
             [fx.B, fx.T],
         )
-        world_model = TensorDictModule(torch.zeros_like, in_keys=[("next", "true_reward")], out_keys=[("next", "reward")])
+        world_model = TensorDictModule(
+            torch.zeros_like, in_keys=[("next", "true_reward")], out_keys=[("next", "reward")]
+        )
         settings = dict(reward_two_hot=False, free_bits=0.0, lambda_continue=0.0)
         ours, _ = ReconstructionWorldModelLoss(world_model, **settings)(data)
         torchrl_defaults, _ = ReconstructionWorldModelLoss.with_torchrl_defaults(world_model, **settings)(data)

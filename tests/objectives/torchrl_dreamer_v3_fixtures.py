@@ -6,7 +6,9 @@ imagination ``DreamerEnv`` over ``RSSMPriorV3`` and a tanh-normal actor. The bui
 here make modules of the same kinds and sizes (written for these tests), with one
 addition the R2-Dreamer loss needs: the stub also writes the image embedding and a
 projection (``docs/torchrl_script.md``: a projector in the world model). TorchRL's loss
-ignores both entries.
+ignores both entries. :func:`doc_learner` builds the ``DreamerV3Loss`` learner of
+TorchRL's docstring example (which its stepper's docstring trains), with either
+TorchRL's model and actor losses or ours.
 
 Shape letters: ``B`` batch, ``T`` time, ``S`` categoricals, ``K`` classes, ``D``
 belief, ``E`` embedding, ``U`` reward bins, ``A`` actions.
@@ -187,7 +189,9 @@ class RSSMWorldModel(nn.Module):
             rnn_hidden_dim=SIZES.belief, obs_embed_dim=SIZES.embed,
         )
         channels, height, width = SIZES.image
-        self.encoder = nn.Sequential(nn.Conv2d(channels, 8, 4, stride=2), nn.ReLU(), nn.Flatten(), nn.LazyLinear(SIZES.embed))
+        self.encoder = nn.Sequential(
+            nn.Conv2d(channels, 8, 4, stride=2), nn.ReLU(), nn.Flatten(), nn.LazyLinear(SIZES.embed)
+        )
         self.decoder = nn.Sequential(nn.Linear(STATE, channels * height * width), nn.Unflatten(-1, SIZES.image))
         self.projector = nn.Linear(STATE, SIZES.embed, bias=False)
         self.reward = nn.Linear(STATE, SIZES.bins)
@@ -239,7 +243,9 @@ def imagination_env() -> DreamerEnv:
     transition = SafeSequential(
         TensorDictModule(prior, in_keys=["state", "belief", "action"], out_keys=["_", "state", "belief"])
     )
-    reward = TensorDictModule(MLP(out_features=1, depth=1, num_cells=8), in_keys=["state", "belief"], out_keys=["reward"])
+    reward = TensorDictModule(
+        MLP(out_features=1, depth=1, num_cells=8), in_keys=["state", "belief"], out_keys=["reward"]
+    )
     env = DreamerEnv(
         world_model=WorldModelWrapper(transition, reward),
         prior_shape=torch.Size([STATE]),
@@ -311,7 +317,9 @@ def _doc_world_model(prior: RSSMPriorV3, posterior: RSSMPosteriorV3, reward: nn.
         ),
         TensorDictModule(MLP(in_features=12, out_features=3, num_cells=8, depth=1), in_keys=features,
                          out_keys=[("next", "reco_pixels")]),
-        TensorDictModule(MLP(in_features=12, out_features=8, depth=0), in_keys=features, out_keys=[("next", "projection")]),
+        TensorDictModule(
+            MLP(in_features=12, out_features=8, depth=0), in_keys=features, out_keys=[("next", "projection")]
+        ),
         TensorDictModule(reward, in_keys=features, out_keys=[("next", "reward")]),
     )
 

@@ -175,7 +175,8 @@ class ImaginationActorLoss(AcceptedKeysMixin, DreamerV3ActorLoss):
         Examples:
             >>> from torchrl_r2 import DreamerNets, R2DreamerConfig
             >>> nets = DreamerNets(R2DreamerConfig(size="tiny"), action_dim=2)
-            >>> loss = ImaginationActorLoss.with_torchrl_defaults(nets.actor, nets.value_model(), nets.imagination_env())
+            >>> env = nets.imagination_env()
+            >>> loss = ImaginationActorLoss.with_torchrl_defaults(nets.actor, nets.value_model(), env)
             >>> loss.use_reinforce, loss.discount_first_step
             (False, False)
         """
@@ -262,7 +263,7 @@ class ImaginationActorLoss(AcceptedKeysMixin, DreamerV3ActorLoss):
         return imagined, actions
 
     def _discount_weights(self, continuation: torch.Tensor, lambda_target: torch.Tensor) -> torch.Tensor:
-        """``w_k = prod_{j<=k} gamma * c_j`` ``(N, H, 1)``, detached (``w_0 = c_0`` without ``discount_first_step``)."""
+        """``w_k = prod_{j<=k} gamma * c_j``, ``(N, H, 1)``, detached; ``w_0 = c_0`` without ``discount_first_step``."""
         if not self.discount_loss:
             return torch.ones_like(lambda_target)
         gamma = self.value_estimator.gamma.to(lambda_target)
