@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import math
-import re
 import statistics
 
 import pytest
@@ -16,9 +15,8 @@ from torchrl_r2.training.eval import (
     final_return_line,
     return_statistics,
     save_curve,
+    verdict,
 )
-
-LINE = re.compile(r"final return -?\d+\.\d \+- \d+\.\d \(\d+\) vs random -?\d+\.\d \+- \d+\.\d \(\d+\)")
 
 
 class TestReturnStatistics:
@@ -92,10 +90,35 @@ class TestUniformRandomPolicy:
 
 
 class TestFinalReturnLine:
-    def test_format(self):
-        line = final_return_line(return_statistics([230.0, 180.0, 200.0]), return_statistics([108.0, -12.5]))
-        assert LINE.fullmatch(line)
-        assert line == "final return 203.3 +- 25.2 (3) vs random 47.8 +- 85.2 (2)"
+    def test_with_a_baseline_it_says_what_to_conclude(self):
+        final, random = return_statistics([230.0, 180.0, 200.0]), return_statistics([108.0, -12.5, 40.0, 60.0])
+        # Written from the formulas: se = std / sqrt(n), threshold = random mean + 3 se, z on both se.
+        se_final, se_random = statistics.stdev([230.0, 180.0, 200.0]) / 3**0.5, statistics.stdev(
+            [108.0, -12.5, 40.0, 60.0]) / 2
+        threshold = 48.875 + 3 * se_random
+        z = (203.333333 - 48.875) / (se_final**2 + se_random**2) ** 0.5
+        line = final_return_line(final, random)
+        assert line == (
+            f"learned: final return 203.3 (se {se_final:.1f}, 3 episodes) vs random 48.9 (se {se_random:.1f}, "
+            f"4 episodes), z {z:.1f}, above the threshold {threshold:.1f} (random + 3 se)"
+        )
+        assert verdict(final, random) == {"learned": True, "threshold": pytest.approx(threshold),
+                                          "z": pytest.approx(z, rel=1e-6)}
+
+    def test_not_learned_gives_the_likely_reason(self):
+        random = return_statistics([80.0, 100.0, 120.0])  # mean 100, se 11.5: threshold 134.6
+        below = final_return_line(return_statistics([70.0, 72.0]), random)
+        assert below.startswith("not above random yet: ") and "below the threshold 134.6" in below
+        assert "below random's mean" in below and "curve.png" in below
+        between = final_return_line(return_statistics([120.0, 126.0]), random)
+        assert between.startswith("not above random yet: ") and "above random's mean, but not by 3" in between
+        assert not verdict(return_statistics([134.0, 134.0]), random)["learned"]  # at the bar is not above it
+        assert verdict(return_statistics([135.0, 135.0]), random)["learned"]
+
+    def test_z_without_spread(self):
+        same = return_statistics([5.0, 5.0])
+        assert verdict(return_statistics([6.0, 6.0]), same) == {"learned": True, "threshold": 5.0, "z": math.inf}
+        assert verdict(same, same) == {"learned": False, "threshold": 5.0, "z": 0.0}
 
     def test_without_a_baseline(self):
         assert final_return_line(return_statistics([1.0, 2.0])) == "final return 1.5 +- 0.7 (2)"

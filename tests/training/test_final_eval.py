@@ -23,7 +23,12 @@ from torchrl_r2.training import trainer as trainer_module  # noqa: E402
 from run_configs import train_config  # noqa: E402
 from torchrl_r2.training.eval import evaluator as evaluator_module  # noqa: E402
 
-LINE = re.compile(r"final return -?\d+\.\d \+- \d+\.\d \(\d+\)( vs random -?\d+\.\d \+- \d+\.\d \(\d+\))?")
+#: The last line: without a random baseline, and with one (a verdict, both means with their standard errors).
+LINE = re.compile(r"final return -?\d+\.\d \+- \d+\.\d \(\d+\)")
+VERDICT_LINE = re.compile(
+    r"(learned|not above random yet): final return -?\d+\.\d \(se \d+\.\d, \d+ episodes\) vs random -?\d+\.\d "
+    r"\(se \d+\.\d, \d+ episodes\), z -?(\d+\.\d|inf), (above|below) the threshold -?\d+\.\d \(random \+ 3 se\).*"
+)
 MODEL = dict(size="tiny", imagination_horizon=2, warmup_updates=0, lr=1e-3)
 COMMON = dict(batch_size=2, batch_length=8, train_ratio=8, replay_capacity=1000, video_every=0, log_every=1000,
               threads=1, progress=False)
@@ -33,7 +38,7 @@ def _pixel_configs(run_dir, **train):
     # Pixel cartpole_swingup at action repeat 4 as the CPU demo, 15-step episodes, 3 collections of 40 frames.
     fields = dict(task="cartpole_swingup", image_size=32, action_repeat=4, time_limit=60, frames=120, num_envs=1,
                   steps_per_collect=10, eval_every=1000, eval_episodes=1, final_episodes=3, random_baseline=True,
-                  checkpoint_every=1000, run_dir=str(run_dir), **COMMON)
+                  random_episodes=7, checkpoint_every=1000, run_dir=str(run_dir), **COMMON)
     fields.update(train)
     return R2DreamerConfig(**MODEL), train_config(**fields)
 
@@ -76,11 +81,41 @@ def _evaluations(run_dir) -> list[dict]:
 
 
 def _expected_line(summary: dict) -> str:
+    """The last line, or with a random baseline its start (the reason that follows is free text)."""
     final, random = summary["final_eval"], summary.get("random_baseline")
-    line = f"final return {final['return_mean']:.1f} +- {final['return_std']:.1f} ({final['episodes']})"
-    if random is not None:
-        line += f" vs random {random['return_mean']:.1f} +- {random['return_std']:.1f} ({random['episodes']})"
-    return line
+    if random is None:
+        return f"final return {final['return_mean']:.1f} +- {final['return_std']:.1f} ({final['episodes']})"
+    threshold = random["return_mean"] + 3 * random["return_stderr"]
+    z = (final["return_mean"] - random["return_mean"]) / math.hypot(final["return_stderr"], random["return_stderr"])
+    learned = final["return_mean"] > threshold
+    return (f"{'learned' if learned else 'not above random yet'}: final return {final['return_mean']:.1f} "
+            f"(se {final['return_stderr']:.1f}, {final['episodes']} episodes) vs random {random['return_mean']:.1f} "
+            f"(se {random['return_stderr']:.1f}, {random['episodes']} episodes), z {z:.1f}, "
+            f"{'above' if learned else 'below'} the threshold {threshold:.1f} (random + 3 se)")
+
+
+def _random_returns(config, seed: int, count: int) -> list[float]:
+    """The uniform random policy's returns on ``count`` pixel envs seeded ``seed + i``, actions seeded ``seed``."""
+    envs = [make_env(config.env.task, from_pixels=True, image_size=config.env.image_size,
+                     action_repeat=config.env.action_repeat, seed=seed + i, time_limit=config.env.time_limit)
+            for i in range(count)]
+    generator = torch.Generator().manual_seed(seed)
+    returns, running = [0.0] * count, [True] * count
+    states = [env.reset() for env in envs]
+    for _ in range(math.ceil(config.env.time_limit / config.env.action_repeat)):
+        # One uniform [-1, 1) action per env and step, drawn for the whole batch.
+        actions = torch.rand(count, *envs[0].action_spec.shape, generator=generator) * 2 - 1
+        for i, env in enumerate(envs):
+            if running[i]:
+                states[i]["action"] = actions[i]
+                states[i] = env.step(states[i])
+                returns[i] += states[i]["next", "reward"].item()
+                running[i] = not states[i]["next", "done"].item()
+                states[i] = env.step_mdp(states[i])
+    for env in envs:
+        env.close()
+    assert not any(running)
+    return returns
 
 
 def _last_csv_value(run_dir, name: str) -> float:
@@ -129,26 +164,11 @@ class TestFinalEvaluation:
     def test_random_baseline_is_a_seeded_rollout_on_the_same_pixel_envs(self, pixel_run):
         _, trainer, summary, *_ = pixel_run
         config = trainer.config
-        seed, count = config.seed + 1_000_000, config.eval.final_episodes
-        envs = [make_env(config.env.task, from_pixels=True, image_size=config.env.image_size,
-                         action_repeat=config.env.action_repeat, seed=seed + i, time_limit=config.env.time_limit)
-                for i in range(count)]
-        generator = torch.Generator().manual_seed(seed)
-        returns, running = [0.0] * count, [True] * count
-        states = [env.reset() for env in envs]
-        for _ in range(math.ceil(config.env.time_limit / config.env.action_repeat)):
-            # One uniform [-1, 1) action per env and step, drawn for the whole batch.
-            actions = torch.rand(count, *envs[0].action_spec.shape, generator=generator) * 2 - 1
-            for i, env in enumerate(envs):
-                if running[i]:
-                    states[i]["action"] = actions[i]
-                    states[i] = env.step(states[i])
-                    returns[i] += states[i]["next", "reward"].item()
-                    running[i] = not states[i]["next", "done"].item()
-                    states[i] = env.step_mdp(states[i])
-        for env in envs:
-            env.close()
-        assert not any(running)
+        seed, batch, count = config.seed + 1_000_000, config.eval.final_episodes, config.eval.random_episodes
+        assert (batch, count) == (3, 7)
+        # Batches of the final evaluation's size: env seeds seed + i, each batch's actions seeded by its first env.
+        returns = [value for start in range(0, count, batch)
+                   for value in _random_returns(config, seed + start, min(batch, count - start))]
         random = summary["random_baseline"]
         assert random["returns"] == pytest.approx(returns, rel=1e-5)
         assert (random["episodes"], random["seed"]) == (count, summary["final_eval"]["seed"])
@@ -158,10 +178,13 @@ class TestFinalEvaluation:
 
     def test_one_line_printed_logged_and_scalars(self, pixel_run):
         run_dir, _, summary, printed, logged, _ = pixel_run
-        line = _expected_line(summary)
-        assert " vs random " in line and LINE.fullmatch(line)
-        assert printed.splitlines() == [line]
+        (line,) = printed.splitlines()
+        assert VERDICT_LINE.fullmatch(line) and line.startswith(_expected_line(summary))
         assert line in logged
+        verdict = summary["verdict"]
+        assert verdict["learned"] == line.startswith("learned:")
+        assert verdict["threshold"] == pytest.approx(
+            summary["random_baseline"]["return_mean"] + 3 * summary["random_baseline"]["return_stderr"], rel=1e-12)
         for group in ("final_eval", "random_baseline"):
             for name in ("return_mean", "return_std", "return_stderr"):
                 assert _last_csv_value(run_dir, f"{group}/{name}") == pytest.approx(summary[group][name], rel=1e-6)
@@ -198,7 +221,8 @@ class TestFinalEvaluation:
         assert json.loads((copy / "summary.json").read_text()) == result
         # Same env seeds and generator: the baseline does not depend on what the agent learned.
         assert result["random_baseline"] == summary["random_baseline"]
-        assert printed.splitlines() == [_expected_line(result)]
+        (line,) = printed.splitlines()
+        assert line.startswith(_expected_line(result))
 
 
 class TestFinalEvaluationOptions:

@@ -249,7 +249,7 @@ _RENAMED = {
 
 
 #: Settings added after the grouped layout: no old ``config.json`` holds them, so they have no flat name.
-_NEWER_THAN_FLAT = frozenset({"env.shadow_size"})
+_NEWER_THAN_FLAT = frozenset({"env.shadow_size", "eval.random_episodes"})
 
 
 def _flat_names() -> dict[str, str]:

@@ -314,11 +314,17 @@ class EvalSettings(_Group):
             ``summary.json`` gives its mean, sample std (``ddof=1``) and standard
             error. Defaults to ``10``.
         random_baseline (bool): Also evaluate the uniform random policy (a seeded
-            generator) on the final evaluation's env seeds, task, action repeat and
-            episode length, on the state vector (no rendering: the same rewards and
-            done flags). It goes to ``summary.json``, ``curve.png`` (a horizontal
-            line) and the line ``final return A +- s (n) vs random B +- s (n)``.
+            generator) on ``random_episodes`` envs seeded as the final evaluation's
+            (the first ``final_episodes`` are the final evaluation's seeds), with its
+            task, action repeat and episode length, on the state vector where the
+            suite has one (no rendering: the same rewards and done flags). It goes to
+            ``summary.json``, ``curve.png`` (a horizontal line) and the run's last
+            line, which says whether the final return is above random's mean by 3 of
+            its standard errors (:func:`~torchrl_r2.training.eval.verdict`).
             Defaults to ``False``.
+        random_episodes (int): Episodes of the random baseline, at least
+            ``final_episodes``: the random policy's returns vary a lot, and its
+            standard error sets the bar the final return must clear. Defaults to ``100``.
         video_every (int): Write an eval video every this many evaluations (``0``:
             never). Defaults to ``5``.
         background (bool): Run the periodic evaluations in their own process
@@ -338,9 +344,19 @@ class EvalSettings(_Group):
     episodes: int = setting(10, min=1)
     final_episodes: int = setting(10, min=1)
     random_baseline: bool = setting(False)
+    random_episodes: int = setting(100, min=1)
     video_every: int = setting(5, min=0)
     background: bool = setting(False)
     path: ClassVar[str] = "eval"
+
+    def validate(self) -> None:
+        """Raise one error naming the first bad setting (``eval.<name>``)."""
+        super().validate()
+        if self.random_baseline and self.random_episodes < self.final_episodes:
+            raise ValueError(
+                f"eval.random_episodes={self.random_episodes} must be at least eval.final_episodes="
+                f"{self.final_episodes}: the random baseline runs on the final evaluation's env seeds and more."
+            )
 
 
 @dataclass

@@ -5,7 +5,7 @@ One concept per module:
 - :mod:`~torchrl_r2.training.eval.episodes`: run a policy for one episode per env
   (:func:`evaluate`, :func:`evaluate_random_policy`) and score a suite's flags;
 - :mod:`~torchrl_r2.training.eval.random_policy`: :class:`UniformRandomPolicy`;
-- :mod:`~torchrl_r2.training.eval.statistics`: :func:`return_statistics`, :func:`final_return_line`;
+- :mod:`~torchrl_r2.training.eval.statistics`: :func:`return_statistics`, the test against random (:func:`verdict`) and :func:`final_return_line`;
 - :mod:`~torchrl_r2.training.eval.curve`: :func:`save_curve`;
 - :mod:`~torchrl_r2.training.eval.video`: :func:`save_video`;
 - :mod:`~torchrl_r2.training.eval.evaluator`: the :class:`Evaluator` of a Trainer (schedule, records, summary);
@@ -24,11 +24,12 @@ from torchrl_r2.training.eval.episodes import (
 )
 from torchrl_r2.training.eval.evaluator import EVAL_SEED_OFFSET, TRAIN_EPISODES, Evaluator
 from torchrl_r2.training.eval.random_policy import UniformRandomPolicy
-from torchrl_r2.training.eval.statistics import final_return_line, return_statistics
+from torchrl_r2.training.eval.statistics import THRESHOLD_STDERRS, final_return_line, return_statistics, verdict
 from torchrl_r2.training.eval.video import save_video
 
 __all__ = [
     "EVAL_SEED_OFFSET",
+    "THRESHOLD_STDERRS",
     "TRAIN_EPISODES",
     "EvalJob",
     "EvalProcess",
@@ -43,4 +44,5 @@ __all__ = [
     "return_statistics",
     "save_curve",
     "save_video",
+    "verdict",
 ]

@@ -172,23 +172,27 @@ def evaluate_random_policy(
     max_steps: int,
     *,
     extras: Mapping[str, str] | None = None,
+    batch: int | None = None,
 ) -> dict:
     """One episode of the uniform random policy in each of ``episodes`` envs, env ``i`` seeded ``seed + i``.
 
-    The actions come from a :class:`UniformRandomPolicy` seeded ``seed``, so the
-    result depends only on the env factory and the two seeds.
+    The envs run ``batch`` at a time: the batch that starts at env ``k`` takes its
+    actions from a :class:`UniformRandomPolicy` seeded ``seed + k``. So the result
+    depends only on the env factory, the two seeds and ``batch``, and the first
+    ``batch`` episodes of a longer baseline are the shorter one's, action for action.
 
     Args:
         make_env (Callable[[int], EnvBase]): Builds one env (batch size ``()``)
             from its seed.
         episodes (int): Envs, one episode each.
-        seed (int): First env seed and the actions' seed.
+        seed (int): First env seed and the first batch's actions' seed.
         max_steps (int): Agent steps of one episode.
         extras (Mapping[str, str], optional): The suite's extra flags, as in
             :func:`evaluate`. Defaults to ``None``.
+        batch (int, optional): Envs stepped together. Defaults to ``None``: all of them.
 
     Returns:
-        The dict of :func:`evaluate` (``"frames"`` is ``None``).
+        The dict of :func:`evaluate` over all ``episodes`` (``"frames"`` is ``None``).
 
     Examples:
         >>> from torchrl_r2.envs import make_env
@@ -196,9 +200,33 @@ def evaluate_random_policy(
         >>> first, again = (evaluate_random_policy(make, 2, seed=5, max_steps=10) for _ in range(2))
         >>> len(first["returns"]), first["returns"] == again["returns"]
         (2, True)
+        >>> longer = evaluate_random_policy(make, 5, seed=5, max_steps=10, batch=2)
+        >>> len(longer["returns"]), longer["returns"][:2] == first["returns"]
+        (5, True)
     """
-    env = SerialEnv(episodes, [partial(make_env, seed + i) for i in range(episodes)])
-    try:
-        return evaluate(UniformRandomPolicy(env.action_spec, seed), env, max_steps, extras=extras)
-    finally:
-        env.close()
+    batch = episodes if batch is None else batch
+    if batch < 1 or episodes < 1:
+        raise ValueError(f"evaluate_random_policy needs episodes >= 1 and batch >= 1; got {episodes} and {batch}.")
+    parts = []
+    for start in range(0, episodes, batch):
+        count = min(batch, episodes - start)
+        env = SerialEnv(count, [partial(make_env, seed + start + i) for i in range(count)])
+        try:
+            parts.append(evaluate(UniformRandomPolicy(env.action_spec, seed + start), env, max_steps, extras=extras))
+        finally:
+            env.close()
+    return _concatenated(parts, extras or {})
+
+
+def _concatenated(parts: list[dict], extras: Mapping[str, str]) -> dict:
+    """The results of :func:`evaluate` on consecutive env batches as one result."""
+    if len(parts) == 1:
+        return parts[0]
+    returns = [value for part in parts for value in part["returns"]]
+    merged = {"returns": returns, "return_mean": sum(returns) / len(returns), "frames": None}
+    for flag, name in extras.items():
+        if name in parts[0]:
+            episodes = [value for part in parts for value in part[name]]
+            merged[name] = episodes
+            merged[f"{flag}_rate"] = sum(map(bool, episodes)) / len(episodes)
+    return merged

@@ -31,7 +31,7 @@ from torchrl_r2.training.run_config import TrainConfig
 from torchrl_r2.training.eval.background import EvalProcess
 from torchrl_r2.training.eval.curve import save_curve
 from torchrl_r2.training.eval.episodes import evaluate, evaluate_random_policy
-from torchrl_r2.training.eval.statistics import return_statistics
+from torchrl_r2.training.eval.statistics import return_statistics, verdict
 from torchrl_r2.training.eval.video import save_video
 from torchrl_r2.training.progress import Every, RunCounters
 from torchrl_r2.training.run_env import make_task_env
@@ -264,19 +264,25 @@ class Evaluator:
         return self._statistics(self.evaluate(frames, final=True))
 
     def random_baseline(self) -> dict:
-        """The uniform random policy on the final evaluation's env seeds, task, action repeat and episode length.
+        """The uniform random policy on ``eval.random_episodes`` envs, the first ones the final evaluation's seeds.
+
+        It has the final evaluation's task, action repeat and episode length, and runs
+        ``eval.final_episodes`` envs at a time (its first batch: the final evaluation's
+        env seeds).
 
         It ignores observations, so where the suite has a state vector it steps the
         state-vector env (no rendering), which gives the same rewards and done flags
         as the pixel env for the same seed and actions
         (``tests/envs/test_pixels_state_equivalence.py``); a pixels-only suite renders.
-        The actions come from a generator seeded with the first env's seed, which
-        leaves the global random state alone.
+        Each batch's actions come from a generator seeded with its first env's seed,
+        which leaves the global random state alone.
         """
         state = "observation" in self.suite.observation_keys
         make = partial(make_task_env, self.config, from_pixels=False if state else None)
+        settings = self.config.eval
         result = evaluate_random_policy(
-            make, self.config.eval.final_episodes, self.seed, self.episode_steps, extras=self.suite.extras
+            make, settings.random_episodes, self.seed, self.episode_steps, extras=self.suite.extras,
+            batch=settings.final_episodes,
         )
         return self._statistics(result)
 
@@ -314,6 +320,7 @@ class Evaluator:
             summary[f"final_eval_{name}"] = final[name]
         if baseline is not None:
             summary["random_baseline"] = baseline
+            summary["verdict"] = verdict(final, baseline)
         write_text_atomic(self.run_dir / "summary.json", json.dumps(summary, indent=2))
         if self.logger is not None:
             for group, stats in (("final_eval", final), ("random_baseline", baseline)):

@@ -1,4 +1,4 @@
-"""Statistics of evaluation episodes: mean, sample std and standard error, and the run's one-line result."""
+"""Statistics of evaluation episodes: mean, sample std and standard error, the test against random, the last line."""
 from __future__ import annotations
 
 import math
@@ -6,7 +6,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["final_return_line", "return_statistics"]
+__all__ = ["THRESHOLD_STDERRS", "final_return_line", "return_statistics", "verdict"]
 
 
 def return_statistics(returns: Sequence[float]) -> dict:
@@ -44,25 +44,81 @@ def return_statistics(returns: Sequence[float]) -> dict:
     }
 
 
-def final_return_line(final: dict, random: dict | None = None) -> str:
-    """The run's result in one line: ``final return A +- s (n) vs random B +- s (n)``.
+#: The final return must clear random's mean by this many of random's standard errors.
+THRESHOLD_STDERRS = 3.0
 
-    ``A`` and ``B`` are mean returns, ``s`` the sample standard deviations
-    (``ddof=1``) and ``n`` the episodes, as :func:`return_statistics` gives them;
-    the ``vs random`` part is left out without a random baseline.
+
+def verdict(final: dict, random: dict) -> dict:
+    """Whether the final return is above the random policy's: the test the run's last line reports.
+
+    The policy has learned when its final mean return is above the random policy's
+    mean by :data:`THRESHOLD_STDERRS` of the random mean's standard errors. ``z`` is
+    the difference in combined standard errors,
+    ``(final - random) / sqrt(se_final^2 + se_random^2)`` (``inf`` or ``-inf`` when
+    both are zero and the means differ).
+
+    Args:
+        final (dict): Statistics of the final evaluation (:func:`return_statistics`).
+        random (dict): The same for the uniform random policy.
+
+    Returns:
+        ``{"learned": bool, "threshold": float, "z": float}``.
+
+    Examples:
+        >>> result = verdict(return_statistics([150.0, 170.0]), return_statistics([80.0, 100.0, 120.0]))
+        >>> result["learned"], round(result["threshold"], 2), round(result["z"], 3)  # 100 + 3 * 20 / sqrt(3)
+        (True, 134.64, 3.928)
+    """
+    threshold = random["return_mean"] + THRESHOLD_STDERRS * random["return_stderr"]
+    difference = final["return_mean"] - random["return_mean"]
+    spread = math.hypot(final["return_stderr"], random["return_stderr"])
+    z = difference / spread if spread > 0 else math.copysign(math.inf, difference) if difference else 0.0
+    return {"learned": final["return_mean"] > threshold, "threshold": threshold, "z": z}
+
+
+def final_return_line(final: dict, random: dict | None = None) -> str:
+    """The run's result in one line that says what to conclude.
+
+    Without a random baseline: ``final return A +- s (n)``, the mean, sample std
+    (``ddof=1``) and episodes. With one, the line starts with the :func:`verdict`
+    (``learned:`` or ``not above random yet``), gives both means with their standard
+    errors, ``z`` and the threshold, and when the policy has not learned, the likely
+    reason and where to look.
 
     Args:
         final (dict): Statistics of the final evaluation (``"return_mean"``,
-            ``"return_std"``, ``"episodes"``).
+            ``"return_std"``, ``"return_stderr"``, ``"episodes"``).
         random (dict, optional): The same for the uniform random policy.
             Defaults to ``None``.
 
     Examples:
-        >>> final_return_line(return_statistics([200.0, 260.0]), return_statistics([100.0, 120.0, 80.0]))
-        'final return 230.0 +- 42.4 (2) vs random 100.0 +- 20.0 (3)'
+        >>> final_return_line(return_statistics([200.0, 260.0]))
+        'final return 230.0 +- 42.4 (2)'
+        >>> random = return_statistics([80.0, 100.0, 120.0])
+        >>> print(final_return_line(return_statistics([150.0, 170.0]), random))  # doctest: +NORMALIZE_WHITESPACE
+        learned: final return 160.0 (se 10.0, 2 episodes) vs random 100.0 (se 11.5, 3 episodes), z 3.9,
+        above the threshold 134.6 (random + 3 se)
+        >>> print(final_return_line(return_statistics([70.0, 72.0]), random))  # doctest: +NORMALIZE_WHITESPACE
+        not above random yet: final return 71.0 (se 1.0, 2 episodes) vs random 100.0 (se 11.5, 3 episodes), z -2.5,
+        below the threshold 134.6 (random + 3 se); below random's mean: the evaluated policy (the actor's mode)
+        is still about a fixed action, as before the actor learns. See curve.png; a longer run (train.steps) helps.
     """
-    def part(stats: dict) -> str:
-        return f"{stats['return_mean']:.1f} +- {stats['return_std']:.1f} ({stats['episodes']})"
+    if random is None:
+        return f"final return {final['return_mean']:.1f} +- {final['return_std']:.1f} ({final['episodes']})"
+    result = verdict(final, random)
 
-    line = f"final return {part(final)}"
-    return line if random is None else f"{line} vs random {part(random)}"
+    def part(stats: dict) -> str:
+        return f"{stats['return_mean']:.1f} (se {stats['return_stderr']:.1f}, {stats['episodes']} episodes)"
+
+    numbers = (f"final return {part(final)} vs random {part(random)}, z {result['z']:.1f}, "
+               f"{'above' if result['learned'] else 'below'} the threshold {result['threshold']:.1f} "
+               f"(random + {THRESHOLD_STDERRS:g} se)")
+    if result["learned"]:
+        return f"learned: {numbers}"
+    if final["return_mean"] < random["return_mean"]:
+        reason = ("below random's mean: the evaluated policy (the actor's mode) is still about a fixed action, "
+                  "as before the actor learns.")
+    else:
+        reason = ("above random's mean, but not by 3 of its standard errors: the actor has started to learn, "
+                  "or the difference is chance.")
+    return f"not above random yet: {numbers}; {reason} See curve.png; a longer run (train.steps) helps."
