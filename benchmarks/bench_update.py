@@ -1,6 +1,6 @@
 """Learner update time: one ``agent.update(batch)`` per method, interleaved A B A B.
 
-One agent is built per method (``rep_loss``) with the same size, batch and device;
+One agent is built per method (``model.method``) with the same size, batch and device;
 after ``--warmup`` untimed updates each, the timed rounds run one update of every
 method in turn, so slow drifts of a shared machine hit all methods alike. Each
 update reports wall time (``perf_counter``, CUDA synchronised) and process CPU
@@ -16,7 +16,7 @@ forward pass on CPU and CUDA (TorchRL's own stepper applies it on CUDA only).
 ``--malloc retain`` (the default, as in the Trainer) keeps freed CPU memory in the heap
 (:mod:`torchrl_r2.cpu_memory`); ``--malloc default`` times glibc's own behaviour.
 
-``--methods`` takes any ``rep_loss`` names (``torchrl_r2.method_names()``):
+``--methods`` takes any method names (``torchrl_r2.method_names()``):
 ``r2dreamer``, ``dreamer``, ``infonce``, ``dreamerpro``, ``none``.
 
 Usage:
@@ -173,7 +173,7 @@ def _update_workload(
         ``agent.stepper.warmup`` (compile / capture; ``0.0`` when it is not needed).
     """
     config = R2DreamerConfig(
-        **{**dict(model or {}), "size": size, "rep_loss": method, "encoder": encoder,
+        **{**dict(model or {}), "size": size, "method": method, "encoder": encoder,
            "imagination_horizon": horizon, "warmup_updates": 0}
     )
     torch.manual_seed(seed)
@@ -254,7 +254,7 @@ def preset_learner(preset: str) -> dict:
     overrides = {
         item.name: getattr(model, item.name) for item in dataclasses.fields(model)
         if getattr(model, item.name) != getattr(defaults, item.name)
-        and item.name not in ("size", "encoder", "imagination_horizon", "rep_loss")
+        and item.name not in ("size", "encoder", "imagination_horizon", "method")
     }
     env = make_env(config.env.task, from_pixels=False, action_repeat=config.env.action_repeat)
     try:
@@ -272,7 +272,7 @@ def preset_learner(preset: str) -> dict:
 
 def _check_arguments(methods, size, encoder, amp, device, rounds, warmup) -> None:
     if not methods:
-        raise ValueError("methods must name at least one rep_loss, got an empty list.")
+        raise ValueError("methods must name at least one method, got an empty list.")
     unknown = [m for m in methods if m not in method_names()]
     if unknown or len(set(methods)) != len(methods):
         raise ValueError(f"methods must be distinct names from {method_names()}, got {list(methods)}.")
@@ -309,7 +309,7 @@ def measure(
     """Time full learner updates of several methods, interleaved, in this process.
 
     Args:
-        methods (sequence of str): ``rep_loss`` names; the first is the ratio
+        methods (sequence of str): Method names; the first is the ratio
             denominator. Defaults to ``("r2dreamer", "dreamer")``.
         size (str, optional): A key of ``MODEL_SIZES``. Defaults to ``"12M"``.
         batch (int, optional): Replay batch ``B``. Defaults to ``16``.
@@ -468,7 +468,7 @@ def count_ops(
     regression check uses it as an exact upper bound).
 
     Args:
-        methods (sequence of str): ``rep_loss`` names. Defaults to ``("r2dreamer",)``.
+        methods (sequence of str): Method names. Defaults to ``("r2dreamer",)``.
         size, batch, length, horizon, encoder, action_dim, seed, amp: as in :func:`measure`
             (defaults: the "tiny" 16 x 32, horizon 15 update with the reference encoder).
 
@@ -497,7 +497,7 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--methods",
         default="r2dreamer,dreamer",
-        help=f"comma-separated rep_loss names from {', '.join(method_names())}",
+        help=f"comma-separated method names from {', '.join(method_names())}",
     )
     parser.add_argument("--size", default="12M", choices=sorted(MODEL_SIZES))
     parser.add_argument("--batch", type=int, default=16)

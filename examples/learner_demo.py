@@ -8,7 +8,7 @@ loss falls as the model fits the batch.
 
 Usage::
 
-    python examples/learner_demo.py --rep-loss r2dreamer --updates 30
+    python examples/learner_demo.py --method r2dreamer --updates 30
 """
 from __future__ import annotations
 
@@ -24,7 +24,7 @@ from torchrl_r2 import R2DreamerConfig, make_agent, make_sample, method_names
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--rep-loss", default="r2dreamer", choices=method_names())
+    parser.add_argument("--method", default="r2dreamer", choices=method_names())
     parser.add_argument("--size", default="tiny")
     parser.add_argument("--updates", type=int, default=30)
     parser.add_argument("--batch", type=int, default=8)
@@ -38,7 +38,7 @@ def main() -> None:
 
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
-    config = R2DreamerConfig(size=args.size, rep_loss=args.rep_loss, lr=args.lr, warmup_updates=0)
+    config = R2DreamerConfig(size=args.size, method=args.method, lr=args.lr, warmup_updates=0)
     agent = make_agent(config, action_dim=6)
     print(json.dumps({"parameters": agent.nets.parameter_counts()}))
     batch = make_sample(
@@ -50,7 +50,7 @@ def main() -> None:
         return sum(v.item() for k, v in metrics.items() if k.startswith("loss_model_"))
 
     times, first = [], None
-    progress = tqdm(range(args.updates), desc=f"{args.rep_loss} updates", unit="update")
+    progress = tqdm(range(args.updates), desc=f"{args.method} updates", unit="update")
     for _ in progress:
         start = time.perf_counter()
         metrics = agent.update(batch)
@@ -59,7 +59,7 @@ def main() -> None:
         progress.set_postfix(world_model_loss=f"{world_model_loss(metrics):.3f}")
     last = {k: round(v.item(), 4) for k, v in metrics.items() if k.startswith("loss_")}
     summary = {
-        "rep_loss": args.rep_loss,
+        "method": args.method,
         "size": args.size,
         "batch": [args.batch, args.length],
         "seconds_per_update_median": sorted(times[1:])[len(times[1:]) // 2],

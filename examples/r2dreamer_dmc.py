@@ -5,7 +5,7 @@ Usage::
     python examples/r2dreamer_dmc.py preset=cpu_demo             # ~14 minutes on a 2-core CPU
     python examples/r2dreamer_dmc.py preset=paper                 # the paper's setting (GPU)
     python examples/r2dreamer_dmc.py preset=subtle                # reacher_subtle, paper setting
-    python examples/r2dreamer_dmc.py env.task=cheetah_run model.rep_loss=dreamer seed=1
+    python examples/r2dreamer_dmc.py env.task=cheetah_run model/method=dreamer seed=1
     python examples/r2dreamer_dmc.py env=metaworld env.task=door-open-v3 device=cuda
     python examples/r2dreamer_dmc.py preset=metaworld_cpu_demo    # a short Meta-World run on CPU
     python examples/r2dreamer_dmc.py env=crafter device=cuda      # Crafter, the authors' settings
@@ -24,7 +24,8 @@ the finished runs and continues the others from their newest checkpoint (README,
 paper's experiments on a cluster").
 
 Every setting and its default come from the dataclasses (``torchrl_r2.R2DreamerConfig`` for
-``model.*``, ``torchrl_r2.training.TrainConfig`` for the rest), registered as the recipe's
+``model.*``, with ``model/method=<name>`` choosing the method's settings, and
+``torchrl_r2.training.TrainConfig`` for the rest), registered as the recipe's
 schema; ``configs/`` holds only the suites (``env=dmc|metaworld|atari100k|crafter|memorymaze``) and the presets. The run
 directory holds config.json, eval.jsonl, curve.png, videos/, logs/ (the TorchRL logger) and
 checkpoints/ (resumable); on Meta-World the evaluations also log the success rate.
@@ -32,15 +33,16 @@ checkpoints/ (resumable); on Meta-World the evaluations also log the success rat
 from __future__ import annotations
 
 import logging
+import sys
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from torchrl_r2.training.recipe import register_recipe, train_or_resume
+from torchrl_r2.training.recipe import method_modules_in, register_recipe, train_or_resume
 from torchrl_r2.training.run_config import configs_from_dict
 
-register_recipe()
+register_recipe(method_modules=method_modules_in(sys.argv[1:]))  # methods from outside: model.method_modules=[...]
 
 
 @hydra.main(version_base="1.3", config_path="configs", config_name="config")

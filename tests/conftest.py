@@ -1,10 +1,16 @@
 """Fixtures shared by the test files."""
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+
+# Python processes that the tests start import this checkout's torchrl_r2, as the tests do (not
+# another copy an editable install may point at).
+_ROOT = str(Path(__file__).resolve().parents[1])
+os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (_ROOT, os.environ.get("PYTHONPATH", "")) if p)
 
 #: The TrainConfig fields every short smoke run of the Trainer shares: one env, small batches
 #: and replay, one evaluation episode, no videos, one thread, no progress bar.

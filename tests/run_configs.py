@@ -1,7 +1,7 @@
 """``train_config(**fields)``: a TrainConfig from the flat setting names the tests' helpers merge.
 
 The helpers keep one flat dict of settings (``frames=120, eval_every=40``) that each test
-updates; :data:`~torchrl_r2.training.run_config.FLAT_NAMES` gives each name's recipe path. A
+updates; :data:`~torchrl_r2.training.saved_configs.FLAT_NAMES` gives each name's recipe path. A
 setting without a flat name (one added after the grouped layout) is named by its field, which
 one group of the recipe holds (``random_episodes`` is ``eval.random_episodes``).
 """
@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import dataclasses
 
-from torchrl_r2.training.run_config import FLAT_NAMES, TrainConfig
+from torchrl_r2.training.run_config import TrainConfig
+from torchrl_r2.training.saved_configs import FLAT_NAMES
 
 
 def _path(name: str) -> str:

@@ -15,30 +15,25 @@ from torchrl_r2.agent import OPTIMIZER_CLASSES
 from torchrl_r2.config import OPTIMIZERS
 from torchrl_r2.modules import DreamerV3OneHotActor
 from torchrl_r2.objectives import (
-    BarlowTwinsConfig,
-    DreamerProConfig,
     BarlowTwinsWorldModelLoss,
+    DecoderFreeWorldModelLoss,
     DreamerProUpdater,
     DreamerProWorldModelLoss,
     InfoNCEWorldModelLoss,
     ReconstructionWorldModelLoss,
-    WorldModelWeights,
 )
+from torchrl_r2.settings import BarlowTwinsSettings, DreamerProSettings, WorldModelWeights
 from torchrl_r2.optim import LaProp
 from torchrl_r2.stepper import TargetUpdaters
 
 A = 2
 
 
-def _tiny(rep_loss: str = "r2dreamer", *, freeze_prototypes_updates: int = 10_000, **kwargs):
-    return R2DreamerConfig(
-        size="tiny",
-        rep_loss=rep_loss,
-        imagination_horizon=3,
-        warmup_updates=0,
-        dreamer_pro=DreamerProConfig(freeze_prototypes_updates=freeze_prototypes_updates),
-        **kwargs,
-    )
+def _tiny(method: str = "r2dreamer", *, freeze_prototypes_updates: int = 10_000, **kwargs):
+    settings = {"name": method}
+    if method == "dreamerpro":
+        settings["freeze_prototypes_updates"] = freeze_prototypes_updates
+    return R2DreamerConfig(size="tiny", method=settings, imagination_horizon=3, warmup_updates=0, **kwargs)
 
 
 def _trainable(agent):
@@ -47,11 +42,11 @@ def _trainable(agent):
 
 class TestMakeAgent:
     @pytest.mark.parametrize("actions", [{"action_dim": A}, {"action_spec": OneHot(4)}], ids=["continuous", "one_hot"])
-    @pytest.mark.parametrize("rep_loss", method_names())
-    def test_updates_change_every_parameter(self, rep_loss, actions):
+    @pytest.mark.parametrize("method", method_names())
+    def test_updates_change_every_parameter(self, method, actions):
         torch.manual_seed(0)
         # DreamerPro's prototypes train once the freeze is over: after the first update here.
-        agent = make_agent(_tiny(rep_loss, lr=1e-3, freeze_prototypes_updates=1), **actions)
+        agent = make_agent(_tiny(method, lr=1e-3, freeze_prototypes_updates=1), **actions)
         before = {name: p.detach().clone() for name, p in _trainable(agent).items()}
         batch = make_sample(agent.config, batch=2, length=4, **actions)
         # Zero-initialised output layers (reward, critic) pass no gradient to their
@@ -67,16 +62,18 @@ class TestMakeAgent:
             "dreamer": "loss_model_reco",
             "infonce": "loss_model_infonce",
             "dreamerpro": "loss_model_swav",
-            "none": "loss_model_barlow",
         }
-        assert representation[rep_loss] in metrics.keys()
+        terms = {key for key in metrics.keys() if key.startswith("loss_model")}
+        assert terms - {"loss_model_reward", "loss_model_continue", "loss_model_dynamic", "loss_model_representation"} == (
+            {representation[method]} if method in representation else set()
+        ) | ({"loss_model_temporal", "loss_model_norm"} if method == "dreamerpro" else set())
         assert not batch["replay_context", "state"].requires_grad
 
     def test_model_loss_classes(self):
         assert isinstance(make_agent(_tiny("r2dreamer"), A).loss_module.model_loss, BarlowTwinsWorldModelLoss)
         assert isinstance(make_agent(_tiny("dreamer"), A).loss_module.model_loss, ReconstructionWorldModelLoss)
         none = make_agent(_tiny("none"), A)
-        assert none.loss_module.model_loss.lambda_barlow == 0 and none.nets.projector is None
+        assert type(none.loss_module.model_loss) is DecoderFreeWorldModelLoss and none.nets.projector is None
         infonce = make_agent(_tiny("infonce"), A)
         assert isinstance(infonce.loss_module.model_loss, InfoNCEWorldModelLoss)
         assert infonce.nets.projector is not None and infonce.model_updater is None
@@ -116,8 +113,9 @@ class TestMakeAgent:
         assert any(not torch.equal(v, target[k]) for k, v in moved.items(True, True))
 
     def test_dreamer_pro_needs_pixels(self):
-        with pytest.raises(ValueError, match="dreamerpro.*pixel observations"):
-            make_agent(_tiny("dreamerpro"), A, observation_shape=(7,))
+        agent = make_agent(_tiny("dreamerpro"), A, observation_shape=(7,))
+        with pytest.raises(ValueError, match=r"DreamerProWorldModelLoss augments images: .* must be \[B, T, C, H, W\]"):
+            agent.update(make_sample(agent.config, A, batch=2, length=4, observation_shape=(7,)))
 
     def test_is_a_dreamer_v3_loss_with_paper_settings(self):
         agent = make_agent(_tiny(), A)
@@ -141,10 +139,10 @@ class TestMakeAgent:
         assert agent.loss_module.model_loss.unimix == 0.0  # the KL's mixture; sampling keeps 0.01
         assert agent.loss_module.actor_loss.discount_first_step
 
-    @pytest.mark.parametrize("rep_loss", method_names())
-    def test_kl_unimix_reaches_every_model_loss(self, rep_loss):
+    @pytest.mark.parametrize("method", method_names())
+    def test_kl_unimix_reaches_every_model_loss(self, method):
         # The losses' ``unimix`` is their KL's (the "dreamer" one too); the RSSM samples with its own.
-        agent = make_agent(_tiny(rep_loss, kl_unimix=0.01), A)
+        agent = make_agent(_tiny(method, kl_unimix=0.01), A)
         assert agent.loss_module.model_loss.unimix == 0.01
         assert agent.nets.prior.unimix == agent.nets.posterior.unimix == 0.01
 
@@ -219,18 +217,18 @@ class TestMakeAgent:
         assert out["next", "previous_action"].shape == (4, A)
         assert out["next", "belief"].shape == (4, nets.belief_dim)
 
-    @pytest.mark.parametrize("rep_loss", ["r2dreamer", "infonce", "dreamerpro"])
-    def test_state_dict_round_trip(self, rep_loss):
-        agent = make_agent(_tiny(rep_loss, lr=1e-3), A)
+    @pytest.mark.parametrize("method", ["r2dreamer", "infonce", "dreamerpro"])
+    def test_state_dict_round_trip(self, method):
+        agent = make_agent(_tiny(method, lr=1e-3), A)
         agent.update(make_sample(agent.config, action_dim=A, batch=2, length=4))
-        other = make_agent(_tiny(rep_loss, lr=1e-3), A)
+        other = make_agent(_tiny(method, lr=1e-3), A)
         other.load_state_dict(agent.state_dict())
         state, restored = agent.loss_module.state_dict(), other.loss_module.state_dict()
         assert state.keys() == restored.keys()
         for key in state:
             torch.testing.assert_close(state[key], restored[key], msg=key)
         assert other.optimizer.param_groups[0]["step"] == 1
-        if rep_loss == "dreamerpro":
+        if method == "dreamerpro":
             assert other.loss_module.model_loss.update_count.item() == 1
 
     def test_world_model_fits_a_fixed_batch(self):
@@ -344,7 +342,7 @@ class TestParameterCounts:
     """Counts at the paper's 12M size with walker's A = 6 (r2dreamer-reference.md section 1.1)."""
 
     @pytest.mark.parametrize(
-        ("rep_loss", "total"),
+        ("method", "total"),
         [
             ("r2dreamer", 11_843_595),
             ("dreamer", 10_494_158),
@@ -356,9 +354,9 @@ class TestParameterCounts:
             ("dreamerpro", 9_416_907),
         ],
     )
-    def test_12m_matches_reference(self, rep_loss, total):
+    def test_12m_matches_reference(self, method, total):
         with torch.device("meta"):
-            nets = DreamerNets(R2DreamerConfig(size="12M", rep_loss=rep_loss), action_dim=6)
+            nets = DreamerNets(R2DreamerConfig(size="12M", method=method), action_dim=6)
         counts = nets.parameter_counts()
         assert sum(counts.values()) == total, counts
         assert counts["encoder"] == 220_416
@@ -379,20 +377,20 @@ class TestConfig:
         ("field", "value", "message"),
         [
             ("size", "13M", "size='13M' is unknown"),
-            ("rep_loss", "vae", "rep_loss='vae' is unknown"),
+            ("method", "vae", "model.method='vae' is unknown"),
             ("encoder", "resnet", "encoder='resnet'"),
-            ("barlow_twins.lambda_barlow", -1.0, "BarlowTwinsConfig.lambda_barlow must be >= 0"),
+            ("r2dreamer.lambda_barlow", -1.0, "BarlowTwinsSettings.lambda_barlow must be >= 0"),
             ("lmbda", 1.5, "lmbda must be in"),
             ("imagination_horizon", 0, "imagination_horizon must be >= 1"),
             ("actor_min_std", 2.0, "actor_min_std < actor_max_std"),
-            ("infonce.lambda_infonce", -1.0, "InfoNCEConfig.lambda_infonce must be >= 0"),
-            ("reconstruction.lambda_reconstruction", float("nan"), "ReconstructionConfig.lambda_reconstruction must be finite, got nan"),
-            ("dreamer_pro.sinkhorn_eps", 0.0, "DreamerProConfig.sinkhorn_eps must be > 0"),
-            ("dreamer_pro.num_prototypes", 0, "DreamerProConfig.num_prototypes must be >= 1"),
-            ("dreamer_pro.target_encoder_tau", 0.0, "DreamerProConfig.target_encoder_tau must be in (0, 1]"),
-            ("dreamer_pro.shift", -1, "DreamerProConfig.shift must be >= 0"),
-            ("dreamer_pro.temperature", float("inf"), "DreamerProConfig.temperature must be finite, got inf"),
-            ("lambda_reward", float("nan"), "R2DreamerConfig.lambda_reward must be finite, got nan"),
+            ("infonce.lambda_infonce", -1.0, "InfoNCESettings.lambda_infonce must be >= 0"),
+            ("dreamer.lambda_reconstruction", float("nan"), "ReconstructionSettings.lambda_reconstruction must be finite, got nan"),
+            ("dreamerpro.sinkhorn_eps", 0.0, "DreamerProSettings.sinkhorn_eps must be > 0"),
+            ("dreamerpro.num_prototypes", 0, "DreamerProSettings.num_prototypes must be >= 1"),
+            ("dreamerpro.target_encoder_tau", 0.0, "DreamerProSettings.target_encoder_tau must be in (0, 1]"),
+            ("dreamerpro.shift", -1, "DreamerProSettings.shift must be >= 0"),
+            ("dreamerpro.temperature", float("inf"), "DreamerProSettings.temperature must be finite, got inf"),
+            ("loss_weights.loss_model_reward", float("nan"), "model.loss_weights.loss_model_reward must be finite, got nan"),
             ("straight_through", "st", "straight_through='st' is unknown; choose one of ('gumbel', 'probs')"),
             ("optimizer", "adam", "optimizer='adam' is unknown; choose one of ('laprop', 'torchrl')"),
             ("kl_unimix", 1.0, "kl_unimix must be in [0, 1), got 1.0"),
@@ -400,27 +398,65 @@ class TestConfig:
     )
     def test_bad_values(self, field, value, message):
         settings, _, name = field.rpartition(".")
+        if settings in ("", "loss_weights"):
+            given = {settings: {name: value}} if settings else {name: value}
+        else:  # a method's setting
+            given = {"method": {"name": settings, name: value}}
         with pytest.raises(ValueError, match=re.escape(message)):
-            R2DreamerConfig(**({settings: {name: value}} if settings else {name: value}))
+            R2DreamerConfig(**given)
 
-    def test_method_settings_are_nested_dataclasses(self):
-        config = R2DreamerConfig(rep_loss="dreamerpro", dreamer_pro={"num_prototypes": 64})
-        assert config.dreamer_pro == DreamerProConfig(num_prototypes=64)
-        assert config.barlow_twins == BarlowTwinsConfig()
-        assert config.replace(rep_loss="r2dreamer").dreamer_pro.num_prototypes == 64
-        with pytest.raises(TypeError, match=r"dreamer_pro has no field 'shfit'; its fields are \['lambda_swav'"):
-            R2DreamerConfig(dreamer_pro={"shfit": 2})
-        with pytest.raises(TypeError, match=r"R2DreamerConfig.infonce must hold a InfoNCEConfig \(or a dict"):
-            R2DreamerConfig(infonce=1.0)
+    def test_the_method_is_its_settings(self):
+        config = R2DreamerConfig(method={"name": "dreamerpro", "num_prototypes": 64})
+        assert config.method == DreamerProSettings(num_prototypes=64)
+        assert R2DreamerConfig().method == BarlowTwinsSettings()
+        assert config.replace(method="r2dreamer").method == BarlowTwinsSettings()
+        with pytest.raises(TypeError, match=r"model.method \(dreamerpro\) has no field 'shfit'; its fields are \['name'"):
+            R2DreamerConfig(method={"name": "dreamerpro", "shfit": 2})
+        with pytest.raises(TypeError, match=r'model.method needs a "name"'):
+            R2DreamerConfig(method={"num_prototypes": 2})
+        with pytest.raises(TypeError, match=r"model.method must be a method's settings \(a MethodSettings\), its name"):
+            R2DreamerConfig(method=1.0)
+        with pytest.raises(ValueError, match=r"BarlowTwinsSettings.name is the method's name, 'r2dreamer'; got 'dreamer'"):
+            BarlowTwinsSettings(name="dreamer")
         # A nested field changed after construction is checked again by validate().
-        config.dreamer_pro.shift = -2
-        with pytest.raises(ValueError, match="DreamerProConfig.shift must be >= 0, got -2"):
+        config.method.shift = -2
+        with pytest.raises(ValueError, match="DreamerProSettings.shift must be >= 0, got -2"):
             config.validate()
 
-    def test_world_model_weights(self):
-        weights = R2DreamerConfig(lambda_representation=0.2, kl_unimix=0.01).world_model_weights
-        assert weights == WorldModelWeights(lambda_representation=0.2, kl_unimix=0.01)
+    def test_one_loss_weight_table(self):
+        config = R2DreamerConfig(loss_weights={"loss_model_representation": 0.2}, kl_unimix=0.01)
+        assert config.world_model_weights == WorldModelWeights(lambda_representation=0.2, kl_unimix=0.01)
         assert R2DreamerConfig().world_model_weights == WorldModelWeights()
+        table = config.loss_weight_table()
+        assert table == {"loss_model_reward": 1.0, "loss_model_continue": 1.0, "loss_model_dynamic": 1.0,
+                         "loss_model_representation": 0.2, "loss_actor": 1.0, "loss_value": 1.0,
+                         "loss_replay_value": 0.3, "loss_model_barlow": 0.05}
+        with pytest.raises(TypeError, match=r"model.loss_weights has no entry 'loss_model_rewrd'"):
+            R2DreamerConfig(loss_weights={"loss_model_rewrd": 1.0})
+
+    @pytest.mark.parametrize("method", method_names())
+    def test_every_loss_term_has_exactly_one_weight(self, method):
+        config = _tiny(method)
+        metrics = make_agent(config, A).update(make_sample(config, A, batch=2, length=4))
+        assert {key for key in metrics.keys() if key.startswith("loss_")} == set(config.loss_weight_table())
+
+    def test_a_term_without_a_weight_is_refused(self):
+        agent = make_agent(_tiny(), A)
+        del agent.loss_module.weights["loss_model_barlow"]
+        with pytest.raises(ValueError, match=r"terms without a weight: \['loss_model_barlow'\]"):
+            agent.update(make_sample(agent.config, A, batch=2, length=4))
+
+    def test_the_actor_and_critic_weights_scale_their_terms(self):
+        config = _tiny(lr=1e-3)
+        batch = make_sample(config, A, batch=2, length=4, generator=torch.Generator().manual_seed(0))
+        torch.manual_seed(0)
+        plain = make_agent(config, A).loss_module(batch)
+        torch.manual_seed(0)
+        weights = {"loss_actor": 2.0, "loss_value": 0.5, "loss_replay_value": 0.0}
+        weighted = make_agent(config.replace(loss_weights=weights), A).loss_module(batch)
+        torch.testing.assert_close(weighted["loss_actor"], 2.0 * plain["loss_actor"])
+        torch.testing.assert_close(weighted["loss_value"], 0.5 * plain["loss_value"])
+        assert float(weighted["loss_replay_value"]) == 0.0
 
     def test_discount_first_step_must_be_bool(self):
         with pytest.raises(TypeError, match="discount_first_step must be a bool, got 1"):

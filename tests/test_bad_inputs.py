@@ -20,7 +20,8 @@ from hypothesis import strategies as st
 from tensordict import TensorDict
 
 from torchrl_r2 import R2DreamerConfig, make_agent, make_sample, make_world_model
-from torchrl_r2.modules import DreamerNets, DreamerV3ContinuousActor, ProprioEncoder, Projector, ReferenceImageEncoder
+from torchrl_r2 import DreamerNets
+from torchrl_r2.modules import DreamerV3ContinuousActor, ProprioEncoder, Projector, ReferenceImageEncoder
 from torchrl_r2.objectives import BarlowTwinsLoss, BarlowTwinsWorldModelLoss, barlow_twins_loss
 from torchrl_r2.training import RunEnvSettings, TrainConfig
 from torchrl_r2.training.run_config import check_device, configs_from_dict
@@ -102,15 +103,16 @@ _dtype = st.sampled_from(
 CASES = {
     # R2DreamerConfig
     "model size": (_model(size="13M"), ValueError, r"size='13M' is unknown; choose one of \['100M'"),
-    "model rep_loss": (_model(rep_loss="barlow"), ValueError, r"rep_loss='barlow' is unknown; choose one of"),
+    "model method": (_model(method="barlow"), ValueError, r"model.method='barlow' is unknown; choose one of"),
     "model encoder": (_model(encoder="resnet"), ValueError, r"encoder='resnet' is unknown"),
     "model lr nan": (_model(lr=float("nan")), ValueError, r"lr must be finite, got nan"),
     "model lr zero": (_model(lr=0.0), ValueError, r"lr must be > 0, got 0.0"),
-    "model negative weight": (_model(barlow_twins={"lambda_barlow": -1.0}), ValueError,
-                              r"BarlowTwinsConfig.lambda_barlow must be >= 0, got -1.0"),
-    "model settings field": (_model(dreamer_pro={"prototypes": 9}), TypeError,
-                             r"R2DreamerConfig.dreamer_pro has no field 'prototypes'; its fields are \['lambda_swav'"),
-    "model infinite weight": (_model(lambda_reward=float("inf")), ValueError, r"lambda_reward must be finite, got inf"),
+    "model negative weight": (_model(method={"name": "r2dreamer", "lambda_barlow": -1.0}), ValueError,
+                              r"BarlowTwinsSettings.lambda_barlow must be >= 0, got -1.0"),
+    "model settings field": (_model(method={"name": "dreamerpro", "prototypes": 9}), TypeError,
+                             r"model.method \(dreamerpro\) has no field 'prototypes'; its fields are \['name', 'lambda_swav'"),
+    "model infinite weight": (_model(loss_weights={"loss_model_reward": float("inf")}), ValueError,
+                              r"model.loss_weights.loss_model_reward must be finite, got inf"),
     "model float horizon": (_model(imagination_horizon=2.5), TypeError, r"imagination_horizon must be an int, got 2.5"),
     "model zero horizon": (_model(imagination_horizon=0), ValueError, r"imagination_horizon must be >= 1, got 0"),
     "model string number": (_model(lr="1e-4"), TypeError, r"lr must be a number, got '1e-4' \(str\)"),

@@ -1,9 +1,12 @@
-"""No module of ``torchrl_r2`` imports a module that imports it back: at run time, under TYPE_CHECKING, or in a function.
+"""The package's layers, as ``docs/extending.md`` draws them: no import upward, no cycle, no hidden import.
 
 The graph is read from the source with ``ast``: an edge for every ``import`` and ``from ... import``
-of a ``torchrl_r2`` module, wherever the statement sits. Importing ``a.b.c`` from outside the
-package ``a.b`` also runs ``a/b/__init__.py``, so it adds an edge to ``a.b`` too (not to the root
-package, which every import runs first). Any strongly connected set of two or more modules is a cycle.
+of a ``torchrl_r2`` module, wherever the statement sits (at the top, under ``TYPE_CHECKING``, in a
+function). Importing ``a.b.c`` from outside the package ``a.b`` also runs ``a/b/__init__.py``, so it
+adds an edge to ``a.b`` too (not to the root package, which every import runs first). Any strongly
+connected set of two or more modules is a cycle, and any edge from a layer to one above it is refused.
+An ``importlib`` (or ``__import__``) call that names a module of the package is refused as well: it
+would be an edge the graph cannot see.
 """
 from __future__ import annotations
 
@@ -14,12 +17,6 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1] / "torchrl_r2"
 PACKAGE = ROOT.name
-
-#: No cycle remains, and no import inside a function hides one (``train_or_resume`` moved to the recipe,
-#: the run config imports at the top). Add nothing here: break the cycle instead.
-KNOWN_CYCLES: list[set[str]] = []
-KNOWN_FUNCTION_IMPORTS: set[str] = set()
-
 
 def _module_name(path: Path) -> str:
     parts = path.relative_to(ROOT.parent).with_suffix("").parts
@@ -38,10 +35,10 @@ def _resolve(name: str) -> str | None:
 
 
 class _Imports(ast.NodeVisitor):
-    """Every torchrl_r2 module a file imports, and whether the statement sits in a function."""
+    """Every torchrl_r2 module a file imports, whether the statement sits in a function, and dynamic imports."""
 
     def __init__(self, module: str):
-        self.module, self.depth, self.found = module, 0, []
+        self.module, self.depth, self.found, self.dynamic = module, 0, [], []
 
     def visit_FunctionDef(self, node):
         self.depth += 1
@@ -70,17 +67,29 @@ class _Imports(ast.NodeVisitor):
             full = f"{base}.{alias.name}"
             self._add(full if full in MODULES else base)
 
+    def visit_Call(self, node):
+        function = node.func
+        name = function.attr if isinstance(function, ast.Attribute) else getattr(function, "id", "")
+        if name in ("import_module", "__import__") and node.args:
+            text = ast.unparse(node.args[0])
+            if PACKAGE in text or (isinstance(node.args[0], ast.Constant) and str(node.args[0].value).startswith(".")):
+                self.dynamic.append(f"line {node.lineno}: {ast.unparse(node)}")
+        self.generic_visit(node)
 
-def import_graph(*, skip_function_imports_of: set[str] = frozenset()) -> dict[str, set[str]]:
+
+def visit_source(module: str, source: str) -> _Imports:
+    visitor = _Imports(module)
+    visitor.visit(ast.parse(source))
+    return visitor
+
+
+def import_graph() -> dict[str, set[str]]:
     """``module -> the torchrl_r2 modules it imports`` (with the packages their import runs)."""
     graph: dict[str, set[str]] = {}
     for module, path in MODULES.items():
-        visitor = _Imports(module)
-        visitor.visit(ast.parse(path.read_text(), filename=str(path)))
+        visitor = visit_source(module, path.read_text())
         edges = graph.setdefault(module, set())
-        for target, in_function in visitor.found:
-            if in_function and module in skip_function_imports_of:
-                continue
+        for target, _ in visitor.found:
             edges.add(target)
             parent = target.rpartition(".")[0]
             while parent and parent != PACKAGE:  # a.b.c runs a/b/__init__.py, unless we are inside a.b
@@ -126,39 +135,48 @@ def cycles(graph: dict[str, set[str]]) -> list[set[str]]:
 
 
 def test_the_graph_sees_every_kind_of_import():
+    source = """
+from typing import TYPE_CHECKING
+from torchrl_r2.validation import check_number
+if TYPE_CHECKING:
+    from torchrl_r2.config import R2DreamerConfig
+def build():
+    from torchrl_r2.agent import make_agent
+    import importlib
+    return importlib.import_module("torchrl_r2.training.trainer")
+"""
+    visitor = visit_source("torchrl_r2.modules.projector", source)
+    found = dict(visitor.found)
+    assert found == {"torchrl_r2.validation": False, "torchrl_r2.config": False, "torchrl_r2.agent": True}
+    assert visitor.dynamic == ['line 9: importlib.import_module(\'torchrl_r2.training.trainer\')']
     graph = import_graph()
-    assert "torchrl_r2.methods.registry" in graph["torchrl_r2.config"]  # a top-level import
-    assert "torchrl_r2.config" in graph["torchrl_r2.modules.world_model"]  # under TYPE_CHECKING
-    assert "torchrl_r2.analysis.runs" in graph["torchrl_r2.analysis.policy_file"]  # inside a function
+    assert "torchrl_r2.methods" in graph["torchrl_r2.config"]  # a top-level import
+    assert "torchrl_r2.training.trainer" in graph["torchrl_r2.training"]  # inside a function (the lazy names)
     assert "torchrl_r2.objectives" in graph["torchrl_r2.methods.r2dreamer"]  # the package its import runs
 
 
 def test_no_module_imports_one_that_imports_it_back():
-    found = cycles(import_graph(skip_function_imports_of=KNOWN_FUNCTION_IMPORTS))
-    assert [c for c in found if c not in KNOWN_CYCLES] == []
-
-
-def test_the_config_imports_no_loss():
-    graph, seen, todo = import_graph(), set(), ["torchrl_r2.config"]
-    while todo:
-        module = todo.pop()
-        if module not in seen:
-            seen.add(module)
-            todo.extend(graph[module])
-    assert not {m for m in seen if m.startswith(("torchrl_r2.objectives", "torchrl_r2.modules"))}, sorted(seen)
-
-
-def test_no_cycle_at_all():
     assert cycles(import_graph()) == []
+
+
+def test_no_module_imports_the_package_by_name():
+    found = {
+        module: visit_source(module, path.read_text()).dynamic
+        for module, path in MODULES.items()
+    }
+    assert {module: calls for module, calls in found.items() if calls} == {}
 
 
 #: The layers of docs/extending.md ("The package's layers"), bottom first: a module imports its own
 #: layer and those below it only.
 LAYERS = [
-    {"validation", "_torchrl_compat", "cells", "loss_settings", "precision", "profiling", "cpu_memory", "optim"},
+    {"validation", "registry", "_torchrl_compat", "cells", "settings", "precision", "profiling", "cpu_memory", "optim"},
     {"envs", "transforms"},
-    {"modules", "objectives", "methods", "config"},
-    {"agent", "stepper", "compile_cells", "sample", "registry", "__init__"},
+    {"modules"},
+    {"objectives"},
+    {"methods"},
+    {"config"},
+    {"nets", "learner_loss", "agent", "stepper", "compile_cells", "sample", "__init__"},
     {"training"},
     {"analysis"},
 ]
@@ -167,6 +185,10 @@ LAYERS = [
 def _layer(module: str) -> int:
     name = module.split(".")[1] if "." in module else "__init__"
     return next(level for level, names in enumerate(LAYERS) if name in names)
+
+
+def test_every_module_has_a_layer():
+    assert {_layer(module) for module in MODULES} <= set(range(len(LAYERS)))
 
 
 def test_each_layer_imports_only_the_layers_below():

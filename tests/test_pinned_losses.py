@@ -35,12 +35,14 @@ CASES = {
 }
 ACTION_DIM = 2
 UPDATES = 2
-#: A ``loss_*`` entry that a method no longer returns, by design, and why (none so far).
-DROPPED: dict[str, set[str]] = {}
+#: The ``loss_*`` entries that a case no longer returns, by design: the method "none" built a Barlow Twins
+#: loss at weight 0, whose ``loss_model_barlow`` was a constant zero (it added nothing to the sum or the
+#: gradient); it builds the shared terms alone now (``DecoderFreeWorldModelLoss``).
+DROPPED: dict[str, set[str]] = {"none": {"loss_model_barlow"}}
 
 
 def _config(method: str) -> R2DreamerConfig:
-    return R2DreamerConfig(size="tiny", rep_loss=method, imagination_horizon=4, warmup_updates=0, lr=1e-3)
+    return R2DreamerConfig(size="tiny", method=method, imagination_horizon=4, warmup_updates=0, lr=1e-3)
 
 
 def losses_of(case: str) -> list[dict[str, str]]:
@@ -77,10 +79,10 @@ def test_the_losses_are_the_pinned_ones(case, pinned):
         found = losses_of(case)
     finally:
         torch.set_num_threads(threads)
-    expected, method = pinned["losses"][case], CASES[case][0]
+    expected = pinned["losses"][case]
     exact = pinned["cpu_capability"] == _capability()
     for step, (mine, theirs) in enumerate(zip(found, expected, strict=True)):
-        theirs = {key: value for key, value in theirs.items() if key not in DROPPED.get(method, set())}
+        theirs = {key: value for key, value in theirs.items() if key not in DROPPED.get(case, set())}
         assert sorted(mine) == sorted(theirs), f"{case}, update {step}: the loss entries differ"
         for key, value in theirs.items():
             got, want = float.fromhex(mine[key]), float.fromhex(value)

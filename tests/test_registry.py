@@ -1,6 +1,6 @@
-"""The method registry: each built-in method is one entry, and a new method is one registration call.
+"""The registries: one generic ``Registry[T]``; the method registry, where each built-in method is one entry.
 
-``tests/test_toy_method.py`` trains a method with settings of its own, through the Hydra recipe too.
+``tests/test_toy_method.py`` trains a method from outside the package, through the Hydra recipe too.
 """
 from __future__ import annotations
 
@@ -21,9 +21,12 @@ from torchrl_r2 import (
     method_names,
     register_method,
 )
-from torchrl_r2.loss_settings import MethodSettings
-from torchrl_r2.methods import Head, method_settings, unregister_method
-from torchrl_r2.objectives import BarlowTwinsConfig, DecoderFreeWorldModelLoss
+from torchrl_r2.envs import SUITES
+from torchrl_r2.methods import METHODS, MethodNetwork, unregister_method
+from torchrl_r2.objectives import DecoderFreeWorldModelLoss
+from torchrl_r2.registry import Registry
+from torchrl_r2.settings import MethodSettings
+from torchrl_r2.training.collection_modes import COLLECTION_MODES
 
 A = 2
 
@@ -56,12 +59,20 @@ class _ToyLoss(DecoderFreeWorldModelLoss):
 
 
 @dataclass
-class _Width(MethodSettings):
-    """A method's settings: one field."""
+class _ToySettings(MethodSettings):
+    """The toy method's settings: its name and the weight of its term."""
+
+    name: str = "toy"
+    lambda_toy: float = 0.5
+
+    loss_weights = {"loss_model_toy": "lambda_toy"}
+
+
+@dataclass
+class _Nameless(MethodSettings):
+    """Settings that forget to name their method."""
 
     width: int = 4
-
-    _at_least_one = ("width",)
 
 
 class _CountingUpdater:
@@ -77,19 +88,25 @@ class _CountingUpdater:
         self.steps += 1
 
 
-TOY_HEAD = Head("toy_predictor", lambda nets, settings: _Predictor(nets.state_dim, nets.belief_dim, nets.embed_dim),
-                out_key=("next", "toy_prediction"))
+TOY_NETWORK = MethodNetwork(
+    "toy_predictor", lambda sizes, settings: _Predictor(sizes.state_dim, sizes.belief_dim, sizes.embed_dim),
+    out_key=("next", "toy_prediction"),
+)
 NO_LOSS = get_method("none").build_loss
+
+
+def _settings(name: str) -> type[MethodSettings]:
+    return dataclass(type(f"{name.title()}Settings", (MethodSettings,), {"__annotations__": {"name": "str"}, "name": name}))
 
 
 @pytest.fixture
 def toy():
     method = register_method(
         RepresentationMethod(
-            "toy",
+            _ToySettings,
             "Toy",
             lambda world_model, nets, settings, weights: _ToyLoss(world_model, weights=weights),
-            heads=(TOY_HEAD,),
+            (TOY_NETWORK,),
             build_updater=lambda loss, settings: _CountingUpdater(),
         )
     )
@@ -97,121 +114,117 @@ def toy():
     unregister_method("toy")
 
 
-def _config(rep_loss: str) -> R2DreamerConfig:
-    return R2DreamerConfig(size="tiny", rep_loss=rep_loss, imagination_horizon=2, warmup_updates=0, lr=1e-3)
+def _config(method) -> R2DreamerConfig:
+    return R2DreamerConfig(size="tiny", method=method, imagination_horizon=2, warmup_updates=0, lr=1e-3)
+
+
+class TestRegistry:
+    def test_the_three_tables_are_one_kind(self):
+        assert all(isinstance(table, Registry) for table in (METHODS, SUITES, COLLECTION_MODES))
+        assert list(COLLECTION_MODES) == ["sync", "async"] and repr(COLLECTION_MODES) == "('sync', 'async')"
+
+    def test_a_registry_is_a_read_only_mapping(self):
+        with pytest.raises(TypeError):
+            METHODS["x"] = get_method("none")
+        assert METHODS["none"] is get_method("none") and "r2dreamer" in METHODS and len(METHODS) == 5
+
+    def test_an_entry_of_another_kind_is_refused(self):
+        with pytest.raises(TypeError, match="an entry must be a RepresentationMethod, got str"):
+            register_method("vae")
 
 
 class TestToyMethod:
     def test_one_registration_trains_an_update(self, toy):
         torch.manual_seed(0)
         agent = make_agent(_config("toy"), A)
-        head = agent.nets.toy_predictor
-        before = head.linear.weight.detach().clone()
+        network = agent.nets.toy_predictor
+        before = network.linear.weight.detach().clone()
         metrics = agent.update(make_sample(agent.config, A, batch=2, length=4))
         assert torch.isfinite(metrics["loss_model_toy"]) and metrics["loss_model_toy"] > 0
         assert {"loss_model_reward", "loss_model_dynamic", "loss_actor", "loss_value"} <= set(metrics.keys())
-        assert not torch.equal(head.linear.weight.detach(), before)  # the head is trained
+        assert not torch.equal(network.linear.weight.detach(), before)  # the network is trained
         assert agent.model_updater.steps == 1
         assert agent.nets.projector is None and agent.nets.decoder is None
         assert "toy_predictor" in agent.nets.parameter_counts()
 
     def test_the_names_follow_the_registry(self, toy):
-        assert method_names()[-1] == "toy" and get_method("toy") is toy
+        assert method_names()[-1] == "toy" and get_method("toy") is toy and toy.name == "toy"
+        assert _config("toy").method == _ToySettings()
         unregister_method("toy")
         assert "toy" not in method_names()
-        with pytest.raises(ValueError, match=r"rep_loss='toy' is unknown; choose one of \('r2dreamer'"):
-            R2DreamerConfig(rep_loss="toy")
+        with pytest.raises(ValueError, match=r"model.method='toy' is unknown; choose one of \('r2dreamer'"):
+            R2DreamerConfig(method="toy")
+        with pytest.raises(ValueError, match=r"model.method='toy' is unknown"):
+            R2DreamerConfig(method=_ToySettings())
         register_method(toy)  # for the fixture's clean-up
 
-    def test_flags_are_checked_by_the_builders_and_the_trainer(self, toy):
-        from torchrl_r2.training import TrainConfig, TrainSettings, Trainer
+    def test_a_config_may_be_built_before_the_registration(self):
+        before = R2DreamerConfig(size="tiny")
+        late = register_method(RepresentationMethod(_settings("late"), "Late", NO_LOSS))
+        try:
+            assert before.replace(method="late").method == late.settings()
+        finally:
+            unregister_method("late")
+
+    def test_the_flags_are_checked_for_a_run(self, toy):
+        from torchrl_r2.training import RunEnvSettings, TrainConfig, TrainSettings
+        from torchrl_r2.training.run_config import check_compatible
 
         register_method(RepresentationMethod(**{**vars(toy), "pixels_only": True, "augments_itself": True}),
                         replace=True)
-        with pytest.raises(ValueError, match=r"rep_loss='toy' \(Toy\) augments images and needs pixel observations"):
-            make_agent(_config("toy"), A, observation_shape=(5,))
-        with pytest.raises(ValueError, match="random_shift=2 with model.rep_loss='toy': Toy already augments"):
-            Trainer(_config("toy"), TrainConfig(train=TrainSettings(random_shift=2)))
+        states = TrainConfig(env=RunEnvSettings(task="cartpole_balance", from_pixels=False))
+        with pytest.raises(ValueError, match=r"model.method='toy' \(Toy\) augments images and needs pixel observations"):
+            check_compatible(_config("toy"), states)
+        with pytest.raises(ValueError, match="random_shift=2 with model.method='toy': Toy already augments"):
+            check_compatible(_config("toy"), TrainConfig(train=TrainSettings(random_shift=2)))
 
 
 class TestRegistration:
     def test_a_taken_name_needs_replace(self, toy):
-        with pytest.raises(ValueError, match="rep_loss='toy' is already registered; pass replace=True"):
+        with pytest.raises(ValueError, match="model.method='toy' is already registered; pass replace=True"):
             register_method(toy)
         assert register_method(toy, replace=True) is toy
 
-    def test_heads_must_be_heads_with_distinct_names(self):
-        with pytest.raises(ValueError, match="heads must be Head entries with distinct names"):
-            register_method(RepresentationMethod("bad", "Bad", NO_LOSS, heads=(TOY_HEAD, TOY_HEAD)))
+    def test_networks_must_have_distinct_names(self):
+        with pytest.raises(ValueError, match="networks must be MethodNetwork entries with distinct names"):
+            register_method(RepresentationMethod(_settings("bad"), "Bad", NO_LOSS, (TOY_NETWORK, TOY_NETWORK)))
         assert "bad" not in method_names()
 
-    def test_a_head_may_not_take_a_shared_network_name(self):
-        clash = Head("reward", lambda nets, settings: nn.Linear(1, 1))
-        register_method(RepresentationMethod("clash", "Clash", NO_LOSS, heads=(clash,)))
+    def test_a_network_may_not_take_a_shared_network_name(self):
+        clash = MethodNetwork("reward", lambda sizes, settings: nn.Linear(1, 1))
+        register_method(RepresentationMethod(_settings("clash"), "Clash", NO_LOSS, (clash,)))
         try:
-            with pytest.raises(ValueError, match="head named 'reward', which DreamerNets uses itself"):
+            with pytest.raises(ValueError, match="network named 'reward', which DreamerNets uses itself"):
                 DreamerNets(_config("clash"), A)
         finally:
             unregister_method("clash")
 
-    def test_settings_are_a_method_settings_dataclass_with_an_identifier(self):
+    def test_settings_are_a_method_settings_dataclass_that_names_its_method(self):
         with pytest.raises(TypeError, match="settings must be a dataclass subclassing MethodSettings"):
-            register_method(RepresentationMethod("bad", "Bad", NO_LOSS, settings=dict))
-        with pytest.raises(ValueError, match="settings_name must be a Python identifier, got 'my-settings'"):
-            register_method(RepresentationMethod("bad", "Bad", NO_LOSS, settings=_Width, settings_name="my-settings"))
-        with pytest.raises(ValueError, match="settings_name 'barlow_twins' holds the BarlowTwinsConfig of rep_loss='r2dreamer'"):
-            register_method(RepresentationMethod("bad", "Bad", NO_LOSS, settings=_Width, settings_name="barlow_twins"))
+            register_method(RepresentationMethod(dict, "Bad", NO_LOSS))
+        with pytest.raises(ValueError, match="_Nameless gives its field name no default"):
+            register_method(RepresentationMethod(_Nameless, "Bad", NO_LOSS))
         assert "bad" not in method_names()
 
-    def test_a_settings_name_may_not_be_a_config_field(self):
-        register_method(RepresentationMethod("clash", "Clash", NO_LOSS, settings=_Width, settings_name="size"))
-        try:
-            with pytest.raises(ValueError, match="settings_name 'size' .* is a field of R2DreamerConfig itself"):
-                R2DreamerConfig()
-        finally:
-            unregister_method("clash")
-
-    def test_two_methods_may_share_settings(self):
-        register_method(RepresentationMethod("twin", "Twin", NO_LOSS, settings=BarlowTwinsConfig,
-                                             settings_name="barlow_twins"))
-        try:
-            config = R2DreamerConfig(rep_loss="twin", barlow_twins={"lambda_barlow": 0.2})
-            assert config.settings_of(get_method("twin")) is config.barlow_twins
-            assert list(method_settings()).count("barlow_twins") == 1
-        finally:
-            unregister_method("twin")
-
-    def test_a_config_built_before_the_registration(self):
-        before = R2DreamerConfig(size="tiny")
-        register_method(RepresentationMethod("late", "Late", NO_LOSS, settings=_Width))
-        try:
-            assert R2DreamerConfig(rep_loss="late").late == _Width()
-            with pytest.raises(ValueError, match="rep_loss='late' was registered after this config was built"):
-                before.replace(rep_loss="late")
-        finally:
-            unregister_method("late")
-
     def test_unknown_names(self):
-        with pytest.raises(ValueError, match=r"rep_loss='vae' is unknown; choose one of \('r2dreamer', 'dreamer'"):
+        with pytest.raises(ValueError, match=r"model.method='vae' is unknown; choose one of \('r2dreamer', 'dreamer'"):
             get_method("vae")
-        with pytest.raises(ValueError, match="rep_loss='vae' is unknown"):
+        with pytest.raises(ValueError, match="model.method='vae' is unknown"):
             unregister_method("vae")
-        with pytest.raises(TypeError, match="takes a RepresentationMethod, got str"):
-            register_method("vae")
 
 
 class TestBuiltInMethods:
     def test_each_method_is_one_entry(self):
         assert method_names() == ("r2dreamer", "dreamer", "infonce", "dreamerpro", "none")
-        heads = {name: [head.name for head in get_method(name).heads] for name in method_names()}
-        assert heads == {
+        networks = {name: [network.name for network in get_method(name).networks] for name in method_names()}
+        assert networks == {
             "r2dreamer": ["projector"], "dreamer": ["decoder"], "infonce": ["projector"],
             "dreamerpro": ["prototype_heads"], "none": [],
         }
-        settings = {name: get_method(name).settings_name for name in method_names()}
+        settings = {name: get_method(name).settings.__name__ for name in method_names()}
         assert settings == {
-            "r2dreamer": "barlow_twins", "dreamer": "reconstruction", "infonce": "infonce",
-            "dreamerpro": "dreamer_pro", "none": None,
+            "r2dreamer": "BarlowTwinsSettings", "dreamer": "ReconstructionSettings", "infonce": "InfoNCESettings",
+            "dreamerpro": "DreamerProSettings", "none": "NoRepresentationSettings",
         }
         names = method_names()
         assert [name for name in names if get_method(name).build_updater] == ["dreamerpro"]
@@ -226,18 +239,17 @@ class TestBuiltInMethods:
         assert tuple(entry.name for entry in entries) == method_names()
         assert all(get_method(entry.name) is entry for entry in entries)
 
-    @pytest.mark.parametrize("rep_loss", ["r2dreamer", "dreamer", "infonce", "dreamerpro"])
-    def test_settings_reach_the_loss(self, rep_loss):
-        settings_field = get_method(rep_loss).settings_name
-        config = R2DreamerConfig(size="tiny", rep_loss=rep_loss)
-        name = next(iter(vars(getattr(config, settings_field))))  # its first weight
-        changed = config.replace(**{settings_field: {name: 0.5}})
-        loss = make_agent(changed, A).loss_module.model_loss
-        assert float(getattr(loss, name)) == 0.5
+    @pytest.mark.parametrize("method", ["r2dreamer", "dreamer", "infonce", "dreamerpro"])
+    def test_settings_reach_the_loss(self, method):
+        settings = get_method(method).settings
+        weight = next(iter(settings.loss_weights.values()))  # its first weight
+        config = R2DreamerConfig(size="tiny", method={"name": method, weight: 0.5})
+        loss = make_agent(config, A).loss_module.model_loss
+        assert float(getattr(loss, weight)) == 0.5
 
     def test_dreamer_pro_settings_reach_heads_and_updater(self):
-        config = R2DreamerConfig(size="tiny", rep_loss="dreamerpro",
-                                 dreamer_pro={"num_prototypes": 7, "prototype_dim": 3, "target_encoder_tau": 0.5})
+        config = R2DreamerConfig(size="tiny", method={"name": "dreamerpro", "num_prototypes": 7, "prototype_dim": 3,
+                                                      "target_encoder_tau": 0.5})
         agent = make_agent(config, A)
         assert agent.nets.prototype_heads.prototypes.shape == (7, 3)
         assert agent.model_updater.eps == pytest.approx(0.5)

@@ -1,24 +1,19 @@
 """torchrl-r2: R2-Dreamer (decoder-free DreamerV3 with a Barlow Twins world-model loss) for TorchRL.
 
 The top level holds the assembly: :class:`R2DreamerConfig` (paper defaults and
-sizes), :func:`make_agent` (the whole learner), :func:`make_world_model` and
-:func:`make_sample` (a synthetic replay batch), and the registry of
-representation methods (:func:`register_method`, :func:`get_method`,
-:func:`method_names`: :mod:`torchrl_r2.methods`, whose five built-in methods this
-package registers on import, in the order below). Losses are in
-:mod:`torchrl_r2.objectives`, networks in :mod:`torchrl_r2.modules`,
-environments in :mod:`torchrl_r2.envs`.
+sizes; ``method`` selects the representation method, :mod:`torchrl_r2.methods`),
+:class:`DreamerNets` (every network), :func:`make_agent` (the whole learner),
+:func:`make_world_model` and :func:`make_sample` (a synthetic replay batch). Settings
+are in :mod:`torchrl_r2.settings`, losses in :mod:`torchrl_r2.objectives`, networks in
+:mod:`torchrl_r2.modules`, environments in :mod:`torchrl_r2.envs`, the training run in
+:mod:`torchrl_r2.training`.
 """
 from __future__ import annotations
 
-# isort: off
-# Each method's module registers its entry when imported; this order is the registry's.
-from torchrl_r2.methods import r2dreamer, dreamer, infonce, dreamerpro, none  # noqa: F401
-# isort: on
 from torchrl_r2.agent import R2DreamerAgent, make_agent, make_model_loss
 from torchrl_r2.config import MODEL_SIZES, ModelSize, R2DreamerConfig
 from torchrl_r2.methods import RepresentationMethod, get_method, method_names, register_method
-from torchrl_r2.modules.world_model import DreamerNets, make_world_model
+from torchrl_r2.nets import DreamerNets, make_world_model
 from torchrl_r2.sample import make_sample
 
 __version__ = "0.1.0.dev0"

@@ -1,13 +1,16 @@
 """Assemble the whole learner from TorchRL's DreamerV3 classes and ours.
 
-:func:`make_agent` returns an :class:`R2DreamerAgent`: the networks, the world
-model, a :class:`torchrl.objectives.DreamerV3Loss` whose model loss is built by
-the registry entry (:mod:`torchrl_r2.methods`) that ``config.rep_loss`` names, the
-optimiser ``config.optimizer`` names (LaProp + AGC by default), the slow-critic
-updater (plus the model loss's own per-update step, DreamerPro's EMA target), the
-update stepper, the acting policy and the imagination env. Every setting is passed explicitly with the paper's value:
-TorchRL's DreamerV3 defaults differ. The method is looked up once, here, and handed
-to the networks, whose heads, loss and updater it builds from its own settings.
+:func:`make_agent` returns an :class:`R2DreamerAgent`: the networks
+(:class:`~torchrl_r2.DreamerNets`), the world model, the learner's loss
+(:class:`~torchrl_r2.learner_loss.R2DreamerLoss`, whose model loss the method's registry
+entry builds, :mod:`torchrl_r2.methods`), the optimiser ``config.optimizer`` names
+(LaProp + AGC by default), the slow-critic updater (plus the model loss's own
+per-update step, DreamerPro's EMA target), the update stepper, the acting policy and
+the imagination env. Every setting is passed explicitly with the paper's value:
+TorchRL's DreamerV3 defaults differ; every loss weight comes from the config's one
+table (:meth:`~torchrl_r2.R2DreamerConfig.loss_weight_table`). One update reads in
+two files: :mod:`torchrl_r2.learner_loss` (the loss) and :mod:`torchrl_r2.stepper`
+(the step).
 """
 from __future__ import annotations
 
@@ -18,20 +21,15 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictSequential
 from torchrl.data import TensorSpec
 from torchrl.envs.model_based import DreamerEnv
-from torchrl.objectives import (
-    DreamerV3Loss,
-    DreamerV3ValueLoss,
-    LossModule,
-    SoftUpdate,
-)
+from torchrl.objectives import DreamerV3ValueLoss, LossModule, SoftUpdate
 from torchrl.objectives.utils import TargetNetUpdater, ValueEstimators
 from torchrl.trainers.algorithms import DreamerV3Optimizer
 
 from torchrl_r2.cells import resolve_compile_mode
 from torchrl_r2.compile_cells import check_cpu_compiler, compile_cells
 from torchrl_r2.config import R2DreamerConfig
-from torchrl_r2.methods.registry import get_method
-from torchrl_r2.modules.world_model import DreamerNets
+from torchrl_r2.learner_loss import R2DreamerLoss
+from torchrl_r2.nets import DreamerNets
 from torchrl_r2.objectives.imagination import ImaginationActorLoss
 from torchrl_r2.optim import LaProp
 from torchrl_r2.precision import resolve_mixed_precision
@@ -42,6 +40,7 @@ __all__ = [
     "R2DreamerAgent",
     "check_replay_batch",
     "make_agent",
+    "make_learner_loss",
     "make_model_loss",
     "OPTIMIZER_CLASSES",
 ]
@@ -55,36 +54,28 @@ OPTIMIZER_CLASSES: dict[str, type[torch.optim.Optimizer]] = {
 
 
 def make_model_loss(config: R2DreamerConfig, nets: DreamerNets) -> LossModule:
-    """Return the world-model loss of ``nets.method`` (the method ``config.rep_loss`` names), over ``nets``.
+    """Return the world-model loss of ``nets.method`` (the method ``config.method`` names), over ``nets``.
 
     Args:
-        config (R2DreamerConfig): The shared weights (``config.world_model_weights``).
-        nets (DreamerNets): Networks built for the same config: their ``method`` and
-            ``method_settings``.
+        config (R2DreamerConfig): The method's settings (``config.method``) and the
+            shared weights (``config.world_model_weights``).
+        nets (DreamerNets): Networks built for the same config.
 
     The builder of the method's registry entry makes the loss from the method's
     settings and the shared weights; its ``pixels`` key is then set to the
-    observation key of ``nets``. A pixels-only method on vector observations
-    raises ``ValueError``.
+    observation key of ``nets``.
 
     Returns:
         A loss with TorchRL's ``DreamerV3ModelLoss`` interface (``forward(sample) ->
         (losses, posterior)``).
 
     Examples:
-        >>> from torchrl_r2 import R2DreamerConfig, make_model_loss
-        >>> from torchrl_r2.modules import DreamerNets
-        >>> cfg = R2DreamerConfig(size="tiny", rep_loss="dreamer")
+        >>> from torchrl_r2 import DreamerNets, R2DreamerConfig, make_model_loss
+        >>> cfg = R2DreamerConfig(size="tiny", method="dreamer")
         >>> type(make_model_loss(cfg, DreamerNets(cfg, action_dim=2))).__name__
         'ReconstructionWorldModelLoss'
     """
-    method = nets.method
-    if method.pixels_only and not nets.from_pixels:
-        raise ValueError(
-            f"rep_loss={method.name!r} ({method.title}) augments images and needs pixel observations "
-            f"(C, H, W); got observation_shape {nets.observation_shape}."
-        )
-    loss = method.build_loss(nets.world_model(), nets, nets.method_settings, config.world_model_weights)
+    loss = nets.method.build_loss(nets.world_model(), nets, config.method, config.world_model_weights)
     loss.set_keys(pixels=nets.observation_key)
     return loss
 
@@ -96,8 +87,9 @@ class R2DreamerAgent:
     Attributes:
         config (R2DreamerConfig): The configuration it was built from.
         nets (DreamerNets): All trainable networks (one owner of the parameters).
-        loss_module (DreamerV3Loss): World-model + actor (:class:`ImaginationActorLoss`)
-            + critic + replay-critic loss.
+        loss_module (R2DreamerLoss): World-model + actor (:class:`ImaginationActorLoss`)
+            + critic + replay-critic loss (TorchRL's ``DreamerV3Loss``, each term
+            weighted by the config's loss-weight table).
         optimizer (torch.optim.Optimizer): One optimiser over all parameters, the
             class :data:`OPTIMIZER_CLASSES` maps ``config.optimizer`` to
             (:class:`~torchrl_r2.optim.LaProp` with AGC and warm-up, or TorchRL's
@@ -117,7 +109,7 @@ class R2DreamerAgent:
 
     config: R2DreamerConfig
     nets: DreamerNets
-    loss_module: DreamerV3Loss
+    loss_module: R2DreamerLoss
     optimizer: torch.optim.Optimizer
     target_updater: SoftUpdate
     stepper: R2DreamerStepper
@@ -161,8 +153,7 @@ def check_replay_batch(batch: TensorDictBase, nets: DreamerNets) -> None:
     """Check a learner batch against the networks' sizes; see :meth:`R2DreamerAgent.update`.
 
     Examples:
-        >>> from torchrl_r2 import R2DreamerConfig, make_sample
-        >>> from torchrl_r2.modules import DreamerNets
+        >>> from torchrl_r2 import DreamerNets, R2DreamerConfig, make_sample
         >>> cfg = R2DreamerConfig(size="tiny")
         >>> check_replay_batch(make_sample(cfg, action_dim=3, batch=2, length=1), DreamerNets(cfg, 3))
         Traceback (most recent call last):
@@ -225,7 +216,7 @@ def make_agent(
         device (torch.device or str, optional): Where the parameters live.
             Defaults to ``"cpu"``.
         compile_update (bool or str, optional): One of
-            :data:`~torchrl_r2.compile_cells.COMPILE_MODES`. ``"off"`` (or ``False``):
+            :data:`~torchrl_r2.cells.COMPILE_MODES`. ``"off"`` (or ``False``):
             eager. ``"regional"``: ``torch.compile`` of the per-step cells, the RSSM
             posterior step and the imagination step, each compiled on its first call
             and reused for every step (:mod:`torchrl_r2.compile_cells`). ``"full"``
@@ -266,46 +257,13 @@ def make_agent(
     if isinstance(mixed_precision, str):  # "auto" (a bool is taken as given; the run config warns for it)
         mixed_precision = resolve_mixed_precision(mixed_precision, device).mixed_precision
     check_cpu_compiler(compile_mode, device)
-    method = get_method(config.rep_loss)  # the one lookup: the networks, the loss and the updater follow it
-    nets = DreamerNets(config, action_dim, observation_shape, action_spec=action_spec, method=method).to(device)
-    model_loss = make_model_loss(config, nets)
+    nets = DreamerNets(config, action_dim, observation_shape, action_spec=action_spec).to(device)
     imagination_env = nets.imagination_env()
-    value_model = nets.value_model()
-    # TorchRL's DreamerV3ActorLoss maths with a tensor imagination loop (see its docstring).
-    actor_loss = ImaginationActorLoss(
-        nets.actor,
-        value_model,
-        imagination_env,
-        continuation_model=nets.continuation_model(),
-        imagination_horizon=config.imagination_horizon,
-        discount_loss=True,
-        discount_first_step=config.discount_first_step,
-        entropy_bonus=config.actor_entropy,
-        use_reinforce=True,
-        return_normalization=True,
-        return_normalization_rate=config.return_norm_rate,
-        return_normalization_quantiles=(0.05, 0.95),
-        return_normalization_min_scale=1.0,
-    )
-    actor_loss.make_value_estimator(ValueEstimators.TDLambda, gamma=config.gamma, lmbda=config.lmbda)
-    value_loss = DreamerV3ValueLoss(
-        value_model,
-        value_loss="two_hot",
-        discount_loss=True,
-        actor_loss=actor_loss,
-        slow_critic_regularization=config.slow_critic_regularization,
-    )
-    loss_module = DreamerV3Loss(
-        model_loss,
-        actor_loss,
-        value_loss,
-        replay_value_loss_weight=config.replay_value_weight,
-        continuation_horizon=config.discount_horizon,
-        lmbda=config.lmbda,
-    ).to(device)
-    target_updater = SoftUpdate(value_loss, tau=config.slow_critic_tau)
+    loss_module = make_learner_loss(config, nets, imagination_env).to(device)
+    target_updater = SoftUpdate(loss_module.value_loss, tau=config.slow_critic_tau)
     # Built after ``.to(device)``, like the slow critic's: updaters keep references to the tensors.
-    model_updater = method.build_updater(model_loss, nets.method_settings) if method.build_updater else None
+    method = nets.method
+    model_updater = method.build_updater(loss_module.model_loss, config.method) if method.build_updater else None
     optimizer = OPTIMIZER_CLASSES[config.optimizer](
         loss_module.parameters(),
         lr=config.lr,
@@ -337,4 +295,52 @@ def make_agent(
         policy=nets.acting_policy(),
         imagination_env=imagination_env,
         model_updater=model_updater,
+    )
+
+
+def make_learner_loss(config: R2DreamerConfig, nets: DreamerNets, imagination_env: DreamerEnv) -> R2DreamerLoss:
+    """The learner's loss over ``nets``: the method's model loss, the actor in ``imagination_env``, the critic.
+
+    Every setting is passed with the config's value (TorchRL's defaults differ), every
+    weight from its loss-weight table.
+
+    Examples:
+        >>> from torchrl_r2 import DreamerNets, R2DreamerConfig
+        >>> cfg = R2DreamerConfig(size="tiny")
+        >>> nets = DreamerNets(cfg, action_dim=1)
+        >>> make_learner_loss(cfg, nets, nets.imagination_env()).weights["loss_replay_value"]
+        0.3
+    """
+    value_model = nets.value_model()
+    # TorchRL's DreamerV3ActorLoss maths with a tensor imagination loop (see its docstring).
+    actor_loss = ImaginationActorLoss(
+        nets.actor,
+        value_model,
+        imagination_env,
+        continuation_model=nets.continuation_model(),
+        imagination_horizon=config.imagination_horizon,
+        discount_loss=True,
+        discount_first_step=config.discount_first_step,
+        entropy_bonus=config.actor_entropy,
+        use_reinforce=True,
+        return_normalization=True,
+        return_normalization_rate=config.return_norm_rate,
+        return_normalization_quantiles=(0.05, 0.95),
+        return_normalization_min_scale=1.0,
+    )
+    actor_loss.make_value_estimator(ValueEstimators.TDLambda, gamma=config.gamma, lmbda=config.lmbda)
+    value_loss = DreamerV3ValueLoss(
+        value_model,
+        value_loss="two_hot",
+        discount_loss=True,
+        actor_loss=actor_loss,
+        slow_critic_regularization=config.slow_critic_regularization,
+    )
+    return R2DreamerLoss(
+        make_model_loss(config, nets),
+        actor_loss,
+        value_loss,
+        weights=config.loss_weight_table(),
+        continuation_horizon=config.discount_horizon,
+        lmbda=config.lmbda,
     )

@@ -43,8 +43,7 @@ import shutil
 import torch
 from torch import nn
 
-from torchrl_r2.cells import COMPILE_MODES, resolve_compile_mode, set_cell  # noqa: F401  (the first two:
-# deprecated import path, one release; they live in torchrl_r2.cells)
+from torchrl_r2.cells import set_cell
 from torchrl_r2.modules.rms_norm import ChannelRMSNorm, fuse_norm_activations
 from torchrl_r2.modules.rssm import R2RSSMRollout
 from torchrl_r2.objectives.imagination import ImaginationActorLoss
@@ -64,7 +63,7 @@ def check_cpu_compiler(mode: str, device: torch.device | str) -> None:
     (``$CXX`` or ``g++``); without one the first update would fail deep inside ``torch.compile``.
 
     Args:
-        mode (str): A :data:`COMPILE_MODES` value; ``"off"`` needs nothing.
+        mode (str): A :data:`~torchrl_r2.cells.COMPILE_MODES` value; ``"off"`` needs nothing.
         device (torch.device or str): The learner's device; only CPU is checked.
 
     Raises:

@@ -1,29 +1,29 @@
 """Configuration of the R2-Dreamer learner: paper defaults and model sizes.
 
 Every hyperparameter lives in exactly one field, with its default. The fields every
-method shares are :class:`R2DreamerConfig`'s own; the settings of one
-representation method are a nested dataclass that the method's registry entry
-names (:class:`~torchrl_r2.methods.RepresentationMethod`: ``settings`` and
-``settings_name``), and every registered method's settings are a field of the
-config: ``R2DreamerConfig().dreamer_pro`` is a
-:class:`~torchrl_r2.objectives.DreamerProConfig`. The Hydra recipe of
-``examples/`` registers the same fields as its schema
-(:mod:`torchrl_r2.training.recipe`, :meth:`R2DreamerConfig.recipe_schema`), so
-``model.<field>`` and ``model.dreamer_pro.<field>`` are these names. Sizes are
-overlays that set widths only.
+method shares are :class:`R2DreamerConfig`'s own; ``method`` holds the selected
+representation method's settings (a :class:`~torchrl_r2.settings.MethodSettings`,
+``R2DreamerConfig(method="dreamerpro").method`` is a
+:class:`~torchrl_r2.settings.DreamerProSettings`), and ``loss_weights`` the weights of
+the terms every method shares (:class:`~torchrl_r2.settings.LossWeights`). The Hydra
+recipe of ``examples/`` takes the class as its ``model`` node
+(:mod:`torchrl_r2.training.recipe`), with the method a config group: ``model/method=dreamer``,
+``model.method.lambda_reconstruction=2``, ``model.loss_weights.loss_model_reward=0.5``.
+Sizes are overlays that set widths only.
 
-This module imports the registry and the shared loss weights, not the losses.
+The method is looked up by name in the registry (:mod:`torchrl_r2.methods`, which this
+module imports, so the built-in methods are registered whenever a config can be built);
+the modules of methods from outside the package are named in ``method_modules``.
 """
 from __future__ import annotations
 
 import dataclasses
-import functools
+import importlib
 from collections.abc import Mapping
-from dataclasses import dataclass
-from typing import Any, ClassVar
+from dataclasses import dataclass, field
 
-from torchrl_r2.loss_settings import MethodSettings, WorldModelWeights
-from torchrl_r2.methods.registry import RepresentationMethod, get_method, method_settings
+from torchrl_r2.methods import get_method, method_names
+from torchrl_r2.settings import BarlowTwinsSettings, LossWeights, MethodSettings, WorldModelWeights
 from torchrl_r2.validation import check_fields, check_number
 
 __all__ = [
@@ -32,8 +32,9 @@ __all__ = [
     "ModelSize",
     "OPTIMIZERS",
     "R2DreamerConfig",
-    "METHOD_FOLLOWS_REP_LOSS",
     "STRAIGHT_THROUGH_ESTIMATORS",
+    "import_method_modules",
+    "method_settings",
 ]
 #: Image encoders selectable with ``R2DreamerConfig.encoder``.
 ENCODERS = ("reference", "torchrl")
@@ -83,28 +84,20 @@ MODEL_SIZES: dict[str, ModelSize] = {
 class R2DreamerConfig:
     """All learner hyperparameters, with the paper's values as defaults.
 
-    Besides the fields below, every registered representation method with settings
-    of its own adds one field, named by its entry's ``settings_name`` and holding its
-    settings dataclass (a dict of its fields is converted): ``barlow_twins``
-    (:class:`~torchrl_r2.objectives.BarlowTwinsConfig`, ``"r2dreamer"``),
-    ``reconstruction`` (:class:`~torchrl_r2.objectives.ReconstructionConfig`,
-    ``"dreamer"``), ``infonce`` (:class:`~torchrl_r2.objectives.InfoNCEConfig`) and
-    ``dreamer_pro`` (:class:`~torchrl_r2.objectives.DreamerProConfig`,
-    ``"dreamerpro"``), plus those of methods registered later. Every method's
-    settings are kept, not only those of ``rep_loss``. That is why an instance's
-    class is ``R2DreamerConfig`` extended with those fields, made when the config is
-    built (:meth:`recipe_schema` gives the same class to Hydra); it is still an
-    ``R2DreamerConfig`` (``isinstance``), prints, compares, copies and pickles as one.
-
     Args:
         size (str): A key of :data:`MODEL_SIZES`. Defaults to ``"12M"``.
-        rep_loss (str): Representation objective, a registered method
-            (:func:`~torchrl_r2.methods.method_names`; Hydra also ``model.method``):
-            ``"r2dreamer"`` (Barlow Twins), ``"dreamer"`` (a decoder:
-            ``ReconstructionWorldModelLoss``), ``"infonce"`` (contrastive,
-            Dreamer-InfoNCE), ``"dreamerpro"`` (SwAV prototypes with augmentation,
-            pixels only) or ``"none"`` (no representation loss: the paper's "Dreamer
-            without decoder"). Defaults to ``"r2dreamer"``.
+        method (MethodSettings): The representation method's settings: the instance of
+            a registered method's settings class (:func:`~torchrl_r2.methods.method_names`),
+            whose ``name`` selects the method. A name gives its default settings and a
+            mapping with a ``"name"`` its settings (a saved config, a Hydra node):
+            ``"r2dreamer"`` (Barlow Twins, :class:`~torchrl_r2.settings.BarlowTwinsSettings`),
+            ``"dreamer"`` (a decoder), ``"infonce"`` (contrastive, Dreamer-InfoNCE),
+            ``"dreamerpro"`` (SwAV prototypes with augmentation, pixels only) or
+            ``"none"`` (no representation loss: the paper's "Dreamer without decoder").
+            Defaults to ``BarlowTwinsSettings()``.
+        method_modules (tuple[str, ...]): Modules imported before ``method`` is looked
+            up: those that register methods from outside the package
+            (:func:`import_method_modules`). Defaults to ``()``.
         encoder (str): ``"reference"`` (stride-1 convs + max-pooling, as the
             authors) or ``"torchrl"`` (TorchRL's ``DreamerV3ImageEncoder``, stride-2 convs, run on
             ``channels_last`` maps: ``StrideTwoImageEncoder``).
@@ -123,17 +116,17 @@ class R2DreamerConfig:
             of ``softmax(log p + g)``) or ``"probs"`` (DreamerV3 and TorchRL: a
             sample of ``p`` with the gradient of ``p``). Defaults to ``"gumbel"``.
         kl_unimix (float): Uniform mixture of the categoricals inside the dynamics
-            and representation KL (:attr:`WorldModelWeights.kl_unimix
-            <torchrl_r2.loss_settings.WorldModelWeights>`, the losses' ``unimix``), where
-            ``unimix`` is the mixture the latents are sampled from. Defaults to ``0.0``
-            (the authors' code: KL of the raw logits); ``0.01`` is DreamerV3's and
-            TorchRL's KL of the unimix distributions.
-        lambda_reward (float): Reward NLL weight. Defaults to ``1.0``.
-        lambda_continue (float): Continue NLL weight. Defaults to ``1.0``.
-        lambda_dynamic (float): ``beta_dyn``. Defaults to ``1.0``.
-        lambda_representation (float): ``beta_rep``. Defaults to ``0.1``.
+            and representation KL (:class:`~torchrl_r2.settings.WorldModelWeights`'
+            ``kl_unimix``, the losses' ``unimix``), where ``unimix`` is the mixture the
+            latents are sampled from. Defaults to ``WorldModelWeights``' (the authors'
+            code: KL of the raw logits); ``0.01`` is DreamerV3's and TorchRL's KL of the
+            unimix distributions.
         free_bits (float): Lower clip of each KL summed over the categoricals.
-            Defaults to ``1.0``.
+            Defaults to ``WorldModelWeights``'.
+        loss_weights (LossWeights): The weights of the ``loss_*`` terms every method
+            shares, each named by its term (:class:`~torchrl_r2.settings.LossWeights`;
+            a mapping of its fields is converted). The method's own terms are weighed
+            in ``method``; :meth:`loss_weight_table` joins the two.
         imagination_horizon (int): Imagined steps. Defaults to ``15``.
         discount_horizon (float): ``gamma = 1 - 1 / discount_horizon``.
             Defaults to ``333``.
@@ -152,7 +145,6 @@ class R2DreamerConfig:
         slow_critic_regularization (float): Weight of the slow-critic target.
             Defaults to ``1.0``.
         slow_critic_tau (float): EMA fraction of the slow critic. Defaults to ``0.02``.
-        replay_value_weight (float): Replay critic loss weight. Defaults to ``0.3``.
         optimizer (str): One of :data:`OPTIMIZERS`: ``"laprop"`` (the authors':
             :class:`~torchrl_r2.optim.LaProp`, AGC and warm-up ``lr * min(1, k / W)``
             at update ``k = 1, 2, ...``) or ``"torchrl"`` (TorchRL's
@@ -166,13 +158,16 @@ class R2DreamerConfig:
 
     Examples:
         >>> from torchrl_r2 import R2DreamerConfig
-        >>> cfg = R2DreamerConfig(size="tiny", rep_loss="dreamer")
-        >>> cfg.model.deter, cfg.gamma
-        (256, 0.996996996996997)
+        >>> cfg = R2DreamerConfig(size="tiny", method="dreamer")
+        >>> cfg.model.deter, cfg.gamma, cfg.method
+        (256, 0.996996996996997, ReconstructionSettings(name='dreamer', lambda_reconstruction=1.0))
+        >>> R2DreamerConfig(method={"name": "infonce", "lambda_infonce": 2.0}).method.lambda_infonce
+        2.0
     """
 
     size: str = "12M"
-    rep_loss: str = "r2dreamer"
+    method: MethodSettings = field(default_factory=BarlowTwinsSettings)
+    method_modules: tuple[str, ...] = ()
     encoder: str = "reference"
     cnn_mults: tuple[int, ...] = (2, 3, 4, 4)
     cnn_kernel: int = 5
@@ -181,12 +176,8 @@ class R2DreamerConfig:
     unimix: float = 0.01
     straight_through: str = "gumbel"
     kl_unimix: float = WorldModelWeights.kl_unimix
-    # The terms every method shares; their defaults are those of the losses' WorldModelWeights.
-    lambda_reward: float = WorldModelWeights.lambda_reward
-    lambda_continue: float = WorldModelWeights.lambda_continue
-    lambda_dynamic: float = WorldModelWeights.lambda_dynamic
-    lambda_representation: float = WorldModelWeights.lambda_representation
     free_bits: float = WorldModelWeights.free_bits
+    loss_weights: LossWeights = field(default_factory=LossWeights)
     imagination_horizon: int = 15
     discount_horizon: float = 333.0
     lmbda: float = 0.95
@@ -198,7 +189,6 @@ class R2DreamerConfig:
     return_norm_rate: float = 0.01
     slow_critic_regularization: float = 1.0
     slow_critic_tau: float = 0.02
-    replay_value_weight: float = 0.3
     optimizer: str = "laprop"
     lr: float = 4e-5
     adam_eps: float = 1e-20
@@ -207,54 +197,30 @@ class R2DreamerConfig:
     agc: float = 0.3
     warmup_updates: int = 1000
 
-    #: The fields of the registered methods' settings, ``settings_name -> class`` (set on each instance's class).
-    _method_settings: ClassVar[dict[str, type[MethodSettings]]] = {}
-
-    def __new__(cls, *args, **kwargs):
-        # The class written in code makes an instance of itself with the methods' fields; a made
-        # class (``dataclasses.replace`` calls it) keeps its own fields.
-        made = "_config_base" in cls.__dict__
-        return super().__new__(cls if made else _with_method_settings(cls))
-
-    def __reduce__(self):
-        # The instance's class is made at run time: rebuild through the base class instead.
-        values = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
-        return (_rebuild, (_config_base(type(self)), values))
-
     def __post_init__(self) -> None:
         self.cnn_mults = tuple(self.cnn_mults)
-        for name, settings_class in self._method_settings.items():
-            value = getattr(self, name)
-            if isinstance(value, Mapping):  # from a saved config or a Hydra dict
-                owner = f"{type(self).__name__}.{name}"
-                setattr(self, name, settings_class.from_mapping(value, owner=owner))
+        self.method_modules = tuple(self.method_modules)
+        import_method_modules(self.method_modules)
+        self.method = method_settings(self.method)
+        if isinstance(self.loss_weights, Mapping):  # from a saved config or a Hydra node
+            self.loss_weights = _loss_weights(self.loss_weights)
         self.validate()
 
     def validate(self) -> None:
         """Check every field; raise one error naming the field, the allowed values and the value.
 
         Types first (``TypeError``: an ``int`` field given ``2.5``, a number given
-        ``"1e-4"``, a nested settings field given something else), then ranges
-        (``ValueError``; NaN and inf are refused everywhere). ``rep_loss`` must be
-        registered (:func:`~torchrl_r2.methods.method_names`).
+        ``"1e-4"``, ``method`` given something other than a registered method's
+        settings), then ranges (``ValueError``; NaN and inf are refused everywhere).
         """
         check_fields(self)
-        for name, settings_class in self._method_settings.items():
-            value = getattr(self, name)
-            if not isinstance(value, settings_class):
-                raise TypeError(
-                    f"{type(self).__name__}.{name} must hold a {settings_class.__name__} (or a dict of its "
-                    f"fields), got {value!r}."
-                )
-            value.validate()
+        method_settings(self.method)
+        if not isinstance(self.loss_weights, LossWeights):
+            raise TypeError(f"loss_weights must be a LossWeights (or a dict of its fields), got {self.loss_weights!r}.")
+        self.method.validate()
+        self.loss_weights.__post_init__()
         if self.size not in MODEL_SIZES:
             raise ValueError(f"size={self.size!r} is unknown; choose one of {sorted(MODEL_SIZES)}.")
-        method = get_method(self.rep_loss)
-        if method.settings is not None and self._method_settings.get(method.settings_name) is not method.settings:
-            raise ValueError(
-                f"rep_loss={self.rep_loss!r} was registered after this config was built, which has no "
-                f"{method.settings_name!r} settings; build the config after registering the method."
-            )
         for name, allowed in (
             ("encoder", ENCODERS),
             ("straight_through", STRAIGHT_THROUGH_ESTIMATORS),
@@ -263,9 +229,7 @@ class R2DreamerConfig:
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name}={getattr(self, name)!r} is unknown; choose one of {allowed}.")
         for name in (
-            "lambda_reward", "lambda_continue", "lambda_dynamic", "lambda_representation", "free_bits",
-            "actor_entropy", "slow_critic_regularization", "replay_value_weight", "agc", "warmup_updates",
-            "head_layers",
+            "free_bits", "actor_entropy", "slow_critic_regularization", "agc", "warmup_updates", "head_layers",
         ):
             check_number(name, getattr(self, name), low=0)
         for name in ("lr", "adam_eps", "return_norm_rate"):
@@ -282,28 +246,26 @@ class R2DreamerConfig:
                 f"{self.actor_min_std} and {self.actor_max_std}."
             )
 
-    @property
-    def world_model_weights(self) -> WorldModelWeights:
-        """The shared world-model weights (``lambda_*``, ``free_bits``, ``kl_unimix``) for the loss."""
-        return WorldModelWeights(
-            lambda_reward=self.lambda_reward,
-            lambda_continue=self.lambda_continue,
-            lambda_dynamic=self.lambda_dynamic,
-            lambda_representation=self.lambda_representation,
-            free_bits=self.free_bits,
-            kl_unimix=self.kl_unimix,
-        )
+    def loss_weight_table(self) -> dict[str, float]:
+        """The one loss-weight table: every ``loss_*`` entry of an update -> its weight.
 
-    def settings_of(self, method: RepresentationMethod) -> MethodSettings | None:
-        """``method``'s settings in this config (``self.<settings_name>``), ``None`` if it has none.
+        The shared rows of :attr:`loss_weights`, then the method's own
+        (:meth:`MethodSettings.loss_weight_table <torchrl_r2.settings.MethodSettings.loss_weight_table>`).
+        The learner builds every term's weight from it and checks each update's entries
+        against it (:func:`~torchrl_r2.settings.check_loss_weights`).
 
         Examples:
             >>> from torchrl_r2 import R2DreamerConfig
-            >>> from torchrl_r2.methods import get_method
-            >>> R2DreamerConfig(dreamer_pro={"shift": 2}).settings_of(get_method("dreamerpro")).shift
-            2
+            >>> table = R2DreamerConfig(method="dreamerpro").loss_weight_table()
+            >>> table["loss_model_representation"], table["loss_model_swav"], len(table)
+            (0.1, 1.0, 10)
         """
-        return None if method.settings is None else getattr(self, method.settings_name)
+        return {**self.loss_weights.table(), **self.method.loss_weight_table()}
+
+    @property
+    def world_model_weights(self) -> WorldModelWeights:
+        """The shared world-model weights for the model loss: the table's rows, ``free_bits`` and ``kl_unimix``."""
+        return WorldModelWeights.from_table(self.loss_weight_table(), free_bits=self.free_bits, kl_unimix=self.kl_unimix)
 
     @property
     def model(self) -> ModelSize:
@@ -319,97 +281,73 @@ class R2DreamerConfig:
         """Return a validated copy with ``changes`` applied."""
         return dataclasses.replace(self, **changes)
 
-    @classmethod
-    def recipe_schema(cls) -> type:
-        """The Hydra recipe's ``model`` node: the config's class with every registered method's settings.
 
-        It also has ``method``, the recipe's other name of ``rep_loss``
-        (``model.method=infonce``): its default is the interpolation
-        :data:`METHOD_FOLLOWS_REP_LOSS`, so it reads as ``rep_loss`` unless it is set,
-        and :meth:`from_recipe` takes it over ``rep_loss`` when it is set.
+def import_method_modules(modules: tuple[str, ...]) -> None:
+    """Import each module of ``model.method_modules``: those that register methods from outside the package.
 
-        Examples:
-            >>> import dataclasses
-            >>> from torchrl_r2 import R2DreamerConfig
-            >>> names = [f.name for f in dataclasses.fields(R2DreamerConfig.recipe_schema())]
-            >>> names[:2], "dreamer_pro" in names, names[-1]
-            (['size', 'rep_loss'], True, 'method')
-        """
-        method = dataclasses.field(default=METHOD_FOLLOWS_REP_LOSS)
-        return dataclasses.make_dataclass(
-            cls.__name__, [("method", str, method)], bases=(_with_method_settings(cls),),
-            namespace={"__module__": cls.__module__, "__doc__": "The Hydra recipe's model node."},
-        )
+    Raises:
+        ImportError: naming the module that does not import, and why.
 
-    @classmethod
-    def from_recipe(cls, values: Mapping[str, Any]) -> R2DreamerConfig:
-        """The config of the recipe's ``model`` node (:meth:`recipe_schema`): ``method``, when set, is ``rep_loss``.
-
-        Args:
-            values (Mapping): The node's entries, resolved or not.
-
-        Examples:
-            >>> from torchrl_r2 import R2DreamerConfig
-            >>> R2DreamerConfig.from_recipe({"method": "infonce", "infonce": {"lambda_infonce": 2.0}}).rep_loss
-            'infonce'
-            >>> R2DreamerConfig.from_recipe({"rep_loss": "dreamer", "method": "${.rep_loss}"}).rep_loss
-            'dreamer'
-        """
-        values = dict(values)
-        method = values.pop("method", None)
-        if method is not None and method != METHOD_FOLLOWS_REP_LOSS:
-            values["rep_loss"] = method
-        return cls(**values)
+    Examples:
+        >>> import_method_modules(("json",))
+        >>> import_method_modules(("no_such_methods",))
+        Traceback (most recent call last):
+        ...
+        ImportError: model.method_modules names 'no_such_methods', which does not import: ModuleNotFoundError: No module named 'no_such_methods'
+    """
+    for name in modules:
+        if not isinstance(name, str) or not name:
+            raise TypeError(f"model.method_modules must hold module names, got {name!r}.")
+        try:
+            importlib.import_module(name)
+        except ImportError as error:
+            raise ImportError(
+                f"model.method_modules names {name!r}, which does not import: {type(error).__name__}: {error}"
+            ) from error
 
 
-#: The recipe's default of ``model.method``: an interpolation that reads ``model.rep_loss``.
-METHOD_FOLLOWS_REP_LOSS = "${.rep_loss}"
+def method_settings(value: MethodSettings | str | Mapping) -> MethodSettings:
+    """The settings that ``value`` selects: a registered method's settings, its name, or a mapping with ``"name"``.
 
+    Raises:
+        ValueError: an unknown method name (the message lists the registered ones).
+        TypeError: settings of a class no registered method has, a mapping without
+            ``"name"`` or with a field the method's settings lack, or another type.
 
-def _config_base(config_class: type) -> type:
-    """The class a config's class was made from (the class itself when it is written in code)."""
-    return config_class.__dict__.get("_config_base", config_class)
-
-
-def _with_method_settings(config_class: type) -> type:
-    """``config_class``'s base with one field per registered method's settings (see :class:`R2DreamerConfig`)."""
-    return _config_class(_config_base(config_class), tuple(method_settings().items()))
-
-
-@functools.cache
-def _config_class(base: type, settings: tuple[tuple[str, type[MethodSettings]], ...]) -> type:
-    own = {f.name for f in dataclasses.fields(base)}
-    for name, settings_class in settings:
-        if name in own:
-            raise ValueError(
-                f"a method's settings_name {name!r} ({settings_class.__name__}) is a field of "
-                f"{base.__name__} itself; register the method under another settings_name."
+    Examples:
+        >>> method_settings("none")
+        NoRepresentationSettings(name='none')
+        >>> method_settings({"lambda_barlow": 0.1})
+        Traceback (most recent call last):
+        ...
+        TypeError: model.method needs a "name" (one of ('r2dreamer', 'dreamer', 'infonce', 'dreamerpro', 'none')) besides its settings; got {'lambda_barlow': 0.1}.
+    """
+    if isinstance(value, str):
+        return get_method(value).settings()
+    if isinstance(value, Mapping):
+        values = dict(value)
+        if "name" not in values:
+            raise TypeError(
+                f'model.method needs a "name" (one of {method_names()}) besides its settings; got {values!r}.'
             )
-    fields = [(name, kind, dataclasses.field(default_factory=kind)) for name, kind in settings]
-    namespace = {
-        "__module__": base.__module__,
-        "__qualname__": base.__qualname__,
-        "__doc__": base.__doc__,
-        "_config_base": base,
-        "_method_settings": dict(settings),
-    }
-    return dataclasses.make_dataclass(base.__name__, fields, bases=(base,), namespace=namespace)
+        return get_method(values["name"]).settings.from_mapping(values, owner="model.method")
+    if not isinstance(value, MethodSettings):
+        raise TypeError(
+            "model.method must be a method's settings (a MethodSettings), its name or a dict of its fields, "
+            f"got {value!r}."
+        )
+    registered = get_method(value.name).settings
+    if type(value) is not registered:
+        raise TypeError(
+            f"model.method: {type(value).__name__} says name={value.name!r}, whose registered settings are "
+            f"{registered.__name__}."
+        )
+    return value
 
 
-def _rebuild(base: type, values: dict) -> R2DreamerConfig:
-    return base(**values)
-
-
-#: Deprecated (one release): the settings classes moved next to their losses (:mod:`torchrl_r2.objectives`).
-_MOVED_SETTINGS = {
-    "BarlowTwinsConfig": "r2dreamer",
-    "ReconstructionConfig": "dreamer",
-    "InfoNCEConfig": "infonce",
-    "DreamerProConfig": "dreamerpro",
-}
-
-
-def __getattr__(name: str):
-    if name in _MOVED_SETTINGS:  # the registry holds the class: no import of the losses here
-        return get_method(_MOVED_SETTINGS[name]).settings
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+def _loss_weights(values: Mapping) -> LossWeights:
+    names = [item.name for item in dataclasses.fields(LossWeights)]
+    unknown = sorted(set(values) - set(names))
+    if unknown:
+        raise TypeError(f"model.loss_weights has no entry {unknown[0]!r}; its entries are {names}.")
+    return LossWeights(**values)

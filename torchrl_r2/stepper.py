@@ -220,7 +220,7 @@ class TargetUpdaters:
 
     Examples:
         >>> from torchrl_r2 import R2DreamerConfig, make_agent
-        >>> agent = make_agent(R2DreamerConfig(size="tiny", rep_loss="dreamerpro"), action_dim=1)
+        >>> agent = make_agent(R2DreamerConfig(size="tiny", method="dreamerpro"), action_dim=1)
         >>> [type(u).__name__ for u in agent.stepper.target_updater.updaters]
         ['SoftUpdate', 'DreamerProUpdater']
     """

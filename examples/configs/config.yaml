@@ -1,8 +1,8 @@
 # The Hydra recipe of examples/r2dreamer_dmc.py. No setting is written here: "recipe" is the schema
 # torchrl_r2.training.recipe.register_recipe() stores from the dataclasses, each default in one place:
-# model.* are the fields of torchrl_r2.R2DreamerConfig (each registered method's settings nested, e.g.
-# model.dreamer_pro.num_prototypes; model.method is model.rep_loss's other name, and reads as it unless
-# set), the other groups are torchrl_r2.training.TrainConfig's, under the same paths in Python
+# model.* are the fields of torchrl_r2.R2DreamerConfig, model/method=<name> is the config group of the
+# registered methods (its options are their settings dataclasses: model/method=dreamerpro
+# model.method.num_prototypes=64), the other groups are torchrl_r2.training.TrainConfig's, under the same paths in Python
 # (cfg.env.task, cfg.train.steps, cfg.eval.every, cfg.logger.backend, cfg.seed, ...);
 # their docstrings document each field. env=dmc|metaworld|atari100k|crafter|memorymaze picks the
 # suite and preset=paper|cpu_demo|subtle|no_decoder|r2dreamer_da|half_batch|proprio_check
@@ -23,9 +23,9 @@ defaults:
 
 hydra:
   run:
-    dir: runs/${env.task}/${model.method}/seed${seed}_${now:%Y%m%d-%H%M%S}
+    dir: runs/${env.task}/${model.method.name}/seed${seed}_${now:%Y%m%d-%H%M%S}
   sweep:
     dir: sweeps/${now:%Y%m%d-%H%M%S}
-    subdir: ${env.task}/${model.method}/seed${seed}
+    subdir: ${env.task}/${model.method.name}/seed${seed}
   job:
     chdir: false

@@ -19,7 +19,7 @@ pytest.importorskip("dm_control")
 from matplotlib.image import imread  # noqa: E402
 
 from torchrl_r2 import R2DreamerConfig  # noqa: E402
-from torchrl_r2.config import BarlowTwinsConfig, DreamerProConfig  # noqa: E402
+from torchrl_r2.settings import BarlowTwinsSettings, DreamerProSettings  # noqa: E402
 from torchrl.collectors import Collector  # noqa: E402
 from torchrl.envs.utils import ExplorationType, set_exploration_type  # noqa: E402
 
@@ -77,12 +77,15 @@ def test_load_agent_reads_a_checkpoint_saved_with_flat_method_settings(finished_
     shutil.copytree(next((run / "checkpoints").glob("step_*")), checkpoint)
     saved = torch.load(checkpoint / "state.pt", weights_only=True)
     model = saved["state"]["config"]["model"]
-    barlow, pro = model.pop("barlow_twins"), model.pop("dreamer_pro")
-    model.update(lambda_barlow=barlow["lambda_barlow"], redundancy_weight=barlow["redundancy_weight"],
-                 barlow_eps=barlow["eps"], lambda_infonce=model.pop("infonce")["lambda_infonce"],
-                 lambda_reconstruction=model.pop("reconstruction")["lambda_reconstruction"],
-                 dreamer_pro_shift=pro.pop("shift"), prototype_temperature=pro.pop("temperature"),
-                 prototype_warm_up=pro.pop("warm_up"), **pro)
+    barlow, weights = model.pop("method"), model.pop("loss_weights")
+    model.pop("method_modules")
+    model.update(rep_loss=barlow.pop("name"), lambda_barlow=barlow["lambda_barlow"],
+                 redundancy_weight=barlow["redundancy_weight"], barlow_eps=barlow["eps"], lambda_infonce=1.0,
+                 lambda_reconstruction=1.0, dreamer_pro_shift=3, prototype_temperature=0.1, num_prototypes=2500,
+                 lambda_reward=weights["loss_model_reward"], lambda_continue=weights["loss_model_continue"],
+                 lambda_dynamic=weights["loss_model_dynamic"],
+                 lambda_representation=weights["loss_model_representation"],
+                 replay_value_weight=weights["loss_replay_value"])
     torch.save(saved, checkpoint / "state.pt")
     agent, loaded, _ = load_agent(checkpoint)
     assert loaded == trainer.model_config
@@ -187,7 +190,7 @@ def test_configs_saved_before_the_maths_options_keep_torchrl_maths():
     assert configs_from_saved(new)[0] == R2DreamerConfig(size="tiny")
 
 
-def test_configs_saved_with_flat_method_settings_map_onto_the_nested_ones():
+def test_configs_saved_with_flat_method_settings_map_onto_the_method():
     flat = {
         "size": "tiny", "rep_loss": "dreamerpro", "lambda_barlow": 0.1, "redundancy_weight": 1e-3, "barlow_eps": 1e-6,
         "lambda_reconstruction": 2.0, "lambda_infonce": 0.5, "lambda_swav": 0.9, "lambda_temporal": 0.8,
@@ -197,14 +200,14 @@ def test_configs_saved_with_flat_method_settings_map_onto_the_nested_ones():
         "discount_first_step": True,
     }
     model, _ = configs_from_saved({"model": flat, "train": {}})
-    assert model.barlow_twins == BarlowTwinsConfig(lambda_barlow=0.1, redundancy_weight=1e-3, eps=1e-6)
-    assert (model.reconstruction.lambda_reconstruction, model.infonce.lambda_infonce) == (2.0, 0.5)
-    assert model.dreamer_pro == DreamerProConfig(
+    assert model.method == DreamerProSettings(
         lambda_swav=0.9, lambda_temporal=0.8, lambda_norm=0.7, num_prototypes=64, prototype_dim=8, temperature=0.2,
         sinkhorn_eps=0.1, sinkhorn_iterations=4, freeze_prototypes_updates=5, target_encoder_tau=0.1, shift=2,
         warm_up=0,
     )
-    # A config saved with today's nested fields (Trainer's config.json, via asdict) comes back as it was.
+    barlow, _ = configs_from_saved({"model": {**flat, "rep_loss": "r2dreamer"}, "train": {}})
+    assert barlow.method == BarlowTwinsSettings(lambda_barlow=0.1, redundancy_weight=1e-3, eps=1e-6)
+    # A config saved in today's layout (Trainer's config.json, via asdict) comes back as it was.
     assert configs_from_saved({"model": dataclasses.asdict(model), "train": {}})[0] == model
 
 

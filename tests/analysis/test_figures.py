@@ -131,11 +131,11 @@ class TestReading:
 
     def test_method_keys_labels_and_metric(self, tmp_path):
         run = _write_run(tmp_path, "r2dreamer", "t", 4, [0, 10], [1, 2], barlow_twins={"lambda_barlow": 0.1})
-        curve = read_run_curve(run, method_keys=("model.rep_loss", "model.barlow_twins.lambda_barlow"))
+        curve = read_run_curve(run, method_keys=("model.method.name", "model.method.lambda_barlow"))
         assert (curve.method, curve.task, curve.seed) == ("r2dreamer/0.1", "t", 4)
-        # A run saved with the flat names of older versions answers the nested ones.
+        # A run saved with the flat names of older versions answers today's.
         old = _write_run(tmp_path / "old", "r2dreamer", "t", 4, [0, 10], [1, 2], lambda_barlow=0.2)
-        assert read_run_curve(old, method_keys=("model.barlow_twins.lambda_barlow",)).method == "0.2"
+        assert read_run_curve(old, method_keys=("model.method.lambda_barlow",)).method == "0.2"
         assert read_run_curve(run, labels={"r2dreamer": "R2-Dreamer"}).method == "R2-Dreamer"
         with pytest.raises(KeyError, match="no 'success' at frames"):
             read_run_curve(run, metric="success")

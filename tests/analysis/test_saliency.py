@@ -19,7 +19,7 @@ from torchrl_r2.analysis.saliency import (
     overlay,
     upsample_saliency,
 )
-from torchrl_r2.modules import DreamerNets
+from torchrl_r2 import DreamerNets
 
 
 def _numpy_mask(i: int, j: int, height: int, width: int, sigma: float) -> np.ndarray:

@@ -28,7 +28,7 @@ SCRIPT = ROOT / "examples" / "r2dreamer_dmc.py"
 #: Two jobs of a few seconds each: cartpole_balance from its state vector, the tiny model, 200 frames,
 #: a checkpoint every 100 frames, evaluations at frame 0 and at the end only.
 TINY = [
-    "sweep=dmc_vision", "env.task=cartpole_balance", "model.rep_loss=r2dreamer", "seed=0,1", "device=cpu",
+    "sweep=dmc_vision", "env.task=cartpole_balance", "model/method=r2dreamer", "seed=0,1", "device=cpu",
     "env.from_pixels=false", "env.num_envs=1", "env.time_limit=40", "model.size=tiny", "model.warmup_updates=0",
     "train.steps=200", "train.batch_size=2", "train.batch_length=8", "train.steps_per_collect=10",
     "train.train_ratio=2", "train.replay_capacity=1000", "eval.every=1000", "eval.episodes=1",

@@ -14,7 +14,7 @@ def test_learner_demo_runs_and_reports():
         capture_output=True, text=True, timeout=300, check=True,
     )
     summary = json.loads(result.stdout[result.stdout.index("{\n"):])
-    assert summary["rep_loss"] == "r2dreamer" and summary["seconds_per_update_median"] > 0
+    assert summary["method"] == "r2dreamer" and summary["seconds_per_update_median"] > 0
     assert "loss_model_barlow" in summary["last_losses"]
 
 

@@ -8,6 +8,7 @@ import pytest
 hydra = pytest.importorskip("hydra")
 from omegaconf import OmegaConf  # noqa: E402
 
+from torchrl_r2 import get_method  # noqa: E402
 from torchrl_r2.training.run_config import configs_from_dict  # noqa: E402
 from torchrl_r2.training.recipe import register_recipe  # noqa: E402
 
@@ -73,9 +74,9 @@ class TestPresets:
     def test_ablation_presets(self):
         assert {"no_decoder", "r2dreamer_da", "half_batch"} <= set(PRESETS)
         model, _ = _compose("preset=no_decoder")
-        assert model.rep_loss == "none"
+        assert model.method.name == "none"
         model, train = _compose("preset=r2dreamer_da")
-        assert (model.rep_loss, train.train.random_shift) == ("r2dreamer", 3)
+        assert (model.method.name, train.train.random_shift) == ("r2dreamer", 3)
         model, train = _compose("preset=half_batch")
         assert (train.train.batch_size, train.train.batch_length, train.train.train_ratio) == (8, 64, 512)
         _, default = _compose()
@@ -101,10 +102,10 @@ class TestPresets:
         _, default = _compose()
         assert (default.eval.final_episodes, default.eval.random_baseline) == (10, False)
 
-    @pytest.mark.parametrize("rep_loss", ["infonce", "dreamerpro"])
-    def test_baselines_selectable(self, rep_loss):
-        model, _ = _compose(f"model.rep_loss={rep_loss}")
-        assert model.rep_loss == rep_loss
+    @pytest.mark.parametrize("method", ["infonce", "dreamerpro"])
+    def test_baselines_selectable(self, method):
+        model, _ = _compose(f"model/method={method}")
+        assert model.method == get_method(method).settings()
 
     def test_torchrl_maths_selectable(self):
         model, _ = _compose()

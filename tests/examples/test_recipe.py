@@ -13,7 +13,7 @@ hydra = pytest.importorskip("hydra")
 import yaml  # noqa: E402
 from omegaconf import OmegaConf  # noqa: E402
 
-from torchrl_r2 import R2DreamerConfig  # noqa: E402
+from torchrl_r2 import R2DreamerConfig, get_method  # noqa: E402
 from torchrl_r2.training import TrainConfig  # noqa: E402
 from torchrl_r2.training.run_config import GROUPS, configs_from_dict, recipe_defaults  # noqa: E402
 from torchrl_r2.training.recipe import register_recipe  # noqa: E402
@@ -49,11 +49,8 @@ def _override(key: str, value) -> str:
     return f"{key}={value}"
 
 
-def _model_fields(config_class=type(R2DreamerConfig()), prefix: str = "model.") -> dict:
-    """Dotted recipe name -> (owner dataclass, field) for every field of R2DreamerConfig, settings nested.
-
-    The config's class is the one an instance has: every registered method's settings are its fields.
-    """
+def _model_fields(config_class=R2DreamerConfig, prefix: str = "model.") -> dict:
+    """Dotted recipe name -> field for every field of R2DreamerConfig, settings nested (the default method's)."""
     found = {}
     for item in dataclasses.fields(config_class):
         value = getattr(config_class(), item.name)
@@ -65,8 +62,6 @@ def _model_fields(config_class=type(R2DreamerConfig()), prefix: str = "model.") 
 
 
 def _attribute(model: R2DreamerConfig, train: TrainConfig, key: str):
-    if key == "model.method":  # the recipe's other name of rep_loss
-        key = "model.rep_loss"
     if key.startswith("model."):
         value = model
         for part in key.split(".")[1:]:
@@ -87,7 +82,7 @@ def _run_paths() -> set[str]:
 class TestEveryFieldIsReachable:
     def test_the_composed_recipe_has_every_field_once(self):
         leaves = set(_leaves(_composed()))
-        assert leaves == set(_model_fields()) | {"model.method"} | _run_paths()
+        assert leaves == set(_model_fields()) | _run_paths()
 
     def test_the_default_recipe_is_the_dataclass_defaults(self):
         model, train = configs_from_dict(_composed(), run_dir="/tmp/run")
@@ -97,7 +92,7 @@ class TestEveryFieldIsReachable:
     def test_every_field_can_be_set_from_the_command_line(self):
         # One changed, valid value per field; strings from their allowed values.
         strings = {
-            "model.size": "tiny", "model.rep_loss": "dreamer", "model.method": "dreamer", "model.encoder": "torchrl",
+            "model.size": "tiny", "model.encoder": "torchrl",
             "model.straight_through": "probs", "model.optimizer": "torchrl", "env.task": "cheetah_run",
             "train.slices": "episode", "train.episode_starts": "torchrl", "logger.backend": "none",
             "env.backend": "parallel", "train.collection": "async", "train.compile": "regional",
@@ -105,7 +100,7 @@ class TestEveryFieldIsReachable:
             "logger.wandb_mode": "online", "run_dir": "/tmp/elsewhere", "resume": "/tmp/no_run", "device": "cuda",
         }
         special = {"env.time_limit": 500, "env.action_repeat": 4, "model.cnn_mults": [3, 4],
-                   "train.mixed_precision": True, "env.shadow_size": 512}
+                   "train.mixed_precision": True, "env.shadow_size": 512, "model.method_modules": ["json"]}
 
         def changed(key, value):
             if key in strings or key in special:
@@ -117,6 +112,7 @@ class TestEveryFieldIsReachable:
             return value / 2 if value else 0.5
 
         defaults = _leaves(_composed())
+        defaults.pop("model.method.name")  # the group's choice names the method (test_every_method_field...)
         values = {key: changed(key, value) for key, value in defaults.items()}
         assert set(values) - set(strings) - set(special) == {
             key for key, value in defaults.items() if not isinstance(value, (str, list)) and value is not None
@@ -125,15 +121,31 @@ class TestEveryFieldIsReachable:
         for keys in (set(values) - {"env.from_pixels"}, {"env.from_pixels"}):
             model, train = configs_from_dict(_composed(*(_override(key, values[key]) for key in sorted(keys))))
             wrong = {key: (_attribute(model, train, key), values[key]) for key in keys
-                     if _attribute(model, train, key) != (tuple(values[key]) if key == "model.cnn_mults" else values[key])}
+                     if _attribute(model, train, key) != (tuple(values[key]) if isinstance(values[key], list) else values[key])}
             assert not wrong
+
+    @pytest.mark.parametrize("method", ["r2dreamer", "dreamer", "infonce", "dreamerpro", "none"])
+    def test_every_method_field_can_be_set_from_the_command_line(self, method):
+        settings = get_method(method).settings()
+        overrides = [f"model/method={method}"]
+        expected = {}
+        for item in dataclasses.fields(settings):
+            value = getattr(settings, item.name)
+            if item.name != "name":
+                expected[item.name] = value + 1 if isinstance(value, int) else value / 2
+                overrides.append(f"model.method.{item.name}={expected[item.name]}")
+        model, _ = configs_from_dict(_composed(*overrides), run_dir="/tmp/run")
+        assert model.method == dataclasses.replace(settings, **expected)
+
+    def test_a_field_of_another_method_is_refused(self):
+        with pytest.raises(hydra.errors.ConfigCompositionException, match="model.method.lambda_barlow"):
+            _composed("model/method=dreamer", "model.method.lambda_barlow=0.1")
 
     @pytest.mark.parametrize(
         ("override", "field", "value"),
         [
             ("env.task=reacher_easy", "env.task", "reacher_easy"),
-            ("model.rep_loss=infonce", "model.rep_loss", "infonce"),
-            ("model.method=infonce", "model.rep_loss", "infonce"),
+            ("model/method=infonce", "model.method.name", "infonce"),
             ("train.steps=2000", "train.steps", 2000),
             ("eval.every=500", "eval.every", 500),
             ("logger.backend=tensorboard", "logger.backend", "tensorboard"),
@@ -141,8 +153,8 @@ class TestEveryFieldIsReachable:
             ("checkpoint.keep=3", "checkpoint.keep", 3),
             ("device=cuda", "device", "cuda"),
             ("seed=4", "seed", 4),
-            ("model.dreamer_pro.num_prototypes=64", "model.dreamer_pro.num_prototypes", 64),
-            ("model.barlow_twins.lambda_barlow=0.1", "model.barlow_twins.lambda_barlow", 0.1),
+            ("model.method.lambda_barlow=0.1", "model.method.lambda_barlow", 0.1),
+            ("model.loss_weights.loss_model_representation=0.2", "model.loss_weights.loss_model_representation", 0.2),
             ("model.kl_unimix=0.01", "model.kl_unimix", 0.01),
         ],
     )
@@ -156,7 +168,7 @@ class TestEveryFieldIsReachable:
 
     def test_an_unknown_name_is_refused(self):
         with pytest.raises(hydra.errors.ConfigCompositionException, match="model.lambda_barlow"):
-            _composed("model.lambda_barlow=0.1")  # now model.barlow_twins.lambda_barlow
+            _composed("model.lambda_barlow=0.1")  # now model.method.lambda_barlow
         with pytest.raises(hydra.errors.ConfigCompositionException, match="eval.often"):
             _composed("eval.often=3")
 

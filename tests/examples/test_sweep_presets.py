@@ -29,9 +29,9 @@ def _compose(*overrides: str):
 def test_each_sweep_is_the_papers_grid(sweep):
     cfg = _compose(f"sweep={sweep}")
     params = {key: str(value).split(",") for key, value in cfg.hydra.sweeper.params.items()}
-    assert sorted(params) == ["env.task", "model.rep_loss", "seed"]
+    assert sorted(params) == ["env.task", "model/method", "seed"]
     assert sorted(params["env.task"]) == sorted(SWEEPS[sweep])
-    assert tuple(params["model.rep_loss"]) == PAPER_METHODS and set(PAPER_METHODS) <= set(method_names())
+    assert tuple(params["model/method"]) == PAPER_METHODS and set(PAPER_METHODS) <= set(method_names())
     assert params["seed"] == ["0", "100", "200", "300", "400"]  # the reference's five seeds
     assert cfg.hydra.sweep.dir == f"sweeps/{sweep}"
     assert OmegaConf.select(cfg, "hydra.sweep.subdir", throw_on_resolution_failure=False) is not None
@@ -43,7 +43,7 @@ def test_each_sweep_is_the_papers_grid(sweep):
 
 
 def test_sweep_runs_have_fixed_directories():
-    cfg = _compose("env.task=walker_walk", "seed=100", "model.rep_loss=dreamer")
+    cfg = _compose("env.task=walker_walk", "seed=100", "model/method=dreamer")
     assert cfg.hydra.sweep.subdir == "walker_walk/dreamer/seed100"
 
 

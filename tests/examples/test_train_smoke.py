@@ -170,8 +170,8 @@ class TestTrainer:
 
     def test_random_shift_is_refused_with_dreamerpro(self, tmp_path):
         model, train = _configs(tmp_path, random_shift=3)
-        model = R2DreamerConfig(size="tiny", rep_loss="dreamerpro")
-        with pytest.raises(ValueError, match=r"random_shift=3 with model.rep_loss='dreamerpro': DreamerPro already augments its own inputs"):
+        model = R2DreamerConfig(size="tiny", method="dreamerpro")
+        with pytest.raises(ValueError, match=r"random_shift=3 with model.method='dreamerpro': DreamerPro already augments its own inputs"):
             Trainer(model, train)
 
     def test_one_checkpoint_per_frame_count_and_compile_warms_up_once(self, tmp_path, monkeypatch):
@@ -239,7 +239,7 @@ class TestConfigs:
         model, train = configs_from_dict(
             {
                 "env": {"task": "reacher_easy", "num_envs": 2},
-                "model": {"size": "tiny", "rep_loss": "dreamer"},
+                "model": {"size": "tiny", "method": {"name": "dreamer"}},
                 "train": {"steps": 5000, "batch_size": 4},
                 "eval": {"every": 1000, "episodes": 2, "final_episodes": 4, "random_baseline": True},
                 "logger": {"backend": "none"},
@@ -248,7 +248,7 @@ class TestConfigs:
             },
             run_dir="/tmp/x",
         )
-        assert (model.rep_loss, train.env.task, train.train.steps, train.eval.every) == ("dreamer", "reacher_easy", 5000, 1000)
+        assert (model.method.name, train.env.task, train.train.steps, train.eval.every) == ("dreamer", "reacher_easy", 5000, 1000)
         assert (train.logger.backend, train.checkpoint.keep, train.seed, train.run_dir) == ("none", 1, 3, "/tmp/x")
         assert (train.eval.final_episodes, train.eval.random_baseline) == (4, True)
 
@@ -263,7 +263,8 @@ class TestConfigs:
             ({"oops": 1}, TypeError, "oops"),
             ({"train": {"batch_length": 1}}, ValueError, "^train.batch_length must be >= 2"),
             ({"logger": {"backend": "mlflow"}}, ValueError, "^logger.backend='mlflow'"),
-            ({"model": {"barlow_twins": {"lambda_barlow": -1.0}}}, ValueError, "BarlowTwinsConfig.lambda_barlow"),
+            ({"model": {"method": {"name": "r2dreamer", "lambda_barlow": -1.0}}}, ValueError, "BarlowTwinsSettings.lambda_barlow"),
+            ({"model": {"barlow_twins": {"lambda_barlow": -1.0}}}, TypeError, "barlow_twins"),
             ({"eval": {"final_episodes": 0}}, ValueError, "^eval.final_episodes must be >= 1, got 0"),
             ({"eval": {"final_episodes": 2.5}}, TypeError, "^eval.final_episodes must be an int"),
             ({"eval": {"random_baseline": "yes"}}, TypeError, "^eval.random_baseline must be a bool"),

@@ -275,7 +275,7 @@ class TestDreamerProWorldModelLoss:
             DreamerProWorldModelLoss(world_model, encoder, prototypes, **kwargs)
 
     def test_tiny_world_model(self):
-        cfg = R2DreamerConfig(size="tiny", rep_loss="dreamerpro")
+        cfg = R2DreamerConfig(size="tiny", method="dreamerpro")
         nets = DreamerNets(cfg, action_dim=2)
         loss = DreamerProWorldModelLoss(
             nets.world_model(), nets.encoder, nets.prototype_heads, freeze_prototypes_updates=0

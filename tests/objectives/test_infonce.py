@@ -80,7 +80,7 @@ class TestInfoNCEWorldModelLoss:
         assert projection.grad.abs().sum() > 0
 
     def test_real_world_model_gradient_flow(self):
-        cfg = R2DreamerConfig(size="tiny", rep_loss="infonce")
+        cfg = R2DreamerConfig(size="tiny", method="infonce")
         world_model = make_world_model(cfg, action_dim=2)
         losses, _ = InfoNCEWorldModelLoss(world_model)(make_sample(cfg, action_dim=2, batch=2, length=4))
         losses["loss_model_infonce"].backward()
@@ -107,7 +107,7 @@ class TestInfoNCEWorldModelLoss:
         assert loss.tensor_keys.projection == "projection"
 
     def test_size_mismatch(self):
-        cfg = R2DreamerConfig(size="tiny", rep_loss="infonce")
+        cfg = R2DreamerConfig(size="tiny", method="infonce")
         world_model = make_world_model(cfg, action_dim=2)
         world_model[2].module.linear = nn.Linear(world_model[2].module.linear.in_features, 7, bias=False)
         with pytest.raises(ValueError, match="projector's output size"):

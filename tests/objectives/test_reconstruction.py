@@ -45,7 +45,7 @@ class TestReconstructionWorldModelLoss:
     def test_matches_torchrl_dreamer_v3_model_loss_on_images(self):
         # Where TorchRL's loss computes the reference's maths (images; a KL with a mixture, so that its
         # log(softmax) is finite), every term agrees: the shared terms are the same functions.
-        config = R2DreamerConfig(size="tiny", rep_loss="dreamer", kl_unimix=0.01)
+        config = R2DreamerConfig(size="tiny", method="dreamer", kl_unimix=0.01)
         torch.manual_seed(0)
         world_model = make_world_model(config, action_dim=2)
         sample = make_sample(config, 2, batch=2, length=5, generator=torch.Generator().manual_seed(1))
@@ -63,7 +63,7 @@ class TestReconstructionWorldModelLoss:
             torch.testing.assert_close(mine[key], reference[key], rtol=1e-5, atol=1e-6, msg=key)
 
     def test_raw_logit_kl_stays_finite_where_torchrl_gives_nan(self):
-        config = R2DreamerConfig(size="tiny", rep_loss="dreamer", unimix=0.0)
+        config = R2DreamerConfig(size="tiny", method="dreamer", unimix=0.0)
         torch.manual_seed(0)
         world_model = make_world_model(config, action_dim=2)
         posterior = world_model[1].rssm_posterior.module.obs_rnn_to_post_projector[-1]
@@ -77,7 +77,7 @@ class TestReconstructionWorldModelLoss:
         assert torch.isnan(reference["loss_model_representation"]).any()
 
     def test_gradient_reaches_the_decoder_rssm_and_encoder(self):
-        config = R2DreamerConfig(size="tiny", rep_loss="dreamer")
+        config = R2DreamerConfig(size="tiny", method="dreamer")
         world_model = make_world_model(config, action_dim=2)
         losses, _ = ReconstructionWorldModelLoss(world_model)(make_sample(config, 2, batch=2, length=3))
         losses["loss_model_reco"].backward()
@@ -87,7 +87,7 @@ class TestReconstructionWorldModelLoss:
             assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in module.parameters())
 
     def test_vector_observations(self):
-        config = R2DreamerConfig(size="tiny", rep_loss="dreamer")
+        config = R2DreamerConfig(size="tiny", method="dreamer")
         world_model = make_world_model(config, action_dim=2, observation_shape=(5,))
         loss = ReconstructionWorldModelLoss(world_model, symlog_target=True)
         loss.set_keys(pixels="observation")
@@ -97,12 +97,12 @@ class TestReconstructionWorldModelLoss:
         torch.testing.assert_close(losses["loss_model_reco"], expected.reshape(1))
 
     def test_bad_weight(self):
-        config = R2DreamerConfig(size="tiny", rep_loss="dreamer")
+        config = R2DreamerConfig(size="tiny", method="dreamer")
         with pytest.raises(ValueError, match="lambda_reconstruction"):
             ReconstructionWorldModelLoss(make_world_model(config, action_dim=2), lambda_reconstruction=-1.0)
 
     def test_keys(self):
-        config = R2DreamerConfig(size="tiny", rep_loss="dreamer")
+        config = R2DreamerConfig(size="tiny", method="dreamer")
         loss = ReconstructionWorldModelLoss(make_world_model(config, action_dim=2))
         loss.set_keys(reco_pixels="decoded")
         assert loss.tensor_keys.reco_pixels == "decoded" and loss.tensor_keys.reward == "reward"

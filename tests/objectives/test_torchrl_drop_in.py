@@ -17,8 +17,9 @@ from tensordict import TensorDict
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.objectives import DreamerV3ModelLoss
 
-from torchrl_r2.objectives import BarlowTwinsWorldModelLoss, ReconstructionWorldModelLoss, WorldModelWeights
-from torchrl_r2.objectives.world_model import DecoderFreeWorldModelLoss
+from torchrl_r2.objectives import BarlowTwinsWorldModelLoss, ReconstructionWorldModelLoss
+from torchrl_r2.settings import WorldModelWeights
+from torchrl_r2.objectives.decoder_free import DecoderFreeWorldModelLoss
 
 OBS, ACT = 3, 1
 #: What TorchRL's script passes to DreamerV3ModelLoss (its continuation horizon 333).

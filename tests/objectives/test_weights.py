@@ -13,22 +13,22 @@ from torchrl_r2.objectives import (
     DreamerProWorldModelLoss,
     InfoNCEWorldModelLoss,
     ReconstructionWorldModelLoss,
-    WorldModelWeights,
 )
+from torchrl_r2.settings import WorldModelWeights
 
 A = 2
 SHARED = ("lambda_reward", "lambda_continue", "lambda_dynamic", "lambda_representation")
 
 
-def _nets(rep_loss: str) -> DreamerNets:
+def _nets(method: str) -> DreamerNets:
     torch.manual_seed(0)
-    return DreamerNets(R2DreamerConfig(size="tiny", rep_loss=rep_loss), action_dim=A)
+    return DreamerNets(R2DreamerConfig(size="tiny", method=method), action_dim=A)
 
 
-def _loss(rep_loss: str, **kwargs):
-    nets = _nets(rep_loss)
+def _loss(method: str, **kwargs):
+    nets = _nets(method)
     world_model = nets.world_model()
-    if rep_loss == "dreamerpro":
+    if method == "dreamerpro":
         loss = DreamerProWorldModelLoss(world_model, nets.encoder, nets.prototype_heads, **kwargs)
         DreamerProUpdater(loss)  # its EMA target has an updater, as in the agent
         return loss
@@ -36,11 +36,11 @@ def _loss(rep_loss: str, **kwargs):
         "r2dreamer": BarlowTwinsWorldModelLoss,
         "infonce": InfoNCEWorldModelLoss,
         "dreamer": ReconstructionWorldModelLoss,
-    }[rep_loss](world_model, **kwargs)
+    }[method](world_model, **kwargs)
 
 
-def _sample(rep_loss: str):
-    config = R2DreamerConfig(size="tiny", rep_loss=rep_loss)
+def _sample(method: str):
+    config = R2DreamerConfig(size="tiny", method=method)
     return make_sample(config, A, batch=2, length=3, generator=torch.Generator().manual_seed(1))
 
 
@@ -72,54 +72,54 @@ class TestWorldModelWeights:
             WorldModelWeights().free_bits = 0.0
 
 
-@pytest.mark.parametrize("rep_loss", ["r2dreamer", "infonce", "dreamer", "dreamerpro"])
+@pytest.mark.parametrize("method", ["r2dreamer", "infonce", "dreamer", "dreamerpro"])
 class TestEveryWorldModelLoss:
-    def test_weights_object_and_keywords_agree(self, rep_loss):
+    def test_weights_object_and_keywords_agree(self, method):
         weights = WorldModelWeights(lambda_reward=0.5, lambda_representation=0.3, free_bits=0.5, kl_unimix=0.01)
-        by_object = _loss(rep_loss, weights=weights)
-        by_keywords = _loss(rep_loss, lambda_reward=0.5, lambda_representation=0.3, free_bits=0.5, unimix=0.01)
+        by_object = _loss(method, weights=weights)
+        by_keywords = _loss(method, lambda_reward=0.5, lambda_representation=0.3, free_bits=0.5, unimix=0.01)
         for loss in (by_object, by_keywords):
             assert (loss.free_bits, loss.unimix) == (0.5, 0.01)
             assert [float(getattr(loss, name)) for name in SHARED] == pytest.approx([0.5, 1.0, 1.0, 0.3])
         # Keywords apply over the object.
-        assert float(_loss(rep_loss, weights=weights, lambda_reward=2.0).lambda_reward) == 2.0
+        assert float(_loss(method, weights=weights, lambda_reward=2.0).lambda_reward) == 2.0
 
-    def test_unknown_keyword_names_the_weights(self, rep_loss):
+    def test_unknown_keyword_names_the_weights(self, method):
         with pytest.raises(TypeError, match=r"unknown keyword arguments \['lambda_rewrd'\].*'lambda_reward'"):
-            _loss(rep_loss, lambda_rewrd=1.0)
+            _loss(method, lambda_rewrd=1.0)
 
-    def test_nan_refused(self, rep_loss):
+    def test_nan_refused(self, method):
         with pytest.raises(ValueError, match="lambda_dynamic must be >= 0, got nan"):
-            _loss(rep_loss, lambda_dynamic=float("nan"))
+            _loss(method, lambda_dynamic=float("nan"))
 
-    def test_coefficients_are_buffers_out_of_the_state_dict(self, rep_loss):
-        loss = _loss(rep_loss)
+    def test_coefficients_are_buffers_out_of_the_state_dict(self, method):
+        loss = _loss(method)
         buffers = dict(loss.named_buffers())
         assert set(SHARED) <= set(buffers)
         assert not set(SHARED) & set(loss.state_dict())
         loss.to(torch.float64)
         assert all(getattr(loss, name).dtype == torch.float64 for name in SHARED)
 
-    def test_scheduling_updates_the_buffer_in_place(self, rep_loss):
-        loss = _loss(rep_loss)
+    def test_scheduling_updates_the_buffer_in_place(self, method):
+        loss = _loss(method)
         buffer = loss.lambda_reward
         torch.manual_seed(0)
-        before, _ = loss(_sample(rep_loss))
+        before, _ = loss(_sample(method))
         loss.lambda_reward = 0.0
         torch.manual_seed(0)
-        after, _ = loss(_sample(rep_loss))
+        after, _ = loss(_sample(method))
         assert loss.lambda_reward is buffer and float(buffer) == 0.0
         assert after["loss_model_reward"].item() == 0.0 < before["loss_model_reward"].item()
         torch.testing.assert_close(after["loss_model_dynamic"], before["loss_model_dynamic"])
 
-    def test_own_coefficients_schedulable(self, rep_loss):
-        loss = _loss(rep_loss)
+    def test_own_coefficients_schedulable(self, method):
+        loss = _loss(method)
         own = {
             "r2dreamer": "lambda_barlow",
             "infonce": "lambda_infonce",
             "dreamer": "lambda_reconstruction",
             "dreamerpro": "lambda_swav",
-        }[rep_loss]
+        }[method]
         buffer = getattr(loss, own)
         setattr(loss, own, 0.25)
         assert getattr(loss, own) is buffer and float(buffer) == 0.25

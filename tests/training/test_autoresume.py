@@ -102,12 +102,5 @@ def test_the_recipe_keeps_hydras_run_directory_for_auto(tmp_path):
     assert (train.resume, train.run_dir) == ("auto", str(tmp_path / "sweep" / "job"))
 
 
-def test_the_old_import_path_of_train_or_resume_warns_and_works():
-    from torchrl_r2.training import autoresume
-
-    with pytest.deprecated_call(match="moved to torchrl_r2.training.recipe"):
-        assert autoresume.train_or_resume is train_or_resume
-
-
 def test_auto_is_documented_where_it_is_set():
     assert autoresume.AUTO == "auto" and "auto" in TrainConfig.__doc__

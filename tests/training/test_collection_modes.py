@@ -59,7 +59,7 @@ class TestCollectionModes:
     def test_a_registered_name_is_a_valid_train_collection(self, counted_mode):
         assert "sync_counted" in COLLECTION_MODES
         assert TrainConfig.from_overrides({"train.collection": "sync_counted"}).train.collection == "sync_counted"
-        with pytest.raises(ValueError, match="collection mode 'sync_counted' is already registered"):
+        with pytest.raises(ValueError, match="collection=.sync_counted. is already registered"):
             register_collection_mode(CollectionMode("sync_counted", Collector))
 
     def test_an_unknown_name_lists_the_registered_ones(self):

@@ -151,7 +151,7 @@ def test_evaluation_leaves_the_callers_random_stream_alone():
 
     pytest.importorskip("dm_control")
     from torchrl_r2 import R2DreamerConfig
-    from torchrl_r2.modules import DreamerNets
+    from torchrl_r2 import DreamerNets
     from torchrl_r2.training import RunEnvSettings, TrainConfig
     from torchrl_r2.training.run_env import make_run_env
     from torchrl_r2.training.eval import evaluate
@@ -179,7 +179,7 @@ def test_evaluation_builds_no_autograd_graph():
 
     pytest.importorskip("dm_control")
     from torchrl_r2 import R2DreamerConfig
-    from torchrl_r2.modules import DreamerNets
+    from torchrl_r2 import DreamerNets
     from torchrl_r2.training import RunEnvSettings, TrainConfig
     from torchrl_r2.training.run_env import make_run_env
     from torchrl_r2.training.eval import evaluate

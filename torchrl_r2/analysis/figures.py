@@ -5,7 +5,7 @@ and, per method, the mean and the median over tasks "with standard deviation
 across seeds" (section ``sec:setup`` and the figures of ``sec:results``). Here:
 
 1. Each run directory gives one curve: ``eval.jsonl``'s ``metric`` (the mean eval
-   return by default) against env frames, labelled by its method (``model.rep_loss``
+   return by default) against env frames, labelled by its method (``model.method.name``
    of ``config.json`` by default), ``env.task`` and ``seed``.
 2. Curves evaluated at different frames are aligned by **linear interpolation**
    (``numpy.interp``) onto a common grid of ``points`` evenly spaced frames, from
@@ -290,7 +290,7 @@ def _parse_args(argv: list[str] | None) -> argparse.Namespace:
         "--method-key",
         action="append",
         default=None,
-        help="dotted config.json entry naming the method (repeatable; default model.rep_loss)",
+        help="dotted config.json entry naming the method (repeatable; default model.method.name)",
     )
     parser.add_argument(
         "--label", action="append", default=[], metavar="METHOD=LABEL", help="rename a method"
@@ -337,7 +337,7 @@ def main(argv: list[str] | None = None) -> dict:
             raise SystemExit(f"--label expects METHOD=LABEL, got {item!r}.")
         method, label = item.split("=", 1)
         labels[method] = label
-    method_keys = tuple(args.method_key or ["model.rep_loss"])
+    method_keys = tuple(args.method_key or ["model.method.name"])
     run_dirs = find_run_dirs(args.runs)
     curves = [
         read_run_curve(run, metric=args.metric, method_keys=method_keys, labels=labels)

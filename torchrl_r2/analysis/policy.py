@@ -1,6 +1,6 @@
 """The policy ``pi(I)`` whose saliency is measured: the acting policy's first step on a frame.
 
-The acting policy of :meth:`~torchrl_r2.modules.DreamerNets.acting_policy` is
+The acting policy of :meth:`~torchrl_r2.DreamerNets.acting_policy` is
 recurrent (encoder, ``RSSMStateEstimatorV3``, actor). The paper computes saliency
 on the first frame of an episode (section ``sec:analysis_latent``), where the
 recurrent state is the reset one, so ``pi`` is a function of that frame alone.
@@ -14,7 +14,7 @@ from tensordict import TensorDict
 from torch import nn
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from torchrl_r2.modules.world_model import DreamerNets
+from torchrl_r2.nets import DreamerNets
 
 __all__ = ["LATENTS", "FirstStepPolicy"]
 

@@ -2,7 +2,7 @@
 
 ``python -m torchrl_r2.analysis.export RUN --out policy.pt`` (:mod:`torchrl_r2.analysis.export`)
 writes it from a checkpoint; :func:`load_policy` turns it back into the recurrent TorchRL policy
-the run acted with (:meth:`~torchrl_r2.modules.DreamerNets.acting_policy`), for any collector.
+the run acted with (:meth:`~torchrl_r2.DreamerNets.acting_policy`), for any collector.
 The file is ``torch.save`` of ``{"kind": "torchrl_r2.policy", "format": 1, "config": {"model",
 "env", "train", ...}, "observation_shape", "action_space": {"kind", "sizes"}, "frames", "weights":
 {"encoder", "prior", "posterior", "actor": state dict}}`` (the config as
@@ -26,7 +26,7 @@ from torchrl.envs import EnvBase
 
 from torchrl_r2.agent import R2DreamerAgent
 from torchrl_r2.config import R2DreamerConfig
-from torchrl_r2.modules import DreamerNets
+from torchrl_r2.nets import DreamerNets
 from torchrl_r2.modules.action_space import ActionSpace
 from torchrl_r2.training.run_config import TrainConfig, saved_config
 from torchrl_r2.training.safe_load import check_format, check_tensors, load_plain
@@ -34,7 +34,7 @@ from torchrl_r2.training.safe_load import check_format, check_tensors, load_plai
 __all__ = ["ACTING_NETWORKS", "POLICY_FORMAT", "load_policy", "make_policy_env", "read_policy_file",
            "write_policy_file"]
 
-#: The networks of :class:`~torchrl_r2.modules.DreamerNets` the acting policy uses, saved in the file.
+#: The networks of :class:`~torchrl_r2.DreamerNets` the acting policy uses, saved in the file.
 ACTING_NETWORKS = ("encoder", "prior", "posterior", "actor")
 #: The policy file format this version writes.
 POLICY_FORMAT = 1
@@ -118,7 +118,7 @@ def load_policy(path: str | Path, *, device: torch.device | str = "cpu") -> Tens
         device (torch.device or str, optional): Where the networks go. Defaults to ``"cpu"``.
 
     Returns:
-        The policy (:meth:`~torchrl_r2.modules.DreamerNets.acting_policy`): keys as in the
+        The policy (:meth:`~torchrl_r2.DreamerNets.acting_policy`): keys as in the
         module docstring, ``action`` ``(*B, A)`` float32.
 
     Raises:

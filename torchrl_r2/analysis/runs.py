@@ -4,7 +4,7 @@ A run directory has ``config.json`` (the recipe's tree: ``"model"``, the
 ``R2DreamerConfig``, then ``TrainConfig``'s groups ``"env"``, ``"train"``, ``"eval"``,
 ``"logger"``, ``"checkpoint"`` and its top-level settings; runs written before the grouped
 layout hold a flat ``"train"`` and are read as if grouped, see
-:func:`~torchrl_r2.training.run_config.upgrade_saved`), ``eval.jsonl`` (one ``{"frames", "returns",
+:func:`~torchrl_r2.training.saved_configs.upgrade_saved`), ``eval.jsonl`` (one ``{"frames", "returns",
 "return_mean"}`` line per evaluation) and ``checkpoints/`` (see
 :mod:`torchrl_r2.training.checkpoint`). :func:`load_agent` rebuilds the learner
 from a checkpoint, :func:`read_eval_history` parses the evaluations and
@@ -25,7 +25,8 @@ import torch
 from torchrl_r2.agent import R2DreamerAgent, make_agent
 from torchrl_r2.config import R2DreamerConfig
 from torchrl_r2.training.checkpoint import load_checkpoint_state, resolve_checkpoint
-from torchrl_r2.training.run_config import TrainConfig, upgrade_saved
+from torchrl_r2.training.run_config import TrainConfig
+from torchrl_r2.training.saved_configs import upgrade_saved
 from torchrl_r2.training.run_env import agent_shapes, make_run_env
 from torchrl_r2.training.safe_load import check_tensors
 
@@ -33,7 +34,6 @@ __all__ = [
     "RunCurve",
     "configs_from_saved",
     "find_run_dirs",
-    "nest_saved_model",
     "load_agent",
     "read_config",
     "read_eval_history",
@@ -43,93 +43,34 @@ __all__ = [
 
 _CONFIG = "config.json"
 _EVAL = "eval.jsonl"
-#: The training maths of a model config saved before these four options existed (TorchRL's):
-#: a saved config without a field ran with this value, and its optimiser state is TorchRL's.
-_BEFORE_MATHS_OPTIONS = {
-    "straight_through": "probs",
-    "kl_unimix": 0.01,
-    "discount_first_step": False,
-    "optimizer": "torchrl",
-}
-#: Where the flat fields of a model config saved before the methods' nested settings went:
-#: ``saved name -> (R2DreamerConfig field, field of its settings)``.
-_FLAT_METHOD_SETTINGS = {
-    "lambda_barlow": ("barlow_twins", "lambda_barlow"),
-    "redundancy_weight": ("barlow_twins", "redundancy_weight"),
-    "barlow_eps": ("barlow_twins", "eps"),
-    "lambda_reconstruction": ("reconstruction", "lambda_reconstruction"),
-    "lambda_infonce": ("infonce", "lambda_infonce"),
-    "lambda_swav": ("dreamer_pro", "lambda_swav"),
-    "lambda_temporal": ("dreamer_pro", "lambda_temporal"),
-    "lambda_norm": ("dreamer_pro", "lambda_norm"),
-    "num_prototypes": ("dreamer_pro", "num_prototypes"),
-    "prototype_dim": ("dreamer_pro", "prototype_dim"),
-    "prototype_temperature": ("dreamer_pro", "temperature"),
-    "sinkhorn_eps": ("dreamer_pro", "sinkhorn_eps"),
-    "sinkhorn_iterations": ("dreamer_pro", "sinkhorn_iterations"),
-    "freeze_prototypes_updates": ("dreamer_pro", "freeze_prototypes_updates"),
-    "target_encoder_tau": ("dreamer_pro", "target_encoder_tau"),
-    "dreamer_pro_shift": ("dreamer_pro", "shift"),
-    "prototype_warm_up": ("dreamer_pro", "warm_up"),
-}
-
-
-def nest_saved_model(model: dict) -> dict:
-    """A saved model config with the flat method fields of older runs moved to their nested settings.
-
-    Runs saved before the methods' settings were nested wrote, e.g.,
-    ``"dreamer_pro_shift": 3``; today that is ``{"dreamer_pro": {"shift": 3}}``. A
-    config that is nested already comes back unchanged.
-
-    Examples:
-        >>> nest_saved_model({"size": "tiny", "lambda_barlow": 0.1, "dreamer_pro_shift": 2})
-        {'size': 'tiny', 'barlow_twins': {'lambda_barlow': 0.1}, 'dreamer_pro': {'shift': 2}}
-    """
-    nested: dict = {}
-    for name, value in model.items():
-        if name in _FLAT_METHOD_SETTINGS:
-            settings, field = _FLAT_METHOD_SETTINGS[name]
-            nested.setdefault(settings, {})[field] = value
-        elif isinstance(value, dict):
-            nested.setdefault(name, {}).update(value)
-        else:
-            nested[name] = value
-    return nested
-
-
 def configs_from_saved(saved: dict) -> tuple[R2DreamerConfig, TrainConfig]:
     """Rebuild ``(R2DreamerConfig, TrainConfig)`` from a saved config (``config.json``, a checkpoint's).
 
-    Both layouts load: the grouped one (``{"model", "env", "train", ..., "seed"}``) and the
-    flat one of runs written before it (``{"model", "train": {"task", "frames", ...}}``,
-    :func:`~torchrl_r2.training.run_config.upgrade_saved`).
-
-    A model config saved before ``straight_through``, ``kl_unimix``,
-    ``discount_first_step`` and ``optimizer`` existed gets the values that run
-    trained with (TorchRL's maths: ``"probs"``, ``0.01``, ``False``, ``"torchrl"``),
-    not today's defaults, so its checkpoint loads and behaves as it did. One saved
-    with flat method settings (``lambda_barlow``, ``num_prototypes``, ...) has them
-    moved to the nested ones (:func:`nest_saved_model`).
+    Every layout an earlier version wrote loads
+    (:func:`~torchrl_r2.training.saved_configs.upgrade_saved`): the flat run settings
+    of the first runs, a model config saved before the training-maths options (it gets
+    the values that run trained with, TorchRL's: ``"probs"``, ``0.01``, ``False``,
+    ``"torchrl"``, so its checkpoint loads and behaves as it did), the methods' flat
+    settings, and ``rep_loss`` with every method's nested settings.
 
     Examples:
         >>> model, _ = configs_from_saved({"model": {"size": "tiny"}, "train": {}})
-        >>> model.optimizer, model.straight_through
-        ('torchrl', 'probs')
-        >>> flat = {"model": {"size": "tiny", "num_prototypes": 64}, "train": {}}
-        >>> configs_from_saved(flat)[0].dreamer_pro.num_prototypes
+        >>> model.optimizer, model.straight_through, model.method.name
+        ('torchrl', 'probs', 'r2dreamer')
+        >>> flat = {"model": {"size": "tiny", "rep_loss": "dreamerpro", "num_prototypes": 64}, "train": {}}
+        >>> configs_from_saved(flat)[0].method.num_prototypes
         64
     """
     tree = upgrade_saved(saved)
-    model = nest_saved_model({**_BEFORE_MATHS_OPTIONS, **tree["model"]})
     run = {key: value for key, value in tree.items() if key not in ("model", "resolved")}
-    return R2DreamerConfig(**model), TrainConfig.from_tree(run)
+    return R2DreamerConfig(**tree["model"]), TrainConfig.from_tree(run)
 
 
 def read_config(run_dir: str | Path) -> dict:
     """Return the dict of a run's ``config.json``, in the grouped layout (``config["env"]["task"]``).
 
     A run written before the grouped layout (a flat ``"train"``) comes back grouped
-    (:func:`~torchrl_r2.training.run_config.upgrade_saved`).
+    (:func:`~torchrl_r2.training.saved_configs.upgrade_saved`).
 
     Args:
         run_dir (str or Path): A run directory written by the Trainer.
@@ -299,12 +240,12 @@ def _lookup(config: dict, dotted: str, run_dir: Path):
 
 def run_identity(
     run_dir: str | Path,
-    method_keys: tuple[str, ...] = ("model.rep_loss",),
+    method_keys: tuple[str, ...] = ("model.method.name",),
     labels: dict[str, str] | None = None,
 ) -> tuple[str, str, int]:
     """``(method, task, seed)`` of a run directory, from its ``config.json``.
 
-    Old runs answer today's model names (``nest_saved_model``). The method is the
+    Old runs answer today's names (:func:`read_config` upgrades them). The method is the
     values of ``method_keys`` joined by ``"/"``, renamed by ``labels``.
 
     Raises:
@@ -314,14 +255,13 @@ def run_identity(
         >>> import json, tempfile
         >>> from pathlib import Path
         >>> run = Path(tempfile.mkdtemp())
-        >>> config = {"model": {"rep_loss": "r2dreamer"}, "env": {"task": "hopper"}, "seed": 3}
+        >>> config = {"model": {"method": {"name": "r2dreamer"}}, "env": {"task": "hopper"}, "seed": 3}
         >>> _ = (run / "config.json").write_text(json.dumps(config))
         >>> run_identity(run, labels={"r2dreamer": "R2-Dreamer"})
         ('R2-Dreamer', 'hopper', 3)
     """
     run_dir = Path(run_dir)
     config = read_config(run_dir)
-    config["model"] = nest_saved_model(config.get("model", {}))  # old runs answer today's names
     method = "/".join(str(_lookup(config, key, run_dir)) for key in method_keys)
     task = str(_lookup(config, "env.task", run_dir))
     return (labels or {}).get(method, method), task, int(_lookup(config, "seed", run_dir))
@@ -331,7 +271,7 @@ def read_run_curve(
     run_dir: str | Path,
     *,
     metric: str = "return_mean",
-    method_keys: tuple[str, ...] = ("model.rep_loss",),
+    method_keys: tuple[str, ...] = ("model.method.name",),
     labels: dict[str, str] | None = None,
 ) -> RunCurve:
     """Read one run directory into a :class:`RunCurve`.
@@ -342,7 +282,7 @@ def read_run_curve(
         method_keys (tuple of str, optional): Dotted ``config.json`` entries whose
             values, joined by ``"/"``, name the method (today's names, e.g.
             ``"model.barlow_twins.lambda_barlow"``, for old runs too). Defaults to
-            ``("model.rep_loss",)``.
+            ``("model.method.name",)``.
         labels (dict, optional): Renames methods (``{"r2dreamer": "R2-Dreamer"}``).
 
     Returns:
@@ -352,7 +292,7 @@ def read_run_curve(
         >>> import json, tempfile
         >>> from pathlib import Path
         >>> run = Path(tempfile.mkdtemp())
-        >>> config = {"model": {"rep_loss": "r2dreamer"}, "env": {"task": "hopper"}, "seed": 3}
+        >>> config = {"model": {"method": {"name": "r2dreamer"}}, "env": {"task": "hopper"}, "seed": 3}
         >>> _ = (run / "config.json").write_text(json.dumps(config))
         >>> _ = (run / "eval.jsonl").write_text('{"frames": 0, "return_mean": 1.5}\\n')
         >>> curve = read_run_curve(run, labels={"r2dreamer": "R2-Dreamer"})

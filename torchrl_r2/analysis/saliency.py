@@ -373,7 +373,7 @@ def main(argv: list[str] | None = None) -> dict:
             maps[(run, seed)] = saliency
             images[(run, seed)] = overlay(frame.permute(1, 2, 0).numpy(), full, scale=args.scale)
             titles[(run, seed)] = (
-                f"{model.rep_loss} - {task} seed {seed}\nmax S = {saliency.max():.3g}"
+                f"{model.method.name} - {task} seed {seed}\nmax S = {saliency.max():.3g}"
             )
             log.info("%s seed %d: max saliency %.4g", run, seed, float(saliency.max()))
     rows, columns = len(args.seeds), len(args.runs)

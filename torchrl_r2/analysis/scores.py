@@ -49,7 +49,7 @@ class RunScore:
     """One finished run's final score.
 
     Attributes:
-        method (str): Its label (``model.rep_loss`` by default).
+        method (str): Its label (``model.method.name`` by default).
         task (str): ``env.task``.
         seed (int): ``seed``.
         suite (str): The task's suite (:func:`torchrl_r2.envs.suite_of`), ``""`` for a
@@ -108,7 +108,7 @@ def _suite_name(task: str) -> str:
 def read_run_score(
     run_dir: str | Path,
     *,
-    method_keys: tuple[str, ...] = ("model.rep_loss",),
+    method_keys: tuple[str, ...] = ("model.method.name",),
     labels: dict[str, str] | None = None,
 ) -> RunScore | None:
     """Read a run directory's final score from its ``summary.json``.
@@ -116,7 +116,7 @@ def read_run_score(
     Args:
         run_dir (str or Path): With ``config.json`` (and ``summary.json`` once finished).
         method_keys (tuple of str, optional): Dotted ``config.json`` entries whose values,
-            joined by ``"/"``, name the method. Defaults to ``("model.rep_loss",)``.
+            joined by ``"/"``, name the method. Defaults to ``("model.method.name",)``.
         labels (dict, optional): Renames methods.
 
     Returns:
@@ -129,7 +129,7 @@ def read_run_score(
         >>> import json, tempfile
         >>> from pathlib import Path
         >>> run = Path(tempfile.mkdtemp())
-        >>> config = {"model": {"rep_loss": "r2dreamer"}, "env": {"task": "walker_walk"}, "seed": 3}
+        >>> config = {"model": {"method": {"name": "r2dreamer"}}, "env": {"task": "walker_walk"}, "seed": 3}
         >>> _ = (run / "config.json").write_text(json.dumps(config))
         >>> read_run_score(run) is None
         True

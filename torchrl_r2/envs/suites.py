@@ -24,7 +24,8 @@ import torch
 from torchrl.envs import EnvBase
 
 from torchrl_r2.envs.actions import one_hot_actions
-from torchrl_r2.validation import check_number, check_registration
+from torchrl_r2.registry import Registry
+from torchrl_r2.validation import check_number
 
 __all__ = [
     "OBSERVATION_KEYS",
@@ -249,34 +250,8 @@ class Suite:
         return {name: float(metric(record)) for name, metric in self.metrics.items()}
 
 
-_SUITES: dict[str, Suite] = {}
-
-#: Every registered suite by name, in registration order (a read-only view).
-SUITES: Mapping[str, Suite] = MappingProxyType(_SUITES)
-
-
-def register_suite(suite: Suite, *, replace: bool = False) -> Suite:
-    """Add ``suite`` to :data:`SUITES` under ``suite.name`` and return it.
-
-    Args:
-        suite (Suite): The entry.
-        replace (bool, optional): Allow replacing an entry of the same name.
-            Defaults to ``False`` (a taken name raises ``ValueError``).
-
-    Raises:
-        TypeError: ``suite`` is not a :class:`Suite`, or ``make`` / ``accepts`` / a metric is not callable.
-        ValueError: a taken or empty name, a non-positive default, or an unknown observation key.
-
-    Examples:
-        >>> from torchrl_r2.envs import SUITES, Suite, register_suite, unregister_suite
-        >>> toy = register_suite(Suite(name="toy", title="Toy", build=lambda task, settings: None,
-        ...                            time_limit=100, action_repeat=1, tasks=("toy_cartpole",)))
-        >>> "toy" in SUITES, unregister_suite("toy") is toy
-        (True, True)
-    """
-    check_registration(
-        suite, Suite, _SUITES, replace=replace, noun="suite", label="suite {!r}", callables=("build", "accepts")
-    )
+def _check_suite(suite: Suite, registry: Registry[Suite]) -> None:
+    """The suite table's own rule (:class:`~torchrl_r2.registry.Registry` checks the rest)."""
     for name in ("time_limit", "action_repeat"):
         value = getattr(suite, name)
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
@@ -290,14 +265,32 @@ def register_suite(suite: Suite, *, replace: bool = False) -> Suite:
     for name, metric in suite.metrics.items():
         if not callable(metric):
             raise TypeError(f"suite {suite.name!r}: metrics[{name!r}] must be callable, got {metric!r}.")
-    _SUITES[suite.name] = suite
-    return suite
+
+
+#: Every registered suite by name, in registration order: a read-only mapping, filled by :func:`register_suite`.
+SUITES: Registry[Suite] = Registry(Suite, label="suite {!r}", callables=("build", "accepts"), check=_check_suite)
+
+
+def register_suite(suite: Suite, *, replace: bool = False) -> Suite:
+    """Add ``suite`` to :data:`SUITES` under ``suite.name`` and return it (:meth:`~torchrl_r2.registry.Registry.register`).
+
+    Raises:
+        TypeError: ``suite`` is not a :class:`Suite`, or ``build`` / ``accepts`` / a metric is not callable.
+        ValueError: a taken or empty name, a non-positive default, or an unknown observation key.
+
+    Examples:
+        >>> from torchrl_r2.envs import SUITES, Suite, register_suite, unregister_suite
+        >>> toy = register_suite(Suite(name="toy", title="Toy", build=lambda task, settings: None,
+        ...                            time_limit=100, action_repeat=1, tasks=("toy_cartpole",)))
+        >>> "toy" in SUITES, unregister_suite("toy") is toy
+        (True, True)
+    """
+    return SUITES.register(suite, replace=replace)
 
 
 def unregister_suite(name: str) -> Suite:
     """Remove the suite registered as ``name`` and return it (see :func:`register_suite`)."""
-    get_suite(name)
-    return _SUITES.pop(name)
+    return SUITES.unregister(name)
 
 
 def get_suite(name: str) -> Suite:
@@ -307,10 +300,7 @@ def get_suite(name: str) -> Suite:
         >>> get_suite("dmc").title
         'DeepMind Control'
     """
-    suite = _SUITES.get(name) if isinstance(name, str) else None
-    if suite is None:
-        raise ValueError(f"suite {name!r} is unknown; choose one of {tuple(_SUITES)}.")
-    return suite
+    return SUITES.get(name)
 
 
 def suite_of(task: str) -> Suite:
@@ -336,16 +326,16 @@ def suite_of(task: str) -> Suite:
     """
     if not isinstance(task, str) or not task:
         raise ValueError(f"task must name an environment, e.g. 'walker_walk'; got {task!r}.")
-    claiming = [suite for suite in _SUITES.values() if suite.claims(task)]
+    claiming = [suite for suite in SUITES.values() if suite.claims(task)]
     if len(claiming) > 1:
         raise ValueError(
             f"task {task!r} is claimed by more than one suite: {[suite.name for suite in claiming]}; "
             "make their task lists and accepts predicates disjoint."
         )
     if not claiming:
-        listed = [name for suite in _SUITES.values() for name in suite.tasks]
+        listed = [name for suite in SUITES.values() for name in suite.tasks]
         close = difflib.get_close_matches(task, listed, n=3)
         hint = f" (did you mean {' or '.join(map(repr, close))}?)" if close else ""
-        suites = "; ".join(suite.describe() for suite in _SUITES.values())
+        suites = "; ".join(suite.describe() for suite in SUITES.values())
         raise ValueError(f"task {task!r} is in no suite{hint}. It must be {suites}.")
     return claiming[0]

@@ -1,136 +1,199 @@
-"""The registry of representation methods: one :class:`RepresentationMethod` entry per ``rep_loss`` name.
+"""The registry of representation methods: one :class:`RepresentationMethod` entry per ``model.method`` name.
 
 An entry says everything the library needs to know about one representation
-objective: its settings dataclass (a nested field of
-:class:`~torchrl_r2.R2DreamerConfig`, Hydra ``model.<settings_name>.*``), the
-extra networks (:class:`Head`) :class:`~torchrl_r2.modules.DreamerNets` builds for
-it, how to build its world-model loss, its optional per-update step (DreamerPro's
-EMA target), and two flags the builders and the Trainer check (pixels only;
-augments its own inputs). Each method of :mod:`torchrl_r2.methods` registers its
-own entry when it is imported; a new method is one module that does the same
-(``docs/extending.md``).
-
-This module imports nothing of the package but the settings' base class, so that
-the config can read the registered settings without importing a loss.
+objective: its settings dataclass (whose ``name`` default is the method's name, and
+which :class:`~torchrl_r2.R2DreamerConfig` holds as ``model.method``), the extra
+networks (:class:`MethodNetwork`) :class:`~torchrl_r2.DreamerNets` builds for it, how
+to build its world-model loss, its optional per-update step (DreamerPro's EMA target),
+and two flags the run checks (pixels only; augments its own inputs:
+:func:`~torchrl_r2.training.run_config.check_compatible`). Each method of
+:mod:`torchrl_r2.methods` registers its own entry when it is imported; a method from
+outside the package is one module that does the same, named in
+``model.method_modules`` (``docs/extending.md``).
 """
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
-from dataclasses import dataclass, is_dataclass
-from typing import TYPE_CHECKING, Any
+from dataclasses import dataclass
+from typing import Any
 
-from torchrl_r2.loss_settings import MethodSettings, WorldModelWeights
-from torchrl_r2.validation import check_registration
+from tensordict.nn import TensorDictSequential
+from tensordict.utils import NestedKey
+from torch import nn
+from torchrl.objectives import LossModule
+from torchrl.objectives.utils import TargetNetUpdater
 
-if TYPE_CHECKING:
-    from tensordict.nn import TensorDictSequential
-    from tensordict.utils import NestedKey
-    from torch import nn
-    from torchrl.objectives import LossModule
-    from torchrl.objectives.utils import TargetNetUpdater
+from torchrl_r2.registry import Registry
+from torchrl_r2.settings import MethodSettings, WorldModelWeights
 
 __all__ = [
-    "Head",
+    "METHODS",
+    "MethodNetwork",
+    "NetworkSizes",
     "RepresentationMethod",
     "get_method",
     "method_names",
-    "method_settings",
     "register_method",
     "unregister_method",
 ]
 
 
 @dataclass(frozen=True)
-class Head:
-    """A network that a representation method adds to :class:`~torchrl_r2.modules.DreamerNets`.
+class NetworkSizes:
+    """The sizes of the shared networks, which a method's own networks are built to fit.
+
+    :class:`~torchrl_r2.DreamerNets` fills it in after the encoder and the RSSM, from
+    its config and the observation.
+
+    Args:
+        state_dim (int): ``S*K``, the stochastic state.
+        belief_dim (int): ``D``, the deterministic state.
+        embed_dim (int): ``E``, the encoder's output.
+        observation_shape (tuple of int): ``(C, H, W)`` pixels or ``(O,)`` vectors.
+        units (int): Width of the MLPs.
+        mlp_layers (int): Hidden layers of the MLPs.
+        cnn_depth (int): Base channel count of the CNNs.
+        cnn_mults (tuple of int): Their channel multipliers.
+        cnn_kernel (int): Their kernel size.
+        blocks (int): Blocks of the block GRU (the decoder's first layer).
+
+    Examples:
+        >>> sizes = NetworkSizes(128, 256, 512, (3, 64, 64), 64, 3, 8, (2, 3, 4, 4), 5, 8)
+        >>> sizes.from_pixels, sizes.feature_dim
+        (True, 384)
+    """
+
+    state_dim: int
+    belief_dim: int
+    embed_dim: int
+    observation_shape: tuple[int, ...]
+    units: int
+    mlp_layers: int
+    cnn_depth: int
+    cnn_mults: tuple[int, ...]
+    cnn_kernel: int
+    blocks: int
+
+    @property
+    def from_pixels(self) -> bool:
+        """Whether the observations are ``(C, H, W)`` images."""
+        return len(self.observation_shape) == 3
+
+    @property
+    def feature_dim(self) -> int:
+        """``S*K + D``: the RSSM feature ``[z_t; h_t]``."""
+        return self.state_dim + self.belief_dim
+
+
+@dataclass(frozen=True)
+class MethodNetwork:
+    """A network that a representation method adds to :class:`~torchrl_r2.DreamerNets`.
 
     Args:
         name (str): The ``DreamerNets`` attribute it is stored under
             (``"projector"``, ``"decoder"``, ``"prototype_heads"``).
-        build (callable): ``build(nets, settings) -> nn.Module``, called while ``nets``
-            is built, after the encoder and the RSSM (``nets.state_dim``,
-            ``nets.belief_dim``, ``nets.embed_dim``, ``nets.config`` are set) and
-            before the reward, continue, actor and critic networks; ``settings`` is
-            the method's (``None`` for a method without settings).
+        build (callable): ``build(sizes, settings) -> nn.Module``, called while the
+            networks are built, after the encoder and the RSSM and before the reward,
+            continue, actor and critic networks; ``sizes`` is a :class:`NetworkSizes`,
+            ``settings`` the method's.
         out_key (NestedKey, optional): The world-model entry it writes from the
             posterior ``[("next", "state"), ("next", "belief")]``, e.g.
-            ``("next", "projection")``. ``None`` (the default): the head is not part
-            of the world model; the loss calls it (DreamerPro's prototypes).
+            ``("next", "projection")``. ``None`` (the default): it is not part of the
+            world model; the loss calls it (DreamerPro's prototypes).
 
     Examples:
-        >>> from torchrl_r2.methods import Head
         >>> from torchrl_r2.modules import Projector
-        >>> head = Head("projector", lambda nets, settings: Projector(nets.state_dim, nets.belief_dim, nets.embed_dim),
-        ...             out_key=("next", "projection"))
-        >>> head.name, head.out_key
+        >>> projector = MethodNetwork("projector", lambda sizes, settings: Projector(
+        ...     sizes.state_dim, sizes.belief_dim, sizes.embed_dim), out_key=("next", "projection"))
+        >>> projector.name, projector.out_key
         ('projector', ('next', 'projection'))
     """
 
     name: str
-    build: Callable[[Any, MethodSettings | None], nn.Module]
+    build: Callable[[NetworkSizes, MethodSettings], nn.Module]
     out_key: NestedKey | None = None
 
 
 @dataclass(frozen=True)
 class RepresentationMethod:
-    """One representation objective, selected by ``R2DreamerConfig.rep_loss`` (Hydra ``model.method``).
+    """One representation objective, selected by ``R2DreamerConfig.method`` (Hydra ``model/method=<name>``).
 
     Args:
-        name (str): The ``rep_loss`` name (``"r2dreamer"``).
+        settings (type): Its settings, a dataclass subclassing
+            :class:`~torchrl_r2.settings.MethodSettings` whose fields all have defaults;
+            the default of its ``name`` is the method's name (:attr:`name`).
         title (str): How messages name it (``"R2-Dreamer"``).
         build_loss (callable): ``build_loss(world_model, nets, settings, weights) ->
             LossModule`` with TorchRL's ``DreamerV3ModelLoss`` interface
             (``forward(sample) -> (losses, posterior)``, ``tensor_keys.pixels``):
-            ``world_model`` is ``nets.world_model()``, ``settings`` the method's own
-            (an instance of ``settings``, or ``None``) and ``weights`` the shared
-            :class:`~torchrl_r2.loss_settings.WorldModelWeights`;
+            ``world_model`` is ``nets.world_model()``, ``nets`` the
+            :class:`~torchrl_r2.DreamerNets`, ``settings`` the method's own and
+            ``weights`` the shared :class:`~torchrl_r2.settings.WorldModelWeights`;
             :func:`torchrl_r2.make_model_loss` then points its ``pixels`` key at the observation.
-        heads (tuple of Head, optional): The networks it needs besides the
+        networks (tuple of MethodNetwork, optional): The networks it needs besides the
             encoder, the RSSM and the reward and continue heads. Defaults to ``()``.
-        settings (type, optional): Its settings, a dataclass subclassing
-            :class:`~torchrl_r2.loss_settings.MethodSettings` whose fields all have
-            defaults. ``R2DreamerConfig`` gains a field of this type named
-            ``settings_name``. Defaults to ``None``: no settings of its own.
-        settings_name (str, optional): That field's name, a Python identifier (Hydra
-            ``model.<settings_name>.<field>``). Defaults to ``name`` when the method
-            has settings.
         build_updater (callable, optional): ``build_updater(loss, settings) ->
             TargetNetUpdater``, stepped after every optimiser step next to the slow
             critic's update (DreamerPro's EMA target). Defaults to ``None``.
         pixels_only (bool, optional): Needs ``(C, H, W)`` image observations.
             Defaults to ``False``.
-        augments_itself (bool, optional): Augments its own inputs, so the
-            Trainer refuses ``train.random_shift`` with it. Defaults to ``False``.
+        augments_itself (bool, optional): Augments its own inputs, so a run refuses
+            ``train.random_shift`` with it. Defaults to ``False``.
 
     Examples:
         >>> from torchrl_r2.methods import get_method
         >>> method = get_method("dreamerpro")
-        >>> method.title, [head.name for head in method.heads], method.settings_name
-        ('DreamerPro', ['prototype_heads'], 'dreamer_pro')
-        >>> method.settings.__name__, method.pixels_only, method.augments_itself
-        ('DreamerProConfig', True, True)
+        >>> method.title, [network.name for network in method.networks], method.settings.__name__
+        ('DreamerPro', ['prototype_heads'], 'DreamerProSettings')
+        >>> method.pixels_only, method.augments_itself
+        (True, True)
     """
 
-    name: str
+    settings: type[MethodSettings]
     title: str
-    build_loss: Callable[[TensorDictSequential, Any, MethodSettings | None, WorldModelWeights], LossModule]
-    heads: tuple[Head, ...] = ()
-    settings: type[MethodSettings] | None = None
-    settings_name: str | None = None
-    build_updater: Callable[[LossModule, MethodSettings | None], TargetNetUpdater] | None = None
+    build_loss: Callable[[TensorDictSequential, nn.Module, Any, WorldModelWeights], LossModule]
+    networks: tuple[MethodNetwork, ...] = ()
+    build_updater: Callable[[LossModule, Any], TargetNetUpdater] | None = None
     pixels_only: bool = False
     augments_itself: bool = False
 
-    def __post_init__(self) -> None:
-        if self.settings is not None and self.settings_name is None:
-            object.__setattr__(self, "settings_name", self.name)
+    @property
+    def name(self) -> str:
+        """The method's name (``model.method.name``): its settings' ``name`` default."""
+        return self.settings.method_name() if _is_settings_class(self.settings) else ""
 
 
-_METHODS: dict[str, RepresentationMethod] = {}
+def _is_settings_class(settings: object) -> bool:
+    return isinstance(settings, type) and issubclass(settings, MethodSettings) and dataclasses.is_dataclass(settings)
+
+
+def _check_method(method: RepresentationMethod, registry: Registry[RepresentationMethod]) -> None:
+    if not _is_settings_class(method.settings):
+        raise TypeError(
+            f"a RepresentationMethod's settings must be a dataclass subclassing MethodSettings, got {method.settings!r}."
+        )
+    if not method.name:
+        raise ValueError(
+            f"{method.settings.__name__} gives its field name no default; the default is the method's name "
+            f"(name: str = \"{method.settings.__name__.lower()}\")."
+        )
+    names = [network.name for network in method.networks if isinstance(network, MethodNetwork)]
+    if len(names) != len(method.networks) or len(set(names)) != len(names):
+        raise ValueError(
+            f"model.method={method.name!r}: networks must be MethodNetwork entries with distinct names; "
+            f"got {method.networks!r}."
+        )
+
+
+#: Every registered method by name, in registration order (the five built-in ones first).
+METHODS: Registry[RepresentationMethod] = Registry(
+    RepresentationMethod, label="model.method={!r}", callables=("build_loss", "build_updater"), check=_check_method
+)
 
 
 def register_method(method: RepresentationMethod, *, replace: bool = False) -> RepresentationMethod:
-    """Add ``method`` to the registry under ``method.name`` and return it.
+    """Add ``method`` to :data:`METHODS` under its name and return it.
 
     Args:
         method (RepresentationMethod): The entry.
@@ -139,54 +202,27 @@ def register_method(method: RepresentationMethod, *, replace: bool = False) -> R
 
     Raises:
         TypeError: not an entry, a builder that is not callable, or settings that are
-            not a :class:`~torchrl_r2.loss_settings.MethodSettings` dataclass.
-        ValueError: a taken name, heads that clash, or a settings name that is not an
-            identifier or that another method uses for other settings.
+            not a :class:`~torchrl_r2.settings.MethodSettings` dataclass.
+        ValueError: a taken name, a settings class without a ``name`` default, or networks that clash.
 
     Examples:
-        >>> from torchrl_r2.methods import RepresentationMethod, get_method, method_names
-        >>> plain = get_method("none")
-        >>> method = register_method(RepresentationMethod("plain", "Plain", plain.build_loss))
-        >>> method_names()[-1]
-        'plain'
+        >>> from dataclasses import dataclass
+        >>> from torchrl_r2.settings import MethodSettings
+        >>> @dataclass
+        ... class PlainSettings(MethodSettings):
+        ...     name: str = "plain"
+        >>> method = register_method(RepresentationMethod(PlainSettings, "Plain", get_method("none").build_loss))
+        >>> method.name, method_names()[-1]
+        ('plain', 'plain')
         >>> unregister_method("plain") is method
         True
     """
-    check_registration(
-        method, RepresentationMethod, _METHODS, replace=replace, noun="method", label="rep_loss={!r}",
-        callables=("build_loss", "build_updater"),
-    )
-    names = [head.name for head in method.heads if isinstance(head, Head)]
-    if len(names) != len(method.heads) or len(set(names)) != len(names):
-        raise ValueError(
-            f"{method.name}: heads must be Head entries with distinct names; got {method.heads!r}."
-        )
-    if method.settings is not None:
-        _check_settings(method)
-    _METHODS[method.name] = method
-    return method
-
-
-def _check_settings(method: RepresentationMethod) -> None:
-    settings, name = method.settings, method.settings_name
-    if not (isinstance(settings, type) and issubclass(settings, MethodSettings) and is_dataclass(settings)):
-        raise TypeError(
-            f"rep_loss={method.name!r}: settings must be a dataclass subclassing MethodSettings, got {settings!r}."
-        )
-    if not isinstance(name, str) or not name.isidentifier():
-        raise ValueError(f"rep_loss={method.name!r}: settings_name must be a Python identifier, got {name!r}.")
-    for other in _METHODS.values():
-        if other.name != method.name and other.settings_name == name and other.settings is not settings:
-            raise ValueError(
-                f"rep_loss={method.name!r}: settings_name {name!r} holds the {other.settings.__name__} of "
-                f"rep_loss={other.name!r}; choose another name."
-            )
+    return METHODS.register(method, replace=replace)
 
 
 def unregister_method(name: str) -> RepresentationMethod:
     """Remove the method registered as ``name`` and return it (see :func:`register_method`)."""
-    get_method(name)
-    return _METHODS.pop(name)
+    return METHODS.unregister(name)
 
 
 def get_method(name: str) -> RepresentationMethod:
@@ -198,31 +234,11 @@ def get_method(name: str) -> RepresentationMethod:
         >>> get_method("barlow")
         Traceback (most recent call last):
         ...
-        ValueError: rep_loss='barlow' is unknown; choose one of ('r2dreamer', 'dreamer', 'infonce', 'dreamerpro', 'none').
+        ValueError: model.method='barlow' is unknown; choose one of ('r2dreamer', 'dreamer', 'infonce', 'dreamerpro', 'none').
     """
-    method = _METHODS.get(name) if isinstance(name, str) else None
-    if method is None:
-        raise ValueError(f"rep_loss={name!r} is unknown; choose one of {method_names()}.")
-    return method
+    return METHODS.get(name)
 
 
 def method_names() -> tuple[str, ...]:
-    """The registered ``rep_loss`` names, in registration order.
-
-    Examples:
-        >>> method_names()
-        ('r2dreamer', 'dreamer', 'infonce', 'dreamerpro', 'none')
-    """
-    return tuple(_METHODS)
-
-
-def method_settings() -> dict[str, type[MethodSettings]]:
-    """``settings_name -> settings class`` of the registered methods that have settings, in registration order.
-
-    The nested fields of :class:`~torchrl_r2.R2DreamerConfig`, one per entry.
-
-    Examples:
-        >>> {name: settings.__name__ for name, settings in method_settings().items()}
-        {'barlow_twins': 'BarlowTwinsConfig', 'reconstruction': 'ReconstructionConfig', 'infonce': 'InfoNCEConfig', 'dreamer_pro': 'DreamerProConfig'}
-    """
-    return {m.settings_name: m.settings for m in _METHODS.values() if m.settings is not None}
+    """The registered method names, in registration order."""
+    return METHODS.names()

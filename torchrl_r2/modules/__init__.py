@@ -10,11 +10,9 @@ from torchrl_r2.modules.prototypes import PrototypeHeads
 from torchrl_r2.modules.proprio_encoder import ProprioEncoder
 from torchrl_r2.modules.rssm import R2RSSMPosterior, R2RSSMPrior, R2RSSMRollout
 from torchrl_r2.modules.stride_encoder import StrideTwoImageEncoder
-from torchrl_r2.modules.world_model import DreamerNets, make_world_model
 
 __all__: list[str] = [
     "ActionSpace",
-    "DreamerNets",
     "DreamerV3ContinuousActor",
     "DreamerV3OneHotActor",
     "Projector",
@@ -26,5 +24,4 @@ __all__: list[str] = [
     "ReferenceImageDecoder",
     "ReferenceImageEncoder",
     "StrideTwoImageEncoder",
-    "make_world_model",
 ]

@@ -3,7 +3,7 @@
 TorchRL's :class:`~torchrl.modules.DreamerV3ImageDecoder` runs stride-2 transposed convolutions on
 the concatenated latent and outputs unbounded pixels. The official R2-Dreamer code
 (``NM512/r2dreamer``, ``networks.ConvDecoder``, built only for the Dreamer baseline,
-``rep_loss=dreamer``) projects the belief and the stochastic state separately, upsamples with
+``model/method=dreamer``) projects the belief and the stochastic state separately, upsamples with
 nearest-neighbour resizing followed by stride-1 convolutions and ends with a sigmoid; we provide
 that architecture for fidelity. Its output is in ``[0, 1]``: pair it with
 :class:`~torchrl_r2.objectives.ReconstructionWorldModelLoss` (the Dreamer baseline) or TorchRL's

@@ -29,11 +29,11 @@ class PrototypeHeads(nn.Module):
     Args:
         embed_dim (int): Embedding size ``E``.
         feature_dim (int): RSSM feature size ``F = S*K + D``.
-        num_prototypes (int, optional): ``P``. Defaults to ``2500``.
-        prototype_dim (int, optional): ``L``. Defaults to ``32``.
+        num_prototypes (int): ``P`` (DreamerPro's ``num_prototypes`` setting).
+        prototype_dim (int): ``L`` (its ``prototype_dim``).
         device (torch.device, optional): Device of the parameters.
 
-    At the "12M" size (``E = 1024``, ``F = 2560``) it holds 194,752 parameters:
+    At the "12M" size (``E = 1024``, ``F = 2560``) with DreamerPro's sizes it holds 194,752 parameters:
     80,000 prototype entries, 32,800 and 81,952 in the two projections.
 
     Examples:
@@ -49,8 +49,8 @@ class PrototypeHeads(nn.Module):
         embed_dim: int,
         feature_dim: int,
         *,
-        num_prototypes: int = 2500,
-        prototype_dim: int = 32,
+        num_prototypes: int,
+        prototype_dim: int,
         device: torch.device | str | None = None,
     ):
         super().__init__()

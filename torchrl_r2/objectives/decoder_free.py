@@ -42,7 +42,8 @@ from torchrl_r2.objectives.model_terms import (
     reward_nll,
     weighted_kl,
 )
-from torchrl_r2.objectives.weights import WorldModelWeights, register_coefficients
+from torchrl_r2.objectives.weights import register_coefficients
+from torchrl_r2.settings import WorldModelWeights
 from torchrl_r2.objectives.world_model_checks import (
     check_outputs,
     check_sample,
@@ -65,12 +66,14 @@ class DecoderFreeWorldModelLoss(AcceptedKeysMixin, LossModule):
     which replaces TorchRL's ``categorical_kl_terms`` because that one takes
     ``log(softmax)`` and turns an underflowed probability into NaN without a mixture).
     Subclasses add the representation objective in :meth:`_representation`,
-    which replaces DreamerV3's reconstruction. Use a subclass:
-    :class:`BarlowTwinsWorldModelLoss` (R2-Dreamer), or the baselines
-    :class:`~torchrl_r2.objectives.InfoNCEWorldModelLoss`,
+    which replaces DreamerV3's reconstruction:
+    :class:`~torchrl_r2.objectives.BarlowTwinsWorldModelLoss` (R2-Dreamer), and the
+    baselines :class:`~torchrl_r2.objectives.InfoNCEWorldModelLoss`,
     :class:`~torchrl_r2.objectives.DreamerProWorldModelLoss` and
     :class:`~torchrl_r2.objectives.ReconstructionWorldModelLoss` (Dreamer, which
-    puts the decoder back: every baseline shares these terms, code and all).
+    puts the decoder back: every baseline shares these terms, code and all). This
+    class itself has no representation term: it is the paper's "Dreamer without
+    decoder" (``model/method=none``).
 
     Every keyword argument of TorchRL 0.14.1's ``DreamerV3ModelLoss`` is accepted,
     with TorchRL's meaning when given; the defaults are the authors' (TorchRL's
@@ -91,7 +94,7 @@ class DecoderFreeWorldModelLoss(AcceptedKeysMixin, LossModule):
             plain ``nn.Module`` without them, as TorchRL's tests use, is run unchecked.
         weights (WorldModelWeights, optional): Reward, continue, dynamics and
             representation weights, free bits and the KL's unimix
-            (:class:`~torchrl_r2.objectives.WorldModelWeights`). Defaults to
+            (:class:`~torchrl_r2.settings.WorldModelWeights`). Defaults to
             ``WorldModelWeights()``: the paper's ``1.0, 1.0, 1.0, 0.1``, free bits
             ``1.0`` and the authors' KL of the raw logits (``kl_unimix=0.0``).
         num_reward_bins (int, optional): Two-hot bins ``U``. Defaults to ``255``.
@@ -373,8 +376,8 @@ class DecoderFreeWorldModelLoss(AcceptedKeysMixin, LossModule):
         return {}
 
     def _representation(self, output: TensorDictBase) -> dict[str, torch.Tensor]:
-        """Return the representation loss entries (weighted) and diagnostics."""
-        raise NotImplementedError
+        """Return the representation loss entries (weighted) and diagnostics: none here."""
+        return {}
 
     def _projection_and_embedding(self, output: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
         """The projector output ``k_t`` and the embedding ``e_t``, both ``[B, T, E]``."""

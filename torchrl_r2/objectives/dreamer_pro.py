@@ -12,9 +12,9 @@ projection, prototype re-normalisation, the update count that ends the prototype
 freeze) run after the optimiser step in :class:`DreamerProUpdater`, a
 :class:`torchrl.objectives.SoftUpdate` like the slow critic's, so the stepper
 needs no DreamerPro-specific code. The freeze itself is a ``torch.where`` on the
-count inside the loss: no host sync. :class:`DreamerProConfig` holds its settings,
-with their defaults written once, here (``R2DreamerConfig.dreamer_pro``, Hydra
-``model.dreamer_pro.*``; the ``"dreamerpro"`` method, :mod:`torchrl_r2.methods.dreamerpro`).
+count inside the loss: no host sync. Its settings are
+:class:`~torchrl_r2.settings.DreamerProSettings` (``model.method`` of the ``"dreamerpro"``
+method, :mod:`torchrl_r2.methods.dreamerpro`), where their defaults are written.
 
 Shape letters: ``B`` batch, ``T`` time, ``E`` embedding, ``F`` RSSM feature,
 ``L`` prototype space, ``P`` prototypes.
@@ -31,82 +31,14 @@ from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.objectives import SoftUpdate
 
-from torchrl_r2.loss_settings import MethodSettings
 from torchrl_r2.modules.prototypes import PrototypeHeads
 from torchrl_r2.objectives.decoder_free import DecoderFreeWorldModelLoss
 from torchrl_r2.objectives.functional import prototype_cross_entropy, sinkhorn_knopp
 from torchrl_r2.objectives.weights import register_coefficients
+from torchrl_r2.settings import DreamerProSettings
 from torchrl_r2.transforms.random_shift import RandomShift
 
-__all__ = ["DreamerProConfig", "DreamerProUpdater", "DreamerProWorldModelLoss"]
-
-
-@dataclass
-class DreamerProConfig(MethodSettings):
-    """Settings of DreamerPro (``rep_loss="dreamerpro"``; Hydra ``model.dreamer_pro.*``).
-
-    The loss reads the weights, the Sinkhorn, freeze, shift and warm-up settings;
-    the prototype heads ``num_prototypes`` and ``prototype_dim``; the
-    :class:`DreamerProUpdater` ``target_encoder_tau``.
-
-    Args:
-        lambda_swav (float): The SwAV term between two augmented views.
-            Defaults to ``1.0``.
-        lambda_temporal (float): The temporal term (latent state predicts the
-            prototype assignment of its frame). Defaults to ``1.0``.
-        lambda_norm (float): The penalty on projection norms away from 1.
-            Defaults to ``1.0``.
-        num_prototypes (int): Prototypes ``P``. Defaults to ``2500``.
-        prototype_dim (int): Size of the prototype space. Defaults to ``32``.
-        temperature (float): Softmax temperature of the prototype scores.
-            Defaults to ``0.1``.
-        sinkhorn_eps (float): Entropic regularisation of Sinkhorn-Knopp.
-            Defaults to ``0.05``.
-        sinkhorn_iterations (int): Sinkhorn-Knopp rounds. Defaults to ``3``.
-        freeze_prototypes_updates (int): Updates during which the prototypes get
-            no gradient. Defaults to ``10_000``.
-        target_encoder_tau (float): EMA fraction of the target encoder and
-            projection per update, in ``(0, 1]``. Defaults to ``0.05``.
-        shift (int): Maximum random shift (pixels) of the augmented views, one
-            shift per sequence. Defaults to ``3``.
-        warm_up (int): First steps of each sequence left out of the SwAV and
-            temporal terms. Defaults to ``1``.
-
-    Examples:
-        >>> from torchrl_r2.objectives import DreamerProConfig
-        >>> DreamerProConfig(num_prototypes=64).num_prototypes
-        64
-        >>> DreamerProConfig(target_encoder_tau=0.0)
-        Traceback (most recent call last):
-        ...
-        ValueError: DreamerProConfig.target_encoder_tau must be in (0, 1], got 0.0.
-    """
-
-    lambda_swav: float = 1.0
-    lambda_temporal: float = 1.0
-    lambda_norm: float = 1.0
-    num_prototypes: int = 2500
-    prototype_dim: int = 32
-    temperature: float = 0.1
-    sinkhorn_eps: float = 0.05
-    sinkhorn_iterations: int = 3
-    freeze_prototypes_updates: int = 10_000
-    target_encoder_tau: float = 0.05
-    shift: int = 3
-    warm_up: int = 1
-
-    _non_negative = (
-        "lambda_swav", "lambda_temporal", "lambda_norm", "freeze_prototypes_updates", "shift", "warm_up"
-    )
-    _positive = ("temperature", "sinkhorn_eps")
-    _at_least_one = ("num_prototypes", "prototype_dim", "sinkhorn_iterations")
-
-    def validate(self) -> None:
-        super().validate()
-        if not 0 < self.target_encoder_tau <= 1:
-            raise ValueError(
-                f"DreamerProConfig.target_encoder_tau must be in (0, 1], got {self.target_encoder_tau}."
-            )
+__all__ = ["DreamerProUpdater", "DreamerProWorldModelLoss"]
 
 
 class _ObservationBranch(nn.Module):
@@ -165,20 +97,20 @@ class DreamerProWorldModelLoss(DecoderFreeWorldModelLoss):
         encoder (nn.Module): The world model's image encoder (``[..., C, H, W]``
             to ``[..., E]``); its EMA copy gives the targets.
         heads (PrototypeHeads): Prototypes and the two projections.
-        settings (DreamerProConfig, optional): The loss's settings (its
+        settings (DreamerProSettings, optional): The loss's settings (its
             ``num_prototypes``, ``prototype_dim`` and ``target_encoder_tau`` belong
-            to the heads and the updater). Defaults to ``DreamerProConfig()``.
+            to the heads and the updater). Defaults to ``DreamerProSettings()``.
         lambda_swav, lambda_temporal, lambda_norm (float, optional): The weights,
-            over ``settings`` (1.0 each).
+            over ``settings``.
         temperature (float, optional): Softmax temperature of the scores, over
-            ``settings`` (0.1).
-        sinkhorn_eps (float, optional): Over ``settings`` (0.05).
-        sinkhorn_iterations (int, optional): Over ``settings`` (3).
+            ``settings``.
+        sinkhorn_eps (float, optional): Over ``settings``.
+        sinkhorn_iterations (int, optional): Over ``settings``.
         freeze_prototypes_updates (int, optional): Updates without prototype
-            gradient, over ``settings`` (10,000).
-        shift (int, optional): Maximum shift of the views in pixels, over ``settings`` (3).
+            gradient, over ``settings``.
+        shift (int, optional): Maximum shift of the views in pixels, over ``settings``.
         warm_up (int, optional): First steps of each sequence left out of the
-            SwAV and temporal terms, over ``settings`` (1).
+            SwAV and temporal terms, over ``settings``.
         **kwargs: ``weights``, ``num_reward_bins``, ``detach_output`` and the
             :class:`~torchrl_r2.objectives.WorldModelWeights` fields by name: see
             :class:`~torchrl_r2.objectives.DecoderFreeWorldModelLoss`.
@@ -193,7 +125,7 @@ class DreamerProWorldModelLoss(DecoderFreeWorldModelLoss):
     Examples:
         >>> from torchrl_r2 import DreamerNets, R2DreamerConfig, make_sample
         >>> from torchrl_r2.objectives import DreamerProUpdater, DreamerProWorldModelLoss
-        >>> cfg = R2DreamerConfig(size="tiny", rep_loss="dreamerpro")
+        >>> cfg = R2DreamerConfig(size="tiny", method="dreamerpro")
         >>> nets = DreamerNets(cfg, action_dim=2)
         >>> loss = DreamerProWorldModelLoss(nets.world_model(), nets.encoder, nets.prototype_heads)
         >>> updater = DreamerProUpdater(loss)  # step it after every optimiser step
@@ -237,7 +169,7 @@ class DreamerProWorldModelLoss(DecoderFreeWorldModelLoss):
         encoder: nn.Module,
         heads: PrototypeHeads,
         *,
-        settings: DreamerProConfig | None = None,
+        settings: DreamerProSettings | None = None,
         lambda_swav: float | None = None,
         lambda_temporal: float | None = None,
         lambda_norm: float | None = None,
@@ -250,7 +182,7 @@ class DreamerProWorldModelLoss(DecoderFreeWorldModelLoss):
         **kwargs,
     ):
         super().__init__(world_model, **kwargs)
-        settings = DreamerProConfig.merged(
+        settings = DreamerProSettings.merged(
             settings, owner=type(self).__name__, lambda_swav=lambda_swav, lambda_temporal=lambda_temporal,
             lambda_norm=lambda_norm, temperature=temperature, sinkhorn_eps=sinkhorn_eps,
             sinkhorn_iterations=sinkhorn_iterations, freeze_prototypes_updates=freeze_prototypes_updates,
@@ -306,6 +238,12 @@ class DreamerProWorldModelLoss(DecoderFreeWorldModelLoss):
         if length <= self.warm_up:
             raise ValueError(
                 f"DreamerProWorldModelLoss needs T > warm_up = {self.warm_up} steps; got T = {length}."
+            )
+        pixels = output.get(("next", keys.pixels))
+        if pixels.ndim != 5:
+            raise ValueError(
+                f"DreamerProWorldModelLoss augments images: ('next', {keys.pixels!r}) must be [B, T, C, H, W]; got "
+                f"{list(pixels.shape)}. DreamerPro needs pixel observations."
             )
         inputs = output.select(*self.in_keys, strict=False)
         # (2B, T): the batch twice, each sequence with its own shift (same for all T frames)
@@ -374,12 +312,12 @@ class DreamerProUpdater(SoftUpdate):
     Args:
         loss_module (DreamerProWorldModelLoss): The loss whose state it updates.
         tau (float, optional): EMA fraction per update, in ``(0, 1]``. Defaults to
-            ``DreamerProConfig.target_encoder_tau`` (0.05).
+            ``DreamerProSettings.target_encoder_tau``.
 
     Examples:
         >>> from torchrl_r2 import DreamerNets, R2DreamerConfig
         >>> from torchrl_r2.objectives import DreamerProUpdater, DreamerProWorldModelLoss
-        >>> nets = DreamerNets(R2DreamerConfig(size="tiny", rep_loss="dreamerpro"), action_dim=1)
+        >>> nets = DreamerNets(R2DreamerConfig(size="tiny", method="dreamerpro"), action_dim=1)
         >>> loss = DreamerProWorldModelLoss(nets.world_model(), nets.encoder, nets.prototype_heads)
         >>> updater = DreamerProUpdater(loss)
         >>> updater.step()
@@ -387,7 +325,7 @@ class DreamerProUpdater(SoftUpdate):
         1
     """
 
-    def __init__(self, loss_module: DreamerProWorldModelLoss, *, tau: float = DreamerProConfig.target_encoder_tau):
+    def __init__(self, loss_module: DreamerProWorldModelLoss, *, tau: float = DreamerProSettings().target_encoder_tau):
         if not isinstance(loss_module, DreamerProWorldModelLoss):
             raise TypeError(
                 "DreamerProUpdater needs a DreamerProWorldModelLoss, got "

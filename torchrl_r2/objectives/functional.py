@@ -2,7 +2,8 @@
 
 Shape letters follow ``docs/tensor_shapes.md``: ``N`` samples (``B*T`` in the world
 model), ``E`` embedding features, ``P`` prototypes, ``S`` categoricals of ``K``
-classes.
+classes. The defaults of the methods' settings are those of :mod:`torchrl_r2.settings`
+(``BarlowTwinsSettings``, ``DreamerProSettings``), read from there.
 """
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ import math
 import torch
 
 from torchrl_r2.modules.distributions import unimix_log_probs
+from torchrl_r2.settings import BarlowTwinsSettings, DreamerProSettings, WorldModelWeights
 from torchrl_r2.validation import check_number
 
 __all__ = [
@@ -23,6 +25,10 @@ __all__ = [
     "prototype_cross_entropy",
     "sinkhorn_knopp",
 ]
+
+_BARLOW = BarlowTwinsSettings()
+_PRO = DreamerProSettings()
+_WEIGHTS = WorldModelWeights()
 
 
 def _standardise(x: torch.Tensor, eps: float) -> torch.Tensor:
@@ -75,7 +81,7 @@ def barlow_twins_terms(
     projection: torch.Tensor,
     target: torch.Tensor,
     *,
-    eps: float = 1e-5,
+    eps: float = _BARLOW.eps,
     detach_target: bool = True,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Return the unweighted invariance and redundancy terms of Barlow Twins.
@@ -87,7 +93,8 @@ def barlow_twins_terms(
     Args:
         projection (torch.Tensor): ``k_t``, shape ``[..., D]``.
         target (torch.Tensor): ``e_t``, shape ``[..., D]`` with as many samples.
-        eps (float, optional): Added to the per-feature std. Defaults to ``1e-5``.
+        eps (float, optional): Added to the per-feature std. Defaults to
+            ``BarlowTwinsSettings``'.
         detach_target (bool, optional): Stop the gradient into ``target``.
             Defaults to ``True``.
 
@@ -128,8 +135,8 @@ def barlow_twins_loss(
     projection: torch.Tensor,
     target: torch.Tensor,
     *,
-    redundancy_weight: float = 5e-4,
-    eps: float = 1e-5,
+    redundancy_weight: float = _BARLOW.redundancy_weight,
+    eps: float = _BARLOW.eps,
     detach_target: bool = True,
 ) -> torch.Tensor:
     """Barlow Twins redundancy-reduction loss of R2-Dreamer (``eq:bt_loss``, Eq. 5).
@@ -142,16 +149,16 @@ def barlow_twins_loss(
     ``sum_i (1 - C_ii)^2 + redundancy_weight * sum_{i != j} C_ij^2``.
 
     In R2-Dreamer ``projection`` is ``k_t = W [z_t; h_t]`` and ``target`` the image
-    embedding ``e_t``, over all ``B*T`` steps of a batch. The paper uses
-    ``eps=1e-5``; the authors' code uses ``1e-8``.
+    embedding ``e_t``, over all ``B*T`` steps of a batch.
 
     Args:
         projection (torch.Tensor): ``k_t``, shape ``[..., D]``.
         target (torch.Tensor): ``e_t``, shape ``[..., D]`` with the same number of
             samples ``N`` (at least 2).
         redundancy_weight (float, optional): ``alpha``, the weight of the
-            off-diagonal term. Defaults to ``5e-4``.
-        eps (float, optional): Added to the per-feature std. Defaults to ``1e-5``.
+            off-diagonal term. Defaults to ``BarlowTwinsSettings``'.
+        eps (float, optional): Added to the per-feature std. Defaults to
+            ``BarlowTwinsSettings``' (the paper's; the authors' code uses ``1e-8``).
         detach_target (bool, optional): Stop the gradient into ``target``.
             Defaults to ``True``.
 
@@ -252,7 +259,9 @@ def info_nce_loss(
     return info_nce_terms(projection, target, detach_target=detach_target)[0]
 
 
-def sinkhorn_knopp(scores: torch.Tensor, *, eps: float = 0.05, iterations: int = 3) -> torch.Tensor:
+def sinkhorn_knopp(
+    scores: torch.Tensor, *, eps: float = _PRO.sinkhorn_eps, iterations: int = _PRO.sinkhorn_iterations
+) -> torch.Tensor:
     """Balanced soft assignments of samples to prototypes (SwAV's Sinkhorn-Knopp).
 
     ``Q = exp(scores / eps)`` is normalised over all ``N * P`` entries, then
@@ -260,14 +269,15 @@ def sinkhorn_knopp(scores: torch.Tensor, *, eps: float = 0.05, iterations: int =
     and each sample row to ``1/N``; the result is multiplied by ``N`` so that every
     row is a distribution over the prototypes and the prototypes share the samples
     (nearly) equally. Runs in log space, in at least float32, and carries no
-    gradient (the assignments are targets). DreamerPro uses ``eps=0.05`` and 3
-    iterations.
+    gradient (the assignments are targets).
 
     Args:
         scores (torch.Tensor): ``[N, P]`` similarities of ``N`` samples to ``P``
             prototypes (cosines in DreamerPro).
-        eps (float, optional): Entropic regularisation. Defaults to ``0.05``.
-        iterations (int, optional): Normalisation rounds. Defaults to ``3``.
+        eps (float, optional): Entropic regularisation. Defaults to
+            ``DreamerProSettings.sinkhorn_eps``.
+        iterations (int, optional): Normalisation rounds. Defaults to
+            ``DreamerProSettings.sinkhorn_iterations``.
 
     Returns:
         ``[N, P]`` assignments (detached); each row sums to 1.
@@ -298,7 +308,7 @@ def sinkhorn_knopp(scores: torch.Tensor, *, eps: float = 0.05, iterations: int =
 
 
 def prototype_cross_entropy(
-    scores: torch.Tensor, targets: torch.Tensor, *, temperature: float = 0.1
+    scores: torch.Tensor, targets: torch.Tensor, *, temperature: float = _PRO.temperature
 ) -> torch.Tensor:
     """Cross-entropy of prototype assignments: ``-mean_n sum_p Q_np log softmax(s_n / tau)_p``.
 
@@ -309,7 +319,8 @@ def prototype_cross_entropy(
     Args:
         scores (torch.Tensor): ``[..., P]`` prototype similarities.
         targets (torch.Tensor): ``[..., P]`` assignments (rows summing to 1).
-        temperature (float, optional): Softmax temperature ``tau``. Defaults to ``0.1``.
+        temperature (float, optional): Softmax temperature ``tau``. Defaults to
+            ``DreamerProSettings.temperature``.
 
     Returns:
         The scalar loss, averaged over the leading dimensions.
@@ -374,8 +385,8 @@ def kl_terms(
     posterior_logits: torch.Tensor,
     prior_logits: torch.Tensor,
     *,
-    free_bits: float = 1.0,
-    unimix: float = 0.0,
+    free_bits: float = _WEIGHTS.free_bits,
+    unimix: float = _WEIGHTS.kl_unimix,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Dynamics and representation terms ``L_dyn``, ``L_rep`` of ``eq:loss_components`` (Eq. 3).
 
@@ -392,8 +403,9 @@ def kl_terms(
         posterior_logits (torch.Tensor): ``[..., S, K]``, e.g. ``[B, T, S, K]``.
         prior_logits (torch.Tensor): ``[..., S, K]``.
         free_bits (float, optional): Lower clip of each summed KL; ``0`` clips
-            nothing. Defaults to ``1.0``.
-        unimix (float, optional): Uniform mixture inside the KL. Defaults to ``0.0``.
+            nothing. Defaults to :class:`~torchrl_r2.settings.WorldModelWeights`'.
+        unimix (float, optional): Uniform mixture inside the KL. Defaults to
+            :class:`~torchrl_r2.settings.WorldModelWeights`' ``kl_unimix``.
 
     Returns:
         The scalars ``(dynamics, representation)``.

@@ -4,43 +4,21 @@ The paper's "Dreamer-InfoNCE" keeps R2-Dreamer's decoder-free world model and it
 projector ``k_t = W [z_t; h_t]`` and replaces the Barlow Twins term by InfoNCE
 (van den Oord et al., 2018) between ``k_t`` and the detached image embedding
 ``e_t``, without augmentation (``r2dreamer-reference.md`` section 2.4).
-:class:`InfoNCEConfig` holds its one setting (``R2DreamerConfig.infonce``, Hydra
+:class:`InfoNCESettings` holds its one setting (``R2DreamerConfig.infonce``, Hydra
 ``model.infonce.*``; the ``"infonce"`` method, :mod:`torchrl_r2.methods.infonce`).
 """
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
-from torchrl_r2.loss_settings import MethodSettings
 from torchrl_r2.objectives.decoder_free import DecoderFreeWorldModelLoss
 from torchrl_r2.objectives.functional import info_nce_terms
 from torchrl_r2.objectives.weights import register_coefficients
+from torchrl_r2.settings import InfoNCESettings
 
-__all__ = ["InfoNCEConfig", "InfoNCEWorldModelLoss"]
-
-
-@dataclass
-class InfoNCEConfig(MethodSettings):
-    """Settings of the InfoNCE term (``rep_loss="infonce"``; Hydra ``model.infonce.*``).
-
-    Args:
-        lambda_infonce (float): InfoNCE weight. Defaults to ``1.0``.
-
-    Examples:
-        >>> from torchrl_r2.objectives import InfoNCEConfig
-        >>> InfoNCEConfig(lambda_infonce=float("nan"))
-        Traceback (most recent call last):
-        ...
-        ValueError: InfoNCEConfig.lambda_infonce must be finite, got nan.
-    """
-
-    lambda_infonce: float = 1.0
-
-    _non_negative = ("lambda_infonce",)
+__all__ = ["InfoNCEWorldModelLoss"]
 
 
 class InfoNCEWorldModelLoss(DecoderFreeWorldModelLoss):
@@ -61,9 +39,9 @@ class InfoNCEWorldModelLoss(DecoderFreeWorldModelLoss):
             ``encoded_latents`` ``[B, T, E]``, ``projection`` ``[B, T, E]``,
             ``prior_logits`` / ``posterior_logits`` ``[B, T, S, K]``,
             ``reward_logits`` ``[B, T, 255]`` and ``continue_pred`` ``[B, T, 1]``
-            (:func:`torchrl_r2.make_world_model` with ``rep_loss="infonce"``).
-        settings (InfoNCEConfig, optional): The term's settings. Defaults to
-            ``InfoNCEConfig()`` (``lambda_infonce`` 1.0).
+            (:func:`torchrl_r2.make_world_model` with ``method="infonce"``).
+        settings (InfoNCESettings, optional): The term's settings. Defaults to
+            ``InfoNCESettings()``, where the default is written.
         lambda_infonce (float, optional): Weight of InfoNCE, over ``settings``.
         **kwargs: ``weights``, ``num_reward_bins``, ``detach_output`` and the
             :class:`~torchrl_r2.objectives.WorldModelWeights` fields by name: see
@@ -78,7 +56,7 @@ class InfoNCEWorldModelLoss(DecoderFreeWorldModelLoss):
     Examples:
         >>> from torchrl_r2 import R2DreamerConfig, make_world_model, make_sample
         >>> from torchrl_r2.objectives import InfoNCEWorldModelLoss
-        >>> cfg = R2DreamerConfig(size="tiny", rep_loss="infonce")
+        >>> cfg = R2DreamerConfig(size="tiny", method="infonce")
         >>> loss = InfoNCEWorldModelLoss(make_world_model(cfg, action_dim=2))
         >>> losses, posterior = loss(make_sample(cfg, action_dim=2, batch=2, length=4))
         >>> losses["loss_model_infonce"].shape, losses["infonce_accuracy"].requires_grad
@@ -93,12 +71,12 @@ class InfoNCEWorldModelLoss(DecoderFreeWorldModelLoss):
         self,
         world_model: TensorDictModuleBase,
         *,
-        settings: InfoNCEConfig | None = None,
+        settings: InfoNCESettings | None = None,
         lambda_infonce: float | None = None,
         **kwargs,
     ):
         super().__init__(world_model, **kwargs)
-        settings = InfoNCEConfig.merged(settings, lambda_infonce=lambda_infonce, owner=type(self).__name__)
+        settings = InfoNCESettings.merged(settings, lambda_infonce=lambda_infonce, owner=type(self).__name__)
         register_coefficients(self, lambda_infonce=settings.lambda_infonce)
 
     def _representation(self, output: TensorDictBase) -> dict[str, torch.Tensor]:

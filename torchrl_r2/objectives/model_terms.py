@@ -24,7 +24,7 @@ import torch.nn.functional as F
 from torchrl.objectives import categorical_kl_balanced, symlog, two_hot_cross_entropy
 
 from torchrl_r2.objectives.functional import kl_terms
-from torchrl_r2.objectives.weights import WorldModelWeights
+from torchrl_r2.settings import WorldModelWeights
 from torchrl_r2.validation import check_number
 
 __all__ = [
@@ -73,9 +73,14 @@ def refuse_decoder_arguments(loss, **settings) -> None:
         if value is not None:
             raise ValueError(
                 f"{type(loss).__name__}: {name}={value!r} configures the reconstruction term of TorchRL's "
-                "DreamerV3ModelLoss, and this loss has no decoder (its representation term is "
-                f"{', '.join(loss.representation_keys)}): drop it, or use ReconstructionWorldModelLoss."
+                f"DreamerV3ModelLoss, and this loss has no decoder ({_representation_terms(loss)}): drop it, or "
+                "use ReconstructionWorldModelLoss."
             )
+
+
+def _representation_terms(loss) -> str:
+    keys = ", ".join(loss.representation_keys)
+    return f"its representation term is {keys}" if keys else "nor any other representation term"
 
 
 def check_kl_mode(owner: str, kl_mode: str, kl_alpha: float | None, weights: WorldModelWeights) -> float | None:
@@ -86,7 +91,7 @@ def check_kl_mode(owner: str, kl_mode: str, kl_alpha: float | None, weights: Wor
     ``"separate"``: given to the other mode, they raise ``ValueError`` (TorchRL ignores them).
 
     Examples:
-        >>> from torchrl_r2.objectives import WorldModelWeights
+        >>> from torchrl_r2.settings import WorldModelWeights
         >>> from torchrl_r2.objectives.model_terms import check_kl_mode
         >>> check_kl_mode("MyLoss", "balanced", None, WorldModelWeights())
         0.8

@@ -24,34 +24,16 @@ from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torchrl.objectives import symlog
 
-from torchrl_r2.loss_settings import MethodSettings
 from torchrl_r2.objectives.decoder_free import DecoderFreeWorldModelLoss
 from torchrl_r2.objectives.weights import register_coefficients
 from torchrl_r2.objectives.world_model_checks import get_entry
+from torchrl_r2.settings import ReconstructionSettings
 from torchrl_r2.validation import check_number
 
-__all__ = ["ReconstructionConfig", "ReconstructionWorldModelLoss", "reconstruction_loss"]
+__all__ = ["ReconstructionWorldModelLoss", "reconstruction_loss"]
 
 #: Squared errors of vector reconstructions below this count as zero (the reference's symlog MSE).
 VECTOR_ERROR_FLOOR = 1e-8
-
-
-@dataclass
-class ReconstructionConfig(MethodSettings):
-    """Settings of Dreamer's decoder term (``rep_loss="dreamer"``; Hydra ``model.reconstruction.*``).
-
-    Args:
-        lambda_reconstruction (float): Decoder weight. Defaults to ``1.0``.
-
-    Examples:
-        >>> from torchrl_r2.objectives import ReconstructionConfig
-        >>> ReconstructionConfig().lambda_reconstruction
-        1.0
-    """
-
-    lambda_reconstruction: float = 1.0
-
-    _non_negative = ("lambda_reconstruction",)
 
 
 def reconstruction_loss(
@@ -150,9 +132,9 @@ class ReconstructionWorldModelLoss(DecoderFreeWorldModelLoss):
             ``encoded_latents``, ``reco_pixels`` (the observation's shape),
             ``prior_logits`` / ``posterior_logits`` ``[B, T, S, K]``,
             ``reward_logits`` ``[B, T, 255]`` and ``continue_pred`` ``[B, T, 1]``
-            (:func:`torchrl_r2.make_world_model` with ``rep_loss="dreamer"``).
-        settings (ReconstructionConfig, optional): The term's settings. Defaults to
-            ``ReconstructionConfig()`` (``lambda_reconstruction`` 1.0).
+            (:func:`torchrl_r2.make_world_model` with ``method="dreamer"``).
+        settings (ReconstructionSettings, optional): The term's settings. Defaults to
+            ``ReconstructionSettings()``, where the default is written.
         lambda_reconstruction (float, optional): Weight of ``L_rec``, over ``settings``.
         symlog_target (bool, optional): Vector observations, compared in symlog
             space; ``False`` for images in ``[0, 1]``. Defaults to ``False``.
@@ -180,7 +162,7 @@ class ReconstructionWorldModelLoss(DecoderFreeWorldModelLoss):
     Examples:
         >>> from torchrl_r2 import R2DreamerConfig, make_world_model, make_sample
         >>> from torchrl_r2.objectives import ReconstructionWorldModelLoss
-        >>> cfg = R2DreamerConfig(size="tiny", rep_loss="dreamer")
+        >>> cfg = R2DreamerConfig(size="tiny", method="dreamer")
         >>> loss = ReconstructionWorldModelLoss(make_world_model(cfg, action_dim=2))
         >>> losses, posterior = loss(make_sample(cfg, action_dim=2, batch=2, length=4))
         >>> losses["loss_model_reco"].shape, posterior["next", "reco_pixels"].shape
@@ -211,7 +193,7 @@ class ReconstructionWorldModelLoss(DecoderFreeWorldModelLoss):
         self,
         world_model: TensorDictModuleBase,
         *,
-        settings: ReconstructionConfig | None = None,
+        settings: ReconstructionSettings | None = None,
         lambda_reconstruction: float | None = None,
         symlog_target: bool = False,
         lambda_reco: float | None = None,
@@ -228,7 +210,7 @@ class ReconstructionWorldModelLoss(DecoderFreeWorldModelLoss):
             )
         if lambda_reco is not None:
             check_number("lambda_reco", lambda_reco, low=0)
-        settings = ReconstructionConfig.merged(
+        settings = ReconstructionSettings.merged(
             settings, lambda_reconstruction=lambda_reconstruction if lambda_reco is None else lambda_reco,
             owner=type(self).__name__,
         )

@@ -1,9 +1,8 @@
 """The weights of the world-model losses as loss buffers.
 
-:class:`~torchrl_r2.loss_settings.WorldModelWeights` (re-exported here) holds the
-coefficients every world-model loss shares; it lives in
-:mod:`torchrl_r2.loss_settings`, below the losses, because the learner's config
-takes its defaults from it.
+:class:`~torchrl_r2.settings.WorldModelWeights` holds the
+coefficients every world-model loss shares; it lives in :mod:`torchrl_r2.settings`,
+with the learner's loss-weight table (:class:`~torchrl_r2.settings.LossWeights`).
 
 The losses keep their coefficients as buffers (:func:`register_coefficients`),
 as TorchRL's ``LossModule.register_coeff_buffer`` does: they follow ``.to()``, a
@@ -18,9 +17,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from torchrl_r2.loss_settings import WorldModelWeights
-
-__all__ = ["WorldModelWeights", "register_coefficients"]
+__all__ = ["register_coefficients"]
 
 
 def register_coefficients(module: nn.Module, **coefficients: float) -> None:

@@ -115,18 +115,3 @@ def resolve_auto_resume(train: TrainConfig) -> TrainConfig:
     resume = train.run_dir if _has_checkpoint(Path(train.run_dir)) else ""
     return dataclasses.replace(train, resume=resume)
 
-
-def __getattr__(name: str):
-    # Deprecated for one release: train_or_resume lives in torchrl_r2.training.recipe, which imports the
-    # Trainer (that imports this module); importlib keeps this shim out of the import graph.
-    if name == "train_or_resume":
-        import importlib
-        import warnings
-
-        warnings.warn(
-            "torchrl_r2.training.autoresume.train_or_resume moved to torchrl_r2.training.recipe.train_or_resume.",
-            DeprecationWarning,
-            stacklevel=2,
-        )
-        return importlib.import_module("torchrl_r2.training.recipe").train_or_resume
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -31,12 +31,14 @@ from __future__ import annotations
 import multiprocessing
 import os
 import pickle
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
 from torchrl.collectors import AsyncCollector, BaseCollector, Collector
 from torchrl.weight_update import SharedMemWeightSyncScheme
+
+from torchrl_r2.registry import Registry
 
 __all__ = [
     "COLLECTION_MODES",
@@ -75,58 +77,35 @@ class CollectionMode:
     own_process: bool = False
 
 
-class _Registry:
-    """The registered modes by name; ``in``, iteration and ``repr`` see the names only."""
-
-    def __init__(self):
-        self._modes: dict[str, CollectionMode] = {}
-
-    def __contains__(self, name: object) -> bool:
-        return name in self._modes
-
-    def __iter__(self) -> Iterator[str]:
-        return iter(self._modes)
-
-    def __len__(self) -> int:
-        return len(self._modes)
-
-    def __repr__(self) -> str:
-        return repr(tuple(self._modes))
+#: The registered ``train.collection`` modes by name (``"sync"``, ``"async"``, then any registered since).
+COLLECTION_MODES: Registry[CollectionMode] = Registry(CollectionMode, label="collection={!r}", callables=("build",))
 
 
-#: The registered ``train.collection`` names (``"sync"``, ``"async"``, then any registered since).
-COLLECTION_MODES = _Registry()
-
-
-def register_collection_mode(mode: CollectionMode) -> CollectionMode:
+def register_collection_mode(mode: CollectionMode, *, replace: bool = False) -> CollectionMode:
     """Add a collection mode; its name becomes a valid ``train.collection``.
 
     Raises:
-        ValueError: the name is registered already.
+        ValueError: the name is registered already (without ``replace``).
 
     Examples:
         >>> from torchrl.collectors import Collector
         >>> mode = register_collection_mode(CollectionMode("sync_copy", Collector))
         >>> "sync_copy" in COLLECTION_MODES
         True
-        >>> unregister_collection_mode("sync_copy")
+        >>> unregister_collection_mode("sync_copy") is mode
+        True
     """
-    if mode.name in COLLECTION_MODES:
-        raise ValueError(f"collection mode {mode.name!r} is already registered.")
-    COLLECTION_MODES._modes[mode.name] = mode
-    return mode
+    return COLLECTION_MODES.register(mode, replace=replace)
 
 
-def unregister_collection_mode(name: str) -> None:
-    """Remove a registered mode (tests, notebooks)."""
-    COLLECTION_MODES._modes.pop(name, None)
+def unregister_collection_mode(name: str) -> CollectionMode:
+    """Remove a registered mode and return it (tests, notebooks)."""
+    return COLLECTION_MODES.unregister(name)
 
 
 def get_collection_mode(name: str) -> CollectionMode:
     """The mode registered as ``name``; an unknown one raises ``ValueError`` listing the registered names."""
-    if name not in COLLECTION_MODES:
-        raise ValueError(f"collection={name!r} is unknown; choose one of {COLLECTION_MODES}.")
-    return COLLECTION_MODES._modes[name]
+    return COLLECTION_MODES.get(name)
 
 
 def _check_sendable(**parts) -> None:

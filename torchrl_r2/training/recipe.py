@@ -13,37 +13,76 @@ recipe then runs :func:`train_or_resume`.
 """
 from __future__ import annotations
 
+import dataclasses
 import logging
+from collections.abc import Sequence
 from pathlib import Path
 
 from hydra.core.config_store import ConfigStore
+from hydra.core.override_parser.overrides_parser import OverridesParser
+from omegaconf import MISSING, OmegaConf
 
-from torchrl_r2.config import R2DreamerConfig
+from torchrl_r2.config import R2DreamerConfig, import_method_modules
+from torchrl_r2.methods import METHODS
 from torchrl_r2.training.autoresume import AUTO, finished_summary, resolve_auto_resume
 from torchrl_r2.training.run_config import TrainConfig, recipe_defaults
 from torchrl_r2.training.trainer import Trainer
 
-__all__ = ["RECIPE", "register_recipe", "train_or_resume"]
+__all__ = ["METHOD_GROUP", "RECIPE", "method_modules_in", "register_recipe", "train_or_resume"]
 
 log = logging.getLogger(__name__)
 
 #: The name the recipe's YAML puts first in its defaults list.
 RECIPE = "recipe"
+#: The config group of the representation method: one option per registered method.
+METHOD_GROUP = "model/method"
 
 
-def register_recipe(name: str = RECIPE) -> None:
-    """Store the recipe's schema in Hydra's ``ConfigStore`` under ``name`` (call before ``hydra.main`` runs).
+def register_recipe(name: str = RECIPE, method_modules: Sequence[str] = ()) -> None:
+    """Store the recipe's schema and its method group in Hydra's ``ConfigStore`` (call before ``hydra.main`` runs).
+
+    Args:
+        name (str, optional): The schema's name. Defaults to :data:`RECIPE`.
+        method_modules (sequence of str, optional): Modules to import first, which
+            register methods from outside the package (:func:`method_modules_in`).
+            Defaults to ``()``.
 
     Examples:
         >>> from hydra.core.config_store import ConfigStore
         >>> register_recipe()
         >>> node = ConfigStore.instance().load("recipe.yaml").node
-        >>> node.model.rep_loss, node.model.dreamer_pro.num_prototypes, node.train.steps, node.run_dir
-        ('r2dreamer', 2500, 1010000, None)
+        >>> node.defaults, node.train.steps, node.run_dir
+        (['_self_', {'model/method': 'r2dreamer'}], 1010000, None)
+        >>> ConfigStore.instance().load("model/method/dreamerpro.yaml").node.num_prototypes
+        2500
     """
+    import_method_modules(tuple(method_modules))
+    store = ConfigStore.instance()
+    for method in METHODS.values():  # typed: Hydra checks model.method.* overrides against each
+        store.store(group=METHOD_GROUP, name=method.name, node=method.settings)
     tree = recipe_defaults()
-    tree["model"] = R2DreamerConfig.recipe_schema()  # typed: Hydra checks model.* overrides against it
-    ConfigStore.instance().store(name=name, node=tree)
+    model = OmegaConf.structured(R2DreamerConfig)  # typed: Hydra checks model.* overrides against it
+    model.method = MISSING  # the group's option fills it in (a node of the default's type would refuse the others)
+    default = next(f for f in dataclasses.fields(R2DreamerConfig) if f.name == "method").default_factory()
+    tree["model"] = model
+    store.store(name=name, node={"defaults": ["_self_", {METHOD_GROUP: default.name}], **tree})
+
+
+def method_modules_in(overrides: Sequence[str]) -> tuple[str, ...]:
+    """The modules that ``model.method_modules=[...]`` names among Hydra command-line overrides.
+
+    Examples:
+        >>> method_modules_in(["env.task=walker_walk", "model.method_modules=[my_methods.cosine]"])
+        ('my_methods.cosine',)
+        >>> method_modules_in(["-m", "seed=0,1"])
+        ()
+    """
+    found: tuple[str, ...] = ()
+    candidates = [item for item in overrides if item.lstrip("+~").startswith("model.method_modules=")]
+    for override in OverridesParser.create().parse_overrides(candidates):
+        value = override.value()
+        found = tuple(value) if isinstance(value, list) else (value,)
+    return found
 
 
 def train_or_resume(model_config: R2DreamerConfig, config: TrainConfig) -> dict:

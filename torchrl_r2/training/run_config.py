@@ -6,22 +6,22 @@ and the run-wide settings at the top, as ``examples/configs/config.yaml`` does:
 ``cfg.checkpoint.keep``, ``cfg.seed``. The same path sets a value on the command line
 (``train.steps=1000``) and names it in ``config.json`` and in every error message.
 
-Run directories written before this layout (a flat ``"train"`` entry: ``frames``,
-``eval_every``, ...) still load: :func:`upgrade_saved` maps them through
-:data:`FLAT_NAMES`.
+Run directories written by earlier layouts still load:
+:func:`~torchrl_r2.training.saved_configs.upgrade_saved` maps them onto this one.
+:func:`check_compatible` holds every rule that ties the method to the run.
 """
 from __future__ import annotations
 
 import dataclasses
 import json
 import math
-import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
 
 from torchrl_r2.config import R2DreamerConfig
+from torchrl_r2.methods import get_method
 from torchrl_r2.training.run_settings import (
     COLLECTION_MODES,
     ENV_BACKENDS,
@@ -38,16 +38,14 @@ from torchrl_r2.training.run_settings import (
 __all__ = [
     "COLLECTION_MODES",
     "ENV_BACKENDS",
-    "FLAT_NAMES",
     "GROUPS",
     "LOGGER_BACKENDS",
     "TrainConfig",
+    "check_compatible",
     "check_device",
     "configs_from_dict",
     "recipe_defaults",
-    "recipe_keys",
     "saved_config",
-    "upgrade_saved",
 ]
 
 #: The recipe's groups and their dataclasses, in the order of ``TrainConfig``.
@@ -216,66 +214,6 @@ class TrainConfig:
             (tree.setdefault(group[0], {}) if group else tree)[key] = value
         return cls.from_tree(tree)
 
-    @classmethod
-    def from_flat(cls, **flat) -> TrainConfig:
-        """Deprecated: build from the flat names of torchrl-r2 before the grouped layout.
-
-        ``frames`` is ``train.steps``, ``eval_every`` ``eval.every`` and so on
-        (:data:`FLAT_NAMES`). It warns, and goes in the next release: write
-        ``TrainConfig(train=TrainSettings(steps=...))`` or :meth:`from_tree`.
-
-        Examples:
-            >>> import warnings
-            >>> with warnings.catch_warnings():
-            ...     warnings.simplefilter("ignore", DeprecationWarning)
-            ...     TrainConfig.from_flat(task="cartpole_balance", frames=1000).train.steps
-            1000
-        """
-        warnings.warn(
-            "TrainConfig.from_flat is deprecated: build TrainConfig(env=RunEnvSettings(...), "
-            "train=TrainSettings(...), ...) or TrainConfig.from_tree({...}).",
-            DeprecationWarning,
-            stacklevel=2,
-        )
-        return cls.from_overrides(_paths_from_flat(flat))
-
-
-#: The eight settings whose flat name was not their name in the recipe group.
-_RENAMED = {
-    "train.steps": "frames", "env.backend": "env_backend", "eval.every": "eval_every",
-    "eval.episodes": "eval_episodes", "eval.background": "eval_background",
-    "checkpoint.every": "checkpoint_every", "checkpoint.keep": "keep_checkpoints", "logger.backend": "logger",
-}
-
-
-#: Settings added after the grouped layout: no old ``config.json`` holds them, so they have no flat name.
-_NEWER_THAN_FLAT = frozenset({"env.shadow_size", "eval.random_episodes"})
-
-
-def _flat_names() -> dict[str, str]:
-    names = {}
-    for group, cls in GROUPS.items():
-        for item in dataclasses.fields(cls):
-            path = f"{group}.{item.name}"
-            if path not in _NEWER_THAN_FLAT:
-                names[_RENAMED.get(path, item.name)] = path
-    for item in dataclasses.fields(TrainConfig):
-        if item.name not in GROUPS:
-            names[item.name] = item.name
-    return names
-
-
-#: The flat field names of ``TrainConfig`` before the grouped layout -> their recipe path
-#: (``"frames": "train.steps"``); how :func:`upgrade_saved` reads an old ``config.json``.
-FLAT_NAMES: dict[str, str] = _flat_names()
-
-
-def _paths_from_flat(flat: dict) -> dict:
-    unknown = sorted(set(flat) - set(FLAT_NAMES))
-    if unknown:
-        raise TypeError(f"unknown flat TrainConfig fields {unknown}; expected some of {sorted(FLAT_NAMES)}.")
-    return {FLAT_NAMES[name]: value for name, value in flat.items()}
-
 
 def saved_config(model_config: R2DreamerConfig, config: TrainConfig) -> dict:
     """The run's two configs as ``config.json`` and checkpoints hold them: the recipe's tree, as JSON data.
@@ -291,44 +229,35 @@ def saved_config(model_config: R2DreamerConfig, config: TrainConfig) -> dict:
     return json.loads(json.dumps(tree, default=str))
 
 
-def upgrade_saved(saved: dict) -> dict:
-    """A saved run config (``config.json``, a checkpoint's ``"config"``) in the grouped layout.
+def check_compatible(model: R2DreamerConfig, train: TrainConfig) -> None:
+    """Every rule that ties the representation method to the run; raise one error naming the settings.
 
-    An old layout (``{"model": ..., "train": {"task", "frames", ...}}``, flat) is mapped
-    through :data:`FLAT_NAMES`; the grouped layout comes back as it is.
+    - A pixels-only method (DreamerPro) needs ``env.from_pixels=True``.
+    - A method that augments its own inputs (DreamerPro) refuses ``train.random_shift``.
 
-    Examples:
-        >>> old = {"model": {"size": "tiny"}, "train": {"task": "hopper_hop", "frames": 500, "seed": 3}}
-        >>> new = upgrade_saved(old)
-        >>> new["env"]["task"], new["train"]["steps"], new["seed"], new["model"]
-        ('hopper_hop', 500, 3, {'size': 'tiny'})
-    """
-    train = saved.get("train") or {}
-    if "env" in saved or set(train) <= {item.name for item in dataclasses.fields(TrainSettings)}:
-        return saved
-    tree: dict = {key: value for key, value in saved.items() if key != "train"}
-    for path, value in _paths_from_flat(train).items():
-        *group, key = path.split(".")
-        (tree.setdefault(group[0], {}) if group else tree)[key] = value
-    return tree
-
-
-def recipe_keys() -> dict[str, str]:
-    """Deprecated: the flat ``TrainConfig`` field names of before -> their recipe path (:data:`FLAT_NAMES`).
-
-    The fields now carry their recipe path (``cfg.train.steps``); this mapping only
-    translates old names, and goes in the next release.
+    The method itself is checked by the config (a registered name, settings of its
+    class); ``train.random_shift`` against the observations by :class:`TrainConfig`.
 
     Examples:
-        >>> import warnings
-        >>> with warnings.catch_warnings():
-        ...     warnings.simplefilter("ignore", DeprecationWarning)
-        ...     recipe_keys()["frames"]
-        'train.steps'
+        >>> from torchrl_r2 import R2DreamerConfig
+        >>> from torchrl_r2.training import RunEnvSettings
+        >>> run = TrainConfig(env=RunEnvSettings(task="cartpole_balance", from_pixels=False))
+        >>> check_compatible(R2DreamerConfig(method="dreamerpro"), run)
+        Traceback (most recent call last):
+        ...
+        ValueError: model.method='dreamerpro' (DreamerPro) augments images and needs pixel observations; got env.from_pixels=False.
     """
-    warnings.warn("recipe_keys is deprecated: TrainConfig's fields are their recipe paths; see FLAT_NAMES.",
-                  DeprecationWarning, stacklevel=2)
-    return dict(FLAT_NAMES)
+    method = get_method(model.method.name)
+    if method.pixels_only and not train.env.from_pixels:
+        raise ValueError(
+            f"model.method={method.name!r} ({method.title}) augments images and needs pixel observations; "
+            f"got env.from_pixels={train.env.from_pixels}."
+        )
+    if method.augments_itself and train.train.random_shift:
+        raise ValueError(
+            f"train.random_shift={train.train.random_shift} with model.method={method.name!r}: {method.title} "
+            "already augments its own inputs; set train.random_shift=0."
+        )
 
 
 def check_device(device: str) -> None:
@@ -354,8 +283,8 @@ def recipe_defaults() -> dict:
 
     Examples:
         >>> tree = recipe_defaults()
-        >>> tree["train"]["steps"], tree["eval"]["every"], tree["model"]["dreamer_pro"]["shift"]
-        (1010000, 10000, 3)
+        >>> tree["train"]["steps"], tree["eval"]["every"], tree["model"]["method"]["name"]
+        (1010000, 10000, 'r2dreamer')
     """
     tree: dict = {"model": dataclasses.asdict(R2DreamerConfig())}
     for name, group in GROUPS.items():
@@ -377,7 +306,8 @@ def configs_from_dict(cfg: dict, *, run_dir: str | None = None):
         run_dir (str, optional): Used when ``cfg["run_dir"]`` is empty.
 
     Returns:
-        ``(R2DreamerConfig, TrainConfig)``, both validated.
+        ``(R2DreamerConfig, TrainConfig)``, both validated, and compatible
+        (:func:`check_compatible`).
 
     Examples:
         >>> model, train = configs_from_dict({"model": {"size": "tiny"}, "train": {"steps": 1000}})
@@ -392,5 +322,6 @@ def configs_from_dict(cfg: dict, *, run_dir: str | None = None):
         tree["run_dir"] = str(path.parent.parent if (path / "state.pt").is_file() else path)
     if not tree.get("run_dir"):
         tree["run_dir"] = run_dir or TrainConfig.run_dir
-    model = R2DreamerConfig.from_recipe(cfg.get("model") or {})
-    return model, TrainConfig.from_tree(tree)
+    model, train = R2DreamerConfig(**(cfg.get("model") or {})), TrainConfig.from_tree(tree)
+    check_compatible(model, train)
+    return model, train

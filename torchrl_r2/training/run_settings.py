@@ -328,7 +328,7 @@ class EvalSettings(_Group):
         video_every (int): Write an eval video every this many evaluations (``0``:
             never). Defaults to ``5``.
         background (bool): Run the periodic evaluations in their own process
-            (:class:`~torchrl_r2.training.eval_process.EvalProcess`) on a copy of the
+            (:class:`~torchrl_r2.training.eval.EvalProcess`) on a copy of the
             weights, so that training does not stop for them; each keeps the frame
             count it was requested at, and gives the same returns as in the training
             process (the same weights, env seeds and random state). A checkpoint and

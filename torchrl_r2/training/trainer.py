@@ -35,7 +35,6 @@ from torchrl_r2.config import R2DreamerConfig
 from torchrl_r2.cpu_memory import retain_freed_memory
 from torchrl_r2.envs import FAULT_KEY
 from torchrl_r2.precision import resolve_mixed_precision
-from torchrl_r2.registry import get_method
 from torchrl_r2.training.autoresume import resolve_auto_resume
 from torchrl_r2.training.callbacks import LoopCallbacks, LoopEvent
 from torchrl_r2.training.checkpoint import resolve_checkpoint
@@ -47,7 +46,7 @@ from torchrl_r2.training.loop_log import LogMark, finished_returns, loop_scalars
 from torchrl_r2.training.progress import RunCounters, Schedules
 from torchrl_r2.training.replay import make_replay_buffer, replay_device, sample_rows, write_back
 from torchrl_r2.training.run_checkpoint import CheckpointedRun
-from torchrl_r2.training.run_config import TrainConfig, check_device
+from torchrl_r2.training.run_config import TrainConfig, check_compatible, check_device
 from torchrl_r2.training.run_env import agent_shapes, make_run_env
 from torchrl_r2.transforms import RandomShift
 
@@ -101,12 +100,7 @@ class Trainer(CheckpointedRun):
         model_config.validate()
         config.validate()
         check_device(config.device)
-        method = get_method(model_config.rep_loss)
-        if config.train.random_shift and method.augments_itself:
-            raise ValueError(
-                f"train.random_shift={config.train.random_shift} with model.rep_loss={model_config.rep_loss!r}: "
-                f"{method.title} already augments its own inputs; set train.random_shift=0."
-            )
+        check_compatible(model_config, config)
         config = resolve_auto_resume(config)  # resume="auto": this run directory's newest checkpoint, if any
         if config.resume:
             resolve_checkpoint(config.resume)  # a bad path fails before any heavy work
@@ -170,7 +164,7 @@ class Trainer(CheckpointedRun):
             config,
             self.run_dir,
             self.counters.schedules.eval,
-            title=f"{config.env.task} ({model_config.rep_loss})",
+            title=f"{config.env.task} ({model_config.method.name})",
             logger=self.logger,
             on_record=self._evaluated,
         )

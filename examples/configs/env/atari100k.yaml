@@ -17,4 +17,4 @@ eval:
   final_episodes: 100
 hydra:
   run:
-    dir: runs/atari100k/${env.task}/${model.method}/seed${seed}_${now:%Y%m%d-%H%M%S}
+    dir: runs/atari100k/${env.task}/${model.method.name}/seed${seed}_${now:%Y%m%d-%H%M%S}

@@ -11,4 +11,4 @@ model:
   size: 200M
 hydra:
   run:
-    dir: runs/crafter/${env.task}/${model.method}/seed${seed}_${now:%Y%m%d-%H%M%S}
+    dir: runs/crafter/${env.task}/${model.method.name}/seed${seed}_${now:%Y%m%d-%H%M%S}

@@ -17,4 +17,4 @@ logger:
   log_every: 2500
 hydra:
   run:
-    dir: runs/memorymaze/${env.task}/${model.method}/seed${seed}_${now:%Y%m%d-%H%M%S}
+    dir: runs/memorymaze/${env.task}/${model.method.name}/seed${seed}_${now:%Y%m%d-%H%M%S}

@@ -6,4 +6,4 @@ env:
   task: assembly-v3        # any of torchrl_r2.envs.METAWORLD_TASKS ("assembly" works too)
 hydra:
   run:
-    dir: runs/metaworld/${env.task}/${model.method}/seed${seed}_${now:%Y%m%d-%H%M%S}
+    dir: runs/metaworld/${env.task}/${model.method.name}/seed${seed}_${now:%Y%m%d-%H%M%S}

@@ -11,5 +11,5 @@ hydra:
   sweeper:
     params:
       env.task: ball_in_cup_catch_subtle,cartpole_swingup_subtle,finger_turn_subtle,point_mass_subtle,reacher_subtle
-      model.rep_loss: r2dreamer,dreamer,infonce,dreamerpro
+      model/method: r2dreamer,dreamer,infonce,dreamerpro
       seed: 0,100,200,300,400

@@ -13,5 +13,5 @@ hydra:
   sweeper:
     params:
       env.task: acrobot_swingup,ball_in_cup_catch,cartpole_balance,cartpole_balance_sparse,cartpole_swingup,cartpole_swingup_sparse,cheetah_run,finger_spin,finger_turn_easy,finger_turn_hard,hopper_hop,hopper_stand,pendulum_swingup,quadruped_run,quadruped_walk,reacher_easy,reacher_hard,walker_run,walker_stand,walker_walk
-      model.rep_loss: r2dreamer,dreamer,infonce,dreamerpro
+      model/method: r2dreamer,dreamer,infonce,dreamerpro
       seed: 0,100,200,300,400

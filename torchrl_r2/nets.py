@@ -1,7 +1,9 @@
-"""Build every network of the learner and wire them into TensorDict modules.
+"""Build every network of the learner from its config and wire them into TensorDict modules.
 
-:class:`DreamerNets` owns the parameters (encoder, RSSM prior and posterior,
-projector or decoder, reward and continue heads, actor, critic). Its methods
+:class:`DreamerNets` owns the parameters (encoder, RSSM prior and posterior, the
+method's own networks: a projector, a decoder or prototype heads; reward and continue
+heads, actor, critic). It reads the config once, here, above the layers of networks
+(:mod:`torchrl_r2.modules`) and methods (:mod:`torchrl_r2.methods`). Its methods
 return the TensorDict views that TorchRL's DreamerV3 classes consume; every view
 shares the same parameters, so one optimiser over :class:`DreamerNets` (or over
 the loss module) trains all of them.
@@ -19,8 +21,6 @@ root and the observation under ``"next"``; the world model writes
 """
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import torch
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torch import nn
@@ -33,24 +33,21 @@ from torchrl.modules import (
     WorldModelWrapper,
 )
 
+from torchrl_r2.config import R2DreamerConfig
+from torchrl_r2.methods import NetworkSizes, RepresentationMethod, get_method
 from torchrl_r2.modules.action_space import ActionSpace
 from torchrl_r2.modules.actor import DreamerV3ContinuousActor, DreamerV3OneHotActor
 from torchrl_r2.modules.encoder import ReferenceImageEncoder
 from torchrl_r2.modules.proprio_encoder import ProprioEncoder
-from torchrl_r2.modules.stride_encoder import StrideTwoImageEncoder
-from torchrl_r2.modules.rssm import R2RSSMPosterior, R2RSSMPrior, R2RSSMRollout
-from torchrl_r2.methods.registry import RepresentationMethod, get_method
 from torchrl_r2.modules.rms_norm import use_fast_rms_norm
-
-if TYPE_CHECKING:
-    from torchrl_r2.config import R2DreamerConfig
-    from torchrl_r2.loss_settings import MethodSettings
+from torchrl_r2.modules.rssm import R2RSSMPosterior, R2RSSMPrior, R2RSSMRollout
+from torchrl_r2.modules.stride_encoder import StrideTwoImageEncoder
 
 __all__ = ["DreamerNets", "make_world_model"]
 
 _NEXT_FEATURES = [("next", "state"), ("next", "belief")]
 _FEATURES = ["state", "belief"]
-#: The networks every method shares (a method's head takes another name).
+#: The networks every method shares (a method's own network takes another name).
 _SHARED_NETWORKS = ("encoder", "prior", "posterior", "reward", "cont", "actor", "value", "two_hot")
 
 
@@ -65,9 +62,9 @@ class DreamerNets(nn.Module):
     """All trainable networks of R2-Dreamer (or a baseline) for one environment.
 
     Args:
-        config (R2DreamerConfig): Sizes and options (``rep_loss`` names the
-            registered method whose heads are built: the projector, the decoder, the
-            prototype heads or none; ``encoder`` picks the CNN).
+        config (R2DreamerConfig): Sizes and options (``method`` names the registered
+            method whose networks are built: the projector, the decoder, the prototype
+            heads or none; ``encoder`` picks the CNN).
         action_dim (int, optional): Size ``A`` of a continuous action, in ``[-1, 1]``.
         observation_shape (tuple[int, ...], optional): ``(C, H, W)`` uint8 pixels
             (read from ``"pixels"``) or ``(O,)`` float vectors (read from
@@ -79,9 +76,6 @@ class DreamerNets(nn.Module):
             ``Bounded`` the continuous one, ``OneHot`` / ``Categorical`` /
             ``MultiOneHot`` / ``MultiCategorical`` the one-hot one. Give exactly one
             of the two.
-        method (RepresentationMethod, optional): The registry entry of
-            ``config.rep_loss``, when the caller has looked it up already
-            (:func:`~torchrl_r2.make_agent` does, once). Defaults to ``None``: looked up here.
 
     Attributes:
         encoder, prior, posterior, reward, cont, actor, value: the networks
@@ -91,18 +85,16 @@ class DreamerNets(nn.Module):
         :class:`~torchrl_r2.modules.DreamerV3ContinuousActor` or
         :class:`~torchrl_r2.modules.DreamerV3OneHotActor`);
         projector (``"r2dreamer"``, ``"infonce"``), decoder (``"dreamer"``) and
-        prototype_heads (``"dreamerpro"``) are ``None`` when ``rep_loss`` has no
-        use for them; a registered method's other heads are attributes by their name.
-        method (RepresentationMethod): The registry entry of ``config.rep_loss``.
-        method_settings (MethodSettings or None): Its settings in ``config``
-            (``config.settings_of(method)``), which its heads and loss are built from.
+        prototype_heads (``"dreamerpro"``) are ``None`` when the method has no
+        use for them; a registered method's other networks are attributes by their name.
+        method (RepresentationMethod): The registry entry of ``config.method``.
         action_space (ActionSpace): The kind and sizes of the actions.
         observation_key (str): ``"pixels"`` or ``"observation"``.
+        sizes (NetworkSizes): The shared networks' sizes, which the method's networks are built to.
         action_dim, state_dim, belief_dim, embed_dim (int): ``A``, ``S*K``, ``D``, ``E``.
 
     Examples:
-        >>> from torchrl_r2 import R2DreamerConfig
-        >>> from torchrl_r2.modules import DreamerNets
+        >>> from torchrl_r2 import DreamerNets, R2DreamerConfig
         >>> nets = DreamerNets(R2DreamerConfig(size="tiny"), action_dim=2)
         >>> nets.state_dim, nets.belief_dim, nets.embed_dim
         (128, 256, 512)
@@ -120,17 +112,8 @@ class DreamerNets(nn.Module):
         observation_shape: tuple[int, ...] = (3, 64, 64),
         *,
         action_spec: TensorSpec | None = None,
-        method: RepresentationMethod | None = None,
     ):
         super().__init__()
-        if method is None:
-            method = get_method(config.rep_loss)
-        elif method.name != config.rep_loss:
-            raise ValueError(f"method {method.name!r} is not config.rep_loss={config.rep_loss!r}.")
-        self.method = method
-        self.method_settings: MethodSettings | None = config.settings_of(method)
-        self.action_space = ActionSpace.resolve(action_dim, action_spec)
-        action_dim = self.action_space.dim
         observation_shape = tuple(observation_shape)
         if len(observation_shape) not in (1, 3):
             raise ValueError(
@@ -138,66 +121,29 @@ class DreamerNets(nn.Module):
                 f"{observation_shape}."
             )
         self.config = config
-        self.action_dim = action_dim
+        self.method: RepresentationMethod = get_method(config.method.name)
+        self.action_space = ActionSpace.resolve(action_dim, action_spec)
+        self.action_dim = self.action_space.dim
         self.observation_shape = observation_shape
         self.from_pixels = len(observation_shape) == 3
         self.observation_key = "pixels" if self.from_pixels else "observation"
         size = config.model
         self.state_dim = size.stoch * size.classes
         self.belief_dim = size.deter
-        feature_dim = self.state_dim + self.belief_dim
-
+        # The build order is the parameters' draw order from the global RNG.
         self.encoder = self._make_encoder()
-        self.embed_dim = (
-            self.encoder.output_features(observation_shape)
-            if self.from_pixels
-            else self.encoder.output_features()
+        self.embed_dim = self.encoder.output_features(*((observation_shape,) if self.from_pixels else ()))
+        self.prior, self.posterior = self._make_rssm()
+        self.sizes = NetworkSizes(
+            self.state_dim, self.belief_dim, self.embed_dim, observation_shape, size.units, config.mlp_layers,
+            size.cnn_depth, config.cnn_mults, config.cnn_kernel, size.blocks,
         )
-        self.prior = R2RSSMPrior(
-            action_shape=(action_dim,),
-            action_dim=action_dim,
-            hidden_dim=size.hidden,
-            rnn_hidden_dim=size.deter,
-            num_categoricals=size.stoch,
-            num_classes=size.classes,
-            recurrent_model="block_gru",
-            num_blocks=size.blocks,
-            num_layers=1,
-            prior_num_layers=2,
-            unimix=config.unimix,
-            straight_through=config.straight_through,
-        )
-        self.posterior = R2RSSMPosterior(
-            hidden_dim=size.hidden,
-            num_categoricals=size.stoch,
-            num_classes=size.classes,
-            rnn_hidden_dim=size.deter,
-            obs_embed_dim=self.embed_dim,
-            use_rms_norm=True,
-            num_layers=1,
-            unimix=config.unimix,
-            straight_through=config.straight_through,
-        )
-        # The representation method's own networks (its registry entry's heads), here in the
-        # build order: parameter initialisation draws from the global RNG.
-        self.projector = self.decoder = self.prototype_heads = None
-        for head in method.heads:
-            if head.name in _SHARED_NETWORKS or getattr(self, head.name, None) is not None:
-                raise ValueError(
-                    f"rep_loss={config.rep_loss!r} has a head named {head.name!r}, which DreamerNets "
-                    "uses itself."
-                )
-            setattr(self, head.name, head.build(self, self.method_settings))
-        self.reward = DreamerV3MLP(
-            feature_dim, 255, depth=config.head_layers, num_cells=size.units, outscale=0.0
-        )
-        self.cont = DreamerV3MLP(
-            feature_dim, 1, depth=config.head_layers, num_cells=size.units, outscale=1.0
-        )
-        self.actor = self._make_actor(feature_dim)
-        self.value = DreamerV3MLP(
-            feature_dim, 255, depth=config.mlp_layers, num_cells=size.units, outscale=0.0
-        )
+        self._make_method_networks()
+        features = self.sizes.feature_dim
+        self.reward = DreamerV3MLP(features, 255, depth=config.head_layers, num_cells=size.units, outscale=0.0)
+        self.cont = DreamerV3MLP(features, 1, depth=config.head_layers, num_cells=size.units, outscale=1.0)
+        self.actor = self._make_actor(features)
+        self.value = DreamerV3MLP(features, 255, depth=config.mlp_layers, num_cells=size.units, outscale=0.0)
         self.two_hot = SymExpTwoHot(255)
         # TorchRL's norm modules -> ours (same weights; fewer passes on CPU, F.rms_norm elsewhere)
         use_fast_rms_norm(self)
@@ -215,6 +161,45 @@ class DreamerNets(nn.Module):
             mults=config.cnn_mults,
             kernel_size=config.cnn_kernel,
         )
+
+    def _make_rssm(self) -> tuple[R2RSSMPrior, R2RSSMPosterior]:
+        config, size = self.config, self.config.model
+        sampling = {"unimix": config.unimix, "straight_through": config.straight_through}
+        prior = R2RSSMPrior(
+            action_shape=(self.action_dim,),
+            action_dim=self.action_dim,
+            hidden_dim=size.hidden,
+            rnn_hidden_dim=size.deter,
+            num_categoricals=size.stoch,
+            num_classes=size.classes,
+            recurrent_model="block_gru",
+            num_blocks=size.blocks,
+            num_layers=1,
+            prior_num_layers=2,
+            **sampling,
+        )
+        posterior = R2RSSMPosterior(
+            hidden_dim=size.hidden,
+            num_categoricals=size.stoch,
+            num_classes=size.classes,
+            rnn_hidden_dim=size.deter,
+            obs_embed_dim=self.embed_dim,
+            use_rms_norm=True,
+            num_layers=1,
+            **sampling,
+        )
+        return prior, posterior
+
+    def _make_method_networks(self) -> None:
+        """The method's own networks (its entry's ``networks``), each an attribute by its name."""
+        self.projector = self.decoder = self.prototype_heads = None
+        for network in self.method.networks:
+            if network.name in _SHARED_NETWORKS or getattr(self, network.name, None) is not None:
+                raise ValueError(
+                    f"model.method={self.method.name!r} has a network named {network.name!r}, which DreamerNets "
+                    "uses itself."
+                )
+            setattr(self, network.name, network.build(self.sizes, self.config.method))
 
     def _make_actor(self, feature_dim: int) -> nn.Module:
         config, units, space = self.config, self.config.model.units, self.action_space
@@ -240,14 +225,14 @@ class DreamerNets(nn.Module):
             if module is not None and any(True for _ in module.parameters())
         }
 
-    def _heads(self, features: list) -> list[TensorDictModule]:
+    def _reward_and_continue(self, features: list) -> list[TensorDictModule]:
         return [
             TensorDictModule(self.reward, in_keys=features, out_keys=[("next", "reward_logits")]),
             TensorDictModule(self.cont, in_keys=features, out_keys=[("next", "continue_pred")]),
         ]
 
     def world_model(self) -> TensorDictSequential:
-        """``[B, T]`` sample -> encoder, RSSM posterior rollout, the method's heads, reward and continue."""
+        """``[B, T]`` sample -> encoder, RSSM posterior rollout, the method's networks, reward and continue."""
         obs = ("next", self.observation_key)
         modules = [
             TensorDictModule(self.encoder, in_keys=[obs], out_keys=[("next", "encoded_latents")]),
@@ -265,11 +250,11 @@ class DreamerNets(nn.Module):
                 reset_key="is_init",
             ),
         ]
-        for head in self.method.heads:
-            if head.out_key is not None:
-                module = getattr(self, head.name)
-                modules.append(TensorDictModule(module, in_keys=_NEXT_FEATURES, out_keys=[head.out_key]))
-        return TensorDictSequential(*modules, *self._heads(_NEXT_FEATURES))
+        for network in self.method.networks:
+            if network.out_key is not None:
+                module = getattr(self, network.name)
+                modules.append(TensorDictModule(module, in_keys=_NEXT_FEATURES, out_keys=[network.out_key]))
+        return TensorDictSequential(*modules, *self._reward_and_continue(_NEXT_FEATURES))
 
     def value_model(self) -> TensorDictSequential:
         """``[state, belief]`` -> ``state_value_logits`` (255 bins) and decoded ``state_value``."""
