@@ -215,13 +215,13 @@ def test_a_short_training_run(tmp_path, smoke_train_config):
     model = R2DreamerConfig(size="tiny", imagination_horizon=3, warmup_updates=0)
     train = smoke_train_config(
         "atari_pong", tmp_path, image_size=32, time_limit=200, frames=400, train_ratio=16, eval_every=400,
-        final_episodes=2, random_baseline=True, log_every=200, checkpoint_every=10**9,
+        final_episodes=2, random_baseline=True, random_episodes=3, log_every=200, checkpoint_every=10**9,
     )
     trainer = Trainer(model, train)
     summary = trainer.run()
     assert trainer.agent.nets.action_space.sizes == (6,)
     assert summary["frames"] >= 400 and summary["updates"] > 0 and summary["episodes"] > 0
-    assert len(summary["final_eval"]["returns"]) == 2 and len(summary["random_baseline"]["returns"]) == 2
+    assert len(summary["final_eval"]["returns"]) == 2 and len(summary["random_baseline"]["returns"]) == 3
     assert all(np.isfinite(summary["final_eval"]["returns"]))
     evals = [json.loads(line) for line in (tmp_path / "eval.jsonl").read_text().splitlines()]
     assert evals[-1]["final"]

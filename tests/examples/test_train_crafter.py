@@ -25,7 +25,7 @@ def crafter_run(tmp_path_factory, smoke_train_config):
     model = R2DreamerConfig(size="tiny", encoder="torchrl", imagination_horizon=3, warmup_updates=0, lr=1e-3)
     train = smoke_train_config(
         "crafter_reward", run_dir, time_limit=40, frames=200, train_ratio=8, eval_every=100, final_episodes=2,
-        random_baseline=True, log_every=100, checkpoint_every=1000,
+        random_baseline=True, random_episodes=2, log_every=100, checkpoint_every=1000,
     )
     trainer = Trainer(model, train)
     return run_dir, trainer, trainer.run()

@@ -135,6 +135,7 @@ def _configs(run_dir, **train):
         eval_episodes=1,
         final_episodes=2,
         random_baseline=True,
+        random_episodes=3,
         video_every=1,
         log_every=60,
         checkpoint_every=10**9,
@@ -166,7 +167,7 @@ class TestDiscreteRun:
         assert summary["frames"] >= 120 and summary["updates"] > 0 and summary["episodes"] > 0
         assert len(summary["final_eval"]["returns"]) == 2
         # The random baseline: uniform over the three actions, on the state vector.
-        assert len(summary["random_baseline"]["returns"]) == 2
+        assert len(summary["random_baseline"]["returns"]) == 3
         evals = [json.loads(line) for line in (run_dir / "eval.jsonl").read_text().splitlines()]
         assert evals[0]["frames"] == 0 and evals[-1]["final"]
         assert list((run_dir / "videos").glob("*.gif"))
