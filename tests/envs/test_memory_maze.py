@@ -245,7 +245,7 @@ def test_trainer_runs_on_memory_maze(tmp_path, smoke_train_config):
     model = R2DreamerConfig(size="tiny", imagination_horizon=3, warmup_updates=0, lr=1e-3)
     train = smoke_train_config(
         "memory_maze_9x9", tmp_path, image_size=16, time_limit=60, frames=200, train_ratio=8, eval_every=200,
-        final_episodes=1, random_baseline=True,  # pixels only: the baseline renders
+        final_episodes=1, random_baseline=True, random_episodes=2,  # pixels only: the baseline renders
         log_every=100, checkpoint_every=1000,
     )
     assert train.env.action_repeat == 1
@@ -254,7 +254,7 @@ def test_trainer_runs_on_memory_maze(tmp_path, smoke_train_config):
     assert isinstance(trainer.agent.nets.actor, DreamerV3OneHotActor)
     assert trainer.agent.nets.action_space.sizes == (6,)
     assert summary["frames"] >= 200 and summary["updates"] > 0 and summary["episodes"] >= 3
-    assert len(summary["final_eval"]["returns"]) == len(summary["random_baseline"]["returns"]) == 1
+    assert (len(summary["final_eval"]["returns"]), len(summary["random_baseline"]["returns"])) == (1, 2)
     assert all(torch.isfinite(p).all() for p in trainer.agent.nets.parameters())
 
 

@@ -36,14 +36,15 @@ def test_trainer_logs_eval_success_rate(tmp_path, smoke_train_config):
     train = smoke_train_config(
         "reach-v3", tmp_path, from_pixels=False,  # the state vector: no rendering, so this stays fast
         time_limit=40, frames=120, train_ratio=8, eval_every=100, eval_episodes=2, final_episodes=2,
-        random_baseline=True, log_every=100, checkpoint_every=1000,
+        random_baseline=True, random_episodes=4, log_every=100, checkpoint_every=1000,
     )
     summary = Trainer(model, train).run()
     evals = _evaluations(tmp_path)
     assert [e["frames"] for e in evals] == [0, 100, 120]
     _check_success_entries(evals, episodes=2)
     assert summary["final_eval_success_rate"] == summary["final_eval"]["success_rate"] == evals[-1]["success_rate"]
-    assert summary["random_baseline"]["success_rate"] in (0.0, 0.5, 1.0)
+    assert summary["random_baseline"]["success_rate"] in (0.0, 0.25, 0.5, 0.75, 1.0)
+    assert len(summary["random_baseline"]["successes"]) == 4
     assert summary["updates"] > 0
     assert (tmp_path / "logs" / "scalars" / "eval" / "success_rate.csv").is_file()
 
