@@ -12,6 +12,9 @@
   table follows the code; a field missing from the docstring, a documented name
   that is no field, or a ``Defaults to ``X``.`` that disagrees with the field's
   default is a warning (an error in CI, which builds with ``-W``).
+- ``.. method-settings::`` renders a ``config-fields`` table for the settings of every
+  registered method (:data:`torchrl_r2.methods.METHODS`), in registration order, each
+  under its ``model/method`` option: a method added to the package needs no edit here.
 - ``.. yaml-files:: ../examples/configs`` includes every YAML file under a
   folder, the folder's own first, then each subfolder's, sorted by name.
 - Every name in the ``__all__`` of every ``torchrl_r2`` module must end up
@@ -21,7 +24,7 @@
   field accessors are left out, and a class whose ``__new__`` hides its
   constructor (TorchRL's losses) shows ``__init__``'s signature.
 - A cross-reference to any import path of a documented object resolves to the
-  page that documents it (``torchrl_r2.objectives.world_model.BarlowTwinsWorldModelLoss``
+  page that documents it (``torchrl_r2.objectives.barlow_twins.BarlowTwinsWorldModelLoss``
   finds ``torchrl_r2.objectives.BarlowTwinsWorldModelLoss``); one to a
   ``torchrl_r2`` name that does not exist is a warning.
 """
@@ -157,6 +160,22 @@ class ConfigFields(SphinxDirective):
             else:
                 context["py:module"] = previous
         return [container]
+
+
+class MethodSettings(SphinxDirective):
+    """One ``config-fields`` table per registered method's settings, under its ``model/method`` option."""
+
+    def run(self) -> list[nodes.Node]:
+        from torchrl_r2.methods import METHODS
+
+        lines: list[str] = []
+        for method in METHODS.values():
+            settings = method.settings
+            lines += [f".. rubric:: ``model/method={method.name}`` ({method.title})", "",
+                      f".. config-fields:: {settings.__module__}.{settings.__name__}", ""]
+        container = nodes.container()
+        self.state.nested_parse(StringList(lines, source="<method-settings>"), self.content_offset, container)
+        return container.children
 
 
 class YamlFiles(SphinxDirective):
@@ -441,6 +460,7 @@ def setup(app: Sphinx) -> dict:
     autosummary.WELL_KNOWN_ABBREVIATIONS = (*autosummary.WELL_KNOWN_ABBREVIATIONS, "Eq.")
     app.connect("config-inited", write_api_pages)
     app.add_directive("config-fields", ConfigFields)
+    app.add_directive("method-settings", MethodSettings)
     app.add_directive("yaml-files", YamlFiles)
     app.connect("autodoc-process-docstring", normalise_fields, priority=400)  # napoleon: 500
     app.connect("autodoc-skip-member", skip_tuple_fields)

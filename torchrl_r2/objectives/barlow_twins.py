@@ -165,7 +165,7 @@ class BarlowTwinsWorldModelLoss(DecoderFreeWorldModelLoss):
         redundancy_weight (float, optional): ``alpha``, over ``settings``.
         eps (float, optional): Standardisation epsilon of Barlow Twins, over ``settings``.
         **kwargs: ``weights``, ``num_reward_bins``, ``detach_output``, the
-            :class:`~torchrl_r2.objectives.WorldModelWeights` fields by name and
+            :class:`~torchrl_r2.settings.WorldModelWeights` fields by name and
             every keyword argument of TorchRL's ``DreamerV3ModelLoss``: see
             :class:`DecoderFreeWorldModelLoss`.
 

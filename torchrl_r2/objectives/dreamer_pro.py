@@ -112,7 +112,7 @@ class DreamerProWorldModelLoss(DecoderFreeWorldModelLoss):
         warm_up (int, optional): First steps of each sequence left out of the
             SwAV and temporal terms, over ``settings``.
         **kwargs: ``weights``, ``num_reward_bins``, ``detach_output`` and the
-            :class:`~torchrl_r2.objectives.WorldModelWeights` fields by name: see
+            :class:`~torchrl_r2.settings.WorldModelWeights` fields by name: see
             :class:`~torchrl_r2.objectives.DecoderFreeWorldModelLoss`.
 
     Returns (from ``forward``): ``(losses, posterior)``: the ``[1]`` entries

@@ -44,7 +44,7 @@ class InfoNCEWorldModelLoss(DecoderFreeWorldModelLoss):
             ``InfoNCESettings()``, where the default is written.
         lambda_infonce (float, optional): Weight of InfoNCE, over ``settings``.
         **kwargs: ``weights``, ``num_reward_bins``, ``detach_output`` and the
-            :class:`~torchrl_r2.objectives.WorldModelWeights` fields by name: see
+            :class:`~torchrl_r2.settings.WorldModelWeights` fields by name: see
             :class:`~torchrl_r2.objectives.DecoderFreeWorldModelLoss`.
 
     Returns (from ``forward``): ``(losses, posterior)``. ``losses`` holds the

@@ -150,7 +150,7 @@ class ReconstructionWorldModelLoss(DecoderFreeWorldModelLoss):
         global_average (bool, optional): TorchRL's mean over every element in place
             of the sum over each observation. Defaults to ``False``.
         **kwargs: ``weights``, ``num_reward_bins``, ``detach_output``, the
-            :class:`~torchrl_r2.objectives.WorldModelWeights` fields by name and
+            :class:`~torchrl_r2.settings.WorldModelWeights` fields by name and
             TorchRL's other ``DreamerV3ModelLoss`` arguments: see
             :class:`~torchrl_r2.objectives.DecoderFreeWorldModelLoss`.
 
