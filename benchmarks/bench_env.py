@@ -1,8 +1,8 @@
 """Pixel env throughput: ``make_env`` (DMC, Meta-World, Atari, Crafter or Memory Maze) against the raw simulator loop.
 
 DMC: one agent step of the raw loop is ``action_repeat`` ``env.step`` calls plus one
-``physics.render(size, size, camera_id)`` (the camera ``make_dmc_env`` renders), the least
-work any wrapper can do. Any ``make_dmc_env`` name works, the DMC-Subtle tasks included
+``physics.render(size, size, camera_id)`` (the camera ``make_env`` renders), the least
+work any wrapper can do. Any ``make_env`` name works, the DMC-Subtle tasks included
 (their raw loop steps :func:`~torchrl_r2.envs.load_subtle_env`).
 Meta-World (``--task assembly-v3``): the raw loop is the reference's recipe, the task env
 built with ``render_mode="rgb_array", camera_name="corner2"``, the camera moved, and per

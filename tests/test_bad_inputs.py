@@ -291,14 +291,14 @@ class TestEnvInputs:
 
     def test_fault_wrapper_and_primer_arguments(self):
         pytest.importorskip("dm_control")
-        from torchrl_r2.envs import FaultTolerantEnv, add_state_primer, make_dmc_env
+        from torchrl_r2.envs import FaultTolerantEnv, add_state_primer, make_env
 
         with pytest.raises(ValueError, match=r"state_dim must be a positive int; got 0"):
-            add_state_primer(make_dmc_env("cartpole_balance", from_pixels=False), 0, 4, 1)
+            add_state_primer(make_env("cartpole_balance", from_pixels=False), 0, 4, 1)
         with pytest.raises(TypeError, match=r"max_consecutive_faults must be an int, got 1.5"):
             FaultTolerantEnv(lambda: None, max_consecutive_faults=1.5)
         with pytest.raises(ValueError, match=r"image_size must be a positive int; got 0"):
-            make_dmc_env("cartpole_balance", image_size=0)
+            make_env("cartpole_balance", image_size=0)
 
 
 def _tensor(shape, dtype) -> torch.Tensor:

@@ -22,7 +22,7 @@ from torchrl_r2 import (
     register_method,
 )
 from torchrl_r2.envs import SUITES
-from torchrl_r2.methods import METHODS, MethodNetwork, unregister_method
+from torchrl_r2.methods import METHODS, MethodNetwork
 from torchrl_r2.objectives import DecoderFreeWorldModelLoss
 from torchrl_r2.registry import Registry
 from torchrl_r2.settings import MethodSettings
@@ -111,7 +111,7 @@ def toy():
         )
     )
     yield method
-    unregister_method("toy")
+    METHODS.unregister("toy")
 
 
 def _config(method) -> R2DreamerConfig:
@@ -150,7 +150,7 @@ class TestToyMethod:
     def test_the_names_follow_the_registry(self, toy):
         assert method_names()[-1] == "toy" and get_method("toy") is toy and toy.name == "toy"
         assert _config("toy").method == _ToySettings()
-        unregister_method("toy")
+        METHODS.unregister("toy")
         assert "toy" not in method_names()
         with pytest.raises(ValueError, match=r"model.method='toy' is unknown; choose one of \('r2dreamer'"):
             R2DreamerConfig(method="toy")
@@ -164,7 +164,7 @@ class TestToyMethod:
         try:
             assert before.replace(method="late").method == late.settings()
         finally:
-            unregister_method("late")
+            METHODS.unregister("late")
 
     def test_the_flags_are_checked_for_a_run(self, toy):
         from torchrl_r2.training import RunEnvSettings, TrainConfig, TrainSettings
@@ -197,7 +197,7 @@ class TestRegistration:
             with pytest.raises(ValueError, match="network named 'reward', which DreamerNets uses itself"):
                 DreamerNets(_config("clash"), A)
         finally:
-            unregister_method("clash")
+            METHODS.unregister("clash")
 
     def test_settings_are_a_method_settings_dataclass_that_names_its_method(self):
         with pytest.raises(TypeError, match="settings must be a dataclass subclassing MethodSettings"):
@@ -210,7 +210,7 @@ class TestRegistration:
         with pytest.raises(ValueError, match=r"model.method='vae' is unknown; choose one of \('r2dreamer', 'dreamer'"):
             get_method("vae")
         with pytest.raises(ValueError, match="model.method='vae' is unknown"):
-            unregister_method("vae")
+            METHODS.unregister("vae")
 
 
 class TestBuiltInMethods:

@@ -14,7 +14,7 @@ import pytest
 import torch
 
 from torchrl_r2 import R2DreamerConfig, make_agent, make_sample, method_names
-from torchrl_r2.methods import unregister_method
+from torchrl_r2.methods import METHODS
 
 CONFIGS = Path(__file__).resolve().parents[1] / "examples" / "configs"
 A = 2
@@ -28,7 +28,7 @@ def forget_simclr():
     yield
     sys.modules.pop(MODULE, None)
     if "simclr" in method_names():
-        unregister_method("simclr")
+        METHODS.unregister("simclr")
 
 
 def _updated(config: R2DreamerConfig) -> tuple[dict, torch.nn.Module]:
@@ -71,5 +71,5 @@ def test_trains_through_the_hydra_recipe(forget_simclr):
     assert torch.isfinite(metrics["loss_model_simclr"]) and float(loss.temperature) == 0.25
     # A saved config.json names the module: it loads in a process that never imported it.
     sys.modules.pop(MODULE)
-    unregister_method("simclr")
+    METHODS.unregister("simclr")
     assert R2DreamerConfig(**tree["model"]).method.temperature == 0.25

@@ -265,13 +265,8 @@ def make_agent(
     method = nets.method
     model_updater = method.build_updater(loss_module.model_loss, config.method) if method.build_updater else None
     optimizer = OPTIMIZER_CLASSES[config.optimizer](
-        loss_module.parameters(),
-        lr=config.lr,
-        agc=config.agc,
-        beta1=config.beta1,
-        beta2=config.beta2,
-        eps=config.adam_eps,
-        warmup_steps=config.warmup_updates,
+        loss_module.parameters(), lr=config.lr, agc=config.agc, beta1=config.beta1, beta2=config.beta2,
+        eps=config.adam_eps, warmup_steps=config.warmup_updates,
     )
     stepper = R2DreamerStepper(
         loss_module,
@@ -286,15 +281,8 @@ def make_agent(
     if compile_mode == "regional":
         compile_cells(loss_module, **({"mode": "reduce-overhead"} if cudagraph else {}))
     return R2DreamerAgent(
-        config=config,
-        nets=nets,
-        loss_module=loss_module,
-        optimizer=optimizer,
-        target_updater=target_updater,
-        stepper=stepper,
-        policy=nets.acting_policy(),
-        imagination_env=imagination_env,
-        model_updater=model_updater,
+        config, nets, loss_module, optimizer, target_updater, stepper, nets.acting_policy(), imagination_env,
+        model_updater,
     )
 
 

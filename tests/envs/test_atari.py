@@ -17,7 +17,7 @@ from PIL import Image  # noqa: E402
 
 from torchrl_r2 import R2DreamerConfig  # noqa: E402
 from torchrl_r2.envs import ATARI100K_TASKS, DMC_TASKS, METAWORLD_TASKS, SUITES, make_env, suite_of  # noqa: E402
-from torchrl_r2.envs.atari import AtariEnv, atari_game, is_atari_task, make_atari_env  # noqa: E402
+from torchrl_r2.envs.atari import AtariEnv, atari_game, is_atari_task  # noqa: E402
 from torchrl_r2.training import RunEnvSettings, TrainConfig, Trainer  # noqa: E402
 
 
@@ -207,7 +207,7 @@ class TestSuite:
         assert [atari_game(task) for task in ATARI100K_TASKS[:2]] == ["alien", "amidar"]
         with pytest.raises(ValueError, match="an Atari task is 'atari_<game>'"):
             atari_game("pong")
-        assert make_atari_env("atari_ms_pacman", time_limit=8).rollout(5).shape == (2,)
+        assert make_env("atari_ms_pacman", time_limit=8).rollout(5).shape == (2,)
 
 
 def test_a_short_training_run(tmp_path, smoke_train_config):

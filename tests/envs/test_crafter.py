@@ -1,4 +1,4 @@
-"""Tests for torchrl_r2.envs.crafter: CrafterEnv, make_crafter_env, the suite entry, achievements and the score.
+"""Tests for torchrl_r2.envs.crafter: CrafterEnv, make_env, the suite entry, achievements and the score.
 
 The reference is crafter itself: a raw ``crafter.Env`` with the same seed and the same
 actions must give the same frames, rewards and episode ends. Seed 1 with the actions
@@ -27,7 +27,8 @@ from torchrl_r2.envs.crafter import (  # noqa: E402
     CrafterEnv,
     crafter_score,
     evaluation_crafter_score,
-    make_crafter_env,
+    CRAFTER,
+    build_crafter,
 )
 from torchrl_r2.training.eval import episode_extras  # noqa: E402
 
@@ -112,10 +113,10 @@ class TestSpecsAndKeys:
     def test_no_state_vector(self):
         with pytest.raises(ValueError, match=r"Crafter \('crafter_reward'\) has no state vector"):
             make_env("crafter_reward", from_pixels=False)
-        with pytest.raises(ValueError, match="has no state vector"):
-            make_crafter_env("crafter_reward", from_pixels=False)
+        with pytest.raises(ValueError, match=r"task 'crafter' is in no suite \(did you mean 'crafter_reward'"):
+            make_env("crafter")
         with pytest.raises(ValueError, match="one of the Crafter tasks"):
-            make_crafter_env("crafter")
+            build_crafter("crafter", CRAFTER.resolved())
         with pytest.raises(ValueError, match="image_size must be >= 18 for Crafter"):
             make_env("crafter_reward", image_size=16)
         with pytest.raises(ValueError, match="length .* must be a positive int, got 0"):

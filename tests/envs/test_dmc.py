@@ -1,4 +1,4 @@
-"""Tests for torchrl_r2.envs.make_dmc_env, DMC_TASKS and add_state_primer."""
+"""Tests for torchrl_r2.envs.make_env, DMC_TASKS and add_state_primer."""
 from __future__ import annotations
 
 import os
@@ -19,7 +19,7 @@ import dm_env  # noqa: E402
 from dm_control import suite  # noqa: E402
 
 import torchrl_r2.envs.requirements as requirements_module  # noqa: E402
-from torchrl_r2.envs import DMC_TASKS, add_state_primer, make_dmc_env  # noqa: E402
+from torchrl_r2.envs import DMC_TASKS, add_state_primer, make_env  # noqa: E402
 from torchrl_r2.envs.dmc import DMCEnv, split_dmc_task  # noqa: E402
 
 
@@ -70,7 +70,7 @@ def _count_renders(monkeypatch, env) -> list:
 
 class TestMakeDmcEnv:
     def test_pixel_specs_and_output(self):
-        env = make_dmc_env("walker_walk", image_size=32)
+        env = make_env("walker_walk", image_size=32)
         td = env.rand_step(env.reset())
         assert td["pixels"].dtype == torch.uint8
         assert td["pixels"].shape == (3, 32, 32)
@@ -85,7 +85,7 @@ class TestMakeDmcEnv:
         assert (spec.space.low == -1).all() and (spec.space.high == 1).all()
 
     def test_proprio_specs_and_no_render(self, monkeypatch):
-        env = make_dmc_env("walker_walk", from_pixels=False)
+        env = make_env("walker_walk", from_pixels=False)
         calls = _count_renders(monkeypatch, env)
         td = env.rollout(5)
         assert td["observation"].dtype == torch.float32
@@ -96,12 +96,12 @@ class TestMakeDmcEnv:
 
     @pytest.mark.parametrize("from_pixels", [True, False])
     def test_check_env_specs(self, from_pixels):
-        check_env_specs(make_dmc_env("cartpole_balance", from_pixels=from_pixels, image_size=16))
+        check_env_specs(make_env("cartpole_balance", from_pixels=from_pixels, image_size=16))
 
     @pytest.mark.parametrize("task", ["walker_walk", "quadruped_walk"])
     def test_reward_and_observation_match_raw_dm_control(self, task):
         # quadruped's action bounds are not [-1, 1], so this also checks the action map
-        env = make_dmc_env(task, from_pixels=False, seed=3)
+        env = make_env(task, from_pixels=False, seed=3)
         domain, name = task.split("_")
         raw = suite.load(domain, name, task_kwargs={"random": 3})
         bounds = raw.action_spec()
@@ -126,7 +126,7 @@ class TestMakeDmcEnv:
             td = step_mdp(td)
 
     def test_one_render_per_agent_step(self, monkeypatch):
-        env = make_dmc_env("walker_walk", image_size=24, action_repeat=4)
+        env = make_env("walker_walk", image_size=24, action_repeat=4)
         calls = _count_renders(monkeypatch, env)
         td = env.reset()
         assert len(calls) == 1
@@ -135,7 +135,7 @@ class TestMakeDmcEnv:
         assert calls[0] == ((24, 24), {"camera_id": 0})
 
     def test_truncates_after_time_limit(self):
-        env = make_dmc_env("walker_walk", from_pixels=False, time_limit=20)
+        env = make_env("walker_walk", from_pixels=False, time_limit=20)
         td = env.rollout(50, break_when_any_done=True)
         assert td.shape == (10,)
         truncated = td["next", "truncated"].squeeze(-1)
@@ -153,35 +153,35 @@ class TestMakeDmcEnv:
         assert td["next", "terminated"][-1].item() and not td["next", "truncated"].any()
 
     def test_default_limit_is_500_agent_steps(self):
-        env = make_dmc_env("cartpole_balance", from_pixels=False)
+        env = make_env("cartpole_balance", from_pixels=False)
         td = env.rollout(600, break_when_any_done=True)
         assert td.shape == (500,)
         assert td["next", "truncated"][-1].item()
 
     def test_seeding(self):
         def first_frame(seed):
-            return make_dmc_env("walker_walk", image_size=32, seed=seed).reset()["pixels"]
+            return make_env("walker_walk", image_size=32, seed=seed).reset()["pixels"]
 
         torch.testing.assert_close(first_frame(0), first_frame(0), rtol=0, atol=0)
         assert not torch.equal(first_frame(0), first_frame(1))
-        env = make_dmc_env("walker_walk", from_pixels=False, seed=5)
+        env = make_env("walker_walk", from_pixels=False, seed=5)
         env.set_seed(7)
-        expected = make_dmc_env("walker_walk", from_pixels=False, seed=7).reset()["observation"]
+        expected = make_env("walker_walk", from_pixels=False, seed=7).reset()["observation"]
         torch.testing.assert_close(env.reset()["observation"], expected)
 
     def test_quadruped_camera(self):
-        env = make_dmc_env("quadruped_walk", image_size=32, seed=1)
+        env = make_env("quadruped_walk", image_size=32, seed=1)
         raw = suite.load("quadruped", "walk", task_kwargs={"random": 1})
         raw.reset()
         expected = torch.from_numpy(raw.physics.render(32, 32, camera_id=2).copy()).permute(2, 0, 1)
         assert env.base_env.camera_id == 2
         torch.testing.assert_close(env.reset()["pixels"], expected, rtol=0, atol=0)
-        assert make_dmc_env("quadruped_walk", camera_id=0).base_env.camera_id == 0
-        assert make_dmc_env("fish_swim", image_size=16).base_env.camera_id == 3
+        assert make_env("quadruped_walk", camera_id=0).base_env.camera_id == 0
+        assert make_env("fish_swim", image_size=16).base_env.camera_id == 3
 
     def test_shadow_size_replaces_the_shadow_map_and_moves_few_pixels(self):
-        exact = make_dmc_env("cartpole_swingup", seed=0)
-        coarse = make_dmc_env("cartpole_swingup", seed=0, shadow_size=512)
+        exact = make_env("cartpole_swingup", seed=0)
+        coarse = make_env("cartpole_swingup", seed=0, shadow_size=512)
         assert exact.base_env.physics.model.vis.quality.shadowsize == 2048  # dm_control's own
         assert coarse.base_env.physics.model.vis.quality.shadowsize == 512
         actions = torch.linspace(-1.0, 1.0, 30).sin().unsqueeze(-1)
@@ -198,14 +198,14 @@ class TestMakeDmcEnv:
         assert 0 < changed.sum() < 0.01 * changed.numel()
         # an explicit 2048 is dm_control's own map: the same first frame, bit for bit
         torch.testing.assert_close(
-            make_dmc_env("cartpole_swingup", seed=0, shadow_size=2048).reset()["pixels"],
+            make_env("cartpole_swingup", seed=0, shadow_size=2048).reset()["pixels"],
             frames[0][0].to(torch.uint8), rtol=0, atol=0,
         )
 
     @pytest.mark.parametrize("shadow_size, error", [(0, ValueError), (256.0, TypeError), (True, TypeError)])
     def test_bad_shadow_size(self, shadow_size, error):
         with pytest.raises(error, match="shadow_size"):
-            make_dmc_env("cartpole_balance", shadow_size=shadow_size)
+            make_env("cartpole_balance", shadow_size=shadow_size)
 
     def test_paper_tasks(self):
         assert isinstance(DMC_TASKS, tuple)
@@ -217,12 +217,12 @@ class TestMakeDmcEnv:
             assert split_dmc_task(task) == ("_".join(tokens[:cut]), "_".join(tokens[cut:]))
         for task in ("cartpole_balance_sparse", "finger_turn_easy", "ball_in_cup_catch"):
             assert task in DMC_TASKS
-            assert make_dmc_env(task, from_pixels=False).base_env.action_spec.shape[0] >= 1
-        assert make_dmc_env("point_mass_easy", from_pixels=False).action_spec.shape == (2,)
+            assert make_env(task, from_pixels=False).base_env.action_spec.shape[0] >= 1
+        assert make_env("point_mass_easy", from_pixels=False).action_spec.shape == (2,)
 
     def test_unknown_task(self):
         with pytest.raises(ValueError, match="walker_wlak") as info:
-            make_dmc_env("walker_wlak")
+            make_env("walker_wlak")
         assert all(task in str(info.value) for task in DMC_TASKS)
 
     @pytest.mark.parametrize(
@@ -231,17 +231,17 @@ class TestMakeDmcEnv:
     def test_bad_arguments(self, kwargs):
         name = next(iter(kwargs))
         with pytest.raises(ValueError, match=name):
-            make_dmc_env("cartpole_balance", **kwargs)
+            make_env("cartpole_balance", **kwargs)
 
     def test_missing_dm_control(self, monkeypatch):
         monkeypatch.setattr(requirements_module.importlib.util, "find_spec", lambda name: None)
         with pytest.raises(ImportError, match=r"torchrl-r2\[dmc\]"):
-            make_dmc_env("walker_walk")
+            make_env("walker_walk")
 
 
 class TestAddStatePrimer:
     def test_reset_zeros_and_carry(self):
-        env = add_state_primer(make_dmc_env("cartpole_balance", from_pixels=False), 6, 4, 1)
+        env = add_state_primer(make_env("cartpole_balance", from_pixels=False), 6, 4, 1)
         td = env.reset()
         for key, size in (("state", 6), ("belief", 4), ("previous_action", 1)):
             assert td[key].dtype == torch.float32
@@ -255,10 +255,10 @@ class TestAddStatePrimer:
     def test_bad_dims(self, bad):
         dims = {"state_dim": 2, "belief_dim": 2, "action_dim": 1, **bad}
         with pytest.raises(ValueError, match=next(iter(bad))):
-            add_state_primer(make_dmc_env("cartpole_balance", from_pixels=False), **dims)
+            add_state_primer(make_env("cartpole_balance", from_pixels=False), **dims)
 
     def test_recurrent_random_policy_in_collector(self):
-        env = add_state_primer(make_dmc_env("walker_walk", image_size=16, time_limit=40), 8, 4, 6)
+        env = add_state_primer(make_env("walker_walk", image_size=16, time_limit=40), 8, 4, 6)
 
         def act(pixels, state, belief, previous_action):
             # (A,) uniform in [-1, 1]; reading the primed keys checks they reach the policy

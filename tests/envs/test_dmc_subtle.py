@@ -1,4 +1,4 @@
-"""Tests for the DMC-Subtle tasks (torchrl_r2.envs.dmc_subtle) through make_dmc_env."""
+"""Tests for the DMC-Subtle tasks (torchrl_r2.envs.dmc_subtle) through make_env."""
 from __future__ import annotations
 
 import os
@@ -20,7 +20,7 @@ from torchrl_r2.envs import (  # noqa: E402
     DMC_SUBTLE_TASKS,
     DMC_TASKS,
     load_subtle_env,
-    make_dmc_env,
+    make_env,
 )
 from torchrl_r2.envs.dmc import DMCEnv, split_dmc_task  # noqa: E402
 
@@ -75,7 +75,7 @@ def _slow_beyond(fast: list[str]) -> list:
 
 def _pair(task: str, seed: int = 0):
     """(subtle, base) dm_control physics after one reset with the same seed."""
-    subtle = make_dmc_env(task, from_pixels=False, seed=seed)
+    subtle = make_env(task, from_pixels=False, seed=seed)
     subtle.reset()
     domain, name = BASE_TASKS[task]
     base = suite.load(domain, name, task_kwargs={"random": seed})
@@ -195,7 +195,7 @@ class TestSubtleRewards:
 class TestMakeDmcEnvSubtle:
     @pytest.mark.parametrize("task", DMC_SUBTLE_TASKS)
     def test_build_reset_step_render(self, task):
-        env = make_dmc_env(task, seed=1)
+        env = make_env(task, seed=1)
         assert isinstance(env.base_env, DMCEnv) and env.base_env.camera_id == 0
         td = env.rollout(3)
         assert td["pixels"].dtype == torch.uint8
@@ -207,15 +207,15 @@ class TestMakeDmcEnvSubtle:
     @pytest.mark.parametrize("task", DMC_SUBTLE_TASKS)
     def test_proprio_matches_base_layout(self, task):
         domain, name = BASE_TASKS[task]
-        subtle = make_dmc_env(task, from_pixels=False)
-        base = make_dmc_env(f"{domain}_{name}", from_pixels=False)
+        subtle = make_env(task, from_pixels=False)
+        base = make_env(f"{domain}_{name}", from_pixels=False)
         assert subtle.observation_spec == base.observation_spec
         assert subtle.action_spec == base.action_spec
 
     @pytest.mark.parametrize("task", _slow_beyond(["reacher_subtle"]))
     def test_seeding_reproduces_first_frames(self, task):
         def first_frames(seed: int) -> torch.Tensor:
-            env = make_dmc_env(task, image_size=32, seed=seed)
+            env = make_env(task, image_size=32, seed=seed)
             td = env.reset()
             frames = [td["pixels"]]
             for step in range(2):
@@ -227,11 +227,11 @@ class TestMakeDmcEnvSubtle:
         torch.testing.assert_close(first_frames(3), first_frames(3), rtol=0, atol=0)
         # the tiny objects may not show: compare the seeds' initial states instead
         first_state = {
-            seed: make_dmc_env(task, from_pixels=False, seed=seed).reset()["observation"]
+            seed: make_env(task, from_pixels=False, seed=seed).reset()["observation"]
             for seed in (3, 4)
         }
         assert not torch.equal(first_state[3], first_state[4])
-        env = make_dmc_env(task, from_pixels=False, seed=4)
+        env = make_env(task, from_pixels=False, seed=4)
         env.set_seed(3)
         torch.testing.assert_close(env.reset()["observation"], first_state[3], rtol=0, atol=0)
 
@@ -256,7 +256,7 @@ class TestMakeDmcEnvSubtle:
 
     def test_time_limit_in_frames_only(self):
         # beyond the suite's 1000 control steps: dm_control's own limit must be lifted
-        env = make_dmc_env(
+        env = make_env(
             "cartpole_swingup_subtle", from_pixels=False, action_repeat=50, time_limit=1100
         )
         td = env.rollout(30, break_when_any_done=True)
@@ -265,7 +265,7 @@ class TestMakeDmcEnvSubtle:
         assert truncated[-1] and not truncated[:-1].any()
 
     def test_check_env_specs(self):
-        check_env_specs(make_dmc_env("reacher_subtle", image_size=16))
+        check_env_specs(make_env("reacher_subtle", image_size=16))
 
 
 class TestSubtleNames:
@@ -276,7 +276,7 @@ class TestSubtleNames:
 
     def test_unknown_task_lists_all_names(self):
         with pytest.raises(ValueError, match="reacher_sutble") as info:
-            make_dmc_env("reacher_sutble")
+            make_env("reacher_sutble")
         assert all(task in str(info.value) for task in DMC_TASKS + DMC_SUBTLE_TASKS)
 
     def test_load_subtle_env_rejects_suite_names(self):

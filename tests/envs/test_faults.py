@@ -105,9 +105,9 @@ class TestFaultTolerantEnv:
 
     def test_mujoco_physics_error(self):
         pytest.importorskip("dm_control")
-        from torchrl_r2.envs import make_dmc_env
+        from torchrl_r2.envs import make_env
 
-        env = FaultTolerantEnv(lambda: make_dmc_env("cartpole_balance", from_pixels=False, time_limit=40))
+        env = FaultTolerantEnv(lambda: make_env("cartpole_balance", from_pixels=False, time_limit=40))
         td = env.rand_step(env.reset())
         broken = env.env
         # Unstable physics: MuJoCo flags the NaN velocity and dm_control raises PhysicsError.

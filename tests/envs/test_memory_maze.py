@@ -1,4 +1,4 @@
-"""Tests for torchrl_r2.envs.make_memory_maze_env, MemoryMazeEnv, MEMORY_MAZE_TASKS and the Memory Maze suite entry.
+"""Tests for torchrl_r2.envs.make_env, MemoryMazeEnv, MEMORY_MAZE_TASKS and the Memory Maze suite entry.
 
 Each Memory Maze build costs about 1.4 s and each reset about 1.2 s here (a new maze
 is compiled), a step about 25 ms, so the tests share envs where they can.
@@ -22,7 +22,7 @@ pytest.importorskip("memory_maze")  # also needs gym==0.26.2: memory_maze re-rai
 from memory_maze import tasks  # noqa: E402
 
 from torchrl_r2 import R2DreamerConfig  # noqa: E402
-from torchrl_r2.envs import MEMORY_MAZE_TASKS, SUITES, make_env, make_memory_maze_env, suite_of  # noqa: E402
+from torchrl_r2.envs import MEMORY_MAZE_TASKS, SUITES, make_env, suite_of  # noqa: E402
 from torchrl_r2.envs.dmc import DMC_TASKS, is_dmc_task  # noqa: E402
 from torchrl_r2.envs.memory_maze import MemoryMazeEnv, is_memory_maze_task  # noqa: E402
 from torchrl_r2.modules import DreamerV3OneHotActor  # noqa: E402
@@ -97,10 +97,8 @@ class TestSuiteEntry:
             suite_of("memory_maze_9x8")
         with pytest.raises(ValueError, match=r"Memory Maze \('memory_maze_9x9'\) has no state vector"):
             make_env("memory_maze_9x9", from_pixels=False)
-        with pytest.raises(ValueError, match="must be a Memory Maze task, one of memory_maze_9x9"):
-            make_memory_maze_env("memory_maze_10x10")
-        with pytest.raises(ValueError, match="has no state vector"):
-            make_memory_maze_env("memory_maze_9x9", from_pixels=False)
+        with pytest.raises(ValueError, match="task 'memory_maze_10x10' is in no suite"):
+            make_env("memory_maze_10x10")
 
     def test_missing_gym_names_the_extra(self, monkeypatch):
         import importlib.util
@@ -108,7 +106,7 @@ class TestSuiteEntry:
         find_spec = importlib.util.find_spec
         monkeypatch.setattr(importlib.util, "find_spec", lambda name: None if name == "gym" else find_spec(name))
         with pytest.raises(ImportError, match=r"gym==0\.26\.2.*pip install 'torchrl-r2\[memorymaze\]'"):
-            make_memory_maze_env("memory_maze_9x9")
+            make_env("memory_maze_9x9")
 
 
 class TestMemoryMazeEnv:

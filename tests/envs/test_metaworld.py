@@ -1,4 +1,4 @@
-"""Tests for torchrl_r2.envs.make_metaworld_env, METAWORLD_TASKS, make_env and episode_success."""
+"""Tests for torchrl_r2.envs.make_env, METAWORLD_TASKS, make_env and episode_success."""
 from __future__ import annotations
 
 import os
@@ -15,7 +15,7 @@ metaworld = pytest.importorskip("metaworld")
 
 from gymnasium.spaces import Box  # noqa: E402
 
-from torchrl_r2.envs import METAWORLD_TASKS, make_env, make_metaworld_env  # noqa: E402
+from torchrl_r2.envs import METAWORLD_TASKS, make_env  # noqa: E402
 from torchrl_r2.envs.metaworld import is_metaworld_task  # noqa: E402
 from torchrl_r2.envs.metaworld import MetaWorldEnv, metaworld_task_name  # noqa: E402
 from torchrl_r2.training.eval import episode_success, first_episode_mask  # noqa: E402
@@ -77,14 +77,14 @@ def _close_reference_renderer(env) -> None:
 
 @pytest.fixture(scope="module")
 def pixel_env():
-    env = make_metaworld_env("assembly", image_size=64)
+    env = make_env("assembly", image_size=64)
     yield env
     env.close()
 
 
 @pytest.fixture(scope="module")
 def reach_task_env():
-    """A bare Meta-World task env (what make_metaworld_env wraps), for direct MetaWorldEnv tests."""
+    """A bare Meta-World task env (what make_env wraps), for direct MetaWorldEnv tests."""
     benchmark = metaworld.MT1("reach-v3", seed=0)
     task_env = benchmark.train_classes["reach-v3"]()
     task_env.set_task(benchmark.train_tasks[0])
@@ -237,7 +237,7 @@ class TestSeeding:
         return np.stack(positions)
 
     def test_seed_fixes_the_positions_and_each_reset_redraws(self):
-        env = make_metaworld_env("reach", from_pixels=False, seed=3)
+        env = make_env("reach", from_pixels=False, seed=3)
         seeded = self._positions(env, 2)
         assert not np.array_equal(seeded[0], seeded[1])
         # set_seed(3) replays seed=3, whatever the global NumPy RNG does.

@@ -25,12 +25,10 @@ from torchrl_r2.envs import (  # noqa: E402
     FrameStep,
     OneHotActions,
     Suite,
-    get_suite,
     make_env,
     one_hot_actions,
     register_suite,
     suite_of,
-    unregister_suite,
 )
 from torchrl_r2.envs.dmc import DMCEnv  # noqa: E402
 from torchrl_r2.training import RunEnvSettings, TrainConfig  # noqa: E402
@@ -181,7 +179,7 @@ class TestSuiteTable:
                                      accepts=lambda task: task.startswith("scripted"), extras={"hit": "hits"},
                                      observation_keys=("pixels", "observation")))
         try:
-            assert get_suite("scripted") is suite and suite_of("scripted_a") is suite
+            assert SUITES.get("scripted") is suite and suite_of("scripted_a") is suite
             env = make_env("scripted_a", from_pixels=False)
             assert env.base_env.max_agent_steps == 4
             train = TrainConfig(env=RunEnvSettings(task="scripted_a", from_pixels=False))
@@ -196,7 +194,7 @@ class TestSuiteTable:
             with pytest.raises(ValueError, match="already registered"):
                 register_suite(suite)
         finally:
-            unregister_suite("scripted")
+            SUITES.unregister("scripted")
         assert "scripted" not in SUITES
 
     def test_overlapping_suites_are_an_error(self):
@@ -206,7 +204,7 @@ class TestSuiteTable:
             with pytest.raises(ValueError, match=r"claimed by more than one suite: \['dmc', 'greedy'\]"):
                 suite_of("walker_walk")
         finally:
-            unregister_suite("greedy")
+            SUITES.unregister("greedy")
 
     def test_pixels_only_suite_refuses_state_vectors(self):
         register_suite(Suite(name="frames", title="Frames", build=_no_env, time_limit=10, action_repeat=1,
@@ -215,7 +213,7 @@ class TestSuiteTable:
             with pytest.raises(ValueError, match=r"Frames \('frames_only'\) has no state vector"):
                 make_env("frames_only", from_pixels=False)
         finally:
-            unregister_suite("frames")
+            SUITES.unregister("frames")
 
     def test_shadow_size_only_for_suites_with_a_shadow_map(self):
         built = []
@@ -234,8 +232,8 @@ class TestSuiteTable:
                 SUITES["shaded"].make("shaded_task", EnvSettings(shadow_size=-3))
             assert not built
         finally:
-            unregister_suite("shaded")
-            unregister_suite("flat")
+            SUITES.unregister("shaded")
+            SUITES.unregister("flat")
         assert {name for name, suite in SUITES.items() if suite.shadow_map} == {"dmc", "dmc_subtle", "metaworld"}
 
     @pytest.mark.parametrize(

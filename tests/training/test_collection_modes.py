@@ -14,9 +14,7 @@ from torchrl_r2.training import TrainConfig, Trainer  # noqa: E402
 from torchrl_r2.training.collection_modes import (  # noqa: E402
     COLLECTION_MODES,
     CollectionMode,
-    get_collection_mode,
     register_collection_mode,
-    unregister_collection_mode,
 )
 from run_configs import train_config  # noqa: E402
 
@@ -31,14 +29,14 @@ def counted_mode():
 
     register_collection_mode(CollectionMode("sync_counted", build))
     yield built
-    unregister_collection_mode("sync_counted")
+    COLLECTION_MODES.unregister("sync_counted")
 
 
 class TestCollectionModes:
     def test_the_built_in_modes(self):
         assert tuple(COLLECTION_MODES) == ("sync", "async")
         assert repr(COLLECTION_MODES) == "('sync', 'async')"
-        assert get_collection_mode("async").own_process and not get_collection_mode("sync").own_process
+        assert COLLECTION_MODES.get("async").own_process and not COLLECTION_MODES.get("sync").own_process
 
     def test_the_async_collector_renders_with_one_llvmpipe_thread(self, monkeypatch):
         import torchrl_r2.training.collection_modes as modes
@@ -46,7 +44,7 @@ class TestCollectionModes:
         started = {}
         monkeypatch.setattr(modes, "start_async_collector", lambda make_env, policy, **kwargs: started.update(
             make_env=make_env, kwargs=kwargs))
-        get_collection_mode("async").build(lambda: os.environ.get("LP_NUM_THREADS"), None, frames_per_batch=4)
+        COLLECTION_MODES.get("async").build(lambda: os.environ.get("LP_NUM_THREADS"), None, frames_per_batch=4)
         factory = started["make_env"]
         assert isinstance(factory, modes.OneRenderThread) and started["kwargs"]["num_sub_threads"] == 1
         monkeypatch.delenv("LP_NUM_THREADS", raising=False)
@@ -66,7 +64,7 @@ class TestCollectionModes:
         with pytest.raises(ValueError, match=r"collection='later' is unknown; choose one of \('sync', 'async'\)"):
             TrainConfig.from_overrides({"train.collection": "later"})
         with pytest.raises(ValueError, match="collection='later' is unknown"):
-            get_collection_mode("later")
+            COLLECTION_MODES.get("later")
 
     @pytest.mark.skipif(not __import__("importlib").util.find_spec("dm_control"), reason="needs dm_control")
     def test_the_trainer_collects_with_a_registered_mode(self, counted_mode, tmp_path):

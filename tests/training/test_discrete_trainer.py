@@ -17,7 +17,7 @@ from torchrl.envs import InitTracker, TransformedEnv
 from torchrl.envs.utils import ExplorationType, check_env_specs, set_exploration_type
 
 from torchrl_r2 import R2DreamerConfig
-from torchrl_r2.envs import ActionRepeatEnv, FrameStep, OneHotActions, Suite, make_env, register_suite, unregister_suite
+from torchrl_r2.envs import SUITES, ActionRepeatEnv, FrameStep, OneHotActions, Suite, make_env, register_suite
 from torchrl_r2.modules import DreamerV3OneHotActor
 from torchrl_r2.training import RunEnvSettings, TrainConfig, Trainer
 from torchrl_r2.training.run_env import make_run_env
@@ -90,7 +90,7 @@ def corridor_suite():
         )
     )
     yield suite
-    unregister_suite("corridor")
+    SUITES.unregister("corridor")
 
 
 class TestToySuite:

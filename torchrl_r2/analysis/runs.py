@@ -281,7 +281,7 @@ def read_run_curve(
         metric (str, optional): Entry of each eval line. Defaults to ``"return_mean"``.
         method_keys (tuple of str, optional): Dotted ``config.json`` entries whose
             values, joined by ``"/"``, name the method (today's names, e.g.
-            ``"model.barlow_twins.lambda_barlow"``, for old runs too). Defaults to
+            ``"model.method.lambda_barlow"``, for old runs too). Defaults to
             ``("model.method.name",)``.
         labels (dict, optional): Renames methods (``{"r2dreamer": "R2-Dreamer"}``).
 
@@ -289,11 +289,11 @@ def read_run_curve(
         The run's curve.
 
     Examples:
-        >>> import json, tempfile
+        >>> import tempfile
         >>> from pathlib import Path
         >>> run = Path(tempfile.mkdtemp())
-        >>> config = {"model": {"method": {"name": "r2dreamer"}}, "env": {"task": "hopper"}, "seed": 3}
-        >>> _ = (run / "config.json").write_text(json.dumps(config))
+        >>> _ = (run / "config.json").write_text('{"model": {"method": {"name": "r2dreamer"}}, "env": {"task": "hopper"}, '
+        ...                                      '"seed": 3}')
         >>> _ = (run / "eval.jsonl").write_text('{"frames": 0, "return_mean": 1.5}\\n')
         >>> curve = read_run_curve(run, labels={"r2dreamer": "R2-Dreamer"})
         >>> curve.method, curve.task, curve.seed, curve.values.tolist()

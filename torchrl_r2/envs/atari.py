@@ -25,6 +25,8 @@ ale_py is imported lazily (the ``atari`` extra).
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import torch
 from torchrl.data import Categorical
@@ -38,11 +40,11 @@ __all__ = [
     "ATARI",
     "ATARI100K_TASKS",
     "AtariEnv",
+    "AtariSettings",
     "NOOP_MAX",
     "atari_game",
     "build_atari",
     "is_atari_task",
-    "make_atari_env",
 ]
 
 ATARI100K_TASKS: tuple[str, ...] = tuple(
@@ -183,7 +185,7 @@ class AtariEnv(ActionRepeatEnv):
         self,
         game: str,
         *,
-        image_size: int = 64,
+        image_size: int = EnvSettings.image_size,
         action_repeat: int | None = None,
         noop_max: int = NOOP_MAX,
         time_limit: int | None = None,
@@ -283,89 +285,56 @@ class AtariEnv(ActionRepeatEnv):
         self._rng = np.random.default_rng(seed)
 
 
-def make_atari_env(
-    task: str,
-    *,
-    from_pixels: bool = True,
-    image_size: int = 64,
-    action_repeat: int | None = None,
-    seed: int = 0,
-    device: torch.device | str = "cpu",
-    time_limit: int | None = None,
-    noop_max: int = NOOP_MAX,
-) -> TransformedEnv:
-    """Builds an Atari game as the R2-Dreamer reference does (r2dreamer-reference.md §5.4).
+@dataclass(frozen=True, kw_only=True)
+class AtariSettings(EnvSettings):
+    """The settings of an Atari env: :class:`~torchrl_r2.envs.EnvSettings` and the no-ops at a reset.
+
+    Args:
+        noop_max (int, optional): Most no-op frames at a reset. Defaults to :data:`NOOP_MAX`.
+
+    Examples:
+        >>> AtariSettings().noop_max == NOOP_MAX
+        True
+    """
+
+    noop_max: int = NOOP_MAX
+
+
+def build_atari(task: str, settings: AtariSettings) -> TransformedEnv:
+    """The :data:`ATARI` entry's builder: an Atari game as the R2-Dreamer reference builds it (r2dreamer-reference.md §5.4).
 
     :class:`AtariEnv` (action repeat 4 with a max-pool over the last two frames,
     64x64 RGB, up to 30 no-ops, no sticky actions, the minimal action set, lives
     unused, no reward clipping, 108,000-frame episodes: the :data:`ATARI` entry's
     defaults) and an :class:`~torchrl.envs.InitTracker`. Its action spec is
-    ``Categorical``; :func:`~torchrl_r2.envs.make_env` gives it one-hot actions.
+    ``Categorical``; :func:`~torchrl_r2.envs.make_env`, which builds it, gives it
+    one-hot actions.
 
     Args:
         task (str): ``"atari_<game>"``, one of :data:`ATARI100K_TASKS` or another
             ROM that ships with ale-py.
-        from_pixels (bool, optional): Must be ``True``: Atari has no state vector.
-            Defaults to ``True``.
-        image_size (int, optional): Square frame size. Defaults to ``64``.
-        action_repeat (int, optional): Emulator frames per agent step. Defaults to
-            ``None``: the entry's.
-        seed (int, optional): Seed of the no-op draws. Defaults to ``0``.
-        device (torch.device or str, optional): Output device. Defaults to ``"cpu"``.
-        time_limit (int, optional): Episode length in frames. Defaults to ``None``:
-            the entry's.
-        noop_max (int, optional): Most no-op frames at a reset. Defaults to :data:`NOOP_MAX`.
+        settings (AtariSettings): Resolved (:meth:`~torchrl_r2.envs.Suite.resolved`); its
+            ``seed`` seeds the no-op draws.
 
     Keys written: those of :class:`AtariEnv` plus ``"is_init"`` bool ``(1,)``.
-
-    Returns:
-        TransformedEnv: the env, batch size ``()``.
 
     Raises:
         ValueError: ``task`` is not an Atari task, or ``from_pixels=False``.
         ImportError: ale-py is not installed (the ``atari`` extra).
 
     Examples:
-        >>> env = make_atari_env("atari_breakout", time_limit=40)
+        >>> env = build_atari("atari_breakout", ATARI.resolved(AtariSettings(time_limit=40)))
         >>> rollout = env.rollout(100)
         >>> print(rollout.shape, rollout["next", "pixels"].dtype, env.action_spec.n)
         torch.Size([10]) torch.uint8 4
     """
-    settings = EnvSettings(
-        from_pixels=from_pixels, image_size=image_size, action_repeat=action_repeat, time_limit=time_limit,
-        seed=seed, device=device,
-    )
-    return build_atari(task, ATARI.resolved(settings), noop_max=noop_max)
-
-
-def build_atari(task: str, settings: EnvSettings, *, noop_max: int = NOOP_MAX) -> TransformedEnv:
-    """The :data:`ATARI` entry's builder (see :func:`make_atari_env`).
-
-    Args:
-        task (str): ``"atari_<game>"``.
-        settings (EnvSettings): Resolved (:meth:`~torchrl_r2.envs.Suite.resolved`).
-        noop_max (int, optional): Most no-op frames at a reset. Defaults to :data:`NOOP_MAX`.
-
-    Examples:
-        >>> env = build_atari("atari_pong", ATARI.resolved(EnvSettings()))
-        >>> env.base_env.max_agent_steps == ATARI.time_limit // ATARI.action_repeat
-        True
-    """
     game = atari_game(task)
     if not settings.from_pixels:
         raise ValueError(f"Atari ({task!r}) has no state vector: use from_pixels=True.")
-    env = AtariEnv(
-        game,
-        image_size=settings.image_size,
-        action_repeat=settings.action_repeat,
-        noop_max=noop_max,
-        time_limit=settings.time_limit,
-        seed=settings.seed,
-        device=settings.device,
-    )
+    env = AtariEnv(game, noop_max=settings.noop_max, seed=settings.seed, **settings.frame_options())
     return TransformedEnv(env, InitTracker())
 
 
 #: Atari 100k's entry of :data:`~torchrl_r2.envs.SUITES`: its defaults are written here only.
 ATARI = register_suite(Suite(name="atari", title="Atari 100k", build=build_atari, time_limit=108_000,
-                             action_repeat=4, tasks=ATARI100K_TASKS, accepts=is_atari_task))
+                             action_repeat=4, tasks=ATARI100K_TASKS, accepts=is_atari_task, settings=AtariSettings))

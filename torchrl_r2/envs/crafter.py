@@ -64,7 +64,6 @@ __all__ = [
     "build_crafter",
     "crafter_score",
     "evaluation_crafter_score",
-    "make_crafter_env",
 ]
 
 CRAFTER_TASKS: tuple[str, ...] = ("crafter_reward", "crafter_noreward")
@@ -217,7 +216,7 @@ class CrafterEnv(ActionRepeatEnv):
         self,
         *,
         reward: bool = True,
-        image_size: int = 64,
+        image_size: int = EnvSettings.image_size,
         action_repeat: int | None = None,
         time_limit: int | None = None,
         seed: int = 0,
@@ -279,64 +278,29 @@ class CrafterEnv(ActionRepeatEnv):
             self._env = self._make_crafter(seed)
 
 
-def make_crafter_env(
-    task: str,
-    *,
-    from_pixels: bool = True,
-    image_size: int = 64,
-    action_repeat: int | None = None,
-    seed: int = 0,
-    device: torch.device | str = "cpu",
-    time_limit: int | None = None,
-) -> TransformedEnv:
-    """Builds a Crafter task as the R2-Dreamer reference does (r2dreamer-reference.md §5.4).
+def build_crafter(task: str, settings: EnvSettings) -> TransformedEnv:
+    """The :data:`CRAFTER` entry's builder: a Crafter task as the R2-Dreamer reference builds it (r2dreamer-reference.md §5.4).
 
     :class:`CrafterEnv` (``reward`` from the task name) with an
     :class:`~torchrl.envs.InitTracker`. Its actions are indices;
-    :func:`~torchrl_r2.envs.make_env` adds the one-hot conversion.
+    :func:`~torchrl_r2.envs.make_env`, which builds it, adds the one-hot conversion.
 
     Args:
         task (str): ``"crafter_reward"`` or ``"crafter_noreward"``.
-        from_pixels (bool, optional): Must be ``True``: Crafter has no state
-            vector. Defaults to ``True``.
-        image_size (int, optional): Square frame size. Defaults to ``64``.
-        action_repeat (int, optional): Crafter steps per agent step. Defaults to
-            ``None``: the :data:`CRAFTER` entry's.
-        seed (int, optional): Crafter's world seed. Defaults to ``0``.
-        device (torch.device or str, optional): Output device. Defaults to ``"cpu"``.
-        time_limit (int, optional): Episode length in frames. Defaults to ``None``:
-            the :data:`CRAFTER` entry's.
+        settings (EnvSettings): Resolved (:meth:`~torchrl_r2.envs.Suite.resolved`); its
+            ``seed`` is Crafter's world seed.
 
     Keys written: those of :class:`CrafterEnv` plus ``"is_init"`` bool ``(1,)``.
-
-    Returns:
-        TransformedEnv: the env, batch size ``()``.
 
     Raises:
         ValueError: ``task`` is not a Crafter task, or ``from_pixels=False``.
         ImportError: crafter is not installed (the ``crafter`` extra).
 
     Examples:
-        >>> env = make_crafter_env("crafter_noreward", seed=1, time_limit=5)
-        >>> rollout = env.rollout(10)
+        >>> from torchrl_r2.envs import make_env
+        >>> rollout = make_env("crafter_noreward", seed=1, time_limit=5).rollout(10)
         >>> rollout.shape, rollout["next", "reward"].abs().sum().item()
         (torch.Size([5]), 0.0)
-    """
-    settings = EnvSettings(
-        from_pixels=from_pixels, image_size=image_size, action_repeat=action_repeat, time_limit=time_limit,
-        seed=seed, device=device,
-    )
-    return build_crafter(task, CRAFTER.resolved(settings))
-
-
-def build_crafter(task: str, settings: EnvSettings) -> TransformedEnv:
-    """The :data:`CRAFTER` entry's builder (see :func:`make_crafter_env`).
-
-    Args:
-        task (str): ``"crafter_reward"`` or ``"crafter_noreward"``.
-        settings (EnvSettings): Resolved (:meth:`~torchrl_r2.envs.Suite.resolved`).
-
-    Examples:
         >>> env = build_crafter("crafter_reward", CRAFTER.resolved(EnvSettings()))
         >>> env.base_env.reward, env.base_env.max_agent_steps == CRAFTER.time_limit // CRAFTER.action_repeat
         (True, True)
@@ -345,14 +309,7 @@ def build_crafter(task: str, settings: EnvSettings) -> TransformedEnv:
         raise ValueError(f"task must be one of the Crafter tasks {CRAFTER_TASKS}; got {task!r}.")
     if not settings.from_pixels:
         raise ValueError(f"Crafter ({task!r}) has no state vector; use from_pixels=True.")
-    env = CrafterEnv(
-        reward=task == "crafter_reward",
-        image_size=settings.image_size,
-        action_repeat=settings.action_repeat,
-        time_limit=settings.time_limit,
-        seed=settings.seed,
-        device=settings.device,
-    )
+    env = CrafterEnv(reward=task == "crafter_reward", seed=settings.seed, **settings.frame_options())
     return TransformedEnv(env, InitTracker())
 
 

@@ -23,6 +23,7 @@ task aliases it to ``np.isin`` (identical on the 1-D sensor-type array it is use
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -39,11 +40,11 @@ __all__ = [
     "DMC",
     "DMC_TASKS",
     "DMCEnv",
+    "DMCSettings",
     "build_dmc",
     "default_camera",
     "dmc_env",
     "is_dmc_task",
-    "make_dmc_env",
     "split_dmc_task",
 ]
 
@@ -111,7 +112,7 @@ def split_dmc_task(task: str) -> tuple[str, str]:
             f"task must be a DMC '<domain>_<task>' name (a dm_control suite pair); got {task!r}. "
             f"The paper's tasks are: {', '.join(DMC_TASKS)} "
             "(any other dm_control suite pair such as 'point_mass_easy' works too); "
-            f"the DMC-Subtle tasks, their own suite ({', '.join(subtle)}), build with make_dmc_env."
+            f"the DMC-Subtle tasks, their own suite ({', '.join(subtle)}), build with make_env."
         )
     return pairs[task]
 
@@ -200,7 +201,7 @@ class DMCEnv(ActionRepeatEnv):
         env,
         *,
         from_pixels: bool = True,
-        image_size: int = 64,
+        image_size: int = EnvSettings.image_size,
         action_repeat: int | None = None,
         camera_id: int = 0,
         time_limit: int | None = None,
@@ -247,7 +248,7 @@ class DMCEnv(ActionRepeatEnv):
 
     def _frame_step(self, action: np.ndarray) -> FrameStep:
         self._timestep = timestep = self._env.step(action)
-        # dm_control's own time limit is lifted (make_dmc_env): an episode end without
+        # dm_control's own time limit is lifted (build_dmc): an episode end without
         # discount 0 is still a truncation.
         terminated = bool(timestep.last() and timestep.discount == 0)
         return FrameStep(timestep.reward, terminated=terminated, truncated=timestep.last() and not terminated)
@@ -291,35 +292,52 @@ def dmc_env(dm_env, settings: EnvSettings, *, camera_id: int = 0) -> Transformed
     if settings.shadow_size is not None:  # a positive int: EnvSettings checks it
         # read when the physics makes its GL context, at its first render (none has happened yet)
         dm_env.physics.model.vis.quality.shadowsize = settings.shadow_size
-    env = DMCEnv(
-        dm_env,
-        from_pixels=settings.from_pixels,
-        image_size=settings.image_size,
-        action_repeat=settings.action_repeat,
-        camera_id=camera_id,
-        time_limit=settings.time_limit,
-        device=settings.device,
-    )
+    env = DMCEnv(dm_env, from_pixels=settings.from_pixels, camera_id=camera_id, **settings.frame_options())
     return TransformedEnv(env, InitTracker())
 
 
-def build_dmc(task: str, settings: EnvSettings, *, camera_id: int | None = None) -> TransformedEnv:
-    """The :data:`DMC` entry's builder: a dm_control suite pair, as the R2-Dreamer reference builds it (§5.1).
-
-    ``suite.load(domain, task, task_kwargs={"random": seed})`` through :func:`dmc_env`.
-    dm_control's own time limit is lifted so that ``settings.time_limit`` alone decides
-    truncation: 1000 frames are 500 agent steps at ``action_repeat=2``.
+@dataclass(frozen=True, kw_only=True)
+class DMCSettings(EnvSettings):
+    """The settings of a DMC or DMC-Subtle env: :class:`~torchrl_r2.envs.EnvSettings` and the camera.
 
     Args:
-        task (str): ``"<domain>_<task>"`` (:func:`split_dmc_task`).
-        settings (EnvSettings): Resolved (:meth:`~torchrl_r2.envs.Suite.resolved`).
         camera_id (int, optional): Camera to render; ``None`` picks
             :func:`default_camera` (0; quadruped 2; fish 3). Defaults to ``None``.
 
     Examples:
-        >>> env = build_dmc("cartpole_balance", DMC.resolved(EnvSettings(from_pixels=False)))
-        >>> env.reset()["observation"].shape
-        torch.Size([5])
+        >>> DMCSettings(camera_id=1).camera_id, DMCSettings().image_size
+        (1, 64)
+    """
+
+    camera_id: int | None = None
+
+
+def build_dmc(task: str, settings: DMCSettings) -> TransformedEnv:
+    """The :data:`DMC` entry's builder: a dm_control suite pair, as the R2-Dreamer reference builds it (§5.1).
+
+    ``suite.load(domain, task, task_kwargs={"random": seed})`` through :func:`dmc_env`:
+    :class:`DMCEnv` (action repeat below a single render) and an
+    :class:`~torchrl.envs.InitTracker`. dm_control's own time limit is lifted so that
+    ``settings.time_limit`` alone decides truncation: 1000 frames are 500 agent steps at
+    ``action_repeat=2``. ``env.set_seed(s)`` reseeds the task like ``seed=s`` does.
+    Build it with :func:`~torchrl_r2.envs.make_env`.
+
+    Args:
+        task (str): ``"<domain>_<task>"`` (:func:`split_dmc_task`): one of
+            :data:`DMC_TASKS` or any other dm_control suite pair.
+        settings (DMCSettings): Resolved (:meth:`~torchrl_r2.envs.Suite.resolved`).
+
+    Keys written: those of :class:`DMCEnv` plus ``"is_init"`` bool ``(1,)``.
+
+    Raises:
+        ValueError: ``task`` is not a dm_control suite pair.
+        ImportError: dm_control is not installed (the ``dmc`` extra).
+
+    Examples:
+        >>> from torchrl_r2.envs import make_env
+        >>> rollout = make_env("walker_walk", from_pixels=False, time_limit=20).rollout(100)
+        >>> print(rollout.shape, rollout["observation"].shape, rollout["next", "truncated"][-1])
+        torch.Size([10]) torch.Size([10, 24]) tensor([True])
     """
     domain, name = split_dmc_task(task)
     from dm_control import suite
@@ -327,71 +345,11 @@ def build_dmc(task: str, settings: EnvSettings, *, camera_id: int | None = None)
     if domain == "quadruped":
         _alias_numpy_in1d()
     dm_env = suite.load(domain, name, task_kwargs={"random": settings.seed, "time_limit": float("inf")})
-    return dmc_env(dm_env, settings, camera_id=default_camera(domain) if camera_id is None else camera_id)
-
-
-def make_dmc_env(
-    task: str,
-    *,
-    from_pixels: bool = True,
-    image_size: int = 64,
-    action_repeat: int | None = None,
-    seed: int = 0,
-    device: torch.device | str = "cpu",
-    camera_id: int | None = None,
-    time_limit: int | None = None,
-    shadow_size: int | None = None,
-) -> TransformedEnv:
-    """Builds a DMC or a DMC-Subtle task with its suite entry's builder (:func:`build_dmc`, ``build_dmc_subtle``).
-
-    The task's entry of :data:`~torchrl_r2.envs.SUITES` (``"dmc"`` or
-    ``"dmc_subtle"``) gives the defaults and the builder: :class:`DMCEnv` (action
-    repeat below a single render) and an :class:`~torchrl.envs.InitTracker`.
-    ``env.set_seed(s)`` reseeds the task like ``seed=s`` does.
-
-    Args:
-        task (str): ``"<domain>_<task>"``, e.g. ``"walker_walk"``,
-            ``"cartpole_balance_sparse"``, ``"ball_in_cup_catch"``; one of
-            :data:`DMC_TASKS`, any other dm_control suite pair, or one of
-            :data:`~torchrl_r2.envs.DMC_SUBTLE_TASKS` (e.g. ``"reacher_subtle"``).
-        from_pixels (bool, optional): pixel observations (``True``) or the proprio
-            vector with no rendering (``False``). Defaults to ``True``.
-        image_size (int, optional): square frame size. Defaults to ``64``.
-        action_repeat (int, optional): control steps per agent step. Defaults to
-            ``None``: the entry's.
-        seed (int, optional): task random seed. Defaults to ``0``.
-        device (torch.device or str, optional): output device. Defaults to ``"cpu"``.
-        camera_id (int, optional): camera to render; ``None`` picks
-            :func:`default_camera` (0; quadruped 2; fish 3). Defaults to ``None``.
-        time_limit (int, optional): episode length in frames. Defaults to ``None``:
-            the entry's.
-        shadow_size (int, optional): shadow-map size in texels. Defaults to ``None``: the
-            model's (2048), frames exactly dm_control's.
-
-    Keys written: those of :class:`DMCEnv` plus ``"is_init"`` bool ``(1,)``.
-
-    Returns:
-        TransformedEnv: the env, batch size ``()``.
-
-    Raises:
-        ValueError: ``task`` is neither a dm_control suite pair nor a DMC-Subtle task.
-        ImportError: dm_control is not installed (the ``dmc`` extra).
-
-    Examples:
-        >>> env = make_dmc_env("walker_walk", from_pixels=False, time_limit=20)
-        >>> rollout = env.rollout(100)
-        >>> print(rollout.shape, rollout["observation"].shape, rollout["next", "truncated"][-1])
-        torch.Size([10]) torch.Size([10, 24]) tensor([True])
-    """
-    subtle = SUITES["dmc_subtle"]
-    entry = subtle if subtle.claims(task) else DMC  # an unknown name: split_dmc_task lists both
-    settings = EnvSettings(
-        from_pixels=from_pixels, image_size=image_size, action_repeat=action_repeat, time_limit=time_limit,
-        seed=seed, device=device, shadow_size=shadow_size,
-    )
-    return entry.build(task, entry.resolved(settings), camera_id=camera_id)
+    camera_id = default_camera(domain) if settings.camera_id is None else settings.camera_id
+    return dmc_env(dm_env, settings, camera_id=camera_id)
 
 
 #: The DMC suite's entry of :data:`~torchrl_r2.envs.SUITES`: DMC's defaults are written here only.
 DMC = register_suite(Suite(name="dmc", title="DeepMind Control", build=build_dmc, time_limit=1000, action_repeat=2,
-                           tasks=DMC_TASKS, accepts=is_dmc_task, observation_keys=OBSERVATION_KEYS, shadow_map=True))
+                           tasks=DMC_TASKS, accepts=is_dmc_task, observation_keys=OBSERVATION_KEYS, shadow_map=True,
+                           settings=DMCSettings))

@@ -48,9 +48,8 @@ At 64x64 the reacher target and finger target stay visible (a few pixels); the b
 the pole and the point mass are mostly sub-pixel and often absent from the frame
 (env-matrix.md §3). All five render camera 0.
 
-Use them through :func:`torchrl_r2.envs.make_env` or :func:`torchrl_r2.envs.make_dmc_env`
-(pixels or proprio, action repeat below one render, time limit in frames), which
-build them with their own suite entry, :data:`DMC_SUBTLE` (builder
+Use them through :func:`torchrl_r2.envs.make_env` (pixels or proprio, action repeat
+below one render, time limit in frames), which builds them with their own suite entry, :data:`DMC_SUBTLE` (builder
 :func:`build_dmc_subtle`); :func:`load_subtle_env` returns the raw
 ``dm_control.rl.control.Environment``. dm_control and lxml are imported lazily:
 import torchrl/tensordict first (env-matrix.md, failure 4).
@@ -61,7 +60,7 @@ from collections.abc import Callable
 
 from torchrl.envs import TransformedEnv
 
-from torchrl_r2.envs.dmc import DMC, dmc_env
+from torchrl_r2.envs.dmc import DMC, DMCSettings, dmc_env
 from torchrl_r2.envs.requirements import require_dm_control
 from torchrl_r2.envs.suites import OBSERVATION_KEYS, EnvSettings, Suite, register_suite
 
@@ -124,27 +123,16 @@ def _ball_in_cup_catch(random, time_limit: float | None):
 
     edits = ((".//geom[@name='ball']", "size"), (".//tendon/spatial[@name='string']", "width"))
     physics = _shrunk_physics(ball_in_cup, edits, divisor=12)
-    return _environment(
-        ball_in_cup,
-        physics,
-        ball_in_cup.BallInCup(random=random),
-        time_limit,
-        control_timestep=_suite_constant(ball_in_cup, "_CONTROL_TIMESTEP"),
-    )
+    step = _suite_constant(ball_in_cup, "_CONTROL_TIMESTEP")
+    return _environment(ball_in_cup, physics, ball_in_cup.BallInCup(random=random), time_limit, control_timestep=step)
 
 
 def _cartpole_swingup(random, time_limit: float | None):
     from dm_control.suite import cartpole
 
     # the pole geom inherits its radius from the "pole" default class
-    edits = ((".//default/default[@class='pole']/geom", "size"),)
-    physics = _shrunk_physics(cartpole, edits, divisor=20)
-    return _environment(
-        cartpole,
-        physics,
-        cartpole.Balance(swing_up=True, sparse=False, random=random),
-        time_limit,
-    )
+    physics = _shrunk_physics(cartpole, ((".//default/default[@class='pole']/geom", "size"),), divisor=20)
+    return _environment(cartpole, physics, cartpole.Balance(swing_up=True, sparse=False, random=random), time_limit)
 
 
 def _finger_turn(random, time_limit: float | None):
@@ -152,13 +140,8 @@ def _finger_turn(random, time_limit: float | None):
 
     physics = finger.Physics.from_xml_string(*finger.get_model_and_assets())
     # the task writes the target site's size at every episode start
-    return _environment(
-        finger,
-        physics,
-        finger.Turn(target_radius=_suite_constant(finger, "_HARD_TARGET_SIZE") / 2, random=random),
-        time_limit,
-        control_timestep=_suite_constant(finger, "_CONTROL_TIMESTEP"),
-    )
+    task = finger.Turn(target_radius=_suite_constant(finger, "_HARD_TARGET_SIZE") / 2, random=random)
+    return _environment(finger, physics, task, time_limit, control_timestep=_suite_constant(finger, "_CONTROL_TIMESTEP"))
 
 
 def _point_mass(random, time_limit: float | None):
@@ -166,12 +149,7 @@ def _point_mass(random, time_limit: float | None):
 
     edits = ((".//geom[@name='target']", "size"), (".//geom[@name='pointmass']", "size"))
     physics = _shrunk_physics(point_mass, edits, divisor=6)
-    return _environment(
-        point_mass,
-        physics,
-        point_mass.PointMass(randomize_gains=False, random=random),
-        time_limit,
-    )
+    return _environment(point_mass, physics, point_mass.PointMass(randomize_gains=False, random=random), time_limit)
 
 
 def _reacher(random, time_limit: float | None):
@@ -179,12 +157,8 @@ def _reacher(random, time_limit: float | None):
 
     physics = reacher.Physics.from_xml_string(*reacher.get_model_and_assets())
     # the task writes the target geom's size at every episode start
-    return _environment(
-        reacher,
-        physics,
-        reacher.Reacher(target_size=_suite_constant(reacher, "_SMALL_TARGET") / 3, random=random),
-        time_limit,
-    )
+    task = reacher.Reacher(target_size=_suite_constant(reacher, "_SMALL_TARGET") / 3, random=random)
+    return _environment(reacher, physics, task, time_limit)
 
 
 _BUILDERS: dict[str, Callable] = {
@@ -230,7 +204,7 @@ def load_subtle_env(task: str, *, random=None, time_limit: float | None = None):
     return _BUILDERS[task](random, time_limit)
 
 
-def build_dmc_subtle(task: str, settings: EnvSettings, *, camera_id: int | None = None) -> TransformedEnv:
+def build_dmc_subtle(task: str, settings: DMCSettings) -> TransformedEnv:
     """The :data:`DMC_SUBTLE` entry's builder: :func:`load_subtle_env` as the package's DMC env.
 
     The task loaded with ``random=settings.seed`` and no time limit of its own, then
@@ -239,9 +213,8 @@ def build_dmc_subtle(task: str, settings: EnvSettings, *, camera_id: int | None 
 
     Args:
         task (str): One of :data:`DMC_SUBTLE_TASKS`.
-        settings (EnvSettings): Resolved (:meth:`~torchrl_r2.envs.Suite.resolved`).
-        camera_id (int, optional): Camera to render; ``None`` is camera 0 (none of the
-            five domains is quadruped or fish). Defaults to ``None``.
+        settings (DMCSettings): Resolved (:meth:`~torchrl_r2.envs.Suite.resolved`); its
+            ``camera_id`` ``None`` is camera 0 (none of the five domains is quadruped or fish).
 
     Examples:
         >>> env = build_dmc_subtle("reacher_subtle", DMC_SUBTLE.resolved(EnvSettings(from_pixels=False)))
@@ -249,7 +222,7 @@ def build_dmc_subtle(task: str, settings: EnvSettings, *, camera_id: int | None 
         torch.Size([6])
     """
     dm_env = load_subtle_env(task, random=settings.seed, time_limit=float("inf"))
-    return dmc_env(dm_env, settings, camera_id=0 if camera_id is None else camera_id)
+    return dmc_env(dm_env, settings, camera_id=0 if settings.camera_id is None else settings.camera_id)
 
 
 #: DMC-Subtle's entry of :data:`~torchrl_r2.envs.SUITES`: DMC tasks with shrunk objects, so DMC's episode
@@ -257,4 +230,4 @@ def build_dmc_subtle(task: str, settings: EnvSettings, *, camera_id: int | None 
 DMC_SUBTLE = register_suite(Suite(name="dmc_subtle", title="DMC-Subtle", build=build_dmc_subtle,
                                   time_limit=DMC.time_limit, action_repeat=DMC.action_repeat,
                                   tasks=DMC_SUBTLE_TASKS, observation_keys=OBSERVATION_KEYS,
-                                  shadow_map=True))
+                                  shadow_map=True, settings=DMCSettings))

@@ -1,7 +1,8 @@
 """One entry point for every suite: :func:`make_env` looks the task up in :data:`~torchrl_r2.envs.SUITES`."""
 from __future__ import annotations
 
-import torch
+import dataclasses
+
 from torchrl.envs import EnvBase
 
 from torchrl_r2.envs.suites import EnvSettings, suite_of
@@ -9,35 +10,27 @@ from torchrl_r2.envs.suites import EnvSettings, suite_of
 __all__ = ["make_env"]
 
 
-def make_env(
-    task: str,
-    *,
-    seed: int = 0,
-    from_pixels: bool = True,
-    image_size: int = 64,
-    action_repeat: int | None = None,
-    device: torch.device | str = "cpu",
-    time_limit: int | None = None,
-    shadow_size: int | None = None,
-) -> EnvBase:
+def make_env(task: str, settings: EnvSettings | None = None, **fields) -> EnvBase:
     """Builds ``task`` with the suite that claims it (:func:`~torchrl_r2.envs.suite_of`, :meth:`~torchrl_r2.envs.Suite.make`).
 
-    Every suite gives the same keys (``"pixels"`` uint8 ``(3, H, W)`` or
-    ``"observation"``, ``"reward"``, ``"done"``/``"terminated"``/``"truncated"``,
-    ``"is_init"``) plus its extras (Meta-World's ``"success"``). An env whose actions
+    The one entry point of every suite: there is no builder per suite to call. Every
+    suite gives the same keys (``"pixels"`` uint8 ``(3, H, W)`` or ``"observation"``,
+    ``"reward"``, ``"done"``/``"terminated"``/``"truncated"``, ``"is_init"``) plus its
+    extras (Meta-World's ``"success"``, Crafter's achievements). An env whose actions
     are indices (``Categorical``, ``MultiCategorical``) gets one-hot actions
     (:class:`~torchrl_r2.envs.OneHotActions`), the form the agent writes.
 
     Args:
-        task (str): A task of one of :data:`~torchrl_r2.envs.SUITES`: a DMC
-            ``"<domain>_<task>"`` name (``"walker_walk"``), a DMC-Subtle task
-            (``"reacher_subtle"``), a Meta-World MT1 name (``"assembly-v3"``,
-            ``"assembly"``), an Atari game (``"atari_pong"``), a Crafter task (``"crafter_reward"``),
-            a Memory Maze task (``"memory_maze_9x9"``), ...
-        seed, from_pixels, image_size, action_repeat, device, time_limit, shadow_size: The
-            fields of :class:`~torchrl_r2.envs.EnvSettings`, with its defaults; ``None`` for
-            ``action_repeat`` or ``time_limit`` keeps the suite entry's, for ``shadow_size``
-            the task model's shadow map (DMC, DMC-Subtle and Meta-World take one).
+        task (str): A task of any suite: ``"walker_walk"`` (DMC), ``"reacher_subtle"``
+            (DMC-Subtle), ``"assembly-v3"`` (Meta-World MT1), ``"atari_pong"``,
+            ``"crafter_reward"``, ``"memory_maze_9x9"``.
+        settings (EnvSettings, optional): The env's settings; ``fields`` change them.
+        **fields: The fields of the suite's settings (:attr:`Suite.settings
+            <torchrl_r2.envs.Suite.settings>`): those of every suite
+            (:class:`~torchrl_r2.envs.EnvSettings`: ``from_pixels``, ``image_size``,
+            ``action_repeat``, ``time_limit``, ``seed``, ``device``, ``shadow_size``) and
+            the suite's own (DMC's ``camera_id``, Atari's ``noop_max``). ``None`` for
+            ``action_repeat`` or ``time_limit`` keeps the suite entry's.
 
     Returns:
         EnvBase: the env, batch size ``()``.
@@ -46,15 +39,19 @@ def make_env(
         ValueError: no suite claims ``task`` (the message lists every suite's tasks
             and the closest names), ``from_pixels=False`` for a suite without a
             state vector, or a ``shadow_size`` for a suite without a shadow map.
+        TypeError: a field the suite's settings lack (the message lists theirs).
 
     Examples:
         >>> from torchrl_r2.envs import SUITES
         >>> env = make_env("cartpole_balance", from_pixels=False)  # "reach-v3" builds Meta-World
         >>> env.rollout(3)["observation"].shape, env.base_env.action_repeat == SUITES["dmc"].action_repeat
         (torch.Size([3, 5]), True)
+        >>> make_env("quadruped_walk", from_pixels=False, camera_id=0).base_env.camera_id
+        0
     """
-    settings = EnvSettings(
-        from_pixels=from_pixels, image_size=image_size, action_repeat=action_repeat, time_limit=time_limit,
-        seed=seed, device=device, shadow_size=shadow_size,
-    )
-    return suite_of(task).make(task, settings)
+    suite = suite_of(task)
+    if settings is None:
+        settings = suite.settings_from(task, fields)
+    elif fields:
+        settings = dataclasses.replace(suite.resolved(settings), **fields)
+    return suite.make(task, settings)

@@ -55,8 +55,8 @@ class FaultTolerantEnv(EnvHooks):
         faults (int): Failures handled by this wrapper so far.
 
     Examples:
-        >>> from torchrl_r2.envs import FaultTolerantEnv, make_dmc_env
-        >>> env = FaultTolerantEnv(lambda: make_dmc_env("cartpole_balance", from_pixels=False))
+        >>> from torchrl_r2.envs import FaultTolerantEnv, make_env
+        >>> env = FaultTolerantEnv(lambda: make_env("cartpole_balance", from_pixels=False))
         >>> td = env.rand_step(env.reset())
         >>> print(td["next", "env_fault"], td["next", "observation"].shape)
         tensor([False]) torch.Size([5])

@@ -82,7 +82,6 @@ __all__ = [
     "MemoryMazeEnv",
     "build_memory_maze",
     "is_memory_maze_task",
-    "make_memory_maze_env",
     "memory_maze_task_name",
 ]
 
@@ -115,12 +114,11 @@ def memory_maze_task_name(task: str) -> str:
         ('memory_maze_15x15', 'memory_maze_9x9')
     """
     name = task.replace("memorymaze_", "memory_maze_", 1) if isinstance(task, str) else task
-    if name not in MEMORY_MAZE_TASKS:
-        raise ValueError(
-            f"task must be a Memory Maze task, one of {', '.join(MEMORY_MAZE_TASKS)} (or 'memorymaze_9x9', "
-            f"the reference's spelling); got {task!r}."
-        )
-    return name
+    if name in MEMORY_MAZE_TASKS:
+        return name
+    tasks = ", ".join(MEMORY_MAZE_TASKS)
+    raise ValueError(f"task must be a Memory Maze task, one of {tasks} (or 'memorymaze_9x9', the reference's "
+                     f"spelling); got {task!r}.")
 
 
 def is_memory_maze_task(task: str) -> bool:
@@ -185,7 +183,7 @@ class MemoryMazeEnv(ActionRepeatEnv):
         make_task: Callable,
         *,
         seed: int = 0,
-        image_size: int = 64,
+        image_size: int = EnvSettings.image_size,
         action_repeat: int | None = None,
         time_limit: int | None = None,
         device: torch.device | str = "cpu",
@@ -247,66 +245,27 @@ class MemoryMazeEnv(ActionRepeatEnv):
         super().close(raise_if_closed=raise_if_closed)
 
 
-def make_memory_maze_env(
-    task: str,
-    *,
-    from_pixels: bool = True,
-    image_size: int = 64,
-    action_repeat: int | None = None,
-    seed: int = 0,
-    device: torch.device | str = "cpu",
-    time_limit: int | None = None,
-) -> TransformedEnv:
-    """Builds a Memory Maze task as the R2-Dreamer authors' code does (r2dreamer-reference.md §5.4).
+def build_memory_maze(task: str, settings: EnvSettings) -> TransformedEnv:
+    """The :data:`MEMORY_MAZE` entry's builder: a Memory Maze task as the R2-Dreamer authors' code builds it (r2dreamer-reference.md §5.4).
 
     ``memory_maze.tasks.<task>(seed=seed)`` (the dm_env task behind gym's
     ``MemoryMaze-<size>-v0``) in :class:`MemoryMazeEnv` and an
     :class:`~torchrl.envs.InitTracker`. With the :data:`MEMORY_MAZE` entry's defaults,
     one agent step is one Memory Maze step and episodes end after 2000 steps or at the
     task's own limit (9x9: 1000), as in the authors' runs; see the module docstring for
-    the frame count.
-    Index actions: :func:`~torchrl_r2.envs.make_env` adds one-hot actions.
+    the frame count. Index actions: :func:`~torchrl_r2.envs.make_env`, which builds it,
+    adds one-hot actions.
 
     Args:
         task (str): One of :data:`MEMORY_MAZE_TASKS` (or ``"memorymaze_9x9"`` ...).
-        from_pixels (bool, optional): Must be ``True`` (pixels only). Defaults to ``True``.
-        image_size (int, optional): Square frame size. Defaults to ``64``.
-        action_repeat (int, optional): Memory Maze steps per agent step. Defaults to
-            ``None``: the entry's.
-        seed (int, optional): Task seed. Defaults to ``0``.
-        device (torch.device or str, optional): Output device. Defaults to ``"cpu"``.
-        time_limit (int, optional): Episode length in Memory Maze steps. Defaults to
-            ``None``: the entry's.
+        settings (EnvSettings): Resolved (:meth:`~torchrl_r2.envs.Suite.resolved`).
 
     Keys written: those of :class:`MemoryMazeEnv` plus ``"is_init"`` bool ``(1,)``.
-
-    Returns:
-        TransformedEnv: the env, batch size ``()``, with ``Categorical(6)`` actions.
 
     Raises:
         ValueError: ``task`` is not a Memory Maze task, or ``from_pixels=False``.
         ImportError: memory_maze (or gym, which it imports) is not installed (the
             ``memorymaze`` extra).
-
-    Examples:
-        >>> env = make_memory_maze_env("memory_maze_9x9", image_size=32, time_limit=4)
-        >>> print(env.rollout(10)["next", "pixels"].shape, env.base_env.max_agent_steps)
-        torch.Size([4, 3, 32, 32]) 4
-        >>> env.close()
-    """
-    settings = EnvSettings(
-        from_pixels=from_pixels, image_size=image_size, action_repeat=action_repeat, time_limit=time_limit,
-        seed=seed, device=device,
-    )
-    return build_memory_maze(task, MEMORY_MAZE.resolved(settings))
-
-
-def build_memory_maze(task: str, settings: EnvSettings) -> TransformedEnv:
-    """The :data:`MEMORY_MAZE` entry's builder (see :func:`make_memory_maze_env`).
-
-    Args:
-        task (str): One of :data:`MEMORY_MAZE_TASKS` (or ``"memorymaze_9x9"`` ...).
-        settings (EnvSettings): Resolved (:meth:`~torchrl_r2.envs.Suite.resolved`).
 
     Examples:
         >>> env = build_memory_maze("memory_maze_9x9", MEMORY_MAZE.resolved(EnvSettings(image_size=32)))
@@ -326,14 +285,7 @@ def build_memory_maze(task: str, settings: EnvSettings) -> TransformedEnv:
     require_extra("gym", "memorymaze", "memory_maze imports the legacy gym package and needs gym==0.26.2")
     from memory_maze import tasks
 
-    env = MemoryMazeEnv(
-        getattr(tasks, name),
-        seed=settings.seed,
-        image_size=settings.image_size,
-        action_repeat=settings.action_repeat,
-        time_limit=settings.time_limit,
-        device=settings.device,
-    )
+    env = MemoryMazeEnv(getattr(tasks, name), seed=settings.seed, **settings.frame_options())
     return TransformedEnv(env, InitTracker())
 
 

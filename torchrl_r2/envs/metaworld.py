@@ -55,7 +55,6 @@ __all__ = [
     "MetaWorldEnv",
     "build_metaworld",
     "is_metaworld_task",
-    "make_metaworld_env",
     "metaworld_task_name",
 ]
 
@@ -195,7 +194,7 @@ class MetaWorldEnv(ActionRepeatEnv):
 
     Args:
         env (metaworld.SawyerXYZEnv): the task env, with its task set (see
-            :func:`make_metaworld_env`). It is stepped with the gymnasium API.
+            :func:`build_metaworld`). It is stepped with the gymnasium API.
         from_pixels (bool, optional): emit ``"pixels"`` (rendered) instead of
             ``"observation"`` (Meta-World's 39-d state, never rendered). Defaults to ``True``.
         image_size (int, optional): square frame size. Defaults to ``64``.
@@ -235,7 +234,7 @@ class MetaWorldEnv(ActionRepeatEnv):
         env,
         *,
         from_pixels: bool = True,
-        image_size: int = 64,
+        image_size: int = EnvSettings.image_size,
         action_repeat: int | None = None,
         camera: str = "corner2",
         time_limit: int | None = None,
@@ -313,73 +312,35 @@ class MetaWorldEnv(ActionRepeatEnv):
         super().close(raise_if_closed=raise_if_closed)
 
 
-def make_metaworld_env(
-    task: str,
-    *,
-    from_pixels: bool = True,
-    image_size: int = 64,
-    action_repeat: int | None = None,
-    seed: int = 0,
-    device: torch.device | str = "cpu",
-    time_limit: int | None = None,
-    shadow_size: int | None = None,
-) -> TransformedEnv:
-    """Builds a Meta-World MT1 task as the R2-Dreamer reference does (r2dreamer-reference.md §5.3).
+def build_metaworld(task: str, settings: EnvSettings) -> TransformedEnv:
+    """The :data:`METAWORLD` entry's builder: a Meta-World MT1 task as the R2-Dreamer reference builds it (§5.3).
 
     ``metaworld.MT1(name, seed)``, its task class with ``set_task(train_tasks[0])``,
     then object and goal positions re-drawn at every reset (the reference's
     ``_freeze_rand_vec = False``), wrapped in :class:`MetaWorldEnv` (``corner2``
     camera, action repeat below a single render) and an
-    :class:`~torchrl.envs.InitTracker`: :func:`build_metaworld` with the
-    :data:`METAWORLD` entry's defaults. ``env.set_seed(s)`` reseeds the positions like ``seed=s``.
+    :class:`~torchrl.envs.InitTracker`. ``env.set_seed(s)`` reseeds the positions like
+    ``seed=s``. Build it with :func:`~torchrl_r2.envs.make_env`.
 
     Args:
-        task (str): one of :data:`METAWORLD_TASKS`, with or without ``-v3``
+        task (str): One of :data:`METAWORLD_TASKS`, with or without ``-v3``
             (``"assembly-v3"`` or ``"assembly"``).
-        from_pixels (bool, optional): 64x64 pixels (``True``) or the 39-d state
-            with no rendering (``False``). Defaults to ``True``.
-        image_size (int, optional): square frame size. Defaults to ``64``.
-        action_repeat (int, optional): Meta-World steps per agent step. Defaults to
-            ``None``: the :data:`METAWORLD` entry's.
-        seed (int, optional): seed of the task's positions. Defaults to ``0``.
-        device (torch.device or str, optional): output device. Defaults to ``"cpu"``.
-        time_limit (int, optional): episode length in frames. Defaults to ``None``:
-            the :data:`METAWORLD` entry's.
-        shadow_size (int, optional): see :class:`MetaWorldEnv`; ``None`` renders the
-            reference's frames. Defaults to ``None``.
+        settings (EnvSettings): Resolved (:meth:`~torchrl_r2.envs.Suite.resolved`); its
+            ``seed`` seeds the task's positions, its ``shadow_size`` is :class:`MetaWorldEnv`'s.
 
     Keys written: those of :class:`MetaWorldEnv` plus ``"is_init"`` bool ``(1,)``.
-
-    Returns:
-        TransformedEnv: the env, batch size ``()``.
 
     Raises:
         ValueError: ``task`` is not an MT1 task.
         ImportError: metaworld is not installed (the ``metaworld`` extra).
 
     Examples:
-        >>> env = make_metaworld_env("reach", from_pixels=False, time_limit=20)
+        >>> from torchrl_r2.envs import make_env
+        >>> env = make_env("reach", from_pixels=False, time_limit=20)
         >>> rollout = env.rollout(100)
         >>> print(rollout.shape, rollout["next", "success"].shape, rollout["next", "truncated"][-1])
         torch.Size([10]) torch.Size([10, 1]) tensor([True])
         >>> env.close()
-    """
-    settings = EnvSettings(
-        from_pixels=from_pixels, image_size=image_size, action_repeat=action_repeat, time_limit=time_limit,
-        seed=seed, device=device, shadow_size=shadow_size,
-    )
-    return build_metaworld(task, METAWORLD.resolved(settings))
-
-
-def build_metaworld(task: str, settings: EnvSettings) -> TransformedEnv:
-    """The :data:`METAWORLD` entry's builder (see :func:`make_metaworld_env`).
-
-    Args:
-        task (str): An MT1 task, with or without ``-v3``.
-        settings (EnvSettings): Resolved (:meth:`~torchrl_r2.envs.Suite.resolved`); its
-            ``shadow_size`` is :class:`MetaWorldEnv`'s.
-
-    Examples:
         >>> env = build_metaworld("reach", METAWORLD.resolved(EnvSettings(from_pixels=False)))
         >>> env.base_env.max_agent_steps == METAWORLD.time_limit // METAWORLD.action_repeat
         True
@@ -394,13 +355,7 @@ def build_metaworld(task: str, settings: EnvSettings) -> TransformedEnv:
     task_env.set_task(benchmark.train_tasks[0])
     task_env.seed(settings.seed)
     env = MetaWorldEnv(
-        task_env,
-        from_pixels=settings.from_pixels,
-        image_size=settings.image_size,
-        action_repeat=settings.action_repeat,
-        time_limit=settings.time_limit,
-        device=settings.device,
-        shadow_size=settings.shadow_size,
+        task_env, from_pixels=settings.from_pixels, shadow_size=settings.shadow_size, **settings.frame_options()
     )
     return TransformedEnv(env, InitTracker())
 

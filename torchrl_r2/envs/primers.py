@@ -38,8 +38,8 @@ def add_state_primer(
         TransformedEnv: the env with the primer as its last transform.
 
     Examples:
-        >>> from torchrl_r2.envs import make_dmc_env
-        >>> env = add_state_primer(make_dmc_env("cartpole_balance", from_pixels=False), 8, 4, 1)
+        >>> from torchrl_r2.envs import make_env
+        >>> env = add_state_primer(make_env("cartpole_balance", from_pixels=False), 8, 4, 1)
         >>> td = env.reset()
         >>> print(td["state"].shape, td["belief"].shape, td["previous_action"].shape)
         torch.Size([8]) torch.Size([4]) torch.Size([1])

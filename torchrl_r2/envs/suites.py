@@ -32,10 +32,8 @@ __all__ = [
     "SUITES",
     "EnvSettings",
     "Suite",
-    "get_suite",
     "register_suite",
     "suite_of",
-    "unregister_suite",
 ]
 
 #: The observation modes an entry may offer: rendered frames, or the simulator's state vector.
@@ -45,6 +43,12 @@ OBSERVATION_KEYS = ("pixels", "observation")
 @dataclass(frozen=True, kw_only=True)
 class EnvSettings:
     """How to build one task's env: what every suite's builder takes.
+
+    A suite with settings of its own subclasses it and names the subclass in its entry
+    (:attr:`Suite.settings`): DMC's and DMC-Subtle's ``camera_id``
+    (:class:`~torchrl_r2.envs.dmc.DMCSettings`), Atari's ``noop_max``
+    (:class:`~torchrl_r2.envs.atari.AtariSettings`). :func:`~torchrl_r2.envs.make_env`
+    builds the suite's class from its keywords.
 
     Args:
         from_pixels (bool, optional): Rendered frames (``"pixels"``) or the
@@ -85,6 +89,18 @@ class EnvSettings:
         if self.shadow_size is not None:
             check_number("shadow_size", self.shadow_size, integer=True, low=1)
 
+    def frame_options(self) -> dict:
+        """The keywords every :class:`~torchrl_r2.envs.ActionRepeatEnv` takes (of resolved settings).
+
+        ``image_size``, ``action_repeat``, ``time_limit`` and ``device``.
+
+        Examples:
+            >>> EnvSettings(image_size=32, action_repeat=2, time_limit=100).frame_options()["image_size"]
+            32
+        """
+        names = ("image_size", "action_repeat", "time_limit", "device")
+        return {name: getattr(self, name) for name in names}
+
 
 @dataclass(frozen=True, kw_only=True)
 class Suite:
@@ -121,6 +137,8 @@ class Suite:
             evaluation's record (its extras' rates), ``name -> metric(record) -> float``
             (Crafter's ``{"crafter_score": evaluation_crafter_score}``); each goes into
             the record and is logged as ``eval/<name>``. Defaults to none.
+        settings (type, optional): Its builder's settings, :class:`EnvSettings` or a
+            subclass with the suite's own fields. Defaults to :class:`EnvSettings`.
 
     Examples:
         >>> from torchrl_r2.envs import SUITES
@@ -142,6 +160,7 @@ class Suite:
     extras: Mapping[str, str] = field(default_factory=lambda: MappingProxyType({}))
     shadow_map: bool = False
     metrics: Mapping[str, Callable[[Mapping], float]] = field(default_factory=lambda: MappingProxyType({}))
+    settings: type[EnvSettings] = EnvSettings
 
     def episode(self, action_repeat: int | None = None, time_limit: int | None = None) -> dict[str, int]:
         """``{"action_repeat": ..., "time_limit": ...}``: the arguments, or this suite's where they are ``None``.
@@ -159,15 +178,40 @@ class Suite:
             "time_limit": self.time_limit if time_limit is None else time_limit,
         }
 
+    def settings_from(self, task: str, fields: Mapping[str, object]) -> EnvSettings:
+        """This suite's settings (:attr:`settings`) from keywords; a name they lack raises, listing theirs.
+
+        Examples:
+            >>> from torchrl_r2.envs import SUITES
+            >>> SUITES["atari"].settings_from("atari_pong", {"noop_max": 0}).noop_max
+            0
+            >>> SUITES["crafter"].settings_from("crafter_reward", {"camera_id": 1})
+            Traceback (most recent call last):
+            ...
+            TypeError: Crafter ('crafter_reward') has no env setting 'camera_id'; its settings are ['from_pixels', 'image_size', 'action_repeat', 'time_limit', 'seed', 'device', 'shadow_size'].
+        """
+        names = [item.name for item in dataclasses.fields(self.settings)]
+        unknown = sorted(set(fields) - set(names))
+        if unknown:
+            raise TypeError(f"{self.title} ({task!r}) has no env setting {unknown[0]!r}; its settings are {names}.")
+        return self.settings(**fields)
+
     def resolved(self, settings: EnvSettings | None = None) -> EnvSettings:
-        """``settings`` (or the defaults) with this suite's ``action_repeat`` and ``time_limit`` where they are ``None``.
+        """``settings`` as this suite's class, with its ``action_repeat`` and ``time_limit`` where they are ``None``.
+
+        Plain :class:`EnvSettings` given to a suite with a subclass of its own get that
+        subclass's defaults for the other fields.
 
         Examples:
             >>> from torchrl_r2.envs import SUITES, EnvSettings
-            >>> SUITES["atari"].resolved(EnvSettings(time_limit=400)).time_limit
-            400
+            >>> settings = SUITES["atari"].resolved(EnvSettings(time_limit=400))
+            >>> settings.time_limit, type(settings).__name__
+            (400, 'AtariSettings')
         """
-        settings = settings if settings is not None else EnvSettings()
+        settings = settings if settings is not None else self.settings()
+        if not isinstance(settings, self.settings):
+            shared = {item.name: getattr(settings, item.name) for item in dataclasses.fields(EnvSettings)}
+            settings = self.settings(**shared)
         return dataclasses.replace(settings, **self.episode(settings.action_repeat, settings.time_limit))
 
     def make(self, task: str, settings: EnvSettings | None = None) -> EnvBase:
@@ -265,9 +309,12 @@ def _check_suite(suite: Suite, registry: Registry[Suite]) -> None:
     for name, metric in suite.metrics.items():
         if not callable(metric):
             raise TypeError(f"suite {suite.name!r}: metrics[{name!r}] must be callable, got {metric!r}.")
+    if not (isinstance(suite.settings, type) and issubclass(suite.settings, EnvSettings)):
+        raise TypeError(f"suite {suite.name!r}: settings must be EnvSettings or a subclass, got {suite.settings!r}.")
 
 
-#: Every registered suite by name, in registration order: a read-only mapping, filled by :func:`register_suite`.
+#: Every registered suite by name, in registration order: a read-only mapping, filled by :func:`register_suite`
+#: (``SUITES.get(name)`` raises listing the names, ``SUITES.unregister(name)`` removes one).
 SUITES: Registry[Suite] = Registry(Suite, label="suite {!r}", callables=("build", "accepts"), check=_check_suite)
 
 
@@ -279,28 +326,13 @@ def register_suite(suite: Suite, *, replace: bool = False) -> Suite:
         ValueError: a taken or empty name, a non-positive default, or an unknown observation key.
 
     Examples:
-        >>> from torchrl_r2.envs import SUITES, Suite, register_suite, unregister_suite
+        >>> from torchrl_r2.envs import SUITES, Suite, register_suite
         >>> toy = register_suite(Suite(name="toy", title="Toy", build=lambda task, settings: None,
         ...                            time_limit=100, action_repeat=1, tasks=("toy_cartpole",)))
-        >>> "toy" in SUITES, unregister_suite("toy") is toy
+        >>> "toy" in SUITES, SUITES.unregister("toy") is toy
         (True, True)
     """
     return SUITES.register(suite, replace=replace)
-
-
-def unregister_suite(name: str) -> Suite:
-    """Remove the suite registered as ``name`` and return it (see :func:`register_suite`)."""
-    return SUITES.unregister(name)
-
-
-def get_suite(name: str) -> Suite:
-    """The suite registered as ``name``; an unknown name raises ``ValueError`` listing the known ones.
-
-    Examples:
-        >>> get_suite("dmc").title
-        'DeepMind Control'
-    """
-    return SUITES.get(name)
 
 
 def suite_of(task: str) -> Suite:

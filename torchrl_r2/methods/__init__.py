@@ -20,24 +20,5 @@ from __future__ import annotations
 # Each method's module registers its entry when imported; this order is the registry's.
 from torchrl_r2.methods import r2dreamer, dreamer, infonce, dreamerpro, none  # noqa: F401
 # isort: on
-from torchrl_r2.methods.registry import (
-    METHODS,
-    MethodNetwork,
-    NetworkSizes,
-    RepresentationMethod,
-    get_method,
-    method_names,
-    register_method,
-    unregister_method,
-)
-
-__all__ = [
-    "METHODS",
-    "MethodNetwork",
-    "NetworkSizes",
-    "RepresentationMethod",
-    "get_method",
-    "method_names",
-    "register_method",
-    "unregister_method",
-]
+from torchrl_r2.methods.registry import *  # noqa: F401,F403  (its names are this package's)
+from torchrl_r2.methods.registry import __all__  # noqa: F401

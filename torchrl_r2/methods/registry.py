@@ -35,7 +35,6 @@ __all__ = [
     "get_method",
     "method_names",
     "register_method",
-    "unregister_method",
 ]
 
 
@@ -186,7 +185,8 @@ def _check_method(method: RepresentationMethod, registry: Registry[Representatio
         )
 
 
-#: Every registered method by name, in registration order (the five built-in ones first).
+#: Every registered method by name, in registration order (the five built-in ones first); ``METHODS.unregister(name)``
+#: removes one.
 METHODS: Registry[RepresentationMethod] = Registry(
     RepresentationMethod, label="model.method={!r}", callables=("build_loss", "build_updater"), check=_check_method
 )
@@ -214,15 +214,10 @@ def register_method(method: RepresentationMethod, *, replace: bool = False) -> R
         >>> method = register_method(RepresentationMethod(PlainSettings, "Plain", get_method("none").build_loss))
         >>> method.name, method_names()[-1]
         ('plain', 'plain')
-        >>> unregister_method("plain") is method
+        >>> METHODS.unregister("plain") is method
         True
     """
     return METHODS.register(method, replace=replace)
-
-
-def unregister_method(name: str) -> RepresentationMethod:
-    """Remove the method registered as ``name`` and return it (see :func:`register_method`)."""
-    return METHODS.unregister(name)
 
 
 def get_method(name: str) -> RepresentationMethod:

@@ -5,7 +5,8 @@ TorchRL 0.14.1 ships only :class:`~torchrl.modules.DreamerV3DiscreteActor`.
 (Hafner et al., 2023, https://arxiv.org/abs/2301.04104) and the R2-Dreamer reference
 implementation (``actor.dist.cont = bounded_normal``). :class:`DreamerV3OneHotActor`
 replaces TorchRL's discrete actor (the reference's ``onehot`` and ``multi_onehot``);
-its docstring says why. Both share one trunk.
+its docstring says why. Both are a :class:`DreamerV3Actor`: one trunk, the policy its
+output parameterises.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from torchrl.modules import DreamerV3MLP, IndependentNormal
 from torchrl_r2.modules.distributions import MultiUnimixOneHotCategorical, UnimixOneHotCategorical
 from torchrl_r2.modules.scalars import scalar_like
 
-__all__ = ["DreamerV3ContinuousActor", "DreamerV3OneHotActor"]
+__all__ = ["DreamerV3Actor", "DreamerV3ContinuousActor", "DreamerV3OneHotActor"]
 
 # Offset added to the raw std output before the sigmoid (DreamerV3): sigmoid(0 + 2) ~ 0.88.
 _STD_SHIFT = 2.0
@@ -107,23 +108,91 @@ class _LogitsNet(_ActorNet):
         return self.head(inputs)
 
 
-def _check_actor_args(
-    in_keys: Sequence[NestedKey] | None, outscale: float, norm_eps: float, **ints: int
-) -> list:
-    """Validate the arguments both actors share; return the in_keys (``["state", "belief"]`` by default)."""
-    for name, value in ints.items():
-        _check_positive_int(name, value)
-    if not outscale >= 0:
-        raise ValueError(f"outscale must be non-negative, got {outscale}.")
-    if not norm_eps > 0:
-        raise ValueError(f"norm_eps must be positive, got {norm_eps}.")
-    in_keys = list(in_keys) if in_keys is not None else ["state", "belief"]
-    if not in_keys:
-        raise ValueError("in_keys must name at least one input key, got an empty sequence.")
-    return in_keys
+class DreamerV3Actor(ProbabilisticTensorDictSequential):
+    """Base of the DreamerV3 actors: a trunk over the concatenated inputs, and the policy its output parameterises.
+
+    A :class:`~tensordict.nn.TensorDictModule` runs the trunk (``depth`` x [Linear ->
+    RMSNorm -> SiLU], then a Linear whose weight is scaled by ``outscale``; its output in
+    float32) on ``in_keys`` and writes the distribution's parameters; a
+    :class:`~tensordict.nn.ProbabilisticTensorDictModule` samples the action from them,
+    at random by default (it follows :func:`~torchrl.envs.set_exploration_type`). The
+    subclasses say which parameters and which distribution:
+    :class:`DreamerV3ContinuousActor` and :class:`DreamerV3OneHotActor`.
+
+    Args:
+        make_net (callable): ``make_net(trunk) -> nn.Module``, the subclass's network,
+            built with the trunk's keywords (``depth``, ``num_cells``, ``outscale``,
+            ``norm_eps``, ``device``) after they are checked.
+        params (dict): The distribution's keyword -> the key its parameter is written to.
+        distribution_class (type): The policy distribution.
+        distribution_kwargs (dict, optional): Its other keywords. Defaults to none.
+
+    Keyword Args:
+        in_features (int): Sum of the flattened ``in_keys`` widths (``F = S*K + D``).
+        depth (int, optional): Number of hidden layers. Defaults to ``3``.
+        num_cells (int, optional): Width of each hidden layer (``units``). Defaults to ``256``.
+        outscale (float, optional): Non-negative scale of the output layer's initial weight.
+            Defaults to ``0.01``.
+        norm_eps (float, optional): RMS normalization epsilon. Defaults to ``1e-4``.
+        in_keys (list of NestedKey or None, optional): Input keys, concatenated in order.
+            Defaults to ``["state", "belief"]`` when ``None``.
+        action_key (NestedKey, optional): Written action. Defaults to ``"action"``.
+        return_log_prob (bool, optional): Also write the action's log-probability, shape
+            ``(...)``. Defaults to ``False``.
+        log_prob_key (NestedKey, optional): Log-probability key. Defaults to ``"action_log_prob"``.
+        device (torch.device or str or None, optional): Initial parameter device.
+            Defaults to ``None``.
+
+    Examples:
+        >>> from torchrl_r2.modules import DreamerV3ContinuousActor, DreamerV3OneHotActor
+        >>> issubclass(DreamerV3ContinuousActor, DreamerV3Actor), issubclass(DreamerV3OneHotActor, DreamerV3Actor)
+        (True, True)
+    """
+
+    def __init__(
+        self,
+        make_net,
+        params: dict[str, NestedKey],
+        distribution_class: type,
+        distribution_kwargs: dict | None = None,
+        *,
+        in_features: int,
+        depth: int = 3,
+        num_cells: int = 256,
+        outscale: float = 0.01,
+        norm_eps: float = 1e-4,
+        in_keys: Sequence[NestedKey] | None = None,
+        action_key: NestedKey = "action",
+        return_log_prob: bool = False,
+        log_prob_key: NestedKey = "action_log_prob",
+        device: torch.device | str | None = None,
+    ):
+        for name, value in (("in_features", in_features), ("depth", depth), ("num_cells", num_cells)):
+            _check_positive_int(name, value)
+        if not outscale >= 0:
+            raise ValueError(f"outscale must be non-negative, got {outscale}.")
+        if not norm_eps > 0:
+            raise ValueError(f"norm_eps must be positive, got {norm_eps}.")
+        in_keys = list(in_keys) if in_keys is not None else ["state", "belief"]
+        if not in_keys:
+            raise ValueError("in_keys must name at least one input key, got an empty sequence.")
+        net = make_net({"depth": depth, "num_cells": num_cells, "outscale": outscale, "norm_eps": norm_eps,
+                        "device": device})
+        super().__init__(
+            TensorDictModule(net, in_keys=in_keys, out_keys=list(params.values())),
+            ProbabilisticTensorDictModule(
+                in_keys=params,
+                out_keys=[action_key],
+                distribution_class=distribution_class,
+                distribution_kwargs=distribution_kwargs or {},
+                default_interaction_type=InteractionType.RANDOM,
+                return_log_prob=return_log_prob,
+                log_prob_key=log_prob_key,
+            ),
+        )
 
 
-class DreamerV3ContinuousActor(ProbabilisticTensorDictSequential):
+class DreamerV3ContinuousActor(DreamerV3Actor):
     """DreamerV3 bounded-normal policy over stochastic state and belief.
 
     An RMS-normalized SiLU MLP (``depth`` x [Linear -> RMSNorm -> SiLU], then one Linear to ``2A``
@@ -149,27 +218,15 @@ class DreamerV3ContinuousActor(ProbabilisticTensorDictSequential):
         action_dim (int): Number of action dimensions ``A``.
 
     Keyword Args:
-        depth (int, optional): Number of hidden layers. Defaults to ``3``.
-        num_cells (int, optional): Width of each hidden layer (``units``). Defaults to ``256``.
         min_std (float, optional): Lower std bound, ``0 < min_std < max_std``.
             Defaults to ``0.1``.
         max_std (float, optional): Upper std bound. Defaults to ``1.0``.
-        outscale (float, optional): Non-negative scale of the output layer's initial weight.
-            Defaults to ``0.01``.
-        norm_eps (float, optional): RMS normalization epsilon. Defaults to ``1e-4``.
-        in_keys (list of NestedKey or None, optional): Input keys, concatenated in order.
-            Defaults to ``["state", "belief"]`` when ``None``.
-        action_key (NestedKey, optional): Written action, shape ``(..., A)``.
-            Defaults to ``"action"``.
         loc_key (NestedKey, optional): Written mean ``tanh(mu)``, shape ``(..., A)``.
             Defaults to ``"loc"``.
         scale_key (NestedKey, optional): Written std, shape ``(..., A)``. Defaults to ``"scale"``.
-        return_log_prob (bool, optional): Also write the action's log-probability, shape
-            ``(...)``. Defaults to ``False``.
-        log_prob_key (NestedKey, optional): Log-probability key.
-            Defaults to ``"action_log_prob"``.
-        device (torch.device or str or None, optional): Initial parameter device.
-            Defaults to ``None``.
+        **shared: The trunk's and the keys' keywords of :class:`DreamerV3Actor` (``depth``,
+            ``num_cells``, ``outscale``, ``norm_eps``, ``in_keys``, ``action_key`` (the
+            action, shape ``(..., A)``), ``return_log_prob``, ``log_prob_key``, ``device``).
 
     Keys read: ``in_keys`` with shapes ``(..., F_i)``. Keys written: ``loc_key``, ``scale_key``,
     ``action_key`` (and ``log_prob_key`` when ``return_log_prob``).
@@ -200,56 +257,27 @@ class DreamerV3ContinuousActor(ProbabilisticTensorDictSequential):
         in_features: int,
         action_dim: int,
         *,
-        depth: int = 3,
-        num_cells: int = 256,
         min_std: float = 0.1,
         max_std: float = 1.0,
-        outscale: float = 0.01,
-        norm_eps: float = 1e-4,
-        in_keys: Sequence[NestedKey] | None = None,
-        action_key: NestedKey = "action",
         loc_key: NestedKey = "loc",
         scale_key: NestedKey = "scale",
-        return_log_prob: bool = False,
-        log_prob_key: NestedKey = "action_log_prob",
-        device: torch.device | str | None = None,
+        **shared,
     ):
         if not 0 < min_std < max_std:
             raise ValueError(
                 f"Expected 0 < min_std < max_std, got min_std={min_std} and max_std={max_std}."
             )
-        in_keys = _check_actor_args(
-            in_keys, outscale, norm_eps,
-            in_features=in_features, action_dim=action_dim, depth=depth, num_cells=num_cells,
-        )
+        _check_positive_int("action_dim", action_dim)
         super().__init__(
-            TensorDictModule(
-                _BoundedNormalNet(
-                    in_features,
-                    action_dim,
-                    min_std=min_std,
-                    max_std=max_std,
-                    depth=depth,
-                    num_cells=num_cells,
-                    outscale=outscale,
-                    norm_eps=norm_eps,
-                    device=device,
-                ),
-                in_keys=in_keys,
-                out_keys=[loc_key, scale_key],
-            ),
-            ProbabilisticTensorDictModule(
-                in_keys={"loc": loc_key, "scale": scale_key},
-                out_keys=[action_key],
-                distribution_class=IndependentNormal,
-                default_interaction_type=InteractionType.RANDOM,
-                return_log_prob=return_log_prob,
-                log_prob_key=log_prob_key,
-            ),
+            lambda trunk: _BoundedNormalNet(in_features, action_dim, min_std=min_std, max_std=max_std, **trunk),
+            {"loc": loc_key, "scale": scale_key},
+            IndependentNormal,
+            in_features=in_features,
+            **shared,
         )
 
 
-class DreamerV3OneHotActor(ProbabilisticTensorDictSequential):
+class DreamerV3OneHotActor(DreamerV3Actor):
     """DreamerV3 one-hot categorical policy over stochastic state and belief (discrete actions).
 
     The trunk of :class:`DreamerV3ContinuousActor` (``depth`` x [Linear -> RMSNorm ->
@@ -278,32 +306,21 @@ class DreamerV3OneHotActor(ProbabilisticTensorDictSequential):
             or the class counts of the sub-actions (the action is ``sum`` wide).
 
     Keyword Args:
-        depth (int, optional): Number of hidden layers. Defaults to ``3``.
-        num_cells (int, optional): Width of each hidden layer (``units``). Defaults to ``256``.
         unimix (float, optional): Uniform mixture in ``[0, 1)``. Defaults to ``0.01``.
-        outscale (float, optional): Non-negative scale of the output layer's initial
-            weight. Defaults to ``0.01``.
-        norm_eps (float, optional): RMS normalization epsilon. Defaults to ``1e-4``.
-        in_keys (list of NestedKey or None, optional): Input keys, concatenated in order.
-            Defaults to ``["state", "belief"]`` when ``None``.
-        action_key (NestedKey, optional): Written one-hot action, float ``(..., A)``.
-            Defaults to ``"action"``.
         logits_key (NestedKey, optional): Written raw logits ``(..., A)``. Defaults to ``"logits"``.
-        return_log_prob (bool, optional): Also write the action's log-probability ``(...)``.
-            Defaults to ``False``.
-        log_prob_key (NestedKey, optional): Log-probability key. Defaults to ``"action_log_prob"``.
-        device (torch.device or str or None, optional): Initial parameter device.
-            Defaults to ``None``.
+        **shared: The trunk's and the keys' keywords of :class:`DreamerV3Actor` (``depth``,
+            ``num_cells``, ``outscale``, ``norm_eps``, ``in_keys``, ``action_key`` (the
+            one-hot action, float ``(..., A)``), ``return_log_prob``, ``log_prob_key``, ``device``).
 
     Keys read: ``in_keys`` with shapes ``(..., F_i)``. Keys written: ``logits_key``,
     ``action_key`` (and ``log_prob_key`` when ``return_log_prob``).
 
     Examples:
+        >>> from torchrl_r2.modules import DreamerV3OneHotActor
+        >>> actor = DreamerV3OneHotActor(12, 4, depth=2, num_cells=32)
         >>> import torch
         >>> from tensordict import TensorDict
         >>> from torchrl.envs import ExplorationType, set_exploration_type
-        >>> from torchrl_r2.modules import DreamerV3OneHotActor
-        >>> actor = DreamerV3OneHotActor(12, 4, depth=2, num_cells=32)
         >>> data = TensorDict({"state": torch.randn(3, 8), "belief": torch.randn(3, 4)}, [3])
         >>> action = actor(data)["action"]
         >>> action.shape, action.dtype, action.sum(-1).tolist()
@@ -320,17 +337,9 @@ class DreamerV3OneHotActor(ProbabilisticTensorDictSequential):
         in_features: int,
         num_actions: int | Sequence[int],
         *,
-        depth: int = 3,
-        num_cells: int = 256,
         unimix: float = 0.01,
-        outscale: float = 0.01,
-        norm_eps: float = 1e-4,
-        in_keys: Sequence[NestedKey] | None = None,
-        action_key: NestedKey = "action",
         logits_key: NestedKey = "logits",
-        return_log_prob: bool = False,
-        log_prob_key: NestedKey = "action_log_prob",
-        device: torch.device | str | None = None,
+        **shared,
     ):
         multi = isinstance(num_actions, Sequence)
         sizes = tuple(num_actions) if multi else (num_actions,)
@@ -340,34 +349,15 @@ class DreamerV3OneHotActor(ProbabilisticTensorDictSequential):
             _check_positive_int("num_actions", size)
         if not 0 <= unimix < 1:
             raise ValueError(f"unimix must be in [0, 1), got {unimix}.")
-        in_keys = _check_actor_args(
-            in_keys, outscale, norm_eps, in_features=in_features, depth=depth, num_cells=num_cells
-        )
-        self.action_sizes = sizes
         distribution, options = (
             (MultiUnimixOneHotCategorical, {"sizes": sizes}) if multi else (UnimixOneHotCategorical, {})
         )
         super().__init__(
-            TensorDictModule(
-                _LogitsNet(
-                    in_features,
-                    sum(sizes),
-                    depth=depth,
-                    num_cells=num_cells,
-                    outscale=outscale,
-                    norm_eps=norm_eps,
-                    device=device,
-                ),
-                in_keys=in_keys,
-                out_keys=[logits_key],
-            ),
-            ProbabilisticTensorDictModule(
-                in_keys={"logits": logits_key},
-                out_keys=[action_key],
-                distribution_class=distribution,
-                distribution_kwargs={**options, "unimix": unimix},
-                default_interaction_type=InteractionType.RANDOM,
-                return_log_prob=return_log_prob,
-                log_prob_key=log_prob_key,
-            ),
+            lambda trunk: _LogitsNet(in_features, sum(sizes), **trunk),
+            {"logits": logits_key},
+            distribution,
+            {**options, "unimix": unimix},
+            in_features=in_features,
+            **shared,
         )
+        self.action_sizes = sizes

@@ -54,7 +54,7 @@ from torchrl.envs.utils import ExplorationType
 from torchrl_r2._torchrl_compat import parallel_env_workers
 from torchrl_r2.config import R2DreamerConfig
 from torchrl_r2.envs import FaultTolerantEnv
-from torchrl_r2.training.collection_modes import WorkerStartError, get_collection_mode, kill_process
+from torchrl_r2.training.collection_modes import COLLECTION_MODES, WorkerStartError, kill_process
 from torchrl_r2.training.run_config import TrainConfig
 from torchrl_r2.training.run_env import make_run_env
 
@@ -151,7 +151,7 @@ class TrainingCollection:
         self.restarts = 0
         self.wait_seconds = 0.0
         self._synced_at = 0
-        self.mode = get_collection_mode(config.train.collection)
+        self.mode = COLLECTION_MODES.get(config.train.collection)
         self.collector = self._build()
         self._iterator: Iterator[TensorDictBase] | None = None
 

@@ -45,9 +45,7 @@ __all__ = [
     "CollectionMode",
     "OneRenderThread",
     "WorkerStartError",
-    "get_collection_mode",
     "register_collection_mode",
-    "unregister_collection_mode",
 ]
 
 
@@ -68,7 +66,7 @@ class CollectionMode:
             ``update_policy_weights_``. Defaults to ``False``.
 
     Examples:
-        >>> get_collection_mode("async").own_process, get_collection_mode("sync").own_process
+        >>> COLLECTION_MODES["async"].own_process, COLLECTION_MODES["sync"].own_process
         (True, False)
     """
 
@@ -77,7 +75,8 @@ class CollectionMode:
     own_process: bool = False
 
 
-#: The registered ``train.collection`` modes by name (``"sync"``, ``"async"``, then any registered since).
+#: The registered ``train.collection`` modes by name (``"sync"``, ``"async"``, then any registered since);
+#: ``COLLECTION_MODES.get(name)`` raises listing the names.
 COLLECTION_MODES: Registry[CollectionMode] = Registry(CollectionMode, label="collection={!r}", callables=("build",))
 
 
@@ -92,20 +91,10 @@ def register_collection_mode(mode: CollectionMode, *, replace: bool = False) -> 
         >>> mode = register_collection_mode(CollectionMode("sync_copy", Collector))
         >>> "sync_copy" in COLLECTION_MODES
         True
-        >>> unregister_collection_mode("sync_copy") is mode
+        >>> COLLECTION_MODES.unregister("sync_copy") is mode
         True
     """
     return COLLECTION_MODES.register(mode, replace=replace)
-
-
-def unregister_collection_mode(name: str) -> CollectionMode:
-    """Remove a registered mode and return it (tests, notebooks)."""
-    return COLLECTION_MODES.unregister(name)
-
-
-def get_collection_mode(name: str) -> CollectionMode:
-    """The mode registered as ``name``; an unknown one raises ``ValueError`` listing the registered names."""
-    return COLLECTION_MODES.get(name)
 
 
 def _check_sendable(**parts) -> None:

@@ -28,15 +28,7 @@ def make_task_env(train: TrainConfig, seed: int, *, from_pixels: bool | None = N
         >>> sorted(env.observation_spec.keys())
         ['is_init', 'observation']
     """
-    return make_env(
-        train.env.task,
-        from_pixels=train.env.from_pixels if from_pixels is None else from_pixels,
-        image_size=train.env.image_size,
-        action_repeat=train.env.action_repeat,
-        seed=seed,
-        time_limit=train.env.time_limit,
-        shadow_size=train.env.shadow_size,
-    )
+    return make_env(train.env.task, **train.env.env_fields(seed, from_pixels=from_pixels))
 
 
 def make_run_env(model: R2DreamerConfig, train: TrainConfig, seed: int) -> EnvBase:

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from typing import ClassVar
 
 from torchrl_r2.cells import resolve_compile_mode
-from torchrl_r2.envs import suite_of
+from torchrl_r2.envs import EnvSettings, suite_of
 from torchrl_r2.training.collection_modes import COLLECTION_MODES  # the registered modes: sync, async, ...
 from torchrl_r2.training.frames import EPISODE_STARTS
 from torchrl_r2.training.replay import SLICES
@@ -103,7 +103,12 @@ class _Group:
 
 @dataclass
 class RunEnvSettings(_Group):
-    """The run's envs (recipe group ``env``).
+    """The run's envs (recipe group ``env``): the task, how many envs and how they run, and how each is built.
+
+    ``from_pixels``, ``image_size``, ``action_repeat``, ``time_limit`` and
+    ``shadow_size`` are the fields of :class:`~torchrl_r2.envs.EnvSettings` that a run
+    sets (their defaults are read from there); :meth:`env_fields` gives them, with the
+    seed, to :func:`~torchrl_r2.envs.make_env`.
 
     Frames are **environment frames** (agent steps times ``action_repeat``), as in the paper.
 
@@ -142,13 +147,13 @@ class RunEnvSettings(_Group):
     """
 
     task: str = setting("walker_walk")
-    from_pixels: bool = setting(True)
-    image_size: int = setting(64, min=1)
+    from_pixels: bool = setting(EnvSettings.from_pixels)
+    image_size: int = setting(EnvSettings.image_size, min=1)
     action_repeat: int | None = setting(None, min=1)
     time_limit: int | None = setting(None, min=1)
     num_envs: int = setting(16, min=1)
     backend: str = setting("serial", choices=ENV_BACKENDS)
-    shadow_size: int | None = setting(None, min=1)
+    shadow_size: int | None = setting(EnvSettings.shadow_size, min=1)
     path: ClassVar[str] = "env"
 
     def __post_init__(self) -> None:
@@ -170,6 +175,24 @@ class RunEnvSettings(_Group):
                 f"env.time_limit must be >= env.action_repeat ({self.action_repeat}) frames, got {self.time_limit}."
             )
         suite_of(self.task).check_shadow_size(self.task, self.shadow_size, name="env.shadow_size")
+
+    def env_fields(self, seed: int, *, from_pixels: bool | None = None) -> dict:
+        """The :class:`~torchrl_r2.envs.EnvSettings` fields of one env of the run (``make_env(task, **fields)``).
+
+        Args:
+            seed (int): The env's seed.
+            from_pixels (bool, optional): Replaces :attr:`from_pixels` (the random
+                baseline steps the state vector). Defaults to ``None``: the run's.
+
+        Examples:
+            >>> RunEnvSettings(task="cartpole_balance").env_fields(3)["seed"]
+            3
+        """
+        shared = ("from_pixels", "image_size", "action_repeat", "time_limit", "shadow_size")
+        fields = {name: getattr(self, name) for name in shared}
+        if from_pixels is not None:
+            fields["from_pixels"] = from_pixels
+        return {**fields, "seed": seed}
 
 
 @dataclass
