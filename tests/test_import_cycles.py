@@ -176,7 +176,7 @@ LAYERS = [
     {"objectives"},
     {"methods"},
     {"config"},
-    {"nets", "learner_loss", "agent", "stepper", "compile_cells", "sample", "__init__"},
+    {"nets", "learner_loss", "agent", "stepper", "regional_compile", "sample", "__init__"},
     {"training"},
     {"analysis"},
 ]

@@ -26,7 +26,7 @@ from torchrl.objectives.utils import TargetNetUpdater, ValueEstimators
 from torchrl.trainers.algorithms import DreamerV3Optimizer
 
 from torchrl_r2.cells import resolve_compile_mode
-from torchrl_r2.compile_cells import check_cpu_compiler, compile_cells
+from torchrl_r2.regional_compile import check_cpu_compiler, compile_cells
 from torchrl_r2.config import R2DreamerConfig
 from torchrl_r2.learner_loss import R2DreamerLoss
 from torchrl_r2.nets import DreamerNets
@@ -219,7 +219,7 @@ def make_agent(
             :data:`~torchrl_r2.cells.COMPILE_MODES`. ``"off"`` (or ``False``):
             eager. ``"regional"``: ``torch.compile`` of the per-step cells, the RSSM
             posterior step and the imagination step, each compiled on its first call
-            and reused for every step (:mod:`torchrl_r2.compile_cells`). ``"full"``
+            and reused for every step (:mod:`torchrl_r2.regional_compile`). ``"full"``
             (or ``True``): the whole forward/backward of the update (call
             ``agent.stepper.warmup(batch)`` first). Defaults to ``False``.
         cudagraph (bool, optional): Capture in CUDA graphs (CUDA only): with

@@ -3,7 +3,7 @@
 A module whose update runs one step many times (the RSSM posterior step, the
 imagination step, a norm and its activation) exposes that step as a plain method
 and asks :func:`get_cell` for a compiled form before each call; the one compile
-site, :mod:`torchrl_r2.compile_cells` (which only :func:`torchrl_r2.make_agent`
+site, :mod:`torchrl_r2.regional_compile` (which only :func:`torchrl_r2.make_agent`
 imports), finds those modules and stores the compiled steps with :func:`set_cell`.
 This module imports nothing of the package, so the modules and the compile site
 both build on it without importing each other.

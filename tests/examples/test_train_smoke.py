@@ -197,7 +197,7 @@ class TestTrainer:
     def test_regional_compile_compiles_the_cells_without_a_warm_up(self, tmp_path, monkeypatch):
         import torchrl_r2.agent as agent_module
         from torchrl_r2.cells import get_cell
-        from torchrl_r2.compile_cells import find_cells
+        from torchrl_r2.regional_compile import find_cells
         from torchrl_r2.stepper import R2DreamerStepper
 
         def no_warmup(stepper, sample):

@@ -7,7 +7,7 @@ from torchrl.modules.models import model_based
 
 from torchrl_r2 import R2DreamerConfig
 from torchrl_r2.cells import get_cell, set_cell
-from torchrl_r2.compile_cells import compile_cell
+from torchrl_r2.regional_compile import compile_cell
 from torchrl_r2.modules.rms_norm import ChannelRMSNorm, RMSNorm, fuse_norm_activations, rms_norm, use_fast_rms_norm
 from torchrl_r2.nets import DreamerNets
 

@@ -46,7 +46,7 @@ from torchrl_r2.training import TrainConfig, Trainer
 
 if __name__ == "__main__":  # spawned workers import this file
     # The cells are compiled objects as with Inductor (which cannot leave this process) but Dynamo's graphs run
-    # eagerly: Inductor's code generation takes minutes on a cold cache here (tests/test_compile_cells.py checks it).
+    # eagerly: Inductor's code generation takes minutes on a cold cache here (tests/test_regional_compile.py checks it).
     compile_with_inductor = torch.compile
     torch.compile = lambda function, **options: compile_with_inductor(function, **{"backend": "eager", **options})
     switches, run_dir = json.loads(sys.argv[1]), sys.argv[2]

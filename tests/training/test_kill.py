@@ -82,7 +82,7 @@ def _configs(run_dir: Path, resume: bool, frames: int, memmap: bool, collection:
     return model, train
 
 
-def _slow_checkpoint_writes(run_checkpoint, checkpoint_module, replay_files, marker: Path) -> None:
+def _slow_checkpoint_writes(run_state, checkpoint_module, replay_files, marker: Path) -> None:
     """Widen the write window: sleep after each step of save_checkpoint, naming the step in ``marker``."""
     state = {"saving": False}
 
@@ -106,7 +106,7 @@ def _slow_checkpoint_writes(run_checkpoint, checkpoint_module, replay_files, mar
     slowed(checkpoint_module.os, "replace", "renamed")
     slowed(checkpoint_module, "write_text_atomic", "latest replaced")
     slowed(checkpoint_module, "_prune", "pruned")
-    save = run_checkpoint.save_checkpoint
+    save = run_state.save_checkpoint
 
     def saving(run_dir, frames, state_dict, buffer, **kwargs):
         state["saving"] = True
@@ -118,7 +118,7 @@ def _slow_checkpoint_writes(run_checkpoint, checkpoint_module, replay_files, mar
             state["saving"] = False
             marker.write_text("idle")
 
-    run_checkpoint.save_checkpoint = saving
+    run_state.save_checkpoint = saving
 
 
 def _child(
@@ -128,7 +128,7 @@ def _child(
     """One training segment; journals every batch before it enters the replay buffer."""
     torch.set_num_threads(1)
     from torchrl_r2.training import checkpoint as checkpoint_module
-    from torchrl_r2.training import replay_files, run_checkpoint
+    from torchrl_r2.training import replay_files, run_state
     from torchrl_r2.training import trainer as trainer_module
 
     run_dir, journal = Path(run_dir), Path(journal)
@@ -161,7 +161,7 @@ def _child(
 
     trainer.counters.stream = JournaledStream()
     if slow_writes:
-        _slow_checkpoint_writes(run_checkpoint, checkpoint_module, replay_files, journal / f"saving_{segment:03d}")
+        _slow_checkpoint_writes(run_state, checkpoint_module, replay_files, journal / f"saving_{segment:03d}")
     (journal / f"ready_{segment:03d}").touch()
     trainer.run()
     (journal / f"done_{segment:03d}").touch()

@@ -122,5 +122,5 @@ class TestTrainerRobustness:
         with torch.no_grad():
             trainer.agent.nets.reward.model[0].weight[0, 0] = float("inf")
         with pytest.raises(NonFiniteUpdateError, match=r"network state is not finite \(reward\.model\.0\.weight"):
-            trainer._checkpoint()
+            trainer.run_state.save()
         assert resolve_checkpoint(run_dir) == kept

@@ -146,7 +146,7 @@ class ChannelRMSNorm(RMSNorm):
 
     :func:`fuse_norm_activations` moves the activation that follows the norm in an
     ``nn.Sequential`` into :attr:`activation` (same values), so that regional compilation
-    (:func:`~torchrl_r2.compile_cells.compile_cells`) compiles the two as one cell, its
+    (:func:`~torchrl_r2.regional_compile.compile_cells`) compiles the two as one cell, its
     :meth:`normalise` step: Inductor reads and writes the map once or twice each way where
     eager code takes about ten passes (``train.compile=regional``). The compiled cell serves
     the learner's update (fixed shapes); acting and targets under ``no_grad`` keep the eager

@@ -341,7 +341,7 @@ class R2RSSMRollout(RSSMRolloutHooks):
         """One step of the lean training loop: mask, block GRU, posterior logits and sample.
 
         The per-step cell that regional compilation compiles
-        (:func:`~torchrl_r2.compile_cells.compile_cells`; the lean loop runs for the block
+        (:func:`~torchrl_r2.regional_compile.compile_cells`; the lean loop runs for the block
         GRU, the default ``recurrent_model``, without ``compile_rollout``): all its inputs
         are ``[*batch, ...]`` tensors of one step, so one graph serves every ``t``.
 

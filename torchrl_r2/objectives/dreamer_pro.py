@@ -245,6 +245,24 @@ class DreamerProWorldModelLoss(DecoderFreeWorldModelLoss):
                 f"DreamerProWorldModelLoss augments images: ('next', {keys.pixels!r}) must be [B, T, C, H, W]; got "
                 f"{list(pixels.shape)}. DreamerPro needs pixel observations."
             )
+        observation, latent, target = self._projections(output)
+        norm = (observation.float().norm(dim=-1) - 1).pow(2).mean() + (
+            latent.float().norm(dim=-1) - 1
+        ).pow(2).mean()
+        frozen = self.update_count < self.freeze_prototypes_updates
+        # (P, L): torch.where keeps the freeze free of host syncs; no gradient while frozen
+        prototypes = torch.where(frozen, heads.prototypes.detach(), heads.prototypes)
+        swav, temporal = self._prototype_terms(observation, latent, target, F.normalize(prototypes, dim=-1))
+        return {
+            "loss_model_swav": self.lambda_swav * swav,
+            "loss_model_temporal": self.lambda_temporal * temporal,
+            "loss_model_norm": self.lambda_norm * norm,
+            "prototypes_frozen": frozen.float(),
+        }
+
+    def _projections(self, output: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The two shifted views' projected embeddings, projected latent features and EMA targets, ``[2B, T, L]``."""
+        keys, heads = self.tensor_keys, self.heads
         inputs = output.select(*self.in_keys, strict=False)
         # (2B, T): the batch twice, each sequence with its own shift (same for all T frames)
         views = self.augmentation(torch.cat([inputs, inputs], 0))
@@ -260,16 +278,12 @@ class DreamerProWorldModelLoss(DecoderFreeWorldModelLoss):
         embedding = self._get(views, "encoded_latents")
         feature = torch.cat([self._get(views, "state"), self._get(views, "belief")], -1)
         # (2B, T, L), (2B, T, L)
-        observation = heads.observation_projection(embedding)
-        latent = heads.feature_projection(feature)
-        norm = (observation.float().norm(dim=-1) - 1).pow(2).mean() + (
-            latent.float().norm(dim=-1) - 1
-        ).pow(2).mean()
+        return heads.observation_projection(embedding), heads.feature_projection(feature), target
 
-        frozen = self.update_count < self.freeze_prototypes_updates
-        # (P, L): torch.where keeps the freeze free of host syncs; no gradient while frozen
-        prototypes = torch.where(frozen, heads.prototypes.detach(), heads.prototypes)
-        prototypes = F.normalize(prototypes, dim=-1)
+    def _prototype_terms(
+        self, observation: torch.Tensor, latent: torch.Tensor, target: torch.Tensor, prototypes: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The unweighted SwAV and temporal terms against the unit ``prototypes`` ``[P, L]``."""
         start = self.warm_up
         # (2B, T - warm_up, P) cosine scores
         observation_scores = _scores(observation[:, start:], prototypes)
@@ -290,12 +304,7 @@ class DreamerProWorldModelLoss(DecoderFreeWorldModelLoss):
         temporal = prototype_cross_entropy(
             latent_scores, torch.cat(targets, 0), temperature=self.temperature
         )
-        return {
-            "loss_model_swav": self.lambda_swav * swav,
-            "loss_model_temporal": self.lambda_temporal * temporal,
-            "loss_model_norm": self.lambda_norm * norm,
-            "prototypes_frozen": frozen.float(),
-        }
+        return swav, temporal
 
 
 class DreamerProUpdater(SoftUpdate):

@@ -189,7 +189,7 @@ class ImaginationActorLoss(AcceptedKeysMixin, DreamerV3ActorLoss):
         """One imagined step: the actor's sampled action, then the prior's next state and belief.
 
         The per-step cell that regional compilation compiles, under ``no_grad``
-        (:func:`~torchrl_r2.compile_cells.compile_cells`: one graph for all ``H``
+        (:func:`~torchrl_r2.regional_compile.compile_cells`: one graph for all ``H``
         steps), for REINFORCE; the pathwise gradient runs it eagerly, with its graph.
         It samples with the exploration type in force (:meth:`_imagine` sets
         ``RANDOM``).

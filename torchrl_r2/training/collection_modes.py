@@ -19,7 +19,7 @@ process needs is pickled into it (TorchRL's spawn start method), so the policy a
 factory are pickled and unpickled here first: a part that cannot travel raises here, named,
 with its own error (TorchRL 0.14 drops such an error and then only reports that the worker
 "failed to initialize"). A compiled policy travels without its compiled cells
-(:func:`~torchrl_r2.compile_cells.set_cell`) and acts eagerly there. An error raised inside the
+(:func:`~torchrl_r2.regional_compile.set_cell`) and acts eagerly there. An error raised inside the
 worker while it starts comes back with the worker's traceback (TorchRL forwards it); a
 worker that dies without one is reported with its exit code. Either way the half-started
 collector is torn down (its processes killed, its weight-sync queues closed) before the error

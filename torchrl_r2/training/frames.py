@@ -121,60 +121,74 @@ class FrameStream:
             raise ValueError(
                 f"FrameStream expects a [num_envs={self.num_envs}, t] batch; got {list(data.batch_size)}."
             )
-        key, (envs, length) = self.observation_key, data.batch_size
-        nxt = data.get("next")
+        envs, length = data.batch_size
         # (N, t) flags of the transitions
         is_init = data.get("is_init").reshape(envs, length)
-        done = nxt.get("done").reshape(envs, length)
-        if self.pending is None:
-            pending = self._closed_pending(data)
-        else:
-            pending = self.pending
+        done = data.get(("next", "done")).reshape(envs, length)
+        pending = self._closed_pending(data) if self.pending is None else self.pending
         # (N, t): was the frame before each transition's root frame left open (not ended)?
         previous_open = torch.cat([pending.get("open").reshape(envs, 1), ~done[:, :-1]], 1)
-        # (N, t) the reward of arriving at each root frame (0 on episode starts)
-        previous_reward = torch.cat([pending.get("reward").reshape(envs, 1, 1), nxt.get("reward")[:, :-1]], 1)
         # An episode restarted before the previous one ended: close it as truncated first.
         cut = is_init & previous_open
-
         zeros = {name: torch.zeros_like(data.get(name)) for name in ("action", "state", "belief")}
-        episode = data.get(TRAJ_KEY).reshape(envs, length)
+        rows = self._interleave(
+            self._roots(data, pending, is_init), self._lasts(data, zeros), self._cut_rows(pending, data, zeros), cut, done
+        )
+        self.pending = self._open_frames(data, done)
+        return rows
+
+    def _roots(self, data: TensorDictBase, pending: TensorDict, is_init: torch.Tensor) -> TensorDict:
+        """``[N, t]`` root rows: each transition's frame, the reward of arriving there, its action and latents."""
+        envs, length = data.batch_size
+        nxt = data.get("next")
+        # (N, t) the reward of arriving at each root frame (0 on episode starts)
+        previous_reward = torch.cat([pending.get("reward").reshape(envs, 1, 1), nxt.get("reward")[:, :-1]], 1)
         false = torch.zeros(envs, length, 1, dtype=torch.bool)
-        roots = TensorDict(
+        return TensorDict(
             {
-                key: data.get(key),
+                self.observation_key: data.get(self.observation_key),
                 "reward": torch.where(is_init.unsqueeze(-1), 0, previous_reward).to(torch.float32),
                 "is_first": is_init.unsqueeze(-1).clone(),
                 "done": false, "terminated": false, "truncated": false,
                 "action": data.get("action"), "state": data.get("state"), "belief": data.get("belief"),
-                "episode": episode,
+                "episode": data.get(TRAJ_KEY).reshape(envs, length),
             },
             [envs, length],
         )
-        lasts = TensorDict(
+
+    def _lasts(self, data: TensorDictBase, zeros: dict) -> TensorDict:
+        """``[N, t]`` last-frame rows: the frame each transition arrives at, its reward and end flags."""
+        envs, length = data.batch_size
+        nxt = data.get("next")
+        return TensorDict(
             {
-                key: nxt.get(key),
+                self.observation_key: nxt.get(self.observation_key),
                 "reward": nxt.get("reward").to(torch.float32),
-                "is_first": false,
+                "is_first": torch.zeros(envs, length, 1, dtype=torch.bool),
                 **{name: nxt.get(name).reshape(envs, length, 1) for name in _ENDS},
                 **zeros,
-                "episode": episode,
+                "episode": data.get(TRAJ_KEY).reshape(envs, length),
             },
             [envs, length],
         )
-        before = self._cut_rows(pending, data, zeros)
 
-        # Per transition: [a cut last frame] [its root frame] [a last frame when done].
+    def _interleave(
+        self, roots: TensorDict, lasts: TensorDict, before: TensorDict, cut: torch.Tensor, done: torch.Tensor
+    ) -> TensorDict:
+        """The rows env by env in time order, numbered by stream and step.
+
+        Per transition: [a cut last frame] [its root frame] [a last frame when done].
+        """
+        envs = roots.batch_size[0]
         counts = cut.long() + 1 + done.long()
         # (N, t) first output slot of each transition, env-major
-        start = counts.reshape(-1).cumsum(0).reshape(envs, length) - counts
+        start = counts.reshape(-1).cumsum(0).reshape(roots.batch_size) - counts
         total = int(counts.sum())
         rows = roots[0, 0].expand(total).clone()
         root_slot = start + cut.long()
         rows[root_slot.reshape(-1)] = roots.reshape(-1)
         rows[(root_slot + 1)[done]] = lasts[done]
         rows[start[cut]] = before[cut]
-
         # (N + 1,) first slot of each env's rows; streams and steps follow from them
         per_env = counts.sum(1)
         offsets = torch.cat([per_env.new_zeros(1), per_env.cumsum(0)])
@@ -182,18 +196,20 @@ class FrameStream:
         rows.set("stream", stream)
         rows.set("step", self.steps[stream] + torch.arange(total) - offsets[stream])
         self.steps += per_env
+        return rows
 
-        last = length - 1
-        self.pending = TensorDict(
+    def _open_frames(self, data: TensorDictBase, done: torch.Tensor) -> TensorDict:
+        """Each env's last frame of the batch: its reward and episode, and whether it is still open."""
+        nxt, last = data.get("next"), data.batch_size[1] - 1
+        return TensorDict(
             {
-                key: nxt.get(key)[:, last].clone(),
+                self.observation_key: nxt.get(self.observation_key)[:, last].clone(),
                 "reward": nxt.get("reward")[:, last].to(torch.float32).clone(),
-                "episode": episode[:, last].clone(),
+                "episode": data.get(TRAJ_KEY).reshape(data.batch_size)[:, last].clone(),
                 "open": ~done[:, last],
             },
-            [envs],
+            [data.batch_size[0]],
         )
-        return rows
 
     def _closed_pending(self, data: TensorDictBase) -> TensorDict:
         """No frame open yet (a fresh run): the first batch starts every env's stream."""

@@ -253,7 +253,7 @@ class TrainSettings(_Group):
             ``NonFiniteUpdateError``, keeping its last good checkpoint. Defaults to ``10``.
         compile (str): ``"off"`` (eager), ``"regional"`` (``torch.compile`` of the
             per-step cells: the RSSM posterior step and the imagination step, see
-            :mod:`torchrl_r2.compile_cells`) or ``"full"`` (the whole update, compiled
+            :mod:`torchrl_r2.regional_compile`) or ``"full"`` (the whole update, compiled
             in a warm-up before the first update). The old bools are accepted:
             ``True`` is ``"full"``, ``False`` ``"off"``. Defaults to ``"off"``.
         mixed_precision (str or bool): Run the learner's forward pass under a bfloat16

@@ -45,8 +45,8 @@ from torchrl_r2.training.guard import NonFiniteGuard, NonFiniteUpdateError
 from torchrl_r2.training.loop_log import LogMark, finished_returns, loop_scalars
 from torchrl_r2.training.progress import RunCounters, Schedules
 from torchrl_r2.training.replay import make_replay_buffer, replay_device, sample_rows, write_back
-from torchrl_r2.training.run_checkpoint import CheckpointedRun
-from torchrl_r2.training.run_config import TrainConfig, check_compatible, check_device
+from torchrl_r2.training.run_state import RunState
+from torchrl_r2.training.run_config import TrainConfig, check_compatible, check_device, saved_config
 from torchrl_r2.training.run_env import agent_shapes, make_run_env
 from torchrl_r2.transforms import RandomShift
 
@@ -55,7 +55,7 @@ __all__ = ["Trainer"]
 log = logging.getLogger(__name__)
 
 
-class Trainer(CheckpointedRun):
+class Trainer:
     """Train an R2-Dreamer (or baseline) agent on a task of any suite (:data:`~torchrl_r2.envs.SUITES`).
 
     The env's action spec picks the actor (continuous or one-hot,
@@ -78,6 +78,8 @@ class Trainer(CheckpointedRun):
             (``guard.skipped`` counts them) and stops the run after
             ``max_nonfinite_skips`` in a row.
         evaluator (Evaluator): The evaluations and their records.
+        run_state (RunState): What a checkpoint saves and a resume restores
+            (:class:`~torchrl_r2.training.run_state.RunState`; ``run_state.save()`` writes one).
         callbacks (LoopCallbacks): The loop's callbacks (:meth:`add_callback`).
         collection (TrainingCollection or None): The training collector while
             :meth:`run` runs (``env.backend`` x ``train.collection``; it rebuilds the
@@ -97,22 +99,11 @@ class Trainer(CheckpointedRun):
     """
 
     def __init__(self, model_config: R2DreamerConfig, config: TrainConfig):
-        model_config.validate()
-        config.validate()
-        check_device(config.device)
-        check_compatible(model_config, config)
-        config = resolve_auto_resume(config)  # resume="auto": this run directory's newest checkpoint, if any
-        if config.resume:
-            resolve_checkpoint(config.resume)  # a bad path fails before any heavy work
+        config = _checked(model_config, config)
         self.model_config, self.config = model_config, config
-        if config.threads:
-            torch.set_num_threads(config.threads)
-        if config.train.retain_cpu_memory:
-            retain_freed_memory()  # glibc keeps freed blocks: no page faults per large temporary
+        _prepare_process(config)
         self.run_dir = Path(config.run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        _seed_everything(config.seed)
-
         with contextlib.closing(self._make_env(config.seed)) as probe:
             action_spec, observation_shape = agent_shapes(probe, config.env.from_pixels)
         self.observation_key = "pixels" if config.env.from_pixels else "observation"
@@ -121,59 +112,32 @@ class Trainer(CheckpointedRun):
         self.precision = resolve_mixed_precision(config.train.mixed_precision, config.device)
         log.info("precision: %s (%s)", self.precision.dtype, self.precision.reason)
         self.agent = make_agent(
-            model_config,
-            observation_shape=observation_shape,
-            action_spec=action_spec,
-            device=config.device,
-            compile_update=config.train.compile,
-            mixed_precision=self.precision.mixed_precision,
-            guard=guard,
+            model_config, observation_shape=observation_shape, action_spec=action_spec, device=config.device,
+            compile_update=config.train.compile, mixed_precision=self.precision.mixed_precision, guard=guard,
         )
         # Collector transitions -> the authors' frame rows (one stream per training env).
         self.counters = RunCounters(
             Schedules.from_config(config), FrameStream(config.env.num_envs, self.observation_key), guard
         )
-        # "R2-Dreamer + DA": the same random shift for all steps of a replayed sequence.
-        self.augment = (
-            RandomShift(config.train.random_shift, in_keys=[("next", self.observation_key)], same_across_time=True)
-            if config.train.random_shift
-            else None
-        )
-        self.buffer = make_replay_buffer(
-            config.train.replay_capacity,
-            config.train.batch_length + 1,  # a context row, then T steps
-            slices=config.train.slices,
-            memmap_dir=self.run_dir / "replay_memmap" if config.train.replay_memmap else None,
-            device=replay_device(config.train.replay_device, config.device),
-        )
+        self.augment = self._make_augment()
+        self.buffer = self._make_buffer()
         # Host-to-device copies of sampled slices go through pinned memory (CPU replay, CUDA learner).
         self._pin = torch.device(config.device).type == "cuda" and self.buffer.storage.device.type == "cpu"
         self.update_ratio = DreamerV3UpdateRatio(config.train.updates_per_step)
-        # The frame count the newest checkpoint holds: the end of a run saves only what is new.
-        self._saved: int | None = None
-        # The checkpoint written or resumed from last: the next one links its replay rows.
-        self._checkpoint_dir: Path | None = None
         self._warmed_up = False
         self.collection: TrainingCollection | None = None
         self._episode_return = torch.zeros(config.env.num_envs)
         self.callbacks = LoopCallbacks()
         self.logger = self._make_logger()
-        self.evaluator = Evaluator(
-            self.agent.policy,
-            self._make_batched_env,
-            config,
-            self.run_dir,
-            self.counters.schedules.eval,
-            title=f"{config.env.task} ({model_config.method.name})",
-            logger=self.logger,
-            on_record=self._evaluated,
+        self.evaluator = self._make_evaluator(observation_shape, action_spec)
+        self.run_state = RunState(
+            self.agent, self.update_ratio, self.counters, self.evaluator, self.logger, self.buffer, self.run_dir,
+            saved_config(model_config, config), config.checkpoint.keep,
         )
-        if config.eval.background:
-            self.evaluator.run_in_background(model_config, observation_shape, action_spec, self.agent.nets)
         if config.resume:
-            self._resume(config.resume)
+            self.run_state.restore(config.resume)
         (self.run_dir / "config.json").write_text(
-            json.dumps({**self._saved_config(), "resolved": self.resolved}, indent=2)
+            json.dumps({**saved_config(model_config, config), "resolved": self.resolved}, indent=2)
         )
 
     @property
@@ -228,6 +192,32 @@ class Trainer(CheckpointedRun):
         self.callbacks.add(event, callback)
 
     # ------------------------------------------------------------------ setup
+    def _make_augment(self) -> RandomShift | None:
+        """"R2-Dreamer + DA": the same random shift for all steps of a replayed sequence (``train.random_shift``)."""
+        shift = self.config.train.random_shift
+        return RandomShift(shift, in_keys=[("next", self.observation_key)], same_across_time=True) if shift else None
+
+    def _make_buffer(self):
+        train = self.config.train
+        return make_replay_buffer(
+            train.replay_capacity,
+            train.batch_length + 1,  # a context row, then T steps
+            slices=train.slices,
+            memmap_dir=self.run_dir / "replay_memmap" if train.replay_memmap else None,
+            device=replay_device(train.replay_device, self.config.device),
+        )
+
+    def _make_evaluator(self, observation_shape: tuple[int, ...], action_spec) -> Evaluator:
+        config = self.config
+        evaluator = Evaluator(
+            self.agent.policy, self._make_batched_env, config, self.run_dir, self.counters.schedules.eval,
+            title=f"{config.env.task} ({self.model_config.method.name})", logger=self.logger,
+            on_record=self._evaluated,
+        )
+        if config.eval.background:
+            evaluator.run_in_background(self.model_config, observation_shape, action_spec, self.agent.nets)
+        return evaluator
+
     def _make_env(self, seed: int) -> EnvBase:
         return make_run_env(self.model_config, self.config, seed)
 
@@ -332,7 +322,7 @@ class Trainer(CheckpointedRun):
                     last = self._log(metrics, train_returns, last, collection.wait_seconds)
                     train_returns = []
                 if schedules.checkpoint.due(counters.frames):
-                    self._checkpoint()
+                    self.run_state.save()
                 # tqdm itself shows frames, frames/s and the ETA.
                 progress.set_postfix(
                     eval=f"{self.history[-1]['return_mean']:.1f}" if self.history else "-",
@@ -411,8 +401,8 @@ class Trainer(CheckpointedRun):
         # A checkpoint at this frame count already holds the learner. The loop's last one holds the final
         # evaluation too; one added after a resume that trained nothing is not saved (replay was only loaded,
         # not written): a later resume re-runs it from the same weights, RNG state and env seeds, identically.
-        if self._saved != frames:
-            self._checkpoint()
+        if self.run_state.saved_frames != frames:
+            self.run_state.save()
         baseline = self.evaluator.random_baseline() if self.config.eval.random_baseline else None
         summary = self.evaluator.summary(
             self.counters, final, baseline, time.perf_counter() - start, resolved=self.resolved
@@ -435,7 +425,24 @@ class Trainer(CheckpointedRun):
         log.info("frames=%d %s", counters.frames, json.dumps({k: round(v, 4) for k, v in scalars.items()}))
         return now
 
-def _seed_everything(seed: int) -> None:
-    random.seed(seed)
-    np.random.seed(seed)
-    torch.manual_seed(seed)
+def _checked(model_config: R2DreamerConfig, config: TrainConfig) -> TrainConfig:
+    """Both configs checked, and compatible, before any heavy work; ``resume="auto"`` resolved."""
+    model_config.validate()
+    config.validate()
+    check_device(config.device)
+    check_compatible(model_config, config)
+    config = resolve_auto_resume(config)  # resume="auto": this run directory's newest checkpoint, if any
+    if config.resume:
+        resolve_checkpoint(config.resume)  # a bad path fails here
+    return config
+
+
+def _prepare_process(config: TrainConfig) -> None:
+    """Threads, the heap's freed memory and every random generator, as the run asks."""
+    if config.threads:
+        torch.set_num_threads(config.threads)
+    if config.train.retain_cpu_memory:
+        retain_freed_memory()  # glibc keeps freed blocks: no page faults per large temporary
+    random.seed(config.seed)
+    np.random.seed(config.seed)
+    torch.manual_seed(config.seed)

@@ -7,7 +7,7 @@ from torchrl.data import OneHot
 from torchrl_r2 import R2DreamerConfig, make_agent, make_sample
 from torchrl_r2.modules.block_gru import block_gru_action_features
 from torchrl_r2.cells import COMPILE_MODES, get_cell, resolve_compile_mode, set_cell
-from torchrl_r2.compile_cells import compile_cell, compile_cells, find_cells
+from torchrl_r2.regional_compile import compile_cell, compile_cells, find_cells
 from torchrl_r2.training import RunEnvSettings, TrainConfig, TrainSettings
 
 _LENGTH, _HORIZON = 5, 3
@@ -176,7 +176,7 @@ def test_missing_cpu_compiler_is_one_clear_error():
 
 def test_the_compiler_check_reads_a_hidden_entry_as_inductors_default():
     """A deleted ``cpp.cxx`` (what monkeypatch's undo did) falls back to TorchInductor's default."""
-    from torchrl_r2.compile_cells import check_cpu_compiler
+    from torchrl_r2.regional_compile import check_cpu_compiler
 
     import torch._inductor.config as inductor_config
 
