@@ -51,7 +51,7 @@ import torch  # noqa: E402
 import torchrl  # noqa: E402,F401  (torchrl before dm_control)
 
 from torchrl_r2 import MODEL_SIZES, R2DreamerConfig  # noqa: E402
-from torchrl_r2.training import TrainConfig, Trainer  # noqa: E402
+from torchrl_r2.training import RunConfig, Trainer  # noqa: E402
 from torchrl_r2.training.frames import learner_batch  # noqa: E402
 from torchrl_r2.training.replay import sample_rows  # noqa: E402
 
@@ -132,8 +132,8 @@ class _LoopClock:
         self.end = time.perf_counter()
 
 
-def _train_config(args: argparse.Namespace, case: Case, run_dir: Path) -> TrainConfig:
-    return TrainConfig.from_overrides({
+def _train_config(args: argparse.Namespace, case: Case, run_dir: Path) -> RunConfig:
+    return RunConfig.from_overrides({
         "env.task": args.task, "env.from_pixels": not args.proprio, "env.num_envs": case.num_envs,
         "env.action_repeat": args.action_repeat, "env.backend": case.backend,
         "train.steps": args.frames, "train.steps_per_collect": args.steps_per_collect, "train.batch_size": args.batch,

@@ -25,7 +25,7 @@ paper's experiments on a cluster").
 
 Every setting and its default come from the dataclasses (``torchrl_r2.R2DreamerConfig`` for
 ``model.*``, with ``model/method=<name>`` choosing the method's settings, and
-``torchrl_r2.training.TrainConfig`` for the rest), registered as the recipe's
+``torchrl_r2.training.RunConfig`` for the rest), registered as the recipe's
 schema; ``configs/`` holds only the suites (``env=dmc|metaworld|atari100k|crafter|memorymaze``) and the presets. The run
 directory holds config.json, eval.jsonl, curve.png, videos/, logs/ (the TorchRL logger) and
 checkpoints/ (resumable); on Meta-World the evaluations also log the success rate.

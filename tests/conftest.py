@@ -12,7 +12,7 @@ import pytest
 _ROOT = str(Path(__file__).resolve().parents[1])
 os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (_ROOT, os.environ.get("PYTHONPATH", "")) if p)
 
-#: The TrainConfig fields every short smoke run of the Trainer shares: one env, small batches
+#: The RunConfig fields every short smoke run of the Trainer shares: one env, small batches
 #: and replay, one evaluation episode, no videos, one thread, no progress bar.
 SMOKE_RUN = dict(
     num_envs=1,
@@ -29,7 +29,7 @@ SMOKE_RUN = dict(
 
 @pytest.fixture(scope="session")
 def smoke_train_config() -> Callable:
-    """``smoke_train_config(task, run_dir, **fields) -> TrainConfig``: :data:`SMOKE_RUN` plus ``fields``."""
+    """``smoke_train_config(task, run_dir, **fields) -> RunConfig``: :data:`SMOKE_RUN` plus ``fields``."""
     from run_configs import train_config
 
     def make(task: str, run_dir: str | Path, **fields):

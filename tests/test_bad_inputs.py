@@ -23,7 +23,7 @@ from torchrl_r2 import R2DreamerConfig, make_agent, make_sample, make_world_mode
 from torchrl_r2 import DreamerNets
 from torchrl_r2.modules import DreamerV3ContinuousActor, ProprioEncoder, Projector, ReferenceImageEncoder
 from torchrl_r2.objectives import BarlowTwinsLoss, BarlowTwinsWorldModelLoss, barlow_twins_loss
-from torchrl_r2.training import RunEnvSettings, TrainConfig
+from torchrl_r2.training import RunEnvSettings, RunConfig
 from torchrl_r2.training.run_config import check_device, configs_from_dict
 from torchrl_r2.training.guard import NonFiniteGuard
 from torchrl_r2.validation import entry_name
@@ -91,7 +91,7 @@ def _model(**kw):
 
 
 def _train(overrides: dict):
-    return _raises(TrainConfig.from_overrides, overrides)
+    return _raises(RunConfig.from_overrides, overrides)
 
 
 _float = st.sampled_from([torch.float16, torch.bfloat16, torch.float32, torch.float64])
@@ -121,7 +121,7 @@ CASES = {
     "model zero mult": (_model(cnn_mults=(2, 0)), ValueError, r"cnn_mults entry must be >= 1, got 0"),
     "model lmbda": (_model(lmbda=1.5), ValueError, r"lmbda must be in \[0, 1\), got 1.5"),
     "model std order": (_model(actor_min_std=1.0), ValueError, r"actor_min_std < actor_max_std, got 1.0 and 1.0"),
-    # TrainConfig and the Hydra mapping
+    # RunConfig and the Hydra mapping
     "train steps string": (_train({"train.steps": "100"}), TypeError, r"^train.steps must be an int, got '100'"),
     "train batch_length": (_train({"train.batch_length": 1}), ValueError, r"^train.batch_length must be >= 2, got 1"),
     "train ratio nan": (_train({"train.train_ratio": float("nan")}), ValueError,
@@ -286,7 +286,7 @@ class TestEnvInputs:
 
         with pytest.raises(ValueError, match=r"task 'walker_wlak' is in no suite .*DeepMind Control task .*walker_walk"):
             Trainer(
-                R2DreamerConfig(size="tiny"), TrainConfig(env=RunEnvSettings(task="walker_wlak"), run_dir=str(tmp_path), progress=False)
+                R2DreamerConfig(size="tiny"), RunConfig(env=RunEnvSettings(task="walker_wlak"), run_dir=str(tmp_path), progress=False)
             )
 
     def test_fault_wrapper_and_primer_arguments(self):

@@ -78,14 +78,14 @@ def test_trainer_runs_with_the_same_seed_match(tmp_path, monkeypatch):
         EvalSettings,
         LoggerSettings,
         RunEnvSettings,
-        TrainConfig,
+        RunConfig,
         TrainSettings,
         Trainer,
     )
 
     def losses(run_dir, seed) -> list[dict]:
         model = _config()
-        train = TrainConfig(
+        train = RunConfig(
             env=RunEnvSettings(task="cartpole_balance", from_pixels=False, time_limit=60, num_envs=2),
             train=TrainSettings(steps=80, steps_per_collect=5, batch_size=2, batch_length=4, train_ratio=8,
                                 replay_capacity=1000),

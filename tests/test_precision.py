@@ -9,7 +9,7 @@ import torch
 import torchrl_r2.precision as precision
 from torchrl_r2 import R2DreamerConfig, make_agent, make_sample
 from torchrl_r2.precision import PrecisionChoice, native_bf16, resolve_mixed_precision
-from torchrl_r2.training import RunEnvSettings, TrainConfig, TrainSettings
+from torchrl_r2.training import RunEnvSettings, RunConfig, TrainSettings
 
 
 def _no_bf16(device):
@@ -57,10 +57,10 @@ class TestRule:
         with pytest.raises(ValueError, match="train.mixed_precision"):
             resolve_mixed_precision(bad, "cpu", probe=_bf16)
         with pytest.raises((TypeError, ValueError), match="mixed_precision"):
-            TrainConfig(env=RunEnvSettings(task="cartpole_swingup"), train=TrainSettings(mixed_precision=bad))
+            RunConfig(env=RunEnvSettings(task="cartpole_swingup"), train=TrainSettings(mixed_precision=bad))
 
     def test_auto_is_the_run_default(self):
-        assert TrainConfig(env=RunEnvSettings(task="cartpole_swingup")).train.mixed_precision == "auto"
+        assert RunConfig(env=RunEnvSettings(task="cartpole_swingup")).train.mixed_precision == "auto"
 
     def test_the_record_is_plain_data(self):
         record = resolve_mixed_precision("auto", "cpu", probe=_no_bf16).as_dict()

@@ -8,7 +8,7 @@ from torchrl_r2 import R2DreamerConfig, make_agent, make_sample
 from torchrl_r2.modules.block_gru import block_gru_action_features
 from torchrl_r2.cells import COMPILE_MODES, get_cell, resolve_compile_mode, set_cell
 from torchrl_r2.regional_compile import compile_cell, compile_cells, find_cells
-from torchrl_r2.training import RunEnvSettings, TrainConfig, TrainSettings
+from torchrl_r2.training import RunEnvSettings, RunConfig, TrainSettings
 
 _LENGTH, _HORIZON = 5, 3
 # Dynamo probes ``.grad`` of the non-leaf inputs while tracing; the suite turns that warning into an error.
@@ -39,7 +39,7 @@ def test_resolve_compile_mode():
 
 
 def test_train_config_compile_setting():
-    assert TrainConfig().train.compile == "off"
+    assert RunConfig().train.compile == "off"
     assert TrainSettings(compile=True).compile == "full"
     assert TrainSettings(compile="regional").compile == "regional"
     with pytest.raises(ValueError, match=r"train\.compile must be one of"):

@@ -167,16 +167,16 @@ class TestToyMethod:
             METHODS.unregister("late")
 
     def test_the_flags_are_checked_for_a_run(self, toy):
-        from torchrl_r2.training import RunEnvSettings, TrainConfig, TrainSettings
+        from torchrl_r2.training import RunEnvSettings, RunConfig, TrainSettings
         from torchrl_r2.training.run_config import check_compatible
 
         register_method(RepresentationMethod(**{**vars(toy), "pixels_only": True, "augments_itself": True}),
                         replace=True)
-        states = TrainConfig(env=RunEnvSettings(task="cartpole_balance", from_pixels=False))
+        states = RunConfig(env=RunEnvSettings(task="cartpole_balance", from_pixels=False))
         with pytest.raises(ValueError, match=r"model.method='toy' \(Toy\) augments images and needs pixel observations"):
             check_compatible(_config("toy"), states)
         with pytest.raises(ValueError, match="random_shift=2 with model.method='toy': Toy already augments"):
-            check_compatible(_config("toy"), TrainConfig(train=TrainSettings(random_shift=2)))
+            check_compatible(_config("toy"), RunConfig(train=TrainSettings(random_shift=2)))
 
 
 class TestRegistration:

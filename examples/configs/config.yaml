@@ -2,7 +2,7 @@
 # torchrl_r2.training.recipe.register_recipe() stores from the dataclasses, each default in one place:
 # model.* are the fields of torchrl_r2.R2DreamerConfig, model/method=<name> is the config group of the
 # registered methods (its options are their settings dataclasses: model/method=dreamerpro
-# model.method.num_prototypes=64), the other groups are torchrl_r2.training.TrainConfig's, under the same paths in Python
+# model.method.num_prototypes=64), the other groups are torchrl_r2.training.RunConfig's, under the same paths in Python
 # (cfg.env.task, cfg.train.steps, cfg.eval.every, cfg.logger.backend, cfg.seed, ...);
 # their docstrings document each field. env=dmc|metaworld|atari100k|crafter|memorymaze picks the
 # suite and preset=paper|cpu_demo|subtle|no_decoder|r2dreamer_da|half_batch|proprio_check

@@ -30,7 +30,7 @@ from torchrl_r2.training import (  # noqa: E402
     EvalSettings,
     LoggerSettings,
     RunEnvSettings,
-    TrainConfig,
+    RunConfig,
     TrainSettings,
     Trainer,
 )
@@ -41,7 +41,7 @@ from torchrl_r2.training.safe_load import ArtefactError  # noqa: E402
 @pytest.fixture(scope="module")
 def finished_run(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("runs") / "reacher_easy_seed3"
-    train = TrainConfig(
+    train = RunConfig(
         env=RunEnvSettings(task="reacher_easy", image_size=32, time_limit=20, num_envs=1),
         train=TrainSettings(steps=40, steps_per_collect=10, batch_size=2, batch_length=4, train_ratio=8,
                             replay_capacity=100),

@@ -18,7 +18,7 @@ from PIL import Image  # noqa: E402
 from torchrl_r2 import R2DreamerConfig  # noqa: E402
 from torchrl_r2.envs import ATARI100K_TASKS, DMC_TASKS, METAWORLD_TASKS, SUITES, make_env, suite_of  # noqa: E402
 from torchrl_r2.envs.atari import AtariEnv, atari_game, is_atari_task  # noqa: E402
-from torchrl_r2.training import RunEnvSettings, TrainConfig, Trainer  # noqa: E402
+from torchrl_r2.training import RunEnvSettings, RunConfig, Trainer  # noqa: E402
 
 
 def raw_ale(game: str):

@@ -26,7 +26,7 @@ from torchrl_r2.envs import MEMORY_MAZE_TASKS, SUITES, make_env, suite_of  # noq
 from torchrl_r2.envs.dmc import DMC_TASKS, is_dmc_task  # noqa: E402
 from torchrl_r2.envs.memory_maze import MemoryMazeEnv, is_memory_maze_task  # noqa: E402
 from torchrl_r2.modules import DreamerV3OneHotActor  # noqa: E402
-from torchrl_r2.training import RunEnvSettings, TrainConfig, Trainer  # noqa: E402
+from torchrl_r2.training import RunEnvSettings, RunConfig, Trainer  # noqa: E402
 
 ACTIONS = [1, 1, 2, 5, 0, 3, 4, 1]  # forward, forward, left, forward-right, noop, right, forward-left, forward
 
@@ -72,7 +72,7 @@ class TestSuiteEntry:
         # One Memory Maze step per agent step, 2000-step episodes: the authors' data (module docstring).
         assert (suite.time_limit, suite.action_repeat, suite.observation_keys) == (2000, 1, ("pixels",))
         assert not suite.extras
-        train = TrainConfig(env=RunEnvSettings(task="memory_maze_15x15"))
+        train = RunConfig(env=RunEnvSettings(task="memory_maze_15x15"))
         assert (train.env.time_limit, train.env.action_repeat) == (2000, 1)
 
     @pytest.mark.parametrize("task", [*MEMORY_MAZE_TASKS, "memorymaze_9x9", "memorymaze_15x15"])

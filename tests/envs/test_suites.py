@@ -1,4 +1,4 @@
-"""The suite table (SUITES, make_env's dispatch, the defaults TrainConfig takes), ActionRepeatEnv and OneHotActions."""
+"""The suite table (SUITES, make_env's dispatch, the defaults RunConfig takes), ActionRepeatEnv and OneHotActions."""
 from __future__ import annotations
 
 import os
@@ -31,7 +31,7 @@ from torchrl_r2.envs import (  # noqa: E402
     suite_of,
 )
 from torchrl_r2.envs.dmc import DMCEnv  # noqa: E402
-from torchrl_r2.training import RunEnvSettings, TrainConfig  # noqa: E402
+from torchrl_r2.training import RunEnvSettings, RunConfig  # noqa: E402
 from torchrl_r2.training.eval import evaluate_random_policy  # noqa: E402
 
 
@@ -162,11 +162,11 @@ class TestSuiteTable:
         assert make_env("cartpole_balance", from_pixels=False, action_repeat=4).base_env.action_repeat == 4
 
     def test_train_config_takes_the_suite_defaults(self):
-        train = TrainConfig(env=RunEnvSettings(task="reacher_subtle"))
+        train = RunConfig(env=RunEnvSettings(task="reacher_subtle"))
         assert (train.env.time_limit, train.env.action_repeat) == (1000, 2)
-        assert TrainConfig(env=RunEnvSettings(task="walker_walk", action_repeat=4, time_limit=200)).env.action_repeat == 4
+        assert RunConfig(env=RunEnvSettings(task="walker_walk", action_repeat=4, time_limit=200)).env.action_repeat == 4
         with pytest.raises(ValueError, match="task 'walker_wlak' is in no suite"):
-            TrainConfig(env=RunEnvSettings(task="walker_wlak"))
+            RunConfig(env=RunEnvSettings(task="walker_wlak"))
 
     def test_register_a_suite(self):
         def build(task, settings):
@@ -182,7 +182,7 @@ class TestSuiteTable:
             assert SUITES.get("scripted") is suite and suite_of("scripted_a") is suite
             env = make_env("scripted_a", from_pixels=False)
             assert env.base_env.max_agent_steps == 4
-            train = TrainConfig(env=RunEnvSettings(task="scripted_a", from_pixels=False))
+            train = RunConfig(env=RunEnvSettings(task="scripted_a", from_pixels=False))
             assert (train.env.time_limit, train.env.action_repeat) == (12, 3)
             # The suite's extras are scored per episode: frame 2 is flagged in every episode.
             result = evaluate_random_policy(

@@ -10,7 +10,7 @@ import torchrl  # noqa: E402,F401  (torchrl before dm_control)
 pytest.importorskip("dm_control")
 
 from torchrl_r2 import R2DreamerConfig  # noqa: E402
-from torchrl_r2.training import TrainConfig, Trainer  # noqa: E402
+from torchrl_r2.training import RunConfig, Trainer  # noqa: E402
 from run_configs import train_config  # noqa: E402
 
 

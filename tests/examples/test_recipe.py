@@ -14,7 +14,7 @@ import yaml  # noqa: E402
 from omegaconf import OmegaConf  # noqa: E402
 
 from torchrl_r2 import R2DreamerConfig, get_method  # noqa: E402
-from torchrl_r2.training import TrainConfig  # noqa: E402
+from torchrl_r2.training import RunConfig  # noqa: E402
 from torchrl_r2.training.run_config import GROUPS, configs_from_dict, recipe_defaults  # noqa: E402
 from torchrl_r2.training.recipe import register_recipe  # noqa: E402
 
@@ -61,22 +61,22 @@ def _model_fields(config_class=R2DreamerConfig, prefix: str = "model.") -> dict:
     return found
 
 
-def _attribute(model: R2DreamerConfig, train: TrainConfig, key: str):
+def _attribute(model: R2DreamerConfig, train: RunConfig, key: str):
     if key.startswith("model."):
         value = model
         for part in key.split(".")[1:]:
             value = getattr(value, part)
         return value
-    value = train  # a run setting: its recipe path is its path in TrainConfig
+    value = train  # a run setting: its recipe path is its path in RunConfig
     for part in key.split("."):
         value = getattr(value, part)
     return value
 
 
 def _run_paths() -> set[str]:
-    """Every setting of TrainConfig by its path: ``env.task``, ..., ``seed``."""
+    """Every setting of RunConfig by its path: ``env.task``, ..., ``seed``."""
     paths = {f"{group}.{item.name}" for group, cls in GROUPS.items() for item in dataclasses.fields(cls)}
-    return paths | {item.name for item in dataclasses.fields(TrainConfig) if item.name not in GROUPS}
+    return paths | {item.name for item in dataclasses.fields(RunConfig) if item.name not in GROUPS}
 
 
 class TestEveryFieldIsReachable:
@@ -87,7 +87,7 @@ class TestEveryFieldIsReachable:
     def test_the_default_recipe_is_the_dataclass_defaults(self):
         model, train = configs_from_dict(_composed(), run_dir="/tmp/run")
         assert model == R2DreamerConfig()
-        assert train == TrainConfig(run_dir="/tmp/run")
+        assert train == RunConfig(run_dir="/tmp/run")
 
     def test_every_field_can_be_set_from_the_command_line(self):
         # One changed, valid value per field; strings from their allowed values.

@@ -14,7 +14,7 @@ import torchrl  # noqa: E402,F401  (torchrl before dm_control)
 pytest.importorskip("dm_control")
 
 from torchrl_r2 import R2DreamerConfig  # noqa: E402
-from torchrl_r2.training import RunEnvSettings, TrainConfig, TrainSettings, Trainer  # noqa: E402
+from torchrl_r2.training import RunEnvSettings, RunConfig, TrainSettings, Trainer  # noqa: E402
 from torchrl_r2.training.run_config import configs_from_dict  # noqa: E402
 from torchrl_r2.training.frames import learner_batch  # noqa: E402
 from torchrl_r2.training.replay import sample_rows, stored_rows, write_back  # noqa: E402
@@ -166,7 +166,7 @@ class TestTrainer:
 
     def test_random_shift_needs_pixels(self, tmp_path):
         with pytest.raises(ValueError, match="random_shift=3"):
-            TrainConfig(env=RunEnvSettings(from_pixels=False), train=TrainSettings(random_shift=3))
+            RunConfig(env=RunEnvSettings(from_pixels=False), train=TrainSettings(random_shift=3))
 
     def test_random_shift_is_refused_with_dreamerpro(self, tmp_path):
         model, train = _configs(tmp_path, random_shift=3)

@@ -8,7 +8,7 @@ import torch
 from tensordict import TensorDict
 
 from torchrl_r2 import R2DreamerConfig
-from torchrl_r2.training import RunEnvSettings, TrainConfig, TrainSettings
+from torchrl_r2.training import RunEnvSettings, RunConfig, TrainSettings
 from torchrl_r2.training import autoresume
 from torchrl_r2.training.autoresume import resolve_auto_resume, run_state
 from torchrl_r2.training.recipe import train_or_resume
@@ -18,7 +18,7 @@ from torchrl_r2.training.replay import make_replay_buffer
 from run_configs import train_config
 
 
-def _config(run_dir, **fields) -> TrainConfig:
+def _config(run_dir, **fields) -> RunConfig:
     return train_config(task="cartpole_balance", run_dir=str(run_dir), frames=200, resume="auto", **fields)
 
 
@@ -37,7 +37,7 @@ def _summary(run_dir, frames: int) -> dict:
 class _NoTrainer:
     """Stands in for the Trainer: records the config it was given instead of training."""
 
-    built: list[TrainConfig] = []
+    built: list[RunConfig] = []
 
     def __init__(self, model, train):
         type(self).built.append(train)
@@ -69,7 +69,7 @@ class TestRunState:
         assert resolve_auto_resume(_config(tmp_path)).resume == ""
         _checkpoint(tmp_path, 100)
         assert resolve_auto_resume(_config(tmp_path)).resume == str(tmp_path)
-        explicit = TrainConfig(env=RunEnvSettings(task="cartpole_balance"), run_dir=str(tmp_path), resume="/elsewhere")
+        explicit = RunConfig(env=RunEnvSettings(task="cartpole_balance"), run_dir=str(tmp_path), resume="/elsewhere")
         assert resolve_auto_resume(explicit) is explicit
 
 
@@ -92,7 +92,7 @@ class TestTrainOrResume:
 
     def test_without_auto_the_config_goes_to_the_trainer_as_it_is(self, tmp_path, no_trainer):
         _summary(tmp_path, 200)
-        config = TrainConfig(env=RunEnvSettings(task="cartpole_balance"), train=TrainSettings(steps=200), run_dir=str(tmp_path))
+        config = RunConfig(env=RunEnvSettings(task="cartpole_balance"), train=TrainSettings(steps=200), run_dir=str(tmp_path))
         train_or_resume(R2DreamerConfig(size="tiny"), config)
         assert no_trainer.built == [config]
 
@@ -103,4 +103,4 @@ def test_the_recipe_keeps_hydras_run_directory_for_auto(tmp_path):
 
 
 def test_auto_is_documented_where_it_is_set():
-    assert autoresume.AUTO == "auto" and "auto" in TrainConfig.__doc__
+    assert autoresume.AUTO == "auto" and "auto" in RunConfig.__doc__

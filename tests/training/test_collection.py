@@ -32,7 +32,7 @@ pytest.importorskip("dm_control")
 from test_kill import _replayed_transitions, _row_prints, _transition_prints  # noqa: E402
 
 from torchrl_r2 import R2DreamerConfig  # noqa: E402
-from torchrl_r2.training import RunEnvSettings, TrainConfig, TrainSettings  # noqa: E402
+from torchrl_r2.training import RunEnvSettings, RunConfig, TrainSettings  # noqa: E402
 from torchrl_r2.training import trainer as trainer_module  # noqa: E402
 from torchrl_r2 import make_agent  # noqa: E402
 from torchrl_r2.training.collection import (  # noqa: E402
@@ -174,11 +174,11 @@ class TestOptions:
     @pytest.mark.parametrize(("path", "value"), [("env.backend", "threads"), ("train.collection", "background")])
     def test_unknown_values_name_the_option(self, path, value):
         with pytest.raises(ValueError, match=path):
-            TrainConfig.from_overrides({"env.task": "cartpole_balance", path: value})
+            RunConfig.from_overrides({"env.task": "cartpole_balance", path: value})
 
     def test_weight_sync_every_must_be_positive(self):
         with pytest.raises(ValueError, match="weight_sync_every"):
-            TrainConfig(env=RunEnvSettings(task="cartpole_balance"), train=TrainSettings(weight_sync_every=0))
+            RunConfig(env=RunEnvSettings(task="cartpole_balance"), train=TrainSettings(weight_sync_every=0))
 
     def test_make_batched_env_backends(self):
         model, train = _configs("unused")
@@ -226,7 +226,7 @@ import multiprocessing, sys
 multiprocessing.set_start_method("fork", force=True)  # the worker starts in a fraction of a second
 import torchrl  # before dm_control
 from torchrl_r2 import R2DreamerConfig, make_agent
-from torchrl_r2.training import RunEnvSettings, TrainConfig, TrainSettings
+from torchrl_r2.training import RunEnvSettings, RunConfig, TrainSettings
 from torchrl_r2.training import collection
 
 
@@ -236,7 +236,7 @@ def failing_env(*args):
 
 collection.make_batched_env = failing_env  # pickled by reference: the forked worker has it
 model = R2DreamerConfig(size="tiny")
-train = TrainConfig(env=RunEnvSettings(task="cartpole_balance", from_pixels=False, num_envs=1), train=TrainSettings(collection="async"))
+train = RunConfig(env=RunEnvSettings(task="cartpole_balance", from_pixels=False, num_envs=1), train=TrainSettings(collection="async"))
 agent = make_agent(model, observation_shape=(5,), action_dim=1)
 collection.TrainingCollection(model, train, agent.policy, lambda: 0)
 """

@@ -10,7 +10,7 @@ import torchrl  # noqa: E402,F401  (torchrl before dm_control)
 from torchrl.collectors import Collector  # noqa: E402
 
 from torchrl_r2 import R2DreamerConfig  # noqa: E402
-from torchrl_r2.training import TrainConfig, Trainer  # noqa: E402
+from torchrl_r2.training import RunConfig, Trainer  # noqa: E402
 from torchrl_r2.training.collection_modes import (  # noqa: E402
     COLLECTION_MODES,
     CollectionMode,
@@ -56,13 +56,13 @@ class TestCollectionModes:
 
     def test_a_registered_name_is_a_valid_train_collection(self, counted_mode):
         assert "sync_counted" in COLLECTION_MODES
-        assert TrainConfig.from_overrides({"train.collection": "sync_counted"}).train.collection == "sync_counted"
+        assert RunConfig.from_overrides({"train.collection": "sync_counted"}).train.collection == "sync_counted"
         with pytest.raises(ValueError, match="collection=.sync_counted. is already registered"):
             register_collection_mode(CollectionMode("sync_counted", Collector))
 
     def test_an_unknown_name_lists_the_registered_ones(self):
         with pytest.raises(ValueError, match=r"collection='later' is unknown; choose one of \('sync', 'async'\)"):
-            TrainConfig.from_overrides({"train.collection": "later"})
+            RunConfig.from_overrides({"train.collection": "later"})
         with pytest.raises(ValueError, match="collection='later' is unknown"):
             COLLECTION_MODES.get("later")
 

@@ -19,7 +19,7 @@ from torchrl.envs.utils import ExplorationType, check_env_specs, set_exploration
 from torchrl_r2 import R2DreamerConfig
 from torchrl_r2.envs import SUITES, ActionRepeatEnv, FrameStep, OneHotActions, Suite, make_env, register_suite
 from torchrl_r2.modules import DreamerV3OneHotActor
-from torchrl_r2.training import RunEnvSettings, TrainConfig, Trainer
+from torchrl_r2.training import RunEnvSettings, RunConfig, Trainer
 from torchrl_r2.training.run_env import make_run_env
 from torchrl_r2.training.replay import stored_rows
 from run_configs import train_config
@@ -95,7 +95,7 @@ def corridor_suite():
 
 class TestToySuite:
     def test_defaults_come_from_the_table(self):
-        train = TrainConfig(env=RunEnvSettings(task="corridor"))
+        train = RunConfig(env=RunEnvSettings(task="corridor"))
         assert train.env.time_limit == 24 and train.env.action_repeat == 1
         env = make_env("corridor", image_size=16)
         assert env.base_env.max_agent_steps == 24 and env.base_env.action_repeat == 1
@@ -115,7 +115,7 @@ class TestToySuite:
 
     def test_primer_and_policy_act_with_one_hots(self):
         model = R2DreamerConfig(size="tiny")
-        env = make_run_env(model, TrainConfig(env=RunEnvSettings(task="corridor_index", image_size=16)), seed=0)
+        env = make_run_env(model, RunConfig(env=RunEnvSettings(task="corridor_index", image_size=16)), seed=0)
         assert env.reset()["previous_action"].shape == (3,)
 
 

@@ -152,12 +152,12 @@ def test_evaluation_leaves_the_callers_random_stream_alone():
     pytest.importorskip("dm_control")
     from torchrl_r2 import R2DreamerConfig
     from torchrl_r2 import DreamerNets
-    from torchrl_r2.training import RunEnvSettings, TrainConfig
+    from torchrl_r2.training import RunEnvSettings, RunConfig
     from torchrl_r2.training.run_env import make_run_env
     from torchrl_r2.training.eval import evaluate
 
     model = R2DreamerConfig(size="tiny")
-    train = TrainConfig(env=RunEnvSettings(task="cartpole_balance", from_pixels=False, time_limit=20))
+    train = RunConfig(env=RunEnvSettings(task="cartpole_balance", from_pixels=False, time_limit=20))
     policy = DreamerNets(model, 1, (5,)).acting_policy()
     env = make_run_env(model, train, 0)
     torch.manual_seed(0)
@@ -180,12 +180,12 @@ def test_evaluation_builds_no_autograd_graph():
     pytest.importorskip("dm_control")
     from torchrl_r2 import R2DreamerConfig
     from torchrl_r2 import DreamerNets
-    from torchrl_r2.training import RunEnvSettings, TrainConfig
+    from torchrl_r2.training import RunEnvSettings, RunConfig
     from torchrl_r2.training.run_env import make_run_env
     from torchrl_r2.training.eval import evaluate
 
     model = R2DreamerConfig(size="tiny")
-    train = TrainConfig(env=RunEnvSettings(task="cartpole_balance", from_pixels=False, time_limit=20))
+    train = RunConfig(env=RunEnvSettings(task="cartpole_balance", from_pixels=False, time_limit=20))
     nets = DreamerNets(model, 1, (5,))
     policy = nets.acting_policy()
     grad_enabled = []

@@ -42,7 +42,7 @@ import json, sys
 import torch
 import torchrl  # before dm_control
 from torchrl_r2 import R2DreamerConfig
-from torchrl_r2.training import TrainConfig, Trainer
+from torchrl_r2.training import RunConfig, Trainer
 
 if __name__ == "__main__":  # spawned workers import this file
     # The cells are compiled objects as with Inductor (which cannot leave this process) but Dynamo's graphs run
@@ -51,7 +51,7 @@ if __name__ == "__main__":  # spawned workers import this file
     torch.compile = lambda function, **options: compile_with_inductor(function, **{"backend": "eager", **options})
     switches, run_dir = json.loads(sys.argv[1]), sys.argv[2]
     model = R2DreamerConfig(size="tiny", encoder="torchrl", imagination_horizon=2, warmup_updates=0)
-    train = TrainConfig.from_overrides({
+    train = RunConfig.from_overrides({
         "env.task": "cartpole_balance", "env.image_size": 32, "env.time_limit": 10, "env.num_envs": 1,
         "train.steps": 20, "train.steps_per_collect": 5, "train.batch_size": 2, "train.batch_length": 4,
         "train.train_ratio": 4, "train.replay_capacity": 200, "eval.every": 10**6, "eval.episodes": 1,

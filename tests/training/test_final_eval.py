@@ -18,7 +18,7 @@ import torchrl  # noqa: E402,F401  (torchrl before dm_control)
 
 from torchrl_r2 import R2DreamerConfig  # noqa: E402
 from torchrl_r2.envs import make_env  # noqa: E402
-from torchrl_r2.training import TrainConfig, Trainer  # noqa: E402
+from torchrl_r2.training import RunConfig, Trainer  # noqa: E402
 from torchrl_r2.training import trainer as trainer_module  # noqa: E402
 from run_configs import train_config  # noqa: E402
 from torchrl_r2.training.eval import evaluator as evaluator_module  # noqa: E402
@@ -228,7 +228,7 @@ class TestFinalEvaluation:
 class TestFinalEvaluationOptions:
     def test_random_baseline_is_off_by_default(self, state_run):
         run_dir, _, summary, printed, logged = state_run
-        assert (TrainConfig().eval.random_baseline, TrainConfig().eval.final_episodes) == (False, 10)
+        assert (RunConfig().eval.random_baseline, RunConfig().eval.final_episodes) == (False, 10)
         assert "random_baseline" not in summary
         line = _expected_line(summary)
         assert LINE.fullmatch(line) and " vs random " not in line

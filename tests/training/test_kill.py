@@ -48,7 +48,7 @@ from torchrl_r2.training import (  # noqa: E402
     EvalSettings,
     LoggerSettings,
     RunEnvSettings,
-    TrainConfig,
+    RunConfig,
     TrainSettings,
 )
 from torchrl_r2.training.checkpoint import load_checkpoint, resolve_checkpoint  # noqa: E402
@@ -66,7 +66,7 @@ PHASES = ("started", "state written", "replay rows written", "replay recorded", 
 
 def _configs(run_dir: Path, resume: bool, frames: int, memmap: bool, collection: str = "sync"):
     model = R2DreamerConfig(size="tiny", imagination_horizon=2, warmup_updates=0, lr=1e-3)
-    train = TrainConfig(
+    train = RunConfig(
         env=RunEnvSettings(task="cartpole_balance", from_pixels=False, time_limit=60, num_envs=N),
         train=TrainSettings(steps=frames, steps_per_collect=5, batch_size=2, batch_length=8, train_ratio=4,
                             replay_capacity=CAPACITY, replay_memmap=memmap, collection=collection,

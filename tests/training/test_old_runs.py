@@ -29,7 +29,7 @@ from torchrl_r2.training import (  # noqa: E402
     EvalSettings,
     LoggerSettings,
     RunEnvSettings,
-    TrainConfig,
+    RunConfig,
     Trainer,
     TrainSettings,
 )
@@ -50,9 +50,9 @@ def _old_config(run_dir: Path, layout: str = "old_run") -> dict:
     return json.loads((DATA / layout / "config.json").read_text().replace("RUN_DIR", str(run_dir)))
 
 
-def _grouped(run_dir: Path, steps: int = 40, **changes) -> TrainConfig:
+def _grouped(run_dir: Path, steps: int = 40, **changes) -> RunConfig:
     """The old run's settings, written in the grouped layout."""
-    return TrainConfig(
+    return RunConfig(
         env=RunEnvSettings(task="cartpole_balance", from_pixels=False, time_limit=60, num_envs=1),
         train=TrainSettings(steps=steps, steps_per_collect=10, batch_size=2, batch_length=4, train_ratio=8,
                             replay_capacity=200),

@@ -4,7 +4,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from torchrl_r2.training import CheckpointSettings, EvalSettings, LoggerSettings, TrainConfig
+from torchrl_r2.training import CheckpointSettings, EvalSettings, LoggerSettings, RunConfig
 from torchrl_r2.training.frames import FrameStream
 from torchrl_r2.training.guard import NonFiniteGuard
 from torchrl_r2.training.progress import Every, RunCounters, Schedules
@@ -26,14 +26,14 @@ class TestEvery:
 
 class TestSchedules:
     def test_a_new_run_evaluates_at_once_and_logs_and_checkpoints_one_interval_in(self):
-        config = TrainConfig(eval=EvalSettings(every=50), logger=LoggerSettings(log_every=10),
+        config = RunConfig(eval=EvalSettings(every=50), logger=LoggerSettings(log_every=10),
                              checkpoint=CheckpointSettings(every=200))
         schedules = Schedules.from_config(config)
         assert (schedules.eval.interval, schedules.log.interval, schedules.checkpoint.interval) == (50, 10, 200)
         assert schedules.state_dict() == {"eval": 0, "log": 10, "checkpoint": 200}
 
     def test_load_keeps_the_objects_and_this_runs_intervals(self):
-        schedules = Schedules.from_config(TrainConfig(eval=EvalSettings(every=50)))
+        schedules = Schedules.from_config(RunConfig(eval=EvalSettings(every=50)))
         evaluation = schedules.eval
         schedules.load_state_dict({"eval": 120, "log": 30, "checkpoint": 400})
         assert schedules.eval is evaluation  # the Evaluator holds it

@@ -15,7 +15,7 @@ from dm_control.rl.control import PhysicsError  # noqa: E402
 
 from torchrl_r2 import R2DreamerConfig  # noqa: E402
 from torchrl_r2.envs.dmc import DMCEnv  # noqa: E402
-from torchrl_r2.training import TrainConfig, Trainer  # noqa: E402
+from torchrl_r2.training import RunConfig, Trainer  # noqa: E402
 from torchrl_r2.training import trainer as trainer_module  # noqa: E402
 from torchrl_r2.training.checkpoint import load_checkpoint, resolve_checkpoint  # noqa: E402
 from torchrl_r2.training.guard import NonFiniteUpdateError  # noqa: E402

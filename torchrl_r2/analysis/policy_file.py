@@ -28,7 +28,7 @@ from torchrl_r2.agent import R2DreamerAgent
 from torchrl_r2.config import R2DreamerConfig
 from torchrl_r2.nets import DreamerNets
 from torchrl_r2.modules.action_space import ActionSpace
-from torchrl_r2.training.run_config import TrainConfig, saved_config
+from torchrl_r2.training.run_config import RunConfig, saved_config
 from torchrl_r2.training.safe_load import check_format, check_tensors, load_plain
 
 __all__ = ["ACTING_NETWORKS", "POLICY_FORMAT", "load_policy", "make_policy_env", "read_policy_file",
@@ -42,14 +42,14 @@ _KIND = "torchrl_r2.policy"
 _WHAT = "a torchrl-r2 policy file"
 
 
-def write_policy_file(agent: R2DreamerAgent, model: R2DreamerConfig, train: TrainConfig, out: str | Path,
+def write_policy_file(agent: R2DreamerAgent, model: R2DreamerConfig, train: RunConfig, out: str | Path,
                       *, frames: int | None = None) -> Path:
     """Write the acting networks of ``agent`` and the run's config to ``out``.
 
     Args:
         agent (R2DreamerAgent): The learner (its ``nets``).
         model (R2DreamerConfig): Its model config.
-        train (TrainConfig): The run's settings (the task and env options; :func:`make_policy_env`).
+        train (RunConfig): The run's settings (the task and env options; :func:`make_policy_env`).
         out (str or Path): The file to write.
         frames (int, optional): The checkpoint's frame count, kept for the record. Defaults to ``None``.
 
@@ -60,10 +60,10 @@ def write_policy_file(agent: R2DreamerAgent, model: R2DreamerConfig, train: Trai
         >>> import tempfile
         >>> from torchrl.data import OneHot
         >>> from torchrl_r2 import R2DreamerConfig, make_agent
-        >>> from torchrl_r2.training import RunEnvSettings, TrainConfig
+        >>> from torchrl_r2.training import RunEnvSettings, RunConfig
         >>> agent = make_agent(R2DreamerConfig(size="tiny"), action_spec=OneHot(4))  # 64x64 pixels
         >>> out = f"{tempfile.mkdtemp()}/policy.pt"
-        >>> config = TrainConfig(env=RunEnvSettings(task="atari_pong"))
+        >>> config = RunConfig(env=RunEnvSettings(task="atari_pong"))
         >>> content = torch.load(write_policy_file(agent, agent.config, config, out), weights_only=True)
         >>> sorted(content["weights"]), content["action_space"], content["observation_shape"]
         (['actor', 'encoder', 'posterior', 'prior'], {'kind': 'one_hot', 'sizes': [4]}, [3, 64, 64])
@@ -100,7 +100,7 @@ def read_policy_file(path: str | Path) -> dict:
     return content
 
 
-def _configs(content: dict) -> tuple[R2DreamerConfig, TrainConfig]:
+def _configs(content: dict) -> tuple[R2DreamerConfig, RunConfig]:
     from torchrl_r2.analysis.runs import configs_from_saved
 
     return configs_from_saved(content["config"])
@@ -129,10 +129,10 @@ def load_policy(path: str | Path, *, device: torch.device | str = "cpu") -> Tens
         >>> import tempfile
         >>> from tensordict import TensorDict
         >>> from torchrl_r2 import R2DreamerConfig, make_agent
-        >>> from torchrl_r2.training import RunEnvSettings, TrainConfig
+        >>> from torchrl_r2.training import RunEnvSettings, RunConfig
         >>> model = R2DreamerConfig(size="tiny")
         >>> agent = make_agent(model, action_dim=1, observation_shape=(5,))
-        >>> config = TrainConfig(env=RunEnvSettings(task="cartpole_balance", from_pixels=False))
+        >>> config = RunConfig(env=RunEnvSettings(task="cartpole_balance", from_pixels=False))
         >>> path = write_policy_file(agent, model, config, tempfile.mkdtemp() + "/policy.pt")
         >>> policy = load_policy(path)
         >>> step = TensorDict({"observation": torch.zeros(5), "state": torch.zeros(128), "belief": torch.zeros(256),

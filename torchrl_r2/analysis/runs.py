@@ -1,7 +1,7 @@
 """Read what a :class:`~torchrl_r2.training.Trainer` run directory holds.
 
 A run directory has ``config.json`` (the recipe's tree: ``"model"``, the
-``R2DreamerConfig``, then ``TrainConfig``'s groups ``"env"``, ``"train"``, ``"eval"``,
+``R2DreamerConfig``, then ``RunConfig``'s groups ``"env"``, ``"train"``, ``"eval"``,
 ``"logger"``, ``"checkpoint"`` and its top-level settings; runs written before the grouped
 layout hold a flat ``"train"`` and are read as if grouped, see
 :func:`~torchrl_r2.training.saved_configs.upgrade_saved`), ``eval.jsonl`` (one ``{"frames", "returns",
@@ -25,7 +25,7 @@ import torch
 from torchrl_r2.agent import R2DreamerAgent, make_agent
 from torchrl_r2.config import R2DreamerConfig
 from torchrl_r2.training.checkpoint import load_checkpoint_state, resolve_checkpoint
-from torchrl_r2.training.run_config import TrainConfig
+from torchrl_r2.training.run_config import RunConfig
 from torchrl_r2.training.saved_configs import upgrade_saved
 from torchrl_r2.training.run_env import agent_shapes, make_run_env
 from torchrl_r2.training.safe_load import check_tensors
@@ -43,8 +43,8 @@ __all__ = [
 
 _CONFIG = "config.json"
 _EVAL = "eval.jsonl"
-def configs_from_saved(saved: dict) -> tuple[R2DreamerConfig, TrainConfig]:
-    """Rebuild ``(R2DreamerConfig, TrainConfig)`` from a saved config (``config.json``, a checkpoint's).
+def configs_from_saved(saved: dict) -> tuple[R2DreamerConfig, RunConfig]:
+    """Rebuild ``(R2DreamerConfig, RunConfig)`` from a saved config (``config.json``, a checkpoint's).
 
     Every layout an earlier version wrote loads
     (:func:`~torchrl_r2.training.saved_configs.upgrade_saved`): the flat run settings
@@ -63,7 +63,7 @@ def configs_from_saved(saved: dict) -> tuple[R2DreamerConfig, TrainConfig]:
     """
     tree = upgrade_saved(saved)
     run = {key: value for key, value in tree.items() if key not in ("model", "resolved")}
-    return R2DreamerConfig(**tree["model"]), TrainConfig.from_tree(run)
+    return R2DreamerConfig(**tree["model"]), RunConfig.from_tree(run)
 
 
 def read_config(run_dir: str | Path) -> dict:
@@ -174,7 +174,7 @@ def find_run_dirs(paths: list[str | Path]) -> list[Path]:
 
 def load_agent(
     path: str | Path, *, device: torch.device | str = "cpu"
-) -> tuple[R2DreamerAgent, R2DreamerConfig, TrainConfig]:
+) -> tuple[R2DreamerAgent, R2DreamerConfig, RunConfig]:
     """Rebuild the learner a run saved and load its newest (or the named) checkpoint.
 
     The configuration comes from the checkpoint itself, so a checkpoint directory

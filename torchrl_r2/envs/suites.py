@@ -2,7 +2,7 @@
 
 :func:`~torchrl_r2.envs.make_env` builds a task through the entry that claims its
 name (:meth:`Suite.make`, from an :class:`EnvSettings`), and
-:class:`~torchrl_r2.training.TrainConfig` takes its default episode length and
+:class:`~torchrl_r2.training.RunConfig` takes its default episode length and
 action repeat from the same entry, the only place a suite's defaults are written;
 the Trainer's evaluation logs the entry's extras (Meta-World's ``success``). A new
 suite is one module with its env (an :class:`~torchrl_r2.envs.base.ActionRepeatEnv`

@@ -11,7 +11,7 @@ __all__ = [
     "EvalSettings",
     "LoggerSettings",
     "RunEnvSettings",
-    "TrainConfig",
+    "RunConfig",
     "TrainSettings",
     "Trainer",
 ]
@@ -24,7 +24,7 @@ def __getattr__(name: str):
         from torchrl_r2.training.trainer import Trainer
 
         return Trainer
-    if name in ("TrainConfig", "LOGGER_BACKENDS"):
+    if name in ("RunConfig", "LOGGER_BACKENDS"):
         from torchrl_r2.training import run_config
 
         return getattr(run_config, name)

@@ -3,7 +3,7 @@
 A sweep gives each of its runs a fixed directory (the recipe's ``hydra.sweep.subdir``:
 ``<task>/<method>/seed<seed>`` under ``hydra.sweep.dir``, no timestamp), so running the
 same multirun command again finds every run where it stopped. With
-``TrainConfig.resume="auto"`` (``resume=auto`` in the recipe; the sweep presets set it)
+``RunConfig.resume="auto"`` (``resume=auto`` in the recipe; the sweep presets set it)
 :func:`~torchrl_r2.training.recipe.train_or_resume` reads the run directory and picks one of three:
 
 * **finished**: ``summary.json`` is there and counts at least ``train.steps``
@@ -28,11 +28,11 @@ import logging
 from pathlib import Path
 
 from torchrl_r2.training.checkpoint import resolve_checkpoint
-from torchrl_r2.training.run_config import TrainConfig
+from torchrl_r2.training.run_config import RunConfig
 
 __all__ = ["AUTO", "RUN_STATES", "finished_summary", "resolve_auto_resume", "run_state"]
 
-#: The value of ``TrainConfig.resume`` that picks the run directory's own state.
+#: The value of ``RunConfig.resume`` that picks the run directory's own state.
 AUTO = "auto"
 #: What :func:`run_state` can answer.
 RUN_STATES = ("finished", "unfinished", "new")
@@ -91,11 +91,11 @@ def run_state(run_dir: str | Path, frames: int) -> str:
     return "unfinished" if _has_checkpoint(run_dir) else "new"
 
 
-def resolve_auto_resume(train: TrainConfig) -> TrainConfig:
+def resolve_auto_resume(train: RunConfig) -> RunConfig:
     """``train`` with ``resume="auto"`` replaced by what its run directory holds (other values unchanged).
 
     Args:
-        train (TrainConfig): A run's settings.
+        train (RunConfig): A run's settings.
 
     Returns:
         A copy with ``resume=train.run_dir`` when the run directory holds a complete
@@ -106,7 +106,7 @@ def resolve_auto_resume(train: TrainConfig) -> TrainConfig:
         >>> import tempfile
         >>> from torchrl_r2.training import RunEnvSettings
         >>> with tempfile.TemporaryDirectory() as run:
-        ...     config = TrainConfig(env=RunEnvSettings(task="cartpole_balance"), run_dir=run, resume="auto")
+        ...     config = RunConfig(env=RunEnvSettings(task="cartpole_balance"), run_dir=run, resume="auto")
         ...     resolve_auto_resume(config).resume
         ''
     """

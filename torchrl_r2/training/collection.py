@@ -55,7 +55,7 @@ from torchrl_r2._torchrl_compat import parallel_env_workers
 from torchrl_r2.config import R2DreamerConfig
 from torchrl_r2.envs import FaultTolerantEnv
 from torchrl_r2.training.collection_modes import COLLECTION_MODES, WorkerStartError, kill_process
-from torchrl_r2.training.run_config import TrainConfig
+from torchrl_r2.training.run_config import RunConfig
 from torchrl_r2.training.run_env import make_run_env
 
 __all__ = ["TrainingCollection", "WorkerFaultError", "WorkerStartError", "make_batched_env"]
@@ -70,7 +70,7 @@ class WorkerFaultError(RuntimeError):
     """The collector's processes died ``max_restarts`` times in a row, with no batch collected in between."""
 
 
-def make_batched_env(model: R2DreamerConfig, config: TrainConfig, count: int, seed: int,
+def make_batched_env(model: R2DreamerConfig, config: RunConfig, count: int, seed: int,
                      backend: str = "serial") -> EnvBase:
     """``count`` fault-tolerant envs of ``config.env.task`` (env ``i`` seeded ``seed + i``), batched by ``backend``.
 
@@ -79,7 +79,7 @@ def make_batched_env(model: R2DreamerConfig, config: TrainConfig, count: int, se
 
     Args:
         model (R2DreamerConfig): Gives the latent sizes of the state primer.
-        config (TrainConfig): The task and its settings.
+        config (RunConfig): The task and its settings.
         count (int): Envs. One env with ``backend="serial"`` is returned unbatched.
         seed (int): Seed of env 0.
         backend (str, optional): ``"serial"`` (``SerialEnv``) or ``"parallel"``
@@ -90,8 +90,8 @@ def make_batched_env(model: R2DreamerConfig, config: TrainConfig, count: int, se
 
     Examples:
         >>> from torchrl_r2 import R2DreamerConfig
-        >>> from torchrl_r2.training import RunEnvSettings, TrainConfig
-        >>> config = TrainConfig(env=RunEnvSettings(task="cartpole_balance", from_pixels=False))
+        >>> from torchrl_r2.training import RunEnvSettings, RunConfig
+        >>> config = RunConfig(env=RunEnvSettings(task="cartpole_balance", from_pixels=False))
         >>> env = make_batched_env(R2DreamerConfig(size="tiny"), config, 2, seed=0)
         >>> type(env).__name__, env.batch_size
         ('SerialEnv', torch.Size([2]))
@@ -110,7 +110,7 @@ class TrainingCollection:
 
     Args:
         model (R2DreamerConfig): The learner's sizes (the envs' state primer).
-        config (TrainConfig): ``env.num_envs``, ``train.steps_per_collect``, ``env.backend``,
+        config (RunConfig): ``env.num_envs``, ``train.steps_per_collect``, ``env.backend``,
             ``collection``, ``weight_sync_every`` and ``device`` are read.
         policy (TensorDictModuleBase): The acting policy. ``sync`` acts with it
             directly; ``async`` sends the collector process a copy and keeps it
@@ -141,7 +141,7 @@ class TrainingCollection:
             collection.shutdown()
     """
 
-    def __init__(self, model: R2DreamerConfig, config: TrainConfig, policy: TensorDictModuleBase,
+    def __init__(self, model: R2DreamerConfig, config: RunConfig, policy: TensorDictModuleBase,
                  seed: Callable[[], int], *, on_restart: Callable[[], None] | None = None,
                  max_restarts: int = 3):
         if max_restarts < 1:

@@ -61,8 +61,8 @@ def loop_scalars(
         >>> from torchrl_r2.training.progress import Schedules
         >>> from torchrl_r2.training.frames import FrameStream
         >>> from torchrl_r2.training.guard import NonFiniteGuard
-        >>> from torchrl_r2.training import TrainConfig
-        >>> counters = RunCounters(Schedules.from_config(TrainConfig()), FrameStream(1, "pixels"), NonFiniteGuard())
+        >>> from torchrl_r2.training import RunConfig
+        >>> counters = RunCounters(Schedules.from_config(RunConfig()), FrameStream(1, "pixels"), NonFiniteGuard())
         >>> counters.updates, counters.agent_steps = 10, 40
         >>> scalars = loop_scalars(counters, LogMark(0.0, 0, 0), LogMark(2.0, 80, 10, wait=0.5), [1.0, 3.0], None)
         >>> scalars["fps"], scalars["updates_per_second"], scalars["learner_wait_fraction"]

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
 
-from torchrl_r2.training.run_config import TrainConfig
+from torchrl_r2.training.run_config import RunConfig
 from torchrl_r2.training.frames import FrameStream
 from torchrl_r2.training.guard import NonFiniteGuard
 
@@ -58,8 +58,8 @@ class Schedules:
         checkpoint (Every): Checkpoints (``checkpoint_every``).
 
     Examples:
-        >>> from torchrl_r2.training import CheckpointSettings, EvalSettings, LoggerSettings, TrainConfig
-        >>> config = TrainConfig(eval=EvalSettings(every=50), logger=LoggerSettings(log_every=10),
+        >>> from torchrl_r2.training import CheckpointSettings, EvalSettings, LoggerSettings, RunConfig
+        >>> config = RunConfig(eval=EvalSettings(every=50), logger=LoggerSettings(log_every=10),
         ...                      checkpoint=CheckpointSettings(every=200))
         >>> schedules = Schedules.from_config(config)
         >>> schedules.state_dict()
@@ -71,7 +71,7 @@ class Schedules:
     checkpoint: Every
 
     @classmethod
-    def from_config(cls, train: TrainConfig) -> Schedules:
+    def from_config(cls, train: RunConfig) -> Schedules:
         """The schedules of a new run: an evaluation at once, the first log and checkpoint one interval in."""
         return cls(
             eval=Every(train.eval.every, 0),
@@ -115,8 +115,8 @@ class RunCounters:
             saved: it is the saved ``traj_offset``).
 
     Examples:
-        >>> from torchrl_r2.training import LoggerSettings, TrainConfig
-        >>> train = TrainConfig(logger=LoggerSettings(log_every=100))
+        >>> from torchrl_r2.training import LoggerSettings, RunConfig
+        >>> train = RunConfig(logger=LoggerSettings(log_every=100))
         >>> def new():
         ...     return RunCounters(Schedules.from_config(train), FrameStream(2, "pixels"), NonFiniteGuard())
         >>> counters = new()

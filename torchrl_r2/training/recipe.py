@@ -3,7 +3,7 @@
 :func:`register_recipe` stores the tree of :func:`~torchrl_r2.training.run_config.recipe_defaults`
 in Hydra's ``ConfigStore``: ``model`` is :class:`~torchrl_r2.R2DreamerConfig` itself
 (a structured config, its methods' settings nested: ``model.dreamer_pro.shift``), the
-other groups are the fields of :class:`~torchrl_r2.training.TrainConfig` where their
+other groups are the fields of :class:`~torchrl_r2.training.RunConfig` where their
 metadata places them (``env.task``, ``train.steps``, ``eval.every``, ``seed``). The
 YAML files of ``examples/configs/`` only compose it and state differences: the
 suite (``env=dmc|metaworld``) and presets. Hydra refuses an override of a name the
@@ -25,7 +25,7 @@ from omegaconf import MISSING, OmegaConf
 from torchrl_r2.config import R2DreamerConfig, import_method_modules
 from torchrl_r2.methods import METHODS
 from torchrl_r2.training.autoresume import AUTO, finished_summary, resolve_auto_resume
-from torchrl_r2.training.run_config import TrainConfig, recipe_defaults
+from torchrl_r2.training.run_config import RunConfig, recipe_defaults
 from torchrl_r2.training.trainer import Trainer
 
 __all__ = ["METHOD_GROUP", "RECIPE", "method_modules_in", "register_recipe", "train_or_resume"]
@@ -85,7 +85,7 @@ def method_modules_in(overrides: Sequence[str]) -> tuple[str, ...]:
     return found
 
 
-def train_or_resume(model_config: R2DreamerConfig, config: TrainConfig) -> dict:
+def train_or_resume(model_config: R2DreamerConfig, config: RunConfig) -> dict:
     """Run a :class:`~torchrl_r2.training.Trainer`, or with ``resume="auto"`` skip a finished run.
 
     The recipe (``examples/r2dreamer_dmc.py``) calls it for each of its jobs, so a rerun
@@ -93,7 +93,7 @@ def train_or_resume(model_config: R2DreamerConfig, config: TrainConfig) -> dict:
 
     Args:
         model_config (R2DreamerConfig): The learner's settings.
-        config (TrainConfig): The run's settings; ``resume="auto"`` applies the rule of
+        config (RunConfig): The run's settings; ``resume="auto"`` applies the rule of
             :func:`~torchrl_r2.training.autoresume.run_state`, any other value is passed
             to the Trainer as it is.
 
@@ -104,7 +104,7 @@ def train_or_resume(model_config: R2DreamerConfig, config: TrainConfig) -> dict:
     Examples:
         Training needs an env, so this is a sketch::
 
-            config = TrainConfig(env=RunEnvSettings(task="cartpole_balance"), run_dir="sweeps/demo/run0",
+            config = RunConfig(env=RunEnvSettings(task="cartpole_balance"), run_dir="sweeps/demo/run0",
                                  resume="auto")
             train_or_resume(R2DreamerConfig(size="tiny"), config)  # trains
             train_or_resume(R2DreamerConfig(size="tiny"), config)  # skipped: summary.json is there

@@ -1,6 +1,6 @@
 """Configuration of a training run, in the shape of the Hydra recipe.
 
-:class:`TrainConfig` holds one dataclass per recipe group (:mod:`~torchrl_r2.training.run_settings`)
+:class:`RunConfig` holds one dataclass per recipe group (:mod:`~torchrl_r2.training.run_settings`)
 and the run-wide settings at the top, as ``examples/configs/config.yaml`` does:
 ``cfg.env.task``, ``cfg.train.steps``, ``cfg.eval.every``, ``cfg.logger.backend``,
 ``cfg.checkpoint.keep``, ``cfg.seed``. The same path sets a value on the command line
@@ -40,7 +40,7 @@ __all__ = [
     "ENV_BACKENDS",
     "GROUPS",
     "LOGGER_BACKENDS",
-    "TrainConfig",
+    "RunConfig",
     "check_compatible",
     "check_device",
     "configs_from_dict",
@@ -48,7 +48,7 @@ __all__ = [
     "saved_config",
 ]
 
-#: The recipe's groups and their dataclasses, in the order of ``TrainConfig``.
+#: The recipe's groups and their dataclasses, in the order of ``RunConfig``.
 GROUPS = {
     "env": RunEnvSettings,
     "train": TrainSettings,
@@ -59,7 +59,7 @@ GROUPS = {
 
 
 @dataclass
-class TrainConfig:
+class RunConfig:
     """Everything about a run except the learner's hyperparameters (see ``R2DreamerConfig``).
 
     One dataclass per group of the Hydra recipe, then the run-wide settings, so that
@@ -90,8 +90,8 @@ class TrainConfig:
         progress (bool): Show a tqdm progress bar. Defaults to ``True``.
 
     Examples:
-        >>> from torchrl_r2.training import RunEnvSettings, TrainConfig, TrainSettings
-        >>> config = TrainConfig(env=RunEnvSettings(task="cartpole_swingup", num_envs=1),
+        >>> from torchrl_r2.training import RunEnvSettings, RunConfig, TrainSettings
+        >>> config = RunConfig(env=RunEnvSettings(task="cartpole_swingup", num_envs=1),
         ...                      train=TrainSettings(steps=10_000))
         >>> config.env.action_repeat, config.train.steps, config.train.updates_per_step
         (2, 10000, 0.5)
@@ -174,13 +174,13 @@ class TrainConfig:
             )
 
     @classmethod
-    def from_tree(cls, tree: dict) -> TrainConfig:
+    def from_tree(cls, tree: dict) -> RunConfig:
         """Build from a recipe-shaped dict (``{"env": {...}, "train": {...}, "seed": 0, ...}``).
 
         A missing entry keeps its default; an unknown one raises ``TypeError`` naming it.
 
         Examples:
-            >>> TrainConfig.from_tree({"env": {"task": "cartpole_balance"}, "seed": 3}).env.time_limit
+            >>> RunConfig.from_tree({"env": {"task": "cartpole_balance"}, "seed": 3}).env.time_limit
             1000
         """
         top = {item.name for item in dataclasses.fields(cls)} - set(GROUPS)
@@ -198,11 +198,11 @@ class TrainConfig:
         return cls(**kwargs)
 
     @classmethod
-    def from_overrides(cls, overrides: dict) -> TrainConfig:
+    def from_overrides(cls, overrides: dict) -> RunConfig:
         """Build from recipe paths, as the command line gives them (``{"train.steps": 1000}``).
 
         Examples:
-            >>> config = TrainConfig.from_overrides({"env.task": "cartpole_balance", "train.steps": 1000})
+            >>> config = RunConfig.from_overrides({"env.task": "cartpole_balance", "train.steps": 1000})
             >>> config.env.task, config.train.steps, config.eval.every
             ('cartpole_balance', 1000, 10000)
         """
@@ -215,13 +215,13 @@ class TrainConfig:
         return cls.from_tree(tree)
 
 
-def saved_config(model_config: R2DreamerConfig, config: TrainConfig) -> dict:
+def saved_config(model_config: R2DreamerConfig, config: RunConfig) -> dict:
     """The run's two configs as ``config.json`` and checkpoints hold them: the recipe's tree, as JSON data.
 
     ``"model"``, then ``config``'s groups and top-level settings (tuples become lists).
 
     Examples:
-        >>> tree = saved_config(R2DreamerConfig(size="tiny"), TrainConfig())
+        >>> tree = saved_config(R2DreamerConfig(size="tiny"), RunConfig())
         >>> tree["model"]["size"], tree["train"]["steps"], tree["env"]["task"], tree["seed"]
         ('tiny', 1010000, 'walker_walk', 0)
     """
@@ -229,19 +229,19 @@ def saved_config(model_config: R2DreamerConfig, config: TrainConfig) -> dict:
     return json.loads(json.dumps(tree, default=str))
 
 
-def check_compatible(model: R2DreamerConfig, train: TrainConfig) -> None:
+def check_compatible(model: R2DreamerConfig, train: RunConfig) -> None:
     """Every rule that ties the representation method to the run; raise one error naming the settings.
 
     - A pixels-only method (DreamerPro) needs ``env.from_pixels=True``.
     - A method that augments its own inputs (DreamerPro) refuses ``train.random_shift``.
 
     The method itself is checked by the config (a registered name, settings of its
-    class); ``train.random_shift`` against the observations by :class:`TrainConfig`.
+    class); ``train.random_shift`` against the observations by :class:`RunConfig`.
 
     Examples:
         >>> from torchrl_r2 import R2DreamerConfig
         >>> from torchrl_r2.training import RunEnvSettings
-        >>> run = TrainConfig(env=RunEnvSettings(task="cartpole_balance", from_pixels=False))
+        >>> run = RunConfig(env=RunEnvSettings(task="cartpole_balance", from_pixels=False))
         >>> check_compatible(R2DreamerConfig(method="dreamerpro"), run)
         Traceback (most recent call last):
         ...
@@ -274,7 +274,7 @@ def check_device(device: str) -> None:
 
 
 def recipe_defaults() -> dict:
-    """The grouped defaults of the Hydra recipe: ``model`` (``R2DreamerConfig``), then ``TrainConfig``'s groups.
+    """The grouped defaults of the Hydra recipe: ``model`` (``R2DreamerConfig``), then ``RunConfig``'s groups.
 
     Every value comes from the dataclasses' defaults (``run_dir`` starts at
     ``None``: Hydra's output directory; ``env.action_repeat`` and ``env.time_limit``
@@ -289,7 +289,7 @@ def recipe_defaults() -> dict:
     tree: dict = {"model": dataclasses.asdict(R2DreamerConfig())}
     for name, group in GROUPS.items():
         tree[name] = {item.name: item.default for item in dataclasses.fields(group)}
-    for item in dataclasses.fields(TrainConfig):
+    for item in dataclasses.fields(RunConfig):
         if item.name not in GROUPS:
             tree[item.name] = item.metadata.get("recipe_default", item.default)
     return tree
@@ -306,7 +306,7 @@ def configs_from_dict(cfg: dict, *, run_dir: str | None = None):
         run_dir (str, optional): Used when ``cfg["run_dir"]`` is empty.
 
     Returns:
-        ``(R2DreamerConfig, TrainConfig)``, both validated, and compatible
+        ``(R2DreamerConfig, RunConfig)``, both validated, and compatible
         (:func:`check_compatible`).
 
     Examples:
@@ -321,7 +321,7 @@ def configs_from_dict(cfg: dict, *, run_dir: str | None = None):
         path = Path(resume)
         tree["run_dir"] = str(path.parent.parent if (path / "state.pt").is_file() else path)
     if not tree.get("run_dir"):
-        tree["run_dir"] = run_dir or TrainConfig.run_dir
-    model, train = R2DreamerConfig(**(cfg.get("model") or {})), TrainConfig.from_tree(tree)
+        tree["run_dir"] = run_dir or RunConfig.run_dir
+    model, train = R2DreamerConfig(**(cfg.get("model") or {})), RunConfig.from_tree(tree)
     check_compatible(model, train)
     return model, train

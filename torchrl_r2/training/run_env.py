@@ -7,31 +7,31 @@ from torchrl.envs import EnvBase
 from torchrl_r2.config import R2DreamerConfig
 from torchrl_r2.envs import add_state_primer, make_env
 from torchrl_r2.modules.action_space import ActionSpace
-from torchrl_r2.training.run_config import TrainConfig
+from torchrl_r2.training.run_config import RunConfig
 
 __all__ = ["agent_shapes", "make_run_env", "make_task_env"]
 
 
-def make_task_env(train: TrainConfig, seed: int, *, from_pixels: bool | None = None) -> EnvBase:
+def make_task_env(train: RunConfig, seed: int, *, from_pixels: bool | None = None) -> EnvBase:
     """``train.env.task`` built by :func:`~torchrl_r2.envs.make_env` with the run's settings, without the state primer.
 
     Args:
-        train (TrainConfig): Task, observations, image size, action repeat, episode length.
+        train (RunConfig): Task, observations, image size, action repeat, episode length.
         seed (int): Env seed.
         from_pixels (bool, optional): Replaces ``train.env.from_pixels``; the Trainer's
             random baseline asks for ``False`` (the same rewards and done flags, no
             rendering). Defaults to ``None`` (the run's).
 
     Examples:
-        >>> from torchrl_r2.training import RunEnvSettings, TrainConfig
-        >>> env = make_task_env(TrainConfig(env=RunEnvSettings(task="cartpole_balance")), 0, from_pixels=False)
+        >>> from torchrl_r2.training import RunEnvSettings, RunConfig
+        >>> env = make_task_env(RunConfig(env=RunEnvSettings(task="cartpole_balance")), 0, from_pixels=False)
         >>> sorted(env.observation_spec.keys())
         ['is_init', 'observation']
     """
     return make_env(train.env.task, **train.env.env_fields(seed, from_pixels=from_pixels))
 
 
-def make_run_env(model: R2DreamerConfig, train: TrainConfig, seed: int) -> EnvBase:
+def make_run_env(model: R2DreamerConfig, train: RunConfig, seed: int) -> EnvBase:
     """``train.env.task`` built by :func:`~torchrl_r2.envs.make_env` with the run's settings, plus the state primer.
 
     The primer adds the recurrent entries (``state`` ``(stoch * classes,)``,
@@ -40,13 +40,13 @@ def make_run_env(model: R2DreamerConfig, train: TrainConfig, seed: int) -> EnvBa
 
     Args:
         model (R2DreamerConfig): Gives the latent sizes.
-        train (TrainConfig): Task, observations, image size, action repeat, episode length.
+        train (RunConfig): Task, observations, image size, action repeat, episode length.
         seed (int): Env seed.
 
     Examples:
         >>> from torchrl_r2 import R2DreamerConfig
-        >>> from torchrl_r2.training import RunEnvSettings, TrainConfig
-        >>> config = TrainConfig(env=RunEnvSettings(task="cartpole_balance", from_pixels=False))
+        >>> from torchrl_r2.training import RunEnvSettings, RunConfig
+        >>> config = RunConfig(env=RunEnvSettings(task="cartpole_balance", from_pixels=False))
         >>> env = make_run_env(R2DreamerConfig(size="tiny"), config, 0)
         >>> env.reset()["belief"].shape
         torch.Size([256])

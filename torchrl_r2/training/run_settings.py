@@ -1,6 +1,6 @@
 """The groups of a run's configuration, one dataclass per group of the Hydra recipe.
 
-:class:`~torchrl_r2.training.run_config.TrainConfig` holds one of each: ``cfg.env``,
+:class:`~torchrl_r2.training.run_config.RunConfig` holds one of each: ``cfg.env``,
 ``cfg.train``, ``cfg.eval``, ``cfg.logger`` and ``cfg.checkpoint``, so that
 ``cfg.train.batch_length`` in Python is ``train.batch_length`` on the command line and
 in ``config.json``. Each field states its own bounds and choices next to its default

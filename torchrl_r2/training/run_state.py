@@ -61,7 +61,7 @@ class RunState:
     Examples:
         A Trainer builds envs (needs dm_control), so this is a sketch::
 
-            trainer = Trainer(R2DreamerConfig(size="tiny"), TrainConfig(env=RunEnvSettings(task="cartpole_balance")))
+            trainer = Trainer(R2DreamerConfig(size="tiny"), RunConfig(env=RunEnvSettings(task="cartpole_balance")))
             trainer.run_state.save()  # checkpoints/step_<frames>, then ``latest`` names it
     """
 

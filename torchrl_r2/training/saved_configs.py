@@ -20,7 +20,7 @@ from __future__ import annotations
 import dataclasses
 
 from torchrl_r2.settings import WorldModelWeights
-from torchrl_r2.training.run_config import GROUPS, TrainConfig
+from torchrl_r2.training.run_config import GROUPS, RunConfig
 from torchrl_r2.training.run_settings import TrainSettings
 
 __all__ = ["FLAT_NAMES", "upgrade_saved", "upgrade_saved_model"]
@@ -41,12 +41,12 @@ def _flat_names() -> dict[str, str]:
             path = f"{group}.{item.name}"
             if path not in _NEWER_THAN_FLAT:
                 names[_RENAMED.get(path, item.name)] = path
-    for item in dataclasses.fields(TrainConfig):
+    for item in dataclasses.fields(RunConfig):
         if item.name not in GROUPS:
             names[item.name] = item.name
     return names
 
-#: The flat field names of ``TrainConfig`` before the grouped layout -> their recipe path
+#: The flat field names of ``RunConfig`` before the grouped layout -> their recipe path
 #: (``"frames": "train.steps"``); how :func:`upgrade_saved` reads an old ``config.json``.
 FLAT_NAMES: dict[str, str] = _flat_names()
 
@@ -139,7 +139,7 @@ def upgrade_saved(saved: dict) -> dict:
     grouped: dict = {key: value for key, value in tree.items() if key != "train"}
     unknown = sorted(set(train) - set(FLAT_NAMES))
     if unknown:
-        raise TypeError(f"unknown flat TrainConfig fields {unknown}; expected some of {sorted(FLAT_NAMES)}.")
+        raise TypeError(f"unknown flat RunConfig fields {unknown}; expected some of {sorted(FLAT_NAMES)}.")
     for name, value in train.items():
         *group, key = FLAT_NAMES[name].split(".")
         (grouped.setdefault(group[0], {}) if group else grouped)[key] = value

@@ -46,7 +46,7 @@ from torchrl_r2.training.loop_log import LogMark, finished_returns, loop_scalars
 from torchrl_r2.training.progress import RunCounters, Schedules
 from torchrl_r2.training.replay import make_replay_buffer, replay_device, sample_rows, write_back
 from torchrl_r2.training.run_state import RunState
-from torchrl_r2.training.run_config import TrainConfig, check_compatible, check_device, saved_config
+from torchrl_r2.training.run_config import RunConfig, check_compatible, check_device, saved_config
 from torchrl_r2.training.run_env import agent_shapes, make_run_env
 from torchrl_r2.transforms import RandomShift
 
@@ -63,7 +63,7 @@ class Trainer:
 
     Args:
         model_config (R2DreamerConfig): Learner hyperparameters (``model_config``).
-        config (TrainConfig): Run settings (``config``). Both are validated before any
+        config (RunConfig): Run settings (``config``). Both are validated before any
             env or network is built.
 
     Attributes:
@@ -94,11 +94,11 @@ class Trainer:
     Examples:
         Construction builds envs (needs dm_control), so this is a sketch::
 
-            trainer = Trainer(R2DreamerConfig(size="tiny"), TrainConfig(env=RunEnvSettings(task="cartpole_balance")))
+            trainer = Trainer(R2DreamerConfig(size="tiny"), RunConfig(env=RunEnvSettings(task="cartpole_balance")))
             trainer.run()
     """
 
-    def __init__(self, model_config: R2DreamerConfig, config: TrainConfig):
+    def __init__(self, model_config: R2DreamerConfig, config: RunConfig):
         config = _checked(model_config, config)
         self.model_config, self.config = model_config, config
         _prepare_process(config)
@@ -425,7 +425,7 @@ class Trainer:
         log.info("frames=%d %s", counters.frames, json.dumps({k: round(v, 4) for k, v in scalars.items()}))
         return now
 
-def _checked(model_config: R2DreamerConfig, config: TrainConfig) -> TrainConfig:
+def _checked(model_config: R2DreamerConfig, config: RunConfig) -> RunConfig:
     """Both configs checked, and compatible, before any heavy work; ``resume="auto"`` resolved."""
     model_config.validate()
     config.validate()
@@ -437,7 +437,7 @@ def _checked(model_config: R2DreamerConfig, config: TrainConfig) -> TrainConfig:
     return config
 
 
-def _prepare_process(config: TrainConfig) -> None:
+def _prepare_process(config: RunConfig) -> None:
     """Threads, the heap's freed memory and every random generator, as the run asks."""
     if config.threads:
         torch.set_num_threads(config.threads)

@@ -24,7 +24,7 @@ import torch
 from torchrl.data import TensorSpec
 
 from torchrl_r2.config import R2DreamerConfig
-from torchrl_r2.training.run_config import TrainConfig
+from torchrl_r2.training.run_config import RunConfig
 
 __all__ = ["EvalJob", "EvalProcess"]
 
@@ -59,7 +59,7 @@ class EvalProcess:
     Args:
         model (R2DreamerConfig): The run's learner settings (the worker builds the
             same networks).
-        train (TrainConfig): The run's settings: task, env seeds, episodes, device.
+        train (RunConfig): The run's settings: task, env seeds, episodes, device.
         observation_shape (tuple[int, ...]): ``make_agent``'s observation shape.
         action_spec (TensorSpec): The env's action spec.
         seed (int): Env ``i`` of the evaluation batch is seeded ``seed + i``.
@@ -79,7 +79,7 @@ class EvalProcess:
     def __init__(
         self,
         model: R2DreamerConfig,
-        train: TrainConfig,
+        train: RunConfig,
         observation_shape: tuple[int, ...],
         action_spec: TensorSpec,
         seed: int,

@@ -27,7 +27,7 @@ from torchrl.envs import EnvBase
 from torchrl_r2.config import R2DreamerConfig
 from torchrl_r2.envs import suite_of
 from torchrl_r2.training.checkpoint import write_text_atomic
-from torchrl_r2.training.run_config import TrainConfig
+from torchrl_r2.training.run_config import RunConfig
 from torchrl_r2.training.eval.background import EvalProcess
 from torchrl_r2.training.eval.curve import save_curve
 from torchrl_r2.training.eval.episodes import evaluate, evaluate_random_policy
@@ -51,7 +51,7 @@ class Evaluator:
         policy (TensorDictModuleBase): The recurrent acting policy.
         make_envs (Callable[[int, int], EnvBase]): ``(count, seed)`` -> a batch of
             ``count`` envs, env ``i`` seeded ``seed + i``, with the state primer.
-        train (TrainConfig): Task, episode length, episode counts, video interval.
+        train (RunConfig): Task, episode length, episode counts, video interval.
         run_dir (Path): Where ``eval.jsonl``, ``curve.png``, ``videos/`` and
             ``summary.json`` go.
         schedule (Every): The evaluation schedule; every evaluation marks it as run.
@@ -92,7 +92,7 @@ class Evaluator:
         self,
         policy: TensorDictModuleBase,
         make_envs: Callable[[int, int], EnvBase],
-        train: TrainConfig,
+        train: RunConfig,
         run_dir: Path,
         schedule: Every,
         title: str,
