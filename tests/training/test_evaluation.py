@@ -196,3 +196,15 @@ def test_evaluation_builds_no_autograd_graph():
         handle.remove()
     assert grad_enabled and not any(grad_enabled)
     assert all(p.requires_grad for p in nets.actor.parameters())  # the caller's parameters are untouched
+
+
+def test_a_failing_random_baseline_worker_raises_its_error_in_the_run():
+    from torchrl_r2.training import TrainConfig
+    from torchrl_r2.training.eval import RandomBaselineProcess
+
+    train = TrainConfig.from_overrides({"env.task": "cartpole_swingup", "eval.final_episodes": 2,
+                                        "eval.random_episodes": 2})
+    job = RandomBaselineProcess(train, seed=0, episode_steps=-1, extras={})  # a negative episode length
+    with pytest.raises(RuntimeError, match="random baseline's worker process failed") as caught:
+        job.result()
+    assert caught.value.__cause__ is not None

@@ -313,6 +313,8 @@ class Trainer(CheckpointedRun):
             dynamic_ncols=True, desc=config.env.task,
         )
         collection = None
+        if config.eval.random_baseline:  # it does not depend on the agent: computed while the run trains
+            self.evaluator.start_random_baseline()
         try:
             collection = self.collection = self.make_collection()
             if schedules.eval.due(counters.frames):
@@ -346,6 +348,9 @@ class Trainer(CheckpointedRun):
                 )
                 if done:
                     break
+        except BaseException:
+            self.evaluator.cancel_random_baseline()
+            raise
         finally:
             if collection is not None:
                 collection.shutdown()

@@ -5,6 +5,8 @@ One concept per module:
 - :mod:`~torchrl_r2.training.eval.episodes`: run a policy for one episode per env
   (:func:`evaluate`, :func:`evaluate_random_policy`) and score a suite's flags;
 - :mod:`~torchrl_r2.training.eval.random_policy`: :class:`UniformRandomPolicy`;
+- :mod:`~torchrl_r2.training.eval.baseline`: the run's random baseline, in a process of its own while it trains
+  (:class:`RandomBaselineProcess`, :func:`random_baseline_result`);
 - :mod:`~torchrl_r2.training.eval.statistics`: :func:`return_statistics`, the test against random (:func:`verdict`) and :func:`final_return_line`;
 - :mod:`~torchrl_r2.training.eval.curve`: :func:`save_curve`;
 - :mod:`~torchrl_r2.training.eval.video`: :func:`save_video`;
@@ -14,6 +16,7 @@ One concept per module:
 from __future__ import annotations
 
 from torchrl_r2.training.eval.background import EvalJob, EvalProcess
+from torchrl_r2.training.eval.baseline import RandomBaselineProcess, random_baseline_result
 from torchrl_r2.training.eval.curve import save_curve
 from torchrl_r2.training.eval.episodes import (
     episode_extras,
@@ -34,6 +37,7 @@ __all__ = [
     "EvalJob",
     "EvalProcess",
     "Evaluator",
+    "RandomBaselineProcess",
     "UniformRandomPolicy",
     "episode_extras",
     "episode_success",
@@ -41,6 +45,7 @@ __all__ = [
     "evaluate_random_policy",
     "final_return_line",
     "first_episode_mask",
+    "random_baseline_result",
     "return_statistics",
     "save_curve",
     "save_video",

@@ -16,7 +16,6 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable
-from functools import partial
 from pathlib import Path
 
 import torch
@@ -30,11 +29,11 @@ from torchrl_r2.training.checkpoint import write_text_atomic
 from torchrl_r2.training.run_config import TrainConfig
 from torchrl_r2.training.eval.background import EvalProcess
 from torchrl_r2.training.eval.curve import save_curve
-from torchrl_r2.training.eval.episodes import evaluate, evaluate_random_policy
+from torchrl_r2.training.eval.baseline import RandomBaselineProcess, random_baseline_result
+from torchrl_r2.training.eval.episodes import evaluate
 from torchrl_r2.training.eval.statistics import return_statistics, verdict
 from torchrl_r2.training.eval.video import save_video
 from torchrl_r2.training.progress import Every, RunCounters
-from torchrl_r2.training.run_env import make_task_env
 
 __all__ = ["EVAL_SEED_OFFSET", "TRAIN_EPISODES", "Evaluator"]
 
@@ -108,6 +107,7 @@ class Evaluator:
         self.seed = train.seed + EVAL_SEED_OFFSET
         self.suite = suite_of(train.env.task)
         self._env: EnvBase | None = None
+        self._baseline: RandomBaselineProcess | None = None
         self._on_record = on_record
 
     @property
@@ -263,27 +263,34 @@ class Evaluator:
             self._write_history()
         return self._statistics(self.evaluate(frames, final=True))
 
-    def random_baseline(self) -> dict:
-        """The uniform random policy on ``eval.random_episodes`` envs, the first ones the final evaluation's seeds.
+    def start_random_baseline(self) -> None:
+        """Start the random baseline in a process of its own (:class:`RandomBaselineProcess`).
 
-        It has the final evaluation's task, action repeat and episode length, and runs
-        ``eval.final_episodes`` envs at a time (its first batch: the final evaluation's
-        env seeds).
-
-        It ignores observations, so where the suite has a state vector it steps the
-        state-vector env (no rendering), which gives the same rewards and done flags
-        as the pixel env for the same seed and actions
-        (``tests/envs/test_pixels_state_equivalence.py``); a pixels-only suite renders.
-        Each batch's actions come from a generator seeded with its first env's seed,
-        which leaves the global random state alone.
+        It does not depend on the agent, so it runs while the run trains;
+        :meth:`random_baseline` then only waits for it.
         """
-        state = "observation" in self.suite.observation_keys
-        make = partial(make_task_env, self.config, from_pixels=False if state else None)
-        settings = self.config.eval
-        result = evaluate_random_policy(
-            make, settings.random_episodes, self.seed, self.episode_steps, extras=self.suite.extras,
-            batch=settings.final_episodes,
-        )
+        if self._baseline is None:
+            self._baseline = RandomBaselineProcess(self.config, self.seed, self.episode_steps, self.suite.extras)
+
+    def cancel_random_baseline(self) -> None:
+        """Stop a random baseline started by :meth:`start_random_baseline` (the run failed)."""
+        if self._baseline is not None:
+            self._baseline.close()
+            self._baseline = None
+
+    def random_baseline(self) -> dict:
+        """The uniform random policy's statistics (:func:`random_baseline_result`; ``summary.json``'s entry).
+
+        ``eval.random_episodes`` envs with the final evaluation's task, action repeat
+        and episode length, the first ``eval.final_episodes`` of them on its env seeds;
+        on the state vector where the suite has one (no rendering). It is the result of
+        :meth:`start_random_baseline`'s process when one was started, else computed here.
+        """
+        job, self._baseline = self._baseline, None
+        if job is not None:
+            result = job.result()
+        else:
+            result = random_baseline_result(self.config, self.seed, self.episode_steps, self.suite.extras)
         return self._statistics(result)
 
     def summary(
