@@ -4,7 +4,8 @@
 # Zen 1). Extra arguments are Hydra overrides, e.g. `bash scripts/demo.sh env.task=reacher_easy`.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+source scripts/python.sh
 bash scripts/setup.sh
 export MUJOCO_GL="${MUJOCO_GL:-egl}"
 export OMP_WAIT_POLICY="${OMP_WAIT_POLICY:-PASSIVE}"
-exec "${PYTHON:-python3}" examples/r2dreamer_dmc.py preset=cpu_demo "$@"
+exec "$PYTHON" examples/r2dreamer_dmc.py preset=cpu_demo "$@"

@@ -8,7 +8,7 @@
 # scripts/setup.sh installs into: their docutils never replaces the one already installed there.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-PYTHON="${PYTHON:-python3}"
+source scripts/python.sh
 bash scripts/setup.sh
 
 VENV=build/docs-venv

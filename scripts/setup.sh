@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Install everything torchrl-r2 needs on a fresh machine (idempotent, quick when done), into the
-# Python that $PYTHON names (default python3: use a virtual environment, see the README).
+# Python of scripts/python.sh: $PYTHON, else the active virtual environment, else the checkout's .venv.
 #
 # Versions: every package is installed at the version of constraints.txt, the set the test suite and
 # CI passed with (pip's -c: a constraint pins a package without asking for it). pyproject.toml keeps
@@ -13,7 +13,7 @@
 # PyTorch's CPU index instead (about 200 MB).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-PYTHON="${PYTHON:-python3}"
+source scripts/python.sh
 # metaworld 3.1.1 pins mujoco==3.3.0 (newer MuJoCo breaks Meta-World), the version the dmc extra pins too.
 # cluster (ray, submitit and their Hydra launchers, about 1 minute and 300 MB) and analysis (rliable)
 # are there for the sweep tests (tests/analysis/test_sweeps.py).

@@ -6,10 +6,11 @@
 # `bash scripts/test.sh -m "not slow" --random-order` for a shuffled order.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+source scripts/python.sh
 bash scripts/setup.sh
 export MUJOCO_GL="${MUJOCO_GL:-egl}"
 export OMP_NUM_THREADS="${OMP_NUM_THREADS:-1}"
 if [ "$#" -eq 0 ]; then set -- -m "not slow"; fi
 WORKERS="${TEST_WORKERS:-2}"
 if [ "$WORKERS" != "0" ]; then set -- -n "$WORKERS" --dist loadgroup "$@"; fi
-exec "${PYTHON:-python3}" -m pytest "$@"
+exec "$PYTHON" -m pytest "$@"
