@@ -297,6 +297,8 @@ class Trainer:
             dynamic_ncols=True, desc=config.env.task,
         )
         collection = None
+        if config.eval.random_baseline:  # it does not depend on the agent: computed while the run trains
+            self.evaluator.start_random_baseline()
         try:
             collection = self.collection = self.make_collection()
             if schedules.eval.due(counters.frames):
@@ -330,6 +332,9 @@ class Trainer:
                 )
                 if done:
                     break
+        except BaseException:
+            self.evaluator.cancel_random_baseline()
+            raise
         finally:
             if collection is not None:
                 collection.shutdown()
