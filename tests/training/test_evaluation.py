@@ -199,11 +199,11 @@ def test_evaluation_builds_no_autograd_graph():
 
 
 def test_a_failing_random_baseline_worker_raises_its_error_in_the_run():
-    from torchrl_r2.training import TrainConfig
+    from torchrl_r2.training import RunConfig
     from torchrl_r2.training.eval import RandomBaselineProcess
 
-    train = TrainConfig.from_overrides({"env.task": "cartpole_swingup", "eval.final_episodes": 2,
-                                        "eval.random_episodes": 2})
+    train = RunConfig.from_overrides({"env.task": "cartpole_swingup", "eval.final_episodes": 2,
+                                      "eval.random_episodes": 2})
     job = RandomBaselineProcess(train, seed=0, episode_steps=-1, extras={})  # a negative episode length
     with pytest.raises(RuntimeError, match="random baseline's worker process failed") as caught:
         job.result()

@@ -19,13 +19,13 @@ import torch
 
 from torchrl_r2.envs import suite_of
 from torchrl_r2.training.eval.episodes import evaluate_random_policy
-from torchrl_r2.training.run_config import TrainConfig
+from torchrl_r2.training.run_config import RunConfig
 from torchrl_r2.training.run_env import make_task_env
 
 __all__ = ["RandomBaselineProcess", "random_baseline_result"]
 
 
-def random_baseline_result(train: TrainConfig, seed: int, episode_steps: int, extras: Mapping[str, str]) -> dict:
+def random_baseline_result(train: RunConfig, seed: int, episode_steps: int, extras: Mapping[str, str]) -> dict:
     """The uniform random policy on ``train.eval.random_episodes`` envs, env ``i`` seeded ``seed + i``.
 
     The envs have the run's task, action repeat and episode length, and run
@@ -36,7 +36,7 @@ def random_baseline_result(train: TrainConfig, seed: int, episode_steps: int, ex
     and done flags as the pixel env for the same seed and actions.
 
     Args:
-        train (TrainConfig): The run's settings.
+        train (RunConfig): The run's settings.
         seed (int): The first env seed (the final evaluation's).
         episode_steps (int): Agent steps of one episode.
         extras (Mapping[str, str]): The suite's extra flags (``Suite.extras``).
@@ -45,9 +45,9 @@ def random_baseline_result(train: TrainConfig, seed: int, episode_steps: int, ex
         The dict of :func:`~torchrl_r2.training.eval.evaluate` over all episodes.
 
     Examples:
-        >>> from torchrl_r2.training import TrainConfig
-        >>> train = TrainConfig.from_overrides({"env.task": "cartpole_swingup", "env.time_limit": 20,
-        ...                                     "eval.final_episodes": 2, "eval.random_episodes": 3})
+        >>> from torchrl_r2.training import RunConfig
+        >>> train = RunConfig.from_overrides({"env.task": "cartpole_swingup", "env.time_limit": 20,
+        ...                                   "eval.final_episodes": 2, "eval.random_episodes": 3})
         >>> len(random_baseline_result(train, seed=7, episode_steps=10, extras={})["returns"])
         3
     """
@@ -69,21 +69,21 @@ class RandomBaselineProcess:
     """:func:`random_baseline_result` in a worker process started now; :meth:`result` waits for it.
 
     Args:
-        train (TrainConfig): The run's settings.
+        train (RunConfig): The run's settings.
         seed (int): The first env seed (the final evaluation's).
         episode_steps (int): Agent steps of one episode.
         extras (Mapping[str, str]): The suite's extra flags.
 
     Examples:
-        >>> from torchrl_r2.training import TrainConfig
-        >>> train = TrainConfig.from_overrides({"env.task": "cartpole_swingup", "env.time_limit": 20,
-        ...                                     "eval.final_episodes": 2, "eval.random_episodes": 3})
+        >>> from torchrl_r2.training import RunConfig
+        >>> train = RunConfig.from_overrides({"env.task": "cartpole_swingup", "env.time_limit": 20,
+        ...                                   "eval.final_episodes": 2, "eval.random_episodes": 3})
         >>> job = RandomBaselineProcess(train, seed=7, episode_steps=10, extras={})
         >>> job.result()["returns"] == random_baseline_result(train, 7, 10, {})["returns"]
         True
     """
 
-    def __init__(self, train: TrainConfig, seed: int, episode_steps: int, extras: Mapping[str, str]):
+    def __init__(self, train: RunConfig, seed: int, episode_steps: int, extras: Mapping[str, str]):
         self._pool = ProcessPoolExecutor(1, mp_context=mp.get_context("spawn"), initializer=_quiet_worker)
         self._future: Future = self._pool.submit(random_baseline_result, train, seed, episode_steps, dict(extras))
 
