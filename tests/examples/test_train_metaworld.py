@@ -44,7 +44,7 @@ def test_trainer_logs_eval_success_rate(tmp_path, smoke_train_config):
     _check_success_entries(evals, episodes=2)
     assert summary["final_eval_success_rate"] == summary["final_eval"]["success_rate"] == evals[-1]["success_rate"]
     assert summary["random_baseline"]["success_rate"] in (0.0, 0.25, 0.5, 0.75, 1.0)
-    assert len(summary["random_baseline"]["successes"]) == 4
+    assert summary["random_baseline"]["episodes"] == 4
     assert summary["updates"] > 0
     assert (tmp_path / "logs" / "scalars" / "eval" / "success_rate.csv").is_file()
 

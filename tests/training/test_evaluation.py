@@ -208,3 +208,32 @@ def test_a_failing_random_baseline_worker_raises_its_error_in_the_run():
     with pytest.raises(RuntimeError, match="random baseline's worker process failed") as caught:
         job.result()
     assert caught.value.__cause__ is not None
+
+
+def build_cartpole_alias(task, settings):
+    from torchrl_r2.envs.dmc import build_dmc
+
+    return build_dmc("cartpole_swingup", settings)
+
+
+def test_the_random_baseline_worker_knows_a_suite_registered_at_run_time():
+    from torchrl_r2.envs import SUITES, Suite, register_suite, unregister_suite
+    from torchrl_r2.training import TrainConfig
+    from torchrl_r2.training.eval import RandomBaselineProcess, random_baseline_result
+
+    dmc = SUITES["dmc"]
+    suite = Suite(name="cartpole_alias", title="An alias of DMC's cartpole", build=build_cartpole_alias,
+                  time_limit=dmc.time_limit, action_repeat=dmc.action_repeat, tasks=("cartpole_swingup_alias",),
+                  observation_keys=dmc.observation_keys)
+    register_suite(suite)
+    try:
+        train = TrainConfig.from_overrides({"env.task": "cartpole_swingup_alias", "eval.final_episodes": 2,
+                                            "eval.random_episodes": 2})
+        job = RandomBaselineProcess.start(train, seed=3, episode_steps=5, suite=suite)
+        assert job is not None  # a module-level builder pickles
+        assert job.result()["returns"] == random_baseline_result(train, 3, 5, {})["returns"]
+        unpicklable = Suite(name="lambda_suite", title="Lambda", build=lambda task, settings: None,
+                            time_limit=10, action_repeat=1, tasks=("lambda_task",))
+        assert RandomBaselineProcess.start(train, seed=3, episode_steps=5, suite=unpicklable) is None
+    finally:
+        unregister_suite("cartpole_alias")

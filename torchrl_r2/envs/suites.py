@@ -31,6 +31,7 @@ __all__ = [
     "SUITES",
     "EnvSettings",
     "Suite",
+    "ensure_registered",
     "get_suite",
     "register_suite",
     "suite_of",
@@ -141,6 +142,12 @@ class Suite:
     extras: Mapping[str, str] = field(default_factory=lambda: MappingProxyType({}))
     shadow_map: bool = False
     metrics: Mapping[str, Callable[[Mapping], float]] = field(default_factory=lambda: MappingProxyType({}))
+
+    def __reduce__(self):
+        # A read-only mapping does not pickle; a worker process gets plain dicts wrapped again.
+        fields = {item.name: getattr(self, item.name) for item in dataclasses.fields(self)}
+        fields.update(extras=dict(self.extras), metrics=dict(self.metrics))
+        return _suite_from_fields, (fields,)
 
     def episode(self, action_repeat: int | None = None, time_limit: int | None = None) -> dict[str, int]:
         """``{"action_repeat": ..., "time_limit": ...}``: the arguments, or this suite's where they are ``None``.
@@ -292,6 +299,34 @@ def register_suite(suite: Suite, *, replace: bool = False) -> Suite:
             raise TypeError(f"suite {suite.name!r}: metrics[{name!r}] must be callable, got {metric!r}.")
     _SUITES[suite.name] = suite
     return suite
+
+
+def _suite_from_fields(fields: dict) -> Suite:
+    return Suite(**{**fields, "extras": MappingProxyType(fields["extras"]), "metrics": MappingProxyType(fields["metrics"])})
+
+
+def ensure_registered(suite: Suite) -> Suite:
+    """The entry registered under ``suite.name``, registering ``suite`` when there is none.
+
+    A worker process started with ``spawn`` imports the built-in suites but not
+    the entries a script registered at run time: the process that starts it hands
+    over the run's entry, and the worker calls this before building an env.
+
+    Args:
+        suite (Suite): The run's entry.
+
+    Returns:
+        Suite: The entry now in :data:`SUITES` under that name.
+
+    Examples:
+        >>> from torchrl_r2.envs import SUITES, Suite, ensure_registered, unregister_suite
+        >>> toy = Suite(name="toy", title="Toy", build=lambda task, settings: None,
+        ...             time_limit=100, action_repeat=1, tasks=("toy_cartpole",))
+        >>> ensure_registered(toy) is toy, ensure_registered(toy) is SUITES["toy"]
+        (True, True)
+        >>> _ = unregister_suite("toy")
+    """
+    return _SUITES[suite.name] if suite.name in _SUITES else register_suite(suite)
 
 
 def unregister_suite(name: str) -> Suite:

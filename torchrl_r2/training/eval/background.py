@@ -24,6 +24,7 @@ import torch
 from torchrl.data import TensorSpec
 
 from torchrl_r2.config import R2DreamerConfig
+from torchrl_r2.envs.suites import Suite
 from torchrl_r2.training.run_config import TrainConfig
 
 __all__ = ["EvalJob", "EvalProcess"]
@@ -65,6 +66,8 @@ class EvalProcess:
         seed (int): Env ``i`` of the evaluation batch is seeded ``seed + i``.
         episode_steps (int): Agent steps of one episode.
         extras (dict[str, str]): The suite's extra flags (``Suite.extras``).
+        suite (Suite, optional): The run's entry, registered in the worker when it has none
+            of that name (a suite registered at run time). Defaults to ``None``.
 
     Examples:
         Starting the worker builds envs (needs dm_control), so this is a sketch::
@@ -85,6 +88,7 @@ class EvalProcess:
         seed: int,
         episode_steps: int,
         extras: dict[str, str],
+        suite: Suite | None = None,
     ):
         context = mp.get_context("spawn")
         self._jobs = context.Queue()
@@ -93,7 +97,7 @@ class EvalProcess:
         self._process = context.Process(
             target=_worker,
             args=(model, train, observation_shape, action_spec, seed, episode_steps, dict(extras),
-                  self._jobs, self._results),
+                  self._jobs, self._results, suite),
             name="torchrl_r2-eval",
             daemon=True,
         )
@@ -167,14 +171,17 @@ class EvalProcess:
         self._pending.clear()
 
 
-def _worker(model, train, observation_shape, action_spec, seed, episode_steps, extras, jobs, results) -> None:
+def _worker(model, train, observation_shape, action_spec, seed, episode_steps, extras, jobs, results, suite) -> None:
     """The worker's loop: build the policy and the env batch once, then evaluate each job."""
     # torchrl (through torchrl_r2) is imported before any env library: the other order segfaults here.
     from torchrl_r2.agent import make_agent
+    from torchrl_r2.envs import ensure_registered
     from torchrl_r2.training.collection import make_batched_env
     from torchrl_r2.training.eval.episodes import evaluate
 
     torch.set_num_threads(1)
+    if suite is not None:
+        ensure_registered(suite)
     agent = make_agent(model, observation_shape=observation_shape, action_spec=action_spec, device=train.device)
     env = None
     try:

@@ -6,18 +6,23 @@ worker at a low priority, and the run reads the result after its final evaluatio
 On a 2-core machine it shares the collector's core (the collector renders a frame
 per agent step and idles between them), so its 100 episodes cost the run no wall
 time; :func:`random_baseline_result` is the same computation in this process.
+The worker is handed the run's suite entry, so a suite that a script registered
+at run time works there too; an entry that cannot be pickled (a lambda builder)
+makes :meth:`RandomBaselineProcess.start` return ``None``, and the run computes
+its baseline in its own process after the final evaluation.
 """
 from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import pickle
 from collections.abc import Mapping
 from concurrent.futures import Future, ProcessPoolExecutor
 from functools import partial
 
 import torch
 
-from torchrl_r2.envs import suite_of
+from torchrl_r2.envs import Suite, ensure_registered, suite_of
 from torchrl_r2.training.eval.episodes import evaluate_random_policy
 from torchrl_r2.training.run_config import TrainConfig
 from torchrl_r2.training.run_env import make_task_env
@@ -58,6 +63,12 @@ def random_baseline_result(train: TrainConfig, seed: int, episode_steps: int, ex
     )
 
 
+def _in_worker(suite: Suite | None, train, seed: int, episode_steps: int, extras: dict) -> dict:
+    if suite is not None:
+        ensure_registered(suite)  # an entry registered at run time in the starting process
+    return random_baseline_result(train, seed, episode_steps, extras)
+
+
 def _quiet_worker() -> None:
     """The worker yields to the learner and the collector: low priority, one thread, one render thread."""
     os.nice(10)
@@ -73,6 +84,9 @@ class RandomBaselineProcess:
         seed (int): The first env seed (the final evaluation's).
         episode_steps (int): Agent steps of one episode.
         extras (Mapping[str, str]): The suite's extra flags.
+        suite (Suite, optional): The run's entry, registered in the worker when it has
+            no entry of that name (one registered at run time). Defaults to ``None``
+            (the worker's own registry).
 
     Examples:
         >>> from torchrl_r2.training import TrainConfig
@@ -83,9 +97,26 @@ class RandomBaselineProcess:
         True
     """
 
-    def __init__(self, train: TrainConfig, seed: int, episode_steps: int, extras: Mapping[str, str]):
+    def __init__(self, train: TrainConfig, seed: int, episode_steps: int, extras: Mapping[str, str],
+                 suite: Suite | None = None):
         self._pool = ProcessPoolExecutor(1, mp_context=mp.get_context("spawn"), initializer=_quiet_worker)
-        self._future: Future = self._pool.submit(random_baseline_result, train, seed, episode_steps, dict(extras))
+        self._future: Future = self._pool.submit(_in_worker, suite, train, seed, episode_steps, dict(extras))
+
+    @classmethod
+    def start(cls, train: TrainConfig, seed: int, episode_steps: int, suite: Suite) -> RandomBaselineProcess | None:
+        """Start the worker for a run of ``suite``, or return ``None`` when the entry cannot be pickled.
+
+        Args:
+            train (TrainConfig): The run's settings.
+            seed (int): The first env seed (the final evaluation's).
+            episode_steps (int): Agent steps of one episode.
+            suite (Suite): The run's entry (``suite_of(train.env.task)``), handed to the worker.
+        """
+        try:
+            pickle.dumps(suite)
+        except (pickle.PicklingError, AttributeError, TypeError):
+            return None
+        return cls(train, seed, episode_steps, suite.extras, suite)
 
     def result(self) -> dict:
         """The baseline's result, once the worker has it; the worker then exits.

@@ -208,7 +208,7 @@ class Evaluator:
         self.nets = nets
         self.background = EvalProcess(
             model, self.config, observation_shape, action_spec,
-            seed=self.seed, episode_steps=self.episode_steps, extras=self.suite.extras,
+            seed=self.seed, episode_steps=self.episode_steps, extras=self.suite.extras, suite=self.suite,
         )
 
     def collect(self, *, wait: bool = False) -> list[dict]:
@@ -269,8 +269,8 @@ class Evaluator:
         It does not depend on the agent, so it runs while the run trains;
         :meth:`random_baseline` then only waits for it.
         """
-        if self._baseline is None:
-            self._baseline = RandomBaselineProcess(self.config, self.seed, self.episode_steps, self.suite.extras)
+        if self._baseline is None:  # None again when the suite's entry cannot go to another process
+            self._baseline = RandomBaselineProcess.start(self.config, self.seed, self.episode_steps, self.suite)
 
     def cancel_random_baseline(self) -> None:
         """Stop a random baseline started by :meth:`start_random_baseline` (the run failed)."""
