@@ -85,8 +85,9 @@ class TestPresets:
         model, train = _compose("preset=cpu_demo")
         assert (train.eval.final_episodes, train.eval.random_baseline) == (10, True)
         # Only the evaluation schedule changed for the final evaluation: the learner's settings stay.
-        assert (train.eval.every, train.eval.episodes, train.eval.video_every) == (7500, 1, 1)
-        assert (train.train.steps, train.env.action_repeat, train.train.train_ratio, model.lr) == (15000, 4, 64, 3.0e-4)
+        assert (train.eval.every, train.eval.episodes, train.eval.video_every) == (10000, 1, 1)
+        assert (train.train.steps, train.env.action_repeat, train.train.train_ratio, model.lr) == (30000, 4, 64, 3.0e-4)
+        assert train.eval.random_episodes == 100
         assert (model.cnn_kernel, train.train.batch_size, train.train.batch_length) == (3, 16, 16)
         assert (train.train.compile, train.train.mixed_precision) == ("regional", "auto")
 
