@@ -18,7 +18,8 @@ PRESETS = sorted(p.stem for p in (CONFIGS / "preset").glob("*.yaml"))
 #: Each CPU preset's composed config where it differs from the default composition, as a8fcae8 composed
 #: them (before the presets shared ``cpu_base`` / ``cpu_pixels``): dotted path -> value. Changed since, on
 #: purpose: cpu_demo and cpu_learning_check take ``env.shadow_size: 512``, ``train.collection: async`` and
-#: ``train.weight_sync_every: 4`` (issue 21, the main job within 15 minutes on AVX2).
+#: ``train.weight_sync_every: 4`` (issue 21, the main job within 15 minutes on AVX2); cpu_demo trains
+#: 30k frames with evaluations every 10k (issue 30: 933 updates left one seed in four near random).
 PINNED = json.loads((Path(__file__).parent / "data" / "cpu_presets_composed.json").read_text())
 
 
