@@ -19,7 +19,8 @@ PRESETS = sorted(p.stem for p in (CONFIGS / "preset").glob("*.yaml"))
 #: Each CPU preset's composed config where it differs from the default composition, as a8fcae8 composed
 #: them (before the presets shared ``cpu_base`` / ``cpu_pixels``): dotted path -> value. Changed since, on
 #: purpose: cpu_demo and cpu_learning_check take ``env.shadow_size: 512``, ``train.collection: async`` and
-#: ``train.weight_sync_every: 4`` (issue 21, the main job within 15 minutes on AVX2).
+#: ``train.weight_sync_every: 4`` (issue 21, the main job within 15 minutes on AVX2); cpu_demo trains
+#: 30k frames with evaluations every 10k (issue 30: 933 updates left one seed in four near random).
 PINNED = json.loads((Path(__file__).parent / "data" / "cpu_presets_composed.json").read_text())
 
 
@@ -86,8 +87,9 @@ class TestPresets:
         model, train = _compose("preset=cpu_demo")
         assert (train.eval.final_episodes, train.eval.random_baseline) == (10, True)
         # Only the evaluation schedule changed for the final evaluation: the learner's settings stay.
-        assert (train.eval.every, train.eval.episodes, train.eval.video_every) == (7500, 1, 1)
-        assert (train.train.steps, train.env.action_repeat, train.train.train_ratio, model.lr) == (15000, 4, 64, 3.0e-4)
+        assert (train.eval.every, train.eval.episodes, train.eval.video_every) == (10000, 1, 1)
+        assert (train.train.steps, train.env.action_repeat, train.train.train_ratio, model.lr) == (30000, 4, 64, 3.0e-4)
+        assert train.eval.random_episodes == 100
         assert (model.cnn_kernel, train.train.batch_size, train.train.batch_length) == (3, 16, 16)
         assert (train.train.compile, train.train.mixed_precision) == ("regional", "auto")
 

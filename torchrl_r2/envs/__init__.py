@@ -28,6 +28,7 @@ from torchrl_r2.envs.suites import (
     SUITES,
     EnvSettings,
     Suite,
+    ensure_registered,
     register_suite,
     suite_of,
 )
@@ -51,6 +52,7 @@ __all__ = [
     "Suite",
     "add_state_primer",
     "crafter_score",
+    "ensure_registered",
     "load_subtle_env",
     "make_env",
     "one_hot_actions",

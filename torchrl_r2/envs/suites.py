@@ -32,6 +32,7 @@ __all__ = [
     "SUITES",
     "EnvSettings",
     "Suite",
+    "ensure_registered",
     "register_suite",
     "suite_of",
 ]
@@ -161,6 +162,12 @@ class Suite:
     shadow_map: bool = False
     metrics: Mapping[str, Callable[[Mapping], float]] = field(default_factory=lambda: MappingProxyType({}))
     settings: type[EnvSettings] = EnvSettings
+
+    def __reduce__(self):
+        # A read-only mapping does not pickle; a worker process gets plain dicts wrapped again.
+        fields = {item.name: getattr(self, item.name) for item in dataclasses.fields(self)}
+        fields.update(extras=dict(self.extras), metrics=dict(self.metrics))
+        return _suite_from_fields, (fields,)
 
     def episode(self, action_repeat: int | None = None, time_limit: int | None = None) -> dict[str, int]:
         """``{"action_repeat": ..., "time_limit": ...}``: the arguments, or this suite's where they are ``None``.
@@ -316,6 +323,34 @@ def _check_suite(suite: Suite, registry: Registry[Suite]) -> None:
 #: Every registered suite by name, in registration order: a read-only mapping, filled by :func:`register_suite`
 #: (``SUITES.get(name)`` raises listing the names, ``SUITES.unregister(name)`` removes one).
 SUITES: Registry[Suite] = Registry(Suite, label="suite {!r}", callables=("build", "accepts"), check=_check_suite)
+
+
+def _suite_from_fields(fields: dict) -> Suite:
+    return Suite(**{**fields, "extras": MappingProxyType(fields["extras"]), "metrics": MappingProxyType(fields["metrics"])})
+
+
+def ensure_registered(suite: Suite) -> Suite:
+    """The entry registered under ``suite.name``, registering ``suite`` when there is none.
+
+    A worker process started with ``spawn`` imports the built-in suites but not
+    the entries a script registered at run time: the process that starts it hands
+    over the run's entry, and the worker calls this before building an env.
+
+    Args:
+        suite (Suite): The run's entry.
+
+    Returns:
+        Suite: The entry now in :data:`SUITES` under that name.
+
+    Examples:
+        >>> from torchrl_r2.envs import SUITES, Suite, ensure_registered
+        >>> toy = Suite(name="toy", title="Toy", build=lambda task, settings: None,
+        ...             time_limit=100, action_repeat=1, tasks=("toy_cartpole",))
+        >>> ensure_registered(toy) is toy, ensure_registered(toy) is SUITES["toy"]
+        (True, True)
+        >>> _ = SUITES.unregister("toy")
+    """
+    return SUITES[suite.name] if suite.name in SUITES else register_suite(suite)
 
 
 def register_suite(suite: Suite, *, replace: bool = False) -> Suite:
