@@ -31,14 +31,29 @@ candidate="$WORK/constraints.txt"
   purelib="$(build/docs-venv/bin/python -c 'import sysconfig; print(sysconfig.get_path("purelib"))')"
   build/docs-venv/bin/python -m pip freeze --path "$purelib" --disable-pip-version-check
 } > "$candidate"
+# The release tools (scripts/check_package.sh) on the pins so far: only the packages those lack are added.
+"${BASE_PYTHON:-python3}" -m venv "$WORK/tools"
+mapfile -t TOOLS < <("$PYTHON" -c 'import tomllib
+print("\n".join(tomllib.load(open("pyproject.toml", "rb"))["project"]["optional-dependencies"]["release"]))')
+"$WORK/tools/bin/python" -m pip install -q --disable-pip-version-check -c "$candidate" "${TOOLS[@]}"
+pinned="$(grep -v '^#' "$candidate" | cut -d= -f1 | tr 'A-Z_.' 'a-z--')"
+{
+  echo "# The release tools (scripts/check_package.sh, an environment of their own): what the others lack."
+  "$WORK/tools/bin/python" -m pip freeze --disable-pip-version-check \
+    | while IFS= read -r line; do
+        name="$(echo "${line%%==*}" | tr 'A-Z_.' 'a-z--')"
+        grep -qx "$name" <<< "$pinned" || echo "$line"
+      done
+} >> "$candidate"
 duplicated="$(grep -v '^#' "$candidate" | cut -d= -f1 | tr 'A-Z_' 'a-z-' | sort | uniq -d)"
 if [ -n "$duplicated" ]; then
   echo "refresh_pins: the main and the docs environments hold different versions of: $duplicated" >&2
   exit 1
 fi
 
-# 3. The suite and the docs on exactly these pins; the pins are written only if both pass.
+# 3. The suite, the docs and the package check on exactly these pins; written only if all pass.
 CONSTRAINTS="$candidate" bash scripts/test.sh "$@"
 CONSTRAINTS="$candidate" bash scripts/docs.sh >/dev/null
+CONSTRAINTS="$candidate" bash scripts/check_package.sh
 cp "$candidate" "$ROOT/constraints.txt"
 echo "refresh_pins: constraints.txt rewritten; review it with git diff constraints.txt"
