@@ -205,6 +205,6 @@ def test_the_entry_point_composes_the_demo():
     job = yaml.safe_load(result.stdout)
     model, train = configs_from_dict(job, run_dir="/tmp/run")
     assert (train.env.task, train.train.steps, train.env.action_repeat, model.size, model.encoder) == (
-        "cartpole_swingup", 15_000, 4, "tiny", "torchrl"
+        "cartpole_swingup", 30_000, 4, "tiny", "torchrl"
     )
     assert (train.eval.random_baseline, train.eval.final_episodes, train.train.mixed_precision) == (True, 10, "auto")

@@ -50,8 +50,7 @@ train:
   weight_sync_every: 4
   compile: regional
 eval:
-  every: 10000
-  episodes: 1
+  episodes: 1              # every 10k frames, the recipe's eval.every
   random_baseline: true
   video_every: 1           # frames 0, 10k, 20k and the final evaluation
 logger:
