@@ -7,6 +7,8 @@ model.method.temperature=...``) with no file of the package touched.
 """
 from __future__ import annotations
 
+import doctest
+import importlib
 import sys
 from pathlib import Path
 
@@ -73,3 +75,15 @@ def test_trains_through_the_hydra_recipe(forget_simclr):
     sys.modules.pop(MODULE)
     METHODS.unregister("simclr")
     assert R2DreamerConfig(**tree["model"]).method.temperature == 0.25
+
+
+@pytest.mark.parametrize("module", ["torchrl_r2.methods", "torchrl_r2.methods.registry", "torchrl_r2.config"])
+def test_a_registered_method_leaves_the_doctests_true(forget_simclr, module):
+    # The examples that show the registry name the built-in methods without listing all of them,
+    # so a method registered later (or a new built-in one) changes none of them.
+    importlib.import_module(MODULE)
+    runner = doctest.DocTestRunner(optionflags=doctest.ELLIPSIS)  # pytest's doctest_optionflags default
+    tests = doctest.DocTestFinder().find(importlib.import_module(module), module)
+    for test in tests:
+        runner.run(test)
+    assert tests and runner.failures == 0

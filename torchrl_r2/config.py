@@ -320,7 +320,7 @@ def method_settings(value: MethodSettings | str | Mapping) -> MethodSettings:
         >>> method_settings({"lambda_barlow": 0.1})
         Traceback (most recent call last):
         ...
-        TypeError: model.method needs a "name" (one of ('r2dreamer', 'dreamer', 'infonce', 'dreamerpro', 'none')) besides its settings; got {'lambda_barlow': 0.1}.
+        TypeError: model.method needs a "name" (one of ('r2dreamer', ...)) besides its settings; got {'lambda_barlow': 0.1}.
     """
     if isinstance(value, str):
         return get_method(value).settings()

@@ -6,9 +6,10 @@ world-model loss is built from its settings and the shared weights, DreamerPro's
 per-update EMA step and the pixels-only / augments-itself flags. Its settings
 dataclass is in :mod:`torchrl_r2.settings` (the module of the same name), below the
 losses, which take their defaults from it. Importing this package registers the
-built-in methods, in the order below, which is :func:`method_names`' order:
+built-in methods, in the order below, which is :func:`method_names`' order (a method
+registered later comes after them):
 
->>> method_names()
+>>> method_names()[:5]
 ('r2dreamer', 'dreamer', 'infonce', 'dreamerpro', 'none')
 
 A method from outside the package is one module that calls :func:`register_method`

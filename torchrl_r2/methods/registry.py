@@ -229,7 +229,7 @@ def get_method(name: str) -> RepresentationMethod:
         >>> get_method("barlow")
         Traceback (most recent call last):
         ...
-        ValueError: model.method='barlow' is unknown; choose one of ('r2dreamer', 'dreamer', 'infonce', 'dreamerpro', 'none').
+        ValueError: model.method='barlow' is unknown; choose one of ('r2dreamer', ...).
     """
     return METHODS.get(name)
 
