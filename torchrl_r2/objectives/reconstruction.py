@@ -231,7 +231,7 @@ class ReconstructionWorldModelLoss(DecoderFreeWorldModelLoss):
         self.reco_loss = reco_loss
         self.global_average = global_average
 
-    def _heads(self) -> list[tuple[NestedKey, NestedKey, bool | None]]:
+    def _reconstructed(self) -> list[tuple[NestedKey, NestedKey, bool | None]]:
         """``(observation key, prediction key, reco_symlog)`` of each reconstructed observation."""
         observations = self._observation_keys()
         predictions = self.tensor_keys.reco_pixels
@@ -246,7 +246,7 @@ class ReconstructionWorldModelLoss(DecoderFreeWorldModelLoss):
 
     def _representation(self, output: TensorDictBase) -> dict[str, torch.Tensor]:
         terms = []
-        for observation, prediction, symlog_both in self._heads():
+        for observation, prediction, symlog_both in self._reconstructed():
             # (B, T, *obs) each
             terms.append(
                 reconstruction_loss(
