@@ -2,7 +2,8 @@
 
 :func:`register_recipe` stores the tree of :func:`~torchrl_r2.training.run_config.recipe_defaults`
 in Hydra's ``ConfigStore``: ``model`` is :class:`~torchrl_r2.R2DreamerConfig` itself
-(a structured config, its methods' settings nested: ``model.dreamer_pro.shift``), the
+(a structured config; the method is the group ``model/method``, one option per registered
+method: ``model/method=dreamerpro model.method.shift=2``), the
 other groups are the fields of :class:`~torchrl_r2.training.RunConfig` where their
 metadata places them (``env.task``, ``train.steps``, ``eval.every``, ``seed``). The
 YAML files of ``examples/configs/`` only compose it and state differences: the
