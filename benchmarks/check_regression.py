@@ -29,8 +29,10 @@ with an entry every ratio is checked against it (``tolerance``). On any other ma
 machine-independent ``dreamer/r2dreamer`` is checked against the lowest baseline of all
 machines, and each unit ratio against the highest baseline of the machines of its class
 (the same capability and bf16; failing that, the same capability; failing that, all) times
-``UNKNOWN_MACHINE_FACTOR``: loose enough for another CPU of the class, tight enough to catch
-a uniform 2x slowdown.
+``UNKNOWN_MACHINE_FACTOR``: loose enough for another CPU of the class. That bound has a blind
+spot, which the check prints: a CPU that reads like the class's lowest entry passes any slowdown
+up to (highest x factor) / lowest, 2.1x for ``cpu_demo/matmul`` on AVX2 (a Zen 1 reads 4.3, the
+bound is 6.0 x 1.5 = 9.0), so only a machine with its own entry is guarded against a 2x slowdown.
 
 It also counts the kernels of one eager tiny update (``bench_update.count_ops``, 16 x 32,
 horizon 15, reference encoder) and checks the count against ``baseline.json``'s
@@ -43,8 +45,10 @@ case: sync collection, one serial pixel env, ``LOOP_ARGS``) and checks its overh
 the share of the loop's wall time spent neither stepping envs nor updating
 (``1 - expected / measured`` with the env-only and learner-only rates timed in the
 same run), against ``baseline.json``'s ``"loop"`` ``"max_overhead"``. The bound is
-loose (a ratio of wall times on a shared machine), so it catches a gross cost
-added to the loop (a sync per step, a copy of the replay per update), not drift.
+loose (a ratio of wall times on a shared machine, measured once per run: its recorded
+values swing by 15 points from run to run, and it is not re-measured by ``--update-baseline``),
+so it catches a gross cost added to the loop (a sync per step, a copy of the replay per
+update), not drift.
 
 A ratio past its tolerance is measured a second time and counts as regressed only when
 that measurement confirms it (each ratio at the less regressed of its two values): on a
@@ -287,9 +291,18 @@ def baseline_for(baseline: Mapping, machine: Mapping) -> tuple[dict, str | None]
             ratios[name] = max(values)
     tolerances = {name: UNKNOWN_MACHINE_FACTOR - 1 for name in units if name in ratios}
     unchecked = sorted(set(REGRESSES_WHEN) - set(ratios))
+    # The blind spot of a class-wide bound: a CPU that reads like the class's lowest entry
+    # passes a slowdown of up to (highest x factor) / lowest.
+    blind = {
+        name: ratios[name] * UNKNOWN_MACHINE_FACTOR / min(values)
+        for name in units if name in ratios
+        for values in [[entry["ratios"][name] for entry in entries if name in entry["ratios"]]]
+    }
     note = (
         f"no baseline for {key!r}: unit ratios checked against the highest of class {found!r} "
         f"x {UNKNOWN_MACHINE_FACTOR}" + (f", {', '.join(unchecked)} not checked" if unchecked else "")
+        + "; on a CPU that reads like the class's lowest entry this misses a slowdown of up to "
+        + ", ".join(f"{factor:.1f}x ({name})" for name, factor in blind.items())
         + f" (known: {sorted(machines)}; add this machine with --update-baseline on an idle machine)."
     )
     return {"ratios": ratios, "tolerance": baseline["tolerance"], "tolerances": tolerances}, note
