@@ -3,7 +3,7 @@
 # cartpole_swingup, "tiny" model, TorchRL's stride-2 encoder with 3x3 kernels, 16x16 replayed
 # segments, one env, action repeat 4, train ratio 64, lr 3e-4 with a 50-update warm-up, a 512
 # shadow map, collection in its own process, precision chosen by the machine, regional
-# compilation) for 60k frames: 3,750 updates, 24 minutes of a
+# compilation) for 60k frames: 3,745 updates, 24.4 minutes of a
 # 2-core AMD EPYC Zen 3 in float32 (loaded; about 50 on a Zen 1, derived). It ends with 10 evaluation episodes and the random policy on the
 # same seeds ("final return A +- s (n) vs random B +- s (n)"); the check passes when the final
 # return is at least 3 standard errors above random's. Measured: benchmarks/RESULTS.md,
