@@ -10,7 +10,7 @@
 #   segments: on AVX2 in float32 the convolutions are half the update and run at the CPU's peak,
 #   so only fewer FLOPs help; 3x3 instead of 5x5 and 16 instead of 32 steps per segment cut the
 #   update from 1.68 s to 0.74 s (eager, one thread) with learning intact;
-# - 30k frames at a train ratio of 64 (1,866 updates): at 15k frames (933 updates) the actor is
+# - 30k frames at a train ratio of 64 (1,869 updates): at 15k frames (933 updates) the actor is
 #   still close to random on about one seed in four and its mode, the evaluated policy, a fixed
 #   push; twice the updates pass on every seed measured (benchmarks/RESULTS.md, "How many updates
 #   the main job needs");
