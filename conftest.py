@@ -1,4 +1,5 @@
 """Collection rules for the whole repository (tests/ and the doctests of torchrl_r2/)."""
+
 from __future__ import annotations
 
 import importlib.util

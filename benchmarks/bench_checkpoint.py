@@ -20,6 +20,7 @@ Usage:
     python benchmarks/bench_checkpoint.py --preset cpu_demo --fill 10040 --new 1255 --out ckpt.json
     python benchmarks/bench_checkpoint.py --preset paper --fill 500000 --new 25050 --memmap --dir /tmp/x
 """
+
 from __future__ import annotations
 
 import os
@@ -56,12 +57,23 @@ def _rows(preset: dict, first: int, count: int) -> TensorDict:
     index = torch.arange(first, first + count)
     pixels = (index % 251 + 1).to(torch.uint8).reshape(-1, 1, 1, 1).expand(count, 3, 64, 64).contiguous()
     flag = torch.zeros(count, 1, dtype=torch.bool)
-    return TensorDict({
-        "pixels": pixels, "reward": torch.ones(count, 1), "is_first": flag, "done": flag.clone(),
-        "terminated": flag.clone(), "truncated": flag.clone(), "action": torch.zeros(count, preset["action"]),
-        "state": torch.zeros(count, preset["state"]), "belief": torch.zeros(count, preset["belief"]),
-        "stream": torch.zeros(count, dtype=torch.long), "step": index, "episode": index // 500,
-    }, [count])
+    return TensorDict(
+        {
+            "pixels": pixels,
+            "reward": torch.ones(count, 1),
+            "is_first": flag,
+            "done": flag.clone(),
+            "terminated": flag.clone(),
+            "truncated": flag.clone(),
+            "action": torch.zeros(count, preset["action"]),
+            "state": torch.zeros(count, preset["state"]),
+            "belief": torch.zeros(count, preset["belief"]),
+            "stream": torch.zeros(count, dtype=torch.long),
+            "step": index,
+            "episode": index // 500,
+        },
+        [count],
+    )
 
 
 def _fill(buffer, preset: dict, first: int, count: int, piece: int = 20_000) -> None:
@@ -115,8 +127,10 @@ def _measured(write) -> tuple[Path, dict]:
         stop.set()
         sampler.join()
     return path, {
-        "seconds": seconds, "bytes_written": _written() - written,
-        "peak_rss_extra": _status("VmHWM") - rss, "peak_anon_extra": peak["anon"] - anon,
+        "seconds": seconds,
+        "bytes_written": _written() - written,
+        "peak_rss_extra": _status("VmHWM") - rss,
+        "peak_anon_extra": peak["anon"] - anon,
     }
 
 
@@ -150,11 +164,15 @@ def main(argv: Sequence[str] | None = None) -> dict:
             results[name]["new_bytes_on_disk"] = _disk_bytes(run) - before
             results[name]["rows"] = rows
         report = {
-            "preset": args.preset, "capacity": preset["capacity"], "fill": fill, "new": new,
-            "memmap": args.memmap, "incremental": incremental, "row_bytes": sum(
-                v.element_size() * v[0].numel() for v in _rows(preset, 0, 1).values()
-            ),
-            "torch_threads": torch.get_num_threads(), "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+            "preset": args.preset,
+            "capacity": preset["capacity"],
+            "fill": fill,
+            "new": new,
+            "memmap": args.memmap,
+            "incremental": incremental,
+            "row_bytes": sum(v.element_size() * v[0].numel() for v in _rows(preset, 0, 1).values()),
+            "torch_threads": torch.get_num_threads(),
+            "cpu_capability": torch.backends.cpu.get_cpu_capability(),
             **results,
         }
     finally:

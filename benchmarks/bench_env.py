@@ -44,6 +44,7 @@ Usage:
     python benchmarks/bench_env.py --task atari_pong --steps 2000 --rounds 5
     python benchmarks/bench_env.py --task memory_maze_9x9 --steps 200 --rounds 4
 """
+
 from __future__ import annotations
 
 import os
@@ -62,7 +63,6 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 import torchrl  # noqa: E402  (torchrl before dm_control: the other order segfaults)
 from torchrl.envs import ParallelEnv  # noqa: E402
-
 from torchrl.envs.utils import step_mdp  # noqa: E402
 
 from torchrl_r2.envs import DMC_SUBTLE_TASKS, METAWORLD_TASKS, load_subtle_env, make_env, suite_of  # noqa: E402
@@ -370,13 +370,15 @@ def measure_crafter(task: str, *, steps: int = 1000, rounds: int = 3, image_size
         actions = np.random.default_rng(round_).integers(17, size=steps)
         ours = _crafter_ours(task, image_size, actions, seed=round_)
         raw = _crafter_raw(task, image_size, actions, seed=round_)
-        measured.append({
-            "torchrl_r2": ours,
-            "raw": raw,
-            "ratio": ours["steps_per_s"] / raw["steps_per_s"],
-            "ratio_with_resets": ours["steps_per_s_with_resets"] / raw["steps_per_s_with_resets"],
-            "cpu_ratio": raw["cpu_ms_per_step"] / ours["cpu_ms_per_step"],
-        })
+        measured.append(
+            {
+                "torchrl_r2": ours,
+                "raw": raw,
+                "ratio": ours["steps_per_s"] / raw["steps_per_s"],
+                "ratio_with_resets": ours["steps_per_s_with_resets"] / raw["steps_per_s_with_resets"],
+                "cpu_ratio": raw["cpu_ms_per_step"] / ours["cpu_ms_per_step"],
+            }
+        )
     names = ("steps_per_s", "steps_per_s_with_resets", "cpu_ms_per_step", "reset_s")
     result = {
         "benchmark": "crafter_pixel_env_throughput",
@@ -386,8 +388,10 @@ def measure_crafter(task: str, *, steps: int = 1000, rounds: int = 3, image_size
         "action_repeat": 1,
         "steps_per_measurement": steps,
         "rounds": measured,
-        **{side: {name: statistics.median(r[side][name] for r in measured) for name in names}
-           for side in ("torchrl_r2", "raw")},
+        **{
+            side: {name: statistics.median(r[side][name] for r in measured) for name in names}
+            for side in ("torchrl_r2", "raw")
+        },
     }
     for name in ("ratio", "ratio_with_resets", "cpu_ratio"):
         result[name] = statistics.median(r[name] for r in measured)
@@ -405,6 +409,8 @@ def _machine() -> dict:
         "mujoco_gl": os.environ["MUJOCO_GL"],
         "load_average_after": list(os.getloadavg()),
     }
+
+
 def _time_fixed_actions(env, steps: int) -> float:
     """Agent steps/s of ``env.rollout`` under a policy that reads pre-drawn one-hot actions.
 
@@ -543,13 +549,15 @@ def measure(
     for _ in range(rounds):
         ours, ours_cpu = _timed(functools.partial(_time_torchrl_r2, env), steps)
         theirs, theirs_cpu = _timed(raw.run, steps)
-        measured.append({
-            "torchrl_r2": ours,
-            "raw": theirs,
-            "ratio": ours / theirs,
-            "cpu_ms_per_step": {"torchrl_r2": ours_cpu, "raw": theirs_cpu},
-            "cpu_ratio": theirs_cpu / ours_cpu,
-        })
+        measured.append(
+            {
+                "torchrl_r2": ours,
+                "raw": theirs,
+                "ratio": ours / theirs,
+                "cpu_ms_per_step": {"torchrl_r2": ours_cpu, "raw": theirs_cpu},
+                "cpu_ratio": theirs_cpu / ours_cpu,
+            }
+        )
         if atari:  # where the TorchRL overhead goes: the same rollout without spec.rand(), the bare env
             for name, run in (("fixed_actions", _time_fixed_actions), ("base_env_step", _time_base_env_step)):
                 rate, _ = _timed(functools.partial(run, env), steps)
@@ -610,7 +618,8 @@ def measure(
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
-        "--task", default="walker_walk",
+        "--task",
+        default="walker_walk",
         help="a DMC (DMC-Subtle), Meta-World (assembly-v3), Atari (atari_pong), Crafter (crafter_reward) or "
         "Memory Maze (memory_maze_9x9) task",
     )
@@ -620,12 +629,17 @@ def main() -> None:
     parser.add_argument("--action-repeat", type=int, default=None, help="default: the suite's")
     parser.add_argument("--parallel", type=int, default=0, help="ParallelEnv workers (0: skip)")
     parser.add_argument(
-        "--frame-check", default="task", choices=("task", "all", "none"),
+        "--frame-check",
+        default="task",
+        choices=("task", "all", "none"),
         help="Meta-World: compare our frames with the reference's for this task, all 50, or none; "
         "Memory Maze: with the task's own images (task or none)",
     )
     parser.add_argument(
-        "--render-variants", type=int, default=0, metavar="N",
+        "--render-variants",
+        type=int,
+        default=0,
+        metavar="N",
         help="Meta-World: also time N renders of image-changing renderer settings (0: skip)",
     )
     parser.add_argument("--out", default=None, help="also write the JSON here")

@@ -12,6 +12,7 @@ Usage:
     python benchmarks/bench_guard.py --size tiny --batch 16 --length 64 --rounds 20 \
         --out bench_guard.json
 """
+
 from __future__ import annotations
 
 import os
@@ -68,7 +69,10 @@ def main(argv: Sequence[str] | None = None) -> dict:
     torch.set_num_threads(args.threads)
     config = R2DreamerConfig(size=args.size, imagination_horizon=args.horizon, warmup_updates=0)
     sample = make_sample(
-        config, args.action_dim, batch=args.batch, length=args.length,
+        config,
+        args.action_dim,
+        batch=args.batch,
+        length=args.length,
         generator=torch.Generator().manual_seed(0),
     )
     agents = {}
@@ -100,9 +104,13 @@ def main(argv: Sequence[str] | None = None) -> dict:
     if args.out:
         with open(args.out, "w") as handle:
             handle.write(text)
-    print(json.dumps({k: v for k, v in result.items() if k != "variants"} | {
-        name: {kind: v[kind] for kind in ("wall", "cpu")} for name, v in result["variants"].items()
-    }, indent=2))
+    print(
+        json.dumps(
+            {k: v for k, v in result.items() if k != "variants"}
+            | {name: {kind: v[kind] for kind in ("wall", "cpu")} for name, v in result["variants"].items()},
+            indent=2,
+        )
+    )
     return result
 
 

@@ -133,18 +133,35 @@ class _LoopClock:
 
 
 def _train_config(args: argparse.Namespace, case: Case, run_dir: Path) -> RunConfig:
-    return RunConfig.from_overrides({
-        "env.task": args.task, "env.from_pixels": not args.proprio, "env.num_envs": case.num_envs,
-        "env.action_repeat": args.action_repeat, "env.backend": case.backend,
-        "train.steps": args.frames, "train.steps_per_collect": args.steps_per_collect, "train.batch_size": args.batch,
-        "train.batch_length": args.length, "train.train_ratio": args.train_ratio,
-        "train.replay_capacity": max(args.frames, case.num_envs * (args.length + 1)) + 1000,
-        "train.replay_device": args.replay_device, "train.collection": case.collection,
-        "eval.every": args.eval_every or 10 * args.frames, "eval.episodes": args.eval_episodes,
-        "eval.final_episodes": 1, "eval.background": args.eval_background, "eval.video_every": 0,
-        "checkpoint.every": 10 * args.frames, "logger.backend": "none", "progress": False,
-        "threads": args.threads, "device": args.device, "seed": args.seed, "run_dir": str(run_dir),
-    })
+    return RunConfig.from_overrides(
+        {
+            "env.task": args.task,
+            "env.from_pixels": not args.proprio,
+            "env.num_envs": case.num_envs,
+            "env.action_repeat": args.action_repeat,
+            "env.backend": case.backend,
+            "train.steps": args.frames,
+            "train.steps_per_collect": args.steps_per_collect,
+            "train.batch_size": args.batch,
+            "train.batch_length": args.length,
+            "train.train_ratio": args.train_ratio,
+            "train.replay_capacity": max(args.frames, case.num_envs * (args.length + 1)) + 1000,
+            "train.replay_device": args.replay_device,
+            "train.collection": case.collection,
+            "eval.every": args.eval_every or 10 * args.frames,
+            "eval.episodes": args.eval_episodes,
+            "eval.final_episodes": 1,
+            "eval.background": args.eval_background,
+            "eval.video_every": 0,
+            "checkpoint.every": 10 * args.frames,
+            "logger.backend": "none",
+            "progress": False,
+            "threads": args.threads,
+            "device": args.device,
+            "seed": args.seed,
+            "run_dir": str(run_dir),
+        }
+    )
 
 
 def _env_only(trainer: Trainer, frames: int) -> float:
@@ -211,9 +228,7 @@ def measure(args: argparse.Namespace, case: Case) -> dict:
         finally:
             parts.evaluator.close()
     frames_per_update = trainer.frames / max(updates, 1)  # the train ratio over the whole run
-    expected = expected_seconds(
-        case.collection, frames / env_fps, updates * update_seconds, evaluations * eval_seconds
-    )
+    expected = expected_seconds(case.collection, frames / env_fps, updates * update_seconds, evaluations * eval_seconds)
     return {
         "case": case.name,
         "frames": frames,

@@ -44,10 +44,15 @@ from pathlib import Path  # noqa: E402
 import torch  # noqa: E402
 import torchrl  # noqa: E402
 
-from torchrl_r2 import MODEL_SIZES, R2DreamerConfig, make_agent, method_names  # noqa: E402
-from torchrl_r2 import make_sample  # noqa: E402
-from torchrl_r2.config import ENCODERS  # noqa: E402
+from torchrl_r2 import (  # noqa: E402
+    MODEL_SIZES,
+    R2DreamerConfig,
+    make_agent,
+    make_sample,  # noqa: E402
+    method_names,
+)
 from torchrl_r2.cells import resolve_compile_mode  # noqa: E402
+from torchrl_r2.config import ENCODERS  # noqa: E402
 from torchrl_r2.cpu_memory import retain_freed_memory  # noqa: E402
 from torchrl_r2.precision import native_bf16, resolve_mixed_precision  # noqa: E402
 
@@ -135,9 +140,7 @@ def _matmul_workload(device: torch.device) -> Callable[[], torch.Tensor]:
     """A fixed fp32 matmul chain (``_MATMUL_REPEATS`` products of 512x512 matrices)."""
     generator = torch.Generator().manual_seed(0)
     # (N, N) with spectral radius ~1 so the chain stays finite.
-    weight = (
-        torch.randn(_MATMUL_SIZE, _MATMUL_SIZE, generator=generator) / _MATMUL_SIZE**0.5
-    ).to(device)
+    weight = (torch.randn(_MATMUL_SIZE, _MATMUL_SIZE, generator=generator) / _MATMUL_SIZE**0.5).to(device)
     start = torch.randn(_MATMUL_SIZE, _MATMUL_SIZE, generator=generator).to(device)
 
     def run() -> torch.Tensor:
@@ -173,8 +176,14 @@ def _update_workload(
         ``agent.stepper.warmup`` (compile / capture; ``0.0`` when it is not needed).
     """
     config = R2DreamerConfig(
-        **{**dict(model or {}), "size": size, "method": method, "encoder": encoder,
-           "imagination_horizon": horizon, "warmup_updates": 0}
+        **{
+            **dict(model or {}),
+            "size": size,
+            "method": method,
+            "encoder": encoder,
+            "imagination_horizon": horizon,
+            "warmup_updates": 0,
+        }
     )
     torch.manual_seed(seed)
     agent = make_agent(
@@ -243,8 +252,8 @@ def preset_learner(preset: str) -> dict:
     from omegaconf import OmegaConf
 
     from torchrl_r2.envs import make_env
-    from torchrl_r2.training.run_config import configs_from_dict
     from torchrl_r2.training.recipe import register_recipe
+    from torchrl_r2.training.run_config import configs_from_dict
 
     register_recipe()
     with hydra.initialize_config_dir(config_dir=str(CONFIGS), version_base="1.3"):
@@ -252,7 +261,8 @@ def preset_learner(preset: str) -> dict:
     model, config = configs_from_dict(OmegaConf.to_container(composed, resolve=False), run_dir="unused")
     defaults = R2DreamerConfig()
     overrides = {
-        item.name: getattr(model, item.name) for item in dataclasses.fields(model)
+        item.name: getattr(model, item.name)
+        for item in dataclasses.fields(model)
         if getattr(model, item.name) != getattr(defaults, item.name)
         and item.name not in ("size", "encoder", "imagination_horizon", "method")
     }
@@ -264,9 +274,15 @@ def preset_learner(preset: str) -> dict:
     train = config.train
     amp = {True: "bf16", False: "none"}.get(train.mixed_precision, train.mixed_precision)
     return {
-        "size": model.size, "encoder": model.encoder, "batch": train.batch_size, "length": train.batch_length,
-        "horizon": model.imagination_horizon, "compile_update": train.compile, "amp": amp,
-        "action_dim": action_dim, "model": overrides,
+        "size": model.size,
+        "encoder": model.encoder,
+        "batch": train.batch_size,
+        "length": train.batch_length,
+        "horizon": model.imagination_horizon,
+        "compile_update": train.compile,
+        "amp": amp,
+        "action_dim": action_dim,
+        "model": overrides,
     }
 
 
@@ -481,14 +497,32 @@ def count_ops(
     results = {}
     for method in methods:
         update, _, loss_module, _ = _update_workload(
-            method, size=size, batch=batch, length=length, horizon=horizon, encoder=encoder,
-            action_dim=action_dim, device=torch.device("cpu"), compile_update=False, cudagraph=False,
-            amp=amp, seed=seed,
+            method,
+            size=size,
+            batch=batch,
+            length=length,
+            horizon=horizon,
+            encoder=encoder,
+            action_dim=action_dim,
+            device=torch.device("cpu"),
+            compile_update=False,
+            cudagraph=False,
+            amp=amp,
+            seed=seed,
         )
         update()
         results[method] = op_count.count_update_ops(update, loss_module)
-    settings = {"methods": list(methods), "size": size, "batch": batch, "length": length, "horizon": horizon,
-                "encoder": encoder, "action_dim": action_dim, "seed": seed, "amp": amp}
+    settings = {
+        "methods": list(methods),
+        "size": size,
+        "batch": batch,
+        "length": length,
+        "horizon": horizon,
+        "encoder": encoder,
+        "action_dim": action_dim,
+        "seed": seed,
+        "amp": amp,
+    }
     return {"benchmark": "op_count", "unit": "kernels_per_update", "settings": settings, "methods": results}
 
 
@@ -508,7 +542,10 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--rounds", type=int, default=3, help="timed interleaved rounds")
     parser.add_argument("--warmup", type=int, default=1, help="untimed updates per method")
     parser.add_argument(
-        "--compile", nargs="?", const="full", default="off",
+        "--compile",
+        nargs="?",
+        const="full",
+        default="off",
         help="compile mode(s), comma-separated from off, regional, full (bare --compile: full); "
         "several modes time each method in each, interleaved",
     )
@@ -518,19 +555,23 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--action-dim", type=int, default=6)
     parser.add_argument("--reference-matmul", action="store_true", help="also time a fixed matmul")
     parser.add_argument(
-        "--preset", default=None,
+        "--preset",
+        default=None,
         help="time a recipe preset's learner (e.g. cpu_demo): its size, encoder, model fields, B x T, horizon, "
         "compile and precision replace --size ... --amp",
     )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=None, help="also write the JSON here")
     parser.add_argument(
-        "--malloc", default="retain", choices=MALLOC_MODES,
+        "--malloc",
+        default="retain",
+        choices=MALLOC_MODES,
         help="retain: glibc keeps freed blocks (train.retain_cpu_memory, the Trainer's default); "
         "default: glibc's own mmap/trim thresholds",
     )
     parser.add_argument(
-        "--count-ops", action="store_true",
+        "--count-ops",
+        action="store_true",
         help="count the kernels (leaf aten ops) of one eager CPU update per method and phase instead of timing",
     )
     return parser
@@ -544,8 +585,15 @@ def main(argv: Sequence[str] | None = None) -> dict:
         retain_freed_memory()  # process-wide, before the first large allocation
     if args.count_ops:
         result = count_ops(
-            methods, size=args.size, batch=args.batch, length=args.length, horizon=args.horizon,
-            encoder=args.encoder, action_dim=args.action_dim, seed=args.seed, amp=args.amp,
+            methods,
+            size=args.size,
+            batch=args.batch,
+            length=args.length,
+            horizon=args.horizon,
+            encoder=args.encoder,
+            action_dim=args.action_dim,
+            seed=args.seed,
+            amp=args.amp,
         )
     else:
         result = _measure_from(args, methods)

@@ -79,10 +79,26 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_train  # noqa: E402
 import bench_update  # noqa: E402
 
-__all__ = ["COUNT_SETTINGS", "DEMO_PRESET", "DEMO_RATIO", "DEMO_SETTINGS", "LOOP_ARGS", "MACHINE_INDEPENDENT",
-           "REGRESSES_WHEN", "SETTINGS", "UNKNOWN_MACHINE_FACTOR", "baseline_for", "find_count_regressions",
-           "find_loop_regression", "find_regressions", "machine_key", "measure_demo", "measure_loop",
-           "measured_ratios", "main"]
+__all__ = [
+    "COUNT_SETTINGS",
+    "DEMO_PRESET",
+    "DEMO_RATIO",
+    "DEMO_SETTINGS",
+    "LOOP_ARGS",
+    "MACHINE_INDEPENDENT",
+    "REGRESSES_WHEN",
+    "SETTINGS",
+    "UNKNOWN_MACHINE_FACTOR",
+    "baseline_for",
+    "find_count_regressions",
+    "find_loop_regression",
+    "find_regressions",
+    "machine_key",
+    "measure_demo",
+    "measure_loop",
+    "measured_ratios",
+    "main",
+]
 
 #: Keyword arguments of ``bench_update.measure`` for the check (a few seconds per round).
 SETTINGS = {
@@ -109,7 +125,9 @@ DEMO_RATIO = f"{DEMO_PRESET}/{bench_update.MATMUL}"
 DEMO_SETTINGS = {"methods": ("r2dreamer",), "threads": 1, "rounds": 4, "warmup": 2, "reference_matmul": True}
 #: Ratio name -> the direction that is a regression.
 REGRESSES_WHEN = {
-    "dreamer/r2dreamer": "lower", f"r2dreamer/{bench_update.MATMUL}": "higher", DEMO_RATIO: "higher",
+    "dreamer/r2dreamer": "lower",
+    f"r2dreamer/{bench_update.MATMUL}": "higher",
+    DEMO_RATIO: "higher",
 }
 #: Ratios that hold across CPU models (checked on a CPU without a baseline of its own).
 MACHINE_INDEPENDENT = ("dreamer/r2dreamer",)
@@ -179,13 +197,9 @@ def find_regressions(measured: Mapping[str, float], baseline: Mapping) -> list[s
     for name, expected in baseline["ratios"].items():
         tolerance = baseline.get("tolerances", {}).get(name, baseline["tolerance"])
         if name not in REGRESSES_WHEN:
-            raise ValueError(
-                f"baseline ratio {name!r} is unknown; expected names from {sorted(REGRESSES_WHEN)}."
-            )
+            raise ValueError(f"baseline ratio {name!r} is unknown; expected names from {sorted(REGRESSES_WHEN)}.")
         if name not in measured:
-            raise ValueError(
-                f"baseline ratio {name!r} was not measured; measured {sorted(measured)}."
-            )
+            raise ValueError(f"baseline ratio {name!r} was not measured; measured {sorted(measured)}.")
         value = measured[name]
         if REGRESSES_WHEN[name] == "lower":
             bound = expected * (1 - tolerance)
@@ -295,12 +309,14 @@ def baseline_for(baseline: Mapping, machine: Mapping) -> tuple[dict, str | None]
     # passes a slowdown of up to (highest x factor) / lowest.
     blind = {
         name: ratios[name] * UNKNOWN_MACHINE_FACTOR / min(values)
-        for name in units if name in ratios
+        for name in units
+        if name in ratios
         for values in [[entry["ratios"][name] for entry in entries if name in entry["ratios"]]]
     }
     note = (
         f"no baseline for {key!r}: unit ratios checked against the highest of class {found!r} "
-        f"x {UNKNOWN_MACHINE_FACTOR}" + (f", {', '.join(unchecked)} not checked" if unchecked else "")
+        f"x {UNKNOWN_MACHINE_FACTOR}"
+        + (f", {', '.join(unchecked)} not checked" if unchecked else "")
         + "; on a CPU that reads like the class's lowest entry this misses a slowdown of up to "
         + ", ".join(f"{factor:.1f}x ({name})" for name, factor in blind.items())
         + f" (known: {sorted(machines)}; add this machine with --update-baseline on an idle machine)."
@@ -310,21 +326,15 @@ def baseline_for(baseline: Mapping, machine: Mapping) -> tuple[dict, str | None]
 
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument(
-        "--baseline", type=Path, default=_DEFAULT_BASELINE, help="baseline JSON file"
-    )
-    parser.add_argument(
-        "--update-baseline", action="store_true", help="measure and rewrite the baseline"
-    )
+    parser.add_argument("--baseline", type=Path, default=_DEFAULT_BASELINE, help="baseline JSON file")
+    parser.add_argument("--update-baseline", action="store_true", help="measure and rewrite the baseline")
     parser.add_argument(
         "--repeats",
         type=int,
         default=3,
         help="with --update-baseline: measurements whose median is stored",
     )
-    parser.add_argument(
-        "--tolerance", type=float, default=None, help="with --update-baseline (default 0.25)"
-    )
+    parser.add_argument("--tolerance", type=float, default=None, help="with --update-baseline (default 0.25)")
     parser.add_argument("--rounds", type=int, default=SETTINGS["rounds"])
     return parser
 
@@ -397,7 +407,9 @@ def find_loop_regression(result: dict, bound: float) -> list[str]:
 
 
 def _write_baseline(
-    args: argparse.Namespace, measure: Callable[..., dict], count_ops: Callable[..., dict],
+    args: argparse.Namespace,
+    measure: Callable[..., dict],
+    count_ops: Callable[..., dict],
     demo_learner: Mapping | None,
 ) -> None:
     """Store the median of ``args.repeats`` measurements (one run may sit at the edge)."""
@@ -406,18 +418,12 @@ def _write_baseline(
         result, ratios = _measure(measure, args.rounds)
         runs.append((result, {**ratios, **measure_demo(measure, demo_learner)[1]}))
     previous = json.loads(args.baseline.read_text()) if args.baseline.exists() else {}
-    tolerance = (
-        args.tolerance
-        if args.tolerance is not None
-        else previous.get("tolerance", _DEFAULT_TOLERANCE)
-    )
+    tolerance = args.tolerance if args.tolerance is not None else previous.get("tolerance", _DEFAULT_TOLERANCE)
     result = runs[-1][0]
     key = machine_key(result["machine"])
     machines = dict(previous.get("machines", {}))
     machines[key] = {
-        "ratios": {
-            name: statistics.median(run[1][name] for run in runs) for name in REGRESSES_WHEN
-        },
+        "ratios": {name: statistics.median(run[1][name] for run in runs) for name in REGRESSES_WHEN},
         "measured_on": {
             **result["machine"],
             "date": datetime.date.today().isoformat(),
@@ -429,8 +435,10 @@ def _write_baseline(
         "clock": CLOCK,
         "settings": result["settings"],
         "machines": machines,
-        "op_counts": {"settings": {**COUNT_SETTINGS, "methods": list(COUNT_SETTINGS["methods"])},
-                      "bounds": _count(count_ops)},
+        "op_counts": {
+            "settings": {**COUNT_SETTINGS, "methods": list(COUNT_SETTINGS["methods"])},
+            "bounds": _count(count_ops),
+        },
     }
     if "loop" in previous:  # a hand-set bound: kept
         baseline["loop"] = previous["loop"]
@@ -481,8 +489,10 @@ def main(
     if "loop" in baseline:
         start = time.perf_counter()
         result = loop()
-        print(f"training-loop overhead ({result['case']}, {time.perf_counter() - start:.0f} s): "
-              f"{result['overhead']:.1%} (efficiency {result['efficiency']:.3f})")
+        print(
+            f"training-loop overhead ({result['case']}, {time.perf_counter() - start:.0f} s): "
+            f"{result['overhead']:.1%} (efficiency {result['efficiency']:.3f})"
+        )
         messages += find_loop_regression(result, baseline["loop"]["max_overhead"])
     for message in messages:
         print(message, file=sys.stderr)
@@ -497,7 +507,8 @@ def main(
         f"no regression against {args.baseline} ({', '.join(sorted(checked['ratios']))}; "
         f"tolerance {baseline['tolerance']:.0%}"
         + ("; kernel counts" if "op_counts" in baseline else "")
-        + ("; loop overhead" if "loop" in baseline else "") + ")."
+        + ("; loop overhead" if "loop" in baseline else "")
+        + ")."
     )
     return 0
 

@@ -21,6 +21,7 @@ Usage (through ``bench_update.py``):
     python benchmarks/bench_update.py --count-ops --methods r2dreamer --size tiny \
         --batch 16 --length 32 --horizon 15
 """
+
 from __future__ import annotations
 
 from collections import Counter

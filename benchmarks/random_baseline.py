@@ -19,6 +19,7 @@ Usage:
     python benchmarks/random_baseline.py --tasks crafter_reward --episodes 50 --out random.json
     python benchmarks/random_baseline.py --tasks memory_maze_9x9 --episodes 10
 """
+
 from __future__ import annotations
 
 import os

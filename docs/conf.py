@@ -3,6 +3,7 @@
 The build needs no network: no intersphinx inventories, no remote images, and
 the theme's assets ship with it. Math is written as plain text (no MathJax).
 """
+
 from __future__ import annotations
 
 import os

@@ -10,6 +10,7 @@ Usage::
 
     python examples/learner_demo.py --method r2dreamer --updates 30
 """
+
 from __future__ import annotations
 
 import argparse
@@ -42,7 +43,10 @@ def main() -> None:
     agent = make_agent(config, action_dim=6)
     print(json.dumps({"parameters": agent.nets.parameter_counts()}))
     batch = make_sample(
-        config, action_dim=6, batch=args.batch, length=args.length,
+        config,
+        action_dim=6,
+        batch=args.batch,
+        length=args.length,
         generator=torch.Generator().manual_seed(args.seed),
     )
 

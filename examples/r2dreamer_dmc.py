@@ -30,6 +30,7 @@ schema; ``configs/`` holds only the suites (``env=dmc|metaworld|atari100k|crafte
 directory holds config.json, eval.jsonl, curve.png, videos/, logs/ (the TorchRL logger) and
 checkpoints/ (resumable); on Meta-World the evaluations also log the success rate.
 """
+
 from __future__ import annotations
 
 import logging

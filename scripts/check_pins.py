@@ -7,6 +7,7 @@ that the suite ran on the pins that ``scripts/setup.sh`` gives a user.
 
 Usage: ``python scripts/check_pins.py [constraints.txt]``; exits 1 naming each mismatch.
 """
+
 from __future__ import annotations
 
 import re

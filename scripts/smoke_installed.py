@@ -5,6 +5,7 @@ from the environment and not from a source tree, that a decoder-free world-model
 TensorDict batch as a TorchRL user calls it, and that one learner update of ``make_agent`` gives
 finite losses. Exits non-zero on the first failure.
 """
+
 from __future__ import annotations
 
 import math
@@ -39,7 +40,10 @@ if not isinstance(agent.loss_module.model_loss, BarlowTwinsWorldModelLoss):
 batch = make_sample(config, 6, batch=4, length=8)
 # The world-model loss alone, TensorDict in and loss_* out, as in a TorchRL pipeline.
 model_losses, _ = agent.loss_module.model_loss(batch.clone())
-print("smoke: BarlowTwinsWorldModelLoss writes", ", ".join(sorted(k for k in model_losses.keys() if k.startswith("loss_"))))
+print(
+    "smoke: BarlowTwinsWorldModelLoss writes",
+    ", ".join(sorted(k for k in model_losses.keys() if k.startswith("loss_"))),
+)
 metrics = agent.update(batch)
 losses = {name: float(value) for name, value in metrics.items() if name.startswith("loss_")}
 if not losses or not all(math.isfinite(value) for value in losses.values()):

@@ -10,6 +10,7 @@ two-hot critic. The functions here build the same wiring at tiny sizes (written 
 these tests, not copied), so the tests can put our losses where the script puts
 TorchRL's. :data:`SIZES` holds the widths.
 """
+
 from __future__ import annotations
 
 from types import SimpleNamespace
@@ -56,13 +57,22 @@ def nets(observation_dim: int, action_dim: int) -> SimpleNamespace:
     return SimpleNamespace(
         encoder=_mlp(observation_dim, SIZES.embed),
         prior=RSSMPriorV3(
-            action_shape=torch.Size([action_dim]), action_dim=action_dim, hidden_dim=SIZES.hidden,
-            rnn_hidden_dim=SIZES.belief, num_categoricals=SIZES.categoricals, num_classes=SIZES.classes,
+            action_shape=torch.Size([action_dim]),
+            action_dim=action_dim,
+            hidden_dim=SIZES.hidden,
+            rnn_hidden_dim=SIZES.belief,
+            num_categoricals=SIZES.categoricals,
+            num_classes=SIZES.classes,
             unimix=0.01,
         ),
         posterior=RSSMPosteriorV3(
-            hidden_dim=SIZES.hidden, num_categoricals=SIZES.categoricals, num_classes=SIZES.classes,
-            rnn_hidden_dim=SIZES.belief, obs_embed_dim=SIZES.embed, unimix=0.01, use_rms_norm=True,
+            hidden_dim=SIZES.hidden,
+            num_categoricals=SIZES.categoricals,
+            num_classes=SIZES.classes,
+            rnn_hidden_dim=SIZES.belief,
+            obs_embed_dim=SIZES.embed,
+            unimix=0.01,
+            use_rms_norm=True,
         ),
         decoder=_mlp(features, observation_dim),
         projector=Projector(STATE, SIZES.belief, SIZES.embed),
@@ -88,11 +98,13 @@ def world_model(parts: SimpleNamespace, *, decoder: bool = True, projector: bool
     )
     rollout = RSSMRolloutV3(
         TensorDictModule(
-            parts.prior, in_keys=["state", "belief", "action"],
+            parts.prior,
+            in_keys=["state", "belief", "action"],
             out_keys=[("next", "prior_logits"), ("next", "state"), ("next", "belief")],
         ),
         TensorDictModule(
-            parts.posterior, in_keys=[("next", "belief"), ("next", "encoded_latents")],
+            parts.posterior,
+            in_keys=[("next", "belief"), ("next", "encoded_latents")],
             out_keys=[("next", "posterior_logits"), ("next", "state")],
         ),
     )
@@ -152,8 +164,12 @@ def actor(parts: SimpleNamespace) -> ProbabilisticTensorDictSequential:
     return ProbabilisticTensorDictSequential(
         TensorDictModule(_TanhNormalParameters(parts.actor), in_keys=["state", "belief"], out_keys=["loc", "scale"]),
         ProbabilisticTensorDictModule(
-            in_keys=["loc", "scale"], out_keys=["action"], default_interaction_type=InteractionType.RANDOM,
-            distribution_class=TanhNormal, return_log_prob=True, log_prob_key="action_log_prob",
+            in_keys=["loc", "scale"],
+            out_keys=["action"],
+            default_interaction_type=InteractionType.RANDOM,
+            distribution_class=TanhNormal,
+            return_log_prob=True,
+            log_prob_key="action_log_prob",
         ),
     )
 

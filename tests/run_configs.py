@@ -5,6 +5,7 @@ updates; :data:`~torchrl_r2.training.saved_configs.FLAT_NAMES` gives each name's
 setting without a flat name (one added after the grouped layout) is named by its field, which
 one group of the recipe holds (``random_episodes`` is ``eval.random_episodes``).
 """
+
 from __future__ import annotations
 
 import dataclasses

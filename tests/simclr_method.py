@@ -4,6 +4,7 @@ The toy is SimCLR-style: the NT-Xent (normalised temperature-scaled cross-entrop
 projection of the RSSM state and the detached image embedding, with its weight and a temperature.
 ``tests/test_toy_method.py`` names this module in ``model.method_modules``.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -66,9 +67,16 @@ SIMCLR = register_method(
     RepresentationMethod(
         SimCLRSettings,
         "SimCLR",
-        lambda world_model, nets, settings, weights: SimCLRWorldModelLoss(world_model, settings=settings, weights=weights),
-        (MethodNetwork("projector", lambda sizes, settings: Projection(sizes.state_dim, sizes.belief_dim, sizes.embed_dim),
-                       out_key=("next", "projection")),),
+        lambda world_model, nets, settings, weights: SimCLRWorldModelLoss(
+            world_model, settings=settings, weights=weights
+        ),
+        (
+            MethodNetwork(
+                "projector",
+                lambda sizes, settings: Projection(sizes.state_dim, sizes.belief_dim, sizes.embed_dim),
+                out_key=("next", "projection"),
+            ),
+        ),
     ),
     replace=True,
 )

@@ -22,8 +22,8 @@ from torchrl_r2.objectives import (
     InfoNCEWorldModelLoss,
     ReconstructionWorldModelLoss,
 )
-from torchrl_r2.settings import BarlowTwinsSettings, DreamerProSettings, WorldModelWeights
 from torchrl_r2.optim import LaProp
+from torchrl_r2.settings import BarlowTwinsSettings, DreamerProSettings, WorldModelWeights
 from torchrl_r2.stepper import TargetUpdaters
 
 A = 2
@@ -64,9 +64,14 @@ class TestMakeAgent:
             "dreamerpro": "loss_model_swav",
         }
         terms = {key for key in metrics.keys() if key.startswith("loss_model")}
-        assert terms - {"loss_model_reward", "loss_model_continue", "loss_model_dynamic", "loss_model_representation"} == (
-            {representation[method]} if method in representation else set()
-        ) | ({"loss_model_temporal", "loss_model_norm"} if method == "dreamerpro" else set())
+        assert terms - {
+            "loss_model_reward",
+            "loss_model_continue",
+            "loss_model_dynamic",
+            "loss_model_representation",
+        } == ({representation[method]} if method in representation else set()) | (
+            {"loss_model_temporal", "loss_model_norm"} if method == "dreamerpro" else set()
+        )
         assert not batch["replay_context", "state"].requires_grad
 
     def test_model_loss_classes(self):
@@ -180,8 +185,7 @@ class TestMakeAgent:
             assert not slow.requires_grad and slow.grad is None, name
         online = value_loss.value_model_params
         moved = [
-            k for k, v in value_loss.target_value_model_params.items(True, True)
-            if not torch.equal(v, slow_before[k])
+            k for k, v in value_loss.target_value_model_params.items(True, True) if not torch.equal(v, slow_before[k])
         ]
         assert moved
         for key in moved:
@@ -312,12 +316,18 @@ class TestDiscreteActions:
 
     @pytest.mark.parametrize(
         "spec, name",
-        [(Unbounded(3), "UnboundedContinuous"), (Binary(3), "Binary"),
-         (Bounded(0, 3, shape=(1,), dtype=torch.int64), "BoundedDiscrete"), (Composite(), "Composite")],
+        [
+            (Unbounded(3), "UnboundedContinuous"),
+            (Binary(3), "Binary"),
+            (Bounded(0, 3, shape=(1,), dtype=torch.int64), "BoundedDiscrete"),
+            (Composite(), "Composite"),
+        ],
     )
     def test_unsupported_spec_is_one_clear_error(self, spec, name):
-        with pytest.raises(TypeError, match=f"Bounded \\(float, continuous\\), OneHot, Categorical, MultiOneHot or "
-                                            f"MultiCategorical; got {name}"):
+        with pytest.raises(
+            TypeError,
+            match=f"Bounded \\(float, continuous\\), OneHot, Categorical, MultiOneHot or MultiCategorical; got {name}",
+        ):
             make_agent(_tiny(), action_spec=spec)
 
     def test_action_dim_or_spec(self):
@@ -329,8 +339,13 @@ class TestDiscreteActions:
             make_agent(_tiny(), 0)
 
     def test_make_sample_draws_uniform_one_hots(self):
-        sample = make_sample(_tiny(), action_spec=MultiCategorical([2, 3]), batch=200, length=5,
-                             generator=torch.Generator().manual_seed(0))
+        sample = make_sample(
+            _tiny(),
+            action_spec=MultiCategorical([2, 3]),
+            batch=200,
+            length=5,
+            generator=torch.Generator().manual_seed(0),
+        )
         action = sample["action"]
         assert action.shape == (200, 5, 5) and action.dtype == torch.float32
         first, second = action.split((2, 3), -1)
@@ -362,7 +377,10 @@ class TestParameterCounts:
         assert counts["encoder"] == 220_416
         assert counts["prior"] + counts["posterior"] == 5_979_648
         assert (counts["reward"], counts["cont"], counts["actor"], counts["value"]) == (
-            721_407, 656_129, 791_052, 853_503,
+            721_407,
+            656_129,
+            791_052,
+            853_503,
         )
 
     def test_all_sizes_build(self):
@@ -384,13 +402,21 @@ class TestConfig:
             ("imagination_horizon", 0, "imagination_horizon must be >= 1"),
             ("actor_min_std", 2.0, "actor_min_std < actor_max_std"),
             ("infonce.lambda_infonce", -1.0, "InfoNCESettings.lambda_infonce must be >= 0"),
-            ("dreamer.lambda_reconstruction", float("nan"), "ReconstructionSettings.lambda_reconstruction must be finite, got nan"),
+            (
+                "dreamer.lambda_reconstruction",
+                float("nan"),
+                "ReconstructionSettings.lambda_reconstruction must be finite, got nan",
+            ),
             ("dreamerpro.sinkhorn_eps", 0.0, "DreamerProSettings.sinkhorn_eps must be > 0"),
             ("dreamerpro.num_prototypes", 0, "DreamerProSettings.num_prototypes must be >= 1"),
             ("dreamerpro.target_encoder_tau", 0.0, "DreamerProSettings.target_encoder_tau must be in (0, 1]"),
             ("dreamerpro.shift", -1, "DreamerProSettings.shift must be >= 0"),
             ("dreamerpro.temperature", float("inf"), "DreamerProSettings.temperature must be finite, got inf"),
-            ("loss_weights.loss_model_reward", float("nan"), "model.loss_weights.loss_model_reward must be finite, got nan"),
+            (
+                "loss_weights.loss_model_reward",
+                float("nan"),
+                "model.loss_weights.loss_model_reward must be finite, got nan",
+            ),
             ("straight_through", "st", "straight_through='st' is unknown; choose one of ('gumbel', 'probs')"),
             ("optimizer", "adam", "optimizer='adam' is unknown; choose one of ('laprop', 'torchrl')"),
             ("kl_unimix", 1.0, "kl_unimix must be in [0, 1), got 1.0"),
@@ -410,13 +436,17 @@ class TestConfig:
         assert config.method == DreamerProSettings(num_prototypes=64)
         assert R2DreamerConfig().method == BarlowTwinsSettings()
         assert config.replace(method="r2dreamer").method == BarlowTwinsSettings()
-        with pytest.raises(TypeError, match=r"model.method \(dreamerpro\) has no field 'shfit'; its fields are \['name'"):
+        with pytest.raises(
+            TypeError, match=r"model.method \(dreamerpro\) has no field 'shfit'; its fields are \['name'"
+        ):
             R2DreamerConfig(method={"name": "dreamerpro", "shfit": 2})
         with pytest.raises(TypeError, match=r'model.method needs a "name"'):
             R2DreamerConfig(method={"num_prototypes": 2})
         with pytest.raises(TypeError, match=r"model.method must be a method's settings \(a MethodSettings\), its name"):
             R2DreamerConfig(method=1.0)
-        with pytest.raises(ValueError, match=r"BarlowTwinsSettings.name is the method's name, 'r2dreamer'; got 'dreamer'"):
+        with pytest.raises(
+            ValueError, match=r"BarlowTwinsSettings.name is the method's name, 'r2dreamer'; got 'dreamer'"
+        ):
             BarlowTwinsSettings(name="dreamer")
         # A nested field changed after construction is checked again by validate().
         config.method.shift = -2
@@ -428,9 +458,16 @@ class TestConfig:
         assert config.world_model_weights == WorldModelWeights(lambda_representation=0.2, kl_unimix=0.01)
         assert R2DreamerConfig().world_model_weights == WorldModelWeights()
         table = config.loss_weight_table()
-        assert table == {"loss_model_reward": 1.0, "loss_model_continue": 1.0, "loss_model_dynamic": 1.0,
-                         "loss_model_representation": 0.2, "loss_actor": 1.0, "loss_value": 1.0,
-                         "loss_replay_value": 0.3, "loss_model_barlow": 0.05}
+        assert table == {
+            "loss_model_reward": 1.0,
+            "loss_model_continue": 1.0,
+            "loss_model_dynamic": 1.0,
+            "loss_model_representation": 0.2,
+            "loss_actor": 1.0,
+            "loss_value": 1.0,
+            "loss_replay_value": 0.3,
+            "loss_model_barlow": 0.05,
+        }
         with pytest.raises(TypeError, match=r"model.loss_weights has no entry 'loss_model_rewrd'"):
             R2DreamerConfig(loss_weights={"loss_model_rewrd": 1.0})
 

@@ -1,4 +1,5 @@
 """retain_freed_memory: large blocks come from the reused heap, not from fresh mmaps."""
+
 import subprocess
 import sys
 import textwrap

@@ -1,4 +1,5 @@
 """The same seed gives the same losses: learner updates, a checkpoint round trip, and a whole Trainer run (CPU)."""
+
 from __future__ import annotations
 
 import copy
@@ -77,18 +78,19 @@ def test_trainer_runs_with_the_same_seed_match(tmp_path, monkeypatch):
         CheckpointSettings,
         EvalSettings,
         LoggerSettings,
-        RunEnvSettings,
         RunConfig,
-        TrainSettings,
+        RunEnvSettings,
         Trainer,
+        TrainSettings,
     )
 
     def losses(run_dir, seed) -> list[dict]:
         model = _config()
         train = RunConfig(
             env=RunEnvSettings(task="cartpole_balance", from_pixels=False, time_limit=60, num_envs=2),
-            train=TrainSettings(steps=80, steps_per_collect=5, batch_size=2, batch_length=4, train_ratio=8,
-                                replay_capacity=1000),
+            train=TrainSettings(
+                steps=80, steps_per_collect=5, batch_size=2, batch_length=4, train_ratio=8, replay_capacity=1000
+            ),
             eval=EvalSettings(every=10**9, episodes=1, video_every=0),
             logger=LoggerSettings(log_every=10**9, backend="none"),
             checkpoint=CheckpointSettings(every=10**9),

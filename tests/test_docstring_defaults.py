@@ -7,6 +7,7 @@ with the field's or the parameter's default, so a changed default cannot leave i
 An entry whose default is ``None`` standing for something else (``Defaults to ``0.8`` in that
 mode``, a list of keys built at run time) states what ``None`` means and is not compared.
 """
+
 from __future__ import annotations
 
 import ast
@@ -65,8 +66,11 @@ def documented_objects(module) -> list[tuple[str, str, dict[str, object]]]:
             else:
                 defaults = _defaults(obj.__init__)
             found.append((obj.__qualname__, obj.__doc__, defaults))
-            found += [(f"{obj.__qualname__}.{name}", method.__doc__, _defaults(method))
-                      for name, method in vars(obj).items() if inspect.isfunction(method) and name != "__init__"]
+            found += [
+                (f"{obj.__qualname__}.{name}", method.__doc__, _defaults(method))
+                for name, method in vars(obj).items()
+                if inspect.isfunction(method) and name != "__init__"
+            ]
     return [(name, doc, defaults) for name, doc, defaults in found if doc]
 
 

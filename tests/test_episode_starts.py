@@ -11,6 +11,7 @@ The categorical samples are made deterministic (unimix 0 and posterior logits wh
 0 leads by more than the whole range of the sampling noise), so that two computations can
 be compared exactly whatever the straight-through estimator.
 """
+
 from __future__ import annotations
 
 import math
@@ -51,19 +52,40 @@ def _act(nets: DreamerNets) -> TensorDict:
     for episode, length in enumerate(EPISODES):
         frames = torch.randn(length + 1, 1, O, generator=generator)
         for t in range(length):
-            td = TensorDict({"observation": frames[t], "state": state, "belief": belief,
-                             "previous_action": previous, "is_init": torch.tensor([[t == 0]])}, [1])
+            td = TensorDict(
+                {
+                    "observation": frames[t],
+                    "state": state,
+                    "belief": belief,
+                    "previous_action": previous,
+                    "is_init": torch.tensor([[t == 0]]),
+                },
+                [1],
+            )
             with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
                 td = policy(td)
             state, belief, previous = td["state"], td["belief"], td["action"]
             last = t == length - 1
-            steps.append(TensorDict({
-                "observation": frames[t], "action": td["action"], "state": state, "belief": belief,
-                "is_init": torch.tensor([[t == 0]]), TRAJ_KEY: torch.tensor([episode]),
-                "next": {"observation": frames[t + 1], "reward": torch.randn(1, 1, generator=generator),
-                         "done": torch.tensor([[last]]), "terminated": torch.tensor([[False]]),
-                         "truncated": torch.tensor([[last]])},
-            }, [1]))
+            steps.append(
+                TensorDict(
+                    {
+                        "observation": frames[t],
+                        "action": td["action"],
+                        "state": state,
+                        "belief": belief,
+                        "is_init": torch.tensor([[t == 0]]),
+                        TRAJ_KEY: torch.tensor([episode]),
+                        "next": {
+                            "observation": frames[t + 1],
+                            "reward": torch.randn(1, 1, generator=generator),
+                            "done": torch.tensor([[last]]),
+                            "terminated": torch.tensor([[False]]),
+                            "truncated": torch.tensor([[last]]),
+                        },
+                    },
+                    [1],
+                )
+            )
     return torch.stack(steps, 1)
 
 
@@ -145,8 +167,13 @@ def test_replay_critic_at_a_boundary_follows_the_reference(nets):
     value_model = nets.value_model()
     loss = DreamerV3ValueLoss(value_model, value_loss="two_hot", slow_critic_regularization=1.0)
     SoftUpdate(loss, tau=0.02)  # the slow critic's updater (never stepped: the slow critic equals the critic)
-    features = TensorDict({"state": torch.randn(T, nets.state_dim, generator=generator).sign(),
-                           "belief": torch.randn(T, nets.belief_dim, generator=generator)}, [T])
+    features = TensorDict(
+        {
+            "state": torch.randn(T, nets.state_dim, generator=generator).sign(),
+            "belief": torch.randn(T, nets.belief_dim, generator=generator),
+        },
+        [T],
+    )
     bootstrap = torch.randn(T, generator=generator) * 3
     sample = features.clone()
     sample.set("bootstrap", bootstrap)

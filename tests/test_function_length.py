@@ -5,6 +5,7 @@ comment and not part of its docstring; a nested function's lines count in the fu
 too. A function that grows past the limit is split into named steps, as ``Trainer.__init__`` and
 ``make_agent`` were.
 """
+
 from __future__ import annotations
 
 import ast

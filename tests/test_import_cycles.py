@@ -8,15 +8,15 @@ connected set of two or more modules is a cycle, and any edge from a layer to on
 An ``importlib`` (or ``__import__``) call that names a module of the package is refused as well: it
 would be an edge the graph cannot see.
 """
+
 from __future__ import annotations
 
 import ast
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parents[1] / "torchrl_r2"
 PACKAGE = ROOT.name
+
 
 def _module_name(path: Path) -> str:
     parts = path.relative_to(ROOT.parent).with_suffix("").parts
@@ -148,7 +148,7 @@ def build():
     visitor = visit_source("torchrl_r2.modules.projector", source)
     found = dict(visitor.found)
     assert found == {"torchrl_r2.validation": False, "torchrl_r2.config": False, "torchrl_r2.agent": True}
-    assert visitor.dynamic == ['line 9: importlib.import_module(\'torchrl_r2.training.trainer\')']
+    assert visitor.dynamic == ["line 9: importlib.import_module('torchrl_r2.training.trainer')"]
     graph = import_graph()
     assert "torchrl_r2.methods" in graph["torchrl_r2.config"]  # a top-level import
     assert "torchrl_r2.training.trainer" in graph["torchrl_r2.training"]  # inside a function (the lazy names)
@@ -160,10 +160,7 @@ def test_no_module_imports_one_that_imports_it_back():
 
 
 def test_no_module_imports_the_package_by_name():
-    found = {
-        module: visit_source(module, path.read_text()).dynamic
-        for module, path in MODULES.items()
-    }
+    found = {module: visit_source(module, path.read_text()).dynamic for module, path in MODULES.items()}
     assert {module: calls for module, calls in found.items() if calls} == {}
 
 

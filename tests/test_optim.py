@@ -1,4 +1,5 @@
 """LaProp + AGC + warm-up against its description (r2dreamer-reference.md 3.1), in float64."""
+
 from __future__ import annotations
 
 import copy
@@ -88,8 +89,9 @@ class TestLaProp:
             g = _clip(g, b)
             expected = b - (LR / WARMUP) * g / (g.abs() + EPS)
             torch.testing.assert_close(p.detach().double(), expected, rtol=0, atol=atol)
-            torch.testing.assert_close((p.detach().double() - b).abs(), torch.full_like(b, LR / WARMUP),
-                                       rtol=0, atol=atol)
+            torch.testing.assert_close(
+                (p.detach().double() - b).abs(), torch.full_like(b, LR / WARMUP), rtol=0, atol=atol
+            )
 
     def test_torchrl_first_update_is_a_no_op(self):
         # The difference this optimiser fixes: TorchRL's warm-up factor is (k - 1) / W.
@@ -190,8 +192,7 @@ class TestLaProp:
             per_tensor.step()
         for a, b in zip(flat_parameters, tensor_parameters):
             torch.testing.assert_close(a.detach(), b.detach(), rtol=1e-6, atol=1e-7)  # float32 sums reordered
-            torch.testing.assert_close(flat.state[a]["exp_avg"], per_tensor.state[b]["exp_avg"],
-                                       rtol=1e-5, atol=1e-9)
+            torch.testing.assert_close(flat.state[a]["exp_avg"], per_tensor.state[b]["exp_avg"], rtol=1e-5, atol=1e-9)
 
     def test_parameters_and_moments_are_views_of_one_buffer(self):
         parameters = _parameters()
@@ -200,8 +201,11 @@ class TestLaProp:
         _set(parameters, _gradients(0))
         optimizer.step()
         storages = {p.untyped_storage().data_ptr() for p in parameters}
-        storages |= {optimizer.state[p][name].untyped_storage().data_ptr()
-                     for p in parameters for name in ("exp_avg", "exp_avg_sq")}
+        storages |= {
+            optimizer.state[p][name].untyped_storage().data_ptr()
+            for p in parameters
+            for name in ("exp_avg", "exp_avg_sq")
+        }
         assert len(storages) == 3 and bucket._weights.untyped_storage().data_ptr() in storages
 
     def test_a_replaced_parameter_is_updated_from_its_new_value(self):
@@ -226,7 +230,9 @@ class TestLaProp:
         optimizer = _laprop(module.parameters())
         module(torch.ones(3, 4)).sum().backward()
         optimizer.step()
-        assert optimizer._flat and module.weight.untyped_storage().data_ptr() == module.bias.untyped_storage().data_ptr()
+        assert (
+            optimizer._flat and module.weight.untyped_storage().data_ptr() == module.bias.untyped_storage().data_ptr()
+        )
 
     def test_the_flat_step_launches_the_same_kernels_for_any_number_of_tensors(self):
         def kernels(count):
@@ -244,8 +250,12 @@ class TestLaProp:
 
     @pytest.mark.parametrize(
         ("kwargs", "message"),
-        [({"lr": 0.0}, "lr must be > 0"), ({"beta2": 1.0}, "beta2 must be < 1"),
-         ({"warmup_steps": 1.5}, "warmup_steps must be an int"), ({"agc": -1.0}, "agc must be >= 0")],
+        [
+            ({"lr": 0.0}, "lr must be > 0"),
+            ({"beta2": 1.0}, "beta2 must be < 1"),
+            ({"warmup_steps": 1.5}, "warmup_steps must be an int"),
+            ({"agc": -1.0}, "agc must be >= 0"),
+        ],
     )
     def test_bad_arguments(self, kwargs, message):
         with pytest.raises((ValueError, TypeError), match=message):

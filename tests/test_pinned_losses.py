@@ -11,6 +11,7 @@ Regenerate (only for a change that means to alter the losses, and say so in the 
 
     PYTHONPATH=. python tests/test_pinned_losses.py
 """
+
 from __future__ import annotations
 
 import json
@@ -55,8 +56,9 @@ def losses_of(case: str) -> list[dict[str, str]]:
     generator = torch.Generator().manual_seed(1)
     updates = []
     for _ in range(UPDATES):
-        batch = make_sample(config, **spaces, batch=3, length=6, observation_shape=observation_shape,
-                            generator=generator)
+        batch = make_sample(
+            config, **spaces, batch=3, length=6, observation_shape=observation_shape, generator=generator
+        )
         metrics = agent.update(batch)
         updates.append({key: float(value).hex() for key, value in sorted(metrics.items()) if key.startswith("loss_")})
     return updates
@@ -94,7 +96,8 @@ def test_the_losses_are_the_pinned_ones(case, pinned):
 
 if __name__ == "__main__":  # regenerate the fixture (see the module docstring)
     torch.set_num_threads(1)
-    FIXTURE.write_text(json.dumps(
-        {"cpu_capability": _capability(), "losses": {case: losses_of(case) for case in CASES}}, indent=1
-    ) + "\n")
+    FIXTURE.write_text(
+        json.dumps({"cpu_capability": _capability(), "losses": {case: losses_of(case) for case in CASES}}, indent=1)
+        + "\n"
+    )
     print(f"wrote {FIXTURE}", file=sys.stderr)

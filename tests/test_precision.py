@@ -1,4 +1,5 @@
 """train.mixed_precision: the rule (auto / true / false), its warning, and what the learner then computes in."""
+
 from __future__ import annotations
 
 import warnings
@@ -9,7 +10,7 @@ import torch
 import torchrl_r2.precision as precision
 from torchrl_r2 import R2DreamerConfig, make_agent, make_sample
 from torchrl_r2.precision import PrecisionChoice, native_bf16, resolve_mixed_precision
-from torchrl_r2.training import RunEnvSettings, RunConfig, TrainSettings
+from torchrl_r2.training import RunConfig, RunEnvSettings, TrainSettings
 
 
 def _no_bf16(device):
@@ -65,7 +66,10 @@ class TestRule:
     def test_the_record_is_plain_data(self):
         record = resolve_mixed_precision("auto", "cpu", probe=_no_bf16).as_dict()
         assert record == {
-            "setting": "auto", "mixed_precision": False, "native_bf16": False, "dtype": "float32",
+            "setting": "auto",
+            "mixed_precision": False,
+            "native_bf16": False,
+            "dtype": "float32",
             "reason": record["reason"],
         }
         assert isinstance(record["reason"], str)

@@ -1,14 +1,15 @@
 """Regional compilation (``compile_update="regional"``): per-step cells compiled once, same maths as eager."""
+
 import pytest
 import torch
 from torch._dynamo.testing import CompileCounterWithBackend
 from torchrl.data import OneHot
 
 from torchrl_r2 import R2DreamerConfig, make_agent, make_sample
-from torchrl_r2.modules.block_gru import block_gru_action_features
 from torchrl_r2.cells import COMPILE_MODES, get_cell, resolve_compile_mode, set_cell
+from torchrl_r2.modules.block_gru import block_gru_action_features
 from torchrl_r2.regional_compile import compile_cell, compile_cells, find_cells
-from torchrl_r2.training import RunEnvSettings, RunConfig, TrainSettings
+from torchrl_r2.training import RunConfig, TrainSettings
 
 _LENGTH, _HORIZON = 5, 3
 # Dynamo probes ``.grad`` of the non-leaf inputs while tracing; the suite turns that warning into an error.
@@ -24,8 +25,9 @@ def _agent_and_sample(action_spec=None, compile_update=False):
     action_dim = None if action_spec is not None else 2
     torch.manual_seed(0)
     agent = make_agent(config, action_dim, action_spec=action_spec, compile_update=compile_update)
-    sample = make_sample(config, action_dim, action_spec=action_spec, batch=2, length=_LENGTH,
-                         generator=torch.Generator().manual_seed(1))
+    sample = make_sample(
+        config, action_dim, action_spec=action_spec, batch=2, length=_LENGTH, generator=torch.Generator().manual_seed(1)
+    )
     return agent, sample
 
 
@@ -176,9 +178,9 @@ def test_missing_cpu_compiler_is_one_clear_error():
 
 def test_the_compiler_check_reads_a_hidden_entry_as_inductors_default():
     """A deleted ``cpp.cxx`` (what monkeypatch's undo did) falls back to TorchInductor's default."""
-    from torchrl_r2.regional_compile import check_cpu_compiler
-
     import torch._inductor.config as inductor_config
+
+    from torchrl_r2.regional_compile import check_cpu_compiler
 
     saved = inductor_config.get_config_copy()
     try:
@@ -205,11 +207,16 @@ def test_a_compiled_agent_policy_pickles_without_its_cells(compile_update):
     copy = pickle.loads(pickle.dumps(agent.policy))
     assert not [m for m in copy.modules() if get_cell(m, "normalise") is not None]
     nets = agent.nets
-    frame = TensorDict({
-        "pixels": torch.randint(0, 256, (2, 3, 64, 64), dtype=torch.uint8),
-        "state": torch.zeros(2, nets.state_dim), "belief": torch.zeros(2, nets.belief_dim),
-        "previous_action": torch.zeros(2, nets.action_dim), "is_init": torch.ones(2, 1, dtype=torch.bool),
-    }, [2])
+    frame = TensorDict(
+        {
+            "pixels": torch.randint(0, 256, (2, 3, 64, 64), dtype=torch.uint8),
+            "state": torch.zeros(2, nets.state_dim),
+            "belief": torch.zeros(2, nets.belief_dim),
+            "previous_action": torch.zeros(2, nets.action_dim),
+            "is_init": torch.ones(2, 1, dtype=torch.bool),
+        },
+        [2],
+    )
     torch.manual_seed(3)
     expected = agent.policy(frame.clone())["action"]
     torch.manual_seed(3)

@@ -2,6 +2,7 @@
 
 ``tests/test_toy_method.py`` trains a method from outside the package, through the Hydra recipe too.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -89,14 +90,17 @@ class _CountingUpdater:
 
 
 TOY_NETWORK = MethodNetwork(
-    "toy_predictor", lambda sizes, settings: _Predictor(sizes.state_dim, sizes.belief_dim, sizes.embed_dim),
+    "toy_predictor",
+    lambda sizes, settings: _Predictor(sizes.state_dim, sizes.belief_dim, sizes.embed_dim),
     out_key=("next", "toy_prediction"),
 )
 NO_LOSS = get_method("none").build_loss
 
 
 def _settings(name: str) -> type[MethodSettings]:
-    return dataclass(type(f"{name.title()}Settings", (MethodSettings,), {"__annotations__": {"name": "str"}, "name": name}))
+    return dataclass(
+        type(f"{name.title()}Settings", (MethodSettings,), {"__annotations__": {"name": "str"}, "name": name})
+    )
 
 
 @pytest.fixture
@@ -167,13 +171,16 @@ class TestToyMethod:
             METHODS.unregister("late")
 
     def test_the_flags_are_checked_for_a_run(self, toy):
-        from torchrl_r2.training import RunEnvSettings, RunConfig, TrainSettings
+        from torchrl_r2.training import RunConfig, RunEnvSettings, TrainSettings
         from torchrl_r2.training.run_config import check_compatible
 
-        register_method(RepresentationMethod(**{**vars(toy), "pixels_only": True, "augments_itself": True}),
-                        replace=True)
+        register_method(
+            RepresentationMethod(**{**vars(toy), "pixels_only": True, "augments_itself": True}), replace=True
+        )
         states = RunConfig(env=RunEnvSettings(task="cartpole_balance", from_pixels=False))
-        with pytest.raises(ValueError, match=r"model.method='toy' \(Toy\) augments images and needs pixel observations"):
+        with pytest.raises(
+            ValueError, match=r"model.method='toy' \(Toy\) augments images and needs pixel observations"
+        ):
             check_compatible(_config("toy"), states)
         with pytest.raises(ValueError, match="random_shift=2 with model.method='toy': Toy already augments"):
             check_compatible(_config("toy"), RunConfig(train=TrainSettings(random_shift=2)))
@@ -218,13 +225,19 @@ class TestBuiltInMethods:
         assert method_names() == ("r2dreamer", "dreamer", "infonce", "dreamerpro", "none")
         networks = {name: [network.name for network in get_method(name).networks] for name in method_names()}
         assert networks == {
-            "r2dreamer": ["projector"], "dreamer": ["decoder"], "infonce": ["projector"],
-            "dreamerpro": ["prototype_heads"], "none": [],
+            "r2dreamer": ["projector"],
+            "dreamer": ["decoder"],
+            "infonce": ["projector"],
+            "dreamerpro": ["prototype_heads"],
+            "none": [],
         }
         settings = {name: get_method(name).settings.__name__ for name in method_names()}
         assert settings == {
-            "r2dreamer": "BarlowTwinsSettings", "dreamer": "ReconstructionSettings", "infonce": "InfoNCESettings",
-            "dreamerpro": "DreamerProSettings", "none": "NoRepresentationSettings",
+            "r2dreamer": "BarlowTwinsSettings",
+            "dreamer": "ReconstructionSettings",
+            "infonce": "InfoNCESettings",
+            "dreamerpro": "DreamerProSettings",
+            "none": "NoRepresentationSettings",
         }
         names = method_names()
         assert [name for name in names if get_method(name).build_updater] == ["dreamerpro"]
@@ -234,8 +247,7 @@ class TestBuiltInMethods:
     def test_each_method_module_registers_itself(self):
         from torchrl_r2.methods import dreamer, dreamerpro, infonce, none, r2dreamer
 
-        entries = (r2dreamer.R2DREAMER, dreamer.DREAMER, infonce.INFONCE, dreamerpro.DREAMERPRO,
-                   none.NO_REPRESENTATION)
+        entries = (r2dreamer.R2DREAMER, dreamer.DREAMER, infonce.INFONCE, dreamerpro.DREAMERPRO, none.NO_REPRESENTATION)
         assert tuple(entry.name for entry in entries) == method_names()
         assert all(get_method(entry.name) is entry for entry in entries)
 
@@ -248,8 +260,10 @@ class TestBuiltInMethods:
         assert float(getattr(loss, weight)) == 0.5
 
     def test_dreamer_pro_settings_reach_heads_and_updater(self):
-        config = R2DreamerConfig(size="tiny", method={"name": "dreamerpro", "num_prototypes": 7, "prototype_dim": 3,
-                                                      "target_encoder_tau": 0.5})
+        config = R2DreamerConfig(
+            size="tiny",
+            method={"name": "dreamerpro", "num_prototypes": 7, "prototype_dim": 3, "target_encoder_tau": 0.5},
+        )
         agent = make_agent(config, A)
         assert agent.nets.prototype_heads.prototypes.shape == (7, 3)
         assert agent.model_updater.eps == pytest.approx(0.5)

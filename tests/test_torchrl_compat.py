@@ -5,6 +5,7 @@ somewhere deep in the learner. Each test pins one thing the compatibility module
 it, a subclass of ours) depends on: that the name exists, takes these arguments, and is the
 hook TorchRL's public method really calls.
 """
+
 from __future__ import annotations
 
 import ast
@@ -30,8 +31,17 @@ def _parameters(function) -> list[str]:
 
 
 def _prior(**kwargs):
-    return RSSMPriorV3(action_shape=(2,), action_dim=2, hidden_dim=8, rnn_hidden_dim=8, num_categoricals=2,
-                       num_classes=4, recurrent_model="block_gru", num_blocks=2, **kwargs)
+    return RSSMPriorV3(
+        action_shape=(2,),
+        action_dim=2,
+        hidden_dim=8,
+        rnn_hidden_dim=8,
+        num_categoricals=2,
+        num_classes=4,
+        recurrent_model="block_gru",
+        num_blocks=2,
+        **kwargs,
+    )
 
 
 def _posterior():
@@ -47,8 +57,9 @@ class TestCalledNames:
         torch.testing.assert_close(out.float(), F.rms_norm(x.float(), (8,), w, 1e-4), rtol=1e-2, atol=1e-2)
 
     def test_norm_classes_are_what_the_mlps_and_cnns_hold(self):
-        mlp_norms = [m for m in DreamerV3MLP(4, 2, num_cells=8, depth=2).modules()
-                     if isinstance(m, compat.TORCHRL_RMS_NORM)]
+        mlp_norms = [
+            m for m in DreamerV3MLP(4, 2, num_cells=8, depth=2).modules() if isinstance(m, compat.TORCHRL_RMS_NORM)
+        ]
         cnn = DreamerV3ImageEncoder(in_channels=3, depth=4, mults=(1, 2), kernel_size=3)
         cnn_norms = [m for m in cnn.modules() if isinstance(m, compat.TORCHRL_CHANNEL_RMS_NORM)]
         assert len(mlp_norms) == 2 and cnn_norms
@@ -81,15 +92,17 @@ class TestRSSMHooks:
                 calls.append(1)
                 return super().update_belief(state, belief, action)
 
-        prior = Counting(action_shape=(2,), action_dim=2, hidden_dim=8, rnn_hidden_dim=8, num_categoricals=2,
-                         num_classes=4)
+        prior = Counting(
+            action_shape=(2,), action_dim=2, hidden_dim=8, rnn_hidden_dim=8, num_categoricals=2, num_classes=4
+        )
         logits, belief = prior.belief_and_logits(torch.zeros(3, 8), torch.zeros(3, 8), torch.zeros(3, 2))
         assert calls == [1] and logits.shape == (3, 2, 4) and belief.shape == (3, 8)
 
     def test_posterior_logits(self):
         assert _parameters(RSSMPosteriorV3._logits) == ["belief", "obs_embedding"]
         posterior = type("Posterior", (compat.RSSMPosteriorHooks,), {})(
-            hidden_dim=8, num_categoricals=2, num_classes=4, rnn_hidden_dim=8, obs_embed_dim=6)
+            hidden_dim=8, num_categoricals=2, num_classes=4, rnn_hidden_dim=8, obs_embed_dim=6
+        )
         assert posterior.raw_logits(torch.zeros(3, 8), torch.zeros(3, 6)).shape == (3, 2, 4)
 
     def test_rollout_hooks(self):
@@ -108,19 +121,37 @@ class TestRSSMHooks:
                 calls.append("loop")
                 return super().loop(*args)
 
-        prior = TensorDictModule(_prior(), in_keys=["state", "belief", "action"],
-                                 out_keys=[("next", "prior_logits"), ("next", "state"), ("next", "belief")])
-        posterior = TensorDictModule(_posterior(), in_keys=[("next", "belief"), ("next", "encoded_latents")],
-                                     out_keys=[("next", "posterior_logits"), ("next", "state")])
+        prior = TensorDictModule(
+            _prior(),
+            in_keys=["state", "belief", "action"],
+            out_keys=[("next", "prior_logits"), ("next", "state"), ("next", "belief")],
+        )
+        posterior = TensorDictModule(
+            _posterior(),
+            in_keys=[("next", "belief"), ("next", "encoded_latents")],
+            out_keys=[("next", "posterior_logits"), ("next", "state")],
+        )
         rollout = Counting(prior, posterior)
         assert calls == ["check"] and rollout.tensor_path  # asked once, in __init__; TorchRL's own modules
         assert rollout.compiled_step is None  # until compile_rollout("step")
-        td = TensorDict({"state": torch.zeros(2, 3, 8), "belief": torch.zeros(2, 3, 8), "action": torch.zeros(2, 3, 2),
-                         "is_init": torch.zeros(2, 3, 1, dtype=torch.bool),
-                         "next": {"encoded_latents": torch.randn(2, 3, 6)}}, [2, 3])
+        td = TensorDict(
+            {
+                "state": torch.zeros(2, 3, 8),
+                "belief": torch.zeros(2, 3, 8),
+                "action": torch.zeros(2, 3, 2),
+                "is_init": torch.zeros(2, 3, 1, dtype=torch.bool),
+                "next": {"encoded_latents": torch.randn(2, 3, 6)},
+            },
+            [2, 3],
+        )
         assert rollout(td)["next", "state"].shape == (2, 3, 8) and calls == ["check", "loop"]
-        step = rollout.torchrl_step(torch.zeros(2, 8), torch.zeros(2, 8), torch.zeros(2, 2), torch.zeros(2, 6),
-                                    torch.zeros(2, 1, dtype=torch.bool))
+        step = rollout.torchrl_step(
+            torch.zeros(2, 8),
+            torch.zeros(2, 8),
+            torch.zeros(2, 2),
+            torch.zeros(2, 6),
+            torch.zeros(2, 1, dtype=torch.bool),
+        )
         assert len(step) == 6  # masked state, masked belief, action, prior logits, belief, posterior logits
 
 
@@ -149,13 +180,24 @@ class _Env(compat.EnvHooks):
 
     def reset_env(self, tensordict=None, **kwargs):
         self.calls.append("reset")
-        return TensorDict({"observation": torch.zeros(1), "done": torch.zeros(1, dtype=torch.bool),
-                           "terminated": torch.zeros(1, dtype=torch.bool)})
+        return TensorDict(
+            {
+                "observation": torch.zeros(1),
+                "done": torch.zeros(1, dtype=torch.bool),
+                "terminated": torch.zeros(1, dtype=torch.bool),
+            }
+        )
 
     def step_env(self, tensordict):
         self.calls.append("step")
-        return TensorDict({"observation": torch.ones(1), "reward": torch.zeros(1),
-                           "done": torch.zeros(1, dtype=torch.bool), "terminated": torch.zeros(1, dtype=torch.bool)})
+        return TensorDict(
+            {
+                "observation": torch.ones(1),
+                "reward": torch.zeros(1),
+                "done": torch.zeros(1, dtype=torch.bool),
+                "terminated": torch.zeros(1, dtype=torch.bool),
+            }
+        )
 
     def seed_env(self, seed):
         self.calls.append(("seed", seed))
@@ -191,9 +233,25 @@ class TestEnvAndTransformHooks:
 
 #: TorchRL's private names that the package uses, all through the compatibility module.
 PRIVATE = {
-    "_DreamerV3RMSNorm", "_DreamerV3ChannelRMSNorm", "_DreamerV3BlockLinear", "_dreamer_v3_rms_norm",
-    "_belief_and_logits", "_logits", "_update_belief", "_check_fast_path", "_loop", "_scan", "_step", "_step_fn",
-    "_fast_path", "_forward_backward", "_reset", "_set_seed", "_apply_transform", "_inv_apply_transform", "_workers",
+    "_DreamerV3RMSNorm",
+    "_DreamerV3ChannelRMSNorm",
+    "_DreamerV3BlockLinear",
+    "_dreamer_v3_rms_norm",
+    "_belief_and_logits",
+    "_logits",
+    "_update_belief",
+    "_check_fast_path",
+    "_loop",
+    "_scan",
+    "_step",
+    "_step_fn",
+    "_fast_path",
+    "_forward_backward",
+    "_reset",
+    "_set_seed",
+    "_apply_transform",
+    "_inv_apply_transform",
+    "_workers",
 }
 
 

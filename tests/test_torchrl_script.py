@@ -9,12 +9,12 @@ optimisers. Then the page's edit: a projector in the world model,
 ``BarlowTwinsWorldModelLoss`` and ``ImaginationActorLoss`` with the script's
 arguments, and ``loss_model_barlow`` read in place of ``loss_model_reco``.
 """
+
 from __future__ import annotations
 
 import re
 from pathlib import Path
 
-import dreamer_v3_parts as parts
 import pytest
 import torch
 from tensordict import TensorDict
@@ -26,6 +26,7 @@ from torchrl.envs.libs.gym import GymEnv
 from torchrl.objectives import DreamerV3ValueLoss
 from torchrl.objectives.utils import SoftUpdate, ValueEstimators
 
+import dreamer_v3_parts as parts
 from torchrl_r2.objectives import BarlowTwinsWorldModelLoss, ImaginationActorLoss
 
 PAGE = Path(__file__).resolve().parents[1] / "docs" / "torchrl_script.md"
@@ -43,8 +44,15 @@ def _env(seed: int) -> TransformedEnv:
 def _learner(nets):
     world_model = parts.world_model(nets, decoder=False, projector=True)
     model_loss = BarlowTwinsWorldModelLoss(  # the script's arguments, unchanged
-        world_model, num_reward_bins=parts.SIZES.bins, free_bits=1.0, kl_mode="separate", lambda_dynamic=1.0,
-        lambda_representation=0.1, unimix=0.01, lambda_continue=1.0, continue_target_scale=1 - 1 / 333,
+        world_model,
+        num_reward_bins=parts.SIZES.bins,
+        free_bits=1.0,
+        kl_mode="separate",
+        lambda_dynamic=1.0,
+        lambda_representation=0.1,
+        unimix=0.01,
+        lambda_continue=1.0,
+        continue_target_scale=1 - 1 / 333,
         global_average=False,
     )
     model_loss.set_keys(pixels="observation")
@@ -54,13 +62,21 @@ def _learner(nets):
         actor_model(warmup.clone())
         value_model(warmup.clone())
     actor_loss = ImaginationActorLoss(
-        actor_model, value_model, parts.imagination_env(nets, _env(1)), continuation_model=parts.continuation(nets),
-        imagination_horizon=HORIZON, use_reinforce=True, return_normalization_rate=0.01,
+        actor_model,
+        value_model,
+        parts.imagination_env(nets, _env(1)),
+        continuation_model=parts.continuation(nets),
+        imagination_horizon=HORIZON,
+        use_reinforce=True,
+        return_normalization_rate=0.01,
         return_normalization_min_scale=1.0,
     )
     actor_loss.make_value_estimator(ValueEstimators.TDLambda, gamma=1.0, lmbda=0.95)
     value_loss = DreamerV3ValueLoss(
-        value_model, value_loss="two_hot", num_value_bins=parts.SIZES.bins, actor_loss=actor_loss,
+        value_model,
+        value_loss="two_hot",
+        num_value_bins=parts.SIZES.bins,
+        actor_loss=actor_loss,
         slow_critic_regularization=1.0,
     )
     return model_loss, actor_loss, value_loss
@@ -68,7 +84,10 @@ def _learner(nets):
 
 def _replay(nets) -> ReplayBuffer:
     collector = Collector(
-        parts.with_recurrent_state(_env(2)), parts.acting_policy(nets), frames_per_batch=100, total_frames=200,
+        parts.with_recurrent_state(_env(2)),
+        parts.acting_policy(nets),
+        frames_per_batch=100,
+        total_frames=200,
     )
     buffer = ReplayBuffer(
         storage=LazyTensorStorage(max_size=1000),
@@ -76,8 +95,14 @@ def _replay(nets) -> ReplayBuffer:
         batch_size=BATCH * LENGTH,
     )
     for data in collector:
-        keys = ["action", "is_init", ("next", "observation"), ("next", "reward"), ("next", "terminated"),
-                ("collector", "traj_ids")]
+        keys = [
+            "action",
+            "is_init",
+            ("next", "observation"),
+            ("next", "reward"),
+            ("next", "terminated"),
+            ("collector", "traj_ids"),
+        ]
         buffer.extend(data.select(*keys).reshape(-1))
     collector.shutdown()
     return buffer
@@ -124,8 +149,9 @@ class TestTorchRLScriptPipeline:
         assert history[-1]["total"] < history[0]["total"] - 0.2  # the world model learns (6.95 -> 6.52)
         assert not torch.equal(nets.projector.linear.weight, projector)  # the projector is trained
         # The discount is in the continue target (gamma is 1): the first imagined weights are c_0 < 1.
-        _, imagined = actor_loss(TensorDict({"state": torch.zeros(2, parts.STATE),
-                                             "belief": torch.zeros(2, parts.SIZES.belief)}, [2]))
+        _, imagined = actor_loss(
+            TensorDict({"state": torch.zeros(2, parts.STATE), "belief": torch.zeros(2, parts.SIZES.belief)}, [2])
+        )
         assert (imagined["discount_weight"][:, 0] == imagined["continuation"][:, 0]).all()
 
 
@@ -149,7 +175,15 @@ class TestPage:
         for line in imports:
             exec(line, {})
 
-    @pytest.mark.parametrize("name", ["loss_model_reco", "loss_model_barlow", "continue_target_scale",
-                                      "discount_first_step", '("next", "projection")'])
+    @pytest.mark.parametrize(
+        "name",
+        [
+            "loss_model_reco",
+            "loss_model_barlow",
+            "continue_target_scale",
+            "discount_first_step",
+            '("next", "projection")',
+        ],
+    )
     def test_page_names(self, name):
         assert name in PAGE.read_text()

@@ -5,6 +5,7 @@ entry, registered when it is imported. Named in the config, it trains through ``
 through the Hydra recipe (``model.method_modules=[simclr_method] model/method=simclr
 model.method.temperature=...``) with no file of the package touched.
 """
+
 from __future__ import annotations
 
 import doctest
@@ -44,8 +45,9 @@ def _updated(config: R2DreamerConfig) -> tuple[dict, torch.nn.Module]:
 
 def test_trains_through_make_agent(forget_simclr):
     assert "simclr" not in method_names()
-    config = R2DreamerConfig(size="tiny", method_modules=(MODULE,), method={"name": "simclr", "temperature": 0.5},
-                             imagination_horizon=2)
+    config = R2DreamerConfig(
+        size="tiny", method_modules=(MODULE,), method={"name": "simclr", "temperature": 0.5}, imagination_horizon=2
+    )
     assert type(config.method).__name__ == "SimCLRSettings" and config.method.temperature == 0.5
     metrics, loss = _updated(config)
     assert torch.isfinite(metrics["loss_model_simclr"]) and metrics["loss_model_simclr"] > 0
@@ -61,8 +63,13 @@ def test_trains_through_the_hydra_recipe(forget_simclr):
     from torchrl_r2.training.recipe import method_modules_in, register_recipe
     from torchrl_r2.training.run_config import configs_from_dict
 
-    overrides = [f"model.method_modules=[{MODULE}]", "model/method=simclr", "model.method.temperature=0.25",
-                 "model.size=tiny", "model.imagination_horizon=2"]
+    overrides = [
+        f"model.method_modules=[{MODULE}]",
+        "model/method=simclr",
+        "model.method.temperature=0.25",
+        "model.size=tiny",
+        "model.imagination_horizon=2",
+    ]
     register_recipe(method_modules=method_modules_in(overrides))  # as examples/r2dreamer_dmc.py does
     with hydra.initialize_config_dir(config_dir=str(CONFIGS), version_base="1.3"):
         composed = hydra.compose(config_name="config", overrides=overrides)

@@ -8,6 +8,7 @@ are in :mod:`torchrl_r2.settings`, losses in :mod:`torchrl_r2.objectives`, netwo
 :mod:`torchrl_r2.modules`, environments in :mod:`torchrl_r2.envs`, the training run in
 :mod:`torchrl_r2.training`.
 """
+
 from __future__ import annotations
 
 from torchrl_r2.agent import R2DreamerAgent, make_agent, make_model_loss

@@ -17,6 +17,7 @@ names below instead. Two kinds:
   private steps those subclasses call (``RSSMPriorV3._belief_and_logits``,
   ``RSSMRolloutV3._step``, ...) are public methods here too.
 """
+
 from __future__ import annotations
 
 import torch

@@ -12,6 +12,7 @@ table (:meth:`~torchrl_r2.R2DreamerConfig.loss_weight_table`). One update reads 
 two files: :mod:`torchrl_r2.learner_loss` (the loss) and :mod:`torchrl_r2.stepper`
 (the step).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -26,13 +27,13 @@ from torchrl.objectives.utils import TargetNetUpdater, ValueEstimators
 from torchrl.trainers.algorithms import DreamerV3Optimizer
 
 from torchrl_r2.cells import resolve_compile_mode
-from torchrl_r2.regional_compile import check_cpu_compiler, compile_cells
 from torchrl_r2.config import R2DreamerConfig
 from torchrl_r2.learner_loss import R2DreamerLoss
 from torchrl_r2.nets import DreamerNets
 from torchrl_r2.objectives.imagination import ImaginationActorLoss
 from torchrl_r2.optim import LaProp
 from torchrl_r2.precision import resolve_mixed_precision
+from torchrl_r2.regional_compile import check_cpu_compiler, compile_cells
 from torchrl_r2.stepper import R2DreamerStepper, TargetUpdaters, UpdateGuard
 from torchrl_r2.validation import check_entries
 
@@ -164,14 +165,10 @@ def check_replay_batch(batch: TensorDictBase, nets: DreamerNets) -> None:
     if not isinstance(batch, TensorDictBase):
         raise TypeError(f"{owner} takes a TensorDict [B, T]; got {type(batch).__name__}.")
     if batch.batch_dims != 2 or batch.batch_size[0] < 1 or batch.batch_size[1] < 2:
-        raise ValueError(
-            f"{owner} needs a [B, T] batch with T >= 2; got batch_size {list(batch.batch_size)}."
-        )
+        raise ValueError(f"{owner} needs a [B, T] batch with T >= 2; got batch_size {list(batch.batch_size)}.")
     parameter = next(nets.parameters())
     flag = ([(1,), ()], torch.bool)
-    observation = (
-        ([nets.observation_shape], torch.uint8) if nets.from_pixels else ([nets.observation_shape], "float")
-    )
+    observation = ([nets.observation_shape], torch.uint8) if nets.from_pixels else ([nets.observation_shape], "float")
     expected = {
         "state": ([(nets.state_dim,)], parameter.dtype),
         "belief": ([(nets.belief_dim,)], parameter.dtype),
@@ -265,8 +262,13 @@ def make_agent(
     method = nets.method
     model_updater = method.build_updater(loss_module.model_loss, config.method) if method.build_updater else None
     optimizer = OPTIMIZER_CLASSES[config.optimizer](
-        loss_module.parameters(), lr=config.lr, agc=config.agc, beta1=config.beta1, beta2=config.beta2,
-        eps=config.adam_eps, warmup_steps=config.warmup_updates,
+        loss_module.parameters(),
+        lr=config.lr,
+        agc=config.agc,
+        beta1=config.beta1,
+        beta2=config.beta2,
+        eps=config.adam_eps,
+        warmup_steps=config.warmup_updates,
     )
     stepper = R2DreamerStepper(
         loss_module,
@@ -281,7 +283,14 @@ def make_agent(
     if compile_mode == "regional":
         compile_cells(loss_module, **({"mode": "reduce-overhead"} if cudagraph else {}))
     return R2DreamerAgent(
-        config, nets, loss_module, optimizer, target_updater, stepper, nets.acting_policy(), imagination_env,
+        config,
+        nets,
+        loss_module,
+        optimizer,
+        target_updater,
+        stepper,
+        nets.acting_policy(),
+        imagination_env,
         model_updater,
     )
 

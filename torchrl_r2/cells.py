@@ -13,6 +13,7 @@ function, not a submodule or state, so state dicts and ``.to()`` ignore it, and 
 pickled or deep-copied module carries ``None`` in its place (compiled code cannot
 leave its process), so it runs the eager step there.
 """
+
 from __future__ import annotations
 
 from collections.abc import Callable

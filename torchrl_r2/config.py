@@ -15,6 +15,7 @@ The method is looked up by name in the registry (:mod:`torchrl_r2.methods`, whic
 module imports, so the built-in methods are registered whenever a config can be built);
 the modules of methods from outside the package are named in ``method_modules``.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -229,7 +230,12 @@ class R2DreamerConfig:
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name}={getattr(self, name)!r} is unknown; choose one of {allowed}.")
         for name in (
-            "free_bits", "actor_entropy", "slow_critic_regularization", "agc", "warmup_updates", "head_layers",
+            "free_bits",
+            "actor_entropy",
+            "slow_critic_regularization",
+            "agc",
+            "warmup_updates",
+            "head_layers",
         ):
             check_number(name, getattr(self, name), low=0)
         for name in ("lr", "adam_eps", "return_norm_rate"):
@@ -242,8 +248,7 @@ class R2DreamerConfig:
                 raise ValueError(f"{name} must be in [0, 1), got {getattr(self, name)}.")
         if not 0 < self.actor_min_std < self.actor_max_std:
             raise ValueError(
-                "need 0 < actor_min_std < actor_max_std, got "
-                f"{self.actor_min_std} and {self.actor_max_std}."
+                f"need 0 < actor_min_std < actor_max_std, got {self.actor_min_std} and {self.actor_max_std}."
             )
 
     def loss_weight_table(self) -> dict[str, float]:
@@ -265,7 +270,9 @@ class R2DreamerConfig:
     @property
     def world_model_weights(self) -> WorldModelWeights:
         """The shared world-model weights for the model loss: the table's rows, ``free_bits`` and ``kl_unimix``."""
-        return WorldModelWeights.from_table(self.loss_weight_table(), free_bits=self.free_bits, kl_unimix=self.kl_unimix)
+        return WorldModelWeights.from_table(
+            self.loss_weight_table(), free_bits=self.free_bits, kl_unimix=self.kl_unimix
+        )
 
     @property
     def model(self) -> ModelSize:

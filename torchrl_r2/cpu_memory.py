@@ -17,6 +17,7 @@ process keeps its peak heap: resident memory does not shrink after a peak (about
 RSS for the tiny update above). It is process-wide and applies to allocations made after
 the call; the Trainer calls it when ``train.retain_cpu_memory`` is on (the default).
 """
+
 from __future__ import annotations
 
 import ctypes

@@ -12,6 +12,7 @@ the actor's, the critic's and the replay critic's here.
 
 Shape letters: ``B`` batch, ``T`` time, ``H`` imagination horizon.
 """
+
 from __future__ import annotations
 
 from collections.abc import Mapping
@@ -66,8 +67,12 @@ class R2DreamerLoss(DreamerV3Loss):
         if missing:
             raise ValueError(f"R2DreamerLoss: the loss-weight table has no row for {missing}; got {sorted(weights)}.")
         super().__init__(
-            model_loss, actor_loss, value_loss, replay_value_loss_weight=weights["loss_replay_value"],
-            continuation_horizon=continuation_horizon, lmbda=lmbda,
+            model_loss,
+            actor_loss,
+            value_loss,
+            replay_value_loss_weight=weights["loss_replay_value"],
+            continuation_horizon=continuation_horizon,
+            lmbda=lmbda,
         )
         self.weights = dict(weights)
 

@@ -19,6 +19,7 @@ root and the observation under ``"next"``; the world model writes
 ``posterior_logits``, ``state``, ``belief``, ``projection`` (or ``reco_pixels``),
 ``reward_logits`` and ``continue_pred``.
 """
+
 from __future__ import annotations
 
 import torch
@@ -117,8 +118,7 @@ class DreamerNets(nn.Module):
         observation_shape = tuple(observation_shape)
         if len(observation_shape) not in (1, 3):
             raise ValueError(
-                "observation_shape must be (C, H, W) for pixels or (O,) for vectors; got "
-                f"{observation_shape}."
+                f"observation_shape must be (C, H, W) for pixels or (O,) for vectors; got {observation_shape}."
             )
         self.config = config
         self.method: RepresentationMethod = get_method(config.method.name)
@@ -135,8 +135,16 @@ class DreamerNets(nn.Module):
         self.embed_dim = self.encoder.output_features(*((observation_shape,) if self.from_pixels else ()))
         self.prior, self.posterior = self._make_rssm()
         self.sizes = NetworkSizes(
-            self.state_dim, self.belief_dim, self.embed_dim, observation_shape, size.units, config.mlp_layers,
-            size.cnn_depth, config.cnn_mults, config.cnn_kernel, size.blocks,
+            self.state_dim,
+            self.belief_dim,
+            self.embed_dim,
+            observation_shape,
+            size.units,
+            config.mlp_layers,
+            size.cnn_depth,
+            config.cnn_mults,
+            config.cnn_kernel,
+            size.blocks,
         )
         self._make_method_networks()
         features = self.sizes.feature_dim
@@ -152,9 +160,7 @@ class DreamerNets(nn.Module):
         config, size = self.config, self.config.model
         if not self.from_pixels:
             return ProprioEncoder(self.observation_shape[0], units=size.units, depth=config.mlp_layers)
-        encoder_class = {"reference": ReferenceImageEncoder, "torchrl": StrideTwoImageEncoder}[
-            config.encoder
-        ]
+        encoder_class = {"reference": ReferenceImageEncoder, "torchrl": StrideTwoImageEncoder}[config.encoder]
         return encoder_class(
             in_channels=self.observation_shape[0],
             depth=size.cnn_depth,
@@ -284,9 +290,7 @@ class DreamerNets(nn.Module):
             prior_shape=torch.Size([self.state_dim]),
             belief_shape=torch.Size([self.belief_dim]),
         )
-        env.observation_spec = Composite(
-            state=Unbounded(self.state_dim), belief=Unbounded(self.belief_dim)
-        )
+        env.observation_spec = Composite(state=Unbounded(self.state_dim), belief=Unbounded(self.belief_dim))
         env.state_spec = env.observation_spec.clone()
         env.action_spec = self.action_space.spec()
         env.reward_spec = Unbounded((1,))

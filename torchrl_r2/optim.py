@@ -45,6 +45,7 @@ buffer once. ``torch.save`` of one part alone, e.g. ``actor.state_dict()``, stor
 views' whole buffer; save ``{k: v.clone() for k, v in part.state_dict().items()}``
 to keep such a file small.
 """
+
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable
@@ -173,8 +174,11 @@ class LaProp(torch.optim.Optimizer):
                 if not with_grad:
                     continue
                 bucket = self._flat_bucket((index, *key), parameters)
-                if bucket is not None and bucket.holds(parameters) and len(with_grad) == len(parameters) and not any(
-                    p.grad.is_sparse for p in parameters
+                if (
+                    bucket is not None
+                    and bucket.holds(parameters)
+                    and len(with_grad) == len(parameters)
+                    and not any(p.grad.is_sparse for p in parameters)
                 ):
                     self._update_flat(bucket, group, lr, step)
                 else:
@@ -304,18 +308,24 @@ class _FlatBucket:
         """
         moments = self._moments
         names = ("exp_avg", "exp_avg_sq")
-        if moments is not None and moments[0].dtype == dtype and all(
-            all(name in state for state in states)
-            and self._aliases([state[name] for state in states], flat, self.numels)
-            for name, flat in zip(names, moments)
+        if (
+            moments is not None
+            and moments[0].dtype == dtype
+            and all(
+                all(name in state for state in states)
+                and self._aliases([state[name] for state in states], flat, self.numels)
+                for name, flat in zip(names, moments)
+            )
         ):
             return moments
         moments = []
         for name in names:
-            flat = torch.cat([
-                state[name].to(dtype).reshape(-1) if name in state else p.new_zeros(p.numel(), dtype=dtype)
-                for state, p in zip(states, self.parameters)
-            ])
+            flat = torch.cat(
+                [
+                    state[name].to(dtype).reshape(-1) if name in state else p.new_zeros(p.numel(), dtype=dtype)
+                    for state, p in zip(states, self.parameters)
+                ]
+            )
             for state, view in zip(states, self._point(self.parameters, flat)):
                 state[name] = view
             moments.append(flat)

@@ -12,6 +12,7 @@ of every run config) therefore asks the device; ``True`` and ``False`` force it.
 The rule is :func:`resolve_mixed_precision`; :func:`native_bf16` is the probe, which
 tests replace to check both answers.
 """
+
 from __future__ import annotations
 
 import platform

@@ -6,6 +6,7 @@ kernels of one update to the phases by these names (and by the optimiser's own
 ``Optimizer.step#...`` scope). Outside a profiler a scope costs about a microsecond,
 and under ``torch.compile`` it is traced as a profiler annotation, not a graph break.
 """
+
 from __future__ import annotations
 
 import torch

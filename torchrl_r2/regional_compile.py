@@ -34,6 +34,7 @@ first update compiles the cells in about 40-50 s cold (seconds with Inductor's o
 cache); the update then takes 0.89x the eager time at "tiny" (fp32), 0.73x for the
 cpu_demo's learner (bf16, stride-2 encoder) and 0.85x at 12M.
 """
+
 from __future__ import annotations
 
 import importlib
@@ -133,9 +134,7 @@ def compile_cells(module: nn.Module, **options) -> list[nn.Module]:
     """
     cells = find_cells(module)
     if not cells:
-        raise ValueError(
-            f"{type(module).__name__} holds no R2RSSMRollout or ImaginationActorLoss; nothing to compile."
-        )
+        raise ValueError(f"{type(module).__name__} holds no R2RSSMRollout or ImaginationActorLoss; nothing to compile.")
     options.setdefault("dynamic", False)
     cells += fuse_norm_activations(module)
     for cell in cells:

@@ -10,6 +10,7 @@ name raises one ``ValueError`` that lists the registered names.
 
 This module imports nothing of the package.
 """
+
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -104,8 +105,9 @@ class Registry(Mapping[str, T], Generic[T]):
             ValueError: an empty name, a taken one without ``replace``, or what the registry's ``check`` refuses.
         """
         if not isinstance(entry, self.kind):
-            raise TypeError(f"{self.label.format('...')}: an entry must be a {self.kind.__name__}, "
-                            f"got {type(entry).__name__}.")
+            raise TypeError(
+                f"{self.label.format('...')}: an entry must be a {self.kind.__name__}, got {type(entry).__name__}."
+            )
         if self._check is not None:
             self._check(entry, self)
         name = getattr(entry, "name", None)

@@ -1,4 +1,5 @@
 """Synthetic replay batches with the learner's exact schema (tests, benchmarks, demos)."""
+
 from __future__ import annotations
 
 import torch

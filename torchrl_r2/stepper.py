@@ -24,6 +24,7 @@ The stepper runs one target updater after each optimiser step;
 :class:`TargetUpdaters` chains several (the slow critic's ``SoftUpdate`` and,
 for DreamerPro, :class:`~torchrl_r2.objectives.DreamerProUpdater`).
 """
+
 from __future__ import annotations
 
 from collections.abc import Iterable
@@ -142,13 +143,9 @@ class R2DreamerStepper(OptimizationStepperHooks):
         which every replay rewrites, so it still reads the current update's values.
         """
         reference = sample.get(self.loss_module.in_keys[0])
-        with torch.autocast(
-            device_type=reference.device.type, dtype=torch.bfloat16, enabled=self.mixed_precision
-        ):
+        with torch.autocast(device_type=reference.device.type, dtype=torch.bfloat16, enabled=self.mixed_precision):
             losses = self.loss_module(sample)
-            total = sum(
-                value for key, value in losses.items() if isinstance(key, str) and key.startswith("loss_")
-            )
+            total = sum(value for key, value in losses.items() if isinstance(key, str) and key.startswith("loss_"))
         # Eagerly the gradients are dropped rather than zeroed (no zero_ per tensor, and the
         # backward pass stores each gradient instead of adding it to zeros); a compiled or
         # CUDA-graphed step keeps TorchRL's zeroing, whose gradient tensors the capture reuses.
@@ -166,9 +163,7 @@ class R2DreamerStepper(OptimizationStepperHooks):
             raise ValueError("A guarded R2DreamerStepper is driven by agent.update (trainer=None).")
         # What the forward pass may move (the return normaliser): target copies (slow critic,
         # DreamerPro's EMA encoder) change only in target updaters, which a skipped update never runs.
-        buffers = [
-            b for name, b in self.loss_module.named_buffers() if b.is_floating_point() and "target_" not in name
-        ]
+        buffers = [b for name, b in self.loss_module.named_buffers() if b.is_floating_point() and "target_" not in name]
         self._save_buffers(buffers)
         self._update = update = _GuardedUpdate(sub_batch.select(*self.loss_module.in_keys, strict=False))
         try:
@@ -202,8 +197,10 @@ class R2DreamerStepper(OptimizationStepperHooks):
 
     def _save_buffers(self, buffers: list[torch.Tensor]) -> None:
         saved = self._saved_buffers
-        if saved is None or len(saved) != len(buffers) or any(
-            s.shape != b.shape or s.device != b.device for s, b in zip(saved, buffers)
+        if (
+            saved is None
+            or len(saved) != len(buffers)
+            or any(s.shape != b.shape or s.device != b.device for s, b in zip(saved, buffers))
         ):
             self._saved_buffers = [b.detach().clone() for b in buffers]
         else:
@@ -243,8 +240,6 @@ class TargetUpdaters:
         """Restore :meth:`state_dict` output (same number of updaters)."""
         states = state_dict["updaters"]
         if len(states) != len(self.updaters):
-            raise ValueError(
-                f"state_dict holds {len(states)} updater states, this chain has {len(self.updaters)}."
-            )
+            raise ValueError(f"state_dict holds {len(states)} updater states, this chain has {len(self.updaters)}.")
         for updater, state in zip(self.updaters, states):
             updater.load_state_dict(state)

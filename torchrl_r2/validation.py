@@ -5,6 +5,7 @@ The checks read metadata only (keys, shapes, dtypes, devices), so they cost
 microseconds and no host sync. The public losses and :meth:`R2DreamerAgent.update`
 run them on every call, before any network runs.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -86,7 +87,7 @@ def check_entries(
             raise KeyError(f"{owner}: entry {name} is missing; the input has {present}.")
         if not isinstance(value, torch.Tensor):
             raise TypeError(f"{owner}: entry {name} must be a tensor; got {type(value).__name__}.")
-        trailing = tuple(value.shape[len(batch):])
+        trailing = tuple(value.shape[len(batch) :])
         if shapes is not None and trailing not in [tuple(s) for s in shapes]:
             allowed = " or ".join(_shape_text(batch, tuple(s)) for s in shapes)
             raise ValueError(f"{owner}: entry {name} must be {allowed}; got {list(value.shape)}.")
@@ -203,9 +204,7 @@ def check_env_settings(image_size: object, action_repeat: object, time_limit: ob
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise ValueError(f"{name} must be a positive int; got {value!r}.")
     if isinstance(time_limit, bool) or not isinstance(time_limit, int) or time_limit < action_repeat:
-        raise ValueError(
-            f"time_limit must be an int >= action_repeat ({action_repeat}) frames; got {time_limit!r}."
-        )
+        raise ValueError(f"time_limit must be an int >= action_repeat ({action_repeat}) frames; got {time_limit!r}.")
 
 
 def check_positive_int(name: str, value: object) -> None:
@@ -260,8 +259,7 @@ def check_image_size(name: str, height: int, width: int, num_stages: int) -> Non
     factor = 2**num_stages
     if height % factor or width % factor:
         raise ValueError(
-            f"{name}: height and width must be divisible by 2 ** len(mults) = {factor}, "
-            f"got {height}x{width}."
+            f"{name}: height and width must be divisible by 2 ** len(mults) = {factor}, got {height}x{width}."
         )
 
 

@@ -28,6 +28,7 @@
   finds ``torchrl_r2.objectives.BarlowTwinsWorldModelLoss``); one to a
   ``torchrl_r2`` name that does not exist is a warning.
 """
+
 from __future__ import annotations
 
 import ast
@@ -139,7 +140,7 @@ class ConfigFields(SphinxDirective):
                         location=location,
                     )
                 # The default has its own column; keep any explanation that follows it.
-                if text[stated.end():].strip() in ("", "."):
+                if text[stated.end() :].strip() in ("", "."):
                     text = text[: stated.start()].rstrip()
             shown = "(required)" if default is dataclasses.MISSING else f"``{written.get(field.name, repr(default))}``"
             rows.append((f"``{field.name}``", f"``{field.type}``", shown, text))
@@ -171,8 +172,12 @@ class MethodSettings(SphinxDirective):
         lines: list[str] = []
         for method in METHODS.values():
             settings = method.settings
-            lines += [f".. rubric:: ``model/method={method.name}`` ({method.title})", "",
-                      f".. config-fields:: {settings.__module__}.{settings.__name__}", ""]
+            lines += [
+                f".. rubric:: ``model/method={method.name}`` ({method.title})",
+                "",
+                f".. config-fields:: {settings.__module__}.{settings.__name__}",
+                "",
+            ]
         container = nodes.container()
         self.state.nested_parse(StringList(lines, source="<method-settings>"), self.content_offset, container)
         return container.children
@@ -192,9 +197,13 @@ class YamlFiles(SphinxDirective):
         for file in files:
             self.env.note_dependency(str(file))
             relative = file.relative_to(folder).as_posix()
-            lines += [f".. rubric:: ``{relative}``", "",
-                      f".. literalinclude:: {(Path(self.arguments[0]) / relative).as_posix()}",
-                      "   :language: yaml", ""]
+            lines += [
+                f".. rubric:: ``{relative}``",
+                "",
+                f".. literalinclude:: {(Path(self.arguments[0]) / relative).as_posix()}",
+                "   :language: yaml",
+                "",
+            ]
         container = nodes.container()
         self.state.nested_parse(StringList(lines, source="<yaml-files>"), self.content_offset, container)
         return container.children
@@ -443,12 +452,15 @@ def constructor_signature(app: Sphinx, what: str, name: str, obj: object, option
     if tree is not None:
         arguments = tree.body[0].args
         positional = arguments.posonlyargs + arguments.args
-        written = dict(zip([a.arg for a in positional[len(positional) - len(arguments.defaults):]], arguments.defaults))
+        written = dict(
+            zip([a.arg for a in positional[len(positional) - len(arguments.defaults) :]], arguments.defaults)
+        )
         written.update({a.arg: d for a, d in zip(arguments.kwonlyargs, arguments.kw_defaults) if d is not None})
         dedented = textwrap.dedent(source)
         parameters = [
             p.replace(default=_SourceText(ast.get_source_segment(dedented, written[p.name])))
-            if p.name in written else p
+            if p.name in written
+            else p
             for p in parameters
         ]
     return stringify_signature(inspect.Signature(parameters), show_return_annotation=False), return_annotation

@@ -17,22 +17,21 @@ import torchrl  # noqa: E402,F401  (torchrl before dm_control)
 pytest.importorskip("dm_control")
 
 from matplotlib.image import imread  # noqa: E402
-
-from torchrl_r2 import R2DreamerConfig  # noqa: E402
-from torchrl_r2.settings import BarlowTwinsSettings, DreamerProSettings  # noqa: E402
 from torchrl.collectors import Collector  # noqa: E402
 from torchrl.envs.utils import ExplorationType, set_exploration_type  # noqa: E402
 
+from torchrl_r2 import R2DreamerConfig  # noqa: E402
 from torchrl_r2.analysis import export, figures, load_policy, make_policy_env, saliency  # noqa: E402
 from torchrl_r2.analysis.runs import configs_from_saved, load_agent, read_eval_history  # noqa: E402
+from torchrl_r2.settings import BarlowTwinsSettings, DreamerProSettings  # noqa: E402
 from torchrl_r2.training import (  # noqa: E402
     CheckpointSettings,
     EvalSettings,
     LoggerSettings,
-    RunEnvSettings,
     RunConfig,
-    TrainSettings,
+    RunEnvSettings,
     Trainer,
+    TrainSettings,
 )
 from torchrl_r2.training.checkpoint import resolve_checkpoint  # noqa: E402
 from torchrl_r2.training.safe_load import ArtefactError  # noqa: E402
@@ -43,8 +42,9 @@ def finished_run(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("runs") / "reacher_easy_seed3"
     train = RunConfig(
         env=RunEnvSettings(task="reacher_easy", image_size=32, time_limit=20, num_envs=1),
-        train=TrainSettings(steps=40, steps_per_collect=10, batch_size=2, batch_length=4, train_ratio=8,
-                            replay_capacity=100),
+        train=TrainSettings(
+            steps=40, steps_per_collect=10, batch_size=2, batch_length=4, train_ratio=8, replay_capacity=100
+        ),
         eval=EvalSettings(every=20, episodes=1, video_every=0),
         logger=LoggerSettings(log_every=40, backend="none"),
         checkpoint=CheckpointSettings(every=40),
@@ -79,13 +79,22 @@ def test_load_agent_reads_a_checkpoint_saved_with_flat_method_settings(finished_
     model = saved["state"]["config"]["model"]
     barlow, weights = model.pop("method"), model.pop("loss_weights")
     model.pop("method_modules")
-    model.update(rep_loss=barlow.pop("name"), lambda_barlow=barlow["lambda_barlow"],
-                 redundancy_weight=barlow["redundancy_weight"], barlow_eps=barlow["eps"], lambda_infonce=1.0,
-                 lambda_reconstruction=1.0, dreamer_pro_shift=3, prototype_temperature=0.1, num_prototypes=2500,
-                 lambda_reward=weights["loss_model_reward"], lambda_continue=weights["loss_model_continue"],
-                 lambda_dynamic=weights["loss_model_dynamic"],
-                 lambda_representation=weights["loss_model_representation"],
-                 replay_value_weight=weights["loss_replay_value"])
+    model.update(
+        rep_loss=barlow.pop("name"),
+        lambda_barlow=barlow["lambda_barlow"],
+        redundancy_weight=barlow["redundancy_weight"],
+        barlow_eps=barlow["eps"],
+        lambda_infonce=1.0,
+        lambda_reconstruction=1.0,
+        dreamer_pro_shift=3,
+        prototype_temperature=0.1,
+        num_prototypes=2500,
+        lambda_reward=weights["loss_model_reward"],
+        lambda_continue=weights["loss_model_continue"],
+        lambda_dynamic=weights["loss_model_dynamic"],
+        lambda_representation=weights["loss_model_representation"],
+        replay_value_weight=weights["loss_replay_value"],
+    )
     torch.save(saved, checkpoint / "state.pt")
     agent, loaded, _ = load_agent(checkpoint)
     assert loaded == trainer.model_config
@@ -98,25 +107,14 @@ def test_saliency_command(finished_run, tmp_path):
     checkpoint = next((run / "checkpoints").glob("step_*"))
     out = tmp_path / "saliency.png"
     # The same weights through a checkpoint directory and through the run directory.
-    maps = saliency.main(
-        [str(checkpoint), str(run), "--seeds", "0", "3", "--out", str(out), "--scale", "2"]
-    )
-    assert sorted(maps) == sorted(
-        (str(path), seed) for path in (checkpoint, run) for seed in (0, 3)
-    )
+    maps = saliency.main([str(checkpoint), str(run), "--seeds", "0", "3", "--out", str(out), "--scale", "2"])
+    assert sorted(maps) == sorted((str(path), seed) for path in (checkpoint, run) for seed in (0, 3))
     for seed in (0, 3):
         torch.testing.assert_close(maps[(str(checkpoint), seed)], maps[(str(run), seed)])
-    assert not torch.equal(
-        maps[(str(run), 0)], maps[(str(run), 3)]
-    )  # two env seeds, two first frames
+    assert not torch.equal(maps[(str(run), 0)], maps[(str(run), 3)])  # two env seeds, two first frames
     for grid in maps.values():
         # 32x32 frame, stride 5: a 7x7 grid of finite, non-negative, not all zero scores
-        assert (
-            grid.shape == (7, 7)
-            and torch.isfinite(grid).all()
-            and (grid >= 0).all()
-            and grid.max() > 0
-        )
+        assert grid.shape == (7, 7) and torch.isfinite(grid).all() and (grid >= 0).all() and grid.max() > 0
     image = imread(out)
     assert image.ndim == 3 and image.shape[0] > 200 and image.shape[1] > 400
 
@@ -129,10 +127,7 @@ def test_figures_command(finished_run, tmp_path):
     assert aggregate["mean"]["frames"] == [0.0, 20.0, 40.0]
     # One task and one seed: the aggregate is the run's own eval return, with zero spread.
     returns = [entry["return_mean"] for entry in read_eval_history(run)]
-    assert (
-        aggregate["mean"]["mean"] == pytest.approx(returns)
-        and aggregate["median"]["std"] == [0.0] * 3
-    )
+    assert aggregate["mean"]["mean"] == pytest.approx(returns) and aggregate["median"]["std"] == [0.0] * 3
     assert (tmp_path / "tasks.png").is_file() and (tmp_path / "aggregate.png").is_file()
     # The finished run is scored: its final return, normalised by DMC's 1000.
     final = json.loads((run / "summary.json").read_text())["final_eval_return"]
@@ -183,26 +178,63 @@ def test_configs_saved_before_the_maths_options_keep_torchrl_maths():
     old = {"model": {"size": "tiny", "unimix": 0.01}, "train": {"task": "reacher_easy"}}
     model, _ = configs_from_saved(old)
     assert (model.straight_through, model.kl_unimix, model.discount_first_step, model.optimizer) == (
-        "probs", 0.01, False, "torchrl"
+        "probs",
+        0.01,
+        False,
+        "torchrl",
     )
-    new = {"model": {"size": "tiny", "optimizer": "laprop", "straight_through": "gumbel", "kl_unimix": 0.0,
-                     "discount_first_step": True}, "train": {}}
+    new = {
+        "model": {
+            "size": "tiny",
+            "optimizer": "laprop",
+            "straight_through": "gumbel",
+            "kl_unimix": 0.0,
+            "discount_first_step": True,
+        },
+        "train": {},
+    }
     assert configs_from_saved(new)[0] == R2DreamerConfig(size="tiny")
 
 
 def test_configs_saved_with_flat_method_settings_map_onto_the_method():
     flat = {
-        "size": "tiny", "rep_loss": "dreamerpro", "lambda_barlow": 0.1, "redundancy_weight": 1e-3, "barlow_eps": 1e-6,
-        "lambda_reconstruction": 2.0, "lambda_infonce": 0.5, "lambda_swav": 0.9, "lambda_temporal": 0.8,
-        "lambda_norm": 0.7, "num_prototypes": 64, "prototype_dim": 8, "prototype_temperature": 0.2, "sinkhorn_eps": 0.1,
-        "sinkhorn_iterations": 4, "freeze_prototypes_updates": 5, "target_encoder_tau": 0.1, "dreamer_pro_shift": 2,
-        "prototype_warm_up": 0, "optimizer": "laprop", "straight_through": "gumbel", "kl_unimix": 0.0,
+        "size": "tiny",
+        "rep_loss": "dreamerpro",
+        "lambda_barlow": 0.1,
+        "redundancy_weight": 1e-3,
+        "barlow_eps": 1e-6,
+        "lambda_reconstruction": 2.0,
+        "lambda_infonce": 0.5,
+        "lambda_swav": 0.9,
+        "lambda_temporal": 0.8,
+        "lambda_norm": 0.7,
+        "num_prototypes": 64,
+        "prototype_dim": 8,
+        "prototype_temperature": 0.2,
+        "sinkhorn_eps": 0.1,
+        "sinkhorn_iterations": 4,
+        "freeze_prototypes_updates": 5,
+        "target_encoder_tau": 0.1,
+        "dreamer_pro_shift": 2,
+        "prototype_warm_up": 0,
+        "optimizer": "laprop",
+        "straight_through": "gumbel",
+        "kl_unimix": 0.0,
         "discount_first_step": True,
     }
     model, _ = configs_from_saved({"model": flat, "train": {}})
     assert model.method == DreamerProSettings(
-        lambda_swav=0.9, lambda_temporal=0.8, lambda_norm=0.7, num_prototypes=64, prototype_dim=8, temperature=0.2,
-        sinkhorn_eps=0.1, sinkhorn_iterations=4, freeze_prototypes_updates=5, target_encoder_tau=0.1, shift=2,
+        lambda_swav=0.9,
+        lambda_temporal=0.8,
+        lambda_norm=0.7,
+        num_prototypes=64,
+        prototype_dim=8,
+        temperature=0.2,
+        sinkhorn_eps=0.1,
+        sinkhorn_iterations=4,
+        freeze_prototypes_updates=5,
+        target_encoder_tau=0.1,
+        shift=2,
         warm_up=0,
     )
     barlow, _ = configs_from_saved({"model": {**flat, "rep_loss": "r2dreamer"}, "train": {}})
@@ -211,12 +243,21 @@ def test_configs_saved_with_flat_method_settings_map_onto_the_method():
     assert configs_from_saved({"model": dataclasses.asdict(model), "train": {}})[0] == model
 
 
-@pytest.mark.parametrize(("change", "message"), [
-    ("shape", r"'loss_module\.model_loss\.world_model\.module\.0\.module\.layers\.0\.weight' is float32 \(1, 2\); "
-              r"the model expects float32 \(.*\)"),
-    ("dtype", r"'loss_module\.model_loss\.world_model\.module\.0\.module\.layers\.0\.weight' is float64 .*; "
-              r"the model expects float32"),
-])
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (
+            "shape",
+            r"'loss_module\.model_loss\.world_model\.module\.0\.module\.layers\.0\.weight' is float32 \(1, 2\); "
+            r"the model expects float32 \(.*\)",
+        ),
+        (
+            "dtype",
+            r"'loss_module\.model_loss\.world_model\.module\.0\.module\.layers\.0\.weight' is float64 .*; "
+            r"the model expects float32",
+        ),
+    ],
+)
 def test_load_agent_names_a_tensor_that_does_not_fit_the_model(finished_run, tmp_path, change, message):
     run, _ = finished_run
     checkpoint = tmp_path / "step_changed"
@@ -263,7 +304,9 @@ class TestPolicyFile:
         run, trainer = finished_run
         content = torch.load(policy_file, weights_only=True)  # no code can run, no allowlist needed
         assert (content["kind"], content["format"], sorted(content["weights"])) == (
-            "torchrl_r2.policy", 1, ["actor", "encoder", "posterior", "prior"]
+            "torchrl_r2.policy",
+            1,
+            ["actor", "encoder", "posterior", "prior"],
         )
         assert content["config"]["env"]["task"] == "reacher_easy" and content["frames"] == trainer.frames
         checkpoint = sum(p.stat().st_size for p in resolve_checkpoint(run).rglob("*") if p.is_file())
@@ -287,8 +330,9 @@ class TestPolicyFile:
         torch.testing.assert_close(actions[1], actions[0], rtol=0, atol=0)
 
     def test_a_users_collector_runs_it(self, policy_file):
-        collector = Collector(partial(make_policy_env, policy_file), load_policy(policy_file),
-                              frames_per_batch=6, total_frames=6)
+        collector = Collector(
+            partial(make_policy_env, policy_file), load_policy(policy_file), frames_per_batch=6, total_frames=6
+        )
         try:
             (batch,) = list(collector)
         finally:

@@ -45,9 +45,7 @@ def _write_run(root, method, task, seed, frames, returns, **model):
         "train": {"task": task, "seed": seed},
     }
     (run / "config.json").write_text(json.dumps(config))
-    lines = [
-        {"frames": f, "returns": [r], "return_mean": float(r)} for f, r in zip(frames, returns)
-    ]
+    lines = [{"frames": f, "returns": [r], "return_mean": float(r)} for f, r in zip(frames, returns)]
     (run / "eval.jsonl").write_text("".join(json.dumps(line) + "\n" for line in lines))
     return run
 
@@ -97,18 +95,13 @@ class TestAggregation:
         assert task_curves(_curves(runs_root), points=3)[("r2dreamer", "task_a")].seeds == [0, 1, 2]
 
     def test_no_common_seed(self):
-        curves = [
-            RunCurve("m", task, seed, np.array([0.0, 1.0]), np.zeros(2))
-            for task, seed in [("a", 0), ("b", 1)]
-        ]
+        curves = [RunCurve("m", task, seed, np.array([0.0, 1.0]), np.zeros(2)) for task, seed in [("a", 0), ("b", 1)]]
         with pytest.raises(ValueError, match="method 'm': no seed ran on every task"):
             aggregate_curves(curves)
 
     def test_duplicate_run_is_an_error(self, runs_root, tmp_path):
         _write_run(tmp_path / "copy", "r2dreamer", "task_a", 0, [0, 10], [0, 1])
-        with pytest.raises(
-            ValueError, match="two runs for method 'r2dreamer', task 'task_a', seed 0"
-        ):
+        with pytest.raises(ValueError, match="two runs for method 'r2dreamer', task 'task_a', seed 0"):
             task_curves(_curves(runs_root) + _curves(tmp_path / "copy"))
 
     def test_grid_never_extrapolates(self):
@@ -150,20 +143,13 @@ class TestReading:
 class TestCommand:
     def test_writes_figures_and_numbers(self, runs_root, tmp_path):
         out = tmp_path / "figures"
-        summary = main(
-            [str(runs_root), "--out", str(out), "--points", "3", "--label", "dreamer=DreamerV3"]
-        )
+        summary = main([str(runs_root), "--out", str(out), "--points", "3", "--label", "dreamer=DreamerV3"])
         for name in ("tasks.png", "aggregate.png"):
             image = imread(out / name)
             assert image.ndim == 3 and image.shape[0] > 100 and image.std() > 0
         saved = json.loads((out / "curves.json").read_text())
         assert saved == summary
         assert sorted(saved["aggregate"]) == ["DreamerV3", "r2dreamer"]
-        np.testing.assert_allclose(
-            saved["aggregate"]["r2dreamer"]["median"]["mean"], AGGREGATE_MEDIAN
-        )
+        np.testing.assert_allclose(saved["aggregate"]["r2dreamer"]["median"]["mean"], AGGREGATE_MEDIAN)
         np.testing.assert_allclose(saved["tasks"]["task_a"]["r2dreamer"]["std"], [0, 5, 10])
-        assert (
-            sorted(saved["tasks"]["task_a"]) == ["DreamerV3", "r2dreamer"]
-            and len(saved["runs"]) == 8
-        )
+        assert sorted(saved["tasks"]["task_a"]) == ["DreamerV3", "r2dreamer"] and len(saved["runs"]) == 8

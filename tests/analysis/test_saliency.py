@@ -9,7 +9,7 @@ from tensordict import TensorDict
 from torch import nn
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from torchrl_r2 import R2DreamerConfig
+from torchrl_r2 import DreamerNets, R2DreamerConfig
 from torchrl_r2.analysis.policy import FirstStepPolicy
 from torchrl_r2.analysis.saliency import (
     gaussian_blur,
@@ -19,7 +19,6 @@ from torchrl_r2.analysis.saliency import (
     overlay,
     upsample_saliency,
 )
-from torchrl_r2 import DreamerNets
 
 
 def _numpy_mask(i: int, j: int, height: int, width: int, sigma: float) -> np.ndarray:
@@ -77,9 +76,7 @@ class TestMasksAndBlur:
         sigma = 5.0
         mask = gaussian_masks(torch.tensor([[40.0, 40.0]], dtype=torch.float64), 81, 81, sigma)[0]
         assert mask[40, 40] == 1.0 and mask.max() == 1.0 and (mask > 0).all()
-        torch.testing.assert_close(
-            mask.sum(), torch.tensor(2 * math.pi * sigma**2, dtype=torch.float64)
-        )
+        torch.testing.assert_close(mask.sum(), torch.tensor(2 * math.pi * sigma**2, dtype=torch.float64))
         torch.testing.assert_close(mask, mask.flip(0))
         torch.testing.assert_close(mask, mask.T)
 
@@ -92,9 +89,7 @@ class TestMasksAndBlur:
     @pytest.mark.parametrize("sigma", [0.7, 3.0])
     def test_blur_matches_dense_kernel(self, sigma):
         image = torch.rand(2, 13, 10, dtype=torch.float64)
-        np.testing.assert_allclose(
-            gaussian_blur(image, sigma).numpy(), _numpy_blur(image.numpy(), sigma), atol=1e-12
-        )
+        np.testing.assert_allclose(gaussian_blur(image, sigma).numpy(), _numpy_blur(image.numpy(), sigma), atol=1e-12)
 
     def test_blur_rejects_integers(self):
         with pytest.raises(TypeError, match="float tensor, got torch.uint8"):
@@ -106,9 +101,7 @@ class TestOcclusionSaliency:
         height, width, stride, sigma, blur_sigma = 14, 11, 3, 2.0, 1.5
         policy = _toy_policy(height, width)
         frame = torch.rand(3, height, width, dtype=torch.float64)
-        saliency = occlusion_saliency(
-            policy, frame, stride=stride, sigma=sigma, blur_sigma=blur_sigma
-        )
+        saliency = occlusion_saliency(policy, frame, stride=stride, sigma=sigma, blur_sigma=blur_sigma)
         # The formula, one occlusion position at a time.
         image = frame.numpy()
         blurred = _numpy_blur(image, blur_sigma)
@@ -153,18 +146,12 @@ class TestOcclusionSaliency:
     def test_uint8_frames_are_scaled_to_unit_range(self):
         policy = _toy_policy(10, 10).float()
         frame = torch.randint(0, 256, (3, 10, 10), dtype=torch.uint8)
-        torch.testing.assert_close(
-            occlusion_saliency(policy, frame), occlusion_saliency(policy, frame.float() / 255)
-        )
+        torch.testing.assert_close(occlusion_saliency(policy, frame), occlusion_saliency(policy, frame.float() / 255))
 
     def test_bad_input(self):
-        with pytest.raises(
-            ValueError, match=r"frame must have shape \(C, H, W\), got \(1, 3, 8, 8\)"
-        ):
+        with pytest.raises(ValueError, match=r"frame must have shape \(C, H, W\), got \(1, 3, 8, 8\)"):
             occlusion_saliency(lambda x: x, torch.rand(1, 3, 8, 8))
-        with pytest.raises(
-            ValueError, match=r"policy must map \(N, C, H, W\) frames to \(N, ...\)"
-        ):
+        with pytest.raises(ValueError, match=r"policy must map \(N, C, H, W\) frames to \(N, ...\)"):
             occlusion_saliency(lambda x: x[:1].flatten(1), torch.rand(3, 8, 8))
 
 
@@ -172,23 +159,17 @@ class TestUpsample:
     def test_bilinear_between_grid_pixels_and_held_after(self):
         grid = torch.tensor([[0.0, 3.0], [6.0, 9.0]])
         full = upsample_saliency(grid, 5, 5, stride=3)
-        expected = torch.tensor(
-            [[0.0, 1, 2, 3, 3], [2, 3, 4, 5, 5], [4, 5, 6, 7, 7], [6, 7, 8, 9, 9], [6, 7, 8, 9, 9]]
-        )
+        expected = torch.tensor([[0.0, 1, 2, 3, 3], [2, 3, 4, 5, 5], [4, 5, 6, 7, 7], [6, 7, 8, 9, 9], [6, 7, 8, 9, 9]])
         torch.testing.assert_close(full, expected)
 
     def test_overlay_keeps_the_frame_where_the_map_is_zero(self):
         frame = np.random.default_rng(0).integers(0, 256, (4, 4, 3), dtype=np.uint8)
-        np.testing.assert_array_equal(
-            overlay(frame, np.zeros((4, 4)), scale=3), frame.repeat(3, 0).repeat(3, 1)
-        )
+        np.testing.assert_array_equal(overlay(frame, np.zeros((4, 4)), scale=3), frame.repeat(3, 0).repeat(3, 1))
 
 
 def _pixel_nets(**config) -> DreamerNets:
     torch.manual_seed(0)
-    return DreamerNets(
-        R2DreamerConfig(size="tiny", **config), action_dim=2, observation_shape=(3, 16, 16)
-    )
+    return DreamerNets(R2DreamerConfig(size="tiny", **config), action_dim=2, observation_shape=(3, 16, 16))
 
 
 class TestFirstStepPolicy:
@@ -219,9 +200,7 @@ class TestFirstStepPolicy:
             assert acting["belief"].abs().min() > 0
             acting = acting["action"]
             for latent in ("mode", "probs"):
-                torch.testing.assert_close(
-                    FirstStepPolicy(nets, latent)(frames.float() / 255), acting
-                )
+                torch.testing.assert_close(FirstStepPolicy(nets, latent)(frames.float() / 255), acting)
 
     def test_deterministic_and_image_dependent(self):
         policy = FirstStepPolicy(_pixel_nets())

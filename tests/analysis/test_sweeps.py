@@ -3,6 +3,7 @@
 Each sweep is two tiny proprio runs of the recipe (``sweep=dmc_vision`` narrowed on the command
 line, 200 frames each), launched as ``python examples/r2dreamer_dmc.py -m ...`` in a subprocess.
 """
+
 from __future__ import annotations
 
 import csv
@@ -28,23 +29,47 @@ SCRIPT = ROOT / "examples" / "r2dreamer_dmc.py"
 #: Two jobs of a few seconds each: cartpole_balance from its state vector, the tiny model, 200 frames,
 #: a checkpoint every 100 frames, evaluations at frame 0 and at the end only.
 TINY = [
-    "sweep=dmc_vision", "env.task=cartpole_balance", "model/method=r2dreamer", "seed=0,1", "device=cpu",
-    "env.from_pixels=false", "env.num_envs=1", "env.time_limit=40", "model.size=tiny", "model.warmup_updates=0",
-    "train.steps=200", "train.batch_size=2", "train.batch_length=8", "train.steps_per_collect=10",
-    "train.train_ratio=2", "train.replay_capacity=1000", "eval.every=1000", "eval.episodes=1",
-    "eval.final_episodes=1", "eval.video_every=0", "checkpoint.every=100", "logger.backend=none", "threads=1",
+    "sweep=dmc_vision",
+    "env.task=cartpole_balance",
+    "model/method=r2dreamer",
+    "seed=0,1",
+    "device=cpu",
+    "env.from_pixels=false",
+    "env.num_envs=1",
+    "env.time_limit=40",
+    "model.size=tiny",
+    "model.warmup_updates=0",
+    "train.steps=200",
+    "train.batch_size=2",
+    "train.batch_length=8",
+    "train.steps_per_collect=10",
+    "train.train_ratio=2",
+    "train.replay_capacity=1000",
+    "eval.every=1000",
+    "eval.episodes=1",
+    "eval.final_episodes=1",
+    "eval.video_every=0",
+    "checkpoint.every=100",
+    "logger.backend=none",
+    "threads=1",
     "progress=false",
 ]
 
 
 def _sweep(sweep_dir: Path, *launcher: str) -> subprocess.CompletedProcess:
     env = {
-        **os.environ, "PYTHONPATH": f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}",
-        "OMP_NUM_THREADS": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
+        **os.environ,
+        "PYTHONPATH": f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}",
+        "OMP_NUM_THREADS": "1",
+        "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
     }
     result = subprocess.run(
         [sys.executable, str(SCRIPT), "-m", *launcher, f"hydra.sweep.dir={sweep_dir}", *TINY],
-        capture_output=True, text=True, timeout=400, env=env, cwd=sweep_dir.parent,
+        capture_output=True,
+        text=True,
+        timeout=400,
+        env=env,
+        cwd=sweep_dir.parent,
     )
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     return result
@@ -86,7 +111,11 @@ def test_the_figures_command_scores_the_sweep(submitit_sweep, tmp_path):
     with open(out / "scores.csv") as handle:
         (row,) = list(csv.DictReader(handle))
     assert (row["suite"], row["task"], row["method"], row["runs"], row["seeds"]) == (
-        "dmc", "cartpole_balance", "r2dreamer", "2", "0 1"
+        "dmc",
+        "cartpole_balance",
+        "r2dreamer",
+        "2",
+        "0 1",
     )
     assert float(row["mean"]) == pytest.approx(np.mean(finals))
     assert float(row["std"]) == pytest.approx(np.std(finals))
@@ -147,6 +176,10 @@ def test_rerunning_the_sweep_skips_finished_runs_and_resumes_the_interrupted_one
 def test_a_local_ray_cluster_sweep(tmp_path):
     pytest.importorskip("hydra_plugins.hydra_ray_launcher")
     sweep_dir = tmp_path / "dmc_vision"
-    _sweep(sweep_dir, "hydra/launcher=ray", "+hydra.launcher.ray.init.num_cpus=2",
-           "+hydra.launcher.ray.init.include_dashboard=false")
+    _sweep(
+        sweep_dir,
+        "hydra/launcher=ray",
+        "+hydra.launcher.ray.init.num_cpus=2",
+        "+hydra.launcher.ray.init.include_dashboard=false",
+    )
     _check_finished(sweep_dir)

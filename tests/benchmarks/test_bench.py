@@ -3,20 +3,20 @@ from __future__ import annotations
 import json
 import platform
 import re
-from functools import partial
 import sys
+from functools import partial
 from pathlib import Path
 
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
 
+import torch  # noqa: E402
+
 import bench_train  # noqa: E402
 import bench_update  # noqa: E402
-import op_count  # noqa: E402
-import torch  # noqa: E402
 import check_regression  # noqa: E402
-
+import op_count  # noqa: E402
 
 #: The machine every fake measurement reports, and its baseline key.
 FAKE_MACHINE = {"cpu_model": "fake", "cpu_capability": "AVX2", "native_bf16": False}
@@ -58,8 +58,9 @@ def _fake_count(total: int):
     return count_ops
 
 
-def _write_baseline(path: Path, ratios: dict, tolerance: float = 0.25, key: str = FAKE_KEY,
-                    machine: dict = FAKE_MACHINE) -> Path:
+def _write_baseline(
+    path: Path, ratios: dict, tolerance: float = 0.25, key: str = FAKE_KEY, machine: dict = FAKE_MACHINE
+) -> Path:
     entry = {"ratios": ratios, "measured_on": dict(machine)}
     path.write_text(json.dumps({"tolerance": tolerance, "machines": {key: entry}}))
     return path
@@ -118,7 +119,13 @@ class TestMeasure:
         real = agent_module.compile_cells  # Dynamo's capture without Inductor's minutes of C++ compile
         monkeypatch.setattr(agent_module, "compile_cells", lambda m, **o: real(m, backend="aot_eager", **o))
         result = bench_update.measure(
-            ("r2dreamer",), size="tiny", batch=2, length=4, horizon=2, rounds=1, warmup=1,
+            ("r2dreamer",),
+            size="tiny",
+            batch=2,
+            length=4,
+            horizon=2,
+            rounds=1,
+            warmup=1,
             compile_update=["off", "regional"],
         )
         assert list(result["methods"]) == ["r2dreamer[off]", "r2dreamer[regional]"]
@@ -141,23 +148,15 @@ class TestMeasure:
 class TestCheckRegression:
     def test_flags_impossible_ratio(self, tmp_path, capsys):
         baseline = _write_baseline(tmp_path / "baseline.json", {"dreamer/r2dreamer": 100.0})
-        status = _main(
-            ["--baseline", str(baseline)], measure=_fake_measure(1.0, 1.5, 0.5)
-        )
+        status = _main(["--baseline", str(baseline)], measure=_fake_measure(1.0, 1.5, 0.5))
         assert status == 1
         error = capsys.readouterr().err
-        assert (
-            "dreamer/r2dreamer" in error
-            and "baseline 100.000" in error
-            and "measured 1.500" in error
-        )
+        assert "dreamer/r2dreamer" in error and "baseline 100.000" in error and "measured 1.500" in error
 
     def test_slower_update_regresses_against_matmul(self, tmp_path, capsys):
         baseline = _write_baseline(tmp_path / "baseline.json", {"r2dreamer/matmul": 2.0})
         # 2.6 > 2.0 * 1.25
-        status = _main(
-            ["--baseline", str(baseline)], measure=_fake_measure(1.3, 2.0, 0.5)
-        )
+        status = _main(["--baseline", str(baseline)], measure=_fake_measure(1.3, 2.0, 0.5))
         assert status == 1
         assert "r2dreamer/matmul: measured 2.600, baseline 2.000" in capsys.readouterr().err
 
@@ -181,18 +180,14 @@ class TestCheckRegression:
         ratios = {"dreamer/r2dreamer": 1.6, "r2dreamer/matmul": 2.0}
         baseline = _write_baseline(tmp_path / "baseline.json", ratios)
         # 1.25 > 1.6 * 0.75 and 2.4 < 2.0 * 1.25
-        assert (
-            _main(
-                ["--baseline", str(baseline)], measure=_fake_measure(1.2, 1.5, 0.5)
-            )
-            == 0
-        )
+        assert _main(["--baseline", str(baseline)], measure=_fake_measure(1.2, 1.5, 0.5)) == 0
 
     def test_update_baseline_round_trip(self, tmp_path):
         path = tmp_path / "baseline.json"
         assert (
             _main(
-                ["--baseline", str(path), "--update-baseline"], measure=_fake_measure(1.0, 1.6, 0.5),
+                ["--baseline", str(path), "--update-baseline"],
+                measure=_fake_measure(1.0, 1.6, 0.5),
                 count_ops=_fake_count(1000),
             )
             == 0
@@ -206,19 +201,9 @@ class TestCheckRegression:
         assert written["tolerance"] == 0.25 and entry["measured_on"]["cpu_model"] == "fake"
         assert entry["measured_on"]["cpu_capability"] == "AVX2" and entry["measured_on"]["native_bf16"] is False
         assert len(entry["measured_on"]["runs"]) == 3
-        assert (
-            _main(
-                ["--baseline", str(path)], measure=_fake_measure(1.0, 1.6, 0.5), count_ops=_fake_count(1000)
-            )
-            == 0
-        )
+        assert _main(["--baseline", str(path)], measure=_fake_measure(1.0, 1.6, 0.5), count_ops=_fake_count(1000)) == 0
         # One kernel more than the committed count is a regression: the bound is exact.
-        assert (
-            _main(
-                ["--baseline", str(path)], measure=_fake_measure(1.0, 1.6, 0.5), count_ops=_fake_count(1001)
-            )
-            == 1
-        )
+        assert _main(["--baseline", str(path)], measure=_fake_measure(1.0, 1.6, 0.5), count_ops=_fake_count(1001)) == 1
 
     def test_the_loop_overhead_bound(self, tmp_path, capsys):
         path = _write_baseline(tmp_path / "baseline.json", {"dreamer/r2dreamer": 1.4})
@@ -247,7 +232,8 @@ class TestCheckRegression:
     def test_update_baseline_keeps_the_other_machines(self, tmp_path):
         path = _write_baseline(tmp_path / "baseline.json", {"dreamer/r2dreamer": 1.4}, key="other")
         _main(
-            ["--baseline", str(path), "--update-baseline"], measure=_fake_measure(1.0, 1.6, 0.5),
+            ["--baseline", str(path), "--update-baseline"],
+            measure=_fake_measure(1.0, 1.6, 0.5),
             count_ops=_fake_count(1000),
         )
         assert set(json.loads(path.read_text())["machines"]) == {"other", FAKE_KEY}
@@ -256,7 +242,9 @@ class TestCheckRegression:
     def _machines(path: Path, **entries) -> Path:
         machines = {
             f"{name} | {isa} | native bf16 {'yes' if bf16 else 'no'}": {
-                "ratios": ratios, "measured_on": {"cpu_model": name, "cpu_capability": isa, "native_bf16": bf16}}
+                "ratios": ratios,
+                "measured_on": {"cpu_model": name, "cpu_capability": isa, "native_bf16": bf16},
+            }
             for name, (isa, bf16, ratios) in entries.items()
         }
         path.write_text(json.dumps({"tolerance": 0.25, "machines": machines}))
@@ -272,8 +260,10 @@ class TestCheckRegression:
         )
         # 2.8 < 2.0 * 1.5: another CPU of the class may read higher
         assert _main(["--baseline", str(path)], measure=_fake_measure(0.7, 0.77, 0.25)) == 0
-        assert "no baseline for 'fake | AVX2 | native bf16 no': unit ratios checked against the highest of " \
+        assert (
+            "no baseline for 'fake | AVX2 | native bf16 no': unit ratios checked against the highest of "
             "class 'AVX2, native bf16 no' x 1.5" in capsys.readouterr().out
+        )
         # a uniform 2x slowdown (2.0 -> 4.0) is caught even here
         assert _main(["--baseline", str(path)], measure=_fake_measure(1.0, 1.1, 0.25)) == 1
         assert "REGRESSION r2dreamer/matmul: measured 4.000, baseline 2.000, above the allowed 3.000" in (
@@ -292,11 +282,17 @@ class TestCheckRegression:
 
     def test_two_cores_behind_one_model_name_are_two_machines(self):
         # A VM's "AMD EPYC" is a Zen 1 or a Zen 3: the x86 family and model keep their entries apart.
-        zen1 = {"cpu_model": "AMD EPYC", "cpu_family_model": "family 23 model 1", "cpu_capability": "AVX2",
-                "native_bf16": False}
+        zen1 = {
+            "cpu_model": "AMD EPYC",
+            "cpu_family_model": "family 23 model 1",
+            "cpu_capability": "AVX2",
+            "native_bf16": False,
+        }
         zen3 = {**zen1, "cpu_family_model": "family 25 model 1"}
-        baseline = {"tolerance": 0.25, "machines": {
-            check_regression.machine_key(zen1): {"ratios": {"cpu_demo/matmul": 4.3}, "measured_on": zen1}}}
+        baseline = {
+            "tolerance": 0.25,
+            "machines": {check_regression.machine_key(zen1): {"ratios": {"cpu_demo/matmul": 4.3}, "measured_on": zen1}},
+        }
         own, note = check_regression.baseline_for(baseline, zen1)
         assert note is None and own["ratios"] == {"cpu_demo/matmul": 4.3}
         checked, note = check_regression.baseline_for(baseline, zen3)
@@ -304,10 +300,13 @@ class TestCheckRegression:
         assert checked["tolerances"]["cpu_demo/matmul"] == check_regression.UNKNOWN_MACHINE_FACTOR - 1
         # an entry measured before families were recorded serves every family of its name and class
         legacy = {**zen1, "cpu_family_model": None}
-        baseline["machines"] = {check_regression.machine_key(legacy): {"ratios": {"cpu_demo/matmul": 5.0},
-                                                                       "measured_on": legacy}}
-        assert check_regression.baseline_for(baseline, zen3) == ({"ratios": {"cpu_demo/matmul": 5.0},
-                                                                  "tolerance": 0.25}, None)
+        baseline["machines"] = {
+            check_regression.machine_key(legacy): {"ratios": {"cpu_demo/matmul": 5.0}, "measured_on": legacy}
+        }
+        assert check_regression.baseline_for(baseline, zen3) == (
+            {"ratios": {"cpu_demo/matmul": 5.0}, "tolerance": 0.25},
+            None,
+        )
 
     def test_machine_info_names_the_x86_family(self):
         family = bench_update.machine_info(torch.device("cpu"))["cpu_family_model"]
@@ -318,8 +317,10 @@ class TestCheckRegression:
 
     def test_the_committed_baseline_has_both_cpu_classes(self):
         committed = json.loads((Path(check_regression.__file__).parent / "baseline.json").read_text())
-        classes = {(e["measured_on"]["cpu_capability"], e["measured_on"]["native_bf16"])
-                   for e in committed["machines"].values()}
+        classes = {
+            (e["measured_on"]["cpu_capability"], e["measured_on"]["native_bf16"])
+            for e in committed["machines"].values()
+        }
         assert ("AVX2", False) in classes and ("AVX512", True) in classes
         for key, entry in committed["machines"].items():
             assert key == check_regression.machine_key(entry["measured_on"])
@@ -332,9 +333,7 @@ class TestCheckRegression:
 
     def test_unknown_baseline_ratio_raises(self):
         with pytest.raises(ValueError, match="baseline ratio 'planet/r2dreamer' is unknown"):
-            check_regression.find_regressions(
-                {}, {"ratios": {"planet/r2dreamer": 1.0}, "tolerance": 0.25}
-            )
+            check_regression.find_regressions({}, {"ratios": {"planet/r2dreamer": 1.0}, "tolerance": 0.25})
 
 
 class TestCountOps:

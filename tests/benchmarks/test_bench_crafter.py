@@ -1,4 +1,5 @@
 """benchmarks/bench_env.py --task crafter_reward: its JSON."""
+
 from __future__ import annotations
 
 import json
@@ -25,4 +26,3 @@ def test_bench_env_crafter_structure():
         assert speeds["ratio"] == pytest.approx(ours["steps_per_s"] / raw["steps_per_s"])
         assert ours["resets"] == raw["resets"] == 1  # the first reset; no episode ends within 5 steps
         assert ours["steps_per_s_with_resets"] < ours["steps_per_s"]
-

@@ -15,9 +15,7 @@ import bench_env  # noqa: E402
 
 
 class TestMeasure:
-    @pytest.mark.parametrize(
-        "task", ["reacher_subtle", pytest.param("cartpole_balance", marks=pytest.mark.slow)]
-    )
+    @pytest.mark.parametrize("task", ["reacher_subtle", pytest.param("cartpole_balance", marks=pytest.mark.slow)])
     def test_json_structure(self, task):
         result = bench_env.measure(task, steps=2, rounds=2, image_size=16)
         json.dumps(result)

@@ -1,4 +1,5 @@
 """benchmarks/random_baseline.py: one random-policy episode per seeded env, on any suite."""
+
 from __future__ import annotations
 
 import json

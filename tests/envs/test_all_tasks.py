@@ -1,4 +1,5 @@
 """Every task of every suite builds, resets, steps and renders (slow: one env per task)."""
+
 from __future__ import annotations
 
 import os
@@ -12,7 +13,13 @@ import torchrl  # noqa: E402,F401  (torchrl before dm_control / metaworld)
 pytest.importorskip("dm_control")
 
 from torchrl_r2.envs import (  # noqa: E402
-    ATARI100K_TASKS, CRAFTER_TASKS, DMC_SUBTLE_TASKS, DMC_TASKS, MEMORY_MAZE_TASKS, METAWORLD_TASKS, make_env,
+    ATARI100K_TASKS,
+    CRAFTER_TASKS,
+    DMC_SUBTLE_TASKS,
+    DMC_TASKS,
+    MEMORY_MAZE_TASKS,
+    METAWORLD_TASKS,
+    make_env,
 )
 
 

@@ -1,4 +1,5 @@
 """The Atari 100k suite: AtariEnv against the raw ALE, no-op starts, lives, limits, the suite table, a short run."""
+
 from __future__ import annotations
 
 import json
@@ -18,7 +19,7 @@ from PIL import Image  # noqa: E402
 from torchrl_r2 import R2DreamerConfig  # noqa: E402
 from torchrl_r2.envs import ATARI100K_TASKS, DMC_TASKS, METAWORLD_TASKS, SUITES, make_env, suite_of  # noqa: E402
 from torchrl_r2.envs.atari import AtariEnv, atari_game, is_atari_task  # noqa: E402
-from torchrl_r2.training import RunEnvSettings, RunConfig, Trainer  # noqa: E402
+from torchrl_r2.training import RunEnvSettings, Trainer  # noqa: E402
 
 
 def raw_ale(game: str):
@@ -214,8 +215,18 @@ def test_a_short_training_run(tmp_path, smoke_train_config):
     """A Trainer run of a few hundred frames on Pong: one-hot actor, updates, evaluation, random baseline."""
     model = R2DreamerConfig(size="tiny", imagination_horizon=3, warmup_updates=0)
     train = smoke_train_config(
-        "atari_pong", tmp_path, image_size=32, time_limit=200, frames=400, train_ratio=16, eval_every=400,
-        final_episodes=2, random_baseline=True, random_episodes=3, log_every=200, checkpoint_every=10**9,
+        "atari_pong",
+        tmp_path,
+        image_size=32,
+        time_limit=200,
+        frames=400,
+        train_ratio=16,
+        eval_every=400,
+        final_episodes=2,
+        random_baseline=True,
+        random_episodes=3,
+        log_every=200,
+        checkpoint_every=10**9,
     )
     trainer = Trainer(model, train)
     summary = trainer.run()

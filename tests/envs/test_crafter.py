@@ -5,6 +5,7 @@ actions must give the same frames, rewards and episode ends. Seed 1 with the act
 of ``numpy.random.default_rng(1)`` unlocks ``wake_up`` (step 47), ``collect_sapling``
 and ``place_plant`` and dies at step 179 (checked against crafter in the tests).
 """
+
 from __future__ import annotations
 
 import math
@@ -22,13 +23,13 @@ crafter = pytest.importorskip("crafter")
 from torchrl_r2.envs import SUITES, make_env, suite_of  # noqa: E402
 from torchrl_r2.envs.crafter import (  # noqa: E402
     ACHIEVEMENT_FLAGS,
+    CRAFTER,
     CRAFTER_ACHIEVEMENTS,
     CRAFTER_TASKS,
     CrafterEnv,
+    build_crafter,
     crafter_score,
     evaluation_crafter_score,
-    CRAFTER,
-    build_crafter,
 )
 from torchrl_r2.training.eval import episode_extras  # noqa: E402
 
@@ -247,8 +248,9 @@ class TestSeeding:
             rng = np.random.default_rng(shuffle_seed)
 
             def shuffled(world):
-                by_position = {key: sorted(objs, key=lambda obj: tuple(obj.pos))
-                               for key, objs in chunks.fget(world).items()}
+                by_position = {
+                    key: sorted(objs, key=lambda obj: tuple(obj.pos)) for key, objs in chunks.fget(world).items()
+                }
                 return {key: [objs[i] for i in rng.permutation(len(objs))] for key, objs in by_position.items()}
 
             monkeypatch.setattr(crafter.engine.World, "chunks", property(shuffled))

@@ -1,4 +1,5 @@
 """Tests for torchrl_r2.envs.make_env, DMC_TASKS and add_state_primer."""
+
 from __future__ import annotations
 
 import os
@@ -49,9 +50,7 @@ class _TerminatingEnv:
 
 
 def _raw_observation(timestep) -> np.ndarray:
-    return np.concatenate(
-        [np.asarray(v, dtype=np.float32).ravel() for v in timestep.observation.values()]
-    )
+    return np.concatenate([np.asarray(v, dtype=np.float32).ravel() for v in timestep.observation.values()])
 
 
 def _count_renders(monkeypatch, env) -> list:
@@ -112,17 +111,13 @@ class TestMakeDmcEnv:
         for _ in range(6):
             action = torch.rand(env.action_spec.shape, generator=generator) * 2 - 1
             td = env.step(td.set("action", action))
-            raw_action = bounds.minimum + (action.double().numpy() + 1) / 2 * (
-                bounds.maximum - bounds.minimum
-            )
+            raw_action = bounds.minimum + (action.double().numpy() + 1) / 2 * (bounds.maximum - bounds.minimum)
             raw_reward = 0.0
             for _ in range(2):
                 timestep = raw.step(raw_action)
                 raw_reward += timestep.reward
             assert td["next", "reward"].item() == np.float32(raw_reward)
-            torch.testing.assert_close(
-                td["next", "observation"], torch.from_numpy(_raw_observation(timestep))
-            )
+            torch.testing.assert_close(td["next", "observation"], torch.from_numpy(_raw_observation(timestep)))
             td = step_mdp(td)
 
     def test_one_render_per_agent_step(self, monkeypatch):
@@ -199,7 +194,9 @@ class TestMakeDmcEnv:
         # an explicit 2048 is dm_control's own map: the same first frame, bit for bit
         torch.testing.assert_close(
             make_env("cartpole_swingup", seed=0, shadow_size=2048).reset()["pixels"],
-            frames[0][0].to(torch.uint8), rtol=0, atol=0,
+            frames[0][0].to(torch.uint8),
+            rtol=0,
+            atol=0,
         )
 
     @pytest.mark.parametrize("shadow_size, error", [(0, ValueError), (256.0, TypeError), (True, TypeError)])
@@ -225,9 +222,7 @@ class TestMakeDmcEnv:
             make_env("walker_wlak")
         assert all(task in str(info.value) for task in DMC_TASKS)
 
-    @pytest.mark.parametrize(
-        "kwargs", [{"action_repeat": 0}, {"image_size": -1}, {"time_limit": 1}]
-    )
+    @pytest.mark.parametrize("kwargs", [{"action_repeat": 0}, {"image_size": -1}, {"time_limit": 1}])
     def test_bad_arguments(self, kwargs):
         name = next(iter(kwargs))
         with pytest.raises(ValueError, match=name):
@@ -264,9 +259,7 @@ class TestAddStatePrimer:
             # (A,) uniform in [-1, 1]; reading the primed keys checks they reach the policy
             return torch.rand_like(previous_action) * 2 - 1 + 0 * (state.sum() + belief.sum())
 
-        policy = TensorDictModule(
-            act, in_keys=["pixels", "state", "belief", "previous_action"], out_keys=["action"]
-        )
+        policy = TensorDictModule(act, in_keys=["pixels", "state", "belief", "previous_action"], out_keys=["action"])
         collector = Collector(env, policy, frames_per_batch=25, total_frames=50)
         batches = list(collector)
         collector.shutdown()

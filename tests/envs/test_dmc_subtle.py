@@ -1,4 +1,5 @@
 """Tests for the DMC-Subtle tasks (torchrl_r2.envs.dmc_subtle) through make_env."""
+
 from __future__ import annotations
 
 import os
@@ -107,9 +108,7 @@ class TestSubtleModels:
         for count in ("nbody", "ngeom", "nsite", "njnt", "nu", "ntendon"):
             assert getattr(subtle.model, count) == getattr(base.model, count), count
         for field in KEPT_FIELDS:
-            np.testing.assert_array_equal(
-                getattr(subtle.model, field), getattr(base.model, field), err_msg=field
-            )
+            np.testing.assert_array_equal(getattr(subtle.model, field), getattr(base.model, field), err_msg=field)
         assert subtle.model.opt.timestep == base.model.opt.timestep
         assert subtle.model.opt.integrator == base.model.opt.integrator
         masses = base.model.body_mass.copy()
@@ -132,9 +131,7 @@ class TestSubtleModels:
                 continue
             if task == "finger_turn_subtle":
                 # distance to the target's surface: the radius shrinks from 0.03 to 0.015
-                np.testing.assert_allclose(
-                    subtle.pop("dist_to_target"), base.pop("dist_to_target") + 0.015, atol=1e-12
-                )
+                np.testing.assert_allclose(subtle.pop("dist_to_target"), base.pop("dist_to_target") + 0.015, atol=1e-12)
             for key, value in subtle.items():
                 np.testing.assert_array_equal(value, base[key], err_msg=key)
 
@@ -226,18 +223,13 @@ class TestMakeDmcEnvSubtle:
 
         torch.testing.assert_close(first_frames(3), first_frames(3), rtol=0, atol=0)
         # the tiny objects may not show: compare the seeds' initial states instead
-        first_state = {
-            seed: make_env(task, from_pixels=False, seed=seed).reset()["observation"]
-            for seed in (3, 4)
-        }
+        first_state = {seed: make_env(task, from_pixels=False, seed=seed).reset()["observation"] for seed in (3, 4)}
         assert not torch.equal(first_state[3], first_state[4])
         env = make_env(task, from_pixels=False, seed=4)
         env.set_seed(3)
         torch.testing.assert_close(env.reset()["observation"], first_state[3], rtol=0, atol=0)
 
-    @pytest.mark.parametrize(
-        "task", ["reacher_subtle", pytest.param("finger_turn_subtle", marks=pytest.mark.slow)]
-    )
+    @pytest.mark.parametrize("task", ["reacher_subtle", pytest.param("finger_turn_subtle", marks=pytest.mark.slow)])
     def test_target_shows_fewer_pixels(self, task):
         # pixels that change when the target is made transparent (env-matrix.md §3)
         def target_pixels(physics, kind: str) -> int:
@@ -256,9 +248,7 @@ class TestMakeDmcEnvSubtle:
 
     def test_time_limit_in_frames_only(self):
         # beyond the suite's 1000 control steps: dm_control's own limit must be lifted
-        env = make_env(
-            "cartpole_swingup_subtle", from_pixels=False, action_repeat=50, time_limit=1100
-        )
+        env = make_env("cartpole_swingup_subtle", from_pixels=False, action_repeat=50, time_limit=1100)
         td = env.rollout(30, break_when_any_done=True)
         assert td.shape == (22,)
         truncated = td["next", "truncated"].squeeze(-1)
@@ -294,7 +284,10 @@ class TestSubtleNames:
         from torchrl_r2.envs.dmc_subtle import DMC_SUBTLE, build_dmc_subtle
 
         assert SUITES["dmc_subtle"] is DMC_SUBTLE and DMC_SUBTLE.build is build_dmc_subtle
-        assert (DMC_SUBTLE.time_limit, DMC_SUBTLE.action_repeat) == (SUITES["dmc"].time_limit, SUITES["dmc"].action_repeat)
+        assert (DMC_SUBTLE.time_limit, DMC_SUBTLE.action_repeat) == (
+            SUITES["dmc"].time_limit,
+            SUITES["dmc"].action_repeat,
+        )
 
     def test_changed_suite_xml_raises(self, monkeypatch):
         xml, assets = ball_in_cup.get_model_and_assets()

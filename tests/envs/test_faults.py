@@ -32,8 +32,13 @@ class _Scripted(EnvBase):
     def _out(self, **extra):
         zeros = torch.zeros(1, dtype=torch.bool)
         return TensorDict(
-            {"observation": torch.tensor([float(self.world["steps"])]), "done": zeros, "terminated": zeros,
-             "truncated": zeros.clone(), **extra},
+            {
+                "observation": torch.tensor([float(self.world["steps"])]),
+                "done": zeros,
+                "terminated": zeros,
+                "truncated": zeros.clone(),
+                **extra,
+            },
             [],
         )
 

@@ -3,6 +3,7 @@
 Each Memory Maze build costs about 1.4 s and each reset about 1.2 s here (a new maze
 is compiled), a step about 25 ms, so the tests share envs where they can.
 """
+
 from __future__ import annotations
 
 import functools
@@ -26,7 +27,7 @@ from torchrl_r2.envs import MEMORY_MAZE_TASKS, SUITES, make_env, suite_of  # noq
 from torchrl_r2.envs.dmc import DMC_TASKS, is_dmc_task  # noqa: E402
 from torchrl_r2.envs.memory_maze import MemoryMazeEnv, is_memory_maze_task  # noqa: E402
 from torchrl_r2.modules import DreamerV3OneHotActor  # noqa: E402
-from torchrl_r2.training import RunEnvSettings, RunConfig, Trainer  # noqa: E402
+from torchrl_r2.training import RunConfig, RunEnvSettings, Trainer  # noqa: E402
 
 ACTIONS = [1, 1, 2, 5, 0, 3, 4, 1]  # forward, forward, left, forward-right, noop, right, forward-left, forward
 
@@ -66,8 +67,10 @@ def env_seed_3():
 class TestSuiteEntry:
     def test_entry_and_defaults(self):
         suite = SUITES["memorymaze"]
-        assert suite.tasks == MEMORY_MAZE_TASKS == (
-            "memory_maze_9x9", "memory_maze_11x11", "memory_maze_13x13", "memory_maze_15x15"
+        assert (
+            suite.tasks
+            == MEMORY_MAZE_TASKS
+            == ("memory_maze_9x9", "memory_maze_11x11", "memory_maze_13x13", "memory_maze_15x15")
         )
         # One Memory Maze step per agent step, 2000-step episodes: the authors' data (module docstring).
         assert (suite.time_limit, suite.action_repeat, suite.observation_keys) == (2000, 1, ("pixels",))
@@ -242,9 +245,18 @@ def test_trainer_runs_on_memory_maze(tmp_path, smoke_train_config):
     """A few hundred frames of the whole loop on memory_maze_9x9: one-hot actor, updates, evaluations."""
     model = R2DreamerConfig(size="tiny", imagination_horizon=3, warmup_updates=0, lr=1e-3)
     train = smoke_train_config(
-        "memory_maze_9x9", tmp_path, image_size=16, time_limit=60, frames=200, train_ratio=8, eval_every=200,
-        final_episodes=1, random_baseline=True, random_episodes=2,  # pixels only: the baseline renders
-        log_every=100, checkpoint_every=1000,
+        "memory_maze_9x9",
+        tmp_path,
+        image_size=16,
+        time_limit=60,
+        frames=200,
+        train_ratio=8,
+        eval_every=200,
+        final_episodes=1,
+        random_baseline=True,
+        random_episodes=2,  # pixels only: the baseline renders
+        log_every=100,
+        checkpoint_every=1000,
     )
     assert train.env.action_repeat == 1
     trainer = Trainer(model, train)

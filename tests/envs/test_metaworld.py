@@ -1,4 +1,5 @@
 """Tests for torchrl_r2.envs.make_env, METAWORLD_TASKS, make_env and episode_success."""
+
 from __future__ import annotations
 
 import os
@@ -16,8 +17,11 @@ metaworld = pytest.importorskip("metaworld")
 from gymnasium.spaces import Box  # noqa: E402
 
 from torchrl_r2.envs import METAWORLD_TASKS, make_env  # noqa: E402
-from torchrl_r2.envs.metaworld import is_metaworld_task  # noqa: E402
-from torchrl_r2.envs.metaworld import MetaWorldEnv, metaworld_task_name  # noqa: E402
+from torchrl_r2.envs.metaworld import (  # noqa: E402
+    MetaWorldEnv,
+    is_metaworld_task,  # noqa: E402
+    metaworld_task_name,
+)
 from torchrl_r2.training.eval import episode_success, first_episode_mask  # noqa: E402
 
 

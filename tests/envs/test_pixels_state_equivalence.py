@@ -5,6 +5,7 @@ the two observation modes of :func:`torchrl_r2.envs.make_env` step through the
 same episodes. The Trainer's random baseline relies on it: the random policy ignores
 observations and runs on the state env (no rendering) for a pixel run.
 """
+
 from __future__ import annotations
 
 import os
@@ -22,8 +23,9 @@ FLAGS = ("done", "terminated", "truncated")
 
 def _trace(task: str, from_pixels: bool, *, seed: int, action_repeat: int, time_limit: int, steps: int) -> dict:
     """Rewards and flags of ``steps`` seeded random actions, resetting after each episode end."""
-    env = make_env(task, from_pixels=from_pixels, image_size=32, action_repeat=action_repeat, seed=seed,
-                   time_limit=time_limit)
+    env = make_env(
+        task, from_pixels=from_pixels, image_size=32, action_repeat=action_repeat, seed=seed, time_limit=time_limit
+    )
     generator = torch.Generator().manual_seed(seed)
     trace = {key: [] for key in ("reward", "success", *FLAGS)}
     try:

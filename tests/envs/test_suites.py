@@ -1,4 +1,5 @@
 """The suite table (SUITES, make_env's dispatch, the defaults RunConfig takes), ActionRepeatEnv and OneHotActions."""
+
 from __future__ import annotations
 
 import os
@@ -31,7 +32,7 @@ from torchrl_r2.envs import (  # noqa: E402
     suite_of,
 )
 from torchrl_r2.envs.dmc import DMCEnv  # noqa: E402
-from torchrl_r2.training import RunEnvSettings, RunConfig  # noqa: E402
+from torchrl_r2.training import RunConfig, RunEnvSettings  # noqa: E402
 from torchrl_r2.training.eval import evaluate_random_policy  # noqa: E402
 
 
@@ -43,8 +44,14 @@ class Scripted(ActionRepeatEnv):
     """Frame ``i`` (from 1) gives reward ``i``, flag ``i in flagged``, and ends the episode at ``end``."""
 
     def __init__(self, *, end=None, truncate_at=None, flagged=(), index_actions=False, **settings):
-        settings = {"from_pixels": False, "image_size": 8, "action_repeat": 3, "time_limit": 30,
-                    "device": "cpu", **settings}
+        settings = {
+            "from_pixels": False,
+            "image_size": 8,
+            "action_repeat": 3,
+            "time_limit": 30,
+            "device": "cpu",
+            **settings,
+        }
         super().__init__(**settings)
         self.end, self.truncate_at, self.flagged = end, truncate_at, set(flagged)
         spec = Categorical(4, dtype=torch.int64) if index_actions else Bounded(-1.0, 1.0, shape=(2,))
@@ -63,8 +70,12 @@ class Scripted(ActionRepeatEnv):
     def _frame_step(self, action):
         self.frame += 1
         self.actions.append(action)
-        return FrameStep(float(self.frame), self.frame == self.end, self.frame == self.truncate_at,
-                         {"hit": self.frame in self.flagged})
+        return FrameStep(
+            float(self.frame),
+            self.frame == self.end,
+            self.frame == self.truncate_at,
+            {"hit": self.frame in self.flagged},
+        )
 
     def _observe(self):
         self.observed += 1
@@ -135,8 +146,13 @@ class TestSuiteTable:
 
     @pytest.mark.parametrize(
         "task, suite",
-        [("walker_walk", "dmc"), ("point_mass_easy", "dmc"), ("reacher_subtle", "dmc_subtle"),
-         ("assembly", "metaworld"), ("door-open-v3", "metaworld")],
+        [
+            ("walker_walk", "dmc"),
+            ("point_mass_easy", "dmc"),
+            ("reacher_subtle", "dmc_subtle"),
+            ("assembly", "metaworld"),
+            ("door-open-v3", "metaworld"),
+        ],
     )
     def test_each_name_has_one_suite(self, task, suite):
         assert suite_of(task).name == suite
@@ -170,14 +186,29 @@ class TestSuiteTable:
 
     def test_register_a_suite(self):
         def build(task, settings):
-            scripted = Scripted(from_pixels=settings.from_pixels, image_size=settings.image_size,
-                                action_repeat=settings.action_repeat, time_limit=settings.time_limit,
-                                device=settings.device, index_actions=task == "scripted_index", flagged={2})
+            scripted = Scripted(
+                from_pixels=settings.from_pixels,
+                image_size=settings.image_size,
+                action_repeat=settings.action_repeat,
+                time_limit=settings.time_limit,
+                device=settings.device,
+                index_actions=task == "scripted_index",
+                flagged={2},
+            )
             return TransformedEnv(scripted, InitTracker())
 
-        suite = register_suite(Suite(name="scripted", title="Scripted", build=build, time_limit=12, action_repeat=3,
-                                     accepts=lambda task: task.startswith("scripted"), extras={"hit": "hits"},
-                                     observation_keys=("pixels", "observation")))
+        suite = register_suite(
+            Suite(
+                name="scripted",
+                title="Scripted",
+                build=build,
+                time_limit=12,
+                action_repeat=3,
+                accepts=lambda task: task.startswith("scripted"),
+                extras={"hit": "hits"},
+                observation_keys=("pixels", "observation"),
+            )
+        )
         try:
             assert SUITES.get("scripted") is suite and suite_of("scripted_a") is suite
             env = make_env("scripted_a", from_pixels=False)
@@ -198,8 +229,11 @@ class TestSuiteTable:
         assert "scripted" not in SUITES
 
     def test_overlapping_suites_are_an_error(self):
-        register_suite(Suite(name="greedy", title="Greedy", build=_no_env, time_limit=10, action_repeat=1,
-                             accepts=lambda task: True))
+        register_suite(
+            Suite(
+                name="greedy", title="Greedy", build=_no_env, time_limit=10, action_repeat=1, accepts=lambda task: True
+            )
+        )
         try:
             with pytest.raises(ValueError, match=r"claimed by more than one suite: \['dmc', 'greedy'\]"):
                 suite_of("walker_walk")
@@ -207,8 +241,9 @@ class TestSuiteTable:
             SUITES.unregister("greedy")
 
     def test_pixels_only_suite_refuses_state_vectors(self):
-        register_suite(Suite(name="frames", title="Frames", build=_no_env, time_limit=10, action_repeat=1,
-                             tasks=("frames_only",)))
+        register_suite(
+            Suite(name="frames", title="Frames", build=_no_env, time_limit=10, action_repeat=1, tasks=("frames_only",))
+        )
         try:
             with pytest.raises(ValueError, match=r"Frames \('frames_only'\) has no state vector"):
                 make_env("frames_only", from_pixels=False)
@@ -217,10 +252,27 @@ class TestSuiteTable:
 
     def test_shadow_size_only_for_suites_with_a_shadow_map(self):
         built = []
-        register_suite(Suite(name="shaded", title="Shaded", build=lambda task, settings: built.append(settings),
-                             time_limit=10, action_repeat=1, tasks=("shaded_task",), shadow_map=True))
-        register_suite(Suite(name="flat", title="Flat", time_limit=10, action_repeat=1, tasks=("flat_task",),
-                             build=lambda task, settings: Scripted(from_pixels=False, time_limit=10)))
+        register_suite(
+            Suite(
+                name="shaded",
+                title="Shaded",
+                build=lambda task, settings: built.append(settings),
+                time_limit=10,
+                action_repeat=1,
+                tasks=("shaded_task",),
+                shadow_map=True,
+            )
+        )
+        register_suite(
+            Suite(
+                name="flat",
+                title="Flat",
+                time_limit=10,
+                action_repeat=1,
+                tasks=("flat_task",),
+                build=lambda task, settings: Scripted(from_pixels=False, time_limit=10),
+            )
+        )
         try:
             with pytest.raises(ValueError, match=r"Flat \('flat_task'\) has none") as info:
                 make_env("flat_task", shadow_size=512)

@@ -11,9 +11,12 @@ SCRIPT = Path(__file__).resolve().parents[2] / "examples" / "learner_demo.py"
 def test_learner_demo_runs_and_reports():
     result = subprocess.run(
         [sys.executable, str(SCRIPT), "--updates", "3", "--batch", "2", "--length", "4"],
-        capture_output=True, text=True, timeout=300, check=True,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=True,
     )
-    summary = json.loads(result.stdout[result.stdout.index("{\n"):])
+    summary = json.loads(result.stdout[result.stdout.index("{\n") :])
     assert summary["method"] == "r2dreamer" and summary["seconds_per_update_median"] > 0
     assert "loss_model_barlow" in summary["last_losses"]
 

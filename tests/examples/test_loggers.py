@@ -9,15 +9,23 @@ import torchrl  # noqa: E402,F401  (torchrl before dm_control)
 
 pytest.importorskip("dm_control")
 
-from torchrl_r2 import R2DreamerConfig  # noqa: E402
-from torchrl_r2.training import RunConfig, Trainer  # noqa: E402
 from run_configs import train_config  # noqa: E402
+from torchrl_r2 import R2DreamerConfig  # noqa: E402
+from torchrl_r2.training import Trainer  # noqa: E402
 
 
 def _trainer(tmp_path, logger, **extra):
     train = train_config(
-        task="cartpole_balance", from_pixels=False, frames=2, num_envs=1, eval_episodes=1,
-        replay_capacity=100, batch_length=8, logger=logger, run_dir=str(tmp_path), progress=False,
+        task="cartpole_balance",
+        from_pixels=False,
+        frames=2,
+        num_envs=1,
+        eval_episodes=1,
+        replay_capacity=100,
+        batch_length=8,
+        logger=logger,
+        run_dir=str(tmp_path),
+        progress=False,
         **extra,
     )
     return Trainer(R2DreamerConfig(size="tiny"), train)

@@ -9,8 +9,8 @@ hydra = pytest.importorskip("hydra")
 from omegaconf import OmegaConf  # noqa: E402
 
 from torchrl_r2 import get_method  # noqa: E402
-from torchrl_r2.training.run_config import configs_from_dict  # noqa: E402
 from torchrl_r2.training.recipe import register_recipe  # noqa: E402
+from torchrl_r2.training.run_config import configs_from_dict  # noqa: E402
 
 CONFIGS = Path(__file__).resolve().parents[2] / "examples" / "configs"
 PRESETS = sorted(p.stem for p in (CONFIGS / "preset").glob("*.yaml"))
@@ -97,8 +97,15 @@ class TestPresets:
         demo_model, demo = _compose("preset=cpu_demo")
         model, train = _compose("preset=cpu_learning_check")
         assert model == demo_model
-        same = ("env.task", "env.action_repeat", "train.batch_size", "train.batch_length", "train.train_ratio",
-                "train.compile", "train.mixed_precision")
+        same = (
+            "env.task",
+            "env.action_repeat",
+            "train.batch_size",
+            "train.batch_length",
+            "train.train_ratio",
+            "train.compile",
+            "train.mixed_precision",
+        )
         assert {k: _get(train, k) for k in same} == {k: _get(demo, k) for k in same}
         assert (train.train.steps, train.eval.final_episodes, train.eval.random_baseline) == (60000, 10, True)
         _, default = _compose()
@@ -112,14 +119,22 @@ class TestPresets:
     def test_torchrl_maths_selectable(self):
         model, _ = _compose()
         assert (model.straight_through, model.kl_unimix, model.discount_first_step, model.optimizer) == (
-            "gumbel", 0.0, True, "laprop"
+            "gumbel",
+            0.0,
+            True,
+            "laprop",
         )
         model, _ = _compose(
-            "model.straight_through=probs", "model.kl_unimix=0.01", "model.discount_first_step=false",
+            "model.straight_through=probs",
+            "model.kl_unimix=0.01",
+            "model.discount_first_step=false",
             "model.optimizer=torchrl",
         )
         assert (model.straight_through, model.kl_unimix, model.discount_first_step, model.optimizer) == (
-            "probs", 0.01, False, "torchrl"
+            "probs",
+            0.01,
+            False,
+            "torchrl",
         )
 
 
@@ -131,19 +146,39 @@ class TestSuites:
     def test_metaworld_group(self):
         # Meta-World's own 500-frame episodes come from the suite, not from the YAML.
         _, train = _compose("env=metaworld")
-        assert (train.env.task, train.env.time_limit, train.env.action_repeat, train.env.num_envs) == ("assembly-v3", 500, 2, 16)
+        assert (train.env.task, train.env.time_limit, train.env.action_repeat, train.env.num_envs) == (
+            "assembly-v3",
+            500,
+            2,
+            16,
+        )
         _, train = _compose("env=metaworld", "env.task=door-open-v3", "env.time_limit=60")
         assert (train.env.task, train.env.time_limit) == ("door-open-v3", 60)
 
     def test_the_metaworld_preset_selects_the_suite(self):
         _, train = _compose("preset=metaworld_cpu_demo")
-        assert (train.env.task, train.env.time_limit, train.train.steps, train.eval.final_episodes) == ("reach-v3", 500, 5000, 2)
+        assert (train.env.task, train.env.time_limit, train.train.steps, train.eval.final_episodes) == (
+            "reach-v3",
+            500,
+            5000,
+            2,
+        )
 
     def test_crafter_group_has_the_authors_settings(self):
         # Action repeat 1 and 1000-frame episodes come from the suite, not from the YAML.
         model, train = _compose("env=crafter")
-        assert (train.env.task, train.env.time_limit, train.env.action_repeat, train.env.num_envs) == ("crafter_reward", 1000, 1, 1)
-        assert (train.train.steps, train.train.train_ratio, train.eval.episodes, model.size) == (1_010_000, 512, 10, "200M")
+        assert (train.env.task, train.env.time_limit, train.env.action_repeat, train.env.num_envs) == (
+            "crafter_reward",
+            1000,
+            1,
+            1,
+        )
+        assert (train.train.steps, train.train.train_ratio, train.eval.episodes, model.size) == (
+            1_010_000,
+            512,
+            10,
+            "200M",
+        )
         _, train = _compose("env=crafter", "env.task=crafter_noreward")
         assert train.env.task == "crafter_noreward"
 
@@ -151,13 +186,28 @@ class TestSuites:
         model, train = _compose("preset=crafter")
         assert (train.env.task, train.device, model.size) == ("crafter_reward", "cuda", "200M")
         model, train = _compose("preset=crafter_cpu_demo")
-        assert (train.env.task, train.env.time_limit, train.env.num_envs, train.train.steps) == ("crafter_reward", 1000, 1, 2000)
-        assert (model.size, model.encoder, train.train.train_ratio, train.eval.final_episodes) == ("tiny", "torchrl", 32, 10)
+        assert (train.env.task, train.env.time_limit, train.env.num_envs, train.train.steps) == (
+            "crafter_reward",
+            1000,
+            1,
+            2000,
+        )
+        assert (model.size, model.encoder, train.train.train_ratio, train.eval.final_episodes) == (
+            "tiny",
+            "torchrl",
+            32,
+            10,
+        )
         assert train.eval.random_baseline
 
     def test_atari100k_group_has_the_authors_settings(self):
         model, train = _compose("env=atari100k")
-        assert (train.env.task, train.env.time_limit, train.env.action_repeat, train.env.num_envs) == ("atari_pong", 108_000, 4, 1)
+        assert (train.env.task, train.env.time_limit, train.env.action_repeat, train.env.num_envs) == (
+            "atari_pong",
+            108_000,
+            4,
+            1,
+        )
         assert (train.train.steps, train.train.train_ratio, model.size) == (410_000, 128, "200M")
         assert (train.eval.episodes, train.eval.final_episodes) == (100, 100)
         _, train = _compose("preset=atari100k", "env.task=atari_ms_pacman")
@@ -165,15 +215,30 @@ class TestSuites:
 
     def test_the_atari_cpu_demo_selects_the_suite(self):
         model, train = _compose("preset=atari100k_cpu_demo")
-        assert (train.env.task, train.env.time_limit, train.env.action_repeat, train.env.num_envs) == ("atari_breakout", 4000, 4, 1)
-        assert (model.size, model.encoder, train.train.steps, train.train.train_ratio) == ("tiny", "torchrl", 10_000, 64)
+        assert (train.env.task, train.env.time_limit, train.env.action_repeat, train.env.num_envs) == (
+            "atari_breakout",
+            4000,
+            4,
+            1,
+        )
+        assert (model.size, model.encoder, train.train.steps, train.train.train_ratio) == (
+            "tiny",
+            "torchrl",
+            10_000,
+            64,
+        )
         assert (train.eval.final_episodes, train.eval.random_baseline) == (10, True)
 
     def test_memorymaze_group(self):
         # One Memory Maze step per agent step and 2000-step episodes come from the suite; the budget is
         # the authors' 1.001e8 frames counted as their trainer does, 2 per step.
         model, train = _compose("env=memorymaze")
-        assert (train.env.task, train.env.time_limit, train.env.action_repeat, train.env.num_envs) == ("memory_maze_9x9", 2000, 1, 1)
+        assert (train.env.task, train.env.time_limit, train.env.action_repeat, train.env.num_envs) == (
+            "memory_maze_9x9",
+            2000,
+            1,
+            1,
+        )
         assert (train.train.steps, train.train.train_ratio, model.size) == (50_050_000, 512, "12M")
         assert (train.eval.every, train.logger.log_every) == (5000, 2500)
         _, train = _compose("env=memorymaze", "env.task=memory_maze_15x15")
@@ -183,5 +248,10 @@ class TestSuites:
         _, paper = _compose("preset=memorymaze")
         assert (paper.env.task, paper.train.steps, paper.device) == ("memory_maze_9x9", 50_050_000, "cuda")
         model, train = _compose("preset=memorymaze_cpu_demo")
-        assert (train.env.task, train.env.time_limit, train.env.action_repeat, train.train.steps) == ("memory_maze_9x9", 250, 1, 2000)
+        assert (train.env.task, train.env.time_limit, train.env.action_repeat, train.train.steps) == (
+            "memory_maze_9x9",
+            250,
+            1,
+            2000,
+        )
         assert (model.size, model.encoder, train.train.train_ratio, train.env.num_envs) == ("tiny", "torchrl", 32, 1)

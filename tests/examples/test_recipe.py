@@ -1,4 +1,5 @@
 """The Hydra recipe has one source: the dataclasses. Every field is reachable and no YAML restates a default."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -15,8 +16,8 @@ from omegaconf import OmegaConf  # noqa: E402
 
 from torchrl_r2 import R2DreamerConfig, get_method  # noqa: E402
 from torchrl_r2.training import RunConfig  # noqa: E402
-from torchrl_r2.training.run_config import GROUPS, configs_from_dict, recipe_defaults  # noqa: E402
 from torchrl_r2.training.recipe import register_recipe  # noqa: E402
+from torchrl_r2.training.run_config import GROUPS, configs_from_dict, recipe_defaults  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIGS = ROOT / "examples" / "configs"
@@ -92,15 +93,31 @@ class TestEveryFieldIsReachable:
     def test_every_field_can_be_set_from_the_command_line(self):
         # One changed, valid value per field; strings from their allowed values.
         strings = {
-            "model.size": "tiny", "model.encoder": "torchrl",
-            "model.straight_through": "probs", "model.optimizer": "torchrl", "env.task": "cheetah_run",
-            "train.slices": "episode", "train.episode_starts": "torchrl", "logger.backend": "none",
-            "env.backend": "parallel", "train.collection": "async", "train.compile": "regional",
+            "model.size": "tiny",
+            "model.encoder": "torchrl",
+            "model.straight_through": "probs",
+            "model.optimizer": "torchrl",
+            "env.task": "cheetah_run",
+            "train.slices": "episode",
+            "train.episode_starts": "torchrl",
+            "logger.backend": "none",
+            "env.backend": "parallel",
+            "train.collection": "async",
+            "train.compile": "regional",
             "train.replay_device": "cpu:0",  # cuda would clash with the flipped train.replay_memmap
-            "logger.wandb_mode": "online", "run_dir": "/tmp/elsewhere", "resume": "/tmp/no_run", "device": "cuda",
+            "logger.wandb_mode": "online",
+            "run_dir": "/tmp/elsewhere",
+            "resume": "/tmp/no_run",
+            "device": "cuda",
         }
-        special = {"env.time_limit": 500, "env.action_repeat": 4, "model.cnn_mults": [3, 4],
-                   "train.mixed_precision": True, "env.shadow_size": 512, "model.method_modules": ["json"]}
+        special = {
+            "env.time_limit": 500,
+            "env.action_repeat": 4,
+            "model.cnn_mults": [3, 4],
+            "train.mixed_precision": True,
+            "env.shadow_size": 512,
+            "model.method_modules": ["json"],
+        }
 
         def changed(key, value):
             if key in strings or key in special:
@@ -120,8 +137,12 @@ class TestEveryFieldIsReachable:
         # Vectors take no random shift: env.from_pixels changes in a second composition.
         for keys in (set(values) - {"env.from_pixels"}, {"env.from_pixels"}):
             model, train = configs_from_dict(_composed(*(_override(key, values[key]) for key in sorted(keys))))
-            wrong = {key: (_attribute(model, train, key), values[key]) for key in keys
-                     if _attribute(model, train, key) != (tuple(values[key]) if isinstance(values[key], list) else values[key])}
+            wrong = {
+                key: (_attribute(model, train, key), values[key])
+                for key in keys
+                if _attribute(model, train, key)
+                != (tuple(values[key]) if isinstance(values[key], list) else values[key])
+            }
             assert not wrong
 
     @pytest.mark.parametrize("method", ["r2dreamer", "dreamer", "infonce", "dreamerpro", "none"])
@@ -199,12 +220,19 @@ def test_the_entry_point_composes_the_demo():
     # The README's main job, through the real script: composition only (--cfg job), no training.
     result = subprocess.run(
         [sys.executable, str(ROOT / "examples" / "r2dreamer_dmc.py"), "preset=cpu_demo", "--cfg", "job"],
-        capture_output=True, text=True, timeout=300, check=True,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=True,
         env={**os.environ, "PYTHONPATH": f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"},
     )
     job = yaml.safe_load(result.stdout)
     model, train = configs_from_dict(job, run_dir="/tmp/run")
     assert (train.env.task, train.train.steps, train.env.action_repeat, model.size, model.encoder) == (
-        "cartpole_swingup", 30_000, 4, "tiny", "torchrl"
+        "cartpole_swingup",
+        30_000,
+        4,
+        "tiny",
+        "torchrl",
     )
     assert (train.eval.random_baseline, train.eval.final_episodes, train.train.mixed_precision) == (True, 10, "auto")

@@ -1,4 +1,5 @@
 """The sweep presets hold the paper's grids, and the launcher configs compose."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -10,8 +11,8 @@ from omegaconf import OmegaConf  # noqa: E402
 
 from torchrl_r2.envs import DMC_SUBTLE_TASKS, DMC_TASKS, METAWORLD_TASKS  # noqa: E402
 from torchrl_r2.methods import method_names  # noqa: E402
-from torchrl_r2.training.run_config import configs_from_dict  # noqa: E402
 from torchrl_r2.training.recipe import register_recipe  # noqa: E402
+from torchrl_r2.training.run_config import configs_from_dict  # noqa: E402
 
 CONFIGS = Path(__file__).resolve().parents[2] / "examples" / "configs"
 SWEEPS = {"dmc_vision": DMC_TASKS, "dmc_subtle": DMC_SUBTLE_TASKS, "metaworld": METAWORLD_TASKS}
@@ -39,7 +40,9 @@ def test_each_sweep_is_the_papers_grid(sweep):
     job.pop("hydra")
     _, train = configs_from_dict(job, run_dir="/tmp/sweep/job")
     assert (train.resume, train.device) == ("auto", "cuda")
-    assert (train.env.time_limit, train.train.steps) == ((500, 1_010_000) if sweep == "metaworld" else (1000, 1_010_000))
+    assert (train.env.time_limit, train.train.steps) == (
+        (500, 1_010_000) if sweep == "metaworld" else (1000, 1_010_000)
+    )
 
 
 def test_sweep_runs_have_fixed_directories():

@@ -1,4 +1,5 @@
 """The Trainer on Crafter: discrete actions from pixels, achievement rates and the Crafter score per evaluation."""
+
 from __future__ import annotations
 
 import json
@@ -24,8 +25,17 @@ def crafter_run(tmp_path_factory, smoke_train_config):
     run_dir = tmp_path_factory.mktemp("crafter")
     model = R2DreamerConfig(size="tiny", encoder="torchrl", imagination_horizon=3, warmup_updates=0, lr=1e-3)
     train = smoke_train_config(
-        "crafter_reward", run_dir, time_limit=40, frames=200, train_ratio=8, eval_every=100, final_episodes=2,
-        random_baseline=True, random_episodes=2, log_every=100, checkpoint_every=1000,
+        "crafter_reward",
+        run_dir,
+        time_limit=40,
+        frames=200,
+        train_ratio=8,
+        eval_every=100,
+        final_episodes=2,
+        random_baseline=True,
+        random_episodes=2,
+        log_every=100,
+        checkpoint_every=1000,
     )
     trainer = Trainer(model, train)
     return run_dir, trainer, trainer.run()
@@ -53,10 +63,16 @@ class TestCrafterRun:
     def test_summary_and_logs_hold_the_score(self, crafter_run):
         run_dir, _, summary = crafter_run
         final, baseline = summary["final_eval"], summary["random_baseline"]
-        assert summary["final_eval_crafter_score"] == final["crafter_score"] == _evaluations(run_dir)[-1]["crafter_score"]
+        assert (
+            summary["final_eval_crafter_score"] == final["crafter_score"] == _evaluations(run_dir)[-1]["crafter_score"]
+        )
         assert summary["final_eval_achievement_wake_up_rate"] == final["achievement_wake_up_rate"]
         assert baseline["crafter_score"] == pytest.approx(evaluation_crafter_score(baseline))
         scalars = run_dir / "logs" / "scalars"
-        for name in ("eval/crafter_score", "eval/achievement_collect_wood_rate", "final_eval/crafter_score",
-                     "random_baseline/crafter_score"):
+        for name in (
+            "eval/crafter_score",
+            "eval/achievement_collect_wood_rate",
+            "final_eval/crafter_score",
+            "random_baseline/crafter_score",
+        ):
             assert (scalars / f"{name}.csv").is_file(), name

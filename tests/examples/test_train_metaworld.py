@@ -1,4 +1,5 @@
 """The Trainer and examples/r2dreamer_dmc.py env=metaworld on Meta-World: eval success rate next to the return."""
+
 from __future__ import annotations
 
 import json
@@ -34,9 +35,19 @@ def _check_success_entries(evals: list[dict], episodes: int) -> None:
 def test_trainer_logs_eval_success_rate(tmp_path, smoke_train_config):
     model = R2DreamerConfig(size="tiny", imagination_horizon=3, warmup_updates=0, lr=1e-3)
     train = smoke_train_config(
-        "reach-v3", tmp_path, from_pixels=False,  # the state vector: no rendering, so this stays fast
-        time_limit=40, frames=120, train_ratio=8, eval_every=100, eval_episodes=2, final_episodes=2,
-        random_baseline=True, random_episodes=4, log_every=100, checkpoint_every=1000,
+        "reach-v3",
+        tmp_path,
+        from_pixels=False,  # the state vector: no rendering, so this stays fast
+        time_limit=40,
+        frames=120,
+        train_ratio=8,
+        eval_every=100,
+        eval_episodes=2,
+        final_episodes=2,
+        random_baseline=True,
+        random_episodes=4,
+        log_every=100,
+        checkpoint_every=1000,
     )
     summary = Trainer(model, train).run()
     evals = _evaluations(tmp_path)
@@ -52,12 +63,29 @@ def test_trainer_logs_eval_success_rate(tmp_path, smoke_train_config):
 @pytest.mark.slow
 def test_metaworld_example_runs_from_pixels(tmp_path):
     overrides = [
-        "env=metaworld", "env.task=reach", "env.num_envs=1", "env.time_limit=60",
-        "model.size=tiny", "model.encoder=torchrl", "model.imagination_horizon=3", "model.warmup_updates=0",
-        "train.steps=200", "train.batch_size=2", "train.batch_length=8", "train.train_ratio=8",
-        "train.steps_per_collect=10", "train.replay_capacity=1000",
-        "eval.every=200", "eval.episodes=1", "eval.final_episodes=1", "eval.video_every=1",
-        "logger.log_every=100", "checkpoint.every=1000", f"run_dir={tmp_path}", "threads=1", "progress=false",
+        "env=metaworld",
+        "env.task=reach",
+        "env.num_envs=1",
+        "env.time_limit=60",
+        "model.size=tiny",
+        "model.encoder=torchrl",
+        "model.imagination_horizon=3",
+        "model.warmup_updates=0",
+        "train.steps=200",
+        "train.batch_size=2",
+        "train.batch_length=8",
+        "train.train_ratio=8",
+        "train.steps_per_collect=10",
+        "train.replay_capacity=1000",
+        "eval.every=200",
+        "eval.episodes=1",
+        "eval.final_episodes=1",
+        "eval.video_every=1",
+        "logger.log_every=100",
+        "checkpoint.every=1000",
+        f"run_dir={tmp_path}",
+        "threads=1",
+        "progress=false",
     ]
     subprocess.run([sys.executable, str(SCRIPT), *overrides], check=True, timeout=600, capture_output=True)
     summary = json.loads((tmp_path / "summary.json").read_text())

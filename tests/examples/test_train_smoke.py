@@ -13,12 +13,12 @@ import torchrl  # noqa: E402,F401  (torchrl before dm_control)
 
 pytest.importorskip("dm_control")
 
+from run_configs import train_config  # noqa: E402
 from torchrl_r2 import R2DreamerConfig  # noqa: E402
-from torchrl_r2.training import RunEnvSettings, RunConfig, TrainSettings, Trainer  # noqa: E402
-from torchrl_r2.training.run_config import configs_from_dict  # noqa: E402
+from torchrl_r2.training import RunConfig, RunEnvSettings, Trainer, TrainSettings  # noqa: E402
 from torchrl_r2.training.frames import learner_batch  # noqa: E402
 from torchrl_r2.training.replay import sample_rows, stored_rows, write_back  # noqa: E402
-from run_configs import train_config  # noqa: E402
+from torchrl_r2.training.run_config import configs_from_dict  # noqa: E402
 
 
 def _configs(run_dir, **train):
@@ -118,7 +118,9 @@ class TestTrainer:
         model, train = _configs(run_dir, frames=360, resume=str(run_dir))
         resumed = Trainer(model, train)
         assert (resumed.frames, resumed.updates, resumed.counters.episodes) == (
-            trainer.frames, trainer.updates, trainer.counters.episodes
+            trainer.frames,
+            trainer.updates,
+            trainer.counters.episodes,
         )
         assert len(resumed.buffer) == len(trainer.buffer)
         rows = len(trainer.buffer)
@@ -171,7 +173,10 @@ class TestTrainer:
     def test_random_shift_is_refused_with_dreamerpro(self, tmp_path):
         model, train = _configs(tmp_path, random_shift=3)
         model = R2DreamerConfig(size="tiny", method="dreamerpro")
-        with pytest.raises(ValueError, match=r"random_shift=3 with model.method='dreamerpro': DreamerPro already augments its own inputs"):
+        with pytest.raises(
+            ValueError,
+            match=r"random_shift=3 with model.method='dreamerpro': DreamerPro already augments its own inputs",
+        ):
             Trainer(model, train)
 
     def test_one_checkpoint_per_frame_count_and_compile_warms_up_once(self, tmp_path, monkeypatch):
@@ -186,8 +191,11 @@ class TestTrainer:
         monkeypatch.setattr(R2DreamerStepper, "warmup", fake_warmup)
         # The periodic checkpoint at 80 frames already holds the evaluation at 80: the end of
         # the run must not write the same state again (which would prune the previous one).
-        trainer = Trainer(*_configs(tmp_path, frames=80, checkpoint_every=40, eval_every=40, compile=True,
-                                    keep_checkpoints=2, video_every=0))
+        trainer = Trainer(
+            *_configs(
+                tmp_path, frames=80, checkpoint_every=40, eval_every=40, compile=True, keep_checkpoints=2, video_every=0
+            )
+        )
         summary = trainer.run()
         assert summary["updates"] > 0 and warmups == [torch.Size([2, 8])]
         names = sorted(p.name for p in (tmp_path / "checkpoints").glob("step_*"))
@@ -211,8 +219,9 @@ class TestTrainer:
 
         monkeypatch.setattr(R2DreamerStepper, "warmup", no_warmup)
         monkeypatch.setattr(agent_module, "compile_cells", cheap)
-        trainer = Trainer(*_configs(tmp_path, frames=40, checkpoint_every=40, eval_every=40, compile="regional",
-                                    video_every=0))
+        trainer = Trainer(
+            *_configs(tmp_path, frames=40, checkpoint_every=40, eval_every=40, compile="regional", video_every=0)
+        )
         assert trainer.config.train.compile == "regional"
         summary = trainer.run()
         rollout, actor_loss = find_cells(trainer.agent.loss_module)
@@ -248,7 +257,12 @@ class TestConfigs:
             },
             run_dir="/tmp/x",
         )
-        assert (model.method.name, train.env.task, train.train.steps, train.eval.every) == ("dreamer", "reacher_easy", 5000, 1000)
+        assert (model.method.name, train.env.task, train.train.steps, train.eval.every) == (
+            "dreamer",
+            "reacher_easy",
+            5000,
+            1000,
+        )
         assert (train.logger.backend, train.checkpoint.keep, train.seed, train.run_dir) == ("none", 1, 3, "/tmp/x")
         assert (train.eval.final_episodes, train.eval.random_baseline) == (4, True)
 
@@ -263,7 +277,11 @@ class TestConfigs:
             ({"oops": 1}, TypeError, "oops"),
             ({"train": {"batch_length": 1}}, ValueError, "^train.batch_length must be >= 2"),
             ({"logger": {"backend": "mlflow"}}, ValueError, "^logger.backend='mlflow'"),
-            ({"model": {"method": {"name": "r2dreamer", "lambda_barlow": -1.0}}}, ValueError, "BarlowTwinsSettings.lambda_barlow"),
+            (
+                {"model": {"method": {"name": "r2dreamer", "lambda_barlow": -1.0}}},
+                ValueError,
+                "BarlowTwinsSettings.lambda_barlow",
+            ),
             ({"model": {"barlow_twins": {"lambda_barlow": -1.0}}}, TypeError, "barlow_twins"),
             ({"eval": {"final_episodes": 0}}, ValueError, "^eval.final_episodes must be >= 1, got 0"),
             ({"eval": {"final_episodes": 2.5}}, TypeError, "^eval.final_episodes must be an int"),

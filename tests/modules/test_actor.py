@@ -16,7 +16,6 @@ from torchrl.objectives.utils import ValueEstimators
 from torchrl_r2.modules import DreamerV3ContinuousActor, DreamerV3OneHotActor
 from torchrl_r2.modules.distributions import UnimixOneHotCategorical
 
-
 #: The three ways to ask for the deterministic action.
 DETERMINISTIC = [
     lambda: set_exploration_type(ExplorationType.DETERMINISTIC),
@@ -47,9 +46,7 @@ class TestDreamerV3ContinuousActor:
             list(batch),
         )
 
-    def set_head(
-        self, actor: DreamerV3ContinuousActor, mu: torch.Tensor, raw_std: torch.Tensor
-    ) -> None:
+    def set_head(self, actor: DreamerV3ContinuousActor, mu: torch.Tensor, raw_std: torch.Tensor) -> None:
         """Zero the output layer's weight so its output is exactly the bias ``[mu, raw_std]``."""
         weight, bias = list(actor.parameters())[-2:]
         assert weight.shape == (2 * self.action_dim, self.num_cells)
@@ -72,9 +69,7 @@ class TestDreamerV3ContinuousActor:
             assert out[key].shape == (*batch, self.action_dim)
         assert out["action_log_prob"].shape == batch
         assert actor.in_keys == ["state", "belief"]
-        torch.testing.assert_close(
-            out["action_log_prob"], actor.get_dist(out).log_prob(out["action"])
-        )
+        torch.testing.assert_close(out["action_log_prob"], actor.get_dist(out).log_prob(out["action"]))
 
     def test_no_log_prob_by_default(self):
         out = self.make_actor()(self.make_data(2))
@@ -128,9 +123,7 @@ class TestDreamerV3ContinuousActor:
         ).sum(-1)
         hand_entropy = (0.5 + 0.5 * math.log(2 * math.pi) + expected_scale.log()).sum(-1).expand(4)
         distribution = actor.get_dist(data)
-        torch.testing.assert_close(
-            distribution.log_prob(action), reference.log_prob(action).sum(-1)
-        )
+        torch.testing.assert_close(distribution.log_prob(action), reference.log_prob(action).sum(-1))
         torch.testing.assert_close(distribution.log_prob(action), hand_log_prob)
         torch.testing.assert_close(distribution.entropy(), hand_entropy)
 
@@ -165,9 +158,7 @@ class TestDreamerV3ContinuousActor:
         assert small["loc"].abs().max() < 0.05
         # At init the std sits near (max - min) * sigmoid(2) + min.
         expected_std = 0.9 * torch.sigmoid(torch.tensor(2.0)) + 0.1
-        torch.testing.assert_close(
-            small["scale"], expected_std.expand_as(small["scale"]), atol=0.02, rtol=0
-        )
+        torch.testing.assert_close(small["scale"], expected_std.expand_as(small["scale"]), atol=0.02, rtol=0)
         large = self.make_actor(outscale=1.0)(data)
         assert large["loc"].abs().max() > 0.1
 
@@ -188,9 +179,7 @@ class TestDreamerV3ContinuousActor:
         target.load_state_dict(source.state_dict())
         data = self.make_data(3)
         with set_exploration_type(ExplorationType.DETERMINISTIC):
-            torch.testing.assert_close(
-                target(data.clone())["action"], source(data.clone())["action"]
-            )
+            torch.testing.assert_close(target(data.clone())["action"], source(data.clone())["action"])
 
     def make_imagination_env(self) -> DreamerEnv:
         prior_net = RSSMPriorV3(
@@ -203,17 +192,11 @@ class TestDreamerV3ContinuousActor:
         )
         reward_net = MLP(in_features=self.in_features, out_features=1, num_cells=8, depth=1)
         imagination = WorldModelWrapper(
-            TensorDictModule(
-                prior_net, in_keys=["state", "belief", "action"], out_keys=["_", "state", "belief"]
-            ),
+            TensorDictModule(prior_net, in_keys=["state", "belief", "action"], out_keys=["_", "state", "belief"]),
             TensorDictModule(reward_net, in_keys=["state", "belief"], out_keys=["reward"]),
         )
-        env = DreamerEnv(
-            imagination, prior_shape=(self.state_dim,), belief_shape=(self.belief_dim,)
-        )
-        env.observation_spec = Composite(
-            state=Unbounded(self.state_dim), belief=Unbounded(self.belief_dim)
-        )
+        env = DreamerEnv(imagination, prior_shape=(self.state_dim,), belief_shape=(self.belief_dim,))
+        env.observation_spec = Composite(state=Unbounded(self.state_dim), belief=Unbounded(self.belief_dim))
         env.state_spec = env.observation_spec.clone()
         env.action_spec = Bounded(-1, 1, (self.action_dim,))
         env.reward_spec = Unbounded((1,))
@@ -248,9 +231,7 @@ class TestDreamerV3ContinuousActor:
 
     def test_wrong_input_width(self):
         actor = self.make_actor()
-        data = TensorDict(
-            {"state": torch.randn(2, self.state_dim), "belief": torch.randn(2, 5)}, [2]
-        )
+        data = TensorDict({"state": torch.randn(2, self.state_dim), "belief": torch.randn(2, 5)}, [2])
         with pytest.raises(ValueError, match="in_features=12"):
             actor(data)
 
@@ -272,9 +253,7 @@ class TestDreamerV3ContinuousActor:
     def test_bad_arguments(self, kwargs, error, match):
         arguments = {"in_features": self.in_features, "action_dim": self.action_dim, **kwargs}
         with pytest.raises(error, match=match):
-            DreamerV3ContinuousActor(
-                arguments.pop("in_features"), arguments.pop("action_dim"), **arguments
-            )
+            DreamerV3ContinuousActor(arguments.pop("in_features"), arguments.pop("action_dim"), **arguments)
 
 
 class TestDreamerV3OneHotActor:
@@ -416,7 +395,8 @@ class TestDreamerV3OneHotActor:
         data = TensorDict({"latent": self.make_data(2)}, [2])
         assert actor(data)["agent", "action"].shape == (2, self.num_actions)
         copy = self.make_actor(
-            in_keys=[("latent", "state"), ("latent", "belief")], action_key=("agent", "action"),
+            in_keys=[("latent", "state"), ("latent", "belief")],
+            action_key=("agent", "action"),
             logits_key=("agent", "logits"),
         )
         copy.load_state_dict(actor.state_dict())

@@ -21,9 +21,7 @@ def _channel_rms_norm(x: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
     return x / x.pow(2).mean(1, keepdim=True).add(1e-4).sqrt() * scale.view(-1, 1, 1)
 
 
-def _independent_forward(
-    decoder: ReferenceImageDecoder, state: torch.Tensor, belief: torch.Tensor
-) -> torch.Tensor:
+def _independent_forward(decoder: ReferenceImageDecoder, state: torch.Tensor, belief: torch.Tensor) -> torch.Tensor:
     """The reference decoder in plain ops: a loop over blocks, explicit upsampling, NCHW convs."""
     params = dict(decoder.named_parameters())
     channels, height, width = decoder.start_shape
@@ -38,18 +36,10 @@ def _independent_forward(
         for g in range(blocks)
     ]
     bias = params["belief_projection.bias"].view(blocks, height, width, channels // blocks)
-    from_belief = torch.cat([tile + bias[g] for g, tile in enumerate(tiles)], -1).permute(
-        0, 3, 1, 2
-    )
+    from_belief = torch.cat([tile + bias[g] for g, tile in enumerate(tiles)], -1).permute(0, 3, 1, 2)
     hidden = F.linear(state, params["state_projection.0.weight"], params["state_projection.0.bias"])
-    hidden = (
-        hidden
-        / hidden.pow(2).mean(-1, keepdim=True).add(1e-4).sqrt()
-        * params["state_projection.1.weight"]
-    )
-    hidden = F.linear(
-        F.silu(hidden), params["state_projection.3.weight"], params["state_projection.3.bias"]
-    )
+    hidden = hidden / hidden.pow(2).mean(-1, keepdim=True).add(1e-4).sqrt() * params["state_projection.1.weight"]
+    hidden = F.linear(F.silu(hidden), params["state_projection.3.weight"], params["state_projection.3.bias"])
     from_state = hidden.view(-1, height, width, channels).permute(0, 3, 1, 2)
     hidden = F.silu(_channel_rms_norm(from_belief + from_state, params["start_norm.weight"]))
     convs = [m for m in decoder.layers if isinstance(m, nn.Conv2d)]
@@ -57,11 +47,7 @@ def _independent_forward(
     for index, conv in enumerate(convs):
         hidden = F.interpolate(hidden, scale_factor=2, mode="nearest")
         hidden = F.conv2d(hidden, conv.weight, conv.bias, padding=conv.kernel_size[0] // 2)
-        hidden = (
-            F.silu(_channel_rms_norm(hidden, scales[index]))
-            if index < len(scales)
-            else torch.sigmoid(hidden)
-        )
+        hidden = F.silu(_channel_rms_norm(hidden, scales[index])) if index < len(scales) else torch.sigmoid(hidden)
     return hidden
 
 
@@ -200,14 +186,10 @@ class TestReferenceImageDecoder:
         # order TorchRL sums in.
         torch.testing.assert_close(losses["loss_model_reco"], expected.reshape(1).float(), rtol=1e-5, atol=0)
         losses["loss_model_reco"].sum().backward()
-        assert all(
-            p.grad is not None and p.grad.abs().sum() > 0 for p in world_model.decoder.parameters()
-        )
+        assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in world_model.decoder.parameters())
 
     def test_state_dict_round_trip(self):
-        decoder, copy = ReferenceImageDecoder(STATE, BELIEF, **SMALL), ReferenceImageDecoder(
-            STATE, BELIEF, **SMALL
-        )
+        decoder, copy = ReferenceImageDecoder(STATE, BELIEF, **SMALL), ReferenceImageDecoder(STATE, BELIEF, **SMALL)
         copy.load_state_dict(decoder.state_dict())
         state, belief = torch.randn(2, STATE), torch.randn(2, BELIEF)
         torch.testing.assert_close(copy(state, belief), decoder(state, belief))

@@ -1,4 +1,5 @@
 """The straight-through estimators against their formulas (float64 references, fixed noise)."""
+
 from __future__ import annotations
 
 import math
@@ -205,8 +206,9 @@ class TestMultiUnimixOneHotCategorical:
         # Independent: the joint probability of an action is the product over the sub-actions.
         p = [_unimix(part, UNIMIX) for part in logits.split(self.sizes, -1)]
         joint = p[0][:, 1] * p[1][:, 2] * p[2][:, 0]
-        action = torch.cat([torch.nn.functional.one_hot(torch.full((5,), c), n).float()
-                            for c, n in zip((1, 2, 0), self.sizes)], -1)
+        action = torch.cat(
+            [torch.nn.functional.one_hot(torch.full((5,), c), n).float() for c, n in zip((1, 2, 0), self.sizes)], -1
+        )
         torch.testing.assert_close(policy.log_prob(action).double(), joint.log())
 
     def test_rsample_gradient_reaches_every_sub_action(self):

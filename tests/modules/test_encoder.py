@@ -18,9 +18,7 @@ def _independent_forward(encoder: ReferenceImageEncoder, image: torch.Tensor) ->
     scales = [m.weight for m in encoder.modules() if type(m).__name__ == "ChannelRMSNorm"]
     hidden = image.float() / 255.0 - 0.5
     for conv, scale in zip(convs, scales):
-        hidden = F.max_pool2d(
-            F.conv2d(hidden, conv.weight, conv.bias, padding=conv.kernel_size[0] // 2), 2
-        )
+        hidden = F.max_pool2d(F.conv2d(hidden, conv.weight, conv.bias, padding=conv.kernel_size[0] // 2), 2)
         rms = hidden.pow(2).mean(1, keepdim=True).add(1e-4).sqrt()
         hidden = F.silu(hidden / rms * scale.view(-1, 1, 1))
     return hidden.flatten(1)
@@ -47,9 +45,7 @@ class TestReferenceImageEncoder:
             if param.dim() == 1:
                 param.data.uniform_(0.5, 1.5)
         image = torch.randint(0, 256, (5, 3, 16, 16), dtype=torch.uint8)
-        torch.testing.assert_close(
-            encoder(image), _independent_forward(encoder, image), rtol=1e-5, atol=1e-5
-        )
+        torch.testing.assert_close(encoder(image), _independent_forward(encoder, image), rtol=1e-5, atol=1e-5)
 
     def test_uint8_and_float_inputs_agree(self):
         encoder = ReferenceImageEncoder(**SMALL)

@@ -11,8 +11,12 @@ class TestPrototypeHeads:
     def test_shapes_and_12m_count(self):
         with torch.device("meta"):
             settings = DreamerProSettings()  # the paper's sizes
-            heads = PrototypeHeads(embed_dim=1024, feature_dim=2560, num_prototypes=settings.num_prototypes,
-                                   prototype_dim=settings.prototype_dim)
+            heads = PrototypeHeads(
+                embed_dim=1024,
+                feature_dim=2560,
+                num_prototypes=settings.num_prototypes,
+                prototype_dim=settings.prototype_dim,
+            )
         assert heads.prototypes.shape == (2500, 32)
         assert sum(p.numel() for p in heads.parameters()) == 2500 * 32 + (1024 + 1) * 32 + (2560 + 1) * 32
 

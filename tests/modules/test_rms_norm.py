@@ -1,4 +1,5 @@
 """RMSNorm on CPU (hand-written backward) against the formula in float64, and the module swap."""
+
 import pytest
 import torch
 import torch.nn.functional as F
@@ -7,9 +8,9 @@ from torchrl.modules.models import model_based
 
 from torchrl_r2 import R2DreamerConfig
 from torchrl_r2.cells import get_cell, set_cell
-from torchrl_r2.regional_compile import compile_cell
 from torchrl_r2.modules.rms_norm import ChannelRMSNorm, RMSNorm, fuse_norm_activations, rms_norm, use_fast_rms_norm
 from torchrl_r2.nets import DreamerNets
+from torchrl_r2.regional_compile import compile_cell
 
 EPS = 1e-4
 
@@ -102,8 +103,10 @@ def test_swap_keeps_the_parameters_and_the_outputs():
         assert swapped > 0
         assert dict(module.named_parameters()).keys() == params.keys()
         assert all(p is params[name] for name, p in module.named_parameters())
-        assert not any(isinstance(m, (model_based._DreamerV3RMSNorm, model_based._DreamerV3ChannelRMSNorm))
-                       for m in module.modules())
+        assert not any(
+            isinstance(m, (model_based._DreamerV3RMSNorm, model_based._DreamerV3ChannelRMSNorm))
+            for m in module.modules()
+        )
         torch.testing.assert_close(module(x), before, rtol=1e-5, atol=1e-5)
 
 
@@ -141,7 +144,11 @@ def _norm_cell_case(batch, channels, size):
     with torch.no_grad():
         norm.weight.add_(torch.linspace(-0.3, 0.3, channels))
     generator = torch.Generator().manual_seed(batch * 100 + channels * 10 + size)
-    x = torch.randn(batch, channels, size, size, generator=generator).contiguous(memory_format=torch.channels_last).requires_grad_()
+    x = (
+        torch.randn(batch, channels, size, size, generator=generator)
+        .contiguous(memory_format=torch.channels_last)
+        .requires_grad_()
+    )
     expected = norm(x)
     (grad_expected,) = torch.autograd.grad(expected.square().sum(), x)
     return norm, x, expected, grad_expected

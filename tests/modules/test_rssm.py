@@ -1,4 +1,5 @@
 """Our RSSM modules: TorchRL's parameters, and every sampled latent from the configured estimator."""
+
 from __future__ import annotations
 
 import pytest
@@ -12,10 +13,20 @@ from torchrl_r2.modules import R2RSSMPosterior, R2RSSMPrior, R2RSSMRollout
 from torchrl_r2.modules.distributions import STRAIGHT_THROUGH
 
 A, B, T = 2, 3, 5
-PRIOR = dict(action_shape=(A,), action_dim=A, hidden_dim=16, rnn_hidden_dim=16, num_categoricals=4,
-             num_classes=3, recurrent_model="block_gru", num_blocks=2, unimix=0.01)
-POSTERIOR = dict(hidden_dim=16, num_categoricals=4, num_classes=3, rnn_hidden_dim=16, obs_embed_dim=6,
-                 use_rms_norm=True, unimix=0.01)
+PRIOR = dict(
+    action_shape=(A,),
+    action_dim=A,
+    hidden_dim=16,
+    rnn_hidden_dim=16,
+    num_categoricals=4,
+    num_classes=3,
+    recurrent_model="block_gru",
+    num_blocks=2,
+    unimix=0.01,
+)
+POSTERIOR = dict(
+    hidden_dim=16, num_categoricals=4, num_classes=3, rnn_hidden_dim=16, obs_embed_dim=6, use_rms_norm=True, unimix=0.01
+)
 
 
 def _nets(straight_through: str) -> DreamerNets:
@@ -32,8 +43,10 @@ def _expected(nets: DreamerNets, name: str, logits: torch.Tensor, seed: int) -> 
 
 class TestModules:
     def test_same_parameters_as_torchrl(self):
-        for ours, theirs in ((R2RSSMPrior(**PRIOR), RSSMPriorV3(**PRIOR)),
-                             (R2RSSMPosterior(**POSTERIOR), RSSMPosteriorV3(**POSTERIOR))):
+        for ours, theirs in (
+            (R2RSSMPrior(**PRIOR), RSSMPriorV3(**PRIOR)),
+            (R2RSSMPosterior(**POSTERIOR), RSSMPosteriorV3(**POSTERIOR)),
+        ):
             mine, torchrl = ours.state_dict(), theirs.state_dict()
             assert {k: v.shape for k, v in mine.items()} == {k: v.shape for k, v in torchrl.items()}
             ours.load_state_dict(torchrl)  # a TorchRL checkpoint loads as is
@@ -64,9 +77,13 @@ class TestModules:
         estimator = nets.acting_policy()[1]
         assert isinstance(estimator, RSSMStateEstimatorV3) and estimator.posterior is nets.posterior
         td = TensorDict(
-            {"state": torch.zeros(B, nets.state_dim), "belief": torch.randn(B, nets.belief_dim),
-             "previous_action": torch.randn(B, A), "encoded_latents": torch.randn(B, nets.embed_dim),
-             "is_init": torch.tensor([[True], [False], [False]])},
+            {
+                "state": torch.zeros(B, nets.state_dim),
+                "belief": torch.randn(B, nets.belief_dim),
+                "previous_action": torch.randn(B, A),
+                "encoded_latents": torch.randn(B, nets.embed_dim),
+                "is_init": torch.tensor([[True], [False], [False]]),
+            },
             [B],
         )
         torch.manual_seed(2)

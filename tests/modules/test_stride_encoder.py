@@ -40,9 +40,7 @@ def test_maps_are_channels_last():
     ours, _ = _pair(in_channels=3, depth=4, mults=(1, 2), kernel_size=3)
     layouts = []
     for module in ours.layers:
-        module.register_forward_hook(
-            lambda m, i, o: layouts.append(o.is_contiguous(memory_format=torch.channels_last))
-        )
+        module.register_forward_hook(lambda m, i, o: layouts.append(o.is_contiguous(memory_format=torch.channels_last)))
     ours(torch.randint(0, 256, (4, 3, 16, 16), dtype=torch.uint8))
     assert layouts and all(layouts)
 

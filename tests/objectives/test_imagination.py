@@ -41,7 +41,10 @@ def _losses(nets: DreamerNets, discount_first_step: bool = False, continuation: 
         use_reinforce=True,
     )
     ours = ImaginationActorLoss(
-        nets.actor, nets.value_model(), env or nets.imagination_env(), discount_first_step=discount_first_step,
+        nets.actor,
+        nets.value_model(),
+        env or nets.imagination_env(),
+        discount_first_step=discount_first_step,
         **kwargs,
     )
     theirs = DreamerV3ActorLoss(nets.actor, nets.value_model(), nets.imagination_env(), **kwargs)
@@ -74,10 +77,14 @@ def nets(request):
 
 def _start(nets, n=6):
     gen = torch.Generator().manual_seed(1)
-    state = torch.nn.functional.one_hot(
-        torch.randint(0, nets.config.model.classes, (n, nets.config.model.stoch), generator=gen),
-        nets.config.model.classes,
-    ).flatten(-2).float()
+    state = (
+        torch.nn.functional.one_hot(
+            torch.randint(0, nets.config.model.classes, (n, nets.config.model.stoch), generator=gen),
+            nets.config.model.classes,
+        )
+        .flatten(-2)
+        .float()
+    )
     return TensorDict({"state": state, "belief": torch.randn(n, nets.belief_dim, generator=gen)}, [n])
 
 
@@ -134,8 +141,9 @@ class TestImaginationActorLoss:
         with pytest.raises(ValueError) as error:
             ours.set_keys(continuation_prob="c")
         assert "\n" not in str(error.value) and "Field(" not in str(error.value)
-        assert str(error.value).endswith("state, belief, reward, value, action, action_log_prob, done, terminated, "
-                                         "continuation, discount_weight.")
+        assert str(error.value).endswith(
+            "state, belief, reward, value, action, action_log_prob, done, terminated, continuation, discount_weight."
+        )
 
     def test_first_step_weight_includes_gamma(self, nets):
         ours, theirs = _losses(nets, discount_first_step=True)
@@ -164,8 +172,11 @@ class TestImaginationActorLoss:
     def test_discount_first_step_must_be_bool(self, nets):
         with pytest.raises(TypeError, match="discount_first_step must be a bool, got 1"):
             ImaginationActorLoss(
-                nets.actor, nets.value_model(), nets.imagination_env(),
-                continuation_model=nets.continuation_model(), discount_first_step=1,
+                nets.actor,
+                nets.value_model(),
+                nets.imagination_env(),
+                continuation_model=nets.continuation_model(),
+                discount_first_step=1,
             )
 
     def test_gradients_only_reach_the_actor(self, nets):
@@ -196,12 +207,20 @@ class TestImaginationActorLoss:
 
 def _pathwise(nets, **kwargs):
     ours = ImaginationActorLoss.with_torchrl_defaults(
-        nets.actor, nets.value_model(), nets.imagination_env(), continuation_model=nets.continuation_model(),
-        imagination_horizon=H, **kwargs,
+        nets.actor,
+        nets.value_model(),
+        nets.imagination_env(),
+        continuation_model=nets.continuation_model(),
+        imagination_horizon=H,
+        **kwargs,
     )
     theirs = DreamerV3ActorLoss(
-        nets.actor, nets.value_model(), nets.imagination_env(), continuation_model=nets.continuation_model(),
-        imagination_horizon=H, **kwargs,
+        nets.actor,
+        nets.value_model(),
+        nets.imagination_env(),
+        continuation_model=nets.continuation_model(),
+        imagination_horizon=H,
+        **kwargs,
     )
     for loss in (ours, theirs):
         loss.make_value_estimator(ValueEstimators.TDLambda, gamma=GAMMA, lmbda=0.95)
@@ -257,12 +276,15 @@ class TestPathwiseGradient:
         actor = ProbabilisticTensorDictSequential(
             TensorDictModule(_Logits(nets), in_keys=["state", "belief"], out_keys=["logits"]),
             ProbabilisticTensorDictModule(
-                in_keys=["logits"], out_keys=["action"], distribution_class=torch.distributions.OneHotCategorical,
+                in_keys=["logits"],
+                out_keys=["action"],
+                distribution_class=torch.distributions.OneHotCategorical,
                 default_interaction_type=InteractionType.RANDOM,
             ),
         )
-        loss = ImaginationActorLoss.with_torchrl_defaults(actor, nets.value_model(), nets.imagination_env(),
-                                                         imagination_horizon=H)
+        loss = ImaginationActorLoss.with_torchrl_defaults(
+            actor, nets.value_model(), nets.imagination_env(), imagination_horizon=H
+        )
         with pytest.raises(ValueError, match=r"use_reinforce=False\) trains the actor through its sampled actions"):
             loss(_start(nets))
         with torch.no_grad():  # evaluation without gradients is fine

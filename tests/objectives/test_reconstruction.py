@@ -1,4 +1,5 @@
 """The Dreamer baseline's world-model loss: reconstruction from the reference's formula, shared terms."""
+
 from __future__ import annotations
 
 import pytest
@@ -51,8 +52,15 @@ class TestReconstructionWorldModelLoss:
         sample = make_sample(config, 2, batch=2, length=5, generator=torch.Generator().manual_seed(1))
         ours = ReconstructionWorldModelLoss(world_model, unimix=0.01)
         theirs = DreamerV3ModelLoss(
-            world_model, kl_mode="separate", unimix=0.01, reco_loss="l2", reco_symlog=False, lambda_continue=1.0,
-            reward_two_hot=True, global_average=False, detach_output=False,
+            world_model,
+            kl_mode="separate",
+            unimix=0.01,
+            reco_loss="l2",
+            reco_symlog=False,
+            lambda_continue=1.0,
+            reward_two_hot=True,
+            global_average=False,
+            detach_output=False,
         )
         torch.manual_seed(2)
         mine, _ = ours(sample)
@@ -92,8 +100,9 @@ class TestReconstructionWorldModelLoss:
         loss = ReconstructionWorldModelLoss(world_model, symlog_target=True)
         loss.set_keys(pixels="observation")
         losses, posterior = loss(make_sample(config, 2, batch=2, length=3, observation_shape=(5,)))
-        expected = reconstruction_loss(posterior["next", "reco_pixels"], posterior["next", "observation"],
-                                       symlog_target=True)
+        expected = reconstruction_loss(
+            posterior["next", "reco_pixels"], posterior["next", "observation"], symlog_target=True
+        )
         torch.testing.assert_close(losses["loss_model_reco"], expected.reshape(1))
 
     def test_bad_weight(self):
@@ -106,5 +115,7 @@ class TestReconstructionWorldModelLoss:
         loss = ReconstructionWorldModelLoss(make_world_model(config, action_dim=2))
         loss.set_keys(reco_pixels="decoded")
         assert loss.tensor_keys.reco_pixels == "decoded" and loss.tensor_keys.reward == "reward"
-        with pytest.raises(KeyError, match=r"\('next', 'decoded'\) is missing; it should be written by the world model's decoder"):
+        with pytest.raises(
+            KeyError, match=r"\('next', 'decoded'\) is missing; it should be written by the world model's decoder"
+        ):
             loss(make_sample(config, 2, batch=2, length=3))

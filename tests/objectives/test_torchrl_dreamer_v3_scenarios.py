@@ -21,6 +21,7 @@ A scenario that runs differently with our defaults, on purpose, states how in
 :data:`DIFFERENCES` (each is a row of the table in ``docs/torchrl_script.md``) and
 checks that it still does.
 """
+
 from __future__ import annotations
 
 from contextlib import contextmanager
@@ -68,8 +69,15 @@ _TERMINAL_FLAG = Difference(
 )
 #: Scenarios that run the world model without a continue head and leave ``lambda_continue`` at its default.
 _WITHOUT_CONTINUE = [
-    "output_keys", "backward", "reference_kl_keys", "detach_output", "legacy_reward_logits_warn",
-    "nested_reward_logits_key", "no_continue_by_default", "real_rssm", "reco_l1",
+    "output_keys",
+    "backward",
+    "reference_kl_keys",
+    "detach_output",
+    "legacy_reward_logits_warn",
+    "nested_reward_logits_key",
+    "no_continue_by_default",
+    "real_rssm",
+    "reco_l1",
 ]
 #: (scenario, case id) -> the documented difference. Empty cells run as TorchRL's.
 DIFFERENCES: dict[tuple[str, str], Difference] = {
@@ -199,8 +207,14 @@ class TestModelLossScenarios:
     def test_output_keys(self, case, two_hot, weight):
         with case.runs("output_keys"):
             _, losses, _ = run_model_loss(
-                case, fx.stub_world_model(two_hot), fx.world_model_data(), lambda_kl=weight, lambda_reco=weight,
-                lambda_reward=weight, reward_two_hot=two_hot, num_reward_bins=fx.SIZES.bins,
+                case,
+                fx.stub_world_model(two_hot),
+                fx.world_model_data(),
+                lambda_kl=weight,
+                lambda_reco=weight,
+                lambda_reward=weight,
+                reward_two_hot=two_hot,
+                num_reward_bins=fx.SIZES.bins,
             )
             for key in ("loss_model_kl", case.representation_key, "loss_model_reward"):
                 assert losses[key].shape == (1,), key
@@ -219,8 +233,15 @@ class TestModelLossScenarios:
     def test_reference_kl_keys(self, case):
         with case.runs("reference_kl_keys"):
             _, losses, _ = run_model_loss(
-                case, fx.stub_world_model(), fx.world_model_data(), kl_mode="separate", lambda_dynamic=1.0,
-                lambda_representation=0.1, unimix=0.01, free_bits=0.0, num_reward_bins=fx.SIZES.bins,
+                case,
+                fx.stub_world_model(),
+                fx.world_model_data(),
+                kl_mode="separate",
+                lambda_dynamic=1.0,
+                lambda_representation=0.1,
+                unimix=0.01,
+                free_bits=0.0,
+                num_reward_bins=fx.SIZES.bins,
             )
             assert "loss_model_kl" not in losses.keys()
             assert losses["loss_model_dynamic"].shape == losses["loss_model_representation"].shape == (1,)
@@ -245,7 +266,10 @@ class TestModelLossScenarios:
     def test_detach_output(self, case, detach_output):
         with case.runs("detach_output"):
             _, _, output = run_model_loss(
-                case, fx.stub_world_model(), fx.world_model_data(), num_reward_bins=fx.SIZES.bins,
+                case,
+                fx.stub_world_model(),
+                fx.world_model_data(),
+                num_reward_bins=fx.SIZES.bins,
                 detach_output=detach_output,
             )
             assert output["next", "posterior_logits"].requires_grad is not detach_output
@@ -254,15 +278,20 @@ class TestModelLossScenarios:
         with case.runs("legacy_reward_logits_warn"):
             with pytest.warns(DeprecationWarning, match="removed in v0.16"):
                 run_model_loss(
-                    case, fx.LegacyRewardLogits(fx.stub_world_model()), fx.world_model_data(),
+                    case,
+                    fx.LegacyRewardLogits(fx.stub_world_model()),
+                    fx.world_model_data(),
                     num_reward_bins=fx.SIZES.bins,
                 )
 
     def test_nested_reward_logits_key(self, case):
         with case.runs("nested_reward_logits_key"):
             run_model_loss(
-                case, fx.NestedRewardLogits(fx.stub_world_model()), fx.world_model_data(),
-                set_keys={"reward_logits": ("predictions", "reward_logits")}, num_reward_bins=fx.SIZES.bins,
+                case,
+                fx.NestedRewardLogits(fx.stub_world_model()),
+                fx.world_model_data(),
+                set_keys={"reward_logits": ("predictions", "reward_logits")},
+                num_reward_bins=fx.SIZES.bins,
             )
 
     def test_no_continue_by_default(self, case):
@@ -280,7 +309,11 @@ class TestModelLossScenarios:
         data["next", "done"][0, 0] = True  # done without terminated: the target stays 0.75
         with case.runs("continue_term"):
             _, losses, output = run_model_loss(
-                case, world_model, data, lambda_continue=1.0, continue_target_scale=0.75,
+                case,
+                world_model,
+                data,
+                lambda_continue=1.0,
+                continue_target_scale=0.75,
                 num_reward_bins=fx.SIZES.bins,
             )
             target = (~data["next", "terminated"]).float() * 0.75
@@ -307,8 +340,11 @@ class TestReconstructionScenarios:
         data = TensorDict(
             {
                 "next": {
-                    "pixels": target, "reco_pixels": torch.zeros_like(target), "prior_logits": logits,
-                    "posterior_logits": logits.clone(), "reward": torch.zeros(fx.B, fx.T, 1),
+                    "pixels": target,
+                    "reco_pixels": torch.zeros_like(target),
+                    "prior_logits": logits,
+                    "posterior_logits": logits.clone(),
+                    "reward": torch.zeros(fx.B, fx.T, 1),
                 }
             },
             [fx.B, fx.T],
@@ -361,15 +397,18 @@ def run_actor_loss(case: Case, actor, value, env, data: TensorDict, estimator=No
 class TestActorLossScenarios:
     @pytest.mark.parametrize("horizon", [3, 5])
     @pytest.mark.parametrize("discount_loss", [True, False])
-    @pytest.mark.parametrize(
-        "estimator", [ValueEstimators.TD0, ValueEstimators.TD1, ValueEstimators.TDLambda, None]
-    )
+    @pytest.mark.parametrize("estimator", [ValueEstimators.TD0, ValueEstimators.TD1, ValueEstimators.TDLambda, None])
     def test_actor_loss(self, case, horizon, discount_loss, estimator):
         with case.runs("actor_loss"):
             loss, losses, _ = run_actor_loss(
-                case, fx.actor(), fx.value_model(), fx.imagination_env(), fx.actor_data(),
+                case,
+                fx.actor(),
+                fx.value_model(),
+                fx.imagination_env(),
+                fx.actor_data(),
                 estimator=None if estimator is None else (estimator, {}),
-                imagination_horizon=horizon, discount_loss=discount_loss,
+                imagination_horizon=horizon,
+                discount_loss=discount_loss,
             )
             assert losses["loss_actor"].numel() == 1
             losses["loss_actor"].backward()
@@ -382,9 +421,17 @@ class TestActorLossScenarios:
         )
         with case.runs("continuation_lambda_and_weights"):
             loss, losses, imagined = run_actor_loss(
-                case, actor, value, fx.imagination_env(), fx.actor_data(),
-                estimator=(ValueEstimators.TDLambda, {"gamma": 1.0, "lmbda": 0.5}), continuation_model=continuation,
-                imagination_horizon=3, discount_loss=True, entropy_bonus=0.0, use_reinforce=True,
+                case,
+                actor,
+                value,
+                fx.imagination_env(),
+                fx.actor_data(),
+                estimator=(ValueEstimators.TDLambda, {"gamma": 1.0, "lmbda": 0.5}),
+                continuation_model=continuation,
+                imagination_horizon=3,
+                discount_loss=True,
+                entropy_bonus=0.0,
+                use_reinforce=True,
                 return_normalization=False,
             )
             reward = torch.tensor([[[1.0], [2.0], [3.0]]])
@@ -415,8 +462,13 @@ class TestActorLossScenarios:
         assert data["state_value_logits"].shape[-1] == fx.SIZES.bins and data["state_value"].shape[-1] == 1
         with case.runs("categorical_value_exposes_decoded_value"):
             _, losses, imagined = run_actor_loss(
-                case, fx.actor(), value, fx.imagination_env(), fx.actor_data(),
-                estimator=(ValueEstimators.TDLambda, {}), imagination_horizon=3,
+                case,
+                fx.actor(),
+                value,
+                fx.imagination_env(),
+                fx.actor_data(),
+                estimator=(ValueEstimators.TDLambda, {}),
+                imagination_horizon=3,
             )
             assert losses["loss_actor"].ndim == 0
             assert imagined["lambda_target"].shape[-1] == 1
@@ -425,8 +477,14 @@ class TestActorLossScenarios:
         actor = fx.actor(log_prob=True)
         with case.runs("reinforce"):
             _, losses, _ = run_actor_loss(
-                case, actor, fx.value_model(), fx.imagination_env(), fx.actor_data(),
-                estimator=(ValueEstimators.TDLambda, {}), imagination_horizon=3, use_reinforce=True,
+                case,
+                actor,
+                fx.value_model(),
+                fx.imagination_env(),
+                fx.actor_data(),
+                estimator=(ValueEstimators.TDLambda, {}),
+                imagination_horizon=3,
+                use_reinforce=True,
             )
             losses["loss_actor"].backward()
             assert _squared_gradients(actor.parameters()) > 0
@@ -441,9 +499,17 @@ class TestActorLossScenarios:
 
         with case.runs("reinforce_return_normalization"):
             loss, losses, imagined = run_actor_loss(
-                case, fx.actor(log_prob=True), value, fx.imagination_env(), fx.actor_data(),
-                estimator=(ValueEstimators.TDLambda, {}), before=fixed_statistics, imagination_horizon=3,
-                discount_loss=False, entropy_bonus=0.0, use_reinforce=True,
+                case,
+                fx.actor(log_prob=True),
+                value,
+                fx.imagination_env(),
+                fx.actor_data(),
+                estimator=(ValueEstimators.TDLambda, {}),
+                before=fixed_statistics,
+                imagination_horizon=3,
+                discount_loss=False,
+                entropy_bonus=0.0,
+                use_reinforce=True,
             )
             baseline = value(imagined.select(*value.in_keys, strict=False))["state_value"]
             advantage = (imagined["lambda_target"] - baseline).detach()
@@ -457,9 +523,16 @@ class TestActorLossScenarios:
     def test_return_statistics_checkpoint(self, case):
         with case.runs("return_statistics_checkpoint"):
             loss, losses, imagined = run_actor_loss(
-                case, fx.actor(log_prob=True), fx.value_model(), fx.imagination_env(), fx.actor_data(),
-                estimator=(ValueEstimators.TDLambda, {}), imagination_horizon=3, entropy_bonus=0.0,
-                use_reinforce=True, return_normalization_rate=0.01,
+                case,
+                fx.actor(log_prob=True),
+                fx.value_model(),
+                fx.imagination_env(),
+                fx.actor_data(),
+                estimator=(ValueEstimators.TDLambda, {}),
+                imagination_horizon=3,
+                entropy_bonus=0.0,
+                use_reinforce=True,
+                return_normalization_rate=0.01,
             )
             low, high = torch.quantile(imagined["lambda_target"].detach(), torch.tensor([0.05, 0.95]))
             torch.testing.assert_close(loss.return_low, 0.01 * low)
@@ -492,7 +565,10 @@ class TestActorLossScenarios:
         with case.runs("slow_critic_checkpoint_and_online_bootstrap"):
             actor_loss = case.build(fx.actor(), value, fx.imagination_env())
             value_loss = DreamerV3ValueLoss(
-                value, value_loss="two_hot", num_value_bins=fx.SIZES.bins, actor_loss=actor_loss,
+                value,
+                value_loss="two_hot",
+                num_value_bins=fx.SIZES.bins,
+                actor_loss=actor_loss,
                 slow_critic_regularization=1.0,
             )
             SoftUpdate(value_loss, tau=0.02)
@@ -515,7 +591,8 @@ class TestActorLossScenarios:
 LEARNERS = {
     "torchrl": (DreamerV3ModelLoss, DreamerV3ActorLoss),
     "reconstruction-torchrl": (
-        ReconstructionWorldModelLoss.with_torchrl_defaults, ImaginationActorLoss.with_torchrl_defaults
+        ReconstructionWorldModelLoss.with_torchrl_defaults,
+        ImaginationActorLoss.with_torchrl_defaults,
     ),
     "barlow-torchrl": (BarlowTwinsWorldModelLoss.with_torchrl_defaults, ImaginationActorLoss.with_torchrl_defaults),
 }
@@ -574,6 +651,7 @@ def test_our_losses_train_as_torchrl():
     # The Barlow Twins learner logs loss_model_barlow (and its diagnostics) in place of loss_model_reco.
     _, metrics = _train("barlow-torchrl", DreamerV3OptimizationStepper, steps=1)
     keys = (set(ours[1][0].keys()) - {"loss_model_reco"}) | {"loss_model_barlow", *DIAGNOSTICS} - {
-        "kl_dynamic", "kl_representation"
+        "kl_dynamic",
+        "kl_representation",
     }
     assert set(metrics[0].keys()) == keys

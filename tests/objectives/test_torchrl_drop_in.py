@@ -5,11 +5,11 @@ Both losses run over one world model wired as TorchRL's script wires it
 continue heads) on the same sample with the same noise, so every term they share
 must agree to float32 noise.
 """
+
 from __future__ import annotations
 
 import inspect
 
-import dreamer_v3_parts as parts
 import pytest
 import torch
 import torchrl_dreamer_v3_fixtures as fx
@@ -17,15 +17,22 @@ from tensordict import TensorDict
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.objectives import DreamerV3ModelLoss
 
+import dreamer_v3_parts as parts
 from torchrl_r2.objectives import BarlowTwinsWorldModelLoss, ReconstructionWorldModelLoss
-from torchrl_r2.settings import WorldModelWeights
 from torchrl_r2.objectives.decoder_free import DecoderFreeWorldModelLoss
+from torchrl_r2.settings import WorldModelWeights
 
 OBS, ACT = 3, 1
 #: What TorchRL's script passes to DreamerV3ModelLoss (its continuation horizon 333).
 SCRIPT = dict(
-    num_reward_bins=parts.SIZES.bins, free_bits=1.0, kl_mode="separate", lambda_dynamic=0.5,
-    lambda_representation=0.1, unimix=0.01, lambda_continue=1.0, continue_target_scale=1 - 1 / 333,
+    num_reward_bins=parts.SIZES.bins,
+    free_bits=1.0,
+    kl_mode="separate",
+    lambda_dynamic=0.5,
+    lambda_representation=0.1,
+    unimix=0.01,
+    lambda_continue=1.0,
+    continue_target_scale=1 - 1 / 333,
     global_average=False,
 )
 SHARED = ("loss_model_reward", "loss_model_continue", "loss_model_dynamic", "loss_model_representation")
@@ -66,8 +73,11 @@ class TestDreamerV3ModelLossArguments:
             *WorldModelWeights.TORCHRL_NAMES,
         }
         assert torchrl <= ours, sorted(torchrl - ours)
-        defaults = {name: p.default for name, p in inspect.signature(DreamerV3ModelLoss).parameters.items()
-                    if name != "world_model"}
+        defaults = {
+            name: p.default
+            for name, p in inspect.signature(DreamerV3ModelLoss).parameters.items()
+            if name != "world_model"
+        }
         ReconstructionWorldModelLoss(_world_model(), **defaults)  # all of them at once, TorchRL's defaults
 
     @pytest.mark.parametrize(
@@ -76,8 +86,16 @@ class TestDreamerV3ModelLossArguments:
             SCRIPT,
             {**SCRIPT, "lambda_kl": 2.0, "free_bits": 0.0, "lambda_reward": 0.7, "detach_output": True},
             {**SCRIPT, "reward_two_hot": False},
-            {**SCRIPT, "kl_mode": "balanced", "kl_alpha": 0.7, "lambda_kl": 1.5, "free_bits": 0.0,
-             "lambda_dynamic": 1.0, "lambda_representation": 0.1, "unimix": 0.0},
+            {
+                **SCRIPT,
+                "kl_mode": "balanced",
+                "kl_alpha": 0.7,
+                "lambda_kl": 1.5,
+                "free_bits": 0.0,
+                "lambda_dynamic": 1.0,
+                "lambda_representation": 0.1,
+                "unimix": 0.0,
+            },
         ],
         ids=["script", "weights", "scalar-reward", "balanced"],
     )
@@ -156,7 +174,6 @@ class TestDreamerV3ModelLossArguments:
         with pytest.raises(ValueError, match=message):
             BarlowTwinsWorldModelLoss(_world_model(), **settings)
 
-
     def test_lambda_kl_is_a_schedulable_buffer(self):
         loss = BarlowTwinsWorldModelLoss(_world_model(), **{**SCRIPT, "free_bits": 0.0})
         loss.set_keys(pixels="observation")
@@ -203,8 +220,11 @@ class TestDreamerV3ModelLossKeys:
         assert ("next", "finished") in loss.in_keys
 
     def test_decoder_key_without_a_decoder_raises_why(self):
-        with pytest.raises(ValueError, match=r"^BarlowTwinsWorldModelLoss.set_keys: 'reco_pixels' names the "
-                                             r"decoder's output, and this loss has no decoder"):
+        with pytest.raises(
+            ValueError,
+            match=r"^BarlowTwinsWorldModelLoss.set_keys: 'reco_pixels' names the "
+            r"decoder's output, and this loss has no decoder",
+        ):
             BarlowTwinsWorldModelLoss(_world_model()).set_keys(reco_pixels="x")
 
     def test_unknown_key_gets_one_line(self):
@@ -275,7 +295,9 @@ class TestTorchRLWorldModels:
         )
         with pytest.warns(DeprecationWarning, match=r"reward logits at \('next', 'reward'\).*removed in v0.16"):
             _, losses, _ = _stub_losses(
-                BarlowTwinsWorldModelLoss, world_model=fx.LegacyRewardLogits(world_model), data=data,
+                BarlowTwinsWorldModelLoss,
+                world_model=fx.LegacyRewardLogits(world_model),
+                data=data,
                 lambda_continue=0.0,
             )
         torch.testing.assert_close(losses["loss_model_reward"], expected["loss_model_reward"])
@@ -307,8 +329,10 @@ class TestTorchRLDefaults:
         world_model, sample = _world_model(), parts.sample(OBS, ACT)
         results = []
         bins = {"num_reward_bins": parts.SIZES.bins}
-        for loss in (ReconstructionWorldModelLoss.with_torchrl_defaults(world_model, **bins),
-                     DreamerV3ModelLoss(world_model, **bins)):
+        for loss in (
+            ReconstructionWorldModelLoss.with_torchrl_defaults(world_model, **bins),
+            DreamerV3ModelLoss(world_model, **bins),
+        ):
             loss.set_keys(pixels="observation")
             torch.manual_seed(7)
             results.append(loss(sample))
@@ -322,8 +346,15 @@ class TestTorchRLDefaults:
         target = torch.ones(fx.B, fx.T, 4)
         logits = torch.zeros(fx.B, fx.T, fx.SIZES.categoricals, fx.SIZES.classes)
         data = TensorDict(
-            {"next": {"pixels": target, "reco_pixels": torch.zeros_like(target), "prior_logits": logits,
-                      "posterior_logits": logits, "reward": torch.zeros(fx.B, fx.T, 1)}},
+            {
+                "next": {
+                    "pixels": target,
+                    "reco_pixels": torch.zeros_like(target),
+                    "prior_logits": logits,
+                    "posterior_logits": logits,
+                    "reward": torch.zeros(fx.B, fx.T, 1),
+                }
+            },
             [fx.B, fx.T],
         )
         world_model = TensorDictModule(

@@ -1,4 +1,5 @@
 """WorldModelWeights: one validated weights object for every world-model loss, held as loss buffers."""
+
 from __future__ import annotations
 
 import dataclasses

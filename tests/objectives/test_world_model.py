@@ -29,14 +29,19 @@ class _StubWorldModel(nn.Module):
         self.cont = nn.Parameter(torch.randn(B, T, 1, generator=gen))
 
     def forward(self, pixels):
-        return self.embedding * 1, self.projection * 1, self.prior * 1, self.posterior * 1, self.reward * 1, self.cont * 1
+        return (
+            self.embedding * 1,
+            self.projection * 1,
+            self.prior * 1,
+            self.posterior * 1,
+            self.reward * 1,
+            self.cont * 1,
+        )
 
 
 def _stub_world_model():
     out = ["encoded_latents", "projection", "prior_logits", "posterior_logits", "reward_logits", "continue_pred"]
-    return TensorDictModule(
-        _StubWorldModel(), in_keys=[("next", "pixels")], out_keys=[("next", k) for k in out]
-    )
+    return TensorDictModule(_StubWorldModel(), in_keys=[("next", "pixels")], out_keys=[("next", k) for k in out])
 
 
 def _stub_sample():
@@ -166,8 +171,17 @@ class TestBarlowTwinsWorldModelLoss:
             pixels=("obs", "rgb"),
             reward=("env", "r"),
             terminated=("env", "term"),
-            **{k: ("agent", k) for k in ["encoded_latents", "projection", "prior_logits",
-                                            "posterior_logits", "reward_logits", "continue_pred"]},
+            **{
+                k: ("agent", k)
+                for k in [
+                    "encoded_latents",
+                    "projection",
+                    "prior_logits",
+                    "posterior_logits",
+                    "reward_logits",
+                    "continue_pred",
+                ]
+            },
         )
         sample = _stub_sample()
         nested = TensorDict(
@@ -222,9 +236,7 @@ class TestBarlowTwinsWorldModelLoss:
         with pytest.raises(ValueError, match="projector's output size"):
             BarlowTwinsWorldModelLoss(world_model)(make_sample(cfg, action_dim=2, batch=2, length=3))
 
-    @pytest.mark.parametrize(
-        "kwargs", [{"lambda_barlow": -1}, {"unimix": 1.0}, {"free_bits": -0.1}, {"eps": 0}]
-    )
+    @pytest.mark.parametrize("kwargs", [{"lambda_barlow": -1}, {"unimix": 1.0}, {"free_bits": -0.1}, {"eps": 0}])
     def test_bad_arguments(self, kwargs):
         with pytest.raises(ValueError, match=next(iter(kwargs))):
             BarlowTwinsWorldModelLoss(_stub_world_model(), **kwargs)

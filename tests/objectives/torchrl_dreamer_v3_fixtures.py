@@ -13,6 +13,7 @@ TorchRL's model and actor losses or ours.
 Shape letters: ``B`` batch, ``T`` time, ``S`` categoricals, ``K`` classes, ``D``
 belief, ``E`` embedding, ``U`` reward bins, ``A`` actions.
 """
+
 from __future__ import annotations
 
 from types import SimpleNamespace
@@ -181,12 +182,19 @@ class RSSMWorldModel(nn.Module):
     def __init__(self):
         super().__init__()
         self.prior = RSSMPriorV3(
-            action_shape=torch.Size([SIZES.action]), hidden_dim=SIZES.belief, rnn_hidden_dim=SIZES.belief,
-            num_categoricals=SIZES.categoricals, num_classes=SIZES.classes, action_dim=SIZES.action,
+            action_shape=torch.Size([SIZES.action]),
+            hidden_dim=SIZES.belief,
+            rnn_hidden_dim=SIZES.belief,
+            num_categoricals=SIZES.categoricals,
+            num_classes=SIZES.classes,
+            action_dim=SIZES.action,
         )
         self.posterior = RSSMPosteriorV3(
-            hidden_dim=SIZES.belief, num_categoricals=SIZES.categoricals, num_classes=SIZES.classes,
-            rnn_hidden_dim=SIZES.belief, obs_embed_dim=SIZES.embed,
+            hidden_dim=SIZES.belief,
+            num_categoricals=SIZES.categoricals,
+            num_classes=SIZES.classes,
+            rnn_hidden_dim=SIZES.belief,
+            obs_embed_dim=SIZES.embed,
         )
         channels, height, width = SIZES.image
         self.encoder = nn.Sequential(
@@ -237,8 +245,12 @@ def imagination_env() -> DreamerEnv:
     """A ``DreamerEnv`` over ``RSSMPriorV3`` (in a one-module ``SafeSequential``) and an MLP reward, as TorchRL's."""
     real = _mock_env()
     prior = RSSMPriorV3(
-        action_spec=real.action_spec, hidden_dim=SIZES.belief, rnn_hidden_dim=SIZES.belief,
-        num_categoricals=SIZES.categoricals, num_classes=SIZES.classes, action_dim=real.action_spec.shape[0],
+        action_spec=real.action_spec,
+        hidden_dim=SIZES.belief,
+        rnn_hidden_dim=SIZES.belief,
+        num_categoricals=SIZES.categoricals,
+        num_classes=SIZES.classes,
+        action_dim=real.action_spec.shape[0],
     )
     transition = SafeSequential(
         TensorDictModule(prior, in_keys=["state", "belief", "action"], out_keys=["_", "state", "belief"])
@@ -271,11 +283,15 @@ def actor(log_prob: bool = False) -> ProbabilisticTensorDictSequential:
         ProbabilisticTensorDictSequential(
             TensorDictModule(
                 DreamerActor(out_features=actions, depth=1, num_cells=8),
-                in_keys=["state", "belief"], out_keys=["loc", "scale"],
+                in_keys=["state", "belief"],
+                out_keys=["loc", "scale"],
             ),
             ProbabilisticTensorDictModule(
-                in_keys=["loc", "scale"], out_keys=["action"], default_interaction_type=InteractionType.RANDOM,
-                distribution_class=TanhNormal, **extra,
+                in_keys=["loc", "scale"],
+                out_keys=["action"],
+                default_interaction_type=InteractionType.RANDOM,
+                distribution_class=TanhNormal,
+                **extra,
             ),
         )
     )
@@ -284,13 +300,17 @@ def actor(log_prob: bool = False) -> ProbabilisticTensorDictSequential:
 def value_model(bins: int | None = None):
     """An MLP critic: ``state_value``, or (``bins``) ``state_value_logits`` and the decoded ``state_value``."""
     if bins is None:
-        head = TensorDictModule(MLP(out_features=1, depth=1, num_cells=8), in_keys=["state", "belief"],
-                                out_keys=["state_value"])
+        head = TensorDictModule(
+            MLP(out_features=1, depth=1, num_cells=8), in_keys=["state", "belief"], out_keys=["state_value"]
+        )
         return _materialised(head)
     return _materialised(
         TensorDictSequential(
-            TensorDictModule(MLP(out_features=bins, depth=1, num_cells=8), in_keys=["state", "belief"],
-                             out_keys=["state_value_logits"]),
+            TensorDictModule(
+                MLP(out_features=bins, depth=1, num_cells=8),
+                in_keys=["state", "belief"],
+                out_keys=["state_value_logits"],
+            ),
             TensorDictModule(SymExpTwoHot(bins), in_keys=["state_value_logits"], out_keys=["state_value"]),
         )
     )
@@ -309,14 +329,23 @@ def _doc_world_model(prior: RSSMPriorV3, posterior: RSSMPosteriorV3, reward: nn.
     return TensorDictSequential(
         TensorDictModule(nn.Linear(3, 8), in_keys=[("next", "observation")], out_keys=[("next", "encoded")]),
         RSSMRolloutV3(
-            TensorDictModule(prior, in_keys=["state", "belief", "action"],
-                             out_keys=[("next", "prior_logits"), ("next", "state"), ("next", "belief")]),
-            TensorDictModule(posterior, in_keys=[("next", "belief"), ("next", "encoded")],
-                             out_keys=[("next", "posterior_logits"), ("next", "state")]),
+            TensorDictModule(
+                prior,
+                in_keys=["state", "belief", "action"],
+                out_keys=[("next", "prior_logits"), ("next", "state"), ("next", "belief")],
+            ),
+            TensorDictModule(
+                posterior,
+                in_keys=[("next", "belief"), ("next", "encoded")],
+                out_keys=[("next", "posterior_logits"), ("next", "state")],
+            ),
             reset_key="is_init",
         ),
-        TensorDictModule(MLP(in_features=12, out_features=3, num_cells=8, depth=1), in_keys=features,
-                         out_keys=[("next", "reco_pixels")]),
+        TensorDictModule(
+            MLP(in_features=12, out_features=3, num_cells=8, depth=1),
+            in_keys=features,
+            out_keys=[("next", "reco_pixels")],
+        ),
         TensorDictModule(
             MLP(in_features=12, out_features=8, depth=0), in_keys=features, out_keys=[("next", "projection")]
         ),
@@ -348,19 +377,23 @@ def doc_learner(model_loss, actor_loss, seed: int = 0):
     loss is TorchRL's, with a slow critic. The same ``seed`` gives the same parameters.
     """
     torch.manual_seed(seed)
-    prior = RSSMPriorV3(action_shape=(1,), hidden_dim=8, rnn_hidden_dim=8, num_categoricals=2, num_classes=2,
-                        action_dim=1)
+    prior = RSSMPriorV3(
+        action_shape=(1,), hidden_dim=8, rnn_hidden_dim=8, num_categoricals=2, num_classes=2, action_dim=1
+    )
     posterior = RSSMPosteriorV3(hidden_dim=8, rnn_hidden_dim=8, num_categoricals=2, num_classes=2, obs_embed_dim=8)
     reward = MLP(in_features=12, out_features=1, num_cells=8, depth=1)
     actor = ProbabilisticTensorDictSequential(
-        TensorDictModule(MLP(in_features=12, out_features=2, num_cells=8, depth=1), in_keys=["state", "belief"],
-                         out_keys=["params"]),
+        TensorDictModule(
+            MLP(in_features=12, out_features=2, num_cells=8, depth=1), in_keys=["state", "belief"], out_keys=["params"]
+        ),
         TensorDictModule(NormalParamExtractor(), in_keys=["params"], out_keys=["loc", "scale"]),
-        ProbabilisticTensorDictModule(in_keys=["loc", "scale"], out_keys=["action"], distribution_class=TanhNormal,
-                                      return_log_prob=True),
+        ProbabilisticTensorDictModule(
+            in_keys=["loc", "scale"], out_keys=["action"], distribution_class=TanhNormal, return_log_prob=True
+        ),
     )
-    value = TensorDictModule(MLP(in_features=12, out_features=1, num_cells=8, depth=1), in_keys=["state", "belief"],
-                             out_keys=["state_value"])
+    value = TensorDictModule(
+        MLP(in_features=12, out_features=1, num_cells=8, depth=1), in_keys=["state", "belief"], out_keys=["state_value"]
+    )
     world = model_loss(_doc_world_model(prior, posterior, reward), reward_two_hot=False, detach_output=False)
     world.set_keys(pixels="observation")
     if "encoded_latents" in type(world).default_keys.__dataclass_fields__:
@@ -380,8 +413,11 @@ def doc_sample(seed: int = 1) -> TensorDict:
             "belief": torch.zeros(2, 3, 8),
             "action": torch.rand(2, 3, 1, generator=generator) * 2 - 1,
             "is_init": torch.tensor([True, False, False]).expand(2, 3).unsqueeze(-1).clone(),
-            "next": {"observation": torch.randn(2, 3, 3, generator=generator),
-                     "reward": torch.randn(2, 3, 1, generator=generator), **flags},
+            "next": {
+                "observation": torch.randn(2, 3, 3, generator=generator),
+                "reward": torch.randn(2, 3, 1, generator=generator),
+                **flags,
+            },
         },
         [2, 3],
     )

@@ -1,4 +1,5 @@
 """resume="auto": finished runs are skipped, unfinished ones resume from their newest checkpoint, new ones start."""
+
 from __future__ import annotations
 
 import json
@@ -7,15 +8,14 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from torchrl_r2 import R2DreamerConfig
-from torchrl_r2.training import RunEnvSettings, RunConfig, TrainSettings
-from torchrl_r2.training import autoresume
-from torchrl_r2.training.autoresume import resolve_auto_resume, run_state
-from torchrl_r2.training.recipe import train_or_resume
-from torchrl_r2.training.checkpoint import save_checkpoint
-from torchrl_r2.training.run_config import configs_from_dict
-from torchrl_r2.training.replay import make_replay_buffer
 from run_configs import train_config
+from torchrl_r2 import R2DreamerConfig
+from torchrl_r2.training import RunConfig, RunEnvSettings, TrainSettings, autoresume
+from torchrl_r2.training.autoresume import resolve_auto_resume, run_state
+from torchrl_r2.training.checkpoint import save_checkpoint
+from torchrl_r2.training.recipe import train_or_resume
+from torchrl_r2.training.replay import make_replay_buffer
+from torchrl_r2.training.run_config import configs_from_dict
 
 
 def _config(run_dir, **fields) -> RunConfig:
@@ -92,7 +92,9 @@ class TestTrainOrResume:
 
     def test_without_auto_the_config_goes_to_the_trainer_as_it_is(self, tmp_path, no_trainer):
         _summary(tmp_path, 200)
-        config = RunConfig(env=RunEnvSettings(task="cartpole_balance"), train=TrainSettings(steps=200), run_dir=str(tmp_path))
+        config = RunConfig(
+            env=RunEnvSettings(task="cartpole_balance"), train=TrainSettings(steps=200), run_dir=str(tmp_path)
+        )
         train_or_resume(R2DreamerConfig(size="tiny"), config)
         assert no_trainer.built == [config]
 

@@ -12,8 +12,8 @@ from tensordict import TensorDict
 
 from torchrl_r2.training import checkpoint, replay_files
 from torchrl_r2.training.checkpoint import load_checkpoint, load_checkpoint_state, resolve_checkpoint, save_checkpoint
-from torchrl_r2.training.safe_load import ArtefactError
 from torchrl_r2.training.replay import make_replay_buffer, stored_rows
+from torchrl_r2.training.safe_load import ArtefactError
 
 N = 2
 
@@ -159,7 +159,7 @@ class TestIncrementalReplay:
         second = save_checkpoint(tmp_path, 50, {"frames": 50}, buffer, previous=first)
         old, new = _replay_files(first), _replay_files(second)
         assert sorted(new) == ["rows_000000000000.pt", "rows_000000000030.pt"]
-        assert (new["rows_000000000000.pt"].stat().st_ino == old["rows_000000000000.pt"].stat().st_ino)  # linked
+        assert new["rows_000000000000.pt"].stat().st_ino == old["rows_000000000000.pt"].stat().st_ino  # linked
         assert torch.load(new["rows_000000000030.pt"], weights_only=True)["rows"]["step"].tolist() == list(
             range(30, 50)
         )
@@ -268,17 +268,26 @@ class TestUntrustedFiles:
     def test_a_truncated_state(self, run):
         path = self._state_file(run)
         path.write_bytes(path.read_bytes()[:100])
-        with pytest.raises(ArtefactError, match=r"state\.pt: not a complete torch\.save file \(truncated, damaged .*"
-                                                r"expected a torchrl-r2 checkpoint's state\.pt"):
+        with pytest.raises(
+            ArtefactError,
+            match=r"state\.pt: not a complete torch\.save file \(truncated, damaged .*"
+            r"expected a torchrl-r2 checkpoint's state\.pt",
+        ):
             load_checkpoint(run, _buffer())
 
-    @pytest.mark.parametrize(("content", "found"), [
-        ("text", r"not a complete torch\.save file"),
-        ("npz", r"not a complete torch\.save file"),
-        ("policy", r"expected a torchrl-r2 checkpoint's state\.pt \(kind 'torchrl_r2.checkpoint'\), got kind "
-                   r"'torchrl_r2.policy'"),
-        ("tensor", r"expected .*, got a Tensor without a 'kind' entry"),
-    ])
+    @pytest.mark.parametrize(
+        ("content", "found"),
+        [
+            ("text", r"not a complete torch\.save file"),
+            ("npz", r"not a complete torch\.save file"),
+            (
+                "policy",
+                r"expected a torchrl-r2 checkpoint's state\.pt \(kind 'torchrl_r2.checkpoint'\), got kind "
+                r"'torchrl_r2.policy'",
+            ),
+            ("tensor", r"expected .*, got a Tensor without a 'kind' entry"),
+        ],
+    )
     def test_a_file_of_another_format(self, run, content, found):
         path = self._state_file(run)
         if content == "text":
@@ -293,8 +302,11 @@ class TestUntrustedFiles:
 
     def test_a_newer_format(self, run):
         torch.save({"kind": "torchrl_r2.checkpoint", "format": 3, "state": {}}, self._state_file(run))
-        with pytest.raises(ArtefactError, match=r"format 3 is newer than this torchrl-r2 reads \(formats 2 to 2 .*"
-                                                r"upgrade torchrl-r2"):
+        with pytest.raises(
+            ArtefactError,
+            match=r"format 3 is newer than this torchrl-r2 reads \(formats 2 to 2 .*"
+            r"upgrade torchrl-r2",
+        ):
             load_checkpoint_state(run)
 
     def test_a_replay_index_naming_missing_rows(self, run):
@@ -312,9 +324,15 @@ class TestUntrustedFiles:
 
     def test_a_checkpoint_of_the_previous_format_loads_without_running_code(self, tmp_path):
         np.random.seed(5)
-        legacy = {"agent": {"w": torch.ones(2)}, "counters": {"frames": 10},
-                  "rng": {"python": checkpoint.random.getstate(), "numpy": np.random.get_state(),
-                          "torch": torch.get_rng_state()}}
+        legacy = {
+            "agent": {"w": torch.ones(2)},
+            "counters": {"frames": 10},
+            "rng": {
+                "python": checkpoint.random.getstate(),
+                "numpy": np.random.get_state(),
+                "torch": torch.get_rng_state(),
+            },
+        }
         expected = np.random.rand(3)
         buffer = _buffer()
         buffer.extend(_rows(0, 50))  # wrapped: the cursor at index 10

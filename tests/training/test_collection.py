@@ -7,6 +7,7 @@ held as truncated, and store every collected transition exactly once: the replay
 rows are compared, in storage order, with a journal of the batches the frame stream
 was given (the audit of ``test_kill.py``).
 """
+
 from __future__ import annotations
 
 import collections
@@ -29,12 +30,14 @@ import torchrl  # noqa: E402,F401  (torchrl before dm_control)
 
 pytest.importorskip("dm_control")
 
+from run_configs import train_config  # noqa: E402
 from test_kill import _replayed_transitions, _row_prints, _transition_prints  # noqa: E402
-
-from torchrl_r2 import R2DreamerConfig  # noqa: E402
-from torchrl_r2.training import RunEnvSettings, RunConfig, TrainSettings  # noqa: E402
+from torchrl_r2 import (
+    R2DreamerConfig,  # noqa: E402
+    make_agent,  # noqa: E402
+)
+from torchrl_r2.training import RunConfig, RunEnvSettings, TrainSettings  # noqa: E402
 from torchrl_r2.training import trainer as trainer_module  # noqa: E402
-from torchrl_r2 import make_agent  # noqa: E402
 from torchrl_r2.training.collection import (  # noqa: E402
     TrainingCollection,
     WorkerFaultError,
@@ -43,7 +46,6 @@ from torchrl_r2.training.collection import (  # noqa: E402
 )
 from torchrl_r2.training.frames import TRAJ_KEY  # noqa: E402
 from torchrl_r2.training.replay import stored_rows  # noqa: E402
-from run_configs import train_config  # noqa: E402
 
 N = 2
 
@@ -51,10 +53,27 @@ N = 2
 def _configs(run_dir, **fields):
     model = R2DreamerConfig(size="tiny", imagination_horizon=2, warmup_updates=0)
     train = train_config(
-        task="cartpole_balance", from_pixels=False, time_limit=60, frames=160, num_envs=N, steps_per_collect=5,
-        batch_size=2, batch_length=8, train_ratio=4, replay_capacity=2000, eval_every=10**9, eval_episodes=1,
-        final_episodes=1, video_every=0, log_every=40, checkpoint_every=10**9, logger="none", threads=1,
-        progress=False, run_dir=str(run_dir), **fields,
+        task="cartpole_balance",
+        from_pixels=False,
+        time_limit=60,
+        frames=160,
+        num_envs=N,
+        steps_per_collect=5,
+        batch_size=2,
+        batch_length=8,
+        train_ratio=4,
+        replay_capacity=2000,
+        eval_every=10**9,
+        eval_episodes=1,
+        final_episodes=1,
+        video_every=0,
+        log_every=40,
+        checkpoint_every=10**9,
+        logger="none",
+        threads=1,
+        progress=False,
+        run_dir=str(run_dir),
+        **fields,
     )
     return model, train
 
@@ -74,8 +93,10 @@ class _Journal:
         self.batches.append(rows)
         self.rows += _row_prints(rows)
         self.transitions += _transition_prints(
-            torch.arange(N).unsqueeze(1).expand(N, data.shape[1]), data.get("action"),
-            data.get(("next", "reward")), data.get(TRAJ_KEY),
+            torch.arange(N).unsqueeze(1).expand(N, data.shape[1]),
+            data.get("action"),
+            data.get(("next", "reward")),
+            data.get(TRAJ_KEY),
         )
         if len(self.batches) == self.at:
             victim = self.trainer.collection.processes()[-1]
@@ -162,8 +183,9 @@ class TestAsyncCollection:
     @pytest.mark.parametrize("backend", ["serial", "parallel"])  # parallel: env workers inside the collector's
     @pytest.mark.parametrize("start_method", START_METHODS)
     def test_async_collection_stores_every_transition_once_and_keeps_the_ratio(self, tmp_path, start_method, backend):
-        result = _run(tmp_path, start_method, kill_at=None, collection="async", weight_sync_every=2,
-                      env_backend=backend)
+        result = _run(
+            tmp_path, start_method, kill_at=None, collection="async", weight_sync_every=2, env_backend=backend
+        )
         assert result["env_faults"] == 0
         # The learner trained what the ratio allows for the frames it stored (from the first full slice on).
         expected = result["updates_per_step"] * result["agent_steps"]
@@ -249,11 +271,16 @@ class TestStartFailures:
         script = tmp_path / "failing_start.py"
         script.write_text(textwrap.dedent(_FAILING_START))
         start = time.monotonic()
-        done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=100,
-                              env={**os.environ, "OMP_NUM_THREADS": "1"})
+        done = subprocess.run(
+            [sys.executable, str(script)],
+            capture_output=True,
+            text=True,
+            timeout=100,
+            env={**os.environ, "OMP_NUM_THREADS": "1"},
+        )
         assert done.returncode != 0
         assert "Worker traceback" in done.stderr and "marker-42" in done.stderr, done.stderr[-3000:]
-        assert 'in failing_env' in done.stderr  # the worker's own frame
+        assert "in failing_env" in done.stderr  # the worker's own frame
         assert time.monotonic() - start < 100
 
     def test_a_policy_that_cannot_travel_is_named_before_any_process_starts(self):
@@ -261,7 +288,10 @@ class TestStartFailures:
         agent = make_agent(model, observation_shape=(5,), action_dim=1)
         agent.policy.lock = threading.Lock()
         before = multiprocessing.active_children()
-        with pytest.raises(WorkerStartError, match=r"collector's policy \(TensorDictSequential\) cannot be sent .*"
-                                                   r"cannot pickle '_thread.lock' object"):
+        with pytest.raises(
+            WorkerStartError,
+            match=r"collector's policy \(TensorDictSequential\) cannot be sent .*"
+            r"cannot pickle '_thread.lock' object",
+        ):
             TrainingCollection(model, train, agent.policy, lambda: 0)
         assert multiprocessing.active_children() == before

@@ -4,6 +4,7 @@ No discrete suite ships yet, so the test registers one: a corridor whose agent m
 left, stays or moves right, rendered as a bright column. It goes through the same
 path a real suite does (one ``ActionRepeatEnv`` subclass, one ``Suite`` entry).
 """
+
 from __future__ import annotations
 
 import json
@@ -16,13 +17,13 @@ from torchrl.data import Categorical, OneHot
 from torchrl.envs import InitTracker, TransformedEnv
 from torchrl.envs.utils import ExplorationType, check_env_specs, set_exploration_type
 
+from run_configs import train_config
 from torchrl_r2 import R2DreamerConfig
 from torchrl_r2.envs import SUITES, ActionRepeatEnv, FrameStep, OneHotActions, Suite, make_env, register_suite
 from torchrl_r2.modules import DreamerV3OneHotActor
-from torchrl_r2.training import RunEnvSettings, RunConfig, Trainer
-from torchrl_r2.training.run_env import make_run_env
+from torchrl_r2.training import RunConfig, RunEnvSettings, Trainer
 from torchrl_r2.training.replay import stored_rows
-from run_configs import train_config
+from torchrl_r2.training.run_env import make_run_env
 
 LENGTH = 5  # corridor cells; the goal is the last one
 

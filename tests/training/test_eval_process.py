@@ -1,4 +1,5 @@
 """Evaluations in their own process (eval.background): the same history as in-process ones, errors surfaced."""
+
 from __future__ import annotations
 
 import json
@@ -20,8 +21,17 @@ from torchrl_r2.training.eval import EvalProcess  # noqa: E402
 
 def _run(tmp_path, smoke_train_config, name: str, background: bool) -> tuple[Trainer, dict]:
     train = smoke_train_config(
-        "cartpole_swingup", tmp_path / name, from_pixels=False, frames=240, time_limit=40, eval_every=80,
-        eval_episodes=2, final_episodes=2, checkpoint_every=160, logger="none", eval_background=background,
+        "cartpole_swingup",
+        tmp_path / name,
+        from_pixels=False,
+        frames=240,
+        time_limit=40,
+        eval_every=80,
+        eval_episodes=2,
+        final_episodes=2,
+        checkpoint_every=160,
+        logger="none",
+        eval_background=background,
         train_ratio=8.0,
     )
     trainer = Trainer(R2DreamerConfig(size="tiny"), train)

@@ -1,4 +1,5 @@
 """Return statistics, the seeded uniform random policy, the result line and the curve's baseline."""
+
 from __future__ import annotations
 
 import math
@@ -30,7 +31,11 @@ class TestReturnStatistics:
 
     def test_one_episode_has_no_spread(self):
         assert return_statistics([3.0]) == {
-            "episodes": 1, "return_mean": 3.0, "return_std": 0.0, "return_stderr": 0.0, "returns": [3.0]
+            "episodes": 1,
+            "return_mean": 3.0,
+            "return_std": 0.0,
+            "return_stderr": 0.0,
+            "returns": [3.0],
         }
 
     def test_no_episode(self):
@@ -93,8 +98,10 @@ class TestFinalReturnLine:
     def test_with_a_baseline_it_says_what_to_conclude(self):
         final, random = return_statistics([230.0, 180.0, 200.0]), return_statistics([108.0, -12.5, 40.0, 60.0])
         # Written from the formulas: se = std / sqrt(n), threshold = random mean + 3 se, z on both se.
-        se_final, se_random = statistics.stdev([230.0, 180.0, 200.0]) / 3**0.5, statistics.stdev(
-            [108.0, -12.5, 40.0, 60.0]) / 2
+        se_final, se_random = (
+            statistics.stdev([230.0, 180.0, 200.0]) / 3**0.5,
+            statistics.stdev([108.0, -12.5, 40.0, 60.0]) / 2,
+        )
         threshold = 48.875 + 3 * se_random
         z = (203.333333 - 48.875) / (se_final**2 + se_random**2) ** 0.5
         line = final_return_line(final, random)
@@ -102,8 +109,11 @@ class TestFinalReturnLine:
             f"learned: final return 203.3 (se {se_final:.1f}, 3 episodes) vs random 48.9 (se {se_random:.1f}, "
             f"4 episodes), z {z:.1f}, above the threshold {threshold:.1f} (random + 3 se)"
         )
-        assert verdict(final, random) == {"learned": True, "threshold": pytest.approx(threshold),
-                                          "z": pytest.approx(z, rel=1e-6)}
+        assert verdict(final, random) == {
+            "learned": True,
+            "threshold": pytest.approx(threshold),
+            "z": pytest.approx(z, rel=1e-6),
+        }
 
     def test_not_learned_gives_the_likely_reason(self):
         random = return_statistics([80.0, 100.0, 120.0])  # mean 100, se 11.5: threshold 134.6
@@ -150,11 +160,10 @@ def test_evaluation_leaves_the_callers_random_stream_alone():
     import torchrl  # noqa: F401  (torchrl before dm_control)
 
     pytest.importorskip("dm_control")
-    from torchrl_r2 import R2DreamerConfig
-    from torchrl_r2 import DreamerNets
-    from torchrl_r2.training import RunEnvSettings, RunConfig
-    from torchrl_r2.training.run_env import make_run_env
+    from torchrl_r2 import DreamerNets, R2DreamerConfig
+    from torchrl_r2.training import RunConfig, RunEnvSettings
     from torchrl_r2.training.eval import evaluate
+    from torchrl_r2.training.run_env import make_run_env
 
     model = R2DreamerConfig(size="tiny")
     train = RunConfig(env=RunEnvSettings(task="cartpole_balance", from_pixels=False, time_limit=20))
@@ -178,11 +187,10 @@ def test_evaluation_builds_no_autograd_graph():
     import torchrl  # noqa: F401  (torchrl before dm_control)
 
     pytest.importorskip("dm_control")
-    from torchrl_r2 import R2DreamerConfig
-    from torchrl_r2 import DreamerNets
-    from torchrl_r2.training import RunEnvSettings, RunConfig
-    from torchrl_r2.training.run_env import make_run_env
+    from torchrl_r2 import DreamerNets, R2DreamerConfig
+    from torchrl_r2.training import RunConfig, RunEnvSettings
     from torchrl_r2.training.eval import evaluate
+    from torchrl_r2.training.run_env import make_run_env
 
     model = R2DreamerConfig(size="tiny")
     train = RunConfig(env=RunEnvSettings(task="cartpole_balance", from_pixels=False, time_limit=20))
@@ -202,8 +210,9 @@ def test_a_failing_random_baseline_worker_raises_its_error_in_the_run():
     from torchrl_r2.training import RunConfig
     from torchrl_r2.training.eval import RandomBaselineProcess
 
-    train = RunConfig.from_overrides({"env.task": "cartpole_swingup", "eval.final_episodes": 2,
-                                      "eval.random_episodes": 2})
+    train = RunConfig.from_overrides(
+        {"env.task": "cartpole_swingup", "eval.final_episodes": 2, "eval.random_episodes": 2}
+    )
     job = RandomBaselineProcess(train, seed=0, episode_steps=-1, extras={})  # a negative episode length
     with pytest.raises(RuntimeError, match="random baseline's worker process failed") as caught:
         job.result()
@@ -222,18 +231,32 @@ def test_the_random_baseline_worker_knows_a_suite_registered_at_run_time():
     from torchrl_r2.training.eval import RandomBaselineProcess, random_baseline_result
 
     dmc = SUITES["dmc"]
-    suite = Suite(name="cartpole_alias", title="An alias of DMC's cartpole", build=build_cartpole_alias,
-                  time_limit=dmc.time_limit, action_repeat=dmc.action_repeat, tasks=("cartpole_swingup_alias",),
-                  observation_keys=dmc.observation_keys, settings=dmc.settings)
+    suite = Suite(
+        name="cartpole_alias",
+        title="An alias of DMC's cartpole",
+        build=build_cartpole_alias,
+        time_limit=dmc.time_limit,
+        action_repeat=dmc.action_repeat,
+        tasks=("cartpole_swingup_alias",),
+        observation_keys=dmc.observation_keys,
+        settings=dmc.settings,
+    )
     register_suite(suite)
     try:
-        train = RunConfig.from_overrides({"env.task": "cartpole_swingup_alias", "eval.final_episodes": 2,
-                                          "eval.random_episodes": 2})
+        train = RunConfig.from_overrides(
+            {"env.task": "cartpole_swingup_alias", "eval.final_episodes": 2, "eval.random_episodes": 2}
+        )
         job = RandomBaselineProcess.start(train, seed=3, episode_steps=5, suite=suite)
         assert job is not None  # a module-level builder pickles
         assert job.result()["returns"] == random_baseline_result(train, 3, 5, {})["returns"]
-        unpicklable = Suite(name="lambda_suite", title="Lambda", build=lambda task, settings: None,
-                            time_limit=10, action_repeat=1, tasks=("lambda_task",))
+        unpicklable = Suite(
+            name="lambda_suite",
+            title="Lambda",
+            build=lambda task, settings: None,
+            time_limit=10,
+            action_repeat=1,
+            tasks=("lambda_task",),
+        )
         assert RandomBaselineProcess.start(train, seed=3, episode_steps=5, suite=unpicklable) is None
     finally:
         SUITES.unregister("cartpole_alias")

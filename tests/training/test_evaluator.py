@@ -1,4 +1,5 @@
 """The Evaluator on its own: kept and fresh env batches, the history and its files, the final evaluation."""
+
 from __future__ import annotations
 
 import json
@@ -16,18 +17,20 @@ pytest.importorskip("dm_control")
 from torchrl.envs import SerialEnv  # noqa: E402
 
 from torchrl_r2 import R2DreamerConfig, make_agent  # noqa: E402
-from torchrl_r2.training import EvalSettings, RunEnvSettings, RunConfig  # noqa: E402
-from torchrl_r2.training.run_env import make_run_env  # noqa: E402
+from torchrl_r2.training import EvalSettings, RunConfig, RunEnvSettings  # noqa: E402
 from torchrl_r2.training.eval import EVAL_SEED_OFFSET, Evaluator  # noqa: E402
 from torchrl_r2.training.progress import Every  # noqa: E402
+from torchrl_r2.training.run_env import make_run_env  # noqa: E402
 
 
 @pytest.fixture
 def evaluator(tmp_path):
     model = R2DreamerConfig(size="tiny")
-    train = RunConfig(env=RunEnvSettings(task="cartpole_balance", from_pixels=False, time_limit=20),
-                        eval=EvalSettings(episodes=1, final_episodes=2, video_every=0),
-                        seed=3)
+    train = RunConfig(
+        env=RunEnvSettings(task="cartpole_balance", from_pixels=False, time_limit=20),
+        eval=EvalSettings(episodes=1, final_episodes=2, video_every=0),
+        seed=3,
+    )
     torch.manual_seed(0)
     agent = make_agent(model, action_dim=1, observation_shape=(5,))
     built = []

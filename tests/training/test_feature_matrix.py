@@ -11,6 +11,7 @@ instead of stalling CI. Regional compilation uses Dynamo's ``eager`` backend her
 compiled cells, without Inductor's code generation, which takes minutes on a cold cache).
 Values are explicit (no ``auto``), one run per row.
 """
+
 from __future__ import annotations
 
 import json
@@ -72,8 +73,13 @@ def test_the_rows_cover_every_pair_of_values():
     assert all({row[i] for row in FAST_ROWS} == {row[i] for row in ROWS} for i in (0, 1, 2, 4))
     values = [sorted({row[i] for row in ROWS}, key=str) for i in range(len(SWITCHES))]
     assert all(len(v) == 2 for v in values)
-    every = {(i, j, a, b) for i in range(len(values)) for j in range(i + 1, len(values))
-             for a in values[i] for b in values[j]}
+    every = {
+        (i, j, a, b)
+        for i in range(len(values))
+        for j in range(i + 1, len(values))
+        for a in values[i]
+        for b in values[j]
+    }
     assert _pairs(ROWS) == every
 
 
@@ -96,7 +102,10 @@ def test_a_combination_runs_to_its_summary(row, tmp_path):
     try:
         done = subprocess.run(
             [sys.executable, str(script), json.dumps(switches), str(tmp_path / "run")],
-            capture_output=True, text=True, timeout=240, env={**os.environ, "OMP_NUM_THREADS": "1"},
+            capture_output=True,
+            text=True,
+            timeout=240,
+            env={**os.environ, "OMP_NUM_THREADS": "1"},
         )
     except subprocess.TimeoutExpired as error:
         pytest.fail(f"{switches}: no summary after {error.timeout} s (a hang); output:\n{(error.stderr or '')[-3000:]}")

@@ -1,4 +1,5 @@
 """The Trainer's final evaluation and random baseline: summary.json, eval.jsonl, the printed line, resumes."""
+
 from __future__ import annotations
 
 import contextlib
@@ -16,11 +17,11 @@ pytest.importorskip("dm_control")
 import torch  # noqa: E402
 import torchrl  # noqa: E402,F401  (torchrl before dm_control)
 
+from run_configs import train_config  # noqa: E402
 from torchrl_r2 import R2DreamerConfig  # noqa: E402
 from torchrl_r2.envs import make_env  # noqa: E402
 from torchrl_r2.training import RunConfig, Trainer  # noqa: E402
 from torchrl_r2.training import trainer as trainer_module  # noqa: E402
-from run_configs import train_config  # noqa: E402
 from torchrl_r2.training.eval import evaluator as evaluator_module  # noqa: E402
 
 #: The last line: without a random baseline, and with one (a verdict, both means with their standard errors).
@@ -30,24 +31,58 @@ VERDICT_LINE = re.compile(
     r"\(se \d+\.\d, \d+ episodes\), z -?(\d+\.\d|inf), (above|below) the threshold -?\d+\.\d \(random \+ 3 se\).*"
 )
 MODEL = dict(size="tiny", imagination_horizon=2, warmup_updates=0, lr=1e-3)
-COMMON = dict(batch_size=2, batch_length=8, train_ratio=8, replay_capacity=1000, video_every=0, log_every=1000,
-              threads=1, progress=False)
+COMMON = dict(
+    batch_size=2,
+    batch_length=8,
+    train_ratio=8,
+    replay_capacity=1000,
+    video_every=0,
+    log_every=1000,
+    threads=1,
+    progress=False,
+)
 
 
 def _pixel_configs(run_dir, **train):
     # Pixel cartpole_swingup at action repeat 4 as the CPU demo, 15-step episodes, 3 collections of 40 frames.
-    fields = dict(task="cartpole_swingup", image_size=32, action_repeat=4, time_limit=60, frames=120, num_envs=1,
-                  steps_per_collect=10, eval_every=1000, eval_episodes=1, final_episodes=3, random_baseline=True,
-                  random_episodes=7, checkpoint_every=1000, run_dir=str(run_dir), **COMMON)
+    fields = dict(
+        task="cartpole_swingup",
+        image_size=32,
+        action_repeat=4,
+        time_limit=60,
+        frames=120,
+        num_envs=1,
+        steps_per_collect=10,
+        eval_every=1000,
+        eval_episodes=1,
+        final_episodes=3,
+        random_baseline=True,
+        random_episodes=7,
+        checkpoint_every=1000,
+        run_dir=str(run_dir),
+        **COMMON,
+    )
     fields.update(train)
     return R2DreamerConfig(**MODEL), train_config(**fields)
 
 
 def _state_configs(run_dir, **train):
     # State cartpole_balance, periodic evaluations at 0, 40 and 80 frames; the run ends at 120.
-    fields = dict(task="cartpole_balance", from_pixels=False, time_limit=60, frames=120, num_envs=2,
-                  steps_per_collect=5, eval_every=40, eval_episodes=1, final_episodes=2, checkpoint_every=40,
-                  keep_checkpoints=3, run_dir=str(run_dir), **COMMON)
+    fields = dict(
+        task="cartpole_balance",
+        from_pixels=False,
+        time_limit=60,
+        frames=120,
+        num_envs=2,
+        steps_per_collect=5,
+        eval_every=40,
+        eval_episodes=1,
+        final_episodes=2,
+        checkpoint_every=40,
+        keep_checkpoints=3,
+        run_dir=str(run_dir),
+        **COMMON,
+    )
     fields.update(train)
     return R2DreamerConfig(**MODEL), train_config(**fields)
 
@@ -88,17 +123,27 @@ def _expected_line(summary: dict) -> str:
     threshold = random["return_mean"] + 3 * random["return_stderr"]
     z = (final["return_mean"] - random["return_mean"]) / math.hypot(final["return_stderr"], random["return_stderr"])
     learned = final["return_mean"] > threshold
-    return (f"{'learned' if learned else 'not above random yet'}: final return {final['return_mean']:.1f} "
-            f"(se {final['return_stderr']:.1f}, {final['episodes']} episodes) vs random {random['return_mean']:.1f} "
-            f"(se {random['return_stderr']:.1f}, {random['episodes']} episodes), z {z:.1f}, "
-            f"{'above' if learned else 'below'} the threshold {threshold:.1f} (random + 3 se)")
+    return (
+        f"{'learned' if learned else 'not above random yet'}: final return {final['return_mean']:.1f} "
+        f"(se {final['return_stderr']:.1f}, {final['episodes']} episodes) vs random {random['return_mean']:.1f} "
+        f"(se {random['return_stderr']:.1f}, {random['episodes']} episodes), z {z:.1f}, "
+        f"{'above' if learned else 'below'} the threshold {threshold:.1f} (random + 3 se)"
+    )
 
 
 def _random_returns(config, seed: int, count: int) -> list[float]:
     """The uniform random policy's returns on ``count`` pixel envs seeded ``seed + i``, actions seeded ``seed``."""
-    envs = [make_env(config.env.task, from_pixels=True, image_size=config.env.image_size,
-                     action_repeat=config.env.action_repeat, seed=seed + i, time_limit=config.env.time_limit)
-            for i in range(count)]
+    envs = [
+        make_env(
+            config.env.task,
+            from_pixels=True,
+            image_size=config.env.image_size,
+            action_repeat=config.env.action_repeat,
+            seed=seed + i,
+            time_limit=config.env.time_limit,
+        )
+        for i in range(count)
+    ]
     generator = torch.Generator().manual_seed(seed)
     returns, running = [0.0] * count, [True] * count
     states = [env.reset() for env in envs]
@@ -128,9 +173,14 @@ def pixel_run(tmp_path_factory):
     curves = []
     save_curve = evaluator_module.save_curve
     with pytest.MonkeyPatch.context() as monkeypatch:
-        monkeypatch.setattr(evaluator_module, "save_curve",
-                            lambda history, *args, **kwargs: (curves.append((list(history), kwargs)),
-                                                              save_curve(history, *args, **kwargs)))
+        monkeypatch.setattr(
+            evaluator_module,
+            "save_curve",
+            lambda history, *args, **kwargs: (
+                curves.append((list(history), kwargs)),
+                save_curve(history, *args, **kwargs),
+            ),
+        )
         trainer = Trainer(*_pixel_configs(run_dir))
         summary, printed, logged = _run(trainer)
     return run_dir, trainer, summary, printed, logged, curves
@@ -167,8 +217,11 @@ class TestFinalEvaluation:
         seed, batch, count = config.seed + 1_000_000, config.eval.final_episodes, config.eval.random_episodes
         assert (batch, count) == (3, 7)
         # Batches of the final evaluation's size: env seeds seed + i, each batch's actions seeded by its first env.
-        returns = [value for start in range(0, count, batch)
-                   for value in _random_returns(config, seed + start, min(batch, count - start))]
+        returns = [
+            value
+            for start in range(0, count, batch)
+            for value in _random_returns(config, seed + start, min(batch, count - start))
+        ]
         random = summary["random_baseline"]
         assert random["returns"] == pytest.approx(returns, rel=1e-5)
         assert (random["episodes"], random["seed"]) == (count, summary["final_eval"]["seed"])
@@ -184,7 +237,8 @@ class TestFinalEvaluation:
         verdict = summary["verdict"]
         assert verdict["learned"] == line.startswith("learned:")
         assert verdict["threshold"] == pytest.approx(
-            summary["random_baseline"]["return_mean"] + 3 * summary["random_baseline"]["return_stderr"], rel=1e-12)
+            summary["random_baseline"]["return_mean"] + 3 * summary["random_baseline"]["return_stderr"], rel=1e-12
+        )
         for group in ("final_eval", "random_baseline"):
             for name in ("return_mean", "return_std", "return_stderr"):
                 assert _last_csv_value(run_dir, f"{group}/{name}") == pytest.approx(summary[group][name], rel=1e-6)
@@ -239,7 +293,10 @@ class TestFinalEvaluationOptions:
         run_dir, _, summary, *_ = state_run
         evals = _evaluations(run_dir)
         assert [(e["frames"], e["episodes"], e.get("final", False)) for e in evals] == [
-            (0, 1, False), (40, 1, False), (80, 1, False), (120, 2, True)
+            (0, 1, False),
+            (40, 1, False),
+            (80, 1, False),
+            (120, 2, True),
         ]
         assert summary["final_eval"]["returns"] == evals[-1]["returns"]
         for entry in evals:
@@ -253,7 +310,9 @@ class TestFinalEvaluationOptions:
         result, _, _ = _run(Trainer(*_state_configs(copy, frames=80, resume=str(checkpoint))))
         evals = _evaluations(copy)
         assert [(e["frames"], e["episodes"], e.get("final", False)) for e in evals] == [
-            (0, 1, False), (40, 1, False), (80, 2, True)
+            (0, 1, False),
+            (40, 1, False),
+            (80, 2, True),
         ]
         assert result["frames"] == 80 and result["final_eval"]["returns"] == evals[-1]["returns"]
         # Nothing was trained, so no checkpoint is added; resumed again, the evaluation is re-run identically.

@@ -1,4 +1,5 @@
 """Frame rows (the authors' replay layout), learner batches, slices across episodes, write-back."""
+
 from __future__ import annotations
 
 import random
@@ -29,15 +30,19 @@ def _ground_truth(envs: int, steps: int, seed: int) -> list[list[dict]]:
             terminal = rng.random() < 0.3
             for i in range(length + 1):
                 last = i == length
-                frames.append({
-                    "obs": float(1000 * env + len(frames)),
-                    "reward": 0.0 if i == 0 else float(rng.randint(1, 9)),
-                    "is_first": i == 0, "done": last, "terminated": last and terminal,
-                    "truncated": last and not terminal,
-                    "action": [0.0] * A if last else [rng.uniform(-1, 1) for _ in range(A)],
-                    "latent": [0.0] * Z if last else [rng.uniform(-1, 1) for _ in range(Z)],
-                    "episode": episode,
-                })
+                frames.append(
+                    {
+                        "obs": float(1000 * env + len(frames)),
+                        "reward": 0.0 if i == 0 else float(rng.randint(1, 9)),
+                        "is_first": i == 0,
+                        "done": last,
+                        "terminated": last and terminal,
+                        "truncated": last and not terminal,
+                        "action": [0.0] * A if last else [rng.uniform(-1, 1) for _ in range(A)],
+                        "latent": [0.0] * Z if last else [rng.uniform(-1, 1) for _ in range(Z)],
+                        "episode": episode,
+                    }
+                )
             episode += 1
             left -= length
         streams.append(frames)
@@ -46,13 +51,12 @@ def _ground_truth(envs: int, steps: int, seed: int) -> list[list[dict]]:
 
 def _transitions(frames: list[dict]) -> list[dict]:
     """What a TorchRL collector records for these frames: one transition per frame that is not a last one."""
-    return [
-        {"root": frame, "next": frames[i + 1]} for i, frame in enumerate(frames[:-1]) if not frame["done"]
-    ]
+    return [{"root": frame, "next": frames[i + 1]} for i, frame in enumerate(frames[:-1]) if not frame["done"]]
 
 
 def _batch(transitions: list[list[dict]], start: int, length: int) -> TensorDict:
     """Collector batch ``[N, length]`` of transitions ``start .. start + length`` of every env."""
+
     def column(fn, dtype=torch.float32):
         return torch.tensor([[fn(t) for t in env[start : start + length]] for env in transitions], dtype=dtype)
 
@@ -159,7 +163,9 @@ class TestLearnerBatch:
         rows, frames = self._rows()
         batch = learner_batch(rows, "observation")
         assert batch.batch_size == (1, 8)
-        assert torch.equal(batch["state"], rows["state"][:, :-1]) and torch.equal(batch["action"], rows["action"][:, :-1])
+        assert torch.equal(batch["state"], rows["state"][:, :-1]) and torch.equal(
+            batch["action"], rows["action"][:, :-1]
+        )
         for key in ("observation", "reward", "done", "terminated", "truncated"):
             assert torch.equal(batch["next", key], rows[key][:, 1:])
         # encode (the authors'): the step into a first frame restarts; it predicts reward 0 and continues
@@ -225,8 +231,10 @@ class TestReplaySlices:
         assert (rows["stream"] == rows["stream"][:, :1]).all()
         assert (rows["step"][:, 1:] - rows["step"][:, :-1] == 1).all()
         batch = learner_batch(rows, "observation")
-        batch.set("replay_context", TensorDict({"state": torch.ones(64, 5, Z), "belief": torch.ones(64, 5, Z)},
-                                               [64, 5], device=device))
+        batch.set(
+            "replay_context",
+            TensorDict({"state": torch.ones(64, 5, Z), "belief": torch.ones(64, 5, Z)}, [64, 5], device=device),
+        )
         write_back(buffer, batch, index)
         assert (stored_rows(buffer)["belief"][index[:, 1:].reshape(-1)] == 1).all()
 

@@ -23,6 +23,7 @@ The short version (2 kills) runs in the default suite; the long one is ``slow``,
 ``train.collection="async"`` (the collector's own process outlives its killed learner only
 until it finds the pipe closed; the resumed run starts a new one).
 """
+
 from __future__ import annotations
 
 import collections
@@ -47,8 +48,8 @@ from torchrl_r2.training import (  # noqa: E402
     CheckpointSettings,
     EvalSettings,
     LoggerSettings,
-    RunEnvSettings,
     RunConfig,
+    RunEnvSettings,
     TrainSettings,
 )
 from torchrl_r2.training.checkpoint import load_checkpoint, resolve_checkpoint  # noqa: E402
@@ -60,17 +61,33 @@ CAPACITY = 20_000  # agent steps: never wraps in these runs
 COUNTERS = ("frames", "agent_steps", "updates", "episodes")
 WRITE_DELAY = 0.12  # seconds added after each step of a slowed checkpoint write
 # The steps of save_checkpoint, as the slowed child names them; kills inside writes cycle through them.
-PHASES = ("started", "state written", "replay rows written", "replay recorded", "files flushed", "renamed",
-          "latest replaced", "pruned")
+PHASES = (
+    "started",
+    "state written",
+    "replay rows written",
+    "replay recorded",
+    "files flushed",
+    "renamed",
+    "latest replaced",
+    "pruned",
+)
 
 
 def _configs(run_dir: Path, resume: bool, frames: int, memmap: bool, collection: str = "sync"):
     model = R2DreamerConfig(size="tiny", imagination_horizon=2, warmup_updates=0, lr=1e-3)
     train = RunConfig(
         env=RunEnvSettings(task="cartpole_balance", from_pixels=False, time_limit=60, num_envs=N),
-        train=TrainSettings(steps=frames, steps_per_collect=5, batch_size=2, batch_length=8, train_ratio=4,
-                            replay_capacity=CAPACITY, replay_memmap=memmap, collection=collection,
-                            weight_sync_every=2),
+        train=TrainSettings(
+            steps=frames,
+            steps_per_collect=5,
+            batch_size=2,
+            batch_length=8,
+            train_ratio=4,
+            replay_capacity=CAPACITY,
+            replay_memmap=memmap,
+            collection=collection,
+            weight_sync_every=2,
+        ),
         eval=EvalSettings(every=10**9, episodes=1, video_every=0),
         logger=LoggerSettings(log_every=40),
         checkpoint=CheckpointSettings(every=20, keep=2),  # a checkpoint every collection
@@ -122,7 +139,13 @@ def _slow_checkpoint_writes(run_state, checkpoint_module, replay_files, marker: 
 
 
 def _child(
-    run_dir: str, journal: str, segment: int, resume: bool, frames: int, slow_writes: bool, memmap: bool,
+    run_dir: str,
+    journal: str,
+    segment: int,
+    resume: bool,
+    frames: int,
+    slow_writes: bool,
+    memmap: bool,
     collection: str = "sync",
 ) -> None:
     """One training segment; journals every batch before it enters the replay buffer."""
@@ -150,8 +173,10 @@ def _child(
                 "rows": _row_prints(rows),
                 # (N, t): what the collector gave, env by env
                 "transitions": _transition_prints(
-                    torch.arange(N).unsqueeze(1).expand(N, data.shape[1]), data.get("action"),
-                    data.get(("next", "reward")), data.get(TRAJ_KEY),
+                    torch.arange(N).unsqueeze(1).expand(N, data.shape[1]),
+                    data.get("action"),
+                    data.get(("next", "reward")),
+                    data.get(TRAJ_KEY),
                 ),
             }
             tmp = journal / f".{segment:03d}_{position:08d}.tmp"
@@ -176,8 +201,11 @@ def _journal_records(journal: Path, segment: int) -> list[dict]:
 def _row_prints(rows) -> list[tuple]:
     """One hashable fingerprint per frame row, in order."""
     table = torch.cat(
-        [rows.get(k).reshape(rows.shape[0], -1).to(torch.float64)
-         for k in ("stream", "step", "episode", "is_first", "done", "reward", "action")], -1
+        [
+            rows.get(k).reshape(rows.shape[0], -1).to(torch.float64)
+            for k in ("stream", "step", "episode", "is_first", "done", "reward", "action")
+        ],
+        -1,
     )
     return [tuple(row) for row in table.tolist()]
 
@@ -198,8 +226,10 @@ def _replayed_transitions(rows, pending) -> list[tuple]:
         mine = rows[rows.get("stream") == env]
         inside = ~mine.get("is_first")[1:].reshape(-1)  # frame i -> i + 1 is a transition
         prints += _transition_prints(
-            torch.full((int(inside.sum()),), env), mine.get("action")[:-1][inside],
-            mine.get("reward")[1:][inside], mine.get("episode")[:-1][inside],
+            torch.full((int(inside.sum()),), env),
+            mine.get("action")[:-1][inside],
+            mine.get("reward")[1:][inside],
+            mine.get("episode")[:-1][inside],
         )
         if pending is not None and pending["open"][env]:
             prints += _transition_prints(
@@ -321,14 +351,25 @@ def _kill_and_resume(
         counters = audit.check(segment)
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["frames"] == counters["frames"] >= frames
-    return {**audit.tally, "final_frames": counters["frames"], "final_updates": counters["updates"],
-            "kill_moments": dict(phases)}
+    return {
+        **audit.tally,
+        "final_frames": counters["frames"],
+        "final_updates": counters["updates"],
+        "kill_moments": dict(phases),
+    }
 
 
 def _assert_clean(report: dict, kills: int) -> None:
     assert report["kills_survived"] == kills
-    for key in ("checkpoints_corrupted", "counters_backwards", "transitions_lost", "transitions_duplicated",
-                "rows_out_of_place", "length_mismatch", "journal_gaps"):
+    for key in (
+        "checkpoints_corrupted",
+        "counters_backwards",
+        "transitions_lost",
+        "transitions_duplicated",
+        "rows_out_of_place",
+        "length_mismatch",
+        "journal_gaps",
+    ):
         assert report.get(key, 0) == 0, (key, report)
     assert report["checkpoints_loaded"] == kills + 1 and report["final_replay_rows"] > 0
     assert report["transitions_compared"] > 0
@@ -341,7 +382,8 @@ def test_kill_twice_and_resume(tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.parametrize(
-    ("memmap", "collection"), [(False, "sync"), (True, "sync"), (False, "async")],
+    ("memmap", "collection"),
+    [(False, "sync"), (True, "sync"), (False, "async")],
     ids=["memory replay", "memmap replay", "async collection"],
 )
 def test_kill_many_times_and_resume(tmp_path, memmap, collection):

@@ -7,6 +7,7 @@ grouped run config, with ``model.rep_loss`` and every method's settings nested):
 directory back into the old format: that ``config.json``, and the same config (without ``"resolved"``)
 in every checkpoint's ``state.pt``.
 """
+
 from __future__ import annotations
 
 import json
@@ -28,8 +29,8 @@ from torchrl_r2.training import (  # noqa: E402
     CheckpointSettings,
     EvalSettings,
     LoggerSettings,
-    RunEnvSettings,
     RunConfig,
+    RunEnvSettings,
     Trainer,
     TrainSettings,
 )
@@ -40,8 +41,9 @@ DATA = Path(__file__).parent / "data"
 #: Each saved layout -> the model config that wrote it.
 LAYOUTS = {
     "old_run": R2DreamerConfig(size="tiny", imagination_horizon=2, warmup_updates=0),
-    "grouped_run": R2DreamerConfig(size="tiny", method={"name": "infonce", "lambda_infonce": 2.0},
-                                   imagination_horizon=2, warmup_updates=0),
+    "grouped_run": R2DreamerConfig(
+        size="tiny", method={"name": "infonce", "lambda_infonce": 2.0}, imagination_horizon=2, warmup_updates=0
+    ),
 }
 MODEL = LAYOUTS["old_run"]
 
@@ -54,12 +56,17 @@ def _grouped(run_dir: Path, steps: int = 40, **changes) -> RunConfig:
     """The old run's settings, written in the grouped layout."""
     return RunConfig(
         env=RunEnvSettings(task="cartpole_balance", from_pixels=False, time_limit=60, num_envs=1),
-        train=TrainSettings(steps=steps, steps_per_collect=10, batch_size=2, batch_length=4, train_ratio=8,
-                            replay_capacity=200),
+        train=TrainSettings(
+            steps=steps, steps_per_collect=10, batch_size=2, batch_length=4, train_ratio=8, replay_capacity=200
+        ),
         eval=EvalSettings(every=20, episodes=1, final_episodes=1, video_every=0),
         logger=LoggerSettings(log_every=40, backend="none"),
         checkpoint=CheckpointSettings(every=40),
-        threads=1, progress=False, seed=3, run_dir=str(run_dir), **changes,
+        threads=1,
+        progress=False,
+        seed=3,
+        run_dir=str(run_dir),
+        **changes,
     )
 
 
@@ -98,7 +105,11 @@ def test_the_fixtures_are_the_old_layouts():
 def test_analysis_reads_an_old_run(old_run):
     run_dir, trainer, layout = old_run
     config = read_config(run_dir)
-    assert (config["env"]["task"], config["train"]["steps"], config["checkpoint"]["keep"]) == ("cartpole_balance", 40, 2)
+    assert (config["env"]["task"], config["train"]["steps"], config["checkpoint"]["keep"]) == (
+        "cartpole_balance",
+        40,
+        2,
+    )
     assert run_identity(run_dir) == (LAYOUTS[layout].method.name, "cartpole_balance", 3)
     agent, model, train = load_agent(run_dir)
     assert (model, train) == (LAYOUTS[layout], _grouped(run_dir))

@@ -1,14 +1,15 @@
 """Schedules and run counters: due dates, and the checkpoint's "counters" layout saved and restored in one place."""
+
 from __future__ import annotations
 
 import pytest
 import torch
 
+from run_configs import train_config
 from torchrl_r2.training import CheckpointSettings, EvalSettings, LoggerSettings, RunConfig
 from torchrl_r2.training.frames import FrameStream
 from torchrl_r2.training.guard import NonFiniteGuard
 from torchrl_r2.training.progress import Every, RunCounters, Schedules
-from run_configs import train_config
 
 
 def _counters(**train) -> RunCounters:
@@ -26,8 +27,9 @@ class TestEvery:
 
 class TestSchedules:
     def test_a_new_run_evaluates_at_once_and_logs_and_checkpoints_one_interval_in(self):
-        config = RunConfig(eval=EvalSettings(every=50), logger=LoggerSettings(log_every=10),
-                             checkpoint=CheckpointSettings(every=200))
+        config = RunConfig(
+            eval=EvalSettings(every=50), logger=LoggerSettings(log_every=10), checkpoint=CheckpointSettings(every=200)
+        )
         schedules = Schedules.from_config(config)
         assert (schedules.eval.interval, schedules.log.interval, schedules.checkpoint.interval) == (50, 10, 200)
         assert schedules.state_dict() == {"eval": 0, "log": 10, "checkpoint": 200}
@@ -47,8 +49,16 @@ class TestRunCounters:
         state = _counters().state_dict()
         # The keys checkpoints have always held under "counters": changing them breaks resuming old runs.
         assert set(state) == {
-            "frames", "agent_steps", "updates", "episodes", "learning", "next", "traj_offset", "stream",
-            "env_faults", "guard",
+            "frames",
+            "agent_steps",
+            "updates",
+            "episodes",
+            "learning",
+            "next",
+            "traj_offset",
+            "stream",
+            "env_faults",
+            "guard",
         }
         assert state["next"] == {"eval": 0, "log": 5_000, "checkpoint": 50_000}
         assert state["guard"] == {"skipped": 0, "consecutive": 0}
@@ -83,9 +93,15 @@ class TestRunCounters:
     def test_loads_a_checkpoint_written_before_run_counters(self):
         # The "counters" entry as the Trainer wrote it field by field before RunCounters existed.
         written = {
-            "frames": 120, "agent_steps": 60, "updates": 25, "episodes": 4, "learning": True,
-            "next": {"eval": 160, "log": 140, "checkpoint": 160}, "traj_offset": 6,
-            "stream": FrameStream(2, "observation").state_dict(), "env_faults": 0,
+            "frames": 120,
+            "agent_steps": 60,
+            "updates": 25,
+            "episodes": 4,
+            "learning": True,
+            "next": {"eval": 160, "log": 140, "checkpoint": 160},
+            "traj_offset": 6,
+            "stream": FrameStream(2, "observation").state_dict(),
+            "env_faults": 0,
             "guard": {"skipped": 1, "consecutive": 0},
         }
         counters = _counters()

@@ -1,4 +1,5 @@
 """The Trainer survives env failures and non-finite batches, and stops cleanly on persistent ones."""
+
 from __future__ import annotations
 
 import os
@@ -13,14 +14,14 @@ pytest.importorskip("dm_control")
 
 from dm_control.rl.control import PhysicsError  # noqa: E402
 
+from run_configs import train_config  # noqa: E402
 from torchrl_r2 import R2DreamerConfig  # noqa: E402
 from torchrl_r2.envs.dmc import DMCEnv  # noqa: E402
-from torchrl_r2.training import RunConfig, Trainer  # noqa: E402
+from torchrl_r2.training import Trainer  # noqa: E402
 from torchrl_r2.training import trainer as trainer_module  # noqa: E402
 from torchrl_r2.training.checkpoint import load_checkpoint, resolve_checkpoint  # noqa: E402
 from torchrl_r2.training.guard import NonFiniteUpdateError  # noqa: E402
 from torchrl_r2.training.replay import make_replay_buffer, stored_rows  # noqa: E402
-from run_configs import train_config  # noqa: E402
 
 FAULT_STEP = 7  # agent step of every episode at which the physics "explodes"
 
@@ -28,9 +29,24 @@ FAULT_STEP = 7  # agent step of every episode at which the physics "explodes"
 def _configs(run_dir, **train):
     model = R2DreamerConfig(size="tiny", imagination_horizon=2, warmup_updates=0, lr=1e-3)
     fields = dict(
-        task="cartpole_balance", from_pixels=False, time_limit=60, frames=120, num_envs=2, steps_per_collect=5,
-        batch_size=2, batch_length=4, train_ratio=4, replay_capacity=1000, eval_every=10**9, eval_episodes=1,
-        video_every=0, log_every=20, checkpoint_every=40, run_dir=str(run_dir), threads=1, progress=False,
+        task="cartpole_balance",
+        from_pixels=False,
+        time_limit=60,
+        frames=120,
+        num_envs=2,
+        steps_per_collect=5,
+        batch_size=2,
+        batch_length=4,
+        train_ratio=4,
+        replay_capacity=1000,
+        eval_every=10**9,
+        eval_episodes=1,
+        video_every=0,
+        log_every=20,
+        checkpoint_every=40,
+        run_dir=str(run_dir),
+        threads=1,
+        progress=False,
     )
     fields.update(train)
     return model, train_config(**fields)
@@ -98,8 +114,10 @@ class TestTrainerRobustness:
     def test_counts_are_logged_and_checkpointed(self, faulty_run):
         run_dir, trainer, _, _ = faulty_run
         scalars = run_dir / "logs" / "scalars"
-        last = {name: (scalars / f"{name}.csv").read_text().strip().splitlines()[-1] for name in
-                ("env_faults", "skipped_updates")}
+        last = {
+            name: (scalars / f"{name}.csv").read_text().strip().splitlines()[-1]
+            for name in ("env_faults", "skipped_updates")
+        }
         assert float(last["skipped_updates"].split(",")[-1]) == 2
         assert float(last["env_faults"].split(",")[-1]) > 0
         state = load_checkpoint(run_dir, make_replay_buffer(1000, 5))

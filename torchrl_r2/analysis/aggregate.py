@@ -129,12 +129,14 @@ def _global_numpy_seed(seed: int):
 def _metrics(scores: np.ndarray) -> np.ndarray:
     from rliable import metrics
 
-    return np.array([
-        metrics.aggregate_iqm(scores),
-        metrics.aggregate_mean(scores),
-        metrics.aggregate_median(scores),
-        metrics.aggregate_optimality_gap(scores),
-    ])
+    return np.array(
+        [
+            metrics.aggregate_iqm(scores),
+            metrics.aggregate_mean(scores),
+            metrics.aggregate_median(scores),
+            metrics.aggregate_optimality_gap(scores),
+        ]
+    )
 
 
 def interval_estimates(
@@ -172,8 +174,11 @@ def interval_estimates(
         )
     return {
         method: {
-            name: {"value": float(points[method][i]), "low": float(intervals[method][0, i]),
-                   "high": float(intervals[method][1, i])}
+            name: {
+                "value": float(points[method][i]),
+                "low": float(intervals[method][0, i]),
+                "high": float(intervals[method][1, i]),
+            }
             for i, name in enumerate(METRICS)
         }
         for method in matrices
@@ -210,8 +215,12 @@ def performance_profiles(
             reps=reps,
         )
     return {
-        method: {"tau": taus.tolist(), "fraction": points[method].tolist(), "low": intervals[method][0].tolist(),
-                 "high": intervals[method][1].tolist()}
+        method: {
+            "tau": taus.tolist(),
+            "fraction": points[method].tolist(),
+            "low": intervals[method][0].tolist(),
+            "high": intervals[method][1].tolist(),
+        }
         for method in matrices
     }
 
@@ -223,11 +232,13 @@ def _plot_intervals(estimates: dict, suite: str, path: Path) -> None:
     methods = sorted(estimates)
     points = {m: np.array([estimates[m][name]["value"] for name in METRICS]) for m in methods}
     intervals = {
-        m: np.array([[estimates[m][name][bound] for name in METRICS] for bound in ("low", "high")])
-        for m in methods
+        m: np.array([[estimates[m][name][bound] for name in METRICS] for bound in ("low", "high")]) for m in methods
     }
     fig, _ = plot_utils.plot_interval_estimates(
-        points, intervals, metric_names=[_TITLES[name] for name in METRICS], algorithms=methods,
+        points,
+        intervals,
+        metric_names=[_TITLES[name] for name in METRICS],
+        algorithms=methods,
         xlabel=f"{suite}: normalised score (95% stratified bootstrap CI)",
     )
     fig.savefig(path, dpi=100, bbox_inches="tight")
@@ -264,8 +275,9 @@ def _markdown(suite: str, matrices: dict[str, ScoreMatrix], estimates: dict) -> 
         "| --- | --- |" + " --- |" * len(METRICS),
     ]
     for method in sorted(estimates):
-        cells = [f"{e['value']:.3f} [{e['low']:.3f}, {e['high']:.3f}]" for e in
-                 (estimates[method][name] for name in METRICS)]
+        cells = [
+            f"{e['value']:.3f} [{e['low']:.3f}, {e['high']:.3f}]" for e in (estimates[method][name] for name in METRICS)
+        ]
         lines.append(f"| {method} | {matrices[method].scores.size} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 

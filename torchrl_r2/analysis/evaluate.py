@@ -90,8 +90,7 @@ def evaluate_run(path: str | Path, *, episodes: int = 10, seed: int = 100, devic
         env.close()
     order = checkpoint_order(checkpoint)  # (frames, revision) of step_<frames>[.<n>]
     frames = order[0] if order is not None else None
-    return _summary(result, task=train.env.task, policy="checkpoint", path=str(checkpoint),
-                    frames=frames)
+    return _summary(result, task=train.env.task, policy="checkpoint", path=str(checkpoint), frames=frames)
 
 
 def evaluate_random(
@@ -138,8 +137,14 @@ def evaluate_random(
     time_limit = suite.time_limit if time_limit is None else time_limit
 
     def make(env_seed: int):
-        return make_env(task, from_pixels=from_pixels, image_size=image_size,
-                        action_repeat=action_repeat, seed=env_seed, time_limit=time_limit)
+        return make_env(
+            task,
+            from_pixels=from_pixels,
+            image_size=image_size,
+            action_repeat=action_repeat,
+            seed=env_seed,
+            time_limit=time_limit,
+        )
 
     # Episodes end at the env's own limit; the rollout only needs to be long enough.
     steps = math.ceil(time_limit / action_repeat)
@@ -184,13 +189,19 @@ def main(argv: list[str] | None = None) -> dict:
             if getattr(args, key) is not None:
                 settings[key] = getattr(args, key)
         result = evaluate_random(
-            settings["task"], episodes=args.episodes, seed=args.seed, action_repeat=settings["action_repeat"],
-            time_limit=settings["time_limit"], from_pixels=args.pixels,
+            settings["task"],
+            episodes=args.episodes,
+            seed=args.seed,
+            action_repeat=settings["action_repeat"],
+            time_limit=settings["time_limit"],
+            from_pixels=args.pixels,
         )
     else:
         result = evaluate_run(args.run, episodes=args.episodes, seed=args.seed, device=args.device)
-    print(f"{result['task']} {result['policy']}: {result['return_mean']:.1f} +- {result['return_std']:.1f} "
-          f"over {result['episodes']} episodes")
+    print(
+        f"{result['task']} {result['policy']}: {result['return_mean']:.1f} +- {result['return_std']:.1f} "
+        f"over {result['episodes']} episodes"
+    )
     if args.out:
         Path(args.out).write_text(json.dumps(result, indent=2))
     return result

@@ -5,6 +5,7 @@ the encoder, the RSSM and the actor with the run's config, as plain data
 (:mod:`torchrl_r2.analysis.policy_file`); :func:`~torchrl_r2.analysis.policy_file.load_policy`
 loads it back with ``torch.load(weights_only=True)``, without the replay.
 """
+
 from __future__ import annotations
 
 import os

@@ -99,8 +99,7 @@ def common_grid(curves: list[RunCurve], points: int = 51) -> np.ndarray:
     end = min(float(curve.frames[-1]) for curve in curves)
     if end < start:
         raise ValueError(
-            "the curves share no frame range: one ends at "
-            f"{end:g} frames before another starts at {start:g}."
+            f"the curves share no frame range: one ends at {end:g} frames before another starts at {start:g}."
         )
     return np.linspace(start, end, points if end > start else 1)
 
@@ -217,9 +216,7 @@ def _colours(methods: list[str]) -> dict[str, tuple]:
 
 def _draw(ax, band: Band, colour, label: str) -> None:
     ax.plot(band.frames, band.mean, color=colour, label=f"{label} ({len(band.seeds)} seeds)")
-    ax.fill_between(
-        band.frames, band.mean - band.std, band.mean + band.std, color=colour, alpha=0.2
-    )
+    ax.fill_between(band.frames, band.mean - band.std, band.mean + band.std, color=colour, alpha=0.2)
     ax.grid(alpha=0.3)
     ax.set_xlabel("environment frames")
 
@@ -267,9 +264,7 @@ def _plot_aggregate(aggregate: dict[str, dict], path: Path, metric: str) -> None
         for method, colour in colours.items():
             _draw(ax, aggregate[method][name], colour, method)
         counts = sorted({len(entry["tasks"]) for entry in aggregate.values()})
-        ax.set_title(
-            f"{name.capitalize()} over {'/'.join(map(str, counts))} tasks (std across seeds)"
-        )
+        ax.set_title(f"{name.capitalize()} over {'/'.join(map(str, counts))} tasks (std across seeds)")
         ax.set_ylabel(_axis_label(metric))
         ax.legend(fontsize=8, loc="best")
     _save(fig, path)
@@ -278,12 +273,9 @@ def _plot_aggregate(aggregate: dict[str, dict], path: Path, metric: str) -> None
 def _parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         prog="python -m torchrl_r2.analysis.figures",
-        description="Per-task and aggregate (mean / median over tasks) learning curves "
-        "from Trainer run directories.",
+        description="Per-task and aggregate (mean / median over tasks) learning curves from Trainer run directories.",
     )
-    parser.add_argument(
-        "runs", nargs="+", help="run directories, or folders holding them at any depth"
-    )
+    parser.add_argument("runs", nargs="+", help="run directories, or folders holding them at any depth")
     parser.add_argument("--out", default=None, help="output directory (default: <first runs folder>/figures)")
     parser.add_argument("--metric", default="return_mean", help="eval.jsonl entry to plot")
     parser.add_argument(
@@ -292,12 +284,8 @@ def _parse_args(argv: list[str] | None) -> argparse.Namespace:
         default=None,
         help="dotted config.json entry naming the method (repeatable; default model.method.name)",
     )
-    parser.add_argument(
-        "--label", action="append", default=[], metavar="METHOD=LABEL", help="rename a method"
-    )
-    parser.add_argument(
-        "--points", type=int, default=51, help="grid points of the interpolated curves"
-    )
+    parser.add_argument("--label", action="append", default=[], metavar="METHOD=LABEL", help="rename a method")
+    parser.add_argument("--points", type=int, default=51, help="grid points of the interpolated curves")
     parser.add_argument(
         "--reps", type=int, default=50_000, help="stratified bootstrap resamples of the aggregates' intervals"
     )
@@ -324,10 +312,10 @@ def main(argv: list[str] | None = None) -> dict:
         (:class:`~torchrl_r2.analysis.scores.TaskScore` as dicts), ``"aggregates"``: what
         :func:`~torchrl_r2.analysis.aggregate.write_aggregates` returned.
     """
+    import matplotlib
+
     from torchrl_r2.analysis.aggregate import write_aggregates
     from torchrl_r2.analysis.scores import read_run_score, score_table, write_score_table
-
-    import matplotlib
 
     matplotlib.use("Agg")
     args = _parse_args(argv)
@@ -339,10 +327,7 @@ def main(argv: list[str] | None = None) -> dict:
         labels[method] = label
     method_keys = tuple(args.method_key or ["model.method.name"])
     run_dirs = find_run_dirs(args.runs)
-    curves = [
-        read_run_curve(run, metric=args.metric, method_keys=method_keys, labels=labels)
-        for run in run_dirs
-    ]
+    curves = [read_run_curve(run, metric=args.metric, method_keys=method_keys, labels=labels) for run in run_dirs]
     scores = [read_run_score(run, method_keys=method_keys, labels=labels) for run in run_dirs]
     unfinished = [str(run) for run, score in zip(run_dirs, scores) if score is None]
     if unfinished:
@@ -358,11 +343,7 @@ def main(argv: list[str] | None = None) -> dict:
     summary = {
         "metric": args.metric,
         "tasks": {
-            task: {
-                method: band.to_dict()
-                for (method, name), band in sorted(bands.items())
-                if name == task
-            }
+            task: {method: band.to_dict() for (method, name), band in sorted(bands.items()) if name == task}
             for task in sorted({task for _, task in bands})
         },
         "aggregate": {

@@ -70,10 +70,7 @@ class FirstStepPolicy(nn.Module):
         # (N, E)
         embedding = nets.encoder(frames)
         # (1, S*K), (1, D), (1, A): the reset state
-        reset = [
-            embedding.new_zeros(1, size)
-            for size in (nets.state_dim, nets.belief_dim, nets.action_dim)
-        ]
+        reset = [embedding.new_zeros(1, size) for size in (nets.state_dim, nets.belief_dim, nets.action_dim)]
         # (1, D) -> (N, D): the first belief does not depend on the image
         belief = nets.prior(*reset)[2].expand(count, -1)
         # (N, S, K)

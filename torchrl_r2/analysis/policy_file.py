@@ -16,6 +16,7 @@ The policy reads the observation (``"pixels"`` uint8 ``(3, H, W)``, or ``"observ
 recurrent entries. Its env needs the recurrent state's primer and an ``InitTracker``:
 :func:`make_policy_env` builds the run's task that way.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -26,13 +27,19 @@ from torchrl.envs import EnvBase
 
 from torchrl_r2.agent import R2DreamerAgent
 from torchrl_r2.config import R2DreamerConfig
-from torchrl_r2.nets import DreamerNets
 from torchrl_r2.modules.action_space import ActionSpace
+from torchrl_r2.nets import DreamerNets
 from torchrl_r2.training.run_config import RunConfig, saved_config
 from torchrl_r2.training.safe_load import check_format, check_tensors, load_plain
 
-__all__ = ["ACTING_NETWORKS", "POLICY_FORMAT", "load_policy", "make_policy_env", "read_policy_file",
-           "write_policy_file"]
+__all__ = [
+    "ACTING_NETWORKS",
+    "POLICY_FORMAT",
+    "load_policy",
+    "make_policy_env",
+    "read_policy_file",
+    "write_policy_file",
+]
 
 #: The networks of :class:`~torchrl_r2.DreamerNets` the acting policy uses, saved in the file.
 ACTING_NETWORKS = ("encoder", "prior", "posterior", "actor")
@@ -42,8 +49,9 @@ _KIND = "torchrl_r2.policy"
 _WHAT = "a torchrl-r2 policy file"
 
 
-def write_policy_file(agent: R2DreamerAgent, model: R2DreamerConfig, train: RunConfig, out: str | Path,
-                      *, frames: int | None = None) -> Path:
+def write_policy_file(
+    agent: R2DreamerAgent, model: R2DreamerConfig, train: RunConfig, out: str | Path, *, frames: int | None = None
+) -> Path:
     """Write the acting networks of ``agent`` and the run's config to ``out``.
 
     Args:
@@ -78,8 +86,7 @@ def write_policy_file(agent: R2DreamerAgent, model: R2DreamerConfig, train: RunC
         "action_space": {"kind": space.kind, "sizes": list(space.sizes)},
         "frames": frames,
         "weights": {
-            name: {k: v.detach().cpu() for k, v in getattr(nets, name).state_dict().items()}
-            for name in ACTING_NETWORKS
+            name: {k: v.detach().cpu() for k, v in getattr(nets, name).state_dict().items()} for name in ACTING_NETWORKS
         },
     }
     out = Path(out)
@@ -144,8 +151,11 @@ def load_policy(path: str | Path, *, device: torch.device | str = "cpu") -> Tens
     model, _ = _configs(content)
     space = content["action_space"]
     with torch.random.fork_rng(devices=[]):
-        nets = DreamerNets(model, observation_shape=tuple(content["observation_shape"]),
-                           action_spec=ActionSpace(space["kind"], tuple(space["sizes"])).spec())
+        nets = DreamerNets(
+            model,
+            observation_shape=tuple(content["observation_shape"]),
+            action_spec=ActionSpace(space["kind"], tuple(space["sizes"])).spec(),
+        )
     weights = content["weights"]
     check_tensors(weights, {name: getattr(nets, name).state_dict() for name in ACTING_NETWORKS}, path)
     for name in ACTING_NETWORKS:

@@ -26,9 +26,9 @@ from torchrl_r2.agent import R2DreamerAgent, make_agent
 from torchrl_r2.config import R2DreamerConfig
 from torchrl_r2.training.checkpoint import load_checkpoint_state, resolve_checkpoint
 from torchrl_r2.training.run_config import RunConfig
-from torchrl_r2.training.saved_configs import upgrade_saved
 from torchrl_r2.training.run_env import agent_shapes, make_run_env
 from torchrl_r2.training.safe_load import check_tensors
+from torchrl_r2.training.saved_configs import upgrade_saved
 
 __all__ = [
     "RunCurve",
@@ -43,6 +43,8 @@ __all__ = [
 
 _CONFIG = "config.json"
 _EVAL = "eval.jsonl"
+
+
 def configs_from_saved(saved: dict) -> tuple[R2DreamerConfig, RunConfig]:
     """Rebuild ``(R2DreamerConfig, RunConfig)`` from a saved config (``config.json``, a checkpoint's).
 
@@ -166,9 +168,7 @@ def find_run_dirs(paths: list[str | Path]) -> list[Path]:
         candidates = [path] if (path / _EVAL).is_file() else [p.parent for p in path.rglob(_EVAL)]
         found.update(run.resolve() for run in candidates if (run / _CONFIG).is_file())
     if not found:
-        raise FileNotFoundError(
-            f"no run directory (with {_CONFIG} and {_EVAL}) at or below {[str(p) for p in paths]}."
-        )
+        raise FileNotFoundError(f"no run directory (with {_CONFIG} and {_EVAL}) at or below {[str(p) for p in paths]}.")
     return sorted(found)
 
 
@@ -305,8 +305,7 @@ def read_run_curve(
     missing = [entry["frames"] for entry in history if metric not in entry]
     if missing:
         raise KeyError(
-            f"{run_dir}/eval.jsonl has no {metric!r} at frames {missing[:5]}; "
-            f"its entries have {sorted(history[0])}."
+            f"{run_dir}/eval.jsonl has no {metric!r} at frames {missing[:5]}; its entries have {sorted(history[0])}."
         )
     return RunCurve(
         method=method,

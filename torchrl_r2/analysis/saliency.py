@@ -78,9 +78,7 @@ def occlusion_centres(height: int, width: int, stride: int = 5) -> torch.Tensor:
     return torch.stack(torch.meshgrid(rows, columns, indexing="ij"), -1).reshape(-1, 2)
 
 
-def gaussian_masks(
-    centres: torch.Tensor, height: int, width: int, sigma: float = 5.0
-) -> torch.Tensor:
+def gaussian_masks(centres: torch.Tensor, height: int, width: int, sigma: float = 5.0) -> torch.Tensor:
     """Return one Gaussian occlusion mask per centre, normalised to a peak of 1.
 
     ``M(y, x) = exp(-((y - i)^2 + (x - j)^2) / (2 sigma^2))``: the value is 1 at
@@ -216,9 +214,7 @@ def occlusion_saliency(
     return scores.reshape(math.ceil(height / stride), math.ceil(width / stride))
 
 
-def upsample_saliency(
-    saliency: torch.Tensor, height: int, width: int, stride: int = 5
-) -> torch.Tensor:
+def upsample_saliency(saliency: torch.Tensor, height: int, width: int, stride: int = 5) -> torch.Tensor:
     """Bilinearly interpolate a ``(Gh, Gw)`` grid map onto the ``(H, W)`` frame.
 
     Grid entry ``[a, b]`` sits on pixel ``(a * stride, b * stride)``; pixels past
@@ -247,14 +243,10 @@ def upsample_saliency(
     )
 
 
-def _interpolation_matrix(
-    pixels: int, points: int, stride: int, like: torch.Tensor
-) -> torch.Tensor:
+def _interpolation_matrix(pixels: int, points: int, stride: int, like: torch.Tensor) -> torch.Tensor:
     """``(pixels, points)`` linear-interpolation weights from grid points ``0, stride, ...``."""
     # (pixels,) position of each pixel in grid units, held at the last point
-    position = (torch.arange(pixels, dtype=torch.float32, device=like.device) / stride).clamp(
-        max=points - 1
-    )
+    position = (torch.arange(pixels, dtype=torch.float32, device=like.device) / stride).clamp(max=points - 1)
     low = position.floor().long()
     high = (low + 1).clamp(max=points - 1)
     weight = position - low
@@ -265,9 +257,7 @@ def _interpolation_matrix(
     return matrix
 
 
-def overlay(
-    frame: np.ndarray, saliency: np.ndarray, *, scale: int = 4, alpha: float = 0.7
-) -> np.ndarray:
+def overlay(frame: np.ndarray, saliency: np.ndarray, *, scale: int = 4, alpha: float = 0.7) -> np.ndarray:
     """Blend a ``(H, W)`` map (normalised by its maximum) over a ``(H, W, 3)`` uint8 frame.
 
     Both are enlarged ``scale`` times (frame: nearest pixels, map: bilinear), and
@@ -293,9 +283,7 @@ def overlay(
     from matplotlib import colormaps
 
     height, width = saliency.shape
-    large = upsample_saliency(
-        torch.as_tensor(saliency), height * scale, width * scale, scale
-    ).numpy()
+    large = upsample_saliency(torch.as_tensor(saliency), height * scale, width * scale, scale).numpy()
     peak = large.max()
     weight = (alpha * large / peak if peak > 0 else np.zeros_like(large))[..., None]
     image = np.repeat(np.repeat(frame.astype(np.float32) / 255.0, scale, 0), scale, 1)
@@ -308,36 +296,24 @@ def _parse_args(argv: list[str] | None) -> argparse.Namespace:
         prog="python -m torchrl_r2.analysis.saliency",
         description="Occlusion saliency of trained policies on the first frame of an episode.",
     )
-    parser.add_argument(
-        "runs", nargs="+", help="run directories or checkpoint directories (one column each)"
-    )
-    parser.add_argument(
-        "--task", default=None, help="DMC task to reset (default: each run's own task)"
-    )
-    parser.add_argument(
-        "--seeds", type=int, nargs="+", default=[0], help="env seeds (one row each)"
-    )
+    parser.add_argument("runs", nargs="+", help="run directories or checkpoint directories (one column each)")
+    parser.add_argument("--task", default=None, help="DMC task to reset (default: each run's own task)")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0], help="env seeds (one row each)")
     parser.add_argument("--out", default="saliency.png", help="output PNG")
     parser.add_argument("--stride", type=int, default=5)
     parser.add_argument("--sigma", type=float, default=5.0, help="mask standard deviation (pixels)")
     parser.add_argument("--blur-sigma", type=float, default=3.0, help="blur of the occluding copy")
     parser.add_argument("--latent", choices=LATENTS, default="probs")
-    parser.add_argument(
-        "--scale", type=int, default=4, help="display enlargement of the 64x64 frame"
-    )
+    parser.add_argument("--scale", type=int, default=4, help="display enlargement of the 64x64 frame")
     parser.add_argument("--device", default="cpu")
     return parser.parse_args(argv)
 
 
-def _first_frame(
-    task: str, seed: int, image_size: int, action_repeat: int, time_limit: int
-) -> torch.Tensor:
+def _first_frame(task: str, seed: int, image_size: int, action_repeat: int, time_limit: int) -> torch.Tensor:
     """The ``(3, H, W)`` uint8 frame that ``make_env(task, seed=seed)`` shows at reset."""
     from torchrl_r2.envs import make_env
 
-    env = make_env(
-        task, image_size=image_size, action_repeat=action_repeat, seed=seed, time_limit=time_limit
-    )
+    env = make_env(task, image_size=image_size, action_repeat=action_repeat, seed=seed, time_limit=time_limit)
     with contextlib.closing(env):
         return env.reset().get("pixels")
 
@@ -358,9 +334,7 @@ def main(argv: list[str] | None = None) -> dict:
         policy = FirstStepPolicy(agent.nets, latent=args.latent).eval()
         task = args.task or train.env.task
         for seed in args.seeds:
-            frame = _first_frame(
-                task, seed, train.env.image_size, train.env.action_repeat, train.env.time_limit
-            )
+            frame = _first_frame(task, seed, train.env.image_size, train.env.action_repeat, train.env.time_limit)
             saliency = occlusion_saliency(
                 policy,
                 frame.to(args.device),
@@ -372,9 +346,7 @@ def main(argv: list[str] | None = None) -> dict:
             full = upsample_saliency(saliency, height, width, args.stride).numpy()
             maps[(run, seed)] = saliency
             images[(run, seed)] = overlay(frame.permute(1, 2, 0).numpy(), full, scale=args.scale)
-            titles[(run, seed)] = (
-                f"{model.method.name} - {task} seed {seed}\nmax S = {saliency.max():.3g}"
-            )
+            titles[(run, seed)] = f"{model.method.name} - {task} seed {seed}\nmax S = {saliency.max():.3g}"
             log.info("%s seed %d: max saliency %.4g", run, seed, float(saliency.max()))
     rows, columns = len(args.seeds), len(args.runs)
     fig, axes = plt.subplots(rows, columns, figsize=(3.2 * columns, 3.5 * rows), squeeze=False)

@@ -31,7 +31,13 @@ import numpy as np
 from torchrl_r2.analysis.runs import run_identity
 
 __all__ = [
-    "NORMALISED", "RunScore", "TaskScore", "markdown_table", "read_run_score", "score_table", "write_score_table",
+    "NORMALISED",
+    "RunScore",
+    "TaskScore",
+    "markdown_table",
+    "read_run_score",
+    "score_table",
+    "write_score_table",
 ]
 
 _SUMMARY = "summary.json"
@@ -270,10 +276,19 @@ def write_score_table(rows: list[TaskScore], scores: list[RunScore], out: str | 
         writer = csv.writer(handle)
         writer.writerow(["suite", "task", "method", "metric", "runs", "seeds", "mean", "std", "normalised_mean"])
         for row in rows:
-            writer.writerow([
-                row.suite, row.task, row.method, row.metric, len(row.seeds), " ".join(map(str, row.seeds)),
-                row.mean, row.std, "" if row.score_mean is None else row.score_mean,
-            ])
+            writer.writerow(
+                [
+                    row.suite,
+                    row.task,
+                    row.method,
+                    row.metric,
+                    len(row.seeds),
+                    " ".join(map(str, row.seeds)),
+                    row.mean,
+                    row.std,
+                    "" if row.score_mean is None else row.score_mean,
+                ]
+            )
     with open(paths["runs"], "w", newline="") as handle:
         fields = list(asdict(scores[0])) if scores else list(RunScore.__dataclass_fields__)
         writer = csv.DictWriter(handle, fieldnames=fields)

@@ -8,6 +8,7 @@ The suites are DMC, DMC-Subtle, Meta-World MT1, Atari 100k, Crafter and Memory M
 Each suite's module registers its own entry when it is imported; this package
 imports them in the order of :data:`SUITES`.
 """
+
 from __future__ import annotations
 
 # isort: off
@@ -18,6 +19,7 @@ from torchrl_r2.envs.metaworld import METAWORLD_TASKS
 from torchrl_r2.envs.atari import ATARI100K_TASKS, AtariSettings
 from torchrl_r2.envs.crafter import CRAFTER_TASKS, crafter_score
 from torchrl_r2.envs.memory_maze import MEMORY_MAZE_TASKS
+
 # isort: on
 from torchrl_r2.envs.actions import OneHotActions, one_hot_actions
 from torchrl_r2.envs.base import ActionRepeatEnv, FrameStep

@@ -13,6 +13,7 @@ Why ours: TorchRL 0.14.1 has no transform for this direction.
 themselves are the specs' own (``Categorical.to_one_hot_spec``,
 ``OneHot.to_categorical``).
 """
+
 from __future__ import annotations
 
 import torch

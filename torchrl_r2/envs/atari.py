@@ -23,6 +23,7 @@ emulator itself is deterministic, so that draw is the episode's only randomness
 
 ale_py is imported lazily (the ``atari`` extra).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -50,10 +51,32 @@ __all__ = [
 ATARI100K_TASKS: tuple[str, ...] = tuple(
     f"atari_{game}"
     for game in (
-        "alien", "amidar", "assault", "asterix", "bank_heist", "battle_zone", "boxing", "breakout",
-        "chopper_command", "crazy_climber", "demon_attack", "freeway", "frostbite", "gopher", "hero",
-        "jamesbond", "kangaroo", "krull", "kung_fu_master", "ms_pacman", "pong", "private_eye", "qbert",
-        "road_runner", "seaquest", "up_n_down",
+        "alien",
+        "amidar",
+        "assault",
+        "asterix",
+        "bank_heist",
+        "battle_zone",
+        "boxing",
+        "breakout",
+        "chopper_command",
+        "crazy_climber",
+        "demon_attack",
+        "freeway",
+        "frostbite",
+        "gopher",
+        "hero",
+        "jamesbond",
+        "kangaroo",
+        "krull",
+        "kung_fu_master",
+        "ms_pacman",
+        "pong",
+        "private_eye",
+        "qbert",
+        "road_runner",
+        "seaquest",
+        "up_n_down",
     )
 )
 """The 26 games of the Atari 100k benchmark, as ``"atari_<ALE ROM id>"``, in alphabetical order."""
@@ -92,7 +115,7 @@ def atari_game(task: str) -> str:
             f"an Atari task is 'atari_<game>' (e.g. 'atari_pong'); got {task!r}. "
             f"The Atari 100k games are: {', '.join(ATARI100K_TASKS)}."
         )
-    game = task[len(_PREFIX):]
+    game = task[len(_PREFIX) :]
     if task in ATARI100K_TASKS:
         return game
     _require_ale()
@@ -336,5 +359,15 @@ def build_atari(task: str, settings: AtariSettings) -> TransformedEnv:
 
 
 #: Atari 100k's entry of :data:`~torchrl_r2.envs.SUITES`: its defaults are written here only.
-ATARI = register_suite(Suite(name="atari", title="Atari 100k", build=build_atari, time_limit=108_000,
-                             action_repeat=4, tasks=ATARI100K_TASKS, accepts=is_atari_task, settings=AtariSettings))
+ATARI = register_suite(
+    Suite(
+        name="atari",
+        title="Atari 100k",
+        build=build_atari,
+        time_limit=108_000,
+        action_repeat=4,
+        tasks=ATARI100K_TASKS,
+        accepts=is_atari_task,
+        settings=AtariSettings,
+    )
+)

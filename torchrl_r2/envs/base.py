@@ -10,6 +10,7 @@ once per agent step, after the loop, never on the frames in between; that is wha
 makes these envs about twice as fast as a frame skip above a pixel wrapper
 (env-matrix.md §4).
 """
+
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
@@ -20,6 +21,7 @@ import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, TensorSpec, Unbounded
+
 from torchrl_r2._torchrl_compat import EnvHooks
 from torchrl_r2.validation import check_env_settings
 
@@ -111,9 +113,7 @@ class ActionRepeatEnv(EnvHooks):
         self.flag_keys: tuple[str, ...] = ()
         self._agent_steps = 0
 
-    def _make_specs(
-        self, action_spec: TensorSpec, state_dim: int | None = None, flag_keys: Sequence[str] = ()
-    ) -> None:
+    def _make_specs(self, action_spec: TensorSpec, state_dim: int | None = None, flag_keys: Sequence[str] = ()) -> None:
         """Set the observation, action, reward and done specs.
 
         Args:
@@ -185,8 +185,7 @@ class ActionRepeatEnv(EnvHooks):
         for _ in range(self.action_repeat):
             frame = self._frame_step(action)
             reward += float(frame.reward)
-            flags = {key: flags.get(key, False) or bool(frame.flags.get(key, False))
-                     for key in self.flag_keys}
+            flags = {key: flags.get(key, False) or bool(frame.flags.get(key, False)) for key in self.flag_keys}
             if frame.terminated or frame.truncated:
                 break
         self._agent_steps += 1

@@ -39,6 +39,7 @@ episodes are those of an env built with ``seed=s`` (the world counter restarts).
 crafter is imported lazily (the ``crafter`` extra); importing it also imports
 ``gym`` when that is installed, which prints a deprecation banner.
 """
+
 from __future__ import annotations
 
 import functools
@@ -314,8 +315,17 @@ def build_crafter(task: str, settings: EnvSettings) -> TransformedEnv:
 
 
 #: Crafter's entry of :data:`~torchrl_r2.envs.SUITES`: its defaults are written here only.
-CRAFTER = register_suite(Suite(name="crafter", title="Crafter", build=build_crafter, time_limit=1000,
-                               action_repeat=1, tasks=CRAFTER_TASKS,
-                               extras=MappingProxyType({flag: f"unlocked_{name}"
-                                                        for flag, name in zip(ACHIEVEMENT_FLAGS, CRAFTER_ACHIEVEMENTS)}),
-                               metrics=MappingProxyType({"crafter_score": evaluation_crafter_score})))
+CRAFTER = register_suite(
+    Suite(
+        name="crafter",
+        title="Crafter",
+        build=build_crafter,
+        time_limit=1000,
+        action_repeat=1,
+        tasks=CRAFTER_TASKS,
+        extras=MappingProxyType(
+            {flag: f"unlocked_{name}" for flag, name in zip(ACHIEVEMENT_FLAGS, CRAFTER_ACHIEVEMENTS)}
+        ),
+        metrics=MappingProxyType({"crafter_score": evaluation_crafter_score}),
+    )
+)

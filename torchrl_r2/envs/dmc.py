@@ -20,6 +20,7 @@ Compatibility: dm_control 1.0.28's quadruped calls ``np.in1d``, which NumPy 2.4 
 (``AttributeError`` at the first observation). When it is missing, loading a quadruped
 task aliases it to ``np.isin`` (identical on the 1-D sensor-type array it is used on).
 """
+
 from __future__ import annotations
 
 import os
@@ -350,6 +351,17 @@ def build_dmc(task: str, settings: DMCSettings) -> TransformedEnv:
 
 
 #: The DMC suite's entry of :data:`~torchrl_r2.envs.SUITES`: DMC's defaults are written here only.
-DMC = register_suite(Suite(name="dmc", title="DeepMind Control", build=build_dmc, time_limit=1000, action_repeat=2,
-                           tasks=DMC_TASKS, accepts=is_dmc_task, observation_keys=OBSERVATION_KEYS, shadow_map=True,
-                           settings=DMCSettings))
+DMC = register_suite(
+    Suite(
+        name="dmc",
+        title="DeepMind Control",
+        build=build_dmc,
+        time_limit=1000,
+        action_repeat=2,
+        tasks=DMC_TASKS,
+        accepts=is_dmc_task,
+        observation_keys=OBSERVATION_KEYS,
+        shadow_map=True,
+        settings=DMCSettings,
+    )
+)

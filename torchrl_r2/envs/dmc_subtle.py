@@ -54,6 +54,7 @@ below one render, time limit in frames), which builds them with their own suite 
 ``dm_control.rl.control.Environment``. dm_control and lxml are imported lazily:
 import torchrl/tensordict first (env-matrix.md, failure 4).
 """
+
 from __future__ import annotations
 
 from collections.abc import Callable
@@ -62,7 +63,7 @@ from torchrl.envs import TransformedEnv
 
 from torchrl_r2.envs.dmc import DMC, DMCSettings, dmc_env
 from torchrl_r2.envs.requirements import require_dm_control
-from torchrl_r2.envs.suites import OBSERVATION_KEYS, EnvSettings, Suite, register_suite
+from torchrl_r2.envs.suites import OBSERVATION_KEYS, Suite, register_suite
 
 __all__ = ["DMC_SUBTLE", "DMC_SUBTLE_TASKS", "build_dmc_subtle", "load_subtle_env"]
 
@@ -141,7 +142,9 @@ def _finger_turn(random, time_limit: float | None):
     physics = finger.Physics.from_xml_string(*finger.get_model_and_assets())
     # the task writes the target site's size at every episode start
     task = finger.Turn(target_radius=_suite_constant(finger, "_HARD_TARGET_SIZE") / 2, random=random)
-    return _environment(finger, physics, task, time_limit, control_timestep=_suite_constant(finger, "_CONTROL_TIMESTEP"))
+    return _environment(
+        finger, physics, task, time_limit, control_timestep=_suite_constant(finger, "_CONTROL_TIMESTEP")
+    )
 
 
 def _point_mass(random, time_limit: float | None):
@@ -196,10 +199,7 @@ def load_subtle_env(task: str, *, random=None, time_limit: float | None = None):
         0.0025 (2,)
     """
     if task not in _BUILDERS:
-        raise ValueError(
-            f"task must be a DMC-Subtle task; got {task!r}. "
-            f"Valid names: {', '.join(DMC_SUBTLE_TASKS)}."
-        )
+        raise ValueError(f"task must be a DMC-Subtle task; got {task!r}. Valid names: {', '.join(DMC_SUBTLE_TASKS)}.")
     require_dm_control()
     return _BUILDERS[task](random, time_limit)
 
@@ -227,7 +227,16 @@ def build_dmc_subtle(task: str, settings: DMCSettings) -> TransformedEnv:
 
 #: DMC-Subtle's entry of :data:`~torchrl_r2.envs.SUITES`: DMC tasks with shrunk objects, so DMC's episode
 #: length and action repeat.
-DMC_SUBTLE = register_suite(Suite(name="dmc_subtle", title="DMC-Subtle", build=build_dmc_subtle,
-                                  time_limit=DMC.time_limit, action_repeat=DMC.action_repeat,
-                                  tasks=DMC_SUBTLE_TASKS, observation_keys=OBSERVATION_KEYS,
-                                  shadow_map=True, settings=DMCSettings))
+DMC_SUBTLE = register_suite(
+    Suite(
+        name="dmc_subtle",
+        title="DMC-Subtle",
+        build=build_dmc_subtle,
+        time_limit=DMC.time_limit,
+        action_repeat=DMC.action_repeat,
+        tasks=DMC_SUBTLE_TASKS,
+        observation_keys=OBSERVATION_KEYS,
+        shadow_map=True,
+        settings=DMCSettings,
+    )
+)

@@ -1,4 +1,5 @@
 """One entry point for every suite: :func:`make_env` looks the task up in :data:`~torchrl_r2.envs.SUITES`."""
+
 from __future__ import annotations
 
 import dataclasses

@@ -15,6 +15,7 @@ The fault is reported in the data (``("next", "env_fault")``), not through a
 counter on the object. Counting it therefore works the same through ``SerialEnv``,
 ``ParallelEnv`` workers and collectors.
 """
+
 from __future__ import annotations
 
 import logging
@@ -94,9 +95,12 @@ class FaultTolerantEnv(EnvHooks):
         self._consecutive += 1
         log.warning(
             "env failure during %s (%s: %s); %s (%d in a row, %d in total)",
-            during, type(error).__name__, error,
+            during,
+            type(error).__name__,
+            error,
             "episode ends as truncated, env rebuilt" if during == "step" else "env rebuilt",
-            self._consecutive, self.faults,
+            self._consecutive,
+            self.faults,
         )
         if self._consecutive >= self.max_consecutive_faults:
             raise RuntimeError(

@@ -60,6 +60,7 @@ prints gym's deprecation notice on stderr). memory_maze is imported lazily: impo
 torchrl/tensordict before it in every process (the other order segfaults under
 ``MUJOCO_GL=egl``, env-matrix.md, failure 4).
 """
+
 from __future__ import annotations
 
 import os
@@ -117,8 +118,10 @@ def memory_maze_task_name(task: str) -> str:
     if name in MEMORY_MAZE_TASKS:
         return name
     tasks = ", ".join(MEMORY_MAZE_TASKS)
-    raise ValueError(f"task must be a Memory Maze task, one of {tasks} (or 'memorymaze_9x9', the reference's "
-                     f"spelling); got {task!r}.")
+    raise ValueError(
+        f"task must be a Memory Maze task, one of {tasks} (or 'memorymaze_9x9', the reference's "
+        f"spelling); got {task!r}."
+    )
 
 
 def is_memory_maze_task(task: str) -> bool:
@@ -190,7 +193,9 @@ class MemoryMazeEnv(ActionRepeatEnv):
         from_pixels: bool = True,
     ):
         super().__init__(
-            **MEMORY_MAZE.episode(action_repeat, time_limit), from_pixels=from_pixels, image_size=image_size,
+            **MEMORY_MAZE.episode(action_repeat, time_limit),
+            from_pixels=from_pixels,
+            image_size=image_size,
             device=device,
         )
         self._make_specs(Categorical(_NUM_ACTIONS, shape=(), dtype=torch.int64))
@@ -291,6 +296,14 @@ def build_memory_maze(task: str, settings: EnvSettings) -> TransformedEnv:
 
 # One Memory Maze step per agent step and 2000-step episodes: the authors' data (the module docstring).
 #: Memory Maze's entry of :data:`~torchrl_r2.envs.SUITES`: its defaults are written here only.
-MEMORY_MAZE = register_suite(Suite(name="memorymaze", title="Memory Maze", build=build_memory_maze,
-                                   time_limit=2000, action_repeat=1, tasks=MEMORY_MAZE_TASKS,
-                                   accepts=is_memory_maze_task))
+MEMORY_MAZE = register_suite(
+    Suite(
+        name="memorymaze",
+        title="Memory Maze",
+        build=build_memory_maze,
+        time_limit=2000,
+        action_repeat=1,
+        tasks=MEMORY_MAZE_TASKS,
+        accepts=is_memory_maze_task,
+    )
+)

@@ -31,6 +31,7 @@ reproducible. The positions follow the same distribution.
 metaworld is imported lazily: import torchrl/tensordict before it in every process
 (env-matrix.md, failure 4).
 """
+
 from __future__ import annotations
 
 import os
@@ -265,9 +266,7 @@ class MetaWorldEnv(ActionRepeatEnv):
         if self.camera == "corner2":
             model.cam_pos[camera_id] = _CORNER2_POSITION
         # Planar reflections off: only the floor reflects, and that never shows (module docstring).
-        return FrameRenderer(
-            model, self.image_size, camera_id, shadow_size=shadow_size, reflections=False
-        )
+        return FrameRenderer(model, self.image_size, camera_id, shadow_size=shadow_size, reflections=False)
 
     @property
     def task_env(self):
@@ -361,8 +360,17 @@ def build_metaworld(task: str, settings: EnvSettings) -> TransformedEnv:
 
 
 #: Meta-World MT1's entry of :data:`~torchrl_r2.envs.SUITES`: its defaults are written here only.
-METAWORLD = register_suite(Suite(name="metaworld", title="Meta-World MT1", build=build_metaworld, time_limit=500,
-                                 action_repeat=2, tasks=METAWORLD_TASKS, accepts=is_metaworld_task,
-                                 observation_keys=OBSERVATION_KEYS, extras=MappingProxyType({"success": "successes"}),
-                                 shadow_map=True))
-
+METAWORLD = register_suite(
+    Suite(
+        name="metaworld",
+        title="Meta-World MT1",
+        build=build_metaworld,
+        time_limit=500,
+        action_repeat=2,
+        tasks=METAWORLD_TASKS,
+        accepts=is_metaworld_task,
+        observation_keys=OBSERVATION_KEYS,
+        extras=MappingProxyType({"success": "successes"}),
+        shadow_map=True,
+    )
+)

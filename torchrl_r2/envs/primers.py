@@ -5,6 +5,7 @@ The acting policy (``RSSMStateEstimatorV3`` + actor + a carry module) reads
 DreamerV3 module implements ``make_tensordict_primer()``, so the env has to prime
 these entries itself (torchrl-ecosystem.md, recurrent state plumbing).
 """
+
 from __future__ import annotations
 
 import torch
@@ -14,9 +15,7 @@ from torchrl.envs import EnvBase, TensorDictPrimer, TransformedEnv
 __all__ = ["add_state_primer"]
 
 
-def add_state_primer(
-    env: EnvBase, state_dim: int, belief_dim: int, action_dim: int
-) -> TransformedEnv:
+def add_state_primer(env: EnvBase, state_dim: int, belief_dim: int, action_dim: int) -> TransformedEnv:
     """Appends a :class:`~torchrl.envs.TensorDictPrimer` for the RSSM acting state.
 
     At every reset the primer writes zeros for ``"state"`` (z, flattened stochastic

@@ -9,6 +9,7 @@ reads back a depth buffer on every frame that the reference throws away.
 :class:`FrameRenderer` reads ``MUJOCO_GL`` when it is built, reads back RGB only, and
 otherwise uses the same scene, camera and context settings as gymnasium's viewer.
 """
+
 from __future__ import annotations
 
 import os
@@ -67,9 +68,7 @@ class FrameRenderer:
         >>> renderer.close()
     """
 
-    def __init__(
-        self, model, size: int, camera_id: int, *, shadow_size: int | None = None, reflections: bool = True
-    ):
+    def __init__(self, model, size: int, camera_id: int, *, shadow_size: int | None = None, reflections: bool = True):
         import mujoco
 
         self._mujoco, self._model = mujoco, model

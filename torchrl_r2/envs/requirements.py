@@ -3,6 +3,7 @@
 The suites import their simulators lazily (dm_control, metaworld, ...), and each
 checks first that the package is installed, naming the extra that brings it.
 """
+
 from __future__ import annotations
 
 import importlib.util

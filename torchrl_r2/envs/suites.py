@@ -12,6 +12,7 @@ built-in suite's module does; :mod:`torchrl_r2.envs` imports them, in the order 
 :data:`SUITES`). Entries are matched in registration order; a name two entries claim
 is an error, so the suites never overlap silently.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -326,7 +327,9 @@ SUITES: Registry[Suite] = Registry(Suite, label="suite {!r}", callables=("build"
 
 
 def _suite_from_fields(fields: dict) -> Suite:
-    return Suite(**{**fields, "extras": MappingProxyType(fields["extras"]), "metrics": MappingProxyType(fields["metrics"])})
+    return Suite(
+        **{**fields, "extras": MappingProxyType(fields["extras"]), "metrics": MappingProxyType(fields["metrics"])}
+    )
 
 
 def ensure_registered(suite: Suite) -> Suite:

@@ -15,11 +15,13 @@ registered later comes after them):
 A method from outside the package is one module that calls :func:`register_method`
 (``docs/extending.md``), named in ``model.method_modules``.
 """
+
 from __future__ import annotations
 
 # isort: off
 # Each method's module registers its entry when imported; this order is the registry's.
 from torchrl_r2.methods import r2dreamer, dreamer, infonce, dreamerpro, none  # noqa: F401
+
 # isort: on
 from torchrl_r2.methods.registry import *  # noqa: F401,F403  (its names are this package's)
 from torchrl_r2.methods.registry import __all__  # noqa: F401

@@ -5,6 +5,7 @@ decoder, an MLP for vector observations) written to ``("next", "reco_pixels")``,
 :class:`~torchrl_r2.objectives.ReconstructionWorldModelLoss` built from
 :class:`~torchrl_r2.settings.ReconstructionSettings`.
 """
+
 from __future__ import annotations
 
 from tensordict.nn import TensorDictSequential
@@ -22,7 +23,9 @@ __all__ = ["DECODER", "DREAMER"]
 
 def _decoder(sizes: NetworkSizes, settings: ReconstructionSettings) -> nn.Module:
     if not sizes.from_pixels:
-        return DreamerV3MLP(sizes.feature_dim, sizes.observation_shape[0], depth=sizes.mlp_layers, num_cells=sizes.units)
+        return DreamerV3MLP(
+            sizes.feature_dim, sizes.observation_shape[0], depth=sizes.mlp_layers, num_cells=sizes.units
+        )
     return ReferenceImageDecoder(
         sizes.state_dim,
         sizes.belief_dim,
@@ -39,7 +42,9 @@ def _reconstruction(
     world_model: TensorDictSequential, nets: nn.Module, settings: ReconstructionSettings, weights: WorldModelWeights
 ) -> LossModule:
     # The reference's Dreamer: images compared in [0, 1] (no symlog), vectors with symlog(x).
-    return ReconstructionWorldModelLoss(world_model, settings=settings, symlog_target=not nets.from_pixels, weights=weights)
+    return ReconstructionWorldModelLoss(
+        world_model, settings=settings, symlog_target=not nets.from_pixels, weights=weights
+    )
 
 
 #: The authors' CNN decoder (an MLP for vectors), written to ``("next", "reco_pixels")``.

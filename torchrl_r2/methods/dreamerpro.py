@@ -6,6 +6,7 @@ two projections, called by the loss, outside the world model),
 :class:`~torchrl_r2.objectives.DreamerProUpdater`, all built from
 :class:`~torchrl_r2.settings.DreamerProSettings`. Pixels only; it augments its own inputs.
 """
+
 from __future__ import annotations
 
 from tensordict.nn import TensorDictSequential

@@ -5,6 +5,7 @@ The method ``model/method=infonce``: R2-Dreamer's projector
 :class:`~torchrl_r2.objectives.InfoNCEWorldModelLoss` built from
 :class:`~torchrl_r2.settings.InfoNCESettings`.
 """
+
 from __future__ import annotations
 
 from tensordict.nn import TensorDictSequential

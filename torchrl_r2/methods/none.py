@@ -4,6 +4,7 @@ The method ``model/method=none``: no network of its own and no setting but its n
 (:class:`~torchrl_r2.settings.NoRepresentationSettings`); its loss is
 :class:`~torchrl_r2.objectives.DecoderFreeWorldModelLoss`, the shared terms alone.
 """
+
 from __future__ import annotations
 
 from tensordict.nn import TensorDictSequential

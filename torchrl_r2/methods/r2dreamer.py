@@ -5,6 +5,7 @@ The method ``model/method=r2dreamer`` (the default): a :data:`PROJECTOR` network
 :class:`~torchrl_r2.objectives.BarlowTwinsWorldModelLoss` built from its settings,
 :class:`~torchrl_r2.settings.BarlowTwinsSettings`.
 """
+
 from __future__ import annotations
 
 from tensordict.nn import TensorDictSequential

@@ -11,6 +11,7 @@ and two flags the run checks (pixels only; augments its own inputs:
 outside the package is one module that does the same, named in
 ``model.method_modules`` (``docs/extending.md``).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -175,7 +176,7 @@ def _check_method(method: RepresentationMethod, registry: Registry[Representatio
     if not method.name:
         raise ValueError(
             f"{method.settings.__name__} gives its field name no default; the default is the method's name "
-            f"(name: str = \"{method.settings.__name__.lower()}\")."
+            f'(name: str = "{method.settings.__name__.lower()}").'
         )
     names = [network.name for network in method.networks if isinstance(network, MethodNetwork)]
     if len(names) != len(method.networks) or len(set(names)) != len(names):

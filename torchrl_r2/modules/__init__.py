@@ -1,4 +1,5 @@
 """Networks for R2-Dreamer and its baselines (TensorDict-compatible ``nn.Module`` s)."""
+
 from __future__ import annotations
 
 from torchrl_r2.modules.action_space import ActionSpace
@@ -6,8 +7,8 @@ from torchrl_r2.modules.actor import DreamerV3ContinuousActor, DreamerV3OneHotAc
 from torchrl_r2.modules.decoder import ReferenceImageDecoder
 from torchrl_r2.modules.encoder import ReferenceImageEncoder
 from torchrl_r2.modules.projector import Projector
-from torchrl_r2.modules.prototypes import PrototypeHeads
 from torchrl_r2.modules.proprio_encoder import ProprioEncoder
+from torchrl_r2.modules.prototypes import PrototypeHeads
 from torchrl_r2.modules.rssm import R2RSSMPosterior, R2RSSMPrior, R2RSSMRollout
 from torchrl_r2.modules.stride_encoder import StrideTwoImageEncoder
 

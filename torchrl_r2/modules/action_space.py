@@ -14,6 +14,7 @@ An env with index actions (``Categorical``, ``MultiCategorical``) takes the one-
 actions through :class:`~torchrl_r2.envs.OneHotActions` (which
 :func:`~torchrl_r2.envs.make_env` adds).
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -72,9 +73,7 @@ class ActionSpace:
             or any(isinstance(s, bool) or not isinstance(s, int) or s < 1 for s in sizes)
             or (self.kind == "continuous" and len(sizes) != 1)
         ):
-            raise ValueError(
-                f"ActionSpace sizes must be positive ints, one for continuous actions; got {sizes!r}."
-            )
+            raise ValueError(f"ActionSpace sizes must be positive ints, one for continuous actions; got {sizes!r}.")
 
     @classmethod
     def continuous(cls, action_dim: int) -> ActionSpace:

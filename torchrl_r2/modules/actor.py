@@ -176,8 +176,9 @@ class DreamerV3Actor(ProbabilisticTensorDictSequential):
         in_keys = list(in_keys) if in_keys is not None else ["state", "belief"]
         if not in_keys:
             raise ValueError("in_keys must name at least one input key, got an empty sequence.")
-        net = make_net({"depth": depth, "num_cells": num_cells, "outscale": outscale, "norm_eps": norm_eps,
-                        "device": device})
+        net = make_net(
+            {"depth": depth, "num_cells": num_cells, "outscale": outscale, "norm_eps": norm_eps, "device": device}
+        )
         super().__init__(
             TensorDictModule(net, in_keys=in_keys, out_keys=list(params.values())),
             ProbabilisticTensorDictModule(
@@ -264,9 +265,7 @@ class DreamerV3ContinuousActor(DreamerV3Actor):
         **shared,
     ):
         if not 0 < min_std < max_std:
-            raise ValueError(
-                f"Expected 0 < min_std < max_std, got min_std={min_std} and max_std={max_std}."
-            )
+            raise ValueError(f"Expected 0 < min_std < max_std, got min_std={min_std} and max_std={max_std}.")
         _check_positive_int("action_dim", action_dim)
         super().__init__(
             lambda trunk: _BoundedNormalNet(in_features, action_dim, min_std=min_std, max_std=max_std, **trunk),

@@ -16,10 +16,12 @@ and logits to 1e-5).
 The functions take TorchRL's module (``RSSMPriorV3(recurrent_model="block_gru").rnn``)
 and use its parameters as they are; nothing here owns parameters.
 """
+
 from __future__ import annotations
 
 import torch
 from torch import nn
+
 from torchrl_r2._torchrl_compat import TORCHRL_BLOCK_LINEAR
 from torchrl_r2.modules.scalars import scalar_like
 
@@ -107,9 +109,7 @@ def block_gru_update(
         >>> torch.allclose(ours, prior.rnn(state, belief, action), rtol=1e-5, atol=1e-6)
         True
     """
-    features = torch.cat(
-        [rnn.belief_projection(belief), rnn.state_projection(state), action_features], -1
-    )
+    features = torch.cat([rnn.belief_projection(belief), rnn.state_projection(state), action_features], -1)
     blocks = rnn.num_blocks
     batch = belief.shape[:-1]
     # (..., blocks, D / blocks) and (..., blocks, F): every block sees all the features

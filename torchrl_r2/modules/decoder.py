@@ -70,9 +70,7 @@ class _UpsampleConv2d(nn.Conv2d):
     """
 
     def __init__(self, in_channels: int, out_channels: int, kernel_size: int, device=None):
-        super().__init__(
-            in_channels, out_channels, kernel_size, padding=kernel_size // 2, device=device
-        )
+        super().__init__(in_channels, out_channels, kernel_size, padding=kernel_size // 2, device=device)
         radius = kernel_size // 2
         self.folded_padding = (radius + 1) // 2
         # (2, k', k): fold[a, t, j] = 1 when tap j of output phase a reads folded input tap t
@@ -224,9 +222,7 @@ class ReferenceImageDecoder(nn.Module):
         # (N, h*w*C_last) laid out (G, h, w, C_last/G)
         from_belief = self.belief_projection(belief.reshape(-1, self.belief_dim))
         # (N, h, w, G, C_last/G) -> (N, h, w, C_last): block g owns channel group g
-        from_belief = from_belief.view(
-            -1, self.num_blocks, height, width, channels // self.num_blocks
-        )
+        from_belief = from_belief.view(-1, self.num_blocks, height, width, channels // self.num_blocks)
         from_belief = from_belief.permute(0, 2, 3, 1, 4).reshape(-1, height, width, channels)
         # (N, C_last, h, w) in channels_last memory
         from_belief = from_belief.permute(0, 3, 1, 2)

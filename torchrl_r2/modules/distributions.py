@@ -19,6 +19,7 @@ The discrete actor's policies (:class:`UnimixOneHotCategorical` and its
 multi-discrete sibling :class:`MultiUnimixOneHotCategorical`) sample with the same
 Gumbel estimator, as the authors' code does.
 """
+
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence

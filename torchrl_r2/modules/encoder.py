@@ -124,9 +124,7 @@ class ReferenceImageEncoder(nn.Module):
         for mult in mults:
             out_channels = depth * mult
             layers += [
-                nn.Conv2d(
-                    channels, out_channels, kernel_size, padding=kernel_size // 2, device=device
-                ),
+                nn.Conv2d(channels, out_channels, kernel_size, padding=kernel_size // 2, device=device),
                 nn.MaxPool2d(2, 2),
                 ChannelRMSNorm(out_channels, norm_eps, device=device),
                 nn.SiLU(),
@@ -142,23 +140,15 @@ class ReferenceImageEncoder(nn.Module):
             raise ValueError(f"image_shape must be (C, H, W), got {tuple(image_shape)}.")
         channels, height, width = image_shape
         if channels != self.in_channels:
-            raise ValueError(
-                f"image_shape must have C = in_channels = {self.in_channels}, "
-                f"got {tuple(image_shape)}."
-            )
+            raise ValueError(f"image_shape must have C = in_channels = {self.in_channels}, got {tuple(image_shape)}.")
         check_image_size("image_shape", height, width, self.num_stages)
         return self.out_channels * (height >> self.num_stages) * (width >> self.num_stages)
 
     def forward(self, image: torch.Tensor) -> torch.Tensor:
         if image.dim() < 3 or image.shape[-3] != self.in_channels:
-            raise ValueError(
-                f"image must have shape (*batch, {self.in_channels}, H, W), "
-                f"got {tuple(image.shape)}."
-            )
+            raise ValueError(f"image must have shape (*batch, {self.in_channels}, H, W), got {tuple(image.shape)}.")
         if image.dtype != torch.uint8 and not image.is_floating_point():
-            raise TypeError(
-                f"image must be uint8 in [0, 255] or floating point in [0, 1]; got {image.dtype}."
-            )
+            raise TypeError(f"image must be uint8 in [0, 255] or floating point in [0, 1]; got {image.dtype}.")
         height, width = image.shape[-2:]
         check_image_size(f"image of shape {tuple(image.shape)}", height, width, self.num_stages)
         # (N, C_last, H/2**n, W/2**n)

@@ -1,4 +1,5 @@
 """The R2-Dreamer projector ``k_t = W [z_t; h_t]`` (``eq:rssm_models``)."""
+
 from __future__ import annotations
 
 import torch

@@ -1,4 +1,5 @@
 """MLP encoder for vector (proprioceptive) observations."""
+
 from __future__ import annotations
 
 import torch
@@ -53,8 +54,7 @@ class ProprioEncoder(nn.Module):
     def forward(self, observation: torch.Tensor) -> torch.Tensor:
         if observation.shape[-1] != self.observation_dim:
             raise ValueError(
-                f"ProprioEncoder expects observations [..., {self.observation_dim}]; "
-                f"got {tuple(observation.shape)}."
+                f"ProprioEncoder expects observations [..., {self.observation_dim}]; got {tuple(observation.shape)}."
             )
         # (*batch, O) -> (*batch, U)
         return self.mlp(symlog(observation.float()))

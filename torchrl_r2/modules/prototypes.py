@@ -5,6 +5,7 @@ prototypes (SwAV) and asks the latent state to predict the cluster of its frame.
 The authors' R2-Dreamer code re-implements it on DreamerV3 with 2500 prototypes
 of dimension 32 (``r2dreamer-reference.md`` section 2.6).
 """
+
 from __future__ import annotations
 
 import torch
@@ -63,9 +64,7 @@ class PrototypeHeads(nn.Module):
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"PrototypeHeads: {name} must be a positive int, got {value!r}.")
         # (P, L) unit vectors
-        self.prototypes = nn.Parameter(
-            F.normalize(torch.randn(num_prototypes, prototype_dim, device=device), dim=-1)
-        )
+        self.prototypes = nn.Parameter(F.normalize(torch.randn(num_prototypes, prototype_dim, device=device), dim=-1))
         self.observation_projection = nn.Linear(embed_dim, prototype_dim, device=device)
         self.feature_projection = nn.Linear(feature_dim, prototype_dim, device=device)
 

@@ -26,10 +26,12 @@ fuses it better than this, and CUDA has its fused kernel.
 :func:`use_fast_rms_norm` swaps TorchRL's norm modules inside a model for :class:`RMSNorm` and
 :class:`ChannelRMSNorm`, which hold the same ``weight`` parameter (the state dict is unchanged).
 """
+
 from __future__ import annotations
 
 import torch
 from torch import nn
+
 from torchrl_r2._torchrl_compat import TORCHRL_CHANNEL_RMS_NORM, TORCHRL_RMS_NORM, dreamer_v3_rms_norm
 from torchrl_r2.cells import get_cell
 from torchrl_r2.modules.scalars import scalar_like

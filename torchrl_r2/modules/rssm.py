@@ -19,11 +19,13 @@ The subclasses reuse TorchRL 0.14.1's internal steps (``_belief_and_logits``,
 :mod:`torchrl_r2._torchrl_compat`; ``tests/modules/test_rssm.py`` pins the logits and
 beliefs to TorchRL's and the loop to the scan.
 """
+
 from __future__ import annotations
 
 import torch
 import torch.nn.functional as F
 from tensordict.utils import unravel_key
+
 from torchrl_r2._torchrl_compat import RSSMPosteriorHooks, RSSMPriorHooks, RSSMRolloutHooks
 from torchrl_r2.cells import get_cell
 from torchrl_r2.modules.block_gru import block_gru_action_features, block_gru_update
@@ -50,8 +52,7 @@ class _StraightThroughSampler:
     def _set_straight_through(self, straight_through: str) -> None:
         if straight_through not in STRAIGHT_THROUGH:
             raise ValueError(
-                f"straight_through={straight_through!r} is unknown; choose one of "
-                f"{tuple(STRAIGHT_THROUGH)}."
+                f"straight_through={straight_through!r} is unknown; choose one of {tuple(STRAIGHT_THROUGH)}."
             )
         self.straight_through = straight_through
 
@@ -185,7 +186,7 @@ class R2RSSMPosterior(_StraightThroughSampler, RSSMPosteriorHooks):
             True
         """
         first = self.obs_rnn_to_post_projector[0]
-        return F.linear(obs_embedding, first.weight[:, -obs_embedding.shape[-1]:], first.bias)
+        return F.linear(obs_embedding, first.weight[:, -obs_embedding.shape[-1] :], first.bias)
 
     def belief_weight(self, belief_dim: int) -> torch.Tensor:
         """``W_h``, the first layer's belief columns ``[hidden, D]`` (a view of its weight), ``D = belief_dim``.
@@ -259,10 +260,15 @@ class R2RSSMRollout(RSSMRolloutHooks):
         if not (isinstance(prior, R2RSSMPrior) and isinstance(posterior, R2RSSMPosterior)):
             return False
         # The tensor path calls the modules by position: only the action key is free.
-        wiring = [list(map(unravel_key, keys)) for keys in (
-            self.rssm_prior.in_keys, self.rssm_prior.out_keys,
-            self.rssm_posterior.in_keys, self.rssm_posterior.out_keys,
-        )]
+        wiring = [
+            list(map(unravel_key, keys))
+            for keys in (
+                self.rssm_prior.in_keys,
+                self.rssm_prior.out_keys,
+                self.rssm_posterior.in_keys,
+                self.rssm_posterior.out_keys,
+            )
+        ]
         return wiring == [
             ["state", "belief", self.action_key],
             [("next", "prior_logits"), ("next", "state"), ("next", "belief")],
@@ -334,8 +340,15 @@ class R2RSSMRollout(RSSMRolloutHooks):
         input_states, input_beliefs, posterior_logits, states, beliefs = (
             torch.stack(values, _time_dim(index)) for index, values in zip((0, 1, 3, 5, 6), zip(*outputs))
         )
-        return (input_states, input_beliefs, masked_actions, prior.logits_of(beliefs), posterior_logits,
-                states, beliefs)
+        return (
+            input_states,
+            input_beliefs,
+            masked_actions,
+            prior.logits_of(beliefs),
+            posterior_logits,
+            states,
+            beliefs,
+        )
 
     def posterior_step(self, state, belief, keep, action_features, embedding_part, noise, belief_weight=None):
         """One step of the lean training loop: mask, block GRU, posterior logits and sample.

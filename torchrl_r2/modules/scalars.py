@@ -7,6 +7,7 @@ step (the update gate's bias, the actor's std bounds, the unimix mixture), so th
 conversions add up: with a 0-dim tensor of the right dtype there is nothing to convert.
 The values are the same.
 """
+
 from __future__ import annotations
 
 import torch

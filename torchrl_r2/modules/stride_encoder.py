@@ -12,6 +12,7 @@ Measured on 1 CPU thread (512 frames 3x64x64, ``tiny``'s depth 8 and mults (2, 3
 forward and backward, bf16 autocast, process CPU seconds): 0.25-0.31 s against 0.39-0.45 s
 for the channels-first module; the first map's norm reduction alone went from 85 ms to 3 ms.
 """
+
 from __future__ import annotations
 
 import torch

@@ -5,6 +5,7 @@ method's settings (:mod:`torchrl_r2.settings`) as ``settings=`` and the shared w
 (:class:`~torchrl_r2.settings.WorldModelWeights`) as ``weights=``; the methods that
 build them are :mod:`torchrl_r2.methods`.
 """
+
 from __future__ import annotations
 
 from torchrl_r2.objectives.barlow_twins import BarlowTwinsLoss, BarlowTwinsWorldModelLoss

@@ -11,6 +11,7 @@ any pair of embeddings.
 
 Shape letters: ``B`` batch, ``T`` time, ``E`` embedding.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -125,13 +126,10 @@ class BarlowTwinsLoss(AcceptedKeysMixin, LossModule):
                 )
             if not isinstance(value, torch.Tensor):
                 raise TypeError(
-                    f"BarlowTwinsLoss: the {name} key {key!r} must hold a tensor [..., D]; "
-                    f"got {type(value).__name__}."
+                    f"BarlowTwinsLoss: the {name} key {key!r} must hold a tensor [..., D]; got {type(value).__name__}."
                 )
             views.append(value)
-        invariance, redundancy = barlow_twins_terms(
-            *views, eps=self.eps, detach_target=self.detach_target
-        )
+        invariance, redundancy = barlow_twins_terms(*views, eps=self.eps, detach_target=self.detach_target)
         loss = invariance + self.redundancy_weight * redundancy
         return TensorDict(
             loss_barlow_twins=loss,
@@ -210,14 +208,15 @@ class BarlowTwinsWorldModelLoss(DecoderFreeWorldModelLoss):
     ):
         super().__init__(world_model, **kwargs)
         settings = BarlowTwinsSettings.merged(
-            settings, lambda_barlow=lambda_barlow, redundancy_weight=redundancy_weight, eps=eps,
+            settings,
+            lambda_barlow=lambda_barlow,
+            redundancy_weight=redundancy_weight,
+            eps=eps,
             owner=type(self).__name__,
         )
         # Decided once: a loss built without the term never computes it (no projector needed).
         self._computes_barlow = settings.lambda_barlow != 0
-        register_coefficients(
-            self, lambda_barlow=settings.lambda_barlow, redundancy_weight=settings.redundancy_weight
-        )
+        register_coefficients(self, lambda_barlow=settings.lambda_barlow, redundancy_weight=settings.redundancy_weight)
         self.eps = settings.eps
 
     def _representation(self, output: TensorDictBase) -> dict[str, torch.Tensor]:
@@ -225,9 +224,7 @@ class BarlowTwinsWorldModelLoss(DecoderFreeWorldModelLoss):
             zero = self._get(output, "posterior_logits").new_zeros((), dtype=torch.float32)
             return {"loss_model_barlow": zero, "barlow_invariance": zero, "barlow_redundancy": zero}
         projection, embedding = self._projection_and_embedding(output)
-        invariance, redundancy = barlow_twins_terms(
-            projection, embedding, eps=self.eps, detach_target=True
-        )
+        invariance, redundancy = barlow_twins_terms(projection, embedding, eps=self.eps, detach_target=True)
         barlow = invariance + self.redundancy_weight * redundancy
         return {
             "loss_model_barlow": self.lambda_barlow * barlow,

@@ -19,6 +19,7 @@ shared terms are in :mod:`torchrl_r2.objectives.model_terms`.
 Shape letters: ``B`` batch, ``T`` time, ``S`` categoricals, ``K`` classes,
 ``E`` embedding, ``U`` reward bins.
 """
+
 from __future__ import annotations
 
 import warnings
@@ -43,7 +44,6 @@ from torchrl_r2.objectives.model_terms import (
     weighted_kl,
 )
 from torchrl_r2.objectives.weights import register_coefficients
-from torchrl_r2.settings import WorldModelWeights
 from torchrl_r2.objectives.world_model_checks import (
     check_outputs,
     check_sample,
@@ -51,6 +51,7 @@ from torchrl_r2.objectives.world_model_checks import (
     rssm_resets,
     world_model_in_keys,
 )
+from torchrl_r2.settings import WorldModelWeights
 from torchrl_r2.validation import check_number
 
 __all__ = ["DecoderFreeWorldModelLoss"]

@@ -19,6 +19,7 @@ method, :mod:`torchrl_r2.methods.dreamerpro`), where their defaults are written.
 Shape letters: ``B`` batch, ``T`` time, ``E`` embedding, ``F`` RSSM feature,
 ``L`` prototype space, ``P`` prototypes.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -183,10 +184,17 @@ class DreamerProWorldModelLoss(DecoderFreeWorldModelLoss):
     ):
         super().__init__(world_model, **kwargs)
         settings = DreamerProSettings.merged(
-            settings, owner=type(self).__name__, lambda_swav=lambda_swav, lambda_temporal=lambda_temporal,
-            lambda_norm=lambda_norm, temperature=temperature, sinkhorn_eps=sinkhorn_eps,
-            sinkhorn_iterations=sinkhorn_iterations, freeze_prototypes_updates=freeze_prototypes_updates,
-            shift=shift, warm_up=warm_up,
+            settings,
+            owner=type(self).__name__,
+            lambda_swav=lambda_swav,
+            lambda_temporal=lambda_temporal,
+            lambda_norm=lambda_norm,
+            temperature=temperature,
+            sinkhorn_eps=sinkhorn_eps,
+            sinkhorn_iterations=sinkhorn_iterations,
+            freeze_prototypes_updates=freeze_prototypes_updates,
+            shift=shift,
+            warm_up=warm_up,
         )
         if not isinstance(heads, PrototypeHeads):
             raise TypeError(f"heads must be a PrototypeHeads, got {type(heads).__name__}.")
@@ -199,7 +207,9 @@ class DreamerProWorldModelLoss(DecoderFreeWorldModelLoss):
             )
         self.heads = heads
         register_coefficients(
-            self, lambda_swav=settings.lambda_swav, lambda_temporal=settings.lambda_temporal,
+            self,
+            lambda_swav=settings.lambda_swav,
+            lambda_temporal=settings.lambda_temporal,
             lambda_norm=settings.lambda_norm,
         )
         self.temperature = settings.temperature
@@ -221,9 +231,7 @@ class DreamerProWorldModelLoss(DecoderFreeWorldModelLoss):
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         # Rebuilt whenever set_keys changes the keys they read and write.
         keys = self.tensor_keys
-        self.augmentation = RandomShift(
-            self.shift, in_keys=[("next", keys.pixels)], same_across_time=True
-        )
+        self.augmentation = RandomShift(self.shift, in_keys=[("next", keys.pixels)], same_across_time=True)
         model = self.world_model
         if isinstance(model, TensorDictSequential):
             model = model.select_subsequence(
@@ -236,9 +244,7 @@ class DreamerProWorldModelLoss(DecoderFreeWorldModelLoss):
         keys, heads = self.tensor_keys, self.heads
         length = output.batch_size[1]
         if length <= self.warm_up:
-            raise ValueError(
-                f"DreamerProWorldModelLoss needs T > warm_up = {self.warm_up} steps; got T = {length}."
-            )
+            raise ValueError(f"DreamerProWorldModelLoss needs T > warm_up = {self.warm_up} steps; got T = {length}.")
         pixels = output.get(("next", keys.pixels))
         if pixels.ndim != 5:
             raise ValueError(
@@ -246,9 +252,7 @@ class DreamerProWorldModelLoss(DecoderFreeWorldModelLoss):
                 f"{list(pixels.shape)}. DreamerPro needs pixel observations."
             )
         observation, latent, target = self._projections(output)
-        norm = (observation.float().norm(dim=-1) - 1).pow(2).mean() + (
-            latent.float().norm(dim=-1) - 1
-        ).pow(2).mean()
+        norm = (observation.float().norm(dim=-1) - 1).pow(2).mean() + (latent.float().norm(dim=-1) - 1).pow(2).mean()
         frozen = self.update_count < self.freeze_prototypes_updates
         # (P, L): torch.where keeps the freeze free of host syncs; no gradient while frozen
         prototypes = torch.where(frozen, heads.prototypes.detach(), heads.prototypes)
@@ -268,8 +272,9 @@ class DreamerProWorldModelLoss(DecoderFreeWorldModelLoss):
         views = self.augmentation(torch.cat([inputs, inputs], 0))
         # preserve_module_state=False: the EMA tensors go in as they are (buffers); otherwise
         # tensordict wraps them in Parameters that stay in the target params after the call.
-        with torch.no_grad(), self.target_observation_encoder_params.to_module(
-            self.observation_encoder, preserve_module_state=False
+        with (
+            torch.no_grad(),
+            self.target_observation_encoder_params.to_module(self.observation_encoder, preserve_module_state=False),
         ):
             # (2B, T, L)
             target = self.observation_encoder(views.get(("next", keys.pixels)))
@@ -291,9 +296,9 @@ class DreamerProWorldModelLoss(DecoderFreeWorldModelLoss):
         target_scores = _scores(target[:, start:], prototypes)
         # (B, T - warm_up, P) assignments of each view, balanced over that view's steps
         targets = [
-            sinkhorn_knopp(
-                scores.flatten(0, 1), eps=self.sinkhorn_eps, iterations=self.sinkhorn_iterations
-            ).reshape(scores.shape)
+            sinkhorn_knopp(scores.flatten(0, 1), eps=self.sinkhorn_eps, iterations=self.sinkhorn_iterations).reshape(
+                scores.shape
+            )
             for scores in target_scores.chunk(2, 0)
         ]
         first, second = observation_scores.chunk(2, 0)
@@ -301,9 +306,7 @@ class DreamerProWorldModelLoss(DecoderFreeWorldModelLoss):
             prototype_cross_entropy(first, targets[1], temperature=self.temperature)
             + prototype_cross_entropy(second, targets[0], temperature=self.temperature)
         )
-        temporal = prototype_cross_entropy(
-            latent_scores, torch.cat(targets, 0), temperature=self.temperature
-        )
+        temporal = prototype_cross_entropy(latent_scores, torch.cat(targets, 0), temperature=self.temperature)
         return swav, temporal
 
 
@@ -336,10 +339,7 @@ class DreamerProUpdater(SoftUpdate):
 
     def __init__(self, loss_module: DreamerProWorldModelLoss, *, tau: float = DreamerProSettings().target_encoder_tau):
         if not isinstance(loss_module, DreamerProWorldModelLoss):
-            raise TypeError(
-                "DreamerProUpdater needs a DreamerProWorldModelLoss, got "
-                f"{type(loss_module).__name__}."
-            )
+            raise TypeError(f"DreamerProUpdater needs a DreamerProWorldModelLoss, got {type(loss_module).__name__}.")
         if not 0 < tau <= 1:
             raise ValueError(f"tau must be in (0, 1], got {tau}.")
         super().__init__(loss_module, tau=tau)

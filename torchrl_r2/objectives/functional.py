@@ -5,6 +5,7 @@ model), ``E`` embedding features, ``P`` prototypes, ``S`` categoricals of ``K``
 classes. The defaults of the methods' settings are those of :mod:`torchrl_r2.settings`
 (``BarlowTwinsSettings``, ``DreamerProSettings``), read from there.
 """
+
 from __future__ import annotations
 
 import math
@@ -61,9 +62,7 @@ def _check_pair(
             f"got projection {tuple(projection.shape)} and target {tuple(target.shape)}."
         )
     if projection.shape[-1] < 1:
-        raise ValueError(
-            f"{name} needs at least one feature (D >= 1); got projection {tuple(projection.shape)}."
-        )
+        raise ValueError(f"{name} needs at least one feature (D >= 1); got projection {tuple(projection.shape)}.")
     n = projection.numel() // projection.shape[-1]
     if n < 2:
         raise ValueError(
@@ -72,8 +71,7 @@ def _check_pair(
         )
     if not (projection.is_floating_point() and target.is_floating_point()):
         raise TypeError(
-            f"{name} expects floating-point inputs; got projection "
-            f"{projection.dtype} and target {target.dtype}."
+            f"{name} expects floating-point inputs; got projection {projection.dtype} and target {target.dtype}."
         )
 
 
@@ -183,9 +181,7 @@ def barlow_twins_loss(
         True
     """
     check_number("redundancy_weight", redundancy_weight, low=0)
-    invariance, redundancy = barlow_twins_terms(
-        projection, target, eps=eps, detach_target=detach_target
-    )
+    invariance, redundancy = barlow_twins_terms(projection, target, eps=eps, detach_target=detach_target)
     return invariance + redundancy_weight * redundancy
 
 
@@ -234,9 +230,7 @@ def info_nce_terms(
     return loss, accuracy
 
 
-def info_nce_loss(
-    projection: torch.Tensor, target: torch.Tensor, *, detach_target: bool = True
-) -> torch.Tensor:
+def info_nce_loss(projection: torch.Tensor, target: torch.Tensor, *, detach_target: bool = True) -> torch.Tensor:
     """InfoNCE loss between the projection and the embedding of the same steps.
 
     See :func:`info_nce_terms`: ``mean_i [-L_ii + log sum_j exp(L_ij)]`` with

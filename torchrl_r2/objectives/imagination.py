@@ -21,6 +21,7 @@ gives both of TorchRL's. It accepts the imagination envs ``DreamerV3ActorLoss``
 accepts whose transition is the prior as a ``TensorDictModule`` (alone or in a
 one-module sequence, as TorchRL's script and tests build it).
 """
+
 from __future__ import annotations
 
 from contextlib import ExitStack
@@ -327,9 +328,7 @@ class ImaginationActorLoss(AcceptedKeysMixin, DreamerV3ActorLoss):
             expected = {keys.state: ([(size,)], "float"), keys.belief: ([(transition.rnn_hidden_dim,)], "float")}
         check_entries(tensordict, expected, owner=type(self).__name__)
         with phase_scope("imagination"):
-            imagined, actions = self._imagine(
-                tensordict.get(keys.state).detach(), tensordict.get(keys.belief).detach()
-            )
+            imagined, actions = self._imagine(tensordict.get(keys.state).detach(), tensordict.get(keys.belief).detach())
         # (N, H+1, 1) heads of every imagined state
         reward = imagined.get(keys.reward)
         value = imagined.get(keys.value)

@@ -8,6 +8,7 @@ projector ``k_t = W [z_t; h_t]`` and replaces the Barlow Twins term by InfoNCE
 Hydra ``model/method=infonce`` and ``model.method.*``; the method's entry is
 :mod:`torchrl_r2.methods.infonce`).
 """
+
 from __future__ import annotations
 
 import torch

@@ -7,6 +7,7 @@ an error of one line that names the key and lists the accepted names. A loss can
 also refuse one of TorchRL's names with the reason (``_refused_keys``): a
 decoder-free loss has no ``reco_pixels`` to read.
 """
+
 from __future__ import annotations
 
 import dataclasses

@@ -17,6 +17,7 @@ what those arguments change in the shared terms, one function per term:
 :data:`DECODER_ARGUMENTS` lists the arguments that configure the reconstruction term,
 which a decoder-free loss refuses with the reason.
 """
+
 from __future__ import annotations
 
 import torch
@@ -152,9 +153,7 @@ def kl_by_mode(
     """
     if mode == "balanced":
         # (): alpha * KL(sg(q) || p) + (1 - alpha) * KL(q || sg(p)), free bits per categorical, no mixture
-        kl = categorical_kl_balanced(
-            posterior_logits.float(), prior_logits.float(), alpha=alpha, free_bits=free_bits
-        )
+        kl = categorical_kl_balanced(posterior_logits.float(), prior_logits.float(), alpha=alpha, free_bits=free_bits)
         return {"kl": kl}
     # (), (): KL summed over S, clipped at free bits per step, mean over B*T (in fp32)
     dynamic, representation = kl_terms(
@@ -194,9 +193,7 @@ def weighted_kl(loss, terms: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]
     }
 
 
-def reward_nll(
-    prediction: torch.Tensor, reward: torch.Tensor, bins: torch.Tensor | None
-) -> torch.Tensor:
+def reward_nll(prediction: torch.Tensor, reward: torch.Tensor, bins: torch.Tensor | None) -> torch.Tensor:
     """The reward term: two-hot cross-entropy over ``bins``, or (``bins=None``) a squared symlog error.
 
     Args:

@@ -14,6 +14,7 @@ probability (a logit gap above about 104 in float32) into NaN, and on vectors it
 takes the symlog of the prediction as well as of the target, where the reference
 compares the prediction with ``symlog(x)``. The losses have the same interface.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -211,7 +212,8 @@ class ReconstructionWorldModelLoss(DecoderFreeWorldModelLoss):
         if lambda_reco is not None:
             check_number("lambda_reco", lambda_reco, low=0)
         settings = ReconstructionSettings.merged(
-            settings, lambda_reconstruction=lambda_reconstruction if lambda_reco is None else lambda_reco,
+            settings,
+            lambda_reconstruction=lambda_reconstruction if lambda_reco is None else lambda_reco,
             owner=type(self).__name__,
         )
         symlogs = reco_symlog if isinstance(reco_symlog, list) else [reco_symlog]

@@ -12,6 +12,7 @@ CUDA graph reads their current value, and a name listed in the loss's
 dict: the run's configuration owns them, so a checkpoint written before they were
 buffers still loads, and resuming takes the weights from the configuration.
 """
+
 from __future__ import annotations
 
 import torch

@@ -3,6 +3,7 @@
 Each error names the entry, what was expected and what came, and for a missing
 entry who should have written it (:data:`WRITERS`).
 """
+
 from __future__ import annotations
 
 import torch
@@ -116,9 +117,7 @@ def rssm_resets(world_model: torch.nn.Module) -> list:
         >>> rssm_resets(make_world_model(R2DreamerConfig(size="tiny"), action_dim=1))
         ['is_init']
     """
-    return [
-        m.reset_key for m in world_model.modules() if isinstance(m, RSSMRolloutV3) and m.reset_key is not None
-    ]
+    return [m.reset_key for m in world_model.modules() if isinstance(m, RSSMRolloutV3) and m.reset_key is not None]
 
 
 def check_sample(

@@ -12,6 +12,7 @@ Every default of these settings is written here, once: the losses, the networks 
 pure functions of :mod:`torchrl_r2.objectives.functional` read it. This package imports
 only :mod:`torchrl_r2.validation`, so every layer above can build on it.
 """
+
 from __future__ import annotations
 
 from torchrl_r2.settings.dreamer import ReconstructionSettings

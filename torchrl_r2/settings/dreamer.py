@@ -1,4 +1,5 @@
 """Settings of the Dreamer baseline's decoder term (``model/method=dreamer``)."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass

@@ -1,4 +1,5 @@
 """Settings of the DreamerPro baseline (``model/method=dreamerpro``)."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -65,18 +66,16 @@ class DreamerProSettings(MethodSettings):
     shift: int = 3
     warm_up: int = 1
 
-    _non_negative = (
-        "lambda_swav", "lambda_temporal", "lambda_norm", "freeze_prototypes_updates", "shift", "warm_up"
-    )
+    _non_negative = ("lambda_swav", "lambda_temporal", "lambda_norm", "freeze_prototypes_updates", "shift", "warm_up")
     _positive = ("temperature", "sinkhorn_eps")
     _at_least_one = ("num_prototypes", "prototype_dim", "sinkhorn_iterations")
     loss_weights = {
-        "loss_model_swav": "lambda_swav", "loss_model_temporal": "lambda_temporal", "loss_model_norm": "lambda_norm"
+        "loss_model_swav": "lambda_swav",
+        "loss_model_temporal": "lambda_temporal",
+        "loss_model_norm": "lambda_norm",
     }
 
     def validate(self) -> None:
         super().validate()
         if not 0 < self.target_encoder_tau <= 1:
-            raise ValueError(
-                f"DreamerProSettings.target_encoder_tau must be in (0, 1], got {self.target_encoder_tau}."
-            )
+            raise ValueError(f"DreamerProSettings.target_encoder_tau must be in (0, 1], got {self.target_encoder_tau}.")

@@ -1,4 +1,5 @@
 """Settings of the Dreamer-InfoNCE baseline (``model/method=infonce``)."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass

@@ -9,6 +9,7 @@ one option per registered method: ``model/method=dreamer``, ``model.method.<fiel
 
 This module imports only :mod:`torchrl_r2.validation`.
 """
+
 from __future__ import annotations
 
 import dataclasses

@@ -1,4 +1,5 @@
 """Settings of Dreamer without decoder (``model/method=none``): the method's name, and nothing else."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass

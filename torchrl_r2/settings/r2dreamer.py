@@ -1,4 +1,5 @@
 """Settings of R2-Dreamer's Barlow Twins term (``model/method=r2dreamer``, the default)."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass

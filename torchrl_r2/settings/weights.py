@@ -15,6 +15,7 @@ defaults are the only ones; :class:`LossWeights` reads them.
 
 This module imports only :mod:`torchrl_r2.validation`.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -201,7 +202,9 @@ def check_loss_weights(entries: Iterable[str], table: Mapping[str, float], *, ow
     losses = {entry for entry in entries if isinstance(entry, str) and entry.startswith("loss_")}
     missing, unused = sorted(losses - set(table)), sorted(set(table) - losses)
     if missing or unused:
-        found = [f"terms without a weight: {missing}"] * bool(missing) + [f"weights without a term: {unused}"] * bool(unused)
+        found = [f"terms without a weight: {missing}"] * bool(missing) + [f"weights without a term: {unused}"] * bool(
+            unused
+        )
         raise ValueError(
             f"{owner}: every loss_* entry needs exactly one weight in the loss-weight table; {'; '.join(found)}."
         )

@@ -3,6 +3,7 @@
 The names below load on first use: importing a module of this package (the run
 settings, the checkpoint readers) loads that module and what it needs, not the loop.
 """
+
 from __future__ import annotations
 
 __all__ = [

@@ -20,6 +20,7 @@ rule through :func:`resolve_auto_resume`, minus the skip: it resumes or starts f
 Two processes must not run in one directory at once: rerun a sweep after its jobs have
 stopped (or been preempted), not while they still run.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -114,4 +115,3 @@ def resolve_auto_resume(train: RunConfig) -> RunConfig:
         return train
     resume = train.run_dir if _has_checkpoint(Path(train.run_dir)) else ""
     return dataclasses.replace(train, resume=resume)
-

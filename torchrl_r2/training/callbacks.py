@@ -14,6 +14,7 @@ With no callback registered for an event, emitting it costs one dict lookup: no
 update's metrics stay on the learner's device, and reading one (``float(v)``) is
 the callback's own sync.
 """
+
 from __future__ import annotations
 
 from collections.abc import Callable

@@ -31,6 +31,7 @@ reconstruction is the one allowlist (:data:`~torchrl_r2.training.safe_load.LEGAC
 the replay comes from its raw memory-mapped files, and the resumed run's next checkpoint is
 format 2.
 """
+
 from __future__ import annotations
 
 import logging
@@ -39,9 +40,8 @@ import random
 import re
 import shutil
 from collections import OrderedDict
-from pathlib import Path
-
 from collections.abc import Mapping
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -88,8 +88,11 @@ def rng_state() -> dict:
         >>> random.random() == first, sorted(state["numpy"])
         (True, ['bit_generator', 'gauss', 'has_gauss', 'state'])
     """
-    state = {"python": random.getstate(), "numpy": _plain_numpy_state(np.random.get_state(legacy=False)),
-             "torch": torch.get_rng_state()}
+    state = {
+        "python": random.getstate(),
+        "numpy": _plain_numpy_state(np.random.get_state(legacy=False)),
+        "torch": torch.get_rng_state(),
+    }
     if torch.cuda.is_available():
         state["cuda"] = torch.cuda.get_rng_state_all()
     return state
@@ -99,11 +102,12 @@ def _plain_numpy_state(state) -> dict:
     """numpy's global random state (``get_state``, either form) with its key as an int64 tensor."""
     if isinstance(state, tuple):  # the legacy form, as format 1 checkpoints hold it
         name, key, position, has_gauss, gauss = state
-        state = {"bit_generator": name, "state": {"key": key, "pos": position}, "has_gauss": has_gauss,
-                 "gauss": gauss}
+        state = {"bit_generator": name, "state": {"key": key, "pos": position}, "has_gauss": has_gauss, "gauss": gauss}
     inner = state["state"]
-    return {**state, "state": {"key": torch.as_tensor(np.asarray(inner["key"], dtype=np.int64)),
-                               "pos": int(inner["pos"])}}
+    return {
+        **state,
+        "state": {"key": torch.as_tensor(np.asarray(inner["key"], dtype=np.int64)), "pos": int(inner["pos"])},
+    }
 
 
 def set_rng_state(state: dict) -> None:

@@ -37,6 +37,7 @@ that many updates (plus one batch) old.
 How each mode's collector is built (and why starting the ``async`` one never hangs) is
 :mod:`~torchrl_r2.training.collection_modes`, where a new mode registers by name.
 """
+
 from __future__ import annotations
 
 import logging
@@ -70,8 +71,9 @@ class WorkerFaultError(RuntimeError):
     """The collector's processes died ``max_restarts`` times in a row, with no batch collected in between."""
 
 
-def make_batched_env(model: R2DreamerConfig, config: RunConfig, count: int, seed: int,
-                     backend: str = "serial") -> EnvBase:
+def make_batched_env(
+    model: R2DreamerConfig, config: RunConfig, count: int, seed: int, backend: str = "serial"
+) -> EnvBase:
     """``count`` fault-tolerant envs of ``config.env.task`` (env ``i`` seeded ``seed + i``), batched by ``backend``.
 
     Built from module-level callables only, so the factory pickles into a worker
@@ -141,9 +143,16 @@ class TrainingCollection:
             collection.shutdown()
     """
 
-    def __init__(self, model: R2DreamerConfig, config: RunConfig, policy: TensorDictModuleBase,
-                 seed: Callable[[], int], *, on_restart: Callable[[], None] | None = None,
-                 max_restarts: int = 3):
+    def __init__(
+        self,
+        model: R2DreamerConfig,
+        config: RunConfig,
+        policy: TensorDictModuleBase,
+        seed: Callable[[], int],
+        *,
+        on_restart: Callable[[], None] | None = None,
+        max_restarts: int = 3,
+    ):
         if max_restarts < 1:
             raise ValueError(f"max_restarts must be >= 1, got {max_restarts}.")
         self.model, self.config, self.policy = model, config, policy
@@ -205,7 +214,9 @@ class TrainingCollection:
     def _restart(self, error: Exception, dead: list[str]) -> None:
         log.warning(
             "training collector lost %s (%s: %s); collector rebuilt, its episodes end as truncated",
-            ", ".join(dead), type(error).__name__, error,
+            ", ".join(dead),
+            type(error).__name__,
+            error,
         )
         self.shutdown(broken=True)
         self.restarts += 1
@@ -291,7 +302,9 @@ class TrainingCollection:
         thread.start()
         thread.join(_SHUTDOWN_TIMEOUT)
         if thread.is_alive() or errors:
-            log.warning("the broken training collector did not shut down cleanly (%s); killing its processes",
-                        errors[0] if errors else f"still closing after {_SHUTDOWN_TIMEOUT:.0f} s")
+            log.warning(
+                "the broken training collector did not shut down cleanly (%s); killing its processes",
+                errors[0] if errors else f"still closing after {_SHUTDOWN_TIMEOUT:.0f} s",
+            )
         for process in processes:
             kill_process(process)

@@ -26,6 +26,7 @@ collector is torn down (its processes killed, its weight-sync queues closed) bef
 propagates, so the process exits at once (left to the garbage collector at exit, TorchRL's
 shared-memory weight sync blocks the interpreter forever).
 """
+
 from __future__ import annotations
 
 import multiprocessing

@@ -33,6 +33,7 @@ key                shape, dtype    meaning
 ``"episode"``      () int64        episode id, unique over the run
 =================  ==============  ==================================================
 """
+
 from __future__ import annotations
 
 import torch
@@ -43,8 +44,19 @@ __all__ = ["EPISODE_STARTS", "FRAME_KEYS", "FrameStream", "TRAJ_KEY", "learner_b
 #: The collector's episode ids (``torchrl.collectors``); the Trainer offsets them to stay unique after a resume.
 TRAJ_KEY = ("collector", "traj_ids")
 #: Flags of a frame row besides the observation.
-FRAME_KEYS = ("reward", "is_first", "done", "terminated", "truncated", "action", "state", "belief",
-              "stream", "step", "episode")
+FRAME_KEYS = (
+    "reward",
+    "is_first",
+    "done",
+    "terminated",
+    "truncated",
+    "action",
+    "state",
+    "belief",
+    "stream",
+    "step",
+    "episode",
+)
 #: ``learner_batch(episode_starts=...)`` values.
 EPISODE_STARTS = ("encode", "torchrl")
 
@@ -104,8 +116,16 @@ class FrameStream:
     def input_keys(self) -> list:
         """The collector entries :meth:`__call__` reads."""
         key = self.observation_key
-        return [key, "action", "state", "belief", "is_init", TRAJ_KEY, ("next", key),
-                *(("next", k) for k in ("reward", *_ENDS))]
+        return [
+            key,
+            "action",
+            "state",
+            "belief",
+            "is_init",
+            TRAJ_KEY,
+            ("next", key),
+            *(("next", k) for k in ("reward", *_ENDS)),
+        ]
 
     def __call__(self, data: TensorDictBase) -> TensorDict:
         """Return the frame rows of ``data`` (``[N, t]`` transitions), env by env in time order.
@@ -118,9 +138,7 @@ class FrameStream:
             A ``[M]`` TensorDict of frame rows (``M >= N * t``), ready for ``buffer.extend``.
         """
         if data.batch_dims != 2 or data.batch_size[0] != self.num_envs:
-            raise ValueError(
-                f"FrameStream expects a [num_envs={self.num_envs}, t] batch; got {list(data.batch_size)}."
-            )
+            raise ValueError(f"FrameStream expects a [num_envs={self.num_envs}, t] batch; got {list(data.batch_size)}.")
         envs, length = data.batch_size
         # (N, t) flags of the transitions
         is_init = data.get("is_init").reshape(envs, length)
@@ -132,7 +150,11 @@ class FrameStream:
         cut = is_init & previous_open
         zeros = {name: torch.zeros_like(data.get(name)) for name in ("action", "state", "belief")}
         rows = self._interleave(
-            self._roots(data, pending, is_init), self._lasts(data, zeros), self._cut_rows(pending, data, zeros), cut, done
+            self._roots(data, pending, is_init),
+            self._lasts(data, zeros),
+            self._cut_rows(pending, data, zeros),
+            cut,
+            done,
         )
         self.pending = self._open_frames(data, done)
         return rows
@@ -149,8 +171,12 @@ class FrameStream:
                 self.observation_key: data.get(self.observation_key),
                 "reward": torch.where(is_init.unsqueeze(-1), 0, previous_reward).to(torch.float32),
                 "is_first": is_init.unsqueeze(-1).clone(),
-                "done": false, "terminated": false, "truncated": false,
-                "action": data.get("action"), "state": data.get("state"), "belief": data.get("belief"),
+                "done": false,
+                "terminated": false,
+                "truncated": false,
+                "action": data.get("action"),
+                "state": data.get("state"),
+                "belief": data.get("belief"),
                 "episode": data.get(TRAJ_KEY).reshape(envs, length),
             },
             [envs, length],
@@ -236,9 +262,14 @@ class FrameStream:
         true = torch.ones(envs, length, 1, dtype=torch.bool)
         return TensorDict(
             {
-                key: frames, "reward": reward.to(torch.float32),
-                "is_first": ~true, "done": true, "terminated": ~true, "truncated": true,
-                **zeros, "episode": episode,
+                key: frames,
+                "reward": reward.to(torch.float32),
+                "is_first": ~true,
+                "done": true,
+                "terminated": ~true,
+                "truncated": true,
+                **zeros,
+                "episode": episode,
             },
             [envs, length],
         )
@@ -303,9 +334,7 @@ def learner_batch(rows: TensorDictBase, observation_key: str, episode_starts: st
     if episode_starts not in EPISODE_STARTS:
         raise ValueError(f"episode_starts={episode_starts!r} is unknown; choose one of {EPISODE_STARTS}.")
     if rows.batch_dims != 2 or rows.batch_size[1] < 3:
-        raise ValueError(
-            f"learner_batch needs [B, T + 1] rows with T >= 2; got batch_size {list(rows.batch_size)}."
-        )
+        raise ValueError(f"learner_batch needs [B, T + 1] rows with T >= 2; got batch_size {list(rows.batch_size)}.")
     before, after = slice(None, -1), slice(1, None)
     first = rows.get("is_first")
     return TensorDict(

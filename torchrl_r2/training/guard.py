@@ -15,6 +15,7 @@ logs the non-finite terms (found on this slow path only). After
 :class:`NonFiniteUpdateError`. The Trainer then stops without writing a
 checkpoint, so the last good one stays the latest.
 """
+
 from __future__ import annotations
 
 import logging
@@ -144,7 +145,9 @@ class NonFiniteGuard:
         self.last_report = self.describe(batch, losses, grad_norm, named_parameters)
         log.warning(
             "learner update skipped (non-finite; %d in a row, %d in total): %s",
-            self.consecutive, self.skipped, self.last_report,
+            self.consecutive,
+            self.skipped,
+            self.last_report,
         )
         if self.consecutive >= self.max_consecutive_skips:
             raise NonFiniteUpdateError(

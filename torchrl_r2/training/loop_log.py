@@ -1,4 +1,5 @@
 """The training loop's periodic log: rates since the previous log line, counters, training returns, metrics."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass

@@ -5,13 +5,14 @@ fields is saved under its own name (the schedules under ``"next"``): numbers as 
 are, the schedules, the frame stream and the guard through their own ``state_dict``.
 So a counter is declared once, and a checkpoint saves and restores every one of them.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
 
-from torchrl_r2.training.run_config import RunConfig
 from torchrl_r2.training.frames import FrameStream
 from torchrl_r2.training.guard import NonFiniteGuard
+from torchrl_r2.training.run_config import RunConfig
 
 __all__ = ["Every", "RunCounters", "Schedules"]
 

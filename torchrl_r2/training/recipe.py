@@ -12,6 +12,7 @@ schema lacks, and :func:`~torchrl_r2.training.run_config.configs_from_dict` turn
 composed config into the two dataclasses, which validate every value. Each job of the
 recipe then runs :func:`train_or_resume`.
 """
+
 from __future__ import annotations
 
 import dataclasses

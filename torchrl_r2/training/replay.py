@@ -18,6 +18,7 @@ turns them into the learner's ``[B, T]`` batch, and :func:`write_back` stores th
 training posterior of each step with the frame it follows (``latent_write_back``,
 as the authors' current code), so later slices that start there begin from it.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -27,7 +28,13 @@ from tensordict import TensorDictBase
 from torchrl.data import LazyMemmapStorage, LazyTensorStorage, SliceSampler, TensorDictReplayBuffer
 
 __all__ = [
-    "SLICES", "WRITTEN_BACK", "make_replay_buffer", "replay_device", "sample_rows", "stored_rows", "write_back",
+    "SLICES",
+    "WRITTEN_BACK",
+    "make_replay_buffer",
+    "replay_device",
+    "sample_rows",
+    "stored_rows",
+    "write_back",
 ]
 
 #: ``make_replay_buffer(slices=...)`` values and the row entry naming their trajectories.

@@ -29,6 +29,7 @@ saved once) does. Everything else in a row never changes once written.
 :func:`read_legacy_replay` reads the layout of checkpoint format 1 (TorchRL's
 ``ReplayBuffer.dumps``) from its raw memory-mapped files and JSON metadata, unpickling nothing.
 """
+
 from __future__ import annotations
 
 import json
@@ -179,8 +180,9 @@ def _write_rows(buffer, directory: Path, start: int, total: int) -> list:
         index = torch.arange(first, first + count) % _capacity(buffer)
         rows = stored[index.to(stored.device)].cpu()
         name = f"rows_{first:012d}.pt"
-        torch.save({"kind": _KIND, "format": _FORMATS.stop - 1, "first": first, "rows": rows.to_dict()},
-                   directory / name)
+        torch.save(
+            {"kind": _KIND, "format": _FORMATS.stop - 1, "first": first, "rows": rows.to_dict()}, directory / name
+        )
         entries.append([name, first, count])
     return entries
 
@@ -242,8 +244,10 @@ def read_replay(buffer: TensorDictReplayBuffer, directory: str | Path) -> None:
     covered = first
     for path, start, count in files:
         if start > covered or start + count <= covered:
-            raise ArtefactError(f"{directory / _INDEX}: its files do not cover rows {first} to {total - 1} in order "
-                                f"(row {covered} is missing).")
+            raise ArtefactError(
+                f"{directory / _INDEX}: its files do not cover rows {first} to {total - 1} in order "
+                f"(row {covered} is missing)."
+            )
         covered = start + count
     if covered != total:
         raise ArtefactError(f"{directory / _INDEX}: its files end at row {covered}; expected {total}.")
@@ -255,7 +259,7 @@ def read_replay(buffer: TensorDictReplayBuffer, directory: str | Path) -> None:
                 rows = _load_rows(path)
                 if rows.shape[0] != count:
                     raise ArtefactError(f"{path}: holds {rows.shape[0]} rows; {_INDEX} says {count}.")
-                buffer.extend(rows[max(low, start) - start:min(high, start + count) - start])
+                buffer.extend(rows[max(low, start) - start : min(high, start + count) - start])
     if total > capacity:
         buffer.writer.load_state_dict({"_cursor": total % capacity, "_write_count": total})
 
@@ -290,12 +294,14 @@ def read_legacy_replay(buffer: TensorDictReplayBuffer, directory: str | Path) ->
         shape = torch.Size(entry["shape"])
         path = storage / f"{key}.memmap"
         if not isinstance(dtype, torch.dtype) or shape[0] != _capacity(buffer):
-            raise ArtefactError(f"{path}: {entry['dtype']} {list(shape)}; expected a tensor column of "
-                                f"{_capacity(buffer)} rows (train.replay_capacity must be the checkpoint's).")
+            raise ArtefactError(
+                f"{path}: {entry['dtype']} {list(shape)}; expected a tensor column of "
+                f"{_capacity(buffer)} rows (train.replay_capacity must be the checkpoint's)."
+            )
         if not path.is_file() or path.stat().st_size != shape.numel() * dtype.itemsize:
             raise ArtefactError(f"{path}: missing or truncated (expected {shape.numel() * dtype.itemsize} bytes).")
         columns[key] = MemoryMappedTensor.from_filename(path, dtype=dtype, shape=shape)
     rows = TensorDict(columns, [_capacity(buffer)])
     for start in range(0, length, 16_384):  # bounded copies
-        buffer.extend(rows[start:min(length, start + 16_384)])
+        buffer.extend(rows[start : min(length, start + 16_384)])
     buffer.writer.load_state_dict({"_cursor": writer["cursor"], "_write_count": writer.get("write_count", length)})

@@ -10,6 +10,7 @@ Run directories written by earlier layouts still load:
 :func:`~torchrl_r2.training.saved_configs.upgrade_saved` maps them onto this one.
 :func:`check_compatible` holds every rule that ties the method to the run.
 """
+
 from __future__ import annotations
 
 import dataclasses

@@ -1,4 +1,5 @@
 """The env a run acts in, built from its configs: one definition for the Trainer and the analysis commands."""
+
 from __future__ import annotations
 
 from torchrl.data import TensorSpec

@@ -7,6 +7,7 @@ in ``config.json``. Each field states its own bounds and choices next to its def
 (:func:`setting`), and :func:`check_settings` reads them back: an error names the
 setting by its recipe path.
 """
+
 from __future__ import annotations
 
 import dataclasses

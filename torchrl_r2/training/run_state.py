@@ -11,6 +11,7 @@ so each checkpoint writes the rows collected since. A resume checks every saved 
 the rebuilt learner before loading it, so a checkpoint of another model stops with the name of
 the tensor that does not fit.
 """
+
 from __future__ import annotations
 
 import json

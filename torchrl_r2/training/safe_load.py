@@ -14,6 +14,7 @@ numpy's random state. These build arrays of plain numbers and call nothing else.
 Every failure raises one :class:`ArtefactError` naming the file, what was expected and what
 was found.
 """
+
 from __future__ import annotations
 
 import pickle
@@ -37,8 +38,7 @@ class ArtefactError(ValueError):
     holding a tensor that does not fit the model. The message names the file, what was expected and what came."""
 
 
-def load_plain(path: str | Path, *, what: str, map_location=None, mmap: bool = False,
-               allow: tuple = ()) -> Any:
+def load_plain(path: str | Path, *, what: str, map_location=None, mmap: bool = False, allow: tuple = ()) -> Any:
     """``torch.load(path, weights_only=True)``, with one :class:`ArtefactError` for each way it can fail.
 
     Args:
@@ -196,9 +196,7 @@ def check_tensors(saved: Any, expected: Any, path: str | Path, where: str = "") 
         if not isinstance(saved, torch.Tensor):
             raise ArtefactError(f"{path}: {where!r} is a {type(saved).__name__}; the model expects a tensor.")
         if saved.shape != expected.shape or saved.dtype != expected.dtype:
-            raise ArtefactError(
-                f"{path}: {where!r} is {_describe(saved)}; the model expects {_describe(expected)}."
-            )
+            raise ArtefactError(f"{path}: {where!r} is {_describe(saved)}; the model expects {_describe(expected)}.")
         return
     if not isinstance(expected, Mapping) or not expected:
         return

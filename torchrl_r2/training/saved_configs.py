@@ -15,6 +15,7 @@
 
 Today's layout comes back as it is. Nothing here writes a file.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -27,12 +28,18 @@ __all__ = ["FLAT_NAMES", "upgrade_saved", "upgrade_saved_model"]
 
 #: The eight settings whose flat name was not their name in the recipe group.
 _RENAMED = {
-    "train.steps": "frames", "env.backend": "env_backend", "eval.every": "eval_every",
-    "eval.episodes": "eval_episodes", "eval.background": "eval_background",
-    "checkpoint.every": "checkpoint_every", "checkpoint.keep": "keep_checkpoints", "logger.backend": "logger",
+    "train.steps": "frames",
+    "env.backend": "env_backend",
+    "eval.every": "eval_every",
+    "eval.episodes": "eval_episodes",
+    "eval.background": "eval_background",
+    "checkpoint.every": "checkpoint_every",
+    "checkpoint.keep": "keep_checkpoints",
+    "logger.backend": "logger",
 }
 #: Settings added after the grouped layout: no old ``config.json`` holds them, so they have no flat name.
 _NEWER_THAN_FLAT = frozenset({"env.shadow_size", "eval.random_episodes"})
+
 
 def _flat_names() -> dict[str, str]:
     names = {}
@@ -46,14 +53,19 @@ def _flat_names() -> dict[str, str]:
             names[item.name] = item.name
     return names
 
+
 #: The flat field names of ``RunConfig`` before the grouped layout -> their recipe path
 #: (``"frames": "train.steps"``); how :func:`upgrade_saved` reads an old ``config.json``.
 FLAT_NAMES: dict[str, str] = _flat_names()
 
 #: The training maths of a model config saved before these four options existed (TorchRL's):
 #: a saved config without a field ran with this value, and its optimiser state is TorchRL's.
-_BEFORE_MATHS_OPTIONS = {"straight_through": "probs", "kl_unimix": 0.01, "discount_first_step": False,
-                         "optimizer": "torchrl"}
+_BEFORE_MATHS_OPTIONS = {
+    "straight_through": "probs",
+    "kl_unimix": 0.01,
+    "discount_first_step": False,
+    "optimizer": "torchrl",
+}
 #: Where the flat fields of a model config saved before the methods' nested settings went:
 #: ``saved name -> (nested settings, its field)``.
 _FLAT_METHOD_SETTINGS = {
@@ -76,13 +88,18 @@ _FLAT_METHOD_SETTINGS = {
     "prototype_warm_up": ("dreamer_pro", "warm_up"),
 }
 #: ``rep_loss`` -> the model field that held its settings (every method's settings were saved).
-_NESTED_SETTINGS = {"r2dreamer": "barlow_twins", "dreamer": "reconstruction", "infonce": "infonce",
-                    "dreamerpro": "dreamer_pro"}
+_NESTED_SETTINGS = {
+    "r2dreamer": "barlow_twins",
+    "dreamer": "reconstruction",
+    "infonce": "infonce",
+    "dreamerpro": "dreamer_pro",
+}
 #: The model fields that were the shared loss weights -> their row of ``loss_weights``.
 _WEIGHT_FIELDS = {
     **{name: entry for name, entry in WorldModelWeights.COEFFICIENTS.items()},
     "replay_value_weight": "loss_replay_value",
 }
+
 
 def upgrade_saved_model(model: dict) -> dict:
     """A saved model config in today's layout (see the module docstring); today's comes back equal.
@@ -116,6 +133,7 @@ def upgrade_saved_model(model: dict) -> dict:
     settings = {name: nested.pop(name, {}) for name in _NESTED_SETTINGS.values()}.get(_NESTED_SETTINGS.get(method), {})
     nested["method"] = {"name": method, **settings}
     return nested
+
 
 def upgrade_saved(saved: dict) -> dict:
     """A saved run config (``config.json``, a checkpoint's ``"config"``) in today's layout.

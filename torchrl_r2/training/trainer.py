@@ -14,6 +14,7 @@ first frame included, and slices that run across episode ends by default
 summary an :class:`~torchrl_r2.training.eval.Evaluator`. Benchmarks and monitors subscribe to
 the loop through :meth:`Trainer.add_callback` (:mod:`~torchrl_r2.training.callbacks`).
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -45,9 +46,9 @@ from torchrl_r2.training.guard import NonFiniteGuard, NonFiniteUpdateError
 from torchrl_r2.training.loop_log import LogMark, finished_returns, loop_scalars
 from torchrl_r2.training.progress import RunCounters, Schedules
 from torchrl_r2.training.replay import make_replay_buffer, replay_device, sample_rows, write_back
-from torchrl_r2.training.run_state import RunState
 from torchrl_r2.training.run_config import RunConfig, check_compatible, check_device, saved_config
 from torchrl_r2.training.run_env import agent_shapes, make_run_env
+from torchrl_r2.training.run_state import RunState
 from torchrl_r2.transforms import RandomShift
 
 __all__ = ["Trainer"]
@@ -112,8 +113,13 @@ class Trainer:
         self.precision = resolve_mixed_precision(config.train.mixed_precision, config.device)
         log.info("precision: %s (%s)", self.precision.dtype, self.precision.reason)
         self.agent = make_agent(
-            model_config, observation_shape=observation_shape, action_spec=action_spec, device=config.device,
-            compile_update=config.train.compile, mixed_precision=self.precision.mixed_precision, guard=guard,
+            model_config,
+            observation_shape=observation_shape,
+            action_spec=action_spec,
+            device=config.device,
+            compile_update=config.train.compile,
+            mixed_precision=self.precision.mixed_precision,
+            guard=guard,
         )
         # Collector transitions -> the authors' frame rows (one stream per training env).
         self.counters = RunCounters(
@@ -131,8 +137,15 @@ class Trainer:
         self.logger = self._make_logger()
         self.evaluator = self._make_evaluator(observation_shape, action_spec)
         self.run_state = RunState(
-            self.agent, self.update_ratio, self.counters, self.evaluator, self.logger, self.buffer, self.run_dir,
-            saved_config(model_config, config), config.checkpoint.keep,
+            self.agent,
+            self.update_ratio,
+            self.counters,
+            self.evaluator,
+            self.logger,
+            self.buffer,
+            self.run_dir,
+            saved_config(model_config, config),
+            config.checkpoint.keep,
         )
         if config.resume:
             self.run_state.restore(config.resume)
@@ -193,7 +206,7 @@ class Trainer:
 
     # ------------------------------------------------------------------ setup
     def _make_augment(self) -> RandomShift | None:
-        """"R2-Dreamer + DA": the same random shift for all steps of a replayed sequence (``train.random_shift``)."""
+        """ "R2-Dreamer + DA": the same random shift for all steps of a replayed sequence (``train.random_shift``)."""
         shift = self.config.train.random_shift
         return RandomShift(shift, in_keys=[("next", self.observation_key)], same_across_time=True) if shift else None
 
@@ -210,8 +223,13 @@ class Trainer:
     def _make_evaluator(self, observation_shape: tuple[int, ...], action_spec) -> Evaluator:
         config = self.config
         evaluator = Evaluator(
-            self.agent.policy, self._make_batched_env, config, self.run_dir, self.counters.schedules.eval,
-            title=f"{config.env.task} ({self.model_config.method.name})", logger=self.logger,
+            self.agent.policy,
+            self._make_batched_env,
+            config,
+            self.run_dir,
+            self.counters.schedules.eval,
+            title=f"{config.env.task} ({self.model_config.method.name})",
+            logger=self.logger,
             on_record=self._evaluated,
         )
         if config.eval.background:
@@ -242,7 +260,10 @@ class Trainer:
         """
         # After a resume the seeds move on, so new episodes differ from the first run's.
         return TrainingCollection(
-            self.model_config, self.config, self.agent.policy, lambda: self.config.seed + self.counters.frames,
+            self.model_config,
+            self.config,
+            self.agent.policy,
+            lambda: self.config.seed + self.counters.frames,
             on_restart=self._collector_restarted,
         )
 
@@ -293,8 +314,12 @@ class Trainer:
         metrics: TensorDictBase | None = None
         train_returns: list[float] = []
         progress = tqdm(
-            total=config.train.steps, initial=counters.frames, unit="frame", disable=not config.progress,
-            dynamic_ncols=True, desc=config.env.task,
+            total=config.train.steps,
+            initial=counters.frames,
+            unit="frame",
+            disable=not config.progress,
+            dynamic_ncols=True,
+            desc=config.env.task,
         )
         collection = None
         if config.eval.random_baseline:  # it does not depend on the agent: computed while the run trains
@@ -395,8 +420,9 @@ class Trainer:
             if config.train.latent_write_back:
                 write_back(self.buffer, batch, index)
             counters.updates += 1
-            self.callbacks.emit("update", frames=counters.frames, updates=counters.updates, batch=batch,
-                                metrics=update_metrics)
+            self.callbacks.emit(
+                "update", frames=counters.frames, updates=counters.updates, batch=batch, metrics=update_metrics
+            )
         return metrics
 
     def _finish(self, start: float) -> dict:
@@ -417,8 +443,9 @@ class Trainer:
         log.info(line)
         return summary
 
-    def _log(self, metrics: TensorDictBase | None, train_returns: list[float], last: LogMark,
-             wait_seconds: float) -> LogMark:
+    def _log(
+        self, metrics: TensorDictBase | None, train_returns: list[float], last: LogMark, wait_seconds: float
+    ) -> LogMark:
         """Write one log line (rates since ``last``); return its mark, the next line's ``last``."""
         counters = self.counters
         now = LogMark(time.perf_counter(), counters.frames, counters.updates, wait_seconds)
@@ -429,6 +456,7 @@ class Trainer:
                 self.logger.log_scalar(name, value, step=counters.frames)
         log.info("frames=%d %s", counters.frames, json.dumps({k: round(v, 4) for k, v in scalars.items()}))
         return now
+
 
 def _checked(model_config: R2DreamerConfig, config: RunConfig) -> RunConfig:
     """Both configs checked, and compatible, before any heavy work; ``resume="auto"`` resolved."""

@@ -1,4 +1,5 @@
 """TensorDict transforms (image augmentation)."""
+
 from __future__ import annotations
 
 from torchrl_r2.transforms.random_shift import RandomShift

@@ -1,4 +1,5 @@
 """Random-shift image augmentation (pad, then random crop back to size), DrQ style."""
+
 from __future__ import annotations
 
 from collections.abc import Sequence

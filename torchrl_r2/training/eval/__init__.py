@@ -13,6 +13,7 @@ One concept per module:
 - :mod:`~torchrl_r2.training.eval.evaluator`: the :class:`Evaluator` of a Trainer (schedule, records, summary);
 - :mod:`~torchrl_r2.training.eval.background`: :class:`EvalProcess`, evaluations in a process of their own.
 """
+
 from __future__ import annotations
 
 from torchrl_r2.training.eval.background import EvalJob, EvalProcess

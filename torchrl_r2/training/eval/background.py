@@ -13,6 +13,7 @@ The training process never waits for an evaluation except where a record must
 be complete: before a checkpoint (so that it holds every evaluation requested
 before it) and at the final evaluation, which runs in the training process.
 """
+
 from __future__ import annotations
 
 import multiprocessing as mp
@@ -96,8 +97,18 @@ class EvalProcess:
         self._pending: list[int] = []
         self._process = context.Process(
             target=_worker,
-            args=(model, train, observation_shape, action_spec, seed, episode_steps, dict(extras),
-                  self._jobs, self._results, suite),
+            args=(
+                model,
+                train,
+                observation_shape,
+                action_spec,
+                seed,
+                episode_steps,
+                dict(extras),
+                self._jobs,
+                self._results,
+                suite,
+            ),
             name="torchrl_r2-eval",
             daemon=True,
         )

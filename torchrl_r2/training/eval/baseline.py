@@ -11,6 +11,7 @@ at run time works there too; an entry that cannot be pickled (a lambda builder)
 makes :meth:`RandomBaselineProcess.start` return ``None``, and the run computes
 its baseline in its own process after the final evaluation.
 """
+
 from __future__ import annotations
 
 import multiprocessing as mp
@@ -97,8 +98,9 @@ class RandomBaselineProcess:
         True
     """
 
-    def __init__(self, train: RunConfig, seed: int, episode_steps: int, extras: Mapping[str, str],
-                 suite: Suite | None = None):
+    def __init__(
+        self, train: RunConfig, seed: int, episode_steps: int, extras: Mapping[str, str], suite: Suite | None = None
+    ):
         self._pool = ProcessPoolExecutor(1, mp_context=mp.get_context("spawn"), initializer=_quiet_worker)
         self._future: Future = self._pool.submit(_in_worker, suite, train, seed, episode_steps, dict(extras))
 

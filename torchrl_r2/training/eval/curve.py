@@ -1,4 +1,5 @@
 """The learning-curve plot of a run: eval returns, their spread, training episodes and the random baseline."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -55,11 +56,18 @@ def save_curve(
     ax.plot(frames, mean, marker="o", label="eval return (mean)")
     ax.fill_between(frames, low, high, alpha=0.25, label="min-max over episodes")
     if train_episodes:
-        ax.scatter([e["frames"] for e in train_episodes], [e["return"] for e in train_episodes], s=12,
-                   color="tab:gray", alpha=0.7, label="training episodes (sampled actions)")
+        ax.scatter(
+            [e["frames"] for e in train_episodes],
+            [e["return"] for e in train_episodes],
+            s=12,
+            color="tab:gray",
+            alpha=0.7,
+            label="training episodes (sampled actions)",
+        )
     if random_baseline is not None:
-        ax.axhline(random_baseline, color="tab:red", linestyle="--",
-                   label=f"random policy (mean {random_baseline:.1f})")
+        ax.axhline(
+            random_baseline, color="tab:red", linestyle="--", label=f"random policy (mean {random_baseline:.1f})"
+        )
     ax.set_xlabel("environment frames")
     ax.set_ylabel("episode return")
     ax.set_title(title)

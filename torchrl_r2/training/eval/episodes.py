@@ -3,6 +3,7 @@
 Each env counts its first episode only (:func:`first_episode_mask`); a suite's extra
 flags (Meta-World's ``success``) are scored per episode (:func:`episode_extras`).
 """
+
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
@@ -144,9 +145,7 @@ def evaluate(
     ):
         # The rollout ends once every env is done (an Atari episode is rarely its 27,000-step limit);
         # a done env is not stepped again and its later rows repeat its last one, masked out below.
-        rollout = env.rollout(
-            max_steps, policy, break_when_any_done=False, break_when_all_done=True, auto_reset=True
-        )
+        rollout = env.rollout(max_steps, policy, break_when_any_done=False, break_when_all_done=True, auto_reset=True)
     if rollout.ndim == 1:  # a single, unbatched env
         rollout = rollout.unsqueeze(0)
     # (N, steps)

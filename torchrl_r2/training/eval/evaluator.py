@@ -11,6 +11,7 @@ evaluation runs on ``final_episodes`` fresh envs, and the random baseline on the
 same env seeds. :meth:`Evaluator.summary` writes ``summary.json`` at the end of
 a run.
 """
+
 from __future__ import annotations
 
 import json
@@ -26,14 +27,14 @@ from torchrl.envs import EnvBase
 from torchrl_r2.config import R2DreamerConfig
 from torchrl_r2.envs import suite_of
 from torchrl_r2.training.checkpoint import write_text_atomic
-from torchrl_r2.training.run_config import RunConfig
 from torchrl_r2.training.eval.background import EvalProcess
-from torchrl_r2.training.eval.curve import save_curve
 from torchrl_r2.training.eval.baseline import RandomBaselineProcess, random_baseline_result
+from torchrl_r2.training.eval.curve import save_curve
 from torchrl_r2.training.eval.episodes import evaluate
 from torchrl_r2.training.eval.statistics import return_statistics, verdict
 from torchrl_r2.training.eval.video import save_video
 from torchrl_r2.training.progress import Every, RunCounters
+from torchrl_r2.training.run_config import RunConfig
 
 __all__ = ["EVAL_SEED_OFFSET", "TRAIN_EPISODES", "Evaluator"]
 
@@ -140,9 +141,7 @@ class Evaluator:
         self.history = history
         self.train_episodes = list(train_episodes)
         self._write_history()
-        write_text_atomic(
-            self.run_dir / TRAIN_EPISODES, "".join(json.dumps(e) + "\n" for e in self.train_episodes)
-        )
+        write_text_atomic(self.run_dir / TRAIN_EPISODES, "".join(json.dumps(e) + "\n" for e in self.train_episodes))
 
     def record_training_episodes(self, frames: int, returns: list[float]) -> None:
         """Keep the returns of the training episodes that ended by ``frames`` (sampled actions, exploration on).
@@ -207,8 +206,14 @@ class Evaluator:
         """
         self.nets = nets
         self.background = EvalProcess(
-            model, self.config, observation_shape, action_spec,
-            seed=self.seed, episode_steps=self.episode_steps, extras=self.suite.extras, suite=self.suite,
+            model,
+            self.config,
+            observation_shape,
+            action_spec,
+            seed=self.seed,
+            episode_steps=self.episode_steps,
+            extras=self.suite.extras,
+            suite=self.suite,
         )
 
     def collect(self, *, wait: bool = False) -> list[dict]:
@@ -294,7 +299,12 @@ class Evaluator:
         return self._statistics(result)
 
     def summary(
-        self, counters: RunCounters, final: dict, baseline: dict | None, wall_seconds: float, *,
+        self,
+        counters: RunCounters,
+        final: dict,
+        baseline: dict | None,
+        wall_seconds: float,
+        *,
         resolved: dict | None = None,
     ) -> dict:
         """Write ``summary.json`` (and with a baseline, the curve with its line) and log the final statistics.
@@ -311,8 +321,13 @@ class Evaluator:
             The summary; see :meth:`torchrl_r2.training.Trainer.run`.
         """
         if baseline is not None:
-            save_curve(self.history, self.run_dir / "curve.png", title=self.title,
-                       random_baseline=baseline["return_mean"], train_episodes=self.train_episodes)
+            save_curve(
+                self.history,
+                self.run_dir / "curve.png",
+                title=self.title,
+                random_baseline=baseline["return_mean"],
+                train_episodes=self.train_episodes,
+            )
         summary = {
             "frames": counters.frames,
             "updates": counters.updates,

@@ -1,4 +1,5 @@
 """The uniform random policy of an env's action spec, with its own seeded generator (the random baseline)."""
+
 from __future__ import annotations
 
 from collections.abc import Sequence

@@ -1,4 +1,5 @@
 """Statistics of evaluation episodes: mean, sample std and standard error, the test against random, the last line."""
+
 from __future__ import annotations
 
 import math
@@ -110,15 +111,21 @@ def final_return_line(final: dict, random: dict | None = None) -> str:
     def part(stats: dict) -> str:
         return f"{stats['return_mean']:.1f} (se {stats['return_stderr']:.1f}, {stats['episodes']} episodes)"
 
-    numbers = (f"final return {part(final)} vs random {part(random)}, z {result['z']:.1f}, "
-               f"{'above' if result['learned'] else 'below'} the threshold {result['threshold']:.1f} "
-               f"(random + {THRESHOLD_STDERRS:g} se)")
+    numbers = (
+        f"final return {part(final)} vs random {part(random)}, z {result['z']:.1f}, "
+        f"{'above' if result['learned'] else 'below'} the threshold {result['threshold']:.1f} "
+        f"(random + {THRESHOLD_STDERRS:g} se)"
+    )
     if result["learned"]:
         return f"learned: {numbers}"
     if final["return_mean"] < random["return_mean"]:
-        reason = ("below random's mean: the evaluated policy (the actor's mode) is still about a fixed action, "
-                  "as before the actor learns.")
+        reason = (
+            "below random's mean: the evaluated policy (the actor's mode) is still about a fixed action, "
+            "as before the actor learns."
+        )
     else:
-        reason = ("above random's mean, but not by 3 of its standard errors: the actor has started to learn, "
-                  "or the difference is chance.")
+        reason = (
+            "above random's mean, but not by 3 of its standard errors: the actor has started to learn, "
+            "or the difference is chance."
+        )
     return f"not above random yet: {numbers}; {reason} See curve.png; a longer run (train.steps) helps."

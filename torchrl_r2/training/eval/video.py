@@ -1,4 +1,5 @@
 """Evaluation videos: frames written as a GIF."""
+
 from __future__ import annotations
 
 from pathlib import Path
