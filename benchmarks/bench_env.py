@@ -563,8 +563,9 @@ def measure(
                 rate, _ = _timed(functools.partial(run, env), steps)
                 measured[-1][f"torchrl_r2_{name}"] = rate
                 measured[-1][f"ratio_{name}"] = rate / theirs
+    suite = "metaworld" if metaworld else "atari" if atari else "memorymaze" if memory_maze else "dmc"
     result = {
-        "benchmark": f"{'metaworld' if metaworld else 'atari' if atari else 'memorymaze' if memory_maze else 'dmc'}_pixel_env_throughput",
+        "benchmark": f"{suite}_pixel_env_throughput",
         "unit": "agent_steps_per_s",
         "task": task,
         "image_size": image_size,

@@ -69,8 +69,9 @@ class Case:
     """One loop configuration: ``collection:backend:num_envs``.
 
     Examples:
-        >>> parse_cases("sync:serial:1,async:parallel:4")
-        [Case(collection='sync', backend='serial', num_envs=1), Case(collection='async', backend='parallel', num_envs=4)]
+        >>> parse_cases("sync:serial:1,async:parallel:4")  # doctest: +NORMALIZE_WHITESPACE
+        [Case(collection='sync', backend='serial', num_envs=1),
+            Case(collection='async', backend='parallel', num_envs=4)]
     """
 
     collection: str

@@ -44,13 +44,7 @@ from pathlib import Path  # noqa: E402
 import torch  # noqa: E402
 import torchrl  # noqa: E402
 
-from torchrl_r2 import (  # noqa: E402
-    MODEL_SIZES,
-    R2DreamerConfig,
-    make_agent,
-    make_sample,  # noqa: E402
-    method_names,
-)
+from torchrl_r2 import MODEL_SIZES, R2DreamerConfig, make_agent, make_sample, method_names  # noqa: E402
 from torchrl_r2.cells import resolve_compile_mode  # noqa: E402
 from torchrl_r2.config import ENCODERS  # noqa: E402
 from torchrl_r2.cpu_memory import retain_freed_memory  # noqa: E402
@@ -361,8 +355,8 @@ def measure(
         A JSON-ready dict: ``settings``; ``methods[name]`` with ``wall_s`` and
         ``cpu_s`` (per round), their ``wall`` / ``cpu`` summaries (median, min,
         max), ``parameters``, ``warmup_s`` (``stepper.warmup``: the full compile, five
-        passes) and ``first_update_s`` (the first untimed update, where regional cells compile); ``ratios["<method>/<first>"]`` (and
-        ``"<first>/matmul"``) with ``wall`` and ``cpu`` ratios of medians;
+        passes) and ``first_update_s`` (the first untimed update, where regional cells compile);
+        ``ratios["<method>/<first>"]`` (and ``"<first>/matmul"``) with ``wall`` and ``cpu`` ratios of medians;
         ``machine`` with ``load_average_before`` / ``after``.
 
     Raises:

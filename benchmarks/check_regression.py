@@ -275,7 +275,8 @@ def baseline_for(baseline: Mapping, machine: Mapping) -> tuple[dict, str | None]
         ...     return {"ratios": ratios, "measured_on": {"cpu_capability": isa, "native_bf16": bf16}}
         >>> baseline = {"tolerance": 0.25, "machines": {
         ...     "A | AVX2 | native bf16 no": entry("AVX2", False, {"dreamer/r2dreamer": 1.4, "r2dreamer/matmul": 13.0}),
-        ...     "B | AVX512 | native bf16 yes": entry("AVX512", True, {"dreamer/r2dreamer": 1.3, "r2dreamer/matmul": 24.0})}}
+        ...     "B | AVX512 | native bf16 yes": entry(
+        ...         "AVX512", True, {"dreamer/r2dreamer": 1.3, "r2dreamer/matmul": 24.0})}}
         >>> own, note = baseline_for(baseline, {"cpu_model": "B", "cpu_capability": "AVX512", "native_bf16": True})
         >>> own["ratios"]["r2dreamer/matmul"], note
         (24.0, None)

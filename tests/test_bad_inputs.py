@@ -32,8 +32,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 A = 2
 CLEAR_ERRORS = (ValueError, TypeError, KeyError)
 # Derandomised: the same draws on every run of one hypothesis version (the draws change with the
-# version, which constraints.txt pins; the explicit @example cases run whatever the draws), and without the "explain" phase, whose
-# tracer trips a DeprecationWarning (an error under our pytest config) in this environment.
+# version, which constraints.txt pins; the explicit @example cases run whatever the draws), and
+# without the "explain" phase, whose tracer trips a DeprecationWarning (an error under our pytest
+# config) in this environment.
 # TORCHRL_R2_FUZZ_EXAMPLES=2000 runs a longer, randomised search.
 EXAMPLES = int(os.environ.get("TORCHRL_R2_FUZZ_EXAMPLES", "0"))
 FUZZ = settings(

@@ -25,7 +25,7 @@ from torchrl.objectives import DreamerV3ValueLoss, SoftUpdate
 from torchrl_r2 import DreamerNets, R2DreamerConfig
 from torchrl_r2.training.frames import TRAJ_KEY, FrameStream, learner_batch
 
-A, O = 2, 5  # action size, observation size
+A, OBS = 2, 5  # action size, observation size
 EPISODES = (7, 9)  # agent steps of the two episodes
 LEAD = 50.0  # logit lead of class 0: beyond the +-20 range of Gumbel noise in float32
 
@@ -33,7 +33,7 @@ LEAD = 50.0  # logit lead of class 0: beyond the +-20 range of Gumbel noise in f
 @pytest.fixture(scope="module")
 def nets() -> DreamerNets:
     torch.manual_seed(0)
-    nets = DreamerNets(R2DreamerConfig(size="tiny", unimix=0.0), action_dim=A, observation_shape=(O,))
+    nets = DreamerNets(R2DreamerConfig(size="tiny", unimix=0.0), action_dim=A, observation_shape=(OBS,))
     last = nets.posterior.obs_rnn_to_post_projector[-1]
     size = nets.config.model
     with torch.no_grad():
@@ -50,7 +50,7 @@ def _act(nets: DreamerNets) -> TensorDict:
     previous = torch.zeros(1, A)
     steps = []
     for episode, length in enumerate(EPISODES):
-        frames = torch.randn(length + 1, 1, O, generator=generator)
+        frames = torch.randn(length + 1, 1, OBS, generator=generator)
         for t in range(length):
             td = TensorDict(
                 {

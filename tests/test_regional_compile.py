@@ -96,7 +96,10 @@ def test_eager_default_has_no_cells():
 
 
 def test_a_copied_or_pickled_owner_runs_the_eager_step():
-    """A cell cannot leave its process: a deep copy or a pickle of its owner carries no cell (the async collector's policy)."""
+    """A cell cannot leave its process: a deep copy or a pickle of its owner carries no cell.
+
+    (The async collector's policy is such a pickle.)
+    """
     import copy
     import pickle
 

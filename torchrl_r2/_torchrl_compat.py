@@ -65,7 +65,8 @@ def parallel_env_workers(env: EnvBase) -> list:
 
 
 class EnvHooks(EnvBase):
-    """:class:`~torchrl.envs.EnvBase` whose three private hooks call :meth:`reset_env`, :meth:`step_env`, :meth:`seed_env`.
+    """:class:`~torchrl.envs.EnvBase` whose three private hooks call :meth:`reset_env`, :meth:`step_env`,
+    :meth:`seed_env`.
 
     Subclasses implement the three public methods; TorchRL's ``reset``, ``step`` and
     ``set_seed`` reach them through ``_reset``, ``_step`` and ``_set_seed``.
@@ -94,7 +95,8 @@ class EnvHooks(EnvBase):
 
 
 class TransformHooks(Transform):
-    """:class:`~torchrl.envs.transforms.Transform` whose private per-entry hooks call :meth:`apply_to` and :meth:`invert`.
+    """:class:`~torchrl.envs.transforms.Transform` whose private per-entry hooks call :meth:`apply_to` and
+    :meth:`invert`.
 
     Both default to TorchRL's own hooks (identity for the inverse).
     """
@@ -169,7 +171,10 @@ class RSSMRolloutHooks(RSSMRolloutV3):
         return RSSMRolloutV3._scan(self, state, belief, action, embedding, reset, unroll=unroll)
 
     def torchrl_step(self, state, belief, action_t, embedding_t, reset_t) -> tuple[torch.Tensor, ...]:
-        """TorchRL's step (``_step``): ``(masked state, masked belief, action, prior logits, belief, posterior logits)``."""
+        """TorchRL's step (``_step``).
+
+        Returns ``(masked state, masked belief, action, prior logits, belief, posterior logits)``.
+        """
         return self._step(state, belief, action_t, embedding_t, reset_t)
 
     @property
@@ -184,7 +189,8 @@ class RSSMRolloutHooks(RSSMRolloutV3):
 
 
 class OptimizationStepperHooks(DreamerV3OptimizationStepper):
-    """:class:`~torchrl.trainers.algorithms.DreamerV3OptimizationStepper` whose compiled pass is :meth:`forward_backward`.
+    """:class:`~torchrl.trainers.algorithms.DreamerV3OptimizationStepper` whose compiled pass is
+    :meth:`forward_backward`.
 
     TorchRL's ``step`` (and ``warmup``, which wraps it in ``torch.compile`` and
     ``CudaGraphModule``) runs the private ``_forward_backward``; it calls the public

@@ -297,10 +297,11 @@ def import_method_modules(modules: tuple[str, ...]) -> None:
 
     Examples:
         >>> import_method_modules(("json",))
-        >>> import_method_modules(("no_such_methods",))
+        >>> import_method_modules(("no_such_methods",))  # doctest: +NORMALIZE_WHITESPACE
         Traceback (most recent call last):
         ...
-        ImportError: model.method_modules names 'no_such_methods', which does not import: ModuleNotFoundError: No module named 'no_such_methods'
+        ImportError: model.method_modules names 'no_such_methods', which does not import:
+            ModuleNotFoundError: No module named 'no_such_methods'
     """
     for name in modules:
         if not isinstance(name, str) or not name:
@@ -324,10 +325,11 @@ def method_settings(value: MethodSettings | str | Mapping) -> MethodSettings:
     Examples:
         >>> method_settings("none")
         NoRepresentationSettings(name='none')
-        >>> method_settings({"lambda_barlow": 0.1})
+        >>> method_settings({"lambda_barlow": 0.1})  # doctest: +NORMALIZE_WHITESPACE
         Traceback (most recent call last):
         ...
-        TypeError: model.method needs a "name" (one of ('r2dreamer', ...)) besides its settings; got {'lambda_barlow': 0.1}.
+        TypeError: model.method needs a "name" (one of ('r2dreamer', ...)) besides its settings;
+            got {'lambda_barlow': 0.1}.
     """
     if isinstance(value, str):
         return get_method(value).settings()

@@ -28,7 +28,8 @@ def make_sample(
     Entries: ``state`` ``[B, T, S*K]`` and ``belief`` ``[B, T, D]`` (zeros),
     ``action`` ``[B, T, A]`` (uniform in ``[-1, 1]``, or one-hots of uniform
     classes for discrete actions), ``is_init`` ``[B, T, 1]`` (true on the
-    first step: each sequence starts an episode, its inputs zeroed), and under ``"next"``: the observation (``pixels`` uint8
+    first step: each sequence starts an episode, its inputs zeroed), and under
+    ``"next"``: the observation (``pixels`` uint8
     ``[B, T, C, H, W]`` or ``observation`` float ``[B, T, O]``), ``reward``
     ``[B, T, 1]`` float32, ``done`` / ``terminated`` / ``truncated`` ``[B, T, 1]``
     bool (all false).

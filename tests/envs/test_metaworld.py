@@ -17,11 +17,7 @@ metaworld = pytest.importorskip("metaworld")
 from gymnasium.spaces import Box  # noqa: E402
 
 from torchrl_r2.envs import METAWORLD_TASKS, make_env  # noqa: E402
-from torchrl_r2.envs.metaworld import (  # noqa: E402
-    MetaWorldEnv,
-    is_metaworld_task,  # noqa: E402
-    metaworld_task_name,
-)
+from torchrl_r2.envs.metaworld import MetaWorldEnv, is_metaworld_task, metaworld_task_name  # noqa: E402
 from torchrl_r2.training.eval import episode_success, first_episode_mask  # noqa: E402
 
 

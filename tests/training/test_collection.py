@@ -32,10 +32,7 @@ pytest.importorskip("dm_control")
 
 from run_configs import train_config  # noqa: E402
 from test_kill import _replayed_transitions, _row_prints, _transition_prints  # noqa: E402
-from torchrl_r2 import (
-    R2DreamerConfig,  # noqa: E402
-    make_agent,  # noqa: E402
-)
+from torchrl_r2 import R2DreamerConfig, make_agent  # noqa: E402
 from torchrl_r2.training import RunConfig, RunEnvSettings, TrainSettings  # noqa: E402
 from torchrl_r2.training import trainer as trainer_module  # noqa: E402
 from torchrl_r2.training.collection import (  # noqa: E402
@@ -258,7 +255,9 @@ def failing_env(*args):
 
 collection.make_batched_env = failing_env  # pickled by reference: the forked worker has it
 model = R2DreamerConfig(size="tiny")
-train = RunConfig(env=RunEnvSettings(task="cartpole_balance", from_pixels=False, num_envs=1), train=TrainSettings(collection="async"))
+train = RunConfig(
+    env=RunEnvSettings(task="cartpole_balance", from_pixels=False, num_envs=1), train=TrainSettings(collection="async")
+)
 agent = make_agent(model, observation_shape=(5,), action_dim=1)
 collection.TrainingCollection(model, train, agent.policy, lambda: 0)
 """

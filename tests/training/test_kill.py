@@ -3,8 +3,9 @@
 Each segment is a child process running ``Trainer.run`` (resumed from the run
 directory after the first). The child writes a journal of every collector batch
 before its frame rows enter the replay buffer: the transitions (env, action,
-reward, episode) and the rows made of them, with their storage position. The parent kills the child with SIGKILL, either at a random
-moment (mostly updates and collection) or inside ``save_checkpoint``. For the
+reward, episode) and the rows made of them, with their storage position. The
+parent kills the child with SIGKILL, either at a random moment (mostly updates
+and collection) or inside ``save_checkpoint``. For the
 second kind, the child pauses after each step of the write and the kill lands in
 one of those pauses (cycling through all the steps). After each kill the parent
 loads the latest checkpoint and checks:

@@ -292,8 +292,8 @@ def read_run_curve(
         >>> import tempfile
         >>> from pathlib import Path
         >>> run = Path(tempfile.mkdtemp())
-        >>> _ = (run / "config.json").write_text('{"model": {"method": {"name": "r2dreamer"}}, "env": {"task": "hopper"}, '
-        ...                                      '"seed": 3}')
+        >>> _ = (run / "config.json").write_text('{"model": {"method": {"name": "r2dreamer"}}, '
+        ...                                      '"env": {"task": "hopper"}, "seed": 3}')
         >>> _ = (run / "eval.jsonl").write_text('{"frames": 0, "return_mean": 1.5}\\n')
         >>> curve = read_run_curve(run, labels={"r2dreamer": "R2-Dreamer"})
         >>> curve.method, curve.task, curve.seed, curve.values.tolist()

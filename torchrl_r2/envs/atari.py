@@ -324,7 +324,8 @@ class AtariSettings(EnvSettings):
 
 
 def build_atari(task: str, settings: AtariSettings) -> TransformedEnv:
-    """The :data:`ATARI` entry's builder: an Atari game as the R2-Dreamer reference builds it (r2dreamer-reference.md §5.4).
+    """The :data:`ATARI` entry's builder: an Atari game as the R2-Dreamer reference builds it
+    (r2dreamer-reference.md §5.4).
 
     :class:`AtariEnv` (action repeat 4 with a max-pool over the last two frames,
     64x64 RGB, up to 30 no-ops, no sticky actions, the minimal action set, lives

@@ -280,7 +280,8 @@ class CrafterEnv(ActionRepeatEnv):
 
 
 def build_crafter(task: str, settings: EnvSettings) -> TransformedEnv:
-    """The :data:`CRAFTER` entry's builder: a Crafter task as the R2-Dreamer reference builds it (r2dreamer-reference.md §5.4).
+    """The :data:`CRAFTER` entry's builder: a Crafter task as the R2-Dreamer reference builds it
+    (r2dreamer-reference.md §5.4).
 
     :class:`CrafterEnv` (``reward`` from the task name) with an
     :class:`~torchrl.envs.InitTracker`. Its actions are indices;

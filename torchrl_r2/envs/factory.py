@@ -12,7 +12,8 @@ __all__ = ["make_env"]
 
 
 def make_env(task: str, settings: EnvSettings | None = None, **fields) -> EnvBase:
-    """Builds ``task`` with the suite that claims it (:func:`~torchrl_r2.envs.suite_of`, :meth:`~torchrl_r2.envs.Suite.make`).
+    """Builds ``task`` with the suite that claims it (:func:`~torchrl_r2.envs.suite_of`,
+    :meth:`~torchrl_r2.envs.Suite.make`).
 
     The one entry point of every suite: there is no builder per suite to call. Every
     suite gives the same keys (``"pixels"`` uint8 ``(3, H, W)`` or ``"observation"``,

@@ -251,7 +251,8 @@ class MemoryMazeEnv(ActionRepeatEnv):
 
 
 def build_memory_maze(task: str, settings: EnvSettings) -> TransformedEnv:
-    """The :data:`MEMORY_MAZE` entry's builder: a Memory Maze task as the R2-Dreamer authors' code builds it (r2dreamer-reference.md §5.4).
+    """The :data:`MEMORY_MAZE` entry's builder: a Memory Maze task as the R2-Dreamer authors' code builds it
+    (r2dreamer-reference.md §5.4).
 
     ``memory_maze.tasks.<task>(seed=seed)`` (the dm_env task behind gym's
     ``MemoryMaze-<size>-v0``) in :class:`MemoryMazeEnv` and an

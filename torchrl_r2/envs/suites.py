@@ -193,10 +193,11 @@ class Suite:
             >>> from torchrl_r2.envs import SUITES
             >>> SUITES["atari"].settings_from("atari_pong", {"noop_max": 0}).noop_max
             0
-            >>> SUITES["crafter"].settings_from("crafter_reward", {"camera_id": 1})
+            >>> SUITES["crafter"].settings_from("crafter_reward", {"camera_id": 1})  # doctest: +NORMALIZE_WHITESPACE
             Traceback (most recent call last):
             ...
-            TypeError: Crafter ('crafter_reward') has no env setting 'camera_id'; its settings are ['from_pixels', 'image_size', 'action_repeat', 'time_limit', 'seed', 'device', 'shadow_size'].
+            TypeError: Crafter ('crafter_reward') has no env setting 'camera_id'; its settings are ['from_pixels',
+                'image_size', 'action_repeat', 'time_limit', 'seed', 'device', 'shadow_size'].
         """
         names = [item.name for item in dataclasses.fields(self.settings)]
         unknown = sorted(set(fields) - set(names))
@@ -357,7 +358,8 @@ def ensure_registered(suite: Suite) -> Suite:
 
 
 def register_suite(suite: Suite, *, replace: bool = False) -> Suite:
-    """Add ``suite`` to :data:`SUITES` under ``suite.name`` and return it (:meth:`~torchrl_r2.registry.Registry.register`).
+    """Add ``suite`` to :data:`SUITES` under ``suite.name`` and return it
+    (:meth:`~torchrl_r2.registry.Registry.register`).
 
     Raises:
         TypeError: ``suite`` is not a :class:`Suite`, or ``build`` / ``accepts`` / a metric is not callable.

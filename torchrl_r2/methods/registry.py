@@ -171,7 +171,8 @@ def _is_settings_class(settings: object) -> bool:
 def _check_method(method: RepresentationMethod, registry: Registry[RepresentationMethod]) -> None:
     if not _is_settings_class(method.settings):
         raise TypeError(
-            f"a RepresentationMethod's settings must be a dataclass subclassing MethodSettings, got {method.settings!r}."
+            "a RepresentationMethod's settings must be a dataclass subclassing MethodSettings, "
+            f"got {method.settings!r}."
         )
     if not method.name:
         raise ValueError(

@@ -384,8 +384,10 @@ class R2RSSMRollout(RSSMRolloutHooks):
             >>> out = rollout.posterior_step(
             ...     torch.zeros(n, nets.state_dim), torch.zeros(n, nets.belief_dim), torch.ones(n, 1),
             ...     block_gru_action_features(prior.rnn, torch.zeros(n, 1)), torch.zeros(n, hidden), noise)
-            >>> out[2].shape == (n, posterior.num_categoricals, posterior.num_classes), out[3].shape == (n, nets.state_dim)
-            (True, True)
+            >>> out[2].shape == (n, posterior.num_categoricals, posterior.num_classes)
+            True
+            >>> out[3].shape == (n, nets.state_dim)
+            True
         """
         prior, posterior = self.rssm_prior.module, self.rssm_posterior.module
         # A product, not TorchRL's ``where``: the same values for finite states (one kernel less backward)

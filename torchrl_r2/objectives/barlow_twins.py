@@ -187,8 +187,9 @@ class BarlowTwinsWorldModelLoss(DecoderFreeWorldModelLoss):
         >>> world_model = make_world_model(cfg, action_dim=2)
         >>> loss = BarlowTwinsWorldModelLoss(world_model)
         >>> losses, posterior = loss(make_sample(cfg, action_dim=2, batch=2, length=4))
-        >>> sorted(k for k in losses.keys() if k.startswith("loss_"))
-        ['loss_model_barlow', 'loss_model_continue', 'loss_model_dynamic', 'loss_model_representation', 'loss_model_reward']
+        >>> sorted(k for k in losses.keys() if k.startswith("loss_"))  # doctest: +NORMALIZE_WHITESPACE
+        ['loss_model_barlow', 'loss_model_continue', 'loss_model_dynamic', 'loss_model_representation',
+            'loss_model_reward']
         >>> losses["loss_model_barlow"].shape, posterior["next", "projection"].shape
         (torch.Size([1]), torch.Size([2, 4, 512]))
     """

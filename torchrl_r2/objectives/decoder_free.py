@@ -149,10 +149,12 @@ class DecoderFreeWorldModelLoss(AcceptedKeysMixin, LossModule):
         >>> loss = BarlowTwinsWorldModelLoss.with_torchrl_defaults(None)
         >>> loss.kl_mode, float(loss.lambda_continue), loss.detach_output, loss.out_keys
         ('balanced', 0.0, True, ['loss_model_barlow', 'loss_model_reward', 'loss_model_kl'])
-        >>> BarlowTwinsWorldModelLoss(None, reco_loss="l1")
+        >>> BarlowTwinsWorldModelLoss(None, reco_loss="l1")  # doctest: +NORMALIZE_WHITESPACE
         Traceback (most recent call last):
         ...
-        ValueError: BarlowTwinsWorldModelLoss: reco_loss='l1' configures the reconstruction term of TorchRL's DreamerV3ModelLoss, and this loss has no decoder (its representation term is loss_model_barlow): drop it, or use ReconstructionWorldModelLoss.
+        ValueError: BarlowTwinsWorldModelLoss: reco_loss='l1' configures the reconstruction term of TorchRL's
+            DreamerV3ModelLoss, and this loss has no decoder (its representation term is loss_model_barlow): drop it, or
+            use ReconstructionWorldModelLoss.
     """
 
     @dataclass

@@ -61,6 +61,19 @@ def _scores(x: torch.Tensor, prototypes: torch.Tensor) -> torch.Tensor:
         return F.normalize(x.float(), dim=-1) @ prototypes.float().T
 
 
+def _check_parts(world_model: nn.Module, encoder: nn.Module, heads: nn.Module) -> None:
+    """``heads`` is a :class:`PrototypeHeads` and ``encoder`` a module of ``world_model`` with parameters."""
+    if not isinstance(heads, PrototypeHeads):
+        raise TypeError(f"heads must be a PrototypeHeads, got {type(heads).__name__}.")
+    world_params = {id(p) for p in world_model.parameters()}
+    encoder_params = list(encoder.parameters())
+    if not encoder_params or any(id(p) not in world_params for p in encoder_params):
+        raise ValueError(
+            "encoder must be the image encoder inside world_model (with parameters): the "
+            "EMA target follows it, and the views run through the world model."
+        )
+
+
 class DreamerProWorldModelLoss(DecoderFreeWorldModelLoss):
     """DreamerPro world-model loss: SwAV prototypes, a temporal term and an EMA target encoder.
 
@@ -196,15 +209,7 @@ class DreamerProWorldModelLoss(DecoderFreeWorldModelLoss):
             shift=shift,
             warm_up=warm_up,
         )
-        if not isinstance(heads, PrototypeHeads):
-            raise TypeError(f"heads must be a PrototypeHeads, got {type(heads).__name__}.")
-        world_params = {id(p) for p in world_model.parameters()}
-        encoder_params = list(encoder.parameters())
-        if not encoder_params or any(id(p) not in world_params for p in encoder_params):
-            raise ValueError(
-                "encoder must be the image encoder inside world_model (with parameters): the "
-                "EMA target follows it, and the views run through the world model."
-            )
+        _check_parts(world_model, encoder, heads)
         self.heads = heads
         register_coefficients(
             self,

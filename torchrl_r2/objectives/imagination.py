@@ -207,7 +207,8 @@ class ImaginationActorLoss(AcceptedKeysMixin, DreamerV3ActorLoss):
             >>> from torchrl_r2 import R2DreamerConfig, make_agent
             >>> agent = make_agent(R2DreamerConfig(size="tiny"), action_dim=2)
             >>> loss, nets = agent.loss_module.actor_loss, agent.nets
-            >>> action, state, belief = loss.imagine_step(torch.zeros(3, nets.state_dim), torch.zeros(3, nets.belief_dim))
+            >>> action, state, belief = loss.imagine_step(torch.zeros(3, nets.state_dim),
+            ...                                           torch.zeros(3, nets.belief_dim))
             >>> action.shape, state.shape == (3, nets.state_dim)
             (torch.Size([3, 2]), True)
         """

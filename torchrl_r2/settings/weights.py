@@ -108,10 +108,12 @@ class WorldModelWeights:
         Examples:
             >>> WorldModelWeights.merged(None, {"free_bits": 0.5, "unimix": 0.01}, owner="MyLoss").kl_unimix
             0.01
-            >>> WorldModelWeights.merged(None, {"lambda_rewrd": 1.0}, owner="MyLoss")
+            >>> WorldModelWeights.merged(None, {"lambda_rewrd": 1.0}, owner="MyLoss")  # doctest: +NORMALIZE_WHITESPACE
             Traceback (most recent call last):
             ...
-            TypeError: MyLoss got unknown keyword arguments ['lambda_rewrd']; the world-model weights are ['lambda_reward', 'lambda_continue', 'lambda_dynamic', 'lambda_representation', 'free_bits', 'kl_unimix', 'unimix'].
+            TypeError: MyLoss got unknown keyword arguments ['lambda_rewrd']; the world-model weights are
+                ['lambda_reward', 'lambda_continue', 'lambda_dynamic', 'lambda_representation', 'free_bits',
+                'kl_unimix', 'unimix'].
         """
         names = [field.name for field in dataclasses.fields(cls)]
         unknown = sorted(set(overrides) - set(names) - set(cls.TORCHRL_NAMES))
@@ -194,10 +196,12 @@ def check_loss_weights(entries: Iterable[str], table: Mapping[str, float], *, ow
 
     Examples:
         >>> check_loss_weights(["loss_a", "loss_b", "grad_norm"], {"loss_a": 1.0, "loss_b": 0.5}, owner="update")
-        >>> check_loss_weights(["loss_a"], {"loss_a": 1.0, "loss_c": 2.0}, owner="update")
+        >>> check_loss_weights(["loss_a"], {"loss_a": 1.0, "loss_c": 2.0},
+        ...                    owner="update")  # doctest: +NORMALIZE_WHITESPACE
         Traceback (most recent call last):
         ...
-        ValueError: update: every loss_* entry needs exactly one weight in the loss-weight table; weights without a term: ['loss_c'].
+        ValueError: update: every loss_* entry needs exactly one weight in the loss-weight table; weights without a
+            term: ['loss_c'].
     """
     losses = {entry for entry in entries if isinstance(entry, str) and entry.startswith("loss_")}
     missing, unused = sorted(losses - set(table)), sorted(set(table) - losses)

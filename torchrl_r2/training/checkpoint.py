@@ -131,10 +131,11 @@ def check_plain(value, where: str = "state") -> None:
         >>> import torch
         >>> check_plain({"weights": torch.ones(2), "counters": {"frames": 10}, "name": "run"})
         >>> import numpy as np
-        >>> check_plain({"history": [{"return": np.float64(1.5)}]})
+        >>> check_plain({"history": [{"return": np.float64(1.5)}]})  # doctest: +NORMALIZE_WHITESPACE
         Traceback (most recent call last):
         ...
-        TypeError: state['history'][0]['return'] is a float64, not a tensor or plain data (dict, list, tuple, str, int, float, bool, None): a checkpoint holds only what loads without running code.
+        TypeError: state['history'][0]['return'] is a float64, not a tensor or plain data (dict, list, tuple, str, int,
+            float, bool, None): a checkpoint holds only what loads without running code.
     """
     # Exact types: numpy's float64 is a float, but pickles as a numpy global weights_only refuses.
     if value is None or isinstance(value, torch.Tensor) or type(value) in (str, int, float, bool):

@@ -11,8 +11,8 @@ must be ``[num_envs, t]`` (``[t]`` for a single serial env), as the frame stream
 The built-in modes are ``"sync"`` (TorchRL's ``Collector`` in the learner's process: collect,
 then train, in turn) and ``"async"`` (an ``AsyncCollector``, which collects the next batch in
 its own process while the learner trains; that process renders with one Mesa llvmpipe thread,
-:class:`OneRenderThread`, so that its frames do not preempt the learner). :func:`register_collection_mode` adds one; the run
-config accepts every registered name.
+:class:`OneRenderThread`, so that its frames do not preempt the learner).
+:func:`register_collection_mode` adds one; the run config accepts every registered name.
 
 Starting the ``async`` collector never hangs and never hides why it failed. Everything its
 process needs is pickled into it (TorchRL's spawn start method), so the policy and the env

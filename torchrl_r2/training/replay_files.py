@@ -144,7 +144,10 @@ def _link_previous(buffer, previous, directory: Path, first: int) -> tuple[list,
 
 
 def _check_same_rows(buffer, path: Path, start: int, row: int) -> None:
-    """Row ``row`` of the file at ``path`` (whose rows begin at ``start``) is the buffer's, written-back latents aside."""
+    """Row ``row`` of the file at ``path`` (whose rows begin at ``start``) is the buffer's.
+
+    The latents that training writes back may differ.
+    """
     saved = _load_rows(path)[row - start]
     stored = stored_rows(buffer)[row % _capacity(buffer)]
     for key in stored.keys(include_nested=True, leaves_only=True):

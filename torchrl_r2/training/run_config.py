@@ -243,10 +243,11 @@ def check_compatible(model: R2DreamerConfig, train: RunConfig) -> None:
         >>> from torchrl_r2 import R2DreamerConfig
         >>> from torchrl_r2.training import RunEnvSettings
         >>> run = RunConfig(env=RunEnvSettings(task="cartpole_balance", from_pixels=False))
-        >>> check_compatible(R2DreamerConfig(method="dreamerpro"), run)
+        >>> check_compatible(R2DreamerConfig(method="dreamerpro"), run)  # doctest: +NORMALIZE_WHITESPACE
         Traceback (most recent call last):
         ...
-        ValueError: model.method='dreamerpro' (DreamerPro) augments images and needs pixel observations; got env.from_pixels=False.
+        ValueError: model.method='dreamerpro' (DreamerPro) augments images and needs pixel observations; got
+            env.from_pixels=False.
     """
     method = get_method(model.method.name)
     if method.pixels_only and not train.env.from_pixels:

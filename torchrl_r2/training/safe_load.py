@@ -146,10 +146,11 @@ def check_format(data: Any, path: str | Path, *, kind: str, formats: range, what
         ...              formats=range(1, 2), what="a policy file")
         1
         >>> check_format({"kind": "torchrl_r2.policy", "format": 7}, "p.pt", kind="torchrl_r2.policy",
-        ...              formats=range(1, 2), what="a policy file")
+        ...              formats=range(1, 2), what="a policy file")  # doctest: +NORMALIZE_WHITESPACE
         Traceback (most recent call last):
         ...
-        torchrl_r2.training.safe_load.ArtefactError: p.pt: format 7 is newer than this torchrl-r2 reads (formats 1 to 1 of a policy file); upgrade torchrl-r2 to load it.
+        torchrl_r2.training.safe_load.ArtefactError: p.pt: format 7 is newer than this torchrl-r2 reads (formats 1 to 1
+            of a policy file); upgrade torchrl-r2 to load it.
     """
     found = data.get("kind") if isinstance(data, Mapping) else None
     if found != kind:
@@ -187,10 +188,12 @@ def check_tensors(saved: Any, expected: Any, path: str | Path, where: str = "") 
         >>> import torch
         >>> model = torch.nn.Linear(2, 3)
         >>> check_tensors(model.state_dict(), model.state_dict(), "state.pt")
-        >>> check_tensors({"weight": torch.zeros(3, 4), "bias": torch.zeros(3)}, model.state_dict(), "state.pt")
+        >>> check_tensors({"weight": torch.zeros(3, 4), "bias": torch.zeros(3)}, model.state_dict(),
+        ...               "state.pt")  # doctest: +NORMALIZE_WHITESPACE
         Traceback (most recent call last):
         ...
-        torchrl_r2.training.safe_load.ArtefactError: state.pt: 'weight' is float32 (3, 4); the model expects float32 (3, 2).
+        torchrl_r2.training.safe_load.ArtefactError: state.pt: 'weight' is float32 (3, 4); the model
+            expects float32 (3, 2).
     """
     if isinstance(expected, torch.Tensor):
         if not isinstance(saved, torch.Tensor):

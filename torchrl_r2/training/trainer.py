@@ -295,7 +295,8 @@ class Trainer:
 
         Returns:
             ``{"frames", "updates", "episodes", "final_eval_return", "wall_seconds",
-            "final_eval", "resolved"}`` (``"resolved"``: :attr:`resolved`), plus ``"final_eval_success_rate"`` on Meta-World
+            "final_eval", "resolved"}`` (``"resolved"``: :attr:`resolved`), plus
+            ``"final_eval_success_rate"`` on Meta-World
             (``"final_eval_crafter_score"`` and ``"final_eval_achievement_<name>_rate"``
             on Crafter) and ``"random_baseline"`` when it is on. ``"final_eval"`` and
             ``"random_baseline"`` are ``{"seed", "episodes", "return_mean",
@@ -303,8 +304,6 @@ class Trainer:
             ``seed + i``; sample std, ``ddof=1``; ``stderr = std / sqrt(episodes)``),
             plus ``"success_rate"`` on Meta-World (the rates and ``"crafter_score"`` on Crafter).
         """
-        from tqdm import tqdm
-
         config, counters, schedules = self.config, self.counters, self.counters.schedules
         start = time.perf_counter()
         last = LogMark(start, counters.frames, counters.updates)
@@ -313,14 +312,7 @@ class Trainer:
         self._episode_return = episode_return = torch.zeros(config.env.num_envs)
         metrics: TensorDictBase | None = None
         train_returns: list[float] = []
-        progress = tqdm(
-            total=config.train.steps,
-            initial=counters.frames,
-            unit="frame",
-            disable=not config.progress,
-            dynamic_ncols=True,
-            desc=config.env.task,
-        )
+        progress = self._progress_bar()
         collection = None
         if config.eval.random_baseline:  # it does not depend on the agent: computed while the run trains
             self.evaluator.start_random_baseline()
@@ -367,6 +359,20 @@ class Trainer:
             progress.close()
             self.evaluator.close()
         return self._finish(start)
+
+    def _progress_bar(self):
+        """The run's tqdm bar over frames, from the frames done so far (off with ``progress=False``)."""
+        from tqdm import tqdm
+
+        config = self.config
+        return tqdm(
+            total=config.train.steps,
+            initial=self.counters.frames,
+            unit="frame",
+            disable=not config.progress,
+            dynamic_ncols=True,
+            desc=config.env.task,
+        )
 
     def store(self, data: TensorDictBase) -> TensorDictBase:
         """Count a collector batch and write its frame rows into replay; return it as ``(N, t)``.

@@ -7,7 +7,8 @@ One concept per module:
 - :mod:`~torchrl_r2.training.eval.random_policy`: :class:`UniformRandomPolicy`;
 - :mod:`~torchrl_r2.training.eval.baseline`: the run's random baseline, in a process of its own while it trains
   (:class:`RandomBaselineProcess`, :func:`random_baseline_result`);
-- :mod:`~torchrl_r2.training.eval.statistics`: :func:`return_statistics`, the test against random (:func:`verdict`) and :func:`final_return_line`;
+- :mod:`~torchrl_r2.training.eval.statistics`: :func:`return_statistics`, the test against random
+  (:func:`verdict`) and :func:`final_return_line`;
 - :mod:`~torchrl_r2.training.eval.curve`: :func:`save_curve`;
 - :mod:`~torchrl_r2.training.eval.video`: :func:`save_video`;
 - :mod:`~torchrl_r2.training.eval.evaluator`: the :class:`Evaluator` of a Trainer (schedule, records, summary);
