@@ -4,10 +4,12 @@
 # segments, one env, action repeat 4, train ratio 64, lr 3e-4 with a 50-update warm-up, a 512
 # shadow map, collection in its own process, precision chosen by the machine, regional
 # compilation) for 60k frames: 3,745 updates, 24.4 minutes of a
-# 2-core AMD EPYC Zen 3 in float32 (loaded; about 50 on a Zen 1, derived). It ends with 10 evaluation episodes and the random policy on the
-# same seeds ("final return A +- s (n) vs random B +- s (n)"); the check passes when the final
-# return is at least 3 standard errors above random's. Measured: benchmarks/RESULTS.md,
-# "Learning checks".
+# 2-core AMD EPYC Zen 3 in float32 (loaded; about 50 on a Zen 1, derived): twice the main job's
+# updates. It ends like the main job, with 10 evaluation episodes against 100 random-policy
+# episodes and the line "learned: ..." or "not above random yet: ..."; the check passes when the
+# final return is above random's mean by more than 3 of its standard errors. Measured:
+# benchmarks/RESULTS.md, "Learning checks" and "How many updates the main job needs" (4 of 4
+# seeds at 60k frames).
 defaults:
   - cpu_pixels
 env:
