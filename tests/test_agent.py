@@ -339,17 +339,17 @@ class TestDiscreteActions:
 
 
 class TestParameterCounts:
-    """Counts at the paper's 12M size with walker's A = 6 (r2dreamer-reference.md section 1.1)."""
+    """Counts at the paper's 12M size with walker's A = 6, as the authors' ``Dreamer`` prints them."""
 
     @pytest.mark.parametrize(
         ("method", "total"),
         [
             ("r2dreamer", 11_843_595),
             ("dreamer", 10_494_158),
-            # Same projector as R2-Dreamer (reference section 1.6).
+            # Same projector as R2-Dreamer (the authors' networks.Projector).
             ("infonce", 11_843_595),
             # No projector; 2500 x 32 prototypes, Linear(1024, 32) and Linear(2560, 32) with
-            # biases (section 2.6): 11,843,595 - 2,621,440 + 194,752. The reference's printed
+            # biases (the authors' model.dreamer_pro settings): 11,843,595 - 2,621,440 + 194,752. The reference's printed
             # total also counts its frozen EMA encoder and projection (+253,216).
             ("dreamerpro", 9_416_907),
         ],

@@ -5,7 +5,8 @@
 - A slice that crosses an episode boundary gives, after the reset, the posterior of a
   slice that starts there.
 - The replay critic at a boundary: lambda-returns cut at ``is_last``, weights
-  ``1 - is_last`` (r2dreamer-reference.md, sections 2.8 and 2.11).
+  ``1 - is_last`` (the authors' ``dreamer.py``: ``_lambda_return`` and the replay critic
+  loss in ``_cal_grad``).
 
 The categorical samples are made deterministic (unimix 0 and posterior logits whose class
 0 leads by more than the whole range of the sampling noise), so that two computations can
@@ -154,7 +155,7 @@ def test_replay_critic_at_a_boundary_follows_the_reference(nets):
     horizon, lmbda = 333.0, 0.95
     ours = loss.replay_value_loss(sample.unsqueeze(0), horizon=horizon, lmbda=lmbda)["loss_replay_value"]
 
-    # The reference (sections 2.8 and 2.11), written out: R_{T-1} = boot_{T-1}, and for k < T-1
+    # The authors' _lambda_return and replay critic loss, written out: R_{T-1} = boot_{T-1}, and for k < T-1
     # R_k = r_{k+1} + (1 - term_{k+1}) g [(1 - c_{k+1}) boot_{k+1} + c_{k+1} R_{k+1}], c = (1 - last) lambda.
     gamma = 1 - 1 / horizon
     reward = batch["next", "reward"].reshape(-1).double()

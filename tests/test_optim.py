@@ -1,4 +1,4 @@
-"""LaProp + AGC + warm-up against its description (r2dreamer-reference.md 3.1), in float64."""
+"""LaProp + AGC + warm-up against the maths of the ``torchrl_r2.optim`` docstring, in float64."""
 from __future__ import annotations
 
 import copy

@@ -68,7 +68,7 @@ class ModelSize:
     blocks: int = 8
 
 
-#: The reference's sizes (r2dreamer-reference.md section 1.1) plus a CPU "tiny".
+#: The authors' sizes (their ``configs/model/size*.yaml``) plus a CPU "tiny".
 MODEL_SIZES: dict[str, ModelSize] = {
     "tiny": ModelSize(deter=256, hidden=64, classes=8, stoch=16, cnn_depth=8, units=64),
     "12M": ModelSize(deter=2048, hidden=256, classes=16, cnn_depth=16, units=256),

@@ -11,7 +11,7 @@ default (``R2DreamerConfig.optimizer="laprop"``; ``"torchrl"`` keeps TorchRL's):
   learning rate itself. Both agree while ``lr`` is constant and differ during the
   warm-up, where LaProp's correction stays exact.
 
-The maths (r2dreamer-reference.md section 3.1), per parameter tensor at update ``t``:
+The maths (the authors' ``optim/laprop.py`` and ``optim/agc.py``), per parameter tensor at update ``t``:
 
 .. code-block:: text
 

@@ -211,7 +211,7 @@ class TestMakeDmcEnv:
         assert isinstance(DMC_TASKS, tuple)
         assert len(DMC_TASKS) == len(set(DMC_TASKS)) == 20
         for task in DMC_TASKS:
-            # the reference's rule (r2dreamer-reference.md §5.1)
+            # the rule of the authors' envs/dmc.py
             tokens = task.split("_")
             cut = -2 if "sparse" in task or "finger_turn" in task else -1
             assert split_dmc_task(task) == ("_".join(tokens[:cut]), "_".join(tokens[cut:]))

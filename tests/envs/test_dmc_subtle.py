@@ -24,7 +24,7 @@ from torchrl_r2.envs import (  # noqa: E402
 )
 from torchrl_r2.envs.dmc import DMCEnv, split_dmc_task  # noqa: E402
 
-# The unmodified suite task of each subtle task (r2dreamer-reference.md §5.2).
+# The unmodified suite task of each subtle task (the authors' envs/dmc_subtle.py).
 BASE_TASKS = {
     "ball_in_cup_catch_subtle": ("ball_in_cup", "catch"),
     "cartpole_swingup_subtle": ("cartpole", "swingup"),
@@ -239,7 +239,7 @@ class TestMakeDmcEnvSubtle:
         "task", ["reacher_subtle", pytest.param("finger_turn_subtle", marks=pytest.mark.slow)]
     )
     def test_target_shows_fewer_pixels(self, task):
-        # pixels that change when the target is made transparent (env-matrix.md §3)
+        # pixels that change when the target is made transparent
         def target_pixels(physics, kind: str) -> int:
             rgba = getattr(physics.model, f"{kind}_rgba")
             index = physics.model.name2id("target", kind)

@@ -1,7 +1,7 @@
 """Atari 100k games on the Arcade Learning Environment, with the R2-Dreamer authors' settings.
 
 R2-Dreamer runs the 26 Atari 100k games (``env=atari100k``) through
-``ale_py.ALEInterface`` directly (r2dreamer-reference.md §5.4), with DreamerV3's
+``ale_py.ALEInterface`` directly (the authors' ``envs/atari.py``), with DreamerV3's
 settings: an action repeat of 4 with a max-pool over the screens of the last two
 frames of each repeat, 64x64 RGB frames resized with PIL's bilinear filter, up to 30
 no-op frames at each reset, no sticky actions, the minimal action set, lives unused
@@ -301,7 +301,7 @@ class AtariSettings(EnvSettings):
 
 
 def build_atari(task: str, settings: AtariSettings) -> TransformedEnv:
-    """The :data:`ATARI` entry's builder: an Atari game as the R2-Dreamer reference builds it (r2dreamer-reference.md §5.4).
+    """The :data:`ATARI` entry's builder: an Atari game as the R2-Dreamer authors' ``envs/atari.py`` builds it.
 
     :class:`AtariEnv` (action repeat 4 with a max-pool over the last two frames,
     64x64 RGB, up to 30 no-ops, no sticky actions, the minimal action set, lives

@@ -2,13 +2,13 @@
 
 R2-Dreamer (and DreamerV3) act with an action repeat: each agent step applies the
 same action to the simulator ``action_repeat`` times, sums the rewards and looks
-at one frame (r2dreamer-reference.md §5). :class:`ActionRepeatEnv` is that loop,
+at one frame (the authors' ``envs/`` wrappers). :class:`ActionRepeatEnv` is that loop,
 written once: a suite's env (:class:`~torchrl_r2.envs.dmc.DMCEnv`,
 :class:`~torchrl_r2.envs.metaworld.MetaWorldEnv`) only says how to reset the
 simulator, how to apply one frame's action, and how to observe. Rendering happens
 once per agent step, after the loop, never on the frames in between; that is what
 makes these envs about twice as fast as a frame skip above a pixel wrapper
-(env-matrix.md §4).
+(``benchmarks/RESULTS.md``, environment throughput).
 """
 from __future__ import annotations
 

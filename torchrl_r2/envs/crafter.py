@@ -4,7 +4,7 @@ The reference builds ``crafter.Env(size=(64, 64), reward=True, seed=seed)``, act
 with ``action_repeat=1`` and cuts episodes at 1000 steps with a ``TimeLimit``
 wrapper, although Crafter's own episodes last 10000 steps; an episode is terminal
 when ``info["discount"] == 0`` (the player died); achievements are logged per episode
-(r2dreamer-reference.md §5.4). :class:`CrafterEnv` is that env on the shared
+(the authors' ``envs/crafter.py`` and ``configs/env/crafter.yaml``). :class:`CrafterEnv` is that env on the shared
 :class:`~torchrl_r2.envs.base.ActionRepeatEnv` loop: 64x64 uint8 frames (Crafter's
 own observation, transposed to CHW), 17 ``Categorical`` actions (which
 :func:`~torchrl_r2.envs.make_env` turns into one-hot ones), and one bool flag per
@@ -279,7 +279,7 @@ class CrafterEnv(ActionRepeatEnv):
 
 
 def build_crafter(task: str, settings: EnvSettings) -> TransformedEnv:
-    """The :data:`CRAFTER` entry's builder: a Crafter task as the R2-Dreamer reference builds it (r2dreamer-reference.md §5.4).
+    """The :data:`CRAFTER` entry's builder: a Crafter task as the R2-Dreamer authors' ``envs/crafter.py`` builds it.
 
     :class:`CrafterEnv` (``reward`` from the task name) with an
     :class:`~torchrl.envs.InitTracker`. Its actions are indices;

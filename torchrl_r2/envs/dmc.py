@@ -1,20 +1,21 @@
 """DeepMind Control Suite environments with the action repeat below the renderer.
 
 R2-Dreamer (and DreamerV3) act on DMC with ``action_repeat=2`` and one 64x64 frame
-per agent step (reference ``envs/dmc.py``; r2dreamer-reference.md §5.1).
+per agent step (the authors' ``envs/dmc.py`` and ``configs/env/dmc_vision.yaml``).
 
 Why not TorchRL's ``DMControlWrapper(frame_skip=2, from_pixels=True)``: its frame
 skip calls dm_control's pixel wrapper once per sub-step, so it renders (and throws
 away) a frame on every physics step. Rendering is the whole cost on CPU (walker: about
 20 frames/s, physics about 2,000 steps/s), which gives 0.48x the raw dm_control loop
-(env-matrix.md §4). :class:`DMCEnv` steps the ``control.Environment`` ``action_repeat``
+(``benchmarks/RESULTS.md``, environment throughput). :class:`DMCEnv` steps the ``control.Environment`` ``action_repeat``
 times, sums the rewards, and renders once. It also emits the project's format
 directly (uint8 ``(3, H, W)`` pixels, float32 reward/observation, actions in
 ``[-1, 1]``) without a chain of dtype/permute transforms. The throughput against the
 raw loop is measured by ``benchmarks/bench_env.py``.
 
 dm_control is imported lazily: import torchrl/tensordict before dm_control in every
-process (the other order segfaults under ``MUJOCO_GL=egl``, env-matrix.md, failure 4).
+process (the other order segfaults under ``MUJOCO_GL=egl``: docs/training.md, "Headless
+rendering and import order").
 
 Compatibility: dm_control 1.0.28's quadruped calls ``np.in1d``, which NumPy 2.4 removed
 (``AttributeError`` at the first observation). When it is missing, loading a quadruped
@@ -84,9 +85,10 @@ def _alias_numpy_in1d() -> None:
 def split_dmc_task(task: str) -> tuple[str, str]:
     """Splits ``"<domain>_<task>"`` into the dm_control suite's ``(domain, task)`` pair.
 
-    Matches the name against ``suite.ALL_TASKS``, which agrees with the reference's
-    rule (§5.1) on every paper task and also covers names such as
-    ``"humanoid_run_pure_state"``.
+    Matches the name against ``suite.ALL_TASKS``, which agrees with the rule of the
+    authors' ``envs/dmc.py`` (the last two words are the task when the name holds
+    ``sparse`` or ``finger_turn``, else the last word) on every paper task and also
+    covers names such as ``"humanoid_run_pure_state"``.
 
     Args:
         task (str): e.g. ``"ball_in_cup_catch"``.
@@ -313,7 +315,7 @@ class DMCSettings(EnvSettings):
 
 
 def build_dmc(task: str, settings: DMCSettings) -> TransformedEnv:
-    """The :data:`DMC` entry's builder: a dm_control suite pair, as the R2-Dreamer reference builds it (§5.1).
+    """The :data:`DMC` entry's builder: a dm_control suite pair, as the R2-Dreamer authors' ``envs/dmc.py`` builds it.
 
     ``suite.load(domain, task, task_kwargs={"random": seed})`` through :func:`dmc_env`:
     :class:`DMCEnv` (action repeat below a single render) and an

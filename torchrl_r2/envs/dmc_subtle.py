@@ -1,11 +1,11 @@
 """DMC-Subtle: five DMC tasks whose task-critical objects are scaled down.
 
-The paper's stress test for representation learning (Sec. 4.3, Appendix
+The paper's stress test for representation learning (Sec. 4.4, Appendix
 ``app:dmc_subtle_details``): the object the agent must see is shrunk to a few pixels
-of the 64x64 frame. We build each task as the reference ``envs/dmc_subtle.py`` does
-(r2dreamer-reference.md §5.2): a suite domain's XML is parsed with lxml, one size
-attribute is divided, and the ``Physics`` is compiled from the edited string (nothing
-is written to disk), or the suite task is constructed with a smaller target.
+of the 64x64 frame. We build each task as the authors' ``envs/dmc_subtle.py`` does: a
+suite domain's XML is parsed with lxml, one size attribute is divided, and the
+``Physics`` is compiled from the edited string (nothing is written to disk), or the
+suite task is constructed with a smaller target.
 
 Task, base suite task, change:
 
@@ -24,7 +24,7 @@ Everything else is the suite's: integrator, control timestep (0.02 s for ball_in
 and finger), rewards, observations and time limit (1000 control steps); the target
 sizes, time limits and control timesteps are read from the suite modules' constants
 (``reacher._SMALL_TARGET``, ``finger._HARD_TARGET_SIZE``, ...), as the reference
-does (env-matrix.md §3 checks they exist in dm_control 1.0.28 and 1.0.49). Side effects
+does (they exist in dm_control 1.0.28 and 1.0.49 alike). Side effects
 of the reference's construction, kept on purpose so that results compare with the
 paper's curves:
 
@@ -46,13 +46,15 @@ paper's curves:
 
 At 64x64 the reacher target and finger target stay visible (a few pixels); the ball,
 the pole and the point mass are mostly sub-pixel and often absent from the frame
-(env-matrix.md §3). All five render camera 0.
+(making one of them transparent changes no pixel of the frame in most states, where
+the unmodified tasks' objects cover 4 to 75 pixels). All five render camera 0.
 
 Use them through :func:`torchrl_r2.envs.make_env` (pixels or proprio, action repeat
 below one render, time limit in frames), which builds them with their own suite entry, :data:`DMC_SUBTLE` (builder
 :func:`build_dmc_subtle`); :func:`load_subtle_env` returns the raw
 ``dm_control.rl.control.Environment``. dm_control and lxml are imported lazily:
-import torchrl/tensordict first (env-matrix.md, failure 4).
+import torchrl/tensordict first (docs/training.md, "Headless rendering and import
+order").
 """
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """Memory Maze from pixels: 64x64 egocentric frames, six discrete actions, through its dm_env tasks.
 
-What the authors run (r2dreamer-reference.md §5.4): gym 0.26's
+What the authors run (their ``envs/memorymaze.py`` and ``configs/env/memorymaze.yaml``): gym 0.26's
 ``memory_maze:MemoryMaze-<9x9|11x11|13x13|15x15>-v0`` (the image-only task, seeded
 ``seed + env index``), one env, train ratio 512, the 12M model. Their config says
 ``action_repeat: 2`` and ``time_limit: 4000``, but their Memory Maze wrapper ignores
@@ -58,7 +58,7 @@ Requirements: the ``memorymaze`` extra (memory-maze 1.0.3, gym 0.26.2, dm_contro
 the legacy ``gym`` package is missing, so gym is a real dependency (importing it
 prints gym's deprecation notice on stderr). memory_maze is imported lazily: import
 torchrl/tensordict before it in every process (the other order segfaults under
-``MUJOCO_GL=egl``, env-matrix.md, failure 4).
+``MUJOCO_GL=egl``: docs/training.md, "Headless rendering and import order").
 """
 from __future__ import annotations
 
@@ -246,7 +246,7 @@ class MemoryMazeEnv(ActionRepeatEnv):
 
 
 def build_memory_maze(task: str, settings: EnvSettings) -> TransformedEnv:
-    """The :data:`MEMORY_MAZE` entry's builder: a Memory Maze task as the R2-Dreamer authors' code builds it (r2dreamer-reference.md §5.4).
+    """The :data:`MEMORY_MAZE` entry's builder: a Memory Maze task as the R2-Dreamer authors' ``envs/memorymaze.py`` builds it.
 
     ``memory_maze.tasks.<task>(seed=seed)`` (the dm_env task behind gym's
     ``MemoryMaze-<size>-v0``) in :class:`MemoryMazeEnv` and an

@@ -2,7 +2,7 @@
 
 R2-Dreamer evaluates on the 50 Meta-World MT1 tasks with ``action_repeat=2``, 64x64
 frames from the ``corner2`` camera, 500-frame episodes and the success rate as the
-metric (reference ``envs/metaworld.py``; r2dreamer-reference.md §5.3). TorchRL has no
+metric (the authors' ``envs/metaworld.py`` and ``configs/env/metaworld.yaml``). TorchRL has no
 Meta-World wrapper; :class:`MetaWorldEnv` emits the same keys and specs as
 :class:`~torchrl_r2.envs.dmc.DMCEnv` plus ``"success"``.
 
@@ -29,7 +29,7 @@ from NumPy's global RNG. Here each env draws them from its own generator, seeded
 reproducible. The positions follow the same distribution.
 
 metaworld is imported lazily: import torchrl/tensordict before it in every process
-(env-matrix.md, failure 4).
+(docs/training.md, "Headless rendering and import order").
 """
 from __future__ import annotations
 
@@ -313,7 +313,7 @@ class MetaWorldEnv(ActionRepeatEnv):
 
 
 def build_metaworld(task: str, settings: EnvSettings) -> TransformedEnv:
-    """The :data:`METAWORLD` entry's builder: a Meta-World MT1 task as the R2-Dreamer reference builds it (§5.3).
+    """The :data:`METAWORLD` entry's builder: a Meta-World MT1 task as the R2-Dreamer authors' ``envs/metaworld.py`` builds it.
 
     ``metaworld.MT1(name, seed)``, its task class with ``set_task(train_tasks[0])``,
     then object and goal positions re-drawn at every reset (the reference's

@@ -3,7 +3,8 @@
 The acting policy (``RSSMStateEstimatorV3`` + actor + a carry module) reads
 ``"state"``, ``"belief"`` and ``"previous_action"`` from the env's tensordict. No
 DreamerV3 module implements ``make_tensordict_primer()``, so the env has to prime
-these entries itself (torchrl-ecosystem.md, recurrent state plumbing).
+these entries itself (TorchRL's collectors only add a primer for modules that
+implement that method).
 """
 from __future__ import annotations
 

@@ -291,7 +291,7 @@ class DreamerV3OneHotActor(DreamerV3Actor):
     straight-through gradient (the estimator of the RSSM's latents and of the
     authors' code), the mode (one-hot of the argmax) under
     ``ExplorationType.DETERMINISTIC``, and the analytic entropy of the mixed
-    categorical (r2dreamer-reference.md §1.7).
+    categorical (the authors' ``onehot`` distribution, ``distributions.py``).
 
     Why not TorchRL's :class:`~torchrl.modules.DreamerV3DiscreteActor`: its samples
     use DreamerV3's ``one_hot + p - sg(p)`` estimator, not the authors' Gumbel one;

@@ -240,8 +240,8 @@ STRAIGHT_THROUGH: dict[str, StraightThrough] = {
 class UnimixOneHotCategorical(Distribution):
     """One-hot categorical with a uniform mixture, sampled with the Gumbel straight-through estimator.
 
-    The DreamerV3 discrete policy (the reference's ``onehot`` actor,
-    r2dreamer-reference.md §1.7): probabilities ``p = (1 - unimix) * softmax(l) +
+    The DreamerV3 discrete policy (the ``onehot`` actor distribution of the authors'
+    ``distributions.py``): probabilities ``p = (1 - unimix) * softmax(l) +
     unimix / K`` over the last dim of the raw logits ``l``. Samples are float one-hot
     vectors.
 

@@ -3,7 +3,7 @@
 DreamerPro (Deng et al., 2022) clusters augmented image embeddings on learned
 prototypes (SwAV) and asks the latent state to predict the cluster of its frame.
 The authors' R2-Dreamer code re-implements it on DreamerV3 with 2500 prototypes
-of dimension 32 (``r2dreamer-reference.md`` section 2.6).
+of dimension 32 (``model.dreamer_pro`` in its ``configs/model/_base_.yaml``).
 """
 from __future__ import annotations
 

@@ -5,7 +5,7 @@ from two randomly shifted views of each sequence: a SwAV loss between the views'
 prototype assignments and a temporal loss in which the latent state predicts the
 assignment of its own frame, with targets from an EMA copy of the encoder. This
 follows the authors' re-implementation in the R2-Dreamer code
-(``r2dreamer-reference.md`` section 2.6).
+(``rep_loss=dreamerpro`` in its ``dreamer.py``, settings ``model.dreamer_pro``).
 
 The per-update state changes of DreamerPro (EMA of the target encoder and
 projection, prototype re-normalisation, the update count that ends the prototype

@@ -3,7 +3,7 @@
 The paper's "Dreamer-InfoNCE" keeps R2-Dreamer's decoder-free world model and its
 projector ``k_t = W [z_t; h_t]`` and replaces the Barlow Twins term by InfoNCE
 (van den Oord et al., 2018) between ``k_t`` and the detached image embedding
-``e_t``, without augmentation (``r2dreamer-reference.md`` section 2.4).
+``e_t``, without augmentation (the authors' ``rep_loss=infonce`` in ``dreamer.py``).
 :class:`InfoNCESettings` holds its one setting (``R2DreamerConfig(method="infonce").method``,
 Hydra ``model/method=infonce`` and ``model.method.*``; the method's entry is
 :mod:`torchrl_r2.methods.infonce`).

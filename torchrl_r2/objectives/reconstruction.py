@@ -2,7 +2,7 @@
 
 DreamerV3 with the authors' CNN decoder: the world model of R2-Dreamer, a decoder
 in place of the projector, and a reconstruction term in place of Barlow Twins
-(``r2dreamer-reference.md`` section 2.5). It subclasses
+(the authors' ``rep_loss=dreamer``, ``ConvDecoder`` in their ``networks.py``). It subclasses
 :class:`~torchrl_r2.objectives.DecoderFreeWorldModelLoss`, so its KL, reward and
 continue terms are computed by the same code as R2-Dreamer's and the comparison of
 the two differs only in the representation term.

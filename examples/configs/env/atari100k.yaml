@@ -1,8 +1,9 @@
 # @package _global_
-# Atari 100k from pixels with the R2-Dreamer authors' settings (r2dreamer-reference.md 5.4 and 4.2): the
-# suite's own 108,000-frame episodes and action repeat 4 (env.time_limit and env.action_repeat unset), one
-# training env, 410k frames (the authors' steps=4.1e5: the benchmark's 100k agent steps = 400k frames, plus
-# 10k as for DMC's 1.01M), train ratio 128, the 200M model, 100 evaluation episodes (also at the end).
+# Atari 100k from pixels with the R2-Dreamer authors' settings (their configs/env/atari100k.yaml and
+# runs/atari.sh): the suite's own 108,000-frame episodes and action repeat 4 (env.time_limit and
+# env.action_repeat unset), one training env, 410k frames (the authors' steps=4.1e5: the benchmark's 100k
+# agent steps = 400k frames, plus 10k as for DMC's 1.01M), train ratio 128, the 200M model, 100 evaluation
+# episodes (also at the end).
 # It is GPU-sized: preset=atari100k adds device=cuda, preset=atari100k_cpu_demo is a short CPU run.
 env:
   task: atari_pong         # any of torchrl_r2.envs.ATARI100K_TASKS ("atari_<ALE ROM id>")

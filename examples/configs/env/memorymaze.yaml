@@ -1,5 +1,5 @@
 # @package _global_
-# Memory Maze from pixels with the authors' settings (r2dreamer-reference.md 5.4); the 12M model and the
+# Memory Maze from pixels with the authors' settings (their configs/env/memorymaze.yaml); the 12M model and the
 # train ratio 512 are the defaults. The suite gives one Memory Maze step per agent step (action repeat 1:
 # the authors' wrapper applies none) and 2000-step episodes (env.time_limit unset; 9x9 ends itself at
 # 1000). A frame is one Memory Maze step: the authors count 2 per step, so their 1.001e8 frames are

@@ -1,5 +1,5 @@
 # @package _global_
-# Meta-World MT1 from pixels (corner2 camera) with the reference's settings (r2dreamer-reference.md 5.3),
+# Meta-World MT1 from pixels (corner2 camera) with the authors' settings (their configs/env/metaworld.yaml),
 # which are the defaults otherwise: Meta-World's own 500-frame episodes (env.time_limit unset), action
 # repeat 2, 16 envs, 1.01M frames, 10 evaluation episodes scored by success rate, train ratio 512.
 env:

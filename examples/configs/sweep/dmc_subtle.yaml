@@ -1,5 +1,5 @@
 # @package _global_
-# The paper's DMC-Subtle grid (Sec. 4.3, r2dreamer-reference.md 5.2): the five subtle tasks
+# The paper's DMC-Subtle grid (Sec. 4.4; the authors' runs/dmc_subtle.sh): the five subtle tasks
 # (torchrl_r2.envs.DMC_SUBTLE_TASKS) x the four methods x the reference's five seeds, 100 runs at the
 # DMC vision setting (as the reference runs them), under sweeps/dmc_subtle/<task>/<method>/seed<seed>.
 # resume=auto: rerunning the command skips finished runs and continues the others.

@@ -1,5 +1,5 @@
 # @package _global_
-# The paper's DMC vision grid (r2dreamer-reference.md 5.1 and 6): its 20 tasks (torchrl_r2.envs.DMC_TASKS)
+# The paper's DMC vision grid (the authors' runs/dmc.sh): its 20 tasks (torchrl_r2.envs.DMC_TASKS)
 # x the four methods x the reference's five seeds, 400 runs of the paper setting (12M model, 1.01M
 # frames, 16 envs, on a GPU each), all under sweeps/dmc_vision/<task>/<method>/seed<seed>. Run it with
 # -m and a launcher: python examples/r2dreamer_dmc.py -m sweep=dmc_vision hydra/launcher=slurm

@@ -1,5 +1,5 @@
 # @package _global_
-# The paper's Meta-World grid (r2dreamer-reference.md 5.3): the 50 MT1 tasks of the reference's
+# The paper's Meta-World grid (its Sec. 4.3): the 50 MT1 tasks of the authors'
 # runs/metaworld.sh (torchrl_r2.envs.METAWORLD_TASKS) x the four methods x the reference's five seeds,
 # 1000 runs of the suite's setting (env=metaworld: corner2 camera, 500-frame episodes, 1.01M frames,
 # scored by success rate), under sweeps/metaworld/<task>/<method>/seed<seed>.
