@@ -30,7 +30,7 @@ PRIVATE_REFERENCES = re.compile(
     r"|torchrl[-]ecosystem"
     r"|cpu[-]timing"
     r"|[.][.]/shared"
-    r"|shared/reference"
+    r"|shared[/]reference"
 )
 
 
