@@ -1,8 +1,8 @@
 # @package _global_
-# The main job: a short real R2-Dreamer run from pixels that fits 15 minutes of 2 idle cores on
-# both CPU classes (AVX2 without native bf16: measured 7.7 min on an AMD EPYC Zen 3 and 13.7 on a
-# Zen 1; AVX-512 with bf16: about 5-7 min, derived). Why each setting
-# (measured in benchmarks/RESULTS.md, "The main job on every CPU", issue 21):
+# The main job: a short real R2-Dreamer run from pixels that learns on every seed measured (10 of
+# 10). On 2 idle cores: 9.7 min on an AMD EPYC Zen 5 (AVX-512 with bf16, measured); about 13 on a
+# Zen 3 and 25 on a Zen 1 (AVX2, float32, derived). Why each setting (measured in
+# benchmarks/RESULTS.md, "The main job on every CPU" and "How many updates the main job needs"):
 # - pixel cartpole_swingup: the DMC task a small model learns soonest from pixels;
 # - one env, action repeat 4 (PlaNet's choice for cartpole; the paper uses 2): twice the task time
 #   per rendered frame;
