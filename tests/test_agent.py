@@ -364,8 +364,8 @@ class TestParameterCounts:
             # Same projector as R2-Dreamer (the authors' networks.Projector).
             ("infonce", 11_843_595),
             # No projector; 2500 x 32 prototypes, Linear(1024, 32) and Linear(2560, 32) with
-            # biases (the authors' model.dreamer_pro settings): 11,843,595 - 2,621,440 + 194,752. The reference's printed
-            # total also counts its frozen EMA encoder and projection (+253,216).
+            # biases (the authors' model.dreamer_pro settings): 11,843,595 - 2,621,440 + 194,752.
+            # The reference's printed total also counts its frozen EMA encoder and projection (+253,216).
             ("dreamerpro", 9_416_907),
         ],
     )

@@ -10,6 +10,7 @@ names the file and line of each citation it finds.
 The patterns use character classes (``[-]``, ``[.]``) so that this file does not match them
 itself.
 """
+
 from __future__ import annotations
 
 import re
@@ -45,9 +46,7 @@ def find_references(text: str, name: str) -> list[str]:
 
 def tracked_text_files() -> dict[str, str]:
     """``{path: text}`` of every file git tracks in the checkout that reads as UTF-8 text."""
-    listing = subprocess.run(
-        ["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, check=True
-    ).stdout.decode()
+    listing = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, check=True).stdout.decode()
     files = {}
     for name in filter(None, listing.split("\0")):
         path = ROOT / name
@@ -79,9 +78,7 @@ def test_the_patterns_find_each_note():
     assert found[0] == "x.py:2: " + notes[0]
 
 
-@pytest.mark.skipif(
-    shutil.which("git") is None or not (ROOT / ".git").exists(), reason="needs a git checkout"
-)
+@pytest.mark.skipif(shutil.which("git") is None or not (ROOT / ".git").exists(), reason="needs a git checkout")
 def test_no_tracked_file_cites_a_working_note():
     files = tracked_text_files()
     assert "README.md" in files and "torchrl_r2/__init__.py" in files, sorted(files)[:20]

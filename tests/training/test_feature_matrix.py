@@ -1,7 +1,7 @@
 """Every combination of the run's independent switches runs to its summary, or fails fast: none hangs.
 
-The switches (docs/robustness.md, the table of what a run survives): ``train.collection`` (sync, async) x ``env.backend``
-(serial, parallel) x ``train.compile`` (off, regional) x ``train.mixed_precision`` (false, true) x
+The switches (docs/robustness.md, the table of what a run survives): ``train.collection`` (sync, async)
+x ``env.backend`` (serial, parallel) x ``train.compile`` (off, regional) x ``train.mixed_precision`` (false, true) x
 ``eval.background`` (false, true). The six runs below cover every pair of values of any two switches
 (a pairwise covering array: 6 runs instead of 32), each a short pixel run of the tiny model with
 TorchRL's stride-2 encoder (the cpu_demo's, whose fused norms are compiled cells under

@@ -312,7 +312,8 @@ class MetaWorldEnv(ActionRepeatEnv):
 
 
 def build_metaworld(task: str, settings: EnvSettings) -> TransformedEnv:
-    """The :data:`METAWORLD` entry's builder: a Meta-World MT1 task as the R2-Dreamer authors' ``envs/metaworld.py`` builds it.
+    """The :data:`METAWORLD` entry's builder: a Meta-World MT1 task as the R2-Dreamer authors'
+    ``envs/metaworld.py`` builds it.
 
     ``metaworld.MT1(name, seed)``, its task class with ``set_task(train_tasks[0])``,
     then object and goal positions re-drawn at every reset (the reference's
