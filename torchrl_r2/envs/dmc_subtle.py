@@ -219,6 +219,7 @@ def build_dmc_subtle(task: str, settings: DMCSettings) -> TransformedEnv:
             ``camera_id`` ``None`` is camera 0 (none of the five domains is quadruped or fish).
 
     Examples:
+        >>> from torchrl_r2.envs import EnvSettings
         >>> env = build_dmc_subtle("reacher_subtle", DMC_SUBTLE.resolved(EnvSettings(from_pixels=False)))
         >>> env.reset()["observation"].shape
         torch.Size([6])
