@@ -1,5 +1,9 @@
 """``train_config(**fields)``: a RunConfig from the flat setting names the tests' helpers merge.
 
+``state_loop_config(run_dir, **fields)`` is the short Trainer loop on cartpole's state vector
+that the loop's tests (callbacks, collection modes, robustness) share, :data:`STATE_LOOP` plus
+``fields``.
+
 The helpers keep one flat dict of settings (``frames=120, eval_every=40``) that each test
 updates; :data:`~torchrl_r2.training.saved_configs.FLAT_NAMES` gives each name's recipe path. A
 setting without a flat name (one added after the grouped layout) is named by its field, which
@@ -28,3 +32,30 @@ def _path(name: str) -> str:
 def train_config(**fields) -> RunConfig:
     """``RunConfig.from_overrides`` of the flat ``fields`` (``frames`` is ``train.steps``, ...)."""
     return RunConfig.from_overrides({_path(name): value for name, value in fields.items()})
+
+
+#: A short Trainer loop on cartpole's state vector: two envs, five steps a collection, batches of
+#: 2 x 4, a small replay, one evaluation episode, no videos, evaluations and checkpoints only where
+#: a test asks, one thread, no progress bar.
+STATE_LOOP = dict(
+    task="cartpole_balance",
+    from_pixels=False,
+    time_limit=40,
+    num_envs=2,
+    steps_per_collect=5,
+    batch_size=2,
+    batch_length=4,
+    train_ratio=4,
+    replay_capacity=1000,
+    eval_every=10**9,
+    eval_episodes=1,
+    video_every=0,
+    checkpoint_every=10**9,
+    threads=1,
+    progress=False,
+)
+
+
+def state_loop_config(run_dir, **fields) -> RunConfig:
+    """:data:`STATE_LOOP` with ``fields`` (flat names) in ``run_dir``."""
+    return train_config(run_dir=str(run_dir), **{**STATE_LOOP, **fields})

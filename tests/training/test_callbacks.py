@@ -12,7 +12,7 @@ import torchrl  # noqa: E402,F401  (torchrl before dm_control)
 
 pytest.importorskip("dm_control")
 
-from run_configs import train_config  # noqa: E402
+from run_configs import state_loop_config  # noqa: E402
 from torchrl_r2 import R2DreamerConfig  # noqa: E402
 from torchrl_r2.training import Trainer  # noqa: E402
 from torchrl_r2.training.callbacks import EVENTS, LoopCallbacks, LoopEvent  # noqa: E402
@@ -20,28 +20,7 @@ from torchrl_r2.training.callbacks import EVENTS, LoopCallbacks, LoopEvent  # no
 
 def _trainer(run_dir) -> Trainer:
     model = R2DreamerConfig(size="tiny", imagination_horizon=2, warmup_updates=0)
-    train = train_config(
-        task="cartpole_balance",
-        from_pixels=False,
-        time_limit=40,
-        frames=80,
-        num_envs=2,
-        steps_per_collect=5,
-        batch_size=2,
-        batch_length=4,
-        train_ratio=4,
-        replay_capacity=1000,
-        eval_every=40,
-        eval_episodes=1,
-        final_episodes=1,
-        video_every=0,
-        log_every=40,
-        checkpoint_every=10**9,
-        run_dir=str(run_dir),
-        threads=1,
-        progress=False,
-        logger="none",
-    )
+    train = state_loop_config(run_dir, frames=80, eval_every=40, final_episodes=1, log_every=40, logger="none")
     return Trainer(model, train)
 
 

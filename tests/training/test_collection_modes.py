@@ -10,7 +10,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import torchrl  # noqa: E402,F401  (torchrl before dm_control)
 from torchrl.collectors import Collector  # noqa: E402
 
-from run_configs import train_config  # noqa: E402
+from run_configs import state_loop_config  # noqa: E402
 from torchrl_r2 import R2DreamerConfig  # noqa: E402
 from torchrl_r2.training import RunConfig, Trainer  # noqa: E402
 from torchrl_r2.training.collection_modes import (  # noqa: E402
@@ -73,27 +73,6 @@ class TestCollectionModes:
     @pytest.mark.skipif(not __import__("importlib").util.find_spec("dm_control"), reason="needs dm_control")
     def test_the_trainer_collects_with_a_registered_mode(self, counted_mode, tmp_path):
         model = R2DreamerConfig(size="tiny", imagination_horizon=2, warmup_updates=0)
-        train = train_config(
-            task="cartpole_balance",
-            from_pixels=False,
-            time_limit=40,
-            frames=40,
-            num_envs=2,
-            steps_per_collect=5,
-            batch_size=2,
-            batch_length=4,
-            train_ratio=4,
-            replay_capacity=1000,
-            eval_every=10**9,
-            eval_episodes=1,
-            final_episodes=1,
-            video_every=0,
-            checkpoint_every=10**9,
-            run_dir=str(tmp_path),
-            threads=1,
-            progress=False,
-            logger="none",
-            collection="sync_counted",
-        )
+        train = state_loop_config(tmp_path, frames=40, final_episodes=1, logger="none", collection="sync_counted")
         summary = Trainer(model, train).run()
         assert counted_mode == [10] and summary["frames"] == 40 and summary["updates"] > 0

@@ -14,7 +14,7 @@ pytest.importorskip("dm_control")
 
 from dm_control.rl.control import PhysicsError  # noqa: E402
 
-from run_configs import train_config  # noqa: E402
+from run_configs import state_loop_config  # noqa: E402
 from torchrl_r2 import R2DreamerConfig  # noqa: E402
 from torchrl_r2.envs.dmc import DMCEnv  # noqa: E402
 from torchrl_r2.training import Trainer  # noqa: E402
@@ -28,28 +28,9 @@ FAULT_STEP = 7  # agent step of every episode at which the physics "explodes"
 
 def _configs(run_dir, **train):
     model = R2DreamerConfig(size="tiny", imagination_horizon=2, warmup_updates=0, lr=1e-3)
-    fields = dict(
-        task="cartpole_balance",
-        from_pixels=False,
-        time_limit=60,
-        frames=120,
-        num_envs=2,
-        steps_per_collect=5,
-        batch_size=2,
-        batch_length=4,
-        train_ratio=4,
-        replay_capacity=1000,
-        eval_every=10**9,
-        eval_episodes=1,
-        video_every=0,
-        log_every=20,
-        checkpoint_every=40,
-        run_dir=str(run_dir),
-        threads=1,
-        progress=False,
-    )
+    fields = dict(time_limit=60, frames=120, log_every=20, checkpoint_every=40)
     fields.update(train)
-    return model, train_config(**fields)
+    return model, state_loop_config(run_dir, **fields)
 
 
 def _nan_batches(monkeypatch, bad) -> list[int]:
