@@ -30,7 +30,7 @@ import torchrl  # noqa: E402,F401  (torchrl before dm_control)
 
 pytest.importorskip("dm_control")
 
-from run_configs import train_config  # noqa: E402
+from run_configs import state_loop_config  # noqa: E402
 from test_kill import _replayed_transitions, _row_prints, _transition_prints  # noqa: E402
 from torchrl_r2 import R2DreamerConfig, make_agent  # noqa: E402
 from torchrl_r2.training import RunConfig, RunEnvSettings, TrainSettings  # noqa: E402
@@ -49,27 +49,16 @@ N = 2
 
 def _configs(run_dir, **fields):
     model = R2DreamerConfig(size="tiny", imagination_horizon=2, warmup_updates=0)
-    train = train_config(
-        task="cartpole_balance",
-        from_pixels=False,
+    train = state_loop_config(
+        run_dir,
         time_limit=60,
         frames=160,
         num_envs=N,
-        steps_per_collect=5,
-        batch_size=2,
         batch_length=8,
-        train_ratio=4,
         replay_capacity=2000,
-        eval_every=10**9,
-        eval_episodes=1,
         final_episodes=1,
-        video_every=0,
         log_every=40,
-        checkpoint_every=10**9,
         logger="none",
-        threads=1,
-        progress=False,
-        run_dir=str(run_dir),
         **fields,
     )
     return model, train
