@@ -8,6 +8,7 @@ finite losses. Exits non-zero on the first failure.
 
 from __future__ import annotations
 
+import importlib.metadata
 import math
 import sys
 from pathlib import Path
@@ -21,6 +22,9 @@ from torchrl_r2.objectives import BarlowTwinsWorldModelLoss, barlow_twins_loss
 installed_at = Path(torchrl_r2.__file__).resolve()
 if "site-packages" not in installed_at.parts:
     sys.exit(f"smoke: torchrl_r2 was imported from {installed_at}, not from an installed package")
+distribution = importlib.metadata.version("torchrl-r2")
+if distribution != torchrl_r2.__version__:
+    sys.exit(f"smoke: the installed distribution is {distribution}, torchrl_r2.__version__ {torchrl_r2.__version__}")
 print(f"smoke: torchrl_r2 {torchrl_r2.__version__} from {installed_at.parent}")
 
 # The Barlow Twins term on its own: a view against itself has a unit correlation diagonal, so

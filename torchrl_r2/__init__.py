@@ -17,7 +17,7 @@ from torchrl_r2.methods import RepresentationMethod, get_method, method_names, r
 from torchrl_r2.nets import DreamerNets, make_world_model
 from torchrl_r2.sample import make_sample
 
-__version__ = "0.1.0.dev0"
+__version__ = "0.1.0"
 
 __all__ = [
     "MODEL_SIZES",
