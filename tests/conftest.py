@@ -69,3 +69,28 @@ def inductor_config_unchanged(request):
         f"{request.node.nodeid} left torch._inductor.config changed: values of {changed}, "
         f"entries deleted {hidden}; patch it with torch._inductor.config.patch(...) instead"
     )
+
+
+def _shared_fixture_group(item: pytest.Item) -> str | None:
+    """The module's (or class's) node id if the test uses a fixture built once per module (or class)."""
+    info = getattr(item, "_fixtureinfo", None)
+    scopes = {
+        defs[-1].scope for name in (info.names_closure if info else ()) if (defs := info.name2fixturedefs.get(name))
+    }
+    path, _, rest = item.nodeid.partition("::")
+    if "module" in scopes or "package" in scopes:
+        return path
+    if "class" in scopes and "::" in rest:
+        return f"{path}::{rest.split('::')[0]}"
+    return None
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Tests that share a module- or class-scoped fixture run on one xdist worker, so it is built once.
+
+    Without a group, ``--dist loadgroup`` spreads a module's tests over the workers and each worker
+    builds the module's fixtures again: a short training run set up twice costs the suite its time.
+    """
+    for item in items:
+        if item.get_closest_marker("xdist_group") is None and (group := _shared_fixture_group(item)):
+            item.add_marker(pytest.mark.xdist_group(group))
