@@ -30,6 +30,11 @@ __all__ = ["R2DreamerLoss"]
 OWN_TERMS = ("loss_actor", "loss_value", "loss_replay_value")
 
 
+def _weighted(weight: float, term: torch.Tensor) -> torch.Tensor:
+    """``weight * term``, without a kernel for the default weight 1 (the product would be ``term`` exactly)."""
+    return term if weight == 1.0 else weight * term
+
+
 class R2DreamerLoss(DreamerV3Loss):
     """The learner's objective: the world model, the actor in imagination, the critic on imagined and replayed returns.
 
@@ -95,9 +100,9 @@ class R2DreamerLoss(DreamerV3Loss):
         weights = self.weights
         losses = model_losses.apply(torch.squeeze)
         losses.update(actor_losses).update(value_losses)
-        losses.set("loss_actor", weights["loss_actor"] * losses.get("loss_actor"))
-        losses.set("loss_value", weights["loss_value"] * losses.get("loss_value"))
-        losses.set("loss_replay_value", self.replay_value_loss_weight * replay_value)
+        losses.set("loss_actor", _weighted(weights["loss_actor"], losses.get("loss_actor")))
+        losses.set("loss_value", _weighted(weights["loss_value"], losses.get("loss_value")))
+        losses.set("loss_replay_value", _weighted(self.replay_value_loss_weight, replay_value))
         losses.set("replay_value", replay_value.detach())
         check_loss_weights(losses.keys(), weights, owner="R2DreamerLoss")
         keys = self.tensor_keys
