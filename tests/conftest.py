@@ -13,25 +13,11 @@ import pytest
 _ROOT = str(Path(__file__).resolve().parents[1])
 os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (_ROOT, os.environ.get("PYTHONPATH", "")) if p)
 
-#: The RunConfig fields every short smoke run of the Trainer shares: one env, small batches
-#: and replay, one evaluation episode, no videos, one thread, no progress bar.
-SMOKE_RUN = dict(
-    num_envs=1,
-    steps_per_collect=10,
-    batch_size=2,
-    batch_length=8,
-    replay_capacity=1000,
-    eval_episodes=1,
-    video_every=0,
-    threads=1,
-    progress=False,
-)
-
 
 @pytest.fixture(scope="session")
 def smoke_train_config() -> Callable:
-    """``smoke_train_config(task, run_dir, **fields) -> RunConfig``: :data:`SMOKE_RUN` plus ``fields``."""
-    from run_configs import train_config
+    """``smoke_train_config(task, run_dir, **fields) -> RunConfig``: ``run_configs.SMOKE_RUN`` plus ``fields``."""
+    from run_configs import SMOKE_RUN, train_config
 
     def make(task: str, run_dir: str | Path, **fields):
         return train_config(task=task, run_dir=str(run_dir), **{**SMOKE_RUN, **fields})

@@ -1,6 +1,7 @@
 """``train_config(**fields)``: a RunConfig from the flat setting names the tests' helpers merge.
 
-``state_loop_config(run_dir, **fields)`` is the short Trainer loop on cartpole's state vector
+The short runs the tests share live here too: :data:`SMOKE_RUN` (the ``smoke_train_config``
+fixture's) and ``state_loop_config(run_dir, **fields)``, the short Trainer loop on cartpole's state vector
 that the loop's tests (callbacks, collection modes, robustness) share, :data:`STATE_LOOP` plus
 ``fields``.
 
@@ -32,6 +33,21 @@ def _path(name: str) -> str:
 def train_config(**fields) -> RunConfig:
     """``RunConfig.from_overrides`` of the flat ``fields`` (``frames`` is ``train.steps``, ...)."""
     return RunConfig.from_overrides({_path(name): value for name, value in fields.items()})
+
+
+#: The RunConfig fields every short smoke run of the Trainer shares: one env, small batches
+#: and replay, one evaluation episode, no videos, one thread, no progress bar.
+SMOKE_RUN = dict(
+    num_envs=1,
+    steps_per_collect=10,
+    batch_size=2,
+    batch_length=8,
+    replay_capacity=1000,
+    eval_episodes=1,
+    video_every=0,
+    threads=1,
+    progress=False,
+)
 
 
 #: A short Trainer loop on cartpole's state vector: two envs, five steps a collection, batches of

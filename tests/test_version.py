@@ -12,6 +12,7 @@ import tomllib
 from pathlib import Path
 
 import pytest
+import yaml
 
 import torchrl_r2
 
@@ -25,9 +26,9 @@ def _pyproject_version() -> str:
 
 
 def _citation_field(name: str) -> str:
-    match = re.search(rf"^{name}: \"?([^\"\n]+)\"?$", (ROOT / "CITATION.cff").read_text(), re.MULTILINE)
-    assert match, f"CITATION.cff has no top-level {name!r}"
-    return match.group(1)
+    citation = yaml.safe_load((ROOT / "CITATION.cff").read_text())
+    assert name in citation, f"CITATION.cff has no top-level {name!r}"
+    return str(citation[name])
 
 
 def _latest_release() -> re.Match:
